@@ -36,10 +36,11 @@ class ControllerCore:
         self.law = Law(law, self.law.nominal)
         self.ws.reset()
 
-    def from_counts(self, t: float, counts1: float, counts2: float) -> list[float]:
+    def from_counts(self, t: float, counts1: float, counts2: float, steps: int = 1) -> list[float]:
+        """``steps``: feedback periods since the previous sample (the counter step)."""
         q1 = counts1 * self.rad_per_count
         q2 = counts2 * self.rad_per_count
-        self.velocity.update(q1, q2)
+        self.velocity.update(q1, q2, steps)
         return self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
 
     def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:

@@ -27,13 +27,14 @@ class AlphaBetaVelocity:
         self.started = False
         self.velocity[0] = self.velocity[1] = 0.0
 
-    def update(self, q1: float, q2: float) -> None:
+    def update(self, q1: float, q2: float, steps: int = 1) -> None:
+        """A new measurement ``steps`` periods after the previous one (>1 after lost frames)."""
         if not self.started:
             self.position[0], self.position[1] = q1, q2
             self.velocity[0] = self.velocity[1] = 0.0
             self.started = True
             return
-        dt, a, b = self.dt, self.alpha, self.beta
+        dt, a, b = self.dt * steps, self.alpha, self.beta
         for i, z in ((0, q1), (1, q2)):
             predicted = self.position[i] + self.velocity[i] * dt
             residual = z - predicted

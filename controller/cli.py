@@ -1,0 +1,81 @@
+"""``uwarm-controller``: the fixed-rate SM-PIDFC controller node on a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+
+from controller.config import ControllerConfig, load_controller_config
+from controller.laws import LAWS
+from controller.node import ControllerNode
+from uwarm_common.cli_support import config_guard, on_stop_signals, open_bus_or_exit, \
+    parser_with_bus
+from uwarm_common.codec import load_codec
+from uwarm_common.timing import RealtimeConfig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = parser_with_bus("uwarm-controller", "Fixed-rate sliding-mode controller of the "
+                        "underwater arm: reads ENCODER_FEEDBACK, writes TORQUE_COMMAND.")
+    p.add_argument("--config", help="controller TOML (see controller.example.toml)")
+    p.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
+    p.add_argument("--law", choices=LAWS, help="control law (overrides the config)")
+    p.add_argument("--rate", type=float, help="control rate [Hz] (default 1000)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds of cycles")
+    p.add_argument("--lockstep", action="store_true", help="compute on each feedback frame")
+    p.add_argument("--enable-on-start", action="store_true",
+                   help="go ACTIVE on the first healthy feedback (else wait for ENABLE)")
+    p.add_argument("--phase-lock", action="store_true",
+                   help="align wake-ups to feedback arrival (CANopen SYNC-consumer style)")
+    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
+    p.add_argument("--run-dir", help="write timing, trace and summary here on exit")
+    return p
+
+
+def configure(args: argparse.Namespace) -> ControllerConfig:
+    cfg = load_controller_config(args.config)
+    changes: dict[str, object] = {}
+    if args.law:
+        changes["law"] = replace(cfg.law, law=args.law)
+    if args.rate:
+        changes["rate_hz"] = args.rate
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.lockstep:
+        changes["lockstep"] = True
+    if args.enable_on_start:
+        changes["enable_on_start"] = True
+    if args.phase_lock:
+        changes["phase_lock"] = True
+    if args.no_realtime:
+        changes["realtime"] = RealtimeConfig(enabled=False)
+    if args.dbc:
+        changes["dbc"] = args.dbc
+    return replace(cfg, **changes)  # type: ignore[arg-type]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = config_guard(lambda: configure(args))
+    codec = config_guard(lambda: load_codec(cfg.dbc or None))
+    node = config_guard(lambda: ControllerNode(cfg, open_bus_or_exit(args), codec))
+    on_stop_signals(node.stop)
+    try:
+        node.run()
+    finally:
+        if args.run_dir:
+            node.save(args.run_dir)
+        node.bus.shutdown()
+    s = node.summary()
+    late = s["timing_us"]["wake_lateness"]
+    print(json.dumps({"cycles": s["cycles"], "missed": s["overruns_missed_cycles"],
+                      "lateness_p99_us": late.get("p99"), "state": s["final_state"],
+                      "fault": s["fault"]}), file=sys.stderr)
+    return 0
+
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,78 @@
+"""``uwarm-plant``: the emulated underwater arm on a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+
+from plant_emulator.dynamics import MODELS
+from plant_emulator.node import PlantNode, PlantNodeConfig
+from uwarm_common.cli_support import config_guard, on_stop_signals, open_bus_or_exit, \
+    parser_with_bus
+from uwarm_common.codec import load_codec
+from uwarm_common.config import build, load_toml
+from uwarm_common.timing import RealtimeConfig
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = parser_with_bus("uwarm-plant", "Plant emulator: integrates the underwater arm, "
+                        "sends ENCODER_FEEDBACK, applies TORQUE_COMMAND.")
+    p.add_argument("--config", help="plant TOML (see plant.example.toml)")
+    p.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
+    p.add_argument("--model", choices=MODELS, help="arm model structure")
+    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance one period per torque frame (repeatable, faster than real time)")
+    p.add_argument("--watchdog-ms", type=float, help="torque watchdog [ms] (default 20)")
+    p.add_argument("--substeps", type=int, help="RK4 steps per period (default 5)")
+    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
+    p.add_argument("--run-dir", help="write the plant trace and summary here on exit")
+    return p
+
+
+def configure(args: argparse.Namespace) -> PlantNodeConfig:
+    cfg = PlantNodeConfig()
+    if args.config:
+        cfg = build(PlantNodeConfig, load_toml(args.config), source=args.config)
+    plant = cfg.plant
+    if args.model:
+        plant = replace(plant, model=args.model)
+    if args.substeps:
+        plant = replace(plant, substeps=args.substeps)
+    changes: dict[str, object] = {"plant": plant}
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.lockstep:
+        changes["lockstep"] = True
+    if args.watchdog_ms:
+        changes["watchdog_ms"] = args.watchdog_ms
+    if args.no_realtime:
+        changes["realtime"] = RealtimeConfig(enabled=False)
+    if args.dbc:
+        changes["dbc"] = args.dbc
+    return replace(cfg, **changes)  # type: ignore[arg-type]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = config_guard(lambda: configure(args))
+    codec = config_guard(lambda: load_codec(cfg.dbc or None))
+    node = config_guard(lambda: PlantNode(cfg, open_bus_or_exit(args), codec))
+    on_stop_signals(node.stop)
+    try:
+        node.run()
+    finally:
+        if args.run_dir:
+            node.save(args.run_dir)
+        node.bus.shutdown()
+    s = node.summary()
+    print(json.dumps({"steps": s["steps"], "latency_p99_us":
+                      s["encoder_to_torque_latency_us"].get("p99"),
+                      "watchdog_trips": s["watchdog_trips"]}), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

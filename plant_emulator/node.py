@@ -1,0 +1,319 @@
+"""The plant emulator's CAN node: the arm behind encoder and torque frames.
+
+Real time: every period, drain torque frames (keep the newest valid one), check the
+watchdog, send the encoder frame of the state at this tick, then integrate one period with
+the held torque.  Lockstep: send the encoder frame for step k, wait for the torque frame
+that echoes its counter, integrate one period with it, repeat; until a valid torque frame
+has arrived the watchdog bit is set and frames are re-sent every ``handshake_ms``, so start
+order does not matter and the controller never steps on a frame the plant did not advance.
+
+The plant matches each torque frame's echoed counter to the time it sent that encoder frame:
+that is the encoder -> torque latency, measured on one clock (CLOCK_MONOTONIC).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from plant_emulator.plant import Plant, PlantConfig
+from uwarm_common.codec import Codec, Receiver, Status, Transmitter
+from uwarm_common.config import require, to_dict
+from uwarm_common.protocol import OpCommand, check_protocol
+from uwarm_common.timing import CycleLog, RealtimeConfig, acquire_realtime, now_ns, \
+    percentiles, release_realtime, sleep_until, write_json_atomic
+
+PLANT_COLUMNS = ("t", "step", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "enable",
+                 "watchdog", "latency_us", "lateness_us", "rejected")
+
+
+@dataclass(frozen=True)
+class PlantNodeConfig:
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    lockstep: bool = False
+    watchdog_ms: float = 20.0  # no valid torque for this long -> zero torque
+    handshake_ms: float = 20.0  # lockstep: re-send feedback this often until the first reply
+    lockstep_resend_ms: float = 1000.0  # lockstep: re-send if a reply is this late
+    duration_s: float = 0.0  # 0 = until stopped
+    status_period_ms: int = 10
+    counter_max_delta: int = 3
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=70))
+    dbc: str = ""
+
+    def __post_init__(self) -> None:
+        require(self.watchdog_ms > 0, "watchdog_ms must be > 0")
+        require(self.handshake_ms > 0, "handshake_ms must be > 0")
+        require(self.duration_s >= 0, "duration_s must be >= 0")
+        require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
+
+
+class PlantNode:
+    def __init__(self, cfg: PlantNodeConfig, bus: can.BusABC, codec: Codec,
+                 capacity: int | None = None, clock: Callable[[], int] = now_ns) -> None:
+        check_protocol(codec)
+        self.cfg = cfg
+        self.bus = bus
+        self.codec = codec
+        self.clock = clock
+        cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
+        self.plant = Plant(cfg.plant, cpr)
+        self.period_ns = round(1e9 * cfg.plant.period)
+        tq = codec["TORQUE_COMMAND"]
+        self.rx_torque = Receiver(tq, cfg.counter_max_delta)
+        self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14)
+        self.i_echo = tq.index("TorqueCmd_EchoCounter")
+        self.i_j1, self.i_j2 = tq.index("TorqueCmd_Joint1"), tq.index("TorqueCmd_Joint2")
+        self.i_en = tq.index("TorqueCmd_Enable")
+        self.i_op = codec["OPERATOR_COMMAND"].index("OpCmd_Command")
+        self.torque_id = tq.frame_id
+        self.operator_id = codec["OPERATOR_COMMAND"].frame_id
+        self.ignored_ids = {codec[n].frame_id for n in (
+            "ENCODER_FEEDBACK", "CONTROLLER_STATUS", "CONTROLLER_SURFACE",
+            "CONTROLLER_TRACKING", "PLANT_STATUS")}
+        self.tx_encoder = Transmitter(codec["ENCODER_FEEDBACK"])
+        self.tx_status = Transmitter(codec["PLANT_STATUS"])
+        enc = codec["ENCODER_FEEDBACK"]
+        self.i_c1, self.i_c2 = enc.index("Encoder_Joint1"), enc.index("Encoder_Joint2")
+        self.i_wd = enc.index("Encoder_WatchdogTripped")
+        self.i_lockstep = enc.index("Encoder_Lockstep")
+        self.i_fault = enc.index("Encoder_PlantFault")
+        self.msg_encoder = can.Message(arbitration_id=enc.frame_id, is_extended_id=False,
+                                       data=bytearray(enc.length))
+        self.msg_status = can.Message(arbitration_id=self.tx_status.codec.frame_id,
+                                      is_extended_id=False, data=bytearray(8))
+        self.sent_at = [0] * 16  # send time of each encoder counter value
+        self.tau = [0.0, 0.0]
+        self.enable = False
+        self.last_valid_ns = 0
+        self.watchdog_tripped = True  # until the first valid torque frame
+        self.watchdog_trips = 0
+        self.estopped = False
+        self.fault = False
+        self.last_latency_us = math.nan
+        self.unknown = 0
+        self.not_data = 0
+        self.send_errors = 0
+        self.running = True
+        self.realtime_report: dict[str, str] = {}
+        self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * cfg.plant.rate_hz))
+        if capacity is None:
+            seconds = cfg.duration_s if cfg.duration_s > 0 else 600.0
+            capacity = int(seconds * cfg.plant.rate_hz) + 1000
+        self.log = CycleLog(capacity, PLANT_COLUMNS)
+        self.latency = CycleLog(capacity, ("latency_us",))
+
+    def stop(self, *_: object) -> None:
+        self.running = False
+
+    # ------------------------------------------------------------------ frames
+    def handle(self, msg: can.Message, now: int) -> int:
+        """Returns the echoed counter of an accepted torque frame, -1 otherwise."""
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id:
+            self.not_data += 1
+            return -1
+        fid = msg.arbitration_id
+        if fid == self.torque_id:
+            if self.rx_torque.accept(msg.data) != Status.OK:
+                return -1
+            v = self.rx_torque.values
+            if not self.estopped:
+                self.enable = v[self.i_en] >= 0.5
+                self.tau[0] = v[self.i_j1] if self.enable else 0.0
+                self.tau[1] = v[self.i_j2] if self.enable else 0.0
+            self.last_valid_ns = now
+            echo = int(v[self.i_echo])
+            if self.watchdog_tripped:  # first reply after start or a trip: not a latency
+                self.watchdog_tripped = False
+                return echo
+            sent = self.sent_at[echo]
+            self.last_latency_us = (now - sent) * 1e-3 if sent else math.nan
+            r = self.latency.row()
+            if r is not None:
+                r[0] = self.last_latency_us
+            return echo
+        if fid == self.operator_id:
+            if self.rx_operator.accept(msg.data) == Status.OK:
+                command = int(self.rx_operator.values[self.i_op])
+                if command == OpCommand.ESTOP:  # defence in depth: the drives obey too
+                    self.estopped = True
+                    self.tau[0] = self.tau[1] = 0.0
+                elif command == OpCommand.RESET:
+                    self.estopped = False
+            return -1
+        if fid not in self.ignored_ids:
+            self.unknown += 1
+        return -1
+
+    def rejected_total(self) -> int:
+        return (sum(self.rx_torque.rejected) + sum(self.rx_operator.rejected) + self.unknown
+                + self.not_data)
+
+    def _watchdog(self, now: int) -> None:
+        if not self.watchdog_tripped and now - self.last_valid_ns > self.cfg.watchdog_ms * 1e6:
+            self.watchdog_tripped = True
+            self.watchdog_trips += 1
+        if self.watchdog_tripped or self.estopped:
+            self.tau[0] = self.tau[1] = 0.0
+
+    def send_feedback(self) -> int:
+        tx = self.tx_encoder
+        c1, c2 = self.plant.encoder_counts()
+        v = tx.values
+        v[self.i_c1], v[self.i_c2] = c1, c2
+        v[self.i_wd] = 1 if self.watchdog_tripped else 0
+        v[self.i_lockstep] = 1 if self.cfg.lockstep else 0
+        v[self.i_fault] = 1 if self.fault else 0
+        counter = tx.counter
+        self.msg_encoder.data[:] = tx.pack()
+        self.sent_at[counter] = self.clock()
+        try:
+            self.bus.send(self.msg_encoder)
+        except can.CanError:
+            self.send_errors += 1
+        return counter
+
+    def send_status(self) -> None:
+        tx = self.tx_status
+        c = tx.codec
+        v = tx.values
+        v[c.index("PlantStatus_WatchdogTripped")] = 1 if self.watchdog_tripped else 0
+        v[c.index("PlantStatus_Lockstep")] = 1 if self.cfg.lockstep else 0
+        v[c.index("PlantStatus_FaultsActive")] = 0
+        v[c.index("PlantStatus_SimTime")] = self.plant.t % 16777.0
+        v[c.index("PlantStatus_Rejected")] = self.rejected_total()
+        self.msg_status.data[:] = tx.pack()
+        try:
+            self.bus.send(self.msg_status)
+        except can.CanError:
+            self.send_errors += 1
+
+    def _record(self, lateness_us: float, rejected: int) -> None:
+        r = self.log.row()
+        if r is None:
+            return
+        p, x = self.plant, self.plant.x
+        r[0], r[1] = p.t, p.steps
+        r[2], r[3], r[4], r[5] = x[0], x[1], x[2], x[3]
+        r[6], r[7] = self.tau[0], self.tau[1]
+        r[8] = 1 if self.enable else 0
+        r[9] = 1 if self.watchdog_tripped else 0
+        r[10] = self.last_latency_us
+        r[11] = lateness_us
+        r[12] = rejected
+
+    def _advance(self) -> None:
+        try:
+            self.plant.advance(self.tau[0], self.tau[1])
+        except FloatingPointError:
+            self.fault = True
+            self.running = False
+            raise
+
+    # ------------------------------------------------------------------ loops
+    def run(self) -> None:
+        self.realtime_report = acquire_realtime(self.cfg.realtime)
+        try:
+            if self.cfg.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            release_realtime()
+
+    def _steps_wanted(self) -> int:
+        d = self.cfg.duration_s
+        return round(d * self.cfg.plant.rate_hz) if d > 0 else -1
+
+    def _run_realtime(self) -> None:
+        period = self.period_ns
+        start = self.clock() + period
+        k = 0
+        wanted = self._steps_wanted()
+        bus, clock = self.bus, self.clock
+        while self.running and (wanted < 0 or self.plant.steps < wanted):
+            deadline = start + k * period
+            sleep_until(deadline)
+            now = clock()
+            rejected_before = self.rejected_total()
+            msg = bus.recv(0.0)
+            while msg is not None:
+                self.handle(msg, now)
+                msg = bus.recv(0.0)
+            self._watchdog(now)
+            self.send_feedback()
+            if k % self.status_every == 0:
+                self.send_status()
+            self._record((now - deadline) * 1e-3, self.rejected_total() - rejected_before)
+            self._advance()
+            k += 1
+            behind = clock() - (start + k * period)
+            if behind > period:  # keep sim time locked to wall time: skip, count
+                skipped = behind // period
+                for _ in range(skipped):
+                    self._advance()
+                k += skipped
+
+    def _run_lockstep(self) -> None:
+        wanted = self._steps_wanted()
+        bus, clock = self.bus, self.clock
+        handshake_ns = int(self.cfg.handshake_ms * 1e6)
+        resend_ns = int(self.cfg.lockstep_resend_ms * 1e6)
+        waiting_for = self.send_feedback()
+        sent = clock()
+        while self.running and (wanted < 0 or self.plant.steps < wanted):
+            msg = bus.recv(0.01)
+            now = clock()
+            was_tripped = self.watchdog_tripped
+            echo = self.handle(msg, now) if msg is not None else -1
+            if echo < 0 or echo != waiting_for:
+                if now - sent > (handshake_ns if self.watchdog_tripped else resend_ns):
+                    waiting_for = self.send_feedback()  # same state, new counter
+                    sent = now
+                continue
+            if was_tripped:
+                # handshake done: the controller is there.  Step 0 starts with a frame
+                # that says so, and only its reply advances time.
+                waiting_for = self.send_feedback()
+                sent = clock()
+                continue
+            self._record(0.0, 0)
+            self._advance()  # the torque computed from exactly this state, for one period
+            if self.plant.steps % self.status_every == 0:
+                self.send_status()
+            waiting_for = self.send_feedback()
+            sent = clock()
+
+    # ------------------------------------------------------------------ results
+    def summary(self) -> dict[str, Any]:
+        return {
+            "role": "plant",
+            "mode": "lockstep" if self.cfg.lockstep else "realtime",
+            "model": self.cfg.plant.model,
+            "steps": self.plant.steps,
+            "sim_time_s": self.plant.t,
+            "encoder_to_torque_latency_us": percentiles(self.latency.column("latency_us")),
+            "wake_lateness_us": percentiles(self.log.column("lateness_us")),
+            "torque_frames_accepted": self.rx_torque.accepted,
+            "torque_frames_lost": self.rx_torque.lost,
+            "rejected": {Status(i).name: n + self.rx_operator.rejected[i]
+                         for i, n in enumerate(self.rx_torque.rejected) if i}
+            | {"UNKNOWN_ID": self.unknown, "NOT_DATA": self.not_data},
+            "watchdog_trips": self.watchdog_trips,
+            "estopped": self.estopped,
+            "send_errors": self.send_errors,
+            "realtime": self.realtime_report,
+            "log_rows_dropped": self.log.dropped + self.latency.dropped,
+            "config": to_dict(self.cfg),
+        }
+
+    def save(self, run_dir: str | Path) -> None:
+        d = Path(run_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        self.log.save_csv(d / "plant_trace.csv")
+        write_json_atomic(d / "plant_summary.json", self.summary())
+

@@ -1,0 +1,50 @@
+"""What every console script shares: bus flags, config errors -> exit 2, signal handling."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.codec import DbcError
+from uwarm_common.config import ConfigError
+from uwarm_common.netns import NamespaceError
+
+EXIT_CONFIG = 2
+
+
+def parser_with_bus(prog: str, description: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    add_bus_arguments(parser)
+    return parser
+
+
+def open_bus_or_exit(namespace: argparse.Namespace) -> can.BusABC:
+    try:
+        return open_bus(config_from_namespace(namespace))
+    except (NamespaceError, can.CanError, OSError, ValueError) as exc:
+        fail(f"cannot open the CAN bus: {exc}")
+    raise AssertionError  # unreachable
+
+
+def fail(message: str, code: int = EXIT_CONFIG) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def config_guard(build: Callable[[], Any]) -> Any:
+    """Run a configure step; a config or DBC mistake exits 2 before any frame is sent."""
+    try:
+        return build()
+    except (ConfigError, DbcError) as exc:
+        fail(str(exc))
+
+
+def on_stop_signals(handler: Callable[..., None]) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
