@@ -27,8 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true", help="compute on each feedback frame")
     p.add_argument("--enable-on-start", action="store_true",
                    help="go ACTIVE on the first healthy feedback (else wait for ENABLE)")
-    p.add_argument("--phase-lock", action="store_true",
-                   help="align wake-ups to feedback arrival (CANopen SYNC-consumer style)")
+    p.add_argument("--no-phase-lock", action="store_true",
+                   help="free-running deadlines (default: wake-ups phase-locked to feedback "
+                        "arrival, CANopen SYNC-consumer style)")
+    p.add_argument("--feedback-timeout", type=int, metavar="PERIODS",
+                   help="feedback older than this many periods faults the controller (3)")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
     p.add_argument("--run-dir", help="write timing, trace and summary here on exit")
     return p
@@ -47,8 +50,10 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["lockstep"] = True
     if args.enable_on_start:
         changes["enable_on_start"] = True
-    if args.phase_lock:
-        changes["phase_lock"] = True
+    if args.no_phase_lock:
+        changes["phase_lock"] = False
+    if args.feedback_timeout:
+        changes["feedback_timeout_periods"] = args.feedback_timeout
     if args.no_realtime:
         changes["realtime"] = RealtimeConfig(enabled=False)
     if args.dbc:

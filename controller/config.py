@@ -26,8 +26,8 @@ class ControllerConfig:
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
     enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)
     lockstep: bool = False  # compute on each feedback frame instead of on a clock
-    phase_lock: bool = False  # align the wake-up to the feedback frames' arrival
-    phase_target_us: float = 150.0  # wake this long after the feedback frame's arrival
+    phase_lock: bool = True  # align the wake-up to the feedback frames' arrival (SYNC style)
+    phase_target_us: float = 200.0  # wake this long after the feedback frame's arrival
     status_period_ms: int = 10
     duration_s: float = 0.0  # 0 = until stopped
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)

@@ -14,6 +14,7 @@ that is the encoder -> torque latency, measured on one clock (CLOCK_MONOTONIC).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,6 +99,8 @@ class PlantNode:
         self.unknown = 0
         self.not_data = 0
         self.send_errors = 0
+        self.skipped_periods = 0
+        self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
         self.running = True
         self.realtime_report: dict[str, str] = {}
         self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * cfg.plant.rate_hz))
@@ -131,7 +134,10 @@ class PlantNode:
                 self.watchdog_tripped = False
                 return echo
             sent = self.sent_at[echo]
-            self.last_latency_us = (now - sent) * 1e-3 if sent else math.nan
+            # arrival by the kernel's receive timestamp where there is one: the substep
+            # polling delay is the plant's, not the controller's
+            arrival = int(msg.timestamp * 1e9) - self._offset_ns if msg.timestamp else now
+            self.last_latency_us = (arrival - sent) * 1e-3 if sent else math.nan
             r = self.latency.row()
             if r is not None:
                 r[0] = self.last_latency_us
@@ -206,6 +212,9 @@ class PlantNode:
         r[11] = lateness_us
         r[12] = rejected
 
+    def _substep(self, dt: float) -> None:
+        self.plant.substep(self.tau[0], self.tau[1], dt)
+
     def _advance(self) -> None:
         try:
             self.plant.advance(self.tau[0], self.tau[1])
@@ -230,30 +239,44 @@ class PlantNode:
         return round(d * self.cfg.plant.rate_hz) if d > 0 else -1
 
     def _run_realtime(self) -> None:
+        """Tick: send feedback of the state now.  Then integrate the period in substeps,
+        draining the bus before each, so a torque is applied within one substep of its
+        arrival (as a drive would), not a whole period later."""
         period = self.period_ns
+        substeps = self.cfg.plant.substeps
+        sub_ns = period // substeps
+        sub_dt = self.cfg.plant.period / substeps
         start = self.clock() + period
         k = 0
         wanted = self._steps_wanted()
         bus, clock = self.bus, self.clock
         while self.running and (wanted < 0 or self.plant.steps < wanted):
-            deadline = start + k * period
-            sleep_until(deadline)
-            now = clock()
+            tick = start + k * period
             rejected_before = self.rejected_total()
-            msg = bus.recv(0.0)
-            while msg is not None:
-                self.handle(msg, now)
+            lateness = 0.0
+            for i in range(substeps):
+                deadline = tick + i * sub_ns
+                sleep_until(deadline)
+                now = clock()
+                if i == 0:
+                    lateness = (now - deadline) * 1e-3
                 msg = bus.recv(0.0)
-            self._watchdog(now)
-            self.send_feedback()
-            if k % self.status_every == 0:
-                self.send_status()
-            self._record((now - deadline) * 1e-3, self.rejected_total() - rejected_before)
-            self._advance()
+                while msg is not None:
+                    self.handle(msg, now)
+                    msg = bus.recv(0.0)
+                self._watchdog(now)
+                if i == 0:
+                    self.send_feedback()
+                    if k % self.status_every == 0:
+                        self.send_status()
+                    self._record(lateness, self.rejected_total() - rejected_before)
+                self._substep(sub_dt)
+            self.plant.finish_period()
             k += 1
             behind = clock() - (start + k * period)
             if behind > period:  # keep sim time locked to wall time: skip, count
                 skipped = behind // period
+                self.skipped_periods += skipped
                 for _ in range(skipped):
                     self._advance()
                 k += skipped
@@ -304,6 +327,7 @@ class PlantNode:
                          for i, n in enumerate(self.rx_torque.rejected) if i}
             | {"UNKNOWN_ID": self.unknown, "NOT_DATA": self.not_data},
             "watchdog_trips": self.watchdog_trips,
+            "skipped_periods": self.skipped_periods,
             "estopped": self.estopped,
             "send_errors": self.send_errors,
             "realtime": self.realtime_report,

@@ -62,6 +62,19 @@ class Plant:
         if not all(math.isfinite(v) for v in self.x):
             raise FloatingPointError(f"plant state diverged at t = {self.t:.4f} s: {self.x}")
 
+    def substep(self, tau1: float, tau2: float, dt: float) -> None:
+        """One RK4 step of ``dt`` (real-time mode applies torques between substeps)."""
+        self.u[0], self.u[1] = tau1, tau2
+        self.rk4.step(self.t, self.x, self.u, self.params, dt)
+        self.t += dt
+
+    def finish_period(self) -> None:
+        """After a period of substeps: re-anchor t to the step count and check the state."""
+        self.steps += 1
+        self.t = self.steps * self.config.period
+        if not all(math.isfinite(v) for v in self.x):
+            raise FloatingPointError(f"plant state diverged at t = {self.t:.4f} s: {self.x}")
+
     def encoder_counts(self) -> tuple[int, int]:
         """Joint angles quantised to whole counts (floor, as an incremental encoder)."""
         noise = self.config.encoder_noise_counts

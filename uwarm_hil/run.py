@@ -29,9 +29,10 @@ from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus,
     resolve_config, vcan_exists
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.netns import ENV_MARK, NamespaceError, is_isolated, isolated_command
-from uwarm_common.protocol import State
+from uwarm_common.protocol import OpCommand, State
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.operator import OperatorLink
 
 BUS_FLAGS = ("interface", "channel", "bitrate")
 
@@ -45,8 +46,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--model", choices=MODELS, default="cylinder", help="plant arm model")
     p.add_argument("--lockstep", action="store_true",
                    help="plant advances per torque frame: repeatable, faster than real time")
-    p.add_argument("--phase-lock", action="store_true", help="controller phase-locks to feedback")
+    p.add_argument("--no-phase-lock", action="store_true",
+                   help="controller deadlines free-running instead of locked to feedback")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
+    p.add_argument("--feedback-timeout", type=int, default=20, metavar="PERIODS",
+                   help="controller feedback timeout for the demo (20; the controller's own "
+                        "default is 3, too tight for a shared, noisy VM)")
     p.add_argument("--controller-config", help="controller TOML")
     p.add_argument("--plant-config", help="plant TOML")
     p.add_argument("--out", help="run folder (default runs/<time>-<law>-<mode>)")
@@ -147,14 +152,13 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
     flags = _bus_flags(bus_cfg)
     common = flags + ["--run-dir", str(run_dir)] + (["--no-realtime"] if args.no_realtime else [])
     ctrl_cmd = [sys.executable, "-m", "controller.cli", *common, "--law", args.law,
-                "--enable-on-start"]
-    plant_cmd = [sys.executable, "-m", "plant_emulator.cli", *common, "--model", args.model,
-                 "--duration", str(args.duration)]
-    if args.lockstep:
+                "--enable-on-start", "--feedback-timeout", str(args.feedback_timeout)]
+    plant_cmd = [sys.executable, "-m", "plant_emulator.cli", *common, "--model", args.model]
+    if args.lockstep:  # the plant ends the run; in real time the launcher does
         ctrl_cmd.append("--lockstep")
-        plant_cmd.append("--lockstep")
-    if args.phase_lock:
-        ctrl_cmd.append("--phase-lock")
+        plant_cmd += ["--lockstep", "--duration", str(args.duration)]
+    if args.no_phase_lock:
+        ctrl_cmd.append("--no-phase-lock")
     if args.controller_config:
         ctrl_cmd += ["--config", args.controller_config]
     if args.plant_config:
@@ -178,25 +182,33 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
         _wait_for(lambda: monitor.counts.get(codec["CONTROLLER_STATUS"].frame_id, 0) > 0,
                   ctrl, 30.0)
         plant = subprocess.Popen(plant_cmd, stdout=plog, stderr=subprocess.STDOUT)
+        operator = OperatorLink(bus, codec)
+        active_since: float | None = None
         try:
-            while plant.poll() is None and ctrl.poll() is None:
-                if stopping["flag"]:
-                    plant.send_signal(signal.SIGTERM)
+            while plant.poll() is None and ctrl.poll() is None and not stopping["flag"]:
+                now = time.monotonic()
+                if active_since is None and monitor.state == "ACTIVE":
+                    active_since = now
+                if not args.lockstep and active_since is not None \
+                        and now - active_since >= args.duration:
+                    operator.send(OpCommand.DISABLE)  # end of motion: drives off, then stop
+                    time.sleep(0.05)
                     break
                 if not args.quiet:
-                    sys.stderr.write(monitor.line(time.monotonic() - t0, codec))
+                    sys.stderr.write(monitor.line(now - t0, codec))
                     sys.stderr.flush()
-                time.sleep(0.25)
-            plant.wait(timeout=60)
+                time.sleep(0.02 if active_since is None else 0.25)
+            if args.lockstep and not stopping["flag"]:
+                plant.wait(timeout=max(60.0, 10 * args.duration))
         finally:
-            for proc in (ctrl, plant):
+            for proc in (ctrl, plant):  # controller first: its last frames are zero torque
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGTERM)
-            for proc in (ctrl, plant):
                 try:
                     proc.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     proc.kill()
+                    proc.wait()
             time.sleep(0.2)  # let the last zero-torque frames reach the logger
             notifier.stop()
             writer.stop()

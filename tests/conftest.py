@@ -1,0 +1,38 @@
+"""Shared fixtures: the isolated loopback namespace, and vcan0 skips."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+
+import pytest
+
+from uwarm_common.bus import socketcan_available, vcan_exists
+from uwarm_common.netns import isolated_command, unshare_prefix
+
+PY = sys.executable
+
+
+@pytest.fixture(scope="session")
+def isolated() -> Callable[..., subprocess.CompletedProcess[str]]:
+    """Run a command tree inside a fresh private network namespace holding only lo."""
+    if unshare_prefix() is None:
+        pytest.skip("cannot create an isolated network namespace (unshare --net and "
+                    "unprivileged user namespaces both refused)")
+
+    def run(argv: Sequence[str], timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(isolated_command(list(argv)), capture_output=True, text=True,
+                              timeout=timeout)
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def vcan0() -> str:
+    if not socketcan_available():
+        pytest.skip("no SocketCAN in this kernel (AF_CAN: errno 97); vcan0 tests run on "
+                    "machines with it (tools/setup_vcan.sh)")
+    if not vcan_exists("vcan0"):
+        pytest.skip("SocketCAN present but no vcan0 interface: run tools/setup_vcan.sh")
+    return "vcan0"
