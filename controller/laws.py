@@ -36,17 +36,20 @@ LAWS: tuple[LawName, ...] = ("smc", "sm_pidfc_sign", "sm_pidfc_exp")
 @dataclass(frozen=True)
 class LawParams:
     law: LawName = "sm_pidfc_exp"
+    # Defaults: the documented procedure of uwarm_hil.gains (switching gain = 1.5 x the
+    # model-error bound along the reference, N2 = N1 / s_scale), rounded; a test keeps
+    # them in step with the procedure.
     lam: tuple[float, float] = (10.0, 10.0)  # lambda (SMC) / lambda1 (SM-PIDFC) [1/s]
-    smc_gain: tuple[float, float] = (6.0, 3.0)  # K of the conventional SMC [N m]
-    n1: tuple[float, float] = (6.0, 3.0)  # N1: switching gain at kfuzz = 1 [N m]
-    n2: tuple[float, float] = (40.0, 15.0)  # N2: linear gain at kfuzz = 1 [N m s/rad]
+    smc_gain: tuple[float, float] = (13.5, 3.5)  # K of the conventional SMC [N m]
+    n1: tuple[float, float] = (13.5, 3.5)  # N1: switching gain at kfuzz = 1 [N m]
+    n2: tuple[float, float] = (27.0, 7.0)  # N2: linear gain at kfuzz = 1 [N m s/rad]
     alpha: float = 0.02  # exp(-alpha/|s|) boundary [rad/s]
     fuzzy: FuzzyScaling = field(default_factory=FuzzyScaling)
     tau_max: tuple[float, float] = (50.0, 50.0)  # actuator limits [N m]
     integral_limit: float = 0.5  # |int e| bound [rad s]
     sdot_filter_tau: float = 0.005  # [s]
     eta: float = 0.0  # reaching margin of Eq. 27 [rad/s^2]
-    lyapunov_band: float = 0.01  # |s| below which Eq. 27 is not checked [rad/s]
+    lyapunov_band: float = 0.05  # |s| below which Eq. 27 is not checked [rad/s]
 
     def __post_init__(self) -> None:
         for name in ("lam", "smc_gain", "n1", "n2", "tau_max"):

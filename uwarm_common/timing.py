@@ -148,7 +148,7 @@ class CycleLog:
     def save_csv(self, path: str | Path) -> None:
         tmp = Path(str(path) + ".tmp")
         np.savetxt(tmp, self.table(), delimiter=",", header=",".join(self.columns),
-                   comments="", fmt="%.10g")
+                   comments="", fmt="%.17g")  # round-trips doubles exactly
         os.replace(tmp, path)
 
 

@@ -10,8 +10,9 @@ Two plants:
 * ``cylinder``: the physically consistent arm; the controller keeps the paper model with
   Table 1 values, so the error is structural (tip vs distributed masses, buoyancy arm).
 
-Gains: one set per law from ``gains.uncertainty_bound`` on the design case (paper plant,
-stated error), used unchanged on both plants.
+Gains: one set per law, the controller's defaults, which are the output of the procedure
+in ``gains`` (bound of the model error on the design case: paper plant, stated error);
+used unchanged on both plants.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from controller.laws import LawName, LawParams
 from controller.trajectory import Trajectory
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams, Model
-from uwarm_hil.gains import gains_from_bound, uncertainty_bound
+from uwarm_hil.gains import scaled_gains, uncertainty_bound
 
 DURATION_S = 20.0
 NOMINAL_SMOOTHING = 0.02
@@ -44,8 +45,7 @@ def design_bound(trajectory: Trajectory = Trajectory()) -> tuple[float, float]:
 
 def controller_config(plant: Model, law: LawName, scale: float = 1.0,
                       base: ControllerConfig = ControllerConfig()) -> ControllerConfig:
-    gains = gains_from_bound(base.law, law, design_bound(base.trajectory), GAIN_MARGIN, scale)
-    return replace(base, law=gains, nominal=nominal_for(plant))
+    return replace(base, law=scaled_gains(base.law, law, scale), nominal=nominal_for(plant))
 
 
 def plant_config(plant: Model) -> PlantConfig:

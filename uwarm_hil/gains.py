@@ -39,6 +39,16 @@ def uncertainty_bound(trajectory: Trajectory, true_arm: ArmParams, true_model: M
     return float(worst[0]), float(worst[1])
 
 
+def scaled_gains(base: LawParams, law: LawName, scale: float) -> LawParams:
+    """The configured gains of ``law`` multiplied by ``scale`` (the Pareto sweep)."""
+    return replace(base, law=law, smc_gain=_mul(base.smc_gain, scale), n1=_mul(base.n1, scale),
+                   n2=_mul(base.n2, scale))
+
+
+def _mul(v: tuple[float, float], k: float) -> tuple[float, float]:
+    return (v[0] * k, v[1] * k)
+
+
 def gains_from_bound(base: LawParams, law: LawName, bound: tuple[float, float],
                      margin: float = 1.5, scale: float = 1.0) -> LawParams:
     """One law's gains from the bound; ``scale`` multiplies them all (for the Pareto sweep)."""

@@ -1,0 +1,105 @@
+"""Two real processes on the isolated loopback bus (udp_multicast in a private netns)."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import cantools
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from controller.laws import LawParams
+from plant_emulator.plant import PlantConfig
+from uwarm_common.codec import DBC_PATH
+from uwarm_hil.sim import simulate
+
+PY = sys.executable
+pytestmark = pytest.mark.netns
+
+
+def test_udp_multicast_refused_outside_an_isolated_namespace() -> None:
+    from uwarm_common.bus import open_bus
+    from uwarm_common.netns import NamespaceError, is_isolated
+
+    if is_isolated():
+        pytest.skip("this test process already runs in an isolated namespace")
+    with pytest.raises(NamespaceError, match="not just 'lo'"):
+        open_bus(interface="udp_multicast")
+
+
+def test_two_processes_exchange_10000_frames_each_way(isolated) -> None:
+    r = isolated([PY, "-m", "uwarm_hil.cli", "bustest", "-i", "udp_multicast", "--count",
+                  "10000"])
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    ini, res = result["initiator"], result["responder"]
+    print(f"\nisolated bus: replies {ini['replies']}/10000, timeouts {ini['timeouts']}, "
+          f"one-way latency p50 {ini['one_way_latency_us']['p50']:.0f} us p99 "
+          f"{ini['one_way_latency_us']['p99']:.0f} us")
+    assert res["received"] + ini["timeouts"] >= 10000 - ini["timeouts"]
+    assert ini["replies"] + ini["timeouts"] == 10000  # every frame accounted for
+    assert ini["replies"] >= 9990  # loopback: losses are counted, and there are ~none
+    assert ini["rejected"] == {} and res["rejected"] == {}
+    assert res["lost_by_counter"] == 0 and ini["lost_by_counter"] == 0
+
+
+def _lockstep_run(isolated, out: Path, duration: float = 2.0) -> Path:
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--lockstep", "-i", "udp_multicast",
+                  "--duration", str(duration), "--out", str(out), "--quiet", "--no-realtime"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out
+
+
+def _plant_trace(run: Path) -> np.ndarray:
+    return np.loadtxt(run / "plant_trace.csv", delimiter=",", skiprows=1)
+
+
+def test_lockstep_over_two_processes_is_repeatable_and_equals_the_simulation(
+        isolated, tmp_path) -> None:
+    a = _plant_trace(_lockstep_run(isolated, tmp_path / "a"))
+    b = _plant_trace(_lockstep_run(isolated, tmp_path / "b"))
+    assert a.shape == (2000, 13)
+    assert np.array_equal(a[:, :8], b[:, :8])  # t .. torques, bit for bit
+    ctrl = ControllerConfig(law=LawParams(law="sm_pidfc_exp"))
+    sim = simulate(ctrl, PlantConfig(model="cylinder"), 2.0, measurement="encoder")
+    assert np.array_equal(a[:, 2:6], sim.trace[:, 1:5])
+    assert np.array_equal(a[:, 6:8], sim.trace[:, 7:9])
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["ok"] and summary["tracking"]["percent_tracking_error"] < 2.0
+    timing = np.loadtxt(tmp_path / "a" / "controller_timing.csv", delimiter=",", skiprows=1)
+    assert len(timing) == summary["controller"]["cycles"]  # one row per cycle
+
+
+def test_realtime_run_ends_with_zero_torque_and_cantools_reads_the_log(isolated,
+                                                                      tmp_path) -> None:
+    out = tmp_path / "rt"
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "-i", "udp_multicast", "--duration", "1.5",
+                  "--out", str(out), "--quiet"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["controller"]["final_state"] == "READY"
+    for key in ("wake_lateness", "exec", "update", "feedback_age"):
+        assert summary["controller"]["timing_us"][key]["n"] > 0
+    assert summary["plant"]["encoder_to_torque_latency_us"]["n"] > 500
+    # the controller was stopped with SIGTERM after the run: its last frames are zero torque
+    db = cantools.database.load_file(str(DBC_PATH))
+    torque = db.get_message_by_name("TORQUE_COMMAND")
+    lines = (out / "bus.log").read_text().splitlines()
+    pattern = re.compile(rf" {torque.frame_id:03X}#([0-9A-Fa-f]*)")
+    frames = [m.group(1) for ln in lines if (m := pattern.search(ln))]
+    assert len(frames) > 1000
+    decoded = torque.decode(bytes.fromhex(frames[-1]))
+    assert decoded["TorqueCmd_Enable"] == 0
+    assert decoded["TorqueCmd_Joint1"] == 0 and decoded["TorqueCmd_Joint2"] == 0
+    # `cantools decode` reads the candump log
+    dec = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DBC_PATH)],
+                         input="\n".join(lines), capture_output=True, text=True)
+    assert dec.returncode == 0
+    assert "ENCODER_FEEDBACK(" in dec.stdout and "TORQUE_COMMAND(" in dec.stdout
+    for name in ("tracking.png", "timing.png", "controller_timing.csv", "plant_trace.csv"):
+        assert (out / name).stat().st_size > 0
