@@ -10,8 +10,12 @@ from dataclasses import replace
 from controller.config import ControllerConfig, load_controller_config
 from controller.laws import LAWS
 from controller.node import ControllerNode
-from uwarm_common.cli_support import config_guard, on_stop_signals, open_bus_or_exit, \
-    parser_with_bus
+from uwarm_common.cli_support import (
+    config_guard,
+    on_stop_signals,
+    open_bus_or_exit,
+    parser_with_bus,
+)
 from uwarm_common.codec import load_codec
 from uwarm_common.timing import RealtimeConfig
 

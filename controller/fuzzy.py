@@ -106,7 +106,7 @@ def mamdani_centroid(s_n: np.ndarray, sdot_n: np.ndarray) -> np.ndarray:
     return z.reshape(shape)
 
 
-def build_skfuzzy_system(resolution: int = 1001):  # type: ignore[no-untyped-def]
+def build_skfuzzy_system(resolution: int = 1001):
     """The same system in scikit-fuzzy (reference only; imports it lazily: it is slow)."""
     import skfuzzy as fuzz
     from skfuzzy import control as ctrl

@@ -29,10 +29,25 @@ from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.config import to_dict
-from uwarm_common.protocol import LAW_IDS, LAW_NAMES, FaultReason, LawId, OpCommand, State, \
-    check_protocol
-from uwarm_common.timing import CycleLog, acquire_realtime, histogram, now_ns, percentiles, \
-    release_realtime, sleep_until, write_json_atomic
+from uwarm_common.protocol import (
+    LAW_IDS,
+    LAW_NAMES,
+    FaultReason,
+    LawId,
+    OpCommand,
+    State,
+    check_protocol,
+)
+from uwarm_common.timing import (
+    CycleLog,
+    acquire_realtime,
+    histogram,
+    now_ns,
+    percentiles,
+    release_realtime,
+    sleep_until,
+    write_json_atomic,
+)
 
 TRACE_COLUMNS = ("t", "cycle", "q1", "q2", "qd1", "qd2", "q1d", "q2d", "tau1", "tau2",
                  "s1", "s2", "kfuzz1", "kfuzz2", "state")
@@ -53,7 +68,7 @@ class ControllerNode:
         cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, cpr,
                                    cfg.velocity_bandwidth_hz)
-        self.laws = {name: replace(cfg.law, law=name) for name in LAW_IDS}
+        self.laws = {name: replace(cfg.law, law=name) for name in LAW_NAMES.values()}
         # receive streams
         self.rx_encoder = Receiver(codec["ENCODER_FEEDBACK"], cfg.counter_max_delta)
         self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14)
@@ -390,6 +405,7 @@ class ControllerNode:
                 if self.state == State.ACTIVE and \
                         wake - last_feedback > LOCKSTEP_FEEDBACK_TIMEOUT_S * 1e9:
                     self._fault(FaultReason.FEEDBACK_STALE)
+                self._send_status()  # idle heartbeat: the operator sees we are alive
                 continue
             self.fresh = False
             rejected = self.handle(msg)

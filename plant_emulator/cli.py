@@ -9,8 +9,12 @@ from dataclasses import replace
 
 from plant_emulator.dynamics import MODELS
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from uwarm_common.cli_support import config_guard, on_stop_signals, open_bus_or_exit, \
-    parser_with_bus
+from uwarm_common.cli_support import (
+    config_guard,
+    on_stop_signals,
+    open_bus_or_exit,
+    parser_with_bus,
+)
 from uwarm_common.codec import load_codec
 from uwarm_common.config import build, load_toml
 from uwarm_common.timing import RealtimeConfig

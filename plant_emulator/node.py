@@ -26,8 +26,16 @@ from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.config import require, to_dict
 from uwarm_common.protocol import OpCommand, check_protocol
-from uwarm_common.timing import CycleLog, RealtimeConfig, acquire_realtime, now_ns, \
-    percentiles, release_realtime, sleep_until, write_json_atomic
+from uwarm_common.timing import (
+    CycleLog,
+    RealtimeConfig,
+    acquire_realtime,
+    now_ns,
+    percentiles,
+    release_realtime,
+    sleep_until,
+    write_json_atomic,
+)
 
 PLANT_COLUMNS = ("t", "step", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "enable",
                  "watchdog", "latency_us", "lateness_us", "rejected")

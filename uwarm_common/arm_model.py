@@ -192,10 +192,7 @@ def strip_drag_integrals(a: float, b: float, length: float) -> tuple[float, floa
         w = a * abs(a)
         return w * length, w * 0.5 * length * length
     root = -a / b
-    if 0.0 < root < length:
-        cuts = (0.0, root, length)
-    else:
-        cuts = (0.0, length)
+    cuts = (0.0, root, length) if 0.0 < root < length else (0.0, length)
     i0 = 0.0
     i1 = 0.0
     for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):

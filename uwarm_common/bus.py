@@ -35,7 +35,7 @@ def config_from_namespace(namespace: argparse.Namespace) -> dict[str, Any]:
         if key in namespace:
             config[key] = getattr(namespace, key)
     if "bus_kwargs" in namespace:
-        config.update(getattr(namespace, "bus_kwargs"))
+        config.update(namespace.bus_kwargs)
     return config
 
 

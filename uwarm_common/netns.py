@@ -82,4 +82,4 @@ def isolated_command(argv: Sequence[str]) -> list[str]:
 
 
 def run_isolated(argv: Sequence[str], **kwargs: object) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(isolated_command(argv), text=True, **kwargs)  # type: ignore[call-overload, no-any-return]
+    return subprocess.run(isolated_command(argv), text=True, **kwargs)  # type: ignore[call-overload]

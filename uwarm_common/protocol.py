@@ -7,6 +7,7 @@ Python needs names for these values; the DBC's VAL_ tables are the contract, so
 from __future__ import annotations
 
 from enum import IntEnum
+from typing import Literal
 
 from uwarm_common.codec import Codec, DbcError
 
@@ -46,8 +47,8 @@ class OpCommand(IntEnum):
     RESET = 7
 
 
-LAW_NAMES = {LawId.SMC: "smc", LawId.SM_PIDFC_SIGN: "sm_pidfc_sign",
-             LawId.SM_PIDFC_EXP: "sm_pidfc_exp"}
+LAW_NAMES: dict[LawId, Literal["smc", "sm_pidfc_sign", "sm_pidfc_exp"]] = {
+    LawId.SMC: "smc", LawId.SM_PIDFC_SIGN: "sm_pidfc_sign", LawId.SM_PIDFC_EXP: "sm_pidfc_exp"}
 LAW_IDS = {name: law for law, name in LAW_NAMES.items()}
 
 _CHECKS: tuple[tuple[str, str, type[IntEnum]], ...] = (
@@ -82,9 +83,9 @@ def check_protocol(codec: Codec) -> None:
         for sig in signals:
             mc.index(sig)
     for message, signal, enum in _CHECKS:
-        sig = codec.database.get_message_by_name(message).get_signal_by_name(signal)
-        choices = {int(k): str(v) for k, v in (sig.choices or {}).items()}
-        expected = {int(m): m.name for m in enum}  # type: ignore[call-overload]
+        dbc_signal = codec.database.get_message_by_name(message).get_signal_by_name(signal)
+        choices = {int(k): str(v) for k, v in (dbc_signal.choices or {}).items()}
+        expected = {int(m): m.name for m in enum}
         if choices != expected:
             raise DbcError(f"{codec.path}: {message}.{signal} value table {choices} does not "
                            f"match the protocol {expected}")

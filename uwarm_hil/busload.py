@@ -38,7 +38,7 @@ def bus_load(dbc: str | None = None, fast_only: bool = False) -> list[dict[str, 
     return rows
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("busload", help="worst-case bus load of the DBC's cyclic frames")
     p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc)")
     p.set_defaults(func=main)

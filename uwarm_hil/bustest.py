@@ -22,7 +22,7 @@ from uwarm_common.codec import Receiver, Status, Transmitter, load_codec
 from uwarm_common.timing import now_ns, percentiles
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bustest", help="two-process frame exchange: losses and latency",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_bus_arguments(p)

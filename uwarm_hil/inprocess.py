@@ -31,7 +31,7 @@ def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duratio
     pnode = PlantNode(plant, pbus, codec, capacity=int(duration * plant.plant.rate_hz) + 2000)
     errors: list[BaseException] = []
 
-    def guarded(fn):  # type: ignore[no-untyped-def]
+    def guarded(fn):
         def run() -> None:
             try:
                 fn()

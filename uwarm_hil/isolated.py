@@ -14,7 +14,7 @@ import sys
 from uwarm_common.netns import NamespaceError, isolated_command
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("isolated", help="run a command inside an isolated loopback namespace",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("cmd", nargs=argparse.REMAINDER, help="the command (after --)")

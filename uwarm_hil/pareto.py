@@ -22,7 +22,7 @@ from uwarm_hil.paper import run_case
 SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pareto", help="sweep gains: tracking error vs chattering per law",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--plant", choices=MODELS, default="paper")

@@ -25,8 +25,13 @@ import numpy as np
 
 from controller.laws import LAWS
 from plant_emulator.dynamics import MODELS
-from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus, \
-    resolve_config, vcan_exists
+from uwarm_common.bus import (
+    add_bus_arguments,
+    config_from_namespace,
+    open_bus,
+    resolve_config,
+    vcan_exists,
+)
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.netns import ENV_MARK, NamespaceError, is_isolated, isolated_command
 from uwarm_common.protocol import OpCommand, State
@@ -37,7 +42,7 @@ from uwarm_hil.operator import OperatorLink
 BUS_FLAGS = ("interface", "channel", "bitrate")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the HIL pair (plant + controller) and log everything",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_bus_arguments(p)

@@ -45,7 +45,8 @@ def test_round_trip_within_half_lsb_and_cantools_agrees(name, data) -> None:
     for sig, v, back in zip(codec.signals, values, out, strict=True):
         assert abs(back - v) <= sig.scale / 2 + 1e-9, sig.name
     # cantools strict decodes our frame to the same numbers, and its CRC field is ours
-    theirs = DB.get_message_by_frame_id(codec.frame_id).decode(bytes(frame), scaling=True, decode_choices=False)
+    theirs = DB.get_message_by_frame_id(codec.frame_id).decode(bytes(frame), scaling=True,
+                                                               decode_choices=False)
     for sig, back in zip(codec.signals, out, strict=True):
         assert theirs[sig.name] == pytest.approx(back, abs=1e-9)
     crc_name = next(k for k in theirs if k.endswith("_CRC"))
@@ -64,7 +65,8 @@ def test_decode_agrees_with_cantools_on_any_valid_crc_frame(name, raw) -> None:
     frame = bytes([e2e_crc(codec.data_id, body)]) + body
     out = [0.0] * len(codec.signals)
     assert codec.decode(frame, out) == Status.OK
-    theirs = DB.get_message_by_frame_id(codec.frame_id).decode(frame, scaling=True, decode_choices=False)
+    theirs = DB.get_message_by_frame_id(codec.frame_id).decode(frame, scaling=True,
+                                                               decode_choices=False)
     for sig, value in zip(codec.signals, out, strict=True):
         assert theirs[sig.name] == pytest.approx(value, abs=1e-9)
 

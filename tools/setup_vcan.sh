@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Create the virtual SocketCAN interface vcan0 (a real Linux box with the vcan module).
+# Usage: sudo tools/setup_vcan.sh [name]       (default vcan0)
+set -euo pipefail
+name="${1:-vcan0}"
+modprobe vcan
+if ! ip link show "$name" >/dev/null 2>&1; then
+  ip link add dev "$name" type vcan
+fi
+ip link set "$name" mtu 16   # classic CAN frames only
+ip link set up "$name"
+ip -details link show "$name"
