@@ -78,6 +78,8 @@ class PlantNode:
         self.i_echo = tq.index("TorqueCmd_EchoCounter")
         self.i_j1, self.i_j2 = tq.index("TorqueCmd_Joint1"), tq.index("TorqueCmd_Joint2")
         self.i_en = tq.index("TorqueCmd_Enable")
+        j1 = tq.signal("TorqueCmd_Joint1")
+        self.tau_range = (j1.minimum, j1.maximum)
         self.i_op = codec["OPERATOR_COMMAND"].index("OpCmd_Command")
         self.torque_id = tq.frame_id
         self.operator_id = codec["OPERATOR_COMMAND"].frame_id
@@ -104,6 +106,7 @@ class PlantNode:
         self.estopped = False
         self.fault = False
         self.last_latency_us = math.nan
+        self.last_echo = -1
         self.unknown = 0
         self.not_data = 0
         self.send_errors = 0
@@ -134,13 +137,17 @@ class PlantNode:
             v = self.rx_torque.values
             if not self.estopped:
                 self.enable = v[self.i_en] >= 0.5
-                self.tau[0] = v[self.i_j1] if self.enable else 0.0
-                self.tau[1] = v[self.i_j2] if self.enable else 0.0
+                lo, hi = self.tau_range  # a raw field can exceed the DBC range: clamp
+                self.tau[0] = min(max(v[self.i_j1], lo), hi) if self.enable else 0.0
+                self.tau[1] = min(max(v[self.i_j2], lo), hi) if self.enable else 0.0
             self.last_valid_ns = now
             echo = int(v[self.i_echo])
             if self.watchdog_tripped:  # first reply after start or a trip: not a latency
                 self.watchdog_tripped = False
                 return echo
+            if echo == self.last_echo:
+                return echo  # the controller re-sent its held torque: no new latency sample
+            self.last_echo = echo
             sent = self.sent_at[echo]
             # arrival by the kernel's receive timestamp where there is one: the substep
             # polling delay is the plant's, not the controller's

@@ -103,3 +103,27 @@ def test_realtime_run_ends_with_zero_torque_and_cantools_reads_the_log(isolated,
     assert "ENCODER_FEEDBACK(" in dec.stdout and "TORQUE_COMMAND(" in dec.stdout
     for name in ("tracking.png", "timing.png", "controller_timing.csv", "plant_trace.csv"):
         assert (out / name).stat().st_size > 0
+
+
+def test_kill_and_restart_either_node(isolated) -> None:
+    """SIGKILL the controller: the plant's watchdog zeroes torque within 20 ms.  SIGKILL the
+    plant: the controller faults with zero torque.  Restart either: ACTIVE after ENABLE."""
+    script = Path(__file__).with_name("scenario_kill.py")
+    r = isolated([PY, str(script)], timeout=240)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"\nkill scenario: {out}")
+    assert out["activated_s"] is not None
+    # watchdog 20 ms, + a frame period and the machine's scheduling noise
+    assert out["plant_watchdog_after_controller_kill_s"] is not None
+    assert out["plant_watchdog_after_controller_kill_s"] < 0.2
+    assert out["restarted_controller_ready_s"] is not None
+    assert out["enabled_after_restart_s"] is not None and out["plant_watchdog_cleared"]
+    # feedback timeout (20 periods here) + the 10 ms status period + noise
+    assert out["controller_fault_after_plant_kill_s"] is not None
+    assert out["controller_fault_after_plant_kill_s"] < 0.2
+    assert out["fault_reason"] == 1  # FEEDBACK_STALE
+    assert out["torque_after_plant_kill"] == {"TorqueCmd_Joint1": 0.0, "TorqueCmd_Joint2": 0.0,
+                                              "TorqueCmd_Enable": 0.0}
+    assert out["still_fault_after_plant_restart"]  # latched: no silent re-enable
+    assert out["enabled_after_plant_restart_s"] is not None

@@ -1,0 +1,137 @@
+"""Malformed and random frames: no crash, no torque outside limits, every frame accounted."""
+
+from __future__ import annotations
+
+import random
+import threading
+
+import can
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controller.config import ControllerConfig
+from controller.node import ControllerNode
+from plant_emulator.node import PlantNode, PlantNodeConfig
+from uwarm_common.bus import open_bus
+from uwarm_common.codec import load_codec
+from uwarm_common.protocol import State
+from uwarm_hil import inprocess
+
+CODEC = load_codec()
+IDS = [m.frame_id for m in CODEC.messages.values()]
+
+
+def _nodes() -> tuple[ControllerNode, PlantNode, can.BusABC]:
+    bus = open_bus(interface="virtual", channel="storm-unit")
+    cfg = ControllerConfig(realtime=inprocess.NO_RT)
+    return (ControllerNode(cfg, bus, CODEC, capacity=10),
+            PlantNode(PlantNodeConfig(realtime=inprocess.NO_RT), bus, CODEC, capacity=10), bus)
+
+
+def _accounted_controller(node: ControllerNode) -> int:
+    return (node.rx_encoder.accepted + node.rx_operator.accepted + sum(node.rx_encoder.rejected)
+            + sum(node.rx_operator.rejected))
+
+
+def _accounted_plant(node: PlantNode) -> int:
+    return node.rx_torque.accepted + node.rx_operator.accepted + node.rejected_total()
+
+
+frames = st.builds(
+    lambda fid, data, ext, rtr, err: can.Message(arbitration_id=fid, data=data,
+                                                 is_extended_id=ext, is_remote_frame=rtr,
+                                                 is_error_frame=err),
+    st.one_of(st.sampled_from(IDS), st.integers(0, 0x7FF)), st.binary(max_size=8),
+    st.booleans(), st.booleans(), st.booleans())
+
+
+@given(st.lists(frames, min_size=1, max_size=50))
+@settings(max_examples=300, deadline=None)
+def test_any_frame_is_counted_and_never_crashes(msgs) -> None:
+    cnode, pnode, bus = _nodes()
+    try:
+        for msg in msgs:
+            c0, p0 = _accounted_controller(cnode), _accounted_plant(pnode)
+            cnode.handle(msg)
+            pnode.handle(msg, 1)
+            plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame)
+            c_ignored = plain and msg.arbitration_id in cnode.ignored_ids
+            p_ignored = plain and msg.arbitration_id in pnode.ignored_ids
+            assert _accounted_controller(cnode) - c0 == (0 if c_ignored else 1)
+            assert _accounted_plant(pnode) - p0 == (0 if p_ignored else 1)
+            assert all(abs(t) <= 60.0 for t in pnode.tau)
+    finally:
+        bus.shutdown()
+
+
+def test_100k_random_frames_all_accounted() -> None:
+    rng = random.Random(11)
+    cnode, pnode, bus = _nodes()
+    sent_c = sent_p = 0
+    try:
+        for _ in range(100_000):
+            fid = rng.choice(IDS) if rng.random() < 0.7 else rng.randrange(0x800)
+            data = bytes(rng.randrange(256) for _ in range(rng.choice((0, 3, 7, 8, 8, 8))))
+            msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False)
+            cnode.handle(msg)
+            pnode.handle(msg, 1)
+            sent_c += fid not in cnode.ignored_ids
+            sent_p += fid not in pnode.ignored_ids
+        assert _accounted_controller(cnode) == sent_c
+        assert _accounted_plant(pnode) == sent_p
+        rejected = sum(cnode.rx_encoder.rejected) + sum(cnode.rx_operator.rejected)
+        print(f"\ncontroller: {sent_c} frames for it, {rejected} rejected, "
+              f"{cnode.rx_encoder.accepted} encoder frames accepted (random CRC hits)")
+        assert rejected > 0.95 * sent_c
+    finally:
+        bus.shutdown()
+
+
+def test_storm_into_a_running_lockstep_pair() -> None:
+    """20,000 random frames on the bus while the pair runs: it finishes, torques in range."""
+    stop = threading.Event()
+    counter = {"sent": 0}
+    real_open = inprocess.open_bus
+    channels: list[str] = []
+
+    def spy(**kw):  # learn the run's virtual channel to storm it
+        channels.append(kw["channel"])
+        return real_open(**kw)
+
+    def storm() -> None:
+        while not channels:
+            if stop.wait(0.001):
+                return
+        bus = real_open(interface="virtual", channel=channels[0])
+        rng = random.Random(5)
+        try:
+            while not stop.is_set() and counter["sent"] < 20_000:
+                fid = rng.choice(IDS) if rng.random() < 0.8 else rng.randrange(0x800)
+                data = bytes(rng.randrange(256) for _ in range(8))
+                bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+                counter["sent"] += 1
+                if counter["sent"] % 50 == 0:
+                    stop.wait(0.0005)
+        finally:
+            bus.shutdown()
+
+    inprocess.open_bus = spy  # type: ignore[assignment]
+    t = threading.Thread(target=storm, daemon=True)
+    t.start()
+    try:
+        cnode, pnode = inprocess.run_lockstep_virtual(ControllerConfig(), PlantNodeConfig(), 2.0)
+    finally:
+        stop.set()
+        t.join(5)
+        inprocess.open_bus = real_open  # type: ignore[assignment]
+    log = pnode.log.table()
+    assert len(log) == 2000
+    assert np.abs(log[:, 6:8]).max() <= 60.0  # DBC range, whatever was accepted
+    assert counter["sent"] > 1000
+    c_rej = sum(cnode.rx_encoder.rejected) + sum(cnode.rx_operator.rejected)
+    p_rej = pnode.rejected_total()
+    print(f"\nstorm: {counter['sent']} frames; controller rejected {c_rej}, plant {p_rej}; "
+          f"final state {cnode.state.name} ({cnode.fault.name})")
+    assert c_rej > 0 and p_rej > 0
+    assert cnode.state in (State.ACTIVE, State.READY, State.FAULT, State.ESTOP)
