@@ -68,12 +68,9 @@ def main(args: argparse.Namespace) -> int:
     print(f"{'law':15s} {'scale':>6s} {'error %':>9s} {'TV N m/s':>10s}")
     for p in points:
         print(f"{p['law']:15s} {p['scale']:6g} {p['error']:9.3f} {p['chattering']:10.1f}")
-    print("\nbest law under a chattering budget (TV <= budget):")
-    last = None
+    print("\nbest law under a chattering budget (lowest error with TV <= budget):")
     for v in verdict:
-        if v["best_law"] != last:
-            print(f"  budget >= {v['chattering_budget']:10.1f} N m/s: {v['best_law']} "
-                  f"({v['error']:.3f} %)")
-            last = v["best_law"]
+        print(f"  TV <= {v['chattering_budget']:10.2f} N m/s: {v['best_law']:14s} "
+              f"{v['error']:.3f} %")
     print(f"wrote {out}/pareto.json and pareto.png", file=sys.stderr)
     return 0

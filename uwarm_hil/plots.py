@@ -78,15 +78,15 @@ def tracking_figures(out: Path, label: str, t: np.ndarray, q: np.ndarray, qref: 
 def timing_figure(out: Path, lateness_us: np.ndarray, period_us: np.ndarray,
                   latency_us: np.ndarray | None, missed: np.ndarray) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    bins = np.concatenate([np.arange(0, 1000, 5.0), np.arange(1000, 20001, 250.0)])
+    bins = np.logspace(0, 5, 151)  # 1 us .. 100 ms, log-spaced
     for ax, data, name in ((axes[0], lateness_us, "wake lateness"),
                            (axes[2], latency_us, "encoder -> torque latency")):
         if data is None or not np.isfinite(data).any():
             ax.set_title(f"{name}: no data")
             continue
         d = data[np.isfinite(data)]
-        ax.hist(np.clip(d, 0, bins[-1]), bins=bins, log=True)
-        ax.set(xscale="symlog", xlabel="us", ylabel="cycles",
+        ax.hist(np.clip(d, bins[0], bins[-1]), bins=bins, log=True)
+        ax.set(xscale="log", xlabel="us (values < 1 us in the first bin)", ylabel="cycles",
                title=f"{name}: p99 {np.percentile(d, 99):.0f} us, max {d.max():.0f} us")
     ax = axes[1]
     ax.plot(period_us, lw=0.4)
