@@ -189,6 +189,8 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
         plant = subprocess.Popen(plant_cmd, stdout=plog, stderr=subprocess.STDOUT)
         operator = OperatorLink(bus, codec)
         active_since: float | None = None
+        tty = sys.stderr.isatty()
+        next_line = 0.0
         try:
             while plant.poll() is None and ctrl.poll() is None and not stopping["flag"]:
                 now = time.monotonic()
@@ -199,9 +201,12 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
                     operator.send(OpCommand.DISABLE)  # end of motion: drives off, then stop
                     time.sleep(0.05)
                     break
-                if not args.quiet:
-                    sys.stderr.write(monitor.line(now - t0, codec))
+                if not args.quiet and now >= next_line:
+                    # a live line on a terminal; one line every 2 s into a file or pipe
+                    line = monitor.line(now - t0, codec)
+                    sys.stderr.write(line if tty else line.lstrip("\r") + "\n")
                     sys.stderr.flush()
+                    next_line = now + (0.25 if tty else 2.0)
                 time.sleep(0.02 if active_since is None else 0.25)
             if args.lockstep and not stopping["flag"]:
                 plant.wait(timeout=max(60.0, 10 * args.duration))
@@ -334,6 +339,7 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"frames: encoder accepted {fr.get('encoder_accepted', '-')}, lost "
           f"{fr.get('encoder_lost', '-')}, rejected {rej}; torque accepted by plant "
           f"{p.get('torque_frames_accepted', '-')}; plant watchdog trips "
-          f"{p.get('watchdog_trips', '-')}")
+          f"{p.get('watchdog_trips', '-')} (one is expected at the end: the controller stops "
+          "first)")
     print(f"real-time: controller {c.get('realtime', {})}")
     print(f"run folder: {s['run_dir']}  (summary.json, bus.log, *.csv, *.png)")
