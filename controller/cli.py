@@ -7,7 +7,7 @@ import json
 import sys
 from dataclasses import replace
 
-from controller.config import ControllerConfig, load_controller_config
+from controller.config import ControllerConfig, load_controller_config, with_model_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
 from uwarm_common.cli_support import (
@@ -36,6 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "arrival, CANopen SYNC-consumer style)")
     p.add_argument("--feedback-timeout", type=int, metavar="PERIODS",
                    help="feedback older than this many periods faults the controller (3)")
+    p.add_argument("--model-error", type=float, metavar="FRACTION",
+                   help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
+                        "+30 %%, added mass and friction -30 %%)")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
     p.add_argument("--run-dir", help="write timing, trace and summary here on exit")
     return p
@@ -58,6 +61,8 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["phase_lock"] = False
     if args.feedback_timeout:
         changes["feedback_timeout_periods"] = args.feedback_timeout
+    if args.model_error:
+        changes["nominal"] = with_model_error(cfg.nominal, args.model_error)
     if args.no_realtime:
         changes["realtime"] = RealtimeConfig(enabled=False)
     if args.dbc:

@@ -47,6 +47,13 @@ class ControllerConfig:
         return 1.0 / self.rate_hz
 
 
+def with_model_error(nominal: ArmParams, error: float) -> ArmParams:
+    """A nominal model off by +-error: masses and drag high, added mass and friction low."""
+    up, down = 1.0 + error, 1.0 - error
+    return nominal.scaled(m1=up, m2=up, cd1=up, cd2=up, added_mass_scale=down, kc1=down,
+                          kc2=down, kv1=down, kv2=down)
+
+
 def load_controller_config(path: str | Path | None) -> ControllerConfig:
     if path is None:
         return ControllerConfig()

@@ -31,6 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="advance one period per torque frame (repeatable, faster than real time)")
     p.add_argument("--watchdog-ms", type=float, help="torque watchdog [ms] (default 20)")
     p.add_argument("--substeps", type=int, help="RK4 steps per period (default 5)")
+    p.add_argument("--drop-rate", type=float, help="inject frame loss (probability)")
+    p.add_argument("--current", type=float, metavar="M_PER_S", help="constant ocean current")
+    p.add_argument("--encoder-noise", type=float, metavar="COUNTS", help="encoder noise (std)")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
     p.add_argument("--run-dir", help="write the plant trace and summary here on exit")
     return p
@@ -45,7 +48,14 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
         plant = replace(plant, model=args.model)
     if args.substeps:
         plant = replace(plant, substeps=args.substeps)
+    if args.current is not None:
+        plant = replace(plant, current=replace(plant.current, speed=args.current))
+    if args.encoder_noise is not None:
+        plant = replace(plant, encoder_noise_counts=args.encoder_noise)
     changes: dict[str, object] = {"plant": plant}
+    if args.drop_rate is not None:
+        changes["faults"] = replace(cfg.faults, bus=replace(cfg.faults.bus,
+                                                            drop_rate=args.drop_rate))
     if args.duration is not None:
         changes["duration_s"] = args.duration
     if args.lockstep:

@@ -58,8 +58,12 @@ class PlantParams:
 
 def arm_rhs(t: float, x: Sequence[float], u: Sequence[float], params: PlantParams,
             out: list[float]) -> None:
-    """f(t, x, u, params): writes x' = (q1', q2', q1'', q2'') into ``out`` (no allocation)."""
-    qdd1, qdd2 = accelerations(x[0], x[1], x[2], x[3], u[0], u[1], params.arm, params.model)
+    """f(t, x, u, params): writes x' = (q1', q2', q1'', q2'') into ``out`` (no allocation).
+
+    u = (tau1, tau2) or (tau1, tau2, current_x, current_y): the water current is an input."""
+    cx, cy = (u[2], u[3]) if len(u) > 2 else (0.0, 0.0)
+    qdd1, qdd2 = accelerations(x[0], x[1], x[2], x[3], u[0], u[1], params.arm, params.model,
+                               cx, cy)
     out[0] = x[2]
     out[1] = x[3]
     out[2] = qdd1

@@ -22,6 +22,7 @@ from typing import Any
 
 import can
 
+from plant_emulator.faults import BusFaultInjector, FaultConfig
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.config import require, to_dict
@@ -44,6 +45,7 @@ PLANT_COLUMNS = ("t", "step", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "enable"
 @dataclass(frozen=True)
 class PlantNodeConfig:
     plant: PlantConfig = field(default_factory=PlantConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
     lockstep: bool = False
     watchdog_ms: float = 20.0  # no valid torque for this long -> zero torque
     handshake_ms: float = 20.0  # lockstep: re-send feedback this often until the first reply
@@ -98,6 +100,11 @@ class PlantNode:
         self.msg_status = can.Message(arbitration_id=self.tx_status.codec.frame_id,
                                       is_extended_id=False, data=bytearray(8))
         self.sent_at = [0] * 16  # send time of each encoder counter value
+        self.injector = BusFaultInjector(cfg.faults.bus)
+        self.pending: list[tuple[int, can.Message, int]] = []  # delayed frames (release, msg, n)
+        self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
+        self.faults_active = cfg.faults.active_bits(cfg.plant.encoder_noise_counts,
+                                                    cfg.plant.torque_limit > 0)
         self.tau = [0.0, 0.0]
         self.enable = False
         self.last_valid_ns = 0
@@ -110,6 +117,8 @@ class PlantNode:
         self.unknown = 0
         self.not_data = 0
         self.send_errors = 0
+        self.delivered = True
+        self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.skipped_periods = 0
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
         self.running = True
@@ -132,6 +141,8 @@ class PlantNode:
             return -1
         fid = msg.arbitration_id
         if fid == self.torque_id:
+            if self.injector.active and self.injector.drop_rx():
+                return -2  # lost on the (emulated) bus: never reached the drive
             if self.rx_torque.accept(msg.data) != Status.OK:
                 return -1
             v = self.rx_torque.values
@@ -192,11 +203,52 @@ class PlantNode:
         counter = tx.counter
         self.msg_encoder.data[:] = tx.pack()
         self.sent_at[counter] = self.clock()
+        self.delivered = self._emit(self.msg_encoder)
+        return counter
+
+    def _send(self, msg: can.Message) -> None:
         try:
-            self.bus.send(self.msg_encoder)
+            self.bus.send(msg)
         except can.CanError:
             self.send_errors += 1
-        return counter
+
+    def _emit(self, msg: can.Message) -> bool:
+        """Send through the fault injector.  False: the frame will not arrive intact (in
+        lockstep that skips the exchange instead of waiting for a reply that cannot come)."""
+        if not self.injector.active:
+            self._send(msg)
+            return True
+        data = bytearray(msg.data)
+        corrupted_before = self.injector.counts["corrupted"]
+        copies, delay, hold = self.injector.plan_tx(data)
+        if copies == 0:
+            return False
+        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+        intact = self.injector.counts["corrupted"] == corrupted_before
+        if not self.cfg.lockstep:
+            if delay > 0.0:
+                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
+                return intact
+            if hold and self.held is None:
+                self.held = (frame, copies)
+                return intact
+        for _ in range(copies):
+            self._send(frame)
+        if self.held is not None:
+            held, n = self.held
+            self.held = None
+            for _ in range(n):
+                self._send(held)
+        return intact
+
+    def _release_delayed(self, now: int) -> None:
+        if self.pending:
+            due = [p for p in self.pending if p[0] <= now]
+            if due:
+                self.pending = [p for p in self.pending if p[0] > now]
+                for _, frame, n in due:
+                    for _ in range(n):
+                        self._send(frame)
 
     def send_status(self) -> None:
         tx = self.tx_status
@@ -204,14 +256,11 @@ class PlantNode:
         v = tx.values
         v[c.index("PlantStatus_WatchdogTripped")] = 1 if self.watchdog_tripped else 0
         v[c.index("PlantStatus_Lockstep")] = 1 if self.cfg.lockstep else 0
-        v[c.index("PlantStatus_FaultsActive")] = 0
+        v[c.index("PlantStatus_FaultsActive")] = self.faults_active
         v[c.index("PlantStatus_SimTime")] = self.plant.t % 16777.0
         v[c.index("PlantStatus_Rejected")] = self.rejected_total()
         self.msg_status.data[:] = tx.pack()
-        try:
-            self.bus.send(self.msg_status)
-        except can.CanError:
-            self.send_errors += 1
+        self._send(self.msg_status)
 
     def _record(self, lateness_us: float, rejected: int) -> None:
         r = self.log.row()
@@ -275,6 +324,7 @@ class PlantNode:
                 now = clock()
                 if i == 0:
                     lateness = (now - deadline) * 1e-3
+                self._release_delayed(now)
                 msg = bus.recv(0.0)
                 while msg is not None:
                     self.handle(msg, now)
@@ -304,10 +354,20 @@ class PlantNode:
         waiting_for = self.send_feedback()
         sent = clock()
         while self.running and (wanted < 0 or self.plant.steps < wanted):
+            if not self.delivered and not self.watchdog_tripped:
+                self._skip_exchange()  # our frame was lost: no reply can come
+                waiting_for = self.send_feedback()
+                sent = clock()
+                continue
             msg = bus.recv(0.01)
             now = clock()
             was_tripped = self.watchdog_tripped
             echo = self.handle(msg, now) if msg is not None else -1
+            if echo == -2 and not was_tripped:
+                self._skip_exchange()  # the reply was lost on the bus
+                waiting_for = self.send_feedback()
+                sent = clock()
+                continue
             if echo < 0 or echo != waiting_for:
                 if now - sent > (handshake_ns if self.watchdog_tripped else resend_ns):
                     waiting_for = self.send_feedback()  # same state, new counter
@@ -319,12 +379,20 @@ class PlantNode:
                 waiting_for = self.send_feedback()
                 sent = clock()
                 continue
-            self._record(0.0, 0)
-            self._advance()  # the torque computed from exactly this state, for one period
-            if self.plant.steps % self.status_every == 0:
-                self.send_status()
+            self._step_lockstep()  # the torque computed from exactly this state
             waiting_for = self.send_feedback()
             sent = clock()
+
+    def _step_lockstep(self) -> None:
+        self._record(0.0, 0)
+        self._advance()
+        if self.plant.steps % self.status_every == 0:
+            self.send_status()
+
+    def _skip_exchange(self) -> None:
+        """A lost frame: the drive holds its last torque for the period (zero-order hold)."""
+        self.skipped_exchanges += 1
+        self._step_lockstep()
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
@@ -343,6 +411,10 @@ class PlantNode:
             | {"UNKNOWN_ID": self.unknown, "NOT_DATA": self.not_data},
             "watchdog_trips": self.watchdog_trips,
             "skipped_periods": self.skipped_periods,
+            "skipped_exchanges": self.skipped_exchanges,
+            "faults_active": self.cfg.faults.active_names(self.cfg.plant.encoder_noise_counts,
+                                                          self.cfg.plant.torque_limit > 0),
+            "faults_injected": dict(self.injector.counts),
             "estopped": self.estopped,
             "send_errors": self.send_errors,
             "realtime": self.realtime_report,

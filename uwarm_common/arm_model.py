@@ -218,9 +218,14 @@ def _coulomb(kc: float, qd: float, eps: float) -> float:
 
 
 def terms(
-    q1: float, q2: float, qd1: float, qd2: float, params: ArmParams, model: Model = "paper"
+    q1: float, q2: float, qd1: float, qd2: float, params: ArmParams, model: Model = "paper",
+    current_x: float = 0.0, current_y: float = 0.0,
 ) -> Terms:
-    """All Eq. 14 terms at (q, q') for the chosen model structure."""
+    """All Eq. 14 terms at (q, q') for the chosen model structure.
+
+    ``current_x, current_y``: a uniform water current [m/s] in the arm's plane; drag then acts
+    on the velocity relative to the water (its normal component per link).
+    """
     k = params.coefficients
     c2 = math.cos(q2)
     s2 = math.sin(q2)
@@ -249,8 +254,17 @@ def terms(
     c_1 = (dm11 * qd1 + dm12 * qd2) * qd2
     c_2 = dm12 * qd1 * qd2 - 0.5 * (dm11 * qd1 * qd1 + 2.0 * dm12 * qd1 * qd2)
     # Strip-theory drag.  Link 1: v_n = x q1'.  Link 2: v_n = l1 cos(q2) q1' + x (q1' + q2').
-    d1 = k.k_drag1 * qd1 * abs(qd1) * k.l1**4 / 4.0
-    i0, i1 = strip_drag_integrals(k.l1 * c2 * qd1, qd1 + qd2, k.l2)
+    if current_x == 0.0 and current_y == 0.0:
+        d1 = k.k_drag1 * qd1 * abs(qd1) * k.l1**4 / 4.0
+        i0, i1 = strip_drag_integrals(k.l1 * c2 * qd1, qd1 + qd2, k.l2)
+    else:
+        # the current's normal component on each link: u . n_i, n_i = (-sin, cos)
+        s1 = math.sin(q1)
+        s12 = math.sin(q1 + q2)
+        un1 = -current_x * s1 + current_y * c1
+        un2 = -current_x * s12 + current_y * c12
+        d1 = k.k_drag1 * strip_drag_integrals(-un1, qd1, k.l1)[1]
+        i0, i1 = strip_drag_integrals(k.l1 * c2 * qd1 - un2, qd1 + qd2, k.l2)
     d1 += k.k_drag2 * (k.l1 * c2 * i0 + i1)
     d2 = k.k_drag2 * i1
     f1 = k.kv1 * qd1 + _coulomb(k.kc1, qd1, k.eps)
@@ -260,10 +274,10 @@ def terms(
 
 def accelerations(
     q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
-    params: ArmParams, model: Model = "paper",
+    params: ArmParams, model: Model = "paper", current_x: float = 0.0, current_y: float = 0.0,
 ) -> tuple[float, float]:
     """Eq. 18: q'' = M^-1 (tau - C - D - h - F), with the 2x2 inverse written out."""
-    t = terms(q1, q2, qd1, qd2, params, model)
+    t = terms(q1, q2, qd1, qd2, params, model, current_x, current_y)
     r1 = tau1 - t.c1 - t.d1 - t.h1 - t.f1
     r2 = tau2 - t.c2 - t.d2 - t.h2 - t.f2
     det = t.m11 * t.m22 - t.m12 * t.m12

@@ -57,6 +57,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--feedback-timeout", type=int, default=20, metavar="PERIODS",
                    help="controller feedback timeout for the demo (20; the controller's own "
                         "default is 3, too tight for a shared, noisy VM)")
+    p.add_argument("--model-error", type=float, metavar="FRACTION",
+                   help="controller's nominal model off by +-FRACTION")
+    p.add_argument("--drop-rate", type=float, help="plant-side frame loss (probability)")
+    p.add_argument("--current", type=float, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
     p.add_argument("--plant-config", help="plant TOML")
     p.add_argument("--out", help="run folder (default runs/<time>-<law>-<mode>)")
@@ -164,6 +168,12 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
         plant_cmd += ["--lockstep", "--duration", str(args.duration)]
     if args.no_phase_lock:
         ctrl_cmd.append("--no-phase-lock")
+    if args.model_error:
+        ctrl_cmd += ["--model-error", str(args.model_error)]
+    if args.drop_rate is not None:
+        plant_cmd += ["--drop-rate", str(args.drop_rate)]
+    if args.current is not None:
+        plant_cmd += ["--current", str(args.current)]
     if args.controller_config:
         ctrl_cmd += ["--config", args.controller_config]
     if args.plant_config:
@@ -260,6 +270,9 @@ def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[s
         "law": args.law,
         "plant_model": args.model,
         "bus": {k: bus_cfg.get(k) for k in BUS_FLAGS},
+        "faults_active": (plant or {}).get("faults_active", []),
+        "faults_injected": (plant or {}).get("faults_injected", {}),
+        "model_error": args.model_error or 0.0,
         "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
         "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
                           for i, n in sorted(monitor.counts.items())},

@@ -148,3 +148,38 @@ def test_accelerations_match_array_api() -> None:
     a = accelerations(0.1, 0.2, 0.3, -0.4, 1.0, 2.0, p, "cylinder")
     b = forward_dynamics([0.1, 0.2], [0.3, -0.4], [1.0, 2.0], p, "cylinder")
     assert a == tuple(b)
+
+
+@given(q1=angle, q2=angle, qd1=speed, qd2=speed, ux=st.floats(-1, 1), uy=st.floats(-1, 1))
+@settings(max_examples=150, deadline=None)
+def test_current_drag_is_strip_theory_on_relative_velocity(q1, q2, qd1, qd2, ux, uy) -> None:
+    """Drag with a current against a direct quadrature of the relative normal velocity."""
+    from scipy.integrate import quad
+
+    from uwarm_common.arm_model import terms
+
+    p = ArmParams()
+    t = terms(q1, q2, qd1, qd2, p, "paper", ux, uy)
+    k1 = 0.5 * p.rho * p.cd1 * p.dia1
+    k2 = 0.5 * p.rho * p.cd2 * p.dia2
+    n1 = np.array([-np.sin(q1), np.cos(q1)])
+    n2 = np.array([-np.sin(q1 + q2), np.cos(q1 + q2)])
+    u = np.array([ux, uy])
+
+    def v1(x):
+        return x * qd1 - u @ n1
+
+    def v2(x):
+        return p.l1 * np.cos(q2) * qd1 + x * (qd1 + qd2) - u @ n2
+
+    def kinks(a: float, b: float, length: float) -> list[float] | None:
+        return [-a / b] if b != 0 and 0 < -a / b < length else None
+
+    r1 = kinks(-u @ n1, qd1, p.l1)
+    r2 = kinks(p.l1 * np.cos(q2) * qd1 - u @ n2, qd1 + qd2, p.l2)
+    d1 = quad(lambda x: k1 * v1(x) * abs(v1(x)) * x, 0, p.l1, points=r1)[0]
+    d1 += quad(lambda x: k2 * v2(x) * abs(v2(x)) * (p.l1 * np.cos(q2) + x), 0, p.l2,
+               points=r2)[0]
+    d2 = quad(lambda x: k2 * v2(x) * abs(v2(x)) * x, 0, p.l2, points=r2)[0]
+    assert t.d1 == pytest.approx(d1, rel=1e-6, abs=1e-8)
+    assert t.d2 == pytest.approx(d2, rel=1e-6, abs=1e-8)
