@@ -106,7 +106,9 @@ def main(args: argparse.Namespace) -> int:
         fuzzy_surface_figure(out / "fuzzy_surface.png")
         for plant in MODELS:
             comparison_figure(out / f"comparison_{plant}.png", out / plant, LAWS, plant)
-    print(f"wrote {out}/table.json, table.md, figures", file=sys.stderr)
+    from uwarm_hil.report import render
+
+    print(f"wrote {out}/table.json, table.md, figures; report {render(out)}", file=sys.stderr)
     return 0
 
 

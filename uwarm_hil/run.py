@@ -240,6 +240,9 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
     summary = summarize(run_dir, monitor, codec, bus_cfg, args, ctrl.returncode,
                         plant.returncode)
     print_summary(summary)
+    from uwarm_hil.report import render
+
+    print(f"report: {render(run_dir)}")
     return 0 if summary["ok"] else 1
 
 

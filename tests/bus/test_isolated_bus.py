@@ -73,6 +73,20 @@ def test_lockstep_over_two_processes_is_repeatable_and_equals_the_simulation(
     assert summary["ok"] and summary["tracking"]["percent_tracking_error"] < 2.0
     timing = np.loadtxt(tmp_path / "a" / "controller_timing.csv", delimiter=",", skiprows=1)
     assert len(timing) == summary["controller"]["cycles"]  # one row per cycle
+    # the bus log alone rebuilds the run: the commanded torques are the applied ones, the
+    # reported angles are the plant's within one encoder count, and a re-run of the law
+    # on the recorded feedback gives the recorded torques (to the DBC's half LSB)
+    from uwarm_hil.replay import first_responses, read_log, rerun, run_config
+
+    rep = read_log(tmp_path / "a" / "bus.log")
+    assert rep.rejected == {}
+    cmd = first_responses(rep)
+    cmd = cmd[cmd[:, 5] > 0.5][: len(a)]
+    assert np.array_equal(cmd[:, 3:5], a[:, 6:8])
+    fb = rep.feedback[rep.feedback[:, 6] == 0][: len(a)]  # frames after the handshake
+    assert np.abs(fb[:, 4:6] - a[:, 2:4]).max() <= 2 * np.pi / rep.counts_per_rev
+    again = rerun(rep, run_config(tmp_path / "a" / "bus.log"))[: len(a)]
+    assert np.abs(again - a[:, 6:8]).max() <= 0.001 + 1e-9
 
 
 def test_realtime_run_ends_with_zero_torque_and_cantools_reads_the_log(isolated,
