@@ -113,7 +113,7 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     return np.array(out)
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="rebuild a run from its bus.log (and re-run a law on it)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", help="a candump-format bus.log")
