@@ -127,6 +127,8 @@ class ControllerNode:
         self.timing = CycleLog(capacity)
         self.trace = CycleLog(capacity, TRACE_COLUMNS)
         self._offset_ns = time.time_ns() - now_ns()
+        self._last_feedback_ns = clock()
+        self._prev_wake = 0
 
     # ---------------------------------------------------------------- read
     def _arrival_ns(self, msg: can.Message) -> int:
@@ -394,32 +396,40 @@ class ControllerNode:
                 self._offset_ns = time.time_ns() - now_ns()
 
     def _run_lockstep(self) -> None:
+        while self.lockstep_poll(0.05):
+            pass
+
+    def lockstep_poll(self, timeout: float) -> bool:
+        """Lockstep: handle at most one frame; compute and answer if it was fresh feedback.
+
+        Returns False once the run is over.  The node's own loop calls this with a blocking
+        timeout; an in-process runner can interleave it with the plant's, timeout 0."""
         max_cycles = self._max_cycles()
-        bus, clock = self.bus, self.clock
-        last_feedback = clock()
-        prev_wake = 0
-        while self.running and (max_cycles < 0 or self.cycles < max_cycles):
-            msg = bus.recv(0.05)
-            wake = clock()
-            if msg is None:
-                if self.state == State.ACTIVE and \
-                        wake - last_feedback > LOCKSTEP_FEEDBACK_TIMEOUT_S * 1e9:
-                    self._fault(FaultReason.FEEDBACK_STALE)
+        if not self.running or 0 <= max_cycles <= self.cycles:
+            return False
+        msg = self.bus.recv(timeout)
+        wake = self.clock()
+        if msg is None:
+            if self.state == State.ACTIVE and \
+                    wake - self._last_feedback_ns > LOCKSTEP_FEEDBACK_TIMEOUT_S * 1e9:
+                self._fault(FaultReason.FEEDBACK_STALE)
+            if timeout > 0:
                 self._send_status()  # idle heartbeat: the operator sees we are alive
-                continue
-            self.fresh = False
-            rejected = self.handle(msg)
-            if not self.fresh:
-                continue
-            last_feedback = wake
-            t_update = clock()
-            self.update(t_update)
-            t_write = clock()
-            self.write()
-            t_end = clock()
-            self._record(wake, t_update, t_write, t_end, wake, wake, prev_wake, 0, rejected)
-            prev_wake = wake
-            self.cycles += 1
+            return True
+        self.fresh = False
+        rejected = self.handle(msg)
+        if not self.fresh:
+            return True
+        self._last_feedback_ns = wake
+        t_update = self.clock()
+        self.update(t_update)
+        t_write = self.clock()
+        self.write()
+        t_end = self.clock()
+        self._record(wake, t_update, t_write, t_end, wake, wake, self._prev_wake, 0, rejected)
+        self._prev_wake = wake
+        self.cycles += 1
+        return True
 
     def shutdown_output(self) -> None:
         """Zero torque with enable off, whatever brought us here."""

@@ -118,6 +118,8 @@ class PlantNode:
         self.not_data = 0
         self.send_errors = 0
         self.delivered = True
+        self._waiting_for = -1
+        self._sent_ns = 0
         self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.skipped_periods = 0
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
@@ -347,41 +349,46 @@ class PlantNode:
                 k += skipped
 
     def _run_lockstep(self) -> None:
+        self.lockstep_begin()
+        while self.lockstep_poll(0.01):
+            pass
+
+    def lockstep_begin(self) -> None:
+        self._waiting_for = self.send_feedback()
+        self._sent_ns = self.clock()
+
+    def lockstep_poll(self, timeout: float) -> bool:
+        """Lockstep: wait (up to ``timeout``) for the torque answering our last feedback
+        frame; on it, advance one period and send the next.  False once the run is over."""
         wanted = self._steps_wanted()
-        bus, clock = self.bus, self.clock
-        handshake_ns = int(self.cfg.handshake_ms * 1e6)
-        resend_ns = int(self.cfg.lockstep_resend_ms * 1e6)
-        waiting_for = self.send_feedback()
-        sent = clock()
-        while self.running and (wanted < 0 or self.plant.steps < wanted):
-            if not self.delivered and not self.watchdog_tripped:
-                self._skip_exchange()  # our frame was lost: no reply can come
-                waiting_for = self.send_feedback()
-                sent = clock()
-                continue
-            msg = bus.recv(0.01)
-            now = clock()
-            was_tripped = self.watchdog_tripped
-            echo = self.handle(msg, now) if msg is not None else -1
-            if echo == -2 and not was_tripped:
-                self._skip_exchange()  # the reply was lost on the bus
-                waiting_for = self.send_feedback()
-                sent = clock()
-                continue
-            if echo < 0 or echo != waiting_for:
-                if now - sent > (handshake_ns if self.watchdog_tripped else resend_ns):
-                    waiting_for = self.send_feedback()  # same state, new counter
-                    sent = now
-                continue
-            if was_tripped:
-                # handshake done: the controller is there.  Step 0 starts with a frame
-                # that says so, and only its reply advances time.
-                waiting_for = self.send_feedback()
-                sent = clock()
-                continue
+        if not self.running or 0 <= wanted <= self.plant.steps:
+            return False
+        if not self.delivered and not self.watchdog_tripped:
+            self._skip_exchange()  # our frame was lost: no reply can come
+            self._next_feedback()
+            return True
+        msg = self.bus.recv(timeout)
+        now = self.clock()
+        was_tripped = self.watchdog_tripped
+        echo = self.handle(msg, now) if msg is not None else -1
+        if echo == -2 and not was_tripped:
+            self._skip_exchange()  # the reply was lost on the bus
+            self._next_feedback()
+            return True
+        if echo < 0 or echo != self._waiting_for:
+            limit = self.cfg.handshake_ms if self.watchdog_tripped else self.cfg.lockstep_resend_ms
+            if now - self._sent_ns > limit * 1e6:
+                self._next_feedback()  # same state, new counter
+            return True
+        if not was_tripped:
             self._step_lockstep()  # the torque computed from exactly this state
-            waiting_for = self.send_feedback()
-            sent = clock()
+        # (after the handshake reply, step 0 starts with a frame saying the plant is live)
+        self._next_feedback()
+        return True
+
+    def _next_feedback(self) -> None:
+        self._waiting_for = self.send_feedback()
+        self._sent_ns = self.clock()
 
     def _step_lockstep(self) -> None:
         self._record(0.0, 0)

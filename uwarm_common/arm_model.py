@@ -186,25 +186,26 @@ class Terms(NamedTuple):
 def strip_drag_integrals(a: float, b: float, length: float) -> tuple[float, float]:
     """Exact I0 = int_0^L v|v| dx and I1 = int_0^L x v|v| dx for v(x) = a + b x.
 
-    Splits [0, L] where v changes sign, so the result is exact, not a quadrature.
+    With P, Q the antiderivatives of v^2 and x v^2 (zero at 0): one piece when v keeps its
+    sign on [0, L]; where it changes sign at r, sign(a) (2 P(r) - P(L)), likewise for Q.
     """
     if b == 0.0:
         w = a * abs(a)
         return w * length, w * 0.5 * length * length
+    aa, ab, bb = a * a, a * b, b * b
+    x = length
+    x2 = x * x
+    p_l = aa * x + ab * x2 + bb * x2 * x / 3.0
+    q_l = aa * x2 / 2.0 + 2.0 * ab * x2 * x / 3.0 + bb * x2 * x2 / 4.0
     root = -a / b
-    cuts = (0.0, root, length) if 0.0 < root < length else (0.0, length)
-    i0 = 0.0
-    i1 = 0.0
-    for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
-        sign = 1.0 if a + b * 0.5 * (lo + hi) >= 0.0 else -1.0
-        # antiderivatives of (a + b x)^2 and x (a + b x)^2
-        p_hi = a * a * hi + a * b * hi * hi + b * b * hi**3 / 3.0
-        p_lo = a * a * lo + a * b * lo * lo + b * b * lo**3 / 3.0
-        q_hi = a * a * hi * hi / 2.0 + 2.0 * a * b * hi**3 / 3.0 + b * b * hi**4 / 4.0
-        q_lo = a * a * lo * lo / 2.0 + 2.0 * a * b * lo**3 / 3.0 + b * b * lo**4 / 4.0
-        i0 += sign * (p_hi - p_lo)
-        i1 += sign * (q_hi - q_lo)
-    return i0, i1
+    if 0.0 < root < length:
+        r2 = root * root
+        p_r = aa * root + ab * r2 + bb * r2 * root / 3.0
+        q_r = aa * r2 / 2.0 + 2.0 * ab * r2 * root / 3.0 + bb * r2 * r2 / 4.0
+        sign = 1.0 if a > 0.0 else -1.0
+        return sign * (2.0 * p_r - p_l), sign * (2.0 * q_r - q_l)
+    sign = 1.0 if a + b * 0.5 * length >= 0.0 else -1.0
+    return sign * p_l, sign * q_l
 
 
 def _coulomb(kc: float, qd: float, eps: float) -> float:
@@ -226,6 +227,14 @@ def terms(
     ``current_x, current_y``: a uniform water current [m/s] in the arm's plane; drag then acts
     on the velocity relative to the water (its normal component per link).
     """
+    return Terms._make(_terms(q1, q2, qd1, qd2, params, model, current_x, current_y))
+
+
+def _terms(
+    q1: float, q2: float, qd1: float, qd2: float, params: ArmParams, model: Model,
+    current_x: float, current_y: float,
+) -> tuple[float, ...]:
+    """``terms`` as a plain tuple (the integrator's hot path skips the NamedTuple)."""
     k = params.coefficients
     c2 = math.cos(q2)
     s2 = math.sin(q2)
@@ -269,7 +278,7 @@ def terms(
     d2 = k.k_drag2 * i1
     f1 = k.kv1 * qd1 + _coulomb(k.kc1, qd1, k.eps)
     f2 = k.kv2 * qd2 + _coulomb(k.kc2, qd2, k.eps)
-    return Terms(m11, m12, m22, c_1, c_2, d1, d2, h1, h2, f1, f2)
+    return m11, m12, m22, c_1, c_2, d1, d2, h1, h2, f1, f2
 
 
 def accelerations(
@@ -277,11 +286,12 @@ def accelerations(
     params: ArmParams, model: Model = "paper", current_x: float = 0.0, current_y: float = 0.0,
 ) -> tuple[float, float]:
     """Eq. 18: q'' = M^-1 (tau - C - D - h - F), with the 2x2 inverse written out."""
-    t = terms(q1, q2, qd1, qd2, params, model, current_x, current_y)
-    r1 = tau1 - t.c1 - t.d1 - t.h1 - t.f1
-    r2 = tau2 - t.c2 - t.d2 - t.h2 - t.f2
-    det = t.m11 * t.m22 - t.m12 * t.m12
-    return (t.m22 * r1 - t.m12 * r2) / det, (t.m11 * r2 - t.m12 * r1) / det
+    m11, m12, m22, c1, c2, d1, d2, h1, h2, f1, f2 = _terms(q1, q2, qd1, qd2, params, model,
+                                                          current_x, current_y)
+    r1 = tau1 - c1 - d1 - h1 - f1
+    r2 = tau2 - c2 - d2 - h2 - f2
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
 def kinetic_energy(q2: float, qd1: float, qd2: float, params: ArmParams, model: Model) -> float:

@@ -1,11 +1,12 @@
-"""Both nodes in one process on python-can's ``virtual`` bus (threads), lockstep.
+"""Both nodes in one process on python-can's ``virtual`` bus, lockstep, one thread.
 
-The quickest way to run the real node code end to end; tests and benchmarks use it.
+The real node code (codec, state machines, handshake) end to end, as fast as the two nodes
+compute: their lockstep polls are interleaved, so no thread hand-off costs a period.
 """
 
 from __future__ import annotations
 
-import threading
+import time
 import uuid
 from dataclasses import replace
 
@@ -29,27 +30,16 @@ def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duratio
     pbus = open_bus(interface="virtual", channel=channel)
     cnode = ControllerNode(ctrl, cbus, codec, capacity=int(duration * ctrl.rate_hz) + 2000)
     pnode = PlantNode(plant, pbus, codec, capacity=int(duration * plant.plant.rate_hz) + 2000)
-    errors: list[BaseException] = []
-
-    def guarded(fn):
-        def run() -> None:
-            try:
-                fn()
-            except BaseException as exc:  # noqa: BLE001 - re-raised in the caller
-                errors.append(exc)
-        return run
-
-    ct = threading.Thread(target=guarded(cnode.run), daemon=True)
-    pt = threading.Thread(target=guarded(pnode.run), daemon=True)
-    ct.start()
-    pt.start()
-    pt.join(timeout)
-    cnode.stop()
-    ct.join(10)
-    cbus.shutdown()
-    pbus.shutdown()
-    if errors:
-        raise errors[0]
-    if pt.is_alive():
-        raise TimeoutError("lockstep run did not finish")
+    try:
+        # one thread, the two lockstep loops interleaved: no thread hand-offs per period
+        pnode.lockstep_begin()
+        deadline = time.monotonic() + timeout
+        while pnode.lockstep_poll(0.0):
+            cnode.lockstep_poll(0.0)
+            if time.monotonic() > deadline:
+                raise TimeoutError("lockstep run did not finish")
+        cnode.shutdown_output()
+    finally:
+        cbus.shutdown()
+        pbus.shutdown()
     return cnode, pnode

@@ -173,7 +173,7 @@ def test_current_drag_is_strip_theory_on_relative_velocity(q1, q2, qd1, qd2, ux,
         return p.l1 * np.cos(q2) * qd1 + x * (qd1 + qd2) - u @ n2
 
     def kinks(a: float, b: float, length: float) -> list[float] | None:
-        return [-a / b] if b != 0 and 0 < -a / b < length else None
+        return [-a / b] if abs(b) > 1e-9 and 0 < -a / b < length else None
 
     r1 = kinks(-u @ n1, qd1, p.l1)
     r2 = kinks(p.l1 * np.cos(q2) * qd1 - u @ n2, qd1 + qd2, p.l2)
