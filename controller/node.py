@@ -39,6 +39,7 @@ from uwarm_common.protocol import (
     check_protocol,
 )
 from uwarm_common.timing import (
+    CpuMeter,
     CycleLog,
     acquire_realtime,
     histogram,
@@ -119,6 +120,7 @@ class ControllerNode:
         self.phase_shift_ns = 0
         self.events: list[dict[str, Any]] = []  # state changes (rare; not per cycle)
         self.running = True
+        self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
         # logs, preallocated
         if capacity is None:
@@ -340,6 +342,7 @@ class ControllerNode:
 
     def run(self) -> None:
         self.realtime_report = acquire_realtime(self.cfg.realtime)
+        self.cpu.start()
         try:
             if self.cfg.lockstep:
                 self._run_lockstep()
@@ -348,6 +351,15 @@ class ControllerNode:
         finally:
             self.shutdown_output()
             release_realtime()
+
+    def _drain(self) -> int:
+        """Handle every frame waiting on the bus; returns how many were rejected."""
+        rejected = 0
+        msg = self.bus.recv(0.0)
+        while msg is not None:
+            rejected += self.handle(msg)
+            msg = self.bus.recv(0.0)
+        return rejected
 
     def _max_cycles(self) -> int:
         return round(self.cfg.duration_s * self.cfg.rate_hz) if self.cfg.duration_s > 0 else -1
@@ -359,19 +371,15 @@ class ControllerNode:
         k = 0
         prev_wake = 0
         max_cycles = self._max_cycles()
-        bus, clock = self.bus, self.clock
+        clock = self.clock
         phase_lock = self.cfg.phase_lock
         target = int(self.cfg.phase_target_us * 1000)
+        rejected = 0
         while self.running and (max_cycles < 0 or self.cycles < max_cycles):
             deadline = start + k * period + self.phase_shift_ns
             self.sleep(deadline, spin)
             wake = clock()
-            self.fresh = False
-            rejected = 0
-            msg = bus.recv(0.0)
-            while msg is not None:
-                rejected += self.handle(msg)
-                msg = bus.recv(0.0)
+            rejected += self._drain()
             t_update = clock()
             self.update(t_update)
             t_write = clock()
@@ -389,6 +397,11 @@ class ControllerNode:
                 error = (wake - self.feedback_arrival_ns) - target
                 step = max(-20_000, min(20_000, error // 8))
                 self.phase_shift_ns -= step
+            # Off the critical path: our own echoes (multicast loops them back) and status
+            # traffic are drained now, so the read after the next wake sees little but the
+            # new feedback.  A feedback frame arriving already is fresh for the next cycle.
+            self.fresh = False
+            rejected = self._drain()
             prev_wake = wake
             k += 1 + missed
             self.cycles += 1
@@ -456,6 +469,7 @@ class ControllerNode:
             "final_state": self.state.name,
             "fault": self.fault.name,
             "realtime": self.realtime_report,
+            "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
             "phase_lock": self.cfg.phase_lock,
             "timing_us": {
                 "wake_lateness": percentiles(col("lateness_us")),

@@ -28,6 +28,7 @@ from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.config import require, to_dict
 from uwarm_common.protocol import OpCommand, check_protocol
 from uwarm_common.timing import (
+    CpuMeter,
     CycleLog,
     RealtimeConfig,
     acquire_realtime,
@@ -124,6 +125,7 @@ class PlantNode:
         self.skipped_periods = 0
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
         self.running = True
+        self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
         self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * cfg.plant.rate_hz))
         if capacity is None:
@@ -292,6 +294,7 @@ class PlantNode:
     # ------------------------------------------------------------------ loops
     def run(self) -> None:
         self.realtime_report = acquire_realtime(self.cfg.realtime)
+        self.cpu.start()
         try:
             if self.cfg.lockstep:
                 self._run_lockstep()
@@ -425,6 +428,7 @@ class PlantNode:
             "estopped": self.estopped,
             "send_errors": self.send_errors,
             "realtime": self.realtime_report,
+            "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
             "log_rows_dropped": self.log.dropped + self.latency.dropped,
             "config": to_dict(self.cfg),
         }

@@ -97,6 +97,23 @@ def acquire_realtime(cfg: RealtimeConfig) -> dict[str, str]:
     return report
 
 
+class CpuMeter:
+    """CPU time of this process over a wall-clock span, as a percentage of one core."""
+
+    def __init__(self) -> None:
+        self.start()
+
+    def start(self) -> None:
+        t = os.times()
+        self._cpu0 = t.user + t.system
+        self._wall0 = time.monotonic()
+
+    def percent(self) -> float:
+        t = os.times()
+        wall = time.monotonic() - self._wall0
+        return 100.0 * (t.user + t.system - self._cpu0) / wall if wall > 0 else 0.0
+
+
 def release_realtime() -> None:
     gc.enable()
     gc.unfreeze()

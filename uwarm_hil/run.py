@@ -283,12 +283,14 @@ def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[s
     if ctrl:
         summary["controller"] = {k: ctrl[k] for k in ("cycles", "overruns_missed_cycles",
                                                       "final_state", "fault", "realtime",
+                                                      "cpu_percent_of_one_core",
                                                       "frames", "lyapunov", "timing_us")}
     if plant:
         summary["plant"] = {k: plant[k] for k in ("steps", "sim_time_s",
                                                   "encoder_to_torque_latency_us",
                                                   "torque_frames_accepted", "torque_frames_lost",
-                                                  "rejected", "watchdog_trips", "realtime")}
+                                                  "rejected", "watchdog_trips", "realtime",
+                                                  "cpu_percent_of_one_core")}
     trace_path = run_dir / "controller_trace.csv"
     if trace_path.exists():
         header, tr = _load_csv(trace_path)
@@ -357,5 +359,8 @@ def print_summary(s: dict[str, Any]) -> None:
           f"{p.get('torque_frames_accepted', '-')}; plant watchdog trips "
           f"{p.get('watchdog_trips', '-')} (one is expected at the end: the controller stops "
           "first)")
-    print(f"real-time: controller {c.get('realtime', {})}")
+    cpu_c = c.get("cpu_percent_of_one_core", "-")
+    cpu_p = p.get("cpu_percent_of_one_core", "-")
+    print(f"real-time: controller {c.get('realtime', {})}; CPU: controller {cpu_c} %, plant "
+          f"{cpu_p} % of one core")
     print(f"run folder: {s['run_dir']}  (summary.json, bus.log, *.csv, *.png)")

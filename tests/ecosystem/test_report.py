@@ -49,3 +49,15 @@ def test_report_renders_in_headless_chromium_with_all_images(run_dir, tmp_path) 
                     "--window-size=1400,3000", page.as_uri()], capture_output=True,
                    timeout=120)
     assert shot.exists() and shot.stat().st_size > 20_000
+
+
+def test_bus_log_replays_with_python_can_player(run_dir) -> None:
+    """python-can's own player reads our candump log and sends every frame back out."""
+    log = run_dir / "bus.log"
+    n = sum(1 for line in log.read_text().splitlines() if line.startswith("("))
+    r = subprocess.run([sys.executable, "-m", "can.player", "-i", "virtual", "-c", "replay",
+                        "--ignore-timestamps", "-v", str(log)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    played = [ln for ln in r.stdout.splitlines() if "ID:" in ln]
+    assert len(played) == n > 1000
