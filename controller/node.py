@@ -98,6 +98,14 @@ class ControllerNode:
                                      data=bytearray(tx.codec.length))
                      for tx in (self.tx_torque, self.tx_status, self.tx_surface,
                                 self.tx_tracking)}
+        self._i_status = self.tx_status.codec.indices(
+            "CtrlStatus_State", "CtrlStatus_Law", "CtrlStatus_FaultReason", "CtrlStatus_Overruns",
+            "CtrlStatus_Rejected")
+        self._i_surface = self.tx_surface.codec.indices(
+            "CtrlSurface_S1", "CtrlSurface_S2", "CtrlSurface_Kfuzz1", "CtrlSurface_Kfuzz2")
+        self._i_tracking = self.tx_tracking.codec.indices(
+            "CtrlTracking_E1", "CtrlTracking_E2", "CtrlTracking_Time",
+            "CtrlTracking_TrajectoryRunning")
         self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * cfg.rate_hz))
         # state
         self.state = State.INIT
@@ -284,25 +292,20 @@ class ControllerNode:
 
     def _send_status(self) -> None:
         st = self.tx_status.values
-        c = self.tx_status.codec
-        st[c.index("CtrlStatus_State")] = int(self.state)
-        st[c.index("CtrlStatus_Law")] = int(self.law_id)
-        st[c.index("CtrlStatus_FaultReason")] = int(self.fault)
-        st[c.index("CtrlStatus_Overruns")] = self.overruns
-        st[c.index("CtrlStatus_Rejected")] = self.rejected_total()
+        i_state, i_law, i_fault, i_over, i_rej = self._i_status
+        st[i_state], st[i_law], st[i_fault] = int(self.state), int(self.law_id), int(self.fault)
+        st[i_over], st[i_rej] = self.overruns, self.rejected_total()
         self._send(self.tx_status)
         ws = self.core.ws
         sf = self.tx_surface.values
-        c = self.tx_surface.codec
-        sf[c.index("CtrlSurface_S1")], sf[c.index("CtrlSurface_S2")] = ws.s[0], ws.s[1]
-        sf[c.index("CtrlSurface_Kfuzz1")] = ws.kfuzz[0]
-        sf[c.index("CtrlSurface_Kfuzz2")] = ws.kfuzz[1]
+        i_s1, i_s2, i_k1, i_k2 = self._i_surface
+        sf[i_s1], sf[i_s2], sf[i_k1], sf[i_k2] = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
         self._send(self.tx_surface)
         tr = self.tx_tracking.values
-        c = self.tx_tracking.codec
-        tr[c.index("CtrlTracking_E1")], tr[c.index("CtrlTracking_E2")] = ws.e[0], ws.e[1]
-        tr[c.index("CtrlTracking_Time")] = max(0, self.ref_time_cycles - 1) * self.cfg.period
-        tr[c.index("CtrlTracking_TrajectoryRunning")] = 1 if self.trajectory_running else 0
+        i_e1, i_e2, i_t, i_run = self._i_tracking
+        tr[i_e1], tr[i_e2] = ws.e[0], ws.e[1]
+        tr[i_t] = max(0, self.ref_time_cycles - 1) * self.cfg.period
+        tr[i_run] = 1 if self.trajectory_running else 0
         self._send(self.tx_tracking)
 
     def _record(self, t_read: int, t_update: int, t_write: int, t_end: int, deadline: int,

@@ -98,6 +98,9 @@ class PlantNode:
         self.i_fault = enc.index("Encoder_PlantFault")
         self.msg_encoder = can.Message(arbitration_id=enc.frame_id, is_extended_id=False,
                                        data=bytearray(enc.length))
+        self._i_status = self.tx_status.codec.indices(
+            "PlantStatus_WatchdogTripped", "PlantStatus_Lockstep", "PlantStatus_FaultsActive",
+            "PlantStatus_SimTime", "PlantStatus_Rejected")
         self.msg_status = can.Message(arbitration_id=self.tx_status.codec.frame_id,
                                       is_extended_id=False, data=bytearray(8))
         self.sent_at = [0] * 16  # send time of each encoder counter value
@@ -256,13 +259,13 @@ class PlantNode:
 
     def send_status(self) -> None:
         tx = self.tx_status
-        c = tx.codec
         v = tx.values
-        v[c.index("PlantStatus_WatchdogTripped")] = 1 if self.watchdog_tripped else 0
-        v[c.index("PlantStatus_Lockstep")] = 1 if self.cfg.lockstep else 0
-        v[c.index("PlantStatus_FaultsActive")] = self.faults_active
-        v[c.index("PlantStatus_SimTime")] = self.plant.t % 16777.0
-        v[c.index("PlantStatus_Rejected")] = self.rejected_total()
+        i_wd, i_ls, i_faults, i_time, i_rej = self._i_status
+        v[i_wd] = 1 if self.watchdog_tripped else 0
+        v[i_ls] = 1 if self.cfg.lockstep else 0
+        v[i_faults] = self.faults_active
+        v[i_time] = self.plant.t % 16777.0
+        v[i_rej] = self.rejected_total()
         self.msg_status.data[:] = tx.pack()
         self._send(self.msg_status)
 

@@ -113,6 +113,10 @@ class MessageCodec:
             raise DbcError(f"{self.name} has no signal {signal_name!r}; "
                            f"it has {', '.join(self.signal_names)}") from None
 
+    def indices(self, *signal_names: str) -> tuple[int, ...]:
+        """Positions of several signals in the value list, looked up once at configure time."""
+        return tuple(self.index(n) for n in signal_names)
+
     def signal(self, signal_name: str) -> SignalLayout:
         return self.signals[self.index(signal_name)]
 

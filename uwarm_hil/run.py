@@ -54,9 +54,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-phase-lock", action="store_true",
                    help="controller deadlines free-running instead of locked to feedback")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
-    p.add_argument("--feedback-timeout", type=int, default=20, metavar="PERIODS",
-                   help="controller feedback timeout for the demo (20; the controller's own "
-                        "default is 3, too tight for a shared, noisy VM)")
+    p.add_argument("--feedback-timeout", type=int, default=50, metavar="PERIODS",
+                   help="controller feedback timeout for the demo (50; the controller's own "
+                        "default, 3, is for a real-time host: shared VMs stall for 20+ ms)")
+    p.add_argument("--watchdog-ms", type=float, default=50.0,
+                   help="plant torque watchdog for the demo (50; the plant's default is 20)")
     p.add_argument("--model-error", type=float, metavar="FRACTION",
                    help="controller's nominal model off by +-FRACTION")
     p.add_argument("--drop-rate", type=float, help="plant-side frame loss (probability)")
@@ -162,7 +164,8 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
     common = flags + ["--run-dir", str(run_dir)] + (["--no-realtime"] if args.no_realtime else [])
     ctrl_cmd = [sys.executable, "-m", "controller.cli", *common, "--law", args.law,
                 "--enable-on-start", "--feedback-timeout", str(args.feedback_timeout)]
-    plant_cmd = [sys.executable, "-m", "plant_emulator.cli", *common, "--model", args.model]
+    plant_cmd = [sys.executable, "-m", "plant_emulator.cli", *common, "--model", args.model,
+                 "--watchdog-ms", str(args.watchdog_ms)]
     if args.lockstep:  # the plant ends the run; in real time the launcher does
         ctrl_cmd.append("--lockstep")
         plant_cmd += ["--lockstep", "--duration", str(args.duration)]
