@@ -23,7 +23,7 @@ def main() -> None:
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(2.0)
     inj = subprocess.run([PY, "-m", "uwarm_hil.cli", "inject", "random", *BUS, "--rate",
-                          "3000", "--count", "15000"], capture_output=True, text=True)
+                          "5000", "--count", "100000"], capture_output=True, text=True)
     time.sleep(0.5)
     for proc in (c, p):
         proc.send_signal(signal.SIGTERM)

@@ -148,13 +148,13 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     c, p = out["controller"], out["plant"]
-    assert out["injector"]["sent"] == 15000
+    assert out["injector"]["sent"] == 100_000
     rejected_c = sum(c["frames"]["rejected"].values())
     rejected_p = sum(p["rejected"].values())
-    print(f"\nstorm of 15000 random frames: controller rejected {rejected_c}, plant "
+    print(f"\nstorm of 100000 random frames: controller rejected {rejected_c}, plant "
           f"{rejected_p}; controller final {c['final_state']} ({c['fault']}), "
           f"missed {c['overruns_missed_cycles']} of {c['cycles']} cycles")
     assert rejected_c > 1000 and rejected_p > 1000
     trace = np.loadtxt(Path(out["dir"]) / "plant_trace.csv", delimiter=",", skiprows=1)
     assert np.abs(trace[:, 6:8]).max() <= 60.0  # never outside the DBC range
-    assert c["cycles"] > 2000  # the loop kept running
+    assert c["cycles"] > 20_000  # the loop kept running through the storm

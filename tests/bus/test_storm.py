@@ -89,7 +89,7 @@ def test_100k_random_frames_all_accounted() -> None:
 
 
 def test_storm_into_a_running_lockstep_pair() -> None:
-    """20,000 random frames on the bus while the pair runs: it finishes, torques in range."""
+    """100,000 random frames on the bus while the pair runs: it finishes, torques in range."""
     stop = threading.Event()
     counter = {"sent": 0}
     real_open = inprocess.open_bus
@@ -106,7 +106,7 @@ def test_storm_into_a_running_lockstep_pair() -> None:
         bus = real_open(interface="virtual", channel=channels[0])
         rng = random.Random(5)
         try:
-            while not stop.is_set() and counter["sent"] < 20_000:
+            while not stop.is_set() and counter["sent"] < 100_000:
                 fid = rng.choice(IDS) if rng.random() < 0.8 else rng.randrange(0x800)
                 data = bytes(rng.randrange(256) for _ in range(8))
                 bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
@@ -120,15 +120,15 @@ def test_storm_into_a_running_lockstep_pair() -> None:
     t = threading.Thread(target=storm, daemon=True)
     t.start()
     try:
-        cnode, pnode = inprocess.run_lockstep_virtual(ControllerConfig(), PlantNodeConfig(), 2.0)
+        cnode, pnode = inprocess.run_lockstep_virtual(ControllerConfig(), PlantNodeConfig(), 5.0)
     finally:
         stop.set()
         t.join(5)
         inprocess.open_bus = real_open  # type: ignore[assignment]
     log = pnode.log.table()
-    assert len(log) == 2000
+    assert len(log) == 5000
     assert np.abs(log[:, 6:8]).max() <= 60.0  # DBC range, whatever was accepted
-    assert counter["sent"] > 1000
+    assert counter["sent"] > 10_000
     c_rej = sum(cnode.rx_encoder.rejected) + sum(cnode.rx_operator.rejected)
     p_rej = pnode.rejected_total()
     print(f"\nstorm: {counter['sent']} frames; controller rejected {c_rej}, plant {p_rej}; "
