@@ -10,13 +10,7 @@ from dataclasses import replace
 from controller.config import ControllerConfig, load_controller_config, with_model_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
-from uwarm_common.cli_support import (
-    config_guard,
-    on_stop_signals,
-    open_bus_or_exit,
-    parser_with_bus,
-)
-from uwarm_common.codec import load_codec
+from uwarm_common.cli_support import parser_with_bus, serve
 from uwarm_common.timing import RealtimeConfig
 
 
@@ -72,16 +66,8 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    cfg = config_guard(lambda: configure(args))
-    codec = config_guard(lambda: load_codec(cfg.dbc or None))
-    node = config_guard(lambda: ControllerNode(cfg, open_bus_or_exit(args), codec))
-    on_stop_signals(node.stop)
-    try:
-        node.run()
-    finally:
-        if args.run_dir:
-            node.save(args.run_dir)
-        node.bus.shutdown()
+    node = serve(args, lambda: configure(args),
+                 lambda cfg, codec, bus: ControllerNode(cfg, bus, codec))
     s = node.summary()
     late = s["timing_us"]["wake_lateness"]
     print(json.dumps({"cycles": s["cycles"], "missed": s["overruns_missed_cycles"],

@@ -9,13 +9,7 @@ from dataclasses import replace
 
 from plant_emulator.dynamics import MODELS
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from uwarm_common.cli_support import (
-    config_guard,
-    on_stop_signals,
-    open_bus_or_exit,
-    parser_with_bus,
-)
-from uwarm_common.codec import load_codec
+from uwarm_common.cli_support import parser_with_bus, serve
 from uwarm_common.config import build, load_toml
 from uwarm_common.timing import RealtimeConfig
 
@@ -71,16 +65,8 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    cfg = config_guard(lambda: configure(args))
-    codec = config_guard(lambda: load_codec(cfg.dbc or None))
-    node = config_guard(lambda: PlantNode(cfg, open_bus_or_exit(args), codec))
-    on_stop_signals(node.stop)
-    try:
-        node.run()
-    finally:
-        if args.run_dir:
-            node.save(args.run_dir)
-        node.bus.shutdown()
+    node = serve(args, lambda: configure(args),
+                 lambda cfg, codec, bus: PlantNode(cfg, bus, codec))
     s = node.summary()
     print(json.dumps({"steps": s["steps"], "latency_p99_us":
                       s["encoder_to_torque_latency_us"].get("p99"),

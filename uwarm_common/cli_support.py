@@ -6,12 +6,12 @@ import argparse
 import signal
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import can
 
 from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
-from uwarm_common.codec import DbcError
+from uwarm_common.codec import Codec, DbcError, load_codec
 from uwarm_common.config import ConfigError
 from uwarm_common.netns import NamespaceError
 
@@ -48,3 +48,37 @@ def config_guard(build: Callable[[], Any]) -> Any:
 def on_stop_signals(handler: Callable[..., None]) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, handler)
+
+
+class Node(Protocol):
+    bus: can.BusABC
+
+    def run(self) -> None: ...
+    def stop(self, *_: object) -> None: ...
+    def save(self, run_dir: str) -> None: ...
+
+
+class HasDbc(Protocol):
+    @property
+    def dbc(self) -> str: ...
+
+
+C = TypeVar("C", bound=HasDbc)
+N = TypeVar("N", bound=Node)
+
+
+def serve(args: argparse.Namespace, configure: Callable[[], C],
+          make_node: Callable[[C, Codec, can.BusABC], N]) -> N:
+    """A role's whole life: configure (exit 2 on mistakes, before any frame), open the bus,
+    run until done or signalled, and always leave the logs and close the bus."""
+    cfg = config_guard(configure)
+    codec = config_guard(lambda: load_codec(cfg.dbc or None))
+    node: N = config_guard(lambda: make_node(cfg, codec, open_bus_or_exit(args)))
+    on_stop_signals(node.stop)
+    try:
+        node.run()
+    finally:
+        if getattr(args, "run_dir", None):
+            node.save(args.run_dir)
+        node.bus.shutdown()
+    return node
