@@ -10,19 +10,15 @@ from dataclasses import replace
 from controller.config import ControllerConfig, load_controller_config, with_model_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
-from uwarm_common.cli_support import parser_with_bus, serve
-from uwarm_common.timing import RealtimeConfig
+from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser_with_bus("uwarm-controller", "Fixed-rate sliding-mode controller of the "
                         "underwater arm: reads ENCODER_FEEDBACK, writes TORQUE_COMMAND.")
-    p.add_argument("--config", help="controller TOML (see controller.example.toml)")
-    p.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
+    add_role_arguments(p, "stop after this many seconds of cycles")
     p.add_argument("--law", choices=LAWS, help="control law (overrides the config)")
     p.add_argument("--rate", type=float, help="control rate [Hz] (default 1000)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds of cycles")
-    p.add_argument("--lockstep", action="store_true", help="compute on each feedback frame")
     p.add_argument("--enable-on-start", action="store_true",
                    help="go ACTIVE on the first healthy feedback (else wait for ENABLE)")
     p.add_argument("--no-phase-lock", action="store_true",
@@ -33,22 +29,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-error", type=float, metavar="FRACTION",
                    help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
                         "+30 %%, added mass and friction -30 %%)")
-    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
-    p.add_argument("--run-dir", help="write timing, trace and summary here on exit")
     return p
 
 
 def configure(args: argparse.Namespace) -> ControllerConfig:
     cfg = load_controller_config(args.config)
-    changes: dict[str, object] = {}
+    changes = role_overrides(args)
     if args.law:
         changes["law"] = replace(cfg.law, law=args.law)
     if args.rate:
         changes["rate_hz"] = args.rate
-    if args.duration is not None:
-        changes["duration_s"] = args.duration
-    if args.lockstep:
-        changes["lockstep"] = True
     if args.enable_on_start:
         changes["enable_on_start"] = True
     if args.no_phase_lock:
@@ -57,10 +47,6 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["feedback_timeout_periods"] = args.feedback_timeout
     if args.model_error:
         changes["nominal"] = with_model_error(cfg.nominal, args.model_error)
-    if args.no_realtime:
-        changes["realtime"] = RealtimeConfig(enabled=False)
-    if args.dbc:
-        changes["dbc"] = args.dbc
     return replace(cfg, **changes)  # type: ignore[arg-type]
 
 

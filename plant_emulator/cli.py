@@ -9,27 +9,20 @@ from dataclasses import replace
 
 from plant_emulator.dynamics import MODELS
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from uwarm_common.cli_support import parser_with_bus, serve
+from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
 from uwarm_common.config import build, load_toml
-from uwarm_common.timing import RealtimeConfig
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser_with_bus("uwarm-plant", "Plant emulator: integrates the underwater arm, "
                         "sends ENCODER_FEEDBACK, applies TORQUE_COMMAND.")
-    p.add_argument("--config", help="plant TOML (see plant.example.toml)")
-    p.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
+    add_role_arguments(p, "stop after this many simulated seconds")
     p.add_argument("--model", choices=MODELS, help="arm model structure")
-    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
-    p.add_argument("--lockstep", action="store_true",
-                   help="advance one period per torque frame (repeatable, faster than real time)")
     p.add_argument("--watchdog-ms", type=float, help="torque watchdog [ms] (default 20)")
     p.add_argument("--substeps", type=int, help="RK4 steps per period (default 5)")
     p.add_argument("--drop-rate", type=float, help="inject frame loss (probability)")
     p.add_argument("--current", type=float, metavar="M_PER_S", help="constant ocean current")
     p.add_argument("--encoder-noise", type=float, metavar="COUNTS", help="encoder noise (std)")
-    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO etc.")
-    p.add_argument("--run-dir", help="write the plant trace and summary here on exit")
     return p
 
 
@@ -46,20 +39,12 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
         plant = replace(plant, current=replace(plant.current, speed=args.current))
     if args.encoder_noise is not None:
         plant = replace(plant, encoder_noise_counts=args.encoder_noise)
-    changes: dict[str, object] = {"plant": plant}
+    changes = role_overrides(args) | {"plant": plant}
     if args.drop_rate is not None:
         changes["faults"] = replace(cfg.faults, bus=replace(cfg.faults.bus,
                                                             drop_rate=args.drop_rate))
-    if args.duration is not None:
-        changes["duration_s"] = args.duration
-    if args.lockstep:
-        changes["lockstep"] = True
     if args.watchdog_ms:
         changes["watchdog_ms"] = args.watchdog_ms
-    if args.no_realtime:
-        changes["realtime"] = RealtimeConfig(enabled=False)
-    if args.dbc:
-        changes["dbc"] = args.dbc
     return replace(cfg, **changes)  # type: ignore[arg-type]
 
 

@@ -24,6 +24,35 @@ def parser_with_bus(prog: str, description: str) -> argparse.ArgumentParser:
     return parser
 
 
+def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> None:
+    """The flags both roles take, beyond python-can's bus flags."""
+    parser.add_argument("--config", help="TOML configuration (see the *.example.toml files)")
+    parser.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
+    parser.add_argument("--duration", type=float, help=duration_help)
+    parser.add_argument("--lockstep", action="store_true",
+                        help="one period per exchange of frames (repeatable, faster than real "
+                             "time)")
+    parser.add_argument("--no-realtime", action="store_true",
+                        help="do not ask for SCHED_FIFO, mlockall, gc freeze")
+    parser.add_argument("--run-dir", help="write the logs and the summary here on exit")
+
+
+def role_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """Config changes from the shared flags (``dataclasses.replace`` keywords)."""
+    from uwarm_common.timing import RealtimeConfig
+
+    changes: dict[str, object] = {}
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.lockstep:
+        changes["lockstep"] = True
+    if args.no_realtime:
+        changes["realtime"] = RealtimeConfig(enabled=False)
+    if args.dbc:
+        changes["dbc"] = args.dbc
+    return changes
+
+
 def open_bus_or_exit(namespace: argparse.Namespace) -> can.BusABC:
     try:
         return open_bus(config_from_namespace(namespace))
