@@ -369,7 +369,7 @@ class ControllerNode:
 
     def _run_realtime(self) -> None:
         period = self.period_ns
-        spin = self.cfg.realtime.spin_us * 1000
+        spin = self.cfg.realtime.spin_us * 1000 if self.cfg.realtime.enabled else 0
         start = self.clock() + period
         k = 0
         prev_wake = 0

@@ -54,7 +54,8 @@ class PlantNodeConfig:
     duration_s: float = 0.0  # 0 = until stopped
     status_period_ms: int = 10
     counter_max_delta: int = 3
-    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=70))
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=70,
+                                                                           spin_us=50))
     dbc: str = ""
 
     def __post_init__(self) -> None:
@@ -318,6 +319,7 @@ class PlantNode:
         substeps = self.cfg.plant.substeps
         sub_ns = period // substeps
         sub_dt = self.cfg.plant.period / substeps
+        spin = self.cfg.realtime.spin_us * 1000 if self.cfg.realtime.enabled else 0
         start = self.clock() + period
         k = 0
         wanted = self._steps_wanted()
@@ -328,7 +330,7 @@ class PlantNode:
             lateness = 0.0
             for i in range(substeps):
                 deadline = tick + i * sub_ns
-                sleep_until(deadline)
+                sleep_until(deadline, spin if i == 0 else 0)  # the tick sends feedback
                 now = clock()
                 if i == 0:
                     lateness = (now - deadline) * 1e-3

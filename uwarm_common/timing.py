@@ -61,7 +61,9 @@ class RealtimeConfig:
     lock_memory: bool = True  # mlockall(MCL_CURRENT | MCL_FUTURE)
     freeze_gc: bool = True  # gc.freeze() + gc.disable(): no collector pauses in the loop
     cpu: int = -1  # pin to this CPU; -1 = leave
-    spin_us: int = 0  # spin tail before each deadline; 0 = pure sleep
+    # spin tail before each deadline: keeps the core out of idle states so the wake is on
+    # time (p50 lateness ~1 us instead of ~45 us here) at ~10 % of a core; 0 = pure sleep
+    spin_us: int = 100
 
     def __post_init__(self) -> None:
         require(1 <= self.priority <= 99, f"priority = {self.priority}: expected 1..99")
