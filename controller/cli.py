@@ -53,7 +53,8 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: ControllerNode(cfg, bus, codec))
+                 lambda cfg, codec, bus: ControllerNode(cfg, bus, codec,
+                                                      run_dir=args.run_dir))
     s = node.summary()
     late = s["timing_us"]["wake_lateness"]
     print(json.dumps({"cycles": s["cycles"], "missed": s["overruns_missed_cycles"],

@@ -58,7 +58,8 @@ LOCKSTEP_FEEDBACK_TIMEOUT_S = 1.0
 class ControllerNode:
     def __init__(self, cfg: ControllerConfig, bus: can.BusABC, codec: Codec,
                  capacity: int | None = None, clock: Callable[[], int] = now_ns,
-                 sleep: Callable[[int, int], None] = sleep_until) -> None:
+                 sleep: Callable[[int, int], None] = sleep_until,
+                 run_dir: str | Path | None = None) -> None:
         check_protocol(codec)
         self.cfg = cfg
         self.bus = bus
@@ -134,8 +135,10 @@ class ControllerNode:
         if capacity is None:
             seconds = cfg.duration_s if cfg.duration_s > 0 else 600.0
             capacity = int(seconds * cfg.rate_hz) + 1000
-        self.timing = CycleLog(capacity)
-        self.trace = CycleLog(capacity, TRACE_COLUMNS)
+        d = Path(run_dir) if run_dir else None
+        self.timing = CycleLog(capacity, backing=d / "controller_timing.partial.npy" if d else None)
+        self.trace = CycleLog(capacity, TRACE_COLUMNS,
+                              backing=d / "controller_trace.partial.npy" if d else None)
         self._offset_ns = time.time_ns() - now_ns()
         self._last_feedback_ns = clock()
         self._prev_wake = 0

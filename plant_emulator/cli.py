@@ -51,7 +51,8 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: PlantNode(cfg, bus, codec))
+                 lambda cfg, codec, bus: PlantNode(cfg, bus, codec,
+                                                      run_dir=args.run_dir))
     s = node.summary()
     print(json.dumps({"steps": s["steps"], "latency_p99_us":
                       s["encoder_to_torque_latency_us"].get("p99"),

@@ -67,7 +67,8 @@ class PlantNodeConfig:
 
 class PlantNode:
     def __init__(self, cfg: PlantNodeConfig, bus: can.BusABC, codec: Codec,
-                 capacity: int | None = None, clock: Callable[[], int] = now_ns) -> None:
+                 capacity: int | None = None, clock: Callable[[], int] = now_ns,
+                 run_dir: str | Path | None = None) -> None:
         check_protocol(codec)
         self.cfg = cfg
         self.bus = bus
@@ -135,7 +136,9 @@ class PlantNode:
         if capacity is None:
             seconds = cfg.duration_s if cfg.duration_s > 0 else 600.0
             capacity = int(seconds * cfg.plant.rate_hz) + 1000
-        self.log = CycleLog(capacity, PLANT_COLUMNS)
+        d = Path(run_dir) if run_dir else None
+        self.log = CycleLog(capacity, PLANT_COLUMNS,
+                            backing=d / "plant_trace.partial.npy" if d else None)
         self.latency = CycleLog(capacity, ("latency_us",))
 
     def stop(self, *_: object) -> None:

@@ -141,11 +141,27 @@ CYCLE_COLUMNS = (
 
 
 class CycleLog:
-    """Preallocated per-cycle arrays; the loop writes values, never appends."""
+    """Preallocated per-cycle arrays; the loop writes values, never appends.
 
-    def __init__(self, capacity: int, columns: tuple[str, ...] = CYCLE_COLUMNS) -> None:
+    With ``backing`` the array lives in a memory-mapped ``.npy`` file: every row written is
+    in the page cache at once, so a node killed with SIGKILL still leaves its rows on disk
+    (unwritten rows stay NaN).  ``save_csv`` removes the file after a clean save.
+    """
+
+    def __init__(self, capacity: int, columns: tuple[str, ...] = CYCLE_COLUMNS,
+                 backing: str | Path | None = None) -> None:
         self.columns = columns
-        self.data = np.full((capacity, len(columns)), np.nan)
+        self.backing = Path(backing) if backing is not None else None
+        shape = (capacity, len(columns))
+        self.data: np.ndarray
+        if self.backing is not None:
+            self.backing.parent.mkdir(parents=True, exist_ok=True)
+            self.data = np.lib.format.open_memmap(self.backing, mode="w+", dtype=np.float64,
+                                                  shape=shape)
+            self.data[:] = np.nan
+            self.backing.with_suffix(".columns").write_text(",".join(columns) + "\n")
+        else:
+            self.data = np.full(shape, np.nan)
         self.rows = 0
         self.capacity = capacity
         self.dropped = 0  # rows that did not fit (counted, not silently lost)
@@ -169,6 +185,22 @@ class CycleLog:
         np.savetxt(tmp, self.table(), delimiter=",", header=",".join(self.columns),
                    comments="", fmt="%.17g")  # round-trips doubles exactly
         os.replace(tmp, path)
+        if self.backing is not None and self.backing.exists():
+            self.backing.unlink()
+            self.backing.with_suffix(".columns").unlink(missing_ok=True)
+
+
+def recover_partial(npy: str | Path) -> Path:
+    """A killed node's memory-mapped log -> the CSV it would have written (NaN rows cut)."""
+    src = Path(npy)
+    data = np.load(src, mmap_mode="r")
+    written = ~np.all(np.isnan(data), axis=1)
+    n = int(np.nonzero(written)[0][-1]) + 1 if written.any() else 0
+    columns = src.with_suffix(".columns").read_text().strip()
+    out = src.with_name(src.name.replace(".partial.npy", ".csv"))
+    np.savetxt(out, np.asarray(data[:n]), delimiter=",", header=columns, comments="",
+               fmt="%.17g")
+    return out
 
 
 PERCENTILES = (50.0, 90.0, 99.0, 99.9)
