@@ -86,7 +86,14 @@ class Workspace:
         self.non_finite = False
 
     def reset(self) -> None:
-        self.__init__()  # type: ignore[misc]
+        """Back to the initial state, in place (the lists keep their identity)."""
+        for values in (self.tau, self.tau_eq, self.s, self.sdot, self.kfuzz, self.e,
+                       self.integral):
+            values[0] = values[1] = 0.0
+        self.saturated[0] = self.saturated[1] = False
+        self.started = False
+        self.lyapunov_checked = self.lyapunov_violations = 0
+        self.non_finite = False
 
 
 def _sign(x: float) -> float:

@@ -110,3 +110,13 @@ def test_lyapunov_monitor_counts_violations() -> None:
     for k in range(5):
         law.step(ws, *Q, _ref(e=(0.01 * (k + 1), 0.01 * (k + 1)), ed=(0, 0)), 1e-3)
     assert ws.lyapunov_checked == 8 and ws.lyapunov_violations == 8
+
+
+def test_workspace_reset_is_in_place_and_complete() -> None:
+    law, ws = Law(LawParams(), NOMINAL), Workspace()
+    tau = law.step(ws, *Q, _ref(), 1e-3)
+    law.step(ws, math.nan, 0.0, 0.0, 0.0, _ref(), 1e-3)
+    ws.reset()
+    fresh = Workspace()
+    assert tau is ws.tau
+    assert vars(ws) == vars(fresh)
