@@ -32,6 +32,7 @@ from uwarm_common.config import to_dict
 from uwarm_common.protocol import (
     LAW_IDS,
     LAW_NAMES,
+    OPERATOR_RESYNC_NS,
     FaultReason,
     LawId,
     OpCommand,
@@ -73,7 +74,7 @@ class ControllerNode:
         self.laws = {name: replace(cfg.law, law=name) for name in LAW_NAMES.values()}
         # receive streams
         self.rx_encoder = Receiver(codec["ENCODER_FEEDBACK"], cfg.counter_max_delta)
-        self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14)
+        self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14, OPERATOR_RESYNC_NS)
         enc = codec["ENCODER_FEEDBACK"]
         self.i_enc_counter = enc.index("Encoder_Counter")
         self.i_enc_j1, self.i_enc_j2 = enc.index("Encoder_Joint1"), enc.index("Encoder_Joint2")
@@ -172,7 +173,7 @@ class ControllerNode:
                 self._fault(FaultReason.COUNTER_JUMP)
             return 1
         if fid == self.operator_id:
-            status = self.rx_operator.accept(msg.data)
+            status = self.rx_operator.accept(msg.data, self.clock())
             if status == Status.OK:
                 self._operator(int(self.rx_operator.values[self.i_op_cmd]),
                                int(self.rx_operator.values[self.i_op_law]))

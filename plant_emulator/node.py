@@ -26,7 +26,7 @@ from plant_emulator.faults import BusFaultInjector, FaultConfig
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.config import require, to_dict
-from uwarm_common.protocol import OpCommand, check_protocol
+from uwarm_common.protocol import OPERATOR_RESYNC_NS, OpCommand, check_protocol
 from uwarm_common.timing import (
     CpuMeter,
     CycleLog,
@@ -79,7 +79,7 @@ class PlantNode:
         self.period_ns = round(1e9 * cfg.plant.period)
         tq = codec["TORQUE_COMMAND"]
         self.rx_torque = Receiver(tq, cfg.counter_max_delta)
-        self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14)
+        self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14, OPERATOR_RESYNC_NS)
         self.i_echo = tq.index("TorqueCmd_EchoCounter")
         self.i_j1, self.i_j2 = tq.index("TorqueCmd_Joint1"), tq.index("TorqueCmd_Joint2")
         self.i_en = tq.index("TorqueCmd_Enable")
@@ -180,7 +180,7 @@ class PlantNode:
                 r[0] = self.last_latency_us
             return echo
         if fid == self.operator_id:
-            if self.rx_operator.accept(msg.data) == Status.OK:
+            if self.rx_operator.accept(msg.data, now) == Status.OK:
                 command = int(self.rx_operator.values[self.i_op])
                 if command == OpCommand.ESTOP:  # defence in depth: the drives obey too
                     self.estopped = True

@@ -195,11 +195,17 @@ class Receiver:
     resynchronises on the next frame.  ``values`` is only overwritten by accepted frames.
     """
 
-    def __init__(self, codec: MessageCodec, max_delta: int = 3) -> None:
+    def __init__(self, codec: MessageCodec, max_delta: int = 3,
+                 resync_after_ns: int = 0) -> None:
         if not 1 <= max_delta <= 14:
             raise ValueError("max_delta must be in 1..14")
         self.codec = codec
         self.max_delta = max_delta
+        # Event streams (operator commands) may come from more than one tool, each with its
+        # own counter: after this long without a frame the counter check starts afresh, so
+        # only a repeat within the window counts as STALE.  0 = never (cyclic streams).
+        self.resync_after_ns = resync_after_ns
+        self._last_accept_ns = 0
         self.values: list[float] = [0.0] * len(codec.signals)
         self._scratch: list[float] = [0.0] * len(codec.signals)
         self.last_counter = -1
@@ -207,7 +213,9 @@ class Receiver:
         self.lost = 0
         self.rejected = [0] * len(Status)
 
-    def accept(self, data: bytes | bytearray) -> Status:
+    def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
+        if self.resync_after_ns and now_ns - self._last_accept_ns > self.resync_after_ns:
+            self.last_counter = -1
         scratch = self._scratch
         status = self.codec.decode(data, scratch)
         if status == 0:
@@ -225,6 +233,7 @@ class Receiver:
         if status == 0:
             self._scratch, self.values = self.values, scratch
             self.accepted += 1
+            self._last_accept_ns = now_ns
             return Status.OK
         self.rejected[status] += 1
         return Status(status)

@@ -47,6 +47,10 @@ class OpCommand(IntEnum):
     RESET = 7
 
 
+# Operator commands are events, possibly from several tools with their own alive counters:
+# only a repeated counter within this window is STALE (see codec.Receiver.resync_after_ns).
+OPERATOR_RESYNC_NS = 100_000_000
+
 LAW_NAMES: dict[LawId, Literal["smc", "sm_pidfc_sign", "sm_pidfc_exp"]] = {
     LawId.SMC: "smc", LawId.SM_PIDFC_SIGN: "sm_pidfc_sign", LawId.SM_PIDFC_EXP: "sm_pidfc_exp"}
 LAW_IDS = {name: law for law, name in LAW_NAMES.items()}

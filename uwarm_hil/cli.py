@@ -5,7 +5,18 @@ from __future__ import annotations
 import argparse
 import sys
 
-from uwarm_hil import busload, bustest, inject, isolated, paper, pareto, replay, report, run
+from uwarm_hil import (
+    busload,
+    bustest,
+    inject,
+    isolated,
+    operator,
+    paper,
+    pareto,
+    replay,
+    report,
+    run,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -14,7 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Underwater-arm SM-PIDFC hardware-in-the-loop: run the controller against "
                     "the emulated arm over CAN, reproduce the paper, inspect the bus.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (run, paper, pareto, report, replay, busload, bustest, inject, isolated):
+    for module in (run, paper, pareto, report, replay, operator, busload, bustest, inject,
+                   isolated):
         module.add_parser(sub)
     return parser
 

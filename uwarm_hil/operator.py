@@ -1,11 +1,14 @@
-"""The OPERATOR node's side of the contract: sending OPERATOR_COMMAND frames."""
+"""``uwarm-hil operator``: the OPERATOR node's side of the contract (OPERATOR_COMMAND)."""
 
 from __future__ import annotations
 
+import argparse
+
 import can
 
-from uwarm_common.codec import Codec, Transmitter
-from uwarm_common.protocol import LawId, OpCommand
+from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.codec import Codec, Transmitter, load_codec
+from uwarm_common.protocol import LAW_IDS, LawId, OpCommand
 
 
 class OperatorLink:
@@ -22,3 +25,30 @@ class OperatorLink:
         self.tx.values[self.i_law] = int(law)
         self.msg.data[:] = self.tx.pack()
         self.bus.send(self.msg)
+
+
+COMMANDS = {c.name.lower().replace("_", "-"): c for c in OpCommand if c != OpCommand.NONE}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("operator", help="send an OPERATOR_COMMAND (enable, estop, law, ...)",
+                       description="The OPERATOR node: one E2E-protected OPERATOR_COMMAND frame.")
+    add_bus_arguments(p)
+    p.add_argument("command", choices=sorted(COMMANDS))
+    p.add_argument("--law", choices=sorted(LAW_IDS), default="smc",
+                   help="for select-law (the controller accepts it outside ACTIVE only)")
+    p.add_argument("--repeat", type=int, default=1, help="send it this many times (new counter "
+                                                         "each; for lossy buses)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    bus = open_bus(config_from_namespace(args))
+    try:
+        link = OperatorLink(bus, load_codec())
+        for _ in range(max(1, args.repeat)):
+            link.send(COMMANDS[args.command], LAW_IDS[args.law])
+    finally:
+        bus.shutdown()
+    print(f"sent {args.command}" + (f" {args.law}" if args.command == "select-law" else ""))
+    return 0

@@ -94,7 +94,9 @@ def main() -> None:
         lambda: w.watchdog is not None and w.watchdog[0] == 1, 2.0)
     c = controller("--feedback-timeout", "20")
     out["restarted_controller_ready_s"] = w.until(lambda: w.state == State.READY, 30.0)
-    w.op.send(OpCommand.ENABLE)
+    # this time as a user would: the operator CLI
+    subprocess.run([PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS], check=True,
+                   capture_output=True)
     out["enabled_after_restart_s"] = w.until(lambda: w.state == State.ACTIVE, 2.0)
     out["plant_watchdog_cleared"] = w.watchdog is not None and w.watchdog[0] == 0
     w.pump(0.5)

@@ -157,3 +157,11 @@ def test_encoder_resolution_is_in_the_dbc() -> None:
     assert sig.maximum >= cpr and sig.minimum <= -cpr  # at least +-1 turn
     assert CODEC["TORQUE_COMMAND"].signal("TorqueCmd_Joint1").scale <= 0.01
     assert CODEC["TORQUE_COMMAND"].signal("TorqueCmd_Joint1").maximum >= 50
+
+
+def test_event_stream_accepts_a_second_sender_after_the_resync_window() -> None:
+    rx = Receiver(CODEC["OPERATOR_COMMAND"], 14, resync_after_ns=100)
+    tool_a, tool_b = _frames("OPERATOR_COMMAND", 1)[0], _frames("OPERATOR_COMMAND", 1)[0]
+    assert rx.accept(tool_a, now_ns=1000) == Status.OK
+    assert rx.accept(tool_b, now_ns=1050) == Status.STALE  # a repeat inside the window
+    assert rx.accept(tool_b, now_ns=1200) == Status.OK  # another tool, later: accepted
