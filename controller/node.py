@@ -27,6 +27,7 @@ import numpy as np
 
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
+from controller.laws import Workspace
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.config import to_dict
 from uwarm_common.protocol import (
@@ -54,6 +55,7 @@ from uwarm_common.timing import (
 TRACE_COLUMNS = ("t", "cycle", "q1", "q2", "qd1", "qd2", "q1d", "q2d", "tau1", "tau2",
                  "s1", "s2", "kfuzz1", "kfuzz2", "state")
 LOCKSTEP_FEEDBACK_TIMEOUT_S = 1.0
+REHEARSAL_NS = 80_000  # time allowed for the cache-warming rehearsal before the spin tail
 
 
 class ControllerNode:
@@ -143,6 +145,7 @@ class ControllerNode:
         self._offset_ns = time.time_ns() - now_ns()
         self._last_feedback_ns = clock()
         self._prev_wake = 0
+        self._scratch_ws = Workspace()  # for cache warming only
 
     # ---------------------------------------------------------------- read
     def _arrival_ns(self, msg: can.Message) -> int:
@@ -359,6 +362,11 @@ class ControllerNode:
             self.shutdown_output()
             release_realtime()
 
+    def _rehearse(self) -> None:
+        core = self.core
+        core.law.step(self._scratch_ws, core.q[0], core.q[1], core.qd[0], core.qd[1],
+                      core.ref, self.cfg.period)
+
     def _drain(self) -> int:
         """Handle every frame waiting on the bus; returns how many were rejected."""
         rejected = 0
@@ -381,9 +389,16 @@ class ControllerNode:
         clock = self.clock
         phase_lock = self.cfg.phase_lock
         target = int(self.cfg.phase_target_us * 1000)
+        warm = self.cfg.realtime.warm_cache
         rejected = 0
         while self.running and (max_cycles < 0 or self.cycles < max_cycles):
             deadline = start + k * period + self.phase_shift_ns
+            if warm and spin:
+                # Cache warming: other processes evict the law's code and data while we
+                # sleep, which doubles its cost after the wake.  Rehearse the step on a
+                # scratch workspace just before the spin tail (no effect on state).
+                self.sleep(deadline - spin - REHEARSAL_NS, 0)
+                self._rehearse()
             self.sleep(deadline, spin)
             wake = clock()
             rejected += self._drain()

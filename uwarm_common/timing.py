@@ -64,6 +64,7 @@ class RealtimeConfig:
     # spin tail before each deadline: keeps the core out of idle states so the wake is on
     # time (p50 lateness ~1 us instead of ~45 us here) at ~10 % of a core; 0 = pure sleep
     spin_us: int = 100
+    warm_cache: bool = True  # rehearse the law at the start of the spin tail (controller)
 
     def __post_init__(self) -> None:
         require(1 <= self.priority <= 99, f"priority = {self.priority}: expected 1..99")
