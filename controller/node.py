@@ -70,6 +70,7 @@ class ControllerNode:
         self.clock = clock
         self.sleep = sleep
         self.period_ns = round(1e9 / cfg.rate_hz)
+        self.stale_ns = cfg.feedback_timeout_periods * self.period_ns  # older feedback: FAULT
         cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, cpr,
                                    cfg.velocity_bandwidth_hz)
@@ -240,8 +241,7 @@ class ControllerNode:
             return False
         if self.cfg.lockstep:
             return True
-        age = self.clock() - self.feedback_arrival_ns
-        return age <= self.cfg.feedback_timeout_periods * self.period_ns
+        return self.clock() - self.feedback_arrival_ns <= self.stale_ns
 
     # ---------------------------------------------------------------- update + write
     def update(self, now: int) -> None:
@@ -256,9 +256,7 @@ class ControllerNode:
         if self.state == State.ACTIVE:
             if values[self.i_enc_fault]:
                 self._fault(FaultReason.PLANT_FAULT)
-            elif not self.cfg.lockstep and \
-                    now - self.feedback_arrival_ns > self.cfg.feedback_timeout_periods \
-                    * self.period_ns:
+            elif not self.cfg.lockstep and now - self.feedback_arrival_ns > self.stale_ns:
                 self._fault(FaultReason.FEEDBACK_STALE)
         if self.state == State.ACTIVE and self.fresh:
             # feedback periods since the frame the law last used (> 1 after lost frames)
