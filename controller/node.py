@@ -43,11 +43,10 @@ from uwarm_common.protocol import (
 from uwarm_common.timing import (
     CpuMeter,
     CycleLog,
-    acquire_realtime,
     histogram,
     now_ns,
     percentiles,
-    release_realtime,
+    realtime_privileges,
     sleep_until,
     write_json_atomic,
 )
@@ -349,16 +348,12 @@ class ControllerNode:
         self.running = False
 
     def run(self) -> None:
-        self.realtime_report = acquire_realtime(self.cfg.realtime)
-        self.cpu.start()
-        try:
-            if self.cfg.lockstep:
-                self._run_lockstep()
-            else:
-                self._run_realtime()
-        finally:
-            self.shutdown_output()
-            release_realtime()
+        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
+            self.cpu.start()
+            try:
+                (self._run_lockstep if self.cfg.lockstep else self._run_realtime)()
+            finally:
+                self.shutdown_output()
 
     def _rehearse(self) -> None:
         core = self.core

@@ -31,10 +31,9 @@ from uwarm_common.timing import (
     CpuMeter,
     CycleLog,
     RealtimeConfig,
-    acquire_realtime,
     now_ns,
     percentiles,
-    release_realtime,
+    realtime_privileges,
     sleep_until,
     write_json_atomic,
 )
@@ -300,15 +299,9 @@ class PlantNode:
 
     # ------------------------------------------------------------------ loops
     def run(self) -> None:
-        self.realtime_report = acquire_realtime(self.cfg.realtime)
-        self.cpu.start()
-        try:
-            if self.cfg.lockstep:
-                self._run_lockstep()
-            else:
-                self._run_realtime()
-        finally:
-            release_realtime()
+        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
+            self.cpu.start()
+            (self._run_lockstep if self.cfg.lockstep else self._run_realtime)()
 
     def _steps_wanted(self) -> int:
         d = self.cfg.duration_s

@@ -13,6 +13,8 @@ import gc
 import json
 import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,6 +122,16 @@ class CpuMeter:
 def release_realtime() -> None:
     gc.enable()
     gc.unfreeze()
+
+
+@contextmanager
+def realtime_privileges(cfg: RealtimeConfig) -> Iterator[dict[str, str]]:
+    """``acquire_realtime`` for the body of a loop; the collector is back afterwards."""
+    report = acquire_realtime(cfg)
+    try:
+        yield report
+    finally:
+        release_realtime()
 
 
 # Per-cycle record: one row per control period, columns fixed.
