@@ -36,3 +36,23 @@ def vcan0() -> str:
     if not vcan_exists("vcan0"):
         pytest.skip("SocketCAN present but no vcan0 interface: run tools/setup_vcan.sh")
     return "vcan0"
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses(monkeypatch):
+    """Fail a test that leaves a python-can bus open (as python-can's own suite does)."""
+    import can
+
+    opened: list[can.BusABC] = []
+    real_init = can.BusABC.__init__
+
+    def tracking_init(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        real_init(self, *args, **kwargs)
+        opened.append(self)
+
+    monkeypatch.setattr(can.BusABC, "__init__", tracking_init)
+    yield
+    leaked = [b for b in opened if not b._is_shutdown]
+    for bus in leaked:
+        bus.shutdown()
+    assert not leaked, f"test left {len(leaked)} CAN bus(es) open: {leaked}"
