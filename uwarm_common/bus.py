@@ -39,6 +39,15 @@ def config_from_namespace(namespace: argparse.Namespace) -> dict[str, Any]:
     return config
 
 
+def bus_flags(config: dict[str, Any]) -> list[str]:
+    """The python-can flags that reproduce ``config`` for a child process."""
+    flags = []
+    for key, flag in (("interface", "-i"), ("channel", "-c"), ("bitrate", "-b")):
+        if config.get(key) not in (None, ""):
+            flags += [flag, str(config[key])]
+    return flags
+
+
 def resolve_config(config: dict[str, Any] | None = None) -> dict[str, Any]:
     """Layer explicit settings over env vars and ~/.canrc, as ``can.Bus`` would."""
     try:

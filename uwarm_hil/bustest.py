@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.bus import add_bus_arguments, bus_flags, config_from_namespace, open_bus
 from uwarm_common.codec import Receiver, Status, Transmitter, load_codec
 from uwarm_common.timing import now_ns, percentiles
 
@@ -31,17 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _flags(args: argparse.Namespace) -> list[str]:
-    cfg = config_from_namespace(args)
-    out = []
-    for key, flag in (("interface", "-i"), ("channel", "-c"), ("bitrate", "-b")):
-        if key in cfg:
-            out += [flag, str(cfg[key])]
-    return out
-
-
 def main(args: argparse.Namespace) -> int:
-    flags = _flags(args)
+    flags = bus_flags(config_from_namespace(args))
     responder = subprocess.Popen([sys.executable, "-m", "uwarm_hil.bustest", "respond",
                                   "--count", str(args.count), *flags], stdout=subprocess.PIPE,
                                  text=True)

@@ -27,6 +27,7 @@ from controller.laws import LAWS
 from plant_emulator.dynamics import MODELS
 from uwarm_common.bus import (
     add_bus_arguments,
+    bus_flags,
     config_from_namespace,
     open_bus,
     resolve_config,
@@ -111,14 +112,6 @@ class LiveMonitor(can.Listener):
                     f"e_rms {rms * 1e3:7.3f} mrad ")
 
 
-def _bus_flags(config: dict[str, Any]) -> list[str]:
-    flags = []
-    for key, flag in (("interface", "-i"), ("channel", "-c"), ("bitrate", "-b")):
-        if config.get(key) not in (None, ""):
-            flags += [flag, str(config[key])]
-    return flags
-
-
 def choose_bus(args: argparse.Namespace) -> dict[str, Any] | None:
     """The bus config to use here, or None when we must re-run inside a namespace."""
     explicit = config_from_namespace(args)
@@ -160,7 +153,7 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
     run_dir = Path(args.out or f"runs/{stamp}-{args.law}-{mode}").resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
     codec = load_codec()
-    flags = _bus_flags(bus_cfg)
+    flags = bus_flags(bus_cfg)
     common = flags + ["--run-dir", str(run_dir)] + (["--no-realtime"] if args.no_realtime else [])
     ctrl_cmd = [sys.executable, "-m", "controller.cli", *common, "--law", args.law,
                 "--enable-on-start", "--feedback-timeout", str(args.feedback_timeout)]
