@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from controller.laws import Law, LawParams, Workspace
+from controller.laws import LawParams, Workspace, make_law
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
 from uwarm_common.arm_model import ArmParams
@@ -18,7 +18,7 @@ from uwarm_common.arm_model import ArmParams
 class ControllerCore:
     def __init__(self, law: LawParams, nominal: ArmParams, trajectory: Trajectory,
                  period: float, counts_per_rev: int, velocity_bandwidth_hz: float) -> None:
-        self.law = Law(law, nominal)
+        self.law = make_law(law, nominal)
         self.trajectory = trajectory
         self.period = period
         self.rad_per_count = 2.0 * math.pi / counts_per_rev
@@ -33,7 +33,7 @@ class ControllerCore:
         self.velocity.reset()
 
     def set_law(self, law: LawParams) -> None:
-        self.law = Law(law, self.law.nominal)
+        self.law = make_law(law, self.law.nominal)
         self.ws.reset()
 
     def from_counts(self, t: float, counts1: float, counts2: float, steps: int = 1) -> list[float]:

@@ -1,20 +1,20 @@
-"""The plant emulator's CAN node: the arm behind encoder and torque frames.
+"""The plant-emulator process, wired: hardware interface + drive guard + plant + runner.
 
-Real time: every period, drain torque frames (keep the newest valid one), check the
-watchdog, send the encoder frame of the state at this tick, then integrate one period with
-the held torque.  Lockstep: send the encoder frame for step k, wait for the torque frame
-that echoes its counter, integrate one period with it, repeat; until a valid torque frame
-has arrived the watchdog bit is set and frames are re-sent every ``handshake_ms``, so start
-order does not matter and the controller never steps on a frame the plant did not advance.
+Real time: the runner ticks at ``substeps`` times the frame rate.  Each substep drains the
+bus (a torque is applied within one substep of its arrival, as a drive would), checks the
+watchdog and integrates one RK4 substep with the held torque; the first substep of each
+period also sends the encoder frame of the state at that instant.  Deadlines the plant
+missed are still integrated, so simulated time stays locked to wall time.
 
-The plant matches each torque frame's echoed counter to the time it sent that encoder frame:
-that is the encoder -> torque latency, measured on one clock (CLOCK_MONOTONIC).
+Lockstep: send the encoder frame for step k, wait for the torque frame that echoes its
+counter, integrate one period with it, repeat.  Until a valid torque frame has arrived the
+watchdog bit is set and frames are re-sent every ``handshake_ms``, so start order does not
+matter and the controller never steps on a frame the plant did not advance.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,14 +22,18 @@ from typing import Any
 
 import can
 
-from plant_emulator.faults import BusFaultInjector, FaultConfig
+from plant_emulator.faults import FaultConfig
+from plant_emulator.guard import DriveGuard
+from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
 from plant_emulator.plant import Plant, PlantConfig
-from uwarm_common.codec import Codec, Receiver, Status, Transmitter
+from uwarm_common.codec import Codec
 from uwarm_common.config import require, to_dict
-from uwarm_common.protocol import OPERATOR_RESYNC_NS, OpCommand, check_protocol
+from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
+from uwarm_common.protocol import OpCommand, check_protocol
+from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
+from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.timing import (
     CpuMeter,
-    CycleLog,
     RealtimeConfig,
     now_ns,
     percentiles,
@@ -37,9 +41,6 @@ from uwarm_common.timing import (
     sleep_until,
     write_json_atomic,
 )
-
-PLANT_COLUMNS = ("t", "step", "q1", "q2", "qd1", "qd2", "tau1", "tau2", "enable",
-                 "watchdog", "latency_us", "lateness_us", "rejected")
 
 
 @dataclass(frozen=True)
@@ -58,379 +59,286 @@ class PlantNodeConfig:
     dbc: str = ""
 
     def __post_init__(self) -> None:
-        require(self.watchdog_ms > 0, "watchdog_ms must be > 0")
-        require(self.handshake_ms > 0, "handshake_ms must be > 0")
-        require(self.duration_s >= 0, "duration_s must be >= 0")
+        require(math.isfinite(self.watchdog_ms) and 0 < self.watchdog_ms <= 1000,
+                f"watchdog_ms = {self.watchdog_ms}: expected 0 < watchdog_ms <= 1000")
+        require(math.isfinite(self.handshake_ms) and 0 < self.handshake_ms <= 10000,
+                f"handshake_ms = {self.handshake_ms}: expected 0 < handshake_ms <= 10000")
+        require(math.isfinite(self.lockstep_resend_ms) and self.lockstep_resend_ms > 0,
+                "lockstep_resend_ms must be a finite number > 0")
+        require(math.isfinite(self.duration_s) and self.duration_s >= 0,
+                f"duration_s = {self.duration_s}: expected a finite number >= 0")
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
+        require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
+
+NAN = math.nan
+
+
+@dataclass(slots=True)
+class PlantSample:
+    """One row of plant_trace.csv per period."""
+
+    t: float = NAN
+    step: float = NAN
+    q1: float = NAN
+    q2: float = NAN
+    qd1: float = NAN
+    qd2: float = NAN
+    tau1: float = NAN
+    tau2: float = NAN
+    enable: float = NAN
+    watchdog: float = NAN
+    latency_us: float = NAN
+    lateness_us: float = NAN
+    rejected: float = NAN
+
+
+@dataclass(slots=True)
+class Latency:
+    """One encoder -> torque latency sample."""
+
+    latency_us: float = NAN
 
 
 class PlantNode:
     def __init__(self, cfg: PlantNodeConfig, bus: can.BusABC, codec: Codec,
-                 capacity: int | None = None, clock: Callable[[], int] = now_ns,
+                 clock: Callable[[], int] = now_ns,
+                 sleep: Callable[[int, int], None] = sleep_until,
                  run_dir: str | Path | None = None) -> None:
         check_protocol(codec)
         self.cfg = cfg
-        self.bus = bus
-        self.codec = codec
         self.clock = clock
-        cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
-        self.plant = Plant(cfg.plant, cpr)
-        self.period_ns = round(1e9 * cfg.plant.period)
-        tq = codec["TORQUE_COMMAND"]
-        self.rx_torque = Receiver(tq, cfg.counter_max_delta)
-        self.rx_operator = Receiver(codec["OPERATOR_COMMAND"], 14, OPERATOR_RESYNC_NS)
-        self.i_echo = tq.index("TorqueCmd_EchoCounter")
-        self.i_j1, self.i_j2 = tq.index("TorqueCmd_Joint1"), tq.index("TorqueCmd_Joint2")
-        self.i_en = tq.index("TorqueCmd_Enable")
-        j1 = tq.signal("TorqueCmd_Joint1")
-        self.tau_range = (j1.minimum, j1.maximum)
-        self.i_op = codec["OPERATOR_COMMAND"].index("OpCmd_Command")
-        self.torque_id = tq.frame_id
-        self.operator_id = codec["OPERATOR_COMMAND"].frame_id
-        self.ignored_ids = {codec[n].frame_id for n in (
-            "ENCODER_FEEDBACK", "CONTROLLER_STATUS", "CONTROLLER_SURFACE",
-            "CONTROLLER_TRACKING", "PLANT_STATUS")}
-        self.tx_encoder = Transmitter(codec["ENCODER_FEEDBACK"])
-        self.tx_status = Transmitter(codec["PLANT_STATUS"])
-        enc = codec["ENCODER_FEEDBACK"]
-        self.i_c1, self.i_c2 = enc.index("Encoder_Joint1"), enc.index("Encoder_Joint2")
-        self.i_wd = enc.index("Encoder_WatchdogTripped")
-        self.i_lockstep = enc.index("Encoder_Lockstep")
-        self.i_fault = enc.index("Encoder_PlantFault")
-        self.msg_encoder = can.Message(arbitration_id=enc.frame_id, is_extended_id=False,
-                                       data=bytearray(enc.length))
-        self._i_status = self.tx_status.codec.indices(
-            "PlantStatus_WatchdogTripped", "PlantStatus_Lockstep", "PlantStatus_FaultsActive",
-            "PlantStatus_SimTime", "PlantStatus_Rejected")
-        self.msg_status = can.Message(arbitration_id=self.tx_status.codec.frame_id,
-                                      is_extended_id=False, data=bytearray(8))
-        self.sent_at = [0] * 16  # send time of each encoder counter value
-        self.injector = BusFaultInjector(cfg.faults.bus)
-        self.pending: list[tuple[int, can.Message, int]] = []  # delayed frames (release, msg, n)
-        self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
-        self.faults_active = cfg.faults.active_bits(cfg.plant.encoder_noise_counts,
-                                                    cfg.plant.torque_limit > 0)
-        self.tau = [0.0, 0.0]
-        self.enable = False
-        self.last_valid_ns = 0
-        self.watchdog_tripped = True  # until the first valid torque frame
-        self.watchdog_trips = 0
-        self.estopped = False
+        self.bus = bus
+        self.hw = PlantHardware(bus, codec, cfg.counter_max_delta, cfg.faults.bus, cfg.lockstep,
+                                clock)
+        self.plant = Plant(cfg.plant, self.hw.counts_per_rev)
+        self.guard = DriveGuard(round(cfg.watchdog_ms * 1e6), self.hw.torque_frames.range)
+        p = cfg.plant
+        self.substeps = p.substeps
+        self.period_ns = round(1e9 * p.period)
+        self.sub_dt = p.period / p.substeps
+        spin = cfg.realtime.spin_us * 1000 if cfg.realtime.enabled else 0
+        self.runner = Runner(self.period_ns // p.substeps, clock=clock, sleep=sleep,
+                             spin_ns=spin, spin_every=p.substeps)
+        self.steps_wanted = round(cfg.duration_s * p.rate_hz) if cfg.duration_s > 0 else -1
+        self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * p.rate_hz))
+        self.current_active = p.current.active
+        self.faults_active = cfg.faults.active_bits(p.encoder_noise_counts, p.torque_limit > 0,
+                                                    self.current_active)
+        d = Path(run_dir) if run_dir else None
+        self.log = RecordLog(record_fields(PlantSample),
+                             d / f"plant_trace{PARTIAL_SUFFIX}" if d else None)
+        self.latency = RecordLog(record_fields(Latency))
+        self.sample = PlantSample()
+        self.latency_row = Latency()
+        self.feedback = JointFeedback()
+        self.feedback.lockstep = cfg.lockstep
+        self.status = PlantStatus()
+        self.status.lockstep = cfg.lockstep
+        self.phase_ns = 0
         self.fault = False
         self.last_latency_us = math.nan
         self.last_echo = -1
-        self.unknown = 0
-        self.not_data = 0
-        self.send_errors = 0
+        self.tick = False  # this substep is the first of a period (feedback goes out)
+        self.sub_index = 0  # next substep to integrate
+        self.rejected = 0
+        self.lateness_us = 0.0
+        self.skipped_periods = 0
+        self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.delivered = True
         self._waiting_for = -1
         self._sent_ns = 0
-        self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
-        self.skipped_periods = 0
-        self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
-        self.running = True
+        self._step_due = False
         self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
-        self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * cfg.plant.rate_hz))
-        if capacity is None:
-            seconds = cfg.duration_s if cfg.duration_s > 0 else 600.0
-            capacity = int(seconds * cfg.plant.rate_hz) + 1000
-        d = Path(run_dir) if run_dir else None
-        self.log = CycleLog(capacity, PLANT_COLUMNS,
-                            backing=d / "plant_trace.partial.npy" if d else None)
-        self.latency = CycleLog(capacity, ("latency_us",))
+        self.stop_reason = ""
 
-    def stop(self, *_: object) -> None:
-        self.running = False
+    # ------------------------------------------------------------------ frames in
+    def on_torque(self, cmd: TorqueCommand, now: int) -> None:
+        first = self.guard.command(cmd.tau1, cmd.tau2, cmd.enable, now)
+        echo = cmd.echo_counter
+        if first or echo == self.last_echo:
+            return  # first reply after start or a trip, or a re-sent hold: not a latency
+        self.last_echo = echo
+        sent = self.hw.sent_ns[echo]
+        self.last_latency_us = (cmd.arrival_ns - sent) * 1e-3 if sent else math.nan
+        self.latency_row.latency_us = self.last_latency_us
+        self.latency.append(self.latency_row)
 
-    # ------------------------------------------------------------------ frames
-    def handle(self, msg: can.Message, now: int) -> int:
-        """Returns the echoed counter of an accepted torque frame, -1 otherwise."""
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id:
-            self.not_data += 1
-            return -1
-        fid = msg.arbitration_id
-        if fid == self.torque_id:
-            if self.injector.active and self.injector.drop_rx():
-                return -2  # lost on the (emulated) bus: never reached the drive
-            if self.rx_torque.accept(msg.data) != Status.OK:
-                return -1
-            v = self.rx_torque.values
-            if not self.estopped:
-                self.enable = v[self.i_en] >= 0.5
-                lo, hi = self.tau_range  # a raw field can exceed the DBC range: clamp
-                self.tau[0] = min(max(v[self.i_j1], lo), hi) if self.enable else 0.0
-                self.tau[1] = min(max(v[self.i_j2], lo), hi) if self.enable else 0.0
-            self.last_valid_ns = now
-            echo = int(v[self.i_echo])
-            if self.watchdog_tripped:  # first reply after start or a trip: not a latency
-                self.watchdog_tripped = False
-                return echo
-            if echo == self.last_echo:
-                return echo  # the controller re-sent its held torque: no new latency sample
-            self.last_echo = echo
-            sent = self.sent_at[echo]
-            # arrival by the kernel's receive timestamp where there is one: the substep
-            # polling delay is the plant's, not the controller's
-            arrival = int(msg.timestamp * 1e9) - self._offset_ns if msg.timestamp else now
-            self.last_latency_us = (arrival - sent) * 1e-3 if sent else math.nan
-            r = self.latency.row()
-            if r is not None:
-                r[0] = self.last_latency_us
-            return echo
-        if fid == self.operator_id:
-            if self.rx_operator.accept(msg.data, now) == Status.OK:
-                command = int(self.rx_operator.values[self.i_op])
-                if command == OpCommand.ESTOP:  # defence in depth: the drives obey too
-                    self.estopped = True
-                    self.tau[0] = self.tau[1] = 0.0
-                elif command == OpCommand.RESET:
-                    self.estopped = False
-            return -1
-        if fid not in self.ignored_ids:
-            self.unknown += 1
-        return -1
-
-    def rejected_total(self) -> int:
-        return (sum(self.rx_torque.rejected) + sum(self.rx_operator.rejected) + self.unknown
-                + self.not_data)
-
-    def _watchdog(self, now: int) -> None:
-        if not self.watchdog_tripped and now - self.last_valid_ns > self.cfg.watchdog_ms * 1e6:
-            self.watchdog_tripped = True
-            self.watchdog_trips += 1
-        if self.watchdog_tripped or self.estopped:
-            self.tau[0] = self.tau[1] = 0.0
+    def on_operator(self, event: OperatorEvent) -> None:
+        if event.command == OpCommand.ESTOP:  # defence in depth: the drives obey too
+            self.guard.estop()
+        elif event.command == OpCommand.RESET:
+            self.guard.reset()
 
     def send_feedback(self) -> int:
-        tx = self.tx_encoder
-        c1, c2 = self.plant.encoder_counts()
-        v = tx.values
-        v[self.i_c1], v[self.i_c2] = c1, c2
-        v[self.i_wd] = 1 if self.watchdog_tripped else 0
-        v[self.i_lockstep] = 1 if self.cfg.lockstep else 0
-        v[self.i_fault] = 1 if self.fault else 0
-        counter = tx.counter
-        self.msg_encoder.data[:] = tx.pack()
-        self.sent_at[counter] = self.clock()
-        self.delivered = self._emit(self.msg_encoder)
-        return counter
-
-    def _send(self, msg: can.Message) -> None:
-        try:
-            self.bus.send(msg)
-        except can.CanError:
-            self.send_errors += 1
-
-    def _emit(self, msg: can.Message) -> bool:
-        """Send through the fault injector.  False: the frame will not arrive intact (in
-        lockstep that skips the exchange instead of waiting for a reply that cannot come)."""
-        if not self.injector.active:
-            self._send(msg)
-            return True
-        data = bytearray(msg.data)
-        corrupted_before = self.injector.counts["corrupted"]
-        copies, delay, hold = self.injector.plan_tx(data)
-        if copies == 0:
-            return False
-        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
-        intact = self.injector.counts["corrupted"] == corrupted_before
-        if not self.cfg.lockstep:
-            if delay > 0.0:
-                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
-                return intact
-            if hold and self.held is None:
-                self.held = (frame, copies)
-                return intact
-        for _ in range(copies):
-            self._send(frame)
-        if self.held is not None:
-            held, n = self.held
-            self.held = None
-            for _ in range(n):
-                self._send(held)
-        return intact
-
-    def _release_delayed(self, now: int) -> None:
-        if self.pending:
-            due = [p for p in self.pending if p[0] <= now]
-            if due:
-                self.pending = [p for p in self.pending if p[0] > now]
-                for _, frame, n in due:
-                    for _ in range(n):
-                        self._send(frame)
+        fb = self.feedback
+        fb.counts1, fb.counts2 = self.plant.encoder_counts()
+        fb.watchdog_tripped = self.guard.tripped
+        fb.plant_fault = self.fault
+        self.delivered = self.hw.write_feedback(fb)
+        return fb.counter
 
     def send_status(self) -> None:
-        tx = self.tx_status
-        v = tx.values
-        i_wd, i_ls, i_faults, i_time, i_rej = self._i_status
-        v[i_wd] = 1 if self.watchdog_tripped else 0
-        v[i_ls] = 1 if self.cfg.lockstep else 0
-        v[i_faults] = self.faults_active
-        v[i_time] = self.plant.t % 16777.0
-        v[i_rej] = self.rejected_total()
-        self.msg_status.data[:] = tx.pack()
-        self._send(self.msg_status)
+        st = self.status
+        st.watchdog_tripped = self.guard.tripped
+        st.faults_active = self.faults_active
+        st.sim_time = self.plant.t % 16777.0
+        st.rejected = self.hw.rejected_total()
+        self.hw.write_status(st)
 
-    def _record(self, lateness_us: float, rejected: int) -> None:
-        r = self.log.row()
-        if r is None:
-            return
-        p, x = self.plant, self.plant.x
-        r[0], r[1] = p.t, p.steps
-        r[2], r[3], r[4], r[5] = x[0], x[1], x[2], x[3]
-        r[6], r[7] = self.tau[0], self.tau[1]
-        r[8] = 1 if self.enable else 0
-        r[9] = 1 if self.watchdog_tripped else 0
-        r[10] = self.last_latency_us
-        r[11] = lateness_us
-        r[12] = rejected
+    def _fill_sample(self, lateness_us: float, rejected: int) -> None:
+        s, p, x, g = self.sample, self.plant, self.plant.x, self.guard
+        s.t, s.step = p.t, p.steps
+        s.q1, s.q2, s.qd1, s.qd2 = x[0], x[1], x[2], x[3]
+        s.tau1, s.tau2 = g.tau[0], g.tau[1]
+        s.enable = 1 if g.enable else 0
+        s.watchdog = 1 if g.tripped else 0
+        s.latency_us = self.last_latency_us
+        s.lateness_us = lateness_us
+        s.rejected = rejected
 
-    def _substep(self, dt: float) -> None:
-        self.plant.substep(self.tau[0], self.tau[1], dt)
+    # ------------------------------------------------------------------ real time
+    def read(self, now: int) -> None:
+        self.tick = self.runner.times.index % self.substeps == 0
+        self.hw.release_delayed(now)
+        self.rejected += self.hw.read(now, self.on_torque, self.on_operator)
 
-    def _advance(self) -> None:
+    def update(self, now: int) -> None:
+        self.guard.check(now)
+
+    def write(self, now: int) -> None:
+        if self.tick:
+            self.send_feedback()
+            if self.plant.steps % self.status_every == 0:
+                self.send_status()
+
+    def record(self, c: CycleTimes) -> None:
+        if self.tick:
+            self._fill_sample((c.wake - c.deadline) * 1e-3, self.rejected)
+            self.log.append(self.sample)
+            self.rejected = 0
+
+    def after(self, now: int) -> None:
+        self._integrate_substep()
+
+    def skipped(self, periods: int) -> None:
+        """Substeps whose deadlines passed: integrate them anyway (time stays locked to the
+        wall clock) with the torque held."""
+        for _ in range(periods):
+            if self.sub_index % self.substeps == 0:
+                self.skipped_periods += 1
+            self._integrate_substep()
+
+    def _integrate_substep(self) -> None:
+        g = self.guard
+        self.plant.substep(g.tau[0], g.tau[1], self.sub_dt)
+        self.sub_index += 1
+        if self.sub_index % self.substeps == 0:
+            self._finish_period()
+
+    def _finish_period(self) -> None:
         try:
-            self.plant.advance(self.tau[0], self.tau[1])
-        except FloatingPointError:
-            self.fault = True
-            self.running = False
-            raise
-
-    # ------------------------------------------------------------------ loops
-    def run(self) -> None:
-        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
-            self.cpu.start()
-            (self._run_lockstep if self.cfg.lockstep else self._run_realtime)()
-
-    def _steps_wanted(self) -> int:
-        d = self.cfg.duration_s
-        return round(d * self.cfg.plant.rate_hz) if d > 0 else -1
-
-    def _run_realtime(self) -> None:
-        """Tick: send feedback of the state now.  Then integrate the period in substeps,
-        draining the bus before each, so a torque is applied within one substep of its
-        arrival (as a drive would), not a whole period later."""
-        period = self.period_ns
-        substeps = self.cfg.plant.substeps
-        sub_ns = period // substeps
-        sub_dt = self.cfg.plant.period / substeps
-        spin = self.cfg.realtime.spin_us * 1000 if self.cfg.realtime.enabled else 0
-        start = self.clock() + period
-        k = 0
-        wanted = self._steps_wanted()
-        bus, clock = self.bus, self.clock
-        while self.running and (wanted < 0 or self.plant.steps < wanted):
-            tick = start + k * period
-            rejected_before = self.rejected_total()
-            lateness = 0.0
-            for i in range(substeps):
-                deadline = tick + i * sub_ns
-                sleep_until(deadline, spin if i == 0 else 0)  # the tick sends feedback
-                now = clock()
-                if i == 0:
-                    lateness = (now - deadline) * 1e-3
-                self._release_delayed(now)
-                msg = bus.recv(0.0)
-                while msg is not None:
-                    self.handle(msg, now)
-                    msg = bus.recv(0.0)
-                self._watchdog(now)
-                if i == 0:
-                    self.send_feedback()
-                    if k % self.status_every == 0:
-                        self.send_status()
-                    self._record(lateness, self.rejected_total() - rejected_before)
-                self._substep(sub_dt)
             self.plant.finish_period()
-            k += 1
-            behind = clock() - (start + k * period)
-            if behind > period:  # keep sim time locked to wall time: skip, count
-                skipped = behind // period
-                self.skipped_periods += skipped
-                for _ in range(skipped):
-                    self._advance()
-                k += skipped
+        except FloatingPointError as exc:
+            self.fault = True
+            self.stop_reason = str(exc)
+            self.runner.stop()
 
-    def _run_lockstep(self) -> None:
-        self.lockstep_begin()
-        while self.lockstep_poll(0.01):
-            pass
-
-    def lockstep_begin(self) -> None:
-        self._waiting_for = self.send_feedback()
-        self._sent_ns = self.clock()
-
-    def lockstep_poll(self, timeout: float) -> bool:
-        """Lockstep: wait (up to ``timeout``) for the torque answering our last feedback
-        frame; on it, advance one period and send the next.  False once the run is over."""
-        wanted = self._steps_wanted()
-        if not self.running or 0 <= wanted <= self.plant.steps:
-            return False
-        if not self.delivered and not self.watchdog_tripped:
-            self._skip_exchange()  # our frame was lost: no reply can come
-            self._next_feedback()
+    def finished(self) -> bool:
+        if 0 <= self.steps_wanted <= self.plant.steps:
+            self.stop_reason = self.stop_reason or "duration reached"
             return True
-        msg = self.bus.recv(timeout)
+        if self.log.error:
+            self.stop_reason = f"log: {self.log.error}"
+            return True
+        return False
+
+    # ------------------------------------------------------------------ lockstep
+    def begin(self) -> None:
+        self._next_feedback()
+
+    def poll(self, timeout: float) -> bool:
+        """A period is due when the torque answering our last feedback arrived, or when an
+        exchange was lost (the drive then holds its last torque: zero-order hold)."""
+        if not self.delivered and not self.guard.tripped:
+            self.skipped_exchanges += 1  # our frame was lost: no reply can come
+            return True
+        was_tripped = self.guard.tripped
+        echo, operator = self.hw.read_one(timeout)
         now = self.clock()
-        was_tripped = self.watchdog_tripped
-        echo = self.handle(msg, now) if msg is not None else -1
-        if echo == -2 and not was_tripped:
-            self._skip_exchange()  # the reply was lost on the bus
-            self._next_feedback()
+        if operator:
+            self.on_operator(self.hw.operator)
+        if echo >= 0:
+            self.on_torque(self.hw.torque, now)
+        if echo == LOST_ON_BUS and not was_tripped:
+            self.skipped_exchanges += 1  # the reply was lost on the bus
             return True
         if echo < 0 or echo != self._waiting_for:
-            limit = self.cfg.handshake_ms if self.watchdog_tripped else self.cfg.lockstep_resend_ms
+            limit = self.cfg.handshake_ms if self.guard.tripped else self.cfg.lockstep_resend_ms
             if now - self._sent_ns > limit * 1e6:
                 self._next_feedback()  # same state, new counter
-            return True
-        if not was_tripped:
-            self._step_lockstep()  # the torque computed from exactly this state
-        # (after the handshake reply, step 0 starts with a frame saying the plant is live)
-        self._next_feedback()
+            return False
+        if was_tripped:
+            self._next_feedback()  # the handshake reply: step 0 starts with a live frame
+            return False
         return True
 
     def _next_feedback(self) -> None:
         self._waiting_for = self.send_feedback()
         self._sent_ns = self.clock()
 
-    def _step_lockstep(self) -> None:
-        self._record(0.0, 0)
-        self._advance()
+    def lockstep_update(self, now: int) -> None:
+        self._fill_sample(0.0, 0)
+        g = self.guard
+        try:
+            self.plant.advance(g.tau[0], g.tau[1])
+        except FloatingPointError as exc:
+            self.fault = True
+            self.stop_reason = str(exc)
+            self.runner.stop()
         if self.plant.steps % self.status_every == 0:
             self.send_status()
 
-    def _skip_exchange(self) -> None:
-        """A lost frame: the drive holds its last torque for the period (zero-order hold)."""
-        self.skipped_exchanges += 1
-        self._step_lockstep()
+    # ------------------------------------------------------------------ life
+    def stop(self, *_: object) -> None:
+        self.stop_reason = self.stop_reason or "stopped by signal"
+        self.runner.stop()
+
+    def run(self) -> None:
+        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
+            self.cpu.start()
+            if self.cfg.lockstep:
+                self.runner.run_lockstep(LockstepPlant(self), 0.01)
+            else:
+                self.runner.run_realtime(self)
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
+        p = self.cfg.plant
         return {
             "role": "plant",
             "mode": "lockstep" if self.cfg.lockstep else "realtime",
-            "model": self.cfg.plant.model,
+            "model": p.model,
             "steps": self.plant.steps,
             "sim_time_s": self.plant.t,
+            "stop_reason": self.stop_reason,
             "encoder_to_torque_latency_us": percentiles(self.latency.column("latency_us")),
             "wake_lateness_us": percentiles(self.log.column("lateness_us")),
-            "torque_frames_accepted": self.rx_torque.accepted,
-            "torque_frames_lost": self.rx_torque.lost,
-            "rejected": {Status(i).name: n + self.rx_operator.rejected[i]
-                         for i, n in enumerate(self.rx_torque.rejected) if i}
-            | {"UNKNOWN_ID": self.unknown, "NOT_DATA": self.not_data},
-            "watchdog_trips": self.watchdog_trips,
+            **self.hw.frames_summary(),
+            "rejected": self.hw.rejected_summary(),
+            "watchdog_trips": self.guard.trips,
+            "missed_substeps": self.runner.missed,
             "skipped_periods": self.skipped_periods,
             "skipped_exchanges": self.skipped_exchanges,
-            "faults_active": self.cfg.faults.active_names(self.cfg.plant.encoder_noise_counts,
-                                                          self.cfg.plant.torque_limit > 0),
-            "faults_injected": dict(self.injector.counts),
-            "estopped": self.estopped,
-            "send_errors": self.send_errors,
+            "faults_active": self.cfg.faults.active_names(p.encoder_noise_counts,
+                                                          p.torque_limit > 0,
+                                                          self.current_active),
+            "faults_injected": dict(self.hw.injector.counts),
+            "estopped": self.guard.estopped,
             "realtime": self.realtime_report,
             "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
             "log_rows_dropped": self.log.dropped + self.latency.dropped,
+            "log_error": self.log.error,
             "config": to_dict(self.cfg),
         }
 
@@ -440,3 +348,27 @@ class PlantNode:
         self.log.save_csv(d / "plant_trace.csv")
         write_json_atomic(d / "plant_summary.json", self.summary())
 
+
+class LockstepPlant:
+    """The plant's lockstep face for the runner: poll -> advance one period -> next frame."""
+
+    def __init__(self, node: PlantNode) -> None:
+        self.node = node
+
+    def begin(self) -> None:
+        self.node.begin()
+
+    def poll(self, timeout: float) -> bool:
+        return self.node.poll(timeout)
+
+    def update(self, now: int) -> None:
+        self.node.lockstep_update(now)
+
+    def write(self, now: int) -> None:
+        self.node._next_feedback()
+
+    def record(self, times: CycleTimes) -> None:
+        self.node.log.append(self.node.sample)
+
+    def finished(self) -> bool:
+        return self.node.finished()

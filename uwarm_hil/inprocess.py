@@ -12,7 +12,7 @@ from dataclasses import replace
 
 from controller.config import ControllerConfig
 from controller.node import ControllerNode
-from plant_emulator.node import PlantNode, PlantNodeConfig
+from plant_emulator.node import LockstepPlant, PlantNode, PlantNodeConfig
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.timing import RealtimeConfig
@@ -28,14 +28,16 @@ def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duratio
     plant = replace(plant, lockstep=True, duration_s=duration, realtime=NO_RT)
     cbus = open_bus(interface="virtual", channel=channel)
     pbus = open_bus(interface="virtual", channel=channel)
-    cnode = ControllerNode(ctrl, cbus, codec, capacity=int(duration * ctrl.rate_hz) + 2000)
-    pnode = PlantNode(plant, pbus, codec, capacity=int(duration * plant.plant.rate_hz) + 2000)
+    cnode = ControllerNode(ctrl, cbus, codec)
+    pnode = PlantNode(plant, pbus, codec)
+    plant_task = LockstepPlant(pnode)
     try:
         # one thread, the two lockstep loops interleaved: no thread hand-offs per period
-        pnode.lockstep_begin()
+        plant_task.begin()
+        cnode.begin()
         deadline = time.monotonic() + timeout
-        while pnode.lockstep_poll(0.0):
-            cnode.lockstep_poll(0.0)
+        while pnode.runner.lockstep_poll(plant_task, 0.0):
+            cnode.runner.lockstep_poll(cnode, 0.0)
             if time.monotonic() > deadline:
                 raise TimeoutError("lockstep run did not finish")
         cnode.shutdown_output()

@@ -36,7 +36,8 @@ from uwarm_common.bus import (
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.netns import ENV_MARK, NamespaceError, is_isolated, isolated_command
 from uwarm_common.protocol import OpCommand, State
-from uwarm_common.timing import recover_partial, write_json_atomic
+from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
+from uwarm_common.timing import write_json_atomic
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.operator import OperatorLink
 
@@ -260,9 +261,10 @@ def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[s
               ) -> dict[str, Any]:
     from uwarm_hil.plots import timing_figure, tracking_figures
 
-    for partial in sorted(run_dir.glob("*.partial.npy")):  # a node died before saving
-        print(f"recovered {recover_partial(partial).name} from a killed node's log",
-              file=sys.stderr)
+    for partial in sorted(run_dir.glob(f"*{PARTIAL_SUFFIX}")):  # a node died before saving
+        recovered = recover_partial(partial)
+        print(f"recovered {recovered.name} from a killed node's log" if recovered else
+              f"{partial.name}: a killed node left no readable rows", file=sys.stderr)
     ctrl = _read_json(run_dir / "controller_summary.json")
     plant = _read_json(run_dir / "plant_summary.json")
     summary: dict[str, Any] = {

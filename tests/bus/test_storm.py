@@ -25,17 +25,25 @@ IDS = [m.frame_id for m in CODEC.messages.values()]
 def _nodes() -> tuple[ControllerNode, PlantNode, can.BusABC]:
     bus = open_bus(interface="virtual", channel="storm-unit")
     cfg = ControllerConfig(realtime=inprocess.NO_RT)
-    return (ControllerNode(cfg, bus, CODEC, capacity=10),
-            PlantNode(PlantNodeConfig(realtime=inprocess.NO_RT), bus, CODEC, capacity=10), bus)
+    return (ControllerNode(cfg, bus, CODEC),
+            PlantNode(PlantNodeConfig(realtime=inprocess.NO_RT), bus, CODEC), bus)
 
 
 def _accounted_controller(node: ControllerNode) -> int:
-    return (node.rx_encoder.accepted + node.rx_operator.accepted + sum(node.rx_encoder.rejected)
-            + sum(node.rx_operator.rejected))
+    hw = node.hw
+    return hw.rx_feedback.accepted + hw.rx_operator.accepted + hw.rejected_total()
 
 
 def _accounted_plant(node: PlantNode) -> int:
-    return node.rx_torque.accepted + node.rx_operator.accepted + node.rejected_total()
+    hw = node.hw
+    return hw.rx_torque.accepted + hw.rx_operator.accepted + hw.rejected_total()
+
+
+def _feed(cnode: ControllerNode, pnode: PlantNode, msg: can.Message) -> None:
+    cnode.hw.handle(msg)
+    cnode.hw.n_events = 0  # operator commands are the supervisor's; only counting here
+    if pnode.hw.handle(msg) >= 0:
+        pnode.on_torque(pnode.hw.torque, 1)
 
 
 frames = st.builds(
@@ -53,14 +61,13 @@ def test_any_frame_is_counted_and_never_crashes(msgs) -> None:
     try:
         for msg in msgs:
             c0, p0 = _accounted_controller(cnode), _accounted_plant(pnode)
-            cnode.handle(msg)
-            pnode.handle(msg, 1)
+            _feed(cnode, pnode, msg)
             plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame)
-            c_ignored = plain and msg.arbitration_id in cnode.ignored_ids
-            p_ignored = plain and msg.arbitration_id in pnode.ignored_ids
+            c_ignored = plain and msg.arbitration_id in cnode.hw.known_ids
+            p_ignored = plain and msg.arbitration_id in pnode.hw.known_ids
             assert _accounted_controller(cnode) - c0 == (0 if c_ignored else 1)
             assert _accounted_plant(pnode) - p0 == (0 if p_ignored else 1)
-            assert all(abs(t) <= 60.0 for t in pnode.tau)
+            assert all(abs(t) <= 60.0 for t in pnode.guard.tau)
     finally:
         bus.shutdown()
 
@@ -74,15 +81,14 @@ def test_100k_random_frames_all_accounted() -> None:
             fid = rng.choice(IDS) if rng.random() < 0.7 else rng.randrange(0x800)
             data = bytes(rng.randrange(256) for _ in range(rng.choice((0, 3, 7, 8, 8, 8))))
             msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False)
-            cnode.handle(msg)
-            pnode.handle(msg, 1)
-            sent_c += fid not in cnode.ignored_ids
-            sent_p += fid not in pnode.ignored_ids
+            _feed(cnode, pnode, msg)
+            sent_c += fid not in cnode.hw.known_ids
+            sent_p += fid not in pnode.hw.known_ids
         assert _accounted_controller(cnode) == sent_c
         assert _accounted_plant(pnode) == sent_p
-        rejected = sum(cnode.rx_encoder.rejected) + sum(cnode.rx_operator.rejected)
+        rejected = cnode.hw.rejected_total()
         print(f"\ncontroller: {sent_c} frames for it, {rejected} rejected, "
-              f"{cnode.rx_encoder.accepted} encoder frames accepted (random CRC hits)")
+              f"{cnode.hw.rx_feedback.accepted} encoder frames accepted (random CRC hits)")
         assert rejected > 0.95 * sent_c
     finally:
         bus.shutdown()
@@ -129,9 +135,9 @@ def test_storm_into_a_running_lockstep_pair() -> None:
     assert len(log) == 5000
     assert np.abs(log[:, 6:8]).max() <= 60.0  # DBC range, whatever was accepted
     assert counter["sent"] > 10_000
-    c_rej = sum(cnode.rx_encoder.rejected) + sum(cnode.rx_operator.rejected)
-    p_rej = pnode.rejected_total()
+    c_rej = cnode.hw.rejected_total()
+    p_rej = pnode.hw.rejected_total()
     print(f"\nstorm: {counter['sent']} frames; controller rejected {c_rej}, plant {p_rej}; "
-          f"final state {cnode.state.name} ({cnode.fault.name})")
+          f"final state {cnode.sup.state.name} ({cnode.sup.fault.name})")
     assert c_rej > 0 and p_rej > 0
-    assert cnode.state in (State.ACTIVE, State.READY, State.FAULT, State.ESTOP)
+    assert cnode.sup.state in (State.ACTIVE, State.READY, State.FAULT, State.ESTOP)

@@ -8,7 +8,8 @@ import pytest
 
 from controller.config import ControllerConfig, with_model_error
 from controller.node import ControllerNode
-from plant_emulator.faults import BusFaults, CurrentConfig, FaultConfig
+from plant_emulator.current import CurrentConfig
+from plant_emulator.faults import BusFaults, FaultConfig
 from plant_emulator.node import PlantNodeConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams
@@ -19,6 +20,7 @@ from uwarm_hil import inprocess
 from uwarm_hil.metrics import tracking_metrics
 
 DURATION = 5.0
+CODEC = load_codec()
 
 
 def _percent(pnode) -> float:
@@ -35,13 +37,15 @@ def _ref(t: float) -> tuple[float, float]:
 
 
 def _never_faulted(cnode: ControllerNode) -> bool:
-    return not any("FAULT" in e["event"] for e in cnode.events) and any(
-        "ACTIVE" in e["event"] for e in cnode.events)
+    events = cnode.sup.events
+    return not any("FAULT" in e["event"] for e in events) and any(
+        "ACTIVE" in e["event"] for e in events)
 
 
-def _run(faults: FaultConfig, nominal: ArmParams | None = None, duration: float = DURATION):
+def _run(faults: FaultConfig, nominal: ArmParams | None = None, duration: float = DURATION,
+         current: CurrentConfig = CurrentConfig()):
     ctrl = ControllerConfig() if nominal is None else ControllerConfig(nominal=nominal)
-    plant = PlantNodeConfig(plant=PlantConfig(), faults=faults)
+    plant = PlantNodeConfig(plant=PlantConfig(current=current), faults=faults)
     return inprocess.run_lockstep_virtual(ctrl, plant, duration)
 
 
@@ -49,15 +53,16 @@ def test_every_lost_or_damaged_frame_is_counted_by_the_controller() -> None:
     faults = FaultConfig(bus=BusFaults(drop_rate=0.01, corrupt_rate=0.005,
                                        duplicate_rate=0.01, seed=4))
     cnode, pnode = _run(faults)
-    inj = pnode.injector.counts
-    rej = cnode.rx_encoder.rejected
-    print(f"\ninjected {inj}; controller: lost {cnode.rx_encoder.lost}, "
+    inj = pnode.hw.injector.counts
+    rx = cnode.hw.rx_feedback
+    rej = rx.rejected
+    print(f"\ninjected {inj}; controller: lost {rx.lost}, "
           f"rejected {[(Status(i).name, n) for i, n in enumerate(rej) if n]}")
     assert inj["tx_dropped"] > 10 and inj["corrupted"] > 5 and inj["duplicated"] > 10
     assert rej[Status.BAD_CRC] == inj["corrupted"]
     assert rej[Status.STALE] == inj["duplicated"]
     # a dropped or corrupted encoder frame is a counter gap at the next good one
-    assert cnode.rx_encoder.lost == inj["tx_dropped"] + inj["corrupted"]
+    assert rx.lost == inj["tx_dropped"] + inj["corrupted"]
     assert pnode.skipped_exchanges == inj["tx_dropped"] + inj["corrupted"] + inj["rx_dropped"]
     assert len(pnode.log.table()) == round(DURATION * 1000)
     assert _never_faulted(cnode)
@@ -68,9 +73,9 @@ def test_tracking_under_model_error_current_and_frame_drop() -> None:
     # +-30 %: masses and drag +30 %, added mass and friction -30 %
     nominal = with_model_error(ArmParams(coulomb_smoothing=0.02), 0.3)
     model_err = _percent(_run(FaultConfig(), nominal)[1])
-    harsh = FaultConfig(bus=BusFaults(drop_rate=0.01, seed=9),
-                        current=CurrentConfig(speed=0.2, direction_deg=30.0, gm_sigma=0.05))
-    cnode, pnode = _run(harsh, nominal)
+    harsh = FaultConfig(bus=BusFaults(drop_rate=0.01, seed=9))
+    sea = CurrentConfig(speed=0.2, direction_deg=30.0, gm_sigma=0.05)
+    cnode, pnode = _run(harsh, nominal, current=sea)
     worst = _percent(pnode)
     print(f"\ntracking error: baseline {baseline:.3f} %, +-30 % model error {model_err:.3f} %, "
           f"+ 0.2 m/s current + 1 % frame drop {worst:.3f} % (x{worst / baseline:.2f})")
@@ -80,71 +85,70 @@ def test_tracking_under_model_error_current_and_frame_drop() -> None:
 
 
 def test_lockstep_with_faults_is_repeatable() -> None:
-    faults = FaultConfig(bus=BusFaults(drop_rate=0.02, duplicate_rate=0.02, seed=1),
-                         current=CurrentConfig(speed=0.1, gm_sigma=0.05))
-    a = _run(faults, duration=1.0)[1].log.table()
-    b = _run(faults, duration=1.0)[1].log.table()
+    faults = FaultConfig(bus=BusFaults(drop_rate=0.02, duplicate_rate=0.02, seed=1))
+    sea = CurrentConfig(speed=0.1, gm_sigma=0.05)
+    a = _run(faults, duration=1.0, current=sea)[1].log.table()
+    b = _run(faults, duration=1.0, current=sea)[1].log.table()
     assert np.array_equal(a[:, :8], b[:, :8])
 
 
 def _node() -> tuple[ControllerNode, object]:
-    codec = load_codec()
+    codec = CODEC
     bus = open_bus(interface="virtual", channel="estop-unit")
     cfg = ControllerConfig(realtime=inprocess.NO_RT, enable_on_start=True)
-    return ControllerNode(cfg, bus, codec, capacity=100), bus
+    return ControllerNode(cfg, bus, codec), bus
 
 
 def _feed_encoder(node: ControllerNode, tx: Transmitter) -> None:
     import can
 
-    node.fresh = False
-    node.handle(can.Message(arbitration_id=tx.codec.frame_id, data=bytes(tx.pack()),
-                            is_extended_id=False))
+    node.hw.fresh = False
+    node.hw.handle(can.Message(arbitration_id=tx.codec.frame_id, data=bytes(tx.pack()),
+                               is_extended_id=False))
 
 
 def _operator(node: ControllerNode, tx: Transmitter, command: OpCommand) -> None:
     import can
 
     tx.values[tx.codec.index("OpCmd_Command")] = int(command)
-    node.handle(can.Message(arbitration_id=tx.codec.frame_id, data=bytes(tx.pack()),
-                            is_extended_id=False))
+    node.hw.handle(can.Message(arbitration_id=tx.codec.frame_id, data=bytes(tx.pack()),
+                               is_extended_id=False))
+    node.update(node.clock())  # the supervisor consumes commands in the next update
 
 
 def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
     node, bus = _node()
-    enc = Transmitter(node.codec["ENCODER_FEEDBACK"])
-    op = Transmitter(node.codec["OPERATOR_COMMAND"])
+    enc = Transmitter(CODEC["ENCODER_FEEDBACK"])
+    op = Transmitter(CODEC["OPERATOR_COMMAND"])
     enc.values[enc.codec.index("Encoder_Joint1")] = 50_000  # away from the reference
     try:
         for _ in range(3):
             _feed_encoder(node, enc)
             node.update(node.clock())
-        assert node.state == State.ACTIVE and node.torque1 != 0.0
+        assert node.sup.state == State.ACTIVE and node.torque1 != 0.0
         _operator(node, op, OpCommand.ESTOP)
         _feed_encoder(node, enc)
         node.update(node.clock())
-        node.write()
-        tq = node.tx_torque
-        assert node.state == State.ESTOP
-        assert tq.values[tq.codec.index("TorqueCmd_Enable")] == 0.0
-        assert tq.values[tq.codec.index("TorqueCmd_Joint1")] == 0.0
+        node.write(node.clock())
+        assert node.sup.state == State.ESTOP
+        assert not node.hw.torque.enable and node.hw.torque.tau1 == 0.0
         _operator(node, op, OpCommand.ENABLE)  # latched: ENABLE alone does nothing
-        assert node.state == State.ESTOP
+        assert node.sup.state == State.ESTOP
         _operator(node, op, OpCommand.RESET)
-        assert node.state == State.READY
+        assert node.sup.state == State.READY
         _operator(node, op, OpCommand.ENABLE)
-        assert node.state == State.ACTIVE
+        assert node.sup.state == State.ACTIVE
     finally:
         bus.shutdown()  # type: ignore[attr-defined]
 
 
 def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
     node, bus = _node()
-    enc = Transmitter(node.codec["ENCODER_FEEDBACK"])
+    enc = Transmitter(CODEC["ENCODER_FEEDBACK"])
     try:
         _feed_encoder(node, enc)
         node.update(node.clock())
-        assert node.state == State.ACTIVE
+        assert node.sup.state == State.ACTIVE
         class BrokenReference:  # e.g. a corrupted trajectory table
             def sample(self, t: float, out: list[float]) -> None:
                 out[:] = [float("nan")] * 6
@@ -152,9 +156,9 @@ def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
         monkeypatch.setattr(node.core, "trajectory", BrokenReference())
         _feed_encoder(node, enc)
         node.update(node.clock())
-        assert node.state == State.FAULT and node.fault.name == "NON_FINITE"
-        node.write()
-        assert node.tx_torque.values[node.tx_torque.codec.index("TorqueCmd_Enable")] == 0.0
+        assert node.sup.state == State.FAULT and node.sup.fault.name == "NON_FINITE"
+        node.write(node.clock())
+        assert not node.hw.torque.enable
     finally:
         bus.shutdown()  # type: ignore[attr-defined]
 
@@ -162,24 +166,26 @@ def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
 @pytest.mark.parametrize("kind", ["crc", "jump"])
 def test_feedback_errors_fault_the_controller(kind) -> None:
     node, bus = _node()
-    enc = Transmitter(node.codec["ENCODER_FEEDBACK"])
+    enc = Transmitter(CODEC["ENCODER_FEEDBACK"])
     import can
     try:
         _feed_encoder(node, enc)
         node.update(node.clock())
-        assert node.state == State.ACTIVE
+        assert node.sup.state == State.ACTIVE
         if kind == "crc":
             for _ in range(node.cfg.crc_error_limit):
                 bad = bytearray(enc.pack())
                 bad[4] ^= 0x01
-                node.handle(can.Message(arbitration_id=enc.codec.frame_id, data=bytes(bad),
-                                        is_extended_id=False))
+                node.hw.handle(can.Message(arbitration_id=enc.codec.frame_id, data=bytes(bad),
+                                           is_extended_id=False))
             expected = "CRC_ERRORS"
         else:
             for _ in range(6):
                 enc.pack()  # six frames never sent: a jump beyond counter_max_delta
             _feed_encoder(node, enc)
             expected = "COUNTER_JUMP"
-        assert node.state == State.FAULT and node.fault.name == expected
+        node.update(node.clock())  # the verdict faults the same cycle, before the law
+        assert node.torque1 == 0.0
+        assert node.sup.state == State.FAULT and node.sup.fault.name == expected
     finally:
         bus.shutdown()  # type: ignore[attr-defined]

@@ -99,5 +99,6 @@ def test_lockstep_nodes_on_virtual_bus_reproduce_the_simulation_exactly() -> Non
     # plant log columns: t, step, q1, q2, qd1, qd2, tau1, tau2 ; sim: t, q1, q2, qd1, qd2, ..
     assert np.array_equal(log[:, 2:6], sim.trace[:, 1:5])
     assert np.array_equal(log[:, 6:8], sim.trace[:, 7:9])
-    assert cnode.timing.rows == cnode.cycles  # one timing row per cycle
-    assert sum(cnode.rx_encoder.rejected) == 0 and cnode.rx_encoder.lost == 0
+    assert cnode.timing.rows == cnode.runner.cycles  # one timing row per cycle
+    rx = cnode.hw.rx_feedback
+    assert sum(rx.rejected) == 0 and rx.lost == 0

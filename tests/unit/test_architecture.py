@@ -30,13 +30,36 @@ def test_role_packages_do_not_import_each_other(package, forbidden) -> None:
     assert not (_imports(package) & forbidden)
 
 
-def test_the_control_law_is_pure() -> None:
-    """No I/O, clock or logging in the law, the fuzzy tuner or the core."""
-    for name in ("laws.py", "fuzzy.py", "core.py", "velocity.py", "trajectory.py"):
-        mods = set()
-        for node in ast.walk(ast.parse((ROOT / "controller" / name).read_text())):
-            if isinstance(node, ast.Import):
-                mods |= {a.name for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                mods.add(node.module)
-        assert not mods & {"can", "time", "logging", "socket", "os", "uwarm_common.bus"}, name
+def _modules(path: Path) -> set[str]:
+    mods = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            mods |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            mods.add(node.module)
+    return mods
+
+
+IMPURE = {"can", "time", "logging", "socket", "os", "uwarm_common.bus", "uwarm_common.port",
+          "uwarm_common.timing"}
+
+
+def test_the_control_law_and_the_supervisor_are_pure() -> None:
+    """No I/O, clock or logging in the laws, the fuzzy tuner, the core or the supervisor."""
+    files = [*(ROOT / "controller" / "laws").glob("*.py")] + [
+        ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
+                                          "supervisor.py")]
+    assert len(files) > 8
+    for path in files:
+        assert not _modules(path) & IMPURE, path.name
+
+
+@pytest.mark.parametrize("package", ["controller", "plant_emulator"])
+def test_only_the_hardware_interface_knows_frames(package) -> None:
+    """Signal names and the bus live in the hardware interface (and the wiring's types)."""
+    for path in (ROOT / package).glob("*.py"):
+        text = path.read_text()
+        if path.name != "hardware.py":
+            assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
+        if path.name not in ("hardware.py", "node.py", "cli.py"):
+            assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name

@@ -24,7 +24,7 @@ def test_example_configs_load_and_equal_the_defaults() -> None:
 @pytest.mark.parametrize("text, match", [
     ("rate_hz = 1000.0\nbogus = 1\n", r"unknown key\(s\) 'bogus'"),
     ("rate_hz = 'fast'\n", r"rate_hz = 'fast'; expected a number"),
-    ("[law]\nlaw = 'pid'\n", r"law.law = 'pid'; expected one of"),
+    ("[law]\nlaw = 'pid'\n", r"\[law\] law = 'pid': expected one of smc"),
     ("[law]\nlam = [1.0]\n", r"law.lam = \[1.0\]; expected an array of 2"),
     ("[law]\nn1 = [-1.0, 1.0]\n", r"\[law\] n1 = \[-1.0, 1.0\]: expected finite values >= 0"),
     ("rate_hz = 5.0\n", r"rate_hz = 5.0: expected 10..10000"),

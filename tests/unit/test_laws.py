@@ -8,7 +8,8 @@ from dataclasses import replace
 import pytest
 
 from controller.fuzzy import kfuzz_exact
-from controller.laws import Law, LawParams, Workspace
+from controller.laws import LawParams, Workspace
+from controller.laws import make_law as Law
 from uwarm_common.arm_model import ArmParams, terms
 
 NOMINAL = ArmParams()

@@ -1,0 +1,171 @@
+"""The controller's hardware interface: frames in, typed values out, and back.
+
+``read`` drains what arrived since the last cycle: ENCODER_FEEDBACK into ``feedback`` (with
+its arrival time, from the kernel's receive timestamp where there is one), OPERATOR_COMMAND
+into ``events``, and every other frame accepted as known traffic or rejected with a reason.
+E2E verdicts that must fault the controller (a run of CRC errors, a counter jump) are left in
+``verdict`` for the supervisor.  ``write_*`` turn typed values into frames.  No other
+controller module knows a frame ID, a signal or a counter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.frames import (
+    ControllerStatus,
+    ControllerStatusFrames,
+    FeedbackFrames,
+    JointFeedback,
+    OperatorEvent,
+    OperatorFrames,
+    TorqueCommand,
+    TorqueFrames,
+)
+from uwarm_common.port import BusPort, is_classic_data, message_for
+from uwarm_common.protocol import OPERATOR_RESYNC_NS, FaultReason
+from uwarm_common.timing import now_ns
+
+MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are rejected
+
+
+class ControllerHardware:
+    def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
+                 crc_error_limit: int, clock: Callable[[], int] = now_ns) -> None:
+        self.port = BusPort(bus, clock)
+        self.clock = clock
+        self.crc_error_limit = crc_error_limit
+        self.feedback_frames = FeedbackFrames(codec)
+        self.operator_frames = OperatorFrames(codec)
+        self.torque_frames = TorqueFrames(codec)
+        self.status_frames = ControllerStatusFrames(codec)
+        self.rx_feedback = Receiver(self.feedback_frames.message, counter_max_delta)
+        self.rx_operator = Receiver(self.operator_frames.message, 14, OPERATOR_RESYNC_NS)
+        self.feedback_id = self.feedback_frames.message.frame_id
+        self.operator_id = self.operator_frames.message.frame_id
+        self.known_ids = {codec[n].frame_id for n in ("TORQUE_COMMAND", "CONTROLLER_STATUS",
+                                                      "CONTROLLER_SURFACE",
+                                                      "CONTROLLER_TRACKING", "PLANT_STATUS")}
+        self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
+                                                           "Encoder_Joint1")
+        self.feedback = JointFeedback()
+        self.fresh = False  # a new feedback frame arrived since the last ``consume``
+        self.events = [OperatorEvent() for _ in range(MAX_EVENTS)]
+        self.n_events = 0
+        self.verdict = FaultReason.NONE  # for the supervisor; cleared by it
+        self.crc_run = 0
+        self.unknown_id = 0
+        self.not_data = 0
+        self.events_overflow = 0
+        self.torque = TorqueCommand()
+        self.torque_sent = 0
+        self._msg_torque = message_for(self.torque_frames.message.frame_id,
+                                       self.torque_frames.message.length)
+        self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
+        self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
+        self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
+
+    # ------------------------------------------------------------------ read
+    def read(self, now: int) -> int:
+        """Handle every frame waiting; returns how many were rejected."""
+        rejected = 0
+        recv = self.port.recv
+        msg = recv(0.0)
+        while msg is not None:
+            rejected += self.handle(msg)
+            msg = recv(0.0)
+        return rejected
+
+    def read_one(self, timeout: float) -> bool:
+        """Lockstep: at most one frame (waiting up to ``timeout``); True if it was feedback."""
+        msg = self.port.recv(timeout)
+        if msg is None:
+            return False
+        before = self.rx_feedback.accepted
+        self.handle(msg)
+        return self.rx_feedback.accepted != before
+
+    def handle(self, msg: can.Message) -> int:
+        if not is_classic_data(msg):
+            if msg.is_error_frame:
+                self.port.error_frames += 1
+            self.not_data += 1
+            return 1
+        fid = msg.arbitration_id
+        if fid == self.feedback_id:
+            rx = self.rx_feedback
+            status = rx.accept(msg.data)
+            if status == Status.OK:
+                self.feedback_frames.unpack(rx.values, self.feedback)
+                self.feedback.arrival_ns = self.port.arrival_ns(msg)
+                self.fresh = True
+                self.crc_run = 0
+                return 0
+            if status == Status.BAD_CRC:
+                self.crc_run += 1
+                if self.crc_run >= self.crc_error_limit:
+                    self.verdict = FaultReason.CRC_ERRORS
+            elif status == Status.COUNTER_JUMP:
+                self.verdict = FaultReason.COUNTER_JUMP
+            return 1
+        if fid == self.operator_id:
+            rx = self.rx_operator
+            if rx.accept(msg.data, self.clock()) != Status.OK:
+                return 1
+            if self.n_events >= MAX_EVENTS:
+                self.events_overflow += 1
+                return 1
+            self.operator_frames.unpack(rx.values, self.events[self.n_events])
+            self.n_events += 1
+            return 0
+        if fid in self.known_ids:
+            return 0  # other nodes' traffic, and our own echo on some interfaces
+        self.unknown_id += 1
+        return 1
+
+    # ------------------------------------------------------------------ write
+    def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:
+        cmd = self.torque
+        cmd.tau1, cmd.tau2, cmd.enable = tau1, tau2, enable
+        counter = self.feedback.counter
+        cmd.echo_counter = counter if counter >= 0 else 0
+        self._msg_torque.data[:] = self.torque_frames.pack(cmd)
+        self.port.send(self._msg_torque)
+        self.torque_sent += 1
+
+    def write_status(self, st: ControllerStatus) -> None:
+        frames, send = self.status_frames, self.port.send
+        self._msg_status.data[:] = frames.pack_status(st)
+        send(self._msg_status)
+        self._msg_surface.data[:] = frames.pack_surface(st)
+        send(self._msg_surface)
+        self._msg_tracking.data[:] = frames.pack_tracking(st)
+        send(self._msg_tracking)
+
+    # ------------------------------------------------------------------ accounting
+    def rejected_total(self) -> int:
+        return (sum(self.rx_feedback.rejected) + sum(self.rx_operator.rejected)
+                + self.unknown_id + self.not_data + self.port.receive_errors
+                + self.events_overflow)
+
+    def frames_summary(self) -> dict[str, Any]:
+        rejected = {Status(i).name: n + self.rx_operator.rejected[i]
+                    for i, n in enumerate(self.rx_feedback.rejected) if i}
+        rejected["UNKNOWN_ID"] += self.unknown_id
+        rejected["NOT_DATA"] += self.not_data
+        rejected["RECEIVE_ERROR"] = self.port.receive_errors
+        rejected["OPERATOR_OVERFLOW"] = self.events_overflow
+        return {
+            "encoder_accepted": self.rx_feedback.accepted,
+            "encoder_lost": self.rx_feedback.lost,
+            "operator_accepted": self.rx_operator.accepted,
+            "rejected": rejected,
+            "torque_sent": self.torque_sent,
+            "send_errors": self.port.send_errors,
+            "error_frames": self.port.error_frames,
+            "last_bus_error": self.port.last_error,
+        }

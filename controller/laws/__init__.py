@@ -1,0 +1,25 @@
+"""The control laws: one module each, a registry by name and wire ID, shared pieces.
+
+Each law is a pure step over a preallocated workspace: it reads the measured state and the
+reference and writes torques (clamped to the actuator limits), s, s', kfuzz and monitors
+into the workspace; no I/O, clock, logging or allocation.
+"""
+
+from controller.laws.params import LawParams
+from controller.laws.registry import (
+    REGISTRY,
+    ControlLaw,
+    LawEntry,
+    by_wire_id,
+    check_law_tables,
+    make_law,
+    registry,
+    wire_id,
+)
+from controller.laws.workspace import Workspace
+
+LawName = str
+LAWS: tuple[str, ...] = tuple(registry())
+
+__all__ = ["LAWS", "REGISTRY", "ControlLaw", "LawEntry", "LawName", "LawParams", "Workspace",
+           "by_wire_id", "check_law_tables", "make_law", "registry", "wire_id"]

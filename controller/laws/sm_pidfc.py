@@ -1,0 +1,68 @@
+"""SM-PIDFC (Eq. 20-21, 30): PID sliding surface, fuzzy-tuned gains, two switch functions.
+
+s = e' + lam1 e + lam2 int(e) (lam2 = lam1^2 / 2), tau = tau_eq + k1 sw(s) + k2 s with
+k1 = N1 kfuzz, k2 = N2 kfuzz and kfuzz = FIS(s, s') (Table 2).  ``sw`` is sign(s) for
+``sm_pidfc_sign`` and exp(-alpha/|s|) sign(s), the paper's anti-chattering switch, for
+``sm_pidfc_exp``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from controller.fuzzy import FuzzyTuner
+from controller.laws.common import (
+    apply_limit,
+    equivalent_control,
+    integrate_error,
+    reject_non_finite,
+    sign,
+    update_surface,
+)
+from controller.laws.params import LawParams
+from controller.laws.workspace import Workspace
+from uwarm_common.arm_model import ArmParams
+
+
+class SmPidfc:
+    name = "sm_pidfc_exp"
+
+    def __init__(self, params: LawParams, nominal: ArmParams, smooth_switch: bool) -> None:
+        self.params = params
+        self.nominal = nominal
+        self.fuzzy = FuzzyTuner(params.fuzzy)
+        self.smooth_switch = smooth_switch
+        self.name = "sm_pidfc_exp" if smooth_switch else "sm_pidfc_sign"
+
+    def step(self, ws: Workspace, q1: float, q2: float, qd1: float, qd2: float,
+             ref: list[float], dt: float) -> list[float]:
+        p = self.params
+        if reject_non_finite(ws, q1, q2, qd1, qd2):
+            return ws.tau
+        lam = p.lam
+        e1, e2, ed1, ed2 = equivalent_control(ws, self.nominal, lam, p.lam2, q1, q2, qd1, qd2,
+                                              ref)
+        beta = dt / (p.sdot_filter_tau + dt)
+        lam2 = p.lam2
+        for i, e, ed in ((0, e1, ed1), (1, e2, ed2)):
+            s = ed + lam[i] * e + lam2[i] * ws.integral[i]
+            sdot = update_surface(ws, i, s, p, beta, dt)
+            kf = self.fuzzy(s, sdot)
+            ws.kfuzz[i] = kf
+            if self.smooth_switch:
+                sw = math.exp(-p.alpha / abs(s)) * sign(s) if s != 0.0 else 0.0
+            else:
+                sw = sign(s)
+            tau = ws.tau_eq[i] + p.n1[i] * kf * sw + p.n2[i] * kf * s
+            if not apply_limit(ws, i, tau, p.tau_max[i]):  # conditional integration
+                integrate_error(ws, i, e, dt, p.integral_limit)
+        ws.started = True
+        return ws.tau
+
+
+def sign_switch(params: LawParams, nominal: ArmParams) -> SmPidfc:
+    return SmPidfc(params, nominal, smooth_switch=False)
+
+
+def exp_switch(params: LawParams, nominal: ArmParams) -> SmPidfc:
+    return SmPidfc(params, nominal, smooth_switch=True)

@@ -1,0 +1,143 @@
+"""The controller's lifecycle: INIT -> READY -> ACTIVE <-> FAULT / ESTOP, as a pure machine.
+
+Inputs each cycle: whether feedback has been seen and is healthy (fresh enough), the plant's
+watchdog and fault bits, verdicts from the frame checks (a CRC-error run, a counter jump,
+a non-finite value) and operator commands.  Outputs: the state, the latched fault reason and,
+for every command that is not carried out, a refusal reason (kept, counted, logged and put
+on the bus), never a silent drop.
+
+| from          | input                                        | to     |
+|---------------|----------------------------------------------|--------|
+| INIT          | first healthy feedback                       | READY  |
+| READY         | ENABLE (feedback healthy) / auto-enable once | ACTIVE |
+| ACTIVE        | DISABLE                                      | READY  |
+| ACTIVE, READY | fault verdict                                | FAULT  |
+| ACTIVE        | feedback stale / plant fault bit             | FAULT  |
+| FAULT         | ENABLE (feedback healthy)                    | ACTIVE |
+| FAULT, ESTOP  | RESET                                        | READY  |
+| any           | ESTOP                                        | ESTOP  |
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import Any
+
+from uwarm_common.protocol import FaultReason, OpCommand, State
+
+
+class Refusal(IntEnum):
+    NONE = 0
+    FEEDBACK_NOT_FRESH = 1  # ENABLE before the plant's feedback is healthy
+    STATE_FORBIDS = 2  # e.g. ENABLE in ESTOP (RESET first), RESET when nothing is latched
+    LAW_WHILE_ACTIVE = 3  # SELECT_LAW during motion
+    UNKNOWN_LAW = 4
+    UNKNOWN_COMMAND = 5
+    PLANT_WATCHDOG = 6  # ENABLE while the plant reports its watchdog tripped (auto-enable)
+
+
+class Supervisor:
+    def __init__(self, enable_on_start: bool = False, known_laws: frozenset[int] = frozenset(),
+                 law: int = 0) -> None:
+        self.state = State.INIT
+        self.fault = FaultReason.NONE
+        self.law = law
+        self.known_laws = known_laws
+        self.enable_on_start = enable_on_start
+        self.trajectory_running = True
+        self.last_refusal = Refusal.NONE
+        self.refusals = [0] * len(Refusal)
+        self.activated = False  # set on entering ACTIVE; the owner resets the law, clears it
+        self.law_changed = False  # likewise after SELECT_LAW
+        self.events: list[dict[str, Any]] = []  # state changes and refusals (rare)
+        self.now = 0  # time stamp for events, set by the owner
+        self._auto_enabled = False
+
+    # ------------------------------------------------------------------ transitions
+    def _event(self, what: str) -> None:
+        if len(self.events) < 1000:
+            self.events.append({"t_ns": self.now, "event": what, "state": self.state.name,
+                                "fault": self.fault.name})
+
+    def _set(self, state: State) -> None:
+        if state != self.state:
+            self.state = state
+            self._event(f"state -> {state.name}")
+
+    def _activate(self) -> None:
+        self.fault = FaultReason.NONE
+        self.activated = True
+        self._set(State.ACTIVE)
+
+    def _refuse(self, command: int, why: Refusal) -> Refusal:
+        self.last_refusal = why
+        self.refusals[why] += 1
+        name = OpCommand(command).name if command in OpCommand._value2member_map_ else command
+        self._event(f"refused {name}: {why.name}")
+        return why
+
+    def fault_verdict(self, reason: FaultReason) -> None:
+        """A frame check failed (CRC run, counter jump, non-finite): latch a fault."""
+        if self.state in (State.ACTIVE, State.READY):
+            self.fault = reason
+            self._set(State.FAULT)
+
+    def observe(self, feedback_seen: bool, feedback_healthy: bool, plant_watchdog: bool,
+                plant_fault: bool) -> None:
+        """Once per cycle, before the law."""
+        if self.state == State.INIT and feedback_seen:
+            self._set(State.READY)
+        if (self.state == State.READY and self.enable_on_start and not self._auto_enabled
+                and feedback_seen and not plant_watchdog):
+            self._auto_enabled = True
+            self._activate()
+        if self.state == State.ACTIVE:
+            if plant_fault:
+                self.fault_verdict(FaultReason.PLANT_FAULT)
+            elif not feedback_healthy:
+                self.fault_verdict(FaultReason.FEEDBACK_STALE)
+
+    def command(self, command: int, law: int, feedback_healthy: bool) -> Refusal:
+        """An operator command; returns why it was not carried out (NONE: it was)."""
+        if command == OpCommand.ESTOP:
+            self._set(State.ESTOP)
+        elif command == OpCommand.RESET:
+            if self.state not in (State.FAULT, State.ESTOP):
+                return self._refuse(command, Refusal.STATE_FORBIDS)
+            self.fault = FaultReason.NONE
+            self._set(State.READY)
+        elif command == OpCommand.ENABLE:
+            if self.state not in (State.READY, State.FAULT):
+                return self._refuse(command, Refusal.STATE_FORBIDS)
+            if not feedback_healthy:
+                return self._refuse(command, Refusal.FEEDBACK_NOT_FRESH)
+            self._activate()
+        elif command == OpCommand.DISABLE:
+            if self.state == State.ACTIVE:
+                self._set(State.READY)
+        elif command == OpCommand.SELECT_LAW:
+            if law not in self.known_laws:
+                return self._refuse(command, Refusal.UNKNOWN_LAW)
+            if self.state == State.ACTIVE:  # never switch mid-motion
+                return self._refuse(command, Refusal.LAW_WHILE_ACTIVE)
+            self.law = law
+            self.law_changed = True
+            self._event(f"law -> {law}")
+        elif command == OpCommand.START_TRAJECTORY:
+            self.trajectory_running = True
+        elif command == OpCommand.STOP_TRAJECTORY:
+            self.trajectory_running = False
+        else:
+            return self._refuse(command, Refusal.UNKNOWN_COMMAND)
+        self.last_refusal = Refusal.NONE
+        return Refusal.NONE
+
+    def shutdown(self) -> None:
+        """The process is stopping: drives off."""
+        if self.state == State.ACTIVE:
+            self._set(State.READY)
+            self._event("shutdown")
+
+    @property
+    def active(self) -> bool:
+        return self.state == State.ACTIVE

@@ -1,0 +1,193 @@
+"""The plant's hardware interface: the drive end of the bus, with the fault injector on it.
+
+``read`` drains what arrived: each valid TORQUE_COMMAND goes to ``on_torque`` as a typed
+value (with its arrival time from the kernel's receive timestamp where there is one),
+OPERATOR_COMMAND e-stop/reset to ``on_operator``; everything else is known traffic or
+rejected with a reason.  ``write_feedback`` sends ENCODER_FEEDBACK through the injector
+(drop, corrupt, duplicate, delay, reorder) and remembers when each alive counter went out,
+so the echo in the torque frame gives the encoder -> torque latency on one clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from plant_emulator.faults import BusFaultInjector, BusFaults
+from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.frames import (
+    FeedbackFrames,
+    JointFeedback,
+    OperatorEvent,
+    OperatorFrames,
+    PlantStatus,
+    PlantStatusFrames,
+    TorqueCommand,
+    TorqueFrames,
+)
+from uwarm_common.port import BusPort, is_classic_data, message_for
+from uwarm_common.protocol import OPERATOR_RESYNC_NS
+from uwarm_common.timing import now_ns
+
+LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
+NOTHING = -1
+REJECTED, DROPPED, OPERATOR, KNOWN = -1, -2, -3, -4  # _handle's codes (>= 0: torque)
+
+
+class PlantHardware:
+    def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
+                 faults: BusFaults, lockstep: bool, clock: Callable[[], int] = now_ns) -> None:
+        self.port = BusPort(bus, clock)
+        self.clock = clock
+        self.lockstep = lockstep
+        self.torque_frames = TorqueFrames(codec)
+        self.operator_frames = OperatorFrames(codec)
+        self.feedback_frames = FeedbackFrames(codec)
+        self.status_frames = PlantStatusFrames(codec)
+        self.rx_torque = Receiver(self.torque_frames.message, counter_max_delta)
+        self.rx_operator = Receiver(self.operator_frames.message, 14, OPERATOR_RESYNC_NS)
+        self.torque_id = self.torque_frames.message.frame_id
+        self.operator_id = self.operator_frames.message.frame_id
+        self.known_ids = {codec[n].frame_id for n in (
+            "ENCODER_FEEDBACK", "CONTROLLER_STATUS", "CONTROLLER_SURFACE",
+            "CONTROLLER_TRACKING", "PLANT_STATUS")}
+        self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
+                                                           "Encoder_Joint1")
+        fb = self.feedback_frames.message
+        self.sent_ns = [0] * (1 << fb.signals[fb.counter_index].length)  # per alive counter
+        self.injector = BusFaultInjector(faults)
+        self.pending: list[tuple[int, can.Message, int]] = []  # delayed (release, msg, copies)
+        self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
+        self.torque = TorqueCommand()
+        self.operator = OperatorEvent()
+        self.unknown_id = 0
+        self.not_data = 0
+        self._msg_feedback = message_for(fb.frame_id, fb.length)
+        self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
+
+    # ------------------------------------------------------------------ read
+    def read(self, now: int, on_torque: Callable[[TorqueCommand, int], None],
+             on_operator: Callable[[OperatorEvent], None]) -> int:
+        """Handle every frame waiting; returns how many were rejected."""
+        rejected = 0
+        recv = self.port.recv
+        msg = recv(0.0)
+        while msg is not None:
+            code = self.handle(msg)
+            if code >= 0:
+                on_torque(self.torque, now)
+            elif code == OPERATOR:
+                on_operator(self.operator)
+            elif code == REJECTED:
+                rejected += 1
+            msg = recv(0.0)
+        return rejected
+
+    def read_one(self, timeout: float) -> tuple[int, bool]:
+        """Lockstep: at most one frame.  (echo counter of an accepted torque frame, or
+        LOST_ON_BUS / NOTHING; whether an operator command arrived)."""
+        msg = self.port.recv(timeout)
+        if msg is None:
+            return NOTHING, False
+        code = self.handle(msg)
+        if code >= 0:
+            return self.torque.echo_counter, False
+        return (LOST_ON_BUS if code == DROPPED else NOTHING), code == OPERATOR
+
+    def handle(self, msg: can.Message) -> int:
+        """>= 0: an accepted torque frame (in ``self.torque``); else a code below."""
+        if not is_classic_data(msg):
+            if msg.is_error_frame:
+                self.port.error_frames += 1
+            self.not_data += 1
+            return REJECTED
+        fid = msg.arbitration_id
+        if fid == self.torque_id:
+            if self.injector.active and self.injector.drop_rx():
+                return DROPPED  # lost on the (emulated) bus: never reached the drive
+            if self.rx_torque.accept(msg.data) != Status.OK:
+                return REJECTED
+            self.torque_frames.unpack(self.rx_torque.values, self.torque)
+            self.torque.arrival_ns = self.port.arrival_ns(msg)
+            return 0
+        if fid == self.operator_id:
+            if self.rx_operator.accept(msg.data, self.clock()) != Status.OK:
+                return REJECTED
+            self.operator_frames.unpack(self.rx_operator.values, self.operator)
+            return OPERATOR
+        if fid in self.known_ids:
+            return KNOWN
+        self.unknown_id += 1
+        return REJECTED
+
+    # ------------------------------------------------------------------ write
+    def write_feedback(self, fb: JointFeedback) -> bool:
+        """Send through the injector.  False: the frame will not arrive intact (in lockstep
+        that skips the exchange instead of waiting for a reply that cannot come)."""
+        msg = self._msg_feedback
+        msg.data[:] = self.feedback_frames.pack(fb)
+        self.sent_ns[fb.counter] = self.clock()
+        return self._emit(msg)
+
+    def write_status(self, st: PlantStatus) -> None:
+        self._msg_status.data[:] = self.status_frames.pack(st)
+        self.port.send(self._msg_status)
+
+    def _emit(self, msg: can.Message) -> bool:
+        if not self.injector.active:
+            self.port.send(msg)
+            return True
+        data = bytearray(msg.data)
+        corrupted_before = self.injector.counts["corrupted"]
+        copies, delay, hold = self.injector.plan_tx(data)
+        if copies == 0:
+            return False
+        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+        intact = self.injector.counts["corrupted"] == corrupted_before
+        if not self.lockstep:
+            if delay > 0.0:
+                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
+                return intact
+            if hold and self.held is None:
+                self.held = (frame, copies)
+                return intact
+        for _ in range(copies):
+            self.port.send(frame)
+        if self.held is not None:
+            held, n = self.held
+            self.held = None
+            for _ in range(n):
+                self.port.send(held)
+        return intact
+
+    def release_delayed(self, now: int) -> None:
+        if self.pending:
+            due = [p for p in self.pending if p[0] <= now]
+            if due:
+                self.pending = [p for p in self.pending if p[0] > now]
+                for _, frame, n in due:
+                    for _ in range(n):
+                        self.port.send(frame)
+
+    # ------------------------------------------------------------------ accounting
+    def rejected_total(self) -> int:
+        return (sum(self.rx_torque.rejected) + sum(self.rx_operator.rejected)
+                + self.unknown_id + self.not_data + self.port.receive_errors)
+
+    def rejected_summary(self) -> dict[str, int]:
+        out = {Status(i).name: n + self.rx_operator.rejected[i]
+               for i, n in enumerate(self.rx_torque.rejected) if i}
+        out["UNKNOWN_ID"] += self.unknown_id
+        out["NOT_DATA"] += self.not_data
+        out["RECEIVE_ERROR"] = self.port.receive_errors
+        return out
+
+    def frames_summary(self) -> dict[str, Any]:
+        return {"torque_frames_accepted": self.rx_torque.accepted,
+                "torque_frames_lost": self.rx_torque.lost,
+                "send_errors": self.port.send_errors,
+                "error_frames": self.port.error_frames,
+                "last_bus_error": self.port.last_error}
+

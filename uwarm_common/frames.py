@@ -1,0 +1,218 @@
+"""Typed views of the DBC's frames and pure builders for them (no bus, no clock).
+
+Each ``*Frames`` class resolves its message's signal positions once, at configure time;
+``pack`` turns a typed value into the frame's bytes (alive counter and CRC filled by the
+codec's ``Transmitter``), ``unpack`` fills a typed value from decoded signal values.  The
+``make_*`` functions are one-shot twins for tools and tests (moteus-style).  Nothing outside
+this module and the codec knows a signal name or a bit position.
+"""
+
+from __future__ import annotations
+
+from uwarm_common.codec import Codec, Transmitter
+
+
+class JointFeedback:
+    """ENCODER_FEEDBACK: the plant's joint angles in counts and its health bits."""
+
+    __slots__ = ("counter", "counts1", "counts2", "watchdog_tripped", "plant_fault",
+                 "lockstep", "arrival_ns")
+
+    def __init__(self) -> None:
+        self.counter = -1  # -1: none received yet
+        self.counts1 = self.counts2 = 0.0
+        self.watchdog_tripped = self.plant_fault = self.lockstep = False
+        self.arrival_ns = 0
+
+
+class TorqueCommand:
+    """TORQUE_COMMAND: both joints' torques, enable, and the feedback counter they answer."""
+
+    __slots__ = ("counter", "tau1", "tau2", "enable", "echo_counter", "arrival_ns")
+
+    def __init__(self) -> None:
+        self.counter = -1
+        self.tau1 = self.tau2 = 0.0
+        self.enable = False
+        self.echo_counter = 0
+        self.arrival_ns = 0
+
+
+class OperatorEvent:
+    """OPERATOR_COMMAND: one command (protocol.OpCommand) and its law argument."""
+
+    __slots__ = ("command", "law")
+
+    def __init__(self, command: int = 0, law: int = 0) -> None:
+        self.command = command
+        self.law = law
+
+
+class ControllerStatus:
+    """CONTROLLER_STATUS + CONTROLLER_SURFACE + CONTROLLER_TRACKING, sent together."""
+
+    __slots__ = ("state", "law", "fault", "overruns", "rejected", "s1", "s2", "kfuzz1",
+                 "kfuzz2", "e1", "e2", "ref_time", "trajectory_running")
+
+    def __init__(self) -> None:
+        self.state = self.law = self.fault = self.overruns = self.rejected = 0
+        self.s1 = self.s2 = self.kfuzz1 = self.kfuzz2 = self.e1 = self.e2 = 0.0
+        self.ref_time = 0.0
+        self.trajectory_running = True
+
+
+class PlantStatus:
+    __slots__ = ("watchdog_tripped", "lockstep", "faults_active", "sim_time", "rejected")
+
+    def __init__(self) -> None:
+        self.watchdog_tripped = self.lockstep = False
+        self.faults_active = 0
+        self.sim_time = 0.0
+        self.rejected = 0
+
+
+class FeedbackFrames:
+    def __init__(self, codec: Codec) -> None:
+        self.message = m = codec["ENCODER_FEEDBACK"]
+        self.tx = Transmitter(m)
+        (self.i_counter, self.i_j1, self.i_j2, self.i_wd, self.i_fault,
+         self.i_lockstep) = m.indices("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",
+                                      "Encoder_WatchdogTripped", "Encoder_PlantFault",
+                                      "Encoder_Lockstep")
+
+    def pack(self, fb: JointFeedback) -> bytearray:
+        """Encode with the next alive counter (written back into ``fb.counter``)."""
+        v = self.tx.values
+        v[self.i_j1], v[self.i_j2] = fb.counts1, fb.counts2
+        v[self.i_wd] = 1 if fb.watchdog_tripped else 0
+        v[self.i_fault] = 1 if fb.plant_fault else 0
+        v[self.i_lockstep] = 1 if fb.lockstep else 0
+        fb.counter = self.tx.counter
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], fb: JointFeedback) -> None:
+        fb.counter = int(values[self.i_counter])
+        fb.counts1, fb.counts2 = values[self.i_j1], values[self.i_j2]
+        fb.watchdog_tripped = values[self.i_wd] != 0
+        fb.plant_fault = values[self.i_fault] != 0
+        fb.lockstep = values[self.i_lockstep] != 0
+
+
+class TorqueFrames:
+    def __init__(self, codec: Codec) -> None:
+        self.message = m = codec["TORQUE_COMMAND"]
+        self.tx = Transmitter(m)
+        self.i_counter, self.i_echo, self.i_j1, self.i_j2, self.i_en = m.indices(
+            "TorqueCmd_Counter", "TorqueCmd_EchoCounter", "TorqueCmd_Joint1",
+            "TorqueCmd_Joint2", "TorqueCmd_Enable")
+        j1 = m.signal("TorqueCmd_Joint1")
+        self.range = (j1.minimum, j1.maximum)
+
+    def pack(self, cmd: TorqueCommand) -> bytearray:
+        v = self.tx.values
+        v[self.i_j1], v[self.i_j2] = cmd.tau1, cmd.tau2
+        v[self.i_en] = 1 if cmd.enable else 0
+        v[self.i_echo] = cmd.echo_counter
+        cmd.counter = self.tx.counter
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], cmd: TorqueCommand) -> None:
+        cmd.counter = int(values[self.i_counter])
+        cmd.tau1, cmd.tau2 = values[self.i_j1], values[self.i_j2]
+        cmd.enable = values[self.i_en] >= 0.5
+        cmd.echo_counter = int(values[self.i_echo])
+
+
+class OperatorFrames:
+    def __init__(self, codec: Codec) -> None:
+        self.message = m = codec["OPERATOR_COMMAND"]
+        self.tx = Transmitter(m)
+        self.i_cmd, self.i_law = m.indices("OpCmd_Command", "OpCmd_Law")
+
+    def pack(self, event: OperatorEvent) -> bytearray:
+        self.tx.values[self.i_cmd] = event.command
+        self.tx.values[self.i_law] = event.law
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], event: OperatorEvent) -> None:
+        event.command = int(values[self.i_cmd])
+        event.law = int(values[self.i_law])
+
+
+class ControllerStatusFrames:
+    """The controller's three 100 Hz frames, packed from one ``ControllerStatus``."""
+
+    def __init__(self, codec: Codec) -> None:
+        self.status = Transmitter(codec["CONTROLLER_STATUS"])
+        self.surface = Transmitter(codec["CONTROLLER_SURFACE"])
+        self.tracking = Transmitter(codec["CONTROLLER_TRACKING"])
+        self._i_status = self.status.codec.indices(
+            "CtrlStatus_State", "CtrlStatus_Law", "CtrlStatus_FaultReason",
+            "CtrlStatus_Overruns", "CtrlStatus_Rejected")
+        self._i_surface = self.surface.codec.indices(
+            "CtrlSurface_S1", "CtrlSurface_S2", "CtrlSurface_Kfuzz1", "CtrlSurface_Kfuzz2")
+        self._i_tracking = self.tracking.codec.indices(
+            "CtrlTracking_E1", "CtrlTracking_E2", "CtrlTracking_Time",
+            "CtrlTracking_TrajectoryRunning")
+
+    def pack_status(self, st: ControllerStatus) -> bytearray:
+        v = self.status.values
+        i_state, i_law, i_fault, i_over, i_rej = self._i_status
+        v[i_state], v[i_law], v[i_fault] = st.state, st.law, st.fault
+        v[i_over], v[i_rej] = st.overruns, st.rejected
+        return self.status.pack()
+
+    def pack_surface(self, st: ControllerStatus) -> bytearray:
+        v = self.surface.values
+        i_s1, i_s2, i_k1, i_k2 = self._i_surface
+        v[i_s1], v[i_s2], v[i_k1], v[i_k2] = st.s1, st.s2, st.kfuzz1, st.kfuzz2
+        return self.surface.pack()
+
+    def pack_tracking(self, st: ControllerStatus) -> bytearray:
+        v = self.tracking.values
+        i_e1, i_e2, i_t, i_run = self._i_tracking
+        v[i_e1], v[i_e2], v[i_t] = st.e1, st.e2, st.ref_time
+        v[i_run] = 1 if st.trajectory_running else 0
+        return self.tracking.pack()
+
+
+class PlantStatusFrames:
+    def __init__(self, codec: Codec) -> None:
+        self.tx = Transmitter(codec["PLANT_STATUS"])
+        self._i = self.tx.codec.indices(
+            "PlantStatus_WatchdogTripped", "PlantStatus_Lockstep", "PlantStatus_FaultsActive",
+            "PlantStatus_SimTime", "PlantStatus_Rejected")
+
+    def pack(self, st: PlantStatus) -> bytearray:
+        v = self.tx.values
+        i_wd, i_ls, i_faults, i_time, i_rej = self._i
+        v[i_wd] = 1 if st.watchdog_tripped else 0
+        v[i_ls] = 1 if st.lockstep else 0
+        v[i_faults], v[i_time], v[i_rej] = st.faults_active, st.sim_time, st.rejected
+        return self.tx.pack()
+
+
+def make_torque_frame(codec: Codec, counter: int, tau1: float, tau2: float, enable: bool,
+                      echo_counter: int = 0) -> bytes:
+    frames = TorqueFrames(codec)
+    frames.tx.counter = counter
+    cmd = TorqueCommand()
+    cmd.tau1, cmd.tau2, cmd.enable, cmd.echo_counter = tau1, tau2, enable, echo_counter
+    return bytes(frames.pack(cmd))
+
+
+def make_feedback_frame(codec: Codec, counter: int, counts1: int, counts2: int,
+                        watchdog_tripped: bool = False, plant_fault: bool = False,
+                        lockstep: bool = False) -> bytes:
+    frames = FeedbackFrames(codec)
+    frames.tx.counter = counter
+    fb = JointFeedback()
+    fb.counts1, fb.counts2 = counts1, counts2
+    fb.watchdog_tripped, fb.plant_fault, fb.lockstep = watchdog_tripped, plant_fault, lockstep
+    return bytes(frames.pack(fb))
+
+
+def make_operator_frame(codec: Codec, counter: int, command: int, law: int = 0) -> bytes:
+    frames = OperatorFrames(codec)
+    frames.tx.counter = counter
+    return bytes(frames.pack(OperatorEvent(command, law)))

@@ -1,0 +1,63 @@
+"""A role's end of the bus: receive that never raises, send with errors counted, arrival times.
+
+python-can raises out of ``recv`` for datagrams its own receiver rejects (a DLC that does not
+match the data, an 11-bit ID >= 0x800, ...); one such frame must not stop a 1 kHz loop, so
+every receive error is counted, its text kept, and the read goes on at the next cycle.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import can
+
+from uwarm_common.timing import now_ns
+
+
+class BusPort:
+    def __init__(self, bus: can.BusABC, clock: Callable[[], int] = now_ns) -> None:
+        self.bus = bus
+        self.clock = clock
+        self.send_errors = 0
+        self.receive_errors = 0  # frames python-can could not hand us (counted as rejected)
+        self.error_frames = 0  # CAN error frames (socketcan reports them)
+        self.last_error = ""
+        self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
+
+    def recv(self, timeout: float) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout)
+        except Exception as exc:  # noqa: BLE001 - any receive-side failure is one bad frame
+            self.receive_errors += 1
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            return None
+
+    def send(self, msg: can.Message) -> bool:
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.send_errors += 1  # counted; a bus that keeps failing stales the peer
+            self.last_error = f"send: {type(exc).__name__}: {exc}"
+            return False
+        return True
+
+    def arrival_ns(self, msg: can.Message) -> int:
+        """When the frame arrived, on CLOCK_MONOTONIC: the kernel's receive timestamp where
+        the interface gives one, else now."""
+        ts = msg.timestamp
+        return int(ts * 1e9) - self._offset_ns if ts else self.clock()
+
+    def resync_clock(self) -> None:
+        """Re-measure the wall/monotonic offset (NTP may slew the wall clock)."""
+        self._offset_ns = time.time_ns() - now_ns()
+
+
+def is_classic_data(msg: can.Message) -> bool:
+    """Only classic 11-bit data frames carry our protocol; everything else is rejected."""
+    return not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id)
+
+
+def message_for(frame_id: int, length: int) -> can.Message:
+    """A preallocated frame whose data the loop overwrites in place."""
+    return can.Message(arbitration_id=frame_id, is_extended_id=False, data=bytearray(length))

@@ -1,0 +1,139 @@
+"""Per-cycle records by name, in logs that grow with the run and survive a SIGKILL.
+
+A role defines one record type (a slotted dataclass: each field named once); the loop sets
+its attributes by name and appends it, which copies the values into a row.  Readers get columns
+by name.  With a file, rows live in a memory-mapped file that is extended a chunk at a time
+with ``posix_fallocate``: the disk blocks exist before a row is written, so a full disk is a
+clean refusal (``error`` set, the append returns False) instead of a SIGBUS, and a node
+killed with SIGKILL still leaves every row it appended.  A hidden last column marks written
+rows (fallocated space reads as zero), so recovery needs no row count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import errno
+import mmap
+import os
+from operator import attrgetter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHUNK_ROWS = 4096  # growth step: ~0.5 MB for 15 columns; 4 s at 1 kHz
+PARTIAL_SUFFIX = ".partial.f64"
+
+
+def record_fields(record_type: type) -> tuple[str, ...]:
+    """The column names of a record dataclass, in order."""
+    return tuple(f.name for f in dataclasses.fields(record_type))
+
+
+class RecordLog:
+    def __init__(self, fields: tuple[str, ...], path: str | Path | None = None,
+                 chunk_rows: int = CHUNK_ROWS) -> None:
+        self.fields = fields
+        self._values = attrgetter(*fields)
+        self.width = len(fields) + 1  # + the "written" mark
+        self.chunk_rows = chunk_rows
+        self.rows = 0
+        self.dropped = 0  # rows that could not be kept (counted, never silent)
+        self.error: str | None = None  # why rows are being dropped
+        self.path = Path(path) if path is not None else None
+        self._fd = -1
+        self._mm: mmap.mmap | None = None
+        self._data = np.zeros((0, self.width))
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.with_suffix(".columns").write_text(",".join(fields) + "\n")
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._grow()
+
+    @property
+    def capacity(self) -> int:
+        return int(self._data.shape[0])
+
+    def _grow(self) -> bool:
+        rows = self.capacity + self.chunk_rows
+        if self._fd < 0:
+            data = np.zeros((rows, self.width))
+            data[: self.rows] = self._data[: self.rows]
+            self._data = data
+            return True
+        size = rows * self.width * 8
+        try:
+            os.posix_fallocate(self._fd, 0, size)
+        except OSError as exc:
+            what = "disk full" if exc.errno == errno.ENOSPC else exc.strerror
+            self.error = f"{self.path}: cannot extend the log ({what})"
+            return False
+        old = self._mm
+        self._mm = mmap.mmap(self._fd, size)
+        self._data = np.frombuffer(self._mm, dtype=np.float64).reshape(rows, self.width)
+        if old is not None:
+            old.close()
+        return True
+
+    def append(self, record: Any) -> bool:
+        if self.rows >= self.capacity and (self.error is not None or not self._grow()):
+            self.dropped += 1
+            return False
+        row = self._data[self.rows]
+        row[:-1] = self._values(record)
+        row[-1] = 1.0
+        self.rows += 1
+        return True
+
+    def table(self) -> np.ndarray:
+        return np.asarray(self._data[: self.rows, :-1])
+
+    def column(self, name: str) -> np.ndarray:
+        return self.table()[:, self.fields.index(name)]
+
+    def save_csv(self, path: str | Path) -> None:
+        write_csv(path, self.fields, self.table())
+        self.close(remove=True)
+
+    def close(self, remove: bool = False) -> None:
+        if self._mm is not None:
+            self._data = np.array(self._data[: self.rows])  # keep readable after unmapping
+            self._mm.close()
+            self._mm = None
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+        if remove and self.path is not None:
+            self.path.unlink(missing_ok=True)
+            self.path.with_suffix(".columns").unlink(missing_ok=True)
+
+
+def write_csv(path: str | Path, fields: tuple[str, ...] | list[str], table: np.ndarray) -> None:
+    tmp = Path(str(path) + ".tmp")
+    np.savetxt(tmp, table, delimiter=",", header=",".join(fields), comments="",
+               fmt="%.17g")  # round-trips doubles exactly
+    os.replace(tmp, path)
+
+
+def recover_partial(partial: str | Path) -> Path | None:
+    """A killed node's log file -> the CSV it would have written; None if nothing usable.
+
+    Tolerates every state a kill can leave: no columns file yet, an empty or short file."""
+    src = Path(partial)
+    columns_file = src.with_suffix(".columns")
+    try:
+        fields = columns_file.read_text().strip().split(",")
+        raw = np.fromfile(src, dtype=np.float64)
+    except (OSError, ValueError):
+        return None
+    if not fields or fields == [""]:
+        return None
+    width = len(fields) + 1
+    rows = raw[: raw.size // width * width].reshape(-1, width)
+    unwritten = np.nonzero(rows[:, -1] != 1.0)[0]
+    n = int(unwritten[0]) if unwritten.size else len(rows)
+    out = src.with_name(src.name.replace(PARTIAL_SUFFIX, ".csv"))
+    write_csv(out, fields, rows[:n, :-1])
+    src.unlink(missing_ok=True)
+    columns_file.unlink(missing_ok=True)
+    return out
