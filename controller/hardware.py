@@ -72,13 +72,14 @@ class ControllerHardware:
     # ------------------------------------------------------------------ read
     def read(self, now: int) -> int:
         """Handle every frame waiting; returns how many were rejected."""
+        errors_before = self.port.receive_errors
         rejected = 0
         recv = self.port.recv
         msg = recv(0.0)
         while msg is not None:
             rejected += self.handle(msg)
             msg = recv(0.0)
-        return rejected
+        return rejected + self.port.receive_errors - errors_before
 
     def read_one(self, timeout: float) -> bool:
         """Lockstep: at most one frame (waiting up to ``timeout``); True if it was feedback."""

@@ -7,8 +7,8 @@ import json
 import sys
 from dataclasses import replace
 
-from plant_emulator.dynamics import MODELS
 from plant_emulator.node import PlantNode, PlantNodeConfig
+from uwarm_common.arm_model import MODELS
 from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
 from uwarm_common.config import build, load_toml
 

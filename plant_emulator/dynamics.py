@@ -8,44 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
-import numpy as np
-
-from uwarm_common.arm_model import MODELS, ArmParams, Model, accelerations, terms
-
-__all__ = ["MODELS", "ArmParams", "Model", "PlantParams", "Terms", "arm_rhs", "arm_terms",
-           "forward_dynamics"]
-
-
-class Terms(NamedTuple):
-    """Eq. 14's terms as arrays: M (2x2), C, D, h, F (length 2)."""
-
-    M: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    h: np.ndarray
-    F: np.ndarray
-
-
-def arm_terms(q: Sequence[float], qd: Sequence[float], params: ArmParams,
-              model: Model = "paper") -> Terms:
-    t = terms(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), params, model)
-    return Terms(
-        M=np.array([[t.m11, t.m12], [t.m12, t.m22]]),
-        C=np.array([t.c1, t.c2]),
-        D=np.array([t.d1, t.d2]),
-        h=np.array([t.h1, t.h2]),
-        F=np.array([t.f1, t.f2]),
-    )
-
-
-def forward_dynamics(q: Sequence[float], qd: Sequence[float], tau: Sequence[float],
-                     params: ArmParams, model: Model = "paper") -> np.ndarray:
-    """q'' of Eq. 18 as an array."""
-    a1, a2 = accelerations(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]),
-                           float(tau[0]), float(tau[1]), params, model)
-    return np.array([a1, a2])
+from uwarm_common.arm_model import ArmParams, Model, accelerations
 
 
 @dataclass(frozen=True)

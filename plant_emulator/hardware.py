@@ -71,6 +71,7 @@ class PlantHardware:
     def read(self, now: int, on_torque: Callable[[TorqueCommand, int], None],
              on_operator: Callable[[OperatorEvent], None]) -> int:
         """Handle every frame waiting; returns how many were rejected."""
+        errors_before = self.port.receive_errors
         rejected = 0
         recv = self.port.recv
         msg = recv(0.0)
@@ -83,7 +84,7 @@ class PlantHardware:
             elif code == REJECTED:
                 rejected += 1
             msg = recv(0.0)
-        return rejected
+        return rejected + self.port.receive_errors - errors_before
 
     def read_one(self, timeout: float) -> tuple[int, bool]:
         """Lockstep: at most one frame.  (echo counter of an accepted torque frame, or

@@ -11,8 +11,9 @@ import random
 from dataclasses import dataclass
 
 from plant_emulator.current import Current, CurrentConfig
-from plant_emulator.dynamics import ArmParams, Model, PlantParams, arm_rhs
+from plant_emulator.dynamics import PlantParams, arm_rhs
 from plant_emulator.integrator import RK4
+from uwarm_common.arm_model import ArmParams, Model
 from uwarm_common.config import require
 
 

@@ -24,7 +24,7 @@ import can
 import numpy as np
 
 from controller.laws import LAWS
-from plant_emulator.dynamics import MODELS
+from uwarm_common.arm_model import MODELS
 from uwarm_common.bus import (
     add_bus_arguments,
     bus_flags,

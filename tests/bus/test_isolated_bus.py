@@ -123,24 +123,28 @@ def test_kill_and_restart_either_node(isolated) -> None:
     """SIGKILL the controller: the plant's watchdog zeroes torque within 20 ms.  SIGKILL the
     plant: the controller faults with zero torque.  Restart either: ACTIVE after ENABLE."""
     script = Path(__file__).with_name("scenario_kill.py")
-    r = isolated([PY, str(script)], timeout=240)
-    assert r.returncode == 0, r.stderr
+    r = isolated([PY, str(script)], timeout=400)
+    assert r.returncode == 0, r.stdout + r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\nkill scenario: {out}")
-    assert out["activated_s"] is not None
-    # watchdog 20 ms, + a frame period and the machine's scheduling noise
-    assert out["plant_watchdog_after_controller_kill_s"] is not None
-    assert out["plant_watchdog_after_controller_kill_s"] < 0.2
-    assert out["restarted_controller_ready_s"] is not None
-    assert out["enabled_after_restart_s"] is not None and out["plant_watchdog_cleared"]
-    # feedback timeout (20 periods here) + the 10 ms status period + noise
-    assert out["controller_fault_after_plant_kill_s"] is not None
-    assert out["controller_fault_after_plant_kill_s"] < 0.2
+    # the plant's own log: after the dead controller's last torque frame it ran 20 periods
+    # (its 20 ms watchdog) and tripped.  Counted in plant periods, which a stall of this
+    # shared VM cannot stretch; bus time (seen by a watcher the same stall stops) is printed
+    # and only sanity-checked.
+    assert 19 <= out["plant_periods_until_watchdog"] <= 22
+    assert 0.019 <= out["plant_watchdog_after_controller_kill_s"] < 1.0
+    assert out["restarted_controller_ready"] and out["plant_watchdog_cleared"]
+    assert out["enable_attempts_after_restart"] >= 1
+    # the controller's own log: it faulted when the feedback got older than its timeout
+    # (20 periods), not before, and at most two cycles of its own after that
+    assert out["feedback_age_at_fault_us"] > 20_000
+    assert out["controller_cycles_until_fault"] <= 22
+    assert 0.019 <= out["controller_fault_after_plant_kill_s"] < 1.0
     assert out["fault_reason"] == 1  # FEEDBACK_STALE
-    assert out["torque_after_plant_kill"] == {"TorqueCmd_Joint1": 0.0, "TorqueCmd_Joint2": 0.0,
-                                              "TorqueCmd_Enable": 0.0}
+    assert out["torque_after_plant_kill"] == {"tau1": 0.0, "tau2": 0.0, "enable": False}
     assert out["still_fault_after_plant_restart"]  # latched: no silent re-enable
-    assert out["enabled_after_plant_restart_s"] is not None
+    assert out["enable_attempts_after_plant_restart"] >= 1
+    assert out["exit_codes"] == [0, 0]
 
 
 def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:

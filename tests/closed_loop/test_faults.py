@@ -43,9 +43,9 @@ def _never_faulted(cnode: ControllerNode) -> bool:
 
 
 def _run(faults: FaultConfig, nominal: ArmParams | None = None, duration: float = DURATION,
-         current: CurrentConfig = CurrentConfig()):
+         current: CurrentConfig | None = None):
     ctrl = ControllerConfig() if nominal is None else ControllerConfig(nominal=nominal)
-    plant = PlantNodeConfig(plant=PlantConfig(current=current), faults=faults)
+    plant = PlantNodeConfig(plant=PlantConfig(current=current or CurrentConfig()), faults=faults)
     return inprocess.run_lockstep_virtual(ctrl, plant, duration)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -10,14 +11,36 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant_emulator.dynamics import ArmParams, arm_terms, forward_dynamics
 from uwarm_common.arm_model import (
     MODELS,
+    ArmParams,
+    Model,
     accelerations,
     kinetic_energy,
     potential_energy,
     strip_drag_integrals,
+    terms,
 )
+
+
+class ArrayTerms(NamedTuple):
+    M: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    h: np.ndarray
+    F: np.ndarray
+
+
+def arm_terms(q, qd, params: ArmParams, model: Model = "paper") -> ArrayTerms:
+    """Eq. 14's terms as arrays, for comparisons with sympy and numpy."""
+    t = terms(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), params, model)
+    return ArrayTerms(np.array([[t.m11, t.m12], [t.m12, t.m22]]), np.array([t.c1, t.c2]),
+                      np.array([t.d1, t.d2]), np.array([t.h1, t.h2]), np.array([t.f1, t.f2]))
+
+
+def forward_dynamics(q, qd, tau, params: ArmParams, model: Model = "paper") -> np.ndarray:
+    return np.array(accelerations(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]),
+                                  float(tau[0]), float(tau[1]), params, model))
 
 angle = st.floats(-math.pi, math.pi)
 speed = st.floats(-4.0, 4.0)
