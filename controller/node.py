@@ -168,7 +168,8 @@ class ControllerNode:
 
     def update(self, now: int) -> None:
         hw, sup = self.hw, self.sup
-        self._supervise(now)
+        if hw.n_events or hw.verdict != FaultReason.NONE:
+            self._supervise(now)
         fb = hw.feedback
         sup.observe(hw.fresh, self.feedback_healthy(now), fb.watchdog_tripped, fb.plant_fault)
         if sup.activated:

@@ -15,6 +15,7 @@ import dataclasses
 import errno
 import mmap
 import os
+import struct
 from operator import attrgetter
 from pathlib import Path
 from typing import Any
@@ -34,59 +35,56 @@ class RecordLog:
     def __init__(self, fields: tuple[str, ...], path: str | Path | None = None,
                  chunk_rows: int = CHUNK_ROWS) -> None:
         self.fields = fields
-        self._values = attrgetter(*fields)
+        getter = attrgetter(*fields)  # one name: a value, not a tuple
+        self._values = getter if len(fields) > 1 else (lambda r: (getter(r),))
         self.width = len(fields) + 1  # + the "written" mark
+        self._row = struct.Struct(f"<{self.width}d")  # one packed row: no numpy in the loop
         self.chunk_rows = chunk_rows
         self.rows = 0
+        self.capacity = 0
         self.dropped = 0  # rows that could not be kept (counted, never silent)
         self.error: str | None = None  # why rows are being dropped
         self.path = Path(path) if path is not None else None
         self._fd = -1
-        self._mm: mmap.mmap | None = None
-        self._data = np.zeros((0, self.width))
+        self._buf: mmap.mmap | bytearray = bytearray()
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.with_suffix(".columns").write_text(",".join(fields) + "\n")
             self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
         self._grow()
 
-    @property
-    def capacity(self) -> int:
-        return int(self._data.shape[0])
-
     def _grow(self) -> bool:
         rows = self.capacity + self.chunk_rows
+        size = rows * self._row.size
         if self._fd < 0:
-            data = np.zeros((rows, self.width))
-            data[: self.rows] = self._data[: self.rows]
-            self._data = data
-            return True
-        size = rows * self.width * 8
-        try:
-            os.posix_fallocate(self._fd, 0, size)
-        except OSError as exc:
-            what = "disk full" if exc.errno == errno.ENOSPC else exc.strerror
-            self.error = f"{self.path}: cannot extend the log ({what})"
-            return False
-        old = self._mm
-        self._mm = mmap.mmap(self._fd, size)
-        self._data = np.frombuffer(self._mm, dtype=np.float64).reshape(rows, self.width)
-        if old is not None:
-            old.close()
+            assert isinstance(self._buf, bytearray)
+            self._buf.extend(bytes(size - len(self._buf)))
+        else:
+            try:
+                os.posix_fallocate(self._fd, 0, size)
+            except OSError as exc:
+                what = "disk full" if exc.errno == errno.ENOSPC else exc.strerror
+                self.error = f"{self.path}: cannot extend the log ({what})"
+                return False
+            old = self._buf
+            self._buf = mmap.mmap(self._fd, size)
+            if isinstance(old, mmap.mmap):
+                old.close()
+        self.capacity = rows
         return True
 
     def append(self, record: Any) -> bool:
         if self.rows >= self.capacity and (self.error is not None or not self._grow()):
             self.dropped += 1
             return False
-        row = self._data[self.rows]
-        row[:-1] = self._values(record)
-        row[-1] = 1.0
+        self._row.pack_into(self._buf, self.rows * self._row.size, *self._values(record), 1.0)
         self.rows += 1
         return True
 
     def table(self) -> np.ndarray:
-        return np.asarray(self._data[: self.rows, :-1])
+        """The rows written so far (a copy: the log may grow or close under a view)."""
+        data = np.frombuffer(self._buf, dtype="<f8", count=self.rows * self.width)
+        return data.reshape(self.rows, self.width)[:, :-1].copy()
 
     def column(self, name: str) -> np.ndarray:
         return self.table()[:, self.fields.index(name)]
@@ -96,10 +94,11 @@ class RecordLog:
         self.close(remove=True)
 
     def close(self, remove: bool = False) -> None:
-        if self._mm is not None:
-            self._data = np.array(self._data[: self.rows])  # keep readable after unmapping
-            self._mm.close()
-            self._mm = None
+        if isinstance(self._buf, mmap.mmap):
+            kept = bytearray(self._buf[: self.rows * self._row.size])  # readable after closing
+            self._buf.close()
+            self._buf = kept
+            self.capacity = self.rows
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1

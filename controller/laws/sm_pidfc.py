@@ -33,17 +33,17 @@ class SmPidfc:
         self.fuzzy = FuzzyTuner(params.fuzzy)
         self.smooth_switch = smooth_switch
         self.name = "sm_pidfc_exp" if smooth_switch else "sm_pidfc_sign"
+        self._lam2 = params.lam2  # computed once: the loop reads it every step
 
     def step(self, ws: Workspace, q1: float, q2: float, qd1: float, qd2: float,
              ref: list[float], dt: float) -> list[float]:
         p = self.params
         if reject_non_finite(ws, q1, q2, qd1, qd2):
             return ws.tau
-        lam = p.lam
-        e1, e2, ed1, ed2 = equivalent_control(ws, self.nominal, lam, p.lam2, q1, q2, qd1, qd2,
+        lam, lam2 = p.lam, self._lam2
+        e1, e2, ed1, ed2 = equivalent_control(ws, self.nominal, lam, lam2, q1, q2, qd1, qd2,
                                               ref)
         beta = dt / (p.sdot_filter_tau + dt)
-        lam2 = p.lam2
         for i, e, ed in ((0, e1, ed1), (1, e2, ed2)):
             s = ed + lam[i] * e + lam2[i] * ws.integral[i]
             sdot = update_surface(ws, i, s, p, beta, dt)
