@@ -8,13 +8,23 @@ to its DBC range (NaN -> 0) and fills the E2E CRC; decoding checks the length an
 writes physical values into a caller-owned list.  Alive counters are checked by ``Receiver``.
 
 Conventions read from the DBC: a signal named ``*_CRC`` (8 bits at bit 0) is the CRC, one
-named ``*_Counter`` (4 bits) the alive counter, and the message attribute ``E2EDataID`` the
-data ID.  All signals are little-endian (Intel); the codec refuses anything else.
+named ``*_Counter`` the alive counter (its width, hence the counter modulus, comes from the
+DBC), and the message attribute ``E2EDataID`` the data ID.  All signals are little-endian
+(Intel); every layout rule is checked at load (``dbc_check``) and a DBC that breaks one is
+refused.  Decoding rejects a raw value outside the signal's DBC range (OUT_OF_RANGE).
+
+Freshness (optional, per stream): a ``Transmitter(codec, freshness=...)`` keeps a wide
+freshness value FV whose low bits are the wire counter; the CRC also covers the FV's high part
+(the *epoch*, never on the wire; SecOC's truncated-FV scheme with the CRC in place of the MAC).
+A ``Receiver(..., bound=True)`` learns the epoch once from the sender's sync signal
+(``synchronise``) and then tracks it, so a frame replayed from an earlier epoch fails its CRC
+and one from the current epoch is REPLAYED.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -23,7 +33,17 @@ from pathlib import Path
 import cantools
 import cantools.database
 
+from uwarm_common.dbc_check import (
+    DbcError,
+    check_message,
+    check_unique_data_ids,
+    raw_limits,
+    raw_of,
+)
 from uwarm_common.e2e import crc8_after, crc8_table
+
+__all__ = ["DBC_PATH", "Codec", "DbcError", "MessageCodec", "Receiver", "SignalLayout", "Status",
+           "Transmitter", "counts_to_rad", "load_codec", "new_freshness"]
 
 DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "uwarm.dbc"
 
@@ -38,10 +58,10 @@ class Status(IntEnum):
     COUNTER_JUMP = 4
     STALE = 5  # the same alive counter again: a repeated or replayed frame
     NOT_DATA = 6  # remote, error or CAN FD frame where a classic data frame is expected
-
-
-class DbcError(ValueError):
-    """The DBC does not provide what the codec or a node needs."""
+    OUT_OF_RANGE = 7  # valid CRC, but a raw value outside its signal's DBC range
+    REPLAYED = 8  # bound stream: a valid frame of this epoch that is older than the last one
+    NOT_SYNCED = 9  # bound stream: the sender's freshness epoch is not known yet
+    RECEIVE_ERROR = 10  # the bus driver refused the frame itself (counted by the node)
 
 
 @dataclass(frozen=True)
@@ -69,24 +89,22 @@ class MessageCodec:
     """Pack/unpack of one DBC message.  ``values`` are in ``signal_names`` order."""
 
     def __init__(self, message: cantools.database.Message) -> None:
+        check_message(message)
         self.name: str = message.name
         self.frame_id: int = message.frame_id
         self.length: int = message.length
+        self.is_fd: bool = bool(message.is_fd)
         self.cycle_time_ms: int | None = message.cycle_time
         layouts = []
         crc: SignalLayout | None = None
         for sig in message.signals:
-            if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer:
-                raise DbcError(f"{message.name}.{sig.name}: only little-endian integer "
-                               "signals are supported")
-            if sig.minimum is None or sig.maximum is None:
-                raise DbcError(f"{message.name}.{sig.name}: needs a [min|max] range")
             layout = SignalLayout(sig.name, sig.start, sig.length, sig.is_signed,
                                   float(sig.scale), float(sig.offset), float(sig.minimum),
                                   float(sig.maximum), sig.unit or "")
             if sig.name.endswith("_CRC"):
-                if sig.start != 0 or sig.length != 8:
-                    raise DbcError(f"{message.name}.{sig.name}: the CRC must be byte 0")
+                if sig.start != 0 or sig.length != 8 or sig.is_signed or crc is not None:
+                    raise DbcError(f"{message.name}.{sig.name}: the CRC must be one unsigned "
+                                   "8-bit signal at bit 0 (byte 0)")
                 crc = layout
             else:
                 layouts.append(layout)
@@ -98,10 +116,20 @@ class MessageCodec:
         if len(counters) != 1:
             raise DbcError(f"{message.name}: needs exactly one *_Counter signal")
         self.counter_index: int = counters[0]
+        counter = layouts[self.counter_index]
+        if counter.signed or counter.scale != 1 or counter.offset != 0 or counter.length < 2 \
+                or (counter.minimum, counter.maximum) != (0, counter.mask):
+            raise DbcError(f"{message.name}.{counter.name}: an alive counter must be unsigned, "
+                           f"scale 1, offset 0, at least 2 bits and range [0|{counter.mask}] "
+                           "(it wraps at the field width)")
+        self.counter_width: int = counter.length
+        self.counter_modulus: int = 1 << counter.length
+        self.counter_start: int = counter.start
         attrs = message.dbc.attributes if message.dbc is not None else {}
         if "E2EDataID" not in attrs:
             raise DbcError(f"{message.name}: no E2EDataID attribute")
         self.data_id: int = int(attrs["E2EDataID"].value)
+        self._seeds: dict[int, int] = {}
         self.encode: EncodeFn
         self.decode: DecodeFn
         self.encode, self.decode = _compile(self)
@@ -120,16 +148,34 @@ class MessageCodec:
     def signal(self, signal_name: str) -> SignalLayout:
         return self.signals[self.index(signal_name)]
 
+    def crc_seed(self, epoch: int | None = None) -> int:
+        """CRC register after the implicit header: the data ID, then (bound streams) the
+        freshness epoch as 4 bytes.  ``None`` = unbound (today's E2E header)."""
+        key = -1 if epoch is None else epoch
+        seed = self._seeds.get(key)
+        if seed is None:
+            header = self.data_id.to_bytes(2, "little")
+            if epoch is not None:
+                header += (epoch & 0xFFFFFFFF).to_bytes(4, "little")
+            seed = crc8_after(header)
+            if len(self._seeds) > 64:
+                self._seeds.clear()
+            self._seeds[key] = seed
+        return seed
+
+    def wire_counter(self, data: bytes | bytearray) -> int:
+        """The alive counter straight from the bytes (before any CRC check)."""
+        return (int.from_bytes(data, "little") >> self.counter_start) & (self.counter_modulus - 1)
+
 
 def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
     """Generate straight-line Python for this layout and compile it once."""
     n = codec.length
-    enc = ["def encode(v, out):", "    x = 0"]
+    enc = ["def encode(v, out, c=CRC0):", "    x = 0"]
     dec = [
-        "def decode(data, out):",
+        "def decode(data, out, c=CRC0):",
         f"    if len(data) != {n}:",
         "        return BAD_DLC",
-        "    c = CRC0",
         "    for b in data[1:]:",
         "        c = TABLE[c ^ b]",
         "    if (c ^ 0xFF) != data[0]:",
@@ -148,10 +194,13 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
         dec.append(f"    r = (x >> {s.start}) & {s.mask}")
         if s.signed:
             dec += [f"    if r >= {1 << (s.length - 1)}:", f"        r -= {1 << s.length}"]
+        lo, hi = sorted((raw_of(s.minimum, s.scale, s.offset), raw_of(s.maximum, s.scale,
+                                                                      s.offset)))
+        if raw_limits(s.length, s.signed) != (lo, hi):
+            dec += [f"    if r < {lo} or r > {hi}:", "        return OUT_OF_RANGE"]
         dec.append(f"    out[{i}] = r * {s.scale!r} + {s.offset!r}")
     enc += [
         f"    b = x.to_bytes({n}, 'little')",
-        "    c = CRC0",
         "    for i in b[1:]:",
         "        c = TABLE[c ^ i]",
         "    out[:] = b",
@@ -163,6 +212,7 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
         "CRC0": crc8_after(codec.data_id.to_bytes(2, "little")),
         "BAD_DLC": int(Status.BAD_DLC),
         "BAD_CRC": int(Status.BAD_CRC),
+        "OUT_OF_RANGE": int(Status.OUT_OF_RANGE),
         "OK": int(Status.OK),
     }
     source = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
@@ -171,19 +221,44 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
 
 
 class Transmitter:
-    """One outgoing stream: fills the alive counter, owns the frame buffer."""
+    """One outgoing stream: fills the alive counter, owns the frame buffer.
 
-    def __init__(self, codec: MessageCodec) -> None:
+    ``freshness`` (an int, e.g. ``new_freshness()``) makes it a bound stream: the counter is the
+    low ``counter_width`` bits of a freshness value that advances by one per frame, and the CRC
+    also covers its epoch (the high bits); publish ``epoch`` in the sync signal so receivers can
+    synchronise.  Without it the stream is today's E2E profile-1 stream.
+    """
+
+    def __init__(self, codec: MessageCodec, freshness: int | None = None,
+                 epoch_bits: int = 32) -> None:
         self.codec = codec
         self.values: list[float] = [0.0] * len(codec.signals)
         self.buffer = bytearray(codec.length)
         self.counter = 0
+        self.bound = freshness is not None
+        self._fv_mask = (1 << (codec.counter_width + epoch_bits)) - 1
+        self.freshness = (freshness or 0) & self._fv_mask
+        self._epoch = -1
+        self._seed = codec.crc_seed(None)
+        if self.bound:
+            self.counter = self.freshness & (codec.counter_modulus - 1)
+
+    @property
+    def epoch(self) -> int:
+        """Epoch of the next frame: the value a sync signal publishes."""
+        return self.freshness >> self.codec.counter_width
 
     def pack(self) -> bytearray:
         """Encode ``self.values`` (the counter slot is overwritten) into ``self.buffer``."""
-        self.values[self.codec.counter_index] = self.counter
-        self.codec.encode(self.values, self.buffer)
-        self.counter = (self.counter + 1) & 0xF
+        codec = self.codec
+        if self.bound:
+            epoch = self.freshness >> codec.counter_width
+            if epoch != self._epoch:
+                self._epoch, self._seed = epoch, codec.crc_seed(epoch)
+            self.freshness = (self.freshness + 1) & self._fv_mask
+        self.values[codec.counter_index] = self.counter
+        codec.encode(self.values, self.buffer, self._seed)
+        self.counter = (self.counter + 1) & (codec.counter_modulus - 1)
         return self.buffer
 
 
@@ -193,12 +268,20 @@ class Receiver:
     A counter step of 1 is fresh; 2..max_delta is accepted with the missing frames counted as
     lost; 0 is a repeat (STALE); anything larger is a COUNTER_JUMP, after which the receiver
     resynchronises on the next frame.  ``values`` is only overwritten by accepted frames.
+
+    ``bound=True`` (the sender is a bound ``Transmitter``): nothing is accepted before
+    ``synchronise(epoch)`` (NOT_SYNCED).  Each frame's full freshness is reconstructed from the
+    last accepted one and checked through the CRC, so a replay from an earlier epoch fails the
+    CRC, a replay from this epoch is REPLAYED (STALE if it is the last frame again), and a jump
+    re-anchors only on a frame whose CRC holds.  After ``resync_after_failures`` rejected frames
+    in a row the receiver asks for a sync again (``needs_sync``).
     """
 
     def __init__(self, codec: MessageCodec, max_delta: int = 3,
-                 resync_after_ns: int = 0) -> None:
-        if not 1 <= max_delta <= 14:
-            raise ValueError("max_delta must be in 1..14")
+                 resync_after_ns: int = 0, bound: bool = False,
+                 resync_after_failures: int = 32, epoch_bits: int = 32) -> None:
+        if not 1 <= max_delta <= codec.counter_modulus - 2:
+            raise ValueError(f"max_delta must be in 1..{codec.counter_modulus - 2}")
         self.codec = codec
         self.max_delta = max_delta
         # Event streams (operator commands) may come from more than one tool, each with its
@@ -212,8 +295,28 @@ class Receiver:
         self.accepted = 0
         self.lost = 0
         self.rejected = [0] * len(Status)
+        self._modulus = codec.counter_modulus
+        self.bound = bound
+        self.resync_after_failures = resync_after_failures
+        self._fv_mask = (1 << (codec.counter_width + epoch_bits)) - 1
+        self._epoch_mask = (1 << epoch_bits) - 1
+        self.freshness = -1  # last accepted full freshness value (bound streams)
+        self._sync_epoch = -1
+        self._failures = 0
+
+    @property
+    def needs_sync(self) -> bool:
+        return self.bound and self.freshness < 0 and self._sync_epoch < 0
+
+    def synchronise(self, epoch: int) -> None:
+        """The sender's published epoch (sync signal).  Used only while ``needs_sync``: a
+        synchronised receiver tracks the epoch itself, so a replayed sync frame cannot move it."""
+        if self.needs_sync:
+            self._sync_epoch = int(epoch) & self._epoch_mask
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
+        if self.bound:
+            return self._accept_bound(data, now_ns)
         if self.resync_after_ns and now_ns - self._last_accept_ns > self.resync_after_ns:
             self.last_counter = -1
         scratch = self._scratch
@@ -221,7 +324,7 @@ class Receiver:
         if status == 0:
             counter = int(scratch[self.codec.counter_index])
             if self.last_counter >= 0:
-                delta = (counter - self.last_counter) & 0xF
+                delta = (counter - self.last_counter) % self._modulus
                 if delta == 0:
                     status = Status.STALE
                 elif delta > self.max_delta:
@@ -238,8 +341,66 @@ class Receiver:
         self.rejected[status] += 1
         return Status(status)
 
+    def _decode_at(self, data: bytes | bytearray, freshness: int) -> int:
+        epoch = (freshness >> self.codec.counter_width) & self._epoch_mask
+        return self.codec.decode(data, self._scratch, self.codec.crc_seed(epoch))
+
+    def _accept_bound(self, data: bytes | bytearray, now_ns: int) -> Status:
+        codec = self.codec
+        status: int
+        if len(data) != codec.length:
+            status = Status.BAD_DLC
+        elif self.freshness < 0 and self._sync_epoch < 0:
+            status = Status.NOT_SYNCED
+        else:
+            wire = codec.wire_counter(data)
+            width, mod = codec.counter_width, self._modulus
+            if self.freshness < 0:  # first frame after a sync: this epoch or the next two
+                status = Status.BAD_CRC
+                for k in range(3):
+                    fv = (((self._sync_epoch + k) << width) | wire) & self._fv_mask
+                    status = self._decode_at(data, fv)
+                    if status != Status.BAD_CRC:
+                        break
+                delta = 1
+            else:
+                delta = (wire - self.freshness) % mod
+                fv = (self.freshness + delta) & self._fv_mask
+                if delta == 0 or delta > self.max_delta:
+                    behind = (self.freshness - wire) % mod
+                    old = self._decode_at(data, (self.freshness - behind) & self._fv_mask)
+                    if old == Status.OK:
+                        status = Status.STALE if behind == 0 else Status.REPLAYED
+                    else:
+                        status = self._decode_at(data, fv)
+                        if status == Status.OK:
+                            status = Status.COUNTER_JUMP
+                else:
+                    status = self._decode_at(data, fv)
+            if status in (Status.OK, Status.COUNTER_JUMP):
+                self.freshness = fv  # a jump whose CRC holds re-anchors, as unbound
+                self.last_counter = wire
+                self._sync_epoch = -1
+            if status == Status.OK:
+                self.lost += delta - 1
+        if status == Status.OK:
+            self._scratch, self.values = self.values, self._scratch
+            self.accepted += 1
+            self._failures = 0
+            self._last_accept_ns = now_ns
+            return Status.OK
+        self.rejected[status] += 1
+        if status != Status.NOT_SYNCED:
+            self._failures += 1
+            if self._failures >= self.resync_after_failures:
+                self.reset()
+        return Status(status)
+
     def reset(self) -> None:
         self.last_counter = -1
+        self.freshness = -1
+        self._sync_epoch = -1
+        self._failures = 0
 
 
 class Codec:
@@ -254,6 +415,7 @@ class Codec:
             codec = MessageCodec(message)
             self.messages[message.name] = codec
             self.by_id[message.frame_id] = codec
+        check_unique_data_ids((c.name, c.data_id) for c in self.messages.values())
 
     def __getitem__(self, name: str) -> MessageCodec:
         try:
@@ -286,6 +448,12 @@ def load_codec(path: str | Path | None = None) -> Codec:
         return Codec(database, dbc)
     except DbcError as exc:
         raise DbcError(f"{dbc}: {exc}") from None
+
+
+def new_freshness() -> int:
+    """A random 32-bit start for a bound stream's freshness value: a new session's epochs are
+    unrelated to any recorded session's."""
+    return int.from_bytes(os.urandom(4), "little")
 
 
 def counts_to_rad(counts: float, counts_per_rev: int) -> float:

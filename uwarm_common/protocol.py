@@ -9,7 +9,7 @@ from __future__ import annotations
 from enum import IntEnum
 from typing import Literal
 
-from uwarm_common.codec import Codec, DbcError
+from uwarm_common.codec import Codec, DbcError, Receiver, Transmitter, new_freshness
 
 
 class State(IntEnum):
@@ -34,6 +34,26 @@ class FaultReason(IntEnum):
     NON_FINITE = 4
     PLANT_FAULT = 5
     INTERNAL = 6
+    BUS_CONFLICT = 7  # a second talker on one of our IDs (frames we did not send, interleaving)
+
+
+class Refusal(IntEnum):
+    """Why an authenticated operator command was refused (*Challenge_LastRefusal)."""
+
+    NONE = 0
+    NOT_AUTHENTICATED = 1  # a key is configured and the frame carries no MAC
+    BAD_MAC = 2
+    STALE_NONCE = 3  # the MAC answers a nonce that is no longer current (a replay, or too slow)
+    FEEDBACK_NOT_FRESH = 4
+    STATE_FORBIDS = 5
+    INTERNAL = 6
+
+
+class OpTarget(IntEnum):
+    """Whose challenge an authenticated command answers (OpCmd_Target)."""
+
+    CONTROLLER = 0
+    PLANT = 1
 
 
 class OpCommand(IntEnum):
@@ -46,6 +66,16 @@ class OpCommand(IntEnum):
     STOP_TRAJECTORY = 6
     RESET = 7
 
+
+# Commands that can move the arm or clear a latch need a MAC; stopping never needs a key.
+AUTHENTICATED_COMMANDS = frozenset((OpCommand.ENABLE, OpCommand.RESET, OpCommand.SELECT_LAW,
+                                    OpCommand.START_TRAJECTORY))
+
+# Bound (freshness) streams: message -> (sync message, sync signal carrying its epoch)
+FRESHNESS_SYNC = {
+    "TORQUE_COMMAND": ("CONTROLLER_CHALLENGE", "CtrlChallenge_TorqueEpoch"),
+    "ENCODER_FEEDBACK": ("PLANT_CHALLENGE", "PlantChallenge_EncoderEpoch"),
+}
 
 # Operator commands are events, possibly from several tools with their own alive counters:
 # only a repeated counter within this window is STALE (see codec.Receiver.resync_after_ns).
@@ -61,6 +91,9 @@ _CHECKS: tuple[tuple[str, str, type[IntEnum]], ...] = (
     ("CONTROLLER_STATUS", "CtrlStatus_FaultReason", FaultReason),
     ("OPERATOR_COMMAND", "OpCmd_Command", OpCommand),
     ("OPERATOR_COMMAND", "OpCmd_Law", LawId),
+    ("OPERATOR_COMMAND", "OpCmd_Target", OpTarget),
+    ("CONTROLLER_CHALLENGE", "CtrlChallenge_LastRefusal", Refusal),
+    ("PLANT_CHALLENGE", "PlantChallenge_LastRefusal", Refusal),
 )
 
 REQUIRED = {
@@ -68,7 +101,12 @@ REQUIRED = {
                          "Encoder_Lockstep", "Encoder_Joint1", "Encoder_Joint2"),
     "TORQUE_COMMAND": ("TorqueCmd_Counter", "TorqueCmd_EchoCounter", "TorqueCmd_Joint1",
                        "TorqueCmd_Joint2", "TorqueCmd_Enable"),
-    "OPERATOR_COMMAND": ("OpCmd_Counter", "OpCmd_Command", "OpCmd_Law"),
+    "OPERATOR_COMMAND": ("OpCmd_Counter", "OpCmd_Command", "OpCmd_Law", "OpCmd_Target",
+                         "OpCmd_MAC"),
+    "CONTROLLER_CHALLENGE": ("CtrlChallenge_LastRefusal", "CtrlChallenge_Nonce",
+                             "CtrlChallenge_TorqueEpoch"),
+    "PLANT_CHALLENGE": ("PlantChallenge_LastRefusal", "PlantChallenge_Nonce",
+                        "PlantChallenge_EncoderEpoch"),
     "CONTROLLER_STATUS": ("CtrlStatus_State", "CtrlStatus_Law", "CtrlStatus_FaultReason",
                           "CtrlStatus_Overruns", "CtrlStatus_Rejected"),
     "CONTROLLER_SURFACE": ("CtrlSurface_S1", "CtrlSurface_S2", "CtrlSurface_Kfuzz1",
@@ -93,3 +131,42 @@ def check_protocol(codec: Codec) -> None:
         if choices != expected:
             raise DbcError(f"{codec.path}: {message}.{signal} value table {choices} does not "
                            f"match the protocol {expected}")
+    enc, tq = codec["ENCODER_FEEDBACK"], codec["TORQUE_COMMAND"]
+    echo = tq.signal("TorqueCmd_EchoCounter")
+    if (echo.length, echo.signed, echo.maximum) != (enc.counter_width, False,
+                                                    enc.counter_modulus - 1):
+        raise DbcError(f"{codec.path}: TORQUE_COMMAND.TorqueCmd_EchoCounter must be as wide "
+                       f"as ENCODER_FEEDBACK.Encoder_Counter ({enc.counter_width} bits, "
+                       f"[0|{enc.counter_modulus - 1}])")
+    for message, (sync_message, sync_signal) in FRESHNESS_SYNC.items():
+        sig = codec[sync_message].signal(sync_signal)
+        if sig.signed or sig.scale != 1 or sig.offset != 0 or sig.length > 32 \
+                or sig.maximum != sig.mask:
+            raise DbcError(f"{codec.path}: {sync_message}.{sync_signal}: the epoch of "
+                           f"{message} must be an unsigned raw field of at most 32 bits "
+                           f"with range [0|{sig.mask}]")
+    for message, signal in (("OPERATOR_COMMAND", "OpCmd_MAC"),
+                            ("CONTROLLER_CHALLENGE", "CtrlChallenge_Nonce"),
+                            ("PLANT_CHALLENGE", "PlantChallenge_Nonce")):
+        sig = codec[message].signal(signal)
+        if (sig.length, sig.signed, sig.start % 8) != (32, False, 0):
+            raise DbcError(f"{codec.path}: {message}.{signal} must be an unsigned, "
+                           "byte-aligned 32-bit field")
+
+
+def epoch_bits(codec: Codec, message: str) -> int:
+    """Width of a bound stream's epoch, from its sync signal in the DBC."""
+    sync_message, sync_signal = FRESHNESS_SYNC[message]
+    return codec[sync_message].signal(sync_signal).length
+
+
+def bound_transmitter(codec: Codec, message: str, freshness: int | None = None) -> Transmitter:
+    """A freshness-bound sender for one of FRESHNESS_SYNC's streams (random start)."""
+    start = new_freshness() if freshness is None else freshness
+    return Transmitter(codec[message], freshness=start, epoch_bits=epoch_bits(codec, message))
+
+
+def bound_receiver(codec: Codec, message: str, max_delta: int = 3) -> Receiver:
+    """The matching receiver: feed it the sync signal's value while ``needs_sync``."""
+    return Receiver(codec[message], max_delta, bound=True,
+                    epoch_bits=epoch_bits(codec, message))

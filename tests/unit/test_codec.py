@@ -64,11 +64,15 @@ def test_decode_agrees_with_cantools_on_any_valid_crc_frame(name, raw) -> None:
     body = raw[1 : codec.length]
     frame = bytes([e2e_crc(codec.data_id, body)]) + body
     out = [0.0] * len(codec.signals)
-    assert codec.decode(frame, out) == Status.OK
+    status = codec.decode(frame, out)
     theirs = DB.get_message_by_frame_id(codec.frame_id).decode(frame, scaling=True,
                                                                decode_choices=False)
-    for sig, value in zip(codec.signals, out, strict=True):
-        assert theirs[sig.name] == pytest.approx(value, abs=1e-9)
+    # a raw value outside its DBC range (by cantools' reading) is refused, never passed on
+    inside = all(s.minimum - 1e-9 <= theirs[s.name] <= s.maximum + 1e-9 for s in codec.signals)
+    assert status == (Status.OK if inside else Status.OUT_OF_RANGE)
+    if inside:
+        for sig, value in zip(codec.signals, out, strict=True):
+            assert theirs[sig.name] == pytest.approx(value, abs=1e-9)
 
 
 def test_encode_clamps_to_dbc_range_and_zeroes_nan() -> None:
