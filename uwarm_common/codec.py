@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
+from typing import Protocol
 
 import cantools
 import cantools.database
@@ -81,8 +82,12 @@ class SignalLayout:
         return (1 << self.length) - 1
 
 
-EncodeFn = Callable[[Sequence[float], bytearray], None]
-DecodeFn = Callable[[bytes | bytearray, list[float]], int]
+class EncodeFn(Protocol):
+    def __call__(self, values: Sequence[float], out: bytearray, seed: int = ..., /) -> None: ...
+
+
+class DecodeFn(Protocol):
+    def __call__(self, data: bytes | bytearray, out: list[float], seed: int = ..., /) -> int: ...
 
 
 class MessageCodec:
@@ -99,8 +104,8 @@ class MessageCodec:
         crc: SignalLayout | None = None
         for sig in message.signals:
             layout = SignalLayout(sig.name, sig.start, sig.length, sig.is_signed,
-                                  float(sig.scale), float(sig.offset), float(sig.minimum),
-                                  float(sig.maximum), sig.unit or "")
+                                  float(sig.scale), float(sig.offset), float(sig.minimum or 0),
+                                  float(sig.maximum or 0), sig.unit or "")  # checked above
             if sig.name.endswith("_CRC"):
                 if sig.start != 0 or sig.length != 8 or sig.is_signed or crc is not None:
                     raise DbcError(f"{message.name}.{sig.name}: the CRC must be one unsigned "
@@ -371,14 +376,14 @@ class Receiver:
                     old = self._decode_at(data, (self.freshness - behind) & self._fv_mask)
                     if old == Status.OK:
                         status = Status.STALE if behind == 0 else Status.REPLAYED
-                    else:
-                        status = self._decode_at(data, fv)
-                        if status == Status.OK:
+                    else:  # ahead beyond max_delta: rejected; only a sync re-anchors a bound
+                        status = self._decode_at(data, fv)  # stream, so no forged or
+                        if status == Status.OK:  # colliding frame can move its epoch
                             status = Status.COUNTER_JUMP
                 else:
                     status = self._decode_at(data, fv)
-            if status in (Status.OK, Status.COUNTER_JUMP):
-                self.freshness = fv  # a jump whose CRC holds re-anchors, as unbound
+            if status == Status.OK:
+                self.freshness = fv
                 self.last_counter = wire
                 self._sync_epoch = -1
             if status == Status.OK:

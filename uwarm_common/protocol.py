@@ -139,17 +139,17 @@ def check_protocol(codec: Codec) -> None:
                        f"as ENCODER_FEEDBACK.Encoder_Counter ({enc.counter_width} bits, "
                        f"[0|{enc.counter_modulus - 1}])")
     for message, (sync_message, sync_signal) in FRESHNESS_SYNC.items():
-        sig = codec[sync_message].signal(sync_signal)
-        if sig.signed or sig.scale != 1 or sig.offset != 0 or sig.length > 32 \
-                or sig.maximum != sig.mask:
+        layout = codec[sync_message].signal(sync_signal)
+        if layout.signed or layout.scale != 1 or layout.offset != 0 or layout.length > 32 \
+                or layout.maximum != layout.mask:
             raise DbcError(f"{codec.path}: {sync_message}.{sync_signal}: the epoch of "
                            f"{message} must be an unsigned raw field of at most 32 bits "
-                           f"with range [0|{sig.mask}]")
+                           f"with range [0|{layout.mask}]")
     for message, signal in (("OPERATOR_COMMAND", "OpCmd_MAC"),
                             ("CONTROLLER_CHALLENGE", "CtrlChallenge_Nonce"),
                             ("PLANT_CHALLENGE", "PlantChallenge_Nonce")):
-        sig = codec[message].signal(signal)
-        if (sig.length, sig.signed, sig.start % 8) != (32, False, 0):
+        field = codec[message].signal(signal)
+        if (field.length, field.signed, field.start % 8) != (32, False, 0):
             raise DbcError(f"{codec.path}: {message}.{signal} must be an unsigned, "
                            "byte-aligned 32-bit field")
 

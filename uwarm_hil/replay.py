@@ -38,6 +38,7 @@ class Replay:
     rejected: dict[str, int]
     frames: int
     counts_per_rev: int
+    counter_modulus: int  # of Encoder_Counter, from the DBC
 
 
 def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
@@ -52,7 +53,7 @@ def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
                                 "TorqueCmd_Joint1", "TorqueCmd_Joint2", "TorqueCmd_Enable")]
     feedback: list[tuple[float, ...]] = []
     torque: list[tuple[float, ...]] = []
-    sent_at = [float("nan")] * 16
+    sent_at = [float("nan")] * enc.counter_modulus
     frames = 0
     with can.LogReader(str(path)) as reader:
         for msg in reader:
@@ -74,7 +75,8 @@ def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
                                                                 ("torque", rx_tq))
                 for i, n in enumerate(rx.rejected) if n}
     return Replay(np.array(feedback).reshape(-1, len(FEEDBACK_COLUMNS)),
-                  np.array(torque).reshape(-1, len(TORQUE_COLUMNS)), rejected, frames, cpr)
+                  np.array(torque).reshape(-1, len(TORQUE_COLUMNS)), rejected, frames, cpr,
+                  enc.counter_modulus)
 
 
 def first_responses(r: Replay) -> np.ndarray:
@@ -103,7 +105,7 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     ref_cycles = 0
     prev = None
     for row in fb[idx:]:
-        steps = 1 if prev is None else (int(row[1]) - prev) & 0xF
+        steps = 1 if prev is None else (int(row[1]) - prev) % r.counter_modulus
         prev = int(row[1])
         if steps == 0:
             continue
