@@ -1,0 +1,124 @@
+"""Authenticated operator commands: AES-CMAC against RFC 4493, key files, every refusal."""
+
+from __future__ import annotations
+
+import pytest
+
+from uwarm_common.codec import Status, load_codec
+from uwarm_common.protocol import OpCommand, OpTarget, Refusal
+from uwarm_common.secoc import (
+    CommandVerifier,
+    KeyFileError,
+    NonceSource,
+    cmac,
+    load_key,
+    make_command,
+    truncated_mac,
+)
+
+OP = load_codec()["OPERATOR_COMMAND"]
+# RFC 4493 section 4, typed in from the RFC
+RFC_KEY = bytes.fromhex("2b7e151628aed2a6abf7158809cf4f3c")
+RFC_M64 = bytes.fromhex("6bc1bee22e409f96e93d7e117393172aae2d8a571e03ac9c9eb76fac45af8e51"
+                        "30c81c46a35ce411e5fbc1191a0a52eff69f2445df4f9b17ad2b417be66c3710")
+KEY = bytes(range(16))
+
+
+@pytest.mark.parametrize(("length", "tag"), [
+    (0, "bb1d6929e95937287fa37d129b756746"),
+    (16, "070a16b46b4d4144f79bdd9dd04a287c"),
+    (40, "dfa66747de9ae63030ca32611497c827"),
+    (64, "51f0bebf7e3b9d92fc49741779363cfe"),
+])
+def test_cmac_matches_rfc_4493(length, tag) -> None:
+    assert cmac(RFC_KEY, RFC_M64[:length]).hex() == tag
+
+
+def test_truncated_mac_is_the_first_four_bytes_in_frame_order() -> None:
+    nonce = 0xDEADBEEF
+    frame = make_command(OP, 3, OpCommand.ENABLE, 0, OpTarget.CONTROLLER, nonce, KEY)
+    msg = nonce.to_bytes(4, "little") + OP.data_id.to_bytes(2, "little") + bytes((1, 0, 0))
+    assert frame[4:8] == cmac(KEY, msg)[:4]
+    assert int.from_bytes(frame[4:8], "little") == truncated_mac(KEY, nonce, OP.data_id, 1, 0, 0)
+
+
+def test_key_file_must_be_private_and_well_formed(tmp_path) -> None:
+    path = tmp_path / "op.key"
+    path.write_text(KEY.hex() + "\n")
+    path.chmod(0o644)
+    with pytest.raises(KeyFileError, match=r"accessible by group/others \(mode 0644\); run: "
+                                           r"chmod 600"):
+        load_key(path)
+    path.chmod(0o600)
+    assert load_key(path) == KEY
+    path.write_bytes(KEY)
+    assert load_key(path) == KEY
+    path.write_text("not a key")
+    with pytest.raises(KeyFileError, match="expected an AES-128 key"):
+        load_key(path)
+    with pytest.raises(KeyFileError, match="No such file"):
+        load_key(tmp_path / "missing.key")
+
+
+def _verifier(target=OpTarget.CONTROLLER) -> CommandVerifier:
+    return CommandVerifier(OP, KEY, target)
+
+
+def test_verifier_accepts_the_answer_to_the_current_nonce_only() -> None:
+    nonces = NonceSource(0)
+    frame = make_command(OP, 1, OpCommand.SELECT_LAW, 2, OpTarget.CONTROLLER, nonces.current,
+                         KEY)
+    verdict = _verifier().verify(frame, nonces.current, nonces.previous)
+    assert verdict.accepted and verdict.command == OpCommand.SELECT_LAW and verdict.law == 2
+    nonces.rotate(10)  # the node draws a new nonce after every authenticated command
+    again = _verifier().verify(frame, nonces.current, nonces.previous)
+    assert not again.accepted and again.refusal == Refusal.STALE_NONCE
+
+
+def test_every_refusal() -> None:
+    nonce = 0x01020304
+    v = _verifier()
+    good = make_command(OP, 1, OpCommand.ENABLE, 0, OpTarget.CONTROLLER, nonce, KEY)
+    # no MAC at all
+    bare = make_command(OP, 1, OpCommand.ENABLE)
+    assert v.verify(bare, nonce).refusal == Refusal.NOT_AUTHENTICATED
+    # a wrong key, a flipped command or law under the same MAC: BAD_MAC
+    other = make_command(OP, 1, OpCommand.ENABLE, 0, OpTarget.CONTROLLER, nonce, bytes(16))
+    assert v.verify(other, nonce).refusal == Refusal.BAD_MAC
+    # ENABLE's MAC moved onto a RESET frame (CRC recomputed, as any sender can)
+    values = [0.0] * len(OP.signals)
+    for name, value in (("OpCmd_Command", OpCommand.RESET),
+                        ("OpCmd_MAC", int.from_bytes(good[4:8], "little"))):
+        values[OP.index(name)] = float(value)
+    spliced = bytearray(8)
+    OP.encode(values, spliced)
+    assert v.verify(bytes(spliced), nonce).refusal == Refusal.BAD_MAC
+    corrupt = bytearray(good)
+    corrupt[2] ^= 1
+    assert v.verify(bytes(corrupt), nonce).status == Status.BAD_CRC
+    # a recorded answer to an earlier nonce
+    assert v.verify(good, 0x99, previous=[nonce]).refusal == Refusal.STALE_NONCE
+    assert v.verify(good, 0x99).refusal == Refusal.BAD_MAC  # forgotten nonce: just wrong
+    # the plant's RESET answer is not the controller's business
+    plant_reset = make_command(OP, 1, OpCommand.RESET, 0, OpTarget.PLANT, nonce, KEY)
+    ignored = v.verify(plant_reset, nonce)
+    assert not ignored.accepted and not ignored.for_us and ignored.refusal == Refusal.NONE
+    assert _verifier(OpTarget.PLANT).verify(plant_reset, nonce).accepted
+
+
+@pytest.mark.parametrize("command", [OpCommand.ESTOP, OpCommand.DISABLE,
+                                     OpCommand.STOP_TRAJECTORY])
+def test_stopping_needs_no_key(command) -> None:
+    assert _verifier().verify(make_command(OP, 5, command), 0x1234).accepted
+
+
+def test_without_a_key_every_command_is_accepted_as_today() -> None:
+    v = CommandVerifier(OP, None, OpTarget.CONTROLLER)
+    assert v.verify(make_command(OP, 1, OpCommand.ENABLE), 0).accepted
+
+
+def test_nonce_expires_after_its_lifetime() -> None:
+    nonces = NonceSource(0, lifetime_ns=1_000_000_000)
+    first = nonces.current
+    assert nonces.tick(999_999_999) == first
+    assert nonces.tick(1_000_000_000) != first and first in nonces.previous

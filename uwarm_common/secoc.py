@@ -1,0 +1,171 @@
+"""Authenticated operator commands: challenge-response with a truncated AES-128-CMAC.
+
+Each node that obeys OPERATOR_COMMAND publishes a fresh nonce in its *_CHALLENGE frame.  A
+command that can move the arm or clear a latch (protocol.AUTHENTICATED_COMMANDS) carries
+OpCmd_MAC = the first 4 bytes of AES-128-CMAC(key, nonce | data ID | command | law | target)
+(SecOC's truncated MAC; the nonce is the freshness value).  The node accepts it only under its
+current nonce, and then draws a new nonce (the node's job: ``NonceSource.rotate``), so the same
+bytes never work twice; a nonce also expires after ``lifetime_ns`` (1 s), so a command
+recorded more than ~1 s earlier is STALE_NONCE even if nothing was accepted meanwhile.
+ESTOP, DISABLE and STOP_TRAJECTORY need no MAC: stopping never needs a key.
+
+Pure: frame builders and a verifier; the nodes own the clock and the bus.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from cryptography.hazmat.primitives.ciphers import algorithms
+from cryptography.hazmat.primitives.cmac import CMAC
+
+from uwarm_common.codec import MessageCodec, Status
+from uwarm_common.protocol import AUTHENTICATED_COMMANDS, OpCommand, OpTarget, Refusal
+
+MAC_BYTES = 4
+KEY_ENV = "UWARM_KEY_FILE"
+
+
+class KeyFileError(ValueError):
+    """A key file that cannot be used (one line, exit 2)."""
+
+
+def load_key(path: str | Path) -> bytes:
+    """16 raw bytes or 32 hex digits, in a file only its owner may read."""
+    p = Path(path)
+    try:
+        mode = p.stat().st_mode
+    except OSError as exc:
+        raise KeyFileError(f"key file {p}: {exc.strerror}") from None
+    if not stat.S_ISREG(mode):
+        raise KeyFileError(f"key file {p}: not a regular file")
+    if mode & 0o077:
+        raise KeyFileError(f"key file {p} is accessible by group/others (mode "
+                        f"{stat.S_IMODE(mode):04o}); run: chmod 600 {p}")
+    raw = p.read_bytes()
+    if len(raw) == 16:
+        return raw
+    text = raw.decode("ascii", "replace").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 16:
+        raise KeyFileError(f"key file {p}: expected an AES-128 key (16 bytes, or 32 hex digits)")
+    return key
+
+
+def cmac(key: bytes, message: bytes) -> bytes:
+    """Full 16-byte AES-CMAC (RFC 4493)."""
+    c = CMAC(algorithms.AES(key))
+    c.update(message)
+    return c.finalize()
+
+
+def mac_input(nonce: int, data_id: int, command: int, law: int, target: int) -> bytes:
+    return (nonce & 0xFFFFFFFF).to_bytes(4, "little") + data_id.to_bytes(2, "little") \
+        + bytes((command & 0xFF, law & 0xFF, target & 0xFF))
+
+
+def truncated_mac(key: bytes, nonce: int, data_id: int, command: int, law: int,
+                  target: int) -> int:
+    """OpCmd_MAC's raw value: the CMAC's first 4 bytes land in frame bytes 4..7 in order."""
+    tag = cmac(key, mac_input(nonce, data_id, command, law, target))
+    return int.from_bytes(tag[:MAC_BYTES], "little")
+
+
+def new_nonce() -> int:
+    return int.from_bytes(os.urandom(4), "little")
+
+
+def make_command(codec: MessageCodec, counter: int, command: OpCommand, law: int = 0,
+                 target: OpTarget = OpTarget.CONTROLLER, nonce: int | None = None,
+                 key: bytes | None = None) -> bytes:
+    """One OPERATOR_COMMAND frame; MAC'd when ``key`` and ``nonce`` are given and the command
+    needs it, 0 otherwise."""
+    values = [0.0] * len(codec.signals)
+    mac = 0
+    if key is not None and nonce is not None and command in AUTHENTICATED_COMMANDS:
+        mac = truncated_mac(key, nonce, codec.data_id, int(command), law, int(target))
+    for name, value in (("OpCmd_Counter", counter % codec.counter_modulus),
+                        ("OpCmd_Command", int(command)), ("OpCmd_Law", law),
+                        ("OpCmd_Target", int(target)), ("OpCmd_MAC", mac)):
+        values[codec.index(name)] = float(value)
+    frame = bytearray(codec.length)
+    codec.encode(values, frame)
+    return bytes(frame)
+
+
+class NonceSource:
+    """A node's challenge: current nonce, a few previous ones (to tell a replay, STALE_NONCE,
+    from a forgery, BAD_MAC), a new one on ``rotate`` and after ``lifetime_ns``."""
+
+    def __init__(self, now_ns: int, lifetime_ns: int = 1_000_000_000, remember: int = 8) -> None:
+        self.lifetime_ns = lifetime_ns
+        self.previous: deque[int] = deque(maxlen=remember)
+        self.current = new_nonce()
+        self._since = now_ns
+
+    def tick(self, now_ns: int) -> int:
+        if now_ns - self._since >= self.lifetime_ns:
+            self.rotate(now_ns)
+        return self.current
+
+    def rotate(self, now_ns: int) -> int:
+        self.previous.append(self.current)
+        self.current = new_nonce()
+        while self.current in self.previous:
+            self.current = new_nonce()
+        self._since = now_ns
+        return self.current
+
+
+@dataclass(frozen=True)
+class Verdict:
+    accepted: bool  # act on the command
+    refusal: Refusal  # NONE when accepted (or ignored)
+    command: OpCommand
+    law: int
+    for_us: bool = True  # False: an authenticated command for the other node (ignore it)
+    status: Status = Status.OK  # the E2E layer's verdict on the frame
+
+
+class CommandVerifier:
+    """What a node does with one OPERATOR_COMMAND frame.  ``key=None``: unauthenticated mode,
+    today's behaviour (every E2E-valid command accepted)."""
+
+    def __init__(self, codec: MessageCodec, key: bytes | None, target: OpTarget) -> None:
+        self.codec, self.key, self.target = codec, key, target
+        self.i_cmd, self.i_law, self.i_target, self.i_mac = codec.indices(
+            "OpCmd_Command", "OpCmd_Law", "OpCmd_Target", "OpCmd_MAC")
+        self._values = [0.0] * len(codec.signals)
+
+    def verify(self, frame: bytes | bytearray, nonce: int,
+               previous: Iterable[int] = ()) -> Verdict:
+        status = Status(self.codec.decode(frame, self._values))
+        v = self._values
+        if status != Status.OK:
+            return Verdict(False, Refusal.NONE, OpCommand.NONE, 0, status=status)
+        try:
+            command = OpCommand(int(v[self.i_cmd]))
+        except ValueError:
+            return Verdict(False, Refusal.NONE, OpCommand.NONE, 0, status=Status.OUT_OF_RANGE)
+        law, target, mac = int(v[self.i_law]), int(v[self.i_target]), int(v[self.i_mac])
+        if self.key is None or command not in AUTHENTICATED_COMMANDS:
+            return Verdict(True, Refusal.NONE, command, law)
+        if target != self.target:
+            return Verdict(False, Refusal.NONE, command, law, for_us=False)
+        if mac == 0:
+            return Verdict(False, Refusal.NOT_AUTHENTICATED, command, law)
+        data_id = self.codec.data_id
+        if mac == truncated_mac(self.key, nonce, data_id, int(command), law, target):
+            return Verdict(True, Refusal.NONE, command, law)
+        for old in previous:
+            if mac == truncated_mac(self.key, old, data_id, int(command), law, target):
+                return Verdict(False, Refusal.STALE_NONCE, command, law)
+        return Verdict(False, Refusal.BAD_MAC, command, law)
