@@ -1,54 +1,171 @@
-"""``uwarm-hil operator``: the OPERATOR node's side of the contract (OPERATOR_COMMAND)."""
+"""``uwarm-hil operator``: the OPERATOR node's side of the contract (OPERATOR_COMMAND).
+
+With a key (``--key-file`` or $UWARM_KEY_FILE) a command that can move the arm is answered to
+the node's current challenge: read the nonce from its *_CHALLENGE frame, send the MAC'd
+command, then wait for the next challenge (a new nonce means the node judged it) and print
+its verdict and the controller's state.  Without a key the command goes out unauthenticated,
+as before, and the resulting state is printed if the controller reports one in time.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
+import time
 
 import can
 
 from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
-from uwarm_common.codec import Codec, Transmitter, load_codec
-from uwarm_common.protocol import LAW_IDS, LawId, OpCommand
+from uwarm_common.codec import Codec, Receiver, Status, load_codec
+from uwarm_common.protocol import (
+    AUTHENTICATED_COMMANDS,
+    LAW_IDS,
+    LawId,
+    OpCommand,
+    OpTarget,
+    Refusal,
+    State,
+)
+from uwarm_common.secoc import KEY_ENV, KeyFileError, load_key, make_command
+
+CHALLENGE = {OpTarget.CONTROLLER: ("CONTROLLER_CHALLENGE", "CtrlChallenge"),
+             OpTarget.PLANT: ("PLANT_CHALLENGE", "PlantChallenge")}
 
 
 class OperatorLink:
-    def __init__(self, bus: can.BusABC, codec: Codec) -> None:
-        self.bus = bus
-        self.tx = Transmitter(codec["OPERATOR_COMMAND"])
-        self.i_cmd = self.tx.codec.index("OpCmd_Command")
-        self.i_law = self.tx.codec.index("OpCmd_Law")
-        self.msg = can.Message(arbitration_id=self.tx.codec.frame_id, is_extended_id=False,
-                               data=bytearray(self.tx.codec.length))
+    def __init__(self, bus: can.BusABC, codec: Codec, key: bytes | None = None) -> None:
+        self.bus, self.codec, self.key = bus, codec, key
+        self.op = codec["OPERATOR_COMMAND"]
+        # a fresh random counter start per call: two invocations do not emit the same bytes
+        self.counter = int.from_bytes(os.urandom(1), "little") % self.op.counter_modulus
+        self.rx = {name: Receiver(codec[name], 14) for name in
+                   ("CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "CONTROLLER_STATUS")}
+        self.state: State | None = None
+        self.law: LawId | None = None
 
-    def send(self, command: OpCommand, law: LawId = LawId.SMC) -> None:
-        self.tx.values[self.i_cmd] = int(command)
-        self.tx.values[self.i_law] = int(law)
-        self.msg.data[:] = self.tx.pack()
-        self.bus.send(self.msg)
+    def send(self, command: OpCommand, law: LawId = LawId.SMC,
+             target: OpTarget = OpTarget.CONTROLLER, nonce: int | None = None) -> None:
+        data = make_command(self.op, self.counter, command, int(law), target, nonce, self.key)
+        self.counter = (self.counter + 1) % self.op.counter_modulus
+        self.bus.send(can.Message(arbitration_id=self.op.frame_id, is_extended_id=False,
+                                  data=data))
 
+    def _poll(self, deadline: float) -> tuple[str, list[float]] | None:
+        """The next accepted challenge/status frame before ``deadline``."""
+        by_id = {rx.codec.frame_id: rx for rx in self.rx.values()}
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.bus.recv(timeout=left)
+            if msg is None or msg.is_error_frame or msg.is_remote_frame:
+                continue
+            rx = by_id.get(msg.arbitration_id)
+            if rx is None or rx.accept(msg.data) != Status.OK:
+                continue
+            if rx.codec.name == "CONTROLLER_STATUS":
+                v = rx.values
+                self.state = State(int(v[rx.codec.index("CtrlStatus_State")]))
+                self.law = LawId(int(v[rx.codec.index("CtrlStatus_Law")]))
+            return rx.codec.name, rx.values
+        return None
+
+    def challenge(self, target: OpTarget, timeout: float) -> tuple[int, Refusal] | None:
+        """(nonce, last refusal) of the next challenge frame of ``target``."""
+        name, prefix = CHALLENGE[target]
+        deadline = time.monotonic() + timeout
+        while (got := self._poll(deadline)) is not None:
+            if got[0] == name:
+                c = self.codec[name]
+                return (int(got[1][c.index(f"{prefix}_Nonce")]),
+                        Refusal(int(got[1][c.index(f"{prefix}_LastRefusal")])))
+        return None
+
+    def status(self, timeout: float, want: State | None = None) -> State | None:
+        """Wait for a CONTROLLER_STATUS (in state ``want`` if given); the last state seen."""
+        deadline = time.monotonic() + timeout
+        self.state = None
+        while self._poll(deadline) is not None:
+            if self.state is not None and (want is None or self.state == want):
+                break
+        return self.state
+
+
+EXPECTED = {OpCommand.ENABLE: State.ACTIVE, OpCommand.DISABLE: State.READY,
+            OpCommand.ESTOP: State.ESTOP, OpCommand.RESET: State.READY}
 
 COMMANDS = {c.name.lower().replace("_", "-"): c for c in OpCommand if c != OpCommand.NONE}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("operator", help="send an OPERATOR_COMMAND (enable, estop, law, ...)",
-                       description="The OPERATOR node: one E2E-protected OPERATOR_COMMAND frame.")
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_bus_arguments(p)
     p.add_argument("command", choices=sorted(COMMANDS))
     p.add_argument("--law", choices=sorted(LAW_IDS), default="smc",
                    help="for select-law (the controller accepts it outside ACTIVE only)")
-    p.add_argument("--repeat", type=int, default=1, help="send it this many times (new counter "
-                                                         "each; for lossy buses)")
+    p.add_argument("--repeat", type=int, default=1, help="unauthenticated: send it this many "
+                                                         "times (new counter each; lossy buses)")
+    p.add_argument("--key-file", default=os.environ.get(KEY_ENV),
+                   help=f"AES-128 key (16 bytes or 32 hex digits, mode 600); default ${KEY_ENV}")
+    p.add_argument("--timeout", type=float, default=1.0,
+                   help="seconds to wait for a challenge and for the verdict (default 1)")
     p.set_defaults(func=main)
 
 
+def _authenticated(link: OperatorLink, command: OpCommand, law: LawId, timeout: float) -> int:
+    targets = [OpTarget.CONTROLLER, OpTarget.PLANT] if command == OpCommand.RESET \
+        else [OpTarget.CONTROLLER]
+    refused = False
+    for target in targets:
+        who = target.name.lower()
+        first = link.challenge(target, timeout)
+        if first is None:
+            print(f"{command.name}: no {CHALLENGE[target][0]} within {timeout} s: the {who} is "
+                  "not running or does not authenticate commands", file=sys.stderr)
+            return 1
+        nonce = first[0]
+        link.send(command, law, target, nonce)
+        deadline = time.monotonic() + timeout
+        verdict = None
+        while (left := deadline - time.monotonic()) > 0:
+            answer = link.challenge(target, left)
+            if answer is not None and answer[0] != nonce:  # it judged our command
+                verdict = answer[1]
+                break
+        if verdict is None:
+            print(f"{command.name}: the {who} did not answer within {timeout} s",
+                  file=sys.stderr)
+            return 1
+        if verdict != Refusal.NONE:
+            print(f"{command.name} refused by the {who}: {verdict.name}")
+            refused = True
+        else:
+            print(f"{command.name} accepted by the {who}")
+    state = link.status(timeout, EXPECTED.get(command))
+    if state is not None:
+        print(f"controller: {state.name}, law {link.law.name if link.law is not None else '?'}")
+    return 1 if refused else 0
+
+
 def main(args: argparse.Namespace) -> int:
+    command, law = COMMANDS[args.command], LAW_IDS[args.law]
+    try:
+        key = load_key(args.key_file) if args.key_file else None
+    except KeyFileError as exc:
+        print(f"uwarm-hil operator: {exc}", file=sys.stderr)
+        return 2
     bus = open_bus(config_from_namespace(args))
     try:
-        link = OperatorLink(bus, load_codec())
+        link = OperatorLink(bus, load_codec(), key)
+        if key is not None and command in AUTHENTICATED_COMMANDS:
+            return _authenticated(link, command, law, args.timeout)
         for _ in range(max(1, args.repeat)):
-            link.send(COMMANDS[args.command], LAW_IDS[args.law])
+            link.send(command, law)
+        print(f"sent {args.command}" + (f" {args.law}" if command == OpCommand.SELECT_LAW
+                                        else ""))
+        state = link.status(args.timeout, EXPECTED.get(command))
+        if state is not None:
+            print(f"controller: {state.name}, law "
+                  f"{link.law.name if link.law is not None else '?'}")
+        return 0
     finally:
         bus.shutdown()
-    print(f"sent {args.command}" + (f" {args.law}" if args.command == "select-law" else ""))
-    return 0

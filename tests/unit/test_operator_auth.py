@@ -1,0 +1,93 @@
+"""``uwarm-hil operator`` with a key, against a minimal challenge-publishing node in-process
+(python-can's virtual bus): accepted, refused with the node's reason, key file refused."""
+
+from __future__ import annotations
+
+import threading
+
+import can
+import pytest
+
+from uwarm_common.codec import Receiver, Status, Transmitter, load_codec
+from uwarm_common.protocol import OpCommand, OpTarget, Refusal, State
+from uwarm_common.secoc import CommandVerifier, NonceSource
+from uwarm_hil.cli import main as cli_main
+
+CODEC = load_codec()
+KEY = bytes(range(16))
+
+
+class ChallengeNode(threading.Thread):
+    """Publishes CONTROLLER_CHALLENGE + CONTROLLER_STATUS every 10 ms and judges commands."""
+
+    def __init__(self, channel: str, key: bytes) -> None:
+        super().__init__(daemon=True)
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.verifier = CommandVerifier(CODEC["OPERATOR_COMMAND"], key, OpTarget.CONTROLLER)
+        self.rx = Receiver(CODEC["OPERATOR_COMMAND"], 14, 100_000_000)
+        self.nonces = NonceSource(0)
+        self.refusal, self.state = Refusal.NONE, State.READY
+        self.stop = threading.Event()
+        self.tx_ch, self.tx_st = Transmitter(CODEC["CONTROLLER_CHALLENGE"]), \
+            Transmitter(CODEC["CONTROLLER_STATUS"])
+
+    def run(self) -> None:
+        ch, st = self.tx_ch.codec, self.tx_st.codec
+        while not self.stop.is_set():
+            msg = self.bus.recv(timeout=0.01)
+            if msg is not None and msg.arbitration_id == CODEC["OPERATOR_COMMAND"].frame_id:
+                v = self.verifier.verify(msg.data, self.nonces.current, self.nonces.previous)
+                if v.for_us and v.command == OpCommand.ENABLE:
+                    self.refusal = v.refusal
+                    if v.accepted:
+                        self.state = State.ACTIVE
+                    self.nonces.rotate(0)
+            self.tx_ch.values[ch.index("CtrlChallenge_Nonce")] = self.nonces.current
+            self.tx_ch.values[ch.index("CtrlChallenge_LastRefusal")] = self.refusal
+            self.tx_st.values[st.index("CtrlStatus_State")] = self.state
+            for tx in (self.tx_ch, self.tx_st):
+                self.bus.send(can.Message(arbitration_id=tx.codec.frame_id,
+                                          is_extended_id=False, data=tx.pack()))
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def key_file(tmp_path):
+    path = tmp_path / "op.key"
+    path.write_text(KEY.hex())
+    path.chmod(0o600)
+    return path
+
+
+def _run(node_key: bytes, key_file, capsys, channel: str) -> tuple[int, str]:
+    node = ChallengeNode(channel, node_key)
+    node.start()
+    try:
+        code = cli_main(["operator", "enable", "-i", "virtual", "-c", channel,
+                         "--key-file", str(key_file), "--timeout", "2"])
+    finally:
+        node.stop.set()
+        node.join()
+    return code, capsys.readouterr().out
+
+
+def test_authenticated_enable_is_accepted_and_the_state_printed(key_file, capsys) -> None:
+    code, out = _run(KEY, key_file, capsys, "op-ok")
+    assert code == 0
+    assert "ENABLE accepted by the controller" in out and "controller: ACTIVE" in out
+
+
+def test_a_node_with_another_key_refuses_with_bad_mac(key_file, capsys) -> None:
+    code, out = _run(bytes(16), key_file, capsys, "op-bad")
+    assert code == 1 and "ENABLE refused by the controller: BAD_MAC" in out
+
+
+def test_a_group_readable_key_file_is_refused_with_exit_2(key_file, capsys) -> None:
+    key_file.chmod(0o640)
+    code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-perm",
+                     "--key-file", str(key_file)])
+    err = capsys.readouterr().err
+    assert code == 2 and "accessible by group/others (mode 0640)" in err
+    assert len(err.strip().splitlines()) == 1
+
+
