@@ -63,6 +63,7 @@ class Status(IntEnum):
     REPLAYED = 8  # bound stream: a valid frame of this epoch that is older than the last one
     NOT_SYNCED = 9  # bound stream: the sender's freshness epoch is not known yet
     RECEIVE_ERROR = 10  # the bus driver refused the frame itself (counted by the node)
+    BAD_MAC = 11  # secured (CAN FD) profile: the truncated CMAC does not verify
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,14 @@
-"""``uwarm-hil busload``: worst-case bus load of a DBC's cyclic traffic.
+"""``uwarm-hil busload``: worst-case bus load of a DBC's cyclic traffic, and its bit budget.
 
 Worst-case bit stuffing for classic CAN (Davis et al. 2007): a frame with n data bytes takes
 8n + 47 + floor((34 + 8n - 1) / 4) bits with an 11-bit ID, 8n + 67 + floor((54 + 8n - 1)/4)
 with a 29-bit ID (including the 3-bit interframe space).
+
+CAN FD (ISO 11898-1:2015, 11-bit ID), same worst-case rule for dynamic stuffing:
+arbitration phase SOF..BRS 17 bits + floor(17/4) stuff bits, and CRC delimiter, ACK, ACK
+delimiter, EOF, IFS 13 bits at the nominal rate; ESI + DLC + 8n data bits + floor((5+8n)/4)
+stuff bits, the 4-bit stuff count, CRC-17 (n <= 16) or CRC-21, and one fixed stuff bit per 4
+bits of stuff count + CRC at the data rate.
 """
 
 from __future__ import annotations
@@ -22,7 +28,19 @@ def frame_bits_worst_case(data_bytes: int, extended: bool = False) -> int:
     return n + 47 + (34 + n - 1) // 4
 
 
-def bus_load(dbc: str | None = None, fast_only: bool = False) -> list[dict[str, Any]]:
+def fd_frame_bits_worst_case(data_bytes: int) -> tuple[int, int]:
+    """(bits at the nominal rate, bits at the data rate) of an 11-bit-ID CAN FD frame."""
+    nominal = 17 + 17 // 4 + 13
+    crc = 17 if data_bytes <= 16 else 21
+    dynamic = 1 + 4 + 8 * data_bytes
+    data = dynamic + dynamic // 4 + 4 + crc + -(-(4 + crc) // 4)
+    return nominal, data
+
+
+def bus_load(dbc: str | None = None, fast_only: bool = False,
+             data_bitrate: int = 2_000_000) -> list[dict[str, Any]]:
+    """One row per cyclic message; ``load_1mbit`` is its share of a 1 Mbit/s bus (FD frames:
+    data phase at ``data_bitrate``)."""
     codec = load_codec(dbc)
     rows = []
     for name, m in codec.messages.items():
@@ -32,28 +50,69 @@ def bus_load(dbc: str | None = None, fast_only: bool = False) -> list[dict[str, 
             continue
         if fast_only and cycle > 1:
             continue
-        bits = frame_bits_worst_case(m.length, msg.is_extended_frame)
-        rows.append({"message": name, "id": hex(m.frame_id), "dlc": m.length,
-                     "cycle_ms": cycle, "bits": bits, "bits_per_s": bits * 1000.0 / cycle})
+        if m.is_fd:
+            nominal, data = fd_frame_bits_worst_case(m.length)
+        else:
+            nominal, data = frame_bits_worst_case(m.length, msg.is_extended_frame), 0
+        per_s = 1000.0 / cycle
+        rows.append({"message": name, "id": hex(m.frame_id), "dlc": m.length, "fd": m.is_fd,
+                     "cycle_ms": cycle, "bits": nominal + data, "nominal_bits": nominal,
+                     "data_bits": data, "bits_per_s": (nominal + data) * per_s,
+                     "load_1mbit": per_s * (nominal / 1e6 + data / data_bitrate)})
     return rows
 
 
+def bit_budget(dbc: str | None = None) -> list[dict[str, Any]]:
+    """Where each message's payload bits go: protection (CRC, counter, freshness, MAC),
+    signals, free."""
+    codec = load_codec(dbc)
+    rows = []
+    for name, m in codec.messages.items():
+        protection = 8 + m.counter_width  # CRC byte + alive counter
+        for s in m.signals:
+            if s.name.endswith(("_Freshness", "_MAC")):
+                protection += s.length
+        used = 8 + sum(s.length for s in m.signals)
+        rows.append({"message": name, "payload_bits": 8 * m.length, "protection_bits":
+                     protection, "signal_bits": used - protection, "free_bits":
+                     8 * m.length - used, "counter_bits": m.counter_width})
+    return rows
+
+
+def load_at(rows: list[dict[str, Any]], nominal: int, data_bitrate: int) -> float:
+    return sum(1000.0 / r["cycle_ms"] * (r["nominal_bits"] / nominal + r["data_bits"] /
+                                          max(data_bitrate, nominal)) for r in rows)
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("busload", help="worst-case bus load of the DBC's cyclic frames")
-    p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc)")
+    p = sub.add_parser("busload", help="worst-case bus load and bit budget of the DBC")
+    p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc; the secured CAN FD "
+                                 "profile is dbc/uwarm_fd_secoc.dbc)")
+    p.add_argument("--data-bitrate", type=int, default=2_000_000,
+                   help="CAN FD data-phase bit rate (default 2000000; FD frames only)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    rows = bus_load(args.dbc)
+    rows = bus_load(args.dbc, data_bitrate=args.data_bitrate)
     print(f"{'message':22s} {'id':>6s} {'dlc':>3s} {'cycle':>6s} {'bits':>5s} {'bit/s':>9s}")
     for r in rows:
+        fd = " FD" if r["fd"] else ""
         print(f"{r['message']:22s} {r['id']:>6s} {r['dlc']:3d} {r['cycle_ms']:4d}ms "
-              f"{r['bits']:5d} {r['bits_per_s']:9.0f}")
-    fast = sum(r["bits_per_s"] for r in rows if r["cycle_ms"] <= 1)
-    total = sum(r["bits_per_s"] for r in rows)
-    print(f"\n{'bitrate':>10s} {'1 kHz loop':>11s} {'all cyclic':>11s}")
+              f"{r['bits']:5d} {r['bits_per_s']:9.0f}{fd}")
+    fast = [r for r in rows if r["cycle_ms"] <= 1]
+    any_fd = any(r["fd"] for r in rows)
+    rate_note = f" (FD data phase {args.data_bitrate // 1000} kbit/s)" if any_fd else ""
+    print(f"\n{'bitrate':>10s} {'1 kHz loop':>11s} {'all cyclic':>11s}{rate_note}")
     for rate in BITRATES:
-        print(f"{rate // 1000:>6d} kbit {100 * fast / rate:10.1f}% {100 * total / rate:10.1f}%")
+        print(f"{rate // 1000:>6d} kbit {100 * load_at(fast, rate, args.data_bitrate):10.1f}% "
+              f"{100 * load_at(rows, rate, args.data_bitrate):10.1f}%")
     print("(worst-case bit stuffing; event-driven frames such as OPERATOR_COMMAND excluded)")
+    print(f"\n{'bit budget':22s} {'payload':>7s} {'protect':>7s} {'signals':>7s} {'free':>5s} "
+          f"{'counter':>7s}")
+    for b in bit_budget(args.dbc):
+        print(f"{b['message']:22s} {b['payload_bits']:7d} {b['protection_bits']:7d} "
+              f"{b['signal_bits']:7d} {b['free_bits']:5d} {b['counter_bits']:7d}")
+    print("(protect = CRC + alive counter (+ freshness + MAC); bound streams add a 16-bit "
+          "epoch to the CRC without sending it)")
     return 0

@@ -8,7 +8,7 @@ import threading
 import can
 import pytest
 
-from uwarm_common.codec import Receiver, Status, Transmitter, load_codec
+from uwarm_common.codec import Receiver, Transmitter, load_codec
 from uwarm_common.protocol import OpCommand, OpTarget, Refusal, State
 from uwarm_common.secoc import CommandVerifier, NonceSource
 from uwarm_hil.cli import main as cli_main

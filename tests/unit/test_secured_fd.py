@@ -1,0 +1,52 @@
+"""Secured CAN FD profile: 16-byte frames, full freshness, truncated CMAC."""
+
+from __future__ import annotations
+
+import cantools
+import pytest
+
+from uwarm_common.codec import Status, load_codec
+from uwarm_common.secoc import cmac
+from uwarm_common.secured import SecuredReceiver, SecuredTransmitter
+from uwarm_hil.busload import bus_load, fd_frame_bits_worst_case
+
+FD_DBC = "dbc/uwarm_fd_secoc.dbc"
+CODEC = load_codec(FD_DBC)
+KEY = bytes(range(16))
+TQ = CODEC["TORQUE_COMMAND"]
+
+
+def _frames(n: int, key: bytes = KEY, start: int = 100) -> list[bytes]:
+    tx = SecuredTransmitter(TQ, key, start)
+    tx.values[TQ.index("TorqueCmd_Joint1")] = 12.5
+    return [bytes(tx.pack()) for _ in range(n)]
+
+
+def test_fd_frames_carry_freshness_and_a_cmac_cantools_reads() -> None:
+    frame = _frames(1)[0]
+    assert TQ.is_fd and len(frame) == 16
+    assert frame[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little") + frame[1:12])[:4]
+    db = cantools.database.load_file(FD_DBC, strict=True)
+    decoded = db.get_message_by_name("TORQUE_COMMAND").decode(frame)
+    assert decoded["TorqueCmd_Freshness"] == 100 and decoded["TorqueCmd_Joint1"] == 12.5
+
+
+def test_any_replay_is_refused_however_old_and_forgeries_fail_the_mac() -> None:
+    frames = _frames(3000)
+    rx = SecuredReceiver(TQ, KEY)
+    for k in range(1000, 3000):
+        assert rx.accept(frames[k]) == Status.OK
+        assert rx.accept(frames[k - (k - 1000)]) in (Status.STALE, Status.REPLAYED)
+    forged = _frames(1, key=bytes(16), start=5000)[0]  # valid CRC, the wrong key
+    assert rx.accept(forged) == Status.BAD_MAC
+    assert rx.accepted == 2000 and rx.rejected[Status.REPLAYED] == 1999
+    assert rx.rejected[Status.STALE] == 1 and rx.rejected[Status.BAD_MAC] == 1
+
+
+def test_fd_frame_bits_and_busload_by_hand() -> None:
+    # 16-byte FD frame: nominal 17 + 4 stuff + 13 = 34; data 133 + 33 stuff + 4 + 17 + 6 = 193
+    assert fd_frame_bits_worst_case(16) == (34, 193)
+    fast = [r for r in bus_load(FD_DBC, data_bitrate=2_000_000) if r["cycle_ms"] <= 1]
+    assert {r["message"] for r in fast} == {"TORQUE_COMMAND", "ENCODER_FEEDBACK"}
+    # two frames a millisecond: 2 * 1000 * (34 / 1e6 + 193 / 2e6) = 26.1 % of 1 Mbit/s
+    assert sum(r["load_1mbit"] for r in fast) == pytest.approx(0.261)
