@@ -50,3 +50,39 @@ def test_fd_frame_bits_and_busload_by_hand() -> None:
     assert {r["message"] for r in fast} == {"TORQUE_COMMAND", "ENCODER_FEEDBACK"}
     # two frames a millisecond: 2 * 1000 * (34 / 1e6 + 193 / 2e6) = 26.1 % of 1 Mbit/s
     assert sum(r["load_1mbit"] for r in fast) == pytest.approx(0.261)
+
+
+class FakeClock:
+    def __init__(self, us: int) -> None:
+        self.us = us
+
+    def __call__(self) -> int:
+        return self.us
+
+
+def test_clock_freshness_refuses_a_recording_older_than_the_window_even_at_start() -> None:
+    clock = FakeClock(2**32 - 300_000)  # the microsecond clock wraps during the recording
+    tx = SecuredTransmitter(TQ, KEY, clock_us=clock)
+    recorded = []
+    for _ in range(1500):
+        recorded.append(bytes(tx.pack()))
+        clock.us += 1000
+    # 1.5 s after the first frame, a receiver that has just started
+    rx = SecuredReceiver(TQ, KEY, clock_us=clock, window_us=1_000_000)
+    assert rx.accept(recorded[0]) == Status.REPLAYED  # 1.5 s old
+    assert rx.accept(recorded[499]) == Status.REPLAYED  # 1.001 s old
+    assert rx.accept(recorded[501]) == Status.OK  # 0.999 s old: inside the window
+    assert rx.accept(recorded[501]) == Status.STALE
+    assert rx.accept(recorded[500]) == Status.REPLAYED  # older than the last accepted
+    assert rx.accept(recorded[502]) == Status.OK
+    assert rx.accept(recorded[510]) == Status.COUNTER_JUMP  # authentic, 7 frames missing
+    assert rx.accept(recorded[511]) == Status.OK
+    counts = {Status(i).name: n for i, n in enumerate(rx.rejected) if n}
+    assert counts == {"REPLAYED": 3, "STALE": 1, "COUNTER_JUMP": 1} and rx.accepted == 3
+
+
+def test_two_frames_in_one_microsecond_still_get_increasing_freshness() -> None:
+    clock = FakeClock(10)
+    tx = SecuredTransmitter(TQ, KEY, clock_us=clock)
+    rx = SecuredReceiver(TQ, KEY, clock_us=clock)
+    assert [rx.accept(bytes(tx.pack())) for _ in range(3)] == [Status.OK] * 3
