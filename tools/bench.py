@@ -72,7 +72,7 @@ def bench_codec() -> tuple[float, float]:
     codec = load_codec()
     tq, enc = codec["TORQUE_COMMAND"], codec["ENCODER_FEEDBACK"]
     ttx, etx = Transmitter(tq), Transmitter(enc)
-    trx, erx = Receiver(tq, 14), Receiver(enc, 14)
+    trx, erx = Receiver(tq, None), Receiver(enc, None)
     ttx.values[:] = [0, 3, 12.5, -4.25, 1]
     etx.values[:] = [0, 0, 0, 1, 123456, -65432]
 

@@ -1,7 +1,9 @@
 """Encode + verify cost per 1 kHz cycle: classic E2E frames vs the secured CAN FD profile.
 
 One cycle = pack one TORQUE_COMMAND and one ENCODER_FEEDBACK and accept both (what the two
-nodes do between them each millisecond).  Prints medians of 7 runs; the ratio is from one run.
+nodes do between them each millisecond).  The variants run interleaved, 9 rounds of 5000
+cycles each, in one process; printed: the median per-cycle time and the median of the
+per-round ratios to the classic profile (so a noisy neighbour hits all variants alike).
 """
 
 from __future__ import annotations
@@ -17,15 +19,12 @@ KEY = bytes(range(16))
 N = 5000
 
 
-def _per_cycle_us(pairs) -> float:
-    runs = []
-    for _ in range(7):
-        t0 = time.perf_counter_ns()
-        for _ in range(N):
-            for tx, rx in pairs:
-                rx.accept(tx.pack())
-        runs.append((time.perf_counter_ns() - t0) / N / 1000)
-    return statistics.median(runs)
+def _once_us(pairs) -> float:
+    t0 = time.perf_counter_ns()
+    for _ in range(N):
+        for tx, rx in pairs:
+            rx.accept(tx.pack())
+    return (time.perf_counter_ns() - t0) / N / 1000
 
 
 def main() -> None:
@@ -39,10 +38,24 @@ def main() -> None:
         rx.synchronise(0)
         bound.append((tx, rx))
     secured = [(SecuredTransmitter(fd[n], KEY), SecuredReceiver(fd[n], KEY)) for n in names]
-    a, b, c = _per_cycle_us(plain), _per_cycle_us(bound), _per_cycle_us(secured)
-    print(f"classic E2E          {a:7.1f} us per cycle")
-    print(f"classic, epoch-bound {b:7.1f} us per cycle  ({b / a:.2f}x)")
-    print(f"secured CAN FD       {c:7.1f} us per cycle  ({c / a:.2f}x)")
+    clock = [0]
+
+    def clock_us() -> int:  # deterministic, advancing: every frame is inside the window
+        clock[0] += 500
+        return clock[0]
+
+    timed = [(SecuredTransmitter(fd[n], KEY, clock_us=clock_us),
+              SecuredReceiver(fd[n], KEY, clock_us=clock_us, window_us=10**9)) for n in names]
+    variants = {"classic E2E": plain, "classic, epoch-bound": bound,
+                "secured CAN FD (counter FV)": secured, "secured CAN FD (clock FV)": timed}
+    rounds: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(9):
+        for name, pairs in variants.items():
+            rounds[name].append(_once_us(pairs))
+    base = rounds["classic E2E"]
+    for name, times in rounds.items():
+        ratio = statistics.median(t / b for t, b in zip(times, base, strict=True))
+        print(f"{name:28s} {statistics.median(times):7.1f} us per cycle  ({ratio:.2f}x)")
 
 
 if __name__ == "__main__":

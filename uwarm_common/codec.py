@@ -36,6 +36,7 @@ import cantools.database
 
 from uwarm_common.dbc_check import (
     DbcError,
+    check_limit_inside,
     check_message,
     check_unique_data_ids,
     raw_limits,
@@ -153,6 +154,12 @@ class MessageCodec:
 
     def signal(self, signal_name: str) -> SignalLayout:
         return self.signals[self.index(signal_name)]
+
+    def require_inside(self, signal_name: str, low: float, high: float, what: str) -> None:
+        """A node's clamp on this signal (e.g. +-tau_max) must lie inside its DBC range, or
+        the DBC, not the node, would decide the limit: DbcError naming both."""
+        s = self.signal(signal_name)
+        check_limit_inside(f"{self.name}.{signal_name}", low, high, s.minimum, s.maximum, what)
 
     def crc_seed(self, epoch: int | None = None) -> int:
         """CRC register after the implicit header: the data ID, then (bound streams) the
@@ -283,9 +290,11 @@ class Receiver:
     in a row the receiver asks for a sync again (``needs_sync``).
     """
 
-    def __init__(self, codec: MessageCodec, max_delta: int = 3,
+    def __init__(self, codec: MessageCodec, max_delta: int | None = 3,
                  resync_after_ns: int = 0, bound: bool = False,
                  resync_after_failures: int = 32, epoch_bits: int = 32) -> None:
+        if max_delta is None:  # the most tolerant step the counter width allows
+            max_delta = codec.counter_modulus - 2
         if not 1 <= max_delta <= codec.counter_modulus - 2:
             raise ValueError(f"max_delta must be in 1..{codec.counter_modulus - 2}")
         self.codec = codec

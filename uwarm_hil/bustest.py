@@ -51,7 +51,7 @@ def initiate(count: int, timeout_s: float, bus_cfg: dict[str, Any]) -> dict[str,
     codec = load_codec()
     bus = open_bus(bus_cfg)
     tx = Transmitter(codec["TORQUE_COMMAND"])
-    rx = Receiver(codec["ENCODER_FEEDBACK"], 14)
+    rx = Receiver(codec["ENCODER_FEEDBACK"], None)
     import can
 
     msg = can.Message(arbitration_id=tx.codec.frame_id, is_extended_id=False,
@@ -88,7 +88,7 @@ def respond(count: int, bus_cfg: dict[str, Any]) -> dict[str, Any]:
 
     codec = load_codec()
     bus = open_bus(bus_cfg)
-    rx = Receiver(codec["TORQUE_COMMAND"], 14)
+    rx = Receiver(codec["TORQUE_COMMAND"], None)
     tx = Transmitter(codec["ENCODER_FEEDBACK"])
     msg = can.Message(arbitration_id=tx.codec.frame_id, is_extended_id=False,
                       data=bytearray(8))

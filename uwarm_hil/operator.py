@@ -39,7 +39,7 @@ class OperatorLink:
         self.op = codec["OPERATOR_COMMAND"]
         # a fresh random counter start per call: two invocations do not emit the same bytes
         self.counter = int.from_bytes(os.urandom(1), "little") % self.op.counter_modulus
-        self.rx = {name: Receiver(codec[name], 14) for name in
+        self.rx = {name: Receiver(codec[name], None) for name in
                    ("CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "CONTROLLER_STATUS")}
         self.state: State | None = None
         self.law: LawId | None = None

@@ -44,7 +44,7 @@ class Replay:
 def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
     codec = codec or load_codec()
     enc, tq = codec["ENCODER_FEEDBACK"], codec["TORQUE_COMMAND"]
-    rx_enc, rx_tq = Receiver(enc, 14), Receiver(tq, 14)
+    rx_enc, rx_tq = Receiver(enc, None), Receiver(tq, None)
     cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     rad = 2.0 * np.pi / cpr
     ie = [enc.index(n) for n in ("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",

@@ -76,7 +76,7 @@ class LiveMonitor(can.Listener):
 
     def __init__(self, codec: Codec) -> None:
         self.counts: dict[int, int] = {}
-        self.rx = {n: Receiver(codec[n], 14) for n in ("CONTROLLER_STATUS",
+        self.rx = {n: Receiver(codec[n], None) for n in ("CONTROLLER_STATUS",
                                                       "CONTROLLER_TRACKING", "PLANT_STATUS")}
         self.by_id = {codec[n].frame_id: r for n, r in self.rx.items()}
         self.state = "-"

@@ -26,9 +26,9 @@ class Watch:
         self.codec = load_codec()
         self.bus = open_bus(interface="udp_multicast")
         self.op = OperatorLink(self.bus, self.codec)
-        self.status = Receiver(self.codec["CONTROLLER_STATUS"], 14)
-        self.enc = Receiver(self.codec["ENCODER_FEEDBACK"], 14)
-        self.torque = Receiver(self.codec["TORQUE_COMMAND"], 14)
+        self.status = Receiver(self.codec["CONTROLLER_STATUS"], None)
+        self.enc = Receiver(self.codec["ENCODER_FEEDBACK"], None)
+        self.torque = Receiver(self.codec["TORQUE_COMMAND"], None)
         self.state = None
         self.fault = None
         self.watchdog = None

@@ -37,7 +37,7 @@ def message_values(draw, name: str):
 def test_round_trip_within_half_lsb_and_cantools_agrees(name, data) -> None:
     codec = CODEC[name]
     values = data.draw(message_values(name))
-    values[codec.counter_index] = float(data.draw(st.integers(0, 15)))
+    values[codec.counter_index] = float(data.draw(st.integers(0, codec.counter_modulus - 1)))
     frame = bytearray(codec.length)
     codec.encode(values, frame)
     out = [0.0] * len(values)
@@ -164,7 +164,7 @@ def test_encoder_resolution_is_in_the_dbc() -> None:
 
 
 def test_event_stream_accepts_a_second_sender_after_the_resync_window() -> None:
-    rx = Receiver(CODEC["OPERATOR_COMMAND"], 14, resync_after_ns=100)
+    rx = Receiver(CODEC["OPERATOR_COMMAND"], None, resync_after_ns=100)
     tool_a, tool_b = _frames("OPERATOR_COMMAND", 1)[0], _frames("OPERATOR_COMMAND", 1)[0]
     assert rx.accept(tool_a, now_ns=1000) == Status.OK
     assert rx.accept(tool_b, now_ns=1050) == Status.STALE  # a repeat inside the window

@@ -84,6 +84,15 @@ def test_each_layout_rule_refuses_with_one_line_naming_the_signal(tmp_path, old,
         Codec(cantools.database.load_string(path.read_text(), strict=False))
 
 
+def test_a_node_clamp_wider_than_the_dbc_range_is_refused() -> None:
+    tq = load_codec()["TORQUE_COMMAND"]
+    tq.require_inside("TorqueCmd_Joint1", -50.0, 50.0, "tau_max")
+    with pytest.raises(DbcError, match=r"TORQUE_COMMAND\.TorqueCmd_Joint1: tau_max "
+                                       r"\[-1000000000\.0\|1000000000\.0\] exceeds the DBC "
+                                       r"range \[-60"):
+        tq.require_inside("TorqueCmd_Joint1", -1e9, 1e9, "tau_max")
+
+
 def test_echo_counter_must_be_as_wide_as_the_encoder_counter(tmp_path) -> None:
     path = _edited(tmp_path, ' SG_ TorqueCmd_EchoCounter : 12|4@1+ (1,0) [0|15]',
                    ' SG_ TorqueCmd_EchoCounter : 12|3@1+ (1,0) [0|7]')

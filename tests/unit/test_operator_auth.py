@@ -24,7 +24,7 @@ class ChallengeNode(threading.Thread):
         super().__init__(daemon=True)
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.verifier = CommandVerifier(CODEC["OPERATOR_COMMAND"], key, OpTarget.CONTROLLER)
-        self.rx = Receiver(CODEC["OPERATOR_COMMAND"], 14, 100_000_000)
+        self.rx = Receiver(CODEC["OPERATOR_COMMAND"], None, 100_000_000)
         self.nonces = NonceSource(0)
         self.refusal, self.state = Refusal.NONE, State.READY
         self.stop = threading.Event()
