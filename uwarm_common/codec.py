@@ -287,12 +287,15 @@ class Receiver:
     last accepted one and checked through the CRC, so a replay from an earlier epoch fails the
     CRC, a replay from this epoch is REPLAYED (STALE if it is the last frame again), and a jump
     re-anchors only on a frame whose CRC holds.  After ``resync_after_failures`` rejected frames
-    in a row the receiver asks for a sync again (``needs_sync``).
+    in a row, or a silence of ``sync_gap_ns`` (default: the time the counter needs to wrap
+    past the accepted window, from the DBC cycle time; needs ``now_ns``), the receiver asks for
+    a sync again (``needs_sync``): after such a gap the epoch cannot be inferred safely.
     """
 
     def __init__(self, codec: MessageCodec, max_delta: int | None = 3,
                  resync_after_ns: int = 0, bound: bool = False,
-                 resync_after_failures: int = 32, epoch_bits: int = 32) -> None:
+                 resync_after_failures: int = 32, epoch_bits: int = 32,
+                 sync_gap_ns: int | None = None) -> None:
         if max_delta is None:  # the most tolerant step the counter width allows
             max_delta = codec.counter_modulus - 2
         if not 1 <= max_delta <= codec.counter_modulus - 2:
@@ -315,6 +318,10 @@ class Receiver:
         self.resync_after_failures = resync_after_failures
         self._fv_mask = (1 << (codec.counter_width + epoch_bits)) - 1
         self._epoch_mask = (1 << epoch_bits) - 1
+        if sync_gap_ns is None:
+            cycle_ns = (codec.cycle_time_ms or 0) * 1_000_000
+            sync_gap_ns = (codec.counter_modulus - max_delta - 1) * cycle_ns
+        self.sync_gap_ns = sync_gap_ns
         self.freshness = -1  # last accepted full freshness value (bound streams)
         self._sync_epoch = -1
         self._failures = 0
@@ -363,6 +370,9 @@ class Receiver:
     def _accept_bound(self, data: bytes | bytearray, now_ns: int) -> Status:
         codec = self.codec
         status: int
+        if self.sync_gap_ns and self.freshness >= 0 and now_ns \
+                and now_ns - self._last_accept_ns > self.sync_gap_ns:
+            self.reset()  # silent too long: the sender may be a whole epoch further on
         if len(data) != codec.length:
             status = Status.BAD_DLC
         elif self.freshness < 0 and self._sync_epoch < 0:

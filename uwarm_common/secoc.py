@@ -103,17 +103,23 @@ def make_command(codec: MessageCodec, counter: int, command: OpCommand, law: int
 
 class NonceSource:
     """A node's challenge: current nonce, a few previous ones (to tell a replay, STALE_NONCE,
-    from a forgery, BAD_MAC), a new one on ``rotate`` and after ``lifetime_ns``."""
+    from a forgery, BAD_MAC), a new one on ``rotate`` (after every authenticated command) and
+    after ``lifetime_ns``.  An expiry must not race an operator already answering: for
+    ``grace_ns`` after one, the expired nonce is still ``valid`` (never after a ``rotate``)."""
 
-    def __init__(self, now_ns: int, lifetime_ns: int = 1_000_000_000, remember: int = 8) -> None:
-        self.lifetime_ns = lifetime_ns
+    def __init__(self, now_ns: int, lifetime_ns: int = 1_000_000_000, remember: int = 8,
+                 grace_ns: int = 50_000_000) -> None:
+        self.lifetime_ns, self.grace_ns = lifetime_ns, grace_ns
         self.previous: deque[int] = deque(maxlen=remember)
         self.current = new_nonce()
         self._since = now_ns
+        self._expired: int | None = None  # the nonce an expiry replaced, within its grace
 
     def tick(self, now_ns: int) -> int:
         if now_ns - self._since >= self.lifetime_ns:
+            expired = self.current
             self.rotate(now_ns)
+            self._expired = expired
         return self.current
 
     def rotate(self, now_ns: int) -> int:
@@ -122,7 +128,14 @@ class NonceSource:
         while self.current in self.previous:
             self.current = new_nonce()
         self._since = now_ns
+        self._expired = None
         return self.current
+
+    def valid(self, now_ns: int) -> tuple[int, ...]:
+        """The nonces a command may answer now: the current one, and one just expired."""
+        if self._expired is not None and now_ns - self._since < self.grace_ns:
+            return (self.current, self._expired)
+        return (self.current,)
 
 
 @dataclass(frozen=True)
@@ -145,8 +158,10 @@ class CommandVerifier:
             "OpCmd_Command", "OpCmd_Law", "OpCmd_Target", "OpCmd_MAC")
         self._values = [0.0] * len(codec.signals)
 
-    def verify(self, frame: bytes | bytearray, nonce: int,
+    def verify(self, frame: bytes | bytearray, nonce: int | tuple[int, ...],
                previous: Iterable[int] = ()) -> Verdict:
+        """``nonce``: the current nonce (or ``NonceSource.valid(now)``); ``previous``: older
+        ones, only to name a replay STALE_NONCE instead of BAD_MAC."""
         status = Status(self.codec.decode(frame, self._values))
         v = self._values
         if status != Status.OK:
@@ -163,8 +178,9 @@ class CommandVerifier:
         if mac == 0:
             return Verdict(False, Refusal.NOT_AUTHENTICATED, command, law)
         data_id = self.codec.data_id
-        if mac == truncated_mac(self.key, nonce, data_id, int(command), law, target):
-            return Verdict(True, Refusal.NONE, command, law)
+        for current in (nonce,) if isinstance(nonce, int) else nonce:
+            if mac == truncated_mac(self.key, current, data_id, int(command), law, target):
+                return Verdict(True, Refusal.NONE, command, law)
         for old in previous:
             if mac == truncated_mac(self.key, old, data_id, int(command), law, target):
                 return Verdict(False, Refusal.STALE_NONCE, command, law)

@@ -32,6 +32,7 @@ class Watch:
         self.state = None
         self.fault = None
         self.watchdog = None
+        self.encoder_frames = 0
         self.last_torque: dict[str, float] = {}
 
     def pump(self, seconds: float) -> None:
@@ -51,6 +52,7 @@ class Watch:
             elif fid == c["ENCODER_FEEDBACK"].frame_id:
                 self.enc.reset()
                 if self.enc.accept(m.data) == Status.OK:
+                    self.encoder_frames += 1
                     i = c["ENCODER_FEEDBACK"].index("Encoder_WatchdogTripped")
                     self.watchdog = (int(self.enc.values[i]), m.timestamp)
             elif fid == c["TORQUE_COMMAND"].frame_id:
@@ -107,7 +109,10 @@ def main() -> None:
     w.pump(0.05)
     out["torque_after_plant_kill"] = dict(w.last_torque)
     p = plant()
-    w.pump(1.0)
+    # the restarted plant is back once it has sent 100 frames (its start-up takes seconds on
+    # a loaded machine: a fixed wait here sent ENABLE before any feedback existed)
+    before = w.encoder_frames
+    out["plant_back_after_s"] = w.until(lambda: w.encoder_frames > before + 100, 60.0)
     out["still_fault_after_plant_restart"] = w.state == State.FAULT  # latched
     w.op.send(OpCommand.ENABLE)
     out["enabled_after_plant_restart_s"] = w.until(lambda: w.state == State.ACTIVE, 2.0)

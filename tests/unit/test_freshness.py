@@ -101,3 +101,17 @@ def test_unbound_receiver_rejects_a_bound_frame() -> None:
     _, frames = _recording(0x12340, 3)  # epoch != 0, so the CRC header differs
     rx = Receiver(ENC)
     assert [rx.accept(f) for f in frames] == [Status.BAD_CRC] * 3
+
+
+def test_after_a_silence_longer_than_the_counter_window_it_waits_for_a_sync() -> None:
+    tx, frames = _recording(64, 60)
+    rx = _synced(4)
+    ms = 1_000_000
+    assert rx.sync_gap_ns == 12 * ms  # (16 - 3 - 1) periods of 1 ms, from the DBC
+    assert rx.accept(frames[0], 1 * ms) == Status.OK
+    assert rx.accept(frames[1], 2 * ms) == Status.OK
+    # 20 frames lost (the counter wrapped): without the gap rule this would be rebuilt in the
+    # wrong epoch; instead the receiver waits for the sender's next sync
+    assert rx.accept(frames[22], 23 * ms) == Status.NOT_SYNCED
+    rx.synchronise((64 + 23) >> 4)
+    assert rx.accept(frames[23], 24 * ms) == Status.OK and rx.lost == 0

@@ -117,8 +117,19 @@ def test_without_a_key_every_command_is_accepted_as_today() -> None:
     assert v.verify(make_command(OP, 1, OpCommand.ENABLE), 0).accepted
 
 
-def test_nonce_expires_after_its_lifetime() -> None:
-    nonces = NonceSource(0, lifetime_ns=1_000_000_000)
+def test_nonce_expires_after_its_lifetime_with_a_short_grace() -> None:
+    ms = 1_000_000
+    nonces = NonceSource(0, lifetime_ns=1000 * ms, grace_ns=50 * ms)
     first = nonces.current
-    assert nonces.tick(999_999_999) == first
-    assert nonces.tick(1_000_000_000) != first and first in nonces.previous
+    assert nonces.tick(999 * ms) == first and nonces.valid(999 * ms) == (first,)
+    second = nonces.tick(1000 * ms)
+    assert second != first and first in nonces.previous
+    # an operator that read `first` just before the expiry is still answered...
+    frame = make_command(OP, 1, OpCommand.ENABLE, 0, OpTarget.CONTROLLER, first, KEY)
+    assert _verifier().verify(frame, nonces.valid(1020 * ms), nonces.previous).accepted
+    # ...but not after the grace, and never after a command rotated the nonce
+    late = _verifier().verify(frame, nonces.valid(1050 * ms), nonces.previous)
+    assert late.refusal == Refusal.STALE_NONCE
+    nonces.tick(2000 * ms)
+    nonces.rotate(2001 * ms)
+    assert nonces.valid(2002 * ms) == (nonces.current,)
