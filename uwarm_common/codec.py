@@ -286,7 +286,8 @@ class Receiver:
     ``synchronise(epoch)`` (NOT_SYNCED).  Each frame's full freshness is reconstructed from the
     last accepted one and checked through the CRC, so a replay from an earlier epoch fails the
     CRC, a replay from this epoch is REPLAYED (STALE if it is the last frame again), and a jump
-    re-anchors only on a frame whose CRC holds.  After ``resync_after_failures`` rejected frames
+    beyond ``max_delta`` is a COUNTER_JUMP that does not re-anchor (a colliding replay must
+    not move the epoch; only a sync does).  After ``resync_after_failures`` rejected frames
     in a row, or a silence of ``sync_gap_ns`` (default: the time the counter needs to wrap
     past the accepted window, from the DBC cycle time; needs ``now_ns``), the receiver asks for
     a sync again (``needs_sync``): after such a gap the epoch cannot be inferred safely.
