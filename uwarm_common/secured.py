@@ -26,7 +26,7 @@ from collections.abc import Callable
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
-from uwarm_common.codec import DbcError, MessageCodec, Status
+from uwarm_common.codec import Codec, DbcError, MessageCodec, Status
 from uwarm_common.secoc import MAC_BYTES
 
 FV_MOD = 1 << 32
@@ -43,6 +43,18 @@ def _secured_layout(codec: MessageCodec) -> tuple[int, int, int]:
         raise DbcError(f"{codec.name}: the secured profile needs {prefix}_Freshness (32 bits) "
                        f"and then {prefix}_MAC (32 bits) as the frame's last 8 bytes")
     return i_fv, i_mac, mac.start // 8
+
+
+SECURED_MESSAGES = ("TORQUE_COMMAND", "ENCODER_FEEDBACK")
+
+
+def check_secured_profile(codec: Codec) -> None:
+    """The secured DBC's 1 kHz messages are CAN FD frames with freshness + MAC at the end."""
+    for name in SECURED_MESSAGES:
+        m = codec[name]
+        if not m.is_fd:
+            raise DbcError(f"{codec.path}: {name} is not a CAN FD frame (VFrameFormat)")
+        _secured_layout(m)
 
 
 class _Mac:

@@ -56,15 +56,17 @@ def test_cantools_generated_c_packs_frames_exactly_as_python(tmp_path) -> None:
     assert not mismatches, mismatches[:5]
 
 
-def test_canmatrix_agrees_with_cantools() -> None:
+@pytest.mark.parametrize("dbc", [DBC_PATH, DBC_PATH.with_name("uwarm_fd_secoc.dbc")],
+                         ids=["classic", "fd_secoc"])
+def test_canmatrix_agrees_with_cantools(dbc) -> None:
     canmatrix_formats = pytest.importorskip("canmatrix.formats")
-    cm = canmatrix_formats.loadp_flat(str(DBC_PATH))
-    ct = cantools.database.load_file(str(DBC_PATH), strict=True)
+    cm = canmatrix_formats.loadp_flat(str(dbc))
+    ct = cantools.database.load_file(str(dbc), strict=True)
     assert {f.name for f in cm.frames} == {m.name for m in ct.messages}
     for frame in cm.frames:
         m = ct.get_message_by_name(frame.name)
         assert frame.arbitration_id.id == m.frame_id
-        assert frame.size == m.length
+        assert frame.size == m.length and bool(frame.is_fd) == m.is_fd
         assert (frame.cycle_time or None) == m.cycle_time
         assert {s.name for s in frame.signals} == {s.name for s in m.signals}
         for s in frame.signals:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import cantools
 import pytest
 
-from uwarm_common.codec import Status, load_codec
+from uwarm_common.codec import DbcError, Status, load_codec
+from uwarm_common.protocol import check_protocol
 from uwarm_common.secoc import cmac
-from uwarm_common.secured import SecuredReceiver, SecuredTransmitter
+from uwarm_common.secured import SecuredReceiver, SecuredTransmitter, check_secured_profile
 from uwarm_hil.busload import bus_load, fd_frame_bits_worst_case
 
 FD_DBC = "dbc/uwarm_fd_secoc.dbc"
@@ -20,6 +21,13 @@ def _frames(n: int, key: bytes = KEY, start: int = 100) -> list[bytes]:
     tx = SecuredTransmitter(TQ, key, start)
     tx.values[TQ.index("TorqueCmd_Joint1")] = 12.5
     return [bytes(tx.pack()) for _ in range(n)]
+
+
+def test_the_fd_profile_keeps_the_protocol_and_the_classic_dbc_is_not_secured() -> None:
+    check_protocol(CODEC)
+    check_secured_profile(CODEC)
+    with pytest.raises(DbcError, match="TORQUE_COMMAND is not a CAN FD frame"):
+        check_secured_profile(load_codec())
 
 
 def test_fd_frames_carry_freshness_and_a_cmac_cantools_reads() -> None:
