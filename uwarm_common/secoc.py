@@ -25,14 +25,16 @@ from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
 from uwarm_common.codec import MessageCodec, Status
+from uwarm_common.config import ConfigError
 from uwarm_common.protocol import AUTHENTICATED_COMMANDS, OpCommand, OpTarget, Refusal
 
 MAC_BYTES = 4
 KEY_ENV = "UWARM_KEY_FILE"
 
 
-class KeyFileError(ValueError):
-    """A key file that cannot be used (one line, exit 2)."""
+class KeyFileError(ConfigError):
+    """A key file that cannot be used: a ConfigError, so the nodes' config_guard prints its
+    one line and exits 2."""
 
 
 def load_key(path: str | Path) -> bytes:
