@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from uwarm_common.codec import DbcError
+from uwarm_common.config import ConfigError
 from uwarm_hil import (
     busload,
     bustest,
@@ -33,7 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    code: int = args.func(args)
+    try:
+        code: int = args.func(args)
+    except (ConfigError, DbcError) as exc:  # a bad DBC, config or key file: one line
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return code
 
 

@@ -204,3 +204,18 @@ def test_any_accepted_layout_round_trips_with_sign_and_range_kept(layout, fracti
         theirs = message.encode({"T_CRC": frame[0], "T_Counter": 0, "T_Value": back},
                                 strict=True)
         assert theirs[1:] == bytes(frame[1:])
+
+
+def test_the_clis_refuse_that_dbc_with_exit_2_and_one_line(tmp_path, capsys) -> None:
+    from controller.cli import main as controller_main
+    from plant_emulator.cli import main as plant_main
+    from uwarm_hil.cli import main as hil_main
+
+    path = _edited(tmp_path, TORQUE_J1, TORQUE_J1.replace("(0.002,0)", "(0.001,0)"))
+    assert hil_main(["busload", "--dbc", str(path)]) == 2
+    for node_main in (plant_main, controller_main):
+        with pytest.raises(SystemExit) as stop:
+            node_main(["--dbc", str(path), "-i", "virtual"])
+        assert stop.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and all("TORQUE_COMMAND.TorqueCmd_Joint1" in ln for ln in lines)
