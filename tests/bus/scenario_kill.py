@@ -43,12 +43,12 @@ class Watch:
         self.op = OperatorLink(self.bus, self.codec)
         c = self.codec
         self.status_id = c["CONTROLLER_STATUS"].frame_id
-        self.rx_status = Receiver(c["CONTROLLER_STATUS"], 14)
+        self.rx_status = Receiver(c["CONTROLLER_STATUS"], None)
         self.i_state, self.i_fault = c["CONTROLLER_STATUS"].indices("CtrlStatus_State",
                                                                     "CtrlStatus_FaultReason")
         self.fb_frames, self.torque_frames = FeedbackFrames(c), TorqueFrames(c)
-        self.rx_fb = Receiver(self.fb_frames.message, 14)
-        self.rx_torque = Receiver(self.torque_frames.message, 14)
+        self.rx_fb = Receiver(self.fb_frames.message, None)
+        self.rx_torque = Receiver(self.torque_frames.message, None)
         self.fb, self.torque = JointFeedback(), TorqueCommand()
         self.state: State | None = None
         self.state_at = 0.0

@@ -37,7 +37,7 @@ def message_values(draw, name: str):
 def test_round_trip_within_half_lsb_and_cantools_agrees(name, data) -> None:
     codec = CODEC[name]
     values = data.draw(message_values(name))
-    values[codec.counter_index] = float(data.draw(st.integers(0, 15)))
+    values[codec.counter_index] = float(data.draw(st.integers(0, codec.counter_modulus - 1)))
     frame = bytearray(codec.length)
     codec.encode(values, frame)
     out = [0.0] * len(values)
@@ -64,11 +64,15 @@ def test_decode_agrees_with_cantools_on_any_valid_crc_frame(name, raw) -> None:
     body = raw[1 : codec.length]
     frame = bytes([e2e_crc(codec.data_id, body)]) + body
     out = [0.0] * len(codec.signals)
-    assert codec.decode(frame, out) == Status.OK
+    status = codec.decode(frame, out)
     theirs = DB.get_message_by_frame_id(codec.frame_id).decode(frame, scaling=True,
                                                                decode_choices=False)
-    for sig, value in zip(codec.signals, out, strict=True):
-        assert theirs[sig.name] == pytest.approx(value, abs=1e-9)
+    # a raw value outside its DBC range (by cantools' reading) is refused, never passed on
+    inside = all(s.minimum - 1e-9 <= theirs[s.name] <= s.maximum + 1e-9 for s in codec.signals)
+    assert status == (Status.OK if inside else Status.OUT_OF_RANGE)
+    if inside:
+        for sig, value in zip(codec.signals, out, strict=True):
+            assert theirs[sig.name] == pytest.approx(value, abs=1e-9)
 
 
 def test_encode_clamps_to_dbc_range_and_zeroes_nan() -> None:
@@ -160,7 +164,7 @@ def test_encoder_resolution_is_in_the_dbc() -> None:
 
 
 def test_event_stream_accepts_a_second_sender_after_the_resync_window() -> None:
-    rx = Receiver(CODEC["OPERATOR_COMMAND"], 14, resync_after_ns=100)
+    rx = Receiver(CODEC["OPERATOR_COMMAND"], None, resync_after_ns=100)
     tool_a, tool_b = _frames("OPERATOR_COMMAND", 1)[0], _frames("OPERATOR_COMMAND", 1)[0]
     assert rx.accept(tool_a, now_ns=1000) == Status.OK
     assert rx.accept(tool_b, now_ns=1050) == Status.STALE  # a repeat inside the window
