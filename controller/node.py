@@ -27,11 +27,11 @@ from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
 from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
-from controller.supervisor import Refusal, Supervisor
+from controller.supervisor import Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
 from uwarm_common.frames import ControllerStatus
-from uwarm_common.protocol import FaultReason, State, check_protocol
+from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.timing import (

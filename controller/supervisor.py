@@ -20,20 +20,9 @@ on the bus), never a silent drop.
 
 from __future__ import annotations
 
-from enum import IntEnum
 from typing import Any
 
-from uwarm_common.protocol import FaultReason, OpCommand, State
-
-
-class Refusal(IntEnum):
-    NONE = 0
-    FEEDBACK_NOT_FRESH = 1  # ENABLE before the plant's feedback is healthy
-    STATE_FORBIDS = 2  # e.g. ENABLE in ESTOP (RESET first), RESET when nothing is latched
-    LAW_WHILE_ACTIVE = 3  # SELECT_LAW during motion
-    UNKNOWN_LAW = 4
-    UNKNOWN_COMMAND = 5
-    PLANT_WATCHDOG = 6  # ENABLE while the plant reports its watchdog tripped (auto-enable)
+from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 
 
 class Supervisor:

@@ -7,7 +7,6 @@ Python needs names for these values; the DBC's VAL_ tables are the contract, so
 from __future__ import annotations
 
 from enum import IntEnum
-from typing import Literal
 
 from uwarm_common.codec import Codec, DbcError, Receiver, Transmitter, new_freshness
 
@@ -18,12 +17,6 @@ class State(IntEnum):
     ACTIVE = 2
     FAULT = 3
     ESTOP = 4
-
-
-class LawId(IntEnum):
-    SMC = 0
-    SM_PIDFC_SIGN = 1
-    SM_PIDFC_EXP = 2
 
 
 class FaultReason(IntEnum):
@@ -38,15 +31,19 @@ class FaultReason(IntEnum):
 
 
 class Refusal(IntEnum):
-    """Why an authenticated operator command was refused (*Challenge_LastRefusal)."""
+    """Why an operator command was not carried out (*Challenge_LastRefusal); the law value
+    tables are the controller's law registry's (controller.laws.check_law_tables)."""
 
     NONE = 0
     NOT_AUTHENTICATED = 1  # a key is configured and the frame carries no MAC
     BAD_MAC = 2
     STALE_NONCE = 3  # the MAC answers a nonce that is no longer current (a replay, or too slow)
     FEEDBACK_NOT_FRESH = 4
-    STATE_FORBIDS = 5
+    STATE_FORBIDS = 5  # e.g. ENABLE in ESTOP (RESET first), RESET with nothing latched
     INTERNAL = 6
+    LAW_WHILE_ACTIVE = 7  # SELECT_LAW during motion
+    UNKNOWN_LAW = 8
+    UNKNOWN_COMMAND = 9
 
 
 class OpTarget(IntEnum):
@@ -81,16 +78,10 @@ FRESHNESS_SYNC = {
 # only a repeated counter within this window is STALE (see codec.Receiver.resync_after_ns).
 OPERATOR_RESYNC_NS = 100_000_000
 
-LAW_NAMES: dict[LawId, Literal["smc", "sm_pidfc_sign", "sm_pidfc_exp"]] = {
-    LawId.SMC: "smc", LawId.SM_PIDFC_SIGN: "sm_pidfc_sign", LawId.SM_PIDFC_EXP: "sm_pidfc_exp"}
-LAW_IDS = {name: law for law, name in LAW_NAMES.items()}
-
 _CHECKS: tuple[tuple[str, str, type[IntEnum]], ...] = (
     ("CONTROLLER_STATUS", "CtrlStatus_State", State),
-    ("CONTROLLER_STATUS", "CtrlStatus_Law", LawId),
     ("CONTROLLER_STATUS", "CtrlStatus_FaultReason", FaultReason),
     ("OPERATOR_COMMAND", "OpCmd_Command", OpCommand),
-    ("OPERATOR_COMMAND", "OpCmd_Law", LawId),
     ("OPERATOR_COMMAND", "OpCmd_Target", OpTarget),
     ("CONTROLLER_CHALLENGE", "CtrlChallenge_LastRefusal", Refusal),
     ("PLANT_CHALLENGE", "PlantChallenge_LastRefusal", Refusal),

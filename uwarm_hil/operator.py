@@ -16,12 +16,11 @@ import time
 
 import can
 
+from controller.laws import by_wire_id, registry
 from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.protocol import (
     AUTHENTICATED_COMMANDS,
-    LAW_IDS,
-    LawId,
     OpCommand,
     OpTarget,
     Refusal,
@@ -42,9 +41,9 @@ class OperatorLink:
         self.rx = {name: Receiver(codec[name], None) for name in
                    ("CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "CONTROLLER_STATUS")}
         self.state: State | None = None
-        self.law: LawId | None = None
+        self.law: str | None = None
 
-    def send(self, command: OpCommand, law: LawId = LawId.SMC,
+    def send(self, command: OpCommand, law: int = 0,
              target: OpTarget = OpTarget.CONTROLLER, nonce: int | None = None) -> None:
         data = make_command(self.op, self.counter, command, int(law), target, nonce, self.key)
         self.counter = (self.counter + 1) % self.op.counter_modulus
@@ -64,7 +63,8 @@ class OperatorLink:
             if rx.codec.name == "CONTROLLER_STATUS":
                 v = rx.values
                 self.state = State(int(v[rx.codec.index("CtrlStatus_State")]))
-                self.law = LawId(int(v[rx.codec.index("CtrlStatus_Law")]))
+                entry = by_wire_id(int(v[rx.codec.index("CtrlStatus_Law")]))
+                self.law = entry.name if entry else None
             return rx.codec.name, rx.values
         return None
 
@@ -100,7 +100,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_bus_arguments(p)
     p.add_argument("command", choices=sorted(COMMANDS))
-    p.add_argument("--law", choices=sorted(LAW_IDS), default="smc",
+    p.add_argument("--law", choices=sorted(registry()), default="smc",
                    help="for select-law (the controller accepts it outside ACTIVE only)")
     p.add_argument("--repeat", type=int, default=1, help="unauthenticated: send it this many "
                                                          "times (new counter each; lossy buses)")
@@ -111,7 +111,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _authenticated(link: OperatorLink, command: OpCommand, law: LawId, timeout: float) -> int:
+def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: float) -> int:
     targets = [OpTarget.CONTROLLER, OpTarget.PLANT] if command == OpCommand.RESET \
         else [OpTarget.CONTROLLER]
     refused = False
@@ -142,12 +142,12 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: LawId, timeout: 
             print(f"{command.name} accepted by the {who}")
     state = link.status(timeout, EXPECTED.get(command))
     if state is not None:
-        print(f"controller: {state.name}, law {link.law.name if link.law is not None else '?'}")
+        print(f"controller: {state.name}, law {link.law or '?'}")
     return 1 if refused else 0
 
 
 def main(args: argparse.Namespace) -> int:
-    command, law = COMMANDS[args.command], LAW_IDS[args.law]
+    command, law = COMMANDS[args.command], registry()[args.law].wire_id
     try:
         key = load_key(args.key_file) if args.key_file else None
     except KeyFileError as exc:
@@ -165,7 +165,7 @@ def main(args: argparse.Namespace) -> int:
         state = link.status(args.timeout, EXPECTED.get(command))
         if state is not None:
             print(f"controller: {state.name}, law "
-                  f"{link.law.name if link.law is not None else '?'}")
+                  f"{link.law or '?'}")
         return 0
     finally:
         bus.shutdown()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from controller.supervisor import Refusal, Supervisor
-from uwarm_common.protocol import FaultReason, OpCommand, State
+from controller.supervisor import Supervisor
+from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 
 LAWS = frozenset({0, 1, 2})
 S, C, F, R = State, OpCommand, FaultReason, Refusal
