@@ -32,6 +32,7 @@ class ControllerConfig:
     duration_s: float = 0.0  # 0 = until stopped
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     dbc: str = ""  # empty: the packaged dbc/uwarm.dbc
+    key_file: str = ""  # operator-command key (AES-128, not group/world-readable); "" = none
 
     def __post_init__(self) -> None:
         require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")

@@ -6,6 +6,12 @@ into ``events``, and every other frame accepted as known traffic or rejected wit
 E2E verdicts that must fault the controller (a run of CRC errors, a counter jump) are left in
 ``verdict`` for the supervisor.  ``write_*`` turn typed values into frames.  No other
 controller module knows a frame ID, a signal or a counter.
+
+The two cyclic streams are freshness-bound (their CRC covers the sender's epoch, published
+in its challenge frame), so a recording replayed later fails.  Operator commands that can
+move the arm are checked against this node's challenge nonce when a key is configured.  A
+frame on our own TORQUE_COMMAND ID that we did not send, or a feedback stream that starts to
+repeat and jump (two senders interleaving), is a BUS_CONFLICT verdict.
 """
 
 from __future__ import annotations
@@ -16,7 +22,10 @@ from typing import Any
 import can
 
 from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
+    Challenge,
+    ChallengeFrames,
     ControllerStatus,
     ControllerStatusFrames,
     FeedbackFrames,
@@ -27,7 +36,14 @@ from uwarm_common.frames import (
     TorqueFrames,
 )
 from uwarm_common.port import BusPort, is_classic_data, message_for
-from uwarm_common.protocol import OPERATOR_RESYNC_NS, FaultReason
+from uwarm_common.protocol import (
+    AUTHENTICATED_COMMANDS,
+    OPERATOR_RESYNC_NS,
+    FaultReason,
+    OpTarget,
+    bound_receiver,
+)
+from uwarm_common.secoc import CommandVerifier, NonceSource
 from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are rejected
@@ -35,21 +51,36 @@ MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are 
 
 class ControllerHardware:
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
-                 crc_error_limit: int, clock: Callable[[], int] = now_ns) -> None:
+                 crc_error_limit: int, clock: Callable[[], int] = now_ns,
+                 key: bytes | None = None, lockstep: bool = False) -> None:
         self.port = BusPort(bus, clock)
         self.clock = clock
         self.crc_error_limit = crc_error_limit
         self.feedback_frames = FeedbackFrames(codec)
         self.operator_frames = OperatorFrames(codec)
-        self.torque_frames = TorqueFrames(codec)
+        self.torque_frames = TorqueFrames(codec, bound=True)
         self.status_frames = ControllerStatusFrames(codec)
-        self.rx_feedback = Receiver(self.feedback_frames.message, counter_max_delta)
-        self.rx_operator = Receiver(self.operator_frames.message, 14, OPERATOR_RESYNC_NS)
+        self.challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
+        self.plant_challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")
+        # lockstep: frames come when the plant steps, not on a clock: no silence limit
+        self.rx_feedback = bound_receiver(codec, "ENCODER_FEEDBACK", counter_max_delta,
+                                          sync_gap_ns=0 if lockstep else None)
+        self.rx_operator = Receiver(self.operator_frames.message, None, OPERATOR_RESYNC_NS)
+        self.rx_plant_challenge = Receiver(self.plant_challenge_frames.message, None)
+        self.verifier = CommandVerifier(self.operator_frames.message, key, OpTarget.CONTROLLER)
+        self.authenticated = key is not None
+        self.nonces = NonceSource(clock())
+        self.challenge = Challenge()
+        self.plant_challenge = Challenge()
+        self.own_torque = OwnIdWatch()
+        self.feedback_watch = InterleaveWatch()
         self.feedback_id = self.feedback_frames.message.frame_id
         self.operator_id = self.operator_frames.message.frame_id
-        self.known_ids = {codec[n].frame_id for n in ("TORQUE_COMMAND", "CONTROLLER_STATUS",
-                                                      "CONTROLLER_SURFACE",
-                                                      "CONTROLLER_TRACKING", "PLANT_STATUS")}
+        self.torque_id = self.torque_frames.message.frame_id
+        self.plant_challenge_id = self.plant_challenge_frames.message.frame_id
+        self.known_ids = {codec[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
+                                                      "CONTROLLER_TRACKING", "PLANT_STATUS",
+                                                      "CONTROLLER_CHALLENGE")}
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         self.feedback = JointFeedback()
@@ -61,6 +92,7 @@ class ControllerHardware:
         self.unknown_id = 0
         self.not_data = 0
         self.events_overflow = 0
+        self.foreign = 0  # frames on our own ID that we did not send
         self.torque = TorqueCommand()
         self.torque_sent = 0
         self._msg_torque = message_for(self.torque_frames.message.frame_id,
@@ -68,6 +100,7 @@ class ControllerHardware:
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
         self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
         self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
+        self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
 
     # ------------------------------------------------------------------ read
     def read(self, now: int) -> int:
@@ -99,7 +132,9 @@ class ControllerHardware:
         fid = msg.arbitration_id
         if fid == self.feedback_id:
             rx = self.rx_feedback
-            status = rx.accept(msg.data)
+            status = rx.accept(msg.data, self.clock())
+            if self.feedback_watch.observe(status):
+                self.verdict = FaultReason.BUS_CONFLICT  # two senders interleaving
             if status == Status.OK:
                 self.feedback_frames.unpack(rx.values, self.feedback)
                 self.feedback.arrival_ns = self.port.arrival_ns(msg)
@@ -114,19 +149,43 @@ class ControllerHardware:
                 self.verdict = FaultReason.COUNTER_JUMP
             return 1
         if fid == self.operator_id:
-            rx = self.rx_operator
-            if rx.accept(msg.data, self.clock()) != Status.OK:
+            return self._operator(msg.data)
+        if fid == self.plant_challenge_id:
+            rx = self.rx_plant_challenge
+            if rx.accept(msg.data) != Status.OK:
                 return 1
-            if self.n_events >= MAX_EVENTS:
-                self.events_overflow += 1
-                return 1
-            self.operator_frames.unpack(rx.values, self.events[self.n_events])
-            self.n_events += 1
+            self.plant_challenge_frames.unpack(rx.values, self.plant_challenge)
+            self.rx_feedback.synchronise(self.plant_challenge.epoch)  # only while unsynced
             return 0
+        if fid == self.torque_id:
+            if self.own_torque.seen(msg.data):  # not ours: a second talker on our ID
+                self.foreign += 1
+                self.verdict = FaultReason.BUS_CONFLICT
+                return 1
+            return 0  # our own echo (udp_multicast loops frames back)
         if fid in self.known_ids:
             return 0  # other nodes' traffic, and our own echo on some interfaces
         self.unknown_id += 1
         return 1
+
+    def _operator(self, data: bytes | bytearray) -> int:
+        now = self.clock()
+        if self.rx_operator.accept(data, now) != Status.OK:
+            return 1
+        nonces = self.nonces
+        verdict = self.verifier.verify(data, nonces.valid(now), nonces.previous)
+        if not verdict.for_us:
+            return 0  # an authenticated command for the plant
+        if self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
+            nonces.rotate(now)  # judged: this nonce never works again
+        if self.n_events >= MAX_EVENTS:
+            self.events_overflow += 1
+            return 1
+        event = self.events[self.n_events]
+        event.command, event.law, event.refusal = int(verdict.command), verdict.law, \
+            int(verdict.refusal)
+        self.n_events += 1
+        return 0
 
     # ------------------------------------------------------------------ write
     def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:
@@ -135,10 +194,21 @@ class ControllerHardware:
         counter = self.feedback.counter
         cmd.echo_counter = counter if counter >= 0 else 0
         self._msg_torque.data[:] = self.torque_frames.pack(cmd)
+        self.own_torque.sent(self._msg_torque.data)
         self.port.send(self._msg_torque)
         self.torque_sent += 1
 
-    def write_status(self, st: ControllerStatus) -> None:
+    def write_challenge(self, refusal: int) -> None:
+        """Nonce, last refusal and the torque stream's epoch (receivers sync on it)."""
+        ch = self.challenge
+        ch.nonce = self.nonces.tick(self.clock())
+        ch.refusal = refusal
+        ch.epoch = self.torque_frames.tx.epoch
+        self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
+        self.port.send(self._msg_challenge)
+
+    def write_status(self, st: ControllerStatus, refusal: int) -> None:
+        self.write_challenge(refusal)
         frames, send = self.status_frames, self.port.send
         self._msg_status.data[:] = frames.pack_status(st)
         send(self._msg_status)
@@ -150,16 +220,18 @@ class ControllerHardware:
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         return (sum(self.rx_feedback.rejected) + sum(self.rx_operator.rejected)
-                + self.unknown_id + self.not_data + self.port.receive_errors
-                + self.events_overflow)
+                + sum(self.rx_plant_challenge.rejected) + self.unknown_id + self.not_data
+                + self.port.receive_errors + self.events_overflow + self.foreign)
 
     def frames_summary(self) -> dict[str, Any]:
         rejected = {Status(i).name: n + self.rx_operator.rejected[i]
+                    + self.rx_plant_challenge.rejected[i]
                     for i, n in enumerate(self.rx_feedback.rejected) if i}
         rejected["UNKNOWN_ID"] += self.unknown_id
         rejected["NOT_DATA"] += self.not_data
         rejected["RECEIVE_ERROR"] = self.port.receive_errors
         rejected["OPERATOR_OVERFLOW"] = self.events_overflow
+        rejected["FOREIGN_SENDER"] = self.foreign
         return {
             "encoder_accepted": self.rx_feedback.accepted,
             "encoder_lost": self.rx_feedback.lost,
@@ -169,4 +241,6 @@ class ControllerHardware:
             "send_errors": self.port.send_errors,
             "error_frames": self.port.error_frames,
             "last_bus_error": self.port.last_error,
+            "bus_conflict_windows": self.feedback_watch.tripped,
+            "operator_authenticated": self.authenticated,
         }

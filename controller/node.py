@@ -34,6 +34,7 @@ from uwarm_common.frames import ControllerStatus
 from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
 from uwarm_common.runner import CycleTimes, Runner
+from uwarm_common.secoc import operator_key
 from uwarm_common.timing import (
     CpuMeter,
     histogram,
@@ -102,8 +103,9 @@ class ControllerNode:
         self.clock = clock
         self.period_ns = round(1e9 / cfg.rate_hz)
         self.stale_ns = cfg.feedback_timeout_periods * self.period_ns
+        key = operator_key(cfg.key_file)
         self.hw = ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
-                                     clock)
+                                     clock, key=key, lockstep=cfg.lockstep)
         self.bus = bus
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period,
                                    self.hw.counts_per_rev, cfg.velocity_bandwidth_hz)
@@ -160,7 +162,10 @@ class ControllerNode:
             hw.verdict = FaultReason.NONE
         for i in range(hw.n_events):
             ev = hw.events[i]
-            sup.command(ev.command, ev.law, self.feedback_healthy(now))
+            if ev.refusal:
+                sup.refused_before(ev.command, Refusal(ev.refusal))
+            else:
+                sup.command(ev.command, ev.law, self.feedback_healthy(now))
         hw.n_events = 0
         if sup.law_changed:
             sup.law_changed = False
@@ -196,6 +201,10 @@ class ControllerNode:
 
     def write(self, now: int) -> None:
         active = self.sup.state == State.ACTIVE
+        if self.cfg.lockstep:
+            # the plant steps only on our answer: if a storm made it lose our epoch it must
+            # get it back at once, not at the next status period
+            self.hw.write_challenge(int(self.sup.last_refusal))
         self.hw.write_torque(self.torque1 if active else 0.0, self.torque2 if active else 0.0,
                              active)
         if self.runner.cycles % self.status_every == 0:
@@ -209,7 +218,7 @@ class ControllerNode:
         st.e1, st.e2 = ws.e[0], ws.e[1]
         st.ref_time = max(0, self.ref_time_cycles - 1) * self.cfg.period
         st.trajectory_running = sup.trajectory_running
-        self.hw.write_status(st)
+        self.hw.write_status(st, int(sup.last_refusal))
 
     def record(self, c: CycleTimes) -> None:
         fb = self.hw.feedback
@@ -276,6 +285,7 @@ class ControllerNode:
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
         self._last_feedback_ns = self.clock()
+        self.send_status()  # our torque epoch before our first torque frame
 
     def poll(self, timeout: float) -> bool:
         """Lockstep: one frame; a cycle is due when it was fresh feedback."""
@@ -309,6 +319,7 @@ class ControllerNode:
                 if self.cfg.lockstep:
                     self.runner.run_lockstep(self, 0.05)
                 else:
+                    self.send_status()  # our torque epoch before our first torque frame
                     self.runner.run_realtime(self)
             finally:
                 self.shutdown_output()

@@ -16,6 +16,9 @@ on the bus), never a silent drop.
 | FAULT         | ENABLE (feedback healthy)                    | ACTIVE |
 | FAULT, ESTOP  | RESET                                        | READY  |
 | any           | ESTOP                                        | ESTOP  |
+
+Refusal reasons are the DBC's (protocol.Refusal); the hardware interface adds the
+authentication ones (NOT_AUTHENTICATED, BAD_MAC, STALE_NONCE) before a command gets here.
 """
 
 from __future__ import annotations
@@ -64,6 +67,11 @@ class Supervisor:
         name = OpCommand(command).name if command in OpCommand._value2member_map_ else command
         self._event(f"refused {name}: {why.name}")
         return why
+
+    def refused_before(self, command: int, why: Refusal) -> None:
+        """A command the hardware interface already refused (authentication): kept, counted
+        and published like the supervisor's own refusals."""
+        self._refuse(command, why)
 
     def fault_verdict(self, reason: FaultReason) -> None:
         """A frame check failed (CRC run, counter jump, non-finite): latch a fault."""

@@ -6,6 +6,11 @@ OPERATOR_COMMAND e-stop/reset to ``on_operator``; everything else is known traff
 rejected with a reason.  ``write_feedback`` sends ENCODER_FEEDBACK through the injector
 (drop, corrupt, duplicate, delay, reorder) and remembers when each alive counter went out,
 so the echo in the torque frame gives the encoder -> torque latency on one clock.
+
+Both cyclic streams are freshness-bound (the CRC covers the sender's epoch, published in its
+challenge frame); the plant's e-stop RESET is checked against its challenge nonce when a key
+is configured.  A frame on our own ENCODER_FEEDBACK ID that we did not send, or a torque
+stream with interleaved counters, sets ``conflict`` (the node latches zero torque).
 """
 
 from __future__ import annotations
@@ -17,7 +22,10 @@ import can
 
 from plant_emulator.faults import BusFaultInjector, BusFaults
 from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
+    Challenge,
+    ChallengeFrames,
     FeedbackFrames,
     JointFeedback,
     OperatorEvent,
@@ -28,7 +36,14 @@ from uwarm_common.frames import (
     TorqueFrames,
 )
 from uwarm_common.port import BusPort, is_classic_data, message_for
-from uwarm_common.protocol import OPERATOR_RESYNC_NS
+from uwarm_common.protocol import (
+    AUTHENTICATED_COMMANDS,
+    OPERATOR_RESYNC_NS,
+    OpTarget,
+    Refusal,
+    bound_receiver,
+)
+from uwarm_common.secoc import CommandVerifier, NonceSource
 from uwarm_common.timing import now_ns
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
@@ -38,21 +53,40 @@ REJECTED, DROPPED, OPERATOR, KNOWN = -1, -2, -3, -4  # _handle's codes (>= 0: to
 
 class PlantHardware:
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
-                 faults: BusFaults, lockstep: bool, clock: Callable[[], int] = now_ns) -> None:
+                 faults: BusFaults, lockstep: bool, clock: Callable[[], int] = now_ns,
+                 key: bytes | None = None) -> None:
         self.port = BusPort(bus, clock)
         self.clock = clock
         self.lockstep = lockstep
         self.torque_frames = TorqueFrames(codec)
         self.operator_frames = OperatorFrames(codec)
-        self.feedback_frames = FeedbackFrames(codec)
+        self.feedback_frames = FeedbackFrames(codec, bound=True)
         self.status_frames = PlantStatusFrames(codec)
-        self.rx_torque = Receiver(self.torque_frames.message, counter_max_delta)
-        self.rx_operator = Receiver(self.operator_frames.message, 14, OPERATOR_RESYNC_NS)
+        self.challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")
+        self.controller_challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
+        # lockstep: frames come when the controller answers, not on a clock: no silence limit
+        self.rx_torque = bound_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
+                                        sync_gap_ns=0 if lockstep else None)
+        self.rx_operator = Receiver(self.operator_frames.message, None, OPERATOR_RESYNC_NS)
+        self.rx_controller_challenge = Receiver(self.controller_challenge_frames.message, None)
+        self.verifier = CommandVerifier(self.operator_frames.message, key, OpTarget.PLANT)
+        self.authenticated = key is not None
+        self.nonces = NonceSource(clock())
+        self.challenge = Challenge()
+        self.controller_challenge = Challenge()
+        self.last_refusal = Refusal.NONE
+        self.refusals = 0
+        self.own_feedback = OwnIdWatch(64)  # delayed/reordered injections go out late
+        self.torque_watch = InterleaveWatch()
+        self.conflict = False  # a second talker was seen: the node latches zero torque
+        self.foreign = 0
         self.torque_id = self.torque_frames.message.frame_id
         self.operator_id = self.operator_frames.message.frame_id
+        self.feedback_id = self.feedback_frames.message.frame_id
+        self.controller_challenge_id = self.controller_challenge_frames.message.frame_id
         self.known_ids = {codec[n].frame_id for n in (
-            "ENCODER_FEEDBACK", "CONTROLLER_STATUS", "CONTROLLER_SURFACE",
-            "CONTROLLER_TRACKING", "PLANT_STATUS")}
+            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS",
+            "PLANT_CHALLENGE")}
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
@@ -66,6 +100,7 @@ class PlantHardware:
         self.not_data = 0
         self._msg_feedback = message_for(fb.frame_id, fb.length)
         self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
+        self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
 
     # ------------------------------------------------------------------ read
     def read(self, now: int, on_torque: Callable[[TorqueCommand, int], None],
@@ -108,20 +143,51 @@ class PlantHardware:
         if fid == self.torque_id:
             if self.injector.active and self.injector.drop_rx():
                 return DROPPED  # lost on the (emulated) bus: never reached the drive
-            if self.rx_torque.accept(msg.data) != Status.OK:
+            status = self.rx_torque.accept(msg.data, self.clock())
+            if self.torque_watch.observe(status):
+                self.conflict = True  # two senders interleaving on TORQUE_COMMAND
+            if status != Status.OK:
                 return REJECTED
             self.torque_frames.unpack(self.rx_torque.values, self.torque)
             self.torque.arrival_ns = self.port.arrival_ns(msg)
             return 0
         if fid == self.operator_id:
-            if self.rx_operator.accept(msg.data, self.clock()) != Status.OK:
+            return self._operator(msg.data)
+        if fid == self.controller_challenge_id:
+            rx = self.rx_controller_challenge
+            if rx.accept(msg.data) != Status.OK:
                 return REJECTED
-            self.operator_frames.unpack(self.rx_operator.values, self.operator)
-            return OPERATOR
+            self.controller_challenge_frames.unpack(rx.values, self.controller_challenge)
+            self.rx_torque.synchronise(self.controller_challenge.epoch)  # only while unsynced
+            return KNOWN
+        if fid == self.feedback_id:
+            if self.own_feedback.seen(msg.data):  # not ours: a second talker on our ID
+                self.foreign += 1
+                self.conflict = True
+                return REJECTED
+            return KNOWN  # our own echo
         if fid in self.known_ids:
             return KNOWN
         self.unknown_id += 1
         return REJECTED
+
+    def _operator(self, data: bytes | bytearray) -> int:
+        now = self.clock()
+        if self.rx_operator.accept(data, now) != Status.OK:
+            return REJECTED
+        nonces = self.nonces
+        verdict = self.verifier.verify(data, nonces.valid(now), nonces.previous)
+        if not verdict.for_us:
+            return KNOWN  # an authenticated command for the controller
+        if self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
+            nonces.rotate(now)  # judged: this nonce never works again
+        if not verdict.accepted:
+            self.last_refusal = verdict.refusal
+            self.refusals += 1
+            return KNOWN  # a valid frame, refused (published in PLANT_CHALLENGE)
+        self.last_refusal = Refusal.NONE
+        self.operator.command, self.operator.law = int(verdict.command), verdict.law
+        return OPERATOR
 
     # ------------------------------------------------------------------ write
     def write_feedback(self, fb: JointFeedback) -> bool:
@@ -133,12 +199,26 @@ class PlantHardware:
         return self._emit(msg)
 
     def write_status(self, st: PlantStatus) -> None:
+        self.write_challenge()
         self._msg_status.data[:] = self.status_frames.pack(st)
         self.port.send(self._msg_status)
 
+    def write_challenge(self) -> None:
+        """Nonce, last refusal and the feedback stream's epoch (receivers sync on it)."""
+        ch = self.challenge
+        ch.nonce = self.nonces.tick(self.clock())
+        ch.refusal = int(self.last_refusal)
+        ch.epoch = self.feedback_frames.tx.epoch
+        self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
+        self.port.send(self._msg_challenge)
+
+    def _send_own(self, msg: can.Message) -> None:
+        self.own_feedback.sent(msg.data)
+        self.port.send(msg)
+
     def _emit(self, msg: can.Message) -> bool:
         if not self.injector.active:
-            self.port.send(msg)
+            self._send_own(msg)
             return True
         data = bytearray(msg.data)
         corrupted_before = self.injector.counts["corrupted"]
@@ -155,12 +235,12 @@ class PlantHardware:
                 self.held = (frame, copies)
                 return intact
         for _ in range(copies):
-            self.port.send(frame)
+            self._send_own(frame)
         if self.held is not None:
             held, n = self.held
             self.held = None
             for _ in range(n):
-                self.port.send(held)
+                self._send_own(held)
         return intact
 
     def release_delayed(self, now: int) -> None:
@@ -170,19 +250,22 @@ class PlantHardware:
                 self.pending = [p for p in self.pending if p[0] > now]
                 for _, frame, n in due:
                     for _ in range(n):
-                        self.port.send(frame)
+                        self._send_own(frame)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         return (sum(self.rx_torque.rejected) + sum(self.rx_operator.rejected)
-                + self.unknown_id + self.not_data + self.port.receive_errors)
+                + sum(self.rx_controller_challenge.rejected) + self.unknown_id + self.not_data
+                + self.port.receive_errors + self.foreign)
 
     def rejected_summary(self) -> dict[str, int]:
         out = {Status(i).name: n + self.rx_operator.rejected[i]
+               + self.rx_controller_challenge.rejected[i]
                for i, n in enumerate(self.rx_torque.rejected) if i}
         out["UNKNOWN_ID"] += self.unknown_id
         out["NOT_DATA"] += self.not_data
         out["RECEIVE_ERROR"] = self.port.receive_errors
+        out["FOREIGN_SENDER"] = self.foreign
         return out
 
     def frames_summary(self) -> dict[str, Any]:
@@ -190,5 +273,9 @@ class PlantHardware:
                 "torque_frames_lost": self.rx_torque.lost,
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
-                "last_bus_error": self.port.last_error}
+                "last_bus_error": self.port.last_error,
+                "bus_conflict": self.conflict,
+                "bus_conflict_windows": self.torque_watch.tripped,
+                "operator_authenticated": self.authenticated,
+                "operator_refusals": self.refusals}
 

@@ -32,6 +32,7 @@ from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, Torqu
 from uwarm_common.protocol import OpCommand, check_protocol
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
 from uwarm_common.runner import CycleTimes, Runner
+from uwarm_common.secoc import operator_key
 from uwarm_common.timing import (
     CpuMeter,
     RealtimeConfig,
@@ -57,6 +58,7 @@ class PlantNodeConfig:
     realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=70,
                                                                            spin_us=50))
     dbc: str = ""
+    key_file: str = ""  # operator-command key for the e-stop RESET; "" = unauthenticated
 
     def __post_init__(self) -> None:
         require(math.isfinite(self.watchdog_ms) and 0 < self.watchdog_ms <= 1000,
@@ -109,7 +111,7 @@ class PlantNode:
         self.clock = clock
         self.bus = bus
         self.hw = PlantHardware(bus, codec, cfg.counter_max_delta, cfg.faults.bus, cfg.lockstep,
-                                clock)
+                                clock, key=operator_key(cfg.key_file, "plant"))
         self.plant = Plant(cfg.plant, self.hw.counts_per_rev)
         self.guard = DriveGuard(round(cfg.watchdog_ms * 1e6), self.hw.torque_frames.range)
         p = cfg.plant
@@ -151,6 +153,7 @@ class PlantNode:
         self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
         self.stop_reason = ""
+        self.conflicts = 0
 
     # ------------------------------------------------------------------ frames in
     def on_torque(self, cmd: TorqueCommand, now: int) -> None:
@@ -169,12 +172,20 @@ class PlantNode:
             self.guard.estop()
         elif event.command == OpCommand.RESET:
             self.guard.reset()
+            self.hw.conflict = False
+
+    def _check_conflict(self) -> None:
+        """A second talker was seen: zero torque, latched like an e-stop, reported in the
+        feedback's fault bit, until a RESET."""
+        if self.hw.conflict and not self.guard.estopped:
+            self.guard.estop()
+            self.conflicts += 1
 
     def send_feedback(self) -> int:
         fb = self.feedback
         fb.counts1, fb.counts2 = self.plant.encoder_counts()
         fb.watchdog_tripped = self.guard.tripped
-        fb.plant_fault = self.fault
+        fb.plant_fault = self.fault or self.hw.conflict
         self.delivered = self.hw.write_feedback(fb)
         return fb.counter
 
@@ -202,6 +213,8 @@ class PlantNode:
         self.tick = self.runner.times.index % self.substeps == 0
         self.hw.release_delayed(now)
         self.rejected += self.hw.read(now, self.on_torque, self.on_operator)
+        if self.hw.conflict:
+            self._check_conflict()
 
     def update(self, now: int) -> None:
         self.guard.check(now)
@@ -255,6 +268,7 @@ class PlantNode:
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
+        self.hw.write_challenge()  # the epoch first: the controller syncs before frame 0
         self._next_feedback()
 
     def poll(self, timeout: float) -> bool:
@@ -268,6 +282,8 @@ class PlantNode:
         now = self.clock()
         if operator:
             self.on_operator(self.hw.operator)
+        if self.hw.conflict:
+            self._check_conflict()
         if echo >= 0:
             self.on_torque(self.hw.torque, now)
         if echo == LOST_ON_BUS and not was_tripped:
@@ -284,6 +300,9 @@ class PlantNode:
         return True
 
     def _next_feedback(self) -> None:
+        # the controller steps only on our frames: if it lost our epoch (a restart, a storm)
+        # it must get it back at once
+        self.hw.write_challenge()
         self._waiting_for = self.send_feedback()
         self._sent_ns = self.clock()
 
@@ -310,6 +329,7 @@ class PlantNode:
             if self.cfg.lockstep:
                 self.runner.run_lockstep(LockstepPlant(self), 0.01)
             else:
+                self.send_status()  # the epoch before the first feedback frame
                 self.runner.run_realtime(self)
 
     # ------------------------------------------------------------------ results
@@ -335,6 +355,7 @@ class PlantNode:
                                                           self.current_active),
             "faults_injected": dict(self.hw.injector.counts),
             "estopped": self.guard.estopped,
+            "bus_conflicts_latched": self.conflicts,
             "realtime": self.realtime_report,
             "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
             "log_rows_dropped": self.log.dropped + self.latency.dropped,

@@ -10,6 +10,7 @@ this module and the codec knows a signal name or a bit position.
 from __future__ import annotations
 
 from uwarm_common.codec import Codec, Transmitter
+from uwarm_common.protocol import bound_transmitter
 
 
 class JointFeedback:
@@ -39,13 +40,25 @@ class TorqueCommand:
 
 
 class OperatorEvent:
-    """OPERATOR_COMMAND: one command (protocol.OpCommand) and its law argument."""
+    """OPERATOR_COMMAND: one command (protocol.OpCommand), its law argument and, when the
+    receiving node refused it before acting (authentication), why (protocol.Refusal)."""
 
-    __slots__ = ("command", "law")
+    __slots__ = ("command", "law", "refusal")
 
-    def __init__(self, command: int = 0, law: int = 0) -> None:
+    def __init__(self, command: int = 0, law: int = 0, refusal: int = 0) -> None:
         self.command = command
         self.law = law
+        self.refusal = refusal
+
+
+class Challenge:
+    """*_CHALLENGE: the node's current nonce, its last refusal, and the epoch of its bound
+    cyclic stream (receivers synchronise on it)."""
+
+    __slots__ = ("nonce", "refusal", "epoch")
+
+    def __init__(self) -> None:
+        self.nonce = self.refusal = self.epoch = 0
 
 
 class ControllerStatus:
@@ -72,9 +85,9 @@ class PlantStatus:
 
 
 class FeedbackFrames:
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, bound: bool = False) -> None:
         self.message = m = codec["ENCODER_FEEDBACK"]
-        self.tx = Transmitter(m)
+        self.tx = bound_transmitter(codec, m.name) if bound else Transmitter(m)
         (self.i_counter, self.i_j1, self.i_j2, self.i_wd, self.i_fault,
          self.i_lockstep) = m.indices("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",
                                       "Encoder_WatchdogTripped", "Encoder_PlantFault",
@@ -99,9 +112,9 @@ class FeedbackFrames:
 
 
 class TorqueFrames:
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, bound: bool = False) -> None:
         self.message = m = codec["TORQUE_COMMAND"]
-        self.tx = Transmitter(m)
+        self.tx = bound_transmitter(codec, m.name) if bound else Transmitter(m)
         self.i_counter, self.i_echo, self.i_j1, self.i_j2, self.i_en = m.indices(
             "TorqueCmd_Counter", "TorqueCmd_EchoCounter", "TorqueCmd_Joint1",
             "TorqueCmd_Joint2", "TorqueCmd_Enable")
@@ -137,6 +150,29 @@ class OperatorFrames:
     def unpack(self, values: list[float], event: OperatorEvent) -> None:
         event.command = int(values[self.i_cmd])
         event.law = int(values[self.i_law])
+
+
+class ChallengeFrames:
+    """CONTROLLER_CHALLENGE or PLANT_CHALLENGE (``prefix`` Ctrl / Plant)."""
+
+    def __init__(self, codec: Codec, message: str) -> None:
+        self.tx = Transmitter(codec[message])
+        self.message = m = self.tx.codec
+        prefix = {"CONTROLLER_CHALLENGE": "CtrlChallenge", "PLANT_CHALLENGE": "PlantChallenge"}[
+            message]
+        epoch = "TorqueEpoch" if message == "CONTROLLER_CHALLENGE" else "EncoderEpoch"
+        self.i_nonce, self.i_refusal, self.i_epoch = m.indices(
+            f"{prefix}_Nonce", f"{prefix}_LastRefusal", f"{prefix}_{epoch}")
+
+    def pack(self, ch: Challenge) -> bytearray:
+        v = self.tx.values
+        v[self.i_nonce], v[self.i_refusal], v[self.i_epoch] = ch.nonce, ch.refusal, ch.epoch
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], ch: Challenge) -> None:
+        ch.nonce = int(values[self.i_nonce])
+        ch.refusal = int(values[self.i_refusal])
+        ch.epoch = int(values[self.i_epoch])
 
 
 class ControllerStatusFrames:
@@ -192,10 +228,19 @@ class PlantStatusFrames:
         return self.tx.pack()
 
 
+def _at(tx: Transmitter, codec: Codec, counter: int, freshness: int | None) -> Transmitter:
+    """A transmitter about to send ``counter`` (or the full ``freshness`` of a bound stream)."""
+    if freshness is not None:
+        return bound_transmitter(codec, tx.codec.name, freshness)
+    tx.counter = counter
+    return tx
+
+
 def make_torque_frame(codec: Codec, counter: int, tau1: float, tau2: float, enable: bool,
-                      echo_counter: int = 0) -> bytes:
+                      echo_counter: int = 0, freshness: int | None = None) -> bytes:
+    """One TORQUE_COMMAND; ``freshness``: as a bound sender at that freshness value."""
     frames = TorqueFrames(codec)
-    frames.tx.counter = counter
+    frames.tx = _at(frames.tx, codec, counter, freshness)
     cmd = TorqueCommand()
     cmd.tau1, cmd.tau2, cmd.enable, cmd.echo_counter = tau1, tau2, enable, echo_counter
     return bytes(frames.pack(cmd))
@@ -203,13 +248,22 @@ def make_torque_frame(codec: Codec, counter: int, tau1: float, tau2: float, enab
 
 def make_feedback_frame(codec: Codec, counter: int, counts1: int, counts2: int,
                         watchdog_tripped: bool = False, plant_fault: bool = False,
-                        lockstep: bool = False) -> bytes:
+                        lockstep: bool = False, freshness: int | None = None) -> bytes:
     frames = FeedbackFrames(codec)
-    frames.tx.counter = counter
+    frames.tx = _at(frames.tx, codec, counter, freshness)
     fb = JointFeedback()
     fb.counts1, fb.counts2 = counts1, counts2
     fb.watchdog_tripped, fb.plant_fault, fb.lockstep = watchdog_tripped, plant_fault, lockstep
     return bytes(frames.pack(fb))
+
+
+def make_challenge_frame(codec: Codec, message: str, counter: int, epoch: int, nonce: int = 0,
+                         refusal: int = 0) -> bytes:
+    frames = ChallengeFrames(codec, message)
+    frames.tx.counter = counter
+    ch = Challenge()
+    ch.nonce, ch.refusal, ch.epoch = nonce, refusal, epoch
+    return bytes(frames.pack(ch))
 
 
 def make_operator_frame(codec: Codec, counter: int, command: int, law: int = 0) -> bytes:

@@ -157,7 +157,9 @@ def bound_transmitter(codec: Codec, message: str, freshness: int | None = None) 
     return Transmitter(codec[message], freshness=start, epoch_bits=epoch_bits(codec, message))
 
 
-def bound_receiver(codec: Codec, message: str, max_delta: int = 3) -> Receiver:
-    """The matching receiver: feed it the sync signal's value while ``needs_sync``."""
+def bound_receiver(codec: Codec, message: str, max_delta: int | None = 3,
+                   sync_gap_ns: int | None = None) -> Receiver:
+    """The matching receiver: feed it the sync signal's value while ``needs_sync``.
+    ``sync_gap_ns=0``: never drop the sync on silence (lockstep, observers of a log)."""
     return Receiver(codec[message], max_delta, bound=True,
-                    epoch_bits=epoch_bits(codec, message))
+                    epoch_bits=epoch_bits(codec, message), sync_gap_ns=sync_gap_ns)

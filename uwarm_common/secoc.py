@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import stat
+import sys
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -60,6 +61,17 @@ def load_key(path: str | Path) -> bytes:
     if len(key) != 16:
         raise KeyFileError(f"key file {p}: expected an AES-128 key (16 bytes, or 32 hex digits)")
     return key
+
+
+def operator_key(configured: str, role: str = "controller") -> bytes | None:
+    """The key a node checks operator commands with: its config's ``key_file``, else
+    $UWARM_KEY_FILE; None (and one line saying so) when there is neither."""
+    path = configured or os.environ.get(KEY_ENV, "")
+    if not path:
+        print(f"{role}: operator commands are unauthenticated (no key_file, no ${KEY_ENV}): "
+              "anyone on the bus can ENABLE and RESET", file=sys.stderr)
+        return None
+    return load_key(path)
 
 
 def cmac(key: bytes, message: bytes) -> bytes:

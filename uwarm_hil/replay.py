@@ -23,12 +23,14 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.laws import LAWS
-from uwarm_common.codec import Codec, Receiver, Status, load_codec
+from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
+from uwarm_common.observer import StreamObserver
 from uwarm_common.timing import percentiles, write_json_atomic
 
 FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog")
-TORQUE_COLUMNS = ("t", "counter", "echo", "tau1", "tau2", "enable", "latency_us")
+TORQUE_COLUMNS = ("t", "counter", "echo", "tau1", "tau2", "enable", "latency_us",
+                  "feedback_row")
 
 
 @dataclass
@@ -42,45 +44,43 @@ class Replay:
 
 
 def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
+    """Decode a bus.log as a passive node would (the bound streams synchronised on the
+    nodes' challenge frames in the log)."""
     codec = codec or load_codec()
-    enc, tq = codec["ENCODER_FEEDBACK"], codec["TORQUE_COMMAND"]
-    rx_enc, rx_tq = Receiver(enc, None), Receiver(tq, None)
-    cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
-    rad = 2.0 * np.pi / cpr
-    ie = [enc.index(n) for n in ("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",
-                                 "Encoder_WatchdogTripped")]
-    it = [tq.index(n) for n in ("TorqueCmd_Counter", "TorqueCmd_EchoCounter",
-                                "TorqueCmd_Joint1", "TorqueCmd_Joint2", "TorqueCmd_Enable")]
+    obs = StreamObserver(codec)
+    modulus = codec["ENCODER_FEEDBACK"].counter_modulus
+    rad = 2.0 * np.pi / codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     feedback: list[tuple[float, ...]] = []
     torque: list[tuple[float, ...]] = []
-    sent_at = [float("nan")] * enc.counter_modulus
+    sent_at = [float("nan")] * modulus
+    row_of = [-1] * modulus  # latest feedback row per alive counter
     frames = 0
     with can.LogReader(str(path)) as reader:
         for msg in reader:
             frames += 1
-            if msg.arbitration_id == enc.frame_id:
-                if rx_enc.accept(msg.data) == Status.OK:
-                    v = rx_enc.values
-                    c = int(v[ie[0]])
-                    sent_at[c] = msg.timestamp
-                    feedback.append((msg.timestamp, c, v[ie[1]], v[ie[2]], v[ie[1]] * rad,
-                                     v[ie[2]] * rad, v[ie[3]]))
-            elif msg.arbitration_id == tq.frame_id and rx_tq.accept(msg.data) == Status.OK:
-                v = rx_tq.values
-                echo = int(v[it[1]])
-                latency = (msg.timestamp - sent_at[echo]) * 1e6
-                torque.append((msg.timestamp, v[it[0]], echo, v[it[2]], v[it[3]], v[it[4]],
-                               latency))
-    rejected = {f"{name}:{Status(i).name}": n for name, rx in (("encoder", rx_enc),
-                                                                ("torque", rx_tq))
-                for i, n in enumerate(rx.rejected) if n}
+            kind = obs.accept(msg)
+            if kind == "feedback":
+                fb = obs.feedback
+                sent_at[fb.counter] = msg.timestamp
+                row_of[fb.counter] = len(feedback)
+                feedback.append((msg.timestamp, fb.counter, fb.counts1, fb.counts2,
+                                 fb.counts1 * rad, fb.counts2 * rad, fb.watchdog_tripped))
+            elif kind == "torque":
+                tq = obs.torque
+                echo = tq.echo_counter
+                torque.append((msg.timestamp, tq.counter, echo, tq.tau1, tq.tau2, tq.enable,
+                               (msg.timestamp - sent_at[echo]) * 1e6, row_of[echo]))
+    rejected = {f"{name}:{Status(i).name}": n for name, rx in (("encoder", obs.rx_feedback),
+                                                                ("torque", obs.rx_torque))
+                for i, n in enumerate(rx.rejected) if n and Status(i) != Status.NOT_SYNCED}
     return Replay(np.array(feedback).reshape(-1, len(FEEDBACK_COLUMNS)),
-                  np.array(torque).reshape(-1, len(TORQUE_COLUMNS)), rejected, frames, cpr,
-                  enc.counter_modulus)
+                  np.array(torque).reshape(-1, len(TORQUE_COLUMNS)), rejected, frames,
+                  codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1"), modulus)
 
 
 def first_responses(r: Replay) -> np.ndarray:
-    """The torque frames that answer a feedback frame for the first time (not re-sends)."""
+    """The torque frames that answer a feedback frame for the first time (not re-sends):
+    the cycles in which the controller's law stepped."""
     tq = r.torque
     if len(tq) == 0:
         return tq
@@ -90,29 +90,25 @@ def first_responses(r: Replay) -> np.ndarray:
 
 
 def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
-    """Open loop: the controller core on the recorded feedback (from the first enabled
-    torque on).  Returns (n, 2) torques, one per feedback frame used."""
+    """Open loop: the controller core on exactly the feedback frames the controller used
+    (each torque frame names its feedback by the echoed counter), with the same counter
+    steps, from the first enabled torque on.  Returns (n, 2) torques, one per such frame."""
     core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
                           cfg.velocity_bandwidth_hz)
     tq = first_responses(r)
-    enabled = tq[tq[:, 5] > 0.5]
-    if len(enabled) == 0:
-        return np.zeros((0, 2))
-    start_counter = int(enabled[0, 2])
-    fb = r.feedback
-    idx = int(np.argmax((fb[:, 1] == start_counter) & (fb[:, 0] <= enabled[0, 0])))
+    used = tq[(tq[:, 5] > 0.5) & (tq[:, 7] >= 0)]
     out = []
     ref_cycles = 0
-    prev = None
-    for row in fb[idx:]:
-        steps = 1 if prev is None else (int(row[1]) - prev) % r.counter_modulus
-        prev = int(row[1])
-        if steps == 0:
-            continue
+    prev = -1
+    for row in used:
+        echo = int(row[2])
+        steps = 1 if prev < 0 else (echo - prev) % r.counter_modulus
+        prev = echo
         ref_cycles += steps if ref_cycles else 1
-        tau = core.from_counts((ref_cycles - 1) * cfg.period, row[2], row[3], max(1, steps))
+        fb = r.feedback[int(row[7])]
+        tau = core.from_counts((ref_cycles - 1) * cfg.period, fb[2], fb[3], max(1, steps))
         out.append((tau[0], tau[1]))
-    return np.array(out)
+    return np.array(out).reshape(-1, 2)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -156,7 +152,7 @@ def main(args: argparse.Namespace) -> int:
         if args.law:
             cfg = replace(cfg, law=replace(cfg.law, law=args.law))
         new = rerun(r, cfg)
-        old = first[first[:, 5] > 0.5][:, 3:5]
+        old = first[(first[:, 5] > 0.5) & (first[:, 7] >= 0)][:, 3:5]
         n = min(len(new), len(old))
         diff = new[:n] - old[:n]
         result["rerun"] = {"law": cfg.law.law, "steps": n,

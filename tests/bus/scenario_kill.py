@@ -23,7 +23,7 @@ import numpy as np
 
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Receiver, Status, load_codec
-from uwarm_common.frames import FeedbackFrames, JointFeedback, TorqueCommand, TorqueFrames
+from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import OpCommand, State
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_hil.operator import OperatorLink
@@ -46,10 +46,8 @@ class Watch:
         self.rx_status = Receiver(c["CONTROLLER_STATUS"], None)
         self.i_state, self.i_fault = c["CONTROLLER_STATUS"].indices("CtrlStatus_State",
                                                                     "CtrlStatus_FaultReason")
-        self.fb_frames, self.torque_frames = FeedbackFrames(c), TorqueFrames(c)
-        self.rx_fb = Receiver(self.fb_frames.message, None)
-        self.rx_torque = Receiver(self.torque_frames.message, None)
-        self.fb, self.torque = JointFeedback(), TorqueCommand()
+        self.streams = StreamObserver(c)  # the bound cyclic streams, synced on challenges
+        self.fb, self.torque = self.streams.feedback, self.streams.torque
         self.state: State | None = None
         self.state_at = 0.0
         self.fault = -1
@@ -82,25 +80,21 @@ class Watch:
                 if self.state == State.FAULT and not self.fault_at:
                     self.fault_at = m.timestamp
                     self.torque_until_fault = self.torque_since_fb
-        elif fid == self.fb_frames.message.frame_id:
-            self.rx_fb.reset()
-            if self.rx_fb.accept(m.data) == Status.OK:
-                self.fb_frames.unpack(self.rx_fb.values, self.fb)
-                self.fb_count += 1
-                self.fb_since_torque += 1
-                self.torque_since_fb = 0
-                self.fb_at = m.timestamp
-                if self.fb.watchdog_tripped and not self.watchdog_set_at:
-                    self.watchdog_set_at = m.timestamp
-                    self.fb_until_watchdog = self.fb_since_torque
-        elif fid == self.torque_frames.message.frame_id:
-            self.rx_torque.reset()
-            if self.rx_torque.accept(m.data) == Status.OK:
-                self.torque_frames.unpack(self.rx_torque.values, self.torque)
-                self.torque_count += 1
-                self.torque_since_fb += 1
-                self.fb_since_torque = 0
-                self.torque_at = m.timestamp
+            return
+        kind = self.streams.accept(m)
+        if kind == "feedback":
+            self.fb_count += 1
+            self.fb_since_torque += 1
+            self.torque_since_fb = 0
+            self.fb_at = m.timestamp
+            if self.fb.watchdog_tripped and not self.watchdog_set_at:
+                self.watchdog_set_at = m.timestamp
+                self.fb_until_watchdog = self.fb_since_torque
+        elif kind == "torque":
+            self.torque_count += 1
+            self.torque_since_fb += 1
+            self.fb_since_torque = 0
+            self.torque_at = m.timestamp
 
     def until(self, predicate: Callable[[], bool], what: str) -> None:
         end = time.monotonic() + PATIENCE_S

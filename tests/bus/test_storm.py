@@ -31,12 +31,14 @@ def _nodes() -> tuple[ControllerNode, PlantNode, can.BusABC]:
 
 def _accounted_controller(node: ControllerNode) -> int:
     hw = node.hw
-    return hw.rx_feedback.accepted + hw.rx_operator.accepted + hw.rejected_total()
+    return (hw.rx_feedback.accepted + hw.rx_operator.accepted + hw.rx_plant_challenge.accepted
+            + hw.rejected_total())
 
 
 def _accounted_plant(node: PlantNode) -> int:
     hw = node.hw
-    return hw.rx_torque.accepted + hw.rx_operator.accepted + hw.rejected_total()
+    return (hw.rx_torque.accepted + hw.rx_operator.accepted
+            + hw.rx_controller_challenge.accepted + hw.rejected_total())
 
 
 def _feed(cnode: ControllerNode, pnode: PlantNode, msg: can.Message) -> None:

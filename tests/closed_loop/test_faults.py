@@ -15,7 +15,8 @@ from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Status, Transmitter, load_codec
-from uwarm_common.protocol import OpCommand, State
+from uwarm_common.frames import make_challenge_frame
+from uwarm_common.protocol import OpCommand, State, bound_transmitter
 from uwarm_hil import inprocess
 from uwarm_hil.metrics import tracking_metrics
 
@@ -99,6 +100,19 @@ def _node() -> tuple[ControllerNode, object]:
     return ControllerNode(cfg, bus, codec), bus
 
 
+EPOCH = 0x2BAD
+
+
+def _plant_stream(node: ControllerNode) -> Transmitter:
+    """The plant's bound feedback stream, announced to the node by a PLANT_CHALLENGE."""
+    import can
+
+    node.hw.handle(can.Message(arbitration_id=CODEC["PLANT_CHALLENGE"].frame_id,
+                               data=make_challenge_frame(CODEC, "PLANT_CHALLENGE", 0, EPOCH),
+                               is_extended_id=False))
+    return bound_transmitter(CODEC, "ENCODER_FEEDBACK", EPOCH << 4)
+
+
 def _feed_encoder(node: ControllerNode, tx: Transmitter) -> None:
     import can
 
@@ -118,7 +132,7 @@ def _operator(node: ControllerNode, tx: Transmitter, command: OpCommand) -> None
 
 def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
     node, bus = _node()
-    enc = Transmitter(CODEC["ENCODER_FEEDBACK"])
+    enc = _plant_stream(node)
     op = Transmitter(CODEC["OPERATOR_COMMAND"])
     enc.values[enc.codec.index("Encoder_Joint1")] = 50_000  # away from the reference
     try:
@@ -144,7 +158,7 @@ def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
 
 def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
     node, bus = _node()
-    enc = Transmitter(CODEC["ENCODER_FEEDBACK"])
+    enc = _plant_stream(node)
     try:
         _feed_encoder(node, enc)
         node.update(node.clock())
@@ -166,7 +180,7 @@ def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
 @pytest.mark.parametrize("kind", ["crc", "jump"])
 def test_feedback_errors_fault_the_controller(kind) -> None:
     node, bus = _node()
-    enc = Transmitter(CODEC["ENCODER_FEEDBACK"])
+    enc = _plant_stream(node)
     import can
     try:
         _feed_encoder(node, enc)

@@ -10,19 +10,33 @@ import pytest
 from controller.hardware import ControllerHardware
 from plant_emulator.faults import BusFaults
 from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
-from uwarm_common.codec import load_codec
+from uwarm_common.codec import Status, load_codec
 from uwarm_common.frames import (
     JointFeedback,
+    make_challenge_frame,
     make_feedback_frame,
     make_operator_frame,
     make_torque_frame,
 )
-from uwarm_common.protocol import FaultReason, OpCommand
+from uwarm_common.protocol import FaultReason, OpCommand, bound_transmitter
 
 CODEC = load_codec()
 TORQUE_ID = CODEC["TORQUE_COMMAND"].frame_id
 FEEDBACK_ID = CODEC["ENCODER_FEEDBACK"].frame_id
 OPERATOR_ID = CODEC["OPERATOR_COMMAND"].frame_id
+PLANT_CHALLENGE_ID = CODEC["PLANT_CHALLENGE"].frame_id
+CONTROLLER_CHALLENGE_ID = CODEC["CONTROLLER_CHALLENGE"].frame_id
+EPOCH = 0x1234  # the senders' freshness epoch in these tests
+
+
+def fb(counter: int, c1: int = 0, c2: int = 0, **kw: Any) -> can.Message:
+    """An ENCODER_FEEDBACK of the plant's bound stream at EPOCH."""
+    return frame(FEEDBACK_ID, make_feedback_frame(CODEC, 0, c1, c2,
+                                                  freshness=(EPOCH << 4) | counter, **kw))
+
+
+def sync(fid: int, message: str) -> can.Message:
+    return frame(fid, make_challenge_frame(CODEC, message, 0, EPOCH))
 
 
 class ScriptedBus:
@@ -65,30 +79,58 @@ def _controller(script: list[Any]) -> tuple[ControllerHardware, ScriptedBus]:
 
 def test_controller_reads_feedback_and_operator_events_as_typed_values() -> None:
     hw, _ = _controller([
-        frame(FEEDBACK_ID, make_feedback_frame(CODEC, 4, 1234, -77, plant_fault=True)),
+        fb(4, 1234, -77),  # before the plant's challenge: its epoch is unknown
+        sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"),
+        fb(4, 1234, -77, plant_fault=True),
         frame(OPERATOR_ID, make_operator_frame(CODEC, 0, OpCommand.SELECT_LAW, 1)),
-        frame(TORQUE_ID, bytes(8)),  # our own echo: known traffic, not rejected
     ])
-    assert hw.read(0) == 0
-    fb = hw.feedback
-    assert (fb.counter, fb.counts1, fb.counts2, fb.plant_fault, fb.watchdog_tripped) == \
+    assert hw.read(0) == 1 and hw.rx_feedback.rejected[Status.NOT_SYNCED] == 1
+    got = hw.feedback
+    assert (got.counter, got.counts1, got.counts2, got.plant_fault, got.watchdog_tripped) == \
         (4, 1234, -77, True, False)
-    assert hw.fresh and fb.arrival_ns == 1000  # no receive timestamp: now
+    assert hw.fresh and got.arrival_ns == 1000  # no receive timestamp: now
     assert hw.n_events == 1 and (hw.events[0].command, hw.events[0].law) == (4, 1)
 
 
 def test_controller_writes_the_torque_frame_answering_the_last_feedback() -> None:
-    hw, bus = _controller([frame(FEEDBACK_ID, make_feedback_frame(CODEC, 7, 0, 0))])
+    hw, bus = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), fb(7)])
     hw.read(0)
-    hw.torque_frames.tx.counter = 3
+    freshness = (0xBEEF << 4) | 3
+    hw.torque_frames.tx = bound_transmitter(CODEC, "TORQUE_COMMAND", freshness)
     hw.write_torque(12.5, -4.25, True)
-    assert bus.sent == [(TORQUE_ID, bytes.fromhex("9c736a18b3f70100"))]
+    sent = make_torque_frame(CODEC, 0, 12.5, -4.25, True, echo_counter=7, freshness=freshness)
+    assert bus.sent == [(TORQUE_ID, sent)]
+    # the same signals as the hand-checked golden frame; only the CRC binds the epoch
+    assert sent[1:] == bytes.fromhex("9c736a18b3f70100")[1:] and sent[0] != 0x9C
+
+
+def test_our_own_echo_is_known_and_a_frame_we_did_not_send_is_a_bus_conflict() -> None:
+    hw, bus = _controller([])
+    hw.write_torque(1.0, 2.0, True)
+    own = bus.sent[-1][1]
+    hw.port.bus.script = [frame(TORQUE_ID, own)]  # type: ignore[attr-defined]
+    assert hw.read(0) == 0 and hw.verdict == FaultReason.NONE
+    spoof = make_torque_frame(CODEC, 0, 20.0, 0.0, True, freshness=hw.torque_frames.tx.freshness)
+    hw.port.bus.script = [frame(TORQUE_ID, spoof)]  # type: ignore[attr-defined]
+    assert hw.read(0) == 1 and hw.verdict == FaultReason.BUS_CONFLICT and hw.foreign == 1
+
+
+def test_interleaved_feedback_streams_are_a_bus_conflict() -> None:
+    genuine = [fb(k % 16) for k in range(1, 40)]
+    spoofed = [fb((k + 1) % 16, 99999) for k in range(1, 40)]  # counter = genuine + 1
+    script: list[Any] = [sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), fb(0)]
+    for g, f in zip(genuine, spoofed, strict=True):
+        script += [f, g]
+    hw, _ = _controller(script)
+    hw.read(0)
+    assert hw.verdict == FaultReason.BUS_CONFLICT and hw.feedback_watch.tripped
 
 
 def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
-    good = make_feedback_frame(CODEC, 0, 0, 0)
+    good = bytes(fb(0).data)
     bad_crc = bytes([good[0] ^ 1]) + good[1:]
     hw, _ = _controller([
+        sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"),
         can.CanOperationError("DLC 8 does not match data length 5"),  # python-can refused it
         frame(0x7AB, bytes(8)),  # unknown ID
         frame(FEEDBACK_ID, good, is_extended_id=True),  # not a classic 11-bit data frame
@@ -107,8 +149,7 @@ def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
 
 
 def test_controller_counter_jump_is_a_verdict() -> None:
-    hw, _ = _controller([frame(FEEDBACK_ID, make_feedback_frame(CODEC, 0, 0, 0)),
-                         frame(FEEDBACK_ID, make_feedback_frame(CODEC, 9, 0, 0))])
+    hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), fb(0), fb(9)])
     hw.read(0)
     assert hw.verdict == FaultReason.COUNTER_JUMP
 
@@ -123,7 +164,9 @@ def _plant(script: list[Any], faults: BusFaults | None = None,
 def test_plant_reads_torque_and_operator_frames() -> None:
     torques: list[tuple[float, float, bool, int]] = []
     ops: list[int] = []
-    hw, _ = _plant([frame(TORQUE_ID, make_torque_frame(CODEC, 0, 12.5, -4.25, True, 7)),
+    hw, _ = _plant([sync(CONTROLLER_CHALLENGE_ID, "CONTROLLER_CHALLENGE"),
+                    frame(TORQUE_ID, make_torque_frame(CODEC, 0, 12.5, -4.25, True, 7,
+                                                       freshness=EPOCH << 4)),
                     frame(OPERATOR_ID, make_operator_frame(CODEC, 0, OpCommand.ESTOP)),
                     frame(0x123, b"\x00")])
     rejected = hw.read(0, lambda c, now: torques.append((c.tau1, c.tau2, c.enable,
@@ -135,17 +178,21 @@ def test_plant_reads_torque_and_operator_frames() -> None:
 
 def test_plant_writes_feedback_and_remembers_when() -> None:
     hw, bus = _plant([])
-    fb = JointFeedback()
-    fb.counts1, fb.counts2, fb.watchdog_tripped, fb.lockstep = 262144, -131072, True, True
-    hw.feedback_frames.tx.counter = 9
-    assert hw.write_feedback(fb)
-    assert bus.sent == [(FEEDBACK_ID, bytes.fromhex("a0590000040000fe"))]
-    assert fb.counter == 9 and hw.sent_ns[9] == 5000
+    fbk = JointFeedback()
+    fbk.counts1, fbk.counts2, fbk.watchdog_tripped, fbk.lockstep = 262144, -131072, True, True
+    hw.feedback_frames.tx = bound_transmitter(CODEC, "ENCODER_FEEDBACK", (EPOCH << 4) | 9)
+    assert hw.write_feedback(fbk)
+    expected = make_feedback_frame(CODEC, 0, 262144, -131072, watchdog_tripped=True,
+                                   lockstep=True, freshness=(EPOCH << 4) | 9)
+    assert bus.sent == [(FEEDBACK_ID, expected)]
+    assert expected[1:] == bytes.fromhex("a0590000040000fe")[1:]  # the golden frame's signals
+    assert fbk.counter == 9 and hw.sent_ns[9] == 5000
 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_plant_lockstep_reports_a_torque_frame_lost_on_the_emulated_bus(seed) -> None:
-    hw, _ = _plant([frame(TORQUE_ID, make_torque_frame(CODEC, 0, 1.0, 1.0, True, 2))],
+    hw, _ = _plant([frame(TORQUE_ID, make_torque_frame(CODEC, 0, 1.0, 1.0, True, 2,
+                                                       freshness=EPOCH << 4))],
                    BusFaults(drop_rate=1.0, seed=seed), lockstep=True)
     assert hw.read_one(0.0) == (LOST_ON_BUS, False)
     assert hw.injector.counts["rx_dropped"] == 1
