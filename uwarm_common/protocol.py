@@ -24,6 +24,8 @@ class LawId(IntEnum):
     SMC = 0
     SM_PIDFC_SIGN = 1
     SM_PIDFC_EXP = 2
+    SMC_BOUNDARY = 3
+    SM_PIDFC_FIXED = 4
 
 
 class FaultReason(IntEnum):
@@ -51,8 +53,10 @@ class OpCommand(IntEnum):
 # only a repeated counter within this window is STALE (see codec.Receiver.resync_after_ns).
 OPERATOR_RESYNC_NS = 100_000_000
 
-LAW_NAMES: dict[LawId, Literal["smc", "sm_pidfc_sign", "sm_pidfc_exp"]] = {
-    LawId.SMC: "smc", LawId.SM_PIDFC_SIGN: "sm_pidfc_sign", LawId.SM_PIDFC_EXP: "sm_pidfc_exp"}
+LawLabel = Literal["smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary", "sm_pidfc_fixed"]
+LAW_NAMES: dict[LawId, LawLabel] = {
+    LawId.SMC: "smc", LawId.SM_PIDFC_SIGN: "sm_pidfc_sign", LawId.SM_PIDFC_EXP: "sm_pidfc_exp",
+    LawId.SMC_BOUNDARY: "smc_boundary", LawId.SM_PIDFC_FIXED: "sm_pidfc_fixed"}
 LAW_IDS = {name: law for law, name in LAW_NAMES.items()}
 
 _CHECKS: tuple[tuple[str, str, type[IntEnum]], ...] = (

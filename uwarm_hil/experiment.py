@@ -31,6 +31,7 @@ NOMINAL_SMOOTHING = 0.02
 NOMINAL_ERROR = {"m1": 0.8, "m2": 0.8, "added_mass_scale": 0.7, "cd1": 0.5, "cd2": 0.5,
                  "kc1": 0.0, "kc2": 0.0, "kv1": 0.0, "kv2": 0.0}
 PAPER_REPORTED = {"smc": 10.0, "sm_pidfc_sign": 2.0, "sm_pidfc_exp": 0.8}
+PAPER_LAWS: tuple[str, ...] = tuple(PAPER_REPORTED)  # the three laws the paper compares
 GAIN_MARGIN = 1.5
 
 

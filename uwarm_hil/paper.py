@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.laws import LAWS, LawName
+from controller.laws import LawName
 from uwarm_common.arm_model import MODELS, Model
 from uwarm_common.config import to_dict
 from uwarm_common.timing import write_json_atomic
@@ -78,7 +78,7 @@ def main(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(plant, law, args.duration, args.measurement,
              None if args.no_plots else str(out / plant / law))
-            for plant in MODELS for law in LAWS]
+            for plant in MODELS for law in experiment.PAPER_LAWS]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_job, jobs))
@@ -105,7 +105,8 @@ def main(args: argparse.Namespace) -> int:
 
         fuzzy_surface_figure(out / "fuzzy_surface.png")
         for plant in MODELS:
-            comparison_figure(out / f"comparison_{plant}.png", out / plant, LAWS, plant)
+            comparison_figure(out / f"comparison_{plant}.png", out / plant, experiment.PAPER_LAWS,
+                              plant)
     from uwarm_hil.report import render
 
     print(f"wrote {out}/table.json, table.md, figures; report {render(out)}", file=sys.stderr)
@@ -121,7 +122,7 @@ def render_markdown(table: dict[str, dict[str, Any]], args: argparse.Namespace) 
                   "| torque RMS [N m] | torque peak [N m] | torque TV [N m/s] | HF power >50 Hz "
                   "| Eq. 27 violations |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
-        for law in LAWS:
+        for law in experiment.PAPER_LAWS:
             m = table[plant][law]
             lines.append(
                 f"| {law} | {m['percent_tracking_error']:.3f} | "

@@ -303,7 +303,7 @@ def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[s
             tau = tr[:, [c["tau1"], c["tau2"]]]
             period = 1.0 / float(ctrl.get("rate_hz", 1000.0)) if ctrl else 1e-3
             summary["tracking"] = tracking_metrics(t, q, qref, tau, period)
-            kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if args.law != "smc" else None
+            kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if not args.law.startswith("smc") else None
             tracking_figures(run_dir, f"HIL {args.law}", t, q, qref, tau, kf,
                              tr[:, [c["s1"], c["s2"]]])
     timing_path = run_dir / "controller_timing.csv"

@@ -20,6 +20,8 @@ class LawParams:
     n1: tuple[float, float] = (13.5, 3.5)  # N1: switching gain at kfuzz = 1 [N m]
     n2: tuple[float, float] = (27.0, 7.0)  # N2: linear gain at kfuzz = 1 [N m s/rad]
     alpha: float = 0.02  # exp(-alpha/|s|) boundary [rad/s]
+    phi: float = 0.05  # boundary-layer width of smc_boundary's sat(s/phi) [rad/s]
+    kfuzz_fixed: float = 0.5  # sm_pidfc_fixed: the constant that replaces the tuner
     fuzzy: FuzzyScaling = field(default_factory=FuzzyScaling)
     tau_max: tuple[float, float] = (50.0, 50.0)  # actuator limits [N m]
     integral_limit: float = 0.5  # |int e| bound [rad s]
@@ -35,6 +37,8 @@ class LawParams:
         require(all(v > 0 for v in self.lam), "lam must be > 0")
         require(all(v > 0 for v in self.tau_max), "tau_max must be > 0")
         require(self.alpha >= 0 and math.isfinite(self.alpha), "alpha must be >= 0")
+        require(self.phi > 0 and math.isfinite(self.phi), "phi must be > 0")
+        require(0.0 <= self.kfuzz_fixed <= 1.0, "kfuzz_fixed must be in [0, 1]")
         require(self.integral_limit > 0, "integral_limit must be > 0")
         require(self.sdot_filter_tau >= 0, "sdot_filter_tau must be >= 0")
         require(self.eta >= 0 and self.lyapunov_band >= 0, "eta, lyapunov_band must be >= 0")

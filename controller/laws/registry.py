@@ -39,7 +39,7 @@ class LawEntry:
 
 
 def _entries() -> tuple[LawEntry, ...]:
-    from controller.laws import sm_pidfc, smc
+    from controller.laws import sm_pidfc, sm_pidfc_fixed, smc, smc_boundary
 
     return (
         LawEntry("smc", 0, "SMC", smc.ConventionalSmc,
@@ -48,6 +48,10 @@ def _entries() -> tuple[LawEntry, ...]:
                  "SM-PIDFC, PID surface, fuzzy k1 sign(s) + k2 s"),
         LawEntry("sm_pidfc_exp", 2, "SM_PIDFC_EXP", sm_pidfc.exp_switch,
                  "SM-PIDFC with the exp(-alpha/|s|) sign(s) switch (the paper's)"),
+        LawEntry("smc_boundary", 3, "SMC_BOUNDARY", smc_boundary.BoundaryLayerSmc,
+                 "boundary-layer SMC: s = e' + lam e, K sat(s / phi)"),
+        LawEntry("sm_pidfc_fixed", 4, "SM_PIDFC_FIXED", sm_pidfc_fixed.FixedGainSmPidfc,
+                 "SM-PIDFC exp switch with kfuzz held at kfuzz_fixed (no fuzzy tuner)"),
     )
 
 

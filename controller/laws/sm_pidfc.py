@@ -9,6 +9,7 @@ k1 = N1 kfuzz, k2 = N2 kfuzz and kfuzz = FIS(s, s') (Table 2).  ``sw`` is sign(s
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from controller.fuzzy import FuzzyTuner
 from controller.laws.common import (
@@ -30,7 +31,7 @@ class SmPidfc:
     def __init__(self, params: LawParams, nominal: ArmParams, smooth_switch: bool) -> None:
         self.params = params
         self.nominal = nominal
-        self.fuzzy = FuzzyTuner(params.fuzzy)
+        self.fuzzy: Callable[[float, float], float] = FuzzyTuner(params.fuzzy)
         self.smooth_switch = smooth_switch
         self.name = "sm_pidfc_exp" if smooth_switch else "sm_pidfc_sign"
 
