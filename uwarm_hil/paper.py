@@ -21,8 +21,8 @@ from uwarm_common.arm_model import MODELS, Model
 from uwarm_common.config import to_dict
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil import experiment
-from uwarm_hil.metrics import tracking_metrics
-from uwarm_hil.sim import Measurement, SimResult, simulate
+from uwarm_hil.evaluation import run_paper_case
+from uwarm_hil.sim import Measurement
 
 DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "
               "pooled over the whole run (RMS tracking error relative to RMS reference motion)")
@@ -39,29 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def run_case(plant: Model, law: LawName, duration: float, measurement: Measurement,
-             scale: float = 1.0) -> tuple[dict[str, Any], SimResult]:
-    cfg = experiment.controller_config(plant, law, scale)
-    result = simulate(cfg, experiment.plant_config(plant), duration, measurement)
-    m = metrics_of(result)
-    m["gains"] = {"smc_gain" if law == "smc" else "n1": list(cfg.law.smc_gain if law == "smc"
-                                                             else cfg.law.n1)}
-    if law != "smc":
-        m["gains"]["n2"] = list(cfg.law.n2)
-    return m, result
-
-
-def metrics_of(result: SimResult) -> dict[str, Any]:
-    tr = result.trace
-    m = tracking_metrics(result.col("t"), tr[:, 1:3], tr[:, 5:7], tr[:, 7:9], result.period)
-    m["lyapunov_violation_rate"] = (result.lyapunov_violations / result.lyapunov_checked
-                                    if result.lyapunov_checked else 0.0)
-    return m
-
-
 def _job(args: tuple[Model, LawName, float, Measurement, str | None]) -> dict[str, Any]:
     plant, law, duration, measurement, plot_dir = args
-    m, result = run_case(plant, law, duration, measurement)
+    m, result = run_paper_case(plant, law, duration, measurement)
     if plot_dir:
         from uwarm_hil.plots import tracking_figures
 

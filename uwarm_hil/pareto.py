@@ -2,7 +2,9 @@
 
 Each law's gains are scaled together (x1/8 .. x8 of the default, which is x1) and run on
 the design case.  A law is better at a chattering level if its front lies below the others
-there; the stars are the default gains.
+there; the stars are the default gains.  The sensing path (ideal q, q' or the HIL's
+encoder counts + velocity estimator), the nominal model's error and a current are options:
+a front measured with ideal sensing says nothing about the encoder path.
 """
 
 from __future__ import annotations
@@ -14,10 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from controller.laws import LAWS, LawName
-from uwarm_common.arm_model import MODELS, Model
+from uwarm_common.arm_model import MODELS
 from uwarm_common.timing import write_json_atomic
+from uwarm_hil.evaluation import Case, run_case
+from uwarm_hil.experiment import default_law_params
 from uwarm_hil.figures import pareto_figure
-from uwarm_hil.paper import run_case
+from uwarm_hil.gains import scaled_gains
+from uwarm_hil.sim import Measurement
 
 SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 
@@ -28,13 +33,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant", choices=MODELS, default="paper")
     p.add_argument("--duration", type=float, default=10.0)
     p.add_argument("--scales", type=float, nargs="+", default=list(SCALES))
+    p.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
+    p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
+                   help="ideal q, q' or the HIL path: encoder counts + velocity estimator")
+    p.add_argument("--model-error", type=float, metavar="FRACTION",
+                   help="nominal model off by +-FRACTION (default: the experiment's stated "
+                        "error on the paper plant, Table 1 on the cylinder plant)")
+    p.add_argument("--current", type=float, default=0.0, metavar="M_PER_S")
     p.add_argument("--out", default="results/pareto")
     p.set_defaults(func=main)
 
 
-def _job(a: tuple[Model, LawName, float, float]) -> dict[str, Any]:
-    plant, law, duration, scale = a
-    m, _ = run_case(plant, law, duration, "ideal", scale)
+def _job(a: tuple[Case, LawName, float, float, Measurement]) -> dict[str, Any]:
+    case, law, duration, scale, measurement = a
+    m = run_case(scaled_gains(default_law_params(law), law, scale), case, measurement,
+                 duration)
     return {"law": law, "scale": scale, "error": m["percent_tracking_error"],
             "chattering": m["chattering_tv_nm_per_s"], "metrics": m}
 
@@ -56,15 +69,19 @@ def best_law_by_level(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(args.plant, law, args.duration, s) for law in LAWS for s in args.scales]
+    case = Case("pareto", args.plant, args.model_error, args.current)
+    jobs = [(case, law, args.duration, s, args.measurement) for law in args.laws
+            for s in args.scales]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
     with ProcessPoolExecutor(max_workers=2) as pool:
         points = list(pool.map(_job, jobs))
     verdict = best_law_by_level(points)
     write_json_atomic(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,
+                                            "case": case.describe(),
+                                            "measurement": args.measurement,
                                             "points": points, "best_by_budget": verdict})
     pareto_figure(out / "pareto.png", points,
-                  f"{args.plant} plant, {args.duration:g} s: error vs chattering")
+                  f"{case.describe()}, {args.measurement} sensing, {args.duration:g} s")
     print(f"{'law':15s} {'scale':>6s} {'error %':>9s} {'TV N m/s':>10s}")
     for p in points:
         print(f"{p['law']:15s} {p['scale']:6g} {p['error']:9.3f} {p['chattering']:10.1f}")

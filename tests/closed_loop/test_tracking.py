@@ -13,8 +13,8 @@ from controller.laws import LAWS
 from plant_emulator.node import PlantNodeConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil import experiment
+from uwarm_hil.evaluation import metrics_of
 from uwarm_hil.inprocess import run_lockstep_virtual
-from uwarm_hil.paper import metrics_of
 from uwarm_hil.sim import simulate
 
 DURATION = 5.0

@@ -1,0 +1,121 @@
+"""The fair comparison: every law tuned by one procedure, then evaluated off its design case.
+
+Procedure (the same for every law): on the design case (paper plant, stated model error,
+the paper's reference) and a given sensing path, run a small grid over the gain scale
+(x SCALES of the default switching/linear gains), the surface slope lambda (LAMS) and, for
+laws that have one, the width of their smooth switch (boundary layer phi, exp alpha); keep
+the candidate with the lowest tracking error whose torque total variation is <= the
+budget (if none is, the one with the lowest variation, flagged).  Then run that one
+candidate unchanged on the evaluation cases.  Nothing is tuned per evaluation case.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, replace
+from typing import Any
+
+from controller.laws import LawParams
+from controller.trajectory import Trajectory
+from uwarm_hil.evaluation import Case, run_case
+from uwarm_hil.experiment import default_law_params
+from uwarm_hil.gains import scaled_gains
+from uwarm_hil.sim import Measurement
+
+COMPARED_LAWS = ("smc", "smc_boundary", "sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")
+SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+LAMS = (10.0, 30.0)
+WIDTHS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "smc_boundary": ("phi", (0.01, 0.03, 0.1, 0.3)),
+    "sm_pidfc_exp": ("alpha", (0.005, 0.02, 0.08)),
+    "sm_pidfc_fixed": ("alpha", (0.005, 0.02, 0.08)),
+}
+TV_BUDGET = 10.0  # [N m/s], the operating point's chattering bound
+
+DESIGN = Case("design")
+EVALUATION = (
+    DESIGN,
+    Case("fast reference", trajectory=Trajectory(amplitude1=0.8, amplitude2=0.4, period=6.0)),
+    Case("cylinder plant", plant="cylinder"),
+    Case("paper, +-30 %", model_error=0.3),
+    Case("cylinder, +-30 %", plant="cylinder", model_error=0.3),
+    Case("paper, +-30 %, 0.2 m/s", model_error=0.3, current=0.2),
+    Case("cylinder, +-30 %, 0.2 m/s", plant="cylinder", model_error=0.3, current=0.2),
+)
+
+
+def candidates(law: str) -> list[tuple[dict[str, float], LawParams]]:
+    """(the knobs, the parameters) for every grid point of ``law``."""
+    base = default_law_params(law)
+    width_name, widths = WIDTHS.get(law, ("", (0.0,)))
+    out = []
+    for scale in SCALES:
+        for lam in LAMS:
+            for width in widths:
+                p = replace(scaled_gains(base, law, scale), lam=(lam, lam))
+                knobs = {"scale": scale, "lam": lam}
+                if width_name == "phi":
+                    p = replace(p, phi=width)
+                elif width_name == "alpha":
+                    p = replace(p, alpha=width)
+                if width_name:
+                    knobs[width_name] = width
+                out.append((knobs, p))
+    return out
+
+
+def _run(job: tuple[LawParams, Case, Measurement, float]) -> dict[str, Any]:
+    law, case, measurement, duration = job
+    m = run_case(law, case, measurement, duration)
+    return {"error": m["percent_tracking_error"], "tv": m["chattering_tv_nm_per_s"],
+            "hf": m["torque_hf_power_fraction"], "max_error_mrad": 1e3 * max(m["max_error_rad"])}
+
+
+def pick(points: list[dict[str, Any]], budget: float) -> dict[str, Any]:
+    within = [p for p in points if p["tv"] <= budget]
+    if within:
+        return {**min(within, key=lambda p: p["error"]), "within_budget": True}
+    return {**min(points, key=lambda p: p["tv"]), "within_budget": False}
+
+
+def compare(measurement: Measurement, duration: float, budget: float = TV_BUDGET,
+            laws: tuple[str, ...] = COMPARED_LAWS, workers: int = 2) -> dict[str, Any]:
+    grids = {law: candidates(law) for law in laws}
+    jobs = [(p, DESIGN, measurement, duration) for law in laws for _, p in grids[law]]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        results = iter(list(pool.map(_run, jobs)))
+        tuned: dict[str, Any] = {}
+        for law in laws:
+            points = [{**next(results), "knobs": k, "params": p} for k, p in grids[law]]
+            best = pick(points, budget)
+            tuned[law] = {"knobs": best["knobs"], "within_budget": best["within_budget"],
+                          "params": best["params"],
+                          "grid": [{"knobs": q["knobs"], "error": q["error"], "tv": q["tv"]}
+                                   for q in points]}
+        ev_jobs = [(tuned[law]["params"], case, measurement, duration) for law in laws
+                   for case in EVALUATION]
+        ev = iter(list(pool.map(_run, ev_jobs)))
+    for law in laws:
+        tuned[law]["cases"] = {case.name: next(ev) for case in EVALUATION}
+        tuned[law]["params"] = asdict(tuned[law]["params"])
+    return {"measurement": measurement, "duration_s": duration, "tv_budget": budget,
+            "design": DESIGN.describe(),
+            "cases": {c.name: c.describe() for c in EVALUATION}, "laws": tuned}
+
+
+def render_markdown(result: dict[str, Any]) -> str:
+    laws = result["laws"]
+    cases = list(result["cases"])
+    lines = [f"### {result['measurement']} sensing, {result['duration_s']:g} s per run, "
+             f"tuned for TV <= {result['tv_budget']:g} N m/s on: {result['design']}", "",
+             "| law | tuned knobs | " + " | ".join(cases) + " |",
+             "|---|---|" + "---|" * len(cases)]
+    for law, r in laws.items():
+        knobs = ", ".join(f"{k} {v:g}" for k, v in r["knobs"].items())
+        if not r["within_budget"]:
+            knobs += " (none within budget)"
+        cells = [f"{r['cases'][c]['error']:.3f} % / {r['cases'][c]['tv']:.1f}" for c in cases]
+        lines.append(f"| {law} | {knobs} | " + " | ".join(cells) + " |")
+    lines += ["", "Cells: tracking error % / torque TV [N m/s]. Cases: "
+              + "; ".join(f"{k}: {v}" for k, v in result["cases"].items()) + ".", ""]
+    return "\n".join(lines)
