@@ -21,6 +21,9 @@ class ControllerConfig:
     nominal: ArmParams = field(default_factory=lambda: ArmParams(coulomb_smoothing=0.02))
     trajectory: Trajectory = field(default_factory=Trajectory)
     velocity_bandwidth_hz: float = 40.0
+    # "alpha_beta": kinematic tracker; "model": observer with the nominal model, the applied
+    # torque and an acceleration bias (controller.velocity_model)
+    velocity_estimator: str = "alpha_beta"
     feedback_timeout_periods: int = 3  # older feedback -> FAULT
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
@@ -36,6 +39,8 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")
         require(self.velocity_bandwidth_hz > 0, "velocity_bandwidth_hz must be > 0")
+        require(self.velocity_estimator in ("alpha_beta", "model"),
+                f"velocity_estimator = {self.velocity_estimator!r}: expected alpha_beta or model")
         require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")
         require(self.crc_error_limit >= 1, "crc_error_limit must be >= 1")
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")

@@ -12,18 +12,25 @@ import math
 from controller.laws import LawParams, Workspace, make_law
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
+from controller.velocity_model import ModelAidedVelocity
 from uwarm_common.arm_model import ArmParams
 
 
 class ControllerCore:
     def __init__(self, law: LawParams, nominal: ArmParams, trajectory: Trajectory,
-                 period: float, counts_per_rev: int, velocity_bandwidth_hz: float) -> None:
+                 period: float, counts_per_rev: int, velocity_bandwidth_hz: float,
+                 velocity_estimator: str = "alpha_beta") -> None:
         self.law = make_law(law, nominal)
         self.trajectory = trajectory
         self.period = period
         self.rad_per_count = 2.0 * math.pi / counts_per_rev
-        self.velocity = AlphaBetaVelocity(velocity_bandwidth_hz, period)
         self.ws = Workspace()
+        self.velocity: AlphaBetaVelocity | ModelAidedVelocity
+        if velocity_estimator == "model":  # reads the torque the law sent last period
+            self.velocity = ModelAidedVelocity(nominal, velocity_bandwidth_hz, period,
+                                               self.ws.tau)
+        else:
+            self.velocity = AlphaBetaVelocity(velocity_bandwidth_hz, period)
         self.ref = [0.0] * 6
         self.q = [0.0, 0.0]
         self.qd = [0.0, 0.0]

@@ -106,7 +106,8 @@ class ControllerNode:
                                      clock)
         self.bus = bus
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period,
-                                   self.hw.counts_per_rev, cfg.velocity_bandwidth_hz)
+                                   self.hw.counts_per_rev, cfg.velocity_bandwidth_hz,
+                                   cfg.velocity_estimator)
         self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law))
         counter = self.hw.feedback_frames.message

@@ -34,14 +34,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=experiment.DURATION_S)
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
                    help="ideal q, q' (the paper's assumption) or encoder counts + estimator")
+    p.add_argument("--baseline-gain-scale", type=float, default=1.0, metavar="X",
+                   help="multiply the conventional SMC's switching gain by X (the SM-PIDFC "
+                        "laws keep theirs): X < 1 sizes the baseline below the model-error "
+                        "bound, the condition under which the paper's 10 %% comes out")
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=main)
 
 
-def _job(args: tuple[Model, LawName, float, Measurement, str | None]) -> dict[str, Any]:
-    plant, law, duration, measurement, plot_dir = args
-    m, result = run_paper_case(plant, law, duration, measurement)
+def _job(args: tuple[Model, LawName, float, Measurement, str | None, float]
+         ) -> dict[str, Any]:
+    plant, law, duration, measurement, plot_dir, baseline_scale = args
+    scale = baseline_scale if law == "smc" else 1.0
+    m, result = run_paper_case(plant, law, duration, measurement, scale)
     if plot_dir:
         from uwarm_hil.plots import tracking_figures
 
@@ -56,8 +62,11 @@ def _job(args: tuple[Model, LawName, float, Measurement, str | None]) -> dict[st
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if not args.baseline_gain_scale > 0:
+        print("paper: --baseline-gain-scale must be > 0", file=sys.stderr)
+        return 2
     jobs = [(plant, law, args.duration, args.measurement,
-             None if args.no_plots else str(out / plant / law))
+             None if args.no_plots else str(out / plant / law), args.baseline_gain_scale)
             for plant in MODELS for law in experiment.PAPER_LAWS]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
     with ProcessPoolExecutor(max_workers=2) as pool:
@@ -71,6 +80,7 @@ def main(args: argparse.Namespace) -> int:
         "definition": DEFINITION, "duration_s": args.duration, "measurement": args.measurement,
         "nominal_error_paper_plant": experiment.NOMINAL_ERROR,
         "gain_margin": experiment.GAIN_MARGIN,
+        "baseline_gain_scale": args.baseline_gain_scale,
         "uncertainty_bound_nm": list(experiment.design_bound()),
         "paper_reported_percent": experiment.PAPER_REPORTED,
         "controller_config_example": to_dict(experiment.controller_config("paper",
@@ -96,6 +106,10 @@ def main(args: argparse.Namespace) -> int:
 def render_markdown(table: dict[str, dict[str, Any]], args: argparse.Namespace) -> str:
     lines = [f"# Paper experiment ({args.duration:g} s, {args.measurement} measurement)", "",
              f"Definition: {DEFINITION}.", ""]
+    if args.baseline_gain_scale != 1.0:
+        lines += [f"Conventional SMC gain x {args.baseline_gain_scale:g} of the procedure's "
+                  f"(= {args.baseline_gain_scale * experiment.GAIN_MARGIN:.2f} x the model-error "
+                  "bound on the paper plant); SM-PIDFC gains unchanged.", ""]
     for plant in MODELS:
         lines += [f"## {plant} plant", "",
                   "| law | % tracking error | paper's % | RMS e1, e2 [mrad] | max e1, e2 [mrad] "
