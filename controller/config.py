@@ -24,6 +24,8 @@ class ControllerConfig:
     # "alpha_beta": kinematic tracker; "model": observer with the nominal model, the applied
     # torque and an acceleration bias (controller.velocity_model)
     velocity_estimator: str = "alpha_beta"
+    # with the "model" observer: subtract M^ times its acceleration bias from the torque
+    compensate_bias: bool = False
     feedback_timeout_periods: int = 3  # older feedback -> FAULT
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)

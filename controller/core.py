@@ -13,18 +13,19 @@ from controller.laws import LawParams, Workspace, make_law
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity
-from uwarm_common.arm_model import ArmParams
+from uwarm_common.arm_model import ArmParams, terms
 
 
 class ControllerCore:
     def __init__(self, law: LawParams, nominal: ArmParams, trajectory: Trajectory,
                  period: float, counts_per_rev: int, velocity_bandwidth_hz: float,
-                 velocity_estimator: str = "alpha_beta") -> None:
+                 velocity_estimator: str = "alpha_beta", compensate_bias: bool = False) -> None:
         self.law = make_law(law, nominal)
         self.trajectory = trajectory
         self.period = period
         self.rad_per_count = 2.0 * math.pi / counts_per_rev
         self.ws = Workspace()
+        self.compensate_bias = compensate_bias
         self.velocity: AlphaBetaVelocity | ModelAidedVelocity
         if velocity_estimator == "model":  # reads the torque the law sent last period
             self.velocity = ModelAidedVelocity(nominal, velocity_bandwidth_hz, period,
@@ -48,7 +49,21 @@ class ControllerCore:
         q1 = counts1 * self.rad_per_count
         q2 = counts2 * self.rad_per_count
         self.velocity.update(q1, q2, steps)
-        return self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
+        tau = self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
+        if self.compensate_bias and isinstance(self.velocity, ModelAidedVelocity):
+            self._cancel_bias(q2, tau, self.velocity.bias)
+        return tau
+
+    def _cancel_bias(self, q2: float, tau: list[float], bias: list[float]) -> None:
+        """tau -= M^ b: cancel the acceleration the nominal model misses (a disturbance
+        observer); clamped again to the actuator limits."""
+        t = terms(0.0, q2, 0.0, 0.0, self.law.nominal, "paper")
+        lim = self.law.params.tau_max
+        d1 = t.m11 * bias[0] + t.m12 * bias[1]
+        d2 = t.m12 * bias[0] + t.m22 * bias[1]
+        for i, d in ((0, d1), (1, d2)):
+            v = tau[i] - d
+            tau[i] = lim[i] if v > lim[i] else (-lim[i] if v < -lim[i] else v)
 
     def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2

@@ -49,10 +49,11 @@ def test_the_ideal_sensing_front_breaks_on_the_encoder_path() -> None:
     assert ideal < 20 and encoder > 10 * ideal, (ideal, encoder)
 
 
-def _operating_case(estimator: str, bandwidth: float, duration: float) -> SimResult:
-    law = scaled_gains(LawParams(), "sm_pidfc_exp", 4.0)
+def _operating_case(estimator: str, bandwidth: float, duration: float, scale: float = 4.0,
+                    compensate_bias: bool = False) -> SimResult:
+    law = scaled_gains(LawParams(), "sm_pidfc_exp", scale)
     ctrl = ControllerConfig(law=law, velocity_estimator=estimator,
-                            velocity_bandwidth_hz=bandwidth,
+                            velocity_bandwidth_hz=bandwidth, compensate_bias=compensate_bias,
                             nominal=with_model_error(ArmParams(coulomb_smoothing=0.02), 0.3))
     plant = PlantConfig(model="cylinder", current=CurrentConfig(speed=0.2))
     return simulate(ctrl, plant, duration, "encoder")
@@ -65,6 +66,13 @@ def test_model_aided_observer_removes_most_of_the_encoder_path_chattering() -> N
     mo = _operating_case("model", 15.0, 3.0)
     assert _tv_after(mo, 1.0) < _tv_after(ab, 1.0) / 10
     assert metrics_of(mo)["percent_tracking_error"] < metrics_of(ab)["percent_tracking_error"]
+
+
+def test_cancelling_the_observer_bias_cuts_the_error() -> None:
+    """Same case, exp x1, model observer 15 Hz (10 s: 0.931 % without, 0.188 % with)."""
+    without = metrics_of(_operating_case("model", 15.0, 3.0, 1.0))
+    with_dob = metrics_of(_operating_case("model", 15.0, 3.0, 1.0, compensate_bias=True))
+    assert with_dob["percent_tracking_error"] < 0.6 * without["percent_tracking_error"]
 
 
 def test_paper_table_shape_needs_a_baseline_gain_below_the_bound() -> None:
