@@ -92,3 +92,27 @@ def test_fixed_kfuzz_law_runs_and_tracks() -> None:
     cfg = replace(experiment.controller_config("paper", "sm_pidfc_exp"), law=p)
     m = metrics_of(simulate(cfg, experiment.plant_config("paper"), 3.0))
     assert m["percent_tracking_error"] < 2.0
+
+
+def _tuned(law: str, plant: str, model_error: float | None) -> SimResult:
+    """The compare command's ideal-sensing pick for both SM-PIDFC exp laws: x8, lam 30,
+    alpha 0.08 (see RESULTS.md)."""
+    from uwarm_hil.evaluation import Case
+
+    p = replace(scaled_gains(experiment.default_law_params(law), law, 8.0), lam=(30.0, 30.0),
+                alpha=0.08)
+    case = Case("claim", plant, model_error)  # type: ignore[arg-type]
+    ctrl = replace(ControllerConfig(), law=p, nominal=case.nominal())
+    return simulate(ctrl, PlantConfig(model=case.plant), 3.0)
+
+
+def test_the_tuner_buys_robust_smoothness_not_accuracy() -> None:
+    """Ideal sensing, tuned x8: on the design case kfuzz = 0.5 tracks at least as well as
+    the fuzzy tuner (10 s: 0.025 % vs 0.030 %); on the cylinder plant with +-30 % error the
+    constant gain chatters (943 N m/s) where the tuned law stays smooth (14.5 N m/s)."""
+    fixed = metrics_of(_tuned("sm_pidfc_fixed", "paper", None))["percent_tracking_error"]
+    fuzzy = metrics_of(_tuned("sm_pidfc_exp", "paper", None))["percent_tracking_error"]
+    assert fixed <= fuzzy * 1.05, (fixed, fuzzy)
+    tv_fixed = _tv_after(_tuned("sm_pidfc_fixed", "cylinder", 0.3), 1.0)
+    tv_fuzzy = _tv_after(_tuned("sm_pidfc_exp", "cylinder", 0.3), 1.0)
+    assert tv_fixed > 10 * tv_fuzzy, (tv_fixed, tv_fuzzy)
