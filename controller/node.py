@@ -107,7 +107,7 @@ class ControllerNode:
         self.bus = bus
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period,
                                    self.hw.counts_per_rev, cfg.velocity_bandwidth_hz,
-                                   cfg.velocity_estimator)
+                                   cfg.velocity_estimator, cfg.compensate_bias)
         self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law))
         counter = self.hw.feedback_frames.message

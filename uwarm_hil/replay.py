@@ -91,7 +91,8 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     """Open loop: the controller core on the recorded feedback (from the first enabled
     torque on).  Returns (n, 2) torques, one per feedback frame used."""
     core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
-                          cfg.velocity_bandwidth_hz)
+                          cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
+                          cfg.compensate_bias)
     tq = first_responses(r)
     enabled = tq[tq[:, 5] > 0.5]
     if len(enabled) == 0:
