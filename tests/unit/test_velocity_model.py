@@ -73,3 +73,13 @@ def test_reset_restarts_from_the_next_sample() -> None:
 def test_bad_parameters_refused() -> None:
     with pytest.raises(ValueError):
         ModelAidedVelocity(ArmParams(), 0.0, 1e-3, [0.0, 0.0])
+
+
+def test_operating_point_config_selects_the_observer() -> None:
+    from pathlib import Path
+
+    from controller.config import load_controller_config
+
+    cfg = load_controller_config(Path(__file__).parents[2] / "configs" / "operating-point.toml")
+    assert cfg.velocity_estimator == "model" and cfg.compensate_bias
+    assert cfg.law.law == "sm_pidfc_exp" and cfg.law.lam == (20.0, 20.0)
