@@ -10,6 +10,7 @@ from uwarm_common.config import ConfigError
 from uwarm_hil import (
     busload,
     bustest,
+    compare,
     inject,
     isolated,
     operator,
@@ -27,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Underwater-arm SM-PIDFC hardware-in-the-loop: run the controller against "
                     "the emulated arm over CAN, reproduce the paper, inspect the bus.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (run, paper, pareto, report, replay, operator, busload, bustest, inject,
+    for module in (run, paper, pareto, compare, report, replay, operator, busload, bustest, inject,
                    isolated):
         module.add_parser(sub)
     return parser

@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from controller.laws import LAWS, LawName
+from controller.laws import LawName
 from uwarm_common.arm_model import MODELS, Model
 from uwarm_common.config import to_dict
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil import experiment
-from uwarm_hil.metrics import tracking_metrics
-from uwarm_hil.sim import Measurement, SimResult, simulate
+from uwarm_hil.evaluation import run_paper_case
+from uwarm_hil.sim import Measurement
 
 DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "
               "pooled over the whole run (RMS tracking error relative to RMS reference motion)")
@@ -34,34 +34,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=experiment.DURATION_S)
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
                    help="ideal q, q' (the paper's assumption) or encoder counts + estimator")
+    p.add_argument("--baseline-gain-scale", type=float, default=1.0, metavar="X",
+                   help="multiply the conventional SMC's switching gain by X (the SM-PIDFC "
+                        "laws keep theirs): X < 1 sizes the baseline below the model-error "
+                        "bound, the condition under which the paper's 10 %% comes out")
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=main)
 
 
-def run_case(plant: Model, law: LawName, duration: float, measurement: Measurement,
-             scale: float = 1.0) -> tuple[dict[str, Any], SimResult]:
-    cfg = experiment.controller_config(plant, law, scale)
-    result = simulate(cfg, experiment.plant_config(plant), duration, measurement)
-    m = metrics_of(result)
-    m["gains"] = {"smc_gain" if law == "smc" else "n1": list(cfg.law.smc_gain if law == "smc"
-                                                             else cfg.law.n1)}
-    if law != "smc":
-        m["gains"]["n2"] = list(cfg.law.n2)
-    return m, result
-
-
-def metrics_of(result: SimResult) -> dict[str, Any]:
-    tr = result.trace
-    m = tracking_metrics(result.col("t"), tr[:, 1:3], tr[:, 5:7], tr[:, 7:9], result.period)
-    m["lyapunov_violation_rate"] = (result.lyapunov_violations / result.lyapunov_checked
-                                    if result.lyapunov_checked else 0.0)
-    return m
-
-
-def _job(args: tuple[Model, LawName, float, Measurement, str | None]) -> dict[str, Any]:
-    plant, law, duration, measurement, plot_dir = args
-    m, result = run_case(plant, law, duration, measurement)
+def _job(args: tuple[Model, LawName, float, Measurement, str | None, float]
+         ) -> dict[str, Any]:
+    plant, law, duration, measurement, plot_dir, baseline_scale = args
+    scale = baseline_scale if law == "smc" else 1.0
+    m, result = run_paper_case(plant, law, duration, measurement, scale)
     if plot_dir:
         from uwarm_hil.plots import tracking_figures
 
@@ -76,9 +62,12 @@ def _job(args: tuple[Model, LawName, float, Measurement, str | None]) -> dict[st
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if not args.baseline_gain_scale > 0:
+        print("paper: --baseline-gain-scale must be > 0", file=sys.stderr)
+        return 2
     jobs = [(plant, law, args.duration, args.measurement,
-             None if args.no_plots else str(out / plant / law))
-            for plant in MODELS for law in LAWS]
+             None if args.no_plots else str(out / plant / law), args.baseline_gain_scale)
+            for plant in MODELS for law in experiment.PAPER_LAWS]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_job, jobs))
@@ -91,6 +80,7 @@ def main(args: argparse.Namespace) -> int:
         "definition": DEFINITION, "duration_s": args.duration, "measurement": args.measurement,
         "nominal_error_paper_plant": experiment.NOMINAL_ERROR,
         "gain_margin": experiment.GAIN_MARGIN,
+        "baseline_gain_scale": args.baseline_gain_scale,
         "uncertainty_bound_nm": list(experiment.design_bound()),
         "paper_reported_percent": experiment.PAPER_REPORTED,
         "controller_config_example": to_dict(experiment.controller_config("paper",
@@ -105,7 +95,8 @@ def main(args: argparse.Namespace) -> int:
 
         fuzzy_surface_figure(out / "fuzzy_surface.png")
         for plant in MODELS:
-            comparison_figure(out / f"comparison_{plant}.png", out / plant, LAWS, plant)
+            comparison_figure(out / f"comparison_{plant}.png", out / plant, experiment.PAPER_LAWS,
+                              plant)
     from uwarm_hil.report import render
 
     print(f"wrote {out}/table.json, table.md, figures; report {render(out)}", file=sys.stderr)
@@ -115,13 +106,17 @@ def main(args: argparse.Namespace) -> int:
 def render_markdown(table: dict[str, dict[str, Any]], args: argparse.Namespace) -> str:
     lines = [f"# Paper experiment ({args.duration:g} s, {args.measurement} measurement)", "",
              f"Definition: {DEFINITION}.", ""]
+    if args.baseline_gain_scale != 1.0:
+        lines += [f"Conventional SMC gain x {args.baseline_gain_scale:g} of the procedure's "
+                  f"(= {args.baseline_gain_scale * experiment.GAIN_MARGIN:.2f} x the model-error "
+                  "bound on the paper plant); SM-PIDFC gains unchanged.", ""]
     for plant in MODELS:
         lines += [f"## {plant} plant", "",
                   "| law | % tracking error | paper's % | RMS e1, e2 [mrad] | max e1, e2 [mrad] "
                   "| torque RMS [N m] | torque peak [N m] | torque TV [N m/s] | HF power >50 Hz "
                   "| Eq. 27 violations |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
-        for law in LAWS:
+        for law in experiment.PAPER_LAWS:
             m = table[plant][law]
             lines.append(
                 f"| {law} | {m['percent_tracking_error']:.3f} | "

@@ -94,7 +94,8 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     (each torque frame names its feedback by the echoed counter), with the same counter
     steps, from the first enabled torque on.  Returns (n, 2) torques, one per such frame."""
     core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
-                          cfg.velocity_bandwidth_hz)
+                          cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
+                          cfg.compensate_bias)
     tq = first_responses(r)
     used = tq[(tq[:, 5] > 0.5) & (tq[:, 7] >= 0)]
     out = []
