@@ -139,6 +139,7 @@ class ControllerNode:
         self._prev_wake = 0
         self._last_feedback_ns = clock()
         self._idle_status_ns = 0
+        self._published = State.INIT  # the state the last status frame carried
         self._scratch_ws = Workspace()  # for cache warming only
         self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
@@ -208,10 +209,11 @@ class ControllerNode:
             self.hw.write_challenge(int(self.sup.last_refusal))
         self.hw.write_torque(self.torque1 if active else 0.0, self.torque2 if active else 0.0,
                              active)
-        if self.runner.cycles % self.status_every == 0:
-            self.send_status()
+        if self.runner.cycles % self.status_every == 0 or self.sup.state != self._published:
+            self.send_status()  # a state change goes out at once, not at the next period
 
     def send_status(self) -> None:
+        self._published = self.sup.state
         st, sup, ws = self.status, self.sup, self.core.ws
         st.state, st.law, st.fault = int(sup.state), sup.law, int(sup.fault)
         st.overruns, st.rejected = self.runner.missed, self.hw.rejected_total()

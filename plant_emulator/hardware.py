@@ -39,8 +39,10 @@ from uwarm_common.port import BusPort, is_classic_data, message_for
 from uwarm_common.protocol import (
     AUTHENTICATED_COMMANDS,
     OPERATOR_RESYNC_NS,
+    FaultReason,
     OpTarget,
     Refusal,
+    State,
     bound_receiver,
 )
 from uwarm_common.secoc import CommandVerifier, NonceSource
@@ -69,6 +71,11 @@ class PlantHardware:
                                         sync_gap_ns=0 if lockstep else None)
         self.rx_operator = Receiver(self.operator_frames.message, None, OPERATOR_RESYNC_NS)
         self.rx_controller_challenge = Receiver(self.controller_challenge_frames.message, None)
+        status = codec["CONTROLLER_STATUS"]
+        self.rx_controller_status = Receiver(status, None)
+        self.controller_status_id = status.frame_id
+        self.i_ctrl_state, self.i_ctrl_fault = status.indices("CtrlStatus_State",
+                                                              "CtrlStatus_FaultReason")
         self.verifier = CommandVerifier(self.operator_frames.message, key, OpTarget.PLANT)
         self.authenticated = key is not None
         self.nonces = NonceSource(clock())
@@ -85,8 +92,7 @@ class PlantHardware:
         self.feedback_id = self.feedback_frames.message.frame_id
         self.controller_challenge_id = self.controller_challenge_frames.message.frame_id
         self.known_ids = {codec[n].frame_id for n in (
-            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS",
-            "PLANT_CHALLENGE")}
+            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS", "PLANT_CHALLENGE")}
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
@@ -159,6 +165,15 @@ class PlantHardware:
                 return REJECTED
             self.controller_challenge_frames.unpack(rx.values, self.controller_challenge)
             self.rx_torque.synchronise(self.controller_challenge.epoch)  # only while unsynced
+            return KNOWN
+        if fid == self.controller_status_id:
+            rx = self.rx_controller_status
+            if rx.accept(msg.data) != Status.OK:
+                return REJECTED
+            v = rx.values
+            if int(v[self.i_ctrl_state]) == State.FAULT and \
+                    int(v[self.i_ctrl_fault]) == FaultReason.BUS_CONFLICT:
+                self.conflict = True  # the controller saw a second talker: so do we
             return KNOWN
         if fid == self.feedback_id:
             if self.own_feedback.seen(msg.data):  # not ours: a second talker on our ID
@@ -255,12 +270,13 @@ class PlantHardware:
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         return (sum(self.rx_torque.rejected) + sum(self.rx_operator.rejected)
-                + sum(self.rx_controller_challenge.rejected) + self.unknown_id + self.not_data
+                + sum(self.rx_controller_challenge.rejected)
+                + sum(self.rx_controller_status.rejected) + self.unknown_id + self.not_data
                 + self.port.receive_errors + self.foreign)
 
     def rejected_summary(self) -> dict[str, int]:
         out = {Status(i).name: n + self.rx_operator.rejected[i]
-               + self.rx_controller_challenge.rejected[i]
+               + self.rx_controller_challenge.rejected[i] + self.rx_controller_status.rejected[i]
                for i, n in enumerate(self.rx_torque.rejected) if i}
         out["UNKNOWN_ID"] += self.unknown_id
         out["NOT_DATA"] += self.not_data

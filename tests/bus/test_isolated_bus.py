@@ -162,3 +162,41 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
     trace = np.loadtxt(Path(out["dir"]) / "plant_trace.csv", delimiter=",", skiprows=1)
     assert np.abs(trace[:, 6:8]).max() <= 60.0  # never outside the DBC range
     assert c["cycles"] > 20_000  # the loop kept running through the storm
+
+
+def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> None:
+    """Issue 12's findings, from an attacker process on the isolated bus: malformed datagrams,
+    replays older than a second, a spoofed torque stream, a spoofed encoder stream."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_attacks.py"))], timeout=400)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    c, p = out["controller"], out["plant"]
+    print(f"\nattacks: replay {out['replay']}, spoofed torque {out['spoof_torque']}, spoofed "
+          f"encoder {out['spoof_encoder']}, periods with spoofed torque applied "
+          f"{out['plant_periods_with_spoofed_torque']}")
+    # 4. malformed datagrams: both nodes kept running, each one counted, exactly
+    assert out["after_malformed"] == {"state": "ACTIVE", "alive": [True, True]}
+    assert c["rejected"]["RECEIVE_ERROR"] == 20 and p["rejected"]["RECEIVE_ERROR"] == 20
+    # 3. replays: no replayed frame accepted (the stream stops safely), the replayed
+    # authenticated ENABLE refused as a stale nonce
+    assert out["replay"]["feedback_frames"] == 200 and out["replay"]["operator_frames"] >= 1
+    assert out["replay"]["state_after"] == "FAULT"
+    assert out["replay"]["controller_rejected_delta"] >= 200
+    assert any("refused ENABLE: STALE_NONCE" in e["event"] for e in out["controller_events"])
+    # 2. a second talker on TORQUE_COMMAND: the controller sees frames on its own ID, faults
+    # BUS_CONFLICT and says so at once; the plant latches zero torque
+    assert out["spoof_torque"]["state_before"] == "ACTIVE"
+    assert out["spoof_torque"]["fault"] == "BUS_CONFLICT"
+    assert out["spoof_torque"]["plant_fault_bit"]
+    assert out["plant_periods_with_spoofed_torque"] <= 3  # the ms before the news arrived
+    assert c["rejected"]["FOREIGN_SENDER"] == out["spoof_torque"]["frames_sent"]
+    # ... and on ENCODER_FEEDBACK: the plant sees every frame on its own ID it did not send
+    # (latched, fault bit); the controller stops on whichever it notices first: the
+    # interleaving (BUS_CONFLICT), the plant's fault bit, or, when the attacker's epoch is
+    # off, a run of CRC errors.  Zero torque in every case.
+    assert out["spoof_encoder"]["state"] == "FAULT"
+    assert out["spoof_encoder"]["fault"] in ("BUS_CONFLICT", "PLANT_FAULT", "CRC_ERRORS")
+    assert p["rejected"]["FOREIGN_SENDER"] >= (out["replay"]["feedback_frames"]
+                                               + out["spoof_encoder"]["frames_sent"])
+    assert p["bus_conflicts_latched"] >= 2
+    assert out["exit_codes"] == [0, 0]

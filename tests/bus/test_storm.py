@@ -38,7 +38,8 @@ def _accounted_controller(node: ControllerNode) -> int:
 def _accounted_plant(node: PlantNode) -> int:
     hw = node.hw
     return (hw.rx_torque.accepted + hw.rx_operator.accepted
-            + hw.rx_controller_challenge.accepted + hw.rejected_total())
+            + hw.rx_controller_challenge.accepted + hw.rx_controller_status.accepted
+            + hw.rejected_total())
 
 
 def _feed(cnode: ControllerNode, pnode: PlantNode, msg: can.Message) -> None:
