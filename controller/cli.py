@@ -10,7 +10,17 @@ from dataclasses import replace
 from controller.config import ControllerConfig, load_controller_config, with_model_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
-from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
+from uwarm_common.cli_support import (
+    FEEDBACK_PERIODS,
+    FRACTION,
+    MAX_FEEDBACK_TIMEOUT_PERIODS,
+    RATE_HZ,
+    add_role_arguments,
+    check_limit,
+    parser_with_bus,
+    role_overrides,
+    serve,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,15 +28,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "underwater arm: reads ENCODER_FEEDBACK, writes TORQUE_COMMAND.")
     add_role_arguments(p, "stop after this many seconds of cycles")
     p.add_argument("--law", choices=LAWS, help="control law (overrides the config)")
-    p.add_argument("--rate", type=float, help="control rate [Hz] (default 1000)")
+    p.add_argument("--rate", type=RATE_HZ, help="control rate [Hz] (default 1000)")
     p.add_argument("--enable-on-start", action="store_true",
                    help="go ACTIVE on the first healthy feedback (else wait for ENABLE)")
     p.add_argument("--no-phase-lock", action="store_true",
                    help="free-running deadlines (default: wake-ups phase-locked to feedback "
                         "arrival, CANopen SYNC-consumer style)")
-    p.add_argument("--feedback-timeout", type=int, metavar="PERIODS",
+    p.add_argument("--feedback-timeout", type=FEEDBACK_PERIODS, metavar="PERIODS",
                    help="feedback older than this many periods faults the controller (3)")
-    p.add_argument("--model-error", type=float, metavar="FRACTION",
+    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
                         "+30 %%, added mass and friction -30 %%)")
     return p
@@ -37,17 +47,20 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
     changes = role_overrides(args)
     if args.law:
         changes["law"] = replace(cfg.law, law=args.law)
-    if args.rate:
+    if args.rate is not None:
         changes["rate_hz"] = args.rate
     if args.enable_on_start:
         changes["enable_on_start"] = True
     if args.no_phase_lock:
         changes["phase_lock"] = False
-    if args.feedback_timeout:
+    if args.feedback_timeout is not None:
         changes["feedback_timeout_periods"] = args.feedback_timeout
-    if args.model_error:
+    if args.model_error is not None:
         changes["nominal"] = with_model_error(cfg.nominal, args.model_error)
-    return replace(cfg, **changes)  # type: ignore[arg-type]
+    cfg = replace(cfg, **changes)  # type: ignore[arg-type]
+    check_limit("feedback_timeout_periods", cfg.feedback_timeout_periods, 1,
+                MAX_FEEDBACK_TIMEOUT_PERIODS, "periods", low_open=False)
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,7 +74,6 @@ def main(argv: list[str] | None = None) -> int:
                       "lateness_p99_us": late.get("p99"), "state": s["final_state"],
                       "fault": s["fault"]}), file=sys.stderr)
     return 0
-
 
 
 if __name__ == "__main__":

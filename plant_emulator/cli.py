@@ -9,7 +9,19 @@ from dataclasses import replace
 
 from plant_emulator.dynamics import MODELS
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
+from uwarm_common.cli_support import (
+    CURRENT_M_S,
+    MAX_WATCHDOG_MS,
+    NOISE_COUNTS,
+    PROBABILITY,
+    SUBSTEPS,
+    WATCHDOG_MS,
+    add_role_arguments,
+    check_limit,
+    parser_with_bus,
+    role_overrides,
+    serve,
+)
 from uwarm_common.config import build, load_toml
 
 
@@ -18,11 +30,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "sends ENCODER_FEEDBACK, applies TORQUE_COMMAND.")
     add_role_arguments(p, "stop after this many simulated seconds")
     p.add_argument("--model", choices=MODELS, help="arm model structure")
-    p.add_argument("--watchdog-ms", type=float, help="torque watchdog [ms] (default 20)")
-    p.add_argument("--substeps", type=int, help="RK4 steps per period (default 5)")
-    p.add_argument("--drop-rate", type=float, help="inject frame loss (probability)")
-    p.add_argument("--current", type=float, metavar="M_PER_S", help="constant ocean current")
-    p.add_argument("--encoder-noise", type=float, metavar="COUNTS", help="encoder noise (std)")
+    p.add_argument("--watchdog-ms", type=WATCHDOG_MS, help="torque watchdog [ms] (default 20)")
+    p.add_argument("--substeps", type=SUBSTEPS, help="RK4 steps per period (default 5)")
+    p.add_argument("--drop-rate", type=PROBABILITY, help="inject frame loss (probability)")
+    p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="constant ocean current")
+    p.add_argument("--encoder-noise", type=NOISE_COUNTS, metavar="COUNTS",
+                   help="encoder noise (std)")
     return p
 
 
@@ -33,7 +46,7 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     plant = cfg.plant
     if args.model:
         plant = replace(plant, model=args.model)
-    if args.substeps:
+    if args.substeps is not None:
         plant = replace(plant, substeps=args.substeps)
     if args.current is not None:
         plant = replace(plant, current=replace(plant.current, speed=args.current))
@@ -43,9 +56,11 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     if args.drop_rate is not None:
         changes["faults"] = replace(cfg.faults, bus=replace(cfg.faults.bus,
                                                             drop_rate=args.drop_rate))
-    if args.watchdog_ms:
+    if args.watchdog_ms is not None:
         changes["watchdog_ms"] = args.watchdog_ms
-    return replace(cfg, **changes)  # type: ignore[arg-type]
+    cfg = replace(cfg, **changes)  # type: ignore[arg-type]
+    check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,12 +39,26 @@ def config_from_namespace(namespace: argparse.Namespace) -> dict[str, Any]:
     return config
 
 
+NAMED_FLAGS = (("interface", "-i"), ("channel", "-c"), ("bitrate", "-b"),
+               ("data_bitrate", "--data-bitrate"))
+
+
 def bus_flags(config: dict[str, Any]) -> list[str]:
-    """The python-can flags that reproduce ``config`` for a child process."""
-    flags = []
-    for key, flag in (("interface", "-i"), ("channel", "-c"), ("bitrate", "-b")):
+    """The python-can flags (``can.cli.add_bus_arguments``) that reproduce ``config`` for a
+    child process: -i -c -b --fd --data-bitrate --timing, everything else as --bus-kwargs."""
+    flags: list[str] = []
+    for key, flag in NAMED_FLAGS:
         if config.get(key) not in (None, ""):
             flags += [flag, str(config[key])]
+    if config.get("fd"):
+        flags.append("--fd")
+    timing = config.get("timing")
+    if timing is not None:
+        flags += ["--timing", *(f"{k}={v}" for k, v in dict(timing).items())]
+    named = {k for k, _ in NAMED_FLAGS} | {"fd", "timing"}
+    extra = [f"{k}={v}" for k, v in config.items() if k not in named and v is not None]
+    if extra:
+        flags += ["--bus-kwargs", *extra]
     return flags
 
 

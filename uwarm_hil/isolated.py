@@ -8,10 +8,9 @@ Inside, use ``-i udp_multicast`` (the group defaults to 239.74.163.2, hop limit 
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 
-from uwarm_common.netns import NamespaceError, isolated_command
+from uwarm_common.netns import NamespaceError, call_forwarding, isolated_command
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +25,7 @@ def main(args: argparse.Namespace) -> int:
     if not cmd:
         cmd = ["sh"]
     try:
-        return subprocess.call(isolated_command(cmd))
+        return call_forwarding(isolated_command(cmd))
     except NamespaceError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

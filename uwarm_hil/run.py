@@ -1,53 +1,83 @@
-"""``uwarm-hil run``: plant, controller and a bus logger on one bus, then a run folder.
+"""``uwarm-hil run``: plant, controller and a bus recorder on one bus, then a run folder.
 
-The bus is what python-can's flags/env/~/.canrc say; with none given, ``vcan0`` when it
-exists, else the isolated loopback bus (this command re-executes itself inside a fresh
-private network namespace).  The launcher is the bus's OPERATOR node and its logger: it
-writes ``bus.log`` (candump format) and shows a live status line from the status frames.
+The demo runs only on a bus named on the command line (-i/-c), on ``vcan0`` when it exists,
+or on the isolated loopback bus (this command re-executes itself inside a fresh private
+network namespace).  It never follows ~/.canrc or CAN_INTERFACE/CAN_CHANNEL: those may name
+a real arm's bus.  The launcher is the bus's OPERATOR node and its recorder: it writes
+``bus.log`` (candump; or --log-format) and shows a live status line from the status frames.
+
+It always ends: the controller must reach ACTIVE within --startup-timeout, then the run lasts
+--duration, a FAULT or ESTOP ends it early, and the stop is bounded.  SIGINT/SIGTERM stop it
+in order (controller first, its zero-torque frames awaited on the bus, then the plant), the
+summary is written, and the exit status is 130/143.  Exit 0 only for a complete, healthy run;
+1 with ``problems`` in summary.json otherwise; 2 for bad input.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 from controller.laws import LAWS
 from plant_emulator.dynamics import MODELS
-from uwarm_common.bus import (
-    add_bus_arguments,
-    bus_flags,
-    config_from_namespace,
-    open_bus,
-    resolve_config,
-    vcan_exists,
+from uwarm_common.bus import add_bus_arguments, bus_flags, config_from_namespace, vcan_exists
+from uwarm_common.cli_support import (
+    CURRENT_M_S,
+    DURATION,
+    FEEDBACK_PERIODS,
+    FRACTION,
+    PROBABILITY,
+    WATCHDOG_MS,
+    BusConfigError,
+    add_version,
+    check_bus_config,
+    number,
+    open_checked_bus,
+    quiet_python_can,
 )
-from uwarm_common.codec import Codec, Receiver, Status, load_codec
-from uwarm_common.netns import ENV_MARK, NamespaceError, is_isolated, isolated_command
-from uwarm_common.protocol import OpCommand, State
-from uwarm_common.timing import recover_partial, write_json_atomic
-from uwarm_hil.metrics import tracking_metrics
+from uwarm_common.codec import Codec, DbcError, load_codec
+from uwarm_common.config import ConfigError
+from uwarm_common.netns import (
+    ENV_MARK,
+    NamespaceError,
+    call_forwarding,
+    die_with_parent,
+    is_isolated,
+    isolated_command,
+)
+from uwarm_common.protocol import OpCommand
+from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
+from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
 
-BUS_FLAGS = ("interface", "channel", "bitrate")
+STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
+STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
+ZERO_TORQUE_WAIT_S = 3.0
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+DEMO_FEEDBACK_TIMEOUT = 50
+DEMO_WATCHDOG_MS = 50.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the HIL pair (plant + controller) and log everything",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     add_bus_arguments(p)
-    p.add_argument("--duration", type=float, default=10.0, help="seconds of motion (10)")
+    p.add_argument("--duration", type=DURATION, default=10.0, help="seconds of motion (10)")
+    p.add_argument("--startup-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
+                   default=STARTUP_TIMEOUT_S, metavar="S",
+                   help=f"give up when the controller is not ACTIVE after this long "
+                        f"({STARTUP_TIMEOUT_S:g})")
     p.add_argument("--law", choices=LAWS, default="sm_pidfc_exp")
     p.add_argument("--model", choices=MODELS, default="cylinder", help="plant arm model")
     p.add_argument("--lockstep", action="store_true",
@@ -55,311 +85,339 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-phase-lock", action="store_true",
                    help="controller deadlines free-running instead of locked to feedback")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
-    p.add_argument("--feedback-timeout", type=int, default=50, metavar="PERIODS",
-                   help="controller feedback timeout for the demo (50; the controller's own "
-                        "default, 3, is for a real-time host: shared VMs stall for 20+ ms)")
-    p.add_argument("--watchdog-ms", type=float, default=50.0,
-                   help="plant torque watchdog for the demo (50; the plant's default is 20)")
-    p.add_argument("--model-error", type=float, metavar="FRACTION",
+    p.add_argument("--feedback-timeout", type=FEEDBACK_PERIODS, default=DEMO_FEEDBACK_TIMEOUT,
+                   metavar="PERIODS",
+                   help=f"controller feedback timeout for the demo ({DEMO_FEEDBACK_TIMEOUT}; the "
+                        "controller's own default, 3, is for a real-time host: shared VMs "
+                        "stall for 20+ ms)")
+    p.add_argument("--watchdog-ms", type=WATCHDOG_MS, default=DEMO_WATCHDOG_MS,
+                   help=f"plant torque watchdog for the demo ({DEMO_WATCHDOG_MS:g}; the plant's "
+                        "default is 20)")
+    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="controller's nominal model off by +-FRACTION")
-    p.add_argument("--drop-rate", type=float, help="plant-side frame loss (probability)")
-    p.add_argument("--current", type=float, metavar="M_PER_S", help="ocean current")
+    p.add_argument("--drop-rate", type=PROBABILITY, help="plant-side frame loss (probability)")
+    p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
     p.add_argument("--plant-config", help="plant TOML")
     p.add_argument("--out", help="run folder (default runs/<time>-<law>-<mode>)")
+    p.add_argument("--log-format", choices=sorted(LOG_SUFFIX), default="candump",
+                   help="bus log format, python-can's writers (candump: bus.log)")
+    p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
+                   help="rotate the bus log at this size (python-can's SizedRotatingLogger)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.set_defaults(func=main)
 
 
-class LiveMonitor(can.Listener):
-    """Counts frames per ID and keeps the latest controller status for the status line."""
-
-    def __init__(self, codec: Codec) -> None:
-        self.counts: dict[int, int] = {}
-        self.rx = {n: Receiver(codec[n], 14) for n in ("CONTROLLER_STATUS",
-                                                      "CONTROLLER_TRACKING", "PLANT_STATUS")}
-        self.by_id = {codec[n].frame_id: r for n, r in self.rx.items()}
-        self.state = "-"
-        self.overruns = 0
-        self.e_sq = 0.0
-        self.e_n = 0
-        self.sim_time = 0.0
-        self.lock = threading.Lock()
-
-    def on_message_received(self, msg: can.Message) -> None:
-        with self.lock:
-            self.counts[msg.arbitration_id] = self.counts.get(msg.arbitration_id, 0) + 1
-            rx = self.by_id.get(msg.arbitration_id)
-            if rx is None or rx.accept(msg.data) != Status.OK:
-                return
-            c, v = rx.codec, rx.values
-            if c.name == "CONTROLLER_STATUS":
-                self.state = State(int(v[c.index("CtrlStatus_State")])).name
-                self.overruns = int(v[c.index("CtrlStatus_Overruns")])
-            elif c.name == "CONTROLLER_TRACKING" and self.state == "ACTIVE":
-                e1, e2 = v[c.index("CtrlTracking_E1")], v[c.index("CtrlTracking_E2")]
-                self.e_sq += e1 * e1 + e2 * e2
-                self.e_n += 1
-            elif c.name == "PLANT_STATUS":
-                self.sim_time = v[c.index("PlantStatus_SimTime")]
-
-    def line(self, elapsed: float, codec: Codec) -> str:
-        with self.lock:
-            cycles = self.counts.get(codec["TORQUE_COMMAND"].frame_id, 0)
-            rms = (self.e_sq / self.e_n) ** 0.5 if self.e_n else float("nan")
-            return (f"\r  {elapsed:6.1f} s  plant t {self.sim_time:6.2f} s  torque frames "
-                    f"{cycles:7d}  overruns {self.overruns:4d}  {self.state:6s}  "
-                    f"e_rms {rms * 1e3:7.3f} mrad ")
+# ------------------------------------------------------------------ which bus
+class Refused(ValueError):
+    """Bad input for the demo: one line, exit 2."""
 
 
-def choose_bus(args: argparse.Namespace) -> dict[str, Any] | None:
-    """The bus config to use here, or None when we must re-run inside a namespace."""
+def demo_bus(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The demo's bus from the command line only; None: re-run in an isolated namespace."""
     explicit = config_from_namespace(args)
-    try:
-        return resolve_config(explicit)
-    except can.CanInterfaceNotImplementedError:
-        pass  # nothing configured anywhere: pick one
+    ignored = _configured_elsewhere()
+    if "interface" in explicit:
+        if explicit["interface"] == "virtual":
+            raise Refused("-i virtual: python-can's virtual bus connects threads of one "
+                          "process, not the launcher's three processes; use vcan0 or leave "
+                          "-i out for the isolated bus")
+        if explicit["interface"] not in ("udp_multicast",) and not explicit.get("channel"):
+            raise Refused(f"-i {explicit['interface']} without -c/--channel: the demo runs only "
+                          "on a bus named on the command line")
+        return explicit
+    if "channel" in explicit:
+        raise Refused("-c/--channel without -i/--interface: name both (e.g. -i socketcan -c "
+                      "vcan0)")
+    if ignored:
+        print(f"note: ignoring {ignored}: the demo runs only on a bus named with -i/-c, on "
+              "vcan0, or on the isolated bus", file=sys.stderr)
     if vcan_exists("vcan0"):
-        return resolve_config({"interface": "socketcan", "channel": "vcan0"})
+        return {**explicit, "interface": "socketcan", "channel": "vcan0"}
     if is_isolated():
-        return resolve_config({"interface": "udp_multicast"})
+        return {**explicit, "interface": "udp_multicast"}
     return None
 
 
-def main(args: argparse.Namespace) -> int:
+def _configured_elsewhere() -> str:
+    """What ~/.canrc / CAN_* would have chosen (to say we ignore it), or ''."""
     try:
-        bus_cfg = choose_bus(args)
-    except NamespaceError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if bus_cfg is None:
-        if os.environ.get(ENV_MARK):
-            print("error: inside the isolated namespace but it is not isolated", file=sys.stderr)
-            return 2
-        argv = [sys.executable, "-m", "uwarm_hil.cli", *sys.argv[1:], "-i", "udp_multicast"]
-        print("no CAN bus configured and no vcan0: running on the isolated loopback bus "
-              "(private network namespace)", file=sys.stderr)
+        cfg = can.util.load_config()
+    except can.CanInterfaceNotImplementedError:
+        return ""
+    except Exception as exc:  # a malformed ~/.canrc does not matter to the demo
+        return f"the python-can configuration (unreadable: {type(exc).__name__})"
+    if not cfg.get("interface"):
+        return ""
+    where = "CAN_INTERFACE/CAN_CHANNEL" if os.environ.get("CAN_INTERFACE") else "~/.canrc"
+    return f"{where} ({cfg.get('interface')} {cfg.get('channel') or ''})".replace(" )", ")")
+
+
+# ------------------------------------------------------------------ the children
+def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: Path
+                   ) -> tuple[list[str], list[str]]:
+    common = [*bus_flags(bus_cfg), "--run-dir", str(run_dir)]
+    if args.no_realtime:
+        common.append("--no-realtime")
+    ctrl = ["--law", args.law, "--enable-on-start", "--feedback-timeout",
+            str(args.feedback_timeout), *common]
+    plant = ["--model", args.model, "--watchdog-ms", str(args.watchdog_ms), *common]
+    if args.lockstep:  # the plant ends the run; in real time the launcher does
+        ctrl.append("--lockstep")
+        plant += ["--lockstep", "--duration", str(args.duration)]
+    if args.no_phase_lock:
+        ctrl.append("--no-phase-lock")
+    if args.model_error is not None:
+        ctrl += ["--model-error", str(args.model_error)]
+    if args.drop_rate is not None:
+        plant += ["--drop-rate", str(args.drop_rate)]
+    if args.current is not None:
+        plant += ["--current", str(args.current)]
+    if args.controller_config:
+        ctrl += ["--config", args.controller_config]
+    if args.plant_config:
+        plant += ["--config", args.plant_config]
+    return ctrl, plant
+
+
+def check_children(ctrl: list[str], plant: list[str]) -> None:
+    """Parse and configure both nodes here exactly as they will: a mistake is refused
+    before any bus is opened, not found in a child's log."""
+    from controller import cli as controller_cli
+    from plant_emulator import cli as plant_cli
+
+    for module, argv in ((controller_cli, ctrl), (plant_cli, plant)):
+        ns = module.build_parser().parse_args(argv)  # exits 2 itself on a bad flag
         try:
-            return subprocess.call(isolated_command(argv))
-        except NamespaceError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-    return launch(args, bus_cfg)
+            cfg = module.configure(ns)
+            if cfg.dbc:
+                load_codec(cfg.dbc)
+        except (ConfigError, DbcError) as exc:
+            raise Refused(str(exc)) from None
+        except ValueError as exc:
+            raise Refused(f"invalid setting: {exc}") from None
 
 
-def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
+def prepare_run_dir(args: argparse.Namespace) -> Path:
     mode = "lockstep" if args.lockstep else "realtime"
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.out or f"runs/{stamp}-{args.law}-{mode}").resolve()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    codec = load_codec()
-    flags = bus_flags(bus_cfg)
-    common = flags + ["--run-dir", str(run_dir)] + (["--no-realtime"] if args.no_realtime else [])
-    ctrl_cmd = [sys.executable, "-m", "controller.cli", *common, "--law", args.law,
-                "--enable-on-start", "--feedback-timeout", str(args.feedback_timeout)]
-    plant_cmd = [sys.executable, "-m", "plant_emulator.cli", *common, "--model", args.model,
-                 "--watchdog-ms", str(args.watchdog_ms)]
-    if args.lockstep:  # the plant ends the run; in real time the launcher does
-        ctrl_cmd.append("--lockstep")
-        plant_cmd += ["--lockstep", "--duration", str(args.duration)]
-    if args.no_phase_lock:
-        ctrl_cmd.append("--no-phase-lock")
-    if args.model_error:
-        ctrl_cmd += ["--model-error", str(args.model_error)]
-    if args.drop_rate is not None:
-        plant_cmd += ["--drop-rate", str(args.drop_rate)]
-    if args.current is not None:
-        plant_cmd += ["--current", str(args.current)]
-    if args.controller_config:
-        ctrl_cmd += ["--config", args.controller_config]
-    if args.plant_config:
-        plant_cmd += ["--config", args.plant_config]
-    print(f"run folder: {run_dir}\nbus: {bus_cfg.get('interface')} {bus_cfg.get('channel')}  "
-          f"mode: {mode}  law: {args.law}  plant: {args.model}", file=sys.stderr)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise Refused(f"run folder {run_dir}: not writable ({exc.strerror or exc}); expected a "
+                      "writable directory (--out)") from None
+    return run_dir
 
-    bus = open_bus(bus_cfg)
+
+def start(module: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    """A node that dies with the launcher (PDEATHSIG) and ignores the terminal's Ctrl-C
+    (own process group): the launcher stops it, in order."""
+    with log.open("w") as out:
+        return subprocess.Popen([sys.executable, "-m", module, *argv], stdout=out,
+                                stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
+
+
+def stop_process(proc: subprocess.Popen[bytes], problems: list[str], name: str) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        problems.append(f"{name} did not stop within {STOP_TIMEOUT_S:g} s of SIGTERM: killed")
+        proc.kill()
+        proc.wait()
+
+
+def wait_until(predicate: Any, timeout: float, *, step: float = 0.01) -> bool:
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() >= end:
+            return False
+        time.sleep(step)
+    return True
+
+
+# ------------------------------------------------------------------ the run
+@dataclass
+class Outcome:
+    problems: list[str] = field(default_factory=list)
+    signal_name: str | None = None
+    active_s: float = 0.0
+    reached_active: bool = False
+    duration_done: bool = False
+
+
+def main(args: argparse.Namespace) -> int:
+    quiet_python_can()
+    try:
+        bus_cfg = demo_bus(args)
+        if bus_cfg is None:
+            if os.environ.get(ENV_MARK):
+                raise Refused("inside the isolated namespace but it is not isolated")
+            argv = [sys.executable, "-m", "uwarm_hil.cli", *sys.argv[1:], "-i", "udp_multicast"]
+            isolated = isolated_command(argv)  # refuses before anything runs
+            print("no CAN bus named and no vcan0: running on the isolated loopback bus "
+                  "(private network namespace)", file=sys.stderr)
+            return call_forwarding(isolated)
+        resolved = check_bus_config(bus_cfg)
+        run_dir = prepare_run_dir(args)
+        ctrl_argv, plant_argv = child_commands(args, bus_cfg, run_dir)
+        check_children(ctrl_argv, plant_argv)
+        codec = load_codec()
+    except (Refused, BusConfigError, NamespaceError, DbcError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv)
+
+
+def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str, Any],
+           run_dir: Path, codec: Codec, ctrl_argv: list[str], plant_argv: list[str]) -> int:
+    mode = "lockstep" if args.lockstep else "realtime"
+    print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
+          f"mode: {mode}  law: {args.law}  plant: {args.model}\nsafety limits: controller "
+          f"feedback timeout {args.feedback_timeout} periods, plant watchdog "
+          f"{args.watchdog_ms:g} ms" + ("  (loosened for a shared VM; the nodes' own "
+                                        "defaults are 3 periods and 20 ms)"
+                                        if (args.feedback_timeout, args.watchdog_ms) !=
+                                        (3, 20.0) else ""), file=sys.stderr)
+    try:
+        bus = open_checked_bus(bus_cfg)
+    except (BusConfigError, NamespaceError) as exc:
+        print(f"error: cannot open the CAN bus: {exc}", file=sys.stderr)
+        return 2
     monitor = LiveMonitor(codec)
-    writer = can.Logger(str(run_dir / "bus.log"))
-    notifier = can.Notifier(bus, [writer, monitor], timeout=0.05)
-    stopping = {"flag": False}
+    recorder = BusRecorder(bus, codec, make_writer(log_path(run_dir, args.log_format),
+                                                   args.log_max_bytes), [monitor])
+    outcome = Outcome()
+    received: list[int] = []
 
-    def _stop(*_: object) -> None:
-        stopping["flag"] = True
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
 
-    old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    recorder.start()
     t0 = time.monotonic()
-    with open(run_dir / "controller.log", "w") as clog, open(run_dir / "plant.log", "w") as plog:
-        ctrl = subprocess.Popen(ctrl_cmd, stdout=clog, stderr=subprocess.STDOUT)
-        _wait_for(lambda: monitor.counts.get(codec["CONTROLLER_STATUS"].frame_id, 0) > 0,
-                  ctrl, 30.0)
-        plant = subprocess.Popen(plant_cmd, stdout=plog, stderr=subprocess.STDOUT)
-        operator = OperatorLink(bus, codec)
-        active_since: float | None = None
-        tty = sys.stderr.isatty()
-        next_line = 0.0
-        try:
-            while plant.poll() is None and ctrl.poll() is None and not stopping["flag"]:
-                now = time.monotonic()
-                if active_since is None and monitor.state == "ACTIVE":
-                    active_since = now
-                if not args.lockstep and active_since is not None \
-                        and now - active_since >= args.duration:
-                    operator.send(OpCommand.DISABLE)  # end of motion: drives off, then stop
-                    time.sleep(0.05)
-                    break
-                if not args.quiet and now >= next_line:
-                    # a live line on a terminal; one line every 2 s into a file or pipe
-                    line = monitor.line(now - t0, codec)
-                    sys.stderr.write(line if tty else line.lstrip("\r") + "\n")
-                    sys.stderr.flush()
-                    next_line = now + (0.25 if tty else 2.0)
-                time.sleep(0.02 if active_since is None else 0.25)
-            if args.lockstep and not stopping["flag"]:
-                plant.wait(timeout=max(60.0, 10 * args.duration))
-        finally:
-            for proc in (ctrl, plant):  # controller first: its last frames are zero torque
-                if proc.poll() is None:
-                    proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
-            time.sleep(0.2)  # let the last zero-torque frames reach the logger
-            notifier.stop()
-            writer.stop()
-            bus.shutdown()
-            for s, h in old.items():
-                signal.signal(s, h)
+    ctrl = plant = None
+    try:
+        ctrl = start("controller.cli", ctrl_argv, run_dir / "controller.log")
+        plant = supervise(args, monitor, ctrl, run_dir, plant_argv, received, outcome, t0)
+    finally:
+        if received:
+            outcome.signal_name = signal.Signals(received[0]).name
+        stop_nodes(args, bus, codec, monitor, ctrl, plant, outcome)
+        recorder.stop()
+        bus.shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
     if not args.quiet:
-        sys.stderr.write(monitor.line(time.monotonic() - t0, codec) + "\n")
-    summary = summarize(run_dir, monitor, codec, bus_cfg, args, ctrl.returncode,
-                        plant.returncode)
-    print_summary(summary)
-    from uwarm_hil.report import render
+        sys.stderr.write(monitor.line(time.monotonic() - t0).lstrip("\r") + "\n")
+    from uwarm_hil.run_summary import print_summary, summarize
 
-    print(f"report: {render(run_dir)}")
+    summary = summarize(run_dir, args, resolved, monitor, recorder.report(), outcome,
+                        ctrl.returncode if ctrl else None, plant.returncode if plant else None)
+    print_summary(summary)
+    try:
+        from uwarm_hil.report import render
+
+        print(f"report: {render(run_dir)}")
+    except ImportError as exc:  # the plots extra is not installed
+        print(f"report: skipped ({exc.name} not installed: pip install 'uwarm-hil[plots]')")
+    if received:
+        return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
     return 0 if summary["ok"] else 1
 
 
-def _wait_for(predicate: Any, proc: subprocess.Popen[bytes], timeout: float) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and proc.poll() is None and not predicate():
-        time.sleep(0.02)
+def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.Popen[bytes],
+              run_dir: Path, plant_argv: list[str], received: list[int], outcome: Outcome,
+              t0: float) -> subprocess.Popen[bytes] | None:
+    """Start the plant once the controller is on the bus, then watch until the run ends."""
+    startup_end = t0 + args.startup_timeout
+    status_id = monitor.codec["CONTROLLER_STATUS"].frame_id
+    wait_until(lambda: monitor.counts.get(status_id, 0) > 0 or ctrl.poll() is not None
+               or bool(received), args.startup_timeout)
+    if received:
+        return None
+    if ctrl.poll() is not None:
+        outcome.problems.append(f"controller exited during start-up (exit {ctrl.returncode}; "
+                                "see controller.log)")
+        return None
+    if monitor.counts.get(status_id, 0) == 0:
+        outcome.problems.append(f"no controller status on the bus within "
+                                f"{args.startup_timeout:g} s (--startup-timeout)")
+        return None
+    plant = start("plant_emulator.cli", plant_argv, run_dir / "plant.log")
+    tty = sys.stderr.isatty()
+    next_line = 0.0
+    active_since: float | None = None
+    run_end = float("inf")
+    while not received:
+        now = time.monotonic()
+        for proc, name in ((ctrl, "controller"), (plant, "plant")):
+            if proc.poll() is not None and not (args.lockstep and name == "plant"):
+                outcome.problems.append(f"{name} exited during the run (exit "
+                                        f"{proc.returncode}; see {name}.log)")
+        if outcome.problems:
+            break
+        state = monitor.state
+        if state in ("FAULT", "ESTOP"):
+            outcome.problems.append(f"controller went {state} during the run")
+            break
+        if active_since is None:
+            if state == "ACTIVE":
+                active_since = now
+                outcome.reached_active = True
+                run_end = now + (args.duration if not args.lockstep
+                                 else max(60.0, 10 * args.duration))
+            elif now > startup_end:
+                outcome.problems.append(f"controller not ACTIVE within {args.startup_timeout:g}"
+                                        f" s (--startup-timeout); last state {state}")
+                break
+        elif state != "ACTIVE" and not args.lockstep:
+            outcome.problems.append(f"controller left ACTIVE ({state}) before the end")
+            break
+        if args.lockstep and plant.poll() is not None:
+            outcome.duration_done = plant.returncode == 0
+            if plant.returncode != 0:
+                outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
+            break
+        if now >= run_end:
+            if args.lockstep:
+                outcome.problems.append(f"lockstep run not done within "
+                                        f"{max(60.0, 10 * args.duration):g} s of going ACTIVE")
+            else:
+                outcome.duration_done = True
+            break
+        if not args.quiet and now >= next_line:
+            line = monitor.line(now - t0)  # a live line on a terminal; every 2 s into a file
+            sys.stderr.write(line if tty else line.lstrip("\r") + "\n")
+            sys.stderr.flush()
+            next_line = now + (0.25 if tty else 2.0)
+        time.sleep(0.01)
+    if active_since is not None:
+        outcome.active_s = time.monotonic() - active_since
+    return plant
 
 
-def _load_csv(path: Path) -> tuple[list[str], np.ndarray]:
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return header, data
-
-
-def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[str, Any],
-              args: argparse.Namespace, ctrl_rc: int | None, plant_rc: int | None
-              ) -> dict[str, Any]:
-    from uwarm_hil.plots import timing_figure, tracking_figures
-
-    for partial in sorted(run_dir.glob("*.partial.npy")):  # a node died before saving
-        print(f"recovered {recover_partial(partial).name} from a killed node's log",
-              file=sys.stderr)
-    ctrl = _read_json(run_dir / "controller_summary.json")
-    plant = _read_json(run_dir / "plant_summary.json")
-    summary: dict[str, Any] = {
-        "ok": bool(ctrl) and bool(plant) and ctrl_rc == 0 and plant_rc == 0,
-        "run_dir": str(run_dir),
-        "mode": "lockstep" if args.lockstep else "realtime",
-        "law": args.law,
-        "plant_model": args.model,
-        "bus": {k: bus_cfg.get(k) for k in BUS_FLAGS},
-        "faults_active": (plant or {}).get("faults_active", []),
-        "faults_injected": (plant or {}).get("faults_injected", {}),
-        "model_error": args.model_error or 0.0,
-        "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
-        "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
-                          for i, n in sorted(monitor.counts.items())},
-    }
-    if ctrl:
-        summary["controller"] = {k: ctrl[k] for k in ("cycles", "overruns_missed_cycles",
-                                                      "final_state", "fault", "realtime",
-                                                      "cpu_percent_of_one_core",
-                                                      "frames", "lyapunov", "timing_us")}
-    if plant:
-        summary["plant"] = {k: plant[k] for k in ("steps", "sim_time_s",
-                                                  "encoder_to_torque_latency_us",
-                                                  "torque_frames_accepted", "torque_frames_lost",
-                                                  "rejected", "watchdog_trips", "realtime",
-                                                  "cpu_percent_of_one_core")}
-    trace_path = run_dir / "controller_trace.csv"
-    if trace_path.exists():
-        header, tr = _load_csv(trace_path)
-        if tr.size and len(tr) > 10:
-            c = {name: i for i, name in enumerate(header)}
-            t = tr[:, c["t"]]
-            q = tr[:, [c["q1"], c["q2"]]]
-            qref = tr[:, [c["q1d"], c["q2d"]]]
-            tau = tr[:, [c["tau1"], c["tau2"]]]
-            period = 1.0 / float(ctrl.get("rate_hz", 1000.0)) if ctrl else 1e-3
-            summary["tracking"] = tracking_metrics(t, q, qref, tau, period)
-            kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if args.law != "smc" else None
-            tracking_figures(run_dir, f"HIL {args.law}", t, q, qref, tau, kf,
-                             tr[:, [c["s1"], c["s2"]]])
-    timing_path = run_dir / "controller_timing.csv"
-    if timing_path.exists():
-        header, tm = _load_csv(timing_path)
-        if tm.size:
-            c = {name: i for i, name in enumerate(header)}
-            lat = None
-            if (run_dir / "plant_trace.csv").exists():
-                ph, pt = _load_csv(run_dir / "plant_trace.csv")
-                lat = pt[:, ph.index("latency_us")] if pt.size else None
-            timing_figure(run_dir, tm[:, c["lateness_us"]], tm[:, c["period_us"]], lat,
-                          tm[:, c["missed"]])
-    write_json_atomic(run_dir / "summary.json", summary)
-    return summary
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        return dict(json.loads(path.read_text()))
-    except (OSError, ValueError):
-        return {}
-
-
-def _fmt(stats: dict[str, Any] | None, key: str) -> str:
-    if not stats or key not in stats:
-        return "-"
-    return f"{stats[key]:.1f}"
-
-
-def print_summary(s: dict[str, Any]) -> None:
-    c = s.get("controller", {})
-    p = s.get("plant", {})
-    t = c.get("timing_us", {})
-    rows = [("wake lateness", t.get("wake_lateness")), ("period", t.get("period")),
-            ("exec (read+update+write)", t.get("exec")), ("law update", t.get("update")),
-            ("feedback age", t.get("feedback_age")),
-            ("encoder->torque latency", p.get("encoder_to_torque_latency_us"))]
-    print(f"\n{'timing [us]':28s} {'p50':>8s} {'p90':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s}")
-    for name, st in rows:
-        print(f"{name:28s} " + " ".join(f"{_fmt(st, k):>8s}" for k in
-                                        ("p50", "p90", "p99", "p99.9")) + f" {_fmt(st, 'max'):>9s}")
-    tr = s.get("tracking", {})
-    print(f"\ncycles {c.get('cycles', '-')}   missed {c.get('overruns_missed_cycles', '-')}   "
-          f"final state {c.get('final_state', '-')}   fault {c.get('fault', '-')}")
-    if tr:
-        print(f"tracking error {tr['percent_tracking_error']:.3f} % (RMS e / RMS reference "
-              f"motion)   max |e| {max(tr['max_error_rad']) * 1e3:.2f} mrad   torque TV "
-              f"{tr['chattering_tv_nm_per_s']:.1f} N m/s")
-    fr = c.get("frames", {})
-    rej = sum(fr.get("rejected", {}).values()) if fr else "-"
-    print(f"frames: encoder accepted {fr.get('encoder_accepted', '-')}, lost "
-          f"{fr.get('encoder_lost', '-')}, rejected {rej}; torque accepted by plant "
-          f"{p.get('torque_frames_accepted', '-')}; plant watchdog trips "
-          f"{p.get('watchdog_trips', '-')} (one is expected at the end: the controller stops "
-          "first)")
-    cpu_c = c.get("cpu_percent_of_one_core", "-")
-    cpu_p = p.get("cpu_percent_of_one_core", "-")
-    print(f"real-time: controller {c.get('realtime', {})}; CPU: controller {cpu_c} %, plant "
-          f"{cpu_p} % of one core")
-    print(f"run folder: {s['run_dir']}  (summary.json, bus.log, *.csv, *.png)")
+def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor: LiveMonitor,
+               ctrl: subprocess.Popen[bytes] | None, plant: subprocess.Popen[bytes] | None,
+               outcome: Outcome) -> None:
+    """Controller first (its last frames are zero torque, awaited on the bus), then plant."""
+    zero_before = monitor.zero_torque_frames
+    if ctrl is not None:
+        if ctrl.poll() is None and not args.lockstep:
+            try:  # end of motion: drives off, then stop
+                OperatorLink(bus, codec).send(OpCommand.DISABLE)
+            except can.CanError as exc:
+                outcome.problems.append(f"could not send DISABLE: {exc}")
+        was_running = ctrl.poll() is None
+        stop_process(ctrl, outcome.problems, "controller")
+        if was_running and outcome.reached_active and not wait_until(
+                lambda: monitor.zero_torque_frames > zero_before, ZERO_TORQUE_WAIT_S):
+            outcome.problems.append("the controller's final zero-torque frames were not seen "
+                                    "on the bus")
+    if plant is not None:
+        stop_process(plant, outcome.problems, "plant")
