@@ -23,9 +23,10 @@ from pathlib import Path
 import cantools
 import cantools.database
 
+from uwarm_common.data_files import data_path
 from uwarm_common.e2e import crc8_after, crc8_table
 
-DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "uwarm.dbc"
+DBC_PATH = data_path("uwarm.dbc")  # package data; in the repo a symlink to dbc/uwarm.dbc
 
 
 class Status(IntEnum):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from uwarm_common.cli_support import add_version
 from uwarm_common.codec import load_codec
 
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
@@ -40,6 +41,7 @@ def bus_load(dbc: str | None = None, fast_only: bool = False) -> list[dict[str, 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("busload", help="worst-case bus load of the DBC's cyclic frames")
+    add_version(p)
     p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc)")
     p.set_defaults(func=main)
 

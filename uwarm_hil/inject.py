@@ -16,7 +16,8 @@ from collections.abc import Iterator
 
 import can
 
-from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.bus import add_bus_arguments
+from uwarm_common.cli_support import COUNT, DURATION, add_version, number, open_bus_or_exit
 from uwarm_common.codec import load_codec
 from uwarm_common.timing import now_ns, sleep_until
 
@@ -26,11 +27,13 @@ MODES = ("babble", "unknown", "random", "corrupt")
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("inject", help="a misbehaving node: babble, unknown IDs, random frames",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     add_bus_arguments(p)
     p.add_argument("mode", choices=MODES)
-    p.add_argument("--rate", type=float, default=2000.0, help="frames per second (2000)")
-    p.add_argument("--count", type=int, default=10000, help="stop after this many (10000)")
-    p.add_argument("--duration", type=float, default=30.0, help="stop after this long [s]")
+    p.add_argument("--rate", type=number(0.0, 100_000.0, low_open=True, unit="frames/s"),
+                   default=2000.0, help="frames per second (2000)")
+    p.add_argument("--count", type=COUNT, default=10000, help="stop after this many (10000)")
+    p.add_argument("--duration", type=DURATION, default=30.0, help="stop after this long [s]")
     p.add_argument("--id", type=lambda x: int(x, 0), default=0x050, help="babble ID (0x050)")
     p.add_argument("--seed", type=int, default=1)
     p.set_defaults(func=main)
@@ -56,7 +59,7 @@ def frames(mode: str, babble_id: int, rng: random.Random) -> Iterator[can.Messag
 
 
 def main(args: argparse.Namespace) -> int:
-    bus = open_bus(config_from_namespace(args))
+    bus = open_bus_or_exit(args)
     rng = random.Random(args.seed)
     period = int(1e9 / args.rate)
     sent = errors = 0

@@ -6,7 +6,8 @@ import argparse
 
 import can
 
-from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.bus import add_bus_arguments
+from uwarm_common.cli_support import COUNT, add_version, open_bus_or_exit
 from uwarm_common.codec import Codec, Transmitter, load_codec
 from uwarm_common.protocol import LAW_IDS, LawId, OpCommand
 
@@ -33,20 +34,22 @@ COMMANDS = {c.name.lower().replace("_", "-"): c for c in OpCommand if c != OpCom
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("operator", help="send an OPERATOR_COMMAND (enable, estop, law, ...)",
                        description="The OPERATOR node: one E2E-protected OPERATOR_COMMAND frame.")
+    add_version(p)
     add_bus_arguments(p)
     p.add_argument("command", choices=sorted(COMMANDS))
     p.add_argument("--law", choices=sorted(LAW_IDS), default="smc",
                    help="for select-law (the controller accepts it outside ACTIVE only)")
-    p.add_argument("--repeat", type=int, default=1, help="send it this many times (new counter "
+    p.add_argument("--repeat", type=COUNT, default=1, help="send it this many times (new counter "
                                                          "each; for lossy buses)")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    bus = open_bus(config_from_namespace(args))
+    codec = load_codec()
+    bus = open_bus_or_exit(args)
     try:
-        link = OperatorLink(bus, load_codec())
-        for _ in range(max(1, args.repeat)):
+        link = OperatorLink(bus, codec)
+        for _ in range(args.repeat):
             link.send(COMMANDS[args.command], LAW_IDS[args.law])
     finally:
         bus.shutdown()

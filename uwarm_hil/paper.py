@@ -18,6 +18,7 @@ import numpy as np
 
 from controller.laws import LAWS, LawName
 from uwarm_common.arm_model import MODELS, Model
+from uwarm_common.cli_support import add_version
 from uwarm_common.config import to_dict
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil import experiment
@@ -31,6 +32,7 @@ DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), bot
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's SMC vs SM-PIDFC comparison",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("--duration", type=float, default=experiment.DURATION_S)
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
                    help="ideal q, q' (the paper's assumption) or encoder counts + estimator")

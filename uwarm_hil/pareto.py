@@ -15,8 +15,8 @@ from typing import Any
 
 from controller.laws import LAWS, LawName
 from uwarm_common.arm_model import MODELS, Model
+from uwarm_common.cli_support import add_version
 from uwarm_common.timing import write_json_atomic
-from uwarm_hil.figures import pareto_figure
 from uwarm_hil.paper import run_case
 
 SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -25,6 +25,7 @@ SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pareto", help="sweep gains: tracking error vs chattering per law",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("--plant", choices=MODELS, default="paper")
     p.add_argument("--duration", type=float, default=10.0)
     p.add_argument("--scales", type=float, nargs="+", default=list(SCALES))
@@ -63,6 +64,8 @@ def main(args: argparse.Namespace) -> int:
     verdict = best_law_by_level(points)
     write_json_atomic(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,
                                             "points": points, "best_by_budget": verdict})
+    from uwarm_hil.figures import pareto_figure  # matplotlib: the plots extra
+
     pareto_figure(out / "pareto.png", points,
                   f"{args.plant} plant, {args.duration:g} s: error vs chattering")
     print(f"{'law':15s} {'scale':>6s} {'error %':>9s} {'TV N m/s':>10s}")

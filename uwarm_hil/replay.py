@@ -23,6 +23,7 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.laws import LAWS
+from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.config import build
 from uwarm_common.timing import percentiles, write_json_atomic
@@ -116,7 +117,8 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="rebuild a run from its bus.log (and re-run a law on it)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", help="a candump-format bus.log")
+    add_version(p)
+    p.add_argument("log", help="a bus log (candump bus.log; .asc, .blf, .csv)")
     p.add_argument("--rerun", action="store_true", help="run the controller open loop on it")
     p.add_argument("--law", choices=LAWS, help="law for --rerun (default: the run's)")
     p.add_argument("--out", help="write replay.json and CSVs here (default: next to the log)")
@@ -133,10 +135,21 @@ def run_config(log: Path) -> ControllerConfig:
 
 def main(args: argparse.Namespace) -> int:
     log = Path(args.log)
-    if not log.exists():
-        print(f"error: {log}: no such log", file=sys.stderr)
+    if not log.is_file():
+        print(f"error: {log}: no such log file; expected a bus log (bus.log, .asc, .blf, .csv)",
+              file=sys.stderr)
         return 2
-    r = read_log(log)
+    try:
+        r = read_log(log)
+    except Exception as exc:  # python-can's readers raise many types for a non-log file
+        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+        print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
+              "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
+        return 2
+    if r.frames == 0:
+        print(f"error: {log}: no CAN frames in it; expected a bus log written by "
+              "`uwarm-hil run`", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else log.parent
     out.mkdir(parents=True, exist_ok=True)
     first = first_responses(r)

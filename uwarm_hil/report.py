@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from uwarm_common.cli_support import add_version
 from uwarm_common.codec import load_codec
 from uwarm_hil.busload import frame_bits_worst_case
 
@@ -45,6 +46,7 @@ window.addEventListener('load', function () {
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="HTML report of a run folder (HIL, lockstep or paper)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("run_dir")
     p.set_defaults(func=main)
 

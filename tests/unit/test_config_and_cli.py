@@ -11,13 +11,14 @@ import pytest
 from controller.config import ControllerConfig, load_controller_config
 from plant_emulator.node import PlantNodeConfig
 from uwarm_common.config import ConfigError, build, load_toml
+from uwarm_common.data_files import data_path
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_example_configs_load_and_equal_the_defaults() -> None:
-    assert load_controller_config(ROOT / "controller.example.toml") == ControllerConfig()
-    plant = build(PlantNodeConfig, load_toml(ROOT / "plant.example.toml"), source="plant")
+    assert load_controller_config(data_path("controller.example.toml")) == ControllerConfig()
+    plant = build(PlantNodeConfig, load_toml(data_path("plant.example.toml")), source="plant")
     assert plant == PlantNodeConfig()
 
 
