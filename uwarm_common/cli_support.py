@@ -152,6 +152,11 @@ def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
     except NamespaceError:
         raise
     except can.CanInterfaceNotImplementedError as exc:
+        if "Unknown interface type" in str(exc):
+            name = str(exc).split('"')[1] if '"' in str(exc) else "?"
+            raise BusConfigError(f"interface {name!r} is not a python-can interface; expected "
+                                 f"one of {', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+                                 ) from None
         raise BusConfigError(str(exc)) from None
     except Exception as exc:  # configparser errors: a malformed ~/.canrc
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -198,10 +198,13 @@ def check_children(ctrl: list[str], plant: list[str]) -> None:
             raise Refused(f"invalid setting: {exc}") from None
 
 
-def prepare_run_dir(args: argparse.Namespace) -> Path:
+def run_dir_path(args: argparse.Namespace) -> Path:
     mode = "lockstep" if args.lockstep else "realtime"
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    run_dir = Path(args.out or f"runs/{stamp}-{args.law}-{mode}").resolve()
+    return Path(args.out or f"runs/{stamp}-{args.law}-{mode}").resolve()
+
+
+def prepare_run_dir(run_dir: Path) -> None:
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         probe = run_dir / ".write-test"
@@ -210,7 +213,6 @@ def prepare_run_dir(args: argparse.Namespace) -> Path:
     except OSError as exc:
         raise Refused(f"run folder {run_dir}: not writable ({exc.strerror or exc}); expected a "
                       "writable directory (--out)") from None
-    return run_dir
 
 
 def start(module: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
@@ -253,21 +255,24 @@ class Outcome:
 
 def main(args: argparse.Namespace) -> int:
     quiet_python_can()
-    try:
+    try:  # every refusal before any namespace or bus: one line, exit 2
         bus_cfg = demo_bus(args)
+        resolved = check_bus_config(bus_cfg) if bus_cfg is not None else {}
+        run_dir = run_dir_path(args)
+        ctrl_argv, plant_argv = child_commands(args, bus_cfg or {"interface": "udp_multicast"},
+                                               run_dir)
+        check_children(ctrl_argv, plant_argv)
+        codec = load_codec()
+        prepare_run_dir(run_dir)
         if bus_cfg is None:
             if os.environ.get(ENV_MARK):
                 raise Refused("inside the isolated namespace but it is not isolated")
-            argv = [sys.executable, "-m", "uwarm_hil.cli", *sys.argv[1:], "-i", "udp_multicast"]
-            isolated = isolated_command(argv)  # refuses before anything runs
+            argv = [sys.executable, "-m", "uwarm_hil.cli", *sys.argv[1:], "-i", "udp_multicast",
+                    "--out", str(run_dir)]  # the same folder inside (the last --out wins)
+            isolated = isolated_command(argv)
             print("no CAN bus named and no vcan0: running on the isolated loopback bus "
                   "(private network namespace)", file=sys.stderr)
             return call_forwarding(isolated)
-        resolved = check_bus_config(bus_cfg)
-        run_dir = prepare_run_dir(args)
-        ctrl_argv, plant_argv = child_commands(args, bus_cfg, run_dir)
-        check_children(ctrl_argv, plant_argv)
-        codec = load_codec()
     except (Refused, BusConfigError, NamespaceError, DbcError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
