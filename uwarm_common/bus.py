@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import socket
+import time
 from typing import Any
 
 import can
 import can.cli
 import can.util
+from can.interfaces.udp_multicast import UdpMulticastBus
 
 from uwarm_common.netns import require_isolated
 
@@ -83,8 +85,31 @@ def resolve_config(config: dict[str, Any] | None = None) -> dict[str, Any]:
 
 def open_bus(config: dict[str, Any] | None = None, **overrides: Any) -> can.BusABC:
     resolved = resolve_config({**(config or {}), **overrides})
+    if resolved.get("interface") == "udp_multicast":
+        kwargs = {k: v for k, v in resolved.items() if k not in ("interface", "context")}
+        return TolerantUdpMulticastBus(**kwargs)
     bus: can.BusABC = can.Bus(**resolved)
     return bus
+
+
+class TolerantUdpMulticastBus(UdpMulticastBus):
+    """python-can's udp_multicast bus, except that a datagram which is not a python-can
+    message (anything may send to the group) is counted and skipped instead of raising
+    from ``recv`` and ending the node that called it."""
+
+    undecodable = 0
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            try:
+                return super()._recv_internal(timeout)
+            except can.CanOperationError as exc:
+                if not isinstance(exc.__cause__, Exception) or "unpack" not in str(exc):
+                    raise
+                self.undecodable += 1
+                if end is not None:
+                    timeout = max(0.0, end - time.monotonic())
 
 
 def socketcan_available() -> bool:

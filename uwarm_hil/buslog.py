@@ -8,9 +8,10 @@ queued in the socket; under load (lockstep runs as fast as the CPU allows) that 
 seconds long, and the kernel dropped more once its default 208 kB receive buffer filled.
 Here: a large receive buffer, a thread that drains until the socket is empty, each frame's
 handling isolated, and losses counted three ways: frames the kernel dropped on our socket
-(``/proc/net/udp*`` ``drops``, exact for udp_multicast), datagrams python-can could not
-decode, and frames the writer could not write.  Alive-counter gaps per message are
-reported too (they also count frames never sent, e.g. the plant's injected drops).
+(``/proc/net/udp*`` ``drops``, exact for udp_multicast), receive errors, and frames the
+writer could not write.  Datagrams that are no CAN frame at all are counted apart.
+Alive-counter gaps per message are reported too (they also count frames never sent, e.g.
+the plant's injected drops, and a gap of 16 frames looks like none).
 """
 
 from __future__ import annotations
@@ -200,7 +201,9 @@ class BusRecorder:
             "frames_logged": self.received - self.write_errors,
             "lost": lost,
             "socket_drops": socket_drops,  # None: this interface cannot tell
-            "undecodable": self.recv_errors,
+            "receive_errors": self.recv_errors,
+            # datagrams on the group that are no CAN frame at all (nothing to log)
+            "undecodable": int(getattr(self.bus, "undecodable", 0)),
             "write_errors": self.write_errors,
             "monitor_errors": self.listener_errors,
             "counter_gaps": {e[0].name: e[2][1] for e in self._counters.values() if e[2][1]},

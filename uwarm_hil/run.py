@@ -30,7 +30,13 @@ import can
 
 from controller.laws import LAWS
 from plant_emulator.dynamics import MODELS
-from uwarm_common.bus import add_bus_arguments, bus_flags, config_from_namespace, vcan_exists
+from uwarm_common.bus import (
+    ISOLATED_GROUP,
+    add_bus_arguments,
+    bus_flags,
+    config_from_namespace,
+    vcan_exists,
+)
 from uwarm_common.cli_support import (
     CURRENT_M_S,
     DURATION,
@@ -125,6 +131,8 @@ def demo_bus(args: argparse.Namespace) -> dict[str, Any] | None:
         if explicit["interface"] not in ("udp_multicast",) and not explicit.get("channel"):
             raise Refused(f"-i {explicit['interface']} without -c/--channel: the demo runs only "
                           "on a bus named on the command line")
+        if explicit["interface"] == "udp_multicast":
+            explicit.setdefault("channel", ISOLATED_GROUP)  # never CAN_CHANNEL's
         return explicit
     if "channel" in explicit:
         raise Refused("-c/--channel without -i/--interface: name both (e.g. -i socketcan -c "
@@ -135,8 +143,14 @@ def demo_bus(args: argparse.Namespace) -> dict[str, Any] | None:
     if vcan_exists("vcan0"):
         return {**explicit, "interface": "socketcan", "channel": "vcan0"}
     if is_isolated():
-        return {**explicit, "interface": "udp_multicast"}
+        return {**explicit, "interface": "udp_multicast", "channel": ISOLATED_GROUP}
     return None
+
+
+def forget_can_environment() -> None:
+    """The children (and a re-run in the namespace) must not pick up CAN_* either."""
+    for key in [k for k in os.environ if k.startswith("CAN_")]:
+        del os.environ[key]
 
 
 def _configured_elsewhere() -> str:
@@ -257,6 +271,7 @@ def main(args: argparse.Namespace) -> int:
     quiet_python_can()
     try:  # every refusal before any namespace or bus: one line, exit 2
         bus_cfg = demo_bus(args)
+        forget_can_environment()
         resolved = check_bus_config(bus_cfg) if bus_cfg is not None else {}
         run_dir = run_dir_path(args)
         ctrl_argv, plant_argv = child_commands(args, bus_cfg or {"interface": "udp_multicast"},

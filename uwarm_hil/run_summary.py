@@ -75,8 +75,8 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
         problems.append(f"controller ended in {ctrl['final_state']} ({ctrl.get('fault')})")
     if not bus_log["complete"]:
         problems.append(f"bus log incomplete: {bus_log['lost']} frames lost "
-                        f"(socket drops {bus_log['socket_drops']}, undecodable "
-                        f"{bus_log['undecodable']}, write errors {bus_log['write_errors']})")
+                        f"(socket drops {bus_log['socket_drops']}, receive errors "
+                        f"{bus_log['receive_errors']}, write errors {bus_log['write_errors']})")
     summary: dict[str, Any] = {
         "ok": not problems,
         "problems": problems,
