@@ -1,0 +1,1 @@
+"""The SM-PIDFC controller: pure control laws, the fuzzy gain tuner, and its CAN node."""

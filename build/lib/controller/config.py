@@ -1,0 +1,60 @@
+"""Controller configuration: TOML into frozen dataclasses (see ``controller.example.toml``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controller.laws import LawParams
+from controller.trajectory import Trajectory
+from uwarm_common.arm_model import ArmParams
+from uwarm_common.config import build, load_toml, require
+from uwarm_common.timing import RealtimeConfig
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    rate_hz: float = 1000.0
+    law: LawParams = field(default_factory=LawParams)
+    # The controller's nominal model: the paper's structure, its own parameters.  Smooth
+    # Coulomb term so encoder noise around zero speed does not chatter the feed-forward.
+    nominal: ArmParams = field(default_factory=lambda: ArmParams(coulomb_smoothing=0.02))
+    trajectory: Trajectory = field(default_factory=Trajectory)
+    velocity_bandwidth_hz: float = 40.0
+    feedback_timeout_periods: int = 3  # older feedback -> FAULT
+    crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
+    counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
+    enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)
+    lockstep: bool = False  # compute on each feedback frame instead of on a clock
+    phase_lock: bool = True  # align the wake-up to the feedback frames' arrival (SYNC style)
+    phase_target_us: float = 200.0  # wake this long after the feedback frame's arrival
+    status_period_ms: int = 10
+    duration_s: float = 0.0  # 0 = until stopped
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    dbc: str = ""  # empty: the packaged dbc/uwarm.dbc
+
+    def __post_init__(self) -> None:
+        require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")
+        require(self.velocity_bandwidth_hz > 0, "velocity_bandwidth_hz must be > 0")
+        require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")
+        require(self.crc_error_limit >= 1, "crc_error_limit must be >= 1")
+        require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
+        require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
+        require(self.duration_s >= 0, "duration_s must be >= 0")
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def with_model_error(nominal: ArmParams, error: float) -> ArmParams:
+    """A nominal model off by +-error: masses and drag high, added mass and friction low."""
+    up, down = 1.0 + error, 1.0 - error
+    return nominal.scaled(m1=up, m2=up, cd1=up, cd2=up, added_mass_scale=down, kc1=down,
+                          kc2=down, kv1=down, kv2=down)
+
+
+def load_controller_config(path: str | Path | None) -> ControllerConfig:
+    if path is None:
+        return ControllerConfig()
+    return build(ControllerConfig, load_toml(path), source=str(path))

@@ -1,0 +1,40 @@
+"""The paper's reference: q1 cosine-type, q2 sine-type, from rest at q = 0.
+
+q1d = A1 (1 - cos wt), q2d = A2 sin wt.  This is the only reading of "cosine and sine
+trajectories with zero initial conditions" that starts at q = 0 (see the errata).  With
+A1 = A2 the reference is a circle in the joint plane, centred at (A1, 0); the tip path in
+x-y is the image of that circle, a closed curve that is not exactly a circle.
+q2d starts with speed A2 w, so the arm must accelerate at once: the initial transient is
+part of what the laws are compared on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from uwarm_common.config import require
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    amplitude1: float = 0.5  # [rad]
+    amplitude2: float = 0.5  # [rad]
+    period: float = 10.0  # [s]
+
+    def __post_init__(self) -> None:
+        require(self.period > 0, f"period must be > 0 s, got {self.period}")
+        require(abs(self.amplitude1) <= math.pi and abs(self.amplitude2) <= math.pi,
+                "amplitudes must be within +-pi rad")
+
+    def sample(self, t: float, out: list[float]) -> None:
+        """Writes (q1d, q2d, q1d', q2d', q1d'', q2d'') at time t into ``out``."""
+        w = 2.0 * math.pi / self.period
+        c = math.cos(w * t)
+        s = math.sin(w * t)
+        out[0] = self.amplitude1 * (1.0 - c)
+        out[1] = self.amplitude2 * s
+        out[2] = self.amplitude1 * w * s
+        out[3] = self.amplitude2 * w * c
+        out[4] = self.amplitude1 * w * w * c
+        out[5] = -self.amplitude2 * w * w * s

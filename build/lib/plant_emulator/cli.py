@@ -1,0 +1,79 @@
+"""``uwarm-plant``: the emulated underwater arm on a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+
+from plant_emulator.dynamics import MODELS
+from plant_emulator.node import PlantNode, PlantNodeConfig
+from uwarm_common.cli_support import (
+    CURRENT_M_S,
+    MAX_WATCHDOG_MS,
+    NOISE_COUNTS,
+    PROBABILITY,
+    SUBSTEPS,
+    WATCHDOG_MS,
+    add_role_arguments,
+    check_limit,
+    parser_with_bus,
+    role_overrides,
+    serve,
+)
+from uwarm_common.config import build, load_toml
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = parser_with_bus("uwarm-plant", "Plant emulator: integrates the underwater arm, "
+                        "sends ENCODER_FEEDBACK, applies TORQUE_COMMAND.")
+    add_role_arguments(p, "stop after this many simulated seconds")
+    p.add_argument("--model", choices=MODELS, help="arm model structure")
+    p.add_argument("--watchdog-ms", type=WATCHDOG_MS, help="torque watchdog [ms] (default 20)")
+    p.add_argument("--substeps", type=SUBSTEPS, help="RK4 steps per period (default 5)")
+    p.add_argument("--drop-rate", type=PROBABILITY, help="inject frame loss (probability)")
+    p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="constant ocean current")
+    p.add_argument("--encoder-noise", type=NOISE_COUNTS, metavar="COUNTS",
+                   help="encoder noise (std)")
+    return p
+
+
+def configure(args: argparse.Namespace) -> PlantNodeConfig:
+    cfg = PlantNodeConfig()
+    if args.config:
+        cfg = build(PlantNodeConfig, load_toml(args.config), source=args.config)
+    plant = cfg.plant
+    if args.model:
+        plant = replace(plant, model=args.model)
+    if args.substeps is not None:
+        plant = replace(plant, substeps=args.substeps)
+    if args.current is not None:
+        plant = replace(plant, current=replace(plant.current, speed=args.current))
+    if args.encoder_noise is not None:
+        plant = replace(plant, encoder_noise_counts=args.encoder_noise)
+    changes = role_overrides(args) | {"plant": plant}
+    if args.drop_rate is not None:
+        changes["faults"] = replace(cfg.faults, bus=replace(cfg.faults.bus,
+                                                            drop_rate=args.drop_rate))
+    if args.watchdog_ms is not None:
+        changes["watchdog_ms"] = args.watchdog_ms
+    cfg = replace(cfg, **changes)  # type: ignore[arg-type]
+    check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    node = serve(args, lambda: configure(args),
+                 lambda cfg, codec, bus: PlantNode(cfg, bus, codec,
+                                                      run_dir=args.run_dir))
+    s = node.summary()
+    print(json.dumps({"steps": s["steps"], "latency_p99_us":
+                      s["encoder_to_torque_latency_us"].get("p99"),
+                      "watchdog_trips": s["watchdog_trips"]}), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,302 @@
+"""What every console script shares: bus flags, checked argument types, one-line errors
+(exit 2, before any bus is opened), signal handling."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import math
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any, NoReturn, Protocol, TypeVar
+
+import can
+
+from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.codec import Codec, DbcError, load_codec
+from uwarm_common.config import ConfigError
+from uwarm_common.netns import NamespaceError
+
+EXIT_CONFIG = 2
+
+# Safety caps: beyond these a lost controller leaves the drives on for too long.
+MAX_WATCHDOG_MS = 1000.0
+MAX_FEEDBACK_TIMEOUT_PERIODS = 1000
+MAX_RATE_HZ = 10000.0
+MAX_DURATION_S = 30 * 24 * 3600.0
+
+# python-can interfaces whose Python dependency is an optional extra of python-can
+PIP_EXTRA = {"serial": "serial", "seeedstudio": "seeedstudio", "neovi": "neovi",
+             "canalystii": "canalystii", "cantact": "cantact", "gs_usb": "gs-usb",
+             "nixnet": "nixnet", "udp_multicast": "multicast", "pcan": "pcan",
+             "sontheim": "sontheim", "canine": "canine", "zlgcan": "zlgcan",
+             "candle": "candle", "cvector": "cvector", "remote": "remote"}
+# interfaces that cannot open without these keys (python-can raises a TypeError)
+REQUIRED_KEYS = {"kvaser": ("channel",), "vector": ("channel",), "pcan": (),
+                 "socketcand": ("channel", "host", "port"), "serial": ("channel",),
+                 "slcan": ("channel",), "seeedstudio": ("channel",), "robotell": ("channel",)}
+
+
+def version() -> str:
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("uwarm-hil")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (and still exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def add_version(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+
+
+def parser_with_bus(prog: str, description: str) -> argparse.ArgumentParser:
+    parser = OneLineParser(prog=prog, description=description)
+    add_version(parser)
+    add_bus_arguments(parser)
+    return parser
+
+
+# ------------------------------------------------------------------ argument types
+def number(low: float | None = None, high: float | None = None, *, low_open: bool = False,
+           unit: str = "", integer: bool = False) -> Callable[[str], Any]:
+    """An argparse ``type=``: a finite number in a range, refused with what was expected."""
+    lo = "(" if low_open else "["
+    span = f"{lo}{'-inf' if low is None else f'{low:g}'}, {'inf' if high is None else f'{high:g}'}]"
+    what = f"{'an integer' if integer else 'a finite number'} in {span}{' ' + unit if unit else ''}"
+
+    def parse(text: str) -> Any:
+        try:
+            value: Any = int(text, 10) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {what}") from None
+        bad = (not math.isfinite(value) or (low is not None and (value < low or
+               (low_open and value == low))) or (high is not None and value > high))
+        if bad:
+            raise argparse.ArgumentTypeError(f"{text}: expected {what}")
+        return value
+
+    parse.__name__ = "integer" if integer else "number"  # argparse names the type in errors
+    return parse
+
+
+DURATION = number(0.0, MAX_DURATION_S, low_open=True, unit="s")
+RATE_HZ = number(10.0, MAX_RATE_HZ, unit="Hz")
+FRACTION = number(-0.9, 0.9)
+PROBABILITY = number(0.0, 1.0, low_open=False)
+WATCHDOG_MS = number(0.0, MAX_WATCHDOG_MS, low_open=True, unit="ms")
+FEEDBACK_PERIODS = number(1, MAX_FEEDBACK_TIMEOUT_PERIODS, integer=True, unit="periods")
+SUBSTEPS = number(1, 100, integer=True)
+CURRENT_M_S = number(0.0, 10.0, unit="m/s")
+NOISE_COUNTS = number(0.0, 1e6, unit="counts")
+COUNT = number(1, 10**9, integer=True)
+
+
+def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> None:
+    """The flags both roles take, beyond python-can's bus flags."""
+    parser.add_argument("--config", help="TOML configuration (see the *.example.toml files)")
+    parser.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
+    parser.add_argument("--duration", type=DURATION, help=duration_help)
+    parser.add_argument("--lockstep", action="store_true",
+                        help="one period per exchange of frames (repeatable, faster than real "
+                             "time)")
+    parser.add_argument("--no-realtime", action="store_true",
+                        help="do not ask for SCHED_FIFO, mlockall, gc freeze")
+    parser.add_argument("--run-dir", help="write the logs and the summary here on exit")
+
+
+def role_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """Config changes from the shared flags (``dataclasses.replace`` keywords)."""
+    from uwarm_common.timing import RealtimeConfig
+
+    changes: dict[str, object] = {}
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    if args.lockstep:
+        changes["lockstep"] = True
+    if args.no_realtime:
+        changes["realtime"] = RealtimeConfig(enabled=False)
+    if args.dbc:
+        changes["dbc"] = args.dbc
+    return changes
+
+
+def check_limit(name: str, value: float, low: float, high: float, unit: str,
+                low_open: bool = True) -> None:
+    """A safety limit from any source (flag or TOML): finite and within the cap."""
+    below = value <= low if low_open else value < low
+    if not math.isfinite(value) or below or value > high:
+        raise ConfigError(f"{name} = {value:g}: expected {'>' if low_open else '>='} {low:g} "
+                          f"and <= {high:g} {unit} (a larger value leaves the drives on after "
+                          "a lost node)")
+
+
+# ------------------------------------------------------------------ the bus
+def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
+    """Everything about a bus config that can be refused without opening it.  Returns the
+    resolved config; raises ``BusConfigError`` with one line naming the problem."""
+    from uwarm_common.bus import resolve_config, socketcan_available
+
+    try:
+        resolved = resolve_config(config)
+    except NamespaceError:
+        raise
+    except can.CanInterfaceNotImplementedError as exc:
+        if "Unknown interface type" in str(exc):
+            name = str(exc).split('"')[1] if '"' in str(exc) else "?"
+            raise BusConfigError(f"interface {name!r} is not a python-can interface; expected "
+                                 f"one of {', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+                                 ) from None
+        raise BusConfigError(str(exc)) from None
+    except Exception as exc:  # configparser errors: a malformed ~/.canrc
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BusConfigError(f"cannot read the python-can configuration (~/.canrc, "
+                             f"CAN_* variables): {type(exc).__name__}: {first}") from None
+    interface = str(resolved.get("interface", ""))
+    if interface not in can.interfaces.VALID_INTERFACES:
+        raise BusConfigError(f"interface {interface!r} is not a python-can interface; expected "
+                             f"one of {', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+    missing = [k for k in REQUIRED_KEYS.get(interface, ()) if resolved.get(k) in (None, "")]
+    if missing:
+        flags = {"channel": "-c/--channel"}
+        need = ", ".join(flags.get(k, f"--bus-kwargs {k}=...") for k in missing)
+        raise BusConfigError(f"interface {interface!r} needs {need}")
+    if interface == "socketcan" and not socketcan_available():
+        raise BusConfigError("interface 'socketcan': this kernel has no SocketCAN (AF_CAN: "
+                             "errno 97); load the can/vcan modules or use another interface "
+                             "(e.g. `uwarm-hil isolated -- ...` with -i udp_multicast)")
+    module = can.interfaces.BACKENDS.get(interface, ("", ""))[0]
+    if module:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise BusConfigError(f"interface {interface!r}: cannot import {exc.name or module}"
+                                 f"{_extra_hint(interface)}") from None
+    return resolved
+
+
+def _extra_hint(interface: str) -> str:
+    extra = PIP_EXTRA.get(interface)
+    return f"; install it with: pip install 'python-can[{extra}]'" if extra else ""
+
+
+class BusConfigError(ValueError):
+    """A bus cannot be opened as configured; the message is one line."""
+
+
+def open_checked_bus(config: dict[str, Any]) -> can.BusABC:
+    """Open a bus, with python-can's many failure types mapped to one ``BusConfigError``."""
+    check_bus_config(config)
+    try:
+        return open_bus(config)
+    except NamespaceError:
+        raise
+    except (can.CanInterfaceNotImplementedError, ImportError) as exc:
+        interface = str(config.get("interface", ""))
+        raise BusConfigError(f"interface {interface!r}: {exc}{_extra_hint(interface)}") \
+            from None
+    except (can.CanError, OSError, ValueError, TypeError) as exc:
+        raise BusConfigError(f"{type(exc).__name__}: {exc}") from None
+
+
+def quiet_python_can() -> None:
+    """python-can logs a warning per absent vendor library at import; our errors say it."""
+    logging.getLogger("can").setLevel(logging.ERROR)
+
+
+def open_bus_or_exit(namespace: argparse.Namespace) -> can.BusABC:
+    try:
+        return open_checked_bus(config_from_namespace(namespace))
+    except (NamespaceError, BusConfigError) as exc:
+        fail(f"cannot open the CAN bus: {exc}")
+
+
+def check_bus_or_exit(namespace: argparse.Namespace) -> dict[str, Any]:
+    try:
+        return check_bus_config(config_from_namespace(namespace))
+    except (NamespaceError, BusConfigError) as exc:
+        fail(f"cannot open the CAN bus: {exc}")
+
+
+def fail(message: str, code: int = EXIT_CONFIG) -> NoReturn:
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def config_guard(build: Callable[[], Any]) -> Any:
+    """Run a configure step; a config or DBC mistake exits 2 before any frame is sent."""
+    try:
+        return build()
+    except (ConfigError, DbcError) as exc:
+        fail(str(exc))
+    except ValueError as exc:  # a dataclass range check after a flag override
+        fail(f"invalid setting: {exc}")
+
+
+def on_stop_signals(handler: Callable[..., None]) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+
+
+class Node(Protocol):
+    bus: can.BusABC
+
+    def run(self) -> None: ...
+    def stop(self, *_: object) -> None: ...
+    def save(self, run_dir: str) -> None: ...
+
+
+class HasDbc(Protocol):
+    @property
+    def dbc(self) -> str: ...
+
+
+C = TypeVar("C", bound=HasDbc)
+N = TypeVar("N", bound=Node)
+
+
+def check_run_dir(path: str | None) -> None:
+    """The run folder must be creatable and writable before anything starts."""
+    if not path:
+        return
+    from pathlib import Path
+
+    d = Path(path)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = d / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        fail(f"run folder {d}: not writable ({exc.strerror or exc}); expected a writable "
+             "directory")
+
+
+def serve(args: argparse.Namespace, configure: Callable[[], C],
+          make_node: Callable[[C, Codec, can.BusABC], N]) -> N:
+    """A role's whole life: configure (exit 2 on mistakes, before any frame), open the bus,
+    run until done or signalled, and always leave the logs and close the bus."""
+    quiet_python_can()
+    cfg = config_guard(configure)
+    codec = config_guard(lambda: load_codec(cfg.dbc or None))
+    check_run_dir(getattr(args, "run_dir", None))
+    check_bus_or_exit(args)
+    node: N = config_guard(lambda: make_node(cfg, codec, open_bus_or_exit(args)))
+    on_stop_signals(node.stop)
+    try:
+        node.run()
+    finally:
+        if getattr(args, "run_dir", None):
+            node.save(args.run_dir)
+        node.bus.shutdown()
+    return node

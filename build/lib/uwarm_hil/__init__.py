@@ -1,0 +1,1 @@
+"""The launcher and experiments (``uwarm-hil``): it alone may use both roles' packages."""

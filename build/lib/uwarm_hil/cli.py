@@ -1,0 +1,45 @@
+"""``uwarm-hil``: the launcher and the experiments, one subcommand per module."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from uwarm_common.cli_support import OneLineParser, add_version, quiet_python_can
+from uwarm_hil import (
+    busload,
+    bustest,
+    examples,
+    inject,
+    isolated,
+    operator,
+    paper,
+    pareto,
+    replay,
+    report,
+    run,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="uwarm-hil",
+        description="Underwater-arm SM-PIDFC hardware-in-the-loop: run the controller against "
+                    "the emulated arm over CAN, reproduce the paper, inspect the bus.")
+    add_version(parser)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in (run, paper, pareto, report, replay, operator, busload, bustest, inject,
+                   isolated, examples):
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    quiet_python_can()
+    args = build_parser().parse_args(argv)
+    code: int = args.func(args)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,33 @@
+"""``uwarm-hil isolated -- CMD ...``: run a command tree on the isolated loopback bus.
+
+A fresh private network namespace holding only ``lo`` (multicast on, 224.0.0.0/4 routed to
+it), so python-can's udp_multicast bus connects processes without touching any network.
+Inside, use ``-i udp_multicast`` (the group defaults to 239.74.163.2, hop limit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from uwarm_common.cli_support import add_version
+from uwarm_common.netns import NamespaceError, call_forwarding, isolated_command
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("isolated", help="run a command inside an isolated loopback namespace",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
+    p.add_argument("cmd", nargs=argparse.REMAINDER, help="the command (after --)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    cmd = [c for c in args.cmd if c != "--"] if args.cmd[:1] == ["--"] else list(args.cmd)
+    if not cmd:
+        cmd = ["sh"]
+    try:
+        return call_forwarding(isolated_command(cmd))
+    except NamespaceError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2

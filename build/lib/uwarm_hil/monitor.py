@@ -1,0 +1,91 @@
+"""What the launcher reads from the bus while a run goes: the controller's state (confirmed
+by two status frames in a row, so one odd or spoofed frame changes nothing), its missed
+cycles, the tracking error while ACTIVE, the plant's time, and the zero-torque frames the
+controller sends when it stops."""
+
+from __future__ import annotations
+
+import threading
+
+import can
+
+from uwarm_common.codec import Codec
+from uwarm_common.protocol import State
+
+CONFIRMATIONS = 2  # identical status frames in a row before the state is believed
+
+
+def state_name(value: float) -> str:
+    try:
+        return State(int(value)).name
+    except ValueError:
+        return f"UNKNOWN({int(value)})"
+
+
+class LiveMonitor:
+    """Called by the recorder thread with each frame; read by the launcher's main loop."""
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.counts: dict[int, int] = {}
+        self._status = codec["CONTROLLER_STATUS"]
+        self._tracking = codec["CONTROLLER_TRACKING"]
+        self._plant = codec["PLANT_STATUS"]
+        self._torque = codec["TORQUE_COMMAND"]
+        self._scratch = {c.frame_id: [0.0] * len(c.signal_names)
+                         for c in (self._status, self._tracking, self._plant, self._torque)}
+        self._i_state = self._status.index("CtrlStatus_State")
+        self._i_overruns = self._status.index("CtrlStatus_Overruns")
+        self._i_e = self._tracking.indices("CtrlTracking_E1", "CtrlTracking_E2")
+        self._i_sim = self._plant.index("PlantStatus_SimTime")
+        self._i_tq = self._torque.indices("TorqueCmd_Joint1", "TorqueCmd_Joint2",
+                                          "TorqueCmd_Enable")
+        self.state = "-"
+        self._candidate = ("-", 0)
+        self.states_seen: set[str] = set()
+        self.overruns: int | None = None
+        self.e_sq = 0.0
+        self.e_n = 0
+        self.sim_time: float | None = None
+        self.zero_torque_frames = 0  # enable off, both torques zero
+        self.lock = threading.Lock()
+
+    def __call__(self, msg: can.Message) -> None:
+        fid = msg.arbitration_id
+        with self.lock:
+            self.counts[fid] = self.counts.get(fid, 0) + 1
+            out = self._scratch.get(fid)
+            if out is None or msg.is_error_frame or msg.is_remote_frame:
+                return
+            if fid == self._status.frame_id:
+                if self._status.decode(msg.data, out) == 0:
+                    self._on_status(state_name(out[self._i_state]), int(out[self._i_overruns]))
+            elif fid == self._tracking.frame_id:
+                if self.state == "ACTIVE" and self._tracking.decode(msg.data, out) == 0:
+                    e1, e2 = out[self._i_e[0]], out[self._i_e[1]]
+                    self.e_sq += e1 * e1 + e2 * e2
+                    self.e_n += 1
+            elif fid == self._plant.frame_id:
+                if self._plant.decode(msg.data, out) == 0:
+                    self.sim_time = out[self._i_sim]
+            elif self._torque.decode(msg.data, out) == 0:
+                t1, t2, enable = (out[i] for i in self._i_tq)
+                if enable < 0.5 and t1 == 0.0 and t2 == 0.0:
+                    self.zero_torque_frames += 1
+
+    def _on_status(self, name: str, overruns: int) -> None:
+        seen, n = self._candidate
+        self._candidate = (name, n + 1 if name == seen else 1)
+        if self._candidate[1] >= CONFIRMATIONS:
+            self.state = name
+            self.states_seen.add(name)
+            self.overruns = overruns
+
+    def line(self, elapsed: float) -> str:
+        with self.lock:
+            cycles = self.counts.get(self._torque.frame_id, 0)
+            rms = f"{(self.e_sq / self.e_n) ** 0.5 * 1e3:7.3f}" if self.e_n else "      -"
+            sim = f"{self.sim_time:6.2f}" if self.sim_time is not None else "     -"
+            missed = f"{self.overruns:4d}" if self.overruns is not None else "   -"
+            return (f"\r  {elapsed:6.1f} s  plant t {sim} s  torque frames {cycles:7d}  "
+                    f"missed {missed}  {self.state:6s}  e_rms {rms} mrad ")

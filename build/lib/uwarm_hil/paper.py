@@ -1,0 +1,142 @@
+"""``uwarm-hil paper``: the paper's comparison of the three laws, in simulated time.
+
+Prints and saves the "percentage of tracking error" table (our definition next to it),
+RMS/max errors, torque RMS/peak, chattering and the Lyapunov monitor, for both plants, and
+figures in the spirit of the paper's Fig. 6-9.  Deterministic: same output every run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.laws import LAWS, LawName
+from uwarm_common.arm_model import MODELS, Model
+from uwarm_common.cli_support import add_version
+from uwarm_common.config import to_dict
+from uwarm_common.timing import write_json_atomic
+from uwarm_hil import experiment
+from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.sim import Measurement, SimResult, simulate
+
+DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "
+              "pooled over the whole run (RMS tracking error relative to RMS reference motion)")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("paper", help="reproduce the paper's SMC vs SM-PIDFC comparison",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
+    p.add_argument("--duration", type=float, default=experiment.DURATION_S)
+    p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
+                   help="ideal q, q' (the paper's assumption) or encoder counts + estimator")
+    p.add_argument("--out", default="results/paper", help="output folder")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=main)
+
+
+def run_case(plant: Model, law: LawName, duration: float, measurement: Measurement,
+             scale: float = 1.0) -> tuple[dict[str, Any], SimResult]:
+    cfg = experiment.controller_config(plant, law, scale)
+    result = simulate(cfg, experiment.plant_config(plant), duration, measurement)
+    m = metrics_of(result)
+    m["gains"] = {"smc_gain" if law == "smc" else "n1": list(cfg.law.smc_gain if law == "smc"
+                                                             else cfg.law.n1)}
+    if law != "smc":
+        m["gains"]["n2"] = list(cfg.law.n2)
+    return m, result
+
+
+def metrics_of(result: SimResult) -> dict[str, Any]:
+    tr = result.trace
+    m = tracking_metrics(result.col("t"), tr[:, 1:3], tr[:, 5:7], tr[:, 7:9], result.period)
+    m["lyapunov_violation_rate"] = (result.lyapunov_violations / result.lyapunov_checked
+                                    if result.lyapunov_checked else 0.0)
+    return m
+
+
+def _job(args: tuple[Model, LawName, float, Measurement, str | None]) -> dict[str, Any]:
+    plant, law, duration, measurement, plot_dir = args
+    m, result = run_case(plant, law, duration, measurement)
+    if plot_dir:
+        from uwarm_hil.plots import tracking_figures
+
+        tr = result.trace
+        kf = tr[:, 15:17] if law != "smc" else None
+        tracking_figures(Path(plot_dir), f"{law} ({plant} plant)", tr[:, 0], tr[:, 1:3],
+                         tr[:, 5:7], tr[:, 7:9], kf, tr[:, 11:13])
+        np.savez_compressed(Path(plot_dir) / "trace.npz", trace=tr)
+    return {"plant": plant, "law": law, "metrics": m}
+
+
+def main(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(plant, law, args.duration, args.measurement,
+             None if args.no_plots else str(out / plant / law))
+            for plant in MODELS for law in LAWS]
+    print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(_job, jobs))
+    table: dict[str, dict[str, Any]] = {plant: {} for plant in MODELS}
+    for r in results:
+        table[r["plant"]][r["law"]] = r["metrics"]
+    write_json_atomic(out / "table.json", table["paper"])
+    write_json_atomic(out / "table_cylinder.json", table["cylinder"])
+    write_json_atomic(out / "experiment.json", {
+        "definition": DEFINITION, "duration_s": args.duration, "measurement": args.measurement,
+        "nominal_error_paper_plant": experiment.NOMINAL_ERROR,
+        "gain_margin": experiment.GAIN_MARGIN,
+        "uncertainty_bound_nm": list(experiment.design_bound()),
+        "paper_reported_percent": experiment.PAPER_REPORTED,
+        "controller_config_example": to_dict(experiment.controller_config("paper",
+                                                                          "sm_pidfc_exp")),
+        "cylinder": table["cylinder"],
+    })
+    md = render_markdown(table, args)
+    (out / "table.md").write_text(md)
+    print(md)
+    if not args.no_plots:
+        from uwarm_hil.figures import comparison_figure, fuzzy_surface_figure
+
+        fuzzy_surface_figure(out / "fuzzy_surface.png")
+        for plant in MODELS:
+            comparison_figure(out / f"comparison_{plant}.png", out / plant, LAWS, plant)
+    from uwarm_hil.report import render
+
+    print(f"wrote {out}/table.json, table.md, figures; report {render(out)}", file=sys.stderr)
+    return 0
+
+
+def render_markdown(table: dict[str, dict[str, Any]], args: argparse.Namespace) -> str:
+    lines = [f"# Paper experiment ({args.duration:g} s, {args.measurement} measurement)", "",
+             f"Definition: {DEFINITION}.", ""]
+    for plant in MODELS:
+        lines += [f"## {plant} plant", "",
+                  "| law | % tracking error | paper's % | RMS e1, e2 [mrad] | max e1, e2 [mrad] "
+                  "| torque RMS [N m] | torque peak [N m] | torque TV [N m/s] | HF power >50 Hz "
+                  "| Eq. 27 violations |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for law in LAWS:
+            m = table[plant][law]
+            lines.append(
+                f"| {law} | {m['percent_tracking_error']:.3f} | "
+                f"{experiment.PAPER_REPORTED[law]:g} | "
+                f"{m['rms_error_rad'][0] * 1e3:.2f}, {m['rms_error_rad'][1] * 1e3:.2f} | "
+                f"{m['max_error_rad'][0] * 1e3:.2f}, {m['max_error_rad'][1] * 1e3:.2f} | "
+                f"{m['torque_rms_nm'][0]:.2f}, {m['torque_rms_nm'][1]:.2f} | "
+                f"{m['torque_peak_nm'][0]:.1f}, {m['torque_peak_nm'][1]:.1f} | "
+                f"{m['chattering_tv_nm_per_s']:.1f} | {m['torque_hf_power_fraction']:.3f} | "
+                f"{100 * m['lyapunov_violation_rate']:.1f} % |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def dump(obj: Any) -> str:
+    return json.dumps(obj, indent=2)

@@ -1,0 +1,79 @@
+"""``uwarm-hil pareto``: tracking error against chattering, one front per law.
+
+Each law's gains are scaled together (x1/8 .. x8 of the default, which is x1) and run on
+the design case.  A law is better at a chattering level if its front lies below the others
+there; the stars are the default gains.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from controller.laws import LAWS, LawName
+from uwarm_common.arm_model import MODELS, Model
+from uwarm_common.cli_support import add_version
+from uwarm_common.timing import write_json_atomic
+from uwarm_hil.paper import run_case
+
+SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pareto", help="sweep gains: tracking error vs chattering per law",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
+    p.add_argument("--plant", choices=MODELS, default="paper")
+    p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--scales", type=float, nargs="+", default=list(SCALES))
+    p.add_argument("--out", default="results/pareto")
+    p.set_defaults(func=main)
+
+
+def _job(a: tuple[Model, LawName, float, float]) -> dict[str, Any]:
+    plant, law, duration, scale = a
+    m, _ = run_case(plant, law, duration, "ideal", scale)
+    return {"law": law, "scale": scale, "error": m["percent_tracking_error"],
+            "chattering": m["chattering_tv_nm_per_s"], "metrics": m}
+
+
+def best_law_by_level(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """For each point's chattering level: the law with the lowest error at or below it."""
+    levels = sorted({p["chattering"] for p in points})
+    out = []
+    for level in levels:
+        best: dict[str, float] = {}
+        for p in points:
+            if p["chattering"] <= level:
+                best[p["law"]] = min(best.get(p["law"], float("inf")), p["error"])
+        winner = min(best, key=lambda k: best[k])
+        out.append({"chattering_budget": level, "best_law": winner, "error": best[winner]})
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(args.plant, law, args.duration, s) for law in LAWS for s in args.scales]
+    print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        points = list(pool.map(_job, jobs))
+    verdict = best_law_by_level(points)
+    write_json_atomic(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,
+                                            "points": points, "best_by_budget": verdict})
+    from uwarm_hil.figures import pareto_figure  # matplotlib: the plots extra
+
+    pareto_figure(out / "pareto.png", points,
+                  f"{args.plant} plant, {args.duration:g} s: error vs chattering")
+    print(f"{'law':15s} {'scale':>6s} {'error %':>9s} {'TV N m/s':>10s}")
+    for p in points:
+        print(f"{p['law']:15s} {p['scale']:6g} {p['error']:9.3f} {p['chattering']:10.1f}")
+    print("\nbest law under a chattering budget (lowest error with TV <= budget):")
+    for v in verdict:
+        print(f"  TV <= {v['chattering_budget']:10.2f} N m/s: {v['best_law']:14s} "
+              f"{v['error']:.3f} %")
+    print(f"wrote {out}/pareto.json and pareto.png", file=sys.stderr)
+    return 0

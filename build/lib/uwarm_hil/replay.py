@@ -1,0 +1,179 @@
+"""``uwarm-hil replay RUN/bus.log``: a run rebuilt from its frames alone.
+
+Decodes the candump log with the DBC codec (CRC and counters checked, rejects counted) into
+the joint angles the plant reported, the torques the controller commanded, and the
+encoder -> torque latency as the bus saw it (torque frame time minus the time of the encoder
+frame it echoes).  With ``--rerun`` the controller runs open loop against the recorded
+feedback, with the run's law or another (``--law``), and the new torques are compared with
+the recorded ones: a law change checked offline, no plant and no bus needed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from controller.config import ControllerConfig
+from controller.core import ControllerCore
+from controller.laws import LAWS
+from uwarm_common.cli_support import add_version
+from uwarm_common.codec import Codec, Receiver, Status, load_codec
+from uwarm_common.config import build
+from uwarm_common.timing import percentiles, write_json_atomic
+
+FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog")
+TORQUE_COLUMNS = ("t", "counter", "echo", "tau1", "tau2", "enable", "latency_us")
+
+
+@dataclass
+class Replay:
+    feedback: np.ndarray  # FEEDBACK_COLUMNS
+    torque: np.ndarray  # TORQUE_COLUMNS
+    rejected: dict[str, int]
+    frames: int
+    counts_per_rev: int
+
+
+def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
+    codec = codec or load_codec()
+    enc, tq = codec["ENCODER_FEEDBACK"], codec["TORQUE_COMMAND"]
+    rx_enc, rx_tq = Receiver(enc, 14), Receiver(tq, 14)
+    cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
+    rad = 2.0 * np.pi / cpr
+    ie = [enc.index(n) for n in ("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",
+                                 "Encoder_WatchdogTripped")]
+    it = [tq.index(n) for n in ("TorqueCmd_Counter", "TorqueCmd_EchoCounter",
+                                "TorqueCmd_Joint1", "TorqueCmd_Joint2", "TorqueCmd_Enable")]
+    feedback: list[tuple[float, ...]] = []
+    torque: list[tuple[float, ...]] = []
+    sent_at = [float("nan")] * 16
+    frames = 0
+    with can.LogReader(str(path)) as reader:
+        for msg in reader:
+            frames += 1
+            if msg.arbitration_id == enc.frame_id:
+                if rx_enc.accept(msg.data) == Status.OK:
+                    v = rx_enc.values
+                    c = int(v[ie[0]])
+                    sent_at[c] = msg.timestamp
+                    feedback.append((msg.timestamp, c, v[ie[1]], v[ie[2]], v[ie[1]] * rad,
+                                     v[ie[2]] * rad, v[ie[3]]))
+            elif msg.arbitration_id == tq.frame_id and rx_tq.accept(msg.data) == Status.OK:
+                v = rx_tq.values
+                echo = int(v[it[1]])
+                latency = (msg.timestamp - sent_at[echo]) * 1e6
+                torque.append((msg.timestamp, v[it[0]], echo, v[it[2]], v[it[3]], v[it[4]],
+                               latency))
+    rejected = {f"{name}:{Status(i).name}": n for name, rx in (("encoder", rx_enc),
+                                                                ("torque", rx_tq))
+                for i, n in enumerate(rx.rejected) if n}
+    return Replay(np.array(feedback).reshape(-1, len(FEEDBACK_COLUMNS)),
+                  np.array(torque).reshape(-1, len(TORQUE_COLUMNS)), rejected, frames, cpr)
+
+
+def first_responses(r: Replay) -> np.ndarray:
+    """The torque frames that answer a feedback frame for the first time (not re-sends)."""
+    tq = r.torque
+    if len(tq) == 0:
+        return tq
+    keep = np.ones(len(tq), dtype=bool)
+    keep[1:] = tq[1:, 2] != tq[:-1, 2]
+    return tq[keep]
+
+
+def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
+    """Open loop: the controller core on the recorded feedback (from the first enabled
+    torque on).  Returns (n, 2) torques, one per feedback frame used."""
+    core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
+                          cfg.velocity_bandwidth_hz)
+    tq = first_responses(r)
+    enabled = tq[tq[:, 5] > 0.5]
+    if len(enabled) == 0:
+        return np.zeros((0, 2))
+    start_counter = int(enabled[0, 2])
+    fb = r.feedback
+    idx = int(np.argmax((fb[:, 1] == start_counter) & (fb[:, 0] <= enabled[0, 0])))
+    out = []
+    ref_cycles = 0
+    prev = None
+    for row in fb[idx:]:
+        steps = 1 if prev is None else (int(row[1]) - prev) & 0xF
+        prev = int(row[1])
+        if steps == 0:
+            continue
+        ref_cycles += steps if ref_cycles else 1
+        tau = core.from_counts((ref_cycles - 1) * cfg.period, row[2], row[3], max(1, steps))
+        out.append((tau[0], tau[1]))
+    return np.array(out)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="rebuild a run from its bus.log (and re-run a law on it)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
+    p.add_argument("log", help="a bus log (candump bus.log; .asc, .blf, .csv)")
+    p.add_argument("--rerun", action="store_true", help="run the controller open loop on it")
+    p.add_argument("--law", choices=LAWS, help="law for --rerun (default: the run's)")
+    p.add_argument("--out", help="write replay.json and CSVs here (default: next to the log)")
+    p.set_defaults(func=main)
+
+
+def run_config(log: Path) -> ControllerConfig:
+    summary = log.parent / "controller_summary.json"
+    if summary.exists():
+        data = json.loads(summary.read_text()).get("config", {})
+        return build(ControllerConfig, data, source=str(summary))
+    return ControllerConfig()
+
+
+def main(args: argparse.Namespace) -> int:
+    log = Path(args.log)
+    if not log.is_file():
+        print(f"error: {log}: no such log file; expected a bus log (bus.log, .asc, .blf, .csv)",
+              file=sys.stderr)
+        return 2
+    try:
+        r = read_log(log)
+    except Exception as exc:  # python-can's readers raise many types for a non-log file
+        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+        print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
+              "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
+        return 2
+    if r.frames == 0:
+        print(f"error: {log}: no CAN frames in it; expected a bus log written by "
+              "`uwarm-hil run`", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else log.parent
+    out.mkdir(parents=True, exist_ok=True)
+    first = first_responses(r)
+    result: dict[str, Any] = {
+        "frames": r.frames, "feedback_frames": len(r.feedback), "torque_frames": len(r.torque),
+        "rejected": r.rejected,
+        "latency_us_bus": percentiles(first[:, 6]) if len(first) else {"n": 0},
+    }
+    np.savetxt(out / "replay_feedback.csv", r.feedback, delimiter=",", fmt="%.17g",
+               header=",".join(FEEDBACK_COLUMNS), comments="")
+    np.savetxt(out / "replay_torque.csv", r.torque, delimiter=",", fmt="%.17g",
+               header=",".join(TORQUE_COLUMNS), comments="")
+    if args.rerun:
+        cfg = run_config(log)
+        if args.law:
+            cfg = replace(cfg, law=replace(cfg.law, law=args.law))
+        new = rerun(r, cfg)
+        old = first[first[:, 5] > 0.5][:, 3:5]
+        n = min(len(new), len(old))
+        diff = new[:n] - old[:n]
+        result["rerun"] = {"law": cfg.law.law, "steps": n,
+                           "max_abs_diff_nm": float(np.abs(diff).max()) if n else None,
+                           "rms_diff_nm": [float(v) for v in np.sqrt(np.mean(diff**2, axis=0))]
+                           if n else None}
+    write_json_atomic(out / "replay.json", result)
+    print(json.dumps(result, indent=2))
+    return 0

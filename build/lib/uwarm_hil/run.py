@@ -1,0 +1,443 @@
+"""``uwarm-hil run``: plant, controller and a bus recorder on one bus, then a run folder.
+
+The demo runs only on a bus named on the command line (-i/-c), on ``vcan0`` when it exists,
+or on the isolated loopback bus (this command re-executes itself inside a fresh private
+network namespace).  It never follows ~/.canrc or CAN_INTERFACE/CAN_CHANNEL: those may name
+a real arm's bus.  The launcher is the bus's OPERATOR node and its recorder: it writes
+``bus.log`` (candump; or --log-format) and shows a live status line from the status frames.
+
+It always ends: the controller must reach ACTIVE within --startup-timeout, then the run lasts
+--duration, a FAULT or ESTOP ends it early, and the stop is bounded.  SIGINT/SIGTERM stop it
+in order (controller first, its zero-torque frames awaited on the bus, then the plant), the
+summary is written, and the exit status is 130/143.  Exit 0 only for a complete, healthy run;
+1 with ``problems`` in summary.json otherwise; 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from controller.laws import LAWS
+from plant_emulator.dynamics import MODELS
+from uwarm_common.bus import (
+    ISOLATED_GROUP,
+    add_bus_arguments,
+    bus_flags,
+    config_from_namespace,
+    vcan_exists,
+)
+from uwarm_common.cli_support import (
+    CURRENT_M_S,
+    DURATION,
+    FEEDBACK_PERIODS,
+    FRACTION,
+    PROBABILITY,
+    WATCHDOG_MS,
+    BusConfigError,
+    add_version,
+    check_bus_config,
+    number,
+    open_checked_bus,
+    quiet_python_can,
+)
+from uwarm_common.codec import Codec, DbcError, load_codec
+from uwarm_common.config import ConfigError
+from uwarm_common.netns import (
+    ENV_MARK,
+    NamespaceError,
+    call_forwarding,
+    die_with_parent,
+    is_isolated,
+    isolated_command,
+)
+from uwarm_common.protocol import OpCommand
+from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
+from uwarm_hil.monitor import LiveMonitor
+from uwarm_hil.operator import OperatorLink
+
+STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
+STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
+ZERO_TORQUE_WAIT_S = 3.0
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+DEMO_FEEDBACK_TIMEOUT = 50
+DEMO_WATCHDOG_MS = 50.0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the HIL pair (plant + controller) and log everything",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
+    add_bus_arguments(p)
+    p.add_argument("--duration", type=DURATION, default=10.0, help="seconds of motion (10)")
+    p.add_argument("--startup-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
+                   default=STARTUP_TIMEOUT_S, metavar="S",
+                   help=f"give up when the controller is not ACTIVE after this long "
+                        f"({STARTUP_TIMEOUT_S:g})")
+    p.add_argument("--law", choices=LAWS, default="sm_pidfc_exp")
+    p.add_argument("--model", choices=MODELS, default="cylinder", help="plant arm model")
+    p.add_argument("--lockstep", action="store_true",
+                   help="plant advances per torque frame: repeatable, faster than real time")
+    p.add_argument("--no-phase-lock", action="store_true",
+                   help="controller deadlines free-running instead of locked to feedback")
+    p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
+    p.add_argument("--feedback-timeout", type=FEEDBACK_PERIODS, default=DEMO_FEEDBACK_TIMEOUT,
+                   metavar="PERIODS",
+                   help=f"controller feedback timeout for the demo ({DEMO_FEEDBACK_TIMEOUT}; the "
+                        "controller's own default, 3, is for a real-time host: shared VMs "
+                        "stall for 20+ ms)")
+    p.add_argument("--watchdog-ms", type=WATCHDOG_MS, default=DEMO_WATCHDOG_MS,
+                   help=f"plant torque watchdog for the demo ({DEMO_WATCHDOG_MS:g}; the plant's "
+                        "default is 20)")
+    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
+                   help="controller's nominal model off by +-FRACTION")
+    p.add_argument("--drop-rate", type=PROBABILITY, help="plant-side frame loss (probability)")
+    p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
+    p.add_argument("--controller-config", help="controller TOML")
+    p.add_argument("--plant-config", help="plant TOML")
+    p.add_argument("--out", help="run folder (default runs/<time>-<law>-<mode>)")
+    p.add_argument("--log-format", choices=sorted(LOG_SUFFIX), default="candump",
+                   help="bus log format, python-can's writers (candump: bus.log)")
+    p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
+                   help="rotate the bus log at this size (python-can's SizedRotatingLogger)")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.set_defaults(func=main)
+
+
+# ------------------------------------------------------------------ which bus
+class Refused(ValueError):
+    """Bad input for the demo: one line, exit 2."""
+
+
+def demo_bus(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The demo's bus from the command line only; None: re-run in an isolated namespace."""
+    explicit = config_from_namespace(args)
+    ignored = _configured_elsewhere()
+    if "interface" in explicit:
+        if explicit["interface"] == "virtual":
+            raise Refused("-i virtual: python-can's virtual bus connects threads of one "
+                          "process, not the launcher's three processes; use vcan0 or leave "
+                          "-i out for the isolated bus")
+        if explicit["interface"] not in ("udp_multicast",) and not explicit.get("channel"):
+            raise Refused(f"-i {explicit['interface']} without -c/--channel: the demo runs only "
+                          "on a bus named on the command line")
+        if explicit["interface"] == "udp_multicast":
+            explicit.setdefault("channel", ISOLATED_GROUP)  # never CAN_CHANNEL's
+        return explicit
+    if "channel" in explicit:
+        raise Refused("-c/--channel without -i/--interface: name both (e.g. -i socketcan -c "
+                      "vcan0)")
+    if ignored:
+        print(f"note: ignoring {ignored}: the demo runs only on a bus named with -i/-c, on "
+              "vcan0, or on the isolated bus", file=sys.stderr)
+    if vcan_exists("vcan0"):
+        return {**explicit, "interface": "socketcan", "channel": "vcan0"}
+    if is_isolated():
+        return {**explicit, "interface": "udp_multicast", "channel": ISOLATED_GROUP}
+    return None
+
+
+def forget_can_environment() -> None:
+    """The children (and a re-run in the namespace) must not pick up CAN_* either."""
+    for key in [k for k in os.environ if k.startswith("CAN_")]:
+        del os.environ[key]
+
+
+def _configured_elsewhere() -> str:
+    """What ~/.canrc / CAN_* would have chosen (to say we ignore it), or ''."""
+    try:
+        cfg = can.util.load_config()
+    except can.CanInterfaceNotImplementedError:
+        return ""
+    except Exception as exc:  # a malformed ~/.canrc does not matter to the demo
+        return f"the python-can configuration (unreadable: {type(exc).__name__})"
+    if not cfg.get("interface"):
+        return ""
+    where = "CAN_INTERFACE/CAN_CHANNEL" if os.environ.get("CAN_INTERFACE") else "~/.canrc"
+    return f"{where} ({cfg.get('interface')} {cfg.get('channel') or ''})".replace(" )", ")")
+
+
+# ------------------------------------------------------------------ the children
+def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: Path
+                   ) -> tuple[list[str], list[str]]:
+    common = [*bus_flags(bus_cfg), "--run-dir", str(run_dir)]
+    if args.no_realtime:
+        common.append("--no-realtime")
+    ctrl = ["--law", args.law, "--enable-on-start", "--feedback-timeout",
+            str(args.feedback_timeout), *common]
+    plant = ["--model", args.model, "--watchdog-ms", str(args.watchdog_ms), *common]
+    if args.lockstep:  # the plant ends the run; in real time the launcher does
+        ctrl.append("--lockstep")
+        plant += ["--lockstep", "--duration", str(args.duration)]
+    if args.no_phase_lock:
+        ctrl.append("--no-phase-lock")
+    if args.model_error is not None:
+        ctrl += ["--model-error", str(args.model_error)]
+    if args.drop_rate is not None:
+        plant += ["--drop-rate", str(args.drop_rate)]
+    if args.current is not None:
+        plant += ["--current", str(args.current)]
+    if args.controller_config:
+        ctrl += ["--config", args.controller_config]
+    if args.plant_config:
+        plant += ["--config", args.plant_config]
+    return ctrl, plant
+
+
+def check_children(ctrl: list[str], plant: list[str]) -> None:
+    """Parse and configure both nodes here exactly as they will: a mistake is refused
+    before any bus is opened, not found in a child's log."""
+    from controller import cli as controller_cli
+    from plant_emulator import cli as plant_cli
+
+    for module, argv in ((controller_cli, ctrl), (plant_cli, plant)):
+        ns = module.build_parser().parse_args(argv)  # exits 2 itself on a bad flag
+        try:
+            cfg = module.configure(ns)
+            if cfg.dbc:
+                load_codec(cfg.dbc)
+        except (ConfigError, DbcError) as exc:
+            raise Refused(str(exc)) from None
+        except ValueError as exc:
+            raise Refused(f"invalid setting: {exc}") from None
+
+
+def run_dir_path(args: argparse.Namespace) -> Path:
+    mode = "lockstep" if args.lockstep else "realtime"
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path(args.out or f"runs/{stamp}-{args.law}-{mode}").resolve()
+
+
+def prepare_run_dir(run_dir: Path) -> None:
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise Refused(f"run folder {run_dir}: not writable ({exc.strerror or exc}); expected a "
+                      "writable directory (--out)") from None
+
+
+def start(module: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    """A node that dies with the launcher (PDEATHSIG) and ignores the terminal's Ctrl-C
+    (own process group): the launcher stops it, in order."""
+    with log.open("w") as out:
+        return subprocess.Popen([sys.executable, "-m", module, *argv], stdout=out,
+                                stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
+
+
+def stop_process(proc: subprocess.Popen[bytes], problems: list[str], name: str) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        problems.append(f"{name} did not stop within {STOP_TIMEOUT_S:g} s of SIGTERM: killed")
+        proc.kill()
+        proc.wait()
+
+
+def wait_until(predicate: Any, timeout: float, *, step: float = 0.01) -> bool:
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() >= end:
+            return False
+        time.sleep(step)
+    return True
+
+
+# ------------------------------------------------------------------ the run
+@dataclass
+class Outcome:
+    problems: list[str] = field(default_factory=list)
+    signal_name: str | None = None
+    active_s: float = 0.0
+    reached_active: bool = False
+    duration_done: bool = False
+
+
+def main(args: argparse.Namespace) -> int:
+    quiet_python_can()
+    try:  # every refusal before any namespace or bus: one line, exit 2
+        bus_cfg = demo_bus(args)
+        forget_can_environment()
+        resolved = check_bus_config(bus_cfg) if bus_cfg is not None else {}
+        run_dir = run_dir_path(args)
+        ctrl_argv, plant_argv = child_commands(args, bus_cfg or {"interface": "udp_multicast"},
+                                               run_dir)
+        check_children(ctrl_argv, plant_argv)
+        codec = load_codec()
+        prepare_run_dir(run_dir)
+        if bus_cfg is None:
+            if os.environ.get(ENV_MARK):
+                raise Refused("inside the isolated namespace but it is not isolated")
+            argv = [sys.executable, "-m", "uwarm_hil.cli", *sys.argv[1:], "-i", "udp_multicast",
+                    "--out", str(run_dir)]  # the same folder inside (the last --out wins)
+            isolated = isolated_command(argv)
+            print("no CAN bus named and no vcan0: running on the isolated loopback bus "
+                  "(private network namespace)", file=sys.stderr)
+            return call_forwarding(isolated)
+    except (Refused, BusConfigError, NamespaceError, DbcError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv)
+
+
+def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str, Any],
+           run_dir: Path, codec: Codec, ctrl_argv: list[str], plant_argv: list[str]) -> int:
+    mode = "lockstep" if args.lockstep else "realtime"
+    print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
+          f"mode: {mode}  law: {args.law}  plant: {args.model}\nsafety limits: controller "
+          f"feedback timeout {args.feedback_timeout} periods, plant watchdog "
+          f"{args.watchdog_ms:g} ms" + ("  (loosened for a shared VM; the nodes' own "
+                                        "defaults are 3 periods and 20 ms)"
+                                        if (args.feedback_timeout, args.watchdog_ms) !=
+                                        (3, 20.0) else ""), file=sys.stderr)
+    try:
+        bus = open_checked_bus(bus_cfg)
+    except (BusConfigError, NamespaceError) as exc:
+        print(f"error: cannot open the CAN bus: {exc}", file=sys.stderr)
+        return 2
+    monitor = LiveMonitor(codec)
+    recorder = BusRecorder(bus, codec, make_writer(log_path(run_dir, args.log_format),
+                                                   args.log_max_bytes), [monitor])
+    outcome = Outcome()
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    recorder.start()
+    t0 = time.monotonic()
+    ctrl = plant = None
+    try:
+        ctrl = start("controller.cli", ctrl_argv, run_dir / "controller.log")
+        plant = supervise(args, monitor, ctrl, run_dir, plant_argv, received, outcome, t0)
+    finally:
+        if received:
+            outcome.signal_name = signal.Signals(received[0]).name
+        stop_nodes(args, bus, codec, monitor, ctrl, plant, outcome)
+        recorder.stop()
+        bus.shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    if not args.quiet:
+        sys.stderr.write(monitor.line(time.monotonic() - t0).lstrip("\r") + "\n")
+    from uwarm_hil.run_summary import print_summary, summarize
+
+    summary = summarize(run_dir, args, resolved, monitor, recorder.report(), outcome,
+                        ctrl.returncode if ctrl else None, plant.returncode if plant else None)
+    print_summary(summary)
+    try:
+        from uwarm_hil.report import render
+
+        print(f"report: {render(run_dir)}")
+    except ImportError as exc:  # the plots extra is not installed
+        print(f"report: skipped ({exc.name} not installed: pip install 'uwarm-hil[plots]')")
+    if received:
+        return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
+    return 0 if summary["ok"] else 1
+
+
+def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.Popen[bytes],
+              run_dir: Path, plant_argv: list[str], received: list[int], outcome: Outcome,
+              t0: float) -> subprocess.Popen[bytes] | None:
+    """Start the plant once the controller is on the bus, then watch until the run ends."""
+    startup_end = t0 + args.startup_timeout
+    status_id = monitor.codec["CONTROLLER_STATUS"].frame_id
+    wait_until(lambda: monitor.counts.get(status_id, 0) > 0 or ctrl.poll() is not None
+               or bool(received), args.startup_timeout)
+    if received:
+        return None
+    if ctrl.poll() is not None:
+        outcome.problems.append(f"controller exited during start-up (exit {ctrl.returncode}; "
+                                "see controller.log)")
+        return None
+    if monitor.counts.get(status_id, 0) == 0:
+        outcome.problems.append(f"no controller status on the bus within "
+                                f"{args.startup_timeout:g} s (--startup-timeout)")
+        return None
+    plant = start("plant_emulator.cli", plant_argv, run_dir / "plant.log")
+    tty = sys.stderr.isatty()
+    next_line = 0.0
+    active_since: float | None = None
+    run_end = float("inf")
+    while not received:
+        now = time.monotonic()
+        for proc, name in ((ctrl, "controller"), (plant, "plant")):
+            if proc.poll() is not None and not (args.lockstep and name == "plant"):
+                outcome.problems.append(f"{name} exited during the run (exit "
+                                        f"{proc.returncode}; see {name}.log)")
+        if outcome.problems:
+            break
+        state = monitor.state
+        if state in ("FAULT", "ESTOP"):
+            outcome.problems.append(f"controller went {state} during the run")
+            break
+        if active_since is None:
+            if state == "ACTIVE":
+                active_since = now
+                outcome.reached_active = True
+                run_end = now + (args.duration if not args.lockstep
+                                 else max(60.0, 10 * args.duration))
+            elif now > startup_end:
+                outcome.problems.append(f"controller not ACTIVE within {args.startup_timeout:g}"
+                                        f" s (--startup-timeout); last state {state}")
+                break
+        elif state != "ACTIVE" and not args.lockstep:
+            outcome.problems.append(f"controller left ACTIVE ({state}) before the end")
+            break
+        if args.lockstep and plant.poll() is not None:
+            outcome.duration_done = plant.returncode == 0
+            if plant.returncode != 0:
+                outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
+            break
+        if now >= run_end:
+            if args.lockstep:
+                outcome.problems.append(f"lockstep run not done within "
+                                        f"{max(60.0, 10 * args.duration):g} s of going ACTIVE")
+            else:
+                outcome.duration_done = True
+            break
+        if not args.quiet and now >= next_line:
+            line = monitor.line(now - t0)  # a live line on a terminal; every 2 s into a file
+            sys.stderr.write(line if tty else line.lstrip("\r") + "\n")
+            sys.stderr.flush()
+            next_line = now + (0.25 if tty else 2.0)
+        time.sleep(0.01)
+    if active_since is not None:
+        outcome.active_s = time.monotonic() - active_since
+    return plant
+
+
+def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor: LiveMonitor,
+               ctrl: subprocess.Popen[bytes] | None, plant: subprocess.Popen[bytes] | None,
+               outcome: Outcome) -> None:
+    """Controller first (its last frames are zero torque, awaited on the bus), then plant."""
+    zero_before = monitor.zero_torque_frames
+    if ctrl is not None:
+        if ctrl.poll() is None and not args.lockstep:
+            try:  # end of motion: drives off, then stop
+                OperatorLink(bus, codec).send(OpCommand.DISABLE)
+            except can.CanError as exc:
+                outcome.problems.append(f"could not send DISABLE: {exc}")
+        was_running = ctrl.poll() is None
+        stop_process(ctrl, outcome.problems, "controller")
+        if was_running and outcome.reached_active and not wait_until(
+                lambda: monitor.zero_torque_frames > zero_before, ZERO_TORQUE_WAIT_S):
+            outcome.problems.append("the controller's final zero-torque frames were not seen "
+                                    "on the bus")
+    if plant is not None:
+        stop_process(plant, outcome.problems, "plant")

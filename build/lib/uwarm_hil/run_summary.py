@@ -1,0 +1,196 @@
+"""The run folder's ``summary.json`` and the final table: ``ok`` is true only for a run that
+reached ACTIVE, ran its duration, ended without FAULT/ESTOP and left every log complete;
+otherwise ``problems`` names each reason."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uwarm_common.bus import NAMED_FLAGS
+from uwarm_common.timing import write_json_atomic
+from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.monitor import LiveMonitor
+
+BUS_KEYS = tuple(k for k, _ in NAMED_FLAGS)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, ValueError):
+        return {}
+
+
+def _load_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    with path.open() as fh:
+        header = fh.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return header, data
+
+
+def recover_partials(run_dir: Path, problems: list[str]) -> None:
+    """A node killed before saving leaves its memory-mapped log: rebuild what can be."""
+    from uwarm_common.timing import recover_partial
+
+    for partial in sorted(run_dir.glob("*.partial.npy")):
+        name = partial.name.replace(".partial.npy", "")
+        try:
+            print(f"recovered {recover_partial(partial).name} from a killed node's log",
+                  file=sys.stderr)
+            problems.append(f"{name}: a node did not save its log (recovered from {partial.name})")
+        except (OSError, ValueError) as exc:
+            problems.append(f"{name}: log lost (a node was killed while creating it: "
+                            f"{type(exc).__name__})")
+
+
+def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
+              monitor: LiveMonitor, bus_log: dict[str, Any], outcome: Any,
+              ctrl_rc: int | None, plant_rc: int | None) -> dict[str, Any]:
+    problems: list[str] = list(outcome.problems)
+    if outcome.signal_name:
+        problems.insert(0, f"stopped by {outcome.signal_name}")
+    recover_partials(run_dir, problems)
+    ctrl = _read_json(run_dir / "controller_summary.json")
+    plant = _read_json(run_dir / "plant_summary.json")
+    codec = monitor.codec
+    if not outcome.reached_active and not any("ACTIVE" in p for p in problems):
+        problems.append("the controller never reached ACTIVE")
+    if outcome.reached_active and not outcome.duration_done and not outcome.signal_name \
+            and not problems:
+        problems.append("the run did not last its duration")
+    for name, data, rc in (("controller", ctrl, ctrl_rc), ("plant", plant, plant_rc)):
+        if not data:
+            problems.append(f"no {name}_summary.json (see {name}.log)")
+        if rc not in (0, None):
+            problems.append(f"{name} exit code {rc}")
+        if data.get("log_rows_dropped"):
+            problems.append(f"{name} log dropped {data['log_rows_dropped']} rows")
+    if ctrl.get("final_state") in ("FAULT", "ESTOP") and not args.lockstep:
+        problems.append(f"controller ended in {ctrl['final_state']} ({ctrl.get('fault')})")
+    if not bus_log["complete"]:
+        problems.append(f"bus log incomplete: {bus_log['lost']} frames lost "
+                        f"(socket drops {bus_log['socket_drops']}, receive errors "
+                        f"{bus_log['receive_errors']}, write errors {bus_log['write_errors']})")
+    summary: dict[str, Any] = {
+        "ok": not problems,
+        "problems": problems,
+        "run_dir": str(run_dir),
+        "mode": "lockstep" if args.lockstep else "realtime",
+        "law": args.law,
+        "plant_model": args.model,
+        "duration_s": args.duration,
+        "active_s": round(outcome.active_s, 3),
+        "bus": {k: bus_cfg.get(k) for k in BUS_KEYS if bus_cfg.get(k) is not None} |
+               {"interface": bus_cfg.get("interface"), "channel": bus_cfg.get("channel")},
+        "safety_limits": {"feedback_timeout_periods": args.feedback_timeout,
+                          "watchdog_ms": args.watchdog_ms,
+                          "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
+        "faults_active": plant.get("faults_active", []),
+        "faults_injected": plant.get("faults_injected", {}),
+        "model_error": args.model_error or 0.0,
+        "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
+        "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
+                          for i, n in sorted(monitor.counts.items())},
+        "bus_log": bus_log | {"format": args.log_format, "max_bytes": args.log_max_bytes},
+    }
+    if ctrl:
+        summary["controller"] = {k: ctrl.get(k) for k in (
+            "cycles", "overruns_missed_cycles", "final_state", "fault", "realtime",
+            "cpu_percent_of_one_core", "frames", "lyapunov", "timing_us")}
+    if plant:
+        summary["plant"] = {k: plant.get(k) for k in (
+            "steps", "sim_time_s", "encoder_to_torque_latency_us", "torque_frames_accepted",
+            "torque_frames_lost", "rejected", "watchdog_trips", "realtime",
+            "cpu_percent_of_one_core")}
+    _tracking(run_dir, args, ctrl, summary)
+    write_json_atomic(run_dir / "summary.json", summary)
+    return summary
+
+
+def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
+              summary: dict[str, Any]) -> None:
+    try:
+        from uwarm_hil.plots import timing_figure, tracking_figures
+    except ImportError:  # matplotlib is the plots extra
+        timing_figure = tracking_figures = None  # type: ignore[assignment]
+    trace_path = run_dir / "controller_trace.csv"
+    if trace_path.exists():
+        header, tr = _load_csv(trace_path)
+        if tr.size and len(tr) > 10:
+            c = {name: i for i, name in enumerate(header)}
+            t = tr[:, c["t"]]
+            q = tr[:, [c["q1"], c["q2"]]]
+            qref = tr[:, [c["q1d"], c["q2d"]]]
+            tau = tr[:, [c["tau1"], c["tau2"]]]
+            period = 1.0 / float(ctrl.get("rate_hz", 1000.0)) if ctrl else 1e-3
+            summary["tracking"] = tracking_metrics(t, q, qref, tau, period)
+            if tracking_figures is not None:
+                kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if args.law != "smc" else None
+                tracking_figures(run_dir, f"HIL {args.law}", t, q, qref, tau, kf,
+                                 tr[:, [c["s1"], c["s2"]]])
+    timing_path = run_dir / "controller_timing.csv"
+    if timing_path.exists() and timing_figure is not None:
+        header, tm = _load_csv(timing_path)
+        if tm.size:
+            c = {name: i for i, name in enumerate(header)}
+            lat = None
+            if (run_dir / "plant_trace.csv").exists():
+                ph, pt = _load_csv(run_dir / "plant_trace.csv")
+                lat = pt[:, ph.index("latency_us")] if pt.size else None
+            timing_figure(run_dir, tm[:, c["lateness_us"]], tm[:, c["period_us"]], lat,
+                          tm[:, c["missed"]])
+
+
+def _fmt(stats: dict[str, Any] | None, key: str) -> str:
+    if not stats or key not in stats:
+        return "-"
+    return f"{stats[key]:.1f}"
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    c = s.get("controller", {})
+    p = s.get("plant", {})
+    t = c.get("timing_us") or {}
+    rows = [("wake lateness", t.get("wake_lateness")), ("period", t.get("period")),
+            ("exec (read+update+write)", t.get("exec")), ("law update", t.get("update")),
+            ("feedback age", t.get("feedback_age")),
+            ("encoder->torque latency", p.get("encoder_to_torque_latency_us"))]
+    print(f"\n{'timing [us]':28s} {'p50':>8s} {'p90':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s}")
+    for name, st in rows:
+        print(f"{name:28s} " + " ".join(f"{_fmt(st, k):>8s}" for k in
+                                        ("p50", "p90", "p99", "p99.9")) + f" {_fmt(st, 'max'):>9s}")
+    tr = s.get("tracking", {})
+    print(f"\ncycles {c.get('cycles', '-')}   missed {c.get('overruns_missed_cycles', '-')}   "
+          f"final state {c.get('final_state', '-')}   fault {c.get('fault', '-')}")
+    if tr:
+        print(f"tracking error {tr['percent_tracking_error']:.3f} % (RMS e / RMS reference "
+              f"motion)   max |e| {max(tr['max_error_rad']) * 1e3:.2f} mrad   torque TV "
+              f"{tr['chattering_tv_nm_per_s']:.1f} N m/s")
+    fr = c.get("frames") or {}
+    rej = sum(fr.get("rejected", {}).values()) if fr else "-"
+    print(f"frames: encoder accepted {fr.get('encoder_accepted', '-')}, lost "
+          f"{fr.get('encoder_lost', '-')}, rejected {rej}; torque accepted by plant "
+          f"{p.get('torque_frames_accepted', '-')}; plant watchdog trips "
+          f"{p.get('watchdog_trips', '-')} (one is expected at the end: the controller stops "
+          "first)")
+    bl = s["bus_log"]
+    drops = "n/a" if bl["socket_drops"] is None else bl["socket_drops"]
+    print(f"bus log: {bl['frames_logged']} frames, lost {bl['lost']} (socket drops {drops}), "
+          f"receive buffer {bl['receive_buffer_bytes']} B, recorder {bl['thread_priority']}")
+    lim = s["safety_limits"]
+    print(f"safety limits used: feedback timeout {lim['feedback_timeout_periods']} periods, "
+          f"plant watchdog {lim['watchdog_ms']:g} ms (node defaults: 3 periods, 20 ms)")
+    print(f"real-time: controller {c.get('realtime', {})}; CPU: controller "
+          f"{c.get('cpu_percent_of_one_core', '-')} %, plant "
+          f"{p.get('cpu_percent_of_one_core', '-')} % of one core")
+    print(f"run folder: {s['run_dir']}  (summary.json, bus log, *.csv, *.png)")
+    if s["ok"]:
+        print("ok")
+    else:
+        print("NOT OK: " + "; ".join(s["problems"]))

@@ -1,0 +1,77 @@
+"""Closed loop in simulated time, in one process, no bus: deterministic to the bit.
+
+Per period k: the plant's state at t_k is measured (ideal q, q', or encoder counts with the
+controller's velocity estimate), the controller computes tau_k, the torque optionally passes
+through the DBC codec (the quantisation the bus would impose), and the plant integrates
+[t_k, t_k+1] with tau_k held.  This is exactly the lockstep HIL data path, minus the bus.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from controller.config import ControllerConfig
+from controller.core import ControllerCore
+from plant_emulator.plant import Plant, PlantConfig
+from uwarm_common.codec import Codec, load_codec
+
+Measurement = Literal["ideal", "encoder"]
+TRACE_NAMES = ("t", "q1", "q2", "qd1", "qd2", "q1d", "q2d", "tau1", "tau2", "teq1", "teq2",
+               "s1", "s2", "sdot1", "sdot2", "kfuzz1", "kfuzz2")
+
+
+@dataclass
+class SimResult:
+    trace: np.ndarray  # (steps, len(TRACE_NAMES))
+    lyapunov_checked: int
+    lyapunov_violations: int
+    period: float
+
+    def col(self, name: str) -> np.ndarray:
+        return self.trace[:, TRACE_NAMES.index(name)]
+
+
+def build_core(cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
+    return ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, counts_per_rev,
+                          cfg.velocity_bandwidth_hz)
+
+
+def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
+             measurement: Measurement = "ideal", quantize_torque: bool = True,
+             codec: Codec | None = None) -> SimResult:
+    if abs(ctrl.rate_hz - plant_cfg.rate_hz) > 1e-9:
+        raise ValueError("controller and plant rates must match in simulation")
+    codec = codec or load_codec(ctrl.dbc or None)
+    cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
+    core = build_core(ctrl, cpr)
+    plant = Plant(plant_cfg, cpr)
+    torque = codec["TORQUE_COMMAND"]
+    i1, i2 = torque.index("TorqueCmd_Joint1"), torque.index("TorqueCmd_Joint2")
+    values = [0.0] * len(torque.signals)
+    decoded = [0.0] * len(torque.signals)
+    frame = bytearray(torque.length)
+    steps = round(duration * ctrl.rate_hz)
+    trace = np.zeros((steps, len(TRACE_NAMES)))
+    ws = core.ws
+    for k in range(steps):
+        t = k * ctrl.period
+        x = plant.x
+        if measurement == "encoder":
+            c1, c2 = plant.encoder_counts()
+            tau = core.from_counts(t, c1, c2)
+        else:
+            tau = core.from_state(t, x[0], x[1], x[2], x[3])
+        tau1, tau2 = tau[0], tau[1]
+        if quantize_torque:
+            values[i1], values[i2] = tau1, tau2
+            torque.encode(values, frame)
+            torque.decode(frame, decoded)
+            tau1, tau2 = decoded[i1], decoded[i2]
+        trace[k] = (t, x[0], x[1], x[2], x[3], core.ref[0], core.ref[1], tau1, tau2,
+                    ws.tau_eq[0], ws.tau_eq[1], ws.s[0], ws.s[1], ws.sdot[0], ws.sdot[1],
+                    ws.kfuzz[0], ws.kfuzz[1])
+        plant.advance(tau1, tau2)
+    return SimResult(trace, ws.lyapunov_checked, ws.lyapunov_violations, ctrl.period)
