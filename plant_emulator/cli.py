@@ -53,9 +53,12 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     if args.encoder_noise is not None:
         plant = replace(plant, encoder_noise_counts=args.encoder_noise)
     changes = role_overrides(args) | {"plant": plant}
+    faults = cfg.faults
     if args.drop_rate is not None:
-        changes["faults"] = replace(cfg.faults, bus=replace(cfg.faults.bus,
-                                                            drop_rate=args.drop_rate))
+        faults = replace(faults, bus=replace(faults.bus, drop_rate=args.drop_rate))
+    if args.current is not None:  # recorded in faults_active as well as applied
+        faults = replace(faults, current=plant.current)
+    changes["faults"] = faults
     if args.watchdog_ms is not None:
         changes["watchdog_ms"] = args.watchdog_ms
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]

@@ -337,8 +337,14 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
         sys.stderr.write(monitor.line(time.monotonic() - t0).lstrip("\r") + "\n")
     from uwarm_hil.run_summary import print_summary, summarize
 
-    summary = summarize(run_dir, args, resolved, monitor, recorder.report(), outcome,
-                        ctrl.returncode if ctrl else None, plant.returncode if plant else None)
+    try:
+        summary = summarize(run_dir, args, resolved, monitor, recorder.report(), outcome,
+                            ctrl.returncode if ctrl else None,
+                            plant.returncode if plant else None)
+    except OSError as exc:  # a full or failing disk: say so, no traceback
+        print(f"error: cannot write the run folder's summary: {exc.strerror or exc} "
+              f"({getattr(exc, 'filename', None) or run_dir})", file=sys.stderr)
+        return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 1
     print_summary(summary)
     try:
         from uwarm_hil.report import render
@@ -346,6 +352,8 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
         print(f"report: {render(run_dir)}")
     except ImportError as exc:  # the plots extra is not installed
         print(f"report: skipped ({exc.name} not installed: pip install 'uwarm-hil[plots]')")
+    except OSError as exc:
+        print(f"report: not written ({exc.strerror or exc})")
     if received:
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
     return 0 if summary["ok"] else 1
