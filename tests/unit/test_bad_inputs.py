@@ -113,3 +113,18 @@ if __name__ == "__main__":  # prints the table of inputs and answers (for the no
             r = run_case(argv, files)
             shown = " ".join(a for a in argv if a != PY).replace("-m ", "")
             print(f"| `{shown}` | {r.returncode} | {r.stderr.strip()} |")
+
+
+@pytest.mark.parametrize("argv", [
+    ["uwarm-hil"], ["uwarm-plant"], ["uwarm-controller"],
+    *(["uwarm-hil", c] for c in ("run", "paper", "pareto", "report", "replay", "operator",
+                                  "busload", "bustest", "inject", "isolated",
+                                  "example-config")),
+])
+def test_every_command_answers_version(argv) -> None:
+    from importlib.metadata import version
+
+    exe = str(Path(sys.executable).parent / argv[0])
+    r = subprocess.run([exe, *argv[1:], "--version"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and r.stdout.strip().endswith(version("uwarm-hil")), r.stderr
