@@ -6,6 +6,8 @@ import argparse
 import sys
 
 from uwarm_common.cli_support import OneLineParser, add_version, quiet_python_can
+from uwarm_common.codec import DbcError
+from uwarm_common.config import ConfigError
 from uwarm_hil import (
     busload,
     bustest,
@@ -37,7 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     quiet_python_can()
     args = build_parser().parse_args(argv)
-    code: int = args.func(args)
+    try:
+        code: int = args.func(args)
+    except (ConfigError, DbcError) as exc:  # a bad file named on the command line
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     return code
 
 

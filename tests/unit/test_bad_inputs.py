@@ -26,9 +26,11 @@ def _files(tmp: Path) -> dict[str, str]:
     (tmp / "fb.toml").write_text("feedback_timeout_periods = 1000000000\n")
     (tmp / "wd.toml").write_text("watchdog_ms = 1e300\n")
     (tmp / "rate.toml").write_text("rate_hz = 5.0\n")
+    (tmp / "dbc.toml").write_text(f"dbc = '{tmp / 'none.dbc'}'\n")
     return {"home": str(tmp / "home"), "latin1": str(tmp / "latin1.toml"),
             "dir": str(tmp), "under_file": str(tmp / "a_file" / "run"),
             "fb": str(tmp / "fb.toml"), "wd": str(tmp / "wd.toml"), "rate": str(tmp / "rate.toml"),
+            "dbc_toml": str(tmp / "dbc.toml"),
             "readme": str(ROOT / "README.md")}
 
 
@@ -70,6 +72,9 @@ CASES = [
     (["HOME={home}"] + CTRL, "cannot read the python-can configuration"),
     (["HOME={home}"] + HIL + ["operator", "enable"], "MissingSectionHeaderError"),
     (HIL + ["replay", "{readme}"], "not a readable CAN log"),
+    (HIL + ["busload", "--dbc", "{dir}/none.dbc"], "DBC file not found"),
+    (CTRL + ["--dbc", "{readme}", "-i", "virtual"], "cannot load DBC"),
+    (HIL + ["run", "--controller-config", "{dbc_toml}"], "DBC file not found"),
     (HIL + ["replay", "{dir}/none.log"], "no such log file"),
     (CTRL + ["--config", "{dir}", "-i", "virtual"], "is a directory; expected a TOML file"),
     (PLANT + ["--config", "{latin1}", "-i", "virtual"], "not UTF-8 text"),
