@@ -1,1 +1,0 @@
-"""The SM-PIDFC controller: pure control laws, the fuzzy gain tuner, and its CAN node."""

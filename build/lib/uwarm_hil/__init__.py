@@ -1,1 +1,0 @@
-"""The launcher and experiments (``uwarm-hil``): it alone may use both roles' packages."""
