@@ -4,6 +4,7 @@ configured index/cache, no --no-deps), run from a folder that is not the source 
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -25,8 +26,14 @@ def sh(argv: list[str], cwd: Path, timeout: float = 300) -> subprocess.Completed
 
 
 def test_wheel_installs_and_runs_from_a_fresh_venv(tmp_path) -> None:
+    # build from a clean copy: setuptools builds in the source folder (build/, *.egg-info),
+    # and a stale build/lib there could slip removed modules into the wheel
+    src = tmp_path / "src"
+    shutil.copytree(ROOT, src, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "dist", "runs", "results", "*.egg-info", "__pycache__",
+        ".*_cache", ".hypothesis"))
     dist = tmp_path / "dist"
-    sh([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist), str(ROOT)],
+    sh([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist), str(src)],
        tmp_path)
     (wheel,) = dist.glob("uwarm_hil-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
