@@ -86,8 +86,8 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
         "plant_model": args.model,
         "duration_s": args.duration,
         "active_s": round(outcome.active_s, 3),
-        "bus": {k: bus_cfg.get(k) for k in BUS_KEYS if bus_cfg.get(k) is not None} |
-               {"interface": bus_cfg.get("interface"), "channel": bus_cfg.get("channel")},
+        "bus": {k: bus_cfg.get(k) for k in ("interface", "channel", "bitrate")} |
+               {k: bus_cfg[k] for k in (*BUS_KEYS, "fd") if bus_cfg.get(k) is not None},
         "safety_limits": {"feedback_timeout_periods": args.feedback_timeout,
                           "watchdog_ms": args.watchdog_ms,
                           "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
