@@ -34,6 +34,7 @@ from typing import Protocol
 import cantools
 import cantools.database
 
+from uwarm_common.data_files import data_path
 from uwarm_common.dbc_check import (
     DbcError,
     check_limit_inside,
@@ -47,7 +48,7 @@ from uwarm_common.e2e import crc8_after, crc8_table
 __all__ = ["DBC_PATH", "Codec", "DbcError", "MessageCodec", "Receiver", "SignalLayout", "Status",
            "Transmitter", "counts_to_rad", "load_codec", "new_freshness"]
 
-DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "uwarm.dbc"
+DBC_PATH = data_path("uwarm.dbc")  # package data; in the repo a symlink to dbc/uwarm.dbc
 
 
 class Status(IntEnum):

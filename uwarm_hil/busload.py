@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from uwarm_common.cli_support import add_version
 from uwarm_common.codec import load_codec
 
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
@@ -86,6 +87,7 @@ def load_at(rows: list[dict[str, Any]], nominal: int, data_bitrate: int) -> floa
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("busload", help="worst-case bus load and bit budget of the DBC")
+    add_version(p)
     p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc; the secured CAN FD "
                                  "profile is dbc/uwarm_fd_secoc.dbc)")
     p.add_argument("--data-bitrate", type=int, default=2_000_000,

@@ -8,15 +8,16 @@ Inside, use ``-i udp_multicast`` (the group defaults to 239.74.163.2, hop limit 
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 
-from uwarm_common.netns import NamespaceError, isolated_command
+from uwarm_common.cli_support import add_version
+from uwarm_common.netns import NamespaceError, call_forwarding, isolated_command
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("isolated", help="run a command inside an isolated loopback namespace",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("cmd", nargs=argparse.REMAINDER, help="the command (after --)")
     p.set_defaults(func=main)
 
@@ -26,7 +27,7 @@ def main(args: argparse.Namespace) -> int:
     if not cmd:
         cmd = ["sh"]
     try:
-        return subprocess.call(isolated_command(cmd))
+        return call_forwarding(isolated_command(cmd))
     except NamespaceError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -17,7 +17,8 @@ import time
 import can
 
 from controller.laws import by_wire_id, registry
-from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.bus import add_bus_arguments
+from uwarm_common.cli_support import COUNT, add_version, open_bus_or_exit
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.protocol import (
     AUTHENTICATED_COMMANDS,
@@ -98,11 +99,12 @@ COMMANDS = {c.name.lower().replace("_", "-"): c for c in OpCommand if c != OpCom
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("operator", help="send an OPERATOR_COMMAND (enable, estop, law, ...)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     add_bus_arguments(p)
     p.add_argument("command", choices=sorted(COMMANDS))
     p.add_argument("--law", choices=sorted(registry()), default="smc",
                    help="for select-law (the controller accepts it outside ACTIVE only)")
-    p.add_argument("--repeat", type=int, default=1, help="unauthenticated: send it this many "
+    p.add_argument("--repeat", type=COUNT, default=1, help="unauthenticated: send it this many "
                                                          "times (new counter each; lossy buses)")
     p.add_argument("--key-file", default=os.environ.get(KEY_ENV),
                    help=f"AES-128 key (16 bytes or 32 hex digits, mode 600); default ${KEY_ENV}")
@@ -153,12 +155,12 @@ def main(args: argparse.Namespace) -> int:
     except KeyFileError as exc:
         print(f"uwarm-hil operator: {exc}", file=sys.stderr)
         return 2
-    bus = open_bus(config_from_namespace(args))
+    bus = open_bus_or_exit(args)
     try:
         link = OperatorLink(bus, load_codec(), key)
         if key is not None and command in AUTHENTICATED_COMMANDS:
             return _authenticated(link, command, law, args.timeout)
-        for _ in range(max(1, args.repeat)):
+        for _ in range(args.repeat):
             link.send(command, law)
         print(f"sent {args.command}" + (f" {args.law}" if command == OpCommand.SELECT_LAW
                                         else ""))

@@ -17,10 +17,10 @@ from typing import Any
 
 from controller.laws import LAWS, LawName
 from uwarm_common.arm_model import MODELS
+from uwarm_common.cli_support import add_version
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
-from uwarm_hil.figures import pareto_figure
 from uwarm_hil.gains import scaled_gains
 from uwarm_hil.sim import Measurement
 
@@ -30,6 +30,7 @@ SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pareto", help="sweep gains: tracking error vs chattering per law",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("--plant", choices=MODELS, default="paper")
     p.add_argument("--duration", type=float, default=10.0)
     p.add_argument("--scales", type=float, nargs="+", default=list(SCALES))
@@ -80,6 +81,9 @@ def main(args: argparse.Namespace) -> int:
                                             "case": case.describe(),
                                             "measurement": args.measurement,
                                             "points": points, "best_by_budget": verdict})
+
+    from uwarm_hil.figures import pareto_figure  # plots extra, only when drawing
+
     pareto_figure(out / "pareto.png", points,
                   f"{case.describe()}, {args.measurement} sensing, {args.duration:g} s")
     print(f"{'law':15s} {'scale':>6s} {'error %':>9s} {'TV N m/s':>10s}")
