@@ -20,7 +20,7 @@ class BusPort:
         self.bus = bus
         self.clock = clock
         self.send_errors = 0
-        self.receive_errors = 0  # frames python-can could not hand us (counted as rejected)
+        self._receive_errors = 0
         self.error_frames = 0  # CAN error frames (socketcan reports them)
         self.last_error = ""
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
@@ -29,9 +29,15 @@ class BusPort:
         try:
             return self.bus.recv(timeout)
         except Exception as exc:  # noqa: BLE001 - any receive-side failure is one bad frame
-            self.receive_errors += 1
+            self._receive_errors += 1
             self.last_error = f"{type(exc).__name__}: {exc}"
             return None
+
+    @property
+    def receive_errors(self) -> int:
+        """Frames python-can could not hand us (counted as rejected): raised from ``recv``
+        here, or skipped by a tolerant bus (uwarm_common.bus.TolerantUdpMulticastBus)."""
+        return self._receive_errors + getattr(self.bus, "undecodable", 0)
 
     def send(self, msg: can.Message) -> bool:
         try:

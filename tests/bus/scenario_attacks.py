@@ -172,7 +172,8 @@ def main() -> None:
         for _ in range(5):
             for datagram in bad:
                 raw.sendto(datagram, (ISOLATED_GROUP, ISOLATED_PORT))
-    a.until(lambda: a.receive_errors >= 20, "the attacker's own receiver saw all 20")
+    a.until(lambda: a.receive_errors + getattr(a.bus, "undecodable", 0) >= 20,
+            "the attacker's own receiver saw all 20")
     a.next_status()
     out["after_malformed"] = {"state": a.state.name if a.state else None,
                               "alive": [ctrl.poll() is None, plant.poll() is None]}
@@ -188,6 +189,9 @@ def main() -> None:
     ctrl_rej0 = a.ctrl_rejected
     for m in replay_fb + replay_ops:
         a.send(m.arbitration_id, bytes(m.data))
+    # every replayed frame is refused and counted (a CRC-8 collision lets about 1 in 4,000
+    # through; see docs/threat-model.md): wait until the count says so
+    a.until(lambda: a.ctrl_rejected - ctrl_rej0 >= len(replay_fb) - 5, "replays counted")
     a.next_status(3)
     out["replay"] = {"feedback_frames": len(replay_fb), "operator_frames": len(replay_ops),
                      "controller_rejected_delta": a.ctrl_rejected - ctrl_rej0,

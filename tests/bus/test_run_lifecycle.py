@@ -16,6 +16,7 @@ import pytest
 
 from uwarm_common.codec import load_codec
 from uwarm_common.netns import unshare_prefix
+from uwarm_common.observer import StreamObserver
 
 PY = sys.executable
 RUN = [PY, "-m", "uwarm_hil.cli", "run"]
@@ -51,16 +52,17 @@ def processes_mentioning(text: str) -> list[str]:
 
 
 def last_torque_frame(log: Path) -> tuple[float, float, float]:
-    tq = load_codec()["TORQUE_COMMAND"]
-    out = [0.0] * len(tq.signal_names)
+    """The last TORQUE_COMMAND in the log, decoded as a passive node would (the torque stream
+    is freshness-bound: synchronised on the controller's challenge frames)."""
+    obs = StreamObserver(load_codec())
     last = None
     with can.LogReader(str(log)) as reader:
         for msg in reader:
-            if msg.arbitration_id == tq.frame_id and tq.decode(msg.data, out) == 0:
-                last = tuple(out[tq.index(n)] for n in ("TorqueCmd_Joint1", "TorqueCmd_Joint2",
-                                                        "TorqueCmd_Enable"))
+            if obs.accept(msg) == "torque":
+                tq = obs.torque
+                last = (tq.tau1, tq.tau2, 1.0 if tq.enable else 0.0)
     assert last is not None, "no torque frame logged"
-    return last  # type: ignore[return-value]
+    return last
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
