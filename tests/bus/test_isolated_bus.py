@@ -192,10 +192,11 @@ def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> Non
     assert c["rejected"]["FOREIGN_SENDER"] == out["spoof_torque"]["frames_sent"]
     # ... and on ENCODER_FEEDBACK: the plant sees every frame on its own ID it did not send
     # (latched, fault bit); the controller stops on whichever it notices first: the
-    # interleaving (BUS_CONFLICT), the plant's fault bit, or, when the attacker's epoch is
-    # off, a run of CRC errors.  Zero torque in every case.
+    # interleaving (BUS_CONFLICT), the plant's fault bit, or, when the attacker's estimate of
+    # the stream is off, a run of CRC errors or a counter jump.  Zero torque in every case.
     assert out["spoof_encoder"]["state"] == "FAULT"
-    assert out["spoof_encoder"]["fault"] in ("BUS_CONFLICT", "PLANT_FAULT", "CRC_ERRORS")
+    assert out["spoof_encoder"]["fault"] in ("BUS_CONFLICT", "PLANT_FAULT", "CRC_ERRORS",
+                                             "COUNTER_JUMP")
     assert p["rejected"]["FOREIGN_SENDER"] >= (out["replay"]["feedback_frames"]
                                                + out["spoof_encoder"]["frames_sent"])
     assert p["bus_conflicts_latched"] >= 2
