@@ -8,6 +8,7 @@ import sys
 from uwarm_hil import (
     busload,
     bustest,
+    campaign,
     inject,
     isolated,
     operator,
@@ -25,8 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Underwater-arm SM-PIDFC hardware-in-the-loop: run the controller against "
                     "the emulated arm over CAN, reproduce the paper, inspect the bus.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (run, paper, pareto, report, replay, operator, busload, bustest, inject,
-                   isolated):
+    for module in (run, paper, pareto, campaign, report, replay, operator, busload, bustest,
+                   inject, isolated):
         module.add_parser(sub)
     return parser
 

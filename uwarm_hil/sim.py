@@ -4,10 +4,17 @@ Per period k: the plant's state at t_k is measured (ideal q, q', or encoder coun
 controller's velocity estimate), the controller computes tau_k, the torque optionally passes
 through the DBC codec (the quantisation the bus would impose), and the plant integrates
 [t_k, t_k+1] with tau_k held.  This is exactly the lockstep HIL data path, minus the bus.
+
+Frame loss (``drop_rate`` > 0): each period draws twice from ``random.Random(drop_seed)``,
+feedback frame first, then torque frame.  A lost feedback frame: the controller computes
+nothing and its last command stands (the next sample's velocity update spans the gap).  A
+lost torque frame: the plant keeps applying the last command it received (the plant's
+20 ms watchdog is not modelled).  The trace's torque is what the plant applied.
 """
 
 from __future__ import annotations
 
+import random
 from dataclasses import dataclass
 from typing import Literal
 
@@ -41,11 +48,13 @@ def build_core(cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
 
 def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
              measurement: Measurement = "ideal", quantize_torque: bool = True,
-             codec: Codec | None = None) -> SimResult:
+             codec: Codec | None = None, counts_per_rev: int | None = None,
+             drop_rate: float = 0.0, drop_seed: int = 7) -> SimResult:
+    """``counts_per_rev``: encoder resolution (default: the DBC's)."""
     if abs(ctrl.rate_hz - plant_cfg.rate_hz) > 1e-9:
         raise ValueError("controller and plant rates must match in simulation")
     codec = codec or load_codec(ctrl.dbc or None)
-    cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
+    cpr = counts_per_rev or codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     core = build_core(ctrl, cpr)
     plant = Plant(plant_cfg, cpr)
     torque = codec["TORQUE_COMMAND"]
@@ -56,22 +65,35 @@ def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
     steps = round(duration * ctrl.rate_hz)
     trace = np.zeros((steps, len(TRACE_NAMES)))
     ws = core.ws
+    loss = random.Random(drop_seed) if drop_rate > 0.0 else None
+    command = applied = (0.0, 0.0)
+    since = 1  # periods since the feedback the controller last used
     for k in range(steps):
         t = k * ctrl.period
         x = plant.x
-        if measurement == "encoder":
-            c1, c2 = plant.encoder_counts()
-            tau = core.from_counts(t, c1, c2)
+        counts = plant.encoder_counts() if measurement == "encoder" else (0, 0)
+        feedback_lost = loss is not None and loss.random() < drop_rate
+        torque_lost = loss is not None and loss.random() < drop_rate
+        if feedback_lost:
+            since += 1
+            core.trajectory.sample(t, core.ref)  # for the trace only
         else:
-            tau = core.from_state(t, x[0], x[1], x[2], x[3])
-        tau1, tau2 = tau[0], tau[1]
-        if quantize_torque:
-            values[i1], values[i2] = tau1, tau2
-            torque.encode(values, frame)
-            torque.decode(frame, decoded)
-            tau1, tau2 = decoded[i1], decoded[i2]
-        trace[k] = (t, x[0], x[1], x[2], x[3], core.ref[0], core.ref[1], tau1, tau2,
+            if measurement == "encoder":
+                tau = core.from_counts(t, counts[0], counts[1], since)
+            else:
+                tau = core.from_state(t, x[0], x[1], x[2], x[3])
+            since = 1
+            tau1, tau2 = tau[0], tau[1]
+            if quantize_torque:
+                values[i1], values[i2] = tau1, tau2
+                torque.encode(values, frame)
+                torque.decode(frame, decoded)
+                tau1, tau2 = decoded[i1], decoded[i2]
+            command = (tau1, tau2)
+        if not torque_lost:
+            applied = command
+        trace[k] = (t, x[0], x[1], x[2], x[3], core.ref[0], core.ref[1], applied[0], applied[1],
                     ws.tau_eq[0], ws.tau_eq[1], ws.s[0], ws.s[1], ws.sdot[0], ws.sdot[1],
                     ws.kfuzz[0], ws.kfuzz[1])
-        plant.advance(tau1, tau2)
+        plant.advance(applied[0], applied[1])
     return SimResult(trace, ws.lyapunov_checked, ws.lyapunov_violations, ctrl.period)

@@ -1,0 +1,49 @@
+"""The scalar simulation's random streams (``random.Random``), drawn in blocks with numpy.
+
+``random.Random(seed)`` and numpy's legacy ``RandomState`` are the same Mersenne Twister with
+the same 53-bit ``random()``; copying the state makes numpy draw the identical sequence.
+``gauss`` is CPython's Box-Muller pair (cos part first, sin part cached for the next call),
+evaluated with ``math`` so every value is bit-equal to the scalar plant's.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+
+from uwarm_hil.batch.arm import exact_map
+
+TWOPI = 2.0 * math.pi
+
+
+class UniformStream:
+    """``random.Random(seed).random()`` values, as many at a time as asked."""
+
+    def __init__(self, seed: int) -> None:
+        state = random.Random(seed).getstate()[1]
+        self._rs = np.random.RandomState()
+        self._rs.set_state(("MT19937", np.array(state[:624], dtype=np.uint32), state[624], 0,
+                            0.0))
+
+    def take(self, n: int) -> np.ndarray:
+        return self._rs.random_sample(n)
+
+
+class GaussStream:
+    """``random.Random(seed).gauss(0.0, 1.0)`` values (even counts, pairs kept together)."""
+
+    def __init__(self, seed: int) -> None:
+        self._u = UniformStream(seed)
+
+    def take(self, n: int) -> np.ndarray:
+        if n % 2:
+            raise ValueError("GaussStream draws whole Box-Muller pairs: n must be even")
+        u = self._u.take(n)
+        x2pi = u[0::2] * TWOPI
+        g2rad = np.sqrt(-2.0 * exact_map(math.log, 1.0 - u[1::2]))
+        out = np.empty(n)
+        out[0::2] = exact_map(math.cos, x2pi) * g2rad
+        out[1::2] = exact_map(math.sin, x2pi) * g2rad
+        return out

@@ -1,0 +1,165 @@
+"""Running a campaign: chunks of scenarios through the batch simulator, here or on Dask.
+
+A chunk is (spec, start, stop); ``run_chunk`` is a pure function of it, so the local process
+pool and a Dask cluster run the very same tasks and any chunk can be re-run anywhere (Dask
+re-runs the chunks of a lost worker; ``retries`` covers a task that raised).  Only the
+metric rows travel back.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, TextIO
+
+import numpy as np
+
+from uwarm_hil.batch.sim import simulate_batch
+from uwarm_hil.campaigns.spec import Spec
+from uwarm_hil.metrics import saturation_time_s, tracking_metrics
+
+METRICS = ("percent_tracking_error", "max_error_rad", "max_error_1_rad", "max_error_2_rad",
+           "rms_error_1_rad", "rms_error_2_rad", "chattering_tv_nm_per_s",
+           "torque_hf_power_fraction", "torque_rms_1_nm", "torque_rms_2_nm", "torque_peak_1_nm",
+           "torque_peak_2_nm", "saturation_time_s", "lyapunov_violations", "lyapunov_checked",
+           "lyapunov_violation_rate", "diverged")
+MAX_CHUNK = 1024
+
+
+def flatten(m: dict[str, Any]) -> dict[str, Any]:
+    """A metrics dict (lists per joint) as the table's flat columns."""
+    return {
+        "percent_tracking_error": m["percent_tracking_error"],
+        "max_error_rad": max(m["max_error_rad"]),
+        "max_error_1_rad": m["max_error_rad"][0], "max_error_2_rad": m["max_error_rad"][1],
+        "rms_error_1_rad": m["rms_error_rad"][0], "rms_error_2_rad": m["rms_error_rad"][1],
+        "chattering_tv_nm_per_s": m["chattering_tv_nm_per_s"],
+        "torque_hf_power_fraction": m["torque_hf_power_fraction"],
+        "torque_rms_1_nm": m["torque_rms_nm"][0], "torque_rms_2_nm": m["torque_rms_nm"][1],
+        "torque_peak_1_nm": m["torque_peak_nm"][0], "torque_peak_2_nm": m["torque_peak_nm"][1],
+        "saturation_time_s": m["saturation_time_s"],
+        "lyapunov_violations": m["lyapunov_violations"],
+        "lyapunov_checked": m["lyapunov_checked"],
+        "lyapunov_violation_rate": m["lyapunov_violation_rate"],
+        "diverged": m["diverged"],
+    }
+
+
+def _diverged_row() -> dict[str, Any]:
+    row: dict[str, Any] = {k: math.nan for k in METRICS}
+    row.update(lyapunov_violations=0, lyapunov_checked=0, diverged=True)
+    return row
+
+
+def run_chunk(spec: Spec, start: int, stop: int) -> list[dict[str, Any]]:
+    """Scenarios start..stop-1 through the batch simulator: one row each."""
+    drawn = [spec.draw(i) for i in range(start, stop)]
+    cases = [spec.case(i) for i in range(start, stop)]
+    with np.errstate(all="ignore"):  # a diverging scenario is reported, not raised
+        result = simulate_batch(cases, spec.duration_s)
+    rows = []
+    for i, (params, m) in enumerate(zip(drawn, result.metrics, strict=True)):
+        metrics = _diverged_row() if m["diverged"] else flatten(m)
+        rows.append({"index": start + i, **params, **metrics})
+    return rows
+
+
+def run_scalar(spec: Spec, index: int) -> dict[str, Any]:
+    """Scenario ``index`` alone through the ordinary scalar simulation (``--only``)."""
+    case = spec.case(index)
+    params = spec.draw(index)
+    try:
+        r = case.simulate(spec.duration_s)
+    except FloatingPointError:
+        return {"index": index, **params, **_diverged_row()}
+    tr = r.trace
+    tau = tr[:, 7:9]
+    m = tracking_metrics(r.col("t"), tr[:, 1:3], tr[:, 5:7], tau, r.period)
+    m["saturation_time_s"] = saturation_time_s(tau, case.ctrl.law.tau_max, r.period)
+    m["lyapunov_violations"] = r.lyapunov_violations
+    m["lyapunov_checked"] = r.lyapunov_checked
+    m["lyapunov_violation_rate"] = (r.lyapunov_violations / r.lyapunov_checked
+                                    if r.lyapunov_checked else 0.0)
+    m["diverged"] = False
+    return {"index": index, **params, **flatten(m)}
+
+
+def chunks(n: int, workers: int, chunk_size: int = 0) -> list[tuple[int, int]]:
+    """Contiguous index ranges: ``chunk_size`` each, or about two per worker (at most 1024)."""
+    size = chunk_size or max(1, min(MAX_CHUNK, math.ceil(n / max(1, workers))))
+    return [(a, min(n, a + size)) for a in range(0, n, size)]
+
+
+class Progress:
+    """One self-rewriting stderr line: bar, count, elapsed time and ETA."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 30) -> None:
+        self.total = total
+        self.stream = stream
+        self.width = width
+        self.t0 = time.monotonic()
+        self.done = 0
+        self.tty = stream.isatty()
+
+    @staticmethod
+    def _hms(s: float) -> str:
+        s = int(round(s))
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+    def add(self, k: int) -> None:
+        self.done += k
+        elapsed = time.monotonic() - self.t0
+        frac = self.done / self.total
+        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        bar = "#" * int(self.width * frac) + "." * (self.width - int(self.width * frac))
+        line = (f"[{bar}] {self.done}/{self.total} scenarios {100 * frac:3.0f} %  "
+                f"elapsed {self._hms(elapsed)}  ETA {self._hms(eta) if frac < 1 else '0:00:00'}")
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        if self.tty and self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+Chunk = tuple[int, int]
+OnRows = Callable[[list[dict[str, Any]]], None]
+
+
+def run_local(spec: Spec, parts: list[Chunk], workers: int) -> Iterator[list[dict[str, Any]]]:
+    if workers <= 1:
+        for a, b in parts:
+            yield run_chunk(spec, a, b)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(run_chunk, spec, a, b) for a, b in parts]
+        for f in as_completed(futures):
+            yield f.result()
+
+
+def run_dask(spec: Spec, parts: list[Chunk], address: str | None, local_workers: int,
+             processes: bool = True) -> Iterator[list[dict[str, Any]]]:
+    """On a Dask scheduler at ``address``, or on a LocalCluster of ``local_workers``."""
+    from distributed import Client, LocalCluster
+    from distributed import as_completed as dask_completed
+
+    cluster = None
+    if address is None:
+        cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1,
+                               processes=processes, dashboard_address=None)
+    client = Client(address if address is not None else cluster)
+    try:
+        futures = [client.submit(run_chunk, spec, a, b, key=f"campaign-{spec.seed}-{a}-{b}",
+                                 retries=3, pure=False) for a, b in parts]
+        for f in dask_completed(futures):
+            yield f.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
