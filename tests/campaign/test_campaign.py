@@ -1,0 +1,132 @@
+"""``uwarm-hil campaign``: spec checks, reproducibility, outputs, --only, Dask = local."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from uwarm_common.config import ConfigError
+from uwarm_hil.campaigns import outputs
+from uwarm_hil.campaigns.runner import chunks, run_chunk, run_dask, run_scalar
+from uwarm_hil.campaigns.spec import load_spec, parse_spec
+from uwarm_hil.cli import main
+
+SPEC = """
+[campaign]
+name = "t"
+seed = 4
+n = 6
+duration_s = 0.3
+failure_threshold_percent = 5.0
+[law]
+law = {choice = ["smc", "sm_pidfc_sign", "sm_pidfc_exp"]}
+gain_scale = {dist = "loguniform", low = 0.5, high = 2.0}
+[plant]
+m1 = {dist = "uniform", low = 0.7, high = 1.3}
+cd2 = {dist = "normal", mean = 1.0, sd = 0.2}
+[current]
+speed = {dist = "uniform", low = 0.0, high = 0.3}
+gm_sigma = 0.05
+[encoder]
+bits = {choice = [12, 20]}
+noise_counts = {dist = "uniform", low = 0.0, high = 2.0}
+[bus]
+drop_rate = {dist = "uniform", low = 0.0, high = 0.05}
+[trajectory]
+period = {dist = "uniform", low = 5.0, high = 12.0}
+"""
+
+
+@pytest.fixture
+def spec_file(tmp_path: Path) -> Path:
+    p = tmp_path / "spec.toml"
+    p.write_text(SPEC)
+    return p
+
+
+def test_a_scenario_depends_only_on_seed_and_index(spec_file: Path) -> None:
+    import tomllib
+
+    data = tomllib.loads(SPEC)
+    small = parse_spec(data)
+    data["campaign"]["n"] = 5000
+    big = parse_spec(data)
+    assert small.draw(3) == big.draw(3)
+    assert small.draw(3) != small.draw(4)
+    data["campaign"]["seed"] = 5
+    assert parse_spec(data).draw(3) != small.draw(3)
+    p = small.draw(2)
+    assert 0.7 <= p["plant.m1"] <= 1.3 and p["encoder.bits"] in (12, 20)
+    assert p["plant.m2"] == 1.0  # not in the spec: the nominal value
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("[plant]\nmass = 1.0", "unknown parameter 'mass'"),
+    ("[plant]\nm1 = {dist = \"uniform\", low = 1.3, high = 0.7}", "low must be < high"),
+    ("[bus]\ndrop_rate = 2.0", "outside the allowed range"),
+    ("[law]\nlaw = \"pid\"", "unknown law 'pid'"),
+    ("[campaign]\nn = 0", "n >= 1"),
+    ("[sea]\nx = 1", "unknown section [sea]"),
+    ("[plant]\nm1 = {dist = \"beta\", low = 0, high = 1}", "dist = 'beta'"),
+])
+def test_a_bad_spec_is_one_line_and_exit_2(tmp_path: Path, bad: str, message: str,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(bad + "\n")
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_spec(p)
+    assert main(["campaign", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_campaign_writes_its_folder_and_only_reproduces_a_row(
+        spec_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "camp"
+    assert main(["campaign", str(spec_file), "--out", str(out), "--workers", "1",
+                 "--chunk", "3"]) == 0
+    rows = outputs.read_table(out)
+    assert rows is not None and [r["index"] for r in rows] == list(range(6))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n"] == 6 and len(summary["worst"]) == 6
+    assert summary["worst"][0]["command"].endswith(f"--only {summary['worst'][0]['index']}")
+    worst = max(r["percent_tracking_error"] for r in rows)
+    assert summary["worst"][0]["percent_tracking_error"] == worst
+    assert summary["percentiles"]["all"]["percent_tracking_error"]["max"] == worst
+    for name in ("distributions.png", "error_vs_tv.png", "sensitivity.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 3 and "--only" in page
+    assert "http" not in page.replace("http-equiv", "")  # self-contained
+    capsys.readouterr()
+    k = summary["worst"][0]["index"]
+    assert main(["campaign", str(spec_file), "--out", str(out), "--only", str(k)]) == 0
+    assert "matches the campaign row" in capsys.readouterr().err
+
+
+def test_scalar_rerun_equals_batch_rows(spec_file: Path) -> None:
+    spec = load_spec(spec_file)
+    rows = run_chunk(spec, 0, 6)
+    assert any(r["bus.drop_rate"] > 0 for r in rows)
+    for row in rows:
+        alone = run_scalar(spec, row["index"])
+        for key, v in alone.items():
+            if key == "percent_tracking_error":  # accumulated vs pairwise sums
+                assert math.isclose(v, row[key], rel_tol=1e-9)
+            else:
+                assert v == row[key], key
+
+
+def test_dask_local_cluster_equals_the_local_run(spec_file: Path) -> None:
+    pytest.importorskip("distributed")
+    spec = load_spec(spec_file)
+    parts = chunks(spec.n, 2, 2)
+    local = sorted((r for a, b in parts for r in run_chunk(spec, a, b)),
+                   key=lambda r: r["index"])
+    # processes=False: two in-process workers (spawning worker processes costs seconds here)
+    remote = sorted((r for part in run_dask(spec, parts, None, 2, processes=False)
+                     for r in part), key=lambda r: r["index"])
+    assert remote == local

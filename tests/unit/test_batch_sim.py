@@ -1,0 +1,142 @@
+"""The batch simulator against the scalar code it vectorises, part by part and end to end.
+
+The end-to-end check runs 20 random scenarios (three laws, encoder resolutions, encoder
+noise, currents, frame loss, both plant models) through ``simulate_batch`` and, one by one,
+through the ordinary ``simulate``.  CI runs them over 2 s to stay quick; set
+UWARM_BATCH_AGREEMENT_S=10 for the full 10 s check.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.fuzzy import kfuzz_exact
+from controller.trajectory import Trajectory
+from plant_emulator.faults import CurrentConfig
+from plant_emulator.plant import PlantConfig
+from uwarm_common.arm_model import ArmParams, accelerations, strip_drag_integrals
+from uwarm_hil import experiment
+from uwarm_hil.batch import arm, law
+from uwarm_hil.batch.sim import Case, simulate_batch
+from uwarm_hil.batch.streams import GaussStream, UniformStream
+from uwarm_hil.metrics import tracking_metrics
+
+AGREEMENT_S = float(os.environ.get("UWARM_BATCH_AGREEMENT_S", "2"))
+
+
+def test_streams_are_the_scalar_random_streams() -> None:
+    for seed in (0, 1, 12345, 2**40 + 3):
+        r = random.Random(seed)
+        expected = [r.gauss(0.0, 1.0) for _ in range(3000)]
+        g = GaussStream(seed)
+        got = np.concatenate([g.take(1000), g.take(500), g.take(1500)])
+        assert np.array_equal(got, expected)
+        r = random.Random(seed)
+        u = UniformStream(seed)
+        assert np.array_equal(u.take(777), [r.random() for _ in range(777)])
+
+
+def test_kfuzz_is_bit_equal_to_the_scalar_closed_form() -> None:
+    rng = np.random.default_rng(3)
+    s = np.concatenate([rng.uniform(-1.5, 1.5, 4000), np.linspace(-1, 1, 41)])
+    d = np.concatenate([rng.uniform(-1.5, 1.5, 4000), np.linspace(-1, 1, 41)[::-1]])
+    got = law.kfuzz_exact(s, d)
+    assert np.array_equal(got, [kfuzz_exact(a, b) for a, b in zip(s, d, strict=True)])
+
+
+def test_strip_drag_all_branches_bit_equal() -> None:
+    rng = np.random.default_rng(4)
+    n = 3000
+    a = rng.normal(0, 1, n)
+    b = rng.normal(0, 3, n)
+    b[::7] = 0.0  # still link
+    a[::11] = 0.0
+    length = rng.uniform(0.2, 0.8, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        i0, i1 = arm.strip_drag(a, b, length, length * length)
+    expected = np.array([strip_drag_integrals(x, y, z) for x, y, z in zip(a, b, length,
+                                                                           strict=True)])
+    inside = (-a / np.where(b == 0, 1, b) > 0) & (-a / np.where(b == 0, 1, b) < length)
+    assert inside.sum() > 100  # the sign-change branch is exercised
+    assert np.array_equal(i0, expected[:, 0]) and np.array_equal(i1, expected[:, 1])
+
+
+@pytest.mark.parametrize("model", ["paper", "cylinder"])
+@pytest.mark.parametrize("flowing", [False, True])
+def test_accelerations_bit_equal(model: str, flowing: bool) -> None:
+    rng = np.random.default_rng(5)
+    n = 500
+    arms = [ArmParams().scaled(m1=f, cd2=g, kc1=h)
+            for f, g, h in rng.uniform(0.7, 1.3, (n, 3))]
+    q1, q2, qd1, qd2, t1, t2 = (rng.normal(0, s, n) for s in (1, 1, 2, 2, 20, 5))
+    qd1[::9] = 0.0  # Coulomb sign(0)
+    cx = rng.normal(0, 0.3, n) if flowing else np.zeros(n)
+    cy = rng.normal(0, 0.3, n) if flowing else np.zeros(n)
+    if flowing:
+        cx[::5] = cy[::5] = 0.0  # mixed still and flowing water in one batch
+    current = (cx, cy, (cx != 0) | (cy != 0)) if flowing else None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a1, a2 = arm.accelerations(q1, q2, qd1, qd2, t1, t2, arm.Coefficients.of(arms),
+                                   model, current)  # type: ignore[arg-type]
+    expected = np.array([accelerations(*v, p, model, x, y)  # type: ignore[arg-type]
+                         for *v, p, x, y in zip(q1, q2, qd1, qd2, t1, t2, arms, cx, cy,
+                                                strict=True)])
+    assert np.array_equal(a1, expected[:, 0]) and np.array_equal(a2, expected[:, 1])
+
+
+def random_cases(count: int, seed: int) -> list[Case]:
+    rng = random.Random(seed)
+    cases = []
+    for i in range(count):
+        law_name = ("smc", "sm_pidfc_sign", "sm_pidfc_exp")[i % 3]
+        cfg = experiment.controller_config("paper", law_name, rng.uniform(0.5, 2.0))
+        cfg = replace(cfg, trajectory=Trajectory(rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8),
+                                                 rng.uniform(4.0, 12.0)))
+        arm_p = ArmParams().scaled(m1=rng.uniform(0.7, 1.3), cd2=rng.uniform(0.7, 1.3),
+                                   kc1=rng.uniform(0.7, 1.3))
+        current = CurrentConfig(speed=rng.choice([0.0, 0.3]), direction_deg=rng.uniform(0, 360),
+                                gm_sigma=rng.choice([0.0, 0.05]), seed=i)
+        plant = PlantConfig(model="paper", arm=arm_p, encoder_noise_counts=rng.choice([0, 2.0]),
+                            current=current, seed=100 + i)
+        cases.append(Case(cfg, plant, "encoder", rng.choice([1 << 12, 1 << 16, 1 << 20]),
+                          rng.choice([0.0, 0.02]), 1000 + i))
+    return cases
+
+
+def test_twenty_random_scenarios_agree_with_the_scalar_simulation() -> None:
+    cases = random_cases(20, seed=5)
+    # every feature is exercised somewhere in the set
+    assert {c.ctrl.law.law for c in cases} == {"smc", "sm_pidfc_sign", "sm_pidfc_exp"}
+    assert any(c.drop_rate > 0 for c in cases) and any(c.plant.current.active for c in cases)
+    assert any(c.plant.encoder_noise_counts > 0 for c in cases)
+    batch = simulate_batch(cases, AGREEMENT_S, record=True)
+    assert batch.q is not None
+    for i, c in enumerate(cases):
+        r = c.simulate(AGREEMENT_S)
+        dq = np.max(np.abs(r.trace[:, 1:3] - batch.q[:, i, :]))
+        assert dq <= 1e-9, f"scenario {i}: max |dq| = {dq:.3g} rad"
+        m = tracking_metrics(r.col("t"), r.trace[:, 1:3], r.trace[:, 5:7], r.trace[:, 7:9],
+                             r.period)
+        b = batch.metrics[i]
+        for key in ("chattering_tv_nm_per_s", "torque_hf_power_fraction"):
+            assert b[key] == m[key], key  # same torque samples, same code
+        assert math.isclose(b["percent_tracking_error"], m["percent_tracking_error"],
+                            rel_tol=1e-9)  # accumulated vs pairwise sums
+        assert b["max_error_rad"] == m["max_error_rad"]
+        assert b["lyapunov_violations"] == r.lyapunov_violations
+        assert b["lyapunov_checked"] == r.lyapunov_checked
+
+
+def test_cylinder_plant_and_ideal_measurement_agree() -> None:
+    cases = [replace(c, plant=replace(c.plant, model="cylinder"), measurement="ideal")
+             for c in random_cases(6, seed=9)]
+    batch = simulate_batch(cases, 0.5, record=True)
+    assert batch.q is not None
+    for i, c in enumerate(cases):
+        assert np.array_equal(c.simulate(0.5).trace[:, 1:3], batch.q[:, i, :])
