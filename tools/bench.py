@@ -2,6 +2,7 @@
 """Benchmarks as ratios against a reference measured in the same run (not pass/fail tests).
 
     .venv/bin/python tools/bench.py [--quick]     # prints markdown, writes BENCHMARKS.md
+    .venv/bin/python tools/bench.py --only batch  # just the batch simulator rows, merged in
 
 Median of repeats; the machine is shared and noisy, so read ratios, not absolute numbers.
 """
@@ -19,6 +20,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -170,12 +172,90 @@ print(json.dumps({{"p50": float(np.percentile(lat, 50)), "p99": float(np.percent
     return dict(json.loads(r.stdout))
 
 
+def campaign_cases(n: int) -> list[Any]:
+    """N scenarios of the example campaign: three laws, +-30 % plant, currents, noise, loss."""
+    from uwarm_hil.campaigns.spec import load_spec
+
+    spec = load_spec(ROOT / "campaign.example.toml")
+    return [spec.case(i % spec.n) for i in range(n)]
+
+
+def bench_batch(n: int, duration: float) -> tuple[float, float]:
+    """Seconds per scenario: (batch of n on one core, scalar ``simulate``), same run.
+
+    The scalar reference runs three scenarios (one per law) before and three after the batch,
+    so a change of machine load during the batch affects both sides."""
+    from uwarm_hil.batch.sim import simulate_batch
+
+    cases = campaign_cases(n)
+
+    def scalar() -> float:
+        t0 = time.perf_counter()
+        for c in cases[:3]:
+            c.simulate(duration)
+        return (time.perf_counter() - t0) / 3
+
+    before = scalar()
+    t0 = time.perf_counter()
+    simulate_batch(cases, duration)
+    batch = (time.perf_counter() - t0) / n
+    return batch, (before + scalar()) / 2
+
+
+def bench_batch_memory(n: int, duration: float) -> float:
+    """Peak resident memory [MB] one batch of n scenarios adds to a fresh process."""
+    code = f"""
+import resource, sys
+sys.path.insert(0, {str(ROOT)!r}); sys.path.insert(0, {str(ROOT / "tools")!r})
+from bench import campaign_cases
+from uwarm_hil.batch.sim import simulate_batch
+cases = campaign_cases({n})
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+simulate_batch(cases, {duration})
+print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(r.stdout.strip())
+
+
+def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
+    rows = []
+    d = 1.0 if q else 2.0
+    for n in (256, 1024):
+        b, s = bench_batch(n, d)
+        rows.append((f"batch simulator, {n} campaign scenarios x {d:g} s, one core",
+                     f"{b * 1e3:.1f} ms/scenario",
+                     f"{s * 1e3:.0f} ms/scenario (scalar simulate)", f"{s / b:.1f}x"))
+    mem = {n: bench_batch_memory(n, 10.0 if not q else 2.0) for n in (64, 256, 1024)}
+    rows.append((f"batch memory per chunk, {10 if not q else 2} s of motion",
+                 ", ".join(f"N={n}: {m:.0f} MB" for n, m in mem.items()), "-", "-"))
+    return rows
+
+
+def merge_rows(path: Path, rows: list[tuple[str, str, str, str]]) -> str:
+    """Replace (or append) these rows in an existing BENCHMARKS.md, keeping the others."""
+    lines = path.read_text().splitlines() if path.exists() else [
+        "# Benchmarks", "", "| what | measured | reference (same run) | ratio |",
+        "|---|---|---|---|"]
+    prefixes = tuple(f"| {r[0].split(',')[0]}" for r in rows)
+    lines = [ln for ln in lines if not ln.startswith(prefixes)]
+    last = max(i for i, ln in enumerate(lines) if ln.startswith("|"))
+    lines[last + 1:last + 1] = [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--only", choices=("batch",), help="run only this group; merge its rows")
     ap.add_argument("--out", default=str(ROOT / "BENCHMARKS.md"))
     args = ap.parse_args()
     q = args.quick
+    if args.only == "batch":
+        text = merge_rows(Path(args.out), batch_rows(q))
+        print(text)
+        Path(args.out).write_text(text)
+        return 0
     rows: list[tuple[str, str, str, str]] = []
     law, law_ref = bench_law()
     rows.append(("law step (core, 2 joints)", f"{law:.1f} us", f"{law_ref:.0f} us "
@@ -206,6 +286,7 @@ def main() -> int:
     rows.append((f"same with SCHED_FIFO+mlockall+gc frozen ({rt['rt'].get('sched_fifo', '?')})",
                  f"p50 {rt['p50']:.0f} us, p99 {rt['p99']:.0f} us, max {rt['max']:.0f} us",
                  "SCHED_OTHER", f"{no_rt['p99'] / max(rt['p99'], 1e-9):.1f}x lower p99"))
+    rows += batch_rows(q)
     machine = (f"{platform.machine()}, {os.cpu_count()} CPUs, Python "
                f"{platform.python_version()}, {platform.platform()}")
     lines = ["# Benchmarks", "", f"Machine: {machine}. Run {time.strftime('%Y-%m-%d %H:%M')}; "

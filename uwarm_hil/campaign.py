@@ -168,13 +168,16 @@ def main(args: argparse.Namespace) -> int:
     stream = (run_local(spec, parts, workers) if kind == "local"
               else run_dask(spec, parts, address, workers))
     rows: list[dict[str, Any]] = []
+    cpu = 0.0
     for part in stream:
-        rows.extend(part)
-        progress.add(len(part))
+        rows.extend(part.rows)
+        cpu += part.cpu_s
+        progress.add(len(part.rows))
     wall = time.monotonic() - t0
     table = outputs.write_table(rows, folder)
     info = {"where": where, "chunks": len(parts), "chunk_size": parts[0][1] - parts[0][0],
-            "wall_time_s": wall, "scenarios_per_s": spec.n / wall}
+            "wall_time_s": wall, "scenarios_per_s": spec.n / wall,
+            "worker_cpu_time_s": cpu, "cpu_s_per_scenario": cpu / spec.n}
     summary = _report(folder, rows, spec, args.spec, info)
     fail = summary["failure"]["all"]
     print(f"{spec.n} scenarios in {wall:.1f} s; failures {fail['failures']} "

@@ -109,7 +109,7 @@ def test_campaign_writes_its_folder_and_only_reproduces_a_row(
 
 def test_scalar_rerun_equals_batch_rows(spec_file: Path) -> None:
     spec = load_spec(spec_file)
-    rows = run_chunk(spec, 0, 6)
+    rows = run_chunk(spec, 0, 6).rows
     assert any(r["bus.drop_rate"] > 0 for r in rows)
     for row in rows:
         alone = run_scalar(spec, row["index"])
@@ -124,9 +124,9 @@ def test_dask_local_cluster_equals_the_local_run(spec_file: Path) -> None:
     pytest.importorskip("distributed")
     spec = load_spec(spec_file)
     parts = chunks(spec.n, 2, 2)
-    local = sorted((r for a, b in parts for r in run_chunk(spec, a, b)),
+    local = sorted((r for a, b in parts for r in run_chunk(spec, a, b).rows),
                    key=lambda r: r["index"])
     # processes=False: two in-process workers (spawning worker processes costs seconds here)
     remote = sorted((r for part in run_dask(spec, parts, None, 2, processes=False)
-                     for r in part), key=lambda r: r["index"])
+                     for r in part.rows), key=lambda r: r["index"])
     assert remote == local

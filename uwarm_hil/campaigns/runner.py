@@ -12,8 +12,9 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from typing import Any, TextIO
 
 import numpy as np
@@ -55,8 +56,15 @@ def _diverged_row() -> dict[str, Any]:
     return row
 
 
-def run_chunk(spec: Spec, start: int, stop: int) -> list[dict[str, Any]]:
+@dataclass
+class ChunkResult:
+    rows: list[dict[str, Any]]
+    cpu_s: float  # the worker's CPU time for the chunk (load-independent cost)
+
+
+def run_chunk(spec: Spec, start: int, stop: int) -> ChunkResult:
     """Scenarios start..stop-1 through the batch simulator: one row each."""
+    cpu0 = time.process_time()
     drawn = [spec.draw(i) for i in range(start, stop)]
     cases = [spec.case(i) for i in range(start, stop)]
     with np.errstate(all="ignore"):  # a diverging scenario is reported, not raised
@@ -65,7 +73,7 @@ def run_chunk(spec: Spec, start: int, stop: int) -> list[dict[str, Any]]:
     for i, (params, m) in enumerate(zip(drawn, result.metrics, strict=True)):
         metrics = _diverged_row() if m["diverged"] else flatten(m)
         rows.append({"index": start + i, **params, **metrics})
-    return rows
+    return ChunkResult(rows, time.process_time() - cpu0)
 
 
 def run_scalar(spec: Spec, index: int) -> dict[str, Any]:
@@ -89,9 +97,13 @@ def run_scalar(spec: Spec, index: int) -> dict[str, Any]:
 
 
 def chunks(n: int, workers: int, chunk_size: int = 0) -> list[tuple[int, int]]:
-    """Contiguous index ranges: ``chunk_size`` each, or about two per worker (at most 1024)."""
-    size = chunk_size or max(1, min(MAX_CHUNK, math.ceil(n / max(1, workers))))
-    return [(a, min(n, a + size)) for a in range(0, n, size)]
+    """Contiguous index ranges of ``chunk_size``, or else equal ones, a multiple of the
+    worker count of them, at most MAX_CHUNK each (the batch is faster the larger N is)."""
+    if not chunk_size:
+        workers = max(1, workers)
+        count = math.ceil(math.ceil(n / MAX_CHUNK) / workers) * workers
+        chunk_size = max(1, math.ceil(n / count))
+    return [(a, min(n, a + chunk_size)) for a in range(0, n, chunk_size)]
 
 
 class Progress:
@@ -125,10 +137,9 @@ class Progress:
 
 
 Chunk = tuple[int, int]
-OnRows = Callable[[list[dict[str, Any]]], None]
 
 
-def run_local(spec: Spec, parts: list[Chunk], workers: int) -> Iterator[list[dict[str, Any]]]:
+def run_local(spec: Spec, parts: list[Chunk], workers: int) -> Iterator[ChunkResult]:
     if workers <= 1:
         for a, b in parts:
             yield run_chunk(spec, a, b)
@@ -140,7 +151,7 @@ def run_local(spec: Spec, parts: list[Chunk], workers: int) -> Iterator[list[dic
 
 
 def run_dask(spec: Spec, parts: list[Chunk], address: str | None, local_workers: int,
-             processes: bool = True) -> Iterator[list[dict[str, Any]]]:
+             processes: bool = True) -> Iterator[ChunkResult]:
     """On a Dask scheduler at ``address``, or on a LocalCluster of ``local_workers``."""
     from distributed import Client, LocalCluster
     from distributed import as_completed as dask_completed
