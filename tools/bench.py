@@ -181,41 +181,40 @@ def campaign_cases(n: int) -> list[Any]:
 
 
 def bench_batch(n: int, duration: float) -> tuple[float, float]:
-    """Seconds per scenario: (batch of n on one core, scalar ``simulate``), same run.
+    """CPU seconds per scenario: (batch of n, scalar ``simulate``), same run, one core.
 
-    The scalar reference runs three scenarios (one per law) before and three after the batch,
-    so a change of machine load during the batch affects both sides."""
+    CPU time (process_time), not wall time: both sides are single-threaded and CPU-bound, and
+    on this shared machine other jobs' load swings wall times by several times within a run.
+    The scalar reference runs three scenarios (one per law) before and three after."""
     from uwarm_hil.batch.sim import simulate_batch
 
     cases = campaign_cases(n)
 
     def scalar() -> float:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for c in cases[:3]:
             c.simulate(duration)
-        return (time.perf_counter() - t0) / 3
+        return (time.process_time() - t0) / 3
 
     before = scalar()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     simulate_batch(cases, duration)
-    batch = (time.perf_counter() - t0) / n
+    batch = (time.process_time() - t0) / n
     return batch, (before + scalar()) / 2
 
 
 def bench_batch_memory(n: int, duration: float) -> float:
-    """Peak resident memory [MB] one batch of n scenarios adds to a fresh process."""
-    code = f"""
-import resource, sys
-sys.path.insert(0, {str(ROOT)!r}); sys.path.insert(0, {str(ROOT / "tools")!r})
-from bench import campaign_cases
-from uwarm_hil.batch.sim import simulate_batch
-cases = campaign_cases({n})
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-simulate_batch(cases, {duration})
-print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024)
-"""
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return float(r.stdout.strip())
+    """Peak memory [MB] numpy and Python allocate while one batch of n runs (tracemalloc)."""
+    import tracemalloc
+
+    from uwarm_hil.batch.sim import simulate_batch
+
+    cases = campaign_cases(n)
+    tracemalloc.start()
+    simulate_batch(cases, duration)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 1e6
 
 
 def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
@@ -223,12 +222,13 @@ def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
     d = 1.0 if q else 2.0
     for n in (256, 1024):
         b, s = bench_batch(n, d)
-        rows.append((f"batch simulator, {n} campaign scenarios x {d:g} s, one core",
+        rows.append((f"batch simulator, {n} campaign scenarios x {d:g} s, one core, CPU time",
                      f"{b * 1e3:.1f} ms/scenario",
                      f"{s * 1e3:.0f} ms/scenario (scalar simulate)", f"{s / b:.1f}x"))
-    mem = {n: bench_batch_memory(n, 10.0 if not q else 2.0) for n in (64, 256, 1024)}
-    rows.append((f"batch memory per chunk, {10 if not q else 2} s of motion",
-                 ", ".join(f"N={n}: {m:.0f} MB" for n, m in mem.items()), "-", "-"))
+    mem = {n: bench_batch_memory(n, d) for n in (64, 256, 1024)}
+    rows.append((f"batch memory per chunk, peak, {d:g} s of motion",
+                 ", ".join(f"N={n}: {m:.0f} MB" for n, m in mem.items()),
+                 "includes the int16 torque trace, 4 B per scenario-period", "-"))
     return rows
 
 

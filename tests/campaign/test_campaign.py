@@ -130,3 +130,17 @@ def test_dask_local_cluster_equals_the_local_run(spec_file: Path) -> None:
     remote = sorted((r for part in run_dask(spec, parts, None, 2, processes=False)
                      for r in part.rows), key=lambda r: r["index"])
     assert remote == local
+
+
+def test_csv_table_without_pyarrow(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(outputs, "have_pyarrow", lambda: False)
+    rows = [{"index": 1, "law.law": "smc", "plant.m1": 0.75, "encoder.bits": 20,
+             "percent_tracking_error": math.nan, "diverged": True},
+            {"index": 0, "law.law": "sm_pidfc_exp", "plant.m1": 1.25, "encoder.bits": -3,
+             "percent_tracking_error": 0.123456789012345, "diverged": False}]
+    assert outputs.write_table(rows, tmp_path).name == "scenarios.csv"
+    back = outputs.read_table(tmp_path)
+    assert back is not None and [r["index"] for r in back] == [0, 1]
+    assert back[0] == rows[1]
+    assert math.isnan(back[1].pop("percent_tracking_error"))
+    assert back[1] == {k: v for k, v in rows[0].items() if k != "percent_tracking_error"}
