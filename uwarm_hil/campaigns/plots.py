@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -50,6 +51,7 @@ def distributions(rows: list[dict[str, Any]], path: Path) -> Path:
                     color=COLOURS.get(law))
         if log:
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set(xlabel=label, ylabel="scenarios")
     axes.flat[0].legend(fontsize=8)
     fig.suptitle("Distributions per law")
