@@ -11,6 +11,7 @@ from uwarm_common.config import ConfigError
 from uwarm_hil import (
     busload,
     bustest,
+    campaign,
     compare,
     examples,
     inject,
@@ -31,8 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "the emulated arm over CAN, reproduce the paper, inspect the bus.")
     add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (run, paper, pareto, compare, report, replay, operator, busload, bustest, inject,
-                   isolated, examples):
+    for module in (run, paper, pareto, compare, campaign, report, replay, operator, busload,
+                   bustest, inject, isolated, examples):
         module.add_parser(sub)
     return parser
 
