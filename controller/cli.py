@@ -6,11 +6,19 @@ import argparse
 import json
 import sys
 from dataclasses import replace
+from pathlib import Path
 
+import can
+
+from controller.cia402_hardware import Cia402ControllerHardware, default_object_dictionaries
 from controller.config import ControllerConfig, load_controller_config, with_model_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
+from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
+from uwarm_common.codec import Codec
+from uwarm_common.config import ConfigError
+from uwarm_common.plain_codec import load_plain_codec
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,6 +34,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "arrival, CANopen SYNC-consumer style)")
     p.add_argument("--feedback-timeout", type=int, metavar="PERIODS",
                    help="feedback older than this many periods faults the controller (3)")
+    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                   help="bus profile: the project's DBC (default) or CANopen CiA 402 drives "
+                        "(node IDs 1, 2) in cyclic synchronous torque mode")
+    p.add_argument("--eds", action="append", metavar="EDS_OR_DCF",
+                   help="cia402: the drives' EDS/DCF (once for both, or once per node in "
+                        "node-ID order; default: the emulator's eds/uwarm_cia402_joint.eds)")
+    p.add_argument("--heartbeat-ms", type=int, default=100,
+                   help="cia402: heartbeat time written to the drives (100); a drive silent "
+                        "for 3 times this faults the controller")
     p.add_argument("--model-error", type=float, metavar="FRACTION",
                    help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
                         "+30 %%, added mass and friction -30 %%)")
@@ -41,8 +58,8 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["rate_hz"] = args.rate
     if args.enable_on_start:
         changes["enable_on_start"] = True
-    if args.no_phase_lock:
-        changes["phase_lock"] = False
+    if args.no_phase_lock or args.profile == "cia402":
+        changes["phase_lock"] = False  # cia402: we are the SYNC producer
     if args.feedback_timeout:
         changes["feedback_timeout_periods"] = args.feedback_timeout
     if args.model_error:
@@ -50,11 +67,32 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
     return replace(cfg, **changes)  # type: ignore[arg-type]
 
 
+def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
+              bus: can.BusABC) -> ControllerNode:
+    hardware = None
+    if args.profile == "cia402":
+        if not 10 <= args.heartbeat_ms <= 10000:
+            raise ConfigError(f"--heartbeat-ms {args.heartbeat_ms}: expected 10..10000")
+        ods = default_object_dictionaries(args.eds)
+        for od in ods:
+            if not Path(od).is_file():
+                raise ConfigError(f"EDS/DCF not found: {od}")
+        pdo = load_plain_codec(PDO_DBC_PATH)
+        period_ns = round(1e9 / cfg.rate_hz)
+
+        def hardware() -> Cia402ControllerHardware:
+            return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
+                                            3 * args.heartbeat_ms)
+    return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: ControllerNode(cfg, bus, codec,
-                                                      run_dir=args.run_dir))
+                 lambda cfg, codec, bus: make_node(args, cfg, codec, bus))
+    if node.setup_error:
+        print(f"error: {node.setup_error}", file=sys.stderr)
+        return 1
     s = node.summary()
     late = s["timing_us"]["wake_lateness"]
     print(json.dumps({"cycles": s["cycles"], "missed": s["overruns_missed_cycles"],

@@ -34,6 +34,10 @@ MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are 
 
 
 class ControllerHardware:
+    phase_lockable = True  # the plant sends on its own clock: the controller can lock to it
+    ready = True  # the plant needs no start-up walk before it can be enabled
+    fault_stop = False  # set by the node in FAULT/ESTOP (enable off is this profile's stop)
+
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  crc_error_limit: int, clock: Callable[[], int] = now_ns) -> None:
         self.port = BusPort(bus, clock)
@@ -52,6 +56,8 @@ class ControllerHardware:
                                                       "CONTROLLER_TRACKING", "PLANT_STATUS")}
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
+        fb = self.feedback_frames.message
+        self.counter_modulus = 1 << fb.signals[fb.counter_index].length
         self.feedback = JointFeedback()
         self.fresh = False  # a new feedback frame arrived since the last ``consume``
         self.events = [OperatorEvent() for _ in range(MAX_EVENTS)]
@@ -68,6 +74,16 @@ class ControllerHardware:
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
         self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
         self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
+
+    # ------------------------------------------------------------------ life
+    def start(self, keep_alive: Callable[[], bool]) -> None:
+        """Nothing to set up: the plant speaks as soon as it runs."""
+
+    def idle(self, now: int) -> None:
+        """Lockstep, no frame: the plant re-sends on its own."""
+
+    def close(self) -> None:
+        """Nothing beyond the zero-torque frames."""
 
     # ------------------------------------------------------------------ read
     def read(self, now: int) -> int:

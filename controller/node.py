@@ -23,6 +23,7 @@ from typing import Any
 import can
 import numpy as np
 
+from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
@@ -95,22 +96,27 @@ class ControllerNode:
     def __init__(self, cfg: ControllerConfig, bus: can.BusABC, codec: Codec,
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
-                 run_dir: str | Path | None = None) -> None:
+                 run_dir: str | Path | None = None,
+                 hardware: Callable[[], Cia402ControllerHardware] | None = None) -> None:
+        """``hardware``: builds another profile's interface (default: the DBC profile's)."""
         check_protocol(codec)
         check_law_tables(codec)
         self.cfg = cfg
         self.clock = clock
         self.period_ns = round(1e9 / cfg.rate_hz)
         self.stale_ns = cfg.feedback_timeout_periods * self.period_ns
-        self.hw = ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
-                                     clock)
+        self.hw: ControllerHardware | Cia402ControllerHardware = hardware() if hardware \
+            else ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
+                                    clock)
+        self.profile = "cia402" if isinstance(self.hw, Cia402ControllerHardware) else "dbc"
+        self.phase_lock = cfg.phase_lock and self.hw.phase_lockable
+        self.setup_error = ""
         self.bus = bus
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period,
                                    self.hw.counts_per_rev, cfg.velocity_bandwidth_hz)
         self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law))
-        counter = self.hw.feedback_frames.message
-        self.counter_modulus = 1 << counter.signals[counter.counter_index].length
+        self.counter_modulus = self.hw.counter_modulus
         rt = cfg.realtime
         spin = rt.spin_us * 1000 if rt.enabled else 0
         self.runner = Runner(self.period_ns, clock=clock, sleep=sleep, spin_ns=spin,
@@ -170,7 +176,8 @@ class ControllerNode:
         hw, sup = self.hw, self.sup
         self._supervise(now)
         fb = hw.feedback
-        sup.observe(hw.fresh, self.feedback_healthy(now), fb.watchdog_tripped, fb.plant_fault)
+        sup.observe(hw.fresh and hw.ready, self.feedback_healthy(now), fb.watchdog_tripped,
+                    fb.plant_fault)
         if sup.activated:
             sup.activated = False
             self.core.reset()
@@ -195,6 +202,7 @@ class ControllerNode:
 
     def write(self, now: int) -> None:
         active = self.sup.state == State.ACTIVE
+        self.hw.fault_stop = self.sup.state in (State.FAULT, State.ESTOP)
         self.hw.write_torque(self.torque1 if active else 0.0, self.torque2 if active else 0.0,
                              active)
         if self.runner.cycles % self.status_every == 0:
@@ -242,7 +250,7 @@ class ControllerNode:
 
     def after(self, now: int) -> None:
         hw = self.hw
-        if self.cfg.phase_lock and hw.fresh:
+        if self.phase_lock and hw.fresh:
             # SYNC-consumer style PLL: move the wake so it lands `target` after arrival
             error = (self._prev_wake - hw.feedback.arrival_ns) - self.phase_target_ns
             self.phase_ns -= max(-20_000, min(20_000, error // 8))
@@ -285,6 +293,7 @@ class ControllerNode:
         if got:
             self._last_feedback_ns = now
             return True
+        hw.idle(now)
         if hw.n_events or hw.verdict != FaultReason.NONE:
             self._supervise(now)  # an e-stop must not wait for the next feedback frame
         if self.sup.state == State.ACTIVE and \
@@ -305,6 +314,13 @@ class ControllerNode:
         with realtime_privileges(self.cfg.realtime) as self.realtime_report:
             self.cpu.start()
             try:
+                self.hw.start(self._keep_alive)
+            except DriveSetupError as exc:
+                self.setup_error = str(exc)
+                self.stop_reason = f"drive setup: {exc}"
+                return
+            self.core.rad_per_count = 2.0 * math.pi / self.hw.counts_per_rev
+            try:
                 if self.cfg.lockstep:
                     self.runner.run_lockstep(self, 0.05)
                 else:
@@ -312,12 +328,22 @@ class ControllerNode:
             finally:
                 self.shutdown_output()
 
+    def _keep_alive(self) -> bool:
+        """While the hardware starts up: the idle status frame (we are alive, in INIT);
+        False once we were told to stop."""
+        now = self.clock()
+        if now - self._idle_status_ns > 10_000_000:
+            self._idle_status_ns = now
+            self.send_status()
+        return self.runner.running
+
     def shutdown_output(self) -> None:
         """Zero torque with enable off, whatever brought us here."""
         self.sup.shutdown()
         self.torque1 = self.torque2 = 0.0
         for _ in range(3):  # a lost frame must not leave the drives on
             self.hw.write_torque(0.0, 0.0, False)
+        self.hw.close()
         self.send_status()
 
     # ------------------------------------------------------------------ results
@@ -330,6 +356,8 @@ class ControllerNode:
         return {
             "role": "controller",
             "mode": "lockstep" if self.cfg.lockstep else "realtime",
+            "profile": self.profile,
+            "setup_error": self.setup_error,
             "rate_hz": self.cfg.rate_hz,
             "law": law.name if law else str(self.sup.law),
             "cycles": self.runner.cycles,
@@ -341,7 +369,7 @@ class ControllerNode:
                          if n},
             "realtime": self.realtime_report,
             "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
-            "phase_lock": self.cfg.phase_lock,
+            "phase_lock": self.phase_lock,
             "timing_us": {
                 "wake_lateness": percentiles(col("lateness_us")),
                 "period": percentiles(col("period_us")),

@@ -6,11 +6,17 @@ import argparse
 import json
 import sys
 from dataclasses import replace
+from pathlib import Path
 
+import can
+
+from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
 from plant_emulator.dynamics import MODELS
 from plant_emulator.node import PlantNode, PlantNodeConfig
+from uwarm_common.cia402_pdo import EDS_PATH
 from uwarm_common.cli_support import add_role_arguments, parser_with_bus, role_overrides, serve
-from uwarm_common.config import build, load_toml
+from uwarm_common.codec import Codec
+from uwarm_common.config import ConfigError, build, load_toml
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,6 +28,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--substeps", type=int, help="RK4 steps per period (default 5)")
     p.add_argument("--drop-rate", type=float, help="inject frame loss (probability)")
     p.add_argument("--current", type=float, metavar="M_PER_S", help="constant ocean current")
+    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                   help="bus profile: the project's DBC (default) or two CANopen CiA 402 "
+                        "drives (node IDs 1, 2)")
+    p.add_argument("--eds", help="cia402: the drives' EDS (default eds/uwarm_cia402_joint.eds)")
+    p.add_argument("--drive-fault-at", type=float, metavar="SECONDS",
+                   help="cia402, inject: drive 2 faults (EMCY 0x5000) at this simulated time")
+    p.add_argument("--heartbeat-stop-at", type=float, metavar="SECONDS",
+                   help="cia402, inject: drive 2's heartbeat stops at this simulated time")
     p.add_argument("--encoder-noise", type=float, metavar="COUNTS", help="encoder noise (std)")
     return p
 
@@ -48,11 +62,24 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     return replace(cfg, **changes)  # type: ignore[arg-type]
 
 
+def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
+              bus: can.BusABC) -> PlantNode | Cia402PlantNode:
+    if args.profile == "dbc":
+        return PlantNode(cfg, bus, codec, run_dir=args.run_dir)
+    options = Cia402Options(eds=args.eds or str(EDS_PATH),
+                            drive_fault_at_s=-1.0 if args.drive_fault_at is None
+                            else args.drive_fault_at,
+                            heartbeat_stop_at_s=-1.0 if args.heartbeat_stop_at is None
+                            else args.heartbeat_stop_at)
+    if not Path(options.eds).is_file():
+        raise ConfigError(f"EDS not found: {options.eds}")
+    return Cia402PlantNode(cfg, bus, options, codec, run_dir=args.run_dir)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: PlantNode(cfg, bus, codec,
-                                                      run_dir=args.run_dir))
+                 lambda cfg, codec, bus: make_node(args, cfg, codec, bus))
     s = node.summary()
     print(json.dumps({"steps": s["steps"], "latency_p99_us":
                       s["encoder_to_torque_latency_us"].get("p99"),

@@ -63,6 +63,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="plant torque watchdog for the demo (50; the plant's default is 20)")
     p.add_argument("--model-error", type=float, metavar="FRACTION",
                    help="controller's nominal model off by +-FRACTION")
+    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                   help="bus profile: the project's DBC, or CANopen CiA 402 drives (the "
+                        "controller as master, the plant as two drives)")
     p.add_argument("--drop-rate", type=float, help="plant-side frame loss (probability)")
     p.add_argument("--current", type=float, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
@@ -165,6 +168,9 @@ def launch(args: argparse.Namespace, bus_cfg: dict[str, Any]) -> int:
         plant_cmd += ["--lockstep", "--duration", str(args.duration)]
     if args.no_phase_lock:
         ctrl_cmd.append("--no-phase-lock")
+    if args.profile != "dbc":
+        ctrl_cmd += ["--profile", args.profile]
+        plant_cmd += ["--profile", args.profile]
     if args.model_error:
         ctrl_cmd += ["--model-error", str(args.model_error)]
     if args.drop_rate is not None:
@@ -267,6 +273,14 @@ def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[s
               f"{partial.name}: a killed node left no readable rows", file=sys.stderr)
     ctrl = _read_json(run_dir / "controller_summary.json")
     plant = _read_json(run_dir / "plant_summary.json")
+    names = {i: c.name for i, c in codec.by_id.items()}
+    if args.profile == "cia402":  # 0x201.. are RPDOs there, not the DBC's status frames
+        from uwarm_common.cia402_pdo import PDO_DBC_PATH
+        from uwarm_common.plain_codec import load_plain_codec
+
+        pdo = load_plain_codec(PDO_DBC_PATH)
+        names = {i: n for i, n in names.items() if i not in (0x201, 0x202, 0x203)}
+        names |= {i: c.name for i, c in pdo.by_id.items()}
     summary: dict[str, Any] = {
         "ok": bool(ctrl) and bool(plant) and ctrl_rc == 0 and plant_rc == 0,
         "run_dir": str(run_dir),
@@ -278,8 +292,8 @@ def summarize(run_dir: Path, monitor: LiveMonitor, codec: Codec, bus_cfg: dict[s
         "faults_injected": (plant or {}).get("faults_injected", {}),
         "model_error": args.model_error or 0.0,
         "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
-        "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
-                          for i, n in sorted(monitor.counts.items())},
+        "profile": args.profile,
+        "frames_on_bus": {names.get(i, hex(i)): n for i, n in sorted(monitor.counts.items())},
     }
     if ctrl:
         summary["controller"] = {k: ctrl[k] for k in ("cycles", "overruns_missed_cycles",

@@ -1,0 +1,448 @@
+"""The controller's hardware interface for the CiA 402 profile: a CANopen master of two drives.
+
+Start-up (``start``) uses the ``canopen`` library for what it is good at: it waits for each
+drive's heartbeat, checks the device type (0x1000: profile 402), configures the drive over SDO
+(mode 10 = cyclic synchronous torque, quick-stop option, heartbeat time, SYNC counter, the PDO
+mapping of ``cia402_pdo``), reads the scaling (rated torque 0x6076, max torque 0x6072, encoder
+resolution 0x608F) and starts the drives (NMT OPERATIONAL).  From then on the 1 kHz path is
+the project's own: per cycle ``read`` decodes TPDO1 of both drives (statusword, position
+actual, torque actual) with the plain codec compiled from ``dbc/uwarm_cia402_pdo.dbc``;
+``write_torque`` sends an RPDO per drive (controlword, target torque in per-mille of the
+rated torque) and then the SYNC, with its counter.  Heartbeats, EMCY and SDO frames go to the
+library (``Network.notify``): it runs without a notifier thread of its own once started.
+
+Typed values out are those of ``hardware.ControllerHardware`` (``feedback`` a
+``JointFeedback`` with the SYNC counter as its counter), so the node, the supervisor and the
+law do not know which profile they drive.  Safety: a drive's EMCY or a lost heartbeat is a
+verdict for the supervisor; the drive's fault bit is the plant fault; while the supervisor is
+in FAULT/ESTOP (``fault_stop``) the drives get a quick stop, then disable voltage.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+import canopen
+
+from uwarm_common import cia402, cia402_pdo
+from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
+from uwarm_common.cia402_pdo import (
+    NODE_IDS,
+    PDOS,
+    RPDO1,
+    SYNC_ID,
+    SYNC_OVERFLOW,
+    TPDO1,
+    TPDO2,
+    message_name,
+)
+from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.frames import (
+    ControllerStatus,
+    ControllerStatusFrames,
+    JointFeedback,
+    OperatorEvent,
+    OperatorFrames,
+)
+from uwarm_common.plain_codec import PlainCodec
+from uwarm_common.port import BusPort, is_classic_data, message_for
+from uwarm_common.protocol import OPERATOR_RESYNC_NS, FaultReason
+from uwarm_common.timing import now_ns
+
+MAX_EVENTS = 8
+ENABLE_LIMIT = 20  # cycles a drive may take to follow an enable before it is a fault
+LOCKSTEP_RESYNC_NS = 20_000_000  # lockstep start-up: re-send SYNC after this long
+
+
+class DriveSetupError(RuntimeError):
+    """A drive is missing or cannot be configured for the profile."""
+
+
+class Cia402ControllerHardware:
+    phase_lockable = False  # we produce the SYNC: there is nothing to lock to
+
+    def __init__(self, bus: can.BusABC, codec: Codec, pdo_codec: PlainCodec,
+                 object_dictionaries: list[str], period_ns: int, heartbeat_ms: int = 100,
+                 heartbeat_timeout_ms: int = 300, quick_stop_option: int = 2,
+                 boot_timeout_s: float = 30.0, clock: Callable[[], int] = now_ns) -> None:
+        if len(object_dictionaries) != len(NODE_IDS):
+            raise ValueError(f"one EDS/DCF per drive: {len(NODE_IDS)} needed")
+        self.port = BusPort(bus, clock)
+        self.clock = clock
+        self.period_ns = period_ns
+        self.heartbeat_ms = heartbeat_ms
+        self.heartbeat_timeout_ns = heartbeat_timeout_ms * 1_000_000
+        self.quick_stop_option = quick_stop_option
+        self.boot_timeout_s = boot_timeout_s
+        self.network = canopen.Network(bus)
+        self.nodes = [self.network.add_node(nid, od) for nid, od in
+                      zip(NODE_IDS, object_dictionaries, strict=True)]
+        # scaling: the object dictionary's defaults until the drives tell us theirs
+        self.rated_mnm = [int(n.object_dictionary[cia402.RATED_TORQUE].default or 1000)
+                          for n in self.nodes]
+        self.max_permille = [int(n.object_dictionary[cia402.MAX_TORQUE].default or 1000)
+                             for n in self.nodes]
+        enc = self.nodes[0].object_dictionary[cia402.ENCODER_RESOLUTION]
+        self.counts_per_rev = int(enc[1].default) // max(1, int(enc[2].default or 1))
+        self.counter_modulus = SYNC_OVERFLOW
+        self.operator_frames = OperatorFrames(codec)
+        self.status_frames = ControllerStatusFrames(codec)
+        self.rx_operator = Receiver(self.operator_frames.message, 14, OPERATOR_RESYNC_NS)
+        self.operator_id = self.operator_frames.message.frame_id
+        self.rx_tpdo1 = [pdo_codec[message_name(TPDO1, j)] for j in (1, 2)]
+        self.rx_tpdo2 = [pdo_codec[message_name(TPDO2, j)] for j in (1, 2)]
+        self.tx_rpdo = [pdo_codec[message_name(RPDO1, j)] for j in (1, 2)]
+        self.tx_sync = pdo_codec["SYNC"]
+        self.tpdo1_ids = {c.frame_id: j for j, c in enumerate(self.rx_tpdo1)}
+        self.tpdo2_ids = {c.frame_id: j for j, c in enumerate(self.rx_tpdo2)}
+        self.library_ids = {base + nid for nid in NODE_IDS
+                            for base in (cia402_pdo.EMCY_BASE, cia402_pdo.HEARTBEAT_BASE,
+                                         cia402_pdo.SDO_TX_BASE)}
+        self.own_ids = {SYNC_ID, 0, self.status_frames.status.codec.frame_id} | {
+            c.frame_id for c in self.tx_rpdo} | {cia402_pdo.SDO_RX_BASE + n for n in NODE_IDS}
+        self.feedback = JointFeedback()
+        self.fresh = False
+        self.ready = False  # both drives one step from enabled (SWITCHED_ON or better)
+        self.fault_stop = False  # set by the node: the supervisor is in FAULT or ESTOP
+        self.events = [OperatorEvent() for _ in range(MAX_EVENTS)]
+        self.n_events = 0
+        self.verdict = FaultReason.NONE
+        self.statusword = [0, 0]
+        self.state: list[DriveState | None] = [None, None]
+        self.position = [0, 0]
+        self.torque_actual = [0, 0]
+        self.velocity_actual = [0, 0]
+        self.got = [False, False]
+        self.arrival = [0, 0]
+        self.controlword = [0, 0]
+        self.sync_counter = 0  # of the last SYNC sent, 1..240
+        self.sync_sent_ns = 0
+        self.heartbeat_ns = [0, 0]
+        self.heartbeat_state = [-1, -1]
+        self.heartbeat_lost = [0, 0]
+        self.emcy: list[dict[str, Any]] = []
+        self.not_enabled_cycles = 0
+        self.syncs_sent = 0
+        self.torque_sent = 0
+        self.feedback_sets = 0
+        self.partial_sets = 0
+        self.rejected = [0] * len(Status)
+        self.unknown_id = 0
+        self.not_data = 0
+        self.events_overflow = 0
+        self.library_frames = 0
+        self.started = False
+        self.setup: dict[str, Any] = {}
+        self._vals = [0.0, 0.0, 0.0]
+        self._v2 = [0.0]
+        self._tx = [0.0, 0.0]
+        self._sync_v = [0.0]
+        self._msg_rpdo = [message_for(c.frame_id, c.length) for c in self.tx_rpdo]
+        self._msg_sync = message_for(SYNC_ID, 1)
+        self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
+        for j, node in enumerate(self.nodes):
+            node.nmt.add_heartbeat_callback(self._make_on_heartbeat(j))
+            node.emcy.add_callback(self._make_on_emcy(j))
+
+    def _make_on_heartbeat(self, joint: int) -> Callable[[int], None]:
+        def on_heartbeat(state: int) -> None:
+            self.heartbeat_ns[joint] = self.clock()
+            self.heartbeat_state[joint] = state
+        return on_heartbeat
+
+    def _make_on_emcy(self, joint: int) -> Callable[[Any], None]:
+        def on_emcy(err: Any) -> None:
+            if err.code == 0:
+                return  # error reset / no error
+            if len(self.emcy) < 100:
+                self.emcy.append({"t_ns": self.clock(), "node": NODE_IDS[joint],
+                                  "code": f"0x{err.code:04X}", "register": err.register})
+            self.verdict = FaultReason.PLANT_FAULT
+        return on_emcy
+
+    # ------------------------------------------------------------------ start-up
+    def start(self, keep_alive: Callable[[], bool]) -> None:
+        """Boot, configure and start the drives; ``keep_alive`` is called every 10 ms while
+        waiting (the idle status frame; False: give up).  Raises DriveSetupError with one
+        clear line."""
+        notifier = can.Notifier(self.port.bus, list(self.network.listeners), 0.01)
+        self.network.notifier = notifier
+        try:
+            deadline = time.monotonic() + self.boot_timeout_s
+            while not all(self.heartbeat_ns):
+                if time.monotonic() > deadline:
+                    missing = [NODE_IDS[j] for j, t in enumerate(self.heartbeat_ns) if not t]
+                    raise DriveSetupError(f"no heartbeat from drive node(s) {missing} within "
+                                          f"{self.boot_timeout_s:g} s")
+                if not keep_alive():
+                    raise DriveSetupError("stopped while waiting for the drives")
+                time.sleep(0.01)
+            for j, node in enumerate(self.nodes):
+                try:
+                    self._configure(j, node)
+                except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
+                    raise DriveSetupError(f"drive node {node.id}: SDO: {exc}") from None
+                keep_alive()
+            for node in self.nodes:
+                node.nmt.state = "OPERATIONAL"
+        finally:
+            notifier.stop()
+            self.network.notifier = None
+        self.started = True
+        now = self.clock()
+        self.heartbeat_ns = [now, now]
+        self.send_sync()
+
+    def _configure(self, joint: int, node: canopen.RemoteNode) -> None:
+        sdo = node.sdo
+        device = int(sdo[0x1000].raw)
+        if device & 0xFFFF != 402:
+            raise DriveSetupError(f"drive node {node.id}: device type 0x{device:08X} is not "
+                                  "a CiA 402 drive")
+        node.nmt.state = "PRE-OPERATIONAL"
+        sdo[cia402.MODES_OF_OPERATION].raw = cia402.MODE_CST
+        sdo[cia402.QUICK_STOP_OPTION].raw = self.quick_stop_option
+        sdo[0x1017].raw = self.heartbeat_ms
+        sdo[0x1019].raw = SYNC_OVERFLOW
+        sdo[0x1006].raw = self.period_ns // 1000
+        for pdo in PDOS:
+            maps = node.rpdo if pdo.receive else node.tpdo
+            m = maps[pdo.number]
+            m.clear()
+            for e in pdo.entries:
+                m.add_variable(e.index, e.subindex, e.bits)
+            m.cob_id = pdo.cob_base + node.id
+            m.trans_type = pdo.transmission
+            m.enabled = True
+            m.save()
+        self.rated_mnm[joint] = int(sdo[cia402.RATED_TORQUE].raw)
+        self.max_permille[joint] = int(sdo[cia402.MAX_TORQUE].raw)
+        increments = int(sdo[cia402.ENCODER_RESOLUTION][1].raw)
+        revolutions = int(sdo[cia402.ENCODER_RESOLUTION][2].raw)
+        if revolutions <= 0 or increments <= 0 or self.rated_mnm[joint] <= 0:
+            raise DriveSetupError(f"drive node {node.id}: scaling 0x608F = {increments}/"
+                                  f"{revolutions}, 0x6076 = {self.rated_mnm[joint]}")
+        cpr = increments // revolutions
+        if joint == 0:
+            self.counts_per_rev = cpr
+        elif cpr != self.counts_per_rev:
+            raise DriveSetupError(f"drive node {node.id}: {cpr} counts/rev, drive node "
+                                  f"{NODE_IDS[0]} has {self.counts_per_rev}")
+        mode = int(sdo[cia402.MODES_OF_OPERATION_DISPLAY].raw)
+        if mode != cia402.MODE_CST:
+            raise DriveSetupError(f"drive node {node.id}: mode display {mode} after "
+                                  f"writing {cia402.MODE_CST} (CST)")
+        self.setup[f"node{node.id}"] = {
+            "rated_torque_mNm": self.rated_mnm[joint], "max_torque_permille":
+            self.max_permille[joint], "counts_per_rev": cpr, "mode": mode,
+            "torque_quantum_Nm": self.rated_mnm[joint] * 1e-6}
+
+    # ------------------------------------------------------------------ read
+    def read(self, now: int) -> int:
+        rejected = 0
+        recv = self.port.recv
+        msg = recv(0.0)
+        while msg is not None:
+            rejected += self.handle(msg)
+            msg = recv(0.0)
+        self._check_heartbeats(now)
+        return rejected
+
+    def read_one(self, timeout: float) -> bool:
+        """Lockstep: at most one frame; True when it completed a feedback set."""
+        msg = self.port.recv(timeout)
+        if msg is None:
+            return False
+        before = self.feedback_sets
+        self.handle(msg)
+        self._check_heartbeats(self.clock())
+        return self.feedback_sets != before
+
+    def handle(self, msg: can.Message) -> int:
+        if not is_classic_data(msg):
+            if msg.is_error_frame:
+                self.port.error_frames += 1
+            self.not_data += 1
+            return 1
+        fid = msg.arbitration_id
+        joint = self.tpdo1_ids.get(fid)
+        if joint is not None:
+            v = self._vals
+            status = self.rx_tpdo1[joint].decode(msg.data, v)
+            if status != Status.OK:
+                self.rejected[status] += 1
+                return 1
+            word = int(v[0])
+            self.statusword[joint] = word
+            self.state[joint] = state_of(word)
+            self.position[joint] = int(v[1])
+            self.torque_actual[joint] = int(v[2])
+            self.got[joint] = True
+            self.arrival[joint] = self.port.arrival_ns(msg)
+            if self.got[0] and self.got[1]:
+                self._feedback_complete()
+            return 0
+        joint = self.tpdo2_ids.get(fid)
+        if joint is not None:
+            if self.rx_tpdo2[joint].decode(msg.data, self._v2) != Status.OK:
+                self.rejected[Status.BAD_DLC] += 1
+                return 1
+            self.velocity_actual[joint] = int(self._v2[0])
+            return 0
+        if fid in self.library_ids:
+            self.library_frames += 1
+            self.network.notify(fid, msg.data, msg.timestamp)
+            return 0
+        if fid == self.operator_id:
+            rx = self.rx_operator
+            if rx.accept(msg.data, self.clock()) != Status.OK:
+                return 1
+            if self.n_events >= MAX_EVENTS:
+                self.events_overflow += 1
+                return 1
+            self.operator_frames.unpack(rx.values, self.events[self.n_events])
+            self.n_events += 1
+            return 0
+        if fid in self.own_ids:
+            return 0
+        self.unknown_id += 1
+        return 1
+
+    def _feedback_complete(self) -> None:
+        fb = self.feedback
+        fb.counter = (self.sync_counter - 1) % SYNC_OVERFLOW  # 0..239, the SYNC answered
+        fb.counts1, fb.counts2 = self.position[0], self.position[1]
+        s1, s2 = self.state
+        fb.plant_fault = s1 in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE) or \
+            s2 in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
+        fb.watchdog_tripped = False
+        fb.arrival_ns = max(self.arrival)
+        up = (DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED)
+        self.ready = s1 in up and s2 in up
+        self.got[0] = self.got[1] = False
+        self.fresh = True
+        self.feedback_sets += 1
+
+    def _check_heartbeats(self, now: int) -> None:
+        if not self.started:
+            return
+        for j in range(len(NODE_IDS)):
+            if now - self.heartbeat_ns[j] > self.heartbeat_timeout_ns:
+                self.heartbeat_lost[j] += 1
+                self.heartbeat_ns[j] = now  # one verdict per timeout, not one per cycle
+                self.verdict = FaultReason.FEEDBACK_STALE
+            elif self.heartbeat_state[j] not in (-1, 5):
+                self.heartbeat_state[j] = -1  # it left OPERATIONAL (rebooted, stopped)
+                self.verdict = FaultReason.PLANT_FAULT
+
+    # ------------------------------------------------------------------ write
+    def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:
+        """RPDO to each drive, then the SYNC that makes them act on it."""
+        if not self.started:
+            return  # never PDOs to drives we did not configure
+        target = Target.ENABLED if enable else (
+            Target.QUICK_STOP if self.fault_stop else Target.SWITCHED_ON)
+        if enable and not (self.state[0] == self.state[1] == DriveState.OPERATION_ENABLED):
+            self.not_enabled_cycles += 1
+            if self.not_enabled_cycles > ENABLE_LIMIT:
+                self.verdict = FaultReason.PLANT_FAULT  # a drive does not follow enable
+        else:
+            self.not_enabled_cycles = 0
+        send, tx = self.port.send, self._tx
+        for j, tau in enumerate((tau1, tau2)):
+            cw = controlword_towards(self.state[j], target, self.controlword[j])
+            self.controlword[j] = cw
+            tx[0] = cw
+            tx[1] = cia402.torque_to_permille(tau, self.rated_mnm[j], self.max_permille[j]) \
+                if enable else 0
+            msg = self._msg_rpdo[j]
+            self.tx_rpdo[j].encode(tx, msg.data)
+            send(msg)
+        self.torque_sent += 1
+        self.send_sync()
+
+    def send_sync(self) -> None:
+        if self.got[0] != self.got[1]:
+            self.partial_sets += 1  # one drive answered the last SYNC, the other did not
+        self.got[0] = self.got[1] = False
+        self.sync_counter = self.sync_counter % SYNC_OVERFLOW + 1
+        self._sync_v[0] = self.sync_counter
+        self.tx_sync.encode(self._sync_v, self._msg_sync.data)
+        self.port.send(self._msg_sync)
+        self.sync_sent_ns = self.clock()
+        self.syncs_sent += 1
+
+    def idle(self, now: int) -> None:
+        """Lockstep, no frame: at start-up (nothing enabled, nothing commanded) re-send the
+        SYNC so a lost one does not stall the handshake.  Never once a drive may move: a
+        second SYNC would double a period."""
+        commanded = any(cw & 0x08 for cw in self.controlword)
+        if (not commanded and now - self.sync_sent_ns > LOCKSTEP_RESYNC_NS
+                and DriveState.OPERATION_ENABLED not in self.state):
+            self.send_sync()
+
+    def write_status(self, st: ControllerStatus) -> None:
+        # only CONTROLLER_STATUS: SURFACE/TRACKING/PLANT_STATUS sit on RPDO1 COB-IDs
+        self._msg_status.data[:] = self.status_frames.pack_status(st)
+        self.port.send(self._msg_status)
+
+    def close(self) -> None:
+        """Leaving: quick stop / disable voltage to both drives, then NMT pre-operational."""
+        if not self.started:
+            return
+        for cw in (cia402.CW_QUICK_STOP, cia402.CW_DISABLE_VOLTAGE):
+            for j in range(len(NODE_IDS)):
+                msg = self._msg_rpdo[j]
+                self.tx_rpdo[j].encode((cw, 0), msg.data)
+                self.port.send(msg)
+            self.send_sync()
+        for node in self.nodes:
+            try:
+                node.nmt.state = "PRE-OPERATIONAL"
+            except (can.CanError, OSError):
+                pass
+
+    # ------------------------------------------------------------------ accounting
+    def rejected_total(self) -> int:
+        return (sum(self.rejected) + sum(self.rx_operator.rejected) + self.unknown_id
+                + self.not_data + self.port.receive_errors + self.events_overflow)
+
+    def frames_summary(self) -> dict[str, Any]:
+        rejected = {Status(i).name: n + self.rx_operator.rejected[i]
+                    for i, n in enumerate(self.rejected) if i}
+        rejected["UNKNOWN_ID"] += self.unknown_id
+        rejected["NOT_DATA"] += self.not_data
+        rejected["RECEIVE_ERROR"] = self.port.receive_errors
+        rejected["OPERATOR_OVERFLOW"] = self.events_overflow
+        return {
+            "profile": "cia402",
+            "encoder_accepted": self.feedback_sets,
+            "encoder_lost": max(0, self.syncs_sent - self.feedback_sets - 1),
+            "partial_feedback": self.partial_sets,
+            "operator_accepted": self.rx_operator.accepted,
+            "rejected": rejected,
+            "torque_sent": self.torque_sent,
+            "syncs_sent": self.syncs_sent,
+            "library_frames": self.library_frames,
+            "heartbeat_lost": dict(zip((f"node{n}" for n in NODE_IDS), self.heartbeat_lost,
+                                       strict=True)),
+            "emcy": self.emcy,
+            "drive_states": [s.name if s is not None else None for s in self.state],
+            "drives": self.setup,
+            "send_errors": self.port.send_errors,
+            "error_frames": self.port.error_frames,
+            "last_bus_error": self.port.last_error,
+        }
+
+
+def default_object_dictionaries(paths: list[str] | None) -> list[str]:
+    """One EDS/DCF per drive: none given -> the project's EDS; one -> for both."""
+    if not paths:
+        return [str(cia402_pdo.EDS_PATH)] * len(NODE_IDS)
+    if len(paths) == 1:
+        return paths * len(NODE_IDS)
+    return [str(Path(p)) for p in paths]

@@ -1,0 +1,71 @@
+"""One emulated CiA 402 servo drive's device control (pure: no bus, no clock).
+
+Synchronous RPDO semantics (CiA 301): the controlword and target torque received between two
+SYNCs take effect at the next SYNC.  At a SYNC the drive first finishes what the previous one
+started (a quick stop or fault reaction ends: transitions 12 and 14), then applies the latched
+command.  In CST mode (0x6060 = 10) and OPERATION_ENABLED the motor follows the target torque
+(per-mille of the rated torque 0x6076, clamped to 0x6072); in every other state or mode the
+torque is zero.  A quick stop zeroes the torque at once (an emulated drive has no ramp).
+"""
+
+from __future__ import annotations
+
+from uwarm_common.cia402 import (
+    MODE_CST,
+    Command,
+    DriveState,
+    after_stop,
+    command_of,
+    next_state,
+    permille_to_torque,
+    statusword,
+)
+
+
+class EmulatedDrive:
+    def __init__(self, rated_mnm: int, max_permille: int, quick_stop_option: int = 2) -> None:
+        self.rated_mnm = rated_mnm
+        self.max_permille = max_permille
+        self.quick_stop_option = quick_stop_option
+        self.mode = 0
+        self.state = DriveState.SWITCH_ON_DISABLED  # after power-up (transitions 0, 1)
+        self.last_controlword = 0
+        self.target_permille = 0
+        self.fault_code = 0  # the EMCY code of the latched fault, 0 when none
+        self.faults = 0
+
+    def on_sync(self, latched: bool, controlword: int, target_permille: int) -> None:
+        """A SYNC: finish stops, then apply the command latched since the last SYNC."""
+        self.state = after_stop(self.state, self.quick_stop_option)
+        if latched:
+            command = command_of(controlword, self.last_controlword)
+            self.last_controlword = controlword
+            if command == Command.FAULT_RESET and self.state == DriveState.FAULT:
+                self.fault_code = 0
+            self.state = next_state(self.state, command, self.quick_stop_option)
+            self.target_permille = target_permille
+
+    def fault(self, code: int) -> bool:
+        """Enter the fault reaction (transition 13); False if a fault is already latched."""
+        if self.state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+            return False
+        self.state = DriveState.FAULT_REACTION_ACTIVE
+        self.fault_code = code
+        self.faults += 1
+        return True
+
+    @property
+    def enabled(self) -> bool:
+        return self.state == DriveState.OPERATION_ENABLED
+
+    def applied_permille(self) -> int:
+        if self.state != DriveState.OPERATION_ENABLED or self.mode != MODE_CST:
+            return 0
+        pm, hi = self.target_permille, self.max_permille
+        return hi if pm > hi else (-hi if pm < -hi else pm)
+
+    def torque_nm(self) -> float:
+        return permille_to_torque(self.applied_permille(), self.rated_mnm)
+
+    def statusword(self) -> int:
+        return statusword(self.state)
