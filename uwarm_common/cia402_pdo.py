@@ -127,4 +127,4 @@ def pdo_dbc_text() -> str:
 
     nodes = [Node("CONTROLLER")] + [Node(f"DRIVE{j}") for j in range(1, len(NODE_IDS) + 1)]
     db = cantools.database.Database(messages=msgs, nodes=nodes, version="uwarm-hil cia402 1")
-    return str(db.as_dbc_string())
+    return str(db.as_dbc_string()).replace("\r\n", "\n")

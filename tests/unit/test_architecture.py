@@ -49,6 +49,7 @@ def test_the_control_law_and_the_supervisor_are_pure() -> None:
     files = [*(ROOT / "controller" / "laws").glob("*.py")] + [
         ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
                                           "supervisor.py")]
+    files += [ROOT / "plant_emulator" / "cia402_drive.py", ROOT / "uwarm_common" / "cia402.py"]
     assert len(files) > 8
     for path in files:
         assert not _modules(path) & IMPURE, path.name
@@ -61,5 +62,6 @@ def test_only_the_hardware_interface_knows_frames(package) -> None:
         text = path.read_text()
         if path.name != "hardware.py":
             assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
-        if path.name not in ("hardware.py", "node.py", "cli.py"):
+        if path.name not in ("hardware.py", "node.py", "cli.py", "cia402_hardware.py",
+                             "cia402_node.py"):
             assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
