@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "node-ID order; default: the emulator's eds/uwarm_cia402_joint.eds)")
     p.add_argument("--heartbeat-ms", type=int, default=100,
                    help="cia402: heartbeat time written to the drives (100); a drive silent "
-                        "for 3 times this faults the controller")
+                        "for 3 times this (lockstep: 2 s at least) faults the controller")
     p.add_argument("--model-error", type=float, metavar="FRACTION",
                    help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
                         "+30 %%, added mass and friction -30 %%)")
@@ -67,6 +67,9 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
     return replace(cfg, **changes)  # type: ignore[arg-type]
 
 
+LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 2000
+
+
 def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
               bus: can.BusABC) -> ControllerNode:
     hardware = None
@@ -79,10 +82,14 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
                 raise ConfigError(f"EDS/DCF not found: {od}")
         pdo = load_plain_codec(PDO_DBC_PATH)
         period_ns = round(1e9 / cfg.rate_hz)
+        # lockstep: wall-clock stalls of a shared machine must not change a repeatable run;
+        # like the DBC profile's 1 s feedback timeout there, only a gone drive faults
+        heartbeat_timeout = max(3 * args.heartbeat_ms, LOCKSTEP_HEARTBEAT_TIMEOUT_MS) \
+            if cfg.lockstep else 3 * args.heartbeat_ms
 
         def hardware() -> Cia402ControllerHardware:
             return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
-                                            3 * args.heartbeat_ms)
+                                            heartbeat_timeout)
     return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware)
 
 

@@ -1,0 +1,60 @@
+"""A CiA 402 pair (controller as master, plant as two drives) with a bus logger.
+
+Run inside an isolated namespace (the tests do): ``scenario_cia402.py OUT CTRL_S PLANT_S
+[--lockstep] [plant flags...]``.  The controller stops itself after CTRL_S seconds of cycles,
+then the plant is stopped; prints one JSON object with both exit codes.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+
+from uwarm_common.bus import open_bus
+
+PY = sys.executable
+BUS = ["-i", "udp_multicast"]
+
+
+def main() -> int:
+    out, ctrl_s, plant_s = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
+    extra = sys.argv[4:]
+    lockstep = ["--lockstep"] if "--lockstep" in extra else []
+    plant_extra = [a for a in extra if a != "--lockstep"]
+    out.mkdir(parents=True, exist_ok=True)
+    bus = open_bus(interface="udp_multicast")
+    writer = can.Logger(str(out / "bus.log"))
+    notifier = can.Notifier(bus, [writer], timeout=0.05)
+    common = [*BUS, "--profile", "cia402", "--no-realtime", "--run-dir", str(out), *lockstep]
+    with open(out / "controller.log", "w") as clog, open(out / "plant.log", "w") as plog:
+        ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--enable-on-start",
+                                 "--feedback-timeout", "50", "--duration", ctrl_s],
+                                stdout=clog, stderr=subprocess.STDOUT)
+        plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--duration",
+                                  plant_s, "--watchdog-ms", "50", *plant_extra],
+                                 stdout=plog, stderr=subprocess.STDOUT)
+        try:
+            ctrl_rc = ctrl.wait(timeout=180)
+        finally:
+            for proc in (ctrl, plant):
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            notifier.stop()
+            writer.stop()
+            bus.shutdown()
+    print(json.dumps({"controller_rc": ctrl_rc, "plant_rc": plant.returncode}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,179 @@
+"""The CiA 402 profile across two real processes on the isolated loopback bus."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import cantools
+import numpy as np
+import pytest
+
+from controller.config import ControllerConfig
+from controller.core import ControllerCore
+from controller.laws import LawParams
+from plant_emulator.plant import Plant, PlantConfig
+from uwarm_common.cia402_pdo import PDO_DBC_PATH
+from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.sim import simulate
+
+PY = sys.executable
+SCENARIO = str(Path(__file__).with_name("scenario_cia402.py"))
+pytestmark = pytest.mark.netns
+LINE = re.compile(r"\((\d+\.\d+)\) \S+ ([0-9A-Fa-f]{3})#([0-9A-Fa-f]*)")
+QUANTUM = 0.02  # N m per per-mille: the EDS's rated torque 0x6076 = 20000 mN m
+COUNTS_PER_REV = 1048576  # the EDS's 0x608F
+
+
+def _frames(path: Path) -> list[tuple[float, int, bytes]]:
+    out = []
+    for line in path.read_text().splitlines():
+        m = LINE.search(line)
+        if m:
+            out.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
+    return out
+
+
+def _run(isolated, out: Path, *flags: str, duration: float = 2.0) -> dict:
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
+                  "udp_multicast", "--duration", str(duration), "--out", str(out), "--quiet",
+                  *flags])
+    assert r.returncode == 0, r.stdout + r.stderr
+    return dict(json.loads((out / "summary.json").read_text()))
+
+
+def _scenario(isolated, out: Path, ctrl_s: float, plant_s: float, *extra: str) -> None:
+    r = isolated([PY, SCENARIO, str(out), str(ctrl_s), str(plant_s), *extra], timeout=240)
+    assert r.returncode == 0, r.stderr
+    rc = json.loads(r.stdout.strip().splitlines()[-1])
+    assert rc["plant_rc"] == 0, (out / "plant.log").read_text()
+
+
+def _trace(run: Path, name: str = "plant_trace.csv") -> np.ndarray:
+    return np.loadtxt(run / name, delimiter=",", skiprows=1, ndmin=2)
+
+
+def _quantised_reference(steps: int) -> np.ndarray:
+    """The lockstep data path without a bus, written out here: encoder counts -> law ->
+    torque rounded to whole per-mille of 20 N m (clamped to 3000 per mille = 60 N m) ->
+    one period of the plant.  Rows: q1, q2, qd1, qd2, tau1, tau2 per step."""
+    cfg = ControllerConfig(law=LawParams(law="sm_pidfc_exp"))
+    core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, COUNTS_PER_REV,
+                          cfg.velocity_bandwidth_hz)
+    plant = Plant(PlantConfig(model="cylinder"), COUNTS_PER_REV)
+    rows = np.zeros((steps, 6))
+    for k in range(steps):
+        c1, c2 = plant.encoder_counts()
+        tau = core.from_counts(k * cfg.period, c1, c2)
+        applied = [max(-3000, min(3000, round(t / QUANTUM))) * QUANTUM for t in tau[:2]]
+        rows[k] = (*plant.x, *applied)
+        plant.advance(applied[0], applied[1])
+    return rows
+
+
+def test_lockstep_is_repeatable_and_tracks_like_the_dbc_profile(isolated, tmp_path) -> None:
+    sa = _run(isolated, tmp_path / "a", "--lockstep", "--no-realtime")
+    _run(isolated, tmp_path / "b", "--lockstep", "--no-realtime")
+    a, b = _trace(tmp_path / "a"), _trace(tmp_path / "b")
+    assert a.shape == (2000, 13)
+    assert np.array_equal(a[:, :8], b[:, :8])  # t .. torques, bit for bit, run to run
+    # every applied torque is a whole number of the drive's per-mille
+    assert np.abs(a[:, 6:8] / QUANTUM - np.round(a[:, 6:8] / QUANTUM)).max() < 1e-6
+    ref = _quantised_reference(len(a))
+    q_err = np.abs(a[:, 2:4] - ref[:, 0:2]).max()
+    tau_err = np.abs(a[:, 6:8] - ref[:, 4:6]).max()
+    # the HIL run is the quantised closed loop (float rounding of the unit conversion aside)
+    assert q_err < 2 * math.pi / COUNTS_PER_REV, q_err
+    assert tau_err <= QUANTUM + 1e-9, tau_err
+    # ... and tracks as the DBC profile does, to within what the coarser torque unit costs
+    dbc = simulate(ControllerConfig(law=LawParams(law="sm_pidfc_exp")),
+                   PlantConfig(model="cylinder"), 2.0, measurement="encoder")
+    err_cia = sa["tracking"]["percent_tracking_error"]
+    t = dbc.col("t")
+    err_dbc = tracking_metrics(t, dbc.trace[:, 1:3], dbc.trace[:, 5:7], dbc.trace[:, 7:9],
+                               1e-3)["percent_tracking_error"]
+    q_gap = np.abs(a[:, 2:4] - dbc.trace[:, 1:3]).max()
+    print(f"\ncia402 lockstep: tracking error {err_cia:.4f} % (DBC profile {err_dbc:.4f} %), "
+          f"max |q - q_dbc| {q_gap * 1e3:.3f} mrad, vs quantised reference: q {q_err:.2e} rad, "
+          f"tau {tau_err:.3f} N m")
+    assert abs(err_cia - err_dbc) < 0.1 * err_dbc
+    assert q_gap < 2e-3
+    assert sa["controller"]["frames"]["rejected"] == {k: 0 for k in
+                                                      sa["controller"]["frames"]["rejected"]}
+
+
+def test_realtime_run_ends_disabled_and_cantools_reads_the_log(isolated, tmp_path) -> None:
+    out = tmp_path / "rt"
+    s = _run(isolated, out, duration=1.5)
+    c, p = s["controller"], s["plant"]
+    assert c["final_state"] == "READY" and c["fault"] == "NONE"
+    assert c["frames"]["encoder_accepted"] > 1000
+    assert p["encoder_to_torque_latency_us"]["n"] > 500
+    assert s["tracking"]["percent_tracking_error"] < 5.0
+    plant = json.loads((out / "plant_summary.json").read_text())
+    assert plant["drive_states"] == ["SWITCH_ON_DISABLED", "SWITCH_ON_DISABLED"]
+    db = cantools.database.load_file(str(PDO_DBC_PATH))
+    frames = _frames(out / "bus.log")
+    for joint in (1, 2):
+        rpdo = [d for _, fid, d in frames if fid == 0x200 + joint]
+        assert len(rpdo) > 1000
+        last = db.decode_message(0x200 + joint, rpdo[-1])
+        assert last[f"J{joint}_Controlword"] == 0 and last[f"J{joint}_TargetTorque"] == 0
+    dec = subprocess.run([PY, "-m", "cantools", "decode", str(PDO_DBC_PATH)],
+                         input=(out / "bus.log").read_text(), capture_output=True, text=True)
+    assert dec.returncode == 0
+    for name in ("SYNC(", "RPDO1_J1(", "TPDO1_J2(", "TPDO2_J1(", "HEARTBEAT_J2("):
+        assert name in dec.stdout
+    print(f"\ncia402 real time: tracking {s['tracking']['percent_tracking_error']:.3f} %, "
+          f"feedback age p50 {c['timing_us']['feedback_age']['p50']:.0f} us, "
+          f"SYNC -> RPDO p50 {p['encoder_to_torque_latency_us']['p50']:.0f} us")
+
+
+def _statuswords(frames, fid: int, after: float) -> list[int]:
+    return [int.from_bytes(d[:2], "little") for t, f, d in frames if f == fid and t > after]
+
+
+def test_emcy_faults_the_controller_and_the_other_drive_quick_stops(isolated,
+                                                                    tmp_path) -> None:
+    out = tmp_path / "emcy"
+    _scenario(isolated, out, 1.5, 5.0, "--lockstep", "--drive-fault-at", "1.0")
+    c = json.loads((out / "controller_summary.json").read_text())
+    assert c["final_state"] == "FAULT" and c["fault"] == "PLANT_FAULT"
+    assert c["frames"]["emcy"][0]["node"] == 2 and c["frames"]["emcy"][0]["code"] == "0x5000"
+    frames = _frames(out / "bus.log")
+    t_emcy = next(t for t, fid, d in frames if fid == 0x082)
+    cw1 = [int.from_bytes(d[:2], "little") for t, f, d in frames if f == 0x201 and t >= t_emcy]
+    changed = [w for w in cw1 if w != 0x000F]
+    assert changed[:1] == [0x0002], changed[:5]  # quick stop first ...
+    assert 0x0000 in changed  # ... then disable voltage
+    sw1 = [w & 0x6F for w in _statuswords(frames, 0x181, t_emcy)]
+    qs = sw1.index(0x07)  # QUICK_STOP_ACTIVE
+    assert any(w & 0x4F == 0x40 for w in sw1[qs:])  # then SWITCH_ON_DISABLED
+    assert any(w & 0x4F == 0x08 for w in _statuswords(frames, 0x182, t_emcy))  # drive 2: FAULT
+    trace = _trace(out)
+    late = trace[trace[:, 0] >= 1.0 + 0.005]
+    assert len(late) > 100 and not np.any(late[:, 6:8])  # both torques zero after the stop
+    ctrl = _trace(out, "controller_trace.csv")
+    print(f"\nEMCY at plant t = 1.000 s: controller's last law step at t = {ctrl[-1, 0]:.3f} s; "
+          f"drive 1 controlwords after EMCY {[hex(w) for w in changed[:3]]}")
+    assert ctrl[-1, 0] <= 1.0 + 0.003
+
+
+def test_heartbeat_loss_faults_the_controller(isolated, tmp_path) -> None:
+    out = tmp_path / "hb"
+    _scenario(isolated, out, 3.0, 0.0, "--heartbeat-stop-at", "1.0")
+    c = json.loads((out / "controller_summary.json").read_text())
+    assert c["final_state"] == "FAULT" and c["fault"] == "FEEDBACK_STALE"
+    assert c["frames"]["heartbeat_lost"]["node2"] >= 1
+    assert c["frames"]["heartbeat_lost"]["node1"] == 0
+    frames = _frames(out / "bus.log")
+    t_last = max(t for t, fid, _ in frames if fid == 0x702)
+    t_stop = next(t for t, fid, d in frames if fid == 0x201 and t > t_last
+                  and int.from_bytes(d[:2], "little") == 0x0002)
+    print(f"\nheartbeat of node 2 last seen, quick stop {1e3 * (t_stop - t_last):.0f} ms later "
+          "(consumer time 300 ms)")
+    assert t_stop - t_last >= 0.3  # never before the consumer time
