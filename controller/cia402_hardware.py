@@ -20,6 +20,7 @@ in FAULT/ESTOP (``fault_stop``) the drives get a quick stop, then disable voltag
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -82,12 +83,11 @@ class Cia402ControllerHardware:
         self.nodes = [self.network.add_node(nid, od) for nid, od in
                       zip(NODE_IDS, object_dictionaries, strict=True)]
         # scaling: the object dictionary's defaults until the drives tell us theirs
-        self.rated_mnm = [int(n.object_dictionary[cia402.RATED_TORQUE].default or 1000)
-                          for n in self.nodes]
-        self.max_permille = [int(n.object_dictionary[cia402.MAX_TORQUE].default or 1000)
-                             for n in self.nodes]
-        enc = self.nodes[0].object_dictionary[cia402.ENCODER_RESOLUTION]
-        self.counts_per_rev = int(enc[1].default) // max(1, int(enc[2].default or 1))
+        self.rated_mnm = [_default(n, cia402.RATED_TORQUE) for n in self.nodes]
+        self.max_permille = [_default(n, cia402.MAX_TORQUE) for n in self.nodes]
+        first = self.nodes[0]
+        self.counts_per_rev = _default(first, cia402.ENCODER_RESOLUTION, 1) // max(
+            1, _default(first, cia402.ENCODER_RESOLUTION, 2))
         self.counter_modulus = SYNC_OVERFLOW
         self.operator_frames = OperatorFrames(codec)
         self.status_frames = ControllerStatusFrames(codec)
@@ -215,7 +215,7 @@ class Cia402ControllerHardware:
             m.clear()
             for e in pdo.entries:
                 m.add_variable(e.index, e.subindex, e.bits)
-            m.cob_id = pdo.cob_base + node.id
+            m.cob_id = pdo.cob_base + NODE_IDS[joint]
             m.trans_type = pdo.transmission
             m.enabled = True
             m.save()
@@ -401,10 +401,8 @@ class Cia402ControllerHardware:
                 self.port.send(msg)
             self.send_sync()
         for node in self.nodes:
-            try:
+            with contextlib.suppress(can.CanError, OSError):
                 node.nmt.state = "PRE-OPERATIONAL"
-            except (can.CanError, OSError):
-                pass
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
@@ -437,6 +435,14 @@ class Cia402ControllerHardware:
             "error_frames": self.port.error_frames,
             "last_bus_error": self.port.last_error,
         }
+
+
+def _default(node: canopen.RemoteNode, index: int, sub: int | None = None) -> int:
+    """An object's default in the EDS/DCF (1 when it has none)."""
+    obj: Any = node.object_dictionary[index]
+    if sub is not None:
+        obj = obj[sub]
+    return int(obj.default or 1)
 
 
 def default_object_dictionaries(paths: list[str] | None) -> list[str]:

@@ -66,7 +66,7 @@ class Cia402PlantHardware:
                                                          cia402_pdo.SDO_TX_BASE)}
         self.foreign_ids = foreign_ids
         self.library_ids = {0} | {cia402_pdo.SDO_RX_BASE + nid for nid in NODE_IDS}
-        self._rx = [0, 0]  # decoded (controlword, target torque) of one RPDO
+        self._rx = [0.0, 0.0]  # decoded (controlword, target torque) of one RPDO
         self.latched = [False, False]
         self.controlword = [0, 0]
         self.target = [0, 0]
@@ -88,8 +88,8 @@ class Cia402PlantHardware:
 
     @staticmethod
     def _od(node: canopen.LocalNode, index: int, sub: int | None = None) -> int:
-        obj = node.sdo[index] if sub is None else node.sdo[index][sub]
-        return int(obj.raw)
+        obj: Any = node.sdo[index]
+        return int(obj.raw if sub is None else obj[sub].raw)
 
     def _make_on_write(self, joint: int) -> Callable[..., None]:
         def on_write(index: int, subindex: int, od: Any, data: bytes) -> None:
@@ -109,8 +109,8 @@ class Cia402PlantHardware:
     # ------------------------------------------------------------------ life
     def boot(self) -> None:
         """Power-up: boot-up message, then PRE-OPERATIONAL with the heartbeat (0x1017)."""
-        for node in self.nodes:
-            self.network.send_message(cia402_pdo.HEARTBEAT_BASE + node.id, bytes([0]))
+        for nid, node in zip(NODE_IDS, self.nodes, strict=True):
+            self.network.send_message(cia402_pdo.HEARTBEAT_BASE + nid, bytes([0]))
             node.nmt.state = "PRE-OPERATIONAL"
 
     def stop_heartbeat(self, joint: int) -> None:
@@ -182,21 +182,21 @@ class Cia402PlantHardware:
         for j, node in enumerate(self.nodes):
             operational = node.nmt.state == NMT_OPERATIONAL
             if operational and not self.operational[j]:
-                self.refused[j] = self._configuration_error(node)
+                self.refused[j] = self._configuration_error(node, NODE_IDS[j])
                 if self.refused[j]:
                     self.fault(j, EMCY_PDO_CONFIG)
                 self.latched[j] = False
             self.operational[j] = operational
 
-    def _configuration_error(self, node: canopen.LocalNode) -> str:
+    def _configuration_error(self, node: canopen.LocalNode, nid: int) -> str:
         """'' when the PDO layout is the one this emulator serves, else why not."""
         for pdo in cia402_pdo.PDOS:
             cob = self._od(node, pdo.comm_index, 1)
             if cob & 0x8000_0000:
                 return f"{pdo.name} disabled (0x{pdo.comm_index:04X}:1 = 0x{cob:08X})"
-            if cob & 0x7FF != pdo.cob_base + node.id:
+            if cob & 0x7FF != pdo.cob_base + nid:
                 return f"{pdo.name} COB-ID 0x{cob & 0x7FF:03X}, expected " \
-                       f"0x{pdo.cob_base + node.id:03X}"
+                       f"0x{pdo.cob_base + nid:03X}"
             if self._od(node, pdo.comm_index, 2) != pdo.transmission:
                 return f"{pdo.name} transmission type {self._od(node, pdo.comm_index, 2)}, " \
                        f"expected {pdo.transmission}"

@@ -10,10 +10,11 @@ faults (EMCY 0x8250) and zeroes its torque.
 Lockstep: one period per SYNC that follows an RPDO to each drive, from the first SYNC at which
 both drives are OPERATION_ENABLED on (before that the arm is held still, so step 0 is the
 first enabled period; after it a drive that stops applies zero torque and time goes on).
-The controller sends RPDOs, then the next SYNC; on that SYNC the drives apply the torque, the arm advances one period with it and
-the TPDOs report the new state.  Frames arrive in the order they were sent, so the sequence of
-states is the same on every run, and it is the DBC profile's: x_k -> tau_k -> x_k+1.  A SYNC
-with no RPDO before it (the controller's start-up, a re-sent SYNC) only re-reports the state.
+The controller sends RPDOs, then the next SYNC; on that SYNC the drives apply the torque, the
+arm advances one period with it and the TPDOs report the new state.  Frames arrive in the
+order they were sent, so the sequence of states is the same on every run, and it is the DBC
+profile's: x_k -> tau_k -> x_k+1.  A SYNC with no RPDO before it (the controller's start-up,
+a re-sent SYNC) only re-reports the state.
 """
 
 from __future__ import annotations
