@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from uwarm_hil.busload import bus_load, frame_bits_worst_case
+from uwarm_hil.busload import bus_load, frame_bits_worst_case, required_bitrate
 
 
 def test_worst_case_frame_bits() -> None:
@@ -16,3 +16,14 @@ def test_fast_loop_fits_in_30_percent_of_1_mbit() -> None:
     assert fast / 1e6 <= 0.30
     names = {r["message"] for r in bus_load() if r["cycle_ms"] <= 1}
     assert names == {"TORQUE_COMMAND", "ENCODER_FEEDBACK"}  # one frame per direction
+
+
+def test_cia402_loop_is_sync_and_one_pdo_each_way_per_drive() -> None:
+    rows = [r for r in bus_load(profile="cia402") if r["cycle_ms"] <= 1]
+    assert sorted(r["message"] for r in rows) == ["RPDO1_J1", "RPDO1_J2", "SYNC", "TPDO1_J1",
+                                                  "TPDO1_J2"]
+    fast = sum(r["bits_per_s"] for r in rows)
+    # by hand: SYNC 1 byte 65 bits, RPDO 4 bytes 95 bits, TPDO 8 bytes 135 bits, 1000/s
+    assert fast == (65 + 2 * 95 + 2 * 135) * 1000
+    assert required_bitrate(fast, 1.0) == 1_000_000  # 525 kbit/s: only 1 Mbit/s carries it
+    assert required_bitrate(fast) is None  # and not within half of any classic rate
