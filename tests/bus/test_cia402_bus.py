@@ -177,3 +177,22 @@ def test_heartbeat_loss_faults_the_controller(isolated, tmp_path) -> None:
     print(f"\nheartbeat of node 2 last seen, quick stop {1e3 * (t_stop - t_last):.0f} ms later "
           "(consumer time 300 ms)")
     assert t_stop - t_last >= 0.3  # never before the consumer time
+
+
+def test_operator_enable_estop_reset_enable(isolated) -> None:
+    r = isolated([PY, str(Path(__file__).with_name("scenario_cia402_operator.py"))],
+                 timeout=240)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"\noperator scenario: {out}")
+    assert out["ready"]["done"] and out["ready"]["controller_ready"]
+    # READY: drives walked to SWITCHED_ON, no further
+    assert 0x000F not in out["ready"]["controlwords"]
+    assert out["enable"]["done"] and out["enable"]["controlwords"][-1] == 0x000F
+    estop = out["estop"]
+    assert estop["done"] and estop["controlwords"][:2] == [0x0002, 0x0000]  # quick stop, off
+    assert "QUICK_STOP_ACTIVE" in estop["states"]
+    assert 0x000F not in out["enable_in_estop"]["controlwords"]
+    assert "OPERATION_ENABLED" not in out["enable_in_estop"]["states"]
+    assert out["reset_ready"] and out["reenable"]["done"]
+    assert out["reenable"]["controlwords"][-1] == 0x000F  # RESET -> READY walked them back
