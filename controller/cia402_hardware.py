@@ -56,7 +56,8 @@ from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8
 ENABLE_LIMIT = 20  # cycles a drive may take to follow an enable before it is a fault
-LOCKSTEP_RESYNC_NS = 20_000_000  # lockstep start-up: re-send SYNC after this long
+LOCKSTEP_RESYNC_NS = 20_000_000
+NMT_OPERATIONAL = 5  # heartbeat state byte  # lockstep start-up: re-send SYNC after this long
 
 
 class DriveSetupError(RuntimeError):
@@ -123,6 +124,7 @@ class Cia402ControllerHardware:
         self.sync_sent_ns = 0
         self.heartbeat_ns = [0, 0]
         self.heartbeat_state = [-1, -1]
+        self.seen_operational = [False, False]  # a heartbeat said OPERATIONAL since start
         self.heartbeat_lost = [0, 0]
         self.emcy: list[dict[str, Any]] = []
         self.not_enabled_cycles = 0
@@ -152,6 +154,8 @@ class Cia402ControllerHardware:
         def on_heartbeat(state: int) -> None:
             self.heartbeat_ns[joint] = self.clock()
             self.heartbeat_state[joint] = state
+            if state == NMT_OPERATIONAL:
+                self.seen_operational[joint] = True
         return on_heartbeat
 
     def _make_on_emcy(self, joint: int) -> Callable[[Any], None]:
@@ -195,6 +199,7 @@ class Cia402ControllerHardware:
         self.started = True
         now = self.clock()
         self.heartbeat_ns = [now, now]
+        self.seen_operational = [False, False]  # a pre-operational beat may still be queued
         self.send_sync()
 
     def _configure(self, joint: int, node: canopen.RemoteNode) -> None:
@@ -335,8 +340,8 @@ class Cia402ControllerHardware:
                 self.heartbeat_lost[j] += 1
                 self.heartbeat_ns[j] = now  # one verdict per timeout, not one per cycle
                 self.verdict = FaultReason.FEEDBACK_STALE
-            elif self.heartbeat_state[j] not in (-1, 5):
-                self.heartbeat_state[j] = -1  # it left OPERATIONAL (rebooted, stopped)
+            elif self.seen_operational[j] and self.heartbeat_state[j] != NMT_OPERATIONAL:
+                self.seen_operational[j] = False  # it left OPERATIONAL (rebooted, stopped)
                 self.verdict = FaultReason.PLANT_FAULT
 
     # ------------------------------------------------------------------ write

@@ -1,7 +1,7 @@
 """A CiA 402 pair (controller as master, plant as two drives) with a bus logger.
 
-Run inside an isolated namespace (the tests do): ``scenario_cia402.py OUT CTRL_S PLANT_S
-[--lockstep] [plant flags...]``.  The controller stops itself after CTRL_S seconds of cycles,
+Run inside an isolated namespace (the tests do):
+``scenario_cia402.py OUT CTRL_S PLANT_S [--lockstep] [plant flags] [--ctrl controller flags]``.  The controller stops itself after CTRL_S seconds of cycles,
 then the plant is stopped; prints one JSON object with both exit codes.
 """
 
@@ -24,6 +24,8 @@ BUS = ["-i", "udp_multicast"]
 def main() -> int:
     out, ctrl_s, plant_s = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
     extra = sys.argv[4:]
+    ctrl_extra = extra[extra.index("--ctrl") + 1:] if "--ctrl" in extra else []
+    extra = extra[:extra.index("--ctrl")] if "--ctrl" in extra else extra
     lockstep = ["--lockstep"] if "--lockstep" in extra else []
     plant_extra = [a for a in extra if a != "--lockstep"]
     out.mkdir(parents=True, exist_ok=True)
@@ -33,7 +35,8 @@ def main() -> int:
     common = [*BUS, "--profile", "cia402", "--no-realtime", "--run-dir", str(out), *lockstep]
     with open(out / "controller.log", "w") as clog, open(out / "plant.log", "w") as plog:
         ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--enable-on-start",
-                                 "--feedback-timeout", "50", "--duration", ctrl_s],
+                                 "--feedback-timeout", "50", "--duration", ctrl_s,
+                                 *ctrl_extra],
                                 stdout=clog, stderr=subprocess.STDOUT)
         plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--duration",
                                   plant_s, "--watchdog-ms", "50", *plant_extra],
