@@ -1,8 +1,9 @@
 """A CiA 402 pair (controller as master, plant as two drives) with a bus logger.
 
 Run inside an isolated namespace (the tests do):
-``scenario_cia402.py OUT CTRL_S PLANT_S [--lockstep] [plant flags] [--ctrl controller flags]``.  The controller stops itself after CTRL_S seconds of cycles,
-then the plant is stopped; prints one JSON object with both exit codes.
+``scenario_cia402.py OUT CTRL_S PLANT_S [--lockstep] [plant flags] [--ctrl controller flags]``.
+The controller stops itself after CTRL_S seconds of cycles, then the plant is stopped;
+prints one JSON object with both exit codes.
 """
 
 from __future__ import annotations
