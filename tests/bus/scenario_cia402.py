@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import can
@@ -20,6 +22,31 @@ from uwarm_common.bus import open_bus
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
+
+
+def roomy_receive_buffer(bus: can.BusABC) -> None:
+    """The logger must not lose frames when this machine is loaded: a 8 MB socket buffer."""
+    sock = bus._multicast._socket  # type: ignore[attr-defined]
+    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
+            return
+        except OSError:
+            continue
+
+
+class FirstStatus(can.Listener):
+    """Sees the controller's first status frame (it is up: start the plant, as the
+    launcher does)."""
+
+    def __init__(self) -> None:
+        self.seen = False
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == 0x200:
+            self.seen = True
 
 
 def main() -> int:
@@ -31,14 +58,19 @@ def main() -> int:
     plant_extra = [a for a in extra if a != "--lockstep"]
     out.mkdir(parents=True, exist_ok=True)
     bus = open_bus(interface="udp_multicast")
+    roomy_receive_buffer(bus)
     writer = can.Logger(str(out / "bus.log"))
-    notifier = can.Notifier(bus, [writer], timeout=0.05)
+    first = FirstStatus()
+    notifier = can.Notifier(bus, [writer, first], timeout=0.05)
     common = [*BUS, "--profile", "cia402", "--no-realtime", "--run-dir", str(out), *lockstep]
     with open(out / "controller.log", "w") as clog, open(out / "plant.log", "w") as plog:
         ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--enable-on-start",
                                  "--feedback-timeout", "50", "--duration", ctrl_s,
                                  *ctrl_extra],
                                 stdout=clog, stderr=subprocess.STDOUT)
+        end = time.monotonic() + 60
+        while not first.seen and ctrl.poll() is None and time.monotonic() < end:
+            time.sleep(0.02)
         plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--duration",
                                   plant_s, "--watchdog-ms", "50", *plant_extra],
                                  stdout=plog, stderr=subprocess.STDOUT)

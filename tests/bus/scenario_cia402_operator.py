@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from uwarm_common.bus import open_bus
@@ -18,6 +19,9 @@ from uwarm_common.cia402 import state_of
 from uwarm_common.codec import Receiver, Status, load_codec
 from uwarm_common.protocol import OpCommand, State
 from uwarm_hil.operator import OperatorLink
+
+sys.path.insert(0, str(Path(__file__).parent))
+from scenario_cia402 import roomy_receive_buffer  # noqa: E402
 
 PY = sys.executable
 COMMON = ["-i", "udp_multicast", "--profile", "cia402", "--no-realtime"]
@@ -74,6 +78,7 @@ def watch(w: Watch, until: Any, seconds: float) -> dict[str, Any]:
 
 def main() -> int:
     bus = open_bus(interface="udp_multicast")
+    roomy_receive_buffer(bus)
     op = OperatorLink(bus, load_codec())
     w = Watch(bus)
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "50"],
