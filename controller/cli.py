@@ -49,7 +49,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_profile(args: argparse.Namespace) -> None:
+    """The cia402 flags, checked before the bus is opened."""
+    if args.profile != "cia402":
+        return
+    if not 10 <= args.heartbeat_ms <= 10000:
+        raise ConfigError(f"--heartbeat-ms {args.heartbeat_ms}: expected 10..10000")
+    for od in default_object_dictionaries(args.eds):
+        if not Path(od).is_file():
+            raise ConfigError(f"EDS/DCF not found: {od}")
+
+
 def configure(args: argparse.Namespace) -> ControllerConfig:
+    check_profile(args)
     cfg = load_controller_config(args.config)
     changes = role_overrides(args)
     if args.law:
@@ -74,12 +86,7 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
               bus: can.BusABC) -> ControllerNode:
     hardware = None
     if args.profile == "cia402":
-        if not 10 <= args.heartbeat_ms <= 10000:
-            raise ConfigError(f"--heartbeat-ms {args.heartbeat_ms}: expected 10..10000")
         ods = default_object_dictionaries(args.eds)
-        for od in ods:
-            if not Path(od).is_file():
-                raise ConfigError(f"EDS/DCF not found: {od}")
         pdo = load_plain_codec(PDO_DBC_PATH)
         period_ns = round(1e9 / cfg.rate_hz)
         # lockstep: wall-clock stalls of a shared machine must not change a repeatable run;

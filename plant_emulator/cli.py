@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def configure(args: argparse.Namespace) -> PlantNodeConfig:
+    if args.profile == "cia402" and args.eds and not Path(args.eds).is_file():
+        raise ConfigError(f"EDS not found: {args.eds}")  # before the bus is opened
     cfg = PlantNodeConfig()
     if args.config:
         cfg = build(PlantNodeConfig, load_toml(args.config), source=args.config)
@@ -71,8 +73,6 @@ def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
                             else args.drive_fault_at,
                             heartbeat_stop_at_s=-1.0 if args.heartbeat_stop_at is None
                             else args.heartbeat_stop_at)
-    if not Path(options.eds).is_file():
-        raise ConfigError(f"EDS not found: {options.eds}")
     return Cia402PlantNode(cfg, bus, options, codec, run_dir=args.run_dir)
 
 

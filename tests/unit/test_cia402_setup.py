@@ -1,0 +1,91 @@
+"""The master's start-up against emulated drives in one process (python-can virtual bus)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+
+import can
+import pytest
+
+from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
+from plant_emulator.cia402_hardware import Cia402PlantHardware
+from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
+from uwarm_common.codec import load_codec
+from uwarm_common.plain_codec import load_plain_codec
+
+
+class Drives:
+    """The emulated drives served by a thread until stopped."""
+
+    def __init__(self, channel: str, device_type: int | None = None) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.hw = Cia402PlantHardware(self.bus, load_plain_codec(PDO_DBC_PATH), EDS_PATH)
+        if device_type is not None:
+            for node in self.hw.nodes:
+                node.data_store.setdefault(0x1000, {})[0] = device_type.to_bytes(4, "little")
+        self.running = True
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+
+    def _serve(self) -> None:
+        self.hw.boot()
+        while self.running:
+            self.hw.read_one(0.005)
+
+    def __enter__(self) -> Drives:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.running = False
+        self.thread.join()
+        self.hw.shutdown()
+        self.bus.shutdown()
+
+
+def _master(channel: str) -> tuple[can.BusABC, Cia402ControllerHardware]:
+    bus = can.Bus(interface="virtual", channel=channel)
+    hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
+                                  [str(EDS_PATH)] * 2, 1_000_000, boot_timeout_s=10.0)
+    return bus, hw
+
+
+def test_master_configures_the_drives_and_they_accept_the_mapping() -> None:
+    with Drives("cia402-ok") as drives:
+        bus, hw = _master("cia402-ok")
+        try:
+            hw.start(lambda: True)
+        finally:
+            bus.shutdown()
+        assert hw.setup["node1"]["mode"] == 10 and hw.setup["node2"]["rated_torque_mNm"] == 20000
+        assert hw.counts_per_rev == 1048576
+    assert drives.hw.refused == ["", ""]  # the PDO layout the master wrote is the served one
+    assert [d.mode for d in drives.hw.drives] == [10, 10]
+
+
+def test_a_drive_that_is_not_cia402_is_refused_in_one_line() -> None:
+    with Drives("cia402-bad", device_type=0x00000191):  # CiA 401 I/O module
+        bus, hw = _master("cia402-bad")
+        try:
+            with pytest.raises(DriveSetupError, match=r"drive node 1: device type 0x00000191 "
+                                                      r"is not a CiA 402 drive"):
+                hw.start(lambda: True)
+        finally:
+            bus.shutdown()
+
+
+def test_missing_drives_time_out_and_the_cli_refuses_a_missing_eds() -> None:
+    bus = can.Bus(interface="virtual", channel="cia402-none")
+    hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
+                                  [str(EDS_PATH)] * 2, 1_000_000, boot_timeout_s=0.2)
+    try:
+        with pytest.raises(DriveSetupError, match=r"no heartbeat from drive node\(s\) \[1, 2\]"):
+            hw.start(lambda: True)
+    finally:
+        bus.shutdown()
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "-i", "virtual", "--profile",
+                        "cia402", "--eds", "/nonexistent.dcf"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip() == "error: EDS/DCF not found: /nonexistent.dcf"
