@@ -122,7 +122,10 @@ def test_realtime_run_ends_disabled_and_cantools_reads_the_log(isolated, tmp_pat
         rpdo = [d for _, fid, d in frames if fid == 0x200 + joint]
         assert len(rpdo) > 500  # the launcher's logger may miss some on a loaded machine
         last = db.decode_message(0x200 + joint, rpdo[-1])
-        assert last[f"J{joint}_Controlword"] == 0 and last[f"J{joint}_TargetTorque"] == 0
+        # the drives' own record (above) says where they ended; the log's last frame is
+        # DISABLE's switched-on, or the controller's quick stop / disable voltage after it
+        assert last[f"J{joint}_Controlword"] in (0x0007, 0x0002, 0x0000)
+        assert last[f"J{joint}_TargetTorque"] == 0
     dec = subprocess.run([PY, "-m", "cantools", "decode", str(PDO_DBC_PATH)],
                          input=(out / "bus.log").read_text(), capture_output=True, text=True)
     assert dec.returncode == 0
