@@ -56,7 +56,6 @@ from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8
 ENABLE_LIMIT = 20  # cycles a drive may take to follow an enable before it is a fault
-LOCKSTEP_RESYNC_NS = 20_000_000
 NMT_OPERATIONAL = 5  # heartbeat state byte  # lockstep start-up: re-send SYNC after this long
 
 
@@ -382,13 +381,10 @@ class Cia402ControllerHardware:
         self.syncs_sent += 1
 
     def idle(self, now: int) -> None:
-        """Lockstep, no frame: at start-up (nothing enabled, nothing commanded) re-send the
-        SYNC so a lost one does not stall the handshake.  Never once a drive may move: a
-        second SYNC would double a period."""
-        commanded = any(cw & 0x08 for cw in self.controlword)
-        if (not commanded and now - self.sync_sent_ns > LOCKSTEP_RESYNC_NS
-                and DriveState.OPERATION_ENABLED not in self.state):
-            self.send_sync()
+        """Lockstep, no frame: nothing is re-sent.  TPDOs carry no SYNC counter, so a reply
+        to a re-sent SYNC could not be told from a late reply to the first one, and a cycle
+        on a duplicate would break repeatability; lockstep needs a bus that neither loses
+        nor reorders frames (loopback, vcan), and a stall faults after the node's timeout."""
 
     def write_status(self, st: ControllerStatus) -> None:
         # only CONTROLLER_STATUS: SURFACE/TRACKING/PLANT_STATUS sit on RPDO1 COB-IDs

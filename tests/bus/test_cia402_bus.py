@@ -80,7 +80,10 @@ def test_lockstep_is_repeatable_and_tracks_like_the_dbc_profile(isolated, tmp_pa
     _run(isolated, tmp_path / "b", "--lockstep", "--no-realtime")
     a, b = _trace(tmp_path / "a"), _trace(tmp_path / "b")
     assert a.shape == (2000, 13)
-    assert np.array_equal(a[:, :8], b[:, :8])  # t .. torques, bit for bit, run to run
+    events = [json.loads((tmp_path / r / "controller_summary.json").read_text())["events"]
+              for r in "ab"]
+    # t .. torques, bit for bit, run to run
+    assert np.array_equal(a[:, :8], b[:, :8]), events
     # every applied torque is a whole number of the drive's per-mille
     assert np.abs(a[:, 6:8] / QUANTUM - np.round(a[:, 6:8] / QUANTUM)).max() < 1e-6
     ref = _quantised_reference(len(a))
@@ -168,13 +171,13 @@ def test_emcy_faults_the_controller_and_the_other_drive_quick_stops(isolated,
 
 def test_heartbeat_loss_faults_the_controller(isolated, tmp_path) -> None:
     """Drive 2's heartbeat stops, its PDOs go on: only the heartbeat consumer can notice.
-    Heartbeat 200 ms (consumer 600 ms) and a 2 s feedback timeout keep this machine's
-    stalls (up to ~0.4 s measured under load) from faulting the pair first."""
+    Heartbeat 200 ms (consumer 600 ms), a 2 s feedback timeout and a 2 s drive watchdog keep
+    this machine's stalls (up to ~0.4 s measured under load) from faulting the pair first."""
     out = tmp_path / "hb"
-    _scenario(isolated, out, 3.0, 0.0, "--heartbeat-stop-at", "1.0", "--ctrl",
-              "--heartbeat-ms", "200", "--feedback-timeout", "2000")
+    _scenario(isolated, out, 3.0, 0.0, "--heartbeat-stop-at", "1.0", "--watchdog-ms", "2000",
+              "--ctrl", "--heartbeat-ms", "200", "--feedback-timeout", "2000")
     c = json.loads((out / "controller_summary.json").read_text())
-    assert c["final_state"] == "FAULT" and c["fault"] == "FEEDBACK_STALE"
+    assert c["final_state"] == "FAULT" and c["fault"] == "FEEDBACK_STALE", c["events"]
     lost = c["frames"]["heartbeat_lost"]
     assert lost["node2"] >= 1 and lost["node1"] == 0, lost
     frames = _frames(out / "bus.log")
