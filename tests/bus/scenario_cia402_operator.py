@@ -81,9 +81,11 @@ def main() -> int:
     roomy_receive_buffer(bus)
     op = OperatorLink(bus, load_codec())
     w = Watch(bus)
-    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "50"],
+    # timeouts wider than this machine's stalls: the test is about the commands
+    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "2000",
+                             "--heartbeat-ms", "200"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *COMMON, "--watchdog-ms", "50"],
+    plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *COMMON, "--watchdog-ms", "1000"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     out: dict[str, Any] = {}
     try:
