@@ -56,7 +56,8 @@ from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8
 ENABLE_LIMIT = 20  # cycles a drive may take to follow an enable before it is a fault
-NMT_OPERATIONAL = 5  # heartbeat state byte  # lockstep start-up: re-send SYNC after this long
+NMT_OPERATIONAL = 5  # heartbeat state byte
+SDO_TIMEOUT_S = 2.0  # the library default 0.3 s is short for a drive emulated on a busy host
 
 
 class DriveSetupError(RuntimeError):
@@ -146,6 +147,7 @@ class Cia402ControllerHardware:
         self._msg_sync = message_for(SYNC_ID, 1)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
         for j, node in enumerate(self.nodes):
+            node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
             node.nmt.add_heartbeat_callback(self._make_on_heartbeat(j))
             node.emcy.add_callback(self._make_on_emcy(j))
 

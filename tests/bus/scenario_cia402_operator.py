@@ -84,7 +84,7 @@ def main() -> int:
     # timeouts wider than this machine's stalls: the test is about the commands
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "2000",
                              "--heartbeat-ms", "200"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *COMMON, "--watchdog-ms", "1000"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     out: dict[str, Any] = {}
@@ -110,6 +110,7 @@ def main() -> int:
                 proc.kill()
                 proc.wait()
         bus.shutdown()
+    out["controller_stderr"] = ctrl.stderr.read()[-500:] if ctrl.stderr else ""
     print(json.dumps(out))
     return 0
 
