@@ -55,7 +55,7 @@ from uwarm_common.protocol import OPERATOR_RESYNC_NS, FaultReason
 from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8
-ENABLE_LIMIT = 20  # cycles a drive may take to follow an enable before it is a fault
+ENABLE_TIMEOUT_NS = 500_000_000  # a drive that is not enabled this long after ENABLE faults
 NMT_OPERATIONAL = 5  # heartbeat state byte
 SDO_TIMEOUT_S = 2.0  # the library default 0.3 s is short for a drive emulated on a busy host
 
@@ -127,7 +127,8 @@ class Cia402ControllerHardware:
         self.seen_operational = [False, False]  # a heartbeat said OPERATIONAL since start
         self.heartbeat_lost = [0, 0]
         self.emcy: list[dict[str, Any]] = []
-        self.not_enabled_cycles = 0
+        self.enable_since_ns = 0  # when enable was first asked of drives not yet enabled
+        self.not_followed = 0
         self.syncs_sent = 0
         self.torque_sent = 0
         self.feedback_sets = 0
@@ -353,11 +354,15 @@ class Cia402ControllerHardware:
         target = Target.ENABLED if enable else (
             Target.QUICK_STOP if self.fault_stop else Target.SWITCHED_ON)
         if enable and not (self.state[0] == self.state[1] == DriveState.OPERATION_ENABLED):
-            self.not_enabled_cycles += 1
-            if self.not_enabled_cycles > ENABLE_LIMIT:
+            now = self.clock()
+            if not self.enable_since_ns:
+                self.enable_since_ns = now
+            elif now - self.enable_since_ns > ENABLE_TIMEOUT_NS:
                 self.verdict = FaultReason.PLANT_FAULT  # a drive does not follow enable
+                self.not_followed += 1
+                self.enable_since_ns = 0
         else:
-            self.not_enabled_cycles = 0
+            self.enable_since_ns = 0
         send, tx = self.port.send, self._tx
         for j, tau in enumerate((tau1, tau2)):
             cw = controlword_towards(self.state[j], target, self.controlword[j])
@@ -432,6 +437,7 @@ class Cia402ControllerHardware:
             "heartbeat_lost": dict(zip((f"node{n}" for n in NODE_IDS), self.heartbeat_lost,
                                        strict=True)),
             "emcy": self.emcy,
+            "enable_not_followed": self.not_followed,
             "drive_states": [s.name if s is not None else None for s in self.state],
             "drives": self.setup,
             "send_errors": self.port.send_errors,
