@@ -6,9 +6,14 @@ import argparse
 import json
 import sys
 from dataclasses import replace
+from pathlib import Path
 
+import can
+
+from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
 from plant_emulator.node import PlantNode, PlantNodeConfig
 from uwarm_common.arm_model import MODELS
+from uwarm_common.cia402_pdo import EDS_PATH
 from uwarm_common.cli_support import (
     CURRENT_M_S,
     MAX_WATCHDOG_MS,
@@ -22,7 +27,8 @@ from uwarm_common.cli_support import (
     role_overrides,
     serve,
 )
-from uwarm_common.config import build, load_toml
+from uwarm_common.codec import Codec
+from uwarm_common.config import ConfigError, build, load_toml
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,12 +40,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--substeps", type=SUBSTEPS, help="RK4 steps per period (default 5)")
     p.add_argument("--drop-rate", type=PROBABILITY, help="inject frame loss (probability)")
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="constant ocean current")
+    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                   help="bus profile: the project's DBC (default) or two CANopen CiA 402 "
+                        "drives (node IDs 1, 2)")
+    p.add_argument("--eds", help="cia402: the drives' EDS (default eds/uwarm_cia402_joint.eds)")
+    p.add_argument("--drive-fault-at", type=float, metavar="SECONDS",
+                   help="cia402, inject: drive 2 faults (EMCY 0x5000) at this simulated time")
+    p.add_argument("--heartbeat-stop-at", type=float, metavar="SECONDS",
+                   help="cia402, inject: drive 2's heartbeat stops at this simulated time")
     p.add_argument("--encoder-noise", type=NOISE_COUNTS, metavar="COUNTS",
                    help="encoder noise (std)")
     return p
 
 
 def configure(args: argparse.Namespace) -> PlantNodeConfig:
+    if args.profile == "cia402" and args.eds and not Path(args.eds).is_file():
+        raise ConfigError(f"EDS not found: {args.eds}")  # before the bus is opened
     cfg = PlantNodeConfig()
     if args.config:
         cfg = build(PlantNodeConfig, load_toml(args.config), source=args.config)
@@ -64,11 +80,22 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     return cfg
 
 
+def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
+              bus: can.BusABC) -> PlantNode | Cia402PlantNode:
+    if args.profile == "dbc":
+        return PlantNode(cfg, bus, codec, run_dir=args.run_dir)
+    options = Cia402Options(eds=args.eds or str(EDS_PATH),
+                            drive_fault_at_s=-1.0 if args.drive_fault_at is None
+                            else args.drive_fault_at,
+                            heartbeat_stop_at_s=-1.0 if args.heartbeat_stop_at is None
+                            else args.heartbeat_stop_at)
+    return Cia402PlantNode(cfg, bus, options, codec, run_dir=args.run_dir)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: PlantNode(cfg, bus, codec,
-                                                      run_dir=args.run_dir))
+                 lambda cfg, codec, bus: make_node(args, cfg, codec, bus))
     s = node.summary()
     print(json.dumps({"steps": s["steps"], "latency_p99_us":
                       s["encoder_to_torque_latency_us"].get("p99"),

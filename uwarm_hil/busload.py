@@ -16,10 +16,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_common.cli_support import add_version
 from uwarm_common.codec import load_codec
+from uwarm_common.plain_codec import load_plain_codec
 
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
+LOAD_BUDGET = 0.5  # a bus above half load leaves no room for retries and event traffic
 
 
 def frame_bits_worst_case(data_bytes: int, extended: bool = False) -> int:
@@ -39,10 +42,10 @@ def fd_frame_bits_worst_case(data_bytes: int) -> tuple[int, int]:
 
 
 def bus_load(dbc: str | None = None, fast_only: bool = False,
-             data_bitrate: int = 2_000_000) -> list[dict[str, Any]]:
+             data_bitrate: int = 2_000_000, profile: str = "dbc") -> list[dict[str, Any]]:
     """One row per cyclic message; ``load_1mbit`` is its share of a 1 Mbit/s bus (FD frames:
-    data phase at ``data_bitrate``)."""
-    codec = load_codec(dbc)
+    data phase at ``data_bitrate``; ``profile`` cia402: the PDO DBC, frames without E2E)."""
+    codec = load_plain_codec(dbc or PDO_DBC_PATH) if profile == "cia402" else load_codec(dbc)
     rows = []
     for name, m in codec.messages.items():
         msg = codec.database.get_message_by_name(name)
@@ -51,12 +54,13 @@ def bus_load(dbc: str | None = None, fast_only: bool = False,
             continue
         if fast_only and cycle > 1:
             continue
-        if m.is_fd:
+        is_fd = getattr(m, "is_fd", False)  # the CiA 402 PDOs are classic frames
+        if is_fd:
             nominal, data = fd_frame_bits_worst_case(m.length)
         else:
             nominal, data = frame_bits_worst_case(m.length, msg.is_extended_frame), 0
         per_s = 1000.0 / cycle
-        rows.append({"message": name, "id": hex(m.frame_id), "dlc": m.length, "fd": m.is_fd,
+        rows.append({"message": name, "id": hex(m.frame_id), "dlc": m.length, "fd": is_fd,
                      "cycle_ms": cycle, "bits": nominal + data, "nominal_bits": nominal,
                      "data_bits": data, "bits_per_s": (nominal + data) * per_s,
                      "load_1mbit": per_s * (nominal / 1e6 + data / data_bitrate)})
@@ -90,13 +94,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_version(p)
     p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc; the secured CAN FD "
                                  "profile is dbc/uwarm_fd_secoc.dbc)")
+    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                   help="cia402: SYNC + an RPDO and a TPDO per drive every period")
     p.add_argument("--data-bitrate", type=int, default=2_000_000,
                    help="CAN FD data-phase bit rate (default 2000000; FD frames only)")
     p.set_defaults(func=main)
 
 
+def required_bitrate(bits_per_s: float, budget: float = LOAD_BUDGET) -> int | None:
+    """The lowest standard bit rate that carries ``bits_per_s`` within ``budget``."""
+    return next((r for r in BITRATES if bits_per_s <= budget * r), None)
+
+
 def main(args: argparse.Namespace) -> int:
-    rows = bus_load(args.dbc, data_bitrate=args.data_bitrate)
+    rows = bus_load(args.dbc, data_bitrate=args.data_bitrate, profile=args.profile)
     print(f"{'message':22s} {'id':>6s} {'dlc':>3s} {'cycle':>6s} {'bits':>5s} {'bit/s':>9s}")
     for r in rows:
         fd = " FD" if r["fd"] else ""

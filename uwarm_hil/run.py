@@ -101,6 +101,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "default is 20)")
     p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="controller's nominal model off by +-FRACTION")
+    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                   help="bus profile: the project's DBC, or CANopen CiA 402 drives (the "
+                        "controller as master, the plant as two drives)")
     p.add_argument("--drop-rate", type=PROBABILITY, help="plant-side frame loss (probability)")
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
@@ -181,6 +184,9 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
         plant += ["--lockstep", "--duration", str(args.duration)]
     if args.no_phase_lock:
         ctrl.append("--no-phase-lock")
+    if args.profile != "dbc":
+        ctrl += ["--profile", args.profile]
+        plant += ["--profile", args.profile]
     if args.model_error is not None:
         ctrl += ["--model-error", str(args.model_error)]
     if args.drop_rate is not None:
