@@ -91,6 +91,7 @@ def number(low: float | None = None, high: float | None = None, *, low_open: boo
 
 
 DURATION = number(0.0, MAX_DURATION_S, low_open=True, unit="s")
+NODE_DURATION = number(0.0, MAX_DURATION_S, unit="s")  # a node's 0: until stopped
 RATE_HZ = number(10.0, MAX_RATE_HZ, unit="Hz")
 FRACTION = number(-0.9, 0.9)
 PROBABILITY = number(0.0, 1.0, low_open=False)
@@ -106,7 +107,8 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
     """The flags both roles take, beyond python-can's bus flags."""
     parser.add_argument("--config", help="TOML configuration (see the *.example.toml files)")
     parser.add_argument("--dbc", help="DBC file (default: the packaged dbc/uwarm.dbc)")
-    parser.add_argument("--duration", type=DURATION, help=duration_help)
+    parser.add_argument("--duration", type=NODE_DURATION, help=duration_help + " (0: until "
+                        "stopped)")
     parser.add_argument("--lockstep", action="store_true",
                         help="one period per exchange of frames (repeatable, faster than real "
                              "time)")
@@ -291,8 +293,12 @@ def serve(args: argparse.Namespace, configure: Callable[[], C],
     codec = config_guard(lambda: load_codec(cfg.dbc or None))
     check_run_dir(getattr(args, "run_dir", None))
     check_bus_or_exit(args)
+    early: list[int] = []  # a stop asked for while the node is still being built
+    on_stop_signals(lambda signum, *_: early.append(signum))
     node: N = config_guard(lambda: make_node(cfg, codec, open_bus_or_exit(args)))
     on_stop_signals(node.stop)
+    if early:
+        node.stop()  # honoured at once: the loop ends before its first cycle
     try:
         node.run()
     finally:

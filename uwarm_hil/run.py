@@ -449,7 +449,8 @@ def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor:
                 outcome.problems.append(f"could not send DISABLE: {exc}")
         was_running = ctrl.poll() is None
         stop_process(ctrl, outcome.problems, "controller")
-        if was_running and outcome.reached_active and not wait_until(
+        # (the DBC profile's TORQUE_COMMAND; CiA 402 drives get their controlword instead)
+        if was_running and outcome.reached_active and args.profile == "dbc" and not wait_until(
                 lambda: monitor.zero_torque_frames > zero_before, ZERO_TORQUE_WAIT_S):
             outcome.problems.append("the controller's final zero-torque frames were not seen "
                                     "on the bus")

@@ -82,7 +82,7 @@ def main() -> int:
     op = OperatorLink(bus, load_codec())
     w = Watch(bus)
     # timeouts wider than this machine's stalls: the test is about the commands
-    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "2000",
+    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "1000",
                              "--heartbeat-ms", "200"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *COMMON, "--watchdog-ms", "1000"],

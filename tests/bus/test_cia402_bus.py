@@ -171,11 +171,11 @@ def test_emcy_faults_the_controller_and_the_other_drive_quick_stops(isolated,
 
 def test_heartbeat_loss_faults_the_controller(isolated, tmp_path) -> None:
     """Drive 2's heartbeat stops, its PDOs go on: only the heartbeat consumer can notice.
-    Heartbeat 200 ms (consumer 600 ms), a 2 s feedback timeout and a 1 s drive watchdog keep
+    Heartbeat 200 ms (consumer 600 ms), a 1 s feedback timeout (the cap) and a 1 s drive watchdog keep
     this machine's stalls (up to ~0.4 s measured under load) from faulting the pair first."""
     out = tmp_path / "hb"
     _scenario(isolated, out, 3.0, 0.0, "--heartbeat-stop-at", "1.0", "--watchdog-ms", "1000",
-              "--ctrl", "--heartbeat-ms", "200", "--feedback-timeout", "2000")
+              "--ctrl", "--heartbeat-ms", "200", "--feedback-timeout", "1000")
     c = json.loads((out / "controller_summary.json").read_text())
     assert c["final_state"] == "FAULT" and c["fault"] == "FEEDBACK_STALE", c["events"]
     lost = c["frames"]["heartbeat_lost"]
