@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import socket
+from collections.abc import Iterable
 from typing import Any
 
 import can
@@ -67,10 +68,22 @@ def resolve_config(config: dict[str, Any] | None = None) -> dict[str, Any]:
     return resolved
 
 
-def open_bus(config: dict[str, Any] | None = None, **overrides: Any) -> can.BusABC:
+def open_bus(config: dict[str, Any] | None = None, *,
+             can_filters: list[can.typechecking.CanFilter] | None = None,
+             **overrides: Any) -> can.BusABC:
+    """The configured bus.  ``can_filters`` (python-can's format, e.g. from ``id_filters``)
+    are receive filters: SocketCAN applies them in the kernel, so a node that gives its own
+    IDs is not woken by the rest of the traffic; other interfaces filter in python-can."""
     resolved = resolve_config({**(config or {}), **overrides})
+    if can_filters is not None:
+        resolved["can_filters"] = can_filters
     bus: can.BusABC = can.Bus(**resolved)
     return bus
+
+
+def id_filters(frame_ids: Iterable[int]) -> list[can.typechecking.CanFilter]:
+    """Exact-match receive filters for these standard (11-bit) frame IDs."""
+    return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(frame_ids))]
 
 
 def socketcan_available() -> bool:
