@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
@@ -28,14 +30,34 @@ def isolated() -> Callable[..., subprocess.CompletedProcess[str]]:
     return run
 
 
+def _missing(reason: str) -> None:
+    """Skip, or fail where vcan tests must run (CI's guest sets UWARM_REQUIRE_VCAN=1)."""
+    if os.environ.get("UWARM_REQUIRE_VCAN"):
+        pytest.fail(f"UWARM_REQUIRE_VCAN is set but {reason}")
+    pytest.skip(reason)
+
+
 @pytest.fixture(scope="session")
 def vcan0() -> str:
     if not socketcan_available():
-        pytest.skip("no SocketCAN in this kernel (AF_CAN: errno 97); vcan0 tests run on "
-                    "machines with it (tools/setup_vcan.sh)")
+        _missing("no SocketCAN in this kernel (AF_CAN: errno 97); vcan0 tests run on "
+                 "machines with it (tools/setup_vcan.sh), or in a guest: tools/vcan-vm")
     if not vcan_exists("vcan0"):
-        pytest.skip("SocketCAN present but no vcan0 interface: run tools/setup_vcan.sh")
+        _missing("SocketCAN present but no vcan0 interface: run tools/setup_vcan.sh")
     return "vcan0"
+
+
+@pytest.fixture(scope="session")
+def root() -> None:
+    if os.geteuid() != 0:
+        _missing("needs root (creates network interfaces)")
+
+
+@pytest.fixture(scope="session")
+def can_utils() -> None:
+    missing = [t for t in ("candump", "canplayer") if shutil.which(t) is None]
+    if missing:
+        _missing(f"no {', '.join(missing)} (apt install can-utils)")
 
 
 @pytest.fixture(autouse=True)

@@ -1,30 +1,268 @@
-"""The same exchanges on SocketCAN vcan0, where the machine has it (skipped here)."""
+"""What users do on SocketCAN vcan0 (README "On vcan0"), through the CLIs and the bus only.
+
+Where the kernel has no SocketCAN these skip; CI runs them in a QEMU guest that has it:
+``tools/vcan-vm -- .venv/bin/python -m pytest -m vcan``.  Under emulation nothing is
+timed: the nodes run in lockstep and every wait is for a frame, a state or a file.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
+import can
+import numpy as np
 import pytest
 
+from tests.bus.vcan_support import (
+    BIN,
+    REPO,
+    WAIT_S,
+    BusWatch,
+    Candump,
+    Processes,
+    drives_off,
+    drives_on,
+    is_operator,
+    is_state,
+    read_candump,
+    torque,
+    write_candump,
+)
+from uwarm_common.bus import id_filters, open_bus
+from uwarm_common.codec import load_codec
+from uwarm_common.protocol import OpCommand, State
+
 pytestmark = pytest.mark.vcan
+PY = sys.executable
 
 
+def cli(*argv: str, **kwargs: Any) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(list(argv), capture_output=True, text=True, timeout=WAIT_S,
+                          cwd=REPO, **kwargs)
+
+
+# ----------------------------------------------------------------- tools/setup_vcan.sh
+def test_setup_vcan_is_idempotent(vcan0, root) -> None:
+    """Run twice on an existing, up vcan0 (as in the guest): both succeed, classic CAN MTU."""
+    for _ in range(2):
+        r = cli("tools/setup_vcan.sh", vcan0)
+        assert r.returncode == 0, r.stdout + r.stderr
+    link = cli("ip", "-details", "link", "show", vcan0).stdout
+    assert "mtu 16 " in link and "state UNKNOWN" in link and "vcan" in link, link
+    assert "UP" in link.split(">")[0], link
+
+
+# ------------------------------------- plant + controller processes, operator commands
+@dataclass
+class OperatorSession:
+    frames: list[tuple[str, dict[str, float]]]
+    marks: dict[str, int]  # index of the first frame after each step
+    exit_codes: dict[str, int]
+    run_dir: Path
+
+
+@pytest.fixture(scope="module")
+def operator_session(vcan0, tmp_path_factory) -> OperatorSession:
+    """uwarm-controller and uwarm-plant on vcan0 in lockstep, driven by uwarm-hil operator
+    enable, estop, reset, enable, then Ctrl-C to the controller and to the plant."""
+    run_dir = tmp_path_factory.mktemp("operator")
+    bus = ["-i", "socketcan", "-c", vcan0]
+    common = [*bus, "--lockstep", "--no-realtime", "--run-dir", str(run_dir)]
+    marks: dict[str, int] = {}
+    exit_codes: dict[str, int] = {}
+    with Processes(run_dir) as procs, BusWatch(vcan0, procs) as watch:
+        procs.start("controller", [str(BIN / "uwarm-controller"), *common])
+        procs.start("plant", [str(BIN / "uwarm-plant"), *common, "--duration", "600"])
+        marks["ready"] = watch.wait_for(is_state(State.READY), "READY status")
+        for step, command, state in (("enable", OpCommand.ENABLE, State.ACTIVE),
+                                     ("estop", OpCommand.ESTOP, State.ESTOP),
+                                     ("reset", OpCommand.RESET, State.READY),
+                                     ("enable again", OpCommand.ENABLE, State.ACTIVE)):
+            start = watch.count()
+            r = cli(str(BIN / "uwarm-hil"), "operator", step.split()[0], *bus)
+            assert r.returncode == 0, r.stdout + r.stderr
+            sent = watch.wait_for(is_operator(command), f"{step} command", start)
+            marks[step] = watch.wait_for(is_state(state), f"{state.name} after {step}", sent)
+        watch.wait_for(drives_on, "torque with drives on", marks["enable again"])
+        marks["ctrl-c"] = watch.count()
+        exit_codes["controller"] = procs.interrupt("controller")
+        marks["controller stopped"] = watch.count()
+        exit_codes["plant"] = procs.interrupt("plant")
+        frames = watch.decoded()
+    return OperatorSession(frames, marks, exit_codes, run_dir)
+
+
+def test_operator_enable_on_vcan0_makes_the_controller_active(operator_session) -> None:
+    s = operator_session
+    before = s.frames[s.marks["ready"]:s.marks["enable"]]
+    assert not any(drives_on(*f) for f in before)  # READY: zero torque, drives off
+    after = s.frames[s.marks["enable"]:s.marks["estop"]]
+    assert any(drives_on(*f) for f in after)
+
+
+def test_operator_estop_on_vcan0_drops_torque_until_reset(operator_session) -> None:
+    s = operator_session
+    start = next(i for i in range(s.marks["enable"], len(s.frames))
+                 if is_operator(OpCommand.ESTOP)(*s.frames[i]))
+    window = s.frames[start:s.marks["reset"]]
+    torques = [f for f in window if torque(*f)]
+    assert torques and all(drives_off(*f) for f in torques)
+    assert any(is_state(State.ESTOP)(*f) for f in window)
+
+
+def test_operator_reset_on_vcan0_returns_to_ready_and_enable_works_again(
+        operator_session) -> None:
+    s = operator_session
+    assert is_state(State.READY)(*s.frames[s.marks["reset"]])
+    assert any(drives_on(*f) for f in s.frames[s.marks["enable again"]:s.marks["ctrl-c"]])
+
+
+def test_ctrl_c_leaves_zero_torque_with_drives_off(operator_session) -> None:
+    s = operator_session
+    assert s.exit_codes == {"controller": 0, "plant": 0}
+    last = [f for f in s.frames[:s.marks["controller stopped"]] if torque(*f)][-3:]
+    assert len(last) == 3 and all(drives_off(*f) for f in last)
+    summary = json.loads((s.run_dir / "controller_summary.json").read_text())
+    assert summary["cycles"] > 0
+    assert (s.run_dir / "plant_summary.json").exists()
+
+
+# ------------------------------- uwarm-hil run on vcan0 with candump capturing alongside
+@dataclass
+class AutoRun:
+    result: subprocess.CompletedProcess[str]
+    run_dir: Path
+    candump: Path
+
+
+def without_bus_config() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+
+
+@pytest.fixture(scope="module")
+def auto_run(vcan0, can_utils, tmp_path_factory) -> AutoRun:
+    """`uwarm-hil run --lockstep` with no bus flags (it should take vcan0 by itself), while
+    `candump -L vcan0` records the same bus."""
+    folder = tmp_path_factory.mktemp("auto")
+    with Candump(vcan0, folder / "candump.log", "-L"):
+        r = cli(str(BIN / "uwarm-hil"), "run", "--lockstep", "--duration", "0.2", "--out",
+                str(folder / "run"), "--quiet", "--no-realtime", env=without_bus_config())
+    return AutoRun(r, folder / "run", folder / "candump.log")
+
+
+def test_uwarm_hil_run_takes_vcan0_by_itself(auto_run) -> None:
+    assert auto_run.result.returncode == 0, auto_run.result.stdout + auto_run.result.stderr
+    assert "isolated" not in auto_run.result.stderr
+    summary = json.loads((auto_run.run_dir / "summary.json").read_text())
+    assert summary["ok"]
+    assert summary["bus"]["interface"] == "socketcan" and summary["bus"]["channel"] == "vcan0"
+    assert summary["controller"]["cycles"] >= 200
+
+
+def test_candump_equals_bus_log_frame_for_frame(auto_run) -> None:
+    """Same frames, same order, same timestamps to the microsecond: both are the kernel's
+    receive timestamps (two sockets get the one stamp), not times taken in Python."""
+    dumped = read_candump(auto_run.candump)
+    logged = read_candump(auto_run.run_dir / "bus.log")
+    assert len(logged) > 600  # 200 cycles: torque + feedback each, and status frames
+    assert dumped == logged
+
+
+def test_candump_decodes_with_cantools(auto_run, tmp_path) -> None:
+    """`candump -L vcan0 | cantools decode dbc/uwarm.dbc`: every frame readable."""
+    frames = read_candump(auto_run.candump)
+    capture = write_candump(frames, tmp_path / "nodes.log")  # the nodes' frames, no markers
+    with capture.open() as stdin:
+        r = subprocess.run([str(BIN / "cantools"), "decode", "--single-line",
+                            "dbc/uwarm.dbc"], stdin=stdin, capture_output=True, text=True,
+                           timeout=WAIT_S, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == len(frames)
+    names = {line.split(" :: ")[1].split("(")[0] for line in lines}
+    assert {"TORQUE_COMMAND", "ENCODER_FEEDBACK", "CONTROLLER_STATUS", "PLANT_STATUS"} <= names
+    assert not any("Unknown" in line for line in lines)
+    first_torque = next(line for line in lines if ":: TORQUE_COMMAND(" in line)
+    assert "TorqueCmd_Enable:" in first_torque and "N.m" in first_torque
+
+
+def test_canplayer_replay_of_bus_log_agrees_with_uwarm_hil_replay(vcan0, auto_run,
+                                                                  tmp_path) -> None:
+    """canplayer puts a recorded bus.log back on vcan0; what candump records from it
+    decodes, with `uwarm-hil replay`, to the same joint angles and torques."""
+    bus_log = auto_run.run_dir / "bus.log"
+    with Candump(vcan0, tmp_path / "replayed.log", "-L"):
+        r = cli("canplayer", "-t", "-I", str(bus_log))
+        assert r.returncode == 0, r.stdout + r.stderr
+    replayed = read_candump(tmp_path / "replayed.log")
+    original = read_candump(bus_log)
+    assert [(f.frame_id, f.data) for f in replayed] == [(f.frame_id, f.data) for f in original]
+    write_candump(replayed, tmp_path / "replayed_nodes.log")
+    results = {}
+    for name, log in (("original", bus_log), ("replayed", tmp_path / "replayed_nodes.log")):
+        out = tmp_path / name
+        r = cli(str(BIN / "uwarm-hil"), "replay", str(log), "--out", str(out))
+        assert r.returncode == 0, r.stdout + r.stderr
+        results[name] = out
+    a, b = (json.loads((results[n] / "replay.json").read_text()) for n in results)
+    for key in ("frames", "feedback_frames", "torque_frames", "rejected"):
+        assert a[key] == b[key], key
+    assert a["torque_frames"] > 100 and not a["rejected"]
+    for csv in ("replay_feedback.csv", "replay_torque.csv"):
+        x, y = (np.genfromtxt(results[n] / csv, delimiter=",", names=True) for n in results)
+        keep = [c for c in (x.dtype.names or ()) if c not in ("t", "latency_us")]
+        for column in keep:  # times differ (canplayer -t sends at once); values may not
+            np.testing.assert_array_equal(x[column], y[column], err_msg=f"{csv}:{column}")
+
+
+# ------------------------------------------------- what SocketCAN gives, at the socket
+def test_receive_timestamps_are_the_kernels(vcan0) -> None:
+    """Two sockets get the same stamp for each frame, taken while it was sent."""
+    with open_bus(interface="socketcan", channel=vcan0) as tx, \
+            open_bus(interface="socketcan", channel=vcan0) as rx1, \
+            open_bus(interface="socketcan", channel=vcan0) as rx2:
+        for i in range(5):
+            before = time.time()
+            tx.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=[i]))
+            after = time.time()
+            a, b = rx1.recv(WAIT_S), rx2.recv(WAIT_S)
+            assert a is not None and b is not None and a.data == b.data == bytearray([i])
+            assert a.timestamp == b.timestamp  # one kernel stamp, seen by both sockets
+            assert before - 1e-6 <= a.timestamp <= after  # microsecond resolution
+
+
+def test_kernel_receive_filters_wake_a_node_only_for_its_ids(vcan0) -> None:
+    """open_bus(can_filters=id_filters(...)): the kernel drops the other IDs before the
+    socket, so reading the raw socket yields only the wanted frames."""
+    codec = load_codec()
+    wanted = codec["ENCODER_FEEDBACK"].frame_id
+    with open_bus(interface="socketcan", channel=vcan0) as tx, \
+            open_bus(interface="socketcan", channel=vcan0,
+                     can_filters=id_filters([wanted])) as rx:
+        sock = rx.socket  # type: ignore[attr-defined]
+        for frame_id in (codec["TORQUE_COMMAND"].frame_id, 0x7FF, wanted,
+                         codec["CONTROLLER_STATUS"].frame_id, wanted):
+            tx.send(can.Message(arbitration_id=frame_id, is_extended_id=False,
+                                data=[frame_id & 0xFF]))
+        got = [rx.recv(WAIT_S) for _ in range(2)]
+        assert [m.arbitration_id for m in got if m] == [wanted, wanted]
+        sock.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            sock.recv(16)  # nothing else reached the socket
+
+
+# ------------------------------------------------------------------ bus round trips
 def test_bustest_on_vcan0(vcan0) -> None:
-    r = subprocess.run([sys.executable, "-m", "uwarm_hil.cli", "bustest", "-i", "socketcan",
+    r = subprocess.run([PY, "-m", "uwarm_hil.cli", "bustest", "-i", "socketcan",
                         "-c", vcan0, "--count", "10000"], capture_output=True, text=True,
-                       timeout=300)
+                       timeout=WAIT_S)
     assert r.returncode == 0, r.stderr
     ini = json.loads(r.stdout)["initiator"]
     assert ini["replies"] + ini["timeouts"] == 10000 and ini["replies"] >= 9990
-
-
-def test_lockstep_run_on_vcan0(vcan0, tmp_path) -> None:
-    r = subprocess.run([sys.executable, "-m", "uwarm_hil.cli", "run", "--lockstep", "-i",
-                        "socketcan", "-c", vcan0, "--duration", "1", "--out",
-                        str(tmp_path / "v"), "--quiet", "--no-realtime"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stdout + r.stderr
-    summary = json.loads((tmp_path / "v" / "summary.json").read_text())
-    assert summary["ok"] and summary["controller"]["cycles"] >= 1000

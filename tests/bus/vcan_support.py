@@ -1,0 +1,218 @@
+"""What the vcan0 tests share: the bus as the test sees it, candump captures, processes.
+
+Everything here waits on conditions (a frame on the bus, a line in a capture), never on a
+fixed sleep: under an emulator (tools/vcan-vm) a process start takes seconds.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from uwarm_common.codec import Codec, load_codec
+from uwarm_common.protocol import State
+
+REPO = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent  # the venv's console scripts
+WAIT_S = 300.0  # generous: the guest emulates every instruction on a shared host
+MARKER_ID = 0x7FF  # not in the DBC: the tests' own frames, left out of every comparison
+CANDUMP_L = re.compile(r"^\((\d+\.\d{6})\) (\S+) ([0-9A-F]{3,8})#([0-9A-F]*)")
+CANDUMP_TA = re.compile(r"^\s*\((\d+\.\d{6})\)\s+(\S+)\s+([0-9A-F]{3,8})\s+\[\d\]\s*([0-9A-F ]*)$")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame as text: kernel timestamp, interface, ID and data, as candump prints them."""
+    timestamp: str
+    channel: str
+    frame_id: int
+    data: bytes
+
+
+def read_candump(path: Path, pattern: re.Pattern[str] = CANDUMP_L) -> list[Frame]:
+    """Frames of a candump capture (or a python-can bus.log), markers left out."""
+    frames = []
+    for line in path.read_text().splitlines():
+        m = pattern.match(line)
+        if m and int(m[3], 16) != MARKER_ID:
+            frames.append(Frame(m[1], m[2], int(m[3], 16), bytes.fromhex(m[4])))
+    return frames
+
+
+def write_candump(frames: list[Frame], path: Path) -> Path:
+    path.write_text("".join(f"({f.timestamp}) {f.channel} {f.frame_id:03X}#"
+                            f"{f.data.hex().upper()}\n" for f in frames))
+    return path
+
+
+def decode(codec: Codec, frame_id: int, data: bytes) -> tuple[str, dict[str, float]] | None:
+    """Name and physical values with the project codec; None for unknown IDs or a bad CRC."""
+    msg = codec.by_id.get(frame_id)
+    if msg is None:
+        return None
+    values = [0.0] * len(msg.signals)
+    if msg.decode(data, values) != 0:
+        return None
+    return msg.name, dict(zip(msg.signal_names, values, strict=True))
+
+
+def is_state(state: State) -> Callable[[str, dict[str, float]], bool]:
+    return lambda name, v: name == "CONTROLLER_STATUS" and v["CtrlStatus_State"] == state
+
+
+def is_operator(command: int) -> Callable[[str, dict[str, float]], bool]:
+    return lambda name, v: name == "OPERATOR_COMMAND" and v["OpCmd_Command"] == command
+
+
+def torque(name: str, v: dict[str, float]) -> bool:
+    return name == "TORQUE_COMMAND"
+
+
+def drives_on(name: str, v: dict[str, float]) -> bool:
+    return name == "TORQUE_COMMAND" and v["TorqueCmd_Enable"] == 1
+
+
+def drives_off(name: str, v: dict[str, float]) -> bool:
+    return name == "TORQUE_COMMAND" and v["TorqueCmd_Enable"] == 0 \
+        and v["TorqueCmd_Joint1"] == 0 and v["TorqueCmd_Joint2"] == 0
+
+
+class Processes:
+    """Background processes of one scenario, each logging to a file; all stopped at the end."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, argv: list[str], **kwargs: Any) -> subprocess.Popen[bytes]:
+        with open(self.folder / f"{name}.out", "wb") as log:
+            proc = subprocess.Popen(argv, stdout=kwargs.pop("stdout", log),
+                                    stderr=subprocess.STDOUT, **kwargs)
+        self.procs[name] = proc
+        return proc
+
+    def output(self, name: str) -> str:
+        return (self.folder / f"{name}.out").read_text(errors="replace")
+
+    def check_alive(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                raise AssertionError(f"{name} exited early ({proc.returncode}):\n"
+                                     + self.output(name)[-3000:])
+
+    def interrupt(self, name: str) -> int:
+        """Ctrl-C, as a user stops a node; its exit status."""
+        proc = self.procs.pop(name)
+        proc.send_signal(signal.SIGINT)
+        return proc.wait(timeout=WAIT_S)
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+
+
+class BusWatch:
+    """The test's own socket on the bus: every frame, decoded with the project codec."""
+
+    def __init__(self, channel: str, processes: Processes | None = None) -> None:
+        self.codec = load_codec()
+        self.bus = can.Bus(interface="socketcan", channel=channel)
+        self.frames: list[tuple[can.Message, tuple[str, dict[str, float]] | None]] = []
+        self.changed = threading.Condition()
+        self.processes = processes
+        self.notifier = can.Notifier(self.bus, [self._on_message])
+
+    def _on_message(self, msg: can.Message) -> None:
+        decoded = decode(self.codec, msg.arbitration_id, bytes(msg.data))
+        with self.changed:
+            self.frames.append((msg, decoded))
+            self.changed.notify_all()
+
+    def count(self) -> int:
+        with self.changed:
+            return len(self.frames)
+
+    def wait_for(self, match: Callable[[str, dict[str, float]], bool], what: str,
+                 start: int = 0) -> int:
+        """Index of the first decoded frame from ``start`` on that matches."""
+        deadline = time.monotonic() + WAIT_S
+        i = start
+        with self.changed:
+            while True:
+                for i in range(i, len(self.frames)):  # noqa: B020 - resume where we stopped
+                    decoded = self.frames[i][1]
+                    if decoded is not None and match(*decoded):
+                        return i
+                i = len(self.frames)
+                if self.processes is not None:
+                    self.processes.check_alive()
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"no {what} on the bus within {WAIT_S:g} s")
+                self.changed.wait(1.0)  # woken by each frame; the timeout checks processes
+
+    def decoded(self, start: int = 0, stop: int | None = None
+                ) -> list[tuple[str, dict[str, float]]]:
+        with self.changed:
+            return [d for _, d in self.frames[start:stop] if d is not None]
+
+    def close(self) -> None:
+        self.notifier.stop()
+        self.bus.shutdown()
+
+    def __enter__(self) -> BusWatch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Candump:
+    """``candump ARGS vcan0`` writing to a file, known to be listening before we go on and
+    to have written everything sent before it is stopped (marker frames on both ends)."""
+
+    def __init__(self, channel: str, path: Path, *args: str) -> None:
+        self.channel, self.path, self.args = channel, path, args
+
+    def __enter__(self) -> Candump:
+        self.out = open(self.path, "w")  # noqa: SIM115 - closed in __exit__
+        self.proc = subprocess.Popen(["candump", *self.args, "-r", "8388608", self.channel],
+                                     stdout=self.out, stderr=subprocess.STDOUT)
+        self.bus = can.Bus(interface="socketcan", channel=self.channel)
+        self._mark(0xAA)
+        return self
+
+    def _mark(self, byte: int) -> None:
+        """Send marker frames until candump has printed one (it listens from some moment on)."""
+        deadline = time.monotonic() + WAIT_S
+        wanted = re.compile(rf"\b7FF\b.*\b{byte:02X}\b")
+        while not any(wanted.search(line) for line in self.path.read_text().splitlines()):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"candump is not capturing: {self.path.read_text()}")
+            self.bus.send(can.Message(arbitration_id=MARKER_ID, is_extended_id=False,
+                                      data=[byte]))
+            time.sleep(0.2)  # candump prints within this on an idle guest; else resend
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            if exc[0] is None:
+                self._mark(0xEE)  # everything sent before this is in the file now
+        finally:
+            self.bus.shutdown()
+            self.proc.send_signal(signal.SIGINT)
+            self.proc.wait(timeout=WAIT_S)
+            self.out.close()
