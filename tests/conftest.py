@@ -78,3 +78,13 @@ def no_leaked_buses(monkeypatch):
     for bus in leaked:
         bus.shutdown()
     assert not leaked, f"test left {len(leaked)} CAN bus(es) open: {leaked}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):  # type: ignore[no-untyped-def]
+    """With UWARM_REQUIRE_VCAN set, a vcan test that skips for any reason is a failure."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and os.environ.get("UWARM_REQUIRE_VCAN") and "vcan" in item.keywords:
+        report.outcome = "failed"
+        report.longrepr = f"UWARM_REQUIRE_VCAN is set but the test skipped: {report.longrepr}"

@@ -78,8 +78,10 @@ def operator_session(vcan0, tmp_path_factory) -> OperatorSession:
     marks: dict[str, int] = {}
     exit_codes: dict[str, int] = {}
     with Processes(run_dir) as procs, BusWatch(vcan0, procs) as watch:
-        procs.start("controller", [str(BIN / "uwarm-controller"), *common])
-        procs.start("plant", [str(BIN / "uwarm-plant"), *common, "--duration", "600"])
+        # lockstep runs flat out: niced, so the operator commands get the CPU they need
+        procs.start("controller", ["nice", "-n", "10", str(BIN / "uwarm-controller"), *common])
+        procs.start("plant", ["nice", "-n", "10", str(BIN / "uwarm-plant"), *common,
+                              "--duration", "600"])
         marks["ready"] = watch.wait_for(is_state(State.READY), "READY status")
         for step, command, state in (("enable", OpCommand.ENABLE, State.ACTIVE),
                                      ("estop", OpCommand.ESTOP, State.ESTOP),
@@ -88,39 +90,46 @@ def operator_session(vcan0, tmp_path_factory) -> OperatorSession:
             start = watch.count()
             r = cli(str(BIN / "uwarm-hil"), "operator", step.split()[0], *bus)
             assert r.returncode == 0, r.stdout + r.stderr
-            sent = watch.wait_for(is_operator(command), f"{step} command", start)
+            marks[f"{step} sent"] = sent = watch.wait_for(is_operator(command),
+                                                          f"{step} command", start)
             marks[step] = watch.wait_for(is_state(state), f"{state.name} after {step}", sent)
         watch.wait_for(drives_on, "torque with drives on", marks["enable again"])
         marks["ctrl-c"] = watch.count()
         exit_codes["controller"] = procs.interrupt("controller")
         marks["controller stopped"] = watch.count()
         exit_codes["plant"] = procs.interrupt("plant")
-        frames = watch.decoded()
+        assert watch.undecodable == 0
+        frames = list(watch.frames)
     return OperatorSession(frames, marks, exit_codes, run_dir)
 
 
 def test_operator_enable_on_vcan0_makes_the_controller_active(operator_session) -> None:
     s = operator_session
-    before = s.frames[s.marks["ready"]:s.marks["enable"]]
-    assert not any(drives_on(*f) for f in before)  # READY: zero torque, drives off
-    after = s.frames[s.marks["enable"]:s.marks["estop"]]
+    before = s.frames[s.marks["ready"]:s.marks["enable sent"]]
+    assert any(torque(*f) for f in before)
+    assert all(drives_off(*f) for f in before if torque(*f))  # READY: zero torque, drives off
+    assert is_state(State.ACTIVE)(*s.frames[s.marks["enable"]])
+    after = s.frames[s.marks["enable sent"]:s.marks["estop sent"]]
     assert any(drives_on(*f) for f in after)
 
 
 def test_operator_estop_on_vcan0_drops_torque_until_reset(operator_session) -> None:
     s = operator_session
-    start = next(i for i in range(s.marks["enable"], len(s.frames))
-                 if is_operator(OpCommand.ESTOP)(*s.frames[i]))
-    window = s.frames[start:s.marks["reset"]]
-    torques = [f for f in window if torque(*f)]
+    in_flight = s.frames[s.marks["estop sent"]:s.marks["estop"]]  # before ESTOP is reported
+    assert sum(drives_on(*f) for f in in_flight) <= 1  # at most the one being computed
+    after = s.frames[s.marks["estop"]:s.marks["reset sent"]]
+    assert is_state(State.ESTOP)(*after[0])
+    torques = [f for f in after if torque(*f)]
     assert torques and all(drives_off(*f) for f in torques)
-    assert any(is_state(State.ESTOP)(*f) for f in window)
+    assert all(not is_state(State.ACTIVE)(*f) for f in after)
 
 
 def test_operator_reset_on_vcan0_returns_to_ready_and_enable_works_again(
         operator_session) -> None:
     s = operator_session
     assert is_state(State.READY)(*s.frames[s.marks["reset"]])
+    assert all(drives_off(*f) for f in s.frames[s.marks["reset"]:s.marks["enable again sent"]]
+               if torque(*f))
     assert any(drives_on(*f) for f in s.frames[s.marks["enable again"]:s.marks["ctrl-c"]])
 
 

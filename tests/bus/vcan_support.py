@@ -127,12 +127,14 @@ class Processes:
 
 
 class BusWatch:
-    """The test's own socket on the bus: every frame, decoded with the project codec."""
+    """The test's own socket on the bus: every frame the project codec accepts, decoded
+    (others only counted in ``undecodable``)."""
 
     def __init__(self, channel: str, processes: Processes | None = None) -> None:
         self.codec = load_codec()
         self.bus = can.Bus(interface="socketcan", channel=channel)
-        self.frames: list[tuple[can.Message, tuple[str, dict[str, float]] | None]] = []
+        self.frames: list[tuple[str, dict[str, float]]] = []
+        self.undecodable = 0
         self.changed = threading.Condition()
         self.processes = processes
         self.notifier = can.Notifier(self.bus, [self._on_message])
@@ -140,7 +142,10 @@ class BusWatch:
     def _on_message(self, msg: can.Message) -> None:
         decoded = decode(self.codec, msg.arbitration_id, bytes(msg.data))
         with self.changed:
-            self.frames.append((msg, decoded))
+            if decoded is None:
+                self.undecodable += 1
+            else:
+                self.frames.append(decoded)
             self.changed.notify_all()
 
     def count(self) -> int:
@@ -149,26 +154,20 @@ class BusWatch:
 
     def wait_for(self, match: Callable[[str, dict[str, float]], bool], what: str,
                  start: int = 0) -> int:
-        """Index of the first decoded frame from ``start`` on that matches."""
+        """Index of the first frame from ``start`` on that matches."""
         deadline = time.monotonic() + WAIT_S
         i = start
         with self.changed:
             while True:
-                for i in range(i, len(self.frames)):  # noqa: B020 - resume where we stopped
-                    decoded = self.frames[i][1]
-                    if decoded is not None and match(*decoded):
+                while i < len(self.frames):
+                    if match(*self.frames[i]):
                         return i
-                i = len(self.frames)
+                    i += 1
                 if self.processes is not None:
                     self.processes.check_alive()
                 if time.monotonic() > deadline:
                     raise AssertionError(f"no {what} on the bus within {WAIT_S:g} s")
                 self.changed.wait(1.0)  # woken by each frame; the timeout checks processes
-
-    def decoded(self, start: int = 0, stop: int | None = None
-                ) -> list[tuple[str, dict[str, float]]]:
-        with self.changed:
-            return [d for _, d in self.frames[start:stop] if d is not None]
 
     def close(self) -> None:
         self.notifier.stop()
@@ -179,6 +178,25 @@ class BusWatch:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def wait_for_text(path: Path, found: Callable[[str], bool], what: str,
+                  processes: Processes | None = None) -> str:
+    """Poll a file that a process writes until its text satisfies ``found``."""
+    deadline = time.monotonic() + WAIT_S
+    while True:
+        text = path.read_text(errors="replace") if path.exists() else ""
+        if found(text):
+            return text
+        if processes is not None:
+            processes.check_alive()
+        if time.monotonic() > deadline:
+            raise AssertionError(f"no {what} in {path} within {WAIT_S:g} s:\n{text[-2000:]}")
+        time.sleep(0.2)  # re-read interval of the file being written
+
+
+def send_marker(bus: can.BusABC, byte: int) -> None:
+    bus.send(can.Message(arbitration_id=MARKER_ID, is_extended_id=False, data=[byte]))
 
 
 class Candump:
@@ -203,8 +221,7 @@ class Candump:
         while not any(wanted.search(line) for line in self.path.read_text().splitlines()):
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise AssertionError(f"candump is not capturing: {self.path.read_text()}")
-            self.bus.send(can.Message(arbitration_id=MARKER_ID, is_extended_id=False,
-                                      data=[byte]))
+            send_marker(self.bus, byte)
             time.sleep(0.2)  # candump prints within this on an idle guest; else resend
 
     def __exit__(self, *exc: object) -> None:

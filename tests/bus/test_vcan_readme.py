@@ -1,0 +1,89 @@
+"""The README's "On vcan0" section, run command for command on vcan0.
+
+The commands are read from the README itself.  The first (set-up) runs to completion; the
+others run until stopped, as in a terminal: each is started once the previous one shows on
+the bus, then the controller gets Ctrl-C and its last frames must be zero torque with the
+drives off, as the README promises.  They run in a scratch folder whose .venv, tools and
+dbc point at the repository, so runs/manual lands there.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import subprocess
+
+import pytest
+
+from tests.bus.vcan_support import (
+    CANDUMP_TA,
+    REPO,
+    WAIT_S,
+    BusWatch,
+    Processes,
+    decode,
+    drives_off,
+    drives_on,
+    read_candump,
+    send_marker,
+    wait_for_text,
+)
+from uwarm_common.codec import load_codec
+
+pytestmark = pytest.mark.vcan
+
+
+def readme_commands() -> list[str]:
+    section = (REPO / "README.md").read_text().split("\n## On vcan0\n", 1)[1]
+    block = section.split("```sh\n", 1)[1].split("```", 1)[0]
+    return [line.split("  #")[0].strip() for line in block.splitlines() if line.strip()]
+
+
+def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp_path) -> None:
+    setup, plant, controller, watch_raw, watch_decoded = readme_commands()
+    assert setup.startswith("sudo tools/setup_vcan.sh") and plant.endswith(" &")
+    assert "uwarm-controller" in controller and watch_raw.startswith("candump ")
+    pipe = [shlex.split(part) for part in watch_decoded.split("|")]
+    assert [p[0] for p in pipe] == ["candump", ".venv/bin/cantools"]
+    work = tmp_path / "checkout"
+    work.mkdir()
+    for name in (".venv", "tools", "dbc"):
+        (work / name).symlink_to(REPO / name)
+    as_root = setup.removeprefix("sudo ") if os.geteuid() == 0 else setup
+    r = subprocess.run(shlex.split(as_root), cwd=work, capture_output=True, text=True,
+                       timeout=WAIT_S)
+    assert r.returncode == 0, r.stdout + r.stderr
+    codec = load_codec()
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # see cantools' output as it comes
+    with Processes(tmp_path) as procs, BusWatch(vcan0, procs) as bus:
+        procs.start("plant", shlex.split(plant.removesuffix("&")), cwd=work)
+        bus.wait_for(lambda name, v: name == "ENCODER_FEEDBACK", "plant feedback")
+        procs.start("controller", shlex.split(controller), cwd=work)
+        bus.wait_for(drives_on, "torque with drives on (--enable-on-start)")
+        raw = tmp_path / "candump.out"
+        procs.start("candump", shlex.split(watch_raw), cwd=work, stdout=raw.open("wb"))
+        wait_for_text(raw, lambda t: " 100 " in t, "torque frames", procs)
+        decoded = tmp_path / "decoded.out"
+        first = subprocess.Popen(pipe[0], cwd=work, stdout=subprocess.PIPE)
+        procs.procs["candump -L"] = first
+        procs.start("cantools", pipe[1], cwd=work, stdin=first.stdout,
+                    stdout=decoded.open("wb"), env=env)
+        assert first.stdout is not None
+        first.stdout.close()  # cantools holds the pipe now
+        wait_for_text(decoded, lambda t: ":: TORQUE_COMMAND(" in t, "decoded torque", procs)
+
+        assert procs.interrupt("controller") == 0  # Ctrl-C
+        send_marker(bus.bus, 0xEE)  # after the controller's last frames
+        wait_for_text(raw, lambda t: " 7FF " in t, "the end marker", procs)
+        assert (work / "runs" / "manual" / "controller_summary.json").exists()
+        for name in ("plant", "candump", "candump -L"):
+            assert procs.interrupt(name) in (0, -2), name  # candump dies of SIGINT or exits 0
+        assert procs.procs["cantools"].wait(timeout=WAIT_S) == 0, procs.output("cantools")
+
+    torques = [decode(codec, f.frame_id, f.data) for f in read_candump(raw, CANDUMP_TA)
+               if f.frame_id == codec["TORQUE_COMMAND"].frame_id]
+    assert any(t and drives_on(*t) for t in torques)
+    assert len(torques) >= 3 and all(t and drives_off(*t) for t in torques[-3:])
+    lines = decoded.read_text().splitlines()
+    assert any(":: ENCODER_FEEDBACK(" in line for line in lines)
+    assert all("Unknown frame id 2047" in line for line in lines if "Unknown" in line)
