@@ -31,12 +31,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
+READY = "ready"  # the responder's first line: its bus is open
+
+
 def main(args: argparse.Namespace) -> int:
     flags = bus_flags(config_from_namespace(args))
     responder = subprocess.Popen([sys.executable, "-m", "uwarm_hil.bustest", "respond",
                                   "--count", str(args.count), *flags], stdout=subprocess.PIPE,
                                  text=True)
-    time.sleep(1.0)  # let the responder join the bus
+    assert responder.stdout is not None
+    if responder.stdout.readline().strip() != READY:  # it is on the bus: start sending
+        print("error: the responder did not come up", file=sys.stderr)
+        responder.kill()
+        return 1
     initiator = subprocess.run([sys.executable, "-m", "uwarm_hil.bustest", "initiate",
                                 "--count", str(args.count), "--timeout-ms",
                                 str(args.timeout_ms), *flags], stdout=subprocess.PIPE, text=True)
@@ -93,9 +100,11 @@ def respond(count: int, bus_cfg: dict[str, Any]) -> dict[str, Any]:
     msg = can.Message(arbitration_id=tx.codec.frame_id, is_extended_id=False,
                       data=bytearray(8))
     received = 0
+    print(READY, flush=True)
     idle_since = time.monotonic()
     try:
-        while received < count and time.monotonic() - idle_since < 5.0:
+        # the initiator starts after READY (seconds under an emulator); then 5 s idle ends it
+        while received < count and time.monotonic() - idle_since < (5.0 if received else 120.0):
             frame = bus.recv(0.5)
             if frame is None or frame.arbitration_id != rx.codec.frame_id:
                 continue

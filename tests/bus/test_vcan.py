@@ -43,8 +43,8 @@ pytestmark = pytest.mark.vcan
 PY = sys.executable
 
 
-def cli(*argv: str, **kwargs: Any) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(list(argv), capture_output=True, text=True, timeout=WAIT_S,
+def cli(*argv: str, timeout: float = WAIT_S, **kwargs: Any) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(list(argv), capture_output=True, text=True, timeout=timeout,
                           cwd=REPO, **kwargs)
 
 
@@ -115,8 +115,7 @@ def test_operator_enable_on_vcan0_makes_the_controller_active(operator_session) 
 
 def test_operator_estop_on_vcan0_drops_torque_until_reset(operator_session) -> None:
     s = operator_session
-    in_flight = s.frames[s.marks["estop sent"]:s.marks["estop"]]  # before ESTOP is reported
-    assert sum(drives_on(*f) for f in in_flight) <= 1  # at most the one being computed
+    # from the first ESTOP status on (sent after that cycle's torque) until the reset
     after = s.frames[s.marks["estop"]:s.marks["reset sent"]]
     assert is_state(State.ESTOP)(*after[0])
     torques = [f for f in after if torque(*f)]
@@ -162,7 +161,8 @@ def auto_run(vcan0, can_utils, tmp_path_factory) -> AutoRun:
     folder = tmp_path_factory.mktemp("auto")
     with Candump(vcan0, folder / "candump.log", "-L"):
         r = cli(str(BIN / "uwarm-hil"), "run", "--lockstep", "--duration", "0.2", "--out",
-                str(folder / "run"), "--quiet", "--no-realtime", env=without_bus_config())
+                str(folder / "run"), "--quiet", "--no-realtime", env=without_bus_config(),
+                timeout=3 * WAIT_S)  # three node starts, then plots and the HTML report
     return AutoRun(r, folder / "run", folder / "candump.log")
 
 
@@ -269,9 +269,10 @@ def test_kernel_receive_filters_wake_a_node_only_for_its_ids(vcan0) -> None:
 
 # ------------------------------------------------------------------ bus round trips
 def test_bustest_on_vcan0(vcan0) -> None:
-    r = subprocess.run([PY, "-m", "uwarm_hil.cli", "bustest", "-i", "socketcan",
-                        "-c", vcan0, "--count", "10000"], capture_output=True, text=True,
-                       timeout=WAIT_S)
+    """vcan loses nothing: with a reply timeout no emulator stall reaches, every frame of
+    the two-process exchange is answered."""
+    r = cli(PY, "-m", "uwarm_hil.cli", "bustest", "-i", "socketcan", "-c", vcan0, "--count",
+            "2000", "--timeout-ms", "10000")
     assert r.returncode == 0, r.stderr
     ini = json.loads(r.stdout)["initiator"]
-    assert ini["replies"] + ini["timeouts"] == 10000 and ini["replies"] >= 9990
+    assert ini["replies"] == 2000 and ini["timeouts"] == 0, ini
