@@ -177,11 +177,16 @@ def test_uwarm_hil_run_takes_vcan0_by_itself(auto_run) -> None:
 
 def test_candump_equals_bus_log_frame_for_frame(auto_run) -> None:
     """Same frames, same order, same timestamps to the microsecond: both are the kernel's
-    receive timestamps (two sockets get the one stamp), not times taken in Python."""
+    receive stamp (two sockets get the one stamp), not times taken in Python.  candump
+    prints it truncated to microseconds, python-can rounds its nanoseconds."""
     dumped = read_candump(auto_run.candump)
     logged = read_candump(auto_run.run_dir / "bus.log")
     assert len(logged) > 600  # 200 cycles: torque + feedback each, and status frames
-    assert dumped == logged
+    assert [(f.channel, f.frame_id, f.data) for f in dumped] == \
+        [(f.channel, f.frame_id, f.data) for f in logged]
+    gaps = np.array([float(a.timestamp) - float(b.timestamp) for a, b in zip(dumped, logged,
+                                                                          strict=True)])
+    assert np.abs(gaps).max() <= 1.5e-6
 
 
 def test_candump_decodes_with_cantools(auto_run, tmp_path) -> None:

@@ -166,8 +166,22 @@ class BusWatch:
                 if self.processes is not None:
                     self.processes.check_alive()
                 if time.monotonic() > deadline:
-                    raise AssertionError(f"no {what} on the bus within {WAIT_S:g} s")
+                    raise AssertionError(f"no {what} on the bus within {WAIT_S:g} s; "
+                                         f"seen: {self.summary()}")
                 self.changed.wait(1.0)  # woken by each frame; the timeout checks processes
+
+    def summary(self) -> str:
+        """Frames per message and the controller states reported, for failure messages."""
+        names: dict[str, int] = {}
+        states: dict[str, int] = {}
+        for name, v in self.frames:
+            names[name] = names.get(name, 0) + 1
+            if name == "CONTROLLER_STATUS":
+                state = State(int(v["CtrlStatus_State"])).name
+                states[state] = states.get(state, 0) + 1
+        outputs = {n: self.processes.output(n)[-800:] for n in self.processes.procs} \
+            if self.processes else {}
+        return f"{names} states {states} undecodable {self.undecodable} outputs {outputs}"
 
     def close(self) -> None:
         self.notifier.stop()
