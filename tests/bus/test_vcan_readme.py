@@ -70,7 +70,7 @@ def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp
                     stdout=decoded.open("wb"), env=env)
         assert first.stdout is not None
         first.stdout.close()  # cantools holds the pipe now
-        wait_for_text(decoded, lambda t: ":: TORQUE_COMMAND(" in t, "decoded torque", procs)
+        wait_for_text(decoded, lambda t: "\nTORQUE_COMMAND(" in t, "decoded torque", procs)
 
         assert procs.interrupt("controller") == 0  # Ctrl-C
         send_marker(bus.bus, 0xEE)  # after the controller's last frames
@@ -85,5 +85,6 @@ def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp
     assert any(t and drives_on(*t) for t in torques)
     assert len(torques) >= 3 and all(t and drives_off(*t) for t in torques[-3:])
     lines = decoded.read_text().splitlines()
-    assert any(":: ENCODER_FEEDBACK(" in line for line in lines)
+    assert "ENCODER_FEEDBACK(" in lines  # cantools' multi-line format: name, then signals
+    assert any(line.strip().rstrip(",") == "TorqueCmd_Enable: 0" for line in lines)
     assert all("Unknown frame id 2047" in line for line in lines if "Unknown" in line)
