@@ -20,8 +20,8 @@ from tests.bus.vcan_support import (
     REPO,
     WAIT_S,
     BusWatch,
+    FrameDecoder,
     Processes,
-    decode,
     drives_off,
     drives_on,
     read_candump,
@@ -80,8 +80,9 @@ def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp
             assert procs.interrupt(name) in (0, -2), name  # candump dies of SIGINT or exits 0
         assert procs.procs["cantools"].wait(timeout=WAIT_S) == 0, procs.output("cantools")
 
-    torques = [decode(codec, f.frame_id, f.data) for f in read_candump(raw, CANDUMP_TA)
-               if f.frame_id == codec["TORQUE_COMMAND"].frame_id]
+    follow = FrameDecoder(codec)  # the torque stream is bound: sync on the challenge frames
+    frames = [follow(f.frame_id, f.data) for f in read_candump(raw, CANDUMP_TA)]
+    torques = [f for f in frames if f and f[0] == "TORQUE_COMMAND"]
     assert any(t and drives_on(*t) for t in torques)
     assert len(torques) >= 3 and all(t and drives_off(*t) for t in torques[-3:])
     lines = decoded.read_text().splitlines()

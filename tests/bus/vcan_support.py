@@ -19,7 +19,8 @@ from typing import Any
 
 import can
 
-from uwarm_common.codec import Codec, load_codec
+from uwarm_common.codec import Codec, Status, load_codec
+from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import State
 
 REPO = Path(__file__).resolve().parents[2]
@@ -64,6 +65,31 @@ def decode(codec: Codec, frame_id: int, data: bytes) -> tuple[str, dict[str, flo
     if msg.decode(data, values) != 0:
         return None
     return msg.name, dict(zip(msg.signal_names, values, strict=True))
+
+
+class FrameDecoder:
+    """``decode`` for a passive node that follows the bound cyclic streams: TORQUE_COMMAND
+    and ENCODER_FEEDBACK are checked with their sender's epoch, learnt from the challenge
+    frames (frames before the first one are counted in ``unsynced``)."""
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.streams = StreamObserver(codec)
+        self.unsynced = 0
+
+    def __call__(self, frame_id: int, data: bytes) -> tuple[str, dict[str, float]] | None:
+        obs = self.streams
+        if frame_id in (obs.feedback_id, obs.torque_id):
+            rx = obs.rx_feedback if frame_id == obs.feedback_id else obs.rx_torque
+            before = rx.rejected[Status.NOT_SYNCED]
+            kind = obs.accept(can.Message(arbitration_id=frame_id, data=data,
+                                          is_extended_id=False))
+            if kind is None:
+                self.unsynced += rx.rejected[Status.NOT_SYNCED] - before
+                return None
+            return rx.codec.name, dict(zip(rx.codec.signal_names, rx.values, strict=True))
+        obs.accept(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        return decode(self.codec, frame_id, data)
 
 
 def is_state(state: State) -> Callable[[str, dict[str, float]], bool]:
@@ -132,6 +158,7 @@ class BusWatch:
 
     def __init__(self, channel: str, processes: Processes | None = None) -> None:
         self.codec = load_codec()
+        self.decoder = FrameDecoder(self.codec)
         self.bus = can.Bus(interface="socketcan", channel=channel)
         self.frames: list[tuple[str, dict[str, float]]] = []
         self.undecodable = 0
@@ -140,9 +167,10 @@ class BusWatch:
         self.notifier = can.Notifier(self.bus, [self._on_message])
 
     def _on_message(self, msg: can.Message) -> None:
-        decoded = decode(self.codec, msg.arbitration_id, bytes(msg.data))
+        before = self.decoder.unsynced
+        decoded = self.decoder(msg.arbitration_id, bytes(msg.data))
         with self.changed:
-            if decoded is None:
+            if decoded is None and self.decoder.unsynced == before:
                 self.undecodable += 1
             else:
                 self.frames.append(decoded)
