@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -142,3 +143,24 @@ def test_demo_ignores_canrc_and_can_env_and_writes_asc_with_rotation(tmp_path) -
         with can.LogReader(str(log)) as reader:
             frames += sum(1 for _ in reader)
     assert frames == s["bus_log"]["frames_logged"] > 2000
+
+
+def test_a_full_disk_is_a_clean_stop_with_its_reason(tmp_path) -> None:
+    """A 1 MB tmpfs as the run folder: the nodes' logs cannot grow, each node stops cleanly
+    (zero torque first, no SIGBUS), and the summary names the full disk."""
+    if shutil.which("unshare") is None:
+        pytest.skip("needs unshare")
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    r = subprocess.run(["unshare", "--mount", "sh", "-c",
+                        f"mount -t tmpfs -o size=1m none {mnt} && "
+                        f"{' '.join(RUN)} --lockstep --duration 60 --out {mnt}/run --quiet; "
+                        f"echo rc=$?; cat {mnt}/run/summary.json"],
+                       capture_output=True, text=True, timeout=300)
+    if "mount" in r.stderr and "rc=" not in r.stdout:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    assert "rc=1" in r.stdout, r.stdout + r.stderr  # not 135 (SIGBUS), not 0
+    summary = json.loads(r.stdout.split("rc=1", 1)[1])
+    assert summary["ok"] is False
+    assert any("disk full" in p for p in summary["problems"]), summary["problems"]
+    assert "Traceback" not in r.stderr
