@@ -36,15 +36,23 @@ class OwnIdWatch:
 
 
 class InterleaveWatch:
+    """Armed once ``window`` frames of the stream have been accepted: at start-up a node finds
+    the peer's frames queued from before it listened (old epochs, REPLAYED), not a second
+    talker."""
+
     def __init__(self, window: int = 64, threshold: int = 8) -> None:
         self._ring = [False] * window
         self._next = 0
         self._count = 0
         self.threshold = threshold
         self.tripped = 0
+        self._warmup = window
 
     def observe(self, status: int) -> bool:
         """One frame's verdict on the watched stream; True when the window says conflict."""
+        if self._warmup:
+            self._warmup -= status == Status.OK
+            return False
         suspicious = status in SUSPICIOUS
         ring, i = self._ring, self._next
         self._count += suspicious - ring[i]

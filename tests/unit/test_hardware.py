@@ -35,6 +35,11 @@ def fb(counter: int, c1: int = 0, c2: int = 0, **kw: Any) -> can.Message:
                                                   freshness=(EPOCH << 4) | counter, **kw))
 
 
+def fb_seq(k: int, c1: int = 0) -> can.Message:
+    """The k-th feedback frame of the stream from EPOCH on (the epoch advances every 16)."""
+    return frame(FEEDBACK_ID, make_feedback_frame(CODEC, 0, c1, 0, freshness=(EPOCH << 4) + k))
+
+
 def sync(fid: int, message: str) -> can.Message:
     return frame(fid, make_challenge_frame(CODEC, message, 0, EPOCH))
 
@@ -116,14 +121,25 @@ def test_our_own_echo_is_known_and_a_frame_we_did_not_send_is_a_bus_conflict() -
 
 
 def test_interleaved_feedback_streams_are_a_bus_conflict() -> None:
-    genuine = [fb(k % 16) for k in range(1, 40)]
-    spoofed = [fb((k + 1) % 16, 99999) for k in range(1, 40)]  # counter = genuine + 1
-    script: list[Any] = [sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), fb(0)]
+    genuine = [fb_seq(k) for k in range(65, 105)]
+    spoofed = [fb_seq(k + 1, 99999) for k in range(65, 105)]  # counter = genuine + 1
+    # 64 clean frames first: the watch arms only then (start-up backlogs are not talkers)
+    script: list[Any] = [sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE")]
+    script += [fb_seq(k) for k in range(65)]
     for g, f in zip(genuine, spoofed, strict=True):
         script += [f, g]
     hw, _ = _controller(script)
     hw.read(0)
     assert hw.verdict == FaultReason.BUS_CONFLICT and hw.feedback_watch.tripped
+
+
+def test_a_backlog_at_start_up_is_not_a_second_talker() -> None:
+    """Frames queued before we listened (old epochs, replays of them) come first."""
+    old = [fb_seq(k) for k in range(10)] * 3  # the same frames three times: REPLAYED/STALE
+    hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *old,
+                         *[fb_seq(k) for k in range(10, 80)]])
+    hw.read(0)
+    assert hw.verdict == FaultReason.NONE and hw.feedback_watch.tripped == 0
 
 
 def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
