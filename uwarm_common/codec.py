@@ -320,9 +320,9 @@ class Receiver:
         self.resync_after_failures = resync_after_failures
         self._fv_mask = (1 << (codec.counter_width + epoch_bits)) - 1
         self._epoch_mask = (1 << epoch_bits) - 1
+        self._cycle_ns = (codec.cycle_time_ms or 0) * 1_000_000
         if sync_gap_ns is None:
-            cycle_ns = (codec.cycle_time_ms or 0) * 1_000_000
-            sync_gap_ns = (codec.counter_modulus - max_delta - 1) * cycle_ns
+            sync_gap_ns = (codec.counter_modulus - max_delta - 1) * self._cycle_ns
         self.sync_gap_ns = sync_gap_ns
         self.freshness = -1  # last accepted full freshness value (bound streams)
         self._sync_epoch = -1
@@ -374,7 +374,14 @@ class Receiver:
         status: int
         if self.sync_gap_ns and self.freshness >= 0 and now_ns \
                 and now_ns - self._last_accept_ns > self.sync_gap_ns:
-            self.reset()  # silent too long: the sender may be a whole epoch further on
+            # silent too long (a stalled machine): the sender may be epochs further on.  Its
+            # clock-driven stream advanced one frame per cycle meanwhile: re-anchor on that
+            # guess (the first frame then tries this epoch and the next two, as after a sync)
+            # instead of waiting up to a status period for its challenge frame
+            guess = self.freshness + (now_ns - self._last_accept_ns) // max(1, self._cycle_ns)
+            self.reset()
+            if self._cycle_ns:
+                self._sync_epoch = ((guess >> self.codec.counter_width) - 1) & self._epoch_mask
         if len(data) != codec.length:
             status = Status.BAD_DLC
         elif self.freshness < 0 and self._sync_epoch < 0:

@@ -103,15 +103,34 @@ def test_unbound_receiver_rejects_a_bound_frame() -> None:
     assert [rx.accept(f) for f in frames] == [Status.BAD_CRC] * 3
 
 
-def test_after_a_silence_longer_than_the_counter_window_it_waits_for_a_sync() -> None:
+def test_after_a_silence_longer_than_the_counter_window_it_re_anchors_on_time() -> None:
     tx, frames = _recording(64, 60)
     rx = _synced(4)
     ms = 1_000_000
     assert rx.sync_gap_ns == 12 * ms  # (16 - 3 - 1) periods of 1 ms, from the DBC
     assert rx.accept(frames[0], 1 * ms) == Status.OK
     assert rx.accept(frames[1], 2 * ms) == Status.OK
-    # 20 frames lost (the counter wrapped): without the gap rule this would be rebuilt in the
-    # wrong epoch; instead the receiver waits for the sender's next sync
-    assert rx.accept(frames[22], 23 * ms) == Status.NOT_SYNCED
-    rx.synchronise((64 + 23) >> 4)
+    # 20 frames lost (the counter wrapped): counter arithmetic alone would rebuild it in the
+    # wrong epoch; the receiver re-anchors on the 20 ms the sender's clock ran instead
+    assert rx.accept(frames[22], 23 * ms) == Status.OK
+    assert rx.freshness == 64 + 22
     assert rx.accept(frames[23], 24 * ms) == Status.OK and rx.lost == 0
+
+
+def test_a_stalled_stream_is_picked_up_again_without_waiting_for_a_sync() -> None:
+    """After a silence longer than the counter window (a VM stall), the receiver re-anchors on
+    the frames the sender's clock must have sent meanwhile, instead of NOT_SYNCED until the
+    next challenge frame."""
+    codec = load_codec()
+    tx = bound_transmitter(codec, "ENCODER_FEEDBACK", 0x1234 << 4)
+    rx = bound_receiver(codec, "ENCODER_FEEDBACK", 3)
+    rx.synchronise(0x1234)
+    t = 10**9
+    for _ in range(5):
+        assert rx.accept(bytes(tx.pack()), t) == Status.OK
+        t += 1_000_000
+    for gap in (17, 40, 100, 250):  # frames the stall swallowed, one per millisecond
+        for _ in range(gap - 1):
+            tx.pack()
+        t += gap * 1_000_000
+        assert rx.accept(bytes(tx.pack()), t) == Status.OK, gap
