@@ -37,13 +37,11 @@ from uwarm_common.frames import (
 )
 from uwarm_common.port import BusPort, is_classic_data, message_for
 from uwarm_common.protocol import (
-    AUTHENTICATED_COMMANDS,
-    OPERATOR_RESYNC_NS,
     FaultReason,
     OpTarget,
     bound_receiver,
 )
-from uwarm_common.secoc import CommandVerifier, NonceSource
+from uwarm_common.secoc import OperatorGate
 from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are rejected
@@ -69,11 +67,9 @@ class ControllerHardware:
         # lockstep: frames come when the plant steps, not on a clock: no silence limit
         self.rx_feedback = bound_receiver(codec, "ENCODER_FEEDBACK", counter_max_delta,
                                           sync_gap_ns=0 if lockstep else None)
-        self.rx_operator = Receiver(self.operator_frames.message, None, OPERATOR_RESYNC_NS)
+        self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
+        self.rx_operator = self.gate.rx
         self.rx_plant_challenge = Receiver(self.plant_challenge_frames.message, None)
-        self.verifier = CommandVerifier(self.operator_frames.message, key, OpTarget.CONTROLLER)
-        self.authenticated = key is not None
-        self.nonces = NonceSource(clock())
         self.challenge = Challenge()
         self.plant_challenge = Challenge()
         self.own_torque = OwnIdWatch()
@@ -185,15 +181,11 @@ class ControllerHardware:
         return 1
 
     def _operator(self, data: bytes | bytearray) -> int:
-        now = self.clock()
-        if self.rx_operator.accept(data, now) != Status.OK:
+        verdict = self.gate.judge(data, self.clock())
+        if verdict is None:
             return 1
-        nonces = self.nonces
-        verdict = self.verifier.verify(data, nonces.valid(now), nonces.previous)
         if not verdict.for_us:
             return 0  # an authenticated command for the plant
-        if self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
-            nonces.rotate(now)  # judged: this nonce never works again
         if self.n_events >= MAX_EVENTS:
             self.events_overflow += 1
             return 1
@@ -217,7 +209,7 @@ class ControllerHardware:
     def write_challenge(self, refusal: int) -> None:
         """Nonce, last refusal and the torque stream's epoch (receivers sync on it)."""
         ch = self.challenge
-        ch.nonce = self.nonces.tick(self.clock())
+        ch.nonce = self.gate.nonces.tick(self.clock())
         ch.refusal = refusal
         ch.epoch = self.torque_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
@@ -258,5 +250,5 @@ class ControllerHardware:
             "error_frames": self.port.error_frames,
             "last_bus_error": self.port.last_error,
             "bus_conflict_windows": self.feedback_watch.tripped,
-            "operator_authenticated": self.authenticated,
+            "operator_authenticated": self.gate.authenticated,
         }

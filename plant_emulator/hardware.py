@@ -37,15 +37,13 @@ from uwarm_common.frames import (
 )
 from uwarm_common.port import BusPort, is_classic_data, message_for
 from uwarm_common.protocol import (
-    AUTHENTICATED_COMMANDS,
-    OPERATOR_RESYNC_NS,
     FaultReason,
     OpTarget,
     Refusal,
     State,
     bound_receiver,
 )
-from uwarm_common.secoc import CommandVerifier, NonceSource
+from uwarm_common.secoc import OperatorGate
 from uwarm_common.timing import now_ns
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
@@ -69,16 +67,14 @@ class PlantHardware:
         # lockstep: frames come when the controller answers, not on a clock: no silence limit
         self.rx_torque = bound_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
                                         sync_gap_ns=0 if lockstep else None)
-        self.rx_operator = Receiver(self.operator_frames.message, None, OPERATOR_RESYNC_NS)
+        self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.PLANT, clock())
+        self.rx_operator = self.gate.rx
         self.rx_controller_challenge = Receiver(self.controller_challenge_frames.message, None)
         status = codec["CONTROLLER_STATUS"]
         self.rx_controller_status = Receiver(status, None)
         self.controller_status_id = status.frame_id
         self.i_ctrl_state, self.i_ctrl_fault = status.indices("CtrlStatus_State",
                                                               "CtrlStatus_FaultReason")
-        self.verifier = CommandVerifier(self.operator_frames.message, key, OpTarget.PLANT)
-        self.authenticated = key is not None
-        self.nonces = NonceSource(clock())
         self.challenge = Challenge()
         self.controller_challenge = Challenge()
         self.last_refusal = Refusal.NONE
@@ -187,15 +183,11 @@ class PlantHardware:
         return REJECTED
 
     def _operator(self, data: bytes | bytearray) -> int:
-        now = self.clock()
-        if self.rx_operator.accept(data, now) != Status.OK:
+        verdict = self.gate.judge(data, self.clock())
+        if verdict is None:
             return REJECTED
-        nonces = self.nonces
-        verdict = self.verifier.verify(data, nonces.valid(now), nonces.previous)
         if not verdict.for_us:
             return KNOWN  # an authenticated command for the controller
-        if self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
-            nonces.rotate(now)  # judged: this nonce never works again
         if not verdict.accepted:
             self.last_refusal = verdict.refusal
             self.refusals += 1
@@ -221,7 +213,7 @@ class PlantHardware:
     def write_challenge(self) -> None:
         """Nonce, last refusal and the feedback stream's epoch (receivers sync on it)."""
         ch = self.challenge
-        ch.nonce = self.nonces.tick(self.clock())
+        ch.nonce = self.gate.nonces.tick(self.clock())
         ch.refusal = int(self.last_refusal)
         ch.epoch = self.feedback_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
@@ -292,6 +284,6 @@ class PlantHardware:
                 "last_bus_error": self.port.last_error,
                 "bus_conflict": self.conflict,
                 "bus_conflict_windows": self.torque_watch.tripped,
-                "operator_authenticated": self.authenticated,
+                "operator_authenticated": self.gate.authenticated,
                 "operator_refusals": self.refusals}
 

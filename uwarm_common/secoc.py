@@ -25,9 +25,15 @@ from pathlib import Path
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
-from uwarm_common.codec import MessageCodec, Status
+from uwarm_common.codec import MessageCodec, Receiver, Status
 from uwarm_common.config import ConfigError
-from uwarm_common.protocol import AUTHENTICATED_COMMANDS, OpCommand, OpTarget, Refusal
+from uwarm_common.protocol import (
+    AUTHENTICATED_COMMANDS,
+    OPERATOR_RESYNC_NS,
+    OpCommand,
+    OpTarget,
+    Refusal,
+)
 
 MAC_BYTES = 4
 KEY_ENV = "UWARM_KEY_FILE"
@@ -199,3 +205,25 @@ class CommandVerifier:
             if mac == truncated_mac(self.key, old, data_id, int(command), law, target):
                 return Verdict(False, Refusal.STALE_NONCE, command, law)
         return Verdict(False, Refusal.BAD_MAC, command, law)
+
+
+class OperatorGate:
+    """A node's door for OPERATOR_COMMAND: the E2E check (CRC, the event stream's counter),
+    then the MAC against this node's current nonce, which is rotated after every
+    authenticated command (accepted or refused).  None: the frame failed the E2E check."""
+
+    def __init__(self, codec: MessageCodec, key: bytes | None, target: OpTarget,
+                 now_ns: int) -> None:
+        self.rx = Receiver(codec, None, OPERATOR_RESYNC_NS)
+        self.verifier = CommandVerifier(codec, key, target)
+        self.authenticated = key is not None
+        self.nonces = NonceSource(now_ns)
+
+    def judge(self, data: bytes | bytearray, now_ns: int) -> Verdict | None:
+        if self.rx.accept(data, now_ns) != Status.OK:
+            return None
+        nonces = self.nonces
+        verdict = self.verifier.verify(data, nonces.valid(now_ns), nonces.previous)
+        if verdict.for_us and self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
+            nonces.rotate(now_ns)  # judged: this nonce never works again
+        return verdict
