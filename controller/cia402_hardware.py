@@ -204,6 +204,10 @@ class Cia402ControllerHardware:
         self.seen_operational = [False, False]  # a pre-operational beat may still be queued
         self.send_sync()
 
+    def discard_backlog(self) -> None:
+        """Nothing to drop: the SDO set-up consumed the start-up traffic, and what follows
+        answers our own first SYNC."""
+
     def _configure(self, joint: int, node: canopen.RemoteNode) -> None:
         sdo = node.sdo
         device = int(sdo[0x1000].raw)

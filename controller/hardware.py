@@ -108,6 +108,10 @@ class ControllerHardware:
     def start(self, keep_alive: Callable[[], bool]) -> None:
         """Nothing to set up: the plant speaks as soon as it runs."""
 
+    def discard_backlog(self) -> None:
+        """Real time, right before the first cycle: what queued while we set up is not ours."""
+        self.port.discard_backlog()
+
     def idle(self, now: int) -> None:
         """Lockstep, no frame: the plant re-sends on its own."""
 
@@ -144,12 +148,15 @@ class ControllerHardware:
         fid = msg.arbitration_id
         if fid == self.feedback_id:
             rx = self.rx_feedback
-            status = rx.accept(msg.data, self.clock())
+            # the frame's own arrival time: after a stall of ours the backlog's frames carry
+            # the times they really came, so the receiver's silence check sees the truth
+            arrival = self.port.arrival_ns(msg)
+            status = rx.accept(msg.data, arrival)
             if self.feedback_watch.observe(status):
                 self.verdict = FaultReason.BUS_CONFLICT  # two senders interleaving
             if status == Status.OK:
                 self.feedback_frames.unpack(rx.values, self.feedback)
-                self.feedback.arrival_ns = self.port.arrival_ns(msg)
+                self.feedback.arrival_ns = arrival
                 self.fresh = True
                 self.crc_run = 0
                 return 0
@@ -248,6 +255,7 @@ class ControllerHardware:
             "torque_sent": self.torque_sent,
             "send_errors": self.port.send_errors,
             "error_frames": self.port.error_frames,
+            "discarded_before_start": self.port.discarded_before_start,
             "last_bus_error": self.port.last_error,
             "bus_conflict_windows": self.feedback_watch.tripped,
             "operator_authenticated": self.gate.authenticated,

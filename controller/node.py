@@ -338,6 +338,7 @@ class ControllerNode:
                 if self.cfg.lockstep:
                     self.runner.run_lockstep(self, 0.05)
                 else:
+                    self.hw.discard_backlog()
                     self.send_status()  # our torque epoch before our first torque frame
                     self.runner.run_realtime(self)
             finally:

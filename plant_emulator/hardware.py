@@ -105,6 +105,11 @@ class PlantHardware:
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
 
     # ------------------------------------------------------------------ read
+    def discard_backlog(self) -> None:
+        """Real time, right before the first period: what queued while we set up is not
+        ours (a restarted plant would otherwise judge a dead controller's queued frames)."""
+        self.port.discard_backlog()
+
     def read(self, now: int, on_torque: Callable[[TorqueCommand, int], None],
              on_operator: Callable[[OperatorEvent], None]) -> int:
         """Handle every frame waiting; returns how many were rejected."""
@@ -145,13 +150,14 @@ class PlantHardware:
         if fid == self.torque_id:
             if self.injector.active and self.injector.drop_rx():
                 return DROPPED  # lost on the (emulated) bus: never reached the drive
-            status = self.rx_torque.accept(msg.data, self.clock())
+            arrival = self.port.arrival_ns(msg)  # not now: a backlog keeps its real gaps
+            status = self.rx_torque.accept(msg.data, arrival)
             if self.torque_watch.observe(status):
                 self.conflict = True  # two senders interleaving on TORQUE_COMMAND
             if status != Status.OK:
                 return REJECTED
             self.torque_frames.unpack(self.rx_torque.values, self.torque)
-            self.torque.arrival_ns = self.port.arrival_ns(msg)
+            self.torque.arrival_ns = arrival
             return 0
         if fid == self.operator_id:
             return self._operator(msg.data)
@@ -281,6 +287,7 @@ class PlantHardware:
                 "torque_frames_lost": self.rx_torque.lost,
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
+                "discarded_before_start": self.port.discarded_before_start,
                 "last_bus_error": self.port.last_error,
                 "bus_conflict": self.conflict,
                 "bus_conflict_windows": self.torque_watch.tripped,

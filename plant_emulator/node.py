@@ -329,6 +329,7 @@ class PlantNode:
             if self.cfg.lockstep:
                 self.runner.run_lockstep(LockstepPlant(self), 0.01)
             else:
+                self.hw.discard_backlog()
                 self.send_status()  # the epoch before the first feedback frame
                 self.runner.run_realtime(self)
 

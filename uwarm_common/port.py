@@ -22,6 +22,7 @@ class BusPort:
         self.send_errors = 0
         self._receive_errors = 0
         self.error_frames = 0  # CAN error frames (socketcan reports them)
+        self.discarded_before_start = 0
         self.last_error = ""
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
 
@@ -32,6 +33,17 @@ class BusPort:
             self._receive_errors += 1
             self.last_error = f"{type(exc).__name__}: {exc}"
             return None
+
+    def discard_backlog(self, limit: int = 1_000_000) -> int:
+        """Drop (and count) what queued up while the node was setting up: frames sent before
+        it took part are not this session's, and judging them by the protocol reads a
+        socket-buffer overflow as CRC errors and counter jumps (a restarted node faulted
+        so).  Called once, right before the first cycle; returns how many."""
+        n = 0
+        while n < limit and self.recv(0.0) is not None:
+            n += 1
+        self.discarded_before_start += n
+        return n
 
     @property
     def receive_errors(self) -> int:

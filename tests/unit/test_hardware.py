@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import can
@@ -140,6 +141,29 @@ def test_a_backlog_at_start_up_is_not_a_second_talker() -> None:
                          *[fb_seq(k) for k in range(10, 80)]])
     hw.read(0)
     assert hw.verdict == FaultReason.NONE and hw.feedback_watch.tripped == 0
+
+
+def test_a_stall_backlog_is_judged_by_when_its_frames_came_not_when_we_read_them() -> None:
+    """We stalled 60 ms: the socket kept 5 frames, dropped 40 (buffer full), kept the next.
+    All are read at one instant; their kernel timestamps show the 40 ms gap, so the
+    receiver re-anchors over it instead of calling the next epoch a counter jump."""
+    t0 = time.time()
+    before = [fb_seq(k) for k in range(5)]
+    after = [fb_seq(k) for k in range(45, 60)]
+    for k, m in zip([*range(5), *range(45, 60)], [*before, *after], strict=True):
+        m.timestamp = t0 + k * 1e-3
+    hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *before, *after])
+    assert hw.read(0) == 0 and hw.verdict == FaultReason.NONE
+    assert hw.rx_feedback.accepted == 20 and hw.feedback.counter == 59 % 16
+
+
+def test_what_queued_before_the_first_cycle_is_discarded_and_counted() -> None:
+    queued = [fb_seq(k) for k in range(30)] + [frame(0x7FF, b"junk")]
+    hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *queued])
+    hw.discard_backlog()
+    assert hw.port.discarded_before_start == 32  # the challenge, 30 frames, the junk
+    assert hw.frames_summary()["discarded_before_start"] == 32
+    assert hw.read(0) == 0 and hw.rx_feedback.accepted == 0  # nothing judged
 
 
 def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
