@@ -256,6 +256,7 @@ class ControllerHardware:
             "send_errors": self.port.send_errors,
             "error_frames": self.port.error_frames,
             "discarded_before_start": self.port.discarded_before_start,
+            "socket_drops": self.port.socket_drops(),
             "last_bus_error": self.port.last_error,
             "bus_conflict_windows": self.feedback_watch.tripped,
             "operator_authenticated": self.gate.authenticated,

@@ -288,6 +288,7 @@ class PlantHardware:
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
                 "discarded_before_start": self.port.discarded_before_start,
+                "socket_drops": self.port.socket_drops(),
                 "last_bus_error": self.port.last_error,
                 "bus_conflict": self.conflict,
                 "bus_conflict_windows": self.torque_watch.tripped,

@@ -276,6 +276,10 @@ class Transmitter:
         return self.buffer
 
 
+SYNC_SPAN = 3  # after a sync: the published epoch or the next two (the frame may be late)
+MAX_STALL_SPAN = 8  # after a silence: at most 8 epochs (128 frames) between floor and guess
+
+
 class Receiver:
     """One incoming stream: length, CRC, then the alive counter (E2E profile 1 style).
 
@@ -326,6 +330,7 @@ class Receiver:
         self.sync_gap_ns = sync_gap_ns
         self.freshness = -1  # last accepted full freshness value (bound streams)
         self._sync_epoch = -1
+        self._sync_span = SYNC_SPAN  # epochs the first frame after a sync may be in
         self._failures = 0
 
     @property
@@ -337,6 +342,7 @@ class Receiver:
         synchronised receiver tracks the epoch itself, so a replayed sync frame cannot move it."""
         if self.needs_sync:
             self._sync_epoch = int(epoch) & self._epoch_mask
+            self._sync_span = SYNC_SPAN
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
         if self.bound:
@@ -370,54 +376,29 @@ class Receiver:
         return self.codec.decode(data, self._scratch, self.codec.crc_seed(epoch))
 
     def _accept_bound(self, data: bytes | bytearray, now_ns: int) -> Status:
-        codec = self.codec
-        status: int
+        guess = -1
         if self.sync_gap_ns and self.freshness >= 0 and now_ns \
                 and now_ns - self._last_accept_ns > self.sync_gap_ns:
-            # silent too long (a stalled machine): the sender may be epochs further on.  Its
-            # clock-driven stream advanced one frame per cycle meanwhile: re-anchor on that
-            # guess (the first frame then tries this epoch and the next two, as after a sync)
-            # instead of waiting up to a status period for its challenge frame
+            # silent too long.  If the sender stalled, its stream goes on where it stopped
+            # (the ordinary check below takes it).  If we stalled and our socket dropped
+            # frames, it advanced up to one frame per cycle meanwhile (less if both did):
+            # re-anchor on the span from the frame after the last one to that time guess
+            # (every epoch in it, at most MAX_STALL_SPAN) instead of waiting up to a status
+            # period for its challenge frame
             guess = self.freshness + (now_ns - self._last_accept_ns) // max(1, self._cycle_ns)
+        status, fv, delta = self._judge(data)
+        if guess >= 0 and self._cycle_ns and status in (Status.BAD_CRC, Status.COUNTER_JUMP):
+            width = self.codec.counter_width
+            top = (guess >> width) + 1
+            low = max((self.freshness + 1) >> width, top - MAX_STALL_SPAN + 1)
             self.reset()
-            if self._cycle_ns:
-                self._sync_epoch = ((guess >> self.codec.counter_width) - 1) & self._epoch_mask
-        if len(data) != codec.length:
-            status = Status.BAD_DLC
-        elif self.freshness < 0 and self._sync_epoch < 0:
-            status = Status.NOT_SYNCED
-        else:
-            wire = codec.wire_counter(data)
-            width, mod = codec.counter_width, self._modulus
-            if self.freshness < 0:  # first frame after a sync: this epoch or the next two
-                status = Status.BAD_CRC
-                for k in range(3):
-                    fv = (((self._sync_epoch + k) << width) | wire) & self._fv_mask
-                    status = self._decode_at(data, fv)
-                    if status != Status.BAD_CRC:
-                        break
-                delta = 1
-            else:
-                delta = (wire - self.freshness) % mod
-                fv = (self.freshness + delta) & self._fv_mask
-                if delta == 0 or delta > self.max_delta:
-                    behind = (self.freshness - wire) % mod
-                    old = self._decode_at(data, (self.freshness - behind) & self._fv_mask)
-                    if old == Status.OK:
-                        status = Status.STALE if behind == 0 else Status.REPLAYED
-                    else:  # ahead beyond max_delta: rejected; only a sync re-anchors a bound
-                        status = self._decode_at(data, fv)  # stream, so no forged or
-                        if status == Status.OK:  # colliding frame can move its epoch
-                            status = Status.COUNTER_JUMP
-                else:
-                    status = self._decode_at(data, fv)
-            if status == Status.OK:
-                self.freshness = fv
-                self.last_counter = wire
-                self._sync_epoch = -1
-            if status == Status.OK:
-                self.lost += delta - 1
+            self._sync_epoch, self._sync_span = low & self._epoch_mask, top - low + 1
+            status, fv, delta = self._judge(data)
         if status == Status.OK:
+            self.freshness = fv
+            self.last_counter = fv & (self._modulus - 1)
+            self._sync_epoch = -1
+            self.lost += delta - 1
             self._scratch, self.values = self.values, self._scratch
             self.accepted += 1
             self._failures = 0
@@ -429,6 +410,36 @@ class Receiver:
             if self._failures >= self.resync_after_failures:
                 self.reset()
         return Status(status)
+
+    def _judge(self, data: bytes | bytearray) -> tuple[int, int, int]:
+        """(status, full freshness, step) of one frame against the current anchor."""
+        codec = self.codec
+        if len(data) != codec.length:
+            return Status.BAD_DLC, -1, 0
+        if self.freshness < 0 and self._sync_epoch < 0:
+            return Status.NOT_SYNCED, -1, 0
+        wire = codec.wire_counter(data)
+        width, mod = codec.counter_width, self._modulus
+        if self.freshness < 0:  # first frame after a sync: the epochs of its span
+            status: int = Status.BAD_CRC
+            fv = -1
+            for k in range(self._sync_span):
+                fv = (((self._sync_epoch + k) << width) | wire) & self._fv_mask
+                status = self._decode_at(data, fv)
+                if status != Status.BAD_CRC:
+                    break
+            return status, fv, 1
+        delta = (wire - self.freshness) % mod
+        fv = (self.freshness + delta) & self._fv_mask
+        if delta == 0 or delta > self.max_delta:
+            behind = (self.freshness - wire) % mod
+            if self._decode_at(data, (self.freshness - behind) & self._fv_mask) == Status.OK:
+                return (Status.STALE if behind == 0 else Status.REPLAYED), fv, delta
+            # ahead beyond max_delta: rejected; only a sync re-anchors a bound stream, so
+            # no forged or colliding frame can move its epoch
+            status = self._decode_at(data, fv)
+            return (Status.COUNTER_JUMP if status == Status.OK else status), fv, delta
+        return self._decode_at(data, fv), fv, delta
 
     def reset(self) -> None:
         self.last_counter = -1

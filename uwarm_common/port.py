@@ -12,7 +12,13 @@ from collections.abc import Callable
 
 import can
 
+from uwarm_common.sockets import KernelDrops, grow_receive_buffer, socket_of
 from uwarm_common.timing import now_ns
+
+# A node's socket holds this much (about 1 s of the bus at 1 kHz) before the kernel drops:
+# a stall of this shared VM (tens of ms) must not cost frames; what still overflows is
+# counted (``socket_drops``).
+RCVBUF_BYTES = 4 * 1024 * 1024
 
 
 class BusPort:
@@ -25,6 +31,8 @@ class BusPort:
         self.discarded_before_start = 0
         self.last_error = ""
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
+        self.receive_buffer_bytes = grow_receive_buffer(socket_of(bus), RCVBUF_BYTES)
+        self._kernel = KernelDrops(bus)
 
     def recv(self, timeout: float) -> can.Message | None:
         try:
@@ -44,6 +52,11 @@ class BusPort:
             n += 1
         self.discarded_before_start += n
         return n
+
+    def socket_drops(self) -> int | None:
+        """Frames the kernel dropped on our socket (buffer full) since we opened it; None
+        where the interface cannot tell.  Reads /proc: call it at the end, not per cycle."""
+        return self._kernel.since_start()
 
     @property
     def receive_errors(self) -> int:

@@ -17,7 +17,6 @@ the plant's injected drops, and a gap of 16 frames looks like none).
 from __future__ import annotations
 
 import os
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -27,10 +26,10 @@ from typing import Any
 import can
 
 from uwarm_common.codec import Codec
+from uwarm_common.sockets import KernelDrops, grow_receive_buffer, socket_of
 
 LOG_SUFFIX = {"candump": ".log", "asc": ".asc", "blf": ".blf", "csv": ".csv"}
 RCVBUF_BYTES = 32 * 1024 * 1024  # asked for; the kernel caps it (net.core.rmem_max)
-SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 RECORDER_PRIORITY = 70  # SCHED_FIFO, below the nodes' 80: it must not delay a cycle
 DRAIN_IDLE_S = 0.2  # the socket is empty when nothing came for this long after the stop
 DRAIN_LIMIT_S = 30.0
@@ -45,27 +44,6 @@ def make_writer(path: Path, max_bytes: int | None) -> can.Listener:
     if max_bytes:
         return can.SizedRotatingLogger(str(path), max_bytes=max_bytes)
     return can.Logger(str(path))
-
-
-def _socket_of(bus: can.BusABC) -> socket.socket | None:
-    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)  # udp_multicast
-    if sock is None:
-        sock = getattr(bus, "socket", None)  # socketcan
-    return sock if isinstance(sock, socket.socket) else None
-
-
-def _udp_drops(inode: int) -> int | None:
-    """The kernel's drop count for our UDP socket (``/proc/net/udp`` column 'drops')."""
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            fields = line.split()
-            if len(fields) >= 13 and fields[9] == str(inode):
-                return int(fields[12])
-    return None
 
 
 class BusRecorder:
@@ -86,25 +64,13 @@ class BusRecorder:
         self._counters = {m.frame_id: (m, [0.0] * len(m.signal_names), [-1, 0])
                           for m in codec.messages.values() if m.counter_index is not None}
         self._stop = threading.Event()
-        self._sock = _socket_of(bus)
-        self.rcvbuf_bytes = self._grow_buffer()
-        self._inode = os.fstat(self._sock.fileno()).st_ino if self._sock else None
-        self._drops_at_start = self._drops()
+        self._sock = socket_of(bus)
+        self.rcvbuf_bytes = grow_receive_buffer(self._sock, RCVBUF_BYTES)
+        self._kernel = KernelDrops(bus)
         self._drops_at_end: int | None = None
         self._thread = threading.Thread(target=self._run, name="bus-recorder", daemon=True)
 
     # -------------------------------------------------------------- set-up
-    def _grow_buffer(self) -> int | None:
-        if self._sock is None:
-            return None
-        for opt in (SO_RCVBUFFORCE, socket.SO_RCVBUF):  # FORCE needs CAP_NET_ADMIN
-            try:
-                self._sock.setsockopt(socket.SOL_SOCKET, opt, RCVBUF_BYTES)
-                break
-            except OSError:
-                continue
-        return int(self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
-
     def _raise_priority(self) -> None:
         tid = threading.get_native_id()
         try:
@@ -118,9 +84,6 @@ class BusRecorder:
             self.priority = "nice -10"
         except OSError:
             self.priority = "default (no CAP_SYS_NICE)"
-
-    def _drops(self) -> int | None:
-        return _udp_drops(self._inode) if self._inode is not None else None
 
     # -------------------------------------------------------------- the thread
     def start(self) -> None:
@@ -187,7 +150,7 @@ class BusRecorder:
         """Stop after the socket is drained (bounded), then close the writer."""
         self._stop.set()
         self._thread.join(DRAIN_LIMIT_S + 5.0)
-        self._drops_at_end = self._drops()  # before the bus (and its socket) is closed
+        self._drops_at_end = self._kernel.since_start()  # before the bus (its socket) closes
         try:
             self.writer.stop()
         except Exception as exc:
@@ -196,8 +159,7 @@ class BusRecorder:
 
     # -------------------------------------------------------------- the account
     def report(self) -> dict[str, Any]:
-        start, end = self._drops_at_start, self._drops_at_end
-        socket_drops = end - start if end is not None and start is not None else None
+        socket_drops = self._drops_at_end
         lost = self.recv_errors + self.write_errors + (socket_drops or 0)
         return {
             "frames_logged": self.received - self.write_errors,

@@ -181,6 +181,11 @@ def print_summary(s: dict[str, Any]) -> None:
           f"{p.get('torque_frames_accepted', '-')}; plant watchdog trips "
           f"{p.get('watchdog_trips', '-')} (one is expected at the end: the controller stops "
           "first)")
+    overflow = {role: d for role, d in (("controller", fr.get("socket_drops")),
+                                        ("plant", p.get("socket_drops"))) if d}
+    if overflow:  # frames the kernel dropped before a node could read them
+        print("socket overflow (frames the kernel dropped before the node read them): "
+              + ", ".join(f"{role} {n}" for role, n in overflow.items()))
     bl = s["bus_log"]
     drops = "n/a" if bl["socket_drops"] is None else bl["socket_drops"]
     print(f"bus log: {bl['frames_logged']} frames, lost {bl['lost']} (socket drops {drops}), "

@@ -23,14 +23,16 @@ import numpy as np
 
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Receiver, Status, load_codec
+from uwarm_common.frames import Challenge, ChallengeFrames
 from uwarm_common.observer import StreamObserver
-from uwarm_common.protocol import OpCommand, State
+from uwarm_common.protocol import OpCommand, Refusal, State
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_hil.operator import OperatorLink
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
 PATIENCE_S = 60.0  # generous: a loaded CI machine starts Python slowly
+STALL_RETRIES = 12  # five were needed once with ~20 runnable processes on the 2 cores
 
 
 class Watch:
@@ -57,6 +59,13 @@ class Watch:
         self.watchdog_set_at = 0.0  # first encoder frame with the watchdog bit, since reset
         self.fault_at = 0.0  # first status frame saying FAULT, since reset
         self.fb_until_watchdog = self.torque_until_fault = -1
+        self.history: list[tuple[float, str, int]] = []  # (time, state, fault) changes seen
+        self.stall_faults = 0
+        self.challenge_id = c["CONTROLLER_CHALLENGE"].frame_id
+        self.rx_challenge = Receiver(c["CONTROLLER_CHALLENGE"], None)
+        self.challenge_frames = ChallengeFrames(c, "CONTROLLER_CHALLENGE")
+        self.challenge = Challenge()
+        self.refusals: list[str] = []  # each change of the controller's last refusal
 
     def mark(self) -> None:
         """Forget the 'first time seen' markers before a new step."""
@@ -75,12 +84,22 @@ class Watch:
             self.rx_status.reset()  # the watcher joins streams mid-way: no counter history
             if self.rx_status.accept(m.data) == Status.OK:
                 v = self.rx_status.values
-                self.state, self.fault = State(int(v[self.i_state])), int(v[self.i_fault])
+                state, fault = State(int(v[self.i_state])), int(v[self.i_fault])
+                if (state, fault) != (self.state, self.fault):
+                    self.history.append((round(m.timestamp, 4), state.name, fault))
+                self.state, self.fault = state, fault
                 self.state_at = m.timestamp
                 if self.state == State.FAULT and not self.fault_at:
                     self.fault_at = m.timestamp
                     self.torque_until_fault = self.torque_since_fb
             return
+        if fid == self.challenge_id:
+            self.rx_challenge.reset()
+            if self.rx_challenge.accept(m.data) == Status.OK:
+                self.challenge_frames.unpack(self.rx_challenge.values, self.challenge)
+                name = Refusal(self.challenge.refusal).name
+                if not self.refusals or self.refusals[-1] != name:
+                    self.refusals.append(name)
         kind = self.streams.accept(m)
         if kind == "feedback":
             self.fb_count += 1
@@ -100,20 +119,53 @@ class Watch:
         end = time.monotonic() + PATIENCE_S
         while not predicate():
             if time.monotonic() > end:
-                raise SystemExit(f"timed out waiting for: {what}")
+                raise SystemExit(f"timed out waiting for: {what}; controller states seen: "
+                                 f"{self.history[-12:]}")
             self.pump()
+
+    def active_for(self, frames: int, what: str, enable: Callable[[], None]) -> None:
+        """Wait until the controller has sent ``frames`` torque frames in one ACTIVE stretch.
+        This shared VM stalls every process now and then (40 ms seen under load); a stall
+        longer than the 20 ms feedback timeout faults the controller FEEDBACK_STALE, which
+        is right, but not what this scenario tests: such a fault before a planned kill is
+        counted (``stall_faults``, in the output), reset and re-enabled, and the step starts
+        over.  Any other fault fails the scenario."""
+        for _ in range(STALL_RETRIES):
+            self.until(lambda: self.state in (State.ACTIVE, State.FAULT), what)
+            if self.state == State.ACTIVE:
+                self.mark()
+                self.until(lambda: self.state == State.FAULT or (
+                    self.torque_count >= frames and self.torque.enable), what)
+                if self.state == State.ACTIVE:
+                    return
+            if self.fault != 1:  # FEEDBACK_STALE
+                raise SystemExit(f"{what}: the controller faulted (reason {self.fault}); "
+                                 f"states seen: {self.history[-12:]}")
+            self.stall_faults += 1
+            seen = self.state_at
+            self.op.send(OpCommand.RESET)
+            self.until(lambda s=seen: self.state_at > s and self.state != State.FAULT,
+                       "READY after RESET")
+            self.enable(enable)
+        raise SystemExit(f"{what}: {STALL_RETRIES} stall faults in a row")
 
     def enable(self, send: Callable[[], None]) -> int:
         """ENABLE until ACTIVE; each refusal (feedback not yet fresh) is answered on the bus
-        by the next status frame, so every attempt waits for one.  Returns the attempts."""
-        for attempt in range(1, 21):
+        by the next status frame, so every attempt waits for one.  ACTIVE counts when it was
+        seen at all: a stall may fault it again before the next look (``active_for`` deals
+        with that).  Returns the attempts."""
+        for attempt in range(1, 41):
+            seen, n = self.state_at, len(self.history)
             send()
-            seen = self.state_at
-            self.until(lambda s=seen: self.state_at > s and (
-                self.state == State.ACTIVE or self.state_at > s + 0.05), "status after ENABLE")
-            if self.state == State.ACTIVE:
+            self.until(lambda s=seen, k=n: self._became_active(k) or (
+                self.state_at > s + 0.05), "status after ENABLE")
+            if self._became_active(n):
                 return attempt
-        raise SystemExit("ENABLE refused 20 times")
+        raise SystemExit(f"ENABLE refused 40 times, last refusal {self.refusals[-5:]}; "
+                         f"states seen: {self.history[-12:]}")
+
+    def _became_active(self, since: int) -> bool:
+        return self.state == State.ACTIVE or any(h[1] == "ACTIVE" for h in self.history[since:])
 
 
 def controller(*extra: str) -> subprocess.Popen[bytes]:
@@ -128,40 +180,55 @@ def plant(*extra: str) -> subprocess.Popen[bytes]:
 
 def stale_fault_from_log(log_dir: str) -> tuple[int, float]:
     """From the controller's own per-cycle log: cycles from the last fresh feedback to the
-    first FAULT, and the feedback's age then [us]."""
+    last FAULT onset (the plant's death; a stall fault recovered earlier comes before it),
+    and the feedback's age then [us]."""
     csv = Path(log_dir) / "controller_timing.csv"
     header = csv.read_text().split("\n", 1)[0].split(",")
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     state, fresh = data[:, header.index("state")], data[:, header.index("feedback_counter")]
-    fault = int(np.nonzero(state == int(State.FAULT))[0][0])
+    faulted = state == int(State.FAULT)
+    fault = int(np.nonzero(faulted[1:] & ~faulted[:-1])[0][-1] + 1)
     last_fresh = int(np.nonzero(fresh[:fault] >= 0)[0][-1])
     return fault - last_fresh, float(data[fault, header.index("feedback_age_us")])
 
 
-def periods_until_watchdog(log_dir: str) -> int:
-    """From the killed plant's own per-period log: periods between the last new torque frame
-    (a new latency sample) and the watchdog trip that followed.  Plant time, so a stall of
-    the shared machine (which also stops the watcher) cannot stretch it."""
+def periods_until_watchdog(log_dir: str) -> tuple[int, int]:
+    """From the killed plant's own per-period log: plant periods (its ``step``, locked to
+    the wall clock) between the last new torque frame (a new latency sample) and the watchdog
+    trip that followed the controller's death, and how many of them the plant itself could
+    not run (a stall of its own: it checks its watchdog only when it runs)."""
     csv = recover_partial(Path(log_dir) / f"plant_trace{PARTIAL_SUFFIX}")
     assert csv is not None
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     header = csv.read_text().split("\n", 1)[0].split(",")
     wd, lat = data[:, header.index("watchdog")], data[:, header.index("latency_us")]
-    live = np.nonzero(wd == 0)[0]
-    trip = int(live[0] + np.nonzero(wd[live[0]:] == 1)[0][0])  # first trip after going live
+    step = data[:, header.index("step")]
+    # live = the first torque frame arrived (a latency sample): a plant started before its
+    # controller could talk trips once at start-up, before any command
+    live = int(np.nonzero(np.isfinite(lat))[0][0])
+    onsets = [int(k) + 1 for k in np.nonzero((wd[live + 1:] == 1) & (wd[live:-1] == 0))[0]
+              + live]
+    # the trip after the kill lasts until a new controller runs (seconds); a trip from a
+    # stall of the live controller ends with its next frame: take the longest
+    def tripped_for(k: int) -> float:
+        ends = np.nonzero(wd[k:] == 0)[0]
+        return (step[k + int(ends[0])] if len(ends) else step[-1]) - step[k]
+    trip = max(onsets, key=tripped_for)
     changed = np.nonzero(lat[1:trip] != lat[: trip - 1])[0]
-    return trip - int(changed[-1] + 1)
+    last_valid = int(changed[-1] + 1)
+    periods = int(step[trip] - step[last_valid])
+    return periods, periods - (trip - last_valid)
 
 
 def main() -> None:
     w = Watch()
     out: dict[str, Any] = {}
-    c = controller("--enable-on-start")
+    first_controller_log = tempfile.mkdtemp(prefix="uwarm-kill-")
+    c = controller("--enable-on-start", "--run-dir", first_controller_log)
     first_plant_log = tempfile.mkdtemp(prefix="uwarm-kill-")
     p = plant("--run-dir", first_plant_log)
-    w.until(lambda: w.state == State.ACTIVE, "first activation")
-    w.mark()
-    w.until(lambda: w.torque_count >= 200 and w.torque.enable, "200 torque frames while ACTIVE")
+    op_enable = lambda: w.op.send(OpCommand.ENABLE)  # noqa: E731
+    w.active_for(200, "200 torque frames while ACTIVE (enabled on start)", op_enable)
     w.mark()
     c.send_signal(signal.SIGKILL)
     c.wait()
@@ -182,7 +249,7 @@ def main() -> None:
     w.mark()
     w.until(lambda: w.fb_count > 0 and not w.fb.watchdog_tripped, "plant watchdog cleared")
     out["plant_watchdog_cleared"] = True
-    w.until(lambda: w.torque_count >= 200 and w.torque.enable, "torque again while ACTIVE")
+    w.active_for(200, "torque again while ACTIVE", op_enable)
     w.mark()
     p.send_signal(signal.SIGKILL)
     p.wait()
@@ -200,11 +267,13 @@ def main() -> None:
     w.until(lambda: w.fb_count >= 100 and w.torque_count >= 100, "restarted plant's frames")
     w.until(lambda: w.state_at > w.fb_at, "a status frame after the new feedback")
     out["still_fault_after_plant_restart"] = w.state == State.FAULT  # latched
-    out["enable_attempts_after_plant_restart"] = w.enable(lambda: w.op.send(OpCommand.ENABLE))
+    out["enable_attempts_after_plant_restart"] = w.enable(op_enable)
     for proc in (c, p):
         proc.send_signal(signal.SIGTERM)
     out["exit_codes"] = [proc.wait(timeout=PATIENCE_S) for proc in (c, p)]
-    out["plant_periods_until_watchdog"] = periods_until_watchdog(first_plant_log)
+    out["stall_faults_recovered"] = w.stall_faults
+    out["plant_periods_until_watchdog"], out["plant_periods_skipped_meanwhile"] = \
+        periods_until_watchdog(first_plant_log)
     cycles, age = stale_fault_from_log(second_controller_log)
     out["controller_cycles_until_fault"], out["feedback_age_at_fault_us"] = cycles, age
     w.bus.shutdown()

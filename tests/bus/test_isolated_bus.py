@@ -127,11 +127,11 @@ def test_kill_and_restart_either_node(isolated) -> None:
     assert r.returncode == 0, r.stdout + r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\nkill scenario: {out}")
-    # the plant's own log: after the dead controller's last torque frame it ran 20 periods
-    # (its 20 ms watchdog) and tripped.  Counted in plant periods, which a stall of this
-    # shared VM cannot stretch; bus time (seen by a watcher the same stall stops) is printed
-    # and only sanity-checked.
-    assert 19 <= out["plant_periods_until_watchdog"] <= 22
+    # the plant's own log: after the dead controller's last torque frame it tripped after
+    # its 20 ms watchdog, never before; after it by at most the period that checks it plus
+    # the periods the plant itself was stalled for (counted in its log, printed above).  Bus
+    # time (seen by a watcher the same stall stops) is printed and only sanity-checked.
+    assert 19 <= out["plant_periods_until_watchdog"] <= 22 + out["plant_periods_skipped_meanwhile"]
     assert 0.019 <= out["plant_watchdog_after_controller_kill_s"] < 1.0
     assert out["restarted_controller_ready"] and out["plant_watchdog_cleared"]
     assert out["enable_attempts_after_restart"] >= 1

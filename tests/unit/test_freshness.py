@@ -134,3 +134,21 @@ def test_a_stalled_stream_is_picked_up_again_without_waiting_for_a_sync() -> Non
             tx.pack()
         t += gap * 1_000_000
         assert rx.accept(bytes(tx.pack()), t) == Status.OK, gap
+
+
+def test_a_stream_whose_sender_stalled_goes_on_where_it_stopped() -> None:
+    """The other stall: the *sender* ran no periods for a while and sent nothing, so its
+    stream did not advance.  The receiver's silence check must not re-anchor it on time
+    (that guess would be epochs ahead and every frame a CRC error: a restarted pair on a
+    loaded machine faulted CRC_ERRORS so)."""
+    codec = load_codec()
+    tx = bound_transmitter(codec, "ENCODER_FEEDBACK", 0x1234 << 4)
+    rx = bound_receiver(codec, "ENCODER_FEEDBACK", 3)
+    rx.synchronise(0x1234)
+    t = 10**9
+    for stall_ms in (0, 40, 100, 250, 0, 37):
+        t += (1 + stall_ms) * 1_000_000
+        for _ in range(3):
+            assert rx.accept(bytes(tx.pack()), t) == Status.OK, stall_ms
+            t += 1_000_000
+    assert rx.lost == 0 and sum(rx.rejected) == 0
