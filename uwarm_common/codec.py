@@ -276,10 +276,6 @@ class Transmitter:
         return self.buffer
 
 
-SYNC_SPAN = 3  # after a sync: the published epoch or the next two (the frame may be late)
-MAX_STALL_SPAN = 8  # after a silence: at most 8 epochs (128 frames) between floor and guess
-
-
 class Receiver:
     """One incoming stream: length, CRC, then the alive counter (E2E profile 1 style).
 
@@ -330,7 +326,6 @@ class Receiver:
         self.sync_gap_ns = sync_gap_ns
         self.freshness = -1  # last accepted full freshness value (bound streams)
         self._sync_epoch = -1
-        self._sync_span = SYNC_SPAN  # epochs the first frame after a sync may be in
         self._failures = 0
 
     @property
@@ -342,7 +337,6 @@ class Receiver:
         synchronised receiver tracks the epoch itself, so a replayed sync frame cannot move it."""
         if self.needs_sync:
             self._sync_epoch = int(epoch) & self._epoch_mask
-            self._sync_span = SYNC_SPAN
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
         if self.bound:
@@ -380,20 +374,22 @@ class Receiver:
         if self.sync_gap_ns and self.freshness >= 0 and now_ns \
                 and now_ns - self._last_accept_ns > self.sync_gap_ns:
             # silent too long.  If the sender stalled, its stream goes on where it stopped
-            # (the ordinary check below takes it).  If we stalled and our socket dropped
-            # frames, it advanced up to one frame per cycle meanwhile (less if both did):
-            # re-anchor on the span from the frame after the last one to that time guess
-            # (every epoch in it, at most MAX_STALL_SPAN) instead of waiting up to a status
-            # period for its challenge frame
+            # (it counts frames it sent; the ordinary check below takes it).  If we stalled
+            # and our socket dropped frames, it advanced one frame per cycle meanwhile: try
+            # the epochs around that time guess (as after a sync) instead of waiting up to a
+            # status period for its challenge frame.  Only a frame that passes moves the
+            # anchor: a storm's random frames after a silence must not drop it.
             guess = self.freshness + (now_ns - self._last_accept_ns) // max(1, self._cycle_ns)
         status, fv, delta = self._judge(data)
         if guess >= 0 and self._cycle_ns and status in (Status.BAD_CRC, Status.COUNTER_JUMP):
-            width = self.codec.counter_width
-            top = (guess >> width) + 1
-            low = max((self.freshness + 1) >> width, top - MAX_STALL_SPAN + 1)
-            self.reset()
-            self._sync_epoch, self._sync_span = low & self._epoch_mask, top - low + 1
-            status, fv, delta = self._judge(data)
+            anchor, sync_epoch = self.freshness, self._sync_epoch
+            self.freshness = -1
+            self._sync_epoch = ((guess >> self.codec.counter_width) - 1) & self._epoch_mask
+            guessed = self._judge(data)
+            if guessed[0] == Status.OK:
+                status, fv, delta = guessed
+            else:
+                self.freshness, self._sync_epoch = anchor, sync_epoch
         if status == Status.OK:
             self.freshness = fv
             self.last_counter = fv & (self._modulus - 1)
@@ -420,10 +416,10 @@ class Receiver:
             return Status.NOT_SYNCED, -1, 0
         wire = codec.wire_counter(data)
         width, mod = codec.counter_width, self._modulus
-        if self.freshness < 0:  # first frame after a sync: the epochs of its span
+        if self.freshness < 0:  # first frame after a sync: this epoch or the next two
             status: int = Status.BAD_CRC
             fv = -1
-            for k in range(self._sync_span):
+            for k in range(3):
                 fv = (((self._sync_epoch + k) << width) | wire) & self._fv_mask
                 status = self._decode_at(data, fv)
                 if status != Status.BAD_CRC:

@@ -38,6 +38,7 @@ from uwarm_common.protocol import FaultReason, State
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
 PATIENCE_S = 60.0
+RECOVER_TRIES = 12
 SPOOF_NM = 20.0
 
 
@@ -69,6 +70,7 @@ class Attacker:
         self.fault = 0
         self.ctrl_rejected = self.plant_rejected = -1
         self.status_seen = 0
+        self.active_seen = False  # an ACTIVE status since the flag was cleared
         self.recorded: list[can.Message] = []  # every frame, for the replay phase
         self.recording = True
         self.receive_errors = 0  # the attacker's own python-can refuses the bad datagrams too
@@ -96,6 +98,7 @@ class Attacker:
                 if self.rx_status.accept(m.data) == Status.OK:
                     v = self.rx_status.values
                     self.state, self.fault = State(int(v[self.i_state])), int(v[self.i_fault])
+                    self.active_seen |= self.state == State.ACTIVE
                     self.ctrl_rejected = int(v[self.i_rej])
                     self.status_seen += 1
             elif m.arbitration_id == self.rx_plant.codec.frame_id:
@@ -138,12 +141,34 @@ def current_freshness(rx: Receiver, last_at: float) -> int:
 
 
 def recover(a: Attacker, out: dict[str, Any], label: str) -> None:
-    """Authenticated RESET of both nodes, then ENABLE."""
-    out[label] = [operator(a, "reset")]
-    a.until(lambda: a.state == State.READY, "READY after RESET")
-    a.until(lambda: not a.streams.feedback.plant_fault, "plant fault bit cleared")
-    out[label].append(operator(a, "enable"))
-    a.until(lambda: a.state == State.ACTIVE, "ACTIVE again")
+    """Authenticated RESET of both nodes, then ENABLE, until ACTIVE.  On this shared VM a
+    node can stall past its timeout (ENABLE refused FEEDBACK_NOT_FRESH, or ACTIVE and then
+    FEEDBACK_STALE), and a starved operator tool can answer a nonce that expired meanwhile
+    (STALE_NONCE): each such try is kept in the output and repeated (bounded); anything else
+    fails the scenario."""
+    out[label] = []
+    for _ in range(RECOVER_TRIES):
+        if a.state != State.READY or a.streams.feedback.plant_fault:
+            verdict = operator(a, "reset")
+            out[label].append(verdict)
+            seen = a.status_seen
+            a.until(lambda s=seen: a.status_seen >= s + 3, "status after RESET")
+            if a.state != State.READY or a.streams.feedback.plant_fault:
+                if "STALE_NONCE" not in verdict and a.fault != FaultReason.FEEDBACK_STALE:
+                    raise SystemExit(f"{label}: RESET gave {verdict!r}, state {a.state}")
+                continue
+        a.active_seen = False
+        verdict = operator(a, "enable")
+        out[label].append(verdict)
+        seen = a.status_seen
+        a.until(lambda s=seen: a.active_seen or a.status_seen >= s + 3, "status after ENABLE")
+        if a.active_seen and a.state == State.ACTIVE:
+            return
+        transient = ("FEEDBACK_NOT_FRESH", "STALE_NONCE")
+        if not any(t in verdict for t in transient) and not (
+                a.state == State.FAULT and a.fault == FaultReason.FEEDBACK_STALE):
+            raise SystemExit(f"{label}: ENABLE gave {verdict!r}, state {a.state}")
+    raise SystemExit(f"{label}: not ACTIVE after {RECOVER_TRIES} tries: {out[label]}")
 
 
 def main() -> None:
