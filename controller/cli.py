@@ -22,7 +22,9 @@ from uwarm_common.cli_support import (
     RATE_HZ,
     add_role_arguments,
     check_limit,
+    node_frame_key,
     parser_with_bus,
+    profile_dbc,
     role_overrides,
     serve,
 )
@@ -87,6 +89,7 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
     if args.model_error is not None:
         changes["nominal"] = with_model_error(cfg.nominal, args.model_error)
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
+    cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
     check_limit("feedback_timeout_periods", cfg.feedback_timeout_periods, 1,
                 MAX_FEEDBACK_TIMEOUT_PERIODS, "periods", low_open=False)
     return cfg
@@ -110,7 +113,8 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
         def hardware() -> Cia402ControllerHardware:
             return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
                                             heartbeat_timeout)
-    return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware)
+    return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware,
+                          frame_key=node_frame_key(args))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,6 +12,10 @@ in its challenge frame), so a recording replayed later fails.  Operator commands
 move the arm are checked against this node's challenge nonce when a key is configured.  A
 frame on our own TORQUE_COMMAND ID that we did not send, or a feedback stream that starts to
 repeat and jump (two senders interleaving), is a BUS_CONFLICT verdict.
+
+``frame_key`` (the secured CAN FD profile, ``--fd``): the two cyclic streams are CAN FD frames
+that carry a freshness value (the sender's microsecond clock) and a truncated CMAC instead of
+being epoch-bound, so a node without the key can neither forge nor replay them.
 """
 
 from __future__ import annotations
@@ -35,13 +39,13 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, is_classic_data, message_for
+from uwarm_common.port import BusPort, is_protocol_data, message_for
 from uwarm_common.protocol import (
     FaultReason,
     OpTarget,
-    bound_receiver,
 )
 from uwarm_common.secoc import OperatorGate
+from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are rejected
@@ -54,19 +58,21 @@ class ControllerHardware:
 
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  crc_error_limit: int, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None, lockstep: bool = False) -> None:
+                 key: bytes | None = None, lockstep: bool = False,
+                 frame_key: bytes | None = None) -> None:
         self.port = BusPort(bus, clock)
         self.clock = clock
         self.crc_error_limit = crc_error_limit
         self.feedback_frames = FeedbackFrames(codec)
         self.operator_frames = OperatorFrames(codec)
-        self.torque_frames = TorqueFrames(codec, bound=True)
+        self.torque_frames = TorqueFrames(codec, bound=True, key=frame_key)
         self.status_frames = ControllerStatusFrames(codec)
         self.challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
         self.plant_challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")
         # lockstep: frames come when the plant steps, not on a clock: no silence limit
-        self.rx_feedback = bound_receiver(codec, "ENCODER_FEEDBACK", counter_max_delta,
-                                          sync_gap_ns=0 if lockstep else None)
+        self.rx_feedback = cyclic_receiver(codec, "ENCODER_FEEDBACK", counter_max_delta,
+                                           frame_key, sync_gap_ns=0 if lockstep else None)
+        self.secured = frame_key is not None
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
         self.rx_operator = self.gate.rx
         self.rx_plant_challenge = Receiver(self.plant_challenge_frames.message, None)
@@ -77,6 +83,8 @@ class ControllerHardware:
         self.feedback_id = self.feedback_frames.message.frame_id
         self.operator_id = self.operator_frames.message.frame_id
         self.torque_id = self.torque_frames.message.frame_id
+        self.fd_ids = frozenset(m.frame_id for m in (self.feedback_frames.message,
+                                                      self.torque_frames.message) if m.is_fd)
         self.plant_challenge_id = self.plant_challenge_frames.message.frame_id
         self.known_ids = {codec[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
                                                       "CONTROLLER_TRACKING", "PLANT_STATUS",
@@ -97,8 +105,8 @@ class ControllerHardware:
         self.foreign = 0  # frames on our own ID that we did not send
         self.torque = TorqueCommand()
         self.torque_sent = 0
-        self._msg_torque = message_for(self.torque_frames.message.frame_id,
-                                       self.torque_frames.message.length)
+        tq = self.torque_frames.message
+        self._msg_torque = message_for(tq.frame_id, tq.length, tq.is_fd)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
         self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
         self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
@@ -136,7 +144,7 @@ class ControllerHardware:
         return self.rx_feedback.accepted != before
 
     def handle(self, msg: can.Message) -> int:
-        if not is_classic_data(msg):
+        if not is_protocol_data(msg, self.fd_ids):
             if msg.is_error_frame:
                 self.port.error_frames += 1
             self.not_data += 1
@@ -251,4 +259,5 @@ class ControllerHardware:
             "last_bus_error": self.port.last_error,
             "bus_conflict_windows": self.feedback_watch.tripped,
             "operator_authenticated": self.gate.authenticated,
+            "secured_cyclic_frames": self.secured,
         }

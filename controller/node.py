@@ -36,6 +36,7 @@ from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.secoc import operator_key
+from uwarm_common.secured import check_profile_choice
 from uwarm_common.timing import (
     CpuMeter,
     histogram,
@@ -98,9 +99,13 @@ class ControllerNode:
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
                  run_dir: str | Path | None = None,
-                 hardware: Callable[[], Cia402ControllerHardware] | None = None) -> None:
-        """``hardware``: builds another profile's interface (default: the DBC profile's)."""
+                 hardware: Callable[[], Cia402ControllerHardware] | None = None,
+                 frame_key: bytes | None = None) -> None:
+        """``hardware``: builds another profile's interface (default: the DBC profile's);
+        ``frame_key``: the secured CAN FD profile's key (its DBC's cyclic frames are FD)."""
         check_protocol(codec)
+        if hardware is None:
+            check_profile_choice(codec, frame_key is not None)
         check_law_tables(codec)
         self.cfg = cfg
         self.clock = clock
@@ -109,7 +114,7 @@ class ControllerNode:
         self.hw: ControllerHardware | Cia402ControllerHardware = hardware() if hardware \
             else ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
                                     clock, key=operator_key(cfg.key_file),
-                                    lockstep=cfg.lockstep)
+                                    lockstep=cfg.lockstep, frame_key=frame_key)
         self.profile = "cia402" if isinstance(self.hw, Cia402ControllerHardware) else "dbc"
         self.phase_lock = cfg.phase_lock and self.hw.phase_lockable
         self.setup_error = ""
@@ -372,6 +377,7 @@ class ControllerNode:
             "role": "controller",
             "mode": "lockstep" if self.cfg.lockstep else "realtime",
             "profile": self.profile,
+            "secured_fd": self.profile == "dbc" and bool(getattr(self.hw, "secured", False)),
             "setup_error": self.setup_error,
             "rate_hz": self.cfg.rate_hz,
             "law": law.name if law else str(self.sup.law),

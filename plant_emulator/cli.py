@@ -23,7 +23,9 @@ from uwarm_common.cli_support import (
     WATCHDOG_MS,
     add_role_arguments,
     check_limit,
+    node_frame_key,
     parser_with_bus,
+    profile_dbc,
     role_overrides,
     serve,
 )
@@ -76,6 +78,7 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     if args.watchdog_ms is not None:
         changes["watchdog_ms"] = args.watchdog_ms
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
+    cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
     check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")
     return cfg
 
@@ -83,7 +86,7 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
 def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
               bus: can.BusABC) -> PlantNode | Cia402PlantNode:
     if args.profile == "dbc":
-        return PlantNode(cfg, bus, codec, run_dir=args.run_dir)
+        return PlantNode(cfg, bus, codec, run_dir=args.run_dir, frame_key=node_frame_key(args))
     options = Cia402Options(eds=args.eds or str(EDS_PATH),
                             drive_fault_at_s=-1.0 if args.drive_fault_at is None
                             else args.drive_fault_at,

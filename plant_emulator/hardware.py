@@ -11,6 +11,11 @@ Both cyclic streams are freshness-bound (the CRC covers the sender's epoch, publ
 challenge frame); the plant's e-stop RESET is checked against its challenge nonce when a key
 is configured.  A frame on our own ENCODER_FEEDBACK ID that we did not send, or a torque
 stream with interleaved counters, sets ``conflict`` (the node latches zero torque).
+
+``frame_key`` (the secured CAN FD profile, ``--fd``): the cyclic streams are CAN FD frames with
+a freshness value and a truncated CMAC; a torque frame that does not verify never reaches
+the drive, so a sender without the key cannot feed the watchdog even when the controller is
+gone.
 """
 
 from __future__ import annotations
@@ -35,15 +40,15 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, is_classic_data, message_for
+from uwarm_common.port import BusPort, is_protocol_data, message_for
 from uwarm_common.protocol import (
     FaultReason,
     OpTarget,
     Refusal,
     State,
-    bound_receiver,
 )
 from uwarm_common.secoc import OperatorGate
+from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
@@ -54,19 +59,20 @@ REJECTED, DROPPED, OPERATOR, KNOWN = -1, -2, -3, -4  # _handle's codes (>= 0: to
 class PlantHardware:
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  faults: BusFaults, lockstep: bool, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None) -> None:
+                 key: bytes | None = None, frame_key: bytes | None = None) -> None:
         self.port = BusPort(bus, clock)
         self.clock = clock
         self.lockstep = lockstep
         self.torque_frames = TorqueFrames(codec)
         self.operator_frames = OperatorFrames(codec)
-        self.feedback_frames = FeedbackFrames(codec, bound=True)
+        self.feedback_frames = FeedbackFrames(codec, bound=True, key=frame_key)
         self.status_frames = PlantStatusFrames(codec)
         self.challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")
         self.controller_challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
         # lockstep: frames come when the controller answers, not on a clock: no silence limit
-        self.rx_torque = bound_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
-                                        sync_gap_ns=0 if lockstep else None)
+        self.rx_torque = cyclic_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
+                                         frame_key, sync_gap_ns=0 if lockstep else None)
+        self.secured = frame_key is not None
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.PLANT, clock())
         self.rx_operator = self.gate.rx
         self.rx_controller_challenge = Receiver(self.controller_challenge_frames.message, None)
@@ -86,6 +92,8 @@ class PlantHardware:
         self.torque_id = self.torque_frames.message.frame_id
         self.operator_id = self.operator_frames.message.frame_id
         self.feedback_id = self.feedback_frames.message.frame_id
+        self.fd_ids = frozenset(m.frame_id for m in (self.feedback_frames.message,
+                                                      self.torque_frames.message) if m.is_fd)
         self.controller_challenge_id = self.controller_challenge_frames.message.frame_id
         self.known_ids = {codec[n].frame_id for n in (
             "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS", "PLANT_CHALLENGE")}
@@ -100,7 +108,7 @@ class PlantHardware:
         self.operator = OperatorEvent()
         self.unknown_id = 0
         self.not_data = 0
-        self._msg_feedback = message_for(fb.frame_id, fb.length)
+        self._msg_feedback = message_for(fb.frame_id, fb.length, fb.is_fd)
         self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
 
@@ -136,7 +144,7 @@ class PlantHardware:
 
     def handle(self, msg: can.Message) -> int:
         """>= 0: an accepted torque frame (in ``self.torque``); else a code below."""
-        if not is_classic_data(msg):
+        if not is_protocol_data(msg, self.fd_ids):
             if msg.is_error_frame:
                 self.port.error_frames += 1
             self.not_data += 1
@@ -232,7 +240,8 @@ class PlantHardware:
         copies, delay, hold = self.injector.plan_tx(data)
         if copies == 0:
             return False
-        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False,
+                            is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
         intact = self.injector.counts["corrupted"] == corrupted_before
         if not self.lockstep:
             if delay > 0.0:
@@ -285,5 +294,6 @@ class PlantHardware:
                 "bus_conflict": self.conflict,
                 "bus_conflict_windows": self.torque_watch.tripped,
                 "operator_authenticated": self.gate.authenticated,
-                "operator_refusals": self.refusals}
+                "operator_refusals": self.refusals,
+                "secured_cyclic_frames": self.secured}
 

@@ -33,6 +33,7 @@ from uwarm_common.protocol import OpCommand, check_protocol
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.secoc import operator_key
+from uwarm_common.secured import check_profile_choice
 from uwarm_common.timing import (
     CpuMeter,
     RealtimeConfig,
@@ -105,13 +106,16 @@ class PlantNode:
     def __init__(self, cfg: PlantNodeConfig, bus: can.BusABC, codec: Codec,
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
-                 run_dir: str | Path | None = None) -> None:
+                 run_dir: str | Path | None = None, frame_key: bytes | None = None) -> None:
+        """``frame_key``: the secured CAN FD profile's key (its DBC's cyclic frames are FD)."""
         check_protocol(codec)
+        check_profile_choice(codec, frame_key is not None)
         self.cfg = cfg
         self.clock = clock
         self.bus = bus
         self.hw = PlantHardware(bus, codec, cfg.counter_max_delta, cfg.faults.bus, cfg.lockstep,
-                                clock, key=operator_key(cfg.key_file, "plant"))
+                                clock, key=operator_key(cfg.key_file, "plant"),
+                                frame_key=frame_key)
         self.plant = Plant(cfg.plant, self.hw.counts_per_rev)
         self.guard = DriveGuard(round(cfg.watchdog_ms * 1e6), self.hw.torque_frames.range)
         p = cfg.plant

@@ -115,6 +115,10 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
     parser.add_argument("--no-realtime", action="store_true",
                         help="do not ask for SCHED_FIFO, mlockall, gc freeze")
     parser.add_argument("--run-dir", help="write the logs and the summary here on exit")
+    parser.add_argument("--fd-key-file", metavar="FILE",
+                        help="with --fd (DBC profile): the secured CAN FD profile's AES-128 key "
+                             "(16 bytes or 32 hex digits, mode 600; default $UWARM_FD_KEY_FILE)"
+                             ": the 1 kHz frames carry a freshness value and a truncated CMAC")
 
 
 def role_overrides(args: argparse.Namespace) -> dict[str, object]:
@@ -131,6 +135,38 @@ def role_overrides(args: argparse.Namespace) -> dict[str, object]:
     if args.dbc:
         changes["dbc"] = args.dbc
     return changes
+
+
+def secured_profile(args: argparse.Namespace) -> bool:
+    """``--fd`` on the DBC profile: the secured CAN FD profile (dbc/uwarm_fd_secoc.dbc, a key);
+    python-can's own --fd also opens the bus for CAN FD frames."""
+    return bool(getattr(args, "fd", False)) and getattr(args, "profile", "dbc") == "dbc"
+
+
+def profile_dbc(args: argparse.Namespace, dbc: str) -> str:
+    """The DBC a DBC-profile node uses, checked against --fd (and the key read) before any bus
+    is opened: --fd defaults to the secured DBC and needs its key; a secured DBC needs --fd."""
+    from uwarm_common.secured import FD_DBC_PATH, check_profile_choice, frame_key
+
+    fd = secured_profile(args)
+    if getattr(args, "fd_key_file", None) and not fd:
+        raise ConfigError("--fd-key-file is the secured CAN FD profile's key: add --fd (DBC "
+                          "profile only)")
+    if getattr(args, "profile", "dbc") != "dbc":
+        return dbc
+    path = dbc or (str(FD_DBC_PATH) if fd else "")
+    if fd:
+        frame_key(args.fd_key_file)
+    if path:
+        check_profile_choice(load_codec(path), fd)
+    return path
+
+
+def node_frame_key(args: argparse.Namespace) -> bytes | None:
+    """The secured profile's key for a node (None: the classic profile)."""
+    from uwarm_common.secured import frame_key
+
+    return frame_key(args.fd_key_file) if secured_profile(args) else None
 
 
 def check_limit(name: str, value: float, low: float, high: float, unit: str,

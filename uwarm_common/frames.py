@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from uwarm_common.codec import Codec, Transmitter
 from uwarm_common.protocol import bound_transmitter
+from uwarm_common.secured import SecuredTransmitter, node_clock_us
 
 
 class JointFeedback:
@@ -84,10 +85,19 @@ class PlantStatus:
         self.rejected = 0
 
 
+def _cyclic_transmitter(codec: Codec, name: str, bound: bool,
+                        key: bytes | None) -> Transmitter | SecuredTransmitter:
+    """A 1 kHz stream's sender: secured (``key``: freshness + MAC, the secured CAN FD profile),
+    freshness-bound, or plain E2E."""
+    if key is not None:
+        return SecuredTransmitter(codec[name], key, clock_us=node_clock_us)
+    return bound_transmitter(codec, name) if bound else Transmitter(codec[name])
+
+
 class FeedbackFrames:
-    def __init__(self, codec: Codec, bound: bool = False) -> None:
+    def __init__(self, codec: Codec, bound: bool = False, key: bytes | None = None) -> None:
         self.message = m = codec["ENCODER_FEEDBACK"]
-        self.tx = bound_transmitter(codec, m.name) if bound else Transmitter(m)
+        self.tx = _cyclic_transmitter(codec, m.name, bound, key)
         (self.i_counter, self.i_j1, self.i_j2, self.i_wd, self.i_fault,
          self.i_lockstep) = m.indices("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",
                                       "Encoder_WatchdogTripped", "Encoder_PlantFault",
@@ -112,9 +122,9 @@ class FeedbackFrames:
 
 
 class TorqueFrames:
-    def __init__(self, codec: Codec, bound: bool = False) -> None:
+    def __init__(self, codec: Codec, bound: bool = False, key: bytes | None = None) -> None:
         self.message = m = codec["TORQUE_COMMAND"]
-        self.tx = bound_transmitter(codec, m.name) if bound else Transmitter(m)
+        self.tx = _cyclic_transmitter(codec, m.name, bound, key)
         self.i_counter, self.i_echo, self.i_j1, self.i_j2, self.i_en = m.indices(
             "TorqueCmd_Counter", "TorqueCmd_EchoCounter", "TorqueCmd_Joint1",
             "TorqueCmd_Joint2", "TorqueCmd_Enable")
@@ -228,7 +238,8 @@ class PlantStatusFrames:
         return self.tx.pack()
 
 
-def _at(tx: Transmitter, codec: Codec, counter: int, freshness: int | None) -> Transmitter:
+def _at(tx: Transmitter | SecuredTransmitter, codec: Codec, counter: int,
+        freshness: int | None) -> Transmitter | SecuredTransmitter:
     """A transmitter about to send ``counter`` (or the full ``freshness`` of a bound stream)."""
     if freshness is not None:
         return bound_transmitter(codec, tx.codec.name, freshness)

@@ -3,13 +3,17 @@
 TORQUE_COMMAND and ENCODER_FEEDBACK are freshness-bound: their CRC covers the sender's epoch,
 which is published in the sender's *_CHALLENGE frame.  An observer joining mid-run (or
 reading a log) synchronises on those frames, then decodes the streams as the nodes do.
+
+The secured CAN FD profile's streams carry their freshness: an observer with the key verifies
+them as the nodes do (live, on this host's clock); one without it (reading a log) checks only
+the E2E CRC and cannot tell a forged frame from an authentic one.
 """
 
 from __future__ import annotations
 
 import can
 
-from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.codec import Codec, MessageCodec, Receiver, Status
 from uwarm_common.frames import (
     Challenge,
     ChallengeFrames,
@@ -19,13 +23,42 @@ from uwarm_common.frames import (
     TorqueFrames,
 )
 from uwarm_common.protocol import bound_receiver
+from uwarm_common.secured import SecuredReceiver, is_secured, node_clock_us
+
+
+class CrcOnlyReceiver:
+    """A secured stream seen without the key: E2E CRC and range only (no freshness, no MAC)."""
+
+    def __init__(self, codec: MessageCodec) -> None:
+        self.codec = codec
+        self.values: list[float] = [0.0] * len(codec.signals)
+        self.rejected = [0] * len(Status)
+
+    def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
+        status = Status(self.codec.decode(data, self.values))
+        self.rejected[status] += status != Status.OK
+        return status
+
+    def synchronise(self, epoch: int) -> None:
+        """Nothing to synchronise on."""
+
+
+def _stream_receiver(codec: Codec, name: str, key: bytes | None
+                     ) -> Receiver | SecuredReceiver | CrcOnlyReceiver:
+    if not is_secured(codec):
+        return bound_receiver(codec, name, None, sync_gap_ns=0)
+    if key is None:
+        return CrcOnlyReceiver(codec[name])
+    return SecuredReceiver(codec[name], key, codec[name].counter_modulus - 2,
+                           clock_us=node_clock_us)
 
 
 class StreamObserver:
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, key: bytes | None = None) -> None:
+        """``key``: the secured profile's, to verify its frames (see the module's text)."""
         self.feedback_frames, self.torque_frames = FeedbackFrames(codec), TorqueFrames(codec)
-        self.rx_feedback = bound_receiver(codec, "ENCODER_FEEDBACK", None, sync_gap_ns=0)
-        self.rx_torque = bound_receiver(codec, "TORQUE_COMMAND", None, sync_gap_ns=0)
+        self.rx_feedback = _stream_receiver(codec, "ENCODER_FEEDBACK", key)
+        self.rx_torque = _stream_receiver(codec, "TORQUE_COMMAND", key)
         self.challenges = {
             codec["PLANT_CHALLENGE"].frame_id: (ChallengeFrames(codec, "PLANT_CHALLENGE"),
                                                 Receiver(codec["PLANT_CHALLENGE"], None),

@@ -64,6 +64,15 @@ def is_classic_data(msg: can.Message) -> bool:
     return not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id)
 
 
-def message_for(frame_id: int, length: int) -> can.Message:
-    """A preallocated frame whose data the loop overwrites in place."""
-    return can.Message(arbitration_id=frame_id, is_extended_id=False, data=bytearray(length))
+def is_protocol_data(msg: can.Message, fd_ids: frozenset[int]) -> bool:
+    """An 11-bit data frame of the right kind: CAN FD on ``fd_ids`` (the secured profile's
+    cyclic frames), classic everywhere else."""
+    return not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id) \
+        and msg.is_fd == (msg.arbitration_id in fd_ids)
+
+
+def message_for(frame_id: int, length: int, fd: bool = False) -> can.Message:
+    """A preallocated frame whose data the loop overwrites in place (``fd``: a CAN FD frame
+    with bit-rate switch, the secured profile's)."""
+    return can.Message(arbitration_id=frame_id, is_extended_id=False, data=bytearray(length),
+                       is_fd=fd, bitrate_switch=fd)

@@ -26,7 +26,8 @@ def state_name(value: float) -> str:
 class LiveMonitor:
     """Called by the recorder thread with each frame; read by the launcher's main loop."""
 
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, key: bytes | None = None) -> None:
+        """``key``: the secured CAN FD profile's, so its torque frames are verified."""
         self.codec = codec
         self.counts: dict[int, int] = {}
         self._status = codec["CONTROLLER_STATUS"]
@@ -35,7 +36,7 @@ class LiveMonitor:
         self._torque = codec["TORQUE_COMMAND"]
         self._scratch = {c.frame_id: [0.0] * len(c.signal_names)
                          for c in (self._status, self._tracking, self._plant)}
-        self.streams = StreamObserver(codec)  # the bound torque stream, synced on challenges
+        self.streams = StreamObserver(codec, key)  # the torque stream (bound or secured)
         self._i_state = self._status.index("CtrlStatus_State")
         self._i_overruns = self._status.index("CtrlStatus_Overruns")
         self._i_e = self._tracking.indices("CtrlTracking_E1", "CtrlTracking_E2")

@@ -47,9 +47,11 @@ from uwarm_common.cli_support import (
     BusConfigError,
     add_version,
     check_bus_config,
+    node_frame_key,
     number,
     open_checked_bus,
     quiet_python_can,
+    secured_profile,
 )
 from uwarm_common.codec import Codec, DbcError, load_codec
 from uwarm_common.config import ConfigError
@@ -62,6 +64,7 @@ from uwarm_common.netns import (
     isolated_command,
 )
 from uwarm_common.protocol import OpCommand
+from uwarm_common.secured import FD_DBC_PATH
 from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
@@ -104,6 +107,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
                    help="bus profile: the project's DBC, or CANopen CiA 402 drives (the "
                         "controller as master, the plant as two drives)")
+    p.add_argument("--fd-key-file", metavar="FILE",
+                   help="with --fd: the secured CAN FD profile's AES-128 key for both nodes "
+                        "(16 bytes or 32 hex digits, mode 600; default $UWARM_FD_KEY_FILE); "
+                        "--fd alone runs the 1 kHz frames as CAN FD frames with a freshness "
+                        "value and a truncated CMAC (dbc/uwarm_fd_secoc.dbc)")
     p.add_argument("--drop-rate", type=PROBABILITY, help="plant-side frame loss (probability)")
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
@@ -187,6 +195,9 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if args.profile != "dbc":
         ctrl += ["--profile", args.profile]
         plant += ["--profile", args.profile]
+    if args.fd_key_file:
+        ctrl += ["--fd-key-file", args.fd_key_file]
+        plant += ["--fd-key-file", args.fd_key_file]
     if args.model_error is not None:
         ctrl += ["--model-error", str(args.model_error)]
     if args.drop_rate is not None:
@@ -280,10 +291,12 @@ def main(args: argparse.Namespace) -> int:
         forget_can_environment()
         resolved = check_bus_config(bus_cfg) if bus_cfg is not None else {}
         run_dir = run_dir_path(args)
-        ctrl_argv, plant_argv = child_commands(args, bus_cfg or {"interface": "udp_multicast"},
-                                               run_dir)
+        inside = {"interface": "udp_multicast", **({"fd": True} if getattr(args, "fd", False)
+                                                   else {})}  # the bus after the re-run
+        ctrl_argv, plant_argv = child_commands(args, bus_cfg or inside, run_dir)
         check_children(ctrl_argv, plant_argv)
-        codec = load_codec()
+        secured = secured_profile(args)
+        codec = load_codec(FD_DBC_PATH if secured else None)
         prepare_run_dir(run_dir)
         if bus_cfg is None:
             if os.environ.get(ENV_MARK):
@@ -297,14 +310,17 @@ def main(args: argparse.Namespace) -> int:
     except (Refused, BusConfigError, NamespaceError, DbcError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv)
+    key = node_frame_key(args)  # read and checked by check_children already
+    return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv, key)
 
 
 def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str, Any],
-           run_dir: Path, codec: Codec, ctrl_argv: list[str], plant_argv: list[str]) -> int:
+           run_dir: Path, codec: Codec, ctrl_argv: list[str], plant_argv: list[str],
+           key: bytes | None = None) -> int:
     mode = "lockstep" if args.lockstep else "realtime"
     print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
-          f"mode: {mode}  law: {args.law}  plant: {args.model}\nsafety limits: controller "
+          f"mode: {mode}  law: {args.law}  plant: {args.model}"
+          f"{'  frames: secured CAN FD' if key else ''}\nsafety limits: controller "
           f"feedback timeout {args.feedback_timeout} periods, plant watchdog "
           f"{args.watchdog_ms:g} ms" + ("  (loosened for a shared VM; the nodes' own "
                                         "defaults are 3 periods and 20 ms)"
@@ -315,7 +331,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     except (BusConfigError, NamespaceError) as exc:
         print(f"error: cannot open the CAN bus: {exc}", file=sys.stderr)
         return 2
-    monitor = LiveMonitor(codec)
+    monitor = LiveMonitor(codec, key)
     recorder = BusRecorder(bus, codec, make_writer(log_path(run_dir, args.log_format),
                                                    args.log_max_bytes), [monitor])
     outcome = Outcome()

@@ -33,7 +33,9 @@ def test_the_fd_profile_keeps_the_protocol_and_the_classic_dbc_is_not_secured() 
 def test_fd_frames_carry_freshness_and_a_cmac_cantools_reads() -> None:
     frame = _frames(1)[0]
     assert TQ.is_fd and len(frame) == 16
-    assert frame[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little") + frame[1:12])[:4]
+    # counter freshness: the high part the MAC covers is 0
+    assert frame[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little") + bytes(4)
+                                + frame[1:12])[:4]
     db = cantools.database.load_file(FD_DBC, strict=True)
     decoded = db.get_message_by_name("TORQUE_COMMAND").decode(frame)
     assert decoded["TorqueCmd_Freshness"] == 100 and decoded["TorqueCmd_Joint1"] == 12.5
@@ -94,3 +96,18 @@ def test_two_frames_in_one_microsecond_still_get_increasing_freshness() -> None:
     tx = SecuredTransmitter(TQ, KEY, clock_us=clock)
     rx = SecuredReceiver(TQ, KEY, clock_us=clock)
     assert [rx.accept(bytes(tx.pack())) for _ in range(3)] == [Status.OK] * 3
+
+
+def test_clock_freshness_macs_the_high_part_so_a_recording_one_wrap_old_fails() -> None:
+    """The frame carries the low 32 bits of the microsecond clock; a recording made 2^32 us
+    (71.6 min) earlier, replayed 0.5 s ahead of the genuine stream, lands inside the window
+    on the wire bits alone: the MAC over the high part refuses it."""
+    clock = FakeClock(5 * 2**32 + 123_456)
+    tx = SecuredTransmitter(TQ, KEY, clock_us=clock)
+    old = bytes(tx.pack())
+    assert old[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little")
+                              + (5).to_bytes(4, "little") + old[1:12])[:4]
+    clock.us += 2**32 - 500_000  # one wrap later, less 0.5 s: the recording reads 0.5 s new
+    rx = SecuredReceiver(TQ, KEY, clock_us=clock)
+    assert rx.accept(old) == Status.BAD_MAC
+    assert rx.accept(bytes(tx.pack())) == Status.OK
