@@ -201,3 +201,67 @@ def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> Non
                                                + out["spoof_encoder"]["frames_sent"])
     assert p["bus_conflicts_latched"] >= 2
     assert out["exit_codes"] == [0, 0]
+
+
+def _fd_key(tmp_path: Path) -> Path:
+    key = tmp_path / "fd.key"
+    key.write_bytes(bytes(range(16)))
+    key.chmod(0o600)
+    return key
+
+
+def test_secured_fd_pair_in_lockstep_equals_the_simulation(isolated, tmp_path) -> None:
+    """--fd: the 1 kHz frames are 16-byte CAN FD frames with freshness and MAC; the loop is
+    the same loop, bit for bit."""
+    out = tmp_path / "fd"
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--lockstep", "-i", "udp_multicast",
+                  "--fd", "--fd-key-file", str(_fd_key(tmp_path)), "--duration", "2",
+                  "--out", str(out), "--quiet", "--no-realtime"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    a = _plant_trace(out)
+    sim = simulate(ControllerConfig(law=LawParams(law="sm_pidfc_exp")),
+                   PlantConfig(model="cylinder"), 2.0, measurement="encoder")
+    assert a.shape == (2000, 13)
+    assert np.array_equal(a[:, 2:6], sim.trace[:, 1:5])
+    assert np.array_equal(a[:, 6:8], sim.trace[:, 7:9])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"]
+    assert json.loads((out / "controller_summary.json").read_text())["secured_fd"]
+    assert summary["tracking"]["percent_tracking_error"] < 2.0
+    plant = json.loads((out / "plant_summary.json").read_text())
+    assert plant["secured_cyclic_frames"] and sum(plant["rejected"].values()) == 0
+    # on the bus: FD frames (candump's '##'), 16 bytes, on both cyclic IDs
+    log = (out / "bus.log").read_text()
+    assert re.search(r" 100##1[0-9A-F]{32} ", log) and re.search(r" 101##1[0-9A-F]{32} ", log)
+
+
+def test_secured_fd_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -> None:
+    """The classic profile's documented gap (a spoofed stream keeps a dead controller's
+    plant fed) is closed by --fd: forged, replayed and classic torque frames from a third
+    process, with the controller SIGKILLed, are each refused, and the plant's watchdog trips
+    on time and holds."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_fd_spoof.py"))], timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    sent, p, log = out["sent"], out["plant"], out["plant_log"]
+    print(f"\nfd spoof: sent {sent}, plant rejected BAD_MAC {p['rejected']['BAD_MAC']} "
+          f"REPLAYED {p['rejected']['REPLAYED']} NOT_DATA {p['rejected']['NOT_DATA']}, "
+          f"watchdog after {log['plant_periods_until_watchdog']} plant periods, tracking "
+          f"{out['controller_tracking']}")
+    # the pair tracked before the kill (the controller's own log)
+    assert out["controller_tracking"]["cycles"] > 500
+    assert out["controller_tracking"]["rms_mrad"] < 10.0
+    # every spoofed frame is refused, each kind with its own reason, exactly
+    assert p["secured_cyclic_frames"]
+    assert p["rejected"]["BAD_MAC"] == sent["forged"] > 500
+    assert p["rejected"]["REPLAYED"] == sent["replayed"]
+    assert p["rejected"]["NOT_DATA"] == sent["classic"]
+    # the plant's own log: the watchdog tripped after the kill, 20 plant periods (its 20 ms)
+    # after the last genuine frame, and held through the >= 500 ms of spoofing after it
+    assert log["trip_after_kill"]
+    assert 19 <= log["plant_periods_until_watchdog"] <= 22
+    assert log["periods_tripped_at_end"] >= 500
+    assert log["periods_with_spoofed_torque"] == 0
+    assert p["watchdog_trips"] >= 1 and out["watchdog_bit_at_end"]
+    assert "watchdog_bit_cleared_while_spoofing" not in out
+    assert out["plant_exit"] == 0
