@@ -33,7 +33,13 @@ from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
 from uwarm_common.frames import ControllerStatus
 from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
-from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
+from uwarm_common.runlog import (
+    PARTIAL_SUFFIX,
+    FrameBytes,
+    RecordLog,
+    fill_frame_bytes,
+    record_fields,
+)
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.secoc import operator_key
 from uwarm_common.secured import check_profile_choice
@@ -136,6 +142,10 @@ class ControllerNode:
                                 d / f"controller_timing{PARTIAL_SUFFIX}" if d else None)
         self.trace = RecordLog(record_fields(ControllerSample),
                                d / f"controller_trace{PARTIAL_SUFFIX}" if d else None)
+        # every torque frame sent, byte-exact (the plant logs those it accepted)
+        self.torque_tx = RecordLog(record_fields(FrameBytes),
+                                   d / f"controller_torque_tx{PARTIAL_SUFFIX}" if d else None)
+        self.tx_row = FrameBytes()
         self.cycle_row = ControllerCycle()
         self.sample_row = ControllerSample()
         self.status = ControllerStatus()
@@ -253,6 +263,7 @@ class ControllerNode:
         r.rejected = self.rejected
         r.state = int(self.sup.state)
         self.timing.append(r)
+        self._log_torque_frame()  # this cycle's frame (off the timed part of the cycle)
         self.rejected = 0
         self._prev_wake = c.wake
         if self.stepped:
@@ -265,6 +276,11 @@ class ControllerNode:
             s.s1, s.s2, s.kfuzz1, s.kfuzz2 = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
             s.state = int(self.sup.state)
             self.trace.append(s)
+
+    def _log_torque_frame(self) -> None:
+        msg = getattr(self.hw, "_msg_torque", None)  # the DBC profile's torque frame
+        if msg is not None:
+            self.torque_tx.append(fill_frame_bytes(self.tx_row, msg.data))
 
     def after(self, now: int) -> None:
         hw = self.hw
@@ -287,7 +303,7 @@ class ControllerNode:
         if 0 <= self.max_cycles <= self.runner.cycles:
             self.stop_reason = self.stop_reason or "duration reached"
             return True
-        error = self.timing.error or self.trace.error
+        error = self.timing.error or self.trace.error or self.torque_tx.error
         if error:
             self.stop_reason = f"log: {error}"
             return True
@@ -363,6 +379,7 @@ class ControllerNode:
         self.torque1 = self.torque2 = 0.0
         for _ in range(3):  # a lost frame must not leave the drives on
             self.hw.write_torque(0.0, 0.0, False)
+            self._log_torque_frame()
         self.hw.close()
         self.send_status()
 
@@ -405,8 +422,9 @@ class ControllerNode:
             "frames": self.hw.frames_summary()
             | {"cycles_without_fresh_feedback": int(np.sum(~fresh)) if table.size else 0},
             "lyapunov": {"checked": ws.lyapunov_checked, "violations": ws.lyapunov_violations},
-            "log_rows_dropped": self.timing.dropped + self.trace.dropped,
-            "log_error": self.timing.error or self.trace.error,
+            "log_rows_dropped": self.timing.dropped + self.trace.dropped
+            + self.torque_tx.dropped,
+            "log_error": self.timing.error or self.trace.error or self.torque_tx.error,
             "events": self.sup.events[:200],
             "config": to_dict(self.cfg),
         }
@@ -416,4 +434,5 @@ class ControllerNode:
         d.mkdir(parents=True, exist_ok=True)
         self.timing.save_csv(d / "controller_timing.csv")
         self.trace.save_csv(d / "controller_trace.csv")
+        self.torque_tx.save_csv(d / "controller_torque_tx.csv")
         write_json_atomic(d / "controller_summary.json", self.summary())

@@ -105,6 +105,7 @@ class PlantHardware:
         self.pending: list[tuple[int, can.Message, int]] = []  # delayed (release, msg, copies)
         self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
         self.torque = TorqueCommand()
+        self.torque_data: bytes | bytearray = b""  # the accepted torque frame's payload
         self.operator = OperatorEvent()
         self.unknown_id = 0
         self.not_data = 0
@@ -160,6 +161,7 @@ class PlantHardware:
                 return REJECTED
             self.torque_frames.unpack(self.rx_torque.values, self.torque)
             self.torque.arrival_ns = self.port.arrival_ns(msg)
+            self.torque_data = msg.data
             return 0
         if fid == self.operator_id:
             return self._operator(msg.data)

@@ -30,7 +30,13 @@ from uwarm_common.codec import Codec
 from uwarm_common.config import require, to_dict
 from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
 from uwarm_common.protocol import OpCommand, check_protocol
-from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
+from uwarm_common.runlog import (
+    PARTIAL_SUFFIX,
+    FrameBytes,
+    RecordLog,
+    fill_frame_bytes,
+    record_fields,
+)
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.secoc import operator_key
 from uwarm_common.secured import check_profile_choice
@@ -96,6 +102,14 @@ class PlantSample:
 
 
 @dataclass(slots=True)
+class AcceptedTorqueFrame(FrameBytes):
+    """One row of plant_torque_rx.csv per accepted torque frame: its bytes, and whether it
+    took effect (1) or arrived while zero torque was latched (0: e-stop, BUS_CONFLICT)."""
+
+    applied: float = NAN
+
+
+@dataclass(slots=True)
 class Latency:
     """One encoder -> torque latency sample."""
 
@@ -134,6 +148,10 @@ class PlantNode:
         self.log = RecordLog(record_fields(PlantSample),
                              d / f"plant_trace{PARTIAL_SUFFIX}" if d else None)
         self.latency = RecordLog(record_fields(Latency))
+        # every torque frame accepted, byte-exact (the controller logs those it sent)
+        self.torque_rx = RecordLog(record_fields(AcceptedTorqueFrame),
+                                   d / f"plant_torque_rx{PARTIAL_SUFFIX}" if d else None)
+        self.rx_row = AcceptedTorqueFrame()
         self.sample = PlantSample()
         self.latency_row = Latency()
         self.feedback = JointFeedback()
@@ -161,6 +179,8 @@ class PlantNode:
 
     # ------------------------------------------------------------------ frames in
     def on_torque(self, cmd: TorqueCommand, now: int) -> None:
+        self.rx_row.applied = 0.0 if self.guard.estopped else 1.0
+        self.torque_rx.append(fill_frame_bytes(self.rx_row, self.hw.torque_data))
         first = self.guard.command(cmd.tau1, cmd.tau2, cmd.enable, now)
         echo = cmd.echo_counter
         if first or echo == self.last_echo:
@@ -265,8 +285,8 @@ class PlantNode:
         if 0 <= self.steps_wanted <= self.plant.steps:
             self.stop_reason = self.stop_reason or "duration reached"
             return True
-        if self.log.error:
-            self.stop_reason = f"log: {self.log.error}"
+        if self.log.error or self.torque_rx.error:
+            self.stop_reason = f"log: {self.log.error or self.torque_rx.error}"
             return True
         return False
 
@@ -362,8 +382,8 @@ class PlantNode:
             "bus_conflicts_latched": self.conflicts,
             "realtime": self.realtime_report,
             "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
-            "log_rows_dropped": self.log.dropped + self.latency.dropped,
-            "log_error": self.log.error,
+            "log_rows_dropped": self.log.dropped + self.latency.dropped + self.torque_rx.dropped,
+            "log_error": self.log.error or self.torque_rx.error,
             "config": to_dict(self.cfg),
         }
 
@@ -371,6 +391,7 @@ class PlantNode:
         d = Path(run_dir)
         d.mkdir(parents=True, exist_ok=True)
         self.log.save_csv(d / "plant_trace.csv")
+        self.torque_rx.save_csv(d / "plant_torque_rx.csv")
         write_json_atomic(d / "plant_summary.json", self.summary())
 
 

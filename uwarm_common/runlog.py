@@ -136,3 +136,22 @@ def recover_partial(partial: str | Path) -> Path | None:
     src.unlink(missing_ok=True)
     columns_file.unlink(missing_ok=True)
     return out
+
+
+@dataclasses.dataclass(slots=True)
+class FrameBytes:
+    """One cyclic frame's payload, byte-exact, as four little-endian 32-bit words (bytes
+    0..15; a classic frame leaves w2 and w3 zero): what a node sent or accepted, so a test
+    can check that a receiver applied only frames its peer sent."""
+
+    w0: float = 0.0
+    w1: float = 0.0
+    w2: float = 0.0
+    w3: float = 0.0
+
+
+def fill_frame_bytes(record: FrameBytes, data: bytes | bytearray) -> FrameBytes:
+    x = int.from_bytes(data[:16], "little")
+    record.w0, record.w1 = x & 0xFFFFFFFF, (x >> 32) & 0xFFFFFFFF
+    record.w2, record.w3 = (x >> 64) & 0xFFFFFFFF, (x >> 96) & 0xFFFFFFFF
+    return record

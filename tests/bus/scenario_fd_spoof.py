@@ -26,7 +26,7 @@ import can
 import numpy as np
 
 from uwarm_common.bus import open_bus
-from uwarm_common.codec import load_codec
+from uwarm_common.codec import Receiver, Status, load_codec
 from uwarm_common.frames import make_torque_frame
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_common.secured import FD_DBC_PATH, SecuredTransmitter, node_clock_us
@@ -51,6 +51,10 @@ class Watch:
         self.recorded: list[bytes] = []
         self.recording = True
         self.torque_frames = 0  # verified genuine torque frames while ACTIVE
+        status = self.codec["PLANT_STATUS"]
+        self.rx_plant = Receiver(status, None)
+        self.i_plant_rejected = status.index("PlantStatus_Rejected")
+        self.plant_rejected = -1  # the plant's count of rejected frames, from its status
 
     def pump(self, timeout: float = 0.01) -> None:
         m = self.bus.recv(timeout)
@@ -58,6 +62,10 @@ class Watch:
             streams = self.monitor.streams
             before = getattr(streams.rx_torque, "accepted", 0)  # a SecuredReceiver: we have the key
             self.monitor(m)
+            if m.arbitration_id == self.rx_plant.codec.frame_id:
+                self.rx_plant.reset()  # a passive node: no counter history
+                if self.rx_plant.accept(m.data) == Status.OK:
+                    self.plant_rejected = int(self.rx_plant.values[self.i_plant_rejected])
             if m.arbitration_id == self.torque_id and self.recording and \
                     getattr(streams.rx_torque, "accepted", 0) > before:
                 self.recorded.append(bytes(m.data))
@@ -149,6 +157,8 @@ def main() -> None:
     sent = {"forged": 0, "replayed": 0, "classic": 0}
     rounds_after_trip = -1
     streams = w.monitor.streams
+    w.until(lambda: w.plant_rejected >= 0, "the plant's status")
+    rejected_before = w.plant_rejected
     next_round = time.monotonic()
     while rounds_after_trip < SPOOF_AFTER_TRIP:
         while time.monotonic() < next_round:  # one round per millisecond, as a 1 kHz sender
@@ -169,6 +179,9 @@ def main() -> None:
         if sent["forged"] > 20_000:
             raise SystemExit("the plant's watchdog bit never showed")
     out["sent"] = sent
+    # every spoofed frame reached the plant and was judged: its own count says so
+    w.until(lambda: w.plant_rejected - rejected_before >= sum(sent.values()),
+            "the plant's rejected count covering every spoofed frame")
     out["watchdog_bit_at_end"] = streams.feedback.watchdog_tripped
     plant.send_signal(signal.SIGTERM)
     out["plant_exit"] = plant.wait(timeout=PATIENCE_S)

@@ -1,4 +1,9 @@
-"""A real-time pair under a random-frame storm from a third process (run in isolation)."""
+"""A real-time pair under a random-frame storm from a third process (run in isolation).
+
+The storm starts once the controller is ACTIVE and its torque frames flow (seen on the bus),
+and the pair is stopped once both nodes have published a status after the storm's last
+frame: conditions, not fixed times.
+"""
 
 from __future__ import annotations
 
@@ -8,29 +13,89 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from frame_match import unsent_frames_applied  # noqa: E402
+
+from uwarm_common.bus import open_bus  # noqa: E402
+from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
+from uwarm_common.protocol import State  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
+PATIENCE_S = 120.0
+TORQUE_FRAMES_BEFORE_STORM = 500
+
+
+class Watch:
+    """Counts the controller's torque frames and status frames of both nodes, and reads the
+    controller's state (a passive node: no counter history)."""
+
+    def __init__(self) -> None:
+        c = load_codec()
+        self.bus = open_bus(interface="udp_multicast")
+        self.rx_status = Receiver(c["CONTROLLER_STATUS"], None)
+        self.i_state = c["CONTROLLER_STATUS"].index("CtrlStatus_State")
+        self.torque_id = c["TORQUE_COMMAND"].frame_id
+        self.plant_status_id = c["PLANT_STATUS"].frame_id
+        self.state: State | None = None
+        self.states_seen: set[State] = set()  # a drain may hold ACTIVE and a later state
+        self.torque_frames = 0
+        self.status_seen = {self.rx_status.codec.frame_id: 0, self.plant_status_id: 0}
+
+    def pump(self, timeout: float = 0.01) -> None:
+        m = self.bus.recv(timeout)
+        while m is not None:
+            fid = m.arbitration_id
+            if fid == self.torque_id:
+                self.torque_frames += 1
+            elif fid in self.status_seen:
+                self.status_seen[fid] += 1
+                if fid == self.rx_status.codec.frame_id:
+                    self.rx_status.reset()
+                    if self.rx_status.accept(m.data) == Status.OK:
+                        self.state = State(int(self.rx_status.values[self.i_state]))
+                        self.states_seen.add(self.state)
+            m = self.bus.recv(0.0)
+
+    def until(self, predicate: Callable[[], bool], what: str) -> None:
+        end = time.monotonic() + PATIENCE_S
+        while not predicate():
+            if time.monotonic() > end:
+                raise SystemExit(f"timed out waiting for: {what}")
+            self.pump()
 
 
 def main() -> None:
     d = Path(tempfile.mkdtemp())
+    w = Watch()
     c = subprocess.Popen([PY, "-m", "controller.cli", *BUS, "--enable-on-start",
-                          "--feedback-timeout", "20", "--run-dir", str(d)],
+                          "--feedback-timeout", "50", "--run-dir", str(d)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     p = subprocess.Popen([PY, "-m", "plant_emulator.cli", *BUS, "--run-dir", str(d)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(2.0)
-    inj = subprocess.run([PY, "-m", "uwarm_hil.cli", "inject", "random", *BUS, "--rate",
-                          "5000", "--count", "100000"], capture_output=True, text=True)
-    time.sleep(0.5)
+    w.until(lambda: State.ACTIVE in w.states_seen, "ACTIVE")
+    start = w.torque_frames
+    w.until(lambda: w.torque_frames - start >= TORQUE_FRAMES_BEFORE_STORM,
+            "torque frames while ACTIVE")
+    inj = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "inject", "random", *BUS, "--rate",
+                            "5000", "--count", "100000", "--duration", "600"],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    w.until(lambda: inj.poll() is not None, "the storm's end")
+    seen = dict(w.status_seen)
+    w.until(lambda: all(w.status_seen[k] >= seen[k] + 2 for k in seen),
+            "both nodes' status after the storm")
+    w.bus.shutdown()
     for proc in (c, p):
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
-    print(json.dumps({"injector": json.loads(inj.stdout), "dir": str(d),
+    print(json.dumps({"injector": json.loads(inj.stdout.read() if inj.stdout else "{}"),
+                      "dir": str(d),
                       "controller": json.loads((d / "controller_summary.json").read_text()),
-                      "plant": json.loads((d / "plant_summary.json").read_text())}))
+                      "plant": json.loads((d / "plant_summary.json").read_text()),
+                      "torque_frames": unsent_frames_applied(d)}))
 
 
 if __name__ == "__main__":

@@ -162,6 +162,16 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
     trace = np.loadtxt(Path(out["dir"]) / "plant_trace.csv", delimiter=",", skiprows=1)
     assert np.abs(trace[:, 6:8]).max() <= 60.0  # never outside the DBC range
     assert c["cycles"] > 20_000  # the loop kept running through the storm
+    # zero spoofed torques applied, from the nodes' own byte-exact frame logs: every torque
+    # frame the plant applied is one the controller sent (and no more often).  The storm's
+    # frames on the pair's own IDs latch BUS_CONFLICT (zero torque) within milliseconds;
+    # frames accepted after that never moved the arm and are only printed: a random frame
+    # passes CRC-8 and the counter window about once in 1,500 8-byte frames on 0x100
+    frames = out["torque_frames"]
+    print(f"torque frames: {frames}")
+    assert frames["accepted"] == p["torque_frames_accepted"]
+    assert frames["applied"] >= 500  # the pair ran before the storm (500 frames seen)
+    assert frames["applied_not_sent"] == 0
 
 
 def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> None:
