@@ -96,6 +96,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                  "profile is dbc/uwarm_fd_secoc.dbc)")
     p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
                    help="cia402: SYNC + an RPDO and a TPDO per drive every period")
+    p.add_argument("--fd", action="store_true",
+                   help="the secured CAN FD profile (dbc/uwarm_fd_secoc.dbc), as the nodes' "
+                        "--fd runs it")
     p.add_argument("--data-bitrate", type=int, default=2_000_000,
                    help="CAN FD data-phase bit rate (default 2000000; FD frames only)")
     p.set_defaults(func=main)
@@ -107,6 +110,10 @@ def required_bitrate(bits_per_s: float, budget: float = LOAD_BUDGET) -> int | No
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.fd and not args.dbc:
+        from uwarm_common.secured import FD_DBC_PATH
+
+        args.dbc = str(FD_DBC_PATH)
     rows = bus_load(args.dbc, data_bitrate=args.data_bitrate, profile=args.profile)
     print(f"{'message':22s} {'id':>6s} {'dlc':>3s} {'cycle':>6s} {'bits':>5s} {'bit/s':>9s}")
     for r in rows:
@@ -128,4 +135,8 @@ def main(args: argparse.Namespace) -> int:
               f"{b['signal_bits']:7d} {b['free_bits']:5d} {b['counter_bits']:7d}")
     print("(protect = CRC + alive counter (+ freshness + MAC); bound streams add a 16-bit "
           "epoch to the CRC without sending it)")
+    if any(r["fd"] for r in rows):
+        print("(secured CAN FD frames: freshness = the low 32 bits of the sender's microsecond "
+              "clock, the high 32 bits covered by the MAC without being sent; MAC = the first "
+              "32 bits of AES-128-CMAC)")
     return 0

@@ -27,7 +27,13 @@ def _files(tmp: Path) -> dict[str, str]:
     (tmp / "wd.toml").write_text("watchdog_ms = 1e300\n")
     (tmp / "rate.toml").write_text("rate_hz = 5.0\n")
     (tmp / "dbc.toml").write_text(f"dbc = '{tmp / 'none.dbc'}'\n")
-    return {"home": str(tmp / "home"), "latin1": str(tmp / "latin1.toml"),
+    for name, mode in (("key", 0o600), ("key644", 0o644)):
+        (tmp / name).write_bytes(bytes(range(16)))
+        (tmp / name).chmod(mode)
+    return {"key": str(tmp / "key"), "key644": str(tmp / "key644"),
+            "fd_dbc": str(ROOT / "dbc" / "uwarm_fd_secoc.dbc"),
+            "classic_dbc": str(ROOT / "dbc" / "uwarm.dbc"),
+            "home": str(tmp / "home"), "latin1": str(tmp / "latin1.toml"),
             "dir": str(tmp), "under_file": str(tmp / "a_file" / "run"),
             "fb": str(tmp / "fb.toml"), "wd": str(tmp / "wd.toml"), "rate": str(tmp / "rate.toml"),
             "dbc_toml": str(tmp / "dbc.toml"),
@@ -83,6 +89,20 @@ CASES = [
     (CTRL + ["-i", "virtual", "--run-dir", "{under_file}"], "not writable"),
     (HIL + ["run", "--log-max-bytes", "10"], "--log-max-bytes: 10: expected an integer"),
     (HIL + ["operator", "enable", "--repeat", "0"], "--repeat: 0: expected an integer"),
+    # the secured CAN FD profile: a key it needs, kept private; --fd and the DBC agree
+    (CTRL + ["--fd", "-i", "virtual"], "--fd: the secured CAN FD profile needs a key"),
+    (HIL + ["run", "--fd"], "--fd: the secured CAN FD profile needs a key"),
+    (PLANT + ["--fd", "--fd-key-file", "{key644}", "-i", "virtual"],
+     "is accessible by group/others (mode 0644); run: chmod 600"),
+    (HIL + ["run", "--fd", "--fd-key-file", "{key644}"], "is accessible by group/others"),
+    (CTRL + ["--fd", "--fd-key-file", "{dir}/none.key", "-i", "virtual"],
+     "No such file or directory"),
+    (CTRL + ["--fd-key-file", "{key}", "-i", "virtual"], "--fd-key-file is the secured CAN FD "
+                                                         "profile's key: add --fd"),
+    (PLANT + ["--dbc", "{fd_dbc}", "-i", "virtual"], "this DBC is the secured CAN FD profile: "
+                                                     "give --fd"),
+    (CTRL + ["--fd", "--fd-key-file", "{key}", "--dbc", "{classic_dbc}", "-i", "virtual"],
+     "--fd runs the secured CAN FD profile, but this DBC's TORQUE_COMMAND is a classic frame"),
 ]
 
 

@@ -111,3 +111,12 @@ def test_clock_freshness_macs_the_high_part_so_a_recording_one_wrap_old_fails() 
     rx = SecuredReceiver(TQ, KEY, clock_us=clock)
     assert rx.accept(old) == Status.BAD_MAC
     assert rx.accept(bytes(tx.pack())) == Status.OK
+
+
+def test_busload_fd_prints_the_secured_profile(capsys) -> None:
+    from uwarm_hil.cli import main
+
+    assert main(["busload", "--fd"]) == 0
+    out = capsys.readouterr().out
+    assert "TORQUE_COMMAND          0x100  16    1ms   227" in out  # 34 + 193 bits, by hand
+    assert "  1000 kbit       26.1%" in out
