@@ -4,17 +4,19 @@ what it sees.
 * ``OwnIdWatch``: frames on an ID only we send.  Where the bus loops our own frames back
   (udp_multicast) each must be byte-equal to one we sent recently; any other frame on our ID
   was sent by someone else.
-* ``InterleaveWatch``: a peer's stream that suddenly carries repeats, replays and counter
-  jumps: two senders interleaving their counters.  Isolated duplicates or reordering (a noisy
-  bus) stay well under the threshold; an interleaved second stream makes every other frame
-  one.
+* ``InterleaveWatch``: a peer's stream that suddenly carries repeats, replays, counter
+  jumps or (secured profile) frames that fail their MAC: two senders interleaving.
+  Isolated duplicates or reordering (a noisy bus) stay well under the threshold; an
+  interleaved second stream makes every other frame one.
 """
 
 from __future__ import annotations
 
 from uwarm_common.codec import Status
 
-SUSPICIOUS = frozenset((Status.STALE, Status.REPLAYED, Status.COUNTER_JUMP))
+# BAD_MAC (secured profile): a frame with a valid CRC that fails its MAC was made by a sender
+# without the key (corruption that slips past the CRC-8 is ~1 in 256 corrupted frames)
+SUSPICIOUS = frozenset((Status.STALE, Status.REPLAYED, Status.COUNTER_JUMP, Status.BAD_MAC))
 
 
 class OwnIdWatch:

@@ -120,3 +120,16 @@ def test_busload_fd_prints_the_secured_profile(capsys) -> None:
     out = capsys.readouterr().out
     assert "TORQUE_COMMAND          0x100  16    1ms   227" in out  # 34 + 193 bits, by hand
     assert "  1000 kbit       26.1%" in out
+
+
+def test_a_forger_on_the_peers_stream_is_a_second_talker() -> None:
+    """Frames with a valid CRC that fail the MAC, interleaved with the genuine stream."""
+    from uwarm_common.conflict import InterleaveWatch
+
+    genuine, forged = _frames(200), _frames(200, key=bytes(16), start=10**6)
+    rx, watch = SecuredReceiver(TQ, KEY), InterleaveWatch()
+    verdicts = [watch.observe(rx.accept(f)) for f in genuine[:64]]
+    for g, f in zip(genuine[64:], forged[64:], strict=True):
+        verdicts += [watch.observe(rx.accept(f)), watch.observe(rx.accept(g))]
+    assert not any(verdicts[:64]) and any(verdicts)  # armed after 64, tripped on the forger
+    assert rx.rejected[Status.BAD_MAC] == 136 and rx.accepted == 200
