@@ -105,6 +105,7 @@ class ControllerHardware:
         self.foreign = 0  # frames on our own ID that we did not send
         self.torque = TorqueCommand()
         self.torque_sent = 0
+        self.log_torque: Callable[[bytearray], object] | None = None  # each frame, before sending
         tq = self.torque_frames.message
         self._msg_torque = message_for(tq.frame_id, tq.length, tq.is_fd)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
@@ -211,6 +212,8 @@ class ControllerHardware:
         cmd.echo_counter = counter if counter >= 0 else 0
         self._msg_torque.data[:] = self.torque_frames.pack(cmd)
         self.own_torque.sent(self._msg_torque.data)
+        if self.log_torque is not None:
+            self.log_torque(self._msg_torque.data)  # before it can be on the bus
         self.port.send(self._msg_torque)
         self.torque_sent += 1
 

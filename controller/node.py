@@ -146,6 +146,9 @@ class ControllerNode:
         self.torque_tx = RecordLog(record_fields(FrameBytes),
                                    d / f"controller_torque_tx{PARTIAL_SUFFIX}" if d else None)
         self.tx_row = FrameBytes()
+        if isinstance(self.hw, ControllerHardware):
+            self.hw.log_torque = lambda data: self.torque_tx.append(
+                fill_frame_bytes(self.tx_row, data))
         self.cycle_row = ControllerCycle()
         self.sample_row = ControllerSample()
         self.status = ControllerStatus()
@@ -263,7 +266,6 @@ class ControllerNode:
         r.rejected = self.rejected
         r.state = int(self.sup.state)
         self.timing.append(r)
-        self._log_torque_frame()  # this cycle's frame (off the timed part of the cycle)
         self.rejected = 0
         self._prev_wake = c.wake
         if self.stepped:
@@ -276,11 +278,6 @@ class ControllerNode:
             s.s1, s.s2, s.kfuzz1, s.kfuzz2 = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
             s.state = int(self.sup.state)
             self.trace.append(s)
-
-    def _log_torque_frame(self) -> None:
-        msg = getattr(self.hw, "_msg_torque", None)  # the DBC profile's torque frame
-        if msg is not None:
-            self.torque_tx.append(fill_frame_bytes(self.tx_row, msg.data))
 
     def after(self, now: int) -> None:
         hw = self.hw
@@ -379,7 +376,6 @@ class ControllerNode:
         self.torque1 = self.torque2 = 0.0
         for _ in range(3):  # a lost frame must not leave the drives on
             self.hw.write_torque(0.0, 0.0, False)
-            self._log_torque_frame()
         self.hw.close()
         self.send_status()
 

@@ -25,12 +25,14 @@ def _not_in(frames: Counter[tuple[int, ...]], sent: Counter[tuple[int, ...]]) ->
     return sum(max(0, n - sent[k]) for k, n in frames.items())
 
 
-def unsent_frames_applied(run_dir: Path) -> dict[str, int]:
+def unsent_frames_applied(controller_dir: Path, plant_dir: Path | None = None
+                          ) -> dict[str, int]:
     """Torque frames the controller sent, the plant accepted, and those the plant accepted
     or applied (not latched at zero torque then) that the controller never sent."""
-    sent = _frames(run_dir / "controller_torque_tx.csv")
-    accepted = _frames(run_dir / "plant_torque_rx.csv")
-    applied = _frames(run_dir / "plant_torque_rx.csv", applied_only=True)
+    plant_dir = plant_dir or controller_dir
+    sent = _frames(controller_dir / "controller_torque_tx.csv")
+    accepted = _frames(plant_dir / "plant_torque_rx.csv")
+    applied = _frames(plant_dir / "plant_torque_rx.csv", applied_only=True)
     return {"sent": sum(sent.values()), "accepted": sum(accepted.values()),
             "applied": sum(applied.values()), "accepted_not_sent": _not_in(accepted, sent),
             "applied_not_sent": _not_in(applied, sent)}

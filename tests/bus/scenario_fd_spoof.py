@@ -32,6 +32,9 @@ from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_common.secured import FD_DBC_PATH, SecuredTransmitter, node_clock_us
 from uwarm_hil.monitor import LiveMonitor
 
+sys.path.insert(0, str(Path(__file__).parent))
+from frame_match import unsent_frames_applied  # noqa: E402
+
 PY = sys.executable
 PATIENCE_S = 60.0
 SPOOF_NM = 20.0
@@ -192,6 +195,10 @@ def main() -> None:
     # the plant status seen last before the kill: the kill came later in plant time
     out["plant_log"] = watchdog_from_plant_log(work / "p", sim_at_kill)
     out["controller_tracking"] = tracking_from_controller_log(work / "c")
+    # byte-exact: the frames the plant accepted against those the (killed) controller sent,
+    # each logged before it went on the bus
+    node_log(work / "c", "controller_torque_tx")
+    out["torque_frames"] = unsent_frames_applied(work / "c", work / "p")
     out["work"] = str(work)
     print(json.dumps(out))
 

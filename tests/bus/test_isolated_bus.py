@@ -261,11 +261,18 @@ def test_secured_fd_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -
     # the pair tracked before the kill (the controller's own log)
     assert out["controller_tracking"]["cycles"] > 500
     assert out["controller_tracking"]["rms_mrad"] < 10.0
-    # every spoofed frame is refused, each kind with its own reason, exactly
+    # every spoofed frame is refused, each kind with its own reason (genuine frames that
+    # reached a stalled plant more than 1 s late are REPLAYED too: printed)
     assert p["secured_cyclic_frames"]
     assert p["rejected"]["BAD_MAC"] == sent["forged"] > 500
-    assert p["rejected"]["REPLAYED"] == sent["replayed"]
     assert p["rejected"]["NOT_DATA"] == sent["classic"]
+    assert p["rejected"]["REPLAYED"] >= sent["replayed"]
+    print(f"REPLAYED beyond the replays: {p['rejected']['REPLAYED'] - sent['replayed']}")
+    # byte-exact, from the nodes' own logs: every frame the plant accepted is one the
+    # controller sent (each logged before it went on the bus)
+    frames = out["torque_frames"]
+    assert frames["accepted"] == p["torque_frames_accepted"] > 500
+    assert frames["accepted_not_sent"] == 0 and frames["applied_not_sent"] == 0
     # the plant's own log: the watchdog tripped after the kill, 20 plant periods (its 20 ms)
     # after the last genuine frame, and held through the >= 500 ms of spoofing after it
     assert log["trip_after_kill"]
