@@ -276,10 +276,6 @@ class Transmitter:
         return self.buffer
 
 
-SYNC_SPAN = 3  # after a sync: the published epoch or the next two (the frame may be late)
-MAX_STALL_SPAN = 8  # after a silence: at most 8 epochs (128 frames) between floor and guess
-
-
 class Receiver:
     """One incoming stream: length, CRC, then the alive counter (E2E profile 1 style).
 
@@ -330,7 +326,6 @@ class Receiver:
         self.sync_gap_ns = sync_gap_ns
         self.freshness = -1  # last accepted full freshness value (bound streams)
         self._sync_epoch = -1
-        self._sync_span = SYNC_SPAN  # epochs the first frame after a sync may be in
         self._failures = 0
 
     @property
@@ -342,7 +337,6 @@ class Receiver:
         synchronised receiver tracks the epoch itself, so a replayed sync frame cannot move it."""
         if self.needs_sync:
             self._sync_epoch = int(epoch) & self._epoch_mask
-            self._sync_span = SYNC_SPAN
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
         if self.bound:
@@ -381,19 +375,13 @@ class Receiver:
         if self.sync_gap_ns and self.freshness >= 0 and now_ns \
                 and now_ns - self._last_accept_ns > self.sync_gap_ns:
             # silent too long (a stalled machine): the sender may be epochs further on.  Its
-            # clock-driven stream advanced at most one frame per cycle meanwhile, and less if
-            # the sender itself stalled; it cannot be behind the frame after the last
-            # accepted one.  Re-anchor on that span (the first frame tries every epoch in it,
-            # at most MAX_STALL_SPAN) instead of waiting up to a status period for a challenge
-            floor = self.freshness + 1
+            # clock-driven stream advanced one frame per cycle meanwhile: re-anchor on that
+            # guess (the first frame then tries this epoch and the next two, as after a sync)
+            # instead of waiting up to a status period for its challenge frame
             guess = self.freshness + (now_ns - self._last_accept_ns) // max(1, self._cycle_ns)
             self.reset()
             if self._cycle_ns:
-                width = self.codec.counter_width
-                top = (guess >> width) + 1
-                low = max(floor >> width, top - MAX_STALL_SPAN + 1)
-                self._sync_epoch = low & self._epoch_mask
-                self._sync_span = top - low + 1
+                self._sync_epoch = ((guess >> self.codec.counter_width) - 1) & self._epoch_mask
         if len(data) != codec.length:
             status = Status.BAD_DLC
         elif self.freshness < 0 and self._sync_epoch < 0:
@@ -401,9 +389,9 @@ class Receiver:
         else:
             wire = codec.wire_counter(data)
             width, mod = codec.counter_width, self._modulus
-            if self.freshness < 0:  # first frame after a sync: this epoch or the next ones
+            if self.freshness < 0:  # first frame after a sync: this epoch or the next two
                 status = Status.BAD_CRC
-                for k in range(self._sync_span):
+                for k in range(3):
                     fv = (((self._sync_epoch + k) << width) | wire) & self._fv_mask
                     status = self._decode_at(data, fv)
                     if status != Status.BAD_CRC:

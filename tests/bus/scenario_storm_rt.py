@@ -68,6 +68,20 @@ class Watch:
             self.pump()
 
 
+def stopped_nodes(d: Path, *procs: subprocess.Popen[bytes]) -> str:
+    """Stop the nodes and tell how they ended (for a failure message)."""
+    for proc in procs:
+        proc.send_signal(signal.SIGTERM)
+    codes = [proc.wait(timeout=30) for proc in procs]
+    try:
+        c = json.loads((d / "controller_summary.json").read_text())
+        return (f"exit codes {codes}; controller {c['final_state']} ({c['fault']}), events "
+                f"{[e['event'] for e in c['events']][:6]}, frames rejected "
+                f"{ {k: v for k, v in c['frames']['rejected'].items() if v} }")
+    except (OSError, ValueError, KeyError) as exc:
+        return f"exit codes {codes}; no controller summary ({exc})"
+
+
 def main() -> None:
     d = Path(tempfile.mkdtemp())
     w = Watch()
@@ -76,10 +90,14 @@ def main() -> None:
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     p = subprocess.Popen([PY, "-m", "plant_emulator.cli", *BUS, "--run-dir", str(d)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    w.until(lambda: State.ACTIVE in w.states_seen, "ACTIVE")
-    start = w.torque_frames
-    w.until(lambda: w.torque_frames - start >= TORQUE_FRAMES_BEFORE_STORM,
-            "torque frames while ACTIVE")
+    try:
+        w.until(lambda: State.ACTIVE in w.states_seen, "ACTIVE")
+        start = w.torque_frames
+        w.until(lambda: w.torque_frames - start >= TORQUE_FRAMES_BEFORE_STORM,
+                "torque frames while ACTIVE")
+    except SystemExit as exc:  # say what the nodes saw, from their own summaries
+        raise SystemExit(f"{exc}; states seen {sorted(s.name for s in w.states_seen)}; "
+                         f"{stopped_nodes(d, c, p)}") from None
     inj = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "inject", "random", *BUS, "--rate",
                             "5000", "--count", "100000", "--duration", "600"],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)

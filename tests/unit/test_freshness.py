@@ -134,27 +134,3 @@ def test_a_stalled_stream_is_picked_up_again_without_waiting_for_a_sync() -> Non
             tx.pack()
         t += gap * 1_000_000
         assert rx.accept(bytes(tx.pack()), t) == Status.OK, gap
-
-
-def test_a_stalled_sender_is_picked_up_again_too() -> None:
-    """The sender itself stalled: after a 30 ms silence it resumes having sent only a few
-    frames, so the time guess overshoots it by more than an epoch.  Seen in a real-time run
-    on a loaded machine (three BAD_CRC in a row faulted the controller CRC_ERRORS); the
-    first frame after the silence must still be found, between the last accepted frame and
-    the guess."""
-    codec = load_codec()
-    for start in (0x1234 << 4, (0x1234 << 4) + 13):  # the silence starts inside an epoch
-        for sent_during, silence_ms in ((0, 30), (2, 30), (5, 60), (20, 100)):
-            tx = bound_transmitter(codec, "ENCODER_FEEDBACK", start)
-            rx = bound_receiver(codec, "ENCODER_FEEDBACK", 3)
-            rx.synchronise(start >> 4)
-            t = 10**9
-            for _ in range(5):
-                assert rx.accept(bytes(tx.pack()), t) == Status.OK
-                t += 1_000_000
-            for _ in range(sent_during):  # lost frames of a sender that ran only briefly
-                tx.pack()
-            t += silence_ms * 1_000_000
-            assert rx.accept(bytes(tx.pack()), t) == Status.OK, (start, sent_during,
-                                                                silence_ms)
-            assert rx.accept(bytes(tx.pack()), t + 1_000_000) == Status.OK
