@@ -171,6 +171,7 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
     print(f"torque frames: {frames}")
     assert frames["accepted"] == p["torque_frames_accepted"]
     assert frames["applied"] >= 500  # the pair ran before the storm (500 frames seen)
+    print(f"controller states before the storm: {out['states_before_storm']}")
     assert frames["applied_not_sent"] == 0
 
 
