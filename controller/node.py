@@ -33,9 +33,16 @@ from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
 from uwarm_common.frames import ControllerStatus
 from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
-from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
+from uwarm_common.runlog import (
+    PARTIAL_SUFFIX,
+    FrameBytes,
+    RecordLog,
+    fill_frame_bytes,
+    record_fields,
+)
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.secoc import operator_key
+from uwarm_common.secured import check_profile_choice
 from uwarm_common.timing import (
     CpuMeter,
     histogram,
@@ -98,9 +105,13 @@ class ControllerNode:
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
                  run_dir: str | Path | None = None,
-                 hardware: Callable[[], Cia402ControllerHardware] | None = None) -> None:
-        """``hardware``: builds another profile's interface (default: the DBC profile's)."""
+                 hardware: Callable[[], Cia402ControllerHardware] | None = None,
+                 frame_key: bytes | None = None) -> None:
+        """``hardware``: builds another profile's interface (default: the DBC profile's);
+        ``frame_key``: the secured CAN FD profile's key (its DBC's cyclic frames are FD)."""
         check_protocol(codec)
+        if hardware is None:
+            check_profile_choice(codec, frame_key is not None)
         check_law_tables(codec)
         self.cfg = cfg
         self.clock = clock
@@ -109,7 +120,7 @@ class ControllerNode:
         self.hw: ControllerHardware | Cia402ControllerHardware = hardware() if hardware \
             else ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
                                     clock, key=operator_key(cfg.key_file),
-                                    lockstep=cfg.lockstep)
+                                    lockstep=cfg.lockstep, frame_key=frame_key)
         self.profile = "cia402" if isinstance(self.hw, Cia402ControllerHardware) else "dbc"
         self.phase_lock = cfg.phase_lock and self.hw.phase_lockable
         self.setup_error = ""
@@ -131,6 +142,13 @@ class ControllerNode:
                                 d / f"controller_timing{PARTIAL_SUFFIX}" if d else None)
         self.trace = RecordLog(record_fields(ControllerSample),
                                d / f"controller_trace{PARTIAL_SUFFIX}" if d else None)
+        # every torque frame sent, byte-exact (the plant logs those it accepted)
+        self.torque_tx = RecordLog(record_fields(FrameBytes),
+                                   d / f"controller_torque_tx{PARTIAL_SUFFIX}" if d else None)
+        self.tx_row = FrameBytes()
+        if isinstance(self.hw, ControllerHardware):
+            self.hw.log_torque = lambda data: self.torque_tx.append(
+                fill_frame_bytes(self.tx_row, data))
         self.cycle_row = ControllerCycle()
         self.sample_row = ControllerSample()
         self.status = ControllerStatus()
@@ -282,7 +300,7 @@ class ControllerNode:
         if 0 <= self.max_cycles <= self.runner.cycles:
             self.stop_reason = self.stop_reason or "duration reached"
             return True
-        error = self.timing.error or self.trace.error
+        error = self.timing.error or self.trace.error or self.torque_tx.error
         if error:
             self.stop_reason = f"log: {error}"
             return True
@@ -373,6 +391,7 @@ class ControllerNode:
             "role": "controller",
             "mode": "lockstep" if self.cfg.lockstep else "realtime",
             "profile": self.profile,
+            "secured_fd": self.profile == "dbc" and bool(getattr(self.hw, "secured", False)),
             "setup_error": self.setup_error,
             "rate_hz": self.cfg.rate_hz,
             "law": law.name if law else str(self.sup.law),
@@ -400,8 +419,9 @@ class ControllerNode:
             "frames": self.hw.frames_summary()
             | {"cycles_without_fresh_feedback": int(np.sum(~fresh)) if table.size else 0},
             "lyapunov": {"checked": ws.lyapunov_checked, "violations": ws.lyapunov_violations},
-            "log_rows_dropped": self.timing.dropped + self.trace.dropped,
-            "log_error": self.timing.error or self.trace.error,
+            "log_rows_dropped": self.timing.dropped + self.trace.dropped
+            + self.torque_tx.dropped,
+            "log_error": self.timing.error or self.trace.error or self.torque_tx.error,
             "events": self.sup.events[:200],
             "config": to_dict(self.cfg),
         }
@@ -411,4 +431,5 @@ class ControllerNode:
         d.mkdir(parents=True, exist_ok=True)
         self.timing.save_csv(d / "controller_timing.csv")
         self.trace.save_csv(d / "controller_trace.csv")
+        self.torque_tx.save_csv(d / "controller_torque_tx.csv")
         write_json_atomic(d / "controller_summary.json", self.summary())

@@ -33,7 +33,9 @@ def test_the_fd_profile_keeps_the_protocol_and_the_classic_dbc_is_not_secured() 
 def test_fd_frames_carry_freshness_and_a_cmac_cantools_reads() -> None:
     frame = _frames(1)[0]
     assert TQ.is_fd and len(frame) == 16
-    assert frame[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little") + frame[1:12])[:4]
+    # counter freshness: the high part the MAC covers is 0
+    assert frame[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little") + bytes(4)
+                                + frame[1:12])[:4]
     db = cantools.database.load_file(FD_DBC, strict=True)
     decoded = db.get_message_by_name("TORQUE_COMMAND").decode(frame)
     assert decoded["TorqueCmd_Freshness"] == 100 and decoded["TorqueCmd_Joint1"] == 12.5
@@ -94,3 +96,40 @@ def test_two_frames_in_one_microsecond_still_get_increasing_freshness() -> None:
     tx = SecuredTransmitter(TQ, KEY, clock_us=clock)
     rx = SecuredReceiver(TQ, KEY, clock_us=clock)
     assert [rx.accept(bytes(tx.pack())) for _ in range(3)] == [Status.OK] * 3
+
+
+def test_clock_freshness_macs_the_high_part_so_a_recording_one_wrap_old_fails() -> None:
+    """The frame carries the low 32 bits of the microsecond clock; a recording made 2^32 us
+    (71.6 min) earlier, replayed 0.5 s ahead of the genuine stream, lands inside the window
+    on the wire bits alone: the MAC over the high part refuses it."""
+    clock = FakeClock(5 * 2**32 + 123_456)
+    tx = SecuredTransmitter(TQ, KEY, clock_us=clock)
+    old = bytes(tx.pack())
+    assert old[12:16] == cmac(KEY, TQ.data_id.to_bytes(2, "little")
+                              + (5).to_bytes(4, "little") + old[1:12])[:4]
+    clock.us += 2**32 - 500_000  # one wrap later, less 0.5 s: the recording reads 0.5 s new
+    rx = SecuredReceiver(TQ, KEY, clock_us=clock)
+    assert rx.accept(old) == Status.BAD_MAC
+    assert rx.accept(bytes(tx.pack())) == Status.OK
+
+
+def test_busload_fd_prints_the_secured_profile(capsys) -> None:
+    from uwarm_hil.cli import main
+
+    assert main(["busload", "--fd"]) == 0
+    out = capsys.readouterr().out
+    assert "TORQUE_COMMAND          0x100  16    1ms   227" in out  # 34 + 193 bits, by hand
+    assert "  1000 kbit       26.1%" in out
+
+
+def test_a_forger_on_the_peers_stream_is_a_second_talker() -> None:
+    """Frames with a valid CRC that fail the MAC, interleaved with the genuine stream."""
+    from uwarm_common.conflict import InterleaveWatch
+
+    genuine, forged = _frames(200), _frames(200, key=bytes(16), start=10**6)
+    rx, watch = SecuredReceiver(TQ, KEY), InterleaveWatch()
+    verdicts = [watch.observe(rx.accept(f)) for f in genuine[:64]]
+    for g, f in zip(genuine[64:], forged[64:], strict=True):
+        verdicts += [watch.observe(rx.accept(f)), watch.observe(rx.accept(g))]
+    assert not any(verdicts[:64]) and any(verdicts)  # armed after 64, tripped on the forger
+    assert rx.rejected[Status.BAD_MAC] == 136 and rx.accepted == 200
