@@ -20,6 +20,7 @@ from typing import Any
 
 from uwarm_common.config import ConfigError
 from uwarm_common.timing import write_json_atomic
+from uwarm_hil.batch.sim import resolve_engine
 from uwarm_hil.campaigns import outputs
 from uwarm_hil.campaigns.runner import (
     Progress,
@@ -43,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="re-run scenario K alone through the scalar simulation")
     p.add_argument("--workers", type=int, default=0, help="local processes (default: all cores)")
     p.add_argument("--chunk", type=int, default=0, help="scenarios per task (default: spec/auto)")
+    p.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
+                   help="batch inner loop: compiled (numba) or numpy (default: numba if "
+                        "installed)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--dask", metavar="local:N", help="run on a local Dask cluster of N workers")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
@@ -138,7 +142,8 @@ def main(args: argparse.Namespace) -> int:
             _need_dask()
         if args.chunk < 0:
             raise ConfigError("--chunk must be >= 0")
-    except ConfigError as exc:
+        engine = resolve_engine(args.engine)
+    except (ConfigError, ValueError) as exc:
         print(f"uwarm-hil campaign: {exc}", file=sys.stderr)
         return 2
     folder = Path(args.out or f"results/campaigns/{spec.name}")
@@ -164,11 +169,11 @@ def main(args: argparse.Namespace) -> int:
     where = (f"{workers} local processes" if kind == "local" else
              f"Dask LocalCluster of {workers} workers" if address is None else f"Dask {address}")
     print(f"campaign {spec.name}: {spec.n} scenarios x {spec.duration_s:g} s in {len(parts)} "
-          f"chunks on {where}", file=sys.stderr)
+          f"chunks on {where} ({engine} engine)", file=sys.stderr)
     t0 = time.monotonic()
     progress = Progress(spec.n)
-    stream = (run_local(spec, parts, workers) if kind == "local"
-              else run_dask(spec, parts, address, workers))
+    stream = (run_local(spec, parts, workers, engine) if kind == "local"
+              else run_dask(spec, parts, address, workers, engine=engine))
     rows: list[dict[str, Any]] = []
     cpu = 0.0
     for part in stream:
@@ -177,7 +182,8 @@ def main(args: argparse.Namespace) -> int:
         progress.add(len(part.rows))
     wall = time.monotonic() - t0
     table = outputs.write_table(rows, folder)
-    info = {"where": where, "chunks": len(parts), "chunk_size": parts[0][1] - parts[0][0],
+    info = {"where": where, "engine": engine, "chunks": len(parts),
+            "chunk_size": parts[0][1] - parts[0][0],
             "wall_time_s": wall, "scenarios_per_s": spec.n / wall,
             "worker_cpu_time_s": cpu, "cpu_s_per_scenario": cpu / spec.n}
     summary = _report(folder, rows, spec, args.spec, info)

@@ -1,9 +1,9 @@
 """The batch simulator against the scalar code it vectorises, part by part and end to end.
 
-The end-to-end check runs 20 random scenarios (three laws, encoder resolutions, encoder
-noise, currents, frame loss, both plant models) through ``simulate_batch`` and, one by one,
-through the ordinary ``simulate``.  CI runs them over 2 s to stay quick; set
-UWARM_BATCH_AGREEMENT_S=10 for the full 10 s check.
+The end-to-end check runs 20 random scenarios (all five laws, encoder resolutions, encoder
+noise, currents, frame loss, both plant models) through ``simulate_batch``, with each engine
+(numba where installed, numpy), and, one by one, through the ordinary ``simulate``.  CI runs
+them over 2 s to stay quick; set UWARM_BATCH_AGREEMENT_S=10 for the full 10 s check.
 """
 
 from __future__ import annotations
@@ -22,12 +22,17 @@ from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams, accelerations, strip_drag_integrals
 from uwarm_hil import experiment
-from uwarm_hil.batch import arm, law
+from uwarm_hil.batch import arm, jit, law
 from uwarm_hil.batch.sim import Case, simulate_batch
 from uwarm_hil.batch.streams import GaussStream, UniformStream
 from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.sim import SimResult
 
 AGREEMENT_S = float(os.environ.get("UWARM_BATCH_AGREEMENT_S", "2"))
+ALL_LAWS = ("smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary", "sm_pidfc_fixed")
+ENGINES = [pytest.param("numba", marks=pytest.mark.skipif(not jit.AVAILABLE,
+                                                          reason="numba is not installed")),
+           "numpy"]
 
 
 def test_streams_are_the_scalar_random_streams() -> None:
@@ -47,7 +52,10 @@ def test_kfuzz_is_bit_equal_to_the_scalar_closed_form() -> None:
     s = np.concatenate([rng.uniform(-1.5, 1.5, 4000), np.linspace(-1, 1, 41)])
     d = np.concatenate([rng.uniform(-1.5, 1.5, 4000), np.linspace(-1, 1, 41)[::-1]])
     got = law.kfuzz_exact(s, d)
-    assert np.array_equal(got, [kfuzz_exact(a, b) for a, b in zip(s, d, strict=True)])
+    expected = [kfuzz_exact(a, b) for a, b in zip(s, d, strict=True)]
+    assert np.array_equal(got, expected)
+    if jit.AVAILABLE:
+        assert [jit._kfuzz(a, b) for a, b in zip(s, d, strict=True)] == expected
 
 
 def test_strip_drag_all_branches_bit_equal() -> None:
@@ -94,7 +102,7 @@ def random_cases(count: int, seed: int) -> list[Case]:
     rng = random.Random(seed)
     cases = []
     for i in range(count):
-        law_name = ("smc", "sm_pidfc_sign", "sm_pidfc_exp")[i % 3]
+        law_name = ALL_LAWS[i % len(ALL_LAWS)]
         cfg = experiment.controller_config("paper", law_name, rng.uniform(0.5, 2.0))
         cfg = replace(cfg, trajectory=Trajectory(rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8),
                                                  rng.uniform(4.0, 12.0)))
@@ -109,18 +117,26 @@ def random_cases(count: int, seed: int) -> list[Case]:
     return cases
 
 
-def test_twenty_random_scenarios_agree_with_the_scalar_simulation() -> None:
+@pytest.fixture(scope="module")
+def scalar_runs() -> tuple[list[Case], list[SimResult]]:
+    """20 random scenarios and their ordinary scalar simulations (shared by both engines)."""
     cases = random_cases(20, seed=5)
     # every feature is exercised somewhere in the set
-    assert {c.ctrl.law.law for c in cases} == {"smc", "sm_pidfc_sign", "sm_pidfc_exp"}
+    assert {c.ctrl.law.law for c in cases} == set(ALL_LAWS)
     assert any(c.drop_rate > 0 for c in cases) and any(c.plant.current.active for c in cases)
     assert any(c.plant.encoder_noise_counts > 0 for c in cases)
-    batch = simulate_batch(cases, AGREEMENT_S, record=True)
+    return cases, [c.simulate(AGREEMENT_S) for c in cases]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_twenty_random_scenarios_agree_with_the_scalar_simulation(
+        engine: str, scalar_runs: tuple[list[Case], list[SimResult]]) -> None:
+    cases, runs = scalar_runs
+    batch = simulate_batch(cases, AGREEMENT_S, record=True, engine=engine)  # type: ignore[arg-type]
     assert batch.q is not None
-    for i, c in enumerate(cases):
-        r = c.simulate(AGREEMENT_S)
+    for i, (c, r) in enumerate(zip(cases, runs, strict=True)):
         dq = np.max(np.abs(r.trace[:, 1:3] - batch.q[:, i, :]))
-        assert dq <= 1e-9, f"scenario {i}: max |dq| = {dq:.3g} rad"
+        assert dq <= 1e-9, f"scenario {i} ({c.ctrl.law.law}): max |dq| = {dq:.3g} rad"
         m = tracking_metrics(r.col("t"), r.trace[:, 1:3], r.trace[:, 5:7], r.trace[:, 7:9],
                              r.period)
         b = batch.metrics[i]
@@ -133,10 +149,11 @@ def test_twenty_random_scenarios_agree_with_the_scalar_simulation() -> None:
         assert b["lyapunov_checked"] == r.lyapunov_checked
 
 
-def test_cylinder_plant_and_ideal_measurement_agree() -> None:
+@pytest.mark.parametrize("engine", ENGINES)
+def test_cylinder_plant_and_ideal_measurement_agree(engine: str) -> None:
     cases = [replace(c, plant=replace(c.plant, model="cylinder"), measurement="ideal")
-             for c in random_cases(6, seed=9)]
-    batch = simulate_batch(cases, 0.5, record=True)
+             for c in random_cases(10, seed=9)]
+    batch = simulate_batch(cases, 0.5, record=True, engine=engine)  # type: ignore[arg-type]
     assert batch.q is not None
     for i, c in enumerate(cases):
         assert np.array_equal(c.simulate(0.5).trace[:, 1:3], batch.q[:, i, :])

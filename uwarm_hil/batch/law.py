@@ -1,6 +1,6 @@
 """``controller.laws.Law.step`` and the fuzzy tuner over a scenario axis.
 
-Each scenario has its own law (smc / sm_pidfc_sign / sm_pidfc_exp), gains and nominal model;
+Each scenario has its own law (any of ``controller.laws``' five), gains and nominal model;
 all laws are evaluated for every element and the result chosen by masks, in the scalar
 step's operation order (see ``uwarm_hil.batch.arm``).
 """
@@ -16,8 +16,11 @@ from controller.fuzzy import _OUT_INDEX
 from controller.laws import LawParams
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.batch.arm import Array, Coefficients, exact_map, terms
+from uwarm_hil.batch.jit import LAW_KINDS
 
-BATCH_LAWS = ("smc", "sm_pidfc_sign", "sm_pidfc_exp")  # the paper's three, vectorised
+BATCH_LAWS = LAW_KINDS  # all five; their index is the compiled kernel's law code
+PID_LAWS = ("sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")  # PID surface, integral
+EXP_LAWS = ("sm_pidfc_exp", "sm_pidfc_fixed")  # the exp(-alpha/|s|) sign(s) switch
 OUT_INDEX = np.array(_OUT_INDEX, dtype=np.intp)
 
 
@@ -74,12 +77,19 @@ class BatchLaw:
         self.dt = dt
         self.coef = Coefficients.of(nominal)
         kinds = [p.law for p in params]
-        self.pid = np.array([k != "smc" for k in kinds])
-        self.exp = np.array([k == "sm_pidfc_exp" for k in kinds])
+        unknown = sorted(set(kinds) - set(BATCH_LAWS))
+        if unknown:
+            raise ValueError(f"the batch simulator has no law {unknown[0]!r}")
+        self.kind = np.array([BATCH_LAWS.index(k) for k in kinds], dtype=float)
+        self.pid = np.array([k in PID_LAWS for k in kinds])
+        self.exp = np.array([k in EXP_LAWS for k in kinds])
+        self.fixed = np.array([k == "sm_pidfc_fixed" for k in kinds])
+        self.boundary = np.array([k == "smc_boundary" for k in kinds])
+        self.any_boundary = bool(self.boundary.any())
         self.exp_idx = np.flatnonzero(self.exp)
         self.any_pid = bool(self.pid.any())
         self.lam = _pair([p.lam for p in params])
-        self.lam2 = _pair([p.lam2 if p.law != "smc" else (0.0, 0.0) for p in params])
+        self.lam2 = _pair([p.lam2 if p.law in PID_LAWS else (0.0, 0.0) for p in params])
         self.smc_gain = _pair([p.smc_gain for p in params])
         self.n1 = _pair([p.n1 for p in params])
         self.n2 = _pair([p.n2 for p in params])
@@ -91,6 +101,8 @@ class BatchLaw:
         self.band = np.array([p.lyapunov_band for p in params])
         self.inv_s = np.array([1.0 / p.fuzzy.s_scale for p in params])
         self.inv_sd = np.array([1.0 / p.fuzzy.sdot_scale for p in params])
+        self.inv_phi = np.array([1.0 / p.phi for p in params])
+        self.kfixed = np.array([p.kfuzz_fixed for p in params])
         z = np.zeros
         self.s = (z(n), z(n))
         self.sdot = (z(n), z(n))
@@ -114,6 +126,13 @@ class BatchLaw:
             e = exact_map(math.exp, arg) * np.sign(se)
             sw[idx] = np.where(se != 0.0, e, 0.0)
         return sw
+
+    def _smc(self, i: int, s: Array, teq: Array) -> Array:
+        """tau_eq + K sign(s), or K sat(s / phi) where the law is smc_boundary."""
+        sw = np.sign(s)
+        if self.any_boundary:
+            sw = np.where(self.boundary, np.clip(s * self.inv_phi, -1.0, 1.0), sw)
+        return teq + self.smc_gain[i] * sw
 
     def step(self, q1: Array, q2: Array, qd1: Array, qd2: Array, ref: Sequence[Array],
              active: Array | None = None) -> tuple[Array, Array]:
@@ -146,14 +165,15 @@ class BatchLaw:
                     kf = np.where(fin, kfuzz_exact(np.where(fin, s * self.inv_s, 0.0),
                                                    np.where(fin, sdot * self.inv_sd, 0.0)),
                                   1.0)
+                kf = np.where(self.fixed, self.kfixed, kf)
                 kf = np.where(self.pid, kf, self.kfuzz[i])
                 k1 = self.n1[i] * kf
                 k2 = self.n2[i] * kf
                 tau_pid = teq + k1 * self._switch(s) + k2 * s
-                tau = np.where(self.pid, tau_pid, teq + self.smc_gain[i] * np.sign(s))
+                tau = np.where(self.pid, tau_pid, self._smc(i, s, teq))
             else:
                 kf = self.kfuzz[i]
-                tau = teq + self.smc_gain[i] * np.sign(s)
+                tau = self._smc(i, s, teq)
             limit = self.tau_max[i]
             bad = ~np.isfinite(tau)
             self.non_finite |= use & bad

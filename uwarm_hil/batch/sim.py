@@ -16,13 +16,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 
 from controller.config import ControllerConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.codec import load_codec
+from uwarm_hil.batch import jit
 from uwarm_hil.batch.arm import Array, Coefficients, accelerations
 from uwarm_hil.batch.law import BatchLaw
 from uwarm_hil.batch.streams import GaussStream, UniformStream
@@ -92,13 +93,35 @@ class _Streams:
         return self.block[:, 2 * j], self.block[:, 2 * j + 1]
 
 
-def simulate_batch(cases: Sequence[Case], duration: float, record: bool = False) -> BatchResult:
-    """All ``cases`` over ``duration``; ``record`` keeps the true q trace (tests)."""
+Engine = Literal["auto", "numba", "numpy"]
+
+
+def resolve_engine(engine: str) -> Engine:
+    """"auto" is numba where it is installed, numpy otherwise."""
+    if engine == "auto":
+        return "numba" if jit.AVAILABLE else "numpy"
+    if engine == "numba" and not jit.AVAILABLE:
+        raise ValueError("engine 'numba' needs numba: pip install -e '.[fast]'")
+    if engine == "numba":
+        return "numba"
+    if engine == "numpy":
+        return "numpy"
+    raise ValueError(f"engine {engine!r}: expected auto, numba or numpy")
+
+
+def simulate_batch(cases: Sequence[Case], duration: float, record: bool = False,
+                   engine: Engine = "auto") -> BatchResult:
+    """All ``cases`` over ``duration``; ``record`` keeps the true q trace (tests).
+
+    ``engine``: the compiled per-scenario loop (numba) or the vectorised numpy one; both
+    are the scalar simulation to the bit."""
+    use = resolve_engine(engine)
     with np.errstate(divide="ignore", invalid="ignore"):  # b = 0 branches, overridden
-        return _simulate_batch(cases, duration, record)
+        return _simulate_batch(cases, duration, record, use == "numba")
 
 
-def _simulate_batch(cases: Sequence[Case], duration: float, record: bool) -> BatchResult:
+def _simulate_batch(cases: Sequence[Case], duration: float, record: bool,
+                    compiled: bool) -> BatchResult:
     n = len(cases)
     ctrls = [c.ctrl for c in cases]
     plants = [c.plant for c in cases]
@@ -162,6 +185,17 @@ def _simulate_batch(cases: Sequence[Case], duration: float, record: bool) -> Bat
     torque_counts = np.zeros((steps, n, 2), dtype=np.int16)
     q_trace = np.zeros((steps, n, 2)) if record else None
 
+    if compiled:
+        sim = np.stack([cpr / (2.0 * math.pi), rad_per_count, ab_alpha, ab_beta, noise_sigma,
+                        base_x, base_y, gm_k, gm_g, gm_on, cur_on, drop_p, limit, a1, a2, w,
+                        a1w, a2w, a1ww, a2ww], axis=1)
+        final, lyap = _run_compiled(law, plant_k, sim, x0, x1, x2, x3, steps, period,
+                                    substeps, model == "cylinder", measurement == "encoder",
+                                    (scale, offset, tmin, tmax), noise, gm, loss, sum_e2, max_e,
+                                    sat_periods, torque_counts, q_trace)
+        metrics = _metrics(cases, steps, period, sum_e2, max_e, sat_periods, torque_counts,
+                           scale, offset, lyap, final, tau_max)
+        return BatchResult(metrics, q_trace, final)
     h = period / substeps
     half = 0.5 * h
     sixth = h / 6.0
@@ -269,14 +303,54 @@ def _simulate_batch(cases: Sequence[Case], duration: float, record: bool) -> Bat
                               x2 + sixth * (k1a + 2.0 * k2a + 2.0 * k3a + k4a),
                               x3 + sixth * (k1b + 2.0 * k2b + 2.0 * k3b + k4b))
     final = np.stack([x0, x1, x2, x3], axis=1)
+    lyap = np.stack([law.lyapunov_checked, law.lyapunov_violations], axis=1)
     metrics = _metrics(cases, steps, period, sum_e2, max_e, sat_periods, torque_counts,
-                       scale, offset, law, final, tau_max)
+                       scale, offset, lyap, final, tau_max)
     return BatchResult(metrics, q_trace, final)
+
+
+def _run_compiled(law: BatchLaw, plant_k: Coefficients, sim: Array, x0: Array, x1: Array,
+                  x2: Array, x3: Array, steps: int, period: float, substeps: int,
+                  cylinder: bool, encoder: bool, codec: tuple[float, float, float, float],
+                  noise: _Streams, gm: _Streams, loss: _Streams, sum_e2: Array, max_e: Array,
+                  sat_periods: Array, torque_counts: Array, q_trace: Array | None
+                  ) -> tuple[Array, Array]:
+    """The period loop in ``jit.run_block``, a block of random numbers at a time; fills
+    the metric accumulators in place and returns (final state, Lyapunov counts)."""
+    n = law.n
+    lp = np.stack([law.kind, law.pid.astype(float), *law.lam, *law.lam2, *law.smc_gain,
+                   *law.n1, *law.n2, *law.tau_max, law.alpha, law.bound, law.beta, law.eta,
+                   law.band, law.inv_s, law.inv_sd, law.inv_phi, law.kfixed], axis=1)
+    par = np.ascontiguousarray(np.concatenate([lp, sim], axis=1))
+    assert par.shape[1] == len(jit.PARAM_FIELDS)
+
+    def coef(k: Coefficients) -> Array:
+        return np.ascontiguousarray(np.stack([getattr(k, f) for f in jit.COEF_FIELDS], axis=1))
+
+    state = np.zeros((n, len(jit.STATE_FIELDS)))
+    state[:, jit.X0], state[:, jit.X1], state[:, jit.X2], state[:, jit.X3] = x0, x1, x2, x3
+    state[:, jit.SINCE] = 1.0
+    counts = np.zeros((n, len(jit.COUNT_FIELDS)), dtype=np.int64)
+    trace = q_trace if q_trace is not None else np.zeros((1, 1, 2))
+    pk, nk = coef(plant_k), coef(law.coef)
+    for k in range(0, steps, BLOCK):
+        todo = min(BLOCK, steps - k)
+        noise.refill(todo)
+        gm.refill(todo)
+        loss.refill(todo)
+        jit.run_block(k, todo, period, substeps, cylinder, encoder, np.array(codec), par, pk,
+                      nk, state, counts, noise.block, gm.block, loss.block, torque_counts,
+                      trace, q_trace is not None)
+    sum_e2[:, 0], sum_e2[:, 1] = state[:, jit.SUM_E2_0], state[:, jit.SUM_E2_1]
+    max_e[:, 0], max_e[:, 1] = state[:, jit.MAX_E0], state[:, jit.MAX_E1]
+    sat_periods[:] = counts[:, jit.SAT]
+    final = state[:, [jit.X0, jit.X1, jit.X2, jit.X3]].copy()
+    return final, counts[:, [jit.LYAP_CHECKED, jit.LYAP_VIOL]]
 
 
 def _metrics(cases: Sequence[Case], steps: int, period: float, sum_e2: Array, max_e: Array,
              sat_periods: Array, torque_counts: Array, scale: float, offset: float,
-             law: BatchLaw, final: Array, tau_max: Array) -> list[dict[str, Any]]:
+             lyap: Array, final: Array, tau_max: Array) -> list[dict[str, Any]]:
     t = np.arange(steps) * period
     out = []
     for i, c in enumerate(cases):
@@ -285,7 +359,7 @@ def _metrics(cases: Sequence[Case], steps: int, period: float, sum_e2: Array, ma
         ref = np.stack([tr.amplitude1 * (1.0 - np.cos(wt)), tr.amplitude2 * np.sin(wt)], axis=1)
         motion = ref - ref.mean(axis=0)
         tau = torque_counts[:, i, :] * scale + offset
-        checked = int(law.lyapunov_checked[i])
+        checked = int(lyap[i, 0])
         m: dict[str, Any] = {
             "percent_tracking_error": float(
                 100.0 * np.sqrt((sum_e2[i, 0] + sum_e2[i, 1]) / steps)
@@ -295,8 +369,8 @@ def _metrics(cases: Sequence[Case], steps: int, period: float, sum_e2: Array, ma
             **torque_metrics(tau, period),
             "saturation_time_s": float(sat_periods[i] * period),
             "lyapunov_checked": checked,
-            "lyapunov_violations": int(law.lyapunov_violations[i]),
-            "lyapunov_violation_rate": int(law.lyapunov_violations[i]) / checked
+            "lyapunov_violations": int(lyap[i, 1]),
+            "lyapunov_violation_rate": int(lyap[i, 1]) / checked
             if checked else 0.0,
             "diverged": bool(not np.all(np.isfinite(final[i]))),
         }

@@ -3,7 +3,8 @@
 ``random.Random(seed)`` and numpy's legacy ``RandomState`` are the same Mersenne Twister with
 the same 53-bit ``random()``; copying the state makes numpy draw the identical sequence.
 ``gauss`` is CPython's Box-Muller pair (cos part first, sin part cached for the next call),
-evaluated with ``math`` so every value is bit-equal to the scalar plant's.
+evaluated with ``math`` (or compiled, ``uwarm_hil.batch.jit``) so every value is bit-equal
+to the scalar plant's.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import random
 
 import numpy as np
 
+from uwarm_hil.batch import jit
 from uwarm_hil.batch.arm import exact_map
 
 TWOPI = 2.0 * math.pi
@@ -41,6 +43,8 @@ class GaussStream:
         if n % 2:
             raise ValueError("GaussStream draws whole Box-Muller pairs: n must be even")
         u = self._u.take(n)
+        if jit.AVAILABLE:
+            return jit.box_muller(u)  # the same libm calls, compiled
         x2pi = u[0::2] * TWOPI
         g2rad = np.sqrt(-2.0 * exact_map(math.log, 1.0 - u[1::2]))
         out = np.empty(n)

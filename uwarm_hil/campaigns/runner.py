@@ -19,7 +19,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from uwarm_hil.batch.sim import simulate_batch
+from uwarm_hil.batch.sim import Engine, simulate_batch
 from uwarm_hil.campaigns.spec import Spec
 from uwarm_hil.metrics import saturation_time_s, tracking_metrics
 
@@ -62,13 +62,13 @@ class ChunkResult:
     cpu_s: float  # the worker's CPU time for the chunk (load-independent cost)
 
 
-def run_chunk(spec: Spec, start: int, stop: int) -> ChunkResult:
+def run_chunk(spec: Spec, start: int, stop: int, engine: Engine = "auto") -> ChunkResult:
     """Scenarios start..stop-1 through the batch simulator: one row each."""
     cpu0 = time.process_time()
     drawn = [spec.draw(i) for i in range(start, stop)]
     cases = [spec.case(i) for i in range(start, stop)]
     with np.errstate(all="ignore"):  # a diverging scenario is reported, not raised
-        result = simulate_batch(cases, spec.duration_s)
+        result = simulate_batch(cases, spec.duration_s, engine=engine)
     rows = []
     for i, (params, m) in enumerate(zip(drawn, result.metrics, strict=True)):
         metrics = _diverged_row() if m["diverged"] else flatten(m)
@@ -139,19 +139,20 @@ class Progress:
 Chunk = tuple[int, int]
 
 
-def run_local(spec: Spec, parts: list[Chunk], workers: int) -> Iterator[ChunkResult]:
+def run_local(spec: Spec, parts: list[Chunk], workers: int,
+              engine: Engine = "auto") -> Iterator[ChunkResult]:
     if workers <= 1:
         for a, b in parts:
-            yield run_chunk(spec, a, b)
+            yield run_chunk(spec, a, b, engine)
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_chunk, spec, a, b) for a, b in parts]
+        futures = [pool.submit(run_chunk, spec, a, b, engine) for a, b in parts]
         for f in as_completed(futures):
             yield f.result()
 
 
 def run_dask(spec: Spec, parts: list[Chunk], address: str | None, local_workers: int,
-             processes: bool = True) -> Iterator[ChunkResult]:
+             processes: bool = True, engine: Engine = "auto") -> Iterator[ChunkResult]:
     """On a Dask scheduler at ``address``, or on a LocalCluster of ``local_workers``."""
     from distributed import Client, LocalCluster
     from distributed import as_completed as dask_completed
@@ -162,7 +163,8 @@ def run_dask(spec: Spec, parts: list[Chunk], address: str | None, local_workers:
                                processes=processes, dashboard_address=None)
     client = Client(address if address is not None else cluster)
     try:
-        futures = [client.submit(run_chunk, spec, a, b, key=f"campaign-{spec.seed}-{a}-{b}",
+        futures = [client.submit(run_chunk, spec, a, b, engine,
+                                 key=f"campaign-{spec.seed}-{a}-{b}",
                                  retries=3, pure=False) for a, b in parts]
         for f in dask_completed(futures):
             yield f.result()
