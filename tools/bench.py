@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -180,8 +181,9 @@ def campaign_cases(n: int) -> list[Any]:
     return [spec.case(i % spec.n) for i in range(n)]
 
 
-def bench_batch(n: int, duration: float) -> tuple[float, float]:
-    """CPU seconds per scenario: (batch of n, scalar ``simulate``), same run, one core.
+def bench_batch(n: int, duration: float, engines: tuple[str, ...]) -> tuple[list[float], float]:
+    """CPU seconds per scenario: ([batch of n per engine], scalar ``simulate``), same run,
+    one core.
 
     CPU time (process_time), not wall time: both sides are single-threaded and CPU-bound, and
     on this shared machine other jobs' load swings wall times by several times within a run.
@@ -197,36 +199,70 @@ def bench_batch(n: int, duration: float) -> tuple[float, float]:
         return (time.process_time() - t0) / 3
 
     before = scalar()
-    t0 = time.process_time()
-    simulate_batch(cases, duration)
-    batch = (time.process_time() - t0) / n
+    batch = []
+    for engine in engines:
+        simulate_batch(cases[:1], 0.01, engine=engine)  # numba: compile or load the cache
+        t0 = time.process_time()
+        simulate_batch(cases, duration, engine=engine)
+        batch.append((time.process_time() - t0) / n)
     return batch, (before + scalar()) / 2
 
 
-def bench_batch_memory(n: int, duration: float) -> float:
-    """Peak memory [MB] numpy and Python allocate while one batch of n runs (tracemalloc)."""
+def bench_batch_memory(n: int, duration: float, engine: str) -> float:
+    """Peak memory [MB] numpy and Python allocate while one batch of n runs (tracemalloc;
+    the compiled loop allocates nothing of its own)."""
     import tracemalloc
 
     from uwarm_hil.batch.sim import simulate_batch
 
     cases = campaign_cases(n)
+    simulate_batch(cases[:1], 0.01, engine=engine)
     tracemalloc.start()
-    simulate_batch(cases, duration)
+    simulate_batch(cases, duration, engine=engine)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return peak / 1e6
 
 
+def bench_first_call(cold: bool) -> float:
+    """Wall seconds of a fresh process's first compiled batch call, minus its second call:
+    with numba's on-disk cache, or (``cold``) with an empty cache folder, compiling."""
+    code = f"""if True:
+    import time, sys
+    sys.path.insert(0, {str(ROOT / "tools")!r})
+    import bench
+    from uwarm_hil.batch.sim import simulate_batch
+    cases = bench.campaign_cases(1)
+    t0 = time.perf_counter(); simulate_batch(cases, 0.01, engine="numba")
+    t1 = time.perf_counter(); simulate_batch(cases, 0.01, engine="numba")
+    t2 = time.perf_counter(); print((t1 - t0) - (t2 - t1))
+"""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache} if cold else None
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env=env)
+    return float(r.stdout.strip())
+
+
 def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
+    from uwarm_hil.batch import jit
+
+    engines = ("numba", "numpy") if jit.AVAILABLE else ("numpy",)
     rows = []
     d = 1.0 if q else 2.0
     for n in (256, 1024):
-        b, s = bench_batch(n, d)
-        rows.append((f"batch simulator, {n} campaign scenarios x {d:g} s, one core, CPU time",
-                     f"{b * 1e3:.1f} ms/scenario",
-                     f"{s * 1e3:.0f} ms/scenario (scalar simulate)", f"{s / b:.1f}x"))
-    mem = {n: bench_batch_memory(n, d) for n in (64, 256, 1024)}
-    rows.append((f"batch memory per chunk, peak, {d:g} s of motion",
+        per_engine, s = bench_batch(n, d, engines)
+        for engine, b in zip(engines, per_engine, strict=True):
+            rows.append((f"batch simulator ({engine}), {n} campaign scenarios x {d:g} s, one "
+                         "core, CPU time", f"{b * 1e3:.1f} ms/scenario",
+                         f"{s * 1e3:.0f} ms/scenario (scalar simulate)", f"{s / b:.1f}x"))
+    if jit.AVAILABLE:
+        rows.append(("batch simulator (numba), first call in a fresh process",
+                     f"{bench_first_call(False):.1f} s with the disk cache",
+                     f"{bench_first_call(True):.1f} s compiling (empty cache)", "-"))
+    dm = 2.0 if q else 10.0
+    mem = {n: bench_batch_memory(n, dm, engines[0]) for n in (256, 1024)}
+    rows.append((f"batch memory per chunk, peak, {dm:g} s of motion ({engines[0]})",
                  ", ".join(f"N={n}: {m:.0f} MB" for n, m in mem.items()),
                  "includes the int16 torque trace, 4 B per scenario-period", "-"))
     return rows
@@ -237,7 +273,8 @@ def merge_rows(path: Path, rows: list[tuple[str, str, str, str]]) -> str:
     lines = path.read_text().splitlines() if path.exists() else [
         "# Benchmarks", "", "| what | measured | reference (same run) | ratio |",
         "|---|---|---|---|"]
-    prefixes = tuple(f"| {r[0].split(',')[0]}" for r in rows)
+    # a row's key is its text before the first "," or "(": a rerun replaces older spellings
+    prefixes = tuple(f"| {re.split(r'[,(]', r[0])[0].strip()}" for r in rows)
     lines = [ln for ln in lines if not ln.startswith(prefixes)]
     last = max(i for i, ln in enumerate(lines) if ln.startswith("|"))
     lines[last + 1:last + 1] = [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]

@@ -13,7 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-COLOURS = {"smc": "tab:red", "sm_pidfc_sign": "tab:orange", "sm_pidfc_exp": "tab:blue"}
+COLOURS = {"smc": "tab:red", "sm_pidfc_sign": "tab:orange", "sm_pidfc_exp": "tab:blue",
+           "smc_boundary": "tab:purple", "sm_pidfc_fixed": "tab:green"}
 
 
 def _ok(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
