@@ -24,7 +24,7 @@ from uwarm_common.arm_model import ArmParams, accelerations, strip_drag_integral
 from uwarm_hil import experiment
 from uwarm_hil.batch import arm, jit, law
 from uwarm_hil.batch.sim import Case, simulate_batch
-from uwarm_hil.batch.streams import GaussStream, UniformStream
+from uwarm_hil.batch.streams import GaussStream, UniformStream, box_muller
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.sim import SimResult
 
@@ -42,6 +42,10 @@ def test_streams_are_the_scalar_random_streams() -> None:
         g = GaussStream(seed)
         got = np.concatenate([g.take(1000), g.take(500), g.take(1500)])
         assert np.array_equal(got, expected)
+        uniforms = UniformStream(seed).take(3000)  # both Box-Muller paths, whichever is used
+        assert np.array_equal(box_muller(uniforms), expected)
+        if jit.AVAILABLE:
+            assert np.array_equal(jit.box_muller(uniforms), expected)
         r = random.Random(seed)
         u = UniformStream(seed)
         assert np.array_equal(u.take(777), [r.random() for _ in range(777)])

@@ -45,9 +45,14 @@ class GaussStream:
         u = self._u.take(n)
         if jit.AVAILABLE:
             return jit.box_muller(u)  # the same libm calls, compiled
-        x2pi = u[0::2] * TWOPI
-        g2rad = np.sqrt(-2.0 * exact_map(math.log, 1.0 - u[1::2]))
-        out = np.empty(n)
-        out[0::2] = exact_map(math.cos, x2pi) * g2rad
-        out[1::2] = exact_map(math.sin, x2pi) * g2rad
-        return out
+        return box_muller(u)
+
+
+def box_muller(u: np.ndarray) -> np.ndarray:
+    """CPython's ``gauss`` pairs from its uniforms (angle, radius), through ``math``."""
+    x2pi = u[0::2] * TWOPI
+    g2rad = np.sqrt(-2.0 * exact_map(math.log, 1.0 - u[1::2]))
+    out = np.empty(u.size)
+    out[0::2] = exact_map(math.cos, x2pi) * g2rad
+    out[1::2] = exact_map(math.sin, x2pi) * g2rad
+    return out
