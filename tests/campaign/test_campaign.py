@@ -120,6 +120,30 @@ def test_scalar_rerun_equals_batch_rows(spec_file: Path) -> None:
                 assert v == row[key], key
 
 
+def test_all_five_laws_both_engines_and_the_scalar_rerun_agree() -> None:
+    import tomllib
+
+    from uwarm_hil.batch import jit
+
+    data = tomllib.loads(SPEC)
+    data["law"]["law"] = {"choice": ["smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary",
+                                     "sm_pidfc_fixed"]}
+    data["campaign"]["n"] = 12
+    spec = parse_spec(data)
+    rows = run_chunk(spec, 0, spec.n, "numpy").rows
+    assert {r["law.law"] for r in rows} == {"smc", "sm_pidfc_sign", "sm_pidfc_exp",
+                                           "smc_boundary", "sm_pidfc_fixed"}
+    if jit.AVAILABLE:
+        assert run_chunk(spec, 0, spec.n, "numba").rows == rows
+    for row in rows:
+        if row["law.law"] in ("smc_boundary", "sm_pidfc_fixed"):
+            alone = run_scalar(spec, row["index"])
+            assert alone["chattering_tv_nm_per_s"] == row["chattering_tv_nm_per_s"]
+            assert math.isclose(alone["percent_tracking_error"], row["percent_tracking_error"],
+                                rel_tol=1e-9)
+            assert alone["max_error_rad"] == row["max_error_rad"]
+
+
 def test_dask_local_cluster_equals_the_local_run(spec_file: Path) -> None:
     pytest.importorskip("distributed")
     spec = load_spec(spec_file)
