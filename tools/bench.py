@@ -225,7 +225,7 @@ def bench_batch_memory(n: int, duration: float, engine: str) -> float:
 
 
 def bench_first_call(cold: bool) -> float:
-    """Wall seconds of a fresh process's first compiled batch call, minus its second call:
+    """CPU seconds of a fresh process's first compiled batch call, minus its second call:
     with numba's on-disk cache, or (``cold``) with an empty cache folder, compiling."""
     code = f"""if True:
     import time, sys
@@ -233,15 +233,21 @@ def bench_first_call(cold: bool) -> float:
     import bench
     from uwarm_hil.batch.sim import simulate_batch
     cases = bench.campaign_cases(1)
-    t0 = time.perf_counter(); simulate_batch(cases, 0.01, engine="numba")
-    t1 = time.perf_counter(); simulate_batch(cases, 0.01, engine="numba")
-    t2 = time.perf_counter(); print((t1 - t0) - (t2 - t1))
+    t0 = time.process_time(); simulate_batch(cases, 0.01, engine="numba")
+    t1 = time.process_time(); simulate_batch(cases, 0.01, engine="numba")
+    t2 = time.process_time(); print((t1 - t0) - (t2 - t1))
 """
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache} if cold else None
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            env=env)
     return float(r.stdout.strip())
+
+
+def first_call_row() -> tuple[str, str, str, str]:
+    return ("batch simulator (numba), first call in a fresh process, CPU time",
+            f"{bench_first_call(False):.1f} s with the disk cache",
+            f"{bench_first_call(True):.1f} s compiling (empty cache)", "-")
 
 
 def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
@@ -257,9 +263,7 @@ def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
                          "core, CPU time", f"{b * 1e3:.1f} ms/scenario",
                          f"{s * 1e3:.0f} ms/scenario (scalar simulate)", f"{s / b:.1f}x"))
     if jit.AVAILABLE:
-        rows.append(("batch simulator (numba), first call in a fresh process",
-                     f"{bench_first_call(False):.1f} s with the disk cache",
-                     f"{bench_first_call(True):.1f} s compiling (empty cache)", "-"))
+        rows.append(first_call_row())
     dm = 2.0 if q else 10.0
     mem = {n: bench_batch_memory(n, dm, engines[0]) for n in (256, 1024)}
     rows.append((f"batch memory per chunk, peak, {dm:g} s of motion ({engines[0]})",
