@@ -26,6 +26,7 @@ import numpy as np
 from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
+from controller.feedback_clock import FeedbackClock
 from controller.hardware import ControllerHardware
 from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
 from controller.supervisor import Supervisor
@@ -140,6 +141,7 @@ class ControllerNode:
         self.torque1 = self.torque2 = 0.0
         self.ref_time_cycles = 0  # reference time in periods since activation
         self.used_counter = -1  # feedback counter the law last stepped on
+        self.feedback_clock = FeedbackClock(self.period_ns)  # real time: periods from arrivals
         self.rejected = 0  # frames rejected since the last record
         self.stepped = False  # the law ran this cycle
         self._prev_wake = 0
@@ -191,12 +193,15 @@ class ControllerNode:
             self.core.reset()
             self.ref_time_cycles = 0
             self.used_counter = -1
+            self.feedback_clock.reset()
         self.stepped = False
         if sup.state == State.ACTIVE and hw.fresh:
             # feedback periods since the frame the law last used (> 1 after lost frames)
             steps = (fb.counter - self.used_counter) % self.counter_modulus \
                 if self.used_counter >= 0 else 1
             self.used_counter = fb.counter
+            if not self.cfg.lockstep:  # a plant that stalled sent one frame for many periods
+                steps = self.feedback_clock.periods(max(1, steps), fb.arrival_ns)
             if sup.trajectory_running:
                 self.ref_time_cycles += steps if self.ref_time_cycles else 1
             t = (self.ref_time_cycles - 1) * self.cfg.period
@@ -399,6 +404,7 @@ class ControllerNode:
             "frames": self.hw.frames_summary()
             | {"cycles_without_fresh_feedback": int(np.sum(~fresh)) if table.size else 0},
             "lyapunov": {"checked": ws.lyapunov_checked, "violations": ws.lyapunov_violations},
+            "samples_spanning_more_periods_than_counted": self.feedback_clock.corrected,
             "log_rows_dropped": self.timing.dropped + self.trace.dropped,
             "log_error": self.timing.error or self.trace.error,
             "events": self.sup.events[:200],

@@ -1,0 +1,41 @@
+"""The real-time run's torque chattering comes from plant stalls the counter cannot see, and
+the arrival clock removes it (uwarm_hil.timing_sim reproduces the measured timing)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from controller.config import load_controller_config, with_model_error
+from plant_emulator.plant import PlantConfig
+from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.timing_sim import RealtimeTiming, simulate_timing
+
+DURATION = 5.0
+OPERATING_POINT = Path(__file__).resolve().parents[2] / "configs" / "operating-point.toml"
+
+
+def _tv(timing: RealtimeTiming, clock: bool) -> tuple[float, float]:
+    base = load_controller_config(OPERATING_POINT)
+    ctrl = replace(base, nominal=with_model_error(base.nominal, 0.3))
+    plant = PlantConfig(model="cylinder")
+    plant = replace(plant, current=replace(plant.current, speed=0.2))
+    r = simulate_timing(ctrl, plant, DURATION, timing, use_arrival_clock=clock)
+    m = tracking_metrics(r.t, r.q, r.qref, r.tau, ctrl.period)
+    return m["percent_tracking_error"], m["chattering_tv_nm_per_s"]
+
+
+def test_plant_stalls_chatter_with_the_counter_alone_not_with_the_arrival_clock() -> None:
+    """Measured (5 s, cylinder, +-30 %, 0.2 m/s, operating point): lockstep timing
+    0.292 % / 27.0 N m/s; 17 stalls, counter only 0.302 % / 96.2; arrival clock 0.292 % /
+    27.9; every effect (latency, unused frames, stalls) with the clock 0.290 % / 30.7."""
+    ideal = RealtimeTiming(latency_substeps=0, unused_rate=0.0, stalls_per_s=0.0)
+    stalls = RealtimeTiming(latency_substeps=0, unused_rate=0.0)
+    e_ideal, tv_ideal = _tv(ideal, clock=False)
+    e_counter, tv_counter = _tv(stalls, clock=False)
+    e_clock, tv_clock = _tv(stalls, clock=True)
+    assert tv_counter > 2.5 * tv_ideal, (tv_counter, tv_ideal)
+    assert tv_clock < 1.1 * tv_ideal, (tv_clock, tv_ideal)
+    assert e_clock < e_counter
+    _, tv_all = _tv(RealtimeTiming(), clock=True)
+    assert tv_all < 1.25 * tv_ideal, (tv_all, tv_ideal)
