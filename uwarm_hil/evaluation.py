@@ -26,6 +26,8 @@ def metrics_of(result: SimResult) -> dict[str, Any]:
     m = tracking_metrics(result.col("t"), tr[:, 1:3], tr[:, 5:7], tr[:, 7:9], result.period)
     m["lyapunov_violation_rate"] = (result.lyapunov_violations / result.lyapunov_checked
                                     if result.lyapunov_checked else 0.0)
+    m["lyapunov_checked"] = result.lyapunov_checked
+    m["lyapunov_violations"] = result.lyapunov_violations
     return m
 
 

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controller.fuzzy import mamdani_centroid  # noqa: E402
+from uwarm_hil.numfmt import sig3  # noqa: E402
 
 
 def fuzzy_surface_figure(path: Path) -> Path:
@@ -31,22 +32,38 @@ def fuzzy_surface_figure(path: Path) -> Path:
 
 
 def comparison_figure(path: Path, folder: Path, laws: Sequence[str], plant: str) -> Path:
-    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
-    for law in laws:
-        f = folder / law / "trace.npz"
-        if not f.exists():
-            continue
-        tr = np.load(f)["trace"]
+    """One row per law: its errors (both joints) and its torques (both joints).  Error axes
+    are shared, so the laws compare at a glance; each torque panel keeps its own scale (the
+    sign-switching laws chatter across tens of N m) and names its chattering."""
+    traces = {law: np.load(folder / law / "trace.npz")["trace"] for law in laws
+              if (folder / law / "trace.npz").exists()}
+    rows = max(1, len(traces))
+    fig, axes = plt.subplots(rows, 2, figsize=(13, 2.8 * rows + 0.6), sharex=True,
+                             squeeze=False)
+    for r, (law, tr) in enumerate(traces.items()):
         t = tr[:, 0]
-        axes[0].plot(t, (tr[:, 5] - tr[:, 1]) * 1e3, lw=0.8, label=law)
-        axes[1].plot(t, (tr[:, 6] - tr[:, 2]) * 1e3, lw=0.8, label=law)
-        axes[2].plot(t, tr[:, 7], lw=0.5, label=f"{law} tau1")
-    axes[0].set(ylabel="e1 [mrad]", title=f"{plant} plant: the three laws")
-    axes[1].set(ylabel="e2 [mrad]")
-    axes[2].set(ylabel="tau1 [N m]", xlabel="t [s]")
-    for ax in axes:
-        ax.legend(fontsize=8, loc="upper right")
-        ax.grid(alpha=0.3)
+        e = (tr[:, 5:7] - tr[:, 1:3]) * 1e3
+        tau = tr[:, 7:9]
+        ax = axes[r, 0]
+        ax.plot(t, e[:, 0], lw=0.8, label="e1")
+        ax.plot(t, e[:, 1], lw=0.8, label="e2")
+        rms = np.sqrt(np.mean(e**2, axis=0))
+        ax.set(ylabel="error [mrad]",
+               title=f"{law}: error, RMS {sig3(rms[0])} / {sig3(rms[1])} mrad (joint 1 / 2)")
+        if r:
+            ax.sharey(axes[0, 0])
+        ax = axes[r, 1]
+        ax.plot(t, tau[:, 0], lw=0.5, label="tau1")
+        ax.plot(t, tau[:, 1], lw=0.5, label="tau2")
+        duration = len(tau) * (t[1] - t[0]) if len(t) > 1 else 1.0
+        tv = np.abs(np.diff(tau, axis=0)).sum() / duration
+        ax.set(ylabel="torque [N m]", title=f"{law}: torque, TV {sig3(tv)} N m/s")
+        for ax in axes[r]:
+            ax.legend(fontsize=8, loc="upper right")
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set(xlabel="t [s]")
+    fig.suptitle(f"{plant} plant: each law in its own row (errors left, torques right)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -146,7 +146,7 @@ def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
                 ph, pt = _load_csv(run_dir / "plant_trace.csv")
                 lat = pt[:, ph.index("latency_us")] if pt.size else None
             timing_figure(run_dir, tm[:, c["lateness_us"]], tm[:, c["period_us"]], lat,
-                          tm[:, c["missed"]])
+                          tm[:, c["missed"]], lockstep=bool(args.lockstep))
 
 
 def _fmt(stats: dict[str, Any] | None, key: str) -> str:

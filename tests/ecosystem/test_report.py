@@ -28,8 +28,13 @@ def run_dir(isolated, tmp_path_factory):
 
 def test_report_has_every_section(run_dir) -> None:
     page = render(run_dir).read_text()
-    for section in ("Timing [us]", "Tracking", "Frames", "Faults", "Figures", "Config"):
+    for section in ("Tracking", "Eq. 27", "Timing [µs]", "Frames", "Faults", "Figures",
+                    "Config"):
         assert f"<h2>{section}" in page
+    # a control engineer's table, not a dump: mrad, three figures, no Python lists or dicts
+    assert "RMS error [mrad]" in page and "rms_error_rad" not in page.split("<h2>Config")[0]
+    assert "Lockstep: not real-time timing" in page
+    assert not re.search(r"<td>\s*[\[{(]", page), "a raw list or dict in a table cell"
     assert page.count("data:image/png;base64,") >= 5  # tracking, xy, torques, timing, load
     assert (run_dir / "busload.png").stat().st_size > 0
 
