@@ -26,6 +26,15 @@ class ControllerConfig:
     velocity_estimator: str = "alpha_beta"
     # with the "model" observer: subtract M^ times its acceleration bias from the torque
     compensate_bias: bool = False
+    # with the "model" observer: start at this bandwidth, decaying to velocity_bandwidth_hz
+    # with time constant velocity_start_s (0 = no start-up schedule)
+    velocity_start_bandwidth_hz: float = 0.0
+    velocity_start_s: float = 0.2
+    # real time, "model" observer: from the law's wake to the torque acting in the plant,
+    # on top of the feedback's age (exec + transport + the plant's substep wait; measured
+    # here: encoder -> torque latency 338 us at a feedback age of 201 us, plus half a
+    # 200 us substep)
+    command_latency_us: float = 240.0
     feedback_timeout_periods: int = 3  # older feedback -> FAULT
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
@@ -42,6 +51,10 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")
         require(self.velocity_bandwidth_hz > 0, "velocity_bandwidth_hz must be > 0")
+        require(self.velocity_start_bandwidth_hz >= 0,
+                "velocity_start_bandwidth_hz must be >= 0")
+        require(self.velocity_start_s > 0, "velocity_start_s must be > 0")
+        require(0 <= self.command_latency_us <= 1e6, "command_latency_us: expected 0..1e6")
         require(self.velocity_estimator in ("alpha_beta", "model"),
                 f"velocity_estimator = {self.velocity_estimator!r}: expected alpha_beta or model")
         require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")

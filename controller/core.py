@@ -19,7 +19,10 @@ from uwarm_common.arm_model import ArmParams, terms
 class ControllerCore:
     def __init__(self, law: LawParams, nominal: ArmParams, trajectory: Trajectory,
                  period: float, counts_per_rev: int, velocity_bandwidth_hz: float,
-                 velocity_estimator: str = "alpha_beta", compensate_bias: bool = False) -> None:
+                 velocity_estimator: str = "alpha_beta", compensate_bias: bool = False,
+                 velocity_start: tuple[float, float] = (0.0, 0.2)) -> None:
+        """``velocity_start``: (start bandwidth [Hz], decay time constant [s]) of the model
+        observer's start-up schedule; bandwidth 0: none."""
         self.law = make_law(law, nominal)
         self.trajectory = trajectory
         self.period = period
@@ -29,26 +32,37 @@ class ControllerCore:
         self.velocity: AlphaBetaVelocity | ModelAidedVelocity
         if velocity_estimator == "model":  # reads the torque the law sent last period
             self.velocity = ModelAidedVelocity(nominal, velocity_bandwidth_hz, period,
-                                               self.ws.tau)
+                                               self.ws.tau, *velocity_start)
         else:
             self.velocity = AlphaBetaVelocity(velocity_bandwidth_hz, period)
         self.ref = [0.0] * 6
         self.q = [0.0, 0.0]
         self.qd = [0.0, 0.0]
+        self._latency = 0.0  # of the torque computed at the previous sample [s]
 
     def reset(self) -> None:
         self.ws.reset()
         self.velocity.reset()
+        self._latency = 0.0
 
     def set_law(self, law: LawParams) -> None:
         self.law = make_law(law, self.law.nominal)
         self.ws.reset()
 
-    def from_counts(self, t: float, counts1: float, counts2: float, steps: int = 1) -> list[float]:
-        """``steps``: feedback periods since the previous sample (the counter step)."""
+    def from_counts(self, t: float, counts1: float, counts2: float, steps: int = 1,
+                    latency_s: float = 0.0) -> list[float]:
+        """``steps``: feedback periods since the previous sample (the counter step, or more
+        after a plant stall).  ``latency_s``: how long after its sample instant the torque
+        computed now will act on the plant (real time; 0 in lockstep): the model observer
+        then knows how long the plant held the older torque."""
         q1 = counts1 * self.rad_per_count
         q2 = counts2 * self.rad_per_count
-        self.velocity.update(q1, q2, steps)
+        if isinstance(self.velocity, ModelAidedVelocity):
+            held = self._latency / (self.period * steps)
+            self.velocity.update(q1, q2, steps, held if held < 1.0 else 1.0)
+        else:
+            self.velocity.update(q1, q2, steps)
+        self._latency = latency_s
         # the law's s', integral and filters span the real gap, not one period
         tau = self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1],
                               steps)

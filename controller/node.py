@@ -117,7 +117,8 @@ class ControllerNode:
         self.bus = bus
         self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period,
                                    self.hw.counts_per_rev, cfg.velocity_bandwidth_hz,
-                                   cfg.velocity_estimator, cfg.compensate_bias)
+                                   cfg.velocity_estimator, cfg.compensate_bias,
+                                   (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
         self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law))
         self.counter_modulus = self.hw.counter_modulus
@@ -205,7 +206,9 @@ class ControllerNode:
             if sup.trajectory_running:
                 self.ref_time_cycles += steps if self.ref_time_cycles else 1
             t = (self.ref_time_cycles - 1) * self.cfg.period
-            tau = self.core.from_counts(t, fb.counts1, fb.counts2, max(1, steps))
+            latency = 0.0 if self.cfg.lockstep else \
+                (now - fb.arrival_ns) * 1e-9 + self.cfg.command_latency_us * 1e-6
+            tau = self.core.from_counts(t, fb.counts1, fb.counts2, max(1, steps), latency)
             if self.core.ws.non_finite:
                 sup.fault_verdict(FaultReason.NON_FINITE)
             self.torque1, self.torque2 = tau[0], tau[1]

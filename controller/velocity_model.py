@@ -7,6 +7,22 @@ bias absorbs what the model gets wrong (parameter error, a current), so the corr
 can be slower than the alpha-beta tracker's -- less quantisation noise in the velocity --
 without the alpha-beta's lag under acceleration.  Gains: all three observer poles at
 r = exp(-2 pi bandwidth dt) (critically damped), computed once by pole placement.
+
+Start-up: the bias starts at zero, while the nominal model's static error (gravity and
+buoyancy with +-30 % masses: ~20 N m on joint 1) is there from the first sample; at 8 Hz the
+bias takes ~0.1 s to learn it and the arm is thrown off the reference meanwhile.  With
+``start_bandwidth_hz`` the observer starts that fast and its bandwidth decays exponentially
+(time constant ``start_s``) to ``bandwidth_hz``: a fast first estimate, the quiet observer
+for the rest of the run.  The gains of that schedule are tabulated at build time, one entry
+per period for five time constants; the loop only indexes the table.
+
+Command latency (real time): the torque computed from the sample at t_k reaches the plant
+L later, so over the period that ends at the next sample the plant held the torque before
+it for L and the new one for the rest.  ``update`` takes the fraction of the gap that the
+previous torque still acted (``held_fraction``, from the measured feedback age; 0 in
+lockstep, where the plant waits for the torque) and predicts with the mean torque
+phi * tau_older + (1 - phi) * tau: exact for the velocity, within h^2 phi (1 - phi) / 2 of
+the acceleration change for the angle.
 """
 
 from __future__ import annotations
@@ -40,13 +56,24 @@ class ModelAidedVelocity:
     (the law workspace's list, which holds the torque sent in the previous period)."""
 
     def __init__(self, nominal: ArmParams, bandwidth_hz: float, dt: float,
-                 torque: list[float]) -> None:
+                 torque: list[float], start_bandwidth_hz: float = 0.0,
+                 start_s: float = 0.2) -> None:
         if bandwidth_hz <= 0 or dt <= 0:
             raise ValueError("bandwidth_hz and dt must be > 0")
+        if start_bandwidth_hz < 0 or start_s <= 0:
+            raise ValueError("start_bandwidth_hz must be >= 0 and start_s > 0")
         self.nominal = nominal
         self.k1, self.k2, self.k3 = observer_gains(math.exp(-2.0 * math.pi * bandwidth_hz * dt))
+        self.schedule = [(self.k1, self.k2, self.k3)]
+        if start_bandwidth_hz > bandwidth_hz:
+            decay = start_bandwidth_hz - bandwidth_hz
+            self.schedule = [observer_gains(math.exp(-2.0 * math.pi * dt * (
+                bandwidth_hz + decay * math.exp(-k * dt / start_s))))
+                for k in range(round(5.0 * start_s / dt))] + self.schedule
+        self.samples = 0  # periods since the start: the schedule's index
         self.dt = dt
         self.torque = torque
+        self.older = [0.0, 0.0]  # the torque held before ``torque`` (its latency's share)
         self.position = [0.0, 0.0]
         self.velocity = [0.0, 0.0]
         self.bias = [0.0, 0.0]
@@ -56,18 +83,33 @@ class ModelAidedVelocity:
         self.started = False
         self.velocity[0] = self.velocity[1] = 0.0
         self.bias[0] = self.bias[1] = 0.0
+        self.older[0] = self.older[1] = 0.0
+        self.samples = 0
 
-    def update(self, q1: float, q2: float, steps: int = 1) -> None:
+    def update(self, q1: float, q2: float, steps: int = 1, held_fraction: float = 0.0) -> None:
+        """``held_fraction``: share of the gap during which the plant still held the torque
+        before the last command (the last command's latency / the gap), in [0, 1]."""
         if not self.started:
             self.position[0], self.position[1] = q1, q2
             self.velocity[0] = self.velocity[1] = 0.0
             self.bias[0] = self.bias[1] = 0.0
+            self.samples = 0
+            self.older[0], self.older[1] = self.torque[0], self.torque[1]
             self.started = True
             return
         h = self.dt * steps
+        self.samples += steps
+        last = len(self.schedule) - 1
+        self.k1, self.k2, self.k3 = self.schedule[self.samples if self.samples < last else last]
         p, v, b = self.position, self.velocity, self.bias
-        a = accelerations(p[0], p[1], v[0], v[1], self.torque[0], self.torque[1],
-                          self.nominal, "paper")
+        tau, old = self.torque, self.older
+        phi = held_fraction
+        if phi > 0.0:
+            a = accelerations(p[0], p[1], v[0], v[1], tau[0] + phi * (old[0] - tau[0]),
+                              tau[1] + phi * (old[1] - tau[1]), self.nominal, "paper")
+        else:
+            a = accelerations(p[0], p[1], v[0], v[1], tau[0], tau[1], self.nominal, "paper")
+        old[0], old[1] = tau[0], tau[1]
         for i, z in ((0, q1), (1, q2)):
             acc = a[i] + b[i]
             predicted = p[i] + v[i] * h + 0.5 * acc * h * h

@@ -22,6 +22,7 @@ import numpy as np
 
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
+from controller.feedback_clock import FeedbackClock
 from controller.laws import LAWS
 from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Status, load_codec
@@ -96,7 +97,10 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     steps, from the first enabled torque on.  Returns (n, 2) torques, one per such frame."""
     core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
                           cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
-                          cfg.compensate_bias)
+                          cfg.compensate_bias,
+                          (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
+    # real time: periods between samples from their arrival times, as the node counts them
+    clock = None if cfg.lockstep else FeedbackClock(round(cfg.period * 1e9))
     tq = first_responses(r)
     used = tq[(tq[:, 5] > 0.5) & (tq[:, 7] >= 0)]
     out = []
@@ -106,8 +110,10 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
         echo = int(row[2])
         steps = 1 if prev < 0 else (echo - prev) % r.counter_modulus
         prev = echo
-        ref_cycles += steps if ref_cycles else 1
         fb = r.feedback[int(row[7])]
+        if clock is not None:
+            steps = clock.periods(max(1, steps), round(fb[0] * 1e9))
+        ref_cycles += steps if ref_cycles else 1
         tau = core.from_counts((ref_cycles - 1) * cfg.period, fb[2], fb[3], max(1, steps))
         out.append((tau[0], tau[1]))
     return np.array(out).reshape(-1, 2)

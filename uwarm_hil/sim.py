@@ -44,7 +44,8 @@ class SimResult:
 def build_core(cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
     return ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, counts_per_rev,
                           cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
-                          cfg.compensate_bias)
+                          cfg.compensate_bias,
+                          (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
 
 
 def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,

@@ -66,7 +66,9 @@ def _stall_lengths(rng: random.Random) -> int:
 
 
 def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
-                    timing: RealtimeTiming, use_arrival_clock: bool) -> TimingResult:
+                    timing: RealtimeTiming, use_arrival_clock: bool,
+                    latency_aware: bool = False) -> TimingResult:
+    """``latency_aware``: tell the controller core each torque's latency (the node does)."""
     codec = load_codec(ctrl.dbc or None)
     cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     core = build_core(ctrl, cpr)
@@ -103,7 +105,8 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
             ref_cycles += steps if ref_cycles else 1
             t = (ref_cycles - 1) * ctrl.period
             c1, c2 = plant.encoder_counts()
-            tau = core.from_counts(t, c1, c2, steps)
+            latency = timing.latency_substeps * sub_dt if latency_aware else 0.0
+            tau = core.from_counts(t, c1, c2, steps, latency)
             values[i1], values[i2] = tau[0], tau[1]
             torque.encode(values, frame)
             torque.decode(frame, decoded)

@@ -83,3 +83,36 @@ def test_operating_point_config_selects_the_observer() -> None:
     cfg = load_controller_config(Path(__file__).parents[2] / "configs" / "operating-point.toml")
     assert cfg.velocity_estimator == "model" and cfg.compensate_bias
     assert cfg.law.law == "sm_pidfc_exp" and cfg.law.lam == (20.0, 20.0)
+
+
+def _latency_run(tell_the_observer: bool) -> float:
+    """The plant applies each torque 0.4 ms (two of five substeps) after its sample; the
+    torque changes every period.  RMS velocity error of the observer (exact model)."""
+    arm = ArmParams(coulomb_smoothing=0.02)
+    cpr = 1 << 20
+    plant = Plant(PlantConfig(model="paper", arm=arm), cpr)
+    tau = [0.0, 0.0]
+    mo = ModelAidedVelocity(arm, 15.0, 1e-3, tau)
+    held = (0.0, 0.0)
+    errors = []
+    for k in range(3000):
+        c1, c2 = plant.encoder_counts()
+        mo.update(c1 * 2 * math.pi / cpr, c2 * 2 * math.pi / cpr, 1,
+                  0.4 if tell_the_observer else 0.0)
+        if k > 500:
+            errors.append([mo.velocity[0] - plant.x[2], mo.velocity[1] - plant.x[3]])
+        t = k * 1e-3
+        tau[0] = 20.0 + 15.0 * math.sin(2 * math.pi * 3.0 * t)
+        tau[1] = 4.0 * math.sin(2 * math.pi * 4.0 * t)
+        for sub in range(5):
+            if sub == 2:
+                held = (tau[0], tau[1])
+            plant.substep(held[0], held[1], 2e-4)
+        plant.finish_period()
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+def test_the_observer_told_the_command_latency_tracks_velocity_better() -> None:
+    """Measured: RMS velocity error 1.8e-4 rad/s told (held_fraction 0.4), 4.6e-4 not told."""
+    told, not_told = _latency_run(True), _latency_run(False)
+    assert told < 0.6 * not_told, (told, not_told)
