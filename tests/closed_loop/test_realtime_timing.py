@@ -26,9 +26,10 @@ def _tv(timing: RealtimeTiming, clock: bool) -> tuple[float, float]:
 
 
 def test_plant_stalls_chatter_with_the_counter_alone_not_with_the_arrival_clock() -> None:
-    """Measured (5 s, cylinder, +-30 %, 0.2 m/s, operating point): lockstep timing
-    0.292 % / 27.0 N m/s; 17 stalls, counter only 0.302 % / 96.2; arrival clock 0.292 % /
-    27.9; every effect (latency, unused frames, stalls) with the clock 0.290 % / 30.7."""
+    """Measured (5 s, cylinder, +-30 %, 0.2 m/s, configs/operating-point.toml): lockstep
+    timing 0.152 % / 19.1 N m/s; 17 stalls, counter only 0.166 % / 80.9; arrival clock
+    0.152 % / 19.6; every effect (latency, unused frames, stalls) with the clock 0.150 % /
+    23.1."""
     ideal = RealtimeTiming(latency_substeps=0, unused_rate=0.0, stalls_per_s=0.0)
     stalls = RealtimeTiming(latency_substeps=0, unused_rate=0.0)
     e_ideal, tv_ideal = _tv(ideal, clock=False)

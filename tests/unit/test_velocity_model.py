@@ -82,7 +82,8 @@ def test_operating_point_config_selects_the_observer() -> None:
 
     cfg = load_controller_config(Path(__file__).parents[2] / "configs" / "operating-point.toml")
     assert cfg.velocity_estimator == "model" and cfg.compensate_bias
-    assert cfg.law.law == "sm_pidfc_exp" and cfg.law.lam == (20.0, 20.0)
+    assert cfg.law.law == "sm_pidfc_exp" and cfg.law.lam == (15.0, 15.0)
+    assert cfg.velocity_start_bandwidth_hz == 30.0 and cfg.velocity_start_s == 0.2
 
 
 def _latency_run(tell_the_observer: bool) -> float:
