@@ -5,7 +5,10 @@ the joint angles the plant reported, the torques the controller commanded, and t
 encoder -> torque latency as the bus saw it (torque frame time minus the time of the encoder
 frame it echoes).  With ``--rerun`` the controller runs open loop against the recorded
 feedback, with the run's law or another (``--law``), and the new torques are compared with
-the recorded ones: a law change checked offline, no plant and no bus needed.
+the recorded ones: a law change checked offline, no plant and no bus needed.  A real-time
+run's periods between samples come from the log's frame times, as the controller counts
+them from arrival times; the command latency its model observer was told is not in the log
+(the re-run uses none), so there the re-run is close, not bit-exact.
 """
 
 from __future__ import annotations
