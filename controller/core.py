@@ -63,9 +63,9 @@ class ControllerCore:
         else:
             self.velocity.update(q1, q2, steps)
         self._latency = latency_s
-        # the law's s', integral and filters span the real gap, not one period
-        tau = self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1],
-                              steps)
+        # the law itself keeps dt = one period (the batch simulator mirrors that); giving it
+        # the real gap changed nothing measurable (uwarm_hil.timing_sim, RESULTS.md)
+        tau = self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
         if self.compensate_bias and isinstance(self.velocity, ModelAidedVelocity):
             self._cancel_bias(q2, tau, self.velocity.bias)
         return tau
@@ -81,9 +81,7 @@ class ControllerCore:
             v = tau[i] - d
             tau[i] = lim[i] if v > lim[i] else (-lim[i] if v < -lim[i] else v)
 
-    def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float,
-                   steps: int = 1) -> list[float]:
+    def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2
         self.trajectory.sample(t, self.ref)
-        dt = self.period if steps == 1 else self.period * steps
-        return self.law.step(self.ws, q1, q2, qd1, qd2, self.ref, dt)
+        return self.law.step(self.ws, q1, q2, qd1, qd2, self.ref, self.period)
