@@ -5,7 +5,10 @@ the joint angles the plant reported, the torques the controller commanded, and t
 encoder -> torque latency as the bus saw it (torque frame time minus the time of the encoder
 frame it echoes).  With ``--rerun`` the controller runs open loop against the recorded
 feedback, with the run's law or another (``--law``), and the new torques are compared with
-the recorded ones: a law change checked offline, no plant and no bus needed.
+the recorded ones: a law change checked offline, no plant and no bus needed.  A real-time
+run's periods between samples come from the log's frame times, as the controller counts
+them from arrival times; the command latency its model observer was told is not in the log
+(the re-run uses none), so there the re-run is close, not bit-exact.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
+from controller.feedback_clock import FeedbackClock
 from controller.laws import LAWS
 from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Status, load_codec
@@ -96,7 +100,10 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     steps, from the first enabled torque on.  Returns (n, 2) torques, one per such frame."""
     core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
                           cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
-                          cfg.compensate_bias)
+                          cfg.compensate_bias,
+                          (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
+    # real time: periods between samples from their arrival times, as the node counts them
+    clock = None if cfg.lockstep else FeedbackClock(round(cfg.period * 1e9))
     tq = first_responses(r)
     used = tq[(tq[:, 5] > 0.5) & (tq[:, 7] >= 0)]
     out = []
@@ -106,8 +113,10 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
         echo = int(row[2])
         steps = 1 if prev < 0 else (echo - prev) % r.counter_modulus
         prev = echo
-        ref_cycles += steps if ref_cycles else 1
         fb = r.feedback[int(row[7])]
+        if clock is not None:
+            steps = clock.periods(max(1, steps), round(fb[0] * 1e9))
+        ref_cycles += steps if ref_cycles else 1
         tau = core.from_counts((ref_cycles - 1) * cfg.period, fb[2], fb[3], max(1, steps))
         out.append((tau[0], tau[1]))
     return np.array(out).reshape(-1, 2)
