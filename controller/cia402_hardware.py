@@ -16,6 +16,12 @@ Typed values out are those of ``hardware.ControllerHardware`` (``feedback`` a
 law do not know which profile they drive.  Safety: a drive's EMCY or a lost heartbeat is a
 verdict for the supervisor; the drive's fault bit is the plant fault; while the supervisor is
 in FAULT/ESTOP (``fault_stop``) the drives get a quick stop, then disable voltage.
+
+Operator commands pass the same ``OperatorGate`` as in the DBC profile (E2E check, MAC
+against this node's nonce when a key is configured); CONTROLLER_STATUS goes out with
+CONTROLLER_CHALLENGE (nonce, last refusal), so ``uwarm-hil operator`` gets its verdict.  PDOs
+carry no CRC or counter of their own: a TPDO1 whose statusword is no CiA 402 state is
+rejected (OUT_OF_RANGE) rather than acted on.
 """
 
 from __future__ import annotations
@@ -41,8 +47,10 @@ from uwarm_common.cia402_pdo import (
     TPDO2,
     message_name,
 )
-from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.codec import Codec, Status
 from uwarm_common.frames import (
+    Challenge,
+    ChallengeFrames,
     ControllerStatus,
     ControllerStatusFrames,
     JointFeedback,
@@ -51,7 +59,8 @@ from uwarm_common.frames import (
 )
 from uwarm_common.plain_codec import PlainCodec
 from uwarm_common.port import BusPort, is_classic_data, message_for
-from uwarm_common.protocol import OPERATOR_RESYNC_NS, FaultReason
+from uwarm_common.protocol import FaultReason, OpTarget
+from uwarm_common.secoc import OperatorGate
 from uwarm_common.timing import now_ns
 
 MAX_EVENTS = 8
@@ -70,7 +79,8 @@ class Cia402ControllerHardware:
     def __init__(self, bus: can.BusABC, codec: Codec, pdo_codec: PlainCodec,
                  object_dictionaries: list[str], period_ns: int, heartbeat_ms: int = 100,
                  heartbeat_timeout_ms: int = 300, quick_stop_option: int = 2,
-                 boot_timeout_s: float = 30.0, clock: Callable[[], int] = now_ns) -> None:
+                 boot_timeout_s: float = 30.0, clock: Callable[[], int] = now_ns,
+                 key: bytes | None = None) -> None:
         if len(object_dictionaries) != len(NODE_IDS):
             raise ValueError(f"one EDS/DCF per drive: {len(NODE_IDS)} needed")
         self.port = BusPort(bus, clock)
@@ -92,8 +102,11 @@ class Cia402ControllerHardware:
         self.counter_modulus = SYNC_OVERFLOW
         self.operator_frames = OperatorFrames(codec)
         self.status_frames = ControllerStatusFrames(codec)
-        self.rx_operator = Receiver(self.operator_frames.message, 14, OPERATOR_RESYNC_NS)
+        self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
+        self.rx_operator = self.gate.rx
         self.operator_id = self.operator_frames.message.frame_id
+        self.challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
+        self.challenge = Challenge()
         self.rx_tpdo1 = [pdo_codec[message_name(TPDO1, j)] for j in (1, 2)]
         self.rx_tpdo2 = [pdo_codec[message_name(TPDO2, j)] for j in (1, 2)]
         self.tx_rpdo = [pdo_codec[message_name(RPDO1, j)] for j in (1, 2)]
@@ -103,7 +116,9 @@ class Cia402ControllerHardware:
         self.library_ids = {base + nid for nid in NODE_IDS
                             for base in (cia402_pdo.EMCY_BASE, cia402_pdo.HEARTBEAT_BASE,
                                          cia402_pdo.SDO_TX_BASE)}
-        self.own_ids = {SYNC_ID, 0, self.status_frames.status.codec.frame_id} | {
+        self.own_ids = {SYNC_ID, 0, self.status_frames.status.codec.frame_id,
+                        self.challenge_frames.message.frame_id,
+                        codec["PLANT_CHALLENGE"].frame_id} | {
             c.frame_id for c in self.tx_rpdo} | {cia402_pdo.SDO_RX_BASE + n for n in NODE_IDS}
         self.feedback = JointFeedback()
         self.fresh = False
@@ -147,6 +162,7 @@ class Cia402ControllerHardware:
         self._msg_rpdo = [message_for(c.frame_id, c.length) for c in self.tx_rpdo]
         self._msg_sync = message_for(SYNC_ID, 1)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
+        self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
         for j, node in enumerate(self.nodes):
             node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
             node.nmt.add_heartbeat_callback(self._make_on_heartbeat(j))
@@ -284,8 +300,12 @@ class Cia402ControllerHardware:
                 self.rejected[status] += 1
                 return 1
             word = int(v[0])
+            state = state_of(word)
+            if state is None:
+                self.rejected[Status.OUT_OF_RANGE] += 1  # not a CiA 402 state: corrupted
+                return 1
             self.statusword[joint] = word
-            self.state[joint] = state_of(word)
+            self.state[joint] = state
             self.position[joint] = int(v[1])
             self.torque_actual[joint] = int(v[2])
             self.got[joint] = True
@@ -305,19 +325,26 @@ class Cia402ControllerHardware:
             self.network.notify(fid, msg.data, msg.timestamp)
             return 0
         if fid == self.operator_id:
-            rx = self.rx_operator
-            if rx.accept(msg.data, self.clock()) != Status.OK:
-                return 1
-            if self.n_events >= MAX_EVENTS:
-                self.events_overflow += 1
-                return 1
-            self.operator_frames.unpack(rx.values, self.events[self.n_events])
-            self.n_events += 1
-            return 0
+            return self._operator(msg.data)
         if fid in self.own_ids:
             return 0
         self.unknown_id += 1
         return 1
+
+    def _operator(self, data: bytes | bytearray) -> int:
+        verdict = self.gate.judge(data, self.clock())
+        if verdict is None:
+            return 1
+        if not verdict.for_us:
+            return 0  # an authenticated command for the plant (its drives)
+        if self.n_events >= MAX_EVENTS:
+            self.events_overflow += 1
+            return 1
+        event = self.events[self.n_events]
+        event.command, event.law, event.refusal = int(verdict.command), verdict.law, \
+            int(verdict.refusal)
+        self.n_events += 1
+        return 0
 
     def _feedback_complete(self) -> None:
         fb = self.feedback
@@ -394,10 +421,17 @@ class Cia402ControllerHardware:
         nor reorders frames (loopback, vcan), and a stall faults after the node's timeout."""
 
     def write_challenge(self, refusal: int) -> None:
-        """The DBC profile's freshness/challenge frame: CANopen has none (no-op)."""
+        """Lockstep, every cycle in the DBC profile (its torque stream's epoch must reach a
+        plant that lost it): no bound stream here, so the challenge goes with the status."""
 
     def write_status(self, st: ControllerStatus, refusal: int = 0) -> None:
-        # only CONTROLLER_STATUS: SURFACE/TRACKING/PLANT_STATUS sit on RPDO1 COB-IDs
+        # CONTROLLER_STATUS and CONTROLLER_CHALLENGE (0x204, RPDO1 of a node 4 this profile
+        # does not have); SURFACE/TRACKING/PLANT_STATUS would sit on RPDO1 of nodes 1..3
+        ch = self.challenge
+        ch.nonce = self.gate.nonces.tick(self.clock())
+        ch.refusal = refusal
+        self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
+        self.port.send(self._msg_challenge)
         self._msg_status.data[:] = self.status_frames.pack_status(st)
         self.port.send(self._msg_status)
 
@@ -433,6 +467,7 @@ class Cia402ControllerHardware:
             "encoder_lost": max(0, self.syncs_sent - self.feedback_sets - 1),
             "partial_feedback": self.partial_sets,
             "operator_accepted": self.rx_operator.accepted,
+            "operator_authenticated": self.gate.authenticated,
             "rejected": rejected,
             "torque_sent": self.torque_sent,
             "syncs_sent": self.syncs_sent,

@@ -29,6 +29,7 @@ from uwarm_common.cli_support import (
 from uwarm_common.codec import Codec
 from uwarm_common.config import ConfigError
 from uwarm_common.plain_codec import load_plain_codec
+from uwarm_common.secoc import operator_key
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,7 +110,7 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
 
         def hardware() -> Cia402ControllerHardware:
             return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
-                                            heartbeat_timeout)
+                                            heartbeat_timeout, key=operator_key(cfg.key_file))
     return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware)
 
 

@@ -6,6 +6,11 @@ started (a quick stop or fault reaction ends: transitions 12 and 14), then appli
 command.  In CST mode (0x6060 = 10) and OPERATION_ENABLED the motor follows the target torque
 (per-mille of the rated torque 0x6076, clamped to 0x6072); in every other state or mode the
 torque is zero.  A quick stop zeroes the torque at once (an emulated drive has no ramp).
+
+The operator's e-stop acts like the drive's own quick-stop input: OPERATION_ENABLED goes to
+QUICK_STOP_ACTIVE (transition 11) and the powered states to SWITCH_ON_DISABLED (7, 10) at
+once, whatever the master's controlword says, and the drive stays out of the powered states
+until ``release`` (the operator's RESET); fault handling goes on as usual.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from uwarm_common.cia402 import (
     statusword,
 )
 
+_POWERED = (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED)
+
 
 class EmulatedDrive:
     def __init__(self, rated_mnm: int, max_permille: int, quick_stop_option: int = 2) -> None:
@@ -33,6 +40,7 @@ class EmulatedDrive:
         self.target_permille = 0
         self.fault_code = 0  # the EMCY code of the latched fault, 0 when none
         self.faults = 0
+        self.estopped = False
 
     def on_sync(self, latched: bool, controlword: int, target_permille: int) -> None:
         """A SYNC: finish stops, then apply the command latched since the last SYNC."""
@@ -42,8 +50,22 @@ class EmulatedDrive:
             self.last_controlword = controlword
             if command == Command.FAULT_RESET and self.state == DriveState.FAULT:
                 self.fault_code = 0
-            self.state = next_state(self.state, command, self.quick_stop_option)
+            state = next_state(self.state, command, self.quick_stop_option)
+            if not (self.estopped and state in _POWERED):
+                self.state = state
             self.target_permille = target_permille
+
+    def estop(self) -> None:
+        """The e-stop input: stop now (no torque from here on), latched until ``release``."""
+        self.estopped = True
+        if self.state == DriveState.OPERATION_ENABLED:
+            self.state = DriveState.QUICK_STOP_ACTIVE  # 11; 12 follows at the next SYNC
+        elif self.state in (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON):
+            self.state = DriveState.SWITCH_ON_DISABLED  # 7, 10
+
+    def release(self) -> None:
+        """RESET: the master may walk the drive back up."""
+        self.estopped = False
 
     def fault(self, code: int) -> bool:
         """Enter the fault reaction (transition 13); False if a fault is already latched."""

@@ -10,6 +10,12 @@ so the library runs without a notifier thread of its own.
 PDOs are served only in NMT OPERATIONAL and only with the mapping of ``cia402_pdo``: on the
 switch to OPERATIONAL each drive checks what the master wrote into its 0x14xx/0x16xx/0x18xx/
 0x1Axx entries and its mode, and refuses (fault + EMCY 0x8200) a layout it cannot serve.
+
+The operator's OPERATOR_COMMAND reaches the drives too, as in the DBC profile's plant: ESTOP
+is every drive's quick-stop input (latched), RESET releases it (checked against the plant's
+nonce, published in PLANT_CHALLENGE, when a key is configured).  The bus fault injector of
+``faults`` sits on the drives' end: received RPDOs may be lost, sent TPDOs lost, corrupted,
+duplicated, delayed or held back behind the next (real time only for the last two).
 """
 
 from __future__ import annotations
@@ -23,26 +29,47 @@ import can
 import canopen
 
 from plant_emulator.cia402_drive import EmulatedDrive
+from plant_emulator.faults import BusFaultInjector, BusFaults
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402_pdo import NODE_IDS, RPDO1, SYNC_ID, TPDO1, TPDO2, message_name
-from uwarm_common.codec import Status
+from uwarm_common.codec import Codec, Status, load_codec
+from uwarm_common.frames import Challenge, ChallengeFrames, OperatorFrames
 from uwarm_common.plain_codec import PlainCodec
 from uwarm_common.port import BusPort, is_classic_data, message_for
+from uwarm_common.protocol import OpCommand, OpTarget, Refusal
+from uwarm_common.secoc import OperatorGate
 from uwarm_common.timing import now_ns
 
 EMCY_PDO_CONFIG = 0x8200  # protocol error: a PDO layout this drive cannot serve
 NMT_OPERATIONAL = "OPERATIONAL"
-SYNC, RPDO, OTHER, REJECTED = 0, 1, 2, 3  # handle()'s codes
+SYNC, RPDO, OTHER, REJECTED, DROPPED = 0, 1, 2, 3, 4  # handle()'s codes
 
 
 class Cia402PlantHardware:
     def __init__(self, bus: can.BusABC, codec: PlainCodec, eds: str | Path,
-                 foreign_ids: frozenset[int] = frozenset(),
+                 dbc: Codec | None = None, key: bytes | None = None,
+                 faults: BusFaults | None = None, lockstep: bool = False,
                  clock: Callable[[], int] = now_ns) -> None:
-        """``foreign_ids``: other nodes' traffic on this bus (the controller's status, the
-        operator), known and ignored."""
+        """``dbc``: the project's DBC, for the operator's command and the controller's
+        status and challenge frames (known traffic); ``key``: the operator key for RESET."""
         self.port = BusPort(bus, clock)
         self.clock = clock
+        self.lockstep = lockstep
+        dbc = dbc or load_codec()
+        operator = OperatorFrames(dbc)
+        self.operator_frames = operator
+        self.gate = OperatorGate(operator.message, key, OpTarget.PLANT, clock())
+        self.operator_id = operator.message.frame_id
+        self.challenge_frames = ChallengeFrames(dbc, "PLANT_CHALLENGE")
+        self.challenge = Challenge()
+        self.last_refusal = Refusal.NONE
+        self.refusals = 0
+        self.estopped = False
+        self.estops = 0
+        self.injector = BusFaultInjector(faults or BusFaults())
+        self.pending: list[tuple[int, can.Message, int]] = []  # delayed (release, msg, copies)
+        self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
+        self.tpdo1_dropped = 0  # TPDO1 frames the injector kept from the controller
         self.network = canopen.Network(bus)  # fed by read(); no notifier thread
         self.nodes: list[canopen.LocalNode] = []
         self.drives: list[EmulatedDrive] = []
@@ -64,7 +91,8 @@ class Cia402PlantHardware:
             base + nid for nid in NODE_IDS for base in (cia402_pdo.EMCY_BASE,
                                                          cia402_pdo.HEARTBEAT_BASE,
                                                          cia402_pdo.SDO_TX_BASE)}
-        self.foreign_ids = foreign_ids
+        self.foreign_ids = frozenset(dbc[n].frame_id for n in (
+            "CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE"))
         self.library_ids = {0} | {cia402_pdo.SDO_RX_BASE + nid for nid in NODE_IDS}
         self._rx = [0.0, 0.0]  # decoded (controlword, target torque) of one RPDO
         self.latched = [False, False]
@@ -83,6 +111,7 @@ class Cia402PlantHardware:
         self.emcy_sent = 0
         self._tpdo1 = [message_for(c.frame_id, c.length) for c in self.tx_tpdo1]
         self._tpdo2 = [message_for(c.frame_id, c.length) for c in self.tx_tpdo2]
+        self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
         self._v1 = [0.0] * 3
         self._v2 = [0.0]
 
@@ -153,6 +182,8 @@ class Cia402PlantHardware:
         if joint is not None:
             if not self.operational[joint]:
                 return OTHER  # PDOs are not served outside OPERATIONAL
+            if self.injector.active and self.injector.drop_rx():
+                return DROPPED  # lost on the (emulated) bus: 0x6071 keeps its last value
             status = self.rx_rpdo[joint].decode(msg.data, self._rx)
             if status != Status.OK:
                 self.rejected[status] += 1
@@ -168,6 +199,8 @@ class Cia402PlantHardware:
             data = msg.data
             self.sync_counter = data[0] if len(data) == 1 else 0
             return SYNC
+        if fid == self.operator_id:
+            return self._operator(msg.data)
         if fid in self.library_ids:
             self.library_frames += 1
             self.network.notify(fid, msg.data, msg.timestamp)  # NMT, SDO: the library's
@@ -177,6 +210,33 @@ class Cia402PlantHardware:
             return OTHER  # our own echo (udp_multicast loops frames back), others' traffic
         self.unknown_id += 1
         return REJECTED
+
+    def _operator(self, data: bytes | bytearray) -> int:
+        verdict = self.gate.judge(data, self.clock())
+        if verdict is None:
+            return REJECTED
+        if not verdict.for_us:
+            return OTHER  # an authenticated command for the controller
+        if not verdict.accepted:
+            self.last_refusal = verdict.refusal
+            self.refusals += 1
+            return OTHER  # a valid frame, refused (published in PLANT_CHALLENGE)
+        self.last_refusal = Refusal.NONE
+        if verdict.command == OpCommand.ESTOP:
+            self.estop()
+        elif verdict.command == OpCommand.RESET:
+            self.estopped = False
+            for drive in self.drives:
+                drive.release()
+        return OTHER
+
+    def estop(self) -> None:
+        """Every drive's quick-stop input, latched until RESET."""
+        if not self.estopped:
+            self.estops += 1
+        self.estopped = True
+        for drive in self.drives:
+            drive.estop()
 
     def _check_nmt(self) -> None:
         for j, node in enumerate(self.nodes):
@@ -236,7 +296,7 @@ class Cia402PlantHardware:
     # ------------------------------------------------------------------ write
     def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float]) -> None:
         """The synchronous TPDOs for this SYNC: TPDO1 every SYNC, TPDO2 every 10th."""
-        send = self.port.send
+        emit = self._emit
         every2 = TPDO2.transmission
         for j, drive in enumerate(self.drives):
             if not self.operational[j]:
@@ -248,16 +308,61 @@ class Cia402PlantHardware:
             v[0], v[1], v[2] = word, counts[j], drive.applied_permille()
             msg = self._tpdo1[j]
             self.tx_tpdo1[j].encode(v, msg.data)
-            send(msg)
+            if not emit(msg):
+                self.tpdo1_dropped += 1
             if self.syncs % every2 == 0:
                 self._v2[0] = velocity[j] if math.isfinite(velocity[j]) else 0.0
                 msg2 = self._tpdo2[j]
                 self.tx_tpdo2[j].encode(self._v2, msg2.data)
-                send(msg2)
+                emit(msg2)
+
+    def write_challenge(self) -> None:
+        """PLANT_CHALLENGE: the nonce an authenticated RESET answers and the last refusal
+        (no bound stream in this profile: epoch 0)."""
+        ch = self.challenge
+        ch.nonce = self.gate.nonces.tick(self.clock())
+        ch.refusal = int(self.last_refusal)
+        self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
+        self.port.send(self._msg_challenge)
+
+    def _emit(self, msg: can.Message) -> bool:
+        """Send through the injector; False when the frame is lost (dropped)."""
+        if not self.injector.active:
+            return self.port.send(msg)
+        data = bytearray(msg.data)
+        copies, delay, hold = self.injector.plan_tx(data)
+        if copies == 0:
+            return False
+        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
+        if not self.lockstep:
+            if delay > 0.0:
+                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
+                return True
+            if hold and self.held is None:
+                self.held = (frame, copies)
+                return True
+        for _ in range(copies):
+            self.port.send(frame)
+        if self.held is not None:
+            held, n = self.held
+            self.held = None
+            for _ in range(n):
+                self.port.send(held)
+        return True
+
+    def release_delayed(self, now: int) -> None:
+        if self.pending:
+            due = [p for p in self.pending if p[0] <= now]
+            if due:
+                self.pending = [p for p in self.pending if p[0] > now]
+                for _, frame, n in due:
+                    for _ in range(n):
+                        self.port.send(frame)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
-        return sum(self.rejected) + self.unknown_id + self.not_data + self.port.receive_errors
+        return (sum(self.rejected) + sum(self.gate.rx.rejected) + self.unknown_id
+                + self.not_data + self.port.receive_errors)
 
     def frames_summary(self) -> dict[str, Any]:
         return {"profile": "cia402",
@@ -269,12 +374,17 @@ class Cia402PlantHardware:
                 "drive_faults": [f"0x{d.fault_code:04X}" for d in self.drives],
                 "configuration_refused": self.refused,
                 "nmt": [n.nmt.state for n in self.nodes],
+                "estops": self.estops,
+                "operator_authenticated": self.gate.authenticated,
+                "operator_refusals": self.refusals,
+                "tpdo1_dropped": self.tpdo1_dropped,
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
                 "last_bus_error": self.port.last_error}
 
     def rejected_summary(self) -> dict[str, int]:
-        out = {Status(i).name: n for i, n in enumerate(self.rejected) if i}
+        out = {Status(i).name: n + self.gate.rx.rejected[i]
+               for i, n in enumerate(self.rejected) if i}
         out["UNKNOWN_ID"] += self.unknown_id
         out["NOT_DATA"] += self.not_data
         out["RECEIVE_ERROR"] = self.port.receive_errors

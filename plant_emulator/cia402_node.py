@@ -37,6 +37,7 @@ from uwarm_common.config import to_dict
 from uwarm_common.plain_codec import load_plain_codec
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
 from uwarm_common.runner import CycleTimes, Runner
+from uwarm_common.secoc import operator_key
 from uwarm_common.timing import (
     CpuMeter,
     now_ns,
@@ -64,16 +65,18 @@ class Cia402PlantNode:
         self.options = options
         self.clock = clock
         self.bus = bus
-        foreign = frozenset(codec[n].frame_id for n in ("CONTROLLER_STATUS", "OPERATOR_COMMAND")
-                            ) if codec else frozenset()
         self.hw = Cia402PlantHardware(bus, load_plain_codec(options.pdo_dbc), options.eds,
-                                      foreign, clock)
+                                      codec, operator_key(cfg.key_file, "plant"),
+                                      cfg.faults.bus, cfg.lockstep, clock)
         self.plant = Plant(cfg.plant, self.hw.counts_per_rev)
         p = cfg.plant
         self.substeps = p.substeps
         self.sub_dt = p.period / p.substeps
         self.counts_per_rad = self.hw.counts_per_rev / (2.0 * math.pi)
         self.watchdog_ns = round(cfg.watchdog_ms * 1e6)
+        self.challenge_every_ns = cfg.status_period_ms * 1_000_000
+        self._challenge_ns = 0
+        self.current_active = p.current.active
         spin = cfg.realtime.spin_us * 1000 if cfg.realtime.enabled else 0
         self.runner = Runner(round(1e9 * p.period) // p.substeps, clock=clock, sleep=sleep,
                              spin_ns=spin)
@@ -146,6 +149,7 @@ class Cia402PlantNode:
 
     # ------------------------------------------------------------------ real time
     def read(self, now: int) -> None:
+        self.hw.release_delayed(now)
         self.rejected += self.hw.read(self._on_sync)
 
     def update(self, now: int) -> None:
@@ -157,6 +161,13 @@ class Cia402PlantNode:
     def write(self, now: int) -> None:
         if self.sync_due:
             self._send_tpdos()
+        self._challenge(now)
+
+    def _challenge(self, now: int) -> None:
+        """PLANT_CHALLENGE every status period (the operator's RESET answers its nonce)."""
+        if now - self._challenge_ns >= self.challenge_every_ns:
+            self._challenge_ns = now
+            self.hw.write_challenge()
 
     def record(self, c: CycleTimes) -> None:
         if self.sync_due:
@@ -202,7 +213,9 @@ class Cia402PlantNode:
 
     def poll(self, timeout: float) -> bool:
         """A period is due at each SYNC."""
-        return self.hw.read_one(timeout) == SYNC
+        due = self.hw.read_one(timeout) == SYNC
+        self._challenge(self.clock())
+        return due
 
     def lockstep_update(self, now: int) -> None:
         hw = self.hw
@@ -264,12 +277,15 @@ class Cia402PlantNode:
             "rejected": hw.rejected_summary(),
             "watchdog_trips": sum(1 for d in hw.drives if d.fault_code == 0x8250),
             "missed_substeps": self.runner.missed,
-            "faults_active": [n for n, on in (("drive_fault", self.options.drive_fault_at_s >= 0),
-                                              ("heartbeat_stop",
-                                               self.options.heartbeat_stop_at_s >= 0)) if on],
-            "faults_injected": {"drive_fault": int(self.fault_injected),
-                                "heartbeat_stop": int(self.heartbeat_stopped)},
-            "estopped": False,
+            "faults_active": self.cfg.faults.active_names(p.encoder_noise_counts,
+                                                          p.torque_limit > 0,
+                                                          self.current_active)
+            + [n for n, on in (("drive_fault", self.options.drive_fault_at_s >= 0),
+                               ("heartbeat_stop", self.options.heartbeat_stop_at_s >= 0)) if on],
+            "faults_injected": dict(hw.injector.counts)
+            | {"drive_fault": int(self.fault_injected),
+               "heartbeat_stop": int(self.heartbeat_stopped)},
+            "estopped": hw.estopped,
             "realtime": self.realtime_report,
             "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
             "log_rows_dropped": self.log.dropped + self.latency.dropped,

@@ -77,7 +77,24 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
         changes["watchdog_ms"] = args.watchdog_ms
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
     check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")
+    if args.profile == "cia402" and cfg.lockstep:
+        check_cia402_lockstep_faults(cfg)
     return cfg
+
+
+def check_cia402_lockstep_faults(cfg: PlantNodeConfig) -> None:
+    """CiA 402 lockstep steps on the SYNC that follows an RPDO to each drive, and TPDOs carry
+    no counter: a lost, duplicated, delayed or reordered PDO would stall the exchange or be
+    taken for the next one.  Those faults are for real time; corruption is not."""
+    b = cfg.faults.bus
+    lossy = [name for name, v in (("drop_rate", b.drop_rate),
+                                  ("duplicate_rate", b.duplicate_rate),
+                                  ("reorder_rate", b.reorder_rate), ("delay_ms", b.delay_ms),
+                                  ("jitter_ms", b.jitter_ms)) if v]
+    if lossy:
+        raise ConfigError(f"{', '.join(lossy)} with --profile cia402 --lockstep: the CiA 402 "
+                          "lockstep needs a bus that neither loses nor reorders frames; run "
+                          "these faults in real time (corrupt_rate works in both)")
 
 
 def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
