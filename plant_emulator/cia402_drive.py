@@ -41,10 +41,14 @@ class EmulatedDrive:
         self.fault_code = 0  # the EMCY code of the latched fault, 0 when none
         self.faults = 0
         self.estopped = False
+        self._stop_since_sync = False  # a stop began between SYNCs: it ends one SYNC later
 
     def on_sync(self, latched: bool, controlword: int, target_permille: int) -> None:
         """A SYNC: finish stops, then apply the command latched since the last SYNC."""
-        self.state = after_stop(self.state, self.quick_stop_option)
+        if self._stop_since_sync:
+            self._stop_since_sync = False  # this SYNC reports it; the next one finishes it
+        else:
+            self.state = after_stop(self.state, self.quick_stop_option)
         if latched:
             command = command_of(controlword, self.last_controlword)
             self.last_controlword = controlword
@@ -59,7 +63,8 @@ class EmulatedDrive:
         """The e-stop input: stop now (no torque from here on), latched until ``release``."""
         self.estopped = True
         if self.state == DriveState.OPERATION_ENABLED:
-            self.state = DriveState.QUICK_STOP_ACTIVE  # 11; 12 follows at the next SYNC
+            self.state = DriveState.QUICK_STOP_ACTIVE  # 11; 12 at the second SYNC from now
+            self._stop_since_sync = True
         elif self.state in (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON):
             self.state = DriveState.SWITCH_ON_DISABLED  # 7, 10
 

@@ -211,3 +211,73 @@ def test_operator_enable_estop_reset_enable(isolated) -> None:
     assert "OPERATION_ENABLED" not in out["enable_in_estop"]["states"]
     assert out["reset_ready"] and out["reenable"]["done"]
     assert out["reenable"]["controlwords"][-1] == 0x000F  # RESET -> READY walked them back
+
+
+def test_the_drives_honour_the_operators_estop_on_their_own(isolated, tmp_path) -> None:
+    """A master that ignores the operator keeps asking for OPERATION_ENABLED and 2 / -1 N m;
+    `uwarm-hil operator estop` from another process stops both drives anyway (quick stop,
+    then switch-on disabled, torque zero, latched), `operator reset` lets the master walk
+    them back."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_cia402_estop.py")),
+                  str(tmp_path / "estop")], timeout=240)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"\nestop scenario: {out['estop']}")
+    assert out["enabled"]["done"] and out["enabled"]["torque"] == [100, -50]
+    estop = out["estop"]
+    assert estop["done"] and estop["cli"].startswith("sent estop")
+    # the master never asks for a quick stop (disable voltage, 0, is its way back up from
+    # QUICK_STOP_ACTIVE, after the drives stopped)
+    assert 0x0002 not in estop["controlwords"] and 0x000F in estop["controlwords"]
+    for states in estop["states"]:
+        assert states == ["OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]
+    after = estop["after"]
+    assert after["first"] == ["QUICK_STOP_ACTIVE", "QUICK_STOP_ACTIVE", 0, 0]
+    assert after["reports"] > 100 and after["enabled_again"] == 0
+    assert after["torques"] == [[0, 0]]
+    assert out["reset"]["done"]
+    for states in out["reset"]["states"]:
+        assert states[0] == "SWITCH_ON_DISABLED" and states[-1] == "OPERATION_ENABLED"
+    assert out["plant"]["estops"] == 1 and out["plant"]["estopped"] is False
+
+
+OPERATOR_VERDICTS = [  # what `uwarm-hil operator` prints in the DBC profile, step by step
+    ("enable", 0, ["ENABLE accepted by the controller", "controller: ACTIVE, law sm_pidfc_exp"]),
+    ("estop", 0, ["sent estop", "controller: ESTOP, law sm_pidfc_exp"]),
+    ("enable", 1, ["ENABLE refused by the controller: STATE_FORBIDS",
+                   "controller: ESTOP, law sm_pidfc_exp"]),
+    ("reset", 0, ["RESET accepted by the controller", "RESET accepted by the plant",
+                  "controller: READY, law sm_pidfc_exp"]),
+    ("enable", 0, ["ENABLE accepted by the controller", "controller: ACTIVE, law sm_pidfc_exp"]),
+]
+
+
+def test_operator_cli_with_a_key_gets_its_verdicts_and_stops_the_drives(isolated,
+                                                                        tmp_path) -> None:
+    """`uwarm-hil operator enable|estop|enable|reset|enable --key-file` against a cia402
+    pair: the controller's and the plant's challenges carry the verdicts, as in the DBC
+    profile; the ESTOP leaves both drives stopped with zero torque until the RESET."""
+    out = tmp_path / "cli"
+    r = isolated([PY, str(Path(__file__).with_name("scenario_operator_cli.py")), str(out),
+                  "cia402"], timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["ready"], res
+    got = [(s["command"], s["rc"], s["lines"]) for s in res["steps"]]
+    assert got == OPERATOR_VERDICTS, got
+    t_estop, t_reset = res["steps"][1]["t"][0], res["steps"][3]["t"][0]
+    frames = _frames(out / "bus.log")
+    for fid in (0x181, 0x182):
+        tpdo = [(int.from_bytes(d[:2], "little"), int.from_bytes(d[6:8], "little", signed=True))
+                for t, f, d in frames if f == fid and t_estop <= t < t_reset]
+        stopped = next(i for i, (w, _) in enumerate(tpdo) if w & 0x6F != 0x27)
+        after = tpdo[stopped:]
+        assert after[0][0] & 0x6F == 0x07  # QUICK_STOP_ACTIVE first ...
+        assert after[-1][0] & 0x4F == 0x40  # ... SWITCH_ON_DISABLED until the reset
+        assert all(w & 0x6F != 0x27 for w, _ in after)  # never enabled again
+        assert {tq for _, tq in after} == {0}  # torque actual zero
+    plant = json.loads((out / "plant_summary.json").read_text())
+    assert plant["estops"] == 1 and plant["operator_authenticated"]
+    ctrl = json.loads((out / "controller_summary.json").read_text())
+    assert ctrl["frames"]["operator_authenticated"] and ctrl["refusals"] == {
+        "STATE_FORBIDS": 1}

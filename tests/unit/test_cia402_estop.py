@@ -34,7 +34,9 @@ def test_estop_is_a_latched_quick_stop_the_master_cannot_undo() -> None:
     d = _enabled_drive()
     d.estop()
     assert d.state == D.QUICK_STOP_ACTIVE and d.torque_nm() == 0.0  # at once, not at a SYNC
-    d.on_sync(True, ENABLE_OPERATION, 250)  # the master insists
+    d.on_sync(True, ENABLE_OPERATION, 250)  # the master insists; this SYNC reports the stop
+    assert d.state == D.QUICK_STOP_ACTIVE and d.torque_nm() == 0.0
+    d.on_sync(True, ENABLE_OPERATION, 250)
     assert d.state == D.SWITCH_ON_DISABLED and d.torque_nm() == 0.0  # transition 12
     for cw in (SHUTDOWN, SWITCH_ON, ENABLE_OPERATION) * 2:
         d.on_sync(True, cw, 250)
