@@ -15,7 +15,8 @@ The operator's OPERATOR_COMMAND reaches the drives too, as in the DBC profile's 
 is every drive's quick-stop input (latched), RESET releases it (checked against the plant's
 nonce, published in PLANT_CHALLENGE, when a key is configured).  The bus fault injector of
 ``faults`` sits on the drives' end: received RPDOs may be lost, sent TPDOs lost, corrupted,
-duplicated, delayed or held back behind the next (real time only for the last two).
+duplicated, delayed or held back behind the next (real time only for the last two); a
+corrupted one is what CAN makes of a bit error: an error frame, then the frame again.
 """
 
 from __future__ import annotations
@@ -112,6 +113,10 @@ class Cia402PlantHardware:
         self._tpdo1 = [message_for(c.frame_id, c.length) for c in self.tx_tpdo1]
         self._tpdo2 = [message_for(c.frame_id, c.length) for c in self.tx_tpdo2]
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        # SocketCAN's error frame for a CRC error: class CAN_ERR_PROT, location CRC sequence
+        self._error_frame = can.Message(arbitration_id=0x008, is_extended_id=False,
+                                        is_error_frame=True, data=bytes((0, 0, 0, 0x08, 0, 0,
+                                                                         0, 0)))
         self._v1 = [0.0] * 3
         self._v2 = [0.0]
 
@@ -330,9 +335,15 @@ class Cia402PlantHardware:
         if not self.injector.active:
             return self.port.send(msg)
         data = bytearray(msg.data)
+        corrupted = self.injector.counts["corrupted"]
         copies, delay, hold = self.injector.plan_tx(data)
         if copies == 0:
             return False
+        if self.injector.counts["corrupted"] != corrupted:
+            # a bit error on the wire: CAN's own CRC catches it at every receiver (an error
+            # frame) and the sender retransmits; PDOs carry no CRC above CAN's
+            self.port.send(self._error_frame)
+            data = bytearray(msg.data)
         frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
         if not self.lockstep:
             if delay > 0.0:

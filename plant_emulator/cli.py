@@ -84,17 +84,16 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
 
 def check_cia402_lockstep_faults(cfg: PlantNodeConfig) -> None:
     """CiA 402 lockstep steps on the SYNC that follows an RPDO to each drive, and TPDOs carry
-    no counter: a lost, duplicated, delayed or reordered PDO would stall the exchange or be
-    taken for the next one.  Those faults are for real time; corruption is not."""
+    no counter: a lost PDO would stall the exchange, a duplicated one be taken for the next
+    answer.  Those two are for real time; delay and reorder are real-time faults in both
+    profiles (no-ops in lockstep), corruption works in both."""
     b = cfg.faults.bus
     lossy = [name for name, v in (("drop_rate", b.drop_rate),
-                                  ("duplicate_rate", b.duplicate_rate),
-                                  ("reorder_rate", b.reorder_rate), ("delay_ms", b.delay_ms),
-                                  ("jitter_ms", b.jitter_ms)) if v]
+                                  ("duplicate_rate", b.duplicate_rate)) if v]
     if lossy:
-        raise ConfigError(f"{', '.join(lossy)} with --profile cia402 --lockstep: the CiA 402 "
-                          "lockstep needs a bus that neither loses nor reorders frames; run "
-                          "these faults in real time (corrupt_rate works in both)")
+        raise ConfigError(f"{' and '.join(lossy)} with --profile cia402 --lockstep: the CiA 402 "
+                          "lockstep needs a bus that neither loses nor duplicates frames; "
+                          "run these faults in real time")
 
 
 def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,

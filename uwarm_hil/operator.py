@@ -29,6 +29,7 @@ from uwarm_common.protocol import (
 )
 from uwarm_common.secoc import KEY_ENV, KeyFileError, load_key, make_command
 
+NONCE_LIFETIME_S = 1.0  # a node's nonce expires this long after it was drawn (secoc)
 CHALLENGE = {OpTarget.CONTROLLER: ("CONTROLLER_CHALLENGE", "CtrlChallenge"),
              OpTarget.PLANT: ("PLANT_CHALLENGE", "PlantChallenge")}
 
@@ -80,6 +81,21 @@ class OperatorLink:
                         Refusal(int(got[1][c.index(f"{prefix}_LastRefusal")])))
         return None
 
+    def fresh_challenge(self, target: OpTarget, timeout: float) -> tuple[int, Refusal] | None:
+        """A nonce seen being drawn: answered at once, our command arrives long before it
+        expires, so the next nonce is the node's verdict and not an expiry (a nonce seen
+        for the first time may be about to expire: a verdict read off the expiry would say
+        "accepted" for a command refused as STALE_NONCE)."""
+        first = self.challenge(target, timeout)
+        if first is None:
+            return None
+        deadline = time.monotonic() + NONCE_LIFETIME_S + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            got = self.challenge(target, left)
+            if got is not None and got[0] != first[0]:
+                return got
+        return first
+
     def status(self, timeout: float, want: State | None = None) -> State | None:
         """Wait for a CONTROLLER_STATUS (in state ``want`` if given); the last state seen."""
         deadline = time.monotonic() + timeout
@@ -119,7 +135,7 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: fl
     refused = False
     for target in targets:
         who = target.name.lower()
-        first = link.challenge(target, timeout)
+        first = link.fresh_challenge(target, timeout)
         if first is None:
             print(f"{command.name}: no {CHALLENGE[target][0]} within {timeout} s: the {who} is "
                   "not running or does not authenticate commands", file=sys.stderr)

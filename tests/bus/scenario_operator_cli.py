@@ -60,7 +60,7 @@ def main() -> int:
     common = [*BUS, "--profile", profile, "--no-realtime", "--run-dir", str(out)]
     # limits wider than this machine's stalls: the test is about the commands
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--feedback-timeout", "1000",
-                             "--heartbeat-ms", "200"], env=env,
+                             "--heartbeat-ms", "1000"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "1000"],
                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
