@@ -1,6 +1,7 @@
 """``uwarm-hil replay RUN/bus.log``: a run rebuilt from its frames alone.
 
-Decodes the candump log with the DBC codec (CRC and counters checked, rejects counted) into
+Decodes the candump log with the DBC codec (CRC and counters checked, rejects counted; a
+CiA 402 run's PDOs with ``dbc/uwarm_cia402_pdo.dbc``, see ``replay_cia402``) into
 the joint angles the plant reported, the torques the controller commanded, and the
 encoder -> torque latency as the bus saw it (torque frame time minus the time of the encoder
 frame it echoes).  With ``--rerun`` the controller runs open loop against the recorded
@@ -23,11 +24,13 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.laws import LAWS
+from uwarm_common.cia402_pdo import SYNC_OVERFLOW
 from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
 from uwarm_common.observer import StreamObserver
 from uwarm_common.timing import percentiles, write_json_atomic
+from uwarm_hil.replay_cia402 import is_cia402_log, read_cia402_log
 
 FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog")
 TORQUE_COLUMNS = ("t", "counter", "echo", "tau1", "tau2", "enable", "latency_us",
@@ -46,7 +49,12 @@ class Replay:
 
 def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
     """Decode a bus.log as a passive node would (the bound streams synchronised on the
-    nodes' challenge frames in the log)."""
+    nodes' challenge frames in the log); a CiA 402 run's PDOs with the PDO DBC."""
+    if is_cia402_log(Path(path)):
+        rows_fb, rows_tq, bad, n, scaling = read_cia402_log(path)
+        return Replay(np.array(rows_fb).reshape(-1, len(FEEDBACK_COLUMNS)),
+                      np.array(rows_tq).reshape(-1, len(TORQUE_COLUMNS)), bad, n,
+                      scaling.counts_per_rev, SYNC_OVERFLOW)
     codec = codec or load_codec()
     obs = StreamObserver(codec)
     modulus = codec["ENCODER_FEEDBACK"].counter_modulus

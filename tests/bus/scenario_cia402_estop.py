@@ -104,9 +104,10 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     bus = open_bus(interface="udp_multicast")
     roomy_receive_buffer(bus)
+    plant_log = open(out / "plant.log", "w")  # noqa: SIM115 - closed after the plant ends
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *BUS, "--profile", "cia402",
                               "--no-realtime", "--watchdog-ms", "1000", "--run-dir", str(out)],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             stdout=plant_log, stderr=subprocess.STDOUT)
     hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
                                   [str(EDS_PATH)] * 2, 1_000_000, heartbeat_ms=200,
                                   heartbeat_timeout_ms=10_000, boot_timeout_s=60.0)
@@ -143,6 +144,13 @@ def main() -> int:
             plant.kill()
             plant.wait()
         bus.shutdown()
+        plant_log.close()
+    result["plant_rc"] = plant.returncode
+    if not (out / "plant_summary.json").exists():
+        print(json.dumps(result))
+        print(f"no plant summary; plant rc {plant.returncode}, its log:\n"
+              f"{(out / 'plant.log').read_text()[-2000:]}", file=sys.stderr)
+        return 1
     summary = json.loads((out / "plant_summary.json").read_text())
     result["plant"] = {k: summary[k] for k in ("estops", "estopped", "drive_states")}
     print(json.dumps(result))

@@ -107,6 +107,28 @@ def test_lockstep_is_repeatable_and_tracks_like_the_dbc_profile(isolated, tmp_pa
     assert q_gap < 2e-3
     assert sa["controller"]["frames"]["rejected"] == {k: 0 for k in
                                                       sa["controller"]["frames"]["rejected"]}
+    # `uwarm-hil replay` rebuilds the run from the bus log alone (PDOs decoded with the PDO
+    # DBC), as in the DBC profile: the commanded torques are the applied ones, the angles
+    # each torque answered are the plant's at that step (within one count), and a re-run of
+    # the law on them gives the recorded torques to half a per-mille
+    from uwarm_hil.replay import first_responses, read_log, rerun, run_config
+
+    rep = read_log(tmp_path / "a" / "bus.log")
+    assert rep.rejected == {} and rep.counter_modulus == 240
+    cmd = first_responses(rep)
+    cmd = cmd[cmd[:, 5] > 0.5][: len(a)]
+    assert np.array_equal(cmd[:, 3:5], a[:, 6:8])
+    used = rep.feedback[cmd[:, 7].astype(int)]
+    assert np.abs(used[:, 4:6] - a[:, 2:4]).max() <= 2 * math.pi / COUNTS_PER_REV
+    again = rerun(rep, run_config(tmp_path / "a" / "bus.log"))[: len(a)]
+    assert np.abs(again - a[:, 6:8]).max() <= QUANTUM / 2 + 1e-9
+    cli = subprocess.run([PY, "-m", "uwarm_hil.cli", "replay", str(tmp_path / "a" / "bus.log"),
+                          "--rerun", "--out", str(tmp_path / "replay")], capture_output=True,
+                         text=True, timeout=120)
+    assert cli.returncode == 0, cli.stderr
+    replayed = json.loads((tmp_path / "replay" / "replay.json").read_text())
+    assert replayed["rerun"]["steps"] >= len(a) and replayed["rejected"] == {}
+    assert replayed["rerun"]["max_abs_diff_nm"] <= QUANTUM / 2 + 1e-9
 
 
 def test_realtime_run_ends_disabled_and_cantools_reads_the_log(isolated, tmp_path) -> None:

@@ -83,6 +83,8 @@ CASES = [
     (CTRL + ["-i", "virtual", "--run-dir", "{under_file}"], "not writable"),
     (HIL + ["run", "--log-max-bytes", "10"], "--log-max-bytes: 10: expected an integer"),
     (HIL + ["operator", "enable", "--repeat", "0"], "--repeat: 0: expected an integer"),
+    (HIL + ["run", "--profile", "cia402", "--lockstep", "--drop-rate", "0.01"],
+     "drop_rate with --profile cia402 --lockstep: the CiA 402 lockstep needs a bus that"),
 ]
 
 
