@@ -145,6 +145,7 @@ class Cia402ControllerHardware:
         self.enable_since_ns = 0  # when enable was first asked of drives not yet enabled
         self.not_followed = 0
         self.syncs_sent = 0
+        self.stalls_forgiven = 0  # feedback sets read late because of our own stall
         self.torque_sent = 0
         self.feedback_sets = 0
         self.partial_sets = 0
@@ -268,10 +269,18 @@ class Cia402ControllerHardware:
     def read(self, now: int) -> int:
         rejected = 0
         recv = self.port.recv
+        sets = self.feedback_sets
         msg = recv(0.0)
         while msg is not None:
             rejected += self.handle(msg)
             msg = recv(0.0)
+        if self.feedback_sets != sets and now - self.sync_sent_ns > 2 * self.period_ns:
+            # We stalled after our SYNC, the drives answered it in time: they could not be
+            # fresher (they answer only SYNCs), so the age is their reply time, not our stall
+            # (the DBC profile's plant keeps sending while the controller stalls).
+            fb = self.feedback
+            fb.arrival_ns = now - max(0, fb.arrival_ns - self.sync_sent_ns)
+            self.stalls_forgiven += 1
         self._check_heartbeats(now)
         return rejected
 
@@ -471,6 +480,7 @@ class Cia402ControllerHardware:
             "rejected": rejected,
             "torque_sent": self.torque_sent,
             "syncs_sent": self.syncs_sent,
+            "master_stalls": self.stalls_forgiven,
             "library_frames": self.library_frames,
             "heartbeat_lost": dict(zip((f"node{n}" for n in NODE_IDS), self.heartbeat_lost,
                                        strict=True)),

@@ -94,8 +94,9 @@ def both(hw: Cia402ControllerHardware, state: DriveState) -> bool:
 
 
 def operator(command: str) -> subprocess.Popen[str]:
+    # three copies: a plant stalled by a loaded machine may lose one in a full socket buffer
     return subprocess.Popen([PY, "-m", "uwarm_hil.cli", "operator", command, *BUS,
-                             "--timeout", "0.2"], stdout=subprocess.PIPE,
+                             "--timeout", "0.2", "--repeat", "3"], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
 

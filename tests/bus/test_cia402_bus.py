@@ -245,9 +245,9 @@ def test_the_drives_honour_the_operators_estop_on_their_own(isolated, tmp_path) 
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\nestop scenario: {out['estop']}")
-    assert out["enabled"]["done"] and out["enabled"]["torque"] == [100, -50]
+    assert out["enabled"]["done"] and out["enabled"]["torque"] == [100, -50], out
     estop = out["estop"]
-    assert estop["done"] and estop["cli"].startswith("sent estop")
+    assert estop["done"] and estop["cli"].startswith("sent estop"), out
     # the master never asks for a quick stop (disable voltage, 0, is its way back up from
     # QUICK_STOP_ACTIVE, after the drives stopped)
     assert 0x0002 not in estop["controlwords"] and 0x000F in estop["controlwords"]
@@ -257,7 +257,7 @@ def test_the_drives_honour_the_operators_estop_on_their_own(isolated, tmp_path) 
     assert after["first"] == ["QUICK_STOP_ACTIVE", "QUICK_STOP_ACTIVE", 0, 0]
     assert after["reports"] > 100 and after["enabled_again"] == 0
     assert after["torques"] == [[0, 0]]
-    assert out["reset"]["done"]
+    assert out["reset"]["done"], out
     for states in out["reset"]["states"]:
         assert states[0] == "SWITCH_ON_DISABLED" and states[-1] == "OPERATION_ENABLED"
     assert out["plant"]["estops"] == 1 and out["plant"]["estopped"] is False
