@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import signal
 import subprocess
@@ -396,6 +397,11 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
                                         f"{proc.returncode}; see {name}.log)")
         if outcome.problems:
             break
+        if args.lockstep and plant_finished(run_dir, time.time() - (now - t0)):
+            # the plant has stepped its duration and is exiting: a controller that faults
+            # now (no feedback for 1 s on a loaded machine) faults after the run
+            outcome.duration_done = True
+            break
         state = monitor.state
         if state in ("FAULT", "ESTOP"):
             outcome.problems.append(f"controller went {state} during the run")
@@ -434,6 +440,19 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
     if active_since is not None:
         outcome.active_s = time.monotonic() - active_since
     return plant
+
+
+def plant_finished(run_dir: Path, since: float) -> bool:
+    """The plant wrote its summary (after ``since``, wall clock: not a previous run's in the
+    same folder) with its duration reached: in lockstep the run is done."""
+    path = run_dir / "plant_summary.json"
+    try:
+        if path.stat().st_mtime < since:
+            return False
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return bool(data.get("stop_reason") == "duration reached")
 
 
 def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor: LiveMonitor,

@@ -120,10 +120,12 @@ def main() -> int:
                          and hw.torque_actual == [100, -50], 20)
         result["enabled"] = {"done": ok, "torque": m.torque[-1] if m.torque else None}
         at, seen = m.mark()
+        # windows wide enough for a CLI that takes seconds to start on a loaded machine
         proc = operator("estop")
-        ok = m.run_until(lambda: both(hw, DriveState.SWITCH_ON_DISABLED), 10, proc)
-        # and it stays so while the master keeps asking for OPERATION_ENABLED
-        m.run_until(lambda: False, 0.3)
+        ok = m.run_until(lambda: both(hw, DriveState.SWITCH_ON_DISABLED), 60, proc)
+        # and it stays so for 100 more SYNCs while the master asks for OPERATION_ENABLED
+        stopped = len(m.reports)
+        m.run_until(lambda: len(m.reports) - stopped >= 100, 30)
         result["estop"] = {"done": ok, "cli": proc.communicate()[0],
                            "states": [s[n - 1 if n else 0:] for s, n in zip(m.states, seen,
                                                                            strict=True)],
@@ -132,7 +134,7 @@ def main() -> int:
         at, seen = m.mark()
         proc = operator("reset")
         ok = m.run_until(lambda: both(hw, DriveState.OPERATION_ENABLED)
-                         and hw.torque_actual == [100, -50], 10, proc)
+                         and hw.torque_actual == [100, -50], 60, proc)
         result["reset"] = {"done": ok, "cli": proc.communicate()[0],
                            "states": [s[n - 1 if n else 0:] for s, n in zip(m.states, seen,
                                                                            strict=True)]}

@@ -303,3 +303,59 @@ def test_operator_cli_with_a_key_gets_its_verdicts_and_stops_the_drives(isolated
     ctrl = json.loads((out / "controller_summary.json").read_text())
     assert ctrl["frames"]["operator_authenticated"] and ctrl["refusals"] == {
         "STATE_FORBIDS": 1}
+
+
+def test_corruption_in_lockstep_is_cans_error_frame_and_retransmission(isolated,
+                                                                        tmp_path) -> None:
+    """A corrupted TPDO is what CAN makes of a bit error: every receiver's CRC check fails
+    (an error frame) and the sender retransmits.  In lockstep the run is still the quantised
+    closed loop, and the controller saw one error frame per corruption."""
+    cfg = tmp_path / "corrupt.toml"
+    cfg.write_text("[faults.bus]\ncorrupt_rate = 0.05\nseed = 3\n")
+    out = tmp_path / "corrupt"
+    _run(isolated, out, "--lockstep", "--no-realtime", "--plant-config", str(cfg),
+         duration=1.0)
+    plant = json.loads((out / "plant_summary.json").read_text())
+    ctrl = json.loads((out / "controller_summary.json").read_text())
+    corrupted = plant["faults_injected"]["corrupted"]
+    assert "corrupt" in plant["faults_active"] and corrupted > 50  # ~0.05 of ~2200 TPDOs
+    assert ctrl["frames"]["error_frames"] == corrupted
+    assert ctrl["frames"]["rejected"]["NOT_DATA"] == corrupted
+    assert ctrl["final_state"] == "READY" and ctrl["fault"] == "NONE"
+    a = _trace(out)
+    ref = _quantised_reference(len(a))
+    assert np.abs(a[:, 2:4] - ref[:, 0:2]).max() < 2 * math.pi / COUNTS_PER_REV
+    assert np.abs(a[:, 6:8] - ref[:, 4:6]).max() <= QUANTUM + 1e-9
+    print(f"\ncia402 lockstep, corrupt_rate 0.05: {corrupted} TPDOs corrupted, as many error "
+          "frames seen by the controller, tracking unchanged")
+
+
+def test_frame_faults_on_the_drives_end_in_real_time(isolated, tmp_path) -> None:
+    """drop, duplicate, corrupt, reorder and delay on the drives' PDOs in real time: every
+    kind is injected and counted, the controller sees the corruptions as error frames, and
+    the run ends with both drives disabled (on a loaded machine the pair may fault, which is
+    the safe outcome; the lockstep test above checks the exact numbers)."""
+    cfg = tmp_path / "faults.toml"
+    cfg.write_text("[faults.bus]\ndrop_rate = 0.05\nduplicate_rate = 0.05\ncorrupt_rate = 0.05\n"
+                   "reorder_rate = 0.05\ndelay_ms = 0.05\njitter_ms = 0.1\n")
+    out = tmp_path / "faults"
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
+                  "udp_multicast", "--duration", "3", "--out", str(out), "--quiet",
+                  "--plant-config", str(cfg)])
+    assert r.returncode in (0, 1), r.stdout + r.stderr  # 1: the pair faulted (reason below)
+    plant = json.loads((out / "plant_summary.json").read_text())
+    ctrl = json.loads((out / "controller_summary.json").read_text())
+    assert plant["faults_active"] == ["drop", "delay", "duplicate", "corrupt", "reorder"]
+    injected = plant["faults_injected"]
+    for kind in ("tx_dropped", "rx_dropped", "duplicated", "corrupted", "reordered", "delayed"):
+        assert injected[kind] > 0, injected
+    # each corruption is one error frame; the controller may have stopped before the last
+    # few (the replies to its closing SYNCs)
+    assert 0 <= injected["corrupted"] - ctrl["frames"]["error_frames"] <= 4, (injected, ctrl[
+        "frames"])
+    assert plant["drive_states"] == ["SWITCH_ON_DISABLED", "SWITCH_ON_DISABLED"]
+    assert ctrl["final_state"] in ("READY", "FAULT"), ctrl["events"]
+    print(f"\ncia402 real time with frame faults: {injected}; controller "
+          f"{ctrl['final_state']} ({ctrl['fault']}), feedback sets "
+          f"{ctrl['frames']['encoder_accepted']}, lost {ctrl['frames']['encoder_lost']}, "
+          f"partial {ctrl['frames']['partial_feedback']}")
