@@ -1,11 +1,12 @@
 """The drives honour the operator's ESTOP on their own: a master that ignores it.
 
 Run inside an isolated namespace (the test does): ``scenario_cia402_estop.py OUT``.  The
-plant runs as two CiA 402 drives; this process is a CANopen master (the controller's
-hardware interface, no supervisor) that keeps commanding OPERATION_ENABLED and a torque
-every millisecond, whatever the operator says.  ``uwarm-hil operator estop`` and then
-``reset`` are run as separate processes.  Prints one JSON object: what the drives reported
-(states, torque actual) in each phase.
+plant runs as two CiA 402 drives (lockstep: one period per SYNC); this process is a CANopen
+master (the controller's hardware interface, no supervisor) that keeps commanding
+OPERATION_ENABLED and a torque at every SYNC (the next as soon as the drives answered),
+whatever the operator says.  ``uwarm-hil operator estop`` and then ``reset`` are run as
+separate processes.  Prints one JSON object: what the drives reported (states, torque
+actual) in each phase.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from uwarm_common.cia402 import DriveState  # noqa: E402
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH  # noqa: E402
 from uwarm_common.codec import load_codec  # noqa: E402
 from uwarm_common.plain_codec import load_plain_codec  # noqa: E402
-from uwarm_common.timing import now_ns  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
@@ -45,23 +45,29 @@ class Master:
         self.controlwords: set[int] = set()  # what the master sent since the last mark
 
     def cycle(self) -> None:
+        """RPDOs and a SYNC, then the drives' answer (lockstep: paced by the drives, so
+        nothing piles up in a socket buffer on a loaded machine)."""
         hw = self.hw
-        before = hw.feedback_sets
-        hw.read(now_ns())
         hw.n_events = 0  # operator commands: ignored, on purpose
         hw.verdict = 0
         hw.write_torque(TAU[0], TAU[1], True)
         self.controlwords.update(hw.controlword)
-        if hw.feedback_sets != before:
-            for j in range(2):
-                s = hw.state[j]
-                name = s.name if s is not None else "?"
-                if not self.states[j] or self.states[j][-1] != name:
-                    self.states[j].append(name)
-            self.torque.append((hw.torque_actual[0], hw.torque_actual[1]))
-            names = [s.name if s is not None else "?" for s in hw.state]
-            self.reports.append((names[0], names[1], *hw.torque_actual))
-        time.sleep(0.001)
+        end = time.monotonic() + 1.0  # a stalled plant answers late, not never
+        while time.monotonic() < end:
+            if hw.read_one(0.01):
+                self._record()
+                return
+
+    def _record(self) -> None:
+        hw = self.hw
+        for j in range(2):
+            s = hw.state[j]
+            name = s.name if s is not None else "?"
+            if not self.states[j] or self.states[j][-1] != name:
+                self.states[j].append(name)
+        self.torque.append((hw.torque_actual[0], hw.torque_actual[1]))
+        names = [s.name if s is not None else "?" for s in hw.state]
+        self.reports.append((names[0], names[1], *hw.torque_actual))
 
     def run_until(self, cond: Any, seconds: float, proc: subprocess.Popen[str] | None = None
                   ) -> bool:
@@ -107,7 +113,8 @@ def main() -> int:
     roomy_receive_buffer(bus)
     plant_log = open(out / "plant.log", "w")  # noqa: SIM115 - closed after the plant ends
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *BUS, "--profile", "cia402",
-                              "--no-realtime", "--watchdog-ms", "1000", "--run-dir", str(out)],
+                              "--lockstep", "--no-realtime", "--watchdog-ms", "1000",
+                              "--run-dir", str(out)],
                              stdout=plant_log, stderr=subprocess.STDOUT)
     hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
                                   [str(EDS_PATH)] * 2, 1_000_000, heartbeat_ms=200,

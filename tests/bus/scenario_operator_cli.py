@@ -57,7 +57,9 @@ def main() -> int:
     writer = can.Logger(str(out / "bus.log"))
     watch = StatusWatch()
     notifier = can.Notifier(bus, [writer, watch], timeout=0.05)
-    common = [*BUS, "--profile", profile, "--no-realtime", "--run-dir", str(out)]
+    # lockstep: paced by the exchange, so a loaded machine slows the pair down instead of
+    # starving one node (the commands and verdicts are the same as in real time)
+    common = [*BUS, "--profile", profile, "--lockstep", "--no-realtime", "--run-dir", str(out)]
     # limits wider than this machine's stalls: the test is about the commands
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--feedback-timeout", "1000",
                              "--heartbeat-ms", "1000"], env=env,

@@ -254,7 +254,8 @@ def test_the_drives_honour_the_operators_estop_on_their_own(isolated, tmp_path) 
     for states in estop["states"]:
         assert states == ["OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]
     after = estop["after"]
-    assert after["first"] == ["QUICK_STOP_ACTIVE", "QUICK_STOP_ACTIVE", 0, 0]
+    assert set(after["first"][:2]) <= {"QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"}, after
+    assert after["first"][2:] == [0, 0]
     assert after["reports"] > 100 and after["enabled_again"] == 0
     assert after["torques"] == [[0, 0]]
     assert out["reset"]["done"], out
