@@ -30,6 +30,7 @@ from uwarm_common.protocol import (
 from uwarm_common.secoc import KEY_ENV, KeyFileError, load_key, make_command
 
 NONCE_LIFETIME_S = 1.0  # a node's nonce expires this long after it was drawn (secoc)
+BACKLOG_S = 0.2  # a challenge/status frame received longer ago than this is skipped
 CHALLENGE = {OpTarget.CONTROLLER: ("CONTROLLER_CHALLENGE", "CtrlChallenge"),
              OpTarget.PLANT: ("PLANT_CHALLENGE", "PlantChallenge")}
 
@@ -59,6 +60,8 @@ class OperatorLink:
             msg = self.bus.recv(timeout=left)
             if msg is None or msg.is_error_frame or msg.is_remote_frame:
                 continue
+            if msg.timestamp and time.time() - msg.timestamp > BACKLOG_S:
+                continue  # read late from our socket's backlog: no longer the node's word
             rx = by_id.get(msg.arbitration_id)
             if rx is None or rx.accept(msg.data) != Status.OK:
                 continue
