@@ -22,6 +22,8 @@ from uwarm_common.codec import load_codec
 from uwarm_common.plain_codec import load_plain_codec
 
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
+# the status frames the cia402 profile still sends (the others sit on RPDO1 COB-IDs)
+CIA402_STATUS_FRAMES = ("CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE")
 LOAD_BUDGET = 0.5  # a bus above half load leaves no room for retries and event traffic
 
 
@@ -46,9 +48,13 @@ def bus_load(dbc: str | None = None, fast_only: bool = False,
     """One row per cyclic message; ``load_1mbit`` is its share of a 1 Mbit/s bus (FD frames:
     data phase at ``data_bitrate``; ``profile`` cia402: the PDO DBC, frames without E2E)."""
     codec = load_plain_codec(dbc or PDO_DBC_PATH) if profile == "cia402" else load_codec(dbc)
+    sources: list[tuple[Any, Any]] = list(codec.messages.items())
+    if profile == "cia402":  # and the project DBC's frames the profile keeps (10 ms each)
+        project = load_codec()
+        sources += [(n, project[n]) for n in CIA402_STATUS_FRAMES]
     rows = []
-    for name, m in codec.messages.items():
-        msg = codec.database.get_message_by_name(name)
+    for name, m in sources:
+        msg = (codec if name in codec.messages else project).database.get_message_by_name(name)
         cycle = m.cycle_time_ms
         if not cycle:
             continue
