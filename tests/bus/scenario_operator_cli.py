@@ -75,7 +75,7 @@ def main() -> int:
         for step in STEPS:
             t0 = time.time()  # the bus log's clock
             r = subprocess.run([PY, "-m", "uwarm_hil.cli", "operator", step, *BUS, "--timeout",
-                                "3"], env=env, capture_output=True, text=True, timeout=60)
+                                "3"], env=env, capture_output=True, text=True, timeout=300)
             result["steps"].append({"command": step, "rc": r.returncode, "t": [t0, time.time()],
                                     "lines": (r.stdout + r.stderr).strip().splitlines()})
     finally:

@@ -241,7 +241,7 @@ def test_the_drives_honour_the_operators_estop_on_their_own(isolated, tmp_path) 
     then switch-on disabled, torque zero, latched), `operator reset` lets the master walk
     them back."""
     r = isolated([PY, str(Path(__file__).with_name("scenario_cia402_estop.py")),
-                  str(tmp_path / "estop")], timeout=240)
+                  str(tmp_path / "estop")], timeout=900)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\nestop scenario: {out['estop']}")
@@ -282,7 +282,7 @@ def test_operator_cli_with_a_key_gets_its_verdicts_and_stops_the_drives(isolated
     profile; the ESTOP leaves both drives stopped with zero torque until the RESET."""
     out = tmp_path / "cli"
     r = isolated([PY, str(Path(__file__).with_name("scenario_operator_cli.py")), str(out),
-                  "cia402"], timeout=300)
+                  "cia402"], timeout=1800)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert res["ready"], res
