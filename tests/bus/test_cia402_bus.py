@@ -39,9 +39,11 @@ def _frames(path: Path) -> list[tuple[float, int, bytes]]:
 
 
 def _run(isolated, out: Path, *flags: str, duration: float = 2.0) -> dict:
+    # a wide start-up timeout: the SDO set-up took over 60 s on a machine loaded by other
+    # real-time runs (the tests are about what follows)
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
                   "udp_multicast", "--duration", str(duration), "--out", str(out), "--quiet",
-                  *flags])
+                  "--startup-timeout", "600", *flags], timeout=1200)
     assert r.returncode == 0, r.stdout + r.stderr
     return dict(json.loads((out / "summary.json").read_text()))
 
@@ -342,7 +344,7 @@ def test_frame_faults_on_the_drives_end_in_real_time(isolated, tmp_path) -> None
     out = tmp_path / "faults"
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
                   "udp_multicast", "--duration", "3", "--out", str(out), "--quiet",
-                  "--plant-config", str(cfg)])
+                  "--startup-timeout", "600", "--plant-config", str(cfg)], timeout=1200)
     assert r.returncode in (0, 1), r.stdout + r.stderr  # 1: the pair faulted (reason below)
     plant = json.loads((out / "plant_summary.json").read_text())
     ctrl = json.loads((out / "controller_summary.json").read_text())
