@@ -397,7 +397,8 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
                                         f"{proc.returncode}; see {name}.log)")
         if outcome.problems:
             break
-        if args.lockstep and plant_finished(run_dir, time.time() - (now - t0)):
+        if args.lockstep and active_since is not None and \
+                plant_finished(run_dir, time.time() - (now - t0)):
             # the plant has stepped its duration and is exiting: a controller that faults
             # now (no feedback for 1 s on a loaded machine) faults after the run
             outcome.duration_done = True
