@@ -16,6 +16,7 @@ summary is written, and the exit status is 130/143.  Exit 0 only for a complete,
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import json
 import os
@@ -400,8 +401,13 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
         if args.lockstep and active_since is not None and \
                 plant_finished(run_dir, time.time() - (now - t0)):
             # the plant has stepped its duration and is exiting: a controller that faults
-            # now (no feedback for 1 s on a loaded machine) faults after the run
-            outcome.duration_done = True
+            # now (no feedback for 1 s on a loaded machine) faults after the run; the plant
+            # is let exit on its own (a SIGTERM in its teardown would be its exit code)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                plant.wait(timeout=60)
+            outcome.duration_done = plant.returncode == 0
+            if plant.returncode not in (0, None):
+                outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
             break
         state = monitor.state
         if state in ("FAULT", "ESTOP"):
