@@ -356,7 +356,9 @@ def test_frame_faults_on_the_drives_end_in_real_time(isolated, tmp_path) -> None
     # few (the replies to its closing SYNCs)
     assert 0 <= injected["corrupted"] - ctrl["frames"]["error_frames"] <= 4, (injected, ctrl[
         "frames"])
-    assert plant["drive_states"] == ["SWITCH_ON_DISABLED", "SWITCH_ON_DISABLED"]
+    # no drive left enabled (a lost last RPDO, or the plant stopped before the master's last
+    # SYNC, leaves one in QUICK_STOP_ACTIVE: no torque either)
+    assert set(plant["drive_states"]) <= {"SWITCH_ON_DISABLED", "QUICK_STOP_ACTIVE"}, plant
     assert ctrl["final_state"] in ("READY", "FAULT"), ctrl["events"]
     print(f"\ncia402 real time with frame faults: {injected}; controller "
           f"{ctrl['final_state']} ({ctrl['fault']}), feedback sets "
