@@ -297,7 +297,9 @@ def test_operator_cli_with_a_key_gets_its_verdicts_and_stops_the_drives(isolated
                 for t, f, d in frames if f == fid and t_estop <= t < t_reset]
         stopped = next(i for i, (w, _) in enumerate(tpdo) if w & 0x6F != 0x27)
         after = tpdo[stopped:]
-        assert after[0][0] & 0x6F == 0x07  # QUICK_STOP_ACTIVE first ...
+        # QUICK_STOP_ACTIVE first, unless the master's disable voltage ended it before the
+        # next TPDO (transition 12 by command) ...
+        assert after[0][0] & 0x6F == 0x07 or after[0][0] & 0x4F == 0x40
         assert after[-1][0] & 0x4F == 0x40  # ... SWITCH_ON_DISABLED until the reset
         assert all(w & 0x6F != 0x27 for w, _ in after)  # never enabled again
         assert {tq for _, tq in after} == {0}  # torque actual zero
