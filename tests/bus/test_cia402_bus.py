@@ -229,7 +229,9 @@ def test_operator_enable_estop_reset_enable(isolated) -> None:
     assert out["enable"]["done"] and out["enable"]["controlwords"][-1] == 0x000F
     estop = out["estop"]
     after = [w for w in estop["controlwords"] if w != 0x000F]  # frames already in flight
-    assert estop["done"] and after[:2] == [0x0002, 0x0000]  # quick stop, then off
+    # quick stop, then off; the drives take the operator's ESTOP as their own quick-stop
+    # input, so the master often sees QUICK_STOP_ACTIVE first and goes straight to off
+    assert estop["done"] and after[-1] == 0x0000 and set(after) <= {0x0002, 0x0000}, estop
     assert "QUICK_STOP_ACTIVE" in estop["states"]
     assert 0x000F not in out["enable_in_estop"]["controlwords"]
     assert "OPERATION_ENABLED" not in out["enable_in_estop"]["states"]
