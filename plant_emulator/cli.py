@@ -80,7 +80,23 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
     cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
     check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")
+    if args.profile == "cia402" and cfg.lockstep:
+        check_cia402_lockstep_faults(cfg)
     return cfg
+
+
+def check_cia402_lockstep_faults(cfg: PlantNodeConfig) -> None:
+    """CiA 402 lockstep steps on the SYNC that follows an RPDO to each drive, and TPDOs carry
+    no counter: a lost PDO would stall the exchange, a duplicated one be taken for the next
+    answer.  Those two are for real time; delay and reorder are real-time faults in both
+    profiles (no-ops in lockstep), corruption works in both."""
+    b = cfg.faults.bus
+    lossy = [name for name, v in (("drop_rate", b.drop_rate),
+                                  ("duplicate_rate", b.duplicate_rate)) if v]
+    if lossy:
+        raise ConfigError(f"{' and '.join(lossy)} with --profile cia402 --lockstep: the CiA 402 "
+                          "lockstep needs a bus that neither loses nor duplicates frames; "
+                          "run these faults in real time")
 
 
 def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,

@@ -16,7 +16,9 @@ summary is written, and the exit status is 130/143.  Exit 0 only for a complete,
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
+import json
 import os
 import signal
 import subprocess
@@ -412,6 +414,17 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
                                         f"{proc.returncode}; see {name}.log)")
         if outcome.problems:
             break
+        if args.lockstep and active_since is not None and \
+                plant_finished(run_dir, time.time() - (now - t0)):
+            # the plant has stepped its duration and is exiting: a controller that faults
+            # now (no feedback for 1 s on a loaded machine) faults after the run; the plant
+            # is let exit on its own (a SIGTERM in its teardown would be its exit code)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                plant.wait(timeout=60)
+            outcome.duration_done = plant.returncode == 0
+            if plant.returncode not in (0, None):
+                outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
+            break
         state = monitor.state
         if state in ("FAULT", "ESTOP"):
             outcome.problems.append(f"controller went {state} during the run")
@@ -450,6 +463,19 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
     if active_since is not None:
         outcome.active_s = time.monotonic() - active_since
     return plant
+
+
+def plant_finished(run_dir: Path, since: float) -> bool:
+    """The plant wrote its summary (after ``since``, wall clock: not a previous run's in the
+    same folder) with its duration reached: in lockstep the run is done."""
+    path = run_dir / "plant_summary.json"
+    try:
+        if path.stat().st_mtime < since:
+            return False
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return bool(data.get("stop_reason") == "duration reached")
 
 
 def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor: LiveMonitor,

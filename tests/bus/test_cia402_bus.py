@@ -39,9 +39,11 @@ def _frames(path: Path) -> list[tuple[float, int, bytes]]:
 
 
 def _run(isolated, out: Path, *flags: str, duration: float = 2.0) -> dict:
+    # a wide start-up timeout: the SDO set-up took over 60 s on a machine loaded by other
+    # real-time runs (the tests are about what follows)
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
                   "udp_multicast", "--duration", str(duration), "--out", str(out), "--quiet",
-                  *flags])
+                  "--startup-timeout", "600", *flags], timeout=1200)
     assert r.returncode == 0, r.stdout + r.stderr
     return dict(json.loads((out / "summary.json").read_text()))
 
@@ -107,6 +109,28 @@ def test_lockstep_is_repeatable_and_tracks_like_the_dbc_profile(isolated, tmp_pa
     assert q_gap < 2e-3
     assert sa["controller"]["frames"]["rejected"] == {k: 0 for k in
                                                       sa["controller"]["frames"]["rejected"]}
+    # `uwarm-hil replay` rebuilds the run from the bus log alone (PDOs decoded with the PDO
+    # DBC), as in the DBC profile: the commanded torques are the applied ones, the angles
+    # each torque answered are the plant's at that step (within one count), and a re-run of
+    # the law on them gives the recorded torques to half a per-mille
+    from uwarm_hil.replay import first_responses, read_log, rerun, run_config
+
+    rep = read_log(tmp_path / "a" / "bus.log")
+    assert rep.rejected == {} and rep.counter_modulus == 240
+    cmd = first_responses(rep)
+    cmd = cmd[cmd[:, 5] > 0.5][: len(a)]
+    assert np.array_equal(cmd[:, 3:5], a[:, 6:8])
+    used = rep.feedback[cmd[:, 7].astype(int)]
+    assert np.abs(used[:, 4:6] - a[:, 2:4]).max() <= 2 * math.pi / COUNTS_PER_REV
+    again = rerun(rep, run_config(tmp_path / "a" / "bus.log"))[: len(a)]
+    assert np.abs(again - a[:, 6:8]).max() <= QUANTUM / 2 + 1e-9
+    cli = subprocess.run([PY, "-m", "uwarm_hil.cli", "replay", str(tmp_path / "a" / "bus.log"),
+                          "--rerun", "--out", str(tmp_path / "replay")], capture_output=True,
+                         text=True, timeout=120)
+    assert cli.returncode == 0, cli.stderr
+    replayed = json.loads((tmp_path / "replay" / "replay.json").read_text())
+    assert replayed["rerun"]["steps"] >= len(a) and replayed["rejected"] == {}
+    assert replayed["rerun"]["max_abs_diff_nm"] <= QUANTUM / 2 + 1e-9
 
 
 def test_realtime_run_ends_disabled_and_cantools_reads_the_log(isolated, tmp_path) -> None:
@@ -205,9 +229,142 @@ def test_operator_enable_estop_reset_enable(isolated) -> None:
     assert out["enable"]["done"] and out["enable"]["controlwords"][-1] == 0x000F
     estop = out["estop"]
     after = [w for w in estop["controlwords"] if w != 0x000F]  # frames already in flight
-    assert estop["done"] and after[:2] == [0x0002, 0x0000]  # quick stop, then off
+    # quick stop, then off; the drives take the operator's ESTOP as their own quick-stop
+    # input, so the master often sees QUICK_STOP_ACTIVE first and goes straight to off
+    assert estop["done"] and after[-1] == 0x0000 and set(after) <= {0x0002, 0x0000}, estop
     assert "QUICK_STOP_ACTIVE" in estop["states"]
     assert 0x000F not in out["enable_in_estop"]["controlwords"]
     assert "OPERATION_ENABLED" not in out["enable_in_estop"]["states"]
     assert out["reset_ready"] and out["reenable"]["done"]
     assert out["reenable"]["controlwords"][-1] == 0x000F  # RESET -> READY walked them back
+
+
+def test_the_drives_honour_the_operators_estop_on_their_own(isolated, tmp_path) -> None:
+    """A master that ignores the operator keeps asking for OPERATION_ENABLED and 2 / -1 N m;
+    `uwarm-hil operator estop` from another process stops both drives anyway (quick stop,
+    then switch-on disabled, torque zero, latched), `operator reset` lets the master walk
+    them back."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_cia402_estop.py")),
+                  str(tmp_path / "estop")], timeout=900)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"\nestop scenario: {out['estop']}")
+    assert out["enabled"]["done"] and out["enabled"]["torque"] == [100, -50], out
+    estop = out["estop"]
+    assert estop["done"] and estop["cli"].startswith("sent estop"), out
+    # the master never asks for a quick stop (disable voltage, 0, is its way back up from
+    # QUICK_STOP_ACTIVE, after the drives stopped)
+    assert 0x0002 not in estop["controlwords"] and 0x000F in estop["controlwords"]
+    for states in estop["states"]:
+        assert states == ["OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"]
+    after = estop["after"]
+    assert set(after["first"][:2]) <= {"QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED"}, after
+    assert after["first"][2:] == [0, 0]
+    assert after["reports"] > 100 and after["enabled_again"] == 0
+    assert after["torques"] == [[0, 0]]
+    assert out["reset"]["done"], out
+    for states in out["reset"]["states"]:
+        assert states[0] == "SWITCH_ON_DISABLED" and states[-1] == "OPERATION_ENABLED"
+    assert out["plant"]["estops"] == 1 and out["plant"]["estopped"] is False
+
+
+OPERATOR_VERDICTS = [  # what `uwarm-hil operator` prints in the DBC profile, step by step
+    ("enable", 0, ["ENABLE accepted by the controller", "controller: ACTIVE, law sm_pidfc_exp"]),
+    ("estop", 0, ["sent estop", "controller: ESTOP, law sm_pidfc_exp"]),
+    ("enable", 1, ["ENABLE refused by the controller: STATE_FORBIDS",
+                   "controller: ESTOP, law sm_pidfc_exp"]),
+    ("reset", 0, ["RESET accepted by the controller", "RESET accepted by the plant",
+                  "controller: READY, law sm_pidfc_exp"]),
+    ("enable", 0, ["ENABLE accepted by the controller", "controller: ACTIVE, law sm_pidfc_exp"]),
+]
+
+
+def test_operator_cli_with_a_key_gets_its_verdicts_and_stops_the_drives(isolated,
+                                                                        tmp_path) -> None:
+    """`uwarm-hil operator enable|estop|enable|reset|enable --key-file` against a cia402
+    pair: the controller's and the plant's challenges carry the verdicts, as in the DBC
+    profile; the ESTOP leaves both drives stopped with zero torque until the RESET."""
+    out = tmp_path / "cli"
+    r = isolated([PY, str(Path(__file__).with_name("scenario_operator_cli.py")), str(out),
+                  "cia402"], timeout=1800)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["ready"], res
+    got = [(s["command"], s["rc"], s["lines"]) for s in res["steps"]]
+    assert got == OPERATOR_VERDICTS, got
+    t_estop, t_reset = res["steps"][1]["t"][0], res["steps"][3]["t"][0]
+    frames = _frames(out / "bus.log")
+    for fid in (0x181, 0x182):
+        tpdo = [(int.from_bytes(d[:2], "little"), int.from_bytes(d[6:8], "little", signed=True))
+                for t, f, d in frames if f == fid and t_estop <= t < t_reset]
+        stopped = next(i for i, (w, _) in enumerate(tpdo) if w & 0x6F != 0x27)
+        after = tpdo[stopped:]
+        # QUICK_STOP_ACTIVE first, unless the master's disable voltage ended it before the
+        # next TPDO (transition 12 by command) ...
+        assert after[0][0] & 0x6F == 0x07 or after[0][0] & 0x4F == 0x40
+        assert after[-1][0] & 0x4F == 0x40  # ... SWITCH_ON_DISABLED until the reset
+        assert all(w & 0x6F != 0x27 for w, _ in after)  # never enabled again
+        assert {tq for _, tq in after} == {0}  # torque actual zero
+    plant = json.loads((out / "plant_summary.json").read_text())
+    assert plant["estops"] == 1 and plant["operator_authenticated"]
+    ctrl = json.loads((out / "controller_summary.json").read_text())
+    assert ctrl["frames"]["operator_authenticated"] and ctrl["refusals"] == {
+        "STATE_FORBIDS": 1}
+
+
+def test_corruption_in_lockstep_is_cans_error_frame_and_retransmission(isolated,
+                                                                        tmp_path) -> None:
+    """A corrupted TPDO is what CAN makes of a bit error: every receiver's CRC check fails
+    (an error frame) and the sender retransmits.  In lockstep the run is still the quantised
+    closed loop, and the controller saw one error frame per corruption."""
+    cfg = tmp_path / "corrupt.toml"
+    cfg.write_text("[faults.bus]\ncorrupt_rate = 0.05\nseed = 3\n")
+    out = tmp_path / "corrupt"
+    _run(isolated, out, "--lockstep", "--no-realtime", "--plant-config", str(cfg),
+         duration=1.0)
+    plant = json.loads((out / "plant_summary.json").read_text())
+    ctrl = json.loads((out / "controller_summary.json").read_text())
+    corrupted = plant["faults_injected"]["corrupted"]
+    assert "corrupt" in plant["faults_active"] and corrupted > 50  # ~0.05 of ~2200 TPDOs
+    assert ctrl["frames"]["error_frames"] == corrupted
+    assert ctrl["frames"]["rejected"]["NOT_DATA"] == corrupted
+    assert ctrl["final_state"] == "READY" and ctrl["fault"] == "NONE"
+    a = _trace(out)
+    ref = _quantised_reference(len(a))
+    assert np.abs(a[:, 2:4] - ref[:, 0:2]).max() < 2 * math.pi / COUNTS_PER_REV
+    assert np.abs(a[:, 6:8] - ref[:, 4:6]).max() <= QUANTUM + 1e-9
+    print(f"\ncia402 lockstep, corrupt_rate 0.05: {corrupted} TPDOs corrupted, as many error "
+          "frames seen by the controller, tracking unchanged")
+
+
+def test_frame_faults_on_the_drives_end_in_real_time(isolated, tmp_path) -> None:
+    """drop, duplicate, corrupt, reorder and delay on the drives' PDOs in real time: every
+    kind is injected and counted, the controller sees the corruptions as error frames, and
+    the run ends with both drives disabled (on a loaded machine the pair may fault, which is
+    the safe outcome; the lockstep test above checks the exact numbers)."""
+    cfg = tmp_path / "faults.toml"
+    cfg.write_text("[faults.bus]\ndrop_rate = 0.05\nduplicate_rate = 0.05\ncorrupt_rate = 0.05\n"
+                   "reorder_rate = 0.05\ndelay_ms = 0.05\njitter_ms = 0.1\n")
+    out = tmp_path / "faults"
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
+                  "udp_multicast", "--duration", "3", "--out", str(out), "--quiet",
+                  "--startup-timeout", "600", "--plant-config", str(cfg)], timeout=1200)
+    assert r.returncode in (0, 1), r.stdout + r.stderr  # 1: the pair faulted (reason below)
+    plant = json.loads((out / "plant_summary.json").read_text())
+    ctrl = json.loads((out / "controller_summary.json").read_text())
+    assert plant["faults_active"] == ["drop", "delay", "duplicate", "corrupt", "reorder"]
+    injected = plant["faults_injected"]
+    for kind in ("tx_dropped", "rx_dropped", "duplicated", "corrupted", "reordered", "delayed"):
+        assert injected[kind] > 0, injected
+    # each corruption is one error frame; the controller may have stopped before the last
+    # few (the replies to its closing SYNCs)
+    assert 0 <= injected["corrupted"] - ctrl["frames"]["error_frames"] <= 4, (injected, ctrl[
+        "frames"])
+    # no drive left enabled (a lost last RPDO, or the plant stopped before the master's last
+    # SYNC, leaves one in QUICK_STOP_ACTIVE: no torque either)
+    assert set(plant["drive_states"]) <= {"SWITCH_ON_DISABLED", "QUICK_STOP_ACTIVE"}, plant
+    assert ctrl["final_state"] in ("READY", "FAULT"), ctrl["events"]
+    print(f"\ncia402 real time with frame faults: {injected}; controller "
+          f"{ctrl['final_state']} ({ctrl['fault']}), feedback sets "
+          f"{ctrl['frames']['encoder_accepted']}, lost {ctrl['frames']['encoder_lost']}, "
+          f"partial {ctrl['frames']['partial_feedback']}")

@@ -103,6 +103,8 @@ CASES = [
                                                      "give --fd"),
     (CTRL + ["--fd", "--fd-key-file", "{key}", "--dbc", "{classic_dbc}", "-i", "virtual"],
      "--fd runs the secured CAN FD profile, but this DBC's TORQUE_COMMAND is a classic frame"),
+    (HIL + ["run", "--profile", "cia402", "--lockstep", "--drop-rate", "0.01"],
+     "drop_rate with --profile cia402 --lockstep: the CiA 402 lockstep needs a bus that"),
 ]
 
 
