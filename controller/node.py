@@ -46,7 +46,12 @@ from uwarm_common.timing import (
     write_json_atomic,
 )
 
-LOCKSTEP_FEEDBACK_TIMEOUT_NS = 1_000_000_000
+# Lockstep: the plant is gone after this long spent waiting for its feedback.  Counted in
+# time the node really waited (each poll at most its own timeout plus a slack), not wall
+# time: a stalled machine (a loaded host, an emulator, 13 s measured) freezes both nodes
+# alike and is no silence of the plant.
+LOCKSTEP_FEEDBACK_TIMEOUT_NS = 5_000_000_000
+LOCKSTEP_POLL_SLACK_NS = 100_000_000
 REHEARSAL_NS = 80_000  # time allowed for the cache-warming rehearsal before the spin tail
 
 NAN = math.nan
@@ -143,7 +148,7 @@ class ControllerNode:
         self.rejected = 0  # frames rejected since the last record
         self.stepped = False  # the law ran this cycle
         self._prev_wake = 0
-        self._last_feedback_ns = clock()
+        self._waited_ns = 0  # lockstep: time spent waiting since the last feedback frame
         self._idle_status_ns = 0
         self._published = State.INIT  # the state the last status frame carried
         self._scratch_ws = Workspace()  # for cache warming only
@@ -295,23 +300,24 @@ class ControllerNode:
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
-        self._last_feedback_ns = self.clock()
+        self._waited_ns = 0
         self.send_status()  # our torque epoch before our first torque frame
 
     def poll(self, timeout: float) -> bool:
         """Lockstep: one frame; a cycle is due when it was fresh feedback."""
         hw = self.hw
         hw.fresh = False
+        before = self.clock()
         got = hw.read_one(timeout)
         now = self.clock()
         if got:
-            self._last_feedback_ns = now
+            self._waited_ns = 0
             return True
+        self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)
         hw.idle(now)
         if hw.n_events or hw.verdict != FaultReason.NONE:
             self._supervise(now)  # an e-stop must not wait for the next feedback frame
-        if self.sup.state == State.ACTIVE and \
-                now - self._last_feedback_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
+        if self.sup.state == State.ACTIVE and self._waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
             self.sup.now = now
             self.sup.fault_verdict(FaultReason.FEEDBACK_STALE)
         if timeout > 0 and now - self._idle_status_ns > 10_000_000:

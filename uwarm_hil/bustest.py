@@ -41,7 +41,8 @@ def main(args: argparse.Namespace) -> int:
     check_bus_or_exit(args)  # refused here, not in the two children
     flags = bus_flags(config_from_namespace(args))
     responder = subprocess.Popen([sys.executable, "-m", "uwarm_hil.bustest", "respond",
-                                  "--count", str(args.count), *flags], stdout=subprocess.PIPE,
+                                  "--count", str(args.count), "--timeout-ms",
+                                  str(args.timeout_ms), *flags], stdout=subprocess.PIPE,
                                  text=True)
     assert responder.stdout is not None
     if responder.stdout.readline().strip() != READY:  # it is on the bus: start sending
@@ -51,7 +52,7 @@ def main(args: argparse.Namespace) -> int:
     initiator = subprocess.run([sys.executable, "-m", "uwarm_hil.bustest", "initiate",
                                 "--count", str(args.count), "--timeout-ms",
                                 str(args.timeout_ms), *flags], stdout=subprocess.PIPE, text=True)
-    out_r, _ = responder.communicate(timeout=60)
+    out_r, _ = responder.communicate(timeout=60 + 2 * args.timeout_ms / 1e3)
     result = {"initiator": json.loads(initiator.stdout or "{}"),
               "responder": json.loads(out_r or "{}")}
     print(json.dumps(result, indent=2))
@@ -94,7 +95,7 @@ def initiate(count: int, timeout_s: float, bus_cfg: dict[str, Any]) -> dict[str,
             "one_way_latency_us": percentiles(rtt / 2.0)}
 
 
-def respond(count: int, bus_cfg: dict[str, Any]) -> dict[str, Any]:
+def respond(count: int, timeout_s: float, bus_cfg: dict[str, Any]) -> dict[str, Any]:
     import can
 
     codec = load_codec()
@@ -107,8 +108,11 @@ def respond(count: int, bus_cfg: dict[str, Any]) -> dict[str, Any]:
     print(READY, flush=True)
     idle_since = time.monotonic()
     try:
-        # the initiator starts after READY (seconds under an emulator); then 5 s idle ends it
-        while received < count and time.monotonic() - idle_since < (5.0 if received else 120.0):
+        # the initiator starts after READY (seconds under an emulator); then an idle spell
+        # longer than its reply timeout (5 s at least) ends it
+        idle_limit = max(5.0, 2.0 * timeout_s)
+        while received < count and \
+                time.monotonic() - idle_since < (idle_limit if received else 120.0):
             frame = bus.recv(0.5)
             if frame is None or frame.arbitration_id != rx.codec.frame_id:
                 continue
@@ -133,5 +137,5 @@ if __name__ == "__main__":
     a = parser.parse_args()
     cfg = config_from_namespace(a)
     res = initiate(a.count, a.timeout_ms / 1e3, cfg) if a.role == "initiate" \
-        else respond(a.count, cfg)
+        else respond(a.count, a.timeout_ms / 1e3, cfg)
     print(json.dumps(res))

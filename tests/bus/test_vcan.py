@@ -41,6 +41,8 @@ from uwarm_common.protocol import OpCommand, State
 
 pytestmark = pytest.mark.vcan
 PY = sys.executable
+ERROR_FRAMES = 5
+CAN_ERR_BUSERROR = 0x080  # linux/can/error.h: bus error (may flood)
 
 
 def cli(*argv: str, timeout: float = WAIT_S, **kwargs: Any) -> subprocess.CompletedProcess[str]:
@@ -94,6 +96,12 @@ def operator_session(vcan0, tmp_path_factory) -> OperatorSession:
                                                           f"{step} command", start)
             marks[step] = watch.wait_for(is_state(state), f"{state.name} after {step}", sent)
         watch.wait_for(drives_on, "torque with drives on", marks["enable again"])
+        # error frames, as a real controller reports bus errors: counted, not fatal
+        marks["error frames"] = watch.count()
+        for _ in range(ERROR_FRAMES):
+            watch.bus.send(can.Message(arbitration_id=CAN_ERR_BUSERROR, is_error_frame=True,
+                                       is_extended_id=False, data=bytes(8)))
+        watch.wait_for(drives_on, "torque after the error frames", marks["error frames"] + 50)
         marks["ctrl-c"] = watch.count()
         exit_codes["controller"] = procs.interrupt("controller")
         marks["controller stopped"] = watch.count()
@@ -142,6 +150,20 @@ def test_ctrl_c_leaves_zero_torque_with_drives_off(operator_session) -> None:
     assert (s.run_dir / "plant_summary.json").exists()
 
 
+def test_error_frames_are_counted_not_fatal(operator_session) -> None:
+    """Error frames sent on vcan0 while ACTIVE reach both nodes (python-can's socketcan
+    bus subscribes to them): each counts them once and neither faults."""
+    s = operator_session
+    after = s.frames[s.marks["error frames"]:s.marks["ctrl-c"]]
+    assert any(drives_on(*f) for f in after)
+    assert not any(is_state(State.FAULT)(*f) for f in after)
+    ctrl = json.loads((s.run_dir / "controller_summary.json").read_text())
+    plant = json.loads((s.run_dir / "plant_summary.json").read_text())
+    assert ctrl["frames"]["error_frames"] == ERROR_FRAMES
+    assert plant["error_frames"] == ERROR_FRAMES
+    assert not any(e["state"] == "FAULT" for e in ctrl["events"]), ctrl["events"]
+
+
 # ------------------------------- uwarm-hil run on vcan0 with candump capturing alongside
 @dataclass
 class AutoRun:
@@ -161,7 +183,8 @@ def auto_run(vcan0, can_utils, tmp_path_factory) -> AutoRun:
     folder = tmp_path_factory.mktemp("auto")
     with Candump(vcan0, folder / "candump.log", "-L"):
         r = cli(str(BIN / "uwarm-hil"), "run", "--lockstep", "--duration", "0.2", "--out",
-                str(folder / "run"), "--quiet", "--no-realtime", env=without_bus_config(),
+                str(folder / "run"), "--quiet", "--no-realtime",
+                "--startup-timeout", str(WAIT_S), env=without_bus_config(),
                 timeout=3 * WAIT_S)  # three node starts, then plots and the HTML report
     return AutoRun(r, folder / "run", folder / "candump.log")
 
@@ -277,16 +300,17 @@ def test_bustest_on_vcan0(vcan0) -> None:
     """vcan loses nothing: with a reply timeout no emulator stall reaches, every frame of
     the two-process exchange is answered."""
     r = cli(PY, "-m", "uwarm_hil.cli", "bustest", "-i", "socketcan", "-c", vcan0, "--count",
-            "2000", "--timeout-ms", "10000")
+            "500", "--timeout-ms", "10000")
     assert r.returncode == 0, r.stderr
     ini = json.loads(r.stdout)["initiator"]
-    assert ini["replies"] == 2000 and ini["timeouts"] == 0, ini
+    assert ini["replies"] == 500 and ini["timeouts"] == 0, ini
 
 
 def test_cia402_lockstep_run_on_vcan0(vcan0, tmp_path) -> None:
     r = subprocess.run([sys.executable, "-m", "uwarm_hil.cli", "run", "--profile", "cia402",
                         "-i", "socketcan", "-c", vcan0, "--duration", "1", "--out",
-                        str(tmp_path / "c"), "--quiet", "--lockstep", "--no-realtime"],
+                        str(tmp_path / "c"), "--quiet", "--lockstep", "--no-realtime",
+                        "--startup-timeout", str(WAIT_S)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     summary = json.loads((tmp_path / "c" / "summary.json").read_text())

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -21,11 +22,12 @@ import can
 
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.observer import StreamObserver
-from uwarm_common.protocol import State
+from uwarm_common.protocol import FaultReason, State
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent  # the venv's console scripts
 WAIT_S = 300.0  # generous: the guest emulates every instruction on a shared host
+RECEIVE_BUFFER = 8388608
 MARKER_ID = 0x7FF  # not in the DBC: the tests' own frames, left out of every comparison
 CANDUMP_L = re.compile(r"^\((\d+\.\d{6})\) (\S+) ([0-9A-F]{3,8})#([0-9A-F]*)")
 CANDUMP_TA = re.compile(r"^\s*\((\d+\.\d{6})\)\s+(\S+)\s+([0-9A-F]{3,8})\s+\[\d\]\s*([0-9A-F ]*)$")
@@ -146,10 +148,16 @@ class Processes:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        """Ctrl-C first (a node then writes its summary, which a failure needs), then kill."""
         for proc in self.procs.values():
             if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
                 proc.kill()
-            proc.wait()
+                proc.wait()
 
 
 class BusWatch:
@@ -160,6 +168,7 @@ class BusWatch:
         self.codec = load_codec()
         self.decoder = FrameDecoder(self.codec)
         self.bus = can.Bus(interface="socketcan", channel=channel)
+        big_receive_buffer(self.bus)
         self.frames: list[tuple[str, dict[str, float]]] = []
         self.undecodable = 0
         self.changed = threading.Condition()
@@ -206,6 +215,8 @@ class BusWatch:
             names[name] = names.get(name, 0) + 1
             if name == "CONTROLLER_STATUS":
                 state = State(int(v["CtrlStatus_State"])).name
+                if state == "FAULT":
+                    state += f"({FaultReason(int(v['CtrlStatus_FaultReason'])).name})"
                 states[state] = states.get(state, 0) + 1
         outputs = {n: self.processes.output(n)[-800:] for n in self.processes.procs} \
             if self.processes else {}
@@ -220,6 +231,16 @@ class BusWatch:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def big_receive_buffer(bus: can.BusABC) -> None:
+    """8 MB of socket buffer (as candump -r 8388608): the nodes in lockstep run flat out
+    and the test's decoding thread must not lose frames while the emulator stalls it."""
+    sock = bus.socket  # type: ignore[attr-defined]
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUFFORCE, RECEIVE_BUFFER)
+    except OSError:  # not root: as much as net.core.rmem_max allows
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
 
 
 def wait_for_text(path: Path, found: Callable[[str], bool], what: str,
@@ -250,7 +271,8 @@ class Candump:
 
     def __enter__(self) -> Candump:
         self.out = open(self.path, "w")  # noqa: SIM115 - closed in __exit__
-        self.proc = subprocess.Popen(["candump", *self.args, "-r", "8388608", self.channel],
+        self.proc = subprocess.Popen(["candump", *self.args, "-r", str(RECEIVE_BUFFER),
+                                      self.channel],
                                      stdout=self.out, stderr=subprocess.STDOUT)
         self.bus = can.Bus(interface="socketcan", channel=self.channel)
         self._mark(0xAA)

@@ -16,7 +16,7 @@ from uwarm_common.arm_model import ArmParams
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Status, Transmitter, load_codec
 from uwarm_common.frames import make_challenge_frame
-from uwarm_common.protocol import OpCommand, State, bound_transmitter
+from uwarm_common.protocol import FaultReason, OpCommand, State, bound_transmitter
 from uwarm_hil import inprocess
 from uwarm_hil.metrics import tracking_metrics
 
@@ -201,5 +201,43 @@ def test_feedback_errors_fault_the_controller(kind) -> None:
         node.update(node.clock())  # the verdict faults the same cycle, before the law
         assert node.torque1 == 0.0
         assert node.sup.state == State.FAULT and node.sup.fault.name == expected
+    finally:
+        bus.shutdown()  # type: ignore[attr-defined]
+
+
+def test_lockstep_plant_silence_is_time_spent_waiting_not_a_stalled_machine() -> None:
+    """Lockstep: a frozen machine (one 20 s jump of the clock inside a poll, as a loaded
+    host or an emulator stalls both nodes) does not fault; 5 s of real waiting does."""
+    from controller.node import LOCKSTEP_FEEDBACK_TIMEOUT_NS
+
+    now = [1_000_000_000]
+    bus = open_bus(interface="virtual", channel="lockstep-silence-unit")
+    cfg = ControllerConfig(realtime=inprocess.NO_RT, enable_on_start=True, lockstep=True)
+    node = ControllerNode(cfg, bus, CODEC, clock=lambda: now[0])
+    real_read_one = node.hw.read_one
+
+    def read_one(timeout: float, advance: list[int]) -> bool:
+        now[0] += advance.pop(0)  # the clock seen by the node while it waits
+        return real_read_one(0.0)
+
+    try:
+        enc = _plant_stream(node)
+        for _ in range(3):
+            _feed_encoder(node, enc)
+            node.update(node.clock())
+        assert node.sup.state == State.ACTIVE
+        node.begin()
+        stall = [20_000_000_000]  # one poll that took 20 s of wall time: a frozen machine
+        node.hw.read_one = lambda t: read_one(t, stall)  # type: ignore[method-assign]
+        assert not node.poll(0.05) and node.sup.state == State.ACTIVE
+        polls = LOCKSTEP_FEEDBACK_TIMEOUT_NS // 50_000_000  # then polls that waited 50 ms
+        waits = [50_000_000] * (polls + 1)
+        node.hw.read_one = lambda t: read_one(t, waits)  # type: ignore[method-assign]
+        for _ in range(polls - 3):
+            node.poll(0.05)
+        assert node.sup.state == State.ACTIVE  # 20 s + 4.85 s of wall time, 4.85 s waited
+        while waits:
+            node.poll(0.05)
+        assert node.sup.state == State.FAULT and node.sup.fault == FaultReason.FEEDBACK_STALE
     finally:
         bus.shutdown()  # type: ignore[attr-defined]
