@@ -28,6 +28,7 @@ REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent  # the venv's console scripts
 WAIT_S = 300.0  # generous: the guest emulates every instruction on a shared host
 RECEIVE_BUFFER = 8388608
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux; Python does not name it
 MARKER_ID = 0x7FF  # not in the DBC: the tests' own frames, left out of every comparison
 CANDUMP_L = re.compile(r"^\((\d+\.\d{6})\) (\S+) ([0-9A-F]{3,8})#([0-9A-F]*)")
 CANDUMP_TA = re.compile(r"^\s*\((\d+\.\d{6})\)\s+(\S+)\s+([0-9A-F]{3,8})\s+\[\d\]\s*([0-9A-F ]*)$")
@@ -238,7 +239,7 @@ def big_receive_buffer(bus: can.BusABC) -> None:
     and the test's decoding thread must not lose frames while the emulator stalls it."""
     sock = bus.socket  # type: ignore[attr-defined]
     try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUFFORCE, RECEIVE_BUFFER)
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, RECEIVE_BUFFER)
     except OSError:  # not root: as much as net.core.rmem_max allows
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
 
