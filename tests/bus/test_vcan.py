@@ -199,17 +199,23 @@ def test_uwarm_hil_run_takes_vcan0_by_itself(auto_run) -> None:
 
 
 def test_candump_equals_bus_log_frame_for_frame(auto_run) -> None:
-    """Same frames, same order, same timestamps to the microsecond: both are the kernel's
-    receive stamp (two sockets get the one stamp), not times taken in Python.  candump
-    prints it truncated to microseconds, python-can rounds its nanoseconds."""
+    """Same frames, in the same order per ID, with the same timestamps to the microsecond:
+    both are the kernel's receive stamp (two sockets get the one stamp), not times taken in
+    Python.  candump prints it truncated to microseconds, python-can rounds its nanoseconds.
+    Across IDs the order may differ: two senders on two CPUs deliver to each socket in turn,
+    so two sockets can get two simultaneous frames in opposite orders (seen in the guest)."""
     dumped = read_candump(auto_run.candump)
     logged = read_candump(auto_run.run_dir / "bus.log")
     assert len(logged) > 600  # 200 cycles: torque + feedback each, and status frames
-    assert [(f.channel, f.frame_id, f.data) for f in dumped] == \
-        [(f.channel, f.frame_id, f.data) for f in logged]
-    gaps = np.array([float(a.timestamp) - float(b.timestamp) for a, b in zip(dumped, logged,
-                                                                          strict=True)])
-    assert np.abs(gaps).max() <= 1.5e-6
+    assert len(dumped) == len(logged)
+    for frame_id in {f.frame_id for f in logged} | {f.frame_id for f in dumped}:
+        a = [f for f in dumped if f.frame_id == frame_id]
+        b = [f for f in logged if f.frame_id == frame_id]
+        assert [(f.channel, f.data) for f in a] == [(f.channel, f.data) for f in b], \
+            hex(frame_id)
+        gaps = np.array([float(x.timestamp) - float(y.timestamp)
+                         for x, y in zip(a, b, strict=True)])
+        assert np.abs(gaps).max() <= 1.5e-6, hex(frame_id)
 
 
 def test_candump_decodes_with_cantools(auto_run, tmp_path) -> None:
