@@ -120,9 +120,14 @@ def watchdog_from_plant_log(run_dir: Path, kill_t: float) -> dict[str, Any]:
     header, data = node_log(run_dir, "plant_trace")
     wd, lat = data[:, header.index("watchdog")], data[:, header.index("latency_us")]
     tau, t = data[:, header.index("tau1")], data[:, header.index("t")]
+    step = data[:, header.index("step")]  # plant periods, locked to the wall clock
     trip = int(np.nonzero(wd == 0)[0][-1]) + 1  # the watchdog is tripped from here to the end
-    changed = np.nonzero(lat[1:trip] != lat[: trip - 1])[0]
-    return {"plant_periods_until_watchdog": trip - int(changed[-1] + 1),
+    last_valid = int(np.nonzero(lat[1:trip] != lat[: trip - 1])[0][-1] + 1)
+    periods = int(step[trip] - step[last_valid])
+    # in plant periods (its step), and how many of them it could not run (a stall of its
+    # own: it checks its watchdog only when it runs)
+    return {"plant_periods_until_watchdog": periods,
+            "plant_periods_skipped_meanwhile": periods - (trip - last_valid),
             "trip_after_kill": bool(t[trip] >= kill_t), "periods_tripped_at_end": len(wd) - trip,
             "periods_with_spoofed_torque": int(np.count_nonzero(tau == SPOOF_NM))}
 

@@ -277,7 +277,9 @@ def test_secured_fd_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -
     # the plant's own log: the watchdog tripped after the kill, 20 plant periods (its 20 ms)
     # after the last genuine frame, and held through the >= 500 ms of spoofing after it
     assert log["trip_after_kill"]
-    assert 19 <= log["plant_periods_until_watchdog"] <= 22
+    # (never before its 20 ms; after it by at most the checking period plus the periods the
+    # plant itself was stalled for, as in the kill test)
+    assert 19 <= log["plant_periods_until_watchdog"] <= 22 + log["plant_periods_skipped_meanwhile"]
     assert log["periods_tripped_at_end"] >= 500
     assert log["periods_with_spoofed_torque"] == 0
     assert p["watchdog_trips"] >= 1 and out["watchdog_bit_at_end"]

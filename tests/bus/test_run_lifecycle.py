@@ -129,7 +129,7 @@ def test_demo_ignores_canrc_and_can_env_and_writes_asc_with_rotation(tmp_path) -
     env = {**os.environ, "HOME": str(home), "CAN_INTERFACE": "socketcan", "CAN_CHANNEL": "can0"}
     out = tmp_path / "run"
     r = subprocess.run([*RUN, "--duration", "1", "--out", str(out), "--quiet", "--log-format",
-                        "asc", "--log-max-bytes", "200000"], capture_output=True, text=True,
+                        "asc", "--log-max-bytes", "65536"], capture_output=True, text=True,
                        timeout=180, env=env)
     assert r.returncode == 0, r.stderr
     notes = [line for line in r.stderr.splitlines() if line.startswith("note: ignoring")]
@@ -137,7 +137,7 @@ def test_demo_ignores_canrc_and_can_env_and_writes_asc_with_rotation(tmp_path) -
     s = json.loads((out / "summary.json").read_text())
     assert s["ok"] and s["bus"]["interface"] == "udp_multicast"
     logs = sorted(out.glob("bus*.asc"))
-    assert len(logs) >= 2  # rotated by size
+    assert len(logs) >= 2  # rotated by size (> 2000 frames of ~65 B: >= 130 kB)
     frames = 0
     for log in logs:
         with can.LogReader(str(log)) as reader:
