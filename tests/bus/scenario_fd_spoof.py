@@ -128,7 +128,8 @@ def watchdog_from_plant_log(run_dir: Path, kill_t: float) -> dict[str, Any]:
     # own: it checks its watchdog only when it runs)
     return {"plant_periods_until_watchdog": periods,
             "plant_periods_skipped_meanwhile": periods - (trip - last_valid),
-            "trip_after_kill": bool(t[trip] >= kill_t), "periods_tripped_at_end": len(wd) - trip,
+            "trip_after_kill": bool(t[trip] >= kill_t),
+            "periods_tripped_at_end": int(step[-1] - step[trip]) + 1,  # plant periods too
             "periods_with_spoofed_torque": int(np.count_nonzero(tau == SPOOF_NM))}
 
 
