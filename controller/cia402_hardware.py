@@ -35,6 +35,7 @@ from typing import Any
 import can
 import canopen
 
+from controller.operator_commands import MAX_EVENTS, OperatorCommands
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
 from uwarm_common.cia402_pdo import (
@@ -63,7 +64,6 @@ from uwarm_common.protocol import FaultReason, OpTarget
 from uwarm_common.secoc import OperatorGate
 from uwarm_common.timing import now_ns
 
-MAX_EVENTS = 8
 ENABLE_TIMEOUT_NS = 500_000_000  # a drive that is not enabled this long after ENABLE faults
 NMT_OPERATIONAL = 5  # heartbeat state byte
 SDO_TIMEOUT_S = 2.0  # the library default 0.3 s is short for a drive emulated on a busy host
@@ -73,7 +73,7 @@ class DriveSetupError(RuntimeError):
     """A drive is missing or cannot be configured for the profile."""
 
 
-class Cia402ControllerHardware:
+class Cia402ControllerHardware(OperatorCommands):
     phase_lockable = False  # we produce the SYNC: there is nothing to lock to
 
     def __init__(self, bus: can.BusABC, codec: Codec, pdo_codec: PlainCodec,
@@ -343,21 +343,6 @@ class Cia402ControllerHardware:
             return 0
         self.unknown_id += 1
         return 1
-
-    def _operator(self, data: bytes | bytearray) -> int:
-        verdict = self.gate.judge(data, self.clock())
-        if verdict is None:
-            return 1
-        if not verdict.for_us:
-            return 0  # an authenticated command for the plant (its drives)
-        if self.n_events >= MAX_EVENTS:
-            self.events_overflow += 1
-            return 1
-        event = self.events[self.n_events]
-        event.command, event.law, event.refusal = int(verdict.command), verdict.law, \
-            int(verdict.refusal)
-        self.n_events += 1
-        return 0
 
     def _feedback_complete(self) -> None:
         fb = self.feedback

@@ -25,6 +25,7 @@ from typing import Any
 
 import can
 
+from controller.operator_commands import MAX_EVENTS, OperatorCommands
 from uwarm_common.codec import Codec, Receiver, Status
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
@@ -48,10 +49,8 @@ from uwarm_common.secoc import OperatorGate
 from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
 
-MAX_EVENTS = 8  # operator commands kept per cycle; more in one millisecond are rejected
 
-
-class ControllerHardware:
+class ControllerHardware(OperatorCommands):
     phase_lockable = True  # the plant sends on its own clock: the controller can lock to it
     ready = True  # the plant needs no start-up walk before it can be enabled
     fault_stop = False  # set by the node in FAULT/ESTOP (enable off is this profile's stop)
@@ -195,21 +194,6 @@ class ControllerHardware:
             return 0  # other nodes' traffic, and our own echo on some interfaces
         self.unknown_id += 1
         return 1
-
-    def _operator(self, data: bytes | bytearray) -> int:
-        verdict = self.gate.judge(data, self.clock())
-        if verdict is None:
-            return 1
-        if not verdict.for_us:
-            return 0  # an authenticated command for the plant
-        if self.n_events >= MAX_EVENTS:
-            self.events_overflow += 1
-            return 1
-        event = self.events[self.n_events]
-        event.command, event.law, event.refusal = int(verdict.command), verdict.law, \
-            int(verdict.refusal)
-        self.n_events += 1
-        return 0
 
     # ------------------------------------------------------------------ write
     def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:
