@@ -327,6 +327,7 @@ class Receiver:
         self.freshness = -1  # last accepted full freshness value (bound streams)
         self._sync_epoch = -1
         self._failures = 0
+        self._fv = self._delta = 0  # the last judged frame's full freshness and step
 
     @property
     def needs_sync(self) -> bool:
@@ -380,21 +381,20 @@ class Receiver:
             # status period for its challenge frame.  Only a frame that passes moves the
             # anchor: a storm's random frames after a silence must not drop it.
             guess = self.freshness + (now_ns - self._last_accept_ns) // max(1, self._cycle_ns)
-        status, fv, delta = self._judge(data)
+        status = self._judge(data)
         if guess >= 0 and self._cycle_ns and status in (Status.BAD_CRC, Status.COUNTER_JUMP):
-            anchor, sync_epoch = self.freshness, self._sync_epoch
+            anchor, sync_epoch, ordinary = self.freshness, self._sync_epoch, status
             self.freshness = -1
             self._sync_epoch = ((guess >> self.codec.counter_width) - 1) & self._epoch_mask
-            guessed = self._judge(data)
-            if guessed[0] == Status.OK:
-                status, fv, delta = guessed
-            else:
-                self.freshness, self._sync_epoch = anchor, sync_epoch
+            status = self._judge(data)
+            if status != Status.OK:  # the anchor and the ordinary verdict stand
+                self.freshness, self._sync_epoch, status = anchor, sync_epoch, ordinary
         if status == Status.OK:
+            fv = self._fv
             self.freshness = fv
             self.last_counter = fv & (self._modulus - 1)
             self._sync_epoch = -1
-            self.lost += delta - 1
+            self.lost += self._delta - 1
             self._scratch, self.values = self.values, self._scratch
             self.accepted += 1
             self._failures = 0
@@ -407,13 +407,14 @@ class Receiver:
                 self.reset()
         return Status(status)
 
-    def _judge(self, data: bytes | bytearray) -> tuple[int, int, int]:
-        """(status, full freshness, step) of one frame against the current anchor."""
+    def _judge(self, data: bytes | bytearray) -> int:
+        """Status of one frame against the current anchor; its full freshness and step go
+        to ``_fv`` and ``_delta`` (no tuple per frame on the 1 kHz path)."""
         codec = self.codec
         if len(data) != codec.length:
-            return Status.BAD_DLC, -1, 0
+            return Status.BAD_DLC
         if self.freshness < 0 and self._sync_epoch < 0:
-            return Status.NOT_SYNCED, -1, 0
+            return Status.NOT_SYNCED
         wire = codec.wire_counter(data)
         width, mod = codec.counter_width, self._modulus
         if self.freshness < 0:  # first frame after a sync: this epoch or the next two
@@ -424,18 +425,20 @@ class Receiver:
                 status = self._decode_at(data, fv)
                 if status != Status.BAD_CRC:
                     break
-            return status, fv, 1
+            self._fv, self._delta = fv, 1
+            return status
         delta = (wire - self.freshness) % mod
         fv = (self.freshness + delta) & self._fv_mask
+        self._fv, self._delta = fv, delta
         if delta == 0 or delta > self.max_delta:
             behind = (self.freshness - wire) % mod
             if self._decode_at(data, (self.freshness - behind) & self._fv_mask) == Status.OK:
-                return (Status.STALE if behind == 0 else Status.REPLAYED), fv, delta
+                return Status.STALE if behind == 0 else Status.REPLAYED
             # ahead beyond max_delta: rejected; only a sync re-anchors a bound stream, so
             # no forged or colliding frame can move its epoch
             status = self._decode_at(data, fv)
-            return (Status.COUNTER_JUMP if status == Status.OK else status), fv, delta
-        return self._decode_at(data, fv), fv, delta
+            return Status.COUNTER_JUMP if status == Status.OK else status
+        return self._decode_at(data, fv)
 
     def reset(self) -> None:
         self.last_counter = -1
