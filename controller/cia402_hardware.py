@@ -164,6 +164,8 @@ class Cia402ControllerHardware(OperatorCommands):
         self._msg_sync = message_for(SYNC_ID, 1)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        self.port.receive_only({*self.tpdo1_ids, *self.tpdo2_ids, *self.library_ids,
+                                self.operator_id})  # what ``handle`` acts on
         for j, node in enumerate(self.nodes):
             node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
             node.nmt.add_heartbeat_callback(self._make_on_heartbeat(j))
@@ -480,6 +482,7 @@ class Cia402ControllerHardware(OperatorCommands):
             "send_errors": self.port.send_errors,
             "error_frames": self.port.error_frames,
             "last_bus_error": self.port.last_error,
+            "kernel_filters": self.port.kernel_filters,
         }
 
 

@@ -111,6 +111,9 @@ class ControllerHardware(OperatorCommands):
         self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
         self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        # what ``handle`` acts on; our own torque ID too, to see a second talker on it
+        self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
+                                self.torque_id))
 
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:
@@ -252,6 +255,7 @@ class ControllerHardware(OperatorCommands):
             "error_frames": self.port.error_frames,
             "discarded_before_start": self.port.discarded_before_start,
             "socket_drops": self.port.socket_drops(),
+            "kernel_filters": self.port.kernel_filters,
             "last_bus_error": self.port.last_error,
             "bus_conflict_windows": self.feedback_watch.tripped,
             "operator_authenticated": self.gate.authenticated,

@@ -119,6 +119,8 @@ class Cia402PlantHardware:
                                                                          0, 0)))
         self._v1 = [0.0] * 3
         self._v2 = [0.0]
+        self.port.receive_only({*self.rpdo_ids, SYNC_ID, self.operator_id,
+                                *self.library_ids})  # what ``handle`` acts on
 
     @staticmethod
     def _od(node: canopen.LocalNode, index: int, sub: int | None = None) -> int:
@@ -391,7 +393,8 @@ class Cia402PlantHardware:
                 "tpdo1_dropped": self.tpdo1_dropped,
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
-                "last_bus_error": self.port.last_error}
+                "last_bus_error": self.port.last_error,
+                "kernel_filters": self.port.kernel_filters}
 
     def rejected_summary(self) -> dict[str, int]:
         out = {Status(i).name: n + self.gate.rx.rejected[i]

@@ -112,6 +112,9 @@ class PlantHardware:
         self._msg_feedback = message_for(fb.frame_id, fb.length, fb.is_fd)
         self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        # what ``handle`` acts on; our own feedback ID too, to see a second talker on it
+        self.port.receive_only((self.torque_id, self.operator_id, self.controller_challenge_id,
+                                self.controller_status_id, self.feedback_id))
 
     # ------------------------------------------------------------------ read
     def discard_backlog(self) -> None:
@@ -300,6 +303,7 @@ class PlantHardware:
                 "error_frames": self.port.error_frames,
                 "discarded_before_start": self.port.discarded_before_start,
                 "socket_drops": self.port.socket_drops(),
+                "kernel_filters": self.port.kernel_filters,
                 "last_bus_error": self.port.last_error,
                 "bus_conflict": self.conflict,
                 "bus_conflict_windows": self.torque_watch.tripped,

@@ -8,10 +8,11 @@ every receive error is counted, its text kept, and the read goes on at the next 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import can
 
+from uwarm_common.bus import id_filters
 from uwarm_common.sockets import KernelDrops, grow_receive_buffer, socket_of
 from uwarm_common.timing import now_ns
 
@@ -33,6 +34,20 @@ class BusPort:
         self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
         self.receive_buffer_bytes = grow_receive_buffer(socket_of(bus), RCVBUF_BYTES)
         self._kernel = KernelDrops(bus)
+        self.kernel_filters: list[int] | None = None  # IDs the kernel lets through, if set
+
+    def receive_only(self, frame_ids: Iterable[int]) -> None:
+        """SocketCAN: have the kernel deliver only these IDs (and error frames), so the
+        node is not woken for the rest of the bus.  Other interfaces would filter in
+        python-can, after the wake-up, and hide the frames nobody asked for from the count:
+        there every frame is still read and judged (UNKNOWN_ID)."""
+        if not type(self.bus).__module__.startswith("can.interfaces.socketcan"):
+            return
+        ids = sorted(set(frame_ids))
+        self.bus.set_filters(id_filters(ids))
+        # python-can falls back to filtering in user space (and logs it) if the kernel
+        # refuses: only report filters the kernel took
+        self.kernel_filters = ids if getattr(self.bus, "_is_filtered", False) else None
 
     def recv(self, timeout: float) -> can.Message | None:
         try:

@@ -1,18 +1,20 @@
-"""What the kernel knows about a bus's socket: its receive buffer and the datagrams it
-dropped because that buffer was full (udp_multicast: ``/proc/net/udp*`` column 'drops').
-A frame the kernel drops never reaches the node, so no protocol check can count it; this
-does, so a node's summary says when its socket overflowed instead of leaving a silent gap.
+"""What the kernel knows about a bus's socket: its receive buffer and the frames it dropped
+because that buffer was full (SO_MEMINFO's drop count: the same for a SocketCAN and a UDP
+socket).  A frame the kernel drops never reaches the node, so no protocol check can count
+it; this does, so a node's summary says when its socket overflowed instead of leaving a
+silent gap.
 """
 
 from __future__ import annotations
 
-import os
 import socket
-from pathlib import Path
+import struct
 
 import can
 
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+SO_MEMINFO = getattr(socket, "SO_MEMINFO", 55)  # Linux >= 4.12; Python does not name it
+SK_MEMINFO_VARS, SK_MEMINFO_DROPS = 9, 8  # linux/sock_diag.h
 
 
 def socket_of(bus: can.BusABC) -> socket.socket | None:
@@ -22,18 +24,13 @@ def socket_of(bus: can.BusABC) -> socket.socket | None:
     return sock if isinstance(sock, socket.socket) else None
 
 
-def udp_drops(inode: int) -> int | None:
-    """The kernel's drop count for the UDP socket with this inode."""
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            fields = line.split()
-            if len(fields) >= 13 and fields[9] == str(inode):
-                return int(fields[12])
-    return None
+def socket_drops(sock: socket.socket) -> int | None:
+    """Frames the kernel dropped on this socket since it was opened (None: cannot tell)."""
+    try:
+        info = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * SK_MEMINFO_VARS)
+    except OSError:
+        return None
+    return int(struct.unpack(f"{SK_MEMINFO_VARS}I", info)[SK_MEMINFO_DROPS])
 
 
 def grow_receive_buffer(sock: socket.socket | None, nbytes: int) -> int | None:
@@ -51,16 +48,15 @@ def grow_receive_buffer(sock: socket.socket | None, nbytes: int) -> int | None:
 
 
 class KernelDrops:
-    """Datagrams the kernel dropped on this bus's socket since construction; None where the
-    interface cannot tell (socketcan, virtual)."""
+    """Frames the kernel dropped on this bus's socket since construction; None where the
+    interface has no socket (virtual) or the kernel cannot tell."""
 
     def __init__(self, bus: can.BusABC) -> None:
-        sock = socket_of(bus)
-        self._inode = os.fstat(sock.fileno()).st_ino if sock is not None else None
+        self._socket = socket_of(bus)
         self._start = self.total()
 
     def total(self) -> int | None:
-        return udp_drops(self._inode) if self._inode is not None else None
+        return socket_drops(self._socket) if self._socket is not None else None
 
     def since_start(self) -> int | None:
         now = self.total()

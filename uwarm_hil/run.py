@@ -124,6 +124,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
                    help="rotate the bus log at this size (python-can's SizedRotatingLogger)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--no-report", action="store_true",
+                   help="no plots or HTML report (`uwarm-hil report RUN_DIR` makes them later)")
     p.set_defaults(func=main)
 
 
@@ -286,6 +288,20 @@ class Outcome:
     duration_done: bool = False
 
 
+def write_report(run_dir: Path, skip: bool) -> None:
+    if skip:
+        print(f"report: skipped (--no-report; `uwarm-hil report {run_dir}` makes it)")
+        return
+    try:
+        from uwarm_hil.report import render
+
+        print(f"report: {render(run_dir)}")
+    except ImportError as exc:  # the plots extra is not installed
+        print(f"report: skipped ({exc.name} not installed: pip install 'uwarm-hil[plots]')")
+    except OSError as exc:
+        print(f"report: not written ({exc.strerror or exc})")
+
+
 def main(args: argparse.Namespace) -> int:
     quiet_python_can()
     try:  # every refusal before any namespace or bus: one line, exit 2
@@ -370,14 +386,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
               f"({getattr(exc, 'filename', None) or run_dir})", file=sys.stderr)
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 1
     print_summary(summary)
-    try:
-        from uwarm_hil.report import render
-
-        print(f"report: {render(run_dir)}")
-    except ImportError as exc:  # the plots extra is not installed
-        print(f"report: skipped ({exc.name} not installed: pip install 'uwarm-hil[plots]')")
-    except OSError as exc:
-        print(f"report: not written ({exc.strerror or exc})")
+    write_report(run_dir, args.no_report)
     if received:
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
     return 0 if summary["ok"] else 1

@@ -43,6 +43,7 @@ pytestmark = pytest.mark.vcan
 PY = sys.executable
 ERROR_FRAMES = 5
 CAN_ERR_BUSERROR = 0x080  # linux/can/error.h: bus error (may flood)
+UNRELATED_ID, UNRELATED_FRAMES = 0x123, 100  # an ID the DBC does not have
 
 
 def cli(*argv: str, timeout: float = WAIT_S, **kwargs: Any) -> subprocess.CompletedProcess[str]:
@@ -102,6 +103,12 @@ def operator_session(vcan0, tmp_path_factory) -> OperatorSession:
             watch.bus.send(can.Message(arbitration_id=CAN_ERR_BUSERROR, is_error_frame=True,
                                        is_extended_id=False, data=bytes(8)))
         watch.wait_for(drives_on, "torque after the error frames", marks["error frames"] + 50)
+        # traffic neither node asked for: the kernel's receive filters keep it from them
+        marks["unrelated"] = watch.count()
+        for i in range(UNRELATED_FRAMES):
+            watch.bus.send(can.Message(arbitration_id=UNRELATED_ID, is_extended_id=False,
+                                       data=[i & 0xFF]))
+        watch.wait_for(drives_on, "torque after the unrelated frames", marks["unrelated"] + 50)
         marks["ctrl-c"] = watch.count()
         exit_codes["controller"] = procs.interrupt("controller")
         marks["controller stopped"] = watch.count()
@@ -164,6 +171,28 @@ def test_error_frames_are_counted_not_fatal(operator_session) -> None:
     assert not any(e["state"] == "FAULT" for e in ctrl["events"]), ctrl["events"]
 
 
+def test_kernel_filters_keep_unrelated_frames_from_the_nodes(operator_session) -> None:
+    """Each node asked the kernel for the IDs it acts on: the frames of an ID nobody uses
+    sent while ACTIVE never reached them (without the filters each node counts every one
+    of them as UNKNOWN_ID)."""
+    s = operator_session
+    codec = load_codec()
+    ids = {n: codec[n].frame_id for n in ("ENCODER_FEEDBACK", "TORQUE_COMMAND",
+                                         "OPERATOR_COMMAND", "PLANT_CHALLENGE",
+                                         "CONTROLLER_CHALLENGE", "CONTROLLER_STATUS")}
+    ctrl = json.loads((s.run_dir / "controller_summary.json").read_text())["frames"]
+    plant = json.loads((s.run_dir / "plant_summary.json").read_text())
+    assert ctrl["kernel_filters"] == sorted(ids[n] for n in (
+        "ENCODER_FEEDBACK", "OPERATOR_COMMAND", "PLANT_CHALLENGE", "TORQUE_COMMAND"))
+    assert plant["kernel_filters"] == sorted(ids[n] for n in (
+        "TORQUE_COMMAND", "OPERATOR_COMMAND", "CONTROLLER_CHALLENGE", "CONTROLLER_STATUS",
+        "ENCODER_FEEDBACK"))
+    assert ctrl["rejected"]["UNKNOWN_ID"] == 0
+    assert plant["rejected"]["UNKNOWN_ID"] == 0
+    after = s.frames[s.marks["unrelated"]:s.marks["ctrl-c"]]
+    assert any(drives_on(*f) for f in after)
+
+
 # ------------------------------- uwarm-hil run on vcan0 with candump capturing alongside
 @dataclass
 class AutoRun:
@@ -183,9 +212,9 @@ def auto_run(vcan0, can_utils, tmp_path_factory) -> AutoRun:
     folder = tmp_path_factory.mktemp("auto")
     with Candump(vcan0, folder / "candump.log", "-L"):
         r = cli(str(BIN / "uwarm-hil"), "run", "--lockstep", "--duration", "0.2", "--out",
-                str(folder / "run"), "--quiet", "--no-realtime",
+                str(folder / "run"), "--quiet", "--no-realtime", "--no-report",
                 "--startup-timeout", str(WAIT_S), env=without_bus_config(),
-                timeout=3 * WAIT_S)  # three node starts, then plots and the HTML report
+                timeout=3 * WAIT_S)  # three node starts under emulation
     return AutoRun(r, folder / "run", folder / "candump.log")
 
 
@@ -316,6 +345,7 @@ def test_cia402_lockstep_run_on_vcan0(vcan0, tmp_path) -> None:
     r = subprocess.run([sys.executable, "-m", "uwarm_hil.cli", "run", "--profile", "cia402",
                         "-i", "socketcan", "-c", vcan0, "--duration", "1", "--out",
                         str(tmp_path / "c"), "--quiet", "--lockstep", "--no-realtime",
+                        "--no-report",
                         "--startup-timeout", str(WAIT_S)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -17,6 +17,7 @@ import pytest
 
 from tests.bus.vcan_support import (
     CANDUMP_TA,
+    MARKER_ID,
     REPO,
     WAIT_S,
     BusWatch,
@@ -26,6 +27,7 @@ from tests.bus.vcan_support import (
     drives_on,
     read_candump,
     send_marker,
+    torque,
     wait_for_text,
 )
 from uwarm_common.codec import load_codec
@@ -53,23 +55,24 @@ def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp
     r = subprocess.run(shlex.split(as_root), cwd=work, capture_output=True, text=True,
                        timeout=WAIT_S)
     assert r.returncode == 0, r.stdout + r.stderr
-    codec = load_codec()
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # see cantools' output as it comes
+    raw, decoded = tmp_path / "candump.out", tmp_path / "decoded.out"
     with Processes(tmp_path) as procs, BusWatch(vcan0, procs) as bus:
-        procs.start("plant", shlex.split(plant.removesuffix("&")), cwd=work)
-        bus.wait_for(lambda name, v: name == "ENCODER_FEEDBACK", "plant feedback")
-        procs.start("controller", shlex.split(controller), cwd=work)
-        bus.wait_for(drives_on, "torque with drives on (--enable-on-start)")
-        raw = tmp_path / "candump.out"
+        # the two watchers first: in their own terminals they run beside the nodes anyway,
+        # and their start-up (cantools imports matplotlib: a minute under emulation)
+        # overlaps the nodes' instead of holding the lockstep pair running flat out
         procs.start("candump", shlex.split(watch_raw), cwd=work, stdout=raw.open("wb"))
-        wait_for_text(raw, lambda t: " 100 " in t, "torque frames", procs)
-        decoded = tmp_path / "decoded.out"
         first = subprocess.Popen(pipe[0], cwd=work, stdout=subprocess.PIPE)
         procs.procs["candump -L"] = first
         procs.start("cantools", pipe[1], cwd=work, stdin=first.stdout,
                     stdout=decoded.open("wb"), env=env)
         assert first.stdout is not None
         first.stdout.close()  # cantools holds the pipe now
+        procs.start("plant", shlex.split(plant.removesuffix("&")), cwd=work)
+        bus.wait_for(lambda name, v: name == "ENCODER_FEEDBACK", "plant feedback")
+        procs.start("controller", shlex.split(controller), cwd=work)
+        bus.wait_for(drives_on, "torque with drives on (--enable-on-start)")
+        wait_for_text(raw, lambda t: " 100 " in t, "torque frames", procs)
         wait_for_text(decoded, lambda t: "\nTORQUE_COMMAND(" in t, "decoded torque", procs)
 
         assert procs.interrupt("controller") == 0  # Ctrl-C
@@ -79,12 +82,25 @@ def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp
         for name in ("plant", "candump", "candump -L"):
             assert procs.interrupt(name) in (0, -2), name  # candump dies of SIGINT or exits 0
         assert procs.procs["cantools"].wait(timeout=WAIT_S) == 0, procs.output("cantools")
+        # the test's socket (8 MB) saw the whole bus: the README's promise is checked there
+        assert bus.dropped() == 0
+        on_bus, torques = list(bus.raw), [f for f in bus.frames if torque(*f)]
 
-    follow = FrameDecoder(codec)  # the torque stream is bound: sync on the challenge frames
-    frames = [follow(f.frame_id, f.data) for f in read_candump(raw, CANDUMP_TA)]
-    torques = [f for f in frames if f and f[0] == "TORQUE_COMMAND"]
-    assert any(t and drives_on(*t) for t in torques)
-    assert len(torques) >= 3 and all(t and drives_off(*t) for t in torques[-3:])
+    assert any(drives_on(*t) for t in torques)
+    assert len(torques) >= 3 and all(drives_off(*t) for t in torques[-3:]), torques[-3:]
+    # what candump printed is the bus, stamp for stamp (its default socket buffer may drop
+    # frames when it cannot keep up, as under emulation: those are counted, not checked)
+    shown = read_candump(raw, CANDUMP_TA)
+    stamps: dict[tuple[int, bytes], list[float]] = {}
+    for f in on_bus:
+        stamps.setdefault((f.frame_id, f.data), []).append(float(f.timestamp))
+    # candump truncates the kernel's stamp to microseconds, python-can rounds it
+    assert shown and all(any(abs(float(f.timestamp) - t) <= 1.5e-6
+                             for t in stamps.get((f.frame_id, f.data), ())) for f in shown)
+    lost = sum(f.frame_id != MARKER_ID for f in on_bus) - len(shown)
+    print(f"candump -ta showed {len(shown)} of {len(shown) + lost} frames")
+    follow = FrameDecoder(load_codec())  # the torque stream is bound: sync on its challenges
+    assert any(t and drives_on(*t) for t in (follow(f.frame_id, f.data) for f in shown))
     lines = decoded.read_text().splitlines()
     assert "ENCODER_FEEDBACK(" in lines  # cantools' multi-line format: name, then signals
     assert any(line.strip().rstrip(",") == "TorqueCmd_Enable: 0" for line in lines)

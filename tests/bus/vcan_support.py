@@ -23,6 +23,7 @@ import can
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import FaultReason, State
+from uwarm_common.sockets import socket_drops
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent  # the venv's console scripts
@@ -163,7 +164,8 @@ class Processes:
 
 class BusWatch:
     """The test's own socket on the bus: every frame the project codec accepts, decoded
-    (others only counted in ``undecodable``)."""
+    (others only counted in ``undecodable``), and every frame as it came (``raw``: kernel
+    timestamp, ID, data).  ``dropped()`` says whether the kernel kept any from us."""
 
     def __init__(self, channel: str, processes: Processes | None = None) -> None:
         self.codec = load_codec()
@@ -171,6 +173,7 @@ class BusWatch:
         self.bus = can.Bus(interface="socketcan", channel=channel)
         big_receive_buffer(self.bus)
         self.frames: list[tuple[str, dict[str, float]]] = []
+        self.raw: list[Frame] = []
         self.undecodable = 0
         self.changed = threading.Condition()
         self.processes = processes
@@ -180,6 +183,8 @@ class BusWatch:
         before = self.decoder.unsynced
         decoded = self.decoder(msg.arbitration_id, bytes(msg.data))
         with self.changed:
+            self.raw.append(Frame(f"{msg.timestamp:.6f}", msg.channel or "",
+                                  msg.arbitration_id, bytes(msg.data)))
             if decoded is None and self.decoder.unsynced == before:
                 self.undecodable += 1
             else:
@@ -222,6 +227,11 @@ class BusWatch:
         outputs = {n: self.processes.output(n)[-800:] for n in self.processes.procs} \
             if self.processes else {}
         return f"{names} states {states} undecodable {self.undecodable} outputs {outputs}"
+
+    def dropped(self) -> int | None:
+        """Frames the kernel dropped on our socket (its buffer full): then ``frames`` is
+        not the whole bus."""
+        return socket_drops(self.bus.socket)  # type: ignore[attr-defined]
 
     def close(self) -> None:
         self.notifier.stop()

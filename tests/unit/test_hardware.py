@@ -236,3 +236,86 @@ def test_plant_lockstep_reports_a_torque_frame_lost_on_the_emulated_bus(seed) ->
                    BusFaults(drop_rate=1.0, seed=seed), lockstep=True)
     assert hw.read_one(0.0) == (LOST_ON_BUS, False)
     assert hw.injector.counts["rx_dropped"] == 1
+
+
+class KernelFilteredBus(ScriptedBus):
+    """A SocketCAN bus as the kernel filters it: after ``set_filters`` only matching data
+    frames (and every error frame) reach ``recv``."""
+
+    __module__ = "can.interfaces.socketcan.socketcan"  # what BusPort looks for
+
+    def __init__(self, script: list[Any]) -> None:
+        super().__init__(script)
+        self.wanted: set[int] | None = None
+        self._is_filtered = False
+
+    def set_filters(self, filters: list[dict[str, Any]]) -> None:
+        assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in filters)
+        self.wanted = {f["can_id"] for f in filters}
+        self._is_filtered = True
+
+    def recv(self, timeout: float = 0.0) -> can.Message | None:
+        while (msg := super().recv(timeout)) is not None:
+            if self.wanted is None or msg.is_error_frame or msg.arbitration_id in self.wanted:
+                return msg
+        return None
+
+
+def test_on_socketcan_each_node_asks_the_kernel_for_exactly_what_it_acts_on() -> None:
+    """The controller still syncs, reads feedback and sees a second talker on its torque
+    ID; the plant still takes torque; frames of other IDs never reach either."""
+    status_id = CODEC["CONTROLLER_STATUS"].frame_id
+    other = [frame(0x123, b"\x00"), frame(CODEC["PLANT_STATUS"].frame_id, bytes(8))]
+    bus = KernelFilteredBus([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *other, fb(1),
+                             frame(TORQUE_ID, bytes(8))])
+    ctrl = ControllerHardware(bus, CODEC, counter_max_delta=3, crc_error_limit=2,  # type: ignore[arg-type]
+                              clock=lambda: 1000)
+    assert ctrl.port.kernel_filters == sorted(
+        (FEEDBACK_ID, OPERATOR_ID, PLANT_CHALLENGE_ID, TORQUE_ID))
+    assert ctrl.read(0) == 1 and ctrl.fresh and ctrl.foreign == 1 and ctrl.unknown_id == 0
+    torques: list[float] = []
+    bus = KernelFilteredBus([sync(CONTROLLER_CHALLENGE_ID, "CONTROLLER_CHALLENGE"), *other,
+                             frame(TORQUE_ID, make_torque_frame(CODEC, 0, 12.5, -4.25, True, 7,
+                                                                freshness=EPOCH << 4))])
+    plant = PlantHardware(bus, CODEC, 3, BusFaults(), False,  # type: ignore[arg-type]
+                          clock=lambda: 5000)
+    assert plant.port.kernel_filters == sorted(
+        (TORQUE_ID, OPERATOR_ID, CONTROLLER_CHALLENGE_ID, status_id, FEEDBACK_ID))
+    assert plant.read(0, lambda c, now: torques.append(c.tau1), lambda e: None) == 0
+    assert torques == [12.5] and plant.unknown_id == 0
+
+
+def test_elsewhere_no_filters_are_set_and_other_ids_are_still_counted() -> None:
+    """python-can would filter after the wake-up and hide them: every frame is judged."""
+    ctrl, _ = _controller([frame(0x123, b"\x00")])
+    assert ctrl.port.kernel_filters is None
+    assert ctrl.read(0) == 1 and ctrl.unknown_id == 1
+
+
+def test_arrival_and_latency_are_the_frames_receive_stamp_not_the_read_time() -> None:
+    """SocketCAN stamps each frame as the kernel receives it (tests/bus/test_vcan.py checks
+    that on vcan0); the nodes take that stamp, so a frame read late (a stall of ours, a
+    backlog) keeps the time it came, and the plant's encoder->torque latency is measured
+    from it, not from when we got round to reading."""
+    stamp = time.time() - 0.25  # the kernel received it 250 ms before we read it
+    msg = fb(1)
+    msg.timestamp = stamp
+    hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), msg])
+    hw.read(0)
+    # BusPort maps the wall-clock stamp onto CLOCK_MONOTONIC with the offset it measured
+    assert hw.feedback.arrival_ns == int(stamp * 1e9) - hw.port._offset_ns  # noqa: SLF001
+    assert hw.feedback.arrival_ns != 1000  # the injected clock (what "now" would give)
+
+    plant, bus = _plant([])
+    sent = JointFeedback()
+    plant.write_feedback(sent)  # stamped with the plant's clock (5000 ns) by its counter
+    echo = sent.counter
+    assert plant.sent_ns[echo] == 5000
+    torque = frame(TORQUE_ID, make_torque_frame(CODEC, 0, 1.0, 2.0, True, echo_counter=echo,
+                                                freshness=EPOCH << 4))
+    torque.timestamp = (plant.port._offset_ns + 5000 + 250_000) / 1e9  # noqa: SLF001
+    bus.script = [sync(CONTROLLER_CHALLENGE_ID, "CONTROLLER_CHALLENGE"), torque]
+    got: list[int] = []
+    plant.read(0, lambda c, now: got.append(c.arrival_ns), lambda e: None)
+    # the latency the plant logs (arrival - sent_ns[echo]): 250 µs, to the float's resolution
+    assert len(got) == 1 and abs(got[0] - plant.sent_ns[echo] - 250_000) <= 1_000
