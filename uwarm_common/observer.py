@@ -5,11 +5,13 @@ which is published in the sender's *_CHALLENGE frame.  An observer joining mid-r
 reading a log) synchronises on those frames, then decodes the streams as the nodes do.
 
 The secured CAN FD profile's streams carry their freshness: an observer with the key verifies
-them as the nodes do (live, on this host's clock); one without it (reading a log) checks only
-the E2E CRC and cannot tell a forged frame from an authentic one.
+them as the nodes do (live, on this host's clock; in a log, on the frames' recorded times); one
+without it checks only the E2E CRC and cannot tell a forged frame from an authentic one.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import can
 
@@ -43,22 +45,26 @@ class CrcOnlyReceiver:
         """Nothing to synchronise on."""
 
 
-def _stream_receiver(codec: Codec, name: str, key: bytes | None
+def _stream_receiver(codec: Codec, name: str, key: bytes | None,
+                     clock_us: Callable[[], int]
                      ) -> Receiver | SecuredReceiver | CrcOnlyReceiver:
     if not is_secured(codec):
         return bound_receiver(codec, name, None, sync_gap_ns=0)
     if key is None:
         return CrcOnlyReceiver(codec[name])
     return SecuredReceiver(codec[name], key, codec[name].counter_modulus - 2,
-                           clock_us=node_clock_us)
+                           clock_us=clock_us)
 
 
 class StreamObserver:
-    def __init__(self, codec: Codec, key: bytes | None = None) -> None:
-        """``key``: the secured profile's, to verify its frames (see the module's text)."""
+    def __init__(self, codec: Codec, key: bytes | None = None,
+                 clock_us: Callable[[], int] = node_clock_us) -> None:
+        """``key``: the secured profile's, to verify its frames (see the module's text);
+        ``clock_us``: the time their freshness is judged against -- this host's clock live,
+        the frame's recorded time when reading a log."""
         self.feedback_frames, self.torque_frames = FeedbackFrames(codec), TorqueFrames(codec)
-        self.rx_feedback = _stream_receiver(codec, "ENCODER_FEEDBACK", key)
-        self.rx_torque = _stream_receiver(codec, "TORQUE_COMMAND", key)
+        self.rx_feedback = _stream_receiver(codec, "ENCODER_FEEDBACK", key, clock_us)
+        self.rx_torque = _stream_receiver(codec, "TORQUE_COMMAND", key, clock_us)
         self.challenges = {
             codec["PLANT_CHALLENGE"].frame_id: (ChallengeFrames(codec, "PLANT_CHALLENGE"),
                                                 Receiver(codec["PLANT_CHALLENGE"], None),

@@ -1,7 +1,9 @@
 """``uwarm-hil replay RUN/bus.log``: a run rebuilt from its frames alone.
 
 Decodes the candump log with the DBC codec (CRC and counters checked, rejects counted; a
-CiA 402 run's PDOs with ``dbc/uwarm_cia402_pdo.dbc``, see ``replay_cia402``) into
+CiA 402 run's PDOs with ``dbc/uwarm_cia402_pdo.dbc``, see ``replay_cia402``; a secured CAN FD
+run's streams with ``dbc/uwarm_fd_secoc.dbc``, their MACs verified given the key, see
+``replay_fd``) into
 the joint angles the plant reported, the torques the controller commanded, and the
 encoder -> torque latency as the bus saw it (torque frame time minus the time of the encoder
 frame it echoes).  With ``--rerun`` the controller runs open loop against the recorded
@@ -33,8 +35,16 @@ from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
 from uwarm_common.observer import StreamObserver
+from uwarm_common.secoc import KeyFileError
 from uwarm_common.timing import percentiles, write_json_atomic
 from uwarm_hil.replay_cia402 import is_cia402_log, read_cia402_log
+from uwarm_hil.replay_fd import (
+    LogClock,
+    frame_check,
+    is_secured_log,
+    replay_key,
+    secured_codec,
+)
 
 FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog")
 TORQUE_COLUMNS = ("t", "counter", "echo", "tau1", "tau2", "enable", "latency_us",
@@ -51,16 +61,20 @@ class Replay:
     counter_modulus: int  # of Encoder_Counter, from the DBC
 
 
-def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
+def read_log(path: str | Path, codec: Codec | None = None, key: bytes | None = None
+             ) -> Replay:
     """Decode a bus.log as a passive node would (the bound streams synchronised on the
-    nodes' challenge frames in the log); a CiA 402 run's PDOs with the PDO DBC."""
+    nodes' challenge frames in the log); a CiA 402 run's PDOs with the PDO DBC; a secured
+    CAN FD run's streams with the secured DBC (their MACs verified when ``key`` is given)."""
     if is_cia402_log(Path(path)):
         rows_fb, rows_tq, bad, n, scaling = read_cia402_log(path)
         return Replay(np.array(rows_fb).reshape(-1, len(FEEDBACK_COLUMNS)),
                       np.array(rows_tq).reshape(-1, len(TORQUE_COLUMNS)), bad, n,
                       scaling.counts_per_rev, SYNC_OVERFLOW)
-    codec = codec or load_codec()
-    obs = StreamObserver(codec)
+    if codec is None:
+        codec = secured_codec() if is_secured_log(Path(path)) else load_codec()
+    clock = LogClock()  # a secured frame's freshness is judged at its recorded time
+    obs = StreamObserver(codec, key, clock)
     modulus = codec["ENCODER_FEEDBACK"].counter_modulus
     rad = 2.0 * np.pi / codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     feedback: list[tuple[float, ...]] = []
@@ -71,6 +85,7 @@ def read_log(path: str | Path, codec: Codec | None = None) -> Replay:
     with can.LogReader(str(path)) as reader:
         for msg in reader:
             frames += 1
+            clock.at(msg.timestamp)
             kind = obs.accept(msg)
             if kind == "feedback":
                 fb = obs.feedback
@@ -138,6 +153,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun", action="store_true", help="run the controller open loop on it")
     p.add_argument("--law", choices=LAWS, help="law for --rerun (default: the run's)")
     p.add_argument("--out", help="write replay.json and CSVs here (default: next to the log)")
+    p.add_argument("--fd-key-file", metavar="FILE",
+                   help="a secured CAN FD run's key (default $UWARM_FD_KEY_FILE): verify its "
+                        "frames' MACs and freshness; without it only their E2E CRC is checked")
     p.set_defaults(func=main)
 
 
@@ -156,7 +174,18 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     try:
-        r = read_log(log)
+        secured = not is_cia402_log(log) and is_secured_log(log)
+        key, key_file = replay_key(args.fd_key_file, secured)
+    except KeyFileError as exc:
+        print(f"error: {log}: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # python-can's readers raise many types for a non-log file
+        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+        print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
+              "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
+        return 2
+    try:
+        r = read_log(log, secured_codec() if secured else None, key)
     except Exception as exc:  # python-can's readers raise many types for a non-log file
         reason = (str(exc).splitlines() or [type(exc).__name__])[0]
         print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
@@ -166,6 +195,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {log}: no CAN frames in it; expected a bus log written by "
               "`uwarm-hil run`", file=sys.stderr)
         return 2
+    bad_mac = sum(n for k, n in r.rejected.items() if k.endswith(":BAD_MAC"))
+    if key is not None and bad_mac and not (len(r.feedback) or len(r.torque)):
+        print(f"error: {log}: no secured frame verified with the key in {key_file} ({bad_mac} "
+              "failed their MAC): not this run's key", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else log.parent
     out.mkdir(parents=True, exist_ok=True)
     first = first_responses(r)
@@ -174,6 +208,9 @@ def main(args: argparse.Namespace) -> int:
         "rejected": r.rejected,
         "latency_us_bus": percentiles(first[:, 6]) if len(first) else {"n": 0},
     }
+    if secured:  # only then: a classic run's replay.json keeps its keys
+        result["secured_fd"] = {"frames_checked": frame_check(key_file),
+                                "mac_verified": key is not None}
     np.savetxt(out / "replay_feedback.csv", r.feedback, delimiter=",", fmt="%.17g",
                header=",".join(FEEDBACK_COLUMNS), comments="")
     np.savetxt(out / "replay_torque.csv", r.torque, delimiter=",", fmt="%.17g",

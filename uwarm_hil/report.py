@@ -18,9 +18,8 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.cli_support import add_version
-from uwarm_common.codec import load_codec
-from uwarm_hil.busload import frame_bits_worst_case
 from uwarm_hil.numfmt import sig3
+from uwarm_hil.report_busload import bus_load_figure
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:24px;max-width:1500px;color:#222}
@@ -82,58 +81,6 @@ def _read(path: Path) -> dict[str, Any]:
         return dict(json.loads(path.read_text()))
     except (OSError, ValueError):
         return {}
-
-
-def bus_load_figure(run: Path, simulated_s: float | None = None) -> Path | None:
-    """Bus load per message from bus.log, at 500 kbit/s and 1 Mbit/s (worst-case stuffing).
-    ``simulated_s``: a lockstep run's simulated duration -- it runs faster (or slower) than
-    real time, so its load is per simulated second, what the same traffic would need live."""
-    log = run / "bus.log"
-    if not log.exists():
-        return None
-    import can
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    codec = load_codec()
-    counts: dict[str, int] = {}
-    bits: dict[str, int] = {}
-    first = last = None
-    with can.LogReader(str(log)) as reader:
-        for msg in reader:
-            name = codec.by_id[msg.arbitration_id].name if msg.arbitration_id in codec.by_id \
-                else f"0x{msg.arbitration_id:03X}"
-            counts[name] = counts.get(name, 0) + 1
-            bits[name] = bits.get(name, 0) + frame_bits_worst_case(len(msg.data),
-                                                                   msg.is_extended_id)
-            first = msg.timestamp if first is None else first
-            last = msg.timestamp
-    if not counts or first is None or last is None or last <= first:
-        return None
-    span = simulated_s if simulated_s else last - first
-    per = "simulated second (lockstep)" if simulated_s else "second"
-    names = sorted(bits, key=lambda k: -bits[k])
-    load = np.array([bits[n] / span for n in names])
-    y = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(9, 0.45 * len(names) + 1.6))
-    for offset, rate, colour, label in ((-0.2, 5e5, "tab:orange", "% of 500 kbit/s"),
-                                        (0.2, 1e6, "tab:blue", "% of 1 Mbit/s")):
-        bars = ax.barh(y + offset, 100 * load / rate, height=0.4, color=colour, label=label)
-        ax.bar_label(bars, fmt="%.3g", fontsize=7, padding=2)
-    ax.set_yticks(y, names)
-    ax.set(xlabel=f"bus load [%] (bits per {per}, mean over {span:.3g} s, worst-case "
-                  "bit stuffing)",
-           title=f"bus load by message: total {sig3(100 * load.sum() / 5e5)} % of 500 kbit/s, "
-                 f"{sig3(100 * load.sum() / 1e6)} % of 1 Mbit/s")
-    ax.legend(fontsize=8, loc="lower right")
-    ax.invert_yaxis()
-    fig.tight_layout()
-    out = run / "busload.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
 
 
 EQ27 = ("Eq. 27 is the Lyapunov reaching condition s·s' ≤ −η|s|: off the sliding surface, "
@@ -303,8 +250,10 @@ def render(run: Path) -> Path:
     if (run / "table.json").exists():
         parts.append(_paper_section(run))
     lockstep = bool(summary) and summary.get("mode") == "lockstep"
+    bus = summary.get("bus") if summary else None
     load = bus_load_figure(run, float(summary.get("duration_s") or 0) or None
-                           if lockstep else None)
+                           if lockstep else None,
+                           (bus.get("data_bitrate") or None) if isinstance(bus, dict) else None)
     images = sorted(run.glob("*.png"))
     if load and load not in images:
         images.append(load)
