@@ -167,6 +167,13 @@ def run_config(log: Path) -> ControllerConfig:
     return ControllerConfig()
 
 
+def _unreadable(log: Path, exc: Exception) -> int:
+    reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+    print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
+          "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
+    return 2
+
+
 def main(args: argparse.Namespace) -> int:
     log = Path(args.log)
     if not log.is_file():
@@ -180,17 +187,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {log}: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # python-can's readers raise many types for a non-log file
-        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
-        print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
-              "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
-        return 2
+        return _unreadable(log, exc)
     try:
         r = read_log(log, secured_codec() if secured else None, key)
     except Exception as exc:  # python-can's readers raise many types for a non-log file
-        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
-        print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
-              "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
-        return 2
+        return _unreadable(log, exc)
     if r.frames == 0:
         print(f"error: {log}: no CAN frames in it; expected a bus log written by "
               "`uwarm-hil run`", file=sys.stderr)
