@@ -80,7 +80,10 @@ class Cia402ControllerHardware(OperatorCommands):
                  object_dictionaries: list[str], period_ns: int, heartbeat_ms: int = 100,
                  heartbeat_timeout_ms: int = 300, quick_stop_option: int = 2,
                  boot_timeout_s: float = 30.0, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None) -> None:
+                 key: bytes | None = None, stall_cap_ns: int = 0) -> None:
+        """``stall_cap_ns`` (lockstep): one heartbeat check counts at most this much
+        silence, so a machine that stood still (a loaded host, an emulator: every process
+        frozen, then the clock jumps) does not read as drives gone; 0: wall-clock time."""
         if len(object_dictionaries) != len(NODE_IDS):
             raise ValueError(f"one EDS/DCF per drive: {len(NODE_IDS)} needed")
         self.port = BusPort(bus, clock)
@@ -88,6 +91,9 @@ class Cia402ControllerHardware(OperatorCommands):
         self.period_ns = period_ns
         self.heartbeat_ms = heartbeat_ms
         self.heartbeat_timeout_ns = heartbeat_timeout_ms * 1_000_000
+        self.stall_cap_ns = stall_cap_ns
+        self.silent_ns = [0, 0]  # per drive: silence counted since its last heartbeat
+        self._checked_ns = 0
         self.quick_stop_option = quick_stop_option
         self.boot_timeout_s = boot_timeout_s
         self.network = canopen.Network(bus)
@@ -174,6 +180,7 @@ class Cia402ControllerHardware(OperatorCommands):
     def _make_on_heartbeat(self, joint: int) -> Callable[[int], None]:
         def on_heartbeat(state: int) -> None:
             self.heartbeat_ns[joint] = self.clock()
+            self.silent_ns[joint] = 0
             self.heartbeat_state[joint] = state
             if state == NMT_OPERATIONAL:
                 self.seen_operational[joint] = True
@@ -220,6 +227,8 @@ class Cia402ControllerHardware(OperatorCommands):
         self.started = True
         now = self.clock()
         self.heartbeat_ns = [now, now]
+        self.silent_ns = [0, 0]
+        self._checked_ns = now
         self.seen_operational = [False, False]  # a pre-operational beat may still be queued
         self.send_sync()
 
@@ -365,13 +374,18 @@ class Cia402ControllerHardware(OperatorCommands):
         if not self.started:
             return
         for j in range(len(NODE_IDS)):
-            if now - self.heartbeat_ns[j] > self.heartbeat_timeout_ns:
+            # the silence since the last check or the drive's beat, whichever came later
+            elapsed = now - max(self._checked_ns, self.heartbeat_ns[j])
+            self.silent_ns[j] += min(elapsed, self.stall_cap_ns) if self.stall_cap_ns \
+                else elapsed
+            if self.silent_ns[j] > self.heartbeat_timeout_ns:
                 self.heartbeat_lost[j] += 1
-                self.heartbeat_ns[j] = now  # one verdict per timeout, not one per cycle
+                self.silent_ns[j] = 0  # one verdict per timeout, not one per cycle
                 self.verdict = FaultReason.FEEDBACK_STALE
             elif self.seen_operational[j] and self.heartbeat_state[j] != NMT_OPERATIONAL:
                 self.seen_operational[j] = False  # it left OPERATIONAL (rebooted, stopped)
                 self.verdict = FaultReason.PLANT_FAULT
+        self._checked_ns = now
 
     # ------------------------------------------------------------------ write
     def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:

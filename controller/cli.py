@@ -97,6 +97,9 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
 
 
 LOCKSTEP_HEARTBEAT_TIMEOUT_MS = 2000
+# lockstep polls for a frame 50 ms at a time: a check counts at most that plus 0.1 s of
+# silence (the DBC profile's lockstep feedback rule), so only time spent waiting counts
+LOCKSTEP_STALL_CAP_NS = 150_000_000
 
 
 def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
@@ -113,7 +116,9 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
 
         def hardware() -> Cia402ControllerHardware:
             return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
-                                            heartbeat_timeout, key=operator_key(cfg.key_file))
+                                            heartbeat_timeout, key=operator_key(cfg.key_file),
+                                            stall_cap_ns=LOCKSTEP_STALL_CAP_NS
+                                            if cfg.lockstep else 0)
     return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware,
                           frame_key=node_frame_key(args))
 

@@ -89,3 +89,41 @@ def test_missing_drives_time_out_and_the_cli_refuses_a_missing_eds() -> None:
                        timeout=60)
     assert r.returncode == 2
     assert r.stderr.strip() == "error: EDS/DCF not found: /nonexistent.dcf"
+
+
+def _started_master(stall_cap_ns: int, clock: list[int]) -> Cia402ControllerHardware:
+    """A master past start-up (its drives' heartbeats as the callbacks see them), on an
+    injected clock: heartbeat timeout 2 s, as in lockstep."""
+    bus = can.Bus(interface="virtual", channel="cia402-heartbeat")
+    hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
+                                  [str(EDS_PATH)] * 2, 1_000_000, heartbeat_timeout_ms=2000,
+                                  clock=lambda: clock[0], stall_cap_ns=stall_cap_ns)
+    bus.shutdown()
+    hw.started = True
+    hw.heartbeat_ns = [clock[0], clock[0]]
+    hw._checked_ns = clock[0]  # noqa: SLF001 - what start() sets
+    return hw
+
+
+def test_lockstep_heartbeats_count_only_the_silence_waited_not_a_frozen_machine() -> None:
+    clock = [10**9]
+    beat = 0x700  # NMT heartbeat of node 0x700 + id, state OPERATIONAL (0x05)
+    for cap, beats_after, verdict in ((150_000_000, False, False), (0, False, True),
+                                      (150_000_000, True, False), (0, True, False)):
+        hw = _started_master(cap, clock)
+        clock[0] += 13 * 10**9  # every process stood still 13 s (seen under emulation)
+        if beats_after:  # both drives' beats are the first frames read after it
+            for nid in (1, 2):
+                hw.network.notify(beat + nid, b"\x05", 0.0)
+        hw._check_heartbeats(clock[0])  # noqa: SLF001
+        # lockstep: the freeze counts as one check's worth; real time: 13 s of silence,
+        # unless the beats were waiting when we woke
+        assert (hw.verdict != 0) is verdict, (cap, beats_after)
+        assert hw.heartbeat_lost == ([1, 1] if verdict else [0, 0])
+    hw = _started_master(150_000_000, clock)
+    polls = 0
+    while not hw.verdict:  # drives really gone: the master polls 50 ms at a time
+        clock[0] += 50_000_000
+        hw._check_heartbeats(clock[0])  # noqa: SLF001
+        polls += 1
+    assert polls == 41 and hw.heartbeat_lost == [1, 1]  # > 2 s of silence waited
