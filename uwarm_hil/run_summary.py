@@ -5,6 +5,7 @@ otherwise ``problems`` names each reason."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -116,10 +117,10 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
 
 def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
               summary: dict[str, Any]) -> None:
-    try:
-        from uwarm_hil.plots import timing_figure, tracking_figures
-    except ImportError:  # matplotlib is the plots extra
-        timing_figure = tracking_figures = None  # type: ignore[assignment]
+    timing_figure = tracking_figures = None
+    if not getattr(args, "no_report", False):  # --no-report: no plots either
+        with contextlib.suppress(ImportError):  # matplotlib is the plots extra
+            from uwarm_hil.plots import timing_figure, tracking_figures  # type: ignore[assignment]
     trace_path = run_dir / "controller_trace.csv"
     if trace_path.exists():
         header, tr = _load_csv(trace_path)

@@ -111,6 +111,7 @@ def operator_session(vcan0, tmp_path_factory) -> OperatorSession:
         watch.wait_for(drives_on, "torque after the unrelated frames", marks["unrelated"] + 50)
         marks["ctrl-c"] = watch.count()
         exit_codes["controller"] = procs.interrupt("controller")
+        watch.mark(0xEE)  # we have read the controller's last frames
         marks["controller stopped"] = watch.count()
         exit_codes["plant"] = procs.interrupt("plant")
         assert watch.undecodable == 0

@@ -26,7 +26,6 @@ from tests.bus.vcan_support import (
     drives_off,
     drives_on,
     read_candump,
-    send_marker,
     torque,
     wait_for_text,
 )
@@ -76,7 +75,7 @@ def test_readme_on_vcan0_section_command_for_command(vcan0, root, can_utils, tmp
         wait_for_text(decoded, lambda t: "\nTORQUE_COMMAND(" in t, "decoded torque", procs)
 
         assert procs.interrupt("controller") == 0  # Ctrl-C
-        send_marker(bus.bus, 0xEE)  # after the controller's last frames
+        bus.mark(0xEE)  # after the controller's last frames: we have read them all now
         wait_for_text(raw, lambda t: " 7FF " in t, "the end marker", procs)
         assert (work / "runs" / "manual" / "controller_summary.json").exists()
         for name in ("plant", "candump", "candump -L"):

@@ -170,6 +170,7 @@ class BusWatch:
     def __init__(self, channel: str, processes: Processes | None = None) -> None:
         self.codec = load_codec()
         self.decoder = FrameDecoder(self.codec)
+        self.channel = channel
         self.bus = can.Bus(interface="socketcan", channel=channel)
         big_receive_buffer(self.bus)
         self.frames: list[tuple[str, dict[str, float]]] = []
@@ -178,6 +179,7 @@ class BusWatch:
         self.changed = threading.Condition()
         self.processes = processes
         self.notifier = can.Notifier(self.bus, [self._on_message])
+        self._marker_bus: can.BusABC | None = None  # ours does not hear its own frames
 
     def _on_message(self, msg: can.Message) -> None:
         before = self.decoder.unsynced
@@ -228,6 +230,21 @@ class BusWatch:
             if self.processes else {}
         return f"{names} states {states} undecodable {self.undecodable} outputs {outputs}"
 
+    def mark(self, byte: int) -> None:
+        """Send a marker frame and wait until we have read it: every frame sent before it
+        is in ``frames``/``raw`` then (our reading thread lags behind the bus under an
+        emulator; a snapshot right after a node exits can miss its last frames)."""
+        if self._marker_bus is None:
+            self._marker_bus = can.Bus(interface="socketcan", channel=self.channel)
+        send_marker(self._marker_bus, byte)
+        deadline = time.monotonic() + WAIT_S
+        with self.changed:
+            while not any(f.frame_id == MARKER_ID and f.data[:1] == bytes((byte,))
+                          for f in reversed(self.raw)):
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"our own marker {byte:02X} never came back")
+                self.changed.wait(1.0)
+
     def dropped(self) -> int | None:
         """Frames the kernel dropped on our socket (its buffer full): then ``frames`` is
         not the whole bus."""
@@ -236,6 +253,8 @@ class BusWatch:
     def close(self) -> None:
         self.notifier.stop()
         self.bus.shutdown()
+        if self._marker_bus is not None:
+            self._marker_bus.shutdown()
 
     def __enter__(self) -> BusWatch:
         return self
