@@ -227,8 +227,10 @@ def test_secured_fd_pair_in_lockstep_equals_the_simulation(isolated, tmp_path) -
     out = tmp_path / "fd"
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--lockstep", "-i", "udp_multicast",
                   "--fd", "--fd-key-file", str(_fd_key(tmp_path)), "--duration", "2",
-                  "--out", str(out), "--quiet", "--no-realtime"])
+                  "--out", str(out), "--quiet", "--no-realtime", "--no-report"])
     assert r.returncode == 0, r.stdout + r.stderr
+    assert "report: skipped (--no-report" in r.stdout  # and no plots: matplotlib not needed
+    assert not list(out.glob("*.png")) and not (out / "report.html").exists()
     a = _plant_trace(out)
     sim = simulate(ControllerConfig(law=LawParams(law="sm_pidfc_exp")),
                    PlantConfig(model="cylinder"), 2.0, measurement="encoder")
