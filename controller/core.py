@@ -41,9 +41,24 @@ class ControllerCore:
         self._latency = 0.0  # of the torque computed at the previous sample [s]
 
     def reset(self) -> None:
+        """Everything from scratch: the law and the velocity estimate."""
         self.ws.reset()
         self.velocity.reset()
         self._latency = 0.0
+
+    def activate(self) -> None:
+        """Torque on: the law starts afresh; the velocity estimate goes on from what
+        ``observe`` learnt while the torque was off (the arm moves on its own before it is
+        enabled: an estimate that starts at zero velocity then is wrong by that motion)."""
+        self.ws.reset()
+
+    def observe(self, counts1: float, counts2: float, steps: int = 1,
+                latency_s: float = 0.0) -> None:
+        """A feedback sample while the torque is off (READY, FAULT): the velocity estimate
+        tracks the free arm; the torque sent now is zero (enable off)."""
+        self._estimate(counts1 * self.rad_per_count, counts2 * self.rad_per_count, steps)
+        self._latency = latency_s
+        self.ws.tau[0] = self.ws.tau[1] = 0.0
 
     def set_law(self, law: LawParams) -> None:
         self.law = make_law(law, self.law.nominal)
@@ -57,11 +72,7 @@ class ControllerCore:
         then knows how long the plant held the older torque."""
         q1 = counts1 * self.rad_per_count
         q2 = counts2 * self.rad_per_count
-        if isinstance(self.velocity, ModelAidedVelocity):
-            held = self._latency / (self.period * steps)
-            self.velocity.update(q1, q2, steps, held if held < 1.0 else 1.0)
-        else:
-            self.velocity.update(q1, q2, steps)
+        self._estimate(q1, q2, steps)
         self._latency = latency_s
         # the law itself keeps dt = one period (the batch simulator mirrors that); giving it
         # the real gap changed nothing measurable (uwarm_hil.timing_sim, RESULTS.md)
@@ -69,6 +80,14 @@ class ControllerCore:
         if self.compensate_bias and isinstance(self.velocity, ModelAidedVelocity):
             self._cancel_bias(q2, tau, self.velocity.bias)
         return tau
+
+    def _estimate(self, q1: float, q2: float, steps: int) -> None:
+        """The velocity estimate's update; the torque held over the gap is ``ws.tau``."""
+        if isinstance(self.velocity, ModelAidedVelocity):
+            held = self._latency / (self.period * steps)
+            self.velocity.update(q1, q2, steps, held if held < 1.0 else 1.0)
+        else:
+            self.velocity.update(q1, q2, steps)
 
     def _cancel_bias(self, q2: float, tau: list[float], bias: list[float]) -> None:
         """tau -= M^ b: cancel the acceleration the nominal model misses (a disturbance

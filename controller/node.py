@@ -166,6 +166,7 @@ class ControllerNode:
         self.ref_time_cycles = 0  # reference time in periods since activation
         self.used_counter = -1  # feedback counter the law last stepped on
         self.feedback_clock = FeedbackClock(self.period_ns)  # real time: periods from arrivals
+        self.tracking = False  # the velocity estimate follows the arm since an unbroken run
         self.rejected = 0  # frames rejected since the last record
         self.stepped = False  # the law ran this cycle
         self._prev_wake = 0
@@ -214,30 +215,59 @@ class ControllerNode:
                     fb.plant_fault)
         if sup.activated:
             sup.activated = False
-            self.core.reset()
             self.ref_time_cycles = 0
-            self.used_counter = -1
-            self.feedback_clock.reset()
+            if self.tracking:  # the estimate has followed the free arm: it goes on
+                self.core.activate()
+            else:
+                self._restart_estimate()
         self.stepped = False
         if sup.state == State.ACTIVE and hw.fresh:
-            # feedback periods since the frame the law last used (> 1 after lost frames)
-            steps = (fb.counter - self.used_counter) % self.counter_modulus \
-                if self.used_counter >= 0 else 1
-            self.used_counter = fb.counter
-            if not self.cfg.lockstep:  # a plant that stalled sent one frame for many periods
-                steps = self.feedback_clock.periods(max(1, steps), fb.arrival_ns)
+            steps = self._periods_since_last_sample()
             if sup.trajectory_running:
                 self.ref_time_cycles += steps if self.ref_time_cycles else 1
             t = (self.ref_time_cycles - 1) * self.cfg.period
-            latency = 0.0 if self.cfg.lockstep else \
-                (now - fb.arrival_ns) * 1e-9 + self.cfg.command_latency_us * 1e-6
-            tau = self.core.from_counts(t, fb.counts1, fb.counts2, max(1, steps), latency)
+            tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps,
+                                        self._command_latency(now))
             if self.core.ws.non_finite:
                 sup.fault_verdict(FaultReason.NON_FINITE)
             self.torque1, self.torque2 = tau[0], tau[1]
             self.stepped = True
+            self.tracking = not self.cfg.lockstep
+        elif hw.fresh and not self.cfg.lockstep and self.feedback_healthy(now):
+            # Torque off, and the real-time plant runs on the wall clock: the arm moves on
+            # its own (from the plant's start until ENABLE).  The estimate follows it, so it
+            # is not wrong by that motion when the law starts.  (In lockstep the plant's
+            # time waits for the controller, differently per profile: not here.)
+            if not self.tracking:
+                self._restart_estimate()
+                self.tracking = True
+            self.core.observe(fb.counts1, fb.counts2, self._periods_since_last_sample(),
+                              self._command_latency(now))
+        elif self.tracking and not self.feedback_healthy(now):
+            self.tracking = False  # a gap: the estimate starts afresh on the next sample
         if sup.state != State.ACTIVE:
             self.torque1 = self.torque2 = 0.0
+
+    def _periods_since_last_sample(self) -> int:
+        """Feedback periods since the sample the core last used (> 1 after lost frames)."""
+        fb = self.hw.feedback
+        steps = (fb.counter - self.used_counter) % self.counter_modulus \
+            if self.used_counter >= 0 else 1
+        self.used_counter = fb.counter
+        if not self.cfg.lockstep:  # a plant that stalled sent one frame for many periods
+            steps = self.feedback_clock.periods(max(1, steps), fb.arrival_ns)
+        return max(1, steps)
+
+    def _command_latency(self, now: int) -> float:
+        """How long after its sample the torque computed now acts (0 in lockstep)."""
+        if self.cfg.lockstep:
+            return 0.0
+        return (now - self.hw.feedback.arrival_ns) * 1e-9 + self.cfg.command_latency_us * 1e-6
+
+    def _restart_estimate(self) -> None:
+        self.core.reset()
+        self.used_counter = -1
+        self.feedback_clock.reset()
 
     def write(self, now: int) -> None:
         active = self.sup.state == State.ACTIVE

@@ -113,17 +113,35 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     # real time: periods between samples from their arrival times, as the node counts them
     clock = None if cfg.lockstep else FeedbackClock(round(cfg.period * 1e9))
     tq = first_responses(r)
-    used = tq[(tq[:, 5] > 0.5) & (tq[:, 7] >= 0)]
+    answered = tq[tq[:, 7] >= 0]
+    enabled = answered[:, 5] > 0.5
+    first_on = int(np.argmax(enabled)) if enabled.any() else len(answered)
+    # real time: before ENABLE the node's estimate followed the free arm (core.observe),
+    # restarting after a gap longer than its feedback timeout
+    free = answered[:first_on] if clock is not None else answered[:0]
+    gap_s = cfg.feedback_timeout_periods * cfg.period
     out = []
     ref_cycles = 0
     prev = -1
-    for row in used:
+    last_t = float("-inf")
+    for k, row in enumerate((*free, *answered[enabled])):
+        fb = r.feedback[int(row[7])]
+        if k < len(free) and fb[0] - last_t > gap_s:
+            core.reset()
+            prev = -1
+            if clock is not None:
+                clock.reset()
+        last_t = fb[0]
         echo = int(row[2])
         steps = 1 if prev < 0 else (echo - prev) % r.counter_modulus
         prev = echo
-        fb = r.feedback[int(row[7])]
         if clock is not None:
             steps = clock.periods(max(1, steps), round(fb[0] * 1e9))
+        if k < len(free):
+            core.observe(fb[2], fb[3], max(1, steps))
+            continue
+        if ref_cycles == 0:
+            core.activate()
         ref_cycles += steps if ref_cycles else 1
         tau = core.from_counts((ref_cycles - 1) * cfg.period, fb[2], fb[3], max(1, steps))
         out.append((tau[0], tau[1]))

@@ -9,7 +9,10 @@ this machine's runs (controller_timing.csv, plant_trace.csv) and each reproduced
 - **unused frames**: a frame that arrives after the controller's wake is superseded by the
   next one (the counter steps by 2; ~1.7 % of frames);
 - **plant stalls**: the plant misses whole ticks, integrates them with the held torque and
-  sends its next frame one counter step later (56 times in 20 s, 1-8 periods).
+  sends its next frame one counter step later (56 times in 20 s, 1-8 periods);
+- **a free start**: the plant runs (zero torque, the arm moving on its own) before the
+  controller is ACTIVE: ``free_run_periods`` ticks whose frames reach a READY controller
+  (3-4 with ``uwarm-hil run``'s auto-enable, the handshake; an operator ENABLE: seconds).
 
 Per period the plant integrates ``substeps`` RK4 substeps; the encoder sample at the tick
 goes to the controller core unless the tick is stalled or the frame unused.  The controller
@@ -42,6 +45,7 @@ class RealtimeTiming:
     unused_rate: float = 0.017  # frames superseded before the controller read them
     stalls_per_s: float = 2.8  # plant stalls (ticks with no frame)
     jitter_ns: int = 150_000  # arrival jitter, uniform in [0, jitter)
+    free_run_periods: int = 0  # plant ticks before the controller is ACTIVE (zero torque)
     seed: int = 11
 
 
@@ -51,6 +55,8 @@ class TimingResult:
     q: np.ndarray  # (n, 2) measured angles the law used
     qref: np.ndarray  # (n, 2)
     tau: np.ndarray  # (n, 2) torque commanded at each law step
+    qd: np.ndarray  # (n, 2) the velocity estimate the law used
+    qd_true: np.ndarray  # (n, 2) the plant's velocity at that sample
     stalls: int
     corrected: int  # samples whose gap the arrival clock made longer than the counter
 
@@ -67,8 +73,11 @@ def _stall_lengths(rng: random.Random) -> int:
 
 def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
                     timing: RealtimeTiming, use_arrival_clock: bool,
-                    latency_aware: bool = False) -> TimingResult:
-    """``latency_aware``: tell the controller core each torque's latency (the node does)."""
+                    latency_aware: bool = False,
+                    observe_before_enable: bool = True) -> TimingResult:
+    """``latency_aware``: tell the controller core each torque's latency (the node does).
+    ``observe_before_enable``: the velocity estimate tracks the frames of the free start (the
+    node does); False: it starts at zero velocity on the first ACTIVE sample (as before)."""
     codec = load_codec(ctrl.dbc or None)
     cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     core = build_core(ctrl, cpr)
@@ -88,7 +97,8 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
     stall_left = stalls = 0
     frames_since = 1  # counter steps since the frame the law last used
     ref_cycles = 0
-    for n in range(round(duration * ctrl.rate_hz)):
+    free = timing.free_run_periods
+    for n in range(free + round(duration * ctrl.rate_hz)):
         pending: tuple[float, float] | None = None
         if stall_left == 0 and n > 0 and rng.random() < timing.stalls_per_s * ctrl.period:
             stall_left = _stall_lengths(rng)
@@ -99,24 +109,38 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
             frames_since += 1  # sent, superseded before it was read
         else:
             steps = frames_since
+            frames_since = 1
+            if n >= free and ref_cycles == 0:  # the node's activation: the first ACTIVE frame
+                if observe_before_enable:
+                    core.activate()
+                else:
+                    core.reset()
+                    clock.reset()
+                    steps = 1
             if use_arrival_clock:
                 arrival = n * period_ns + jitter.randrange(timing.jitter_ns)
                 steps = clock.periods(steps, arrival)
-            ref_cycles += steps if ref_cycles else 1
-            t = (ref_cycles - 1) * ctrl.period
             c1, c2 = plant.encoder_counts()
             latency = timing.latency_substeps * sub_dt if latency_aware else 0.0
-            tau = core.from_counts(t, c1, c2, steps, latency)
-            values[i1], values[i2] = tau[0], tau[1]
-            torque.encode(values, frame)
-            torque.decode(frame, decoded)
-            pending = (decoded[i1], decoded[i2])
-            rows.append((t, core.q[0], core.q[1], core.ref[0], core.ref[1], *pending))
-            frames_since = 1
+            if n < free:  # READY: enable off, zero torque
+                if observe_before_enable:
+                    core.observe(c1, c2, steps, latency)
+                pending = (0.0, 0.0)
+            else:
+                ref_cycles += steps if ref_cycles else 1
+                t = (ref_cycles - 1) * ctrl.period
+                tau = core.from_counts(t, c1, c2, steps, latency)
+                values[i1], values[i2] = tau[0], tau[1]
+                torque.encode(values, frame)
+                torque.decode(frame, decoded)
+                pending = (decoded[i1], decoded[i2])
+                rows.append((t, core.q[0], core.q[1], core.ref[0], core.ref[1], *pending,
+                             core.qd[0], core.qd[1], plant.x[2], plant.x[3]))
         for sub in range(plant_cfg.substeps):
             if pending is not None and sub == timing.latency_substeps:
                 held = pending
             plant.substep(held[0], held[1], sub_dt)
         plant.finish_period()
     a = np.array(rows)
-    return TimingResult(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:7], stalls, clock.corrected)
+    return TimingResult(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:7], a[:, 7:9], a[:, 9:11], stalls,
+                        clock.corrected)

@@ -1,0 +1,110 @@
+"""Before ENABLE the real-time arm already moves (the plant runs on the wall clock, zero
+torque): the controller node's velocity estimate follows it from the first frame on, so the
+law's first step does not take a moving arm for one at rest.  Lockstep, where the plant's
+time waits for the controller, starts the estimate on the first ACTIVE sample as before."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from controller.config import load_controller_config, with_model_error
+from controller.node import ControllerNode
+from plant_emulator.plant import Plant, PlantConfig
+from uwarm_common.bus import open_bus
+from uwarm_common.codec import load_codec
+from uwarm_common.protocol import OpCommand, State
+from uwarm_hil import inprocess
+
+OPERATING_POINT = Path(__file__).resolve().parents[2] / "configs" / "operating-point.toml"
+CODEC = load_codec()
+PERIOD_NS = 1_000_000
+
+
+class FreeArm:
+    """The plant with the drives off, one period per frame, its frames handed straight to
+    the node's feedback (the bus and its checks are tested elsewhere)."""
+
+    def __init__(self, node: ControllerNode) -> None:
+        self.node = node
+        self.plant = Plant(PlantConfig(model="paper"), node.hw.counts_per_rev)
+        self.counter = 0
+        self.now = 10 * PERIOD_NS
+        self.sampled_velocity = 0.0  # joint 2's true velocity at the last frame
+
+    def frame(self) -> None:
+        fb = self.node.hw.feedback
+        fb.counts1, fb.counts2 = self.plant.encoder_counts()
+        self.sampled_velocity = self.plant.x[3]
+        fb.counter = self.counter
+        fb.arrival_ns = self.now
+        fb.watchdog_tripped = False
+        self.node.hw.fresh = True
+        self.node.update(self.now + 200_000)
+        self.node.hw.fresh = False
+        tau = (self.node.torque1, self.node.torque2)
+        self.plant.advance(*tau)
+        self.counter = (self.counter + 1) % self.node.counter_modulus
+        self.now += PERIOD_NS
+
+
+def _node(lockstep: bool, channel: str) -> tuple[ControllerNode, object]:
+    base = load_controller_config(OPERATING_POINT)
+    cfg = replace(base, nominal=with_model_error(base.nominal, 0.3), lockstep=lockstep,
+                  enable_on_start=False, realtime=inprocess.NO_RT)
+    bus = open_bus(interface="virtual", channel=channel)
+    return ControllerNode(cfg, bus, CODEC), bus
+
+
+def _enable_after(arm: FreeArm, frames: int) -> None:
+    for _ in range(frames):
+        arm.frame()
+    assert arm.node.sup.state == State.READY
+    arm.node.sup.command(OpCommand.ENABLE, 0, True)
+    arm.frame()  # the law's first step
+    assert arm.node.sup.state == State.ACTIVE and arm.node.stepped
+
+
+def test_the_law_starts_with_the_velocity_of_the_arm_that_moved_while_ready() -> None:
+    node, bus = _node(lockstep=False, channel="startup-rt")
+    arm = FreeArm(node)
+    try:
+        _enable_after(arm, 40)
+        true = arm.sampled_velocity
+        assert abs(true) > 0.1  # it did move: 40 ms of free fall
+        # the estimate the law used: within 15 % of the velocity at that sample, not zero
+        qd = node.core.qd[1]
+        print(f"\nestimate {qd:.4f} rad/s, arm {true:.4f} rad/s")
+        assert qd == pytest.approx(true, rel=0.15), (qd, true)
+    finally:
+        bus.shutdown()  # type: ignore[attr-defined]
+
+
+def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
+    node, bus = _node(lockstep=False, channel="startup-gap")
+    arm = FreeArm(node)
+    try:
+        for _ in range(20):
+            arm.frame()
+        assert node.tracking
+        silent_until = arm.now + node.stale_ns + PERIOD_NS
+        node.update(silent_until)  # a cycle with stale feedback: the estimate stops
+        assert not node.tracking
+        arm.now = silent_until
+        arm.frame()  # the first frame after the gap starts the estimate afresh
+        assert node.tracking and node.core.velocity.velocity == [0.0, 0.0]
+    finally:
+        bus.shutdown()  # type: ignore[attr-defined]
+
+
+def test_lockstep_starts_the_estimate_on_the_first_active_sample() -> None:
+    node, bus = _node(lockstep=True, channel="startup-lockstep")
+    arm = FreeArm(node)
+    try:
+        _enable_after(arm, 40)
+        assert not node.tracking
+        assert node.core.qd == [0.0, 0.0]  # as ``uwarm_hil.sim``: the estimate's first sample
+    finally:
+        bus.shutdown()  # type: ignore[attr-defined]
