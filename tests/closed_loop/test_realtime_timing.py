@@ -71,7 +71,7 @@ def test_an_arm_moving_before_enable_costs_the_first_second_nothing(free_run_per
     42.7."""
     rest_peak, rest_tv, _, _ = _first_second(0)
     peak, tv, qd, qd_true = _first_second(free_run_periods)
-    assert abs(qd_true) > 0.04  # the arm does move before the law starts
-    assert abs(qd - qd_true) < 0.35 * abs(qd_true), (qd, qd_true)
-    assert peak <= rest_peak
     assert tv < 1.05 * rest_tv, (tv, rest_tv)
+    assert peak <= rest_peak
+    assert abs(qd_true) > 0.04  # the arm did move before the law started ...
+    assert abs(qd - qd_true) < 0.35 * abs(qd_true), (qd, qd_true)  # ... and the law knew
