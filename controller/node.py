@@ -3,7 +3,8 @@
 Everything is built here, before the first frame is sent (codec, law, buffers, logs).  Per
 cycle the runner calls ``read`` (the hardware interface drains the bus), ``update`` (the
 supervisor consumes verdicts, operator commands and feedback health; the core steps the law
-on the newest feedback), ``write`` (one torque frame; status frames at 100 Hz) and
+on the newest feedback, or, while the torque is off in real time, only its velocity
+estimate), ``write`` (one torque frame; status frames at 100 Hz) and
 ``record``.  In lockstep a fresh feedback frame makes a cycle due instead of a clock.
 
 Safety: torques are clamped by the law to the actuator limits and by the codec to the DBC

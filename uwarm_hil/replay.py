@@ -105,7 +105,8 @@ def first_responses(r: Replay) -> np.ndarray:
 def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     """Open loop: the controller core on exactly the feedback frames the controller used
     (each torque frame names its feedback by the echoed counter), with the same counter
-    steps, from the first enabled torque on.  Returns (n, 2) torques, one per such frame."""
+    steps, from the first enabled torque on (a real-time run's velocity estimate follows the
+    feedback before it, as the node's).  Returns (n, 2) torques, one per enabled frame."""
     core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
                           cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
                           cfg.compensate_bias,
