@@ -54,7 +54,7 @@ class ControllerCore:
 
     def observe(self, counts1: float, counts2: float, steps: int = 1,
                 latency_s: float = 0.0) -> None:
-        """A feedback sample while the torque is off (READY, FAULT): the velocity estimate
+        """A feedback sample while the torque is off (any state but ACTIVE): the estimate
         tracks the free arm; the torque sent now is zero (enable off)."""
         self._estimate(counts1 * self.rad_per_count, counts2 * self.rad_per_count, steps)
         self._latency = latency_s

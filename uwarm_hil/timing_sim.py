@@ -12,7 +12,8 @@ this machine's runs (controller_timing.csv, plant_trace.csv) and each reproduced
   sends its next frame one counter step later (56 times in 20 s, 1-8 periods);
 - **a free start**: the plant runs (zero torque, the arm moving on its own) before the
   controller is ACTIVE: ``free_run_periods`` ticks whose frames reach a READY controller
-  (3-4 with ``uwarm-hil run``'s auto-enable, the handshake; an operator ENABLE: seconds).
+  (3-5 measured with ``uwarm-hil run``'s auto-enable, the handshake; an operator ENABLE:
+  seconds).
 
 Per period the plant integrates ``substeps`` RK4 substeps; the encoder sample at the tick
 goes to the controller core unless the tick is stalled or the frame unused.  The controller
