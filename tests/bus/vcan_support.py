@@ -187,7 +187,8 @@ class BusWatch:
         with self.changed:
             self.raw.append(Frame(f"{msg.timestamp:.6f}", msg.channel or "",
                                   msg.arbitration_id, bytes(msg.data)))
-            if decoded is None and self.decoder.unsynced == before:
+            if decoded is None and self.decoder.unsynced == before \
+                    and msg.arbitration_id != MARKER_ID:  # the tests' own frames
                 self.undecodable += 1
             else:
                 self.frames.append(decoded)
