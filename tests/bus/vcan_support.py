@@ -187,11 +187,10 @@ class BusWatch:
         with self.changed:
             self.raw.append(Frame(f"{msg.timestamp:.6f}", msg.channel or "",
                                   msg.arbitration_id, bytes(msg.data)))
-            if decoded is None and self.decoder.unsynced == before \
-                    and msg.arbitration_id != MARKER_ID:  # the tests' own frames
-                self.undecodable += 1
-            else:
+            if decoded is not None:
                 self.frames.append(decoded)
+            elif self.decoder.unsynced == before and msg.arbitration_id != MARKER_ID:
+                self.undecodable += 1  # not before a sync, not the tests' own marker
             self.changed.notify_all()
 
     def count(self) -> int:
