@@ -30,15 +30,15 @@ import can
 import canopen
 
 from plant_emulator.cia402_drive import EmulatedDrive
-from plant_emulator.faults import BusFaultInjector, BusFaults
+from plant_emulator.faults import BusFaultInjector, BusFaults, SendSchedule
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402_pdo import NODE_IDS, RPDO1, SYNC_ID, TPDO1, TPDO2, message_name
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.frames import Challenge, ChallengeFrames, OperatorFrames
 from uwarm_common.plain_codec import PlainCodec
 from uwarm_common.port import BusPort, is_classic_data, message_for
-from uwarm_common.protocol import OpCommand, OpTarget, Refusal
-from uwarm_common.secoc import OperatorGate
+from uwarm_common.protocol import OpCommand, OpTarget
+from uwarm_common.secoc import OperatorInbox
 from uwarm_common.timing import now_ns
 
 EMCY_PDO_CONFIG = 0x8200  # protocol error: a PDO layout this drive cannot serve
@@ -59,17 +59,14 @@ class Cia402PlantHardware:
         dbc = dbc or load_codec()
         operator = OperatorFrames(dbc)
         self.operator_frames = operator
-        self.gate = OperatorGate(operator.message, key, OpTarget.PLANT, clock())
+        self.gate = OperatorInbox(operator.message, key, OpTarget.PLANT, clock())
         self.operator_id = operator.message.frame_id
         self.challenge_frames = ChallengeFrames(dbc, "PLANT_CHALLENGE")
         self.challenge = Challenge()
-        self.last_refusal = Refusal.NONE
-        self.refusals = 0
         self.estopped = False
         self.estops = 0
         self.injector = BusFaultInjector(faults or BusFaults())
-        self.pending: list[tuple[int, can.Message, int]] = []  # delayed (release, msg, copies)
-        self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
+        self.schedule = SendSchedule[can.Message](self.port.send, clock, lockstep)
         self.tpdo1_dropped = 0  # TPDO1 frames the injector kept from the controller
         self.network = canopen.Network(bus)  # fed by read(); no notifier thread
         self.nodes: list[canopen.LocalNode] = []
@@ -220,13 +217,8 @@ class Cia402PlantHardware:
         verdict = self.gate.judge(data, self.clock())
         if verdict is None:
             return REJECTED
-        if not verdict.for_us:
-            return OTHER  # an authenticated command for the controller
         if not verdict.accepted:
-            self.last_refusal = verdict.refusal
-            self.refusals += 1
-            return OTHER  # a valid frame, refused (published in PLANT_CHALLENGE)
-        self.last_refusal = Refusal.NONE
+            return OTHER  # refused (published in PLANT_CHALLENGE), or for the controller
         if verdict.command == OpCommand.ESTOP:
             self.estop()
         elif verdict.command == OpCommand.RESET:
@@ -326,7 +318,7 @@ class Cia402PlantHardware:
         (no bound stream in this profile: epoch 0)."""
         ch = self.challenge
         ch.nonce = self.gate.nonces.tick(self.clock())
-        ch.refusal = int(self.last_refusal)
+        ch.refusal = int(self.gate.last_refusal)
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
         self.port.send(self._msg_challenge)
 
@@ -345,30 +337,11 @@ class Cia402PlantHardware:
             self.port.send(self._error_frame)
             data = bytearray(msg.data)
         frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False)
-        if not self.lockstep:
-            if delay > 0.0:
-                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
-                return True
-            if hold and self.held is None:
-                self.held = (frame, copies)
-                return True
-        for _ in range(copies):
-            self.port.send(frame)
-        if self.held is not None:
-            held, n = self.held
-            self.held = None
-            for _ in range(n):
-                self.port.send(held)
+        self.schedule.send(frame, copies, delay, hold)
         return True
 
     def release_delayed(self, now: int) -> None:
-        if self.pending:
-            due = [p for p in self.pending if p[0] <= now]
-            if due:
-                self.pending = [p for p in self.pending if p[0] > now]
-                for _, frame, n in due:
-                    for _ in range(n):
-                        self.port.send(frame)
+        self.schedule.release(now)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
@@ -387,7 +360,7 @@ class Cia402PlantHardware:
                 "nmt": [n.nmt.state for n in self.nodes],
                 "estops": self.estops,
                 "operator_authenticated": self.gate.authenticated,
-                "operator_refusals": self.refusals,
+                "operator_refusals": self.gate.refusals,
                 "tpdo1_dropped": self.tpdo1_dropped,
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,

@@ -8,9 +8,13 @@ the same number.  The random stream is seeded: a lockstep run with faults is rep
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 from uwarm_common.config import require
+
+Frame = TypeVar("Frame")  # the hardware's frame type (can.Message): no bus in this module
 
 FAULT_BITS = {"drop": 0, "delay": 1, "duplicate": 2, "corrupt": 3, "current": 4, "noise": 5,
               "reorder": 6, "saturation": 7}
@@ -98,3 +102,44 @@ class BusFaultInjector:
         if hold:
             self.counts["reordered"] += 1
         return copies, delay, hold
+
+
+class SendSchedule(Generic[Frame]):
+    """The injector's plan for one sent frame, carried out in time: a delayed frame waits
+    until ``release`` is past its time, a held one goes out behind the next frame
+    (reordered); both in real time only (lockstep has no time to delay in)."""
+
+    def __init__(self, send: Callable[[Frame], object], clock: Callable[[], int],
+                 lockstep: bool) -> None:
+        self._send = send
+        self.clock = clock
+        self.lockstep = lockstep
+        self.pending: list[tuple[int, Frame, int]] = []  # delayed (release, frame, copies)
+        self.held: tuple[Frame, int] | None = None  # frame held back for reordering
+
+    def send(self, frame: Frame, copies: int, delay: float, hold: bool) -> None:
+        """``copies``, ``delay`` and ``hold`` as ``BusFaultInjector.plan_tx`` gave them."""
+        if not self.lockstep:
+            if delay > 0.0:
+                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
+                return
+            if hold and self.held is None:
+                self.held = (frame, copies)
+                return
+        for _ in range(copies):
+            self._send(frame)
+        if self.held is not None:
+            held, n = self.held
+            self.held = None
+            for _ in range(n):
+                self._send(held)
+
+    def release(self, now: int) -> None:
+        """Send the delayed frames whose time has come."""
+        if self.pending:
+            due = [p for p in self.pending if p[0] <= now]
+            if due:
+                self.pending = [p for p in self.pending if p[0] > now]
+                for _, frame, n in due:
+                    for _ in range(n):
+                        self._send(frame)

@@ -25,7 +25,7 @@ from typing import Any
 
 import can
 
-from plant_emulator.faults import BusFaultInjector, BusFaults
+from plant_emulator.faults import BusFaultInjector, BusFaults, SendSchedule
 from uwarm_common.codec import Codec, Receiver, Status
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
@@ -41,13 +41,8 @@ from uwarm_common.frames import (
     TorqueFrames,
 )
 from uwarm_common.port import BusPort, is_protocol_data, message_for
-from uwarm_common.protocol import (
-    FaultReason,
-    OpTarget,
-    Refusal,
-    State,
-)
-from uwarm_common.secoc import OperatorGate
+from uwarm_common.protocol import FaultReason, OpTarget, State
+from uwarm_common.secoc import OperatorInbox
 from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
 
@@ -73,7 +68,7 @@ class PlantHardware:
         self.rx_torque = cyclic_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
                                          frame_key, sync_gap_ns=0 if lockstep else None)
         self.secured = frame_key is not None
-        self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.PLANT, clock())
+        self.gate = OperatorInbox(self.operator_frames.message, key, OpTarget.PLANT, clock())
         self.rx_operator = self.gate.rx
         self.rx_controller_challenge = Receiver(self.controller_challenge_frames.message, None)
         status = codec["CONTROLLER_STATUS"]
@@ -83,8 +78,6 @@ class PlantHardware:
                                                               "CtrlStatus_FaultReason")
         self.challenge = Challenge()
         self.controller_challenge = Challenge()
-        self.last_refusal = Refusal.NONE
-        self.refusals = 0
         self.own_feedback = OwnIdWatch(64)  # delayed/reordered injections go out late
         self.torque_watch = InterleaveWatch()
         self.conflict = False  # a second talker was seen: the node latches zero torque
@@ -102,8 +95,7 @@ class PlantHardware:
         fb = self.feedback_frames.message
         self.sent_ns = [0] * (1 << fb.signals[fb.counter_index].length)  # per alive counter
         self.injector = BusFaultInjector(faults)
-        self.pending: list[tuple[int, can.Message, int]] = []  # delayed (release, msg, copies)
-        self.held: tuple[can.Message, int] | None = None  # frame held back for reordering
+        self.schedule = SendSchedule[can.Message](self._send_own, clock, lockstep)
         self.torque = TorqueCommand()
         self.torque_data: bytes | bytearray = b""  # the accepted torque frame's payload
         self.operator = OperatorEvent()
@@ -202,13 +194,8 @@ class PlantHardware:
         verdict = self.gate.judge(data, self.clock())
         if verdict is None:
             return REJECTED
-        if not verdict.for_us:
-            return KNOWN  # an authenticated command for the controller
         if not verdict.accepted:
-            self.last_refusal = verdict.refusal
-            self.refusals += 1
-            return KNOWN  # a valid frame, refused (published in PLANT_CHALLENGE)
-        self.last_refusal = Refusal.NONE
+            return KNOWN  # refused (published in PLANT_CHALLENGE), or for the controller
         self.operator.command, self.operator.law = int(verdict.command), verdict.law
         return OPERATOR
 
@@ -230,7 +217,7 @@ class PlantHardware:
         """Nonce, last refusal and the feedback stream's epoch (receivers sync on it)."""
         ch = self.challenge
         ch.nonce = self.gate.nonces.tick(self.clock())
-        ch.refusal = int(self.last_refusal)
+        ch.refusal = int(self.gate.last_refusal)
         ch.epoch = self.feedback_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
         self.port.send(self._msg_challenge)
@@ -250,31 +237,11 @@ class PlantHardware:
             return False
         frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False,
                             is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
-        intact = self.injector.counts["corrupted"] == corrupted_before
-        if not self.lockstep:
-            if delay > 0.0:
-                self.pending.append((self.clock() + int(delay * 1e9), frame, copies))
-                return intact
-            if hold and self.held is None:
-                self.held = (frame, copies)
-                return intact
-        for _ in range(copies):
-            self._send_own(frame)
-        if self.held is not None:
-            held, n = self.held
-            self.held = None
-            for _ in range(n):
-                self._send_own(held)
-        return intact
+        self.schedule.send(frame, copies, delay, hold)
+        return self.injector.counts["corrupted"] == corrupted_before
 
     def release_delayed(self, now: int) -> None:
-        if self.pending:
-            due = [p for p in self.pending if p[0] <= now]
-            if due:
-                self.pending = [p for p in self.pending if p[0] > now]
-                for _, frame, n in due:
-                    for _ in range(n):
-                        self._send_own(frame)
+        self.schedule.release(now)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
@@ -304,6 +271,6 @@ class PlantHardware:
                 "bus_conflict": self.conflict,
                 "bus_conflict_windows": self.torque_watch.tripped,
                 "operator_authenticated": self.gate.authenticated,
-                "operator_refusals": self.refusals,
+                "operator_refusals": self.gate.refusals,
                 "secured_cyclic_frames": self.secured}
 

@@ -227,3 +227,27 @@ class OperatorGate:
         if verdict.for_us and self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
             nonces.rotate(now_ns)  # judged: this nonce never works again
         return verdict
+
+
+class OperatorInbox(OperatorGate):
+    """The gate of a node that acts on a command at once (the plant: no supervisor stands
+    between the bus and its drives), with its refusals counted and the last one kept for the
+    node's *_CHALLENGE frame (NONE again once a command is accepted)."""
+
+    def __init__(self, codec: MessageCodec, key: bytes | None, target: OpTarget,
+                 now_ns: int) -> None:
+        super().__init__(codec, key, target, now_ns)
+        self.last_refusal = Refusal.NONE
+        self.refusals = 0
+
+    def judge(self, data: bytes | bytearray, now_ns: int) -> Verdict | None:
+        """Act on the verdict only when ``accepted``: otherwise it was refused, or it is an
+        authenticated command for the other node."""
+        verdict = super().judge(data, now_ns)
+        if verdict is not None and verdict.for_us:
+            if verdict.accepted:
+                self.last_refusal = Refusal.NONE
+            else:
+                self.last_refusal = verdict.refusal
+                self.refusals += 1
+        return verdict

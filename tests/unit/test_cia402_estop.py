@@ -115,14 +115,14 @@ def test_with_a_key_reset_needs_the_plants_nonce_but_estop_never_does() -> None:
         drives.frame(make_command(op, 1, OpCommand.ESTOP))  # no MAC: stopping needs no key
         assert hw.estopped
         drives.frame(make_command(op, 2, OpCommand.RESET, target=OpTarget.PLANT))
-        assert hw.estopped and hw.last_refusal == Refusal.NOT_AUTHENTICATED
+        assert hw.estopped and hw.gate.last_refusal == Refusal.NOT_AUTHENTICATED
         nonce = hw.gate.nonces.current
         drives.frame(make_command(op, 3, OpCommand.RESET, target=OpTarget.CONTROLLER,
                                   nonce=nonce, key=key))  # the controller's: not ours
         assert hw.estopped
         drives.frame(make_command(op, 4, OpCommand.RESET, target=OpTarget.PLANT, nonce=nonce,
                                   key=key))
-        assert not hw.estopped and hw.last_refusal == Refusal.NONE
+        assert not hw.estopped and hw.gate.last_refusal == Refusal.NONE
         assert hw.gate.nonces.current != nonce  # judged: the nonce rotated
     finally:
         drives.close()
