@@ -15,7 +15,7 @@ matter and the controller never steps on a frame the plant did not advance.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,30 +25,17 @@ import can
 from plant_emulator.faults import FaultConfig
 from plant_emulator.guard import DriveGuard
 from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
+from plant_emulator.node_base import NAN, LockstepFace, PlantNodeBase
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec
 from uwarm_common.config import require, to_dict
 from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
 from uwarm_common.protocol import OpCommand, check_protocol
-from uwarm_common.runlog import (
-    PARTIAL_SUFFIX,
-    FrameBytes,
-    RecordLog,
-    fill_frame_bytes,
-    record_fields,
-)
-from uwarm_common.runner import CycleTimes, Runner
+from uwarm_common.runlog import FrameBytes, fill_frame_bytes
+from uwarm_common.runner import CycleTimes
 from uwarm_common.secoc import operator_key
 from uwarm_common.secured import check_profile_choice
-from uwarm_common.timing import (
-    CpuMeter,
-    RealtimeConfig,
-    now_ns,
-    percentiles,
-    realtime_privileges,
-    sleep_until,
-    write_json_atomic,
-)
+from uwarm_common.timing import RealtimeConfig, now_ns, sleep_until
 
 
 @dataclass(frozen=True)
@@ -79,26 +66,6 @@ class PlantNodeConfig:
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
 
-NAN = math.nan
-
-
-@dataclass(slots=True)
-class PlantSample:
-    """One row of plant_trace.csv per period."""
-
-    t: float = NAN
-    step: float = NAN
-    q1: float = NAN
-    q2: float = NAN
-    qd1: float = NAN
-    qd2: float = NAN
-    tau1: float = NAN
-    tau2: float = NAN
-    enable: float = NAN
-    watchdog: float = NAN
-    latency_us: float = NAN
-    lateness_us: float = NAN
-    rejected: float = NAN
 
 
 @dataclass(slots=True)
@@ -109,14 +76,7 @@ class AcceptedTorqueFrame(FrameBytes):
     applied: float = NAN
 
 
-@dataclass(slots=True)
-class Latency:
-    """One encoder -> torque latency sample."""
-
-    latency_us: float = NAN
-
-
-class PlantNode:
+class PlantNode(PlantNodeBase):
     def __init__(self, cfg: PlantNodeConfig, bus: can.BusABC, codec: Codec,
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
@@ -124,47 +84,26 @@ class PlantNode:
         """``frame_key``: the secured CAN FD profile's key (its DBC's cyclic frames are FD)."""
         check_protocol(codec)
         check_profile_choice(codec, frame_key is not None)
-        self.cfg = cfg
-        self.clock = clock
         self.bus = bus
         self.hw = PlantHardware(bus, codec, cfg.counter_max_delta, cfg.faults.bus, cfg.lockstep,
                                 clock, key=operator_key(cfg.key_file, "plant"),
                                 frame_key=frame_key)
         self.plant = Plant(cfg.plant, self.hw.counts_per_rev)
+        super().__init__(cfg, clock, sleep, run_dir, spin_every=cfg.plant.substeps)
         self.guard = DriveGuard(round(cfg.watchdog_ms * 1e6), self.hw.torque_frames.range)
         p = cfg.plant
-        self.substeps = p.substeps
-        self.period_ns = round(1e9 * p.period)
-        self.sub_dt = p.period / p.substeps
-        spin = cfg.realtime.spin_us * 1000 if cfg.realtime.enabled else 0
-        self.runner = Runner(self.period_ns // p.substeps, clock=clock, sleep=sleep,
-                             spin_ns=spin, spin_every=p.substeps)
-        self.steps_wanted = round(cfg.duration_s * p.rate_hz) if cfg.duration_s > 0 else -1
         self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * p.rate_hz))
-        self.current_active = p.current.active
         self.faults_active = cfg.faults.active_bits(p.encoder_noise_counts, p.torque_limit > 0,
                                                     self.current_active)
-        d = Path(run_dir) if run_dir else None
-        self.log = RecordLog(record_fields(PlantSample),
-                             d / f"plant_trace{PARTIAL_SUFFIX}" if d else None)
-        self.latency = RecordLog(record_fields(Latency))
         # every torque frame accepted, byte-exact (the controller logs those it sent)
-        self.torque_rx = RecordLog(record_fields(AcceptedTorqueFrame),
-                                   d / f"plant_torque_rx{PARTIAL_SUFFIX}" if d else None)
+        self.torque_rx = self._file_log("plant_torque_rx", AcceptedTorqueFrame)
         self.rx_row = AcceptedTorqueFrame()
-        self.sample = PlantSample()
-        self.latency_row = Latency()
         self.feedback = JointFeedback()
         self.feedback.lockstep = cfg.lockstep
         self.status = PlantStatus()
         self.status.lockstep = cfg.lockstep
-        self.phase_ns = 0
-        self.fault = False
-        self.last_latency_us = math.nan
         self.last_echo = -1
         self.tick = False  # this substep is the first of a period (feedback goes out)
-        self.sub_index = 0  # next substep to integrate
-        self.rejected = 0
         self.lateness_us = 0.0
         self.skipped_periods = 0
         self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
@@ -172,9 +111,6 @@ class PlantNode:
         self._waiting_for = -1
         self._sent_ns = 0
         self._step_due = False
-        self.cpu = CpuMeter()
-        self.realtime_report: dict[str, str] = {}
-        self.stop_reason = ""
         self.conflicts = 0
 
     # ------------------------------------------------------------------ frames in
@@ -221,16 +157,14 @@ class PlantNode:
         st.rejected = self.hw.rejected_total()
         self.hw.write_status(st)
 
-    def _fill_sample(self, lateness_us: float, rejected: int) -> None:
-        s, p, x, g = self.sample, self.plant, self.plant.x, self.guard
-        s.t, s.step = p.t, p.steps
-        s.q1, s.q2, s.qd1, s.qd2 = x[0], x[1], x[2], x[3]
-        s.tau1, s.tau2 = g.tau[0], g.tau[1]
-        s.enable = 1 if g.enable else 0
-        s.watchdog = 1 if g.tripped else 0
-        s.latency_us = self.last_latency_us
-        s.lateness_us = lateness_us
-        s.rejected = rejected
+    def torques(self) -> Sequence[float]:
+        return self.guard.tau
+
+    def drives_enabled(self) -> bool:
+        return self.guard.enable
+
+    def watchdog_tripped(self) -> bool:
+        return self.guard.tripped
 
     # ------------------------------------------------------------------ real time
     def read(self, now: int) -> None:
@@ -255,9 +189,6 @@ class PlantNode:
             self.log.append(self.sample)
             self.rejected = 0
 
-    def after(self, now: int) -> None:
-        self._integrate_substep()
-
     def skipped(self, periods: int) -> None:
         """Substeps whose deadlines passed: integrate them anyway (time stays locked to the
         wall clock) with the torque held."""
@@ -265,30 +196,6 @@ class PlantNode:
             if self.sub_index % self.substeps == 0:
                 self.skipped_periods += 1
             self._integrate_substep()
-
-    def _integrate_substep(self) -> None:
-        g = self.guard
-        self.plant.substep(g.tau[0], g.tau[1], self.sub_dt)
-        self.sub_index += 1
-        if self.sub_index % self.substeps == 0:
-            self._finish_period()
-
-    def _finish_period(self) -> None:
-        try:
-            self.plant.finish_period()
-        except FloatingPointError as exc:
-            self.fault = True
-            self.stop_reason = str(exc)
-            self.runner.stop()
-
-    def finished(self) -> bool:
-        if 0 <= self.steps_wanted <= self.plant.steps:
-            self.stop_reason = self.stop_reason or "duration reached"
-            return True
-        if self.log.error or self.torque_rx.error:
-            self.stop_reason = f"log: {self.log.error or self.torque_rx.error}"
-            return True
-        return False
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
@@ -332,90 +239,36 @@ class PlantNode:
 
     def lockstep_update(self, now: int) -> None:
         self._fill_sample(0.0, 0)
-        g = self.guard
-        try:
-            self.plant.advance(g.tau[0], g.tau[1])
-        except FloatingPointError as exc:
-            self.fault = True
-            self.stop_reason = str(exc)
-            self.runner.stop()
+        self._advance()
         if self.plant.steps % self.status_every == 0:
             self.send_status()
 
-    # ------------------------------------------------------------------ life
-    def stop(self, *_: object) -> None:
-        self.stop_reason = self.stop_reason or "stopped by signal"
-        self.runner.stop()
+    def lockstep_write(self, now: int) -> None:
+        self._next_feedback()
 
-    def run(self) -> None:
-        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
-            self.cpu.start()
-            if self.cfg.lockstep:
-                self.runner.run_lockstep(LockstepPlant(self), 0.01)
-            else:
-                self.hw.discard_backlog()
-                self.send_status()  # the epoch before the first feedback frame
-                self.runner.run_realtime(self)
+    def lockstep_record(self) -> None:
+        self.log.append(self.sample)
+
+    # ------------------------------------------------------------------ life
+    def _run_loop(self) -> None:
+        if self.cfg.lockstep:
+            self.runner.run_lockstep(LockstepFace(self), 0.01)
+        else:
+            self.hw.discard_backlog()
+            self.send_status()  # the epoch before the first feedback frame
+            self.runner.run_realtime(self)
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
-        p = self.cfg.plant
-        return {
-            "role": "plant",
-            "mode": "lockstep" if self.cfg.lockstep else "realtime",
-            "model": p.model,
-            "steps": self.plant.steps,
-            "sim_time_s": self.plant.t,
-            "stop_reason": self.stop_reason,
-            "encoder_to_torque_latency_us": percentiles(self.latency.column("latency_us")),
-            "wake_lateness_us": percentiles(self.log.column("lateness_us")),
+        return self._summary({}, {
             **self.hw.frames_summary(),
             "rejected": self.hw.rejected_summary(),
             "watchdog_trips": self.guard.trips,
             "missed_substeps": self.runner.missed,
             "skipped_periods": self.skipped_periods,
             "skipped_exchanges": self.skipped_exchanges,
-            "faults_active": self.cfg.faults.active_names(p.encoder_noise_counts,
-                                                          p.torque_limit > 0,
-                                                          self.current_active),
+            "faults_active": self.active_fault_names(),
             "faults_injected": dict(self.hw.injector.counts),
             "estopped": self.guard.estopped,
             "bus_conflicts_latched": self.conflicts,
-            "realtime": self.realtime_report,
-            "cpu_percent_of_one_core": round(self.cpu.percent(), 1),
-            "log_rows_dropped": self.log.dropped + self.latency.dropped + self.torque_rx.dropped,
-            "log_error": self.log.error or self.torque_rx.error,
-            "config": to_dict(self.cfg),
-        }
-
-    def save(self, run_dir: str | Path) -> None:
-        d = Path(run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        self.log.save_csv(d / "plant_trace.csv")
-        self.torque_rx.save_csv(d / "plant_torque_rx.csv")
-        write_json_atomic(d / "plant_summary.json", self.summary())
-
-
-class LockstepPlant:
-    """The plant's lockstep face for the runner: poll -> advance one period -> next frame."""
-
-    def __init__(self, node: PlantNode) -> None:
-        self.node = node
-
-    def begin(self) -> None:
-        self.node.begin()
-
-    def poll(self, timeout: float) -> bool:
-        return self.node.poll(timeout)
-
-    def update(self, now: int) -> None:
-        self.node.lockstep_update(now)
-
-    def write(self, now: int) -> None:
-        self.node._next_feedback()
-
-    def record(self, times: CycleTimes) -> None:
-        self.node.log.append(self.node.sample)
-
-    def finished(self) -> bool:
-        return self.node.finished()
+        }, to_dict(self.cfg))

@@ -12,7 +12,8 @@ from dataclasses import replace
 
 from controller.config import ControllerConfig
 from controller.node import ControllerNode
-from plant_emulator.node import LockstepPlant, PlantNode, PlantNodeConfig
+from plant_emulator.node import PlantNode, PlantNodeConfig
+from plant_emulator.node_base import LockstepFace
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.timing import RealtimeConfig
@@ -30,7 +31,7 @@ def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duratio
     pbus = open_bus(interface="virtual", channel=channel)
     cnode = ControllerNode(ctrl, cbus, codec)
     pnode = PlantNode(plant, pbus, codec)
-    plant_task = LockstepPlant(pnode)
+    plant_task = LockstepFace(pnode)
     try:
         # one thread, the two lockstep loops interleaved: no thread hand-offs per period
         plant_task.begin()
