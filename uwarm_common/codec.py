@@ -93,7 +93,25 @@ class DecodeFn(Protocol):
     def __call__(self, data: bytes | bytearray, out: list[float], seed: int = ..., /) -> int: ...
 
 
-class MessageCodec:
+class SignalIndex:
+    """Where a signal sits in a codec's value list (the E2E and the plain codec)."""
+
+    name: str
+    signal_names: tuple[str, ...]
+
+    def index(self, signal_name: str) -> int:
+        try:
+            return self.signal_names.index(signal_name)
+        except ValueError:
+            raise DbcError(f"{self.name} has no signal {signal_name!r}; "
+                           f"it has {', '.join(self.signal_names)}") from None
+
+    def indices(self, *signal_names: str) -> tuple[int, ...]:
+        """Positions of several signals in the value list, looked up once at configure time."""
+        return tuple(self.index(n) for n in signal_names)
+
+
+class MessageCodec(SignalIndex):
     """Pack/unpack of one DBC message.  ``values`` are in ``signal_names`` order."""
 
     def __init__(self, message: cantools.database.Message) -> None:
@@ -142,17 +160,6 @@ class MessageCodec:
         self.decode: DecodeFn
         self.encode, self.decode = _compile(self)
 
-    def index(self, signal_name: str) -> int:
-        try:
-            return self.signal_names.index(signal_name)
-        except ValueError:
-            raise DbcError(f"{self.name} has no signal {signal_name!r}; "
-                           f"it has {', '.join(self.signal_names)}") from None
-
-    def indices(self, *signal_names: str) -> tuple[int, ...]:
-        """Positions of several signals in the value list, looked up once at configure time."""
-        return tuple(self.index(n) for n in signal_names)
-
     def signal(self, signal_name: str) -> SignalLayout:
         return self.signals[self.index(signal_name)]
 
@@ -197,17 +204,8 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
         "    x = int.from_bytes(data, 'little')",
     ]
     for i, s in enumerate(codec.signals):
-        enc += [
-            f"    p = v[{i}]",
-            "    if p != p:",
-            "        p = 0.0",  # NaN never reaches the wire
-            f"    p = {s.minimum!r} if p < {s.minimum!r} else ({s.maximum!r} if p > {s.maximum!r}"
-            " else p)",
-            f"    x |= (round((p - {s.offset!r}) / {s.scale!r}) & {s.mask}) << {s.start}",
-        ]
-        dec.append(f"    r = (x >> {s.start}) & {s.mask}")
-        if s.signed:
-            dec += [f"    if r >= {1 << (s.length - 1)}:", f"        r -= {1 << s.length}"]
+        enc += encode_signal_lines(i, s)
+        dec += raw_decode_lines(s)
         lo, hi = sorted((raw_of(s.minimum, s.scale, s.offset), raw_of(s.maximum, s.scale,
                                                                       s.offset)))
         if raw_limits(s.length, s.signed) != (lo, hi):
@@ -229,9 +227,36 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
         "OUT_OF_RANGE": int(Status.OUT_OF_RANGE),
         "OK": int(Status.OK),
     }
+    return compile_pair(enc, dec, f"<codec {codec.name}>", namespace)  # type: ignore[return-value]
+
+
+def encode_signal_lines(i: int, s: SignalLayout) -> list[str]:
+    """Generated encoder lines for value ``v[i]``: NaN -> 0, clamped to the DBC range, packed
+    into ``x``."""
+    return [
+        f"    p = v[{i}]",
+        "    if p != p:",
+        "        p = 0.0",  # NaN never reaches the wire
+        f"    p = {s.minimum!r} if p < {s.minimum!r} else ({s.maximum!r} if p > {s.maximum!r}"
+        " else p)",
+        f"    x |= (round((p - {s.offset!r}) / {s.scale!r}) & {s.mask}) << {s.start}",
+    ]
+
+
+def raw_decode_lines(s: SignalLayout) -> list[str]:
+    """Generated decoder lines leaving the signal's raw value, sign-extended, in ``r``."""
+    lines = [f"    r = (x >> {s.start}) & {s.mask}"]
+    if s.signed:
+        lines += [f"    if r >= {1 << (s.length - 1)}:", f"        r -= {1 << s.length}"]
+    return lines
+
+
+def compile_pair(enc: list[str], dec: list[str], filename: str,
+                 namespace: dict[str, object]) -> tuple[object, object]:
+    """Compile the generated ``encode`` and ``decode`` once, with ``namespace`` as globals."""
     source = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
-    exec(compile(source, f"<codec {codec.name}>", "exec"), namespace)  # noqa: S102
-    return namespace["encode"], namespace["decode"]  # type: ignore[return-value]
+    exec(compile(source, filename, "exec"), namespace)  # noqa: S102
+    return namespace["encode"], namespace["decode"]
 
 
 class Transmitter:

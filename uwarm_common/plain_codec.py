@@ -15,13 +15,21 @@ from pathlib import Path
 import cantools
 import cantools.database
 
-from uwarm_common.codec import DbcError, SignalLayout, Status
+from uwarm_common.codec import (
+    DbcError,
+    SignalIndex,
+    SignalLayout,
+    Status,
+    compile_pair,
+    encode_signal_lines,
+    raw_decode_lines,
+)
 
 EncodeFn = Callable[[Sequence[float], bytearray], None]
 DecodeFn = Callable[[bytes | bytearray, list[float]], int]
 
 
-class PlainMessageCodec:
+class PlainMessageCodec(SignalIndex):
     def __init__(self, message: cantools.database.Message) -> None:
         self.name: str = message.name
         self.frame_id: int = message.frame_id
@@ -46,16 +54,6 @@ class PlainMessageCodec:
         self.decode: DecodeFn
         self.encode, self.decode = _compile(self)
 
-    def index(self, signal_name: str) -> int:
-        try:
-            return self.signal_names.index(signal_name)
-        except ValueError:
-            raise DbcError(f"{self.name} has no signal {signal_name!r}; "
-                           f"it has {', '.join(self.signal_names)}") from None
-
-    def indices(self, *signal_names: str) -> tuple[int, ...]:
-        return tuple(self.index(n) for n in signal_names)
-
 
 def _compile(codec: PlainMessageCodec) -> tuple[EncodeFn, DecodeFn]:
     n = codec.length
@@ -63,17 +61,8 @@ def _compile(codec: PlainMessageCodec) -> tuple[EncodeFn, DecodeFn]:
     dec = ["def decode(data, out):", f"    if len(data) != {n}:", "        return BAD_DLC",
            "    x = int.from_bytes(data, 'little')"]
     for i, s in enumerate(codec.signals):
-        enc += [
-            f"    p = v[{i}]",
-            "    if p != p:",
-            "        p = 0.0",
-            f"    p = {s.minimum!r} if p < {s.minimum!r} else ({s.maximum!r} if p > {s.maximum!r}"
-            " else p)",
-            f"    x |= (round((p - {s.offset!r}) / {s.scale!r}) & {s.mask}) << {s.start}",
-        ]
-        dec.append(f"    r = (x >> {s.start}) & {s.mask}")
-        if s.signed:
-            dec += [f"    if r >= {1 << (s.length - 1)}:", f"        r -= {1 << s.length}"]
+        enc += encode_signal_lines(i, s)
+        dec += raw_decode_lines(s)
         if s.scale == 1.0 and s.offset == 0.0:
             dec.append(f"    out[{i}] = r")  # integer objects stay integers
         else:
@@ -81,9 +70,8 @@ def _compile(codec: PlainMessageCodec) -> tuple[EncodeFn, DecodeFn]:
     enc.append(f"    out[:] = x.to_bytes({n}, 'little')")
     dec.append("    return OK")
     namespace: dict[str, object] = {"BAD_DLC": int(Status.BAD_DLC), "OK": int(Status.OK)}
-    source = "\n".join(enc) + "\n\n" + "\n".join(dec) + "\n"
-    exec(compile(source, f"<plain codec {codec.name}>", "exec"), namespace)  # noqa: S102
-    return namespace["encode"], namespace["decode"]  # type: ignore[return-value]
+    return compile_pair(enc, dec, f"<plain codec {codec.name}>",  # type: ignore[return-value]
+                        namespace)
 
 
 class PlainCodec:
