@@ -9,8 +9,6 @@ prints one JSON object with both exit codes.
 from __future__ import annotations
 
 import json
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,23 +16,13 @@ from pathlib import Path
 
 import can
 
-from uwarm_common.bus import open_bus
+sys.path.insert(0, str(Path(__file__).parent))
+from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+
+from uwarm_common.bus import open_bus  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
-
-
-def roomy_receive_buffer(bus: can.BusABC) -> None:
-    """The logger must not lose frames when this machine is loaded: a 8 MB socket buffer."""
-    sock = bus._multicast._socket  # type: ignore[attr-defined]
-    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-        if opt is None:
-            continue
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
-            return
-        except OSError:
-            continue
 
 
 class FirstStatus(can.Listener):
@@ -77,14 +65,7 @@ def main() -> int:
         try:
             ctrl_rc = ctrl.wait(timeout=180)
         finally:
-            for proc in (ctrl, plant):
-                if proc.poll() is None:
-                    proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            stop_processes(ctrl, plant)
             notifier.stop()
             writer.stop()
             bus.shutdown()

@@ -12,7 +12,6 @@ actual) in each phase.
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -20,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_cia402 import roomy_receive_buffer  # noqa: E402
+from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
 
 from controller.cia402_hardware import Cia402ControllerHardware  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
@@ -147,12 +146,7 @@ def main() -> int:
                                                                            strict=True)]}
         hw.close()
     finally:
-        plant.send_signal(signal.SIGTERM)
-        try:
-            plant.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            plant.kill()
-            plant.wait()
+        stop_processes(plant)
         bus.shutdown()
         plant_log.close()
     result["plant_rc"] = plant.returncode

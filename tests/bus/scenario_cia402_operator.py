@@ -7,7 +7,6 @@ showed after each command (drive 1's controlwords and statusword states).
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -21,7 +20,7 @@ from uwarm_common.protocol import OpCommand, State
 from uwarm_hil.operator import OperatorLink
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_cia402 import roomy_receive_buffer  # noqa: E402
+from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
 
 PY = sys.executable
 COMMON = ["-i", "udp_multicast", "--profile", "cia402", "--no-realtime"]
@@ -102,13 +101,7 @@ def main() -> int:
         op.send(OpCommand.ENABLE)
         out["reenable"] = w(lambda c, s: "OPERATION_ENABLED" in s, 10)
     finally:
-        for proc in (ctrl, plant):
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_processes(ctrl, plant)
         bus.shutdown()
     out["controller_stderr"] = ctrl.stderr.read()[-500:] if ctrl.stderr else ""
     print(json.dumps(out))

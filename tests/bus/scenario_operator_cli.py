@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -21,7 +20,7 @@ from typing import Any
 import can
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_cia402 import roomy_receive_buffer  # noqa: E402
+from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
 
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
@@ -79,13 +78,7 @@ def main() -> int:
             result["steps"].append({"command": step, "rc": r.returncode, "t": [t0, time.time()],
                                     "lines": (r.stdout + r.stderr).strip().splitlines()})
     finally:
-        for proc in (ctrl, plant):
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_processes(ctrl, plant)
         notifier.stop()
         writer.stop()
         bus.shutdown()
