@@ -10,6 +10,7 @@ from uwarm_common.secoc import (
     CommandVerifier,
     KeyFileError,
     NonceSource,
+    OperatorInbox,
     cmac,
     load_key,
     make_command,
@@ -133,3 +134,36 @@ def test_nonce_expires_after_its_lifetime_with_a_short_grace() -> None:
     nonces.tick(2000 * ms)
     nonces.rotate(2001 * ms)
     assert nonces.valid(2002 * ms) == (nonces.current,)
+
+
+def test_inbox_keeps_the_last_refusal_and_counts_only_refusals_of_its_own_commands() -> None:
+    inbox = OperatorInbox(OP, KEY, OpTarget.PLANT, 0)
+    t = 0
+
+    def judge(counter: int, command: OpCommand, target: OpTarget = OpTarget.PLANT,
+              key: bytes | None = None, corrupt: bool = False):
+        nonlocal t
+        t += 1_000_000
+        frame = bytearray(make_command(OP, counter, command, 0, target, inbox.nonces.current,
+                                       key))
+        if corrupt:
+            frame[5] ^= 0x01
+        return inbox.judge(bytes(frame), t)
+
+    v = judge(1, OpCommand.RESET)  # no MAC
+    assert v is not None and not v.accepted
+    assert (inbox.last_refusal, inbox.refusals) == (Refusal.NOT_AUTHENTICATED, 1)
+    v = judge(2, OpCommand.RESET, key=bytes(16))  # another key
+    assert v is not None and not v.accepted
+    assert (inbox.last_refusal, inbox.refusals) == (Refusal.BAD_MAC, 2)
+    v = judge(3, OpCommand.RESET, OpTarget.CONTROLLER, KEY)  # the other node's: not a refusal
+    assert v is not None and not v.for_us and not v.accepted
+    assert (inbox.last_refusal, inbox.refusals) == (Refusal.BAD_MAC, 2)
+    assert judge(4, OpCommand.RESET, corrupt=True) is None  # fails the CRC: not judged
+    assert (inbox.last_refusal, inbox.refusals) == (Refusal.BAD_MAC, 2)
+    v = judge(5, OpCommand.RESET, key=KEY)
+    assert v is not None and v.accepted and v.command == OpCommand.RESET
+    assert (inbox.last_refusal, inbox.refusals) == (Refusal.NONE, 2)
+    v = judge(6, OpCommand.ESTOP)  # stopping needs no key
+    assert v is not None and v.accepted
+    assert (inbox.last_refusal, inbox.refusals) == (Refusal.NONE, 2)
