@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import cantools
 import cantools.database
@@ -504,7 +504,15 @@ class Codec:
 
 def load_codec(path: str | Path | None = None) -> Codec:
     """Load and compile a DBC (strict mode).  Errors name the file."""
-    dbc = Path(path) if path is not None else DBC_PATH
+    return build_from_dbc(Path(path) if path is not None else DBC_PATH, Codec)
+
+
+CodecT = TypeVar("CodecT")
+
+
+def build_from_dbc(dbc: Path, build: Callable[[cantools.database.Database, Path], CodecT]
+                   ) -> CodecT:
+    """Load a DBC file (strict mode) and build a codec of it; every error names the file."""
     try:
         database = cantools.database.load_file(str(dbc), strict=True)
     except FileNotFoundError:
@@ -514,7 +522,7 @@ def load_codec(path: str | Path | None = None) -> Codec:
     if not isinstance(database, cantools.database.Database):
         raise DbcError(f"{dbc}: not a CAN database")
     try:
-        return Codec(database, dbc)
+        return build(database, dbc)
     except DbcError as exc:
         raise DbcError(f"{dbc}: {exc}") from None
 

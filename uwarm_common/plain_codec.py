@@ -20,6 +20,7 @@ from uwarm_common.codec import (
     SignalIndex,
     SignalLayout,
     Status,
+    build_from_dbc,
     compile_pair,
     encode_signal_lines,
     raw_decode_lines,
@@ -89,16 +90,4 @@ class PlainCodec:
 
 
 def load_plain_codec(path: str | Path) -> PlainCodec:
-    dbc = Path(path)
-    try:
-        database = cantools.database.load_file(str(dbc), strict=True)
-    except FileNotFoundError:
-        raise DbcError(f"DBC file not found: {dbc}") from None
-    except Exception as exc:  # cantools raises several types for a bad file
-        raise DbcError(f"{dbc}: cannot load DBC: {exc}") from exc
-    if not isinstance(database, cantools.database.Database):
-        raise DbcError(f"{dbc}: not a CAN database")
-    try:
-        return PlainCodec(database, dbc)
-    except DbcError as exc:
-        raise DbcError(f"{dbc}: {exc}") from None
+    return build_from_dbc(Path(path), PlainCodec)
