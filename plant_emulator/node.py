@@ -109,6 +109,7 @@ class PlantNode(PlantNodeBase):
         self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.delivered = True
         self._waiting_for = -1
+        self._waiting_tripped = False  # the frame we wait on went out while tripped
         self._sent_ns = 0
         self._step_due = False
         self.conflicts = 0
@@ -220,13 +221,17 @@ class PlantNode(PlantNodeBase):
         if echo == LOST_ON_BUS and not was_tripped:
             self.skipped_exchanges += 1  # the reply was lost on the bus
             return True
+        handshake = self.guard.tripped or self._waiting_tripped
         if echo < 0 or echo != self._waiting_for:
-            limit = self.cfg.handshake_ms if self.guard.tripped else self.cfg.lockstep_resend_ms
+            limit = self.cfg.handshake_ms if handshake else self.cfg.lockstep_resend_ms
             if now - self._sent_ns > limit * 1e6:
                 self._next_feedback()  # same state, new counter
             return False
-        if was_tripped:
-            self._next_feedback()  # the handshake reply: step 0 starts with a live frame
+        if was_tripped or self._waiting_tripped:
+            # the handshake reply: step 0 starts with a live frame.  Not only "tripped until
+            # now": the reply to an older re-sent handshake frame untrips the guard too, and
+            # stepping on the answer to a handshake frame made the run depend on stalls
+            self._next_feedback()
             return False
         return True
 
@@ -234,6 +239,7 @@ class PlantNode(PlantNodeBase):
         # the controller steps only on our frames: if it lost our epoch (a restart, a storm)
         # it must get it back at once
         self.hw.write_challenge()
+        self._waiting_tripped = self.guard.tripped  # a handshake frame: its reply is too
         self._waiting_for = self.send_feedback()
         self._sent_ns = self.clock()
 

@@ -86,12 +86,16 @@ def test_encoder_measurement_tracks_like_ideal() -> None:
     assert enc["percent_tracking_error"] < 2 * ideal["percent_tracking_error"] + 0.1
 
 
-def test_lockstep_nodes_on_virtual_bus_reproduce_the_simulation_exactly() -> None:
+@pytest.mark.parametrize("handshake_ms", [20.0, 1e-6])
+def test_lockstep_nodes_on_virtual_bus_reproduce_the_simulation_exactly(
+        handshake_ms: float) -> None:
     """The real node code (codec, state machine, handshake) over python-can's virtual bus
-    gives the plant the very same torques, so the very same trajectory, as the simulation."""
+    gives the plant the very same torques, so the very same trajectory, as the simulation.
+    1e-6 ms: the tripped plant re-sends its handshake frame at every poll, as it does when
+    the controller stalls for 20 ms before its first answer (once in ~75 runs under load)."""
     duration = 1.0
     ctrl = experiment.controller_config("cylinder", "sm_pidfc_exp", base=ControllerConfig())
-    plant = PlantNodeConfig(plant=experiment.plant_config("cylinder"))
+    plant = PlantNodeConfig(plant=experiment.plant_config("cylinder"), handshake_ms=handshake_ms)
     cnode, pnode = run_lockstep_virtual(ctrl, plant, duration)
     sim = simulate(ctrl, plant.plant, duration, measurement="encoder")
     log = pnode.log.table()
