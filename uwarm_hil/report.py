@@ -20,6 +20,7 @@ import numpy as np
 from uwarm_common.cli_support import add_version
 from uwarm_hil.numfmt import sig3
 from uwarm_hil.report_busload import bus_load_figure
+from uwarm_hil.run_summary import run_figures
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:24px;max-width:1500px;color:#222}
@@ -250,6 +251,8 @@ def render(run: Path) -> Path:
     if (run / "table.json").exists():
         parts.append(_paper_section(run))
     lockstep = bool(summary) and summary.get("mode") == "lockstep"
+    if summary and summary.get("law") and not (run / "tracking.png").exists():
+        run_figures(run, str(summary["law"]), lockstep)  # a run made with --no-report
     bus = summary.get("bus") if summary else None
     load = bus_load_figure(run, float(summary.get("duration_s") or 0) or None
                            if lockstep else None,

@@ -5,7 +5,6 @@ otherwise ``problems`` names each reason."""
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 from pathlib import Path
@@ -117,28 +116,37 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
 
 def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
               summary: dict[str, Any]) -> None:
-    timing_figure = tracking_figures = None
-    if not getattr(args, "no_report", False):  # --no-report: no plots either
-        with contextlib.suppress(ImportError):  # matplotlib is the plots extra
-            from uwarm_hil.plots import timing_figure, tracking_figures  # type: ignore[assignment]
     trace_path = run_dir / "controller_trace.csv"
     if trace_path.exists():
         header, tr = _load_csv(trace_path)
         if tr.size and len(tr) > 10:
             c = {name: i for i, name in enumerate(header)}
-            t = tr[:, c["t"]]
-            q = tr[:, [c["q1"], c["q2"]]]
-            qref = tr[:, [c["q1d"], c["q2d"]]]
-            tau = tr[:, [c["tau1"], c["tau2"]]]
             period = 1.0 / float(ctrl.get("rate_hz", 1000.0)) if ctrl else 1e-3
-            summary["tracking"] = tracking_metrics(t, q, qref, tau, period)
-            if tracking_figures is not None:
-                kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if not args.law.startswith("smc") \
-                    else None
-                tracking_figures(run_dir, f"HIL {args.law}", t, q, qref, tau, kf,
-                                 tr[:, [c["s1"], c["s2"]]])
+            summary["tracking"] = tracking_metrics(
+                tr[:, c["t"]], tr[:, [c["q1"], c["q2"]]], tr[:, [c["q1d"], c["q2d"]]],
+                tr[:, [c["tau1"], c["tau2"]]], period)
+    if not getattr(args, "no_report", False):  # --no-report: no plots either
+        run_figures(run_dir, args.law, bool(args.lockstep))
+
+
+def run_figures(run_dir: Path, law: str, lockstep: bool) -> None:
+    """A run folder's tracking and timing figures, from its CSVs (nothing without the plots
+    extra: matplotlib); `uwarm-hil report` calls it for a run made with --no-report."""
+    try:
+        from uwarm_hil.plots import timing_figure, tracking_figures
+    except ImportError:
+        return
+    trace_path = run_dir / "controller_trace.csv"
+    if trace_path.exists():
+        header, tr = _load_csv(trace_path)
+        if tr.size and len(tr) > 10:
+            c = {name: i for i, name in enumerate(header)}
+            kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if not law.startswith("smc") else None
+            tracking_figures(run_dir, f"HIL {law}", tr[:, c["t"]], tr[:, [c["q1"], c["q2"]]],
+                             tr[:, [c["q1d"], c["q2d"]]], tr[:, [c["tau1"], c["tau2"]]], kf,
+                             tr[:, [c["s1"], c["s2"]]])
     timing_path = run_dir / "controller_timing.csv"
-    if timing_path.exists() and timing_figure is not None:
+    if timing_path.exists():
         header, tm = _load_csv(timing_path)
         if tm.size:
             c = {name: i for i, name in enumerate(header)}
@@ -147,7 +155,7 @@ def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
                 ph, pt = _load_csv(run_dir / "plant_trace.csv")
                 lat = pt[:, ph.index("latency_us")] if pt.size else None
             timing_figure(run_dir, tm[:, c["lateness_us"]], tm[:, c["period_us"]], lat,
-                          tm[:, c["missed"]], lockstep=bool(args.lockstep))
+                          tm[:, c["missed"]], lockstep=lockstep)
 
 
 def _fmt(stats: dict[str, Any] | None, key: str) -> str:
@@ -197,7 +205,8 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"real-time: controller {c.get('realtime', {})}; CPU: controller "
           f"{c.get('cpu_percent_of_one_core', '-')} %, plant "
           f"{p.get('cpu_percent_of_one_core', '-')} % of one core")
-    print(f"run folder: {s['run_dir']}  (summary.json, bus log, *.csv, *.png)")
+    plots = ", *.png" if any(Path(s["run_dir"]).glob("*.png")) else ""
+    print(f"run folder: {s['run_dir']}  (summary.json, bus log, *.csv{plots})")
     if s["ok"]:
         print("ok")
     else:

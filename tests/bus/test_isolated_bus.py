@@ -246,6 +246,12 @@ def test_secured_fd_pair_in_lockstep_equals_the_simulation(isolated, tmp_path) -
     # on the bus: FD frames (candump's '##'), 16 bytes, on both cyclic IDs
     log = (out / "bus.log").read_text()
     assert re.search(r" 100##1[0-9A-F]{32} ", log) and re.search(r" 101##1[0-9A-F]{32} ", log)
+    # what --no-report left out, `uwarm-hil report` makes from the run folder
+    r = subprocess.run([PY, "-m", "uwarm_hil.cli", "report", str(out)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert {p.name for p in out.glob("*.png")} >= {"tracking.png", "timing.png", "busload.png"}
+    assert (out / "report.html").exists()
 
 
 def test_secured_fd_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -> None:
