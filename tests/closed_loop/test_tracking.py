@@ -92,7 +92,7 @@ def test_lockstep_nodes_on_virtual_bus_reproduce_the_simulation_exactly(
     """The real node code (codec, state machine, handshake) over python-can's virtual bus
     gives the plant the very same torques, so the very same trajectory, as the simulation.
     1e-6 ms: the tripped plant re-sends its handshake frame at every poll, as it does when
-    the controller stalls for 20 ms before its first answer (once in ~75 runs under load)."""
+    the controller stalls for 20 ms before its first answer (2 failures in 92 runs here)."""
     duration = 1.0
     ctrl = experiment.controller_config("cylinder", "sm_pidfc_exp", base=ControllerConfig())
     plant = PlantNodeConfig(plant=experiment.plant_config("cylinder"), handshake_ms=handshake_ms)
