@@ -35,6 +35,9 @@ from uwarm_common.frames import make_feedback_frame, make_torque_frame
 from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import FaultReason, State
 
+sys.path.insert(0, str(Path(__file__).parent))
+from scenario_support import pump_until  # noqa: E402
+
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
 PATIENCE_S = 60.0
@@ -107,11 +110,7 @@ class Attacker:
                     self.plant_rejected = int(self.rx_plant.values[self.i_plant_rej])
 
     def until(self, predicate: Callable[[], bool], what: str) -> None:
-        end = time.monotonic() + PATIENCE_S
-        while not predicate():
-            if time.monotonic() > end:
-                raise SystemExit(f"timed out waiting for: {what}")
-            self.pump()
+        pump_until(self.pump, predicate, what, PATIENCE_S)
 
     def next_status(self, n: int = 2) -> None:
         seen = self.status_seen

@@ -34,6 +34,7 @@ from uwarm_hil.monitor import LiveMonitor
 
 sys.path.insert(0, str(Path(__file__).parent))
 from frame_match import unsent_frames_applied  # noqa: E402
+from scenario_support import pump_until  # noqa: E402
 
 PY = sys.executable
 PATIENCE_S = 60.0
@@ -77,11 +78,7 @@ class Watch:
             m = self.bus.recv(0.0)
 
     def until(self, predicate: Callable[[], bool], what: str) -> None:
-        end = time.monotonic() + PATIENCE_S
-        while not predicate():
-            if time.monotonic() > end:
-                raise SystemExit(f"timed out waiting for: {what}")
-            self.pump()
+        pump_until(self.pump, predicate, what, PATIENCE_S)
 
     def send(self, data: bytes, fd: bool = True) -> None:
         self.bus.send(can.Message(arbitration_id=self.torque_id, data=data, is_fd=fd,

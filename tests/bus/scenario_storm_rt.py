@@ -12,12 +12,12 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from frame_match import unsent_frames_applied  # noqa: E402
+from scenario_support import pump_until  # noqa: E402
 
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
@@ -61,11 +61,7 @@ class Watch:
             m = self.bus.recv(0.0)
 
     def until(self, predicate: Callable[[], bool], what: str) -> None:
-        end = time.monotonic() + PATIENCE_S
-        while not predicate():
-            if time.monotonic() > end:
-                raise SystemExit(f"timed out waiting for: {what}")
-            self.pump()
+        pump_until(self.pump, predicate, what, PATIENCE_S)
 
 
 def stopped_nodes(d: Path, *procs: subprocess.Popen[bytes]) -> str:

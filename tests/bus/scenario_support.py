@@ -3,24 +3,30 @@
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
+import time
+from collections.abc import Callable
 from typing import Any
 
 import can
 
+from uwarm_common.sockets import grow_receive_buffer, socket_of
+
 
 def roomy_receive_buffer(bus: can.BusABC) -> None:
     """The logger must not lose frames when this machine is loaded: a 8 MB socket buffer."""
-    sock = bus._multicast._socket  # type: ignore[attr-defined]
-    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-        if opt is None:
-            continue
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
-            return
-        except OSError:
-            continue
+    grow_receive_buffer(socket_of(bus), 8 << 20)
+
+
+def pump_until(pump: Callable[[], None], predicate: Callable[[], bool], what: str,
+               patience_s: float) -> None:
+    """Read the bus (``pump``) until ``predicate`` holds; a scenario failure after
+    ``patience_s``."""
+    end = time.monotonic() + patience_s
+    while not predicate():
+        if time.monotonic() > end:
+            raise SystemExit(f"timed out waiting for: {what}")
+        pump()
 
 
 def stop_processes(*procs: subprocess.Popen[Any]) -> None:
