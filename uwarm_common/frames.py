@@ -18,12 +18,13 @@ class JointFeedback:
     """ENCODER_FEEDBACK: the plant's joint angles in counts and its health bits."""
 
     __slots__ = ("counter", "counts1", "counts2", "watchdog_tripped", "plant_fault",
-                 "lockstep", "arrival_ns")
+                 "lockstep", "lagging", "arrival_ns")
 
     def __init__(self) -> None:
         self.counter = -1  # -1: none received yet
         self.counts1 = self.counts2 = 0.0
         self.watchdog_tripped = self.plant_fault = self.lockstep = False
+        self.lagging = False  # the emulator stalled before this frame: one period, not more
         self.arrival_ns = 0
 
 
@@ -76,10 +77,11 @@ class ControllerStatus:
 
 
 class PlantStatus:
-    __slots__ = ("watchdog_tripped", "lockstep", "faults_active", "sim_time", "rejected")
+    __slots__ = ("watchdog_tripped", "lockstep", "lagging", "faults_active", "sim_time",
+                 "rejected")
 
     def __init__(self) -> None:
-        self.watchdog_tripped = self.lockstep = False
+        self.watchdog_tripped = self.lockstep = self.lagging = False
         self.faults_active = 0
         self.sim_time = 0.0
         self.rejected = 0
@@ -99,9 +101,9 @@ class FeedbackFrames:
         self.message = m = codec["ENCODER_FEEDBACK"]
         self.tx = _cyclic_transmitter(codec, m.name, bound, key)
         (self.i_counter, self.i_j1, self.i_j2, self.i_wd, self.i_fault,
-         self.i_lockstep) = m.indices("Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2",
-                                      "Encoder_WatchdogTripped", "Encoder_PlantFault",
-                                      "Encoder_Lockstep")
+         self.i_lockstep, self.i_lagging) = m.indices(
+            "Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2", "Encoder_WatchdogTripped",
+            "Encoder_PlantFault", "Encoder_Lockstep", "Encoder_Lagging")
 
     def pack(self, fb: JointFeedback) -> bytearray:
         """Encode with the next alive counter (written back into ``fb.counter``)."""
@@ -110,6 +112,7 @@ class FeedbackFrames:
         v[self.i_wd] = 1 if fb.watchdog_tripped else 0
         v[self.i_fault] = 1 if fb.plant_fault else 0
         v[self.i_lockstep] = 1 if fb.lockstep else 0
+        v[self.i_lagging] = 1 if fb.lagging else 0
         fb.counter = self.tx.counter
         return self.tx.pack()
 
@@ -119,6 +122,7 @@ class FeedbackFrames:
         fb.watchdog_tripped = values[self.i_wd] != 0
         fb.plant_fault = values[self.i_fault] != 0
         fb.lockstep = values[self.i_lockstep] != 0
+        fb.lagging = values[self.i_lagging] != 0
 
 
 class TorqueFrames:
@@ -227,13 +231,14 @@ class PlantStatusFrames:
         self.tx = Transmitter(codec["PLANT_STATUS"])
         self._i = self.tx.codec.indices(
             "PlantStatus_WatchdogTripped", "PlantStatus_Lockstep", "PlantStatus_FaultsActive",
-            "PlantStatus_SimTime", "PlantStatus_Rejected")
+            "PlantStatus_SimTime", "PlantStatus_Rejected", "PlantStatus_Lagging")
 
     def pack(self, st: PlantStatus) -> bytearray:
         v = self.tx.values
-        i_wd, i_ls, i_faults, i_time, i_rej = self._i
+        i_wd, i_ls, i_faults, i_time, i_rej, i_lag = self._i
         v[i_wd] = 1 if st.watchdog_tripped else 0
         v[i_ls] = 1 if st.lockstep else 0
+        v[i_lag] = 1 if st.lagging else 0
         v[i_faults], v[i_time], v[i_rej] = st.faults_active, st.sim_time, st.rejected
         return self.tx.pack()
 

@@ -28,6 +28,12 @@ class FaultReason(IntEnum):
     PLANT_FAULT = 5
     INTERNAL = 6
     BUS_CONFLICT = 7  # a second talker on one of our IDs (frames we did not send, interleaving)
+    OVERRUN = 8  # the controller itself did not run for longer than its stall limit
+    TRACKING_LIMIT = 9  # the tracking error exceeded its limit while ACTIVE (never diverge)
+    SATURATION_LIMIT = 10  # a torque sat at its limit for longer than allowed
+    PLANT_WATCHDOG = 11  # the plant's watchdog tripped while we were ACTIVE
+    PLANT_LAGGING = 12  # the plant emulator could not keep real time for too long
+    EPOCH_CHANGED = 13  # the feedback sender's freshness epoch changed within the run
 
 
 class Refusal(IntEnum):
@@ -89,7 +95,8 @@ _CHECKS: tuple[tuple[str, str, type[IntEnum]], ...] = (
 
 REQUIRED = {
     "ENCODER_FEEDBACK": ("Encoder_Counter", "Encoder_WatchdogTripped", "Encoder_PlantFault",
-                         "Encoder_Lockstep", "Encoder_Joint1", "Encoder_Joint2"),
+                         "Encoder_Lockstep", "Encoder_Lagging", "Encoder_Joint1",
+                         "Encoder_Joint2"),
     "TORQUE_COMMAND": ("TorqueCmd_Counter", "TorqueCmd_EchoCounter", "TorqueCmd_Joint1",
                        "TorqueCmd_Joint2", "TorqueCmd_Enable"),
     "OPERATOR_COMMAND": ("OpCmd_Counter", "OpCmd_Command", "OpCmd_Law", "OpCmd_Target",
@@ -105,7 +112,8 @@ REQUIRED = {
     "CONTROLLER_TRACKING": ("CtrlTracking_E1", "CtrlTracking_E2", "CtrlTracking_Time",
                             "CtrlTracking_TrajectoryRunning"),
     "PLANT_STATUS": ("PlantStatus_WatchdogTripped", "PlantStatus_Lockstep",
-                     "PlantStatus_FaultsActive", "PlantStatus_SimTime", "PlantStatus_Rejected"),
+                     "PlantStatus_FaultsActive", "PlantStatus_SimTime", "PlantStatus_Rejected",
+                     "PlantStatus_Lagging"),
 }
 
 

@@ -94,7 +94,7 @@ def test_encode_clamps_to_dbc_range_and_zeroes_nan() -> None:
 GOLDEN = {
     # name: (values in signal order, expected bytes); bytes checked by hand, CRC by a bitwise CRC-8
     "TORQUE_COMMAND": ([3, 7, 12.5, -4.25, 1], "9c736a18b3f70100"),
-    "ENCODER_FEEDBACK": ([9, 1, 0, 1, 262144, -131072], "a0590000040000fe"),
+    "ENCODER_FEEDBACK": ([9, 1, 0, 1, 0, 262144, -131072], "a0590000040000fe"),
 }
 
 
