@@ -50,8 +50,9 @@ int main(void) {
             if (uwarm_torque_command_pack(d, &m, sizeof d) != 8) return 3;
             d[0] = crc8_j1850(4352, d + 1, 7);
         } else if (kind == 'E') {
-            double counter, wd, fault, lock, c1, c2;
-            if (scanf("%lf %lf %lf %lf %lf %lf", &counter, &wd, &fault, &lock, &c1, &c2) != 6)
+            double counter, wd, fault, lock, lag, c1, c2;
+            if (scanf("%lf %lf %lf %lf %lf %lf %lf", &counter, &wd, &fault, &lock, &lag, &c1,
+                      &c2) != 7)
                 return 2;
             struct uwarm_encoder_feedback_t m;
             memset(&m, 0, sizeof m);
@@ -59,6 +60,7 @@ int main(void) {
             m.encoder_watchdog_tripped = (uint8_t)raw_of(wd, 0, 1, 1);
             m.encoder_plant_fault = (uint8_t)raw_of(fault, 0, 1, 1);
             m.encoder_lockstep = (uint8_t)raw_of(lock, 0, 1, 1);
+            m.encoder_lagging = (uint8_t)raw_of(lag, 0, 1, 1);
             m.encoder_joint1 = (int32_t)raw_of(c1, -8388607, 8388607, 1);
             m.encoder_joint2 = (int32_t)raw_of(c2, -8388607, 8388607, 1);
             if (uwarm_encoder_feedback_pack(d, &m, sizeof d) != 8) return 3;

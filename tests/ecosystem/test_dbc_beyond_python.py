@@ -42,7 +42,7 @@ def test_cantools_generated_c_packs_frames_exactly_as_python(tmp_path) -> None:
             torque.encode([float(x) for x in v], buf)
             lines.append("T " + " ".join(repr(float(x)) for x in v))
         else:
-            v = [k % 16, rng.randrange(2), rng.randrange(2), rng.randrange(2),
+            v = [k % 16, rng.randrange(2), rng.randrange(2), rng.randrange(2), rng.randrange(2),
                  rng.randrange(-9_000_000, 9_000_000), rng.randrange(-2**20, 2**20)]
             enc.encode([float(x) for x in v], buf)
             lines.append("E " + " ".join(repr(float(x)) for x in v))
