@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,7 +36,22 @@ class ControllerConfig:
     # here: encoder -> torque latency 338 us at a feedback age of 201 us, plus half a
     # 200 us substep)
     command_latency_us: float = 240.0
-    feedback_timeout_periods: int = 3  # older feedback -> FAULT
+    # no fresh feedback for this many cycles the controller itself ran -> FAULT (its own
+    # stalls do not count: those are ``stall_limit_ms``'s)
+    feedback_timeout_periods: int = 3
+    # the controller did not run for longer than this (a stall of its own) -> FAULT OVERRUN;
+    # shorter stalls are counted and the law re-seeds if the plant moved on meanwhile
+    stall_limit_ms: float = 100.0
+    # never diverge: |e| of either joint above this while ACTIVE -> FAULT TRACKING_LIMIT
+    max_tracking_error_rad: float = 0.1
+    # a torque at its limit for longer than this -> FAULT SATURATION_LIMIT
+    max_saturation_ms: float = 50.0
+    # after more than this many plant periods between two samples the law re-seeds
+    # (velocity estimate, integrators, filters) and its torque ramps up over resume_ramp_ms
+    resume_gap_periods: int = 3
+    resume_ramp_ms: float = 20.0
+    # lagging frames (the emulator could not keep real time) per second -> FAULT PLANT_LAGGING
+    plant_lag_limit_per_s: float = 20.0
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
     enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)
@@ -58,6 +74,12 @@ class ControllerConfig:
         require(self.velocity_estimator in ("alpha_beta", "model"),
                 f"velocity_estimator = {self.velocity_estimator!r}: expected alpha_beta or model")
         require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")
+        for name in ("stall_limit_ms", "max_tracking_error_rad", "max_saturation_ms",
+                     "resume_ramp_ms", "plant_lag_limit_per_s"):
+            value = getattr(self, name)
+            require(isinstance(value, int | float) and math.isfinite(value) and value >= 0,
+                    f"{name} = {value}: expected a finite number >= 0 (0 = off)")
+        require(self.resume_gap_periods >= 1, "resume_gap_periods must be >= 1")
         require(self.crc_error_limit >= 1, "crc_error_limit must be >= 1")
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")

@@ -46,6 +46,13 @@ class ControllerCore:
         self.velocity.reset()
         self._latency = 0.0
 
+    def scale_output(self, k: float) -> None:
+        """Scale the torque just computed (a ramp after a gap); the model observer reads the
+        scaled one, as that is what the arm gets."""
+        if k < 1.0:
+            self.ws.tau[0] *= k
+            self.ws.tau[1] *= k
+
     def activate(self) -> None:
         """Torque on: the law starts afresh; the velocity estimate goes on from what
         ``observe`` learnt while the torque was off (the arm moves on its own before it is

@@ -33,9 +33,11 @@ class FeedbackClock:
         self.started = False
         self.tick = 0
 
-    def periods(self, counter_steps: int, arrival_ns: int) -> int:
+    def periods(self, counter_steps: int, arrival_ns: int, lagging: bool = False) -> int:
         """Plant periods since the previous sample: the counter's step, or more when the
-        arrival time lies whole periods beyond what the counter says."""
+        arrival time lies whole periods beyond what the counter says.  ``lagging``: the
+        emulator says it stalled and did not simulate that wall time (its lagging flag): the
+        counter's step it is, and the grid moves on by the whole periods it lost."""
         if not self.started:
             self.started = True
             self.phase_ns = float(arrival_ns)
@@ -46,7 +48,10 @@ class FeedbackClock:
         # round half up without float floor: ticks since the grid's origin
         grid_steps = int((offset + 0.5 * t) // t) - self.tick
         steps = counter_steps
-        if grid_steps > counter_steps:
+        if lagging:
+            if grid_steps > counter_steps:
+                self.phase_ns += (grid_steps - counter_steps) * t
+        elif grid_steps > counter_steps:
             steps = grid_steps
             self.corrected += 1
         self.tick += steps

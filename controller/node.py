@@ -30,6 +30,7 @@ from controller.core import ControllerCore
 from controller.feedback_clock import FeedbackClock
 from controller.hardware import ControllerHardware
 from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
+from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
 from controller.supervisor import Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
@@ -123,7 +124,15 @@ class ControllerNode:
         self.cfg = cfg
         self.clock = clock
         self.period_ns = round(1e9 / cfg.rate_hz)
-        self.stale_ns = cfg.feedback_timeout_periods * self.period_ns
+        self.stalls = StallLog(self.period_ns, round(cfg.stall_limit_ms * 1e6))
+        self.motion = MotionGuard(cfg.max_tracking_error_rad,
+                                  round(cfg.max_saturation_ms * 1e-3 * cfg.rate_hz),
+                                  cfg.law.tau_max)
+        self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_per_s)
+        self.resume = ResumeRamp(cfg.resume_gap_periods,
+                                 round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz))
+        self.cycles_without_feedback = 0  # cycles this node ran since fresh feedback
+        self.origin_ns = 0  # the run's start (times in the summary are relative to it)
         self.hw: ControllerHardware | Cia402ControllerHardware = hardware() if hardware \
             else ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
                                     clock, key=operator_key(cfg.key_file),
@@ -181,12 +190,18 @@ class ControllerNode:
 
     # ------------------------------------------------------------------ the cycle
     def feedback_healthy(self, now: int) -> bool:
-        fb = self.hw.feedback
-        if fb.counter < 0:
+        """Feedback seen, and (real time) not missing for more cycles than the limit: cycles
+        this node ran, so a stall of ours (the host froze us both) is no plant silence."""
+        if self.hw.feedback.counter < 0:
             return False
-        return self.cfg.lockstep or now - fb.arrival_ns <= self.stale_ns
+        return self.cfg.lockstep or \
+            self.cycles_without_feedback <= self.cfg.feedback_timeout_periods
 
     def read(self, now: int) -> None:
+        stall = self.stalls.wake(self._prev_wake, now)
+        if stall and self.stalls.exceeds_limit(stall) and self.sup.state == State.ACTIVE:
+            self.sup.now = now
+            self.sup.fault_verdict(FaultReason.OVERRUN)  # we did not run: no pick-up
         self.rejected += self.hw.read(now)
 
     def _supervise(self, now: int) -> None:
@@ -209,14 +224,23 @@ class ControllerNode:
 
     def update(self, now: int) -> None:
         hw, sup = self.hw, self.sup
+        sup.now = now
         if hw.n_events or hw.verdict != FaultReason.NONE:
             self._supervise(now)
         fb = hw.feedback
+        if hw.fresh:
+            self.cycles_without_feedback = 0
+            if self.lag.sample(fb.lagging) and sup.state == State.ACTIVE \
+                    and not self.cfg.lockstep:
+                sup.fault_verdict(FaultReason.PLANT_LAGGING)
+        else:
+            self.cycles_without_feedback += 1
         sup.observe(hw.fresh and hw.ready, self.feedback_healthy(now), fb.watchdog_tripped,
                     fb.plant_fault)
         if sup.activated:
             sup.activated = False
             self.ref_time_cycles = 0
+            self.motion.reset()
             if self.tracking:  # the estimate has followed the free arm: it goes on
                 self.core.activate()
             else:
@@ -224,13 +248,20 @@ class ControllerNode:
         self.stepped = False
         if sup.state == State.ACTIVE and hw.fresh:
             steps = self._periods_since_last_sample()
+            if self.ref_time_cycles and self.resume.gap(steps):
+                self.core.reset()  # resume from what we measure now, not from the gap
             if sup.trajectory_running:
                 self.ref_time_cycles += steps if self.ref_time_cycles else 1
             t = (self.ref_time_cycles - 1) * self.cfg.period
             tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps,
                                         self._command_latency(now))
-            if self.core.ws.non_finite:
+            self.core.scale_output(self.resume.scale())
+            ws = self.core.ws
+            if ws.non_finite:
                 sup.fault_verdict(FaultReason.NON_FINITE)
+            verdict = self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1])
+            if verdict != FaultReason.NONE:
+                sup.fault_verdict(verdict)
             self.torque1, self.torque2 = tau[0], tau[1]
             self.stepped = True
             self.tracking = not self.cfg.lockstep
@@ -256,7 +287,7 @@ class ControllerNode:
             if self.used_counter >= 0 else 1
         self.used_counter = fb.counter
         if not self.cfg.lockstep:  # a plant that stalled sent one frame for many periods
-            steps = self.feedback_clock.periods(max(1, steps), fb.arrival_ns)
+            steps = self.feedback_clock.periods(max(1, steps), fb.arrival_ns, fb.lagging)
         return max(1, steps)
 
     def _command_latency(self, now: int) -> float:
@@ -390,6 +421,7 @@ class ControllerNode:
     def run(self) -> None:
         with realtime_privileges(self.cfg.realtime) as self.realtime_report:
             self.cpu.start()
+            self.origin_ns = self.clock()
             try:
                 self.hw.start(self._keep_alive)
             except DriveSetupError as exc:
@@ -465,6 +497,20 @@ class ControllerNode:
             | {"cycles_without_fresh_feedback": int(np.sum(~fresh)) if table.size else 0},
             "lyapunov": {"checked": ws.lyapunov_checked, "violations": ws.lyapunov_violations},
             "samples_spanning_more_periods_than_counted": self.feedback_clock.corrected,
+            # did I run? (our own stalls) / was the plant silent, lagging? / sane motion?
+            "origin_ns": self.origin_ns,
+            "stalls": self.stalls.summary(self.origin_ns),
+            "plant_lagging_frames": self.lag.frames,
+            "resumes_after_gap": self.resume.resumes,
+            "motion": {"worst_error_rad": round(self.motion.worst_error, 6),
+                       "longest_saturation_ms": self.motion.worst_saturated * 1e3
+                       / self.cfg.rate_hz},
+            "limits": {"feedback_timeout_periods": self.cfg.feedback_timeout_periods,
+                       "stall_limit_ms": self.cfg.stall_limit_ms,
+                       "max_tracking_error_rad": self.cfg.max_tracking_error_rad,
+                       "max_saturation_ms": self.cfg.max_saturation_ms,
+                       "resume_gap_periods": self.cfg.resume_gap_periods,
+                       "plant_lag_limit_per_s": self.cfg.plant_lag_limit_per_s},
             "log_rows_dropped": self.timing.dropped + self.trace.dropped
             + self.torque_tx.dropped,
             "log_error": self.timing.error or self.trace.error or self.torque_tx.error,

@@ -13,6 +13,8 @@ on the bus), never a silent drop.
 | ACTIVE        | DISABLE                                      | READY  |
 | ACTIVE, READY | fault verdict                                | FAULT  |
 | ACTIVE        | feedback stale / plant fault bit             | FAULT  |
+| ACTIVE        | plant watchdog tripped after it was clear,   | FAULT  |
+|               | or still tripped ARM_CYCLES after ENABLE     |        |
 | FAULT         | ENABLE (feedback healthy)                    | ACTIVE |
 | FAULT, ESTOP  | RESET                                        | READY  |
 | any           | ESTOP                                        | ESTOP  |
@@ -26,6 +28,10 @@ from __future__ import annotations
 from typing import Any
 
 from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
+
+# after ENABLE, the plant's watchdog bit must clear within this many cycles (its first
+# frames may predate our first enabled torque); a plant that stays tripped is a fault
+ARM_CYCLES = 50
 
 
 class Supervisor:
@@ -44,6 +50,9 @@ class Supervisor:
         self.events: list[dict[str, Any]] = []  # state changes and refusals (rare)
         self.now = 0  # time stamp for events, set by the owner
         self._auto_enabled = False
+        self._plant_armed = False
+        self._tripped_cycles = 0  # the plant's watchdog was seen clear since activation
+        self._tripped_cycles = 0  # cycles ACTIVE with the plant's watchdog never clear
 
     # ------------------------------------------------------------------ transitions
     def _event(self, what: str) -> None:
@@ -58,6 +67,7 @@ class Supervisor:
 
     def _activate(self) -> None:
         self.fault = FaultReason.NONE
+        self._plant_armed = False
         self.activated = True
         self._set(State.ACTIVE)
 
@@ -89,8 +99,16 @@ class Supervisor:
             self._auto_enabled = True
             self._activate()
         if self.state == State.ACTIVE:
+            if feedback_seen and not plant_watchdog:
+                self._plant_armed = True
+            elif plant_watchdog and not self._plant_armed:
+                self._tripped_cycles += 1
             if plant_fault:
                 self.fault_verdict(FaultReason.PLANT_FAULT)
+            elif plant_watchdog and (self._plant_armed or self._tripped_cycles >= ARM_CYCLES):
+                # the drives zeroed the torque on their own (they missed our frames, or stay
+                # latched): we do not carry on as if they applied it
+                self.fault_verdict(FaultReason.PLANT_WATCHDOG)
             elif not feedback_healthy:
                 self.fault_verdict(FaultReason.FEEDBACK_STALE)
 

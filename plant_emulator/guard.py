@@ -31,6 +31,11 @@ class DriveGuard:
         self.tripped = False
         return first
 
+    def stalled(self, ns: int) -> None:
+        """The plant itself did not run for ``ns`` (its own stall, the host's): that time is
+        not the controller's silence, so the watchdog does not count it."""
+        self.last_valid_ns += ns
+
     def estop(self) -> None:
         self.estopped = True
         self.tau[0] = self.tau[1] = 0.0

@@ -25,6 +25,7 @@ import can
 from plant_emulator.faults import FaultConfig
 from plant_emulator.guard import DriveGuard
 from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
+from plant_emulator.lag import LagRecord
 from plant_emulator.node_base import NAN, LockstepFace, PlantNodeBase
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec
@@ -105,7 +106,8 @@ class PlantNode(PlantNodeBase):
         self.last_echo = -1
         self.tick = False  # this substep is the first of a period (feedback goes out)
         self.lateness_us = 0.0
-        self.skipped_periods = 0
+        self.skipped_periods = 0  # periods integrated late (caught up with the held torque)
+        self.lag = LagRecord()  # whole periods the emulator could not simulate (it stalled)
         self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.delivered = True
         self._waiting_for = -1
@@ -144,6 +146,7 @@ class PlantNode(PlantNodeBase):
 
     def send_feedback(self) -> int:
         fb = self.feedback
+        fb.lagging = self.lag.take_pending()
         fb.counts1, fb.counts2 = self.plant.encoder_counts()
         fb.watchdog_tripped = self.guard.tripped
         fb.plant_fault = self.fault or self.hw.conflict
@@ -153,6 +156,7 @@ class PlantNode(PlantNodeBase):
     def send_status(self) -> None:
         st = self.status
         st.watchdog_tripped = self.guard.tripped
+        st.lagging = self.lag.take_status()
         st.faults_active = self.faults_active
         st.sim_time = self.plant.t % 16777.0
         st.rejected = self.hw.rejected_total()
@@ -191,9 +195,18 @@ class PlantNode(PlantNodeBase):
             self.rejected = 0
 
     def skipped(self, periods: int) -> None:
-        """Substeps whose deadlines passed: integrate them anyway (time stays locked to the
-        wall clock) with the torque held."""
-        for _ in range(periods):
+        """Substeps whose deadlines passed.  Less than a period: integrated with the torque
+        held (the arm's time stays locked to the wall clock, as a drive holds its torque).
+        Whole periods: not simulated — the emulator stalled (the host, a signal), not the
+        arm, and integrating them open-loop would move the arm while nobody could see it.
+        They are counted, the watchdog does not count them, and the next frame says so
+        (its lagging flag)."""
+        whole = periods // self.substeps
+        if whole:
+            self.lag.lost(whole, self.clock(), self.plant.t)
+            self.sub_index += whole * self.substeps  # the wall grid moves on, the arm does not
+            self.guard.stalled(whole * self.runner.period_ns * self.substeps)
+        for _ in range(periods - whole * self.substeps):
             if self.sub_index % self.substeps == 0:
                 self.skipped_periods += 1
             self._integrate_substep()
@@ -262,6 +275,7 @@ class PlantNode(PlantNodeBase):
         else:
             self.hw.discard_backlog()
             self.send_status()  # the epoch before the first feedback frame
+            self.lag.origin_ns = self.clock()
             self.runner.run_realtime(self)
 
     # ------------------------------------------------------------------ results
@@ -272,6 +286,7 @@ class PlantNode(PlantNodeBase):
             "watchdog_trips": self.guard.trips,
             "missed_substeps": self.runner.missed,
             "skipped_periods": self.skipped_periods,
+            "realtime_kept": self.lag.summary(self.plant.t, self.cfg.plant.period),
             "skipped_exchanges": self.skipped_exchanges,
             "faults_active": self.active_fault_names(),
             "faults_injected": dict(self.hw.injector.counts),

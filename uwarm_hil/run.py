@@ -56,7 +56,7 @@ from uwarm_common.cli_support import (
     secured_profile,
 )
 from uwarm_common.codec import Codec, DbcError, load_codec
-from uwarm_common.config import ConfigError
+from uwarm_common.config import ConfigError, load_toml
 from uwarm_common.netns import (
     ENV_MARK,
     NamespaceError,
@@ -75,8 +75,13 @@ STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loa
 STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
 ZERO_TORQUE_WAIT_S = 3.0
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
-DEMO_FEEDBACK_TIMEOUT = 50
-DEMO_WATCHDOG_MS = 50.0
+NODE_DEFAULT_LIMITS = {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}
+# The demo's limits where neither a flag nor a node config sets one.  Measured: at the
+# nodes' own limits a 10 s run at load 5 faulted FEEDBACK_STALE after 0.2 s ACTIVE on plant
+# stalls of 2-3 ms (the controller's own stalls no longer count as plant silence, and the
+# plant's own stalls no longer count as controller silence; what is left is one node
+# running while the other does not, which a shared 2-core VM does for a few ms).
+DEMO_LIMITS = {"feedback_timeout_periods": 50, "watchdog_ms": 50.0}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -96,14 +101,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-phase-lock", action="store_true",
                    help="controller deadlines free-running instead of locked to feedback")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
-    p.add_argument("--feedback-timeout", type=FEEDBACK_PERIODS, default=DEMO_FEEDBACK_TIMEOUT,
-                   metavar="PERIODS",
-                   help=f"controller feedback timeout for the demo ({DEMO_FEEDBACK_TIMEOUT}; the "
-                        "controller's own default, 3, is for a real-time host: shared VMs "
-                        "stall for 20+ ms)")
-    p.add_argument("--watchdog-ms", type=WATCHDOG_MS, default=DEMO_WATCHDOG_MS,
-                   help=f"plant torque watchdog for the demo ({DEMO_WATCHDOG_MS:g}; the plant's "
-                        "default is 20)")
+    p.add_argument("--feedback-timeout", type=FEEDBACK_PERIODS, metavar="PERIODS",
+                   help="controller feedback timeout: cycles it ran without fresh feedback "
+                        "(default: --controller-config's, else the demo's "
+                        f"{DEMO_LIMITS['feedback_timeout_periods']}; the node's own is 3)")
+    p.add_argument("--watchdog-ms", type=WATCHDOG_MS,
+                   help="plant torque watchdog, counted in time the plant ran (default: "
+                        f"--plant-config's, else the demo's {DEMO_LIMITS['watchdog_ms']:g}; the "
+                        "node's own is 20)")
     p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="controller's nominal model off by +-FRACTION")
     p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
@@ -188,9 +193,19 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     common = [*bus_flags(bus_cfg), "--run-dir", str(run_dir)]
     if args.no_realtime:
         common.append("--no-realtime")
-    ctrl = ["--law", args.law, "--enable-on-start", "--feedback-timeout",
-            str(args.feedback_timeout), *common]
-    plant = ["--model", args.model, "--watchdog-ms", str(args.watchdog_ms), *common]
+    # limits: a flag given here, else the node's config file, else the node's default
+    ctrl = ["--law", args.law, "--enable-on-start", *common]
+    plant = ["--model", args.model, *common]
+    feedback_timeout, watchdog_ms = args.feedback_timeout, args.watchdog_ms
+    if feedback_timeout is None and not _sets(args.controller_config,
+                                              "feedback_timeout_periods"):
+        feedback_timeout = DEMO_LIMITS["feedback_timeout_periods"]
+    if watchdog_ms is None and not _sets(args.plant_config, "watchdog_ms"):
+        watchdog_ms = DEMO_LIMITS["watchdog_ms"]
+    if feedback_timeout is not None:
+        ctrl += ["--feedback-timeout", str(feedback_timeout)]
+    if watchdog_ms is not None:
+        plant += ["--watchdog-ms", str(watchdog_ms)]
     if args.lockstep:  # the plant ends the run; in real time the launcher does
         ctrl.append("--lockstep")
         plant += ["--lockstep", "--duration", str(args.duration)]
@@ -215,12 +230,35 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     return ctrl, plant
 
 
-def check_children(ctrl: list[str], plant: list[str]) -> None:
+def _sets(config: str | None, key: str) -> bool:
+    """Whether a node's TOML sets ``key`` (then it, not the demo, decides)."""
+    if not config:
+        return False
+    try:
+        return key in load_toml(config)
+    except ConfigError:
+        return False  # refused with its reason by check_children
+
+
+def limits_line(limits: dict[str, Any]) -> str:
+    """The limits a run uses, and how they stand against the nodes' defaults."""
+    ft, wd = limits["feedback_timeout_periods"], limits["watchdog_ms"]
+    d_ft, d_wd = NODE_DEFAULT_LIMITS.values()
+    notes = [f"{what} {'looser' if v > d else 'stricter'} than the node default {d:g}"
+             for what, v, d in (("feedback timeout", ft, d_ft), ("watchdog", wd, d_wd))
+             if v is not None and v != d]
+    return (f"safety limits: controller feedback timeout {ft} periods, plant watchdog "
+            f"{wd:g} ms" + (f"  ({'; '.join(notes)})" if notes else "  (the nodes' defaults)"))
+
+
+def check_children(ctrl: list[str], plant: list[str]) -> dict[str, Any]:
     """Parse and configure both nodes here exactly as they will: a mistake is refused
-    before any bus is opened, not found in a child's log."""
+    before any bus is opened, not found in a child's log.  Returns the safety limits they
+    will use."""
     from controller import cli as controller_cli
     from plant_emulator import cli as plant_cli
 
+    cfgs = []
     for module, argv in ((controller_cli, ctrl), (plant_cli, plant)):
         ns = module.build_parser().parse_args(argv)  # exits 2 itself on a bad flag
         try:
@@ -231,6 +269,9 @@ def check_children(ctrl: list[str], plant: list[str]) -> None:
             raise Refused(str(exc)) from None
         except ValueError as exc:
             raise Refused(f"invalid setting: {exc}") from None
+        cfgs.append(cfg)
+    return {"feedback_timeout_periods": getattr(cfgs[0], "feedback_timeout_periods", None),
+            "watchdog_ms": getattr(cfgs[1], "watchdog_ms", None)}
 
 
 def run_dir_path(args: argparse.Namespace) -> Path:
@@ -312,7 +353,7 @@ def main(args: argparse.Namespace) -> int:
         inside = {"interface": "udp_multicast", **({"fd": True} if getattr(args, "fd", False)
                                                    else {})}  # the bus after the re-run
         ctrl_argv, plant_argv = child_commands(args, bus_cfg or inside, run_dir)
-        check_children(ctrl_argv, plant_argv)
+        args.limits = check_children(ctrl_argv, plant_argv)
         secured = secured_profile(args)
         codec = load_codec(FD_DBC_PATH if secured else None)
         prepare_run_dir(run_dir)
@@ -338,12 +379,8 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     mode = "lockstep" if args.lockstep else "realtime"
     print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
           f"mode: {mode}  law: {args.law}  plant: {args.model}"
-          f"{'  frames: secured CAN FD' if key else ''}\nsafety limits: controller "
-          f"feedback timeout {args.feedback_timeout} periods, plant watchdog "
-          f"{args.watchdog_ms:g} ms" + ("  (loosened for a shared VM; the nodes' own "
-                                        "defaults are 3 periods and 20 ms)"
-                                        if (args.feedback_timeout, args.watchdog_ms) !=
-                                        (3, 20.0) else ""), file=sys.stderr)
+          f"{'  frames: secured CAN FD' if key else ''}\n{limits_line(args.limits)}",
+          file=sys.stderr)
     try:
         bus = open_checked_bus(bus_cfg)
     except (BusConfigError, NamespaceError) as exc:
@@ -389,7 +426,9 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     write_report(run_dir, args.no_report)
     if received:
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
-    return 0 if summary["ok"] else 1
+    if summary["ok"]:
+        return 0
+    return 3 if summary.get("host_could_not_keep_real_time") else 1
 
 
 def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.Popen[bytes],

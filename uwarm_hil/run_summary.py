@@ -17,6 +17,7 @@ from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.monitor import LiveMonitor
+from uwarm_hil.run_cause import explain, host_timing
 
 BUS_KEYS = tuple(k for k, _ in NAMED_FLAGS)
 
@@ -47,6 +48,27 @@ def recover_partials(run_dir: Path, problems: list[str]) -> None:
         problems.append(f"{name}: a node did not save its log (recovered from {partial.name})")
 
 
+def safety_events(ctrl: dict[str, Any], plant: dict[str, Any]) -> list[str]:
+    """What happened that an ``ok`` must not hide: stalls, re-seeds, watchdog trips."""
+    events = []
+    stalls = ctrl.get("stalls") or {}
+    if stalls.get("count"):
+        worst = stalls["longest"][0]
+        events.append(f"controller stalled {stalls['count']} times (longest {worst['ms']:g} ms "
+                      f"at t = {worst['at_s']:g} s)")
+    if ctrl.get("resumes_after_gap"):
+        events.append(f"law re-seeded after a gap {ctrl['resumes_after_gap']} times (torque "
+                      "ramped)")
+    kept = plant.get("realtime_kept") or {}
+    if kept.get("lag_events"):
+        events.append(f"plant stalled {kept['lag_events']} times ({kept['not_simulated_s']:g} s "
+                      "not simulated)")
+    trips = int(plant.get("watchdog_trips") or 0) - 1  # one is expected: the controller stops
+    if trips > 0:
+        events.append(f"plant watchdog tripped {trips} times during the run")
+    return events
+
+
 def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
               monitor: LiveMonitor, bus_log: dict[str, Any], outcome: Any,
               ctrl_rc: int | None, plant_rc: int | None) -> dict[str, Any]:
@@ -73,6 +95,9 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             problems.append(f"{name} stopped: {data['log_error']}")
     if ctrl.get("final_state") in ("FAULT", "ESTOP") and not args.lockstep:
         problems.append(f"controller ended in {ctrl['final_state']} ({ctrl.get('fault')})")
+    cause, host_to_blame = explain(ctrl, plant)
+    if cause:
+        problems.insert(0, cause)
     if not bus_log["complete"]:
         problems.append(f"bus log incomplete: {bus_log['lost']} frames lost "
                         f"(socket drops {bus_log['socket_drops']}, receive errors "
@@ -80,6 +105,11 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
     summary: dict[str, Any] = {
         "ok": not problems,
         "problems": problems,
+        "cause": cause,
+        # the host could not keep the run in real time (exit 3), not a controller failure
+        "host_could_not_keep_real_time": bool(problems) and host_to_blame,
+        "safety_events": safety_events(ctrl, plant),
+        "host_timing": host_timing(ctrl, plant),
         "run_dir": str(run_dir),
         "mode": "lockstep" if args.lockstep else "realtime",
         "profile": getattr(args, "profile", "dbc"),
@@ -89,9 +119,13 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
         "active_s": round(outcome.active_s, 3),
         "bus": {k: bus_cfg.get(k) for k in ("interface", "channel", "bitrate")} |
                {k: bus_cfg[k] for k in (*BUS_KEYS, "fd") if bus_cfg.get(k) is not None},
-        "safety_limits": {"feedback_timeout_periods": args.feedback_timeout,
-                          "watchdog_ms": args.watchdog_ms,
-                          "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
+        "safety_limits": {  # what the nodes ran with (their own summaries), not the flags
+            "feedback_timeout_periods": ctrl.get("config", {}).get(
+                "feedback_timeout_periods", getattr(args, "limits", {}).get(
+                    "feedback_timeout_periods")),
+            "watchdog_ms": plant.get("config", {}).get(
+                "watchdog_ms", getattr(args, "limits", {}).get("watchdog_ms")),
+            "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
         "faults_active": plant.get("faults_active", []),
         "faults_injected": plant.get("faults_injected", {}),
         "model_error": args.model_error or 0.0,
@@ -201,13 +235,14 @@ def print_summary(s: dict[str, Any]) -> None:
           f"receive buffer {bl['receive_buffer_bytes']} B, recorder {bl['thread_priority']}")
     lim = s["safety_limits"]
     print(f"safety limits used: feedback timeout {lim['feedback_timeout_periods']} periods, "
-          f"plant watchdog {lim['watchdog_ms']:g} ms (node defaults: 3 periods, 20 ms)")
+          f"plant watchdog {lim['watchdog_ms']} ms (node defaults: 3 periods, 20 ms)")
     print(f"real-time: controller {c.get('realtime', {})}; CPU: controller "
           f"{c.get('cpu_percent_of_one_core', '-')} %, plant "
           f"{p.get('cpu_percent_of_one_core', '-')} % of one core")
     plots = ", *.png" if any(Path(s["run_dir"]).glob("*.png")) else ""
     print(f"run folder: {s['run_dir']}  (summary.json, bus log, *.csv{plots})")
     if s["ok"]:
-        print("ok")
+        events = s.get("safety_events") or []
+        print("ok" + (f" (with safety events: {'; '.join(events)})" if events else ""))
     else:
         print("NOT OK: " + "; ".join(s["problems"]))

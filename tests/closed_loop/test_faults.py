@@ -134,7 +134,7 @@ def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
     node, bus = _node()
     enc = _plant_stream(node)
     op = Transmitter(CODEC["OPERATOR_COMMAND"])
-    enc.values[enc.codec.index("Encoder_Joint1")] = 50_000  # away from the reference
+    enc.values[enc.codec.index("Encoder_Joint1")] = 5_000  # away from the reference (within the tracking limit)
     try:
         for _ in range(3):
             _feed_encoder(node, enc)

@@ -48,7 +48,8 @@ def test_the_control_law_and_the_supervisor_are_pure() -> None:
     """No I/O, clock or logging in the laws, the fuzzy tuner, the core or the supervisor."""
     files = [*(ROOT / "controller" / "laws").glob("*.py")] + [
         ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
-                                          "supervisor.py")]
+                                          "supervisor.py", "safety.py", "feedback_clock.py")]
+    files += [ROOT / "plant_emulator" / "lag.py", ROOT / "plant_emulator" / "guard.py"]
     files += [ROOT / "plant_emulator" / "cia402_drive.py", ROOT / "uwarm_common" / "cia402.py"]
     assert len(files) > 8
     for path in files:

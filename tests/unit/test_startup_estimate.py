@@ -89,10 +89,11 @@ def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
         for _ in range(20):
             arm.frame()
         assert node.tracking
-        silent_until = arm.now + node.stale_ns + PERIOD_NS
-        node.update(silent_until)  # a cycle with stale feedback: the estimate stops
-        assert not node.tracking
-        arm.now = silent_until
+        for _ in range(node.cfg.feedback_timeout_periods + 1):  # cycles we ran, no feedback
+            arm.now += PERIOD_NS
+            node.hw.fresh = False
+            node.update(arm.now)
+        assert not node.tracking  # stale: the estimate stops
         arm.frame()  # the first frame after the gap starts the estimate afresh
         assert node.tracking and node.core.velocity.velocity == [0.0, 0.0]
     finally:

@@ -1,0 +1,153 @@
+"""The controller's own safety accounting, pure: no clock, no I/O, fixed-size state.
+
+Three questions kept apart (issue 21):
+
+- **Did I run?**  ``StallLog``: every gap between two of the controller's own wakes longer
+  than two periods is a stall of ours (a loaded host, SIGSTOP, a VM pause), with its length
+  and time.  Beyond ``limit_ns`` it is the controller's own fault (OVERRUN): a controller that
+  did not run that long does not pick up as if nothing happened.
+- **Was the plant silent while I ran?**  Counted in cycles the controller executed (the
+  node's ``cycles_without_feedback``), not wall time: a host stall freezes both nodes and is
+  no silence of the plant.
+- **Does the motion stay sane?**  ``MotionGuard``: the tracking error and the time a torque
+  sits at its limit, whatever the host does; ``LagMeter``: how often the emulator says it
+  could not keep real time.
+
+``ResumeRamp``: after a gap the law restarts from what it measures now (the node re-seeds the
+core) and its torque is ramped from zero, so no command computed across the gap reaches the
+arm as a step.
+"""
+
+from __future__ import annotations
+
+from uwarm_common.protocol import FaultReason
+
+STALL_EVENTS = 32  # the longest stalls kept for the summary (fixed size)
+
+
+class StallLog:
+    """The controller's own stalls: count, total, and the longest ``STALL_EVENTS``."""
+
+    def __init__(self, period_ns: int, limit_ns: int) -> None:
+        self.period_ns = period_ns
+        self.limit_ns = limit_ns  # 0: no limit
+        self.count = 0
+        self.total_ns = 0
+        self.over_limit = 0
+        self._gap = [0] * STALL_EVENTS  # stall length [ns], sorted longest first
+        self._at = [0] * STALL_EVENTS  # wake time that ended it [ns]
+
+    def wake(self, prev_wake_ns: int, wake_ns: int) -> int:
+        """Between two wakes; returns the stall [ns] (0: none).  The stall is what exceeds
+        one period."""
+        if prev_wake_ns <= 0:
+            return 0
+        gap = wake_ns - prev_wake_ns - self.period_ns
+        if gap < self.period_ns:  # within one missed period: jitter, counted by the runner
+            return 0
+        self.count += 1
+        self.total_ns += gap
+        if self.limit_ns and gap > self.limit_ns:
+            self.over_limit += 1
+        if gap > self._gap[-1]:
+            i = STALL_EVENTS - 1
+            while i > 0 and self._gap[i - 1] < gap:
+                self._gap[i], self._at[i] = self._gap[i - 1], self._at[i - 1]
+                i -= 1
+            self._gap[i], self._at[i] = gap, wake_ns
+        return gap
+
+    def exceeds_limit(self, gap_ns: int) -> bool:
+        return bool(self.limit_ns) and gap_ns > self.limit_ns
+
+    def longest(self, origin_ns: int = 0) -> list[dict[str, float]]:
+        """The longest stalls, ``at_s`` relative to ``origin_ns``."""
+        return [{"ms": round(g * 1e-6, 3), "at_s": round((a - origin_ns) * 1e-9, 3)}
+                for g, a in zip(self._gap, self._at, strict=True) if g]
+
+    def summary(self, origin_ns: int = 0) -> dict[str, object]:
+        return {"count": self.count, "total_ms": round(self.total_ns * 1e-6, 3),
+                "limit_ms": self.limit_ns * 1e-6, "over_limit": self.over_limit,
+                "longest": self.longest(origin_ns)[:10]}
+
+
+class MotionGuard:
+    """Never diverge: the tracking error within ``max_error_rad`` and no torque held at its
+    limit for more than ``max_saturated`` consecutive law steps, while ACTIVE."""
+
+    def __init__(self, max_error_rad: float, max_saturated: int,
+                 tau_max: tuple[float, float]) -> None:
+        self.max_error = max_error_rad  # 0: off
+        self.max_saturated = max_saturated  # 0: off
+        self.tau_max = tau_max
+        self.saturated = [0, 0]  # consecutive steps at the limit, per joint
+        self.worst_error = 0.0
+        self.worst_saturated = 0
+
+    def reset(self) -> None:
+        self.saturated[0] = self.saturated[1] = 0
+
+    def check(self, e1: float, e2: float, tau1: float, tau2: float) -> FaultReason:
+        e = abs(e1) if abs(e1) > abs(e2) else abs(e2)
+        if e > self.worst_error:
+            self.worst_error = e
+        if self.max_error and not e <= self.max_error:  # NaN fails too
+            return FaultReason.TRACKING_LIMIT
+        for i, tau in ((0, tau1), (1, tau2)):
+            at_limit = abs(tau) >= self.tau_max[i] * 0.999
+            self.saturated[i] = self.saturated[i] + 1 if at_limit else 0
+            if self.saturated[i] > self.worst_saturated:
+                self.worst_saturated = self.saturated[i]
+            if self.max_saturated and self.saturated[i] > self.max_saturated:
+                return FaultReason.SATURATION_LIMIT
+        return FaultReason.NONE
+
+
+class LagMeter:
+    """How often the plant emulator said it could not keep real time (the feedback's lagging flag):
+    a leaky count over about one second of frames; above ``limit`` the run is no longer an
+    experiment in real time (PLANT_LAGGING)."""
+
+    def __init__(self, rate_hz: float, limit: float) -> None:
+        self.decay = 1.0 - 1.0 / rate_hz
+        self.limit = limit  # 0: off
+        self.score = 0.0
+        self.frames = 0  # lagging frames seen in all
+
+    def sample(self, lagging: bool) -> bool:
+        """One fresh feedback frame; True when the recent rate is over the limit."""
+        self.score *= self.decay
+        if lagging:
+            self.frames += 1
+            self.score += 1.0
+        return bool(self.limit) and self.score > self.limit
+
+
+class ResumeRamp:
+    """After a gap longer than ``max_gap`` plant periods the law is re-seeded by the node and
+    its torque ramps from 0 to 1 over ``ramp_steps`` law steps."""
+
+    def __init__(self, max_gap: int, ramp_steps: int) -> None:
+        self.max_gap = max_gap
+        self.ramp_steps = max(1, ramp_steps)
+        self.k = self.ramp_steps  # steps into the ramp; == ramp_steps: full torque
+        self.resumes = 0
+
+    def gap(self, periods: int) -> bool:
+        """Periods since the last sample the law used; True: re-seed and ramp."""
+        if periods > self.max_gap:
+            self.resumes += 1
+            self.k = 0
+            return True
+        return False
+
+    def start(self) -> None:
+        """Torque on from zero (activation)."""
+        self.k = 0
+
+    def scale(self) -> float:
+        """This step's torque factor (advances the ramp)."""
+        if self.k >= self.ramp_steps:
+            return 1.0
+        self.k += 1
+        return self.k / self.ramp_steps

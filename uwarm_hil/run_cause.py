@@ -1,0 +1,86 @@
+"""Why a run ended as it did, in one line, from the two nodes' own summaries.
+
+A newcomer must not blame the controller for a host that stalled: the controller's summary
+says whether *it* ran (``stalls``), what faulted it and when (``events``); the plant's says
+whether *it* kept real time (``realtime_kept``) and whether its watchdog tripped.  The
+host's share is kept apart (``host_timing``), so the launcher can mark a run that the host
+could not keep in real time as such (exit 3), distinct from a controller failure (exit 1).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+# a stall of ours this long is the host's doing, worth naming next to any fault
+NOTABLE_STALL_MS = 5.0
+HOST_FAULTS = {"OVERRUN", "PLANT_LAGGING"}
+
+
+def _fault_time(ctrl: dict[str, Any]) -> float | None:
+    origin = ctrl.get("origin_ns") or 0
+    for ev in ctrl.get("events", []):
+        if ev.get("event") == "state -> FAULT" and origin:
+            return round((ev["t_ns"] - origin) * 1e-9, 3)
+    return None
+
+
+def _stall_text(ctrl: dict[str, Any]) -> str:
+    longest = (ctrl.get("stalls") or {}).get("longest") or []
+    if not longest:
+        return ""
+    s = longest[0]
+    return f"controller woke {s['ms']:g} ms late at t = {s['at_s']:g} s"
+
+
+def _lag_text(plant: dict[str, Any]) -> str:
+    kept = plant.get("realtime_kept") or {}
+    if not kept.get("lag_events"):
+        return ""
+    worst = (kept.get("longest") or [{}])[0]
+    at = f" (longest {worst.get('ms', 0):g} ms at t = {worst.get('at_s')} s)" if worst else ""
+    return (f"plant could not keep real time: {kept['simulated_s']:g} s simulated, "
+            f"{kept['not_simulated_s']:g} s not, in {kept['lag_events']} stalls{at}")
+
+
+def host_timing(ctrl: dict[str, Any], plant: dict[str, Any]) -> dict[str, Any]:
+    """What the host cost this run, from both nodes (for summary.json)."""
+    stalls = ctrl.get("stalls") or {}
+    kept = plant.get("realtime_kept") or {}
+    return {
+        "controller_stalls": stalls.get("count", 0),
+        "controller_longest_stall_ms": ((stalls.get("longest") or [{}])[0]).get("ms", 0.0),
+        "controller_stalls_over_limit": stalls.get("over_limit", 0),
+        "plant_lag_events": kept.get("lag_events", 0),
+        "plant_not_simulated_s": kept.get("not_simulated_s", 0.0),
+        "plant_fraction_simulated": kept.get("fraction_simulated", 1.0),
+        "controller_resumes_after_gap": ctrl.get("resumes_after_gap", 0),
+    }
+
+
+def explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
+    """(the cause of a fault in one line or '', whether the host is to blame)."""
+    fault = ctrl.get("fault") or "NONE"
+    if ctrl.get("final_state") != "FAULT" or fault == "NONE":
+        return "", False
+    at = _fault_time(ctrl)
+    when = f" at t = {at:g} s" if at is not None else ""
+    stall, lag = _stall_text(ctrl), _lag_text(plant)
+    longest = ((ctrl.get("stalls") or {}).get("longest") or [{}])[0].get("ms", 0.0)
+    if fault == "OVERRUN":
+        return f"host stall: {stall} (over the controller's stall limit){when}", True
+    if fault == "PLANT_LAGGING":
+        return f"{lag or 'plant could not keep real time'}: PLANT_LAGGING{when}", True
+    if fault == "FEEDBACK_STALE" and lag:
+        return f"{lag}; the controller saw no feedback while it ran: FEEDBACK_STALE{when}", True
+    if fault == "PLANT_WATCHDOG" and longest >= NOTABLE_STALL_MS:
+        return (f"host stall: {stall}; the plant ran on and its watchdog tripped: "
+                f"PLANT_WATCHDOG{when}", True)
+    what = {
+        "FEEDBACK_STALE": "no fresh feedback for longer than the feedback timeout while the "
+                          "controller ran (the plant or the bus went silent)",
+        "PLANT_WATCHDOG": "the plant's watchdog tripped (it missed the controller's frames)",
+        "TRACKING_LIMIT": "the tracking error exceeded its limit",
+        "SATURATION_LIMIT": "a torque sat at its limit for longer than allowed",
+    }.get(fault, fault)
+    extra = f" ({stall})" if longest >= NOTABLE_STALL_MS else ""
+    return f"controller fault {fault}{when}: {what}{extra}", False
