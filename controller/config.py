@@ -44,14 +44,18 @@ class ControllerConfig:
     stall_limit_ms: float = 100.0
     # never diverge: |e| of either joint above this while ACTIVE -> FAULT TRACKING_LIMIT
     max_tracking_error_rad: float = 0.1
+    # ... armed once the error is first within it; an arm enabled farther away must get
+    # there within this long
+    max_approach_s: float = 2.0
     # a torque at its limit for longer than this -> FAULT SATURATION_LIMIT
     max_saturation_ms: float = 50.0
     # after more than this many plant periods between two samples the law re-seeds
     # (velocity estimate, integrators, filters) and its torque ramps up over resume_ramp_ms
     resume_gap_periods: int = 3
     resume_ramp_ms: float = 20.0
-    # lagging frames (the emulator could not keep real time) per second -> FAULT PLANT_LAGGING
-    plant_lag_limit_per_s: float = 20.0
+    # lagging frames (the emulator stalled for its lag_freeze_ms, 5, or more and did not
+    # simulate it) per second -> FAULT PLANT_LAGGING
+    plant_lag_limit_per_s: float = 5.0
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
     enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)
@@ -75,6 +79,7 @@ class ControllerConfig:
                 f"velocity_estimator = {self.velocity_estimator!r}: expected alpha_beta or model")
         require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")
         for name in ("stall_limit_ms", "max_tracking_error_rad", "max_saturation_ms",
+                     "max_approach_s",
                      "resume_ramp_ms", "plant_lag_limit_per_s"):
             value = getattr(self, name)
             require(isinstance(value, int | float) and math.isfinite(value) and value >= 0,

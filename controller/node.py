@@ -127,7 +127,7 @@ class ControllerNode:
         self.stalls = StallLog(self.period_ns, round(cfg.stall_limit_ms * 1e6))
         self.motion = MotionGuard(cfg.max_tracking_error_rad,
                                   round(cfg.max_saturation_ms * 1e-3 * cfg.rate_hz),
-                                  cfg.law.tau_max)
+                                  cfg.law.tau_max, round(cfg.max_approach_s * cfg.rate_hz))
         self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_per_s)
         self.resume = ResumeRamp(cfg.resume_gap_periods,
                                  round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz))
@@ -509,6 +509,7 @@ class ControllerNode:
                        "stall_limit_ms": self.cfg.stall_limit_ms,
                        "max_tracking_error_rad": self.cfg.max_tracking_error_rad,
                        "max_saturation_ms": self.cfg.max_saturation_ms,
+                       "max_approach_s": self.cfg.max_approach_s,
                        "resume_gap_periods": self.cfg.resume_gap_periods,
                        "plant_lag_limit_per_s": self.cfg.plant_lag_limit_per_s},
             "log_rows_dropped": self.timing.dropped + self.trace.dropped

@@ -72,23 +72,41 @@ class StallLog:
 
 
 class MotionGuard:
-    """Never diverge: the tracking error within ``max_error_rad`` and no torque held at its
-    limit for more than ``max_saturated`` consecutive law steps, while ACTIVE."""
+    """Never diverge: while ACTIVE the tracking error stays within ``max_error_rad`` and no
+    torque is held at its limit for more than ``max_saturated`` consecutive law steps.
+
+    An arm enabled away from its reference (it moved on its own before ENABLE) first has to
+    get there: the guard arms when the error is first within the limit, and an arm that
+    does not get there within ``max_approach`` steps is a fault too."""
 
     def __init__(self, max_error_rad: float, max_saturated: int,
-                 tau_max: tuple[float, float]) -> None:
+                 tau_max: tuple[float, float], max_approach: int = 2000) -> None:
         self.max_error = max_error_rad  # 0: off
         self.max_saturated = max_saturated  # 0: off
+        self.max_approach = max_approach
         self.tau_max = tau_max
         self.saturated = [0, 0]  # consecutive steps at the limit, per joint
-        self.worst_error = 0.0
+        self.armed = False
+        self.approach = 0  # steps since activation with the error still outside the limit
+        self.worst_error = 0.0  # while armed
         self.worst_saturated = 0
 
     def reset(self) -> None:
         self.saturated[0] = self.saturated[1] = 0
+        self.armed = False
+        self.approach = 0
 
     def check(self, e1: float, e2: float, tau1: float, tau2: float) -> FaultReason:
         e = abs(e1) if abs(e1) > abs(e2) else abs(e2)
+        if not self.max_error:
+            self.armed = True
+        elif not self.armed:
+            if e <= self.max_error:
+                self.armed = True
+            else:  # still approaching the reference (NaN too, until the limit)
+                self.approach += 1
+                return FaultReason.TRACKING_LIMIT if self.approach > self.max_approach \
+                    else FaultReason.NONE
         if e > self.worst_error:
             self.worst_error = e
         if self.max_error and not e <= self.max_error:  # NaN fails too

@@ -45,6 +45,10 @@ class PlantNodeConfig:
     faults: FaultConfig = field(default_factory=FaultConfig)
     lockstep: bool = False
     watchdog_ms: float = 20.0  # no valid torque for this long -> zero torque
+    # a stall of the emulator itself this long or longer is not simulated (the arm would
+    # move open-loop while nobody sees it) but counted and flagged; shorter misses are
+    # integrated late with the held torque, as a drive holds it
+    lag_freeze_ms: float = 5.0
     handshake_ms: float = 20.0  # lockstep: re-send feedback this often until the first reply
     lockstep_resend_ms: float = 1000.0  # lockstep: re-send if a reply is this late
     duration_s: float = 0.0  # 0 = until stopped
@@ -58,6 +62,8 @@ class PlantNodeConfig:
     def __post_init__(self) -> None:
         require(math.isfinite(self.watchdog_ms) and 0 < self.watchdog_ms <= 1000,
                 f"watchdog_ms = {self.watchdog_ms}: expected 0 < watchdog_ms <= 1000")
+        require(math.isfinite(self.lag_freeze_ms) and 1 <= self.lag_freeze_ms <= 1000,
+                f"lag_freeze_ms = {self.lag_freeze_ms}: expected 1 <= lag_freeze_ms <= 1000")
         require(math.isfinite(self.handshake_ms) and 0 < self.handshake_ms <= 10000,
                 f"handshake_ms = {self.handshake_ms}: expected 0 < handshake_ms <= 10000")
         require(math.isfinite(self.lockstep_resend_ms) and self.lockstep_resend_ms > 0,
@@ -108,6 +114,7 @@ class PlantNode(PlantNodeBase):
         self.lateness_us = 0.0
         self.skipped_periods = 0  # periods integrated late (caught up with the held torque)
         self.lag = LagRecord()  # whole periods the emulator could not simulate (it stalled)
+        self.freeze_periods = max(1, round(cfg.lag_freeze_ms * 1e-3 * p.rate_hz))
         self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.delivered = True
         self._waiting_for = -1
@@ -197,11 +204,13 @@ class PlantNode(PlantNodeBase):
     def skipped(self, periods: int) -> None:
         """Substeps whose deadlines passed.  Less than a period: integrated with the torque
         held (the arm's time stays locked to the wall clock, as a drive holds its torque).
-        Whole periods: not simulated — the emulator stalled (the host, a signal), not the
+        ``lag_freeze_ms`` or more: whole periods not simulated — the emulator stalled (the host, a signal), not the
         arm, and integrating them open-loop would move the arm while nobody could see it.
         They are counted, the watchdog does not count them, and the next frame says so
         (its lagging flag)."""
         whole = periods // self.substeps
+        if whole < self.freeze_periods:
+            whole = 0  # a short miss: caught up, the feedback's arrival times tell it
         if whole:
             self.lag.lost(whole, self.clock(), self.plant.t)
             self.sub_index += whole * self.substeps  # the wall grid moves on, the arm does not

@@ -1,0 +1,61 @@
+"""Issue 21's three situations, driven from outside with SIGSTOP/SIGCONT on the isolated
+bus: a frozen controller, a silent plant, a plant at half speed.  Each must end in a fault
+with its own reason and zero torque, without a torque kick and without divergence."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+PY = sys.executable
+pytestmark = pytest.mark.netns
+
+
+def _run(isolated, *names: str) -> dict:
+    r = isolated([PY, str(Path(__file__).with_name("scenario_stall.py")), *names], timeout=400)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"\nstall scenario: {json.dumps(out, indent=1)}")
+    return out
+
+
+def _no_kick_no_divergence(s: dict) -> None:
+    assert s["state_before"] == "ACTIVE"
+    assert s["torque_after_fault"] == {"tau1": 0.0, "tau2": 0.0, "enable": False}
+    # the torque the plant applied never rose faster after the freeze than in normal running
+    # (a kick is a rise; the fault's drop to zero is not); 0.5 N m of slack for the jitter
+    assert s["later_max_rise"] <= 2 * s["normal_max_rise"] + 0.5, s
+    assert s["worst_error_rad"] < 0.1 and s["longest_saturation_ms"] < 50
+    assert s["exit_codes"] == [0, 0]
+
+
+def test_frozen_controller_faults_without_a_kick(isolated) -> None:
+    out = _run(isolated, "frozen_controller", "frozen_controller_short")
+    long, short = out["frozen_controller"], out["frozen_controller_short"]
+    for s in (long, short):
+        _no_kick_no_divergence(s)
+        assert s["plant_watchdog_trips"] >= 1  # the plant ran on and zeroed the torque
+    # "did I run?": 210 ms is over the controller's own stall limit (100 ms)
+    assert long["fault_on_bus"] == long["controller_fault"] == "OVERRUN"
+    assert long["stalls"]["longest"][0]["ms"] > 150 and long["stalls"]["over_limit"] == 1
+    # 60 ms is not, but the plant's watchdog (20 ms) tripped meanwhile
+    assert short["fault_on_bus"] == short["controller_fault"] == "PLANT_WATCHDOG"
+    assert 40 < short["stalls"]["longest"][0]["ms"] < 100
+
+
+def test_silent_plant_is_stale_feedback_and_the_plant_says_it_stalled(isolated) -> None:
+    s = _run(isolated, "silent_plant")["silent_plant"]
+    _no_kick_no_divergence(s)
+    assert s["fault_on_bus"] == s["controller_fault"] == "FEEDBACK_STALE"
+    kept = s["plant_realtime_kept"]
+    assert kept["lag_events"] >= 1 and kept["longest"][0]["ms"] >= 100
+
+
+def test_half_speed_plant_stops_the_controller_instead_of_diverging(isolated) -> None:
+    s = _run(isolated, "half_speed_plant")["half_speed_plant"]
+    _no_kick_no_divergence(s)
+    assert s["controller_fault"] in ("PLANT_LAGGING", "FEEDBACK_STALE")
+    assert s["plant_realtime_kept"]["lag_events"] >= 5
