@@ -4,12 +4,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
 from uwarm_common.arm_model import ArmParams
-from uwarm_common.config import build, load_toml, require
+from uwarm_common.codec import Codec
+from uwarm_common.config import Bounds, Range, build, check_bounds, load_toml, require
 from uwarm_common.timing import RealtimeConfig
+
+MAX_DURATION_S = 30 * 24 * 3600.0  # as the --duration flags (uwarm_common.cli_support)
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,22 @@ class ControllerConfig:
     dbc: str = ""  # empty: the packaged dbc/uwarm.dbc
     key_file: str = ""  # operator-command key (AES-128, not group/world-readable); "" = none
 
+    # every numeric key: finite and in range (checked before any bus is opened, by the
+    # node and by the launcher's pre-check alike)
+    BOUNDS: ClassVar[Bounds] = {
+        "rate_hz": Range(10.0, 10000.0, unit="Hz"),
+        "velocity_bandwidth_hz": Range(0.0, 5000.0, low_open=True, unit="Hz"),
+        "velocity_start_bandwidth_hz": Range(0.0, 5000.0, unit="Hz"),
+        "velocity_start_s": Range(0.0, 3600.0, low_open=True, unit="s"),
+        "command_latency_us": Range(0.0, 1e6, unit="us"),
+        "feedback_timeout_periods": Range(1, 1000, unit="periods"),
+        "crc_error_limit": Range(1, 1000),
+        "counter_max_delta": Range(1, 14),
+        "phase_target_us": Range(0.0, 1e5, unit="us"),
+        "status_period_ms": Range(1, 60000, unit="ms"),
+        "duration_s": Range(0.0, MAX_DURATION_S, unit="s"),
+    }
+
     def __post_init__(self) -> None:
         require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")
         require(self.velocity_bandwidth_hz > 0, "velocity_bandwidth_hz must be > 0")
@@ -62,6 +82,7 @@ class ControllerConfig:
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
         require(self.duration_s >= 0, "duration_s must be >= 0")
+        check_bounds(self, self.BOUNDS)
 
     @property
     def period(self) -> float:
@@ -73,6 +94,15 @@ def with_model_error(nominal: ArmParams, error: float) -> ArmParams:
     up, down = 1.0 + error, 1.0 - error
     return nominal.scaled(m1=up, m2=up, cd1=up, cd2=up, added_mass_scale=down, kc1=down,
                           kc2=down, kv1=down, kv2=down)
+
+
+def check_limits_inside_dbc(cfg: ControllerConfig, codec: Codec) -> None:
+    """The DBC profile: +-tau_max must lie inside the torque signals' DBC range, or the
+    DBC, not the configured actuator limit, would clamp the torque (DbcError naming both)."""
+    torque = codec["TORQUE_COMMAND"]
+    for joint, limit in enumerate(cfg.law.tau_max, 1):
+        torque.require_inside(f"TorqueCmd_Joint{joint}", -limit, limit,
+                              f"the actuator limit +-tau_max[{joint - 1}]")
 
 
 def load_controller_config(path: str | Path | None) -> ControllerConfig:

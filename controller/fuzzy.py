@@ -24,8 +24,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from uwarm_common.config import Bounds, Range, check_bounds
 
 S_SETS = {"NB": (-1.0, -1.0, -0.5), "NS": (-1.0, -0.5, 0.0), "ZE": (-0.5, 0.0, 0.5),
           "PS": (0.0, 0.5, 1.0), "PB": (0.5, 1.0, 1.0)}
@@ -134,9 +137,13 @@ class FuzzyScaling:
     s_scale: float = 0.5  # [rad/s]
     sdot_scale: float = 5.0  # [rad/s^2]
 
+    BOUNDS: ClassVar[Bounds] = {"s_scale": Range(0.0, 1e6, low_open=True, unit="rad/s"),
+                                "sdot_scale": Range(0.0, 1e6, low_open=True, unit="rad/s^2")}
+
     def __post_init__(self) -> None:
         if not (self.s_scale > 0 and self.sdot_scale > 0):
             raise ValueError("fuzzy s_scale and sdot_scale must be > 0")
+        check_bounds(self, self.BOUNDS)
 
 
 def _half(a: float, b: float) -> tuple[float, float]:

@@ -25,7 +25,7 @@ import can
 import numpy as np
 
 from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
-from controller.config import ControllerConfig
+from controller.config import ControllerConfig, check_limits_inside_dbc
 from controller.core import ControllerCore
 from controller.feedback_clock import FeedbackClock
 from controller.hardware import ControllerHardware
@@ -41,6 +41,7 @@ from uwarm_common.runlog import (
     RecordLog,
     fill_frame_bytes,
     record_fields,
+    save_outputs,
 )
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.secoc import operator_key
@@ -52,7 +53,6 @@ from uwarm_common.timing import (
     percentiles,
     realtime_privileges,
     sleep_until,
-    write_json_atomic,
 )
 
 # Lockstep: the plant is gone after this long spent waiting for its feedback.  Counted in
@@ -119,6 +119,7 @@ class ControllerNode:
         check_protocol(codec)
         if hardware is None:
             check_profile_choice(codec, frame_key is not None)
+            check_limits_inside_dbc(cfg, codec)
         check_law_tables(codec)
         self.cfg = cfg
         self.clock = clock
@@ -209,6 +210,7 @@ class ControllerNode:
 
     def update(self, now: int) -> None:
         hw, sup = self.hw, self.sup
+        sup.now = now  # every event of this cycle (observe's transitions too) carries it
         if hw.n_events or hw.verdict != FaultReason.NONE:
             self._supervise(now)
         fb = hw.feedback
@@ -418,6 +420,7 @@ class ControllerNode:
 
     def shutdown_output(self) -> None:
         """Zero torque with enable off, whatever brought us here."""
+        self.sup.now = self.clock()
         self.sup.shutdown()
         self.torque1 = self.torque2 = 0.0
         for _ in range(3):  # a lost frame must not leave the drives on
@@ -468,14 +471,13 @@ class ControllerNode:
             "log_rows_dropped": self.timing.dropped + self.trace.dropped
             + self.torque_tx.dropped,
             "log_error": self.timing.error or self.trace.error or self.torque_tx.error,
-            "events": self.sup.events[:200],
+            "events": self.sup.events,  # every state change; refusals: a bounded share
+            "events_not_logged": self.sup.events_not_logged,
             "config": to_dict(self.cfg),
         }
 
     def save(self, run_dir: str | Path) -> None:
-        d = Path(run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        self.timing.save_csv(d / "controller_timing.csv")
-        self.trace.save_csv(d / "controller_trace.csv")
-        self.torque_tx.save_csv(d / "controller_torque_tx.csv")
-        write_json_atomic(d / "controller_summary.json", self.summary())
+        """The CSVs, then the summary; never raises (a full disk: see runlog.save_outputs)."""
+        save_outputs(run_dir, {"controller_timing": self.timing, "controller_trace": self.trace,
+                               "controller_torque_tx": self.torque_tx},
+                     "controller_summary.json", self.summary)

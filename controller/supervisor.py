@@ -27,6 +27,11 @@ from typing import Any
 
 from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 
+# The events log keeps every state change (up to this many) whatever else happens: a
+# refusal flood has its own, smaller share of the log and is counted beyond it.
+STATE_EVENTS_KEPT = 1000
+REFUSAL_EVENTS_KEPT = 100
+
 
 class Supervisor:
     def __init__(self, enable_on_start: bool = False, known_laws: frozenset[int] = frozenset(),
@@ -41,13 +46,19 @@ class Supervisor:
         self.refusals = [0] * len(Refusal)
         self.activated = False  # set on entering ACTIVE; the owner resets the law, clears it
         self.law_changed = False  # likewise after SELECT_LAW
-        self.events: list[dict[str, Any]] = []  # state changes and refusals (rare)
+        self.events: list[dict[str, Any]] = []  # state changes and refusals, in order
+        self.events_kept = {"state": 0, "refusal": 0}
+        self.events_not_logged = {"state": 0, "refusal": 0}  # beyond each share: counted
         self.now = 0  # time stamp for events, set by the owner
         self._auto_enabled = False
 
     # ------------------------------------------------------------------ transitions
-    def _event(self, what: str) -> None:
-        if len(self.events) < 1000:
+    def _event(self, what: str, kind: str = "state") -> None:
+        if self.events_kept[kind] >= (REFUSAL_EVENTS_KEPT if kind == "refusal"
+                                      else STATE_EVENTS_KEPT):
+            self.events_not_logged[kind] += 1
+        else:
+            self.events_kept[kind] += 1
             self.events.append({"t_ns": self.now, "event": what, "state": self.state.name,
                                 "fault": self.fault.name})
 
@@ -65,7 +76,7 @@ class Supervisor:
         self.last_refusal = why
         self.refusals[why] += 1
         name = OpCommand(command).name if command in OpCommand._value2member_map_ else command
-        self._event(f"refused {name}: {why.name}")
+        self._event(f"refused {name}: {why.name}", "refusal")
         return why
 
     def refused_before(self, command: int, why: Refusal) -> None:

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
-from uwarm_common.config import require
+from uwarm_common.config import Bounds, Range, check_bounds, require
 
 
 @dataclass(frozen=True)
@@ -22,10 +23,15 @@ class Trajectory:
     amplitude2: float = 0.5  # [rad]
     period: float = 10.0  # [s]
 
+    BOUNDS: ClassVar[Bounds] = {"amplitude1": Range(-math.pi, math.pi, unit="rad"),
+                                "amplitude2": Range(-math.pi, math.pi, unit="rad"),
+                                "period": Range(0.0, 1e6, low_open=True, unit="s")}
+
     def __post_init__(self) -> None:
         require(self.period > 0, f"period must be > 0 s, got {self.period}")
         require(abs(self.amplitude1) <= math.pi and abs(self.amplitude2) <= math.pi,
                 "amplitudes must be within +-pi rad")
+        check_bounds(self, self.BOUNDS)
 
     def sample(self, t: float, out: list[float]) -> None:
         """Writes (q1d, q2d, q1d', q2d', q1d'', q2d'') at time t into ``out``."""

@@ -11,8 +11,9 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
+from typing import ClassVar
 
-from uwarm_common.config import require
+from uwarm_common.config import Bounds, Range, check_bounds, require
 
 
 @dataclass(frozen=True)
@@ -23,9 +24,18 @@ class CurrentConfig:
     gm_tau: float = 5.0  # its correlation time [s]
     seed: int = 3
 
+    BOUNDS: ClassVar[Bounds] = {
+        "speed": Range(0.0, 10.0, unit="m/s"),  # as --current
+        "direction_deg": Range(-360.0, 360.0, unit="deg"),
+        "gm_sigma": Range(0.0, 10.0, unit="m/s"),
+        "gm_tau": Range(0.0, 1e6, low_open=True, unit="s"),
+        "seed": Range(0, 2**63 - 1),
+    }
+
     def __post_init__(self) -> None:
         require(self.speed >= 0 and self.gm_sigma >= 0, "current speed, gm_sigma must be >= 0")
         require(self.gm_tau > 0, "gm_tau must be > 0")
+        check_bounds(self, self.BOUNDS)
 
     @property
     def active(self) -> bool:

@@ -10,9 +10,9 @@ from __future__ import annotations
 import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import ClassVar, Generic, TypeVar
 
-from uwarm_common.config import require
+from uwarm_common.config import Bounds, Range, check_bounds, require
 
 Frame = TypeVar("Frame")  # the hardware's frame type (can.Message): no bus in this module
 
@@ -30,11 +30,20 @@ class BusFaults:
     jitter_ms: float = 0.0  # uniform 0..jitter added to the delay (real-time mode)
     seed: int = 7
 
+    BOUNDS: ClassVar[Bounds] = {
+        **{n: Range(0.0, 1.0) for n in ("drop_rate", "duplicate_rate", "corrupt_rate",
+                                        "reorder_rate")},
+        "delay_ms": Range(0.0, 10000.0, unit="ms"),
+        "jitter_ms": Range(0.0, 10000.0, unit="ms"),
+        "seed": Range(0, 2**63 - 1),
+    }
+
     def __post_init__(self) -> None:
         for name in ("drop_rate", "duplicate_rate", "corrupt_rate", "reorder_rate"):
             v = getattr(self, name)
             require(0.0 <= v <= 1.0, f"{name} = {v}: expected a probability 0..1")
         require(self.delay_ms >= 0 and self.jitter_ms >= 0, "delay_ms, jitter_ms must be >= 0")
+        check_bounds(self, self.BOUNDS)
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 
@@ -28,7 +28,7 @@ from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
 from plant_emulator.node_base import NAN, LockstepFace, PlantNodeBase
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec
-from uwarm_common.config import require, to_dict
+from uwarm_common.config import Bounds, Range, check_bounds, require, to_dict
 from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
 from uwarm_common.protocol import OpCommand, check_protocol
 from uwarm_common.runlog import FrameBytes, fill_frame_bytes
@@ -54,6 +54,15 @@ class PlantNodeConfig:
     dbc: str = ""
     key_file: str = ""  # operator-command key for the e-stop RESET; "" = unauthenticated
 
+    BOUNDS: ClassVar[Bounds] = {
+        "watchdog_ms": Range(0.0, 1000.0, low_open=True, unit="ms"),
+        "handshake_ms": Range(0.0, 10000.0, low_open=True, unit="ms"),
+        "lockstep_resend_ms": Range(0.0, 1e6, low_open=True, unit="ms"),
+        "duration_s": Range(0.0, 30 * 24 * 3600.0, unit="s"),
+        "status_period_ms": Range(1, 60000, unit="ms"),
+        "counter_max_delta": Range(1, 14),
+    }
+
     def __post_init__(self) -> None:
         require(math.isfinite(self.watchdog_ms) and 0 < self.watchdog_ms <= 1000,
                 f"watchdog_ms = {self.watchdog_ms}: expected 0 < watchdog_ms <= 1000")
@@ -65,6 +74,7 @@ class PlantNodeConfig:
                 f"duration_s = {self.duration_s}: expected a finite number >= 0")
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
+        check_bounds(self, self.BOUNDS)
 
 
 

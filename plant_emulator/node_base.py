@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
+from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields, save_outputs
 from uwarm_common.runner import CycleTimes, Runner
-from uwarm_common.timing import CpuMeter, percentiles, realtime_privileges, write_json_atomic
+from uwarm_common.timing import CpuMeter, percentiles, realtime_privileges
 
 if TYPE_CHECKING:
     from plant_emulator.node import PlantNodeConfig
@@ -201,11 +201,8 @@ class PlantNodeBase:
         raise NotImplementedError
 
     def save(self, run_dir: str | Path) -> None:
-        d = Path(run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        for stem, log in self.file_logs.items():
-            log.save_csv(d / f"{stem}.csv")
-        write_json_atomic(d / "plant_summary.json", self.summary())
+        """The CSVs, then the summary; never raises (a full disk: see runlog.save_outputs)."""
+        save_outputs(run_dir, self.file_logs, "plant_summary.json", self.summary)
 
 
 class LockstepNode(Protocol):

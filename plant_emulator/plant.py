@@ -9,12 +9,13 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
+from typing import ClassVar
 
 from plant_emulator.current import Current, CurrentConfig
 from plant_emulator.dynamics import PlantParams, arm_rhs
 from plant_emulator.integrator import RK4
 from uwarm_common.arm_model import ArmParams, Model
-from uwarm_common.config import require
+from uwarm_common.config import Bounds, Range, check_bounds, require
 
 
 @dataclass(frozen=True)
@@ -29,11 +30,22 @@ class PlantConfig:
     current: CurrentConfig = CurrentConfig()
     seed: int = 1
 
+    BOUNDS: ClassVar[Bounds] = {
+        # angles [rad] and speeds [rad/s] alike: far beyond the arm, finite
+        "initial_state": Range(-1e3, 1e3),
+        "rate_hz": Range(10.0, 10000.0, unit="Hz"),
+        "substeps": Range(1, 100),
+        "encoder_noise_counts": Range(0.0, 1e6, unit="counts"),
+        "torque_limit": Range(0.0, 1e4, unit="N m"),
+        "seed": Range(0, 2**63 - 1),
+    }
+
     def __post_init__(self) -> None:
         require(10.0 <= self.rate_hz <= 10000.0, "rate_hz: expected 10..10000")
         require(1 <= self.substeps <= 100, "substeps: expected 1..100")
         require(self.encoder_noise_counts >= 0, "encoder_noise_counts must be >= 0")
         require(self.torque_limit >= 0, "torque_limit must be >= 0")
+        check_bounds(self, self.BOUNDS)
 
     @property
     def period(self) -> float:

@@ -26,7 +26,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Literal, NamedTuple
+from typing import ClassVar, Literal, NamedTuple
+
+from uwarm_common.config import Bounds, Range, check_bounds
 
 Model = Literal["paper", "cylinder"]
 MODELS: tuple[Model, ...] = ("paper", "cylinder")
@@ -56,6 +58,20 @@ class ArmParams:
     # a controller that must not chatter on encoder noise around zero speed.
     coulomb_smoothing: float = 0.0
 
+    # finite, and far beyond any arm (a campaign scales Table 1 by up to 20), so that no
+    # product in the model overflows
+    BOUNDS: ClassVar[Bounds] = {
+        **{n: Range(0.0, 100.0, low_open=True, unit="m") for n in ("l1", "l2")},
+        **{n: Range(0.0, 10.0, low_open=True, unit="m") for n in ("r1", "r2")},
+        **{n: Range(0.0, 1e5, low_open=True, unit="kg") for n in ("m1", "m2")},
+        "rho": Range(0.0, 1e5, low_open=True, unit="kg/m^3"),
+        "g": Range(0.0, 100.0, low_open=True, unit="m/s^2"),
+        **{n: Range(0.0, 1e3) for n in ("cd1", "cd2", "added_mass_scale")},
+        **{n: Range(0.0, 1e4, unit="N m") for n in ("kc1", "kc2")},
+        **{n: Range(0.0, 1e4, unit="N m s/rad") for n in ("kv1", "kv2")},
+        "coulomb_smoothing": Range(0.0, 100.0, unit="rad/s"),
+    }
+
     def __post_init__(self) -> None:
         for name in ("l1", "l2", "r1", "r2", "m1", "m2", "rho", "g"):
             value = getattr(self, name)
@@ -66,6 +82,7 @@ class ArmParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ArmParams.{name} must be finite and >= 0, got {value!r}")
+        check_bounds(self, self.BOUNDS)
 
     @property
     def dia1(self) -> float:

@@ -9,13 +9,19 @@ before any frame is sent.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 T = TypeVar("T")
+
+# Deeper than any config of ours (3 levels): a pathological file (thousands of nested
+# arrays) is refused with one line instead of exhausting the parser's recursion.
+MAX_NESTING = 16
 
 
 class ConfigError(ValueError):
@@ -26,7 +32,7 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            data = tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"{p}: config file not found") from None
     except IsADirectoryError:
@@ -39,6 +45,26 @@ def load_toml(path: str | Path) -> dict[str, Any]:
             from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: nested too deeply for a config (more than {MAX_NESTING} "
+                          "levels of arrays/tables)") from None
+    if nesting_depth(data) > MAX_NESTING:
+        raise ConfigError(f"{p}: nested too deeply for a config (more than {MAX_NESTING} "
+                          "levels of arrays/tables)")
+    return data
+
+
+def nesting_depth(value: Any, limit: int = MAX_NESTING + 1) -> int:
+    """How deep arrays and tables nest (stops counting past ``limit``: no deep recursion)."""
+    if isinstance(value, dict):
+        children: Any = value.values()
+    elif isinstance(value, list):
+        children = value
+    else:
+        return 0
+    if limit <= 0:
+        return 1
+    return 1 + max((nesting_depth(v, limit - 1) for v in children), default=0)
 
 
 def build(cls: type[T], data: dict[str, Any], *, source: str = "<config>", key: str = "") -> T:
@@ -99,7 +125,13 @@ def _convert(hint: Any, value: Any, source: str, key: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{source}: {key} = {value!r}; expected a number")
-        return float(value)
+        if not math.isfinite(value):  # TOML's inf and nan: no config key means them
+            raise ConfigError(f"{source}: {key} = {value!r}; expected a finite number")
+        try:
+            return float(value)
+        except OverflowError:  # an integer beyond any double
+            raise ConfigError(f"{source}: {key} = {value:.3g}; expected a finite number") \
+                from None
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{source}: {key} = {value!r}; expected an integer")
@@ -128,3 +160,64 @@ def require(condition: bool, message: str) -> None:
     """For ``__post_init__`` range checks: raise ValueError(message) unless condition."""
     if not condition:
         raise ValueError(message)
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The allowed values of one numeric config key: finite, within [low, high] (open at
+    either end when said), and an integer where the field is one."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    unit: str = ""
+
+    def describe(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        if self.low_open:
+            return f"> {self.low:g} and <= {self.high:g}{unit}"
+        return f"{self.low:g}..{self.high:g}{unit}"
+
+    def contains(self, value: Any) -> bool:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        if isinstance(value, float) and not math.isfinite(value):
+            return False
+        above = value > self.low if self.low_open else value >= self.low
+        return above and value <= self.high
+
+
+Bounds = Mapping[str, Range]
+
+
+def shown(value: Any) -> str:
+    """A value as an error message shows it (huge integers in exponent form)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**6:
+        return f"{value:.3g}" if abs(value) < 10**300 else f"an integer of {len(str(value))} digits"
+    return repr(value)
+
+
+def check_bounds(obj: Any, bounds: Bounds) -> None:
+    """For ``__post_init__``: every numeric field named in ``bounds`` (each element of a
+    tuple field) finite and in its range; raise ValueError naming the key otherwise."""
+    for name, allowed in bounds.items():
+        value = getattr(obj, name)
+        items = value if isinstance(value, tuple) else (value,)
+        for item in items:
+            if not allowed.contains(item):
+                what = f"{name} = {shown(list(value) if isinstance(value, tuple) else value)}"
+                raise ValueError(f"{what}: expected {'each ' if isinstance(value, tuple) else ''}"
+                                 f"{allowed.describe()}")
+
+
+def numeric_fields(cls: type) -> list[str]:
+    """The fields of a config dataclass that hold numbers (int, float or tuples of them):
+    each must have a ``Range`` in the class's ``BOUNDS`` (a test walks them all)."""
+    hints = get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        args = get_args(hint) if get_origin(hint) is tuple else (hint,)
+        if any(a in (int, float) for a in args):
+            out.append(f.name)
+    return out

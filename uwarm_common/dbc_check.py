@@ -5,6 +5,16 @@ packs into fixed bit fields: a physical range wider than the field wraps (Torque
 scale 0.001 with [-60|60] needs 17 bits, so +33 N m became -32.5 N m on the wire), a signal
 beyond the DLC is silently cut, two signals on the same bits corrupt each other.  Each rule
 raises ``DbcError("MESSAGE.Signal: reason")``, one line.
+
+Two rules catch a DBC that is consistent but not what its author meant.  A range end must lie
+on the scale grid (``offset + k * scale``): an end between two raw values is a typo, and the
+codec's clamp would land on a neighbour of it.  A negative scale flips the physical sign on
+the wire (a run with one went unstable), so it is refused unless the DBC says the sign is
+intended, with the signal attribute ``NegativeScaleIntended`` = 1::
+
+    BA_DEF_ SG_ "NegativeScaleIntended" INT 0 1;
+    BA_DEF_DEF_ "NegativeScaleIntended" 0;
+    BA_ "NegativeScaleIntended" SG_ 256 TorqueCmd_Joint1 1;
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ import cantools.database
 
 # CAN FD data lengths (ISO 11898-1:2015); classic frames are 0..8
 FD_LENGTHS = frozenset((12, 16, 20, 24, 32, 48, 64))
+NEGATIVE_SCALE_INTENDED = "NegativeScaleIntended"
 
 
 class DbcError(ValueError):
@@ -45,6 +56,10 @@ def check_signal(where: str, sig: cantools.database.Signal, dlc: int) -> None:
     scale, offset = float(sig.scale), float(sig.offset)
     if scale == 0 or not math.isfinite(scale) or not math.isfinite(offset):
         raise DbcError(f"{where}: scale {sig.scale} / offset {sig.offset} unusable")
+    if scale < 0 and not _attribute(sig, NEGATIVE_SCALE_INTENDED):
+        raise DbcError(f"{where}: negative scale {sig.scale} flips the sign on the wire; if "
+                       f"that is intended, say so with the signal attribute "
+                       f"{NEGATIVE_SCALE_INTENDED} = 1")
     if sig.minimum is None or sig.maximum is None:
         raise DbcError(f"{where}: needs a [min|max] range")
     lo, hi = float(sig.minimum), float(sig.maximum)
@@ -60,13 +75,21 @@ def check_signal(where: str, sig: cantools.database.Signal, dlc: int) -> None:
                            f"{kind} field [{raw_lo}..{raw_hi}] (it would wrap)")
         back = raw * scale + offset
         slack = abs(scale) * 1e-6  # a millionth of an LSB, cantools' own tolerance
-        if not lo - slack <= back <= hi + slack:
-            raise DbcError(f"{where}: range end {end} is not on the scale grid: its raw value "
-                           f"{raw} decodes to {back}, outside [{sig.minimum}|{sig.maximum}]")
+        if abs(back - end) > slack:
+            raise DbcError(f"{where}: range end {end} is not on the scale grid (offset + k x "
+                           f"{sig.scale}): the nearest raw value {raw} decodes to {back:.10g}")
     for value in (sig.choices or {}):
         if not raw_lo <= int(value) <= raw_hi:
             raise DbcError(f"{where}: value table entry {int(value)} does not fit "
                            f"{sig.length} bits")
+
+
+def _attribute(sig: cantools.database.Signal, name: str) -> int:
+    attrs = sig.dbc.attributes if sig.dbc is not None else {}
+    try:
+        return int(attrs[name].value) if name in attrs else 0
+    except (TypeError, ValueError):
+        return 0
 
 
 def check_message(message: cantools.database.Message) -> None:

@@ -7,15 +7,25 @@ with ``posix_fallocate``: the disk blocks exist before a row is written, so a fu
 clean refusal (``error`` set, the append returns False) instead of a SIGBUS, and a node
 killed with SIGKILL still leaves every row it appended.  A hidden last column marks written
 rows (fallocated space reads as zero), so recovery needs no row count.
+
+Saving never raises (``save_outputs``): a CSV that cannot be written (a full disk) leaves its
+rows in the partial file, recoverable, and no ``*.tmp`` behind; the node's summary is
+written anyway, from memory, into room reserved when the folder's first log was opened
+(``SUMMARY_ROOM_BYTES``, released just before), and printed to stderr if even that fails;
+the summary's ``save_errors`` and one line on stderr say what was not written and why.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
+import json
 import mmap
 import os
 import struct
+import sys
+from collections.abc import Callable, Mapping
 from operator import attrgetter
 from pathlib import Path
 from typing import Any
@@ -24,6 +34,9 @@ import numpy as np
 
 CHUNK_ROWS = 4096  # growth step: ~0.5 MB for 15 columns; 4 s at 1 kHz
 PARTIAL_SUFFIX = ".partial.f64"
+# disk space kept free for a node's summary until it is saved (a summary is ~20-150 kB)
+SUMMARY_ROOM_BYTES = 512 * 1024
+ROOM_PREFIX = ".summary-room-"
 
 
 def record_fields(record_type: type) -> tuple[str, ...]:
@@ -49,6 +62,7 @@ class RecordLog:
         self._buf: mmap.mmap | bytearray = bytearray()
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            reserve_summary_room(self.path.parent)
             self.path.with_suffix(".columns").write_text(",".join(fields) + "\n")
             self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
         self._grow()
@@ -108,10 +122,135 @@ class RecordLog:
 
 
 def write_csv(path: str | Path, fields: tuple[str, ...] | list[str], table: np.ndarray) -> None:
+    """Write to a temp file and rename; on failure (OSError) no temp file is left."""
     tmp = Path(str(path) + ".tmp")
-    np.savetxt(tmp, table, delimiter=",", header=",".join(fields), comments="",
-               fmt="%.17g")  # round-trips doubles exactly
-    os.replace(tmp, path)
+    try:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(fields), comments="",
+                   fmt="%.17g")  # round-trips doubles exactly
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    """Atomic JSON (temp file and rename); on failure (OSError) no temp file is left."""
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return repr(obj)  # a summary must be written, even with a value JSON cannot hold
+
+
+def why(exc: OSError) -> str:
+    return "disk full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+
+
+# ------------------------------------------------------------------ room for the summary
+_rooms: dict[Path, Path] = {}  # folder -> this process's reserve file in it
+
+
+def reserve_summary_room(folder: Path) -> None:
+    """Best effort, once per folder: keep room for this process's summary (a full disk
+    later must not cost the summary)."""
+    folder = Path(folder)
+    if folder in _rooms:
+        return
+    room = folder / f"{ROOM_PREFIX}{os.getpid()}"
+    try:
+        fd = os.open(room, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            os.posix_fallocate(fd, 0, SUMMARY_ROOM_BYTES)
+        finally:
+            os.close(fd)
+    except OSError:
+        with contextlib.suppress(OSError):
+            room.unlink(missing_ok=True)
+        return
+    _rooms[folder] = room
+
+
+def release_summary_room(folder: Path) -> None:
+    room = _rooms.pop(Path(folder), None)
+    if room is not None:
+        with contextlib.suppress(OSError):
+            room.unlink(missing_ok=True)
+
+
+def remove_stale_rooms(folder: Path) -> None:
+    """Reserve files of processes that are gone (killed before saving)."""
+    for room in Path(folder).glob(f"{ROOM_PREFIX}*"):
+        pid = room.name.removeprefix(ROOM_PREFIX)
+        if pid.isdigit() and not _alive(int(pid)):
+            with contextlib.suppress(OSError):
+                room.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+# ------------------------------------------------------------------ saving, never raising
+def save_outputs(run_dir: str | Path, logs: Mapping[str, RecordLog], summary_name: str,
+                 summary: Callable[[], dict[str, Any]]) -> list[str]:
+    """A node's exit: each log as ``stem.csv``, then ``summary_name`` (with ``save_errors``).
+    Never raises; returns what could not be written, each also one line on stderr."""
+    d = Path(run_dir)
+    errors: list[str] = []
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        errors.append(f"run folder {d}: {why(exc)}")
+    for stem, log in logs.items():
+        try:
+            log.save_csv(d / f"{stem}.csv")
+        except OSError as exc:
+            log.close()  # the rows stay in the partial file (recover_partial)
+            kept = f"; its {log.rows} rows stay in {log.path.name}" if log.path else ""
+            errors.append(f"{stem}.csv not written ({why(exc)}){kept}")
+    release_summary_room(d)
+    try:
+        data = summary()
+    except Exception as exc:  # a bug must not cost the rest of the story
+        data = {"summary_error": f"{type(exc).__name__}: {exc}"}
+        errors.append(f"{summary_name}: the summary could not be made ({type(exc).__name__})")
+    data["save_errors"] = list(errors)
+    try:
+        write_json(d / summary_name, data)
+    except OSError as exc:
+        errors.append(f"{summary_name} not written ({why(exc)}); it follows on stderr")
+        _say(json.dumps(data, default=_json_default))
+    for line in errors:
+        _say(f"error: {line}")
+    return errors
+
+
+def _say(line: str) -> None:
+    """One line on stderr; a stderr that cannot be written (a log on the full disk) is
+    given up on, not raised."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr, flush=True)
 
 
 def recover_partial(partial: str | Path) -> Path | None:
@@ -132,7 +271,7 @@ def recover_partial(partial: str | Path) -> Path | None:
     unwritten = np.nonzero(rows[:, -1] != 1.0)[0]
     n = int(unwritten[0]) if unwritten.size else len(rows)
     out = src.with_name(src.name.replace(PARTIAL_SUFFIX, ".csv"))
-    write_csv(out, fields, rows[:n, :-1])
+    write_csv(out, fields, rows[:n, :-1])  # on OSError the partial file stays
     src.unlink(missing_ok=True)
     columns_file.unlink(missing_ok=True)
     return out

@@ -17,11 +17,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from uwarm_common.config import require
+from uwarm_common.config import Bounds, Range, check_bounds
 
 CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1
@@ -68,9 +68,11 @@ class RealtimeConfig:
     spin_us: int = 100
     warm_cache: bool = True  # rehearse the law at the start of the spin tail (controller)
 
+    BOUNDS: ClassVar[Bounds] = {"priority": Range(1, 99), "spin_us": Range(0, 500, unit="us"),
+                                "cpu": Range(-1, 1023)}  # CPU_SETSIZE; -1: leave
+
     def __post_init__(self) -> None:
-        require(1 <= self.priority <= 99, f"priority = {self.priority}: expected 1..99")
-        require(0 <= self.spin_us <= 500, f"spin_us = {self.spin_us}: expected 0..500")
+        check_bounds(self, self.BOUNDS)
 
 
 def acquire_realtime(cfg: RealtimeConfig) -> dict[str, str]:

@@ -70,6 +70,7 @@ from uwarm_common.secured import FD_DBC_PATH
 from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
+from uwarm_hil.precheck import check_nodes
 
 STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
 STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
@@ -312,7 +313,7 @@ def main(args: argparse.Namespace) -> int:
         inside = {"interface": "udp_multicast", **({"fd": True} if getattr(args, "fd", False)
                                                    else {})}  # the bus after the re-run
         ctrl_argv, plant_argv = child_commands(args, bus_cfg or inside, run_dir)
-        check_children(ctrl_argv, plant_argv)
+        check_nodes(ctrl_argv, plant_argv, Refused)  # the nodes' own validation
         secured = secured_profile(args)
         codec = load_codec(FD_DBC_PATH if secured else None)
         prepare_run_dir(run_dir)

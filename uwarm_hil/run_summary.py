@@ -69,6 +69,8 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             problems.append(f"{name} exit code {rc}")
         if data.get("log_rows_dropped"):
             problems.append(f"{name} log dropped {data['log_rows_dropped']} rows")
+        for error in data.get("save_errors", []):  # e.g. a CSV the full disk refused
+            problems.append(f"{name}: {error}")
         if data.get("log_error"):  # e.g. a full disk: the node stopped, zero torque first
             problems.append(f"{name} stopped: {data['log_error']}")
     if ctrl.get("final_state") in ("FAULT", "ESTOP") and not args.lockstep:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from controller.fuzzy import FuzzyScaling
-from uwarm_common.config import require
+from uwarm_common.config import Bounds, Range, check_bounds, require
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,23 @@ class LawParams:
     eta: float = 0.0  # reaching margin of Eq. 27 [rad/s^2]
     lyapunov_band: float = 0.05  # |s| below which Eq. 27 is not checked [rad/s]
 
+    # every numeric key finite and in range (tuples: each element); ranges far beyond any
+    # tuning, tight enough that no product in the law overflows
+    BOUNDS: ClassVar[Bounds] = {
+        "lam": Range(0.0, 1e4, low_open=True, unit="1/s"),
+        "smc_gain": Range(0.0, 1e5, unit="N m"),
+        "n1": Range(0.0, 1e5, unit="N m"),
+        "n2": Range(0.0, 1e5, unit="N m s/rad"),
+        "alpha": Range(0.0, 100.0, unit="rad/s"),
+        "phi": Range(0.0, 100.0, low_open=True, unit="rad/s"),
+        "kfuzz_fixed": Range(0.0, 1.0),
+        "tau_max": Range(0.0, 1e4, low_open=True, unit="N m"),
+        "integral_limit": Range(0.0, 1e3, low_open=True, unit="rad s"),
+        "sdot_filter_tau": Range(0.0, 10.0, unit="s"),
+        "eta": Range(0.0, 1e6, unit="rad/s^2"),
+        "lyapunov_band": Range(0.0, 1e3, unit="rad/s"),
+    }
+
     def __post_init__(self) -> None:
         for name in ("lam", "smc_gain", "n1", "n2", "tau_max"):
             values = getattr(self, name)
@@ -42,6 +60,7 @@ class LawParams:
         require(self.integral_limit > 0, "integral_limit must be > 0")
         require(self.sdot_filter_tau >= 0, "sdot_filter_tau must be >= 0")
         require(self.eta >= 0 and self.lyapunov_band >= 0, "eta, lyapunov_band must be >= 0")
+        check_bounds(self, self.BOUNDS)
         from controller.laws.registry import require_known  # late: the registry imports us
 
         require_known(self.law)

@@ -138,15 +138,41 @@ def layouts(draw):
     return length, start, signed, scale, offset, lo, hi
 
 
-def _database(length, start, signed, scale, offset, lo, hi) -> str:
+def _database(length, start, signed, scale, offset, lo, hi, sign_intended=None) -> str:
+    """One torque message; a negative scale says it is intended (NegativeScaleIntended)
+    unless ``sign_intended`` is False."""
     sign = "-" if signed else "+"
+    intended = scale < 0 if sign_intended is None else sign_intended
     return HEADER + (
         "BO_ 256 TORQUE_COMMAND: 8 CONTROLLER\n"
         ' SG_ T_CRC : 0|8@1+ (1,0) [0|255] "" PLANT\n'
         ' SG_ T_Counter : 8|4@1+ (1,0) [0|15] "" PLANT\n'
         f' SG_ T_Value : {start}|{length}@1{sign} ({scale!r},{offset!r}) [{lo!r}|{hi!r}] "" PLANT\n'
-        '\nBA_DEF_ BO_ "E2EDataID" INT 0 65535;\nBA_DEF_DEF_ "E2EDataID" 0;\n'
-        'BA_ "E2EDataID" BO_ 256 4352;\n')
+        '\nBA_DEF_ BO_ "E2EDataID" INT 0 65535;\nBA_DEF_ SG_ "NegativeScaleIntended" INT 0 1;'
+        '\nBA_DEF_DEF_ "E2EDataID" 0;\nBA_DEF_DEF_ "NegativeScaleIntended" 0;\n'
+        'BA_ "E2EDataID" BO_ 256 4352;\n'
+        + ('BA_ "NegativeScaleIntended" SG_ 256 T_Value 1;\n' if intended else ""))
+
+
+@pytest.mark.parametrize("intended", [False, True])
+def test_a_negative_scale_needs_the_dbc_to_say_it_is_intended(intended) -> None:
+    db = cantools.database.load_string(_database(16, 16, True, -0.002, 0.0, -60.0, 60.0,
+                                                 intended), strict=True)
+    if intended:
+        assert Codec(db)["TORQUE_COMMAND"].signal("T_Value").scale == -0.002
+    else:
+        with pytest.raises(DbcError, match=r"T_Value: negative scale -0.002 flips the sign on "
+                                           r"the wire; .* NegativeScaleIntended = 1"):
+            Codec(db)
+
+
+@pytest.mark.parametrize("lo, hi, end", [(-60.001, 60.0, "-60.001"), (-59.9999, 60.0, "-59.9999"),
+                                         (-60.0, 59.9991, "59.9991")])
+def test_a_range_end_off_the_scale_grid_is_refused(lo, hi, end) -> None:
+    db = cantools.database.load_string(_database(16, 16, True, 0.002, 0.0, lo, hi),
+                                       strict=True)
+    with pytest.raises(DbcError, match=rf"T_Value: range end {end} is not on the scale grid"):
+        Codec(db)
 
 
 @settings(max_examples=400, deadline=None)
@@ -166,11 +192,10 @@ def test_any_accepted_layout_round_trips_with_sign_and_range_kept(layout, fracti
         # refused: the layout really cannot carry one end of its range (cantools' strict
         # encoder overflows there, or the raw value wraps in the field)
         assert "T_Value" in str(exc) and "\n" not in str(exc)
-        if "scale grid" in str(exc):  # the nearest raw value decodes outside the range
+        if "scale grid" in str(exc):  # an end between two raw values
             end = lo if f"end {lo} is not" in str(exc) else hi
-            frame = message.encode({"T_CRC": 0, "T_Counter": 0, "T_Value": end}, strict=True)
-            back = message.decode(frame)["T_Value"]
-            assert not lo <= back <= hi
+            raw = round((end - offset) / scale)
+            assert abs(raw * scale + offset - end) > abs(scale) * 1e-6
             return
         ends_fit = True
         for end in (lo, hi):

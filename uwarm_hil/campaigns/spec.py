@@ -14,6 +14,7 @@ with its smoothed Coulomb term, so a factor of 1.3 is a +30 % model error.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import MODELS, ArmParams
-from uwarm_common.config import ConfigError, load_toml
+from uwarm_common.config import ConfigError, Range, load_toml, shown
 from uwarm_hil.batch.law import BATCH_LAWS
 from uwarm_hil.batch.sim import Case
 from uwarm_hil.experiment import NOMINAL_SMOOTHING
@@ -50,6 +51,12 @@ for _k in ("kc1", "kc2", "kv1", "kv2", "cd1", "cd2", "added_mass_scale"):
 INTEGER = {("encoder", "bits")}
 TOP = {"name": "campaign", "seed": 1, "n": 100, "duration_s": 10.0, "plant_model": "paper",
        "measurement": "encoder", "failure_threshold_percent": 1.0, "chunk_size": 0}
+# [campaign]'s numeric keys: finite and in range (ints where the default is one)
+TOP_BOUNDS: dict[str, Range] = {
+    "seed": Range(0, 2**63 - 1), "n": Range(1, 10**8), "chunk_size": Range(0, 10**8),
+    "duration_s": Range(0.01, 3600.0, unit="s"),
+    "failure_threshold_percent": Range(0.0, 1e6, unit="%"),
+}
 
 
 @dataclass(frozen=True)
@@ -204,11 +211,16 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     for key in ("seed", "n", "chunk_size"):
         if isinstance(cfg[key], bool) or not isinstance(cfg[key], int):
             raise ConfigError(f"{source}: [campaign] {key} must be an integer")
-    if cfg["n"] < 1 or cfg["seed"] < 0 or cfg["chunk_size"] < 0:
-        raise ConfigError(f"{source}: [campaign] needs n >= 1, seed >= 0, chunk_size >= 0")
+    for key, allowed in TOP_BOUNDS.items():
+        if not allowed.contains(cfg[key]):
+            raise ConfigError(f"{source}: [campaign] {key} = {shown(cfg[key])}: expected "
+                              f"{allowed.describe()}")
+    if not isinstance(cfg["name"], str) or not re.fullmatch(r"[A-Za-z0-9._-]{1,100}",
+                                                             cfg["name"]) \
+            or cfg["name"] in (".", ".."):
+        raise ConfigError(f"{source}: [campaign] name = {shown(cfg['name'])}: expected a "
+                          "folder name (letters, digits, . _ -; it names the output folder)")
     duration = _number(f"{source}: [campaign] duration_s", cfg["duration_s"])
-    if not 0.01 <= duration <= 3600:
-        raise ConfigError(f"{source}: [campaign] duration_s must be in 0.01..3600 s")
     if cfg["plant_model"] not in MODELS:
         raise ConfigError(f"{source}: [campaign] plant_model must be one of {list(MODELS)}")
     if cfg["measurement"] not in ("encoder", "ideal"):
