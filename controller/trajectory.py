@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from uwarm_common.config import Bounds, Range, check_bounds, require
+from uwarm_common.config import Bounds, Range, check_bounds
 
 
 @dataclass(frozen=True)
@@ -28,9 +28,6 @@ class Trajectory:
                                 "period": Range(0.0, 1e6, low_open=True, unit="s")}
 
     def __post_init__(self) -> None:
-        require(self.period > 0, f"period must be > 0 s, got {self.period}")
-        require(abs(self.amplitude1) <= math.pi and abs(self.amplitude2) <= math.pi,
-                "amplitudes must be within +-pi rad")
         check_bounds(self, self.BOUNDS)
 
     def sample(self, t: float, out: list[float]) -> None:

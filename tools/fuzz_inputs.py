@@ -116,11 +116,9 @@ def guarded(step: Callable[[], Any]) -> Any:
 
 def launcher_precheck(ctrl_argv: list[str], plant_argv: list[str]) -> str:
     """'' if ``uwarm-hil run``'s pre-check passes (the checkout's own one)."""
-    try:
-        from uwarm_hil.precheck import check_nodes
-    except ImportError:
-        check_nodes = None
     from uwarm_hil import run
+
+    check_nodes = getattr(run, "check_nodes", None)  # the checkout's launcher's own check
 
     try:
         if check_nodes is not None:
@@ -302,6 +300,18 @@ def config_inputs(rng: random.Random, n_values: int) -> list[tuple[str, str, dic
             for label, value, bad in rng.sample(VALUES, n_values):
                 name = ".".join(map(str, path))
                 out.append((kind, f"{name} = {label}", mutated(base, path, value), bad))
+    # inputs only the node's constructor refuses (keys, DBC against the profile or limits)
+    open_key = Path(tempfile.gettempdir()) / "uwarm-fuzz-open.key"
+    open_key.write_bytes(bytes(range(16)))
+    open_key.chmod(0o644)
+    fd_dbc = ROOT / "dbc" / "uwarm_fd_secoc.dbc"
+    for kind in ("controller", "plant"):
+        out.append((kind, "key_file missing", 'key_file = "/nonexistent/uwarm.key"\n', True))
+        out.append((kind, "key_file mode 644", f'key_file = "{open_key}"\n', True))
+        out.append((kind, "dbc = the FD profile's, no --fd", f'dbc = "{fd_dbc}"\n', True))
+        out.append((kind, "key_file = a directory", 'key_file = "/tmp"\n', True))
+    out.append(("controller", "tau_max above the DBC range",
+                "[law]\ntau_max = [70.0, 70.0]\n", True))
     deep = "x = " + "[" * 3000 + "]" * 3000 + "\n"
     for kind in ("controller", "plant", "campaign"):
         out.append((kind, "3000-deep array", deep, True))

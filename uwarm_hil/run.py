@@ -60,7 +60,6 @@ from uwarm_common.config import ConfigError
 from uwarm_common.netns import (
     ENV_MARK,
     NamespaceError,
-    call_forwarding,
     die_with_parent,
     is_isolated,
     isolated_command,
@@ -71,6 +70,7 @@ from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
 from uwarm_hil.precheck import check_nodes
+from uwarm_hil.survivor import run_inner_launcher
 
 STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
 STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
@@ -325,7 +325,7 @@ def main(args: argparse.Namespace) -> int:
             isolated = isolated_command(argv)
             print("no CAN bus named and no vcan0: running on the isolated loopback bus "
                   "(private network namespace)", file=sys.stderr)
-            return call_forwarding(isolated)
+            return run_inner_launcher(isolated, run_dir)  # its summary, or ours if none
     except (Refused, BusConfigError, NamespaceError, DbcError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

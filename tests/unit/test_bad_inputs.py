@@ -27,6 +27,23 @@ def _files(tmp: Path) -> dict[str, str]:
     (tmp / "wd.toml").write_text("watchdog_ms = 1e300\n")
     (tmp / "rate.toml").write_text("rate_hz = 5.0\n")
     (tmp / "dbc.toml").write_text(f"dbc = '{tmp / 'none.dbc'}'\n")
+    # the fuzzed inputs of issue 27 (each once ended in a traceback, was taken silently, or
+    # was refused by a node only after `uwarm-hil run` had opened the bus)
+    (tmp / "phase_inf.toml").write_text("phase_target_us = inf\n")
+    (tmp / "cpu_huge.toml").write_text("[realtime]\ncpu = 1000000000000000000\n")
+    (tmp / "cpu_float.toml").write_text("[realtime]\ncpu = 1e18\n")
+    (tmp / "delay_inf.toml").write_text("[faults.bus]\ndelay_ms = inf\n")
+    (tmp / "state_nan.toml").write_text("[plant]\ninitial_state = [nan, 0.0, 0.0, 0.0]\n")
+    (tmp / "speed_inf.toml").write_text("[plant.current]\nspeed = inf\n")
+    (tmp / "deep.toml").write_text("x = " + "[" * 3000 + "]" * 3000 + "\n")
+    (tmp / "no_key.toml").write_text("key_file = '/nonexistent/uwarm.key'\n")
+    dbc = (ROOT / "dbc" / "uwarm.dbc").read_text()
+    torque = "SG_ TorqueCmd_Joint1 : 16|16@1- (0.002,0) [-60|60]"
+    for name, new in (("narrow", torque.replace("[-60|60]", "[-40|40]")),
+                      ("offgrid", torque.replace("[-60|60]", "[-60.001|60]")),
+                      ("negscale", torque.replace("(0.002,0)", "(-0.002,0)"))):
+        (tmp / f"{name}.dbc").write_text(dbc.replace(torque, new))
+    (tmp / "narrow_dbc.toml").write_text(f"dbc = '{tmp / 'narrow.dbc'}'\n")
     for name, mode in (("key", 0o600), ("key644", 0o644)):
         (tmp / name).write_bytes(bytes(range(16)))
         (tmp / name).chmod(mode)
@@ -37,7 +54,12 @@ def _files(tmp: Path) -> dict[str, str]:
             "dir": str(tmp), "under_file": str(tmp / "a_file" / "run"),
             "fb": str(tmp / "fb.toml"), "wd": str(tmp / "wd.toml"), "rate": str(tmp / "rate.toml"),
             "dbc_toml": str(tmp / "dbc.toml"),
-            "readme": str(ROOT / "README.md")}
+            "readme": str(ROOT / "README.md"),
+            **{n: str(tmp / f"{n}.toml") for n in ("phase_inf", "cpu_huge", "cpu_float",
+                                                  "delay_inf", "state_nan", "speed_inf", "deep",
+                                                  "no_key")},
+            **{n: str(tmp / f"{n}.dbc") for n in ("narrow", "offgrid", "negscale")},
+            "narrow_toml": str(tmp / "narrow_dbc.toml")}
 
 
 # (command, expected words in the one line); {name} is filled from _files
@@ -105,6 +127,32 @@ CASES = [
      "--fd runs the secured CAN FD profile, but this DBC's TORQUE_COMMAND is a classic frame"),
     (HIL + ["run", "--profile", "cia402", "--lockstep", "--drop-rate", "0.01"],
      "drop_rate with --profile cia402 --lockstep: the CiA 402 lockstep needs a bus that"),
+    # issue 27's fuzzed inputs: through the node, and through `uwarm-hil run`'s pre-check
+    (CTRL + ["--config", "{phase_inf}", "-i", "virtual"], "phase_target_us = inf; expected a "
+                                                          "finite number"),
+    (HIL + ["run", "--controller-config", "{phase_inf}"], "phase_target_us = inf; expected"),
+    (CTRL + ["--config", "{cpu_huge}", "-i", "virtual"], "[realtime] cpu = 1e+18: expected "
+                                                         "-1..1023"),
+    (HIL + ["run", "--controller-config", "{cpu_float}"], "realtime.cpu = 1e+18; expected an "
+                                                          "integer"),
+    (PLANT + ["--config", "{delay_inf}", "-i", "virtual"], "faults.bus.delay_ms = inf; expected "
+                                                           "a finite number"),
+    (PLANT + ["--config", "{state_nan}", "-i", "virtual"], "plant.initial_state[0] = nan; "
+                                                           "expected a finite number"),
+    (HIL + ["run", "--plant-config", "{speed_inf}"], "plant.current.speed = inf; expected"),
+    (CTRL + ["--config", "{deep}", "-i", "virtual"], "nested too deeply for a config"),
+    (HIL + ["run", "--plant-config", "{deep}"], "nested too deeply for a config"),
+    (HIL + ["campaign", "{deep}"], "nested too deeply for a config"),
+    (HIL + ["run", "--controller-config", "{no_key}"], "/nonexistent/uwarm.key"),
+    (HIL + ["run", "--plant-config", "{no_key}"], "/nonexistent/uwarm.key"),
+    (CTRL + ["--dbc", "{narrow}", "-i", "virtual"], "TorqueCmd_Joint1: the actuator limit "
+                                                    "+-tau_max[0] [-50.0|50.0] exceeds the DBC "
+                                                    "range [-40.0|40.0]"),
+    (HIL + ["run", "--controller-config", "{narrow_toml}"], "exceeds the DBC range [-40.0|40.0]"),
+    (CTRL + ["--dbc", "{offgrid}", "-i", "virtual"], "TorqueCmd_Joint1: range end -60.001 is "
+                                                     "not on the scale grid"),
+    (PLANT + ["--dbc", "{negscale}", "-i", "virtual"], "TorqueCmd_Joint1: negative scale -0.002 "
+                                                       "flips the sign on the wire"),
 ]
 
 
@@ -155,3 +203,125 @@ def test_every_command_answers_version(argv) -> None:
     r = subprocess.run([exe, *argv[1:], "--version"], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0 and r.stdout.strip().endswith(version("uwarm-hil")), r.stderr
+
+
+# ------------------------------------------------------------------ the generated sweep
+def _numeric_keys(cls: type, prefix: str = "") -> list[tuple[str, type, str]]:
+    """(dotted TOML key, the dataclass that holds it, field name) for every numeric key."""
+    import dataclasses
+    import typing
+
+    from uwarm_common.config import numeric_fields
+
+    hints = typing.get_type_hints(cls)
+    out = [(f"{prefix}{name}", cls, name) for name in numeric_fields(cls)]
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            out += _numeric_keys(hints[f.name], f"{prefix}{f.name}.")
+    return out
+
+
+def _roots():
+    from controller.config import ControllerConfig
+    from plant_emulator.node import PlantNodeConfig
+
+    return {"controller": ControllerConfig, "plant": PlantNodeConfig}
+
+
+def _sweep_cases() -> list[tuple[str, str, str, str]]:
+    """(root, dotted key, label, TOML value text): for every numeric key, each value no
+    config means: inf, -inf, nan, a huge number, a huge integer, a negative number where
+    the range has none, a wrong type."""
+    import dataclasses
+    import typing
+
+    cases = []
+    for root, cls in _roots().items():
+        for dotted, holder, name in _numeric_keys(cls):
+            allowed = holder.BOUNDS[name]
+            hint = typing.get_type_hints(holder)[name]
+            default = getattr(holder(), name) if all(
+                f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+                for f in dataclasses.fields(holder)) else None
+            values = [("inf", "inf"), ("-inf", "-inf"), ("nan", "nan"), ("huge", "1e308"),
+                      ("huge_int", str(10**20)), ("string", '"x"'), ("table", "{a = 1}")]
+            if allowed.low >= 0:
+                values.append(("negative", "-1"))
+            for label, text in values:
+                if typing.get_origin(hint) is tuple:  # the first element bad, the rest kept
+                    rest = ", ".join(repr(float(v)) for v in default[1:])
+                    text = f"[{text}, {rest}]"
+                cases.append((root, dotted, label, text))
+    return cases
+
+
+SWEEP = _sweep_cases()
+
+
+def test_every_numeric_key_of_every_config_has_a_range() -> None:
+    for cls in _roots().values():
+        for dotted, holder, name in _numeric_keys(cls):
+            assert name in getattr(holder, "BOUNDS", {}), f"{dotted}: no Range in " \
+                                                          f"{holder.__name__}.BOUNDS"
+    assert len(SWEEP) > 400  # every key, each value (a guard against an empty walk)
+
+
+@pytest.mark.parametrize("root, key, label, text", SWEEP,
+                         ids=[f"{r}:{k}={lab}" for r, k, lab, _ in SWEEP])
+def test_sweep_every_numeric_key_refuses_what_no_config_means(tmp_path, root, key, label,
+                                                              text) -> None:
+    from uwarm_common.config import ConfigError, build, load_toml
+
+    path = tmp_path / "in.toml"
+    path.write_text(f"{key} = {text}\n")
+    with pytest.raises(ConfigError) as info:
+        build(_roots()[root], load_toml(path), source=str(path))
+    message = str(info.value)
+    assert "\n" not in message and str(path) in message
+    assert key.rsplit(".", 1)[-1] in message, message  # it names the key
+
+
+@pytest.mark.parametrize("root", ["controller", "plant"])
+def test_sweep_through_the_launchers_precheck_refuses_before_any_bus(tmp_path, root) -> None:
+    """`uwarm-hil run`'s pre-check (the nodes' own validation, no bus): every numeric key
+    set to inf is refused with one line naming the key."""
+    from uwarm_hil.precheck import check_nodes
+
+    class Refused(Exception):
+        pass
+
+    keys = sorted({k for r, k, _, _ in SWEEP if r == root})
+    for key in keys:
+        text = next(t for r, k, lab, t in SWEEP if (r, k, lab) == (root, key, "inf"))
+        path = tmp_path / f"{key}.toml"
+        path.write_text(f"{key} = {text}\n")
+        flag = ["--config", str(path)]
+        with pytest.raises(Refused) as info:
+            check_nodes(flag if root == "controller" else [],
+                        flag if root == "plant" else [], Refused)
+        assert "\n" not in str(info.value) and key.rsplit(".", 1)[-1] in str(info.value)
+
+
+def _campaign_keys() -> list[tuple[str, str]]:
+    from uwarm_hil.campaigns.spec import PARAMETERS, TOP_BOUNDS
+
+    keys = [("campaign", k) for k in TOP_BOUNDS]
+    keys += [(section, k) for section, params in PARAMETERS.items() for k in params
+             if (section, k) != ("law", "law")]
+    return keys
+
+
+@pytest.mark.parametrize("section, key", _campaign_keys())
+def test_sweep_every_campaign_key_refuses_what_no_spec_means(tmp_path, section, key) -> None:
+    from uwarm_common.config import ConfigError
+    from uwarm_hil.campaigns.spec import load_spec
+
+    values = ["inf", "-inf", "nan", "1e308", str(10**20), '"x"', "-1e9",
+              '{dist = "uniform", low = 0.5, high = inf}', '{dist = "normal", mean = nan, '
+              'sd = 1.0}', "{choice = [1.0, inf]}"]
+    for value in values:
+        path = tmp_path / "spec.toml"
+        path.write_text(f"[{section}]\n{key} = {value}\n")
+        with pytest.raises(ConfigError) as info:
+            load_spec(path)
+        assert "\n" not in str(info.value) and key in str(info.value), (value, info.value)
