@@ -9,7 +9,6 @@ from typing import ClassVar
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
 from uwarm_common.arm_model import ArmParams
-from uwarm_common.codec import Codec
 from uwarm_common.config import Bounds, Range, build, check_bounds, load_toml, require
 from uwarm_common.timing import RealtimeConfig
 
@@ -94,15 +93,6 @@ def with_model_error(nominal: ArmParams, error: float) -> ArmParams:
     up, down = 1.0 + error, 1.0 - error
     return nominal.scaled(m1=up, m2=up, cd1=up, cd2=up, added_mass_scale=down, kc1=down,
                           kc2=down, kv1=down, kv2=down)
-
-
-def check_limits_inside_dbc(cfg: ControllerConfig, codec: Codec) -> None:
-    """The DBC profile: +-tau_max must lie inside the torque signals' DBC range, or the
-    DBC, not the configured actuator limit, would clamp the torque (DbcError naming both)."""
-    torque = codec["TORQUE_COMMAND"]
-    for joint, limit in enumerate(cfg.law.tau_max, 1):
-        torque.require_inside(f"TorqueCmd_Joint{joint}", -limit, limit,
-                              f"the actuator limit +-tau_max[{joint - 1}]")
 
 
 def load_controller_config(path: str | Path | None) -> ControllerConfig:

@@ -25,7 +25,7 @@ import can
 import numpy as np
 
 from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
-from controller.config import ControllerConfig, check_limits_inside_dbc
+from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.feedback_clock import FeedbackClock
 from controller.hardware import ControllerHardware
@@ -33,7 +33,7 @@ from controller.laws import Workspace, by_wire_id, check_law_tables, registry, w
 from controller.supervisor import Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
-from uwarm_common.frames import ControllerStatus
+from uwarm_common.frames import ControllerStatus, check_torque_limits
 from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
 from uwarm_common.runlog import (
     PARTIAL_SUFFIX,
@@ -119,7 +119,7 @@ class ControllerNode:
         check_protocol(codec)
         if hardware is None:
             check_profile_choice(codec, frame_key is not None)
-            check_limits_inside_dbc(cfg, codec)
+            check_torque_limits(codec, cfg.law.tau_max)
         check_law_tables(codec)
         self.cfg = cfg
         self.clock = clock

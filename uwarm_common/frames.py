@@ -125,6 +125,15 @@ class FeedbackFrames:
         fb.lagging = values[self.i_lagging] != 0
 
 
+def check_torque_limits(codec: Codec, tau_max: tuple[float, float]) -> None:
+    """The DBC profile: +-tau_max must lie inside the torque signals' DBC range, or the
+    DBC, not the configured actuator limit, would clamp the torque (DbcError naming both)."""
+    m = codec["TORQUE_COMMAND"]
+    for joint, limit in enumerate(tau_max, 1):
+        m.require_inside(f"TorqueCmd_Joint{joint}", -limit, limit,
+                         f"the actuator limit +-tau_max[{joint - 1}]")
+
+
 class TorqueFrames:
     def __init__(self, codec: Codec, bound: bool = False, key: bytes | None = None) -> None:
         self.message = m = codec["TORQUE_COMMAND"]

@@ -209,3 +209,30 @@ def test_a_real_full_disk_loses_no_summary(tmp_path) -> None:
         assert out is not None and len(out.read_text().splitlines()) > 4000
     lines = [line for line in r.stderr.splitlines() if line.startswith("error: ")]
     assert lines and all("disk full" in line for line in lines)
+
+
+def test_the_survivor_writes_the_summary_the_inner_launcher_could_not(tmp_path, capsys) -> None:
+    from uwarm_hil.survivor import write_if_missing
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "controller_summary.json").write_text(json.dumps(
+        {"final_state": "READY", "fault": "NONE", "stop_reason": "stopped by signal",
+         "cycles": 1234, "save_errors": [], "events": []}))
+    log = RecordLog(("a", "b"), run / f"plant_trace{PARTIAL_SUFFIX}")  # a plant killed
+    log.append(Row(1.0, 2.0))
+    log.close()
+    (run / "bus.log.tmp").write_text("cut short")
+    written = write_if_missing(run, 137, started=0.0)
+    assert written
+    s = json.loads((run / "summary.json").read_text())
+    assert s["ok"] is False and s["launcher_exit"] == 137
+    assert "killed by SIGKILL, exit 137" in s["problems"][0]
+    assert "plant_trace.csv: a node did not save its log (recovered from " \
+           f"plant_trace{PARTIAL_SUFFIX})" in s["problems"]
+    assert "no plant_summary.json (see plant.log)" in s["problems"]
+    assert s["nodes"]["controller"]["cycles"] == 1234
+    assert (run / "plant_trace.csv").exists() and not list(run.glob("*.tmp"))
+    assert "summary.json written from the nodes' summaries" in capsys.readouterr().err
+    # a summary the inner launcher wrote itself is left alone
+    assert not write_if_missing(run, 0, started=0.0)
