@@ -40,7 +40,7 @@ class LawParams:
         "alpha": Range(0.0, 100.0, unit="rad/s"),
         "phi": Range(0.0, 100.0, low_open=True, unit="rad/s"),
         "kfuzz_fixed": Range(0.0, 1.0),
-        "tau_max": Range(0.0, 1e4, low_open=True, unit="N m"),
+        "tau_max": Range(0.0, 1e6, low_open=True, unit="N m"),  # the DBC range caps it
         "integral_limit": Range(0.0, 1e3, low_open=True, unit="rad s"),
         "sdot_filter_tau": Range(0.0, 10.0, unit="s"),
         "eta": Range(0.0, 1e6, unit="rad/s^2"),

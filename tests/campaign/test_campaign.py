@@ -68,7 +68,7 @@ def test_a_scenario_depends_only_on_seed_and_index(spec_file: Path) -> None:
     ("[plant]\nm1 = {dist = \"uniform\", low = 1.3, high = 0.7}", "low must be < high"),
     ("[bus]\ndrop_rate = 2.0", "outside the allowed range"),
     ("[law]\nlaw = \"pid\"", "unknown law 'pid'"),
-    ("[campaign]\nn = 0", "n >= 1"),
+    ("[campaign]\nn = 0", "n = 0: expected 1.."),
     ("[sea]\nx = 1", "unknown section [sea]"),
     ("[plant]\nm1 = {dist = \"beta\", low = 0, high = 1}", "dist = 'beta'"),
 ])
