@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
 from uwarm_common.arm_model import ArmParams
-from uwarm_common.config import build, load_toml, require
+from uwarm_common.config import Bounds, Range, build, check_bounds, load_toml, require
 from uwarm_common.timing import RealtimeConfig
+
+MAX_DURATION_S = 30 * 24 * 3600.0  # as the --duration flags (uwarm_common.cli_support)
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,29 @@ class ControllerConfig:
     dbc: str = ""  # empty: the packaged dbc/uwarm.dbc
     key_file: str = ""  # operator-command key (AES-128, not group/world-readable); "" = none
 
+    # every numeric key: finite and in range (checked before any bus is opened, by the
+    # node and by the launcher's pre-check alike)
+    BOUNDS: ClassVar[Bounds] = {
+        "rate_hz": Range(10.0, 10000.0, unit="Hz"),
+        "velocity_bandwidth_hz": Range(0.0, 5000.0, low_open=True, unit="Hz"),
+        "velocity_start_bandwidth_hz": Range(0.0, 5000.0, unit="Hz"),
+        "velocity_start_s": Range(0.0, 3600.0, low_open=True, unit="s"),
+        "command_latency_us": Range(0.0, 1e6, unit="us"),
+        "feedback_timeout_periods": Range(1, 1000, unit="periods"),
+        "crc_error_limit": Range(1, 1000),
+        "counter_max_delta": Range(1, 14),
+        "phase_target_us": Range(0.0, 1e5, unit="us"),
+        "status_period_ms": Range(1, 60000, unit="ms"),
+        "duration_s": Range(0.0, MAX_DURATION_S, unit="s"),
+        "stall_limit_ms": Range(0.0, 60000.0, unit="ms"),  # 0: off
+        "max_tracking_error_rad": Range(0.0, 10.0, unit="rad"),  # 0: off
+        "max_approach_s": Range(0.0, 3600.0, unit="s"),
+        "max_saturation_ms": Range(0.0, 60000.0, unit="ms"),  # 0: off
+        "resume_gap_periods": Range(1, 1000, unit="periods"),
+        "resume_ramp_ms": Range(0.0, 10000.0, unit="ms"),
+        "plant_lag_limit_per_s": Range(0.0, 10000.0),  # 0: off
+    }
+
     def __post_init__(self) -> None:
         require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")
         require(self.velocity_bandwidth_hz > 0, "velocity_bandwidth_hz must be > 0")
@@ -78,17 +103,11 @@ class ControllerConfig:
         require(self.velocity_estimator in ("alpha_beta", "model"),
                 f"velocity_estimator = {self.velocity_estimator!r}: expected alpha_beta or model")
         require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")
-        for name in ("stall_limit_ms", "max_tracking_error_rad", "max_saturation_ms",
-                     "max_approach_s",
-                     "resume_ramp_ms", "plant_lag_limit_per_s"):
-            value = getattr(self, name)
-            require(isinstance(value, int | float) and math.isfinite(value) and value >= 0,
-                    f"{name} = {value}: expected a finite number >= 0 (0 = off)")
-        require(self.resume_gap_periods >= 1, "resume_gap_periods must be >= 1")
         require(self.crc_error_limit >= 1, "crc_error_limit must be >= 1")
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
         require(self.duration_s >= 0, "duration_s must be >= 0")
+        check_bounds(self, self.BOUNDS)
 
     @property
     def period(self) -> float:

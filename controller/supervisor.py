@@ -32,6 +32,10 @@ from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 # after ENABLE, the plant's watchdog bit must clear within this many cycles (its first
 # frames may predate our first enabled torque); a plant that stays tripped is a fault
 ARM_CYCLES = 50
+# The events log keeps every state change (up to this many) whatever else happens: a
+# refusal flood has its own, smaller share of the log and is counted beyond it.
+STATE_EVENTS_KEPT = 1000
+REFUSAL_EVENTS_KEPT = 100
 
 
 class Supervisor:
@@ -47,16 +51,21 @@ class Supervisor:
         self.refusals = [0] * len(Refusal)
         self.activated = False  # set on entering ACTIVE; the owner resets the law, clears it
         self.law_changed = False  # likewise after SELECT_LAW
-        self.events: list[dict[str, Any]] = []  # state changes and refusals (rare)
+        self.events: list[dict[str, Any]] = []  # state changes and refusals, in order
+        self.events_kept = {"state": 0, "refusal": 0}
+        self.events_not_logged = {"state": 0, "refusal": 0}  # beyond each share: counted
         self.now = 0  # time stamp for events, set by the owner
         self._auto_enabled = False
-        self._plant_armed = False
-        self._tripped_cycles = 0  # the plant's watchdog was seen clear since activation
+        self._plant_armed = False  # the plant's watchdog was seen clear since activation
         self._tripped_cycles = 0  # cycles ACTIVE with the plant's watchdog never clear
 
     # ------------------------------------------------------------------ transitions
-    def _event(self, what: str) -> None:
-        if len(self.events) < 1000:
+    def _event(self, what: str, kind: str = "state") -> None:
+        if self.events_kept[kind] >= (REFUSAL_EVENTS_KEPT if kind == "refusal"
+                                      else STATE_EVENTS_KEPT):
+            self.events_not_logged[kind] += 1
+        else:
+            self.events_kept[kind] += 1
             self.events.append({"t_ns": self.now, "event": what, "state": self.state.name,
                                 "fault": self.fault.name})
 
@@ -68,6 +77,7 @@ class Supervisor:
     def _activate(self) -> None:
         self.fault = FaultReason.NONE
         self._plant_armed = False
+        self._tripped_cycles = 0
         self.activated = True
         self._set(State.ACTIVE)
 
@@ -75,7 +85,7 @@ class Supervisor:
         self.last_refusal = why
         self.refusals[why] += 1
         name = OpCommand(command).name if command in OpCommand._value2member_map_ else command
-        self._event(f"refused {name}: {why.name}")
+        self._event(f"refused {name}: {why.name}", "refusal")
         return why
 
     def refused_before(self, command: int, why: Refusal) -> None:

@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 
@@ -29,7 +29,7 @@ from plant_emulator.lag import LagRecord
 from plant_emulator.node_base import NAN, LockstepFace, PlantNodeBase
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec
-from uwarm_common.config import require, to_dict
+from uwarm_common.config import Bounds, Range, check_bounds, require, to_dict
 from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
 from uwarm_common.protocol import OpCommand, check_protocol
 from uwarm_common.runlog import FrameBytes, fill_frame_bytes
@@ -59,11 +59,19 @@ class PlantNodeConfig:
     dbc: str = ""
     key_file: str = ""  # operator-command key for the e-stop RESET; "" = unauthenticated
 
+    BOUNDS: ClassVar[Bounds] = {
+        "watchdog_ms": Range(0.0, 1000.0, low_open=True, unit="ms"),
+        "lag_freeze_ms": Range(1.0, 1000.0, unit="ms"),
+        "handshake_ms": Range(0.0, 10000.0, low_open=True, unit="ms"),
+        "lockstep_resend_ms": Range(0.0, 1e6, low_open=True, unit="ms"),
+        "duration_s": Range(0.0, 30 * 24 * 3600.0, unit="s"),
+        "status_period_ms": Range(1, 60000, unit="ms"),
+        "counter_max_delta": Range(1, 14),
+    }
+
     def __post_init__(self) -> None:
         require(math.isfinite(self.watchdog_ms) and 0 < self.watchdog_ms <= 1000,
                 f"watchdog_ms = {self.watchdog_ms}: expected 0 < watchdog_ms <= 1000")
-        require(math.isfinite(self.lag_freeze_ms) and 1 <= self.lag_freeze_ms <= 1000,
-                f"lag_freeze_ms = {self.lag_freeze_ms}: expected 1 <= lag_freeze_ms <= 1000")
         require(math.isfinite(self.handshake_ms) and 0 < self.handshake_ms <= 10000,
                 f"handshake_ms = {self.handshake_ms}: expected 0 < handshake_ms <= 10000")
         require(math.isfinite(self.lockstep_resend_ms) and self.lockstep_resend_ms > 0,
@@ -72,6 +80,7 @@ class PlantNodeConfig:
                 f"duration_s = {self.duration_s}: expected a finite number >= 0")
         require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
         require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
+        check_bounds(self, self.BOUNDS)
 
 
 
@@ -202,10 +211,11 @@ class PlantNode(PlantNodeBase):
             self.rejected = 0
 
     def skipped(self, periods: int) -> None:
-        """Substeps whose deadlines passed.  Less than a period: integrated with the torque
-        held (the arm's time stays locked to the wall clock, as a drive holds its torque).
-        ``lag_freeze_ms`` or more: whole periods not simulated — the emulator stalled (the host, a signal), not the
-        arm, and integrating them open-loop would move the arm while nobody could see it.
+        """Substeps whose deadlines passed.  A short miss: integrated with the torque held
+        (the arm's time stays locked to the wall clock, as a drive holds its torque).
+        ``lag_freeze_ms`` or more: whole periods not simulated — the emulator stalled (the
+        host, a signal), not the arm, and integrating them open-loop would move the arm
+        while nobody could see it.
         They are counted, the watchdog does not count them, and the next frame says so
         (its lagging flag)."""
         whole = periods // self.substeps

@@ -44,10 +44,10 @@ def _start(run: Path, controller_extra: list[str]) -> tuple[subprocess.Popen[byt
     run.mkdir(exist_ok=True)
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *BUS, "--enable-on-start", "--run-dir",
                              str(run / "c"), *controller_extra],
-                            stdout=subprocess.DEVNULL, stderr=open(run / "controller.log", "wb"))
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *BUS, "--run-dir",
                               str(run / "p")],
-                             stdout=subprocess.DEVNULL, stderr=open(run / "plant.log", "wb"))
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return ctrl, plant
 
 
