@@ -52,8 +52,11 @@ class ControllerConfig:
     # a torque at its limit for longer than this -> FAULT SATURATION_LIMIT
     max_saturation_ms: float = 50.0
     # after more than this many plant periods between two samples the law re-seeds
-    # (velocity estimate, integrators, filters) and its torque ramps up over resume_ramp_ms
-    resume_gap_periods: int = 3
+    # (velocity estimate, integrators, filters) and its torque ramps up over resume_ramp_ms.
+    # Shorter gaps the estimate bridges (the feedback clock counts their periods); at 3 the
+    # 10 s demo re-seeded 77 times at load 3 and its TV went from 30 to 413 N m/s.  20: the
+    # plant's own watchdog, beyond which a real drive has zeroed the torque anyway.
+    resume_gap_periods: int = 20
     resume_ramp_ms: float = 20.0
     # lagging frames (the emulator stalled for its lag_freeze_ms, 5, or more and did not
     # simulate it) per second -> FAULT PLANT_LAGGING
