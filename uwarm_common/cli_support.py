@@ -115,10 +115,20 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
     parser.add_argument("--no-realtime", action="store_true",
                         help="do not ask for SCHED_FIFO, mlockall, gc freeze")
     parser.add_argument("--run-dir", help="write the logs and the summary here on exit")
-    parser.add_argument("--fd-key-file", metavar="FILE",
-                        help="with --fd (DBC profile): the secured CAN FD profile's AES-128 key "
-                             "(16 bytes or 32 hex digits, mode 600; default $UWARM_FD_KEY_FILE)"
-                             ": the 1 kHz frames carry a freshness value and a truncated CMAC")
+    parser.add_argument("--fd-key-file", "--frame-key-file", dest="fd_key_file",
+                        metavar="FILE",
+                        help="with --fd or --secured-classic (DBC profile): the secured "
+                             "profile's AES-128 key (16 bytes or 32 hex digits, mode 600; "
+                             "default $UWARM_FD_KEY_FILE): the 1 kHz frames carry a freshness "
+                             "value and a truncated CMAC")
+    add_secured_classic_argument(parser)
+
+
+def add_secured_classic_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--secured-classic", action="store_true",
+                        help="the secured classic CAN profile (dbc/uwarm_classic_secoc.dbc, "
+                             "needs --frame-key-file): TORQUE_COMMAND carries a 4-bit "
+                             "truncated freshness and a 24-bit CMAC in its 8 bytes")
 
 
 def role_overrides(args: argparse.Namespace) -> dict[str, object]:
@@ -143,22 +153,43 @@ def secured_profile(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "fd", False)) and getattr(args, "profile", "dbc") == "dbc"
 
 
-def profile_dbc(args: argparse.Namespace, dbc: str) -> str:
-    """The DBC a DBC-profile node uses, checked against --fd (and the key read) before any bus
-    is opened: --fd defaults to the secured DBC and needs its key; a secured DBC needs --fd."""
-    from uwarm_common.secured import FD_DBC_PATH, check_profile_choice, frame_key
+def secured_classic(args: argparse.Namespace) -> bool:
+    """``--secured-classic`` on the DBC profile (dbc/uwarm_classic_secoc.dbc, a key)."""
+    return bool(getattr(args, "secured_classic", False)) \
+        and getattr(args, "profile", "dbc") == "dbc"
 
-    fd = secured_profile(args)
-    if getattr(args, "fd_key_file", None) and not fd:
+
+def secured_dbc_path(args: argparse.Namespace) -> str:
+    """The DBC a secured profile flag selects ("" for the classic unsecured profile)."""
+    from uwarm_common.secured import CLASSIC_DBC_PATH, FD_DBC_PATH
+
+    if secured_profile(args):
+        return str(FD_DBC_PATH)
+    return str(CLASSIC_DBC_PATH) if secured_classic(args) else ""
+
+
+def profile_dbc(args: argparse.Namespace, dbc: str) -> str:
+    """The DBC a DBC-profile node uses, checked against --fd / --secured-classic (and the key
+    read) before any bus is opened: each flag defaults to its secured DBC and needs the key; a
+    secured DBC needs its flag."""
+    from uwarm_common.secured import check_profile_choice, frame_key
+
+    fd, classic = secured_profile(args), secured_classic(args)
+    if getattr(args, "fd_key_file", None) and not (fd or classic):
         raise ConfigError("--fd-key-file is the secured CAN FD profile's key: add --fd (DBC "
-                          "profile only)")
+                          "profile only; or --secured-classic)")
     if getattr(args, "profile", "dbc") != "dbc":
+        if getattr(args, "secured_classic", False):
+            raise ConfigError("--secured-classic is a DBC-profile option (not --profile "
+                              f"{args.profile})")
         return dbc
-    path = dbc or (str(FD_DBC_PATH) if fd else "")
-    if fd:
-        frame_key(args.fd_key_file)
+    if fd and classic:
+        raise ConfigError("--fd and --secured-classic are two profiles: give one")
+    path = dbc or secured_dbc_path(args)
+    if fd or classic:
+        frame_key(args.fd_key_file, "--fd" if fd else "--secured-classic")
     if path:
-        check_profile_choice(load_codec(path), fd)
+        check_profile_choice(load_codec(path), fd, classic)
     return path
 
 
@@ -166,7 +197,9 @@ def node_frame_key(args: argparse.Namespace) -> bytes | None:
     """The secured profile's key for a node (None: the classic profile)."""
     from uwarm_common.secured import frame_key
 
-    return frame_key(args.fd_key_file) if secured_profile(args) else None
+    if not (secured_profile(args) or secured_classic(args)):
+        return None
+    return frame_key(args.fd_key_file, "--fd" if secured_profile(args) else "--secured-classic")
 
 
 def check_limit(name: str, value: float, low: float, high: float, unit: str,

@@ -11,7 +11,11 @@ from __future__ import annotations
 
 from uwarm_common.codec import Codec, Transmitter
 from uwarm_common.protocol import bound_transmitter
-from uwarm_common.secured import SecuredTransmitter, node_clock_us
+from uwarm_common.secured import (
+    ClassicSecuredTransmitter,
+    SecuredTransmitter,
+    cyclic_transmitter,
+)
 
 
 class JointFeedback:
@@ -87,12 +91,12 @@ class PlantStatus:
         self.rejected = 0
 
 
-def _cyclic_transmitter(codec: Codec, name: str, bound: bool,
-                        key: bytes | None) -> Transmitter | SecuredTransmitter:
-    """A 1 kHz stream's sender: secured (``key``: freshness + MAC, the secured CAN FD profile),
-    freshness-bound, or plain E2E."""
+def _cyclic_transmitter(codec: Codec, name: str, bound: bool, key: bytes | None
+                        ) -> Transmitter | SecuredTransmitter | ClassicSecuredTransmitter:
+    """A 1 kHz stream's sender: secured (``key`` and a MAC in the DBC: freshness + MAC, the
+    secured CAN FD or classic profile), freshness-bound, or plain E2E."""
     if key is not None:
-        return SecuredTransmitter(codec[name], key, clock_us=node_clock_us)
+        return cyclic_transmitter(codec, name, key)
     return bound_transmitter(codec, name) if bound else Transmitter(codec[name])
 
 
@@ -243,8 +247,9 @@ class PlantStatusFrames:
         return self.tx.pack()
 
 
-def _at(tx: Transmitter | SecuredTransmitter, codec: Codec, counter: int,
-        freshness: int | None) -> Transmitter | SecuredTransmitter:
+def _at(tx: Transmitter | SecuredTransmitter | ClassicSecuredTransmitter, codec: Codec,
+        counter: int, freshness: int | None
+        ) -> Transmitter | SecuredTransmitter | ClassicSecuredTransmitter:
     """A transmitter about to send ``counter`` (or the full ``freshness`` of a bound stream)."""
     if freshness is not None:
         return bound_transmitter(codec, tx.codec.name, freshness)

@@ -30,29 +30,58 @@ from collections.abc import Callable
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
-from uwarm_common.codec import Codec, DbcError, MessageCodec, Receiver, Status
+from uwarm_common.codec import Codec, DbcError, MessageCodec, Receiver, Status, Transmitter
 from uwarm_common.data_files import data_path
-from uwarm_common.protocol import bound_receiver
+from uwarm_common.protocol import bound_receiver, bound_transmitter, epoch_bits
 from uwarm_common.secoc import MAC_BYTES, KeyFileError, load_key
 
 FV_MOD = 1 << 32
 HALF = 1 << 31
 
 
+MIN_MAC_BITS = 24  # SecOC profile 1's truncated MAC; shorter is guessable within a run
+
+
+class SecuredLayout:
+    """Where a secured frame keeps its freshness and MAC, read from the DBC.
+
+    CAN FD profile: ``*_Freshness`` (32 bits, the low half of the freshness value) and then
+    ``*_MAC`` (32 bits) as the frame's last 8 bytes.  Classic profile (no ``*_Freshness``):
+    the alive counter is the truncated freshness value and ``*_MAC`` (>= 24 bits, whole
+    bytes) ends the frame.  The MAC covers everything between the CRC byte and itself."""
+
+    def __init__(self, codec: MessageCodec) -> None:
+        prefix = codec.signal_names[codec.counter_index].rsplit("_", 1)[0]  # "TorqueCmd"
+        self.i_mac = codec.index(f"{prefix}_MAC")
+        mac = codec.signals[self.i_mac]
+        if mac.signed or mac.length % 8 or mac.length < MIN_MAC_BITS or mac.start % 8 \
+                or mac.start + mac.length != 8 * codec.length or mac.length > 8 * MAC_BYTES:
+            raise DbcError(f"{codec.name}: {prefix}_MAC must be unsigned, {MIN_MAC_BITS} to "
+                           f"{8 * MAC_BYTES} bits in whole bytes, and end the frame")
+        self.mac_at, self.mac_bytes = mac.start // 8, mac.length // 8
+        self.classic = f"{prefix}_Freshness" not in codec.signal_names
+        if self.classic:
+            self.i_fv, self.fv_bits = codec.counter_index, codec.counter_width
+            return
+        self.i_fv = codec.index(f"{prefix}_Freshness")
+        fv = codec.signals[self.i_fv]
+        self.fv_bits = fv.length
+        if (fv.length, mac.length, fv.signed) != (32, 32, False) or fv.start + 32 != mac.start:
+            raise DbcError(f"{codec.name}: the secured CAN FD profile needs {prefix}_Freshness "
+                           f"(32 bits) and then {prefix}_MAC (32 bits) as the frame's last "
+                           "8 bytes")
+
+
 def _secured_layout(codec: MessageCodec) -> tuple[int, int, int]:
-    prefix = codec.signal_names[codec.counter_index].rsplit("_", 1)[0]  # "TorqueCmd"
-    i_fv, i_mac = codec.indices(f"{prefix}_Freshness", f"{prefix}_MAC")
-    fv, mac = codec.signals[i_fv], codec.signals[i_mac]
-    if (fv.length, mac.length, mac.start % 8, fv.signed, mac.signed) != (32, 32, 0, False,
-                                                                         False) \
-            or mac.start + 32 != 8 * codec.length or fv.start + 32 != mac.start:
-        raise DbcError(f"{codec.name}: the secured profile needs {prefix}_Freshness (32 bits) "
-                       f"and then {prefix}_MAC (32 bits) as the frame's last 8 bytes")
-    return i_fv, i_mac, mac.start // 8
+    layout = SecuredLayout(codec)
+    if layout.classic:
+        raise DbcError(f"{codec.name}: the secured CAN FD profile needs a *_Freshness signal")
+    return layout.i_fv, layout.i_mac, layout.mac_at
 
 
 SECURED_MESSAGES = ("TORQUE_COMMAND", "ENCODER_FEEDBACK")
 FD_DBC_PATH = data_path("uwarm_fd_secoc.dbc")  # package data; in the repo a symlink
+CLASSIC_DBC_PATH = data_path("uwarm_classic_secoc.dbc")
 FRAME_KEY_ENV = "UWARM_FD_KEY_FILE"
 
 
@@ -65,10 +94,34 @@ def check_secured_profile(codec: Codec) -> None:
         _secured_layout(m)
 
 
+def check_secured_classic_profile(codec: Codec) -> None:
+    """The secured classic DBC: TORQUE_COMMAND is a classic frame whose alive counter is the
+    truncated freshness, ending in a MAC of at least 24 bits (SecOC profile 1), and bound to
+    the epoch CtrlChallenge_TorqueEpoch publishes (the freshness bits above the counter)."""
+    m = codec["TORQUE_COMMAND"]
+    if m.is_fd:
+        raise DbcError(f"{codec.path}: the secured classic profile's TORQUE_COMMAND is a CAN FD "
+                       "frame")
+    if not SecuredLayout(m).classic:
+        raise DbcError(f"{codec.path}: TORQUE_COMMAND: the secured classic profile's truncated "
+                       "freshness is the alive counter (no *_Freshness signal)")
+    if epoch_bits(codec, "TORQUE_COMMAND") < 16:
+        raise DbcError(f"{codec.path}: CtrlChallenge_TorqueEpoch: the secured classic profile "
+                       "needs at least 16 epoch bits (the freshness bits a receiver syncs on)")
+    for name in SECURED_MESSAGES:
+        if codec[name].is_fd:
+            raise DbcError(f"{codec.path}: {name} is a CAN FD frame in the classic profile")
+
+
 def node_clock_us() -> int:
     """The nodes' freshness clock: CLOCK_REALTIME in microseconds (the same in every process
     of one host; separate ECUs need synchronised clocks)."""
     return time.time_ns() // 1000
+
+
+def node_clock_ms() -> int:
+    """The secured classic profile's clock: the same, in milliseconds (one frame slot)."""
+    return time.time_ns() // 1_000_000
 
 
 def is_secured(codec: Codec) -> bool:
@@ -76,9 +129,34 @@ def is_secured(codec: Codec) -> bool:
     return any(codec[name].is_fd for name in SECURED_MESSAGES)
 
 
-def check_profile_choice(codec: Codec, fd: bool) -> None:
-    """``--fd`` and the DBC agree: --fd needs the secured DBC, the secured DBC needs --fd."""
-    secured = is_secured(codec)
+def is_secured_classic(codec: Codec) -> bool:
+    """The DBC's TORQUE_COMMAND is a classic frame with a MAC: the secured classic profile."""
+    m = codec["TORQUE_COMMAND"]
+    return not m.is_fd and "TorqueCmd_MAC" in m.signal_names
+
+
+def is_mac_stream(m: MessageCodec) -> bool:
+    """This cyclic message carries a MAC in its DBC (a secured stream when keyed)."""
+    prefix = m.signal_names[m.counter_index].rsplit("_", 1)[0]
+    return f"{prefix}_MAC" in m.signal_names
+
+
+def check_profile_choice(codec: Codec, fd: bool, classic: bool | None = None) -> None:
+    """The profile flags and the DBC agree.  ``fd``: --fd (the nodes: a key is given);
+    ``classic``: --secured-classic; None: whichever secured profile the DBC is (the nodes'
+    check, the flags were checked by the CLI)."""
+    secured, secured_classic = is_secured(codec), is_secured_classic(codec)
+    if classic is None:
+        if fd and not (secured or secured_classic):
+            raise DbcError(f"{codec.path}: a frame key is given, but this DBC's TORQUE_COMMAND "
+                           "carries no MAC (use dbc/uwarm_fd_secoc.dbc or "
+                           "dbc/uwarm_classic_secoc.dbc)")
+        if not fd and (secured or secured_classic):
+            raise DbcError(f"{codec.path}: this DBC is a secured profile, but no frame key is "
+                           "given")
+        fd, classic = fd and secured, fd and secured_classic
+    if fd and classic:
+        raise DbcError("--fd and --secured-classic are two profiles: give one")
     if fd and not secured:
         raise DbcError(f"{codec.path}: --fd runs the secured CAN FD profile, but this DBC's "
                        "TORQUE_COMMAND is a classic frame (use dbc/uwarm_fd_secoc.dbc, or "
@@ -86,38 +164,73 @@ def check_profile_choice(codec: Codec, fd: bool) -> None:
     if secured and not fd:
         raise DbcError(f"{codec.path}: this DBC is the secured CAN FD profile: give --fd "
                        "(and a key: --fd-key-file)")
+    if classic and not secured_classic:
+        raise DbcError(f"{codec.path}: --secured-classic runs the secured classic profile, but "
+                       "this DBC's TORQUE_COMMAND carries no MAC (use "
+                       "dbc/uwarm_classic_secoc.dbc, or leave --dbc out)")
+    if secured_classic and not classic:
+        raise DbcError(f"{codec.path}: this DBC is the secured classic profile: give "
+                       "--secured-classic (and a key: --frame-key-file)")
     if secured:
         check_secured_profile(codec)
+    if secured_classic:
+        check_secured_classic_profile(codec)
 
 
-def frame_key(configured: str | None) -> bytes:
-    """The secured profile's key: ``--fd-key-file``, else $UWARM_FD_KEY_FILE; there is no
-    secured profile without one."""
+def frame_key(configured: str | None, profile: str = "--fd") -> bytes:
+    """The secured profile's key: ``--frame-key-file`` (alias ``--fd-key-file``), else
+    $UWARM_FD_KEY_FILE; there is no secured profile without one."""
     path = configured or os.environ.get(FRAME_KEY_ENV, "")
     if not path:
-        raise KeyFileError(f"--fd: the secured CAN FD profile needs a key: --fd-key-file FILE "
+        what = "secured CAN FD" if profile == "--fd" else "secured classic"
+        raise KeyFileError(f"{profile}: the {what} profile needs a key: --fd-key-file FILE "
                            f"or ${FRAME_KEY_ENV} (16 bytes or 32 hex digits, mode 600)")
     return load_key(path)
 
 
 def cyclic_receiver(codec: Codec, name: str, max_delta: int, key: bytes | None,
-                    sync_gap_ns: int | None = None) -> Receiver | SecuredReceiver:
-    """A node's receiver of the peer's 1 kHz stream: freshness-bound classic (no key), or
-    secured with the nodes' clock freshness (key)."""
-    if key is None:
+                    sync_gap_ns: int | None = None
+                    ) -> Receiver | SecuredReceiver | ClassicSecuredReceiver:
+    """A node's receiver of the peer's 1 kHz stream: freshness-bound classic (no key, or a
+    message without a MAC in the secured classic DBC), secured CAN FD with the nodes' clock
+    freshness, or secured classic (truncated freshness, synced on the epoch)."""
+    m = codec[name]
+    if key is None or not is_mac_stream(m):
         return bound_receiver(codec, name, max_delta, sync_gap_ns=sync_gap_ns)
-    return SecuredReceiver(codec[name], key, max_delta, clock_us=node_clock_us)
+    if not m.is_fd:
+        return ClassicSecuredReceiver(m, key, epoch_bits(codec, name), max_delta,
+                                      clock_ms=node_clock_ms, sync_gap_ns=sync_gap_ns)
+    return SecuredReceiver(m, key, max_delta, clock_us=node_clock_us)
+
+
+def cyclic_transmitter(codec: Codec, name: str, key: bytes | None
+                       ) -> Transmitter | SecuredTransmitter | ClassicSecuredTransmitter:
+    """The matching sender of a node's own 1 kHz stream (``key``: secured where the DBC gives
+    the message a MAC)."""
+    m = codec[name]
+    if key is None or not is_mac_stream(m):
+        return bound_transmitter(codec, name)
+    if not m.is_fd:
+        return ClassicSecuredTransmitter(m, key, epoch_bits(codec, name), clock_ms=node_clock_ms)
+    return SecuredTransmitter(m, key, clock_us=node_clock_us)
 
 
 class _Mac:
-    def __init__(self, key: bytes, data_id: int) -> None:
+    """AES-128-CMAC(key, data ID (2 bytes LE) | the freshness bits not on the wire
+    (``high_bytes``, LE) | the frame's authenticated bytes), truncated to ``mac_bytes``."""
+
+    def __init__(self, key: bytes, data_id: int, high_bytes: int = 4,
+                 mac_bytes: int = MAC_BYTES) -> None:
         self._base = CMAC(algorithms.AES(key))
         self._base.update(data_id.to_bytes(2, "little"))
+        self._high_mask = (1 << (8 * high_bytes)) - 1
+        self.high_bytes, self.mac_bytes = high_bytes, mac_bytes
 
     def tag(self, high: int, authenticated: bytes | bytearray | memoryview) -> bytes:
         c = self._base.copy()
-        c.update((high & 0xFFFFFFFF).to_bytes(4, "little") + bytes(authenticated))
-        return c.finalize()[:MAC_BYTES]
+        c.update((high & self._high_mask).to_bytes(self.high_bytes, "little")
+                 + bytes(authenticated))
+        return c.finalize()[:self.mac_bytes]
 
 
 class SecuredTransmitter:
@@ -219,3 +332,117 @@ class SecuredReceiver:
                 return Status.COUNTER_JUMP
             self.lost += delta - 1
         return Status.OK
+
+
+CLASSIC_HIGH_BYTES = 8  # the 64-bit freshness value above the counter: never wraps in a run
+
+
+def _nearest(reference: int, low: int, bits: int) -> int:
+    """The value nearest ``reference`` whose low ``bits`` are ``low``."""
+    half = 1 << (bits - 1)
+    return reference + ((low - reference + half) % (1 << bits) - half)
+
+
+class ClassicSecuredTransmitter(Transmitter):
+    """The secured classic profile's sender: a freshness-bound stream (the alive counter is
+    the low bits of the freshness value, the epoch above it published in the challenge frame
+    and bound into the CRC) whose frames also end in a truncated CMAC over the whole 64-bit
+    freshness value.  The value starts at the sender's clock in milliseconds (``clock_ms``)
+    and counts frames, so it never wraps and a new session's values lie above an old one's
+    (for a real-time sender, which sends at most one frame per ms)."""
+
+    def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int,
+                 freshness: int | None = None, clock_ms: Callable[[], int] | None = None
+                 ) -> None:
+        layout = SecuredLayout(codec)
+        if not layout.classic:
+            raise DbcError(f"{codec.name}: not a secured classic frame")
+        if freshness is None:
+            freshness = clock_ms() if clock_ms is not None else \
+                int.from_bytes(os.urandom(4), "little")
+        super().__init__(codec, freshness=freshness, epoch_bits=epoch_bits)
+        self.i_mac, self.mac_at = layout.i_mac, layout.mac_at
+        self.full = freshness  # the next frame's 64-bit freshness value
+        self._epoch_mask = (1 << epoch_bits) - 1
+        self._mac = _Mac(key, codec.data_id, CLASSIC_HIGH_BYTES, layout.mac_bytes)
+
+    @property
+    def epoch(self) -> int:
+        return (self.full >> self.codec.counter_width) & self._epoch_mask
+
+    def pack(self) -> bytearray:
+        codec, v = self.codec, self.values
+        full = self.full
+        self.full = full + 1
+        epoch = (full >> codec.counter_width) & self._epoch_mask
+        if epoch != self._epoch:
+            self._epoch, self._seed = epoch, codec.crc_seed(epoch)
+        v[codec.counter_index] = full & (codec.counter_modulus - 1)
+        v[self.i_mac] = 0
+        codec.encode(v, self.buffer, self._seed)  # lays the frame out; again with the MAC
+        tag = self._mac.tag(full >> codec.counter_width,
+                            memoryview(self.buffer)[1:self.mac_at])
+        v[self.i_mac] = int.from_bytes(tag, "little")
+        codec.encode(v, self.buffer, self._seed)
+        self.counter = (self.full & (codec.counter_modulus - 1))
+        self.freshness = self.full & self._fv_mask
+        return self.buffer
+
+
+class ClassicSecuredReceiver(Receiver):
+    """The secured classic profile's receiver: the bound receiver's freshness tracking (sync
+    on the published epoch, counter steps up to ``max_delta``, REPLAYED/STALE, the guess after
+    a silence), where every candidate freshness must also verify the MAC over its full 64-bit
+    value (BAD_MAC otherwise).  The bits above the epoch come from the last accepted value, or
+    at the first frame from this receiver's clock (``clock_ms``: the sender started its value
+    at its own clock; within +-2^19 frames, 8.7 min).  Unlike the unkeyed bound stream it never
+    drops its anchor after refused frames: a run of forged frames cannot make it re-sync on a
+    forged epoch.  A real-time receiver (``sync_gap_ns`` not 0) also refuses a value more than
+    ``ahead_ms`` ahead of its clock (a lockstep recording that ran ahead of time)."""
+
+    def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int, max_delta: int = 3,
+                 clock_ms: Callable[[], int] | None = None, sync_gap_ns: int | None = None,
+                 ahead_ms: int = 1000) -> None:
+        layout = SecuredLayout(codec)
+        if not layout.classic:
+            raise DbcError(f"{codec.name}: not a secured classic frame")
+        super().__init__(codec, max_delta, bound=True, epoch_bits=epoch_bits,
+                         sync_gap_ns=sync_gap_ns, resync_after_failures=1 << 62)
+        self.mac_at, self.mac_bytes = layout.mac_at, layout.mac_bytes
+        self._mac = _Mac(key, codec.data_id, CLASSIC_HIGH_BYTES, layout.mac_bytes)
+        self.clock_ms = clock_ms
+        self.ahead_ms = ahead_ms if sync_gap_ns != 0 else None  # lockstep runs ahead
+        self._fv_bits = codec.counter_width + epoch_bits
+        self.full = -1  # the last accepted 64-bit freshness value
+        self._candidate = -1  # the full value of the last candidate that verified
+
+    def _decode_at(self, data: bytes | bytearray, freshness: int) -> int:
+        status = super()._decode_at(data, freshness)  # length, the epoch-bound CRC, ranges
+        if status != Status.OK:
+            return status
+        if self.full >= 0:
+            reference = self.full
+        elif self.clock_ms is not None:
+            reference = self.clock_ms()
+        else:
+            reference = 0
+        full = _nearest(reference, freshness & self._fv_mask, self._fv_bits)
+        if full <= self.full:
+            if self.freshness >= 0:
+                return Status.OK  # tracking: the caller names it REPLAYED/STALE, no MAC paid
+            return Status.REPLAYED  # the guess after a silence never goes back in time
+        if self.ahead_ms is not None and self.clock_ms is not None \
+                and full > self.clock_ms() + self.ahead_ms:
+            return Status.REPLAYED  # ahead of time: recorded from a lockstep run
+        tag = self._mac.tag(full >> self.codec.counter_width,
+                            memoryview(data)[1:self.mac_at])
+        if tag != bytes(data[self.mac_at:self.mac_at + self.mac_bytes]):
+            return Status.BAD_MAC
+        self._candidate = full
+        return Status.OK
+
+    def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
+        status = super().accept(data, now_ns)
+        if status == Status.OK:
+            self.full = self._candidate
+        return status

@@ -90,6 +90,34 @@ def bit_budget(dbc: str | None = None) -> list[dict[str, Any]]:
     return rows
 
 
+def secured_classic_notes(dbc: str | None) -> list[str]:
+    """What the secured classic profile's budget means, message by message (none for the
+    other profiles)."""
+    from uwarm_common.secured import (
+        SECURED_MESSAGES,
+        SecuredLayout,
+        is_mac_stream,
+        is_secured_classic,
+    )
+
+    codec = load_codec(dbc)
+    if not is_secured_classic(codec):
+        return []
+    lines = []
+    for name in SECURED_MESSAGES:
+        m = codec[name]
+        if is_mac_stream(m):
+            layout = SecuredLayout(m)
+            lines.append(f"(secured classic {name}: truncated freshness = the {layout.fv_bits}-bit "
+                         f"alive counter, MAC = the first {8 * layout.mac_bytes} bits of "
+                         "AES-128-CMAC over the 64-bit freshness value; same frame count and "
+                         "bus load as the classic profile)")
+        else:
+            lines.append(f"(secured classic {name}: not authenticated, freshness-bound E2E "
+                         "only: its 64 bits hold no MAC at the encoder's resolution)")
+    return lines
+
+
 def load_at(rows: list[dict[str, Any]], nominal: int, data_bitrate: int) -> float:
     return sum(1000.0 / r["cycle_ms"] * (r["nominal_bits"] / nominal + r["data_bits"] /
                                           max(data_bitrate, nominal)) for r in rows)
@@ -105,6 +133,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fd", action="store_true",
                    help="the secured CAN FD profile (dbc/uwarm_fd_secoc.dbc), as the nodes' "
                         "--fd runs it")
+    p.add_argument("--secured-classic", action="store_true",
+                   help="the secured classic profile (dbc/uwarm_classic_secoc.dbc), as the "
+                        "nodes' --secured-classic runs it")
     p.add_argument("--data-bitrate", type=int, default=2_000_000,
                    help="CAN FD data-phase bit rate (default 2000000; FD frames only)")
     p.set_defaults(func=main)
@@ -120,6 +151,10 @@ def main(args: argparse.Namespace) -> int:
         from uwarm_common.secured import FD_DBC_PATH
 
         args.dbc = str(FD_DBC_PATH)
+    if getattr(args, "secured_classic", False) and not args.dbc:
+        from uwarm_common.secured import CLASSIC_DBC_PATH
+
+        args.dbc = str(CLASSIC_DBC_PATH)
     rows = bus_load(args.dbc, data_bitrate=args.data_bitrate, profile=args.profile)
     print(f"{'message':22s} {'id':>6s} {'dlc':>3s} {'cycle':>6s} {'bits':>5s} {'bit/s':>9s}")
     for r in rows:
@@ -141,6 +176,8 @@ def main(args: argparse.Namespace) -> int:
               f"{b['signal_bits']:7d} {b['free_bits']:5d} {b['counter_bits']:7d}")
     print("(protect = CRC + alive counter (+ freshness + MAC); bound streams add a 16-bit "
           "epoch to the CRC without sending it)")
+    for line in secured_classic_notes(args.dbc):
+        print(line)
     if any(r["fd"] for r in rows):
         print("(secured CAN FD frames: freshness = the low 32 bits of the sender's microsecond "
               "clock, the high 32 bits covered by the MAC without being sent; MAC = the first "

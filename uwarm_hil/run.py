@@ -47,13 +47,14 @@ from uwarm_common.cli_support import (
     PROBABILITY,
     WATCHDOG_MS,
     BusConfigError,
+    add_secured_classic_argument,
     add_version,
     check_bus_config,
     node_frame_key,
     number,
     open_checked_bus,
     quiet_python_can,
-    secured_profile,
+    secured_dbc_path,
 )
 from uwarm_common.codec import Codec, DbcError, load_codec
 from uwarm_common.config import ConfigError
@@ -66,7 +67,6 @@ from uwarm_common.netns import (
     isolated_command,
 )
 from uwarm_common.protocol import OpCommand
-from uwarm_common.secured import FD_DBC_PATH
 from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
@@ -109,8 +109,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
                    help="bus profile: the project's DBC, or CANopen CiA 402 drives (the "
                         "controller as master, the plant as two drives)")
-    p.add_argument("--fd-key-file", metavar="FILE",
-                   help="with --fd: the secured CAN FD profile's AES-128 key for both nodes "
+    add_secured_classic_argument(p)
+    p.add_argument("--fd-key-file", "--frame-key-file", dest="fd_key_file", metavar="FILE",
+                   help="with --fd or --secured-classic: the secured profile's AES-128 key for "
+                        "both nodes "
                         "(16 bytes or 32 hex digits, mode 600; default $UWARM_FD_KEY_FILE); "
                         "--fd alone runs the 1 kHz frames as CAN FD frames with a freshness "
                         "value and a truncated CMAC (dbc/uwarm_fd_secoc.dbc)")
@@ -202,6 +204,9 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if args.fd_key_file:
         ctrl += ["--fd-key-file", args.fd_key_file]
         plant += ["--fd-key-file", args.fd_key_file]
+    if getattr(args, "secured_classic", False):
+        ctrl.append("--secured-classic")
+        plant.append("--secured-classic")
     if args.model_error is not None:
         ctrl += ["--model-error", str(args.model_error)]
     if args.drop_rate is not None:
@@ -313,8 +318,7 @@ def main(args: argparse.Namespace) -> int:
                                                    else {})}  # the bus after the re-run
         ctrl_argv, plant_argv = child_commands(args, bus_cfg or inside, run_dir)
         check_children(ctrl_argv, plant_argv)
-        secured = secured_profile(args)
-        codec = load_codec(FD_DBC_PATH if secured else None)
+        codec = load_codec(secured_dbc_path(args) or None)
         prepare_run_dir(run_dir)
         if bus_cfg is None:
             if os.environ.get(ENV_MARK):
@@ -332,13 +336,20 @@ def main(args: argparse.Namespace) -> int:
     return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv, key)
 
 
+def frames_label(args: argparse.Namespace, key: bytes | None) -> str:
+    if key is None:
+        return ""
+    return "  frames: secured " + ("classic" if getattr(args, "secured_classic", False)
+                                  else "CAN FD")
+
+
 def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str, Any],
            run_dir: Path, codec: Codec, ctrl_argv: list[str], plant_argv: list[str],
            key: bytes | None = None) -> int:
     mode = "lockstep" if args.lockstep else "realtime"
     print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
           f"mode: {mode}  law: {args.law}  plant: {args.model}"
-          f"{'  frames: secured CAN FD' if key else ''}\nsafety limits: controller "
+          f"{frames_label(args, key)}\nsafety limits: controller "
           f"feedback timeout {args.feedback_timeout} periods, plant watchdog "
           f"{args.watchdog_ms:g} ms" + ("  (loosened for a shared VM; the nodes' own "
                                         "defaults are 3 periods and 20 ms)"
