@@ -1,4 +1,9 @@
-"""The secured CAN FD profile against a spoofer without the key, with the controller dead.
+"""A secured profile against a spoofer without the key, with the controller dead.
+
+``--secured-classic``: the secured classic profile (8-byte frames, 24-bit MAC) instead of
+``--fd``; the forged frames then continue the stream's truncated freshness (the plant's next
+value, epoch-bound CRC valid) and the third kind are the unsecured classic layout, CRC bound
+to the stream's epoch.
 
 Run inside an isolated namespace (the test does): prints one JSON object.  The pair runs in
 real time with ``--fd`` (plant watchdog 20 ms, its default); a watcher that has the key
@@ -28,8 +33,15 @@ import numpy as np
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Receiver, Status, load_codec
 from uwarm_common.frames import make_torque_frame
+from uwarm_common.protocol import epoch_bits
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
-from uwarm_common.secured import FD_DBC_PATH, SecuredTransmitter, node_clock_us
+from uwarm_common.secured import (
+    CLASSIC_DBC_PATH,
+    FD_DBC_PATH,
+    ClassicSecuredTransmitter,
+    SecuredTransmitter,
+    node_clock_us,
+)
 from uwarm_hil.monitor import LiveMonitor
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -47,9 +59,10 @@ class Watch:
     """A passive node with the key: the launcher's monitor (state, tracking error, verified
     torque and encoder streams) plus a recording of the genuine torque frames."""
 
-    def __init__(self, key: bytes) -> None:
-        self.codec = load_codec(FD_DBC_PATH)
-        self.bus = open_bus(interface="udp_multicast", fd=True)
+    def __init__(self, key: bytes, fd: bool = True) -> None:
+        self.fd = fd
+        self.codec = load_codec(FD_DBC_PATH if fd else CLASSIC_DBC_PATH)
+        self.bus = open_bus(interface="udp_multicast", fd=fd)
         self.monitor = LiveMonitor(self.codec, key)
         self.torque_id = self.codec["TORQUE_COMMAND"].frame_id
         self.recorded: list[bytes] = []
@@ -80,14 +93,17 @@ class Watch:
     def until(self, predicate: Callable[[], bool], what: str) -> None:
         pump_until(self.pump, predicate, what, PATIENCE_S)
 
-    def send(self, data: bytes, fd: bool = True) -> None:
+    def send(self, data: bytes, fd: bool | None = None) -> None:
+        fd = self.fd if fd is None else fd
         self.bus.send(can.Message(arbitration_id=self.torque_id, data=data, is_fd=fd,
                                   bitrate_switch=fd, is_extended_id=False))
 
 
-def node(module: str, key_file: Path, *extra: str) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([PY, "-m", module, "-i", "udp_multicast", "--fd", "--fd-key-file",
-                             str(key_file), *extra],
+def node(module: str, key_file: Path, *extra: str, fd: bool = True
+         ) -> subprocess.Popen[bytes]:
+    profile = "--fd" if fd else "--secured-classic"
+    return subprocess.Popen([PY, "-m", module, "-i", "udp_multicast", profile,
+                             "--frame-key-file", str(key_file), *extra],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -109,7 +125,7 @@ def tracking_from_controller_log(run_dir: Path) -> dict[str, float]:
             "max_mrad": float(np.abs(e).max() * 1e3)}
 
 
-def watchdog_from_plant_log(run_dir: Path, kill_t: float) -> dict[str, Any]:
+def watchdog_from_plant_log(run_dir: Path, kill_t: float, lsb_nm: float) -> dict[str, Any]:
     """From the plant's own per-period log: the last trip of its watchdog (it must come after
     the kill and hold to the end, through the spoofing), the periods from the last new torque
     frame (a new latency sample) to it, and any period with the spoofed torque applied.
@@ -127,7 +143,8 @@ def watchdog_from_plant_log(run_dir: Path, kill_t: float) -> dict[str, Any]:
             "plant_periods_skipped_meanwhile": periods - (trip - last_valid),
             "trip_after_kill": bool(t[trip] >= kill_t),
             "periods_tripped_at_end": int(step[-1] - step[trip]) + 1,  # plant periods too
-            "periods_with_spoofed_torque": int(np.count_nonzero(tau == SPOOF_NM))}
+            "periods_with_spoofed_torque": int(np.count_nonzero(
+                np.abs(tau - SPOOF_NM) < lsb_nm / 2))}  # the value on the DBC's grid
 
 
 def main() -> None:
@@ -136,14 +153,15 @@ def main() -> None:
     key = os.urandom(16)
     key_file.write_bytes(key)
     key_file.chmod(0o600)
-    w = Watch(key)
+    fd = "--secured-classic" not in sys.argv[1:]
+    w = Watch(key, fd)
     out: dict[str, Any] = {}
     ctrl = node("controller.cli", key_file, "--enable-on-start", "--feedback-timeout", "50",
-                "--run-dir", str(work / "c"))
+                "--run-dir", str(work / "c"), fd=fd)
     # as the launcher does: the plant (and the arm's motion) starts once the controller is up
     status_id = w.codec["CONTROLLER_STATUS"].frame_id
     w.until(lambda: w.monitor.counts.get(status_id, 0) > 0, "the controller's status")
-    plant = node("plant_emulator.cli", key_file, "--run-dir", str(work / "p"))
+    plant = node("plant_emulator.cli", key_file, "--run-dir", str(work / "p"), fd=fd)
     w.until(lambda: w.monitor.state == "ACTIVE", "ACTIVE")
     w.until(lambda: w.torque_frames >= ACTIVE_TORQUE_FRAMES, "torque frames while ACTIVE")
     w.recording = False
@@ -152,12 +170,24 @@ def main() -> None:
     ctrl.wait()
 
     # the attacker: no key (a CMAC with another one), a clock as good as the nodes'
-    forger = SecuredTransmitter(w.codec["TORQUE_COMMAND"], os.urandom(16),
-                                clock_us=node_clock_us)
+    tq = w.codec["TORQUE_COMMAND"]
+    forger: SecuredTransmitter | ClassicSecuredTransmitter
+    if fd:
+        forger = SecuredTransmitter(tq, os.urandom(16), clock_us=node_clock_us)
+    else:  # the next value of the stream it saw: the plant's candidate, valid CRC
+        fb_id = w.codec["ENCODER_FEEDBACK"].frame_id
+        seen = w.monitor.counts.get(fb_id, 0)  # the dead controller's last frames drained
+        w.until(lambda: w.monitor.counts.get(fb_id, 0) >= seen + 20, "20 feedback frames")
+        rx_torque = w.monitor.streams.rx_torque
+        assert isinstance(rx_torque, Receiver)  # the bound stream's view, without the MAC
+        last = rx_torque.freshness
+        forger = classic_forger = ClassicSecuredTransmitter(tq, os.urandom(16), epoch_bits(w.codec,
+                                           "TORQUE_COMMAND"), freshness=last + 1)
     i1, i2, i_en = forger.codec.indices("TorqueCmd_Joint1", "TorqueCmd_Joint2",
                                         "TorqueCmd_Enable")
     forger.values[i1], forger.values[i2], forger.values[i_en] = SPOOF_NM, 0.0, 1.0
-    forger.counter = (w.monitor.streams.torque.counter + 1) % forger.codec.counter_modulus
+    if fd:
+        forger.counter = (w.monitor.streams.torque.counter + 1) % forger.codec.counter_modulus
     classic = load_codec()
     replays = [f for f in w.recorded if f]
     sent = {"forged": 0, "replayed": 0, "classic": 0}
@@ -170,11 +200,14 @@ def main() -> None:
         while time.monotonic() < next_round:  # one round per millisecond, as a 1 kHz sender
             w.pump(max(0.0, next_round - time.monotonic()))
         next_round += 0.001
+        if not fd:
+            classic_forger.full = last + 1  # the plant's anchor stays: always its next candidate
         w.send(bytes(forger.pack()))
         sent["forged"] += 1
         w.send(replays[sent["replayed"] % len(replays)])
         sent["replayed"] += 1
-        w.send(make_torque_frame(classic, sent["classic"] % 16, SPOOF_NM, 0.0, True), fd=False)
+        w.send(make_torque_frame(classic, sent["classic"] % 16, SPOOF_NM, 0.0, True,
+                                 freshness=None if fd else last + 1), fd=False)
         sent["classic"] += 1
         if rounds_after_trip < 0 and streams.feedback.watchdog_tripped:
             rounds_after_trip = 0
@@ -196,7 +229,8 @@ def main() -> None:
     out["plant"] = {k: summary[k] for k in ("rejected", "watchdog_trips", "bus_conflict",
                                             "torque_frames_accepted", "secured_cyclic_frames")}
     # the plant status seen last before the kill: the kill came later in plant time
-    out["plant_log"] = watchdog_from_plant_log(work / "p", sim_at_kill)
+    out["plant_log"] = watchdog_from_plant_log(work / "p", sim_at_kill,
+                                               tq.signal("TorqueCmd_Joint1").scale)
     out["controller_tracking"] = tracking_from_controller_log(work / "c")
     # byte-exact: the frames the plant accepted against those the (killed) controller sent,
     # each logged before it went on the bus

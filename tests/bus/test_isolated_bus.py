@@ -293,3 +293,53 @@ def test_secured_fd_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -
     assert p["watchdog_trips"] >= 1 and out["watchdog_bit_at_end"]
     assert "watchdog_bit_cleared_while_spoofing" not in out
     assert out["plant_exit"] == 0
+
+
+def test_secured_classic_pair_in_lockstep_completes_with_every_frame_accepted(
+        isolated, tmp_path) -> None:
+    """--secured-classic: 8-byte TORQUE_COMMAND frames with a 4-bit truncated freshness and
+    a 24-bit CMAC (11-bit torques); the loop runs, tracks and refuses nothing."""
+    out = tmp_path / "classic-secoc"
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--lockstep", "-i", "udp_multicast",
+                  "--secured-classic", "--frame-key-file", str(_fd_key(tmp_path)),
+                  "--duration", "2", "--out", str(out), "--quiet", "--no-realtime",
+                  "--no-report"])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "frames: secured classic" in r.stdout + r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"]
+    assert summary["tracking"]["percent_tracking_error"] < 2.0
+    plant = json.loads((out / "plant_summary.json").read_text())
+    assert plant["secured_cyclic_frames"] and sum(plant["rejected"].values()) == 0
+    assert plant["torque_frames_accepted"] >= 2000
+    log = (out / "bus.log").read_text()
+    assert re.search(r" 100#[0-9A-F]{16} ", log)  # classic frames, 8 bytes
+
+
+def test_secured_classic_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -> None:
+    """The spoof after the controller's SIGKILL on a classic bus: forged frames that continue
+    the stream (valid epoch-bound CRC, the plant's next freshness, a MAC from another key),
+    replays of the genuine stream and unsecured classic-layout frames: 0 applied."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_fd_spoof.py")),
+                  "--secured-classic"], timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    sent, p, log = out["sent"], out["plant"], out["plant_log"]
+    print(f"\nclassic spoof: sent {sent}, plant rejected {p['rejected']}, watchdog after "
+          f"{log['plant_periods_until_watchdog']} plant periods, tracking "
+          f"{out['controller_tracking']}")
+    assert out["controller_tracking"]["cycles"] > 500
+    assert p["secured_cyclic_frames"]
+    # every forged frame is a candidate the MAC refuses; every spoofed frame is refused
+    assert p["rejected"]["BAD_MAC"] >= sent["forged"] > 500
+    assert sum(p["rejected"].values()) >= sum(sent.values())
+    frames = out["torque_frames"]
+    assert frames["accepted"] == p["torque_frames_accepted"] > 500
+    assert frames["accepted_not_sent"] == 0 and frames["applied_not_sent"] == 0
+    assert log["trip_after_kill"]
+    assert 19 <= log["plant_periods_until_watchdog"] <= 22 + log["plant_periods_skipped_meanwhile"]
+    assert log["periods_tripped_at_end"] >= 500
+    assert log["periods_with_spoofed_torque"] == 0
+    assert p["watchdog_trips"] >= 1 and out["watchdog_bit_at_end"]
+    assert "watchdog_bit_cleared_while_spoofing" not in out
+    assert out["plant_exit"] == 0
