@@ -1,4 +1,5 @@
-"""Encode + verify cost per 1 kHz cycle: classic E2E frames vs the secured CAN FD profile.
+"""Encode + verify cost per 1 kHz cycle: classic E2E frames vs the secured CAN FD and classic
+profiles.
 
 One cycle = pack one TORQUE_COMMAND and one ENCODER_FEEDBACK and accept both (what the two
 nodes do between them each millisecond).  The variants run interleaved, 9 rounds of 5000
@@ -13,7 +14,12 @@ import time
 
 from uwarm_common.codec import Receiver, Transmitter, load_codec
 from uwarm_common.protocol import bound_receiver, bound_transmitter
-from uwarm_common.secured import SecuredReceiver, SecuredTransmitter
+from uwarm_common.secured import (
+    ClassicSecuredReceiver,
+    ClassicSecuredTransmitter,
+    SecuredReceiver,
+    SecuredTransmitter,
+)
 
 KEY = bytes(range(16))
 N = 5000
@@ -46,7 +52,18 @@ def main() -> None:
 
     timed = [(SecuredTransmitter(fd[n], KEY, clock_us=clock_us),
               SecuredReceiver(fd[n], KEY, clock_us=clock_us, window_us=10**9)) for n in names]
+    # secured classic: TORQUE_COMMAND with truncated freshness + 24-bit MAC, the feedback
+    # epoch-bound (as the profile runs them); the receiver's clock follows the sender's value
+    secoc = load_codec("dbc/uwarm_classic_secoc.dbc")
+    tq_tx = ClassicSecuredTransmitter(secoc["TORQUE_COMMAND"], KEY, 16, freshness=1 << 40)
+    tq_rx = ClassicSecuredReceiver(secoc["TORQUE_COMMAND"], KEY, 16, clock_ms=lambda: tq_tx.full)
+    tq_rx.synchronise(tq_tx.epoch)
+    fb_tx = bound_transmitter(secoc, "ENCODER_FEEDBACK", 0)
+    fb_rx = bound_receiver(secoc, "ENCODER_FEEDBACK")
+    fb_rx.synchronise(0)
+    secured_classic = [(tq_tx, tq_rx), (fb_tx, fb_rx)]
     variants = {"classic E2E": plain, "classic, epoch-bound": bound,
+                "secured classic (torque MAC)": secured_classic,
                 "secured CAN FD (counter FV)": secured, "secured CAN FD (clock FV)": timed}
     rounds: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(9):

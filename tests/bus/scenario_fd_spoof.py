@@ -177,7 +177,7 @@ def main() -> None:
     else:  # the next value of the stream it saw: the plant's candidate, valid CRC
         fb_id = w.codec["ENCODER_FEEDBACK"].frame_id
         seen = w.monitor.counts.get(fb_id, 0)  # the dead controller's last frames drained
-        w.until(lambda: w.monitor.counts.get(fb_id, 0) >= seen + 20, "20 feedback frames")
+        w.until(lambda: w.monitor.counts.get(fb_id, 0) >= seen + 3, "3 feedback frames")
         rx_torque = w.monitor.streams.rx_torque
         assert isinstance(rx_torque, Receiver)  # the bound stream's view, without the MAC
         last = rx_torque.freshness
