@@ -63,6 +63,7 @@ from uwarm_common.port import BusPort, is_classic_data, message_for
 from uwarm_common.protocol import FaultReason, OpTarget
 from uwarm_common.secoc import OperatorGate
 from uwarm_common.timing import now_ns
+from uwarm_common.verdict import VerdictFrames
 
 ENABLE_TIMEOUT_NS = 500_000_000  # a drive that is not enabled this long after ENABLE faults
 NMT_OPERATIONAL = 5  # heartbeat state byte
@@ -124,7 +125,8 @@ class Cia402ControllerHardware(OperatorCommands):
                                          cia402_pdo.SDO_TX_BASE)}
         self.own_ids = {SYNC_ID, 0, self.status_frames.status.codec.frame_id,
                         self.challenge_frames.message.frame_id,
-                        codec["PLANT_CHALLENGE"].frame_id} | {
+                        codec["PLANT_CHALLENGE"].frame_id, codec["CONTROLLER_VERDICT"].frame_id,
+                        codec["PLANT_VERDICT"].frame_id} | {
             c.frame_id for c in self.tx_rpdo} | {cia402_pdo.SDO_RX_BASE + n for n in NODE_IDS}
         self.feedback = JointFeedback()
         self.fresh = False
@@ -170,6 +172,9 @@ class Cia402ControllerHardware(OperatorCommands):
         self._msg_sync = message_for(SYNC_ID, 1)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        # CONTROLLER_VERDICT (0x206: RPDO1 of a node 6 this profile does not have)
+        self.verdict_frames = VerdictFrames(codec, "CONTROLLER_VERDICT", key)
+        self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         self.port.receive_only({*self.tpdo1_ids, *self.tpdo2_ids, *self.library_ids,
                                 self.operator_id})  # what ``handle`` acts on
         for j, node in enumerate(self.nodes):
@@ -349,7 +354,11 @@ class Cia402ControllerHardware(OperatorCommands):
             self.network.notify(fid, msg.data, msg.timestamp)
             return 0
         if fid == self.operator_id:
-            return self._operator(msg.data)
+            nonce = self.gate.nonces.current
+            rejected = self._operator(msg.data)
+            if self.gate.nonces.current != nonce:
+                self.verdict_frames.answered = nonce  # judged: the verdict answers it
+            return rejected
         if fid in self.own_ids:
             return 0
         self.unknown_id += 1
@@ -448,6 +457,12 @@ class Cia402ControllerHardware(OperatorCommands):
         self.port.send(self._msg_challenge)
         self._msg_status.data[:] = self.status_frames.pack_status(st)
         self.port.send(self._msg_status)
+        vf = self.verdict_frames
+        for field, value in (("State", st.state), ("FaultReason", st.fault),
+                             ("LastRefusal", refusal)):
+            vf.values[vf.index(field)] = value
+        self._msg_verdict.data[:] = vf.pack()
+        self.port.send(self._msg_verdict)
 
     def close(self) -> None:
         """Leaving: quick stop / disable voltage to both drives, then NMT pre-operational."""

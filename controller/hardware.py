@@ -43,11 +43,13 @@ from uwarm_common.frames import (
 from uwarm_common.port import BusPort, is_protocol_data, message_for
 from uwarm_common.protocol import (
     FaultReason,
+    OpCommand,
     OpTarget,
 )
 from uwarm_common.secoc import OperatorGate
 from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
+from uwarm_common.verdict import VerdictFrames
 
 
 class ControllerHardware(OperatorCommands):
@@ -71,6 +73,9 @@ class ControllerHardware(OperatorCommands):
         # lockstep: frames come when the plant steps, not on a clock: no silence limit
         self.rx_feedback = cyclic_receiver(codec, "ENCODER_FEEDBACK", counter_max_delta,
                                            frame_key, sync_gap_ns=0 if lockstep else None)
+        if isinstance(self.rx_feedback, Receiver):  # bound classic stream: the run's epoch
+            self.rx_feedback.latch_epoch_change = True
+        self.epoch_latched = False  # the plant's epoch changed: EPOCH_CHANGED until RESET
         self.secured = frame_key is not None
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
         self.rx_operator = self.gate.rx
@@ -87,7 +92,8 @@ class ControllerHardware(OperatorCommands):
         self.plant_challenge_id = self.plant_challenge_frames.message.frame_id
         self.known_ids = {codec[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
                                                       "CONTROLLER_TRACKING", "PLANT_STATUS",
-                                                      "CONTROLLER_CHALLENGE")}
+                                                      "CONTROLLER_CHALLENGE", "CONTROLLER_VERDICT",
+                                                      "PLANT_VERDICT")}
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
@@ -111,6 +117,10 @@ class ControllerHardware(OperatorCommands):
         self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
         self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        self.verdict_frames = VerdictFrames(codec, "CONTROLLER_VERDICT", key)
+        self.iv_state, self.iv_fault, self.iv_refusal = (self.verdict_frames.index(f) for f in (
+            "State", "FaultReason", "LastRefusal"))
+        self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
                                 self.torque_id))
@@ -179,13 +189,13 @@ class ControllerHardware(OperatorCommands):
                 self.verdict = FaultReason.COUNTER_JUMP
             return 1
         if fid == self.operator_id:
-            return self._operator(msg.data)
+            return self._judge_operator(msg.data)
         if fid == self.plant_challenge_id:
             rx = self.rx_plant_challenge
             if rx.accept(msg.data) != Status.OK:
                 return 1
             self.plant_challenge_frames.unpack(rx.values, self.plant_challenge)
-            self.rx_feedback.synchronise(self.plant_challenge.epoch)  # only while unsynced
+            self._sync_feedback(self.plant_challenge.epoch, self.port.arrival_ns(msg))
             return 0
         if fid == self.torque_id:
             if self.own_torque.seen(msg.data):  # not ours: a second talker on our ID
@@ -197,6 +207,33 @@ class ControllerHardware(OperatorCommands):
             return 0  # other nodes' traffic, and our own echo on some interfaces
         self.unknown_id += 1
         return 1
+
+    def _judge_operator(self, data: bytes | bytearray) -> int:
+        """One OPERATOR_COMMAND: the verdict frames answer the nonce it was judged under; an
+        operator RESET releases a latched epoch change (the supervisor leaves FAULT)."""
+        nonce, queued = self.gate.nonces.current, self.n_events
+        rejected = self._operator(data)
+        if self.gate.nonces.current != nonce:
+            self.verdict_frames.answered = nonce  # judged: this nonce is what it answers
+        if self.epoch_latched and any(
+                e.command == OpCommand.RESET and not e.refusal
+                for e in self.events[queued:self.n_events]):
+            self.epoch_latched = False
+            if isinstance(self.rx_feedback, Receiver):
+                self.rx_feedback.release_epoch()  # the plant's stream syncs afresh
+        return rejected
+
+    def _sync_feedback(self, epoch: int, arrival: int) -> None:
+        """The plant's published epoch: syncs an unsynced stream; within the run, an epoch
+        its stream cannot have reached (a restarted plant, or a forged challenge) is the
+        EPOCH_CHANGED fault, latched (no feedback accepted) until an operator RESET."""
+        rx = self.rx_feedback
+        if not isinstance(rx, Receiver):
+            return  # secured profile: the freshness is in the frame
+        rx.synchronise(epoch, arrival)
+        if rx.epoch_latched and not self.epoch_latched:
+            self.epoch_latched = True
+            self.verdict = FaultReason.EPOCH_CHANGED
 
     # ------------------------------------------------------------------ write
     def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:
@@ -229,6 +266,15 @@ class ControllerHardware(OperatorCommands):
         send(self._msg_surface)
         self._msg_tracking.data[:] = frames.pack_tracking(st)
         send(self._msg_tracking)
+        self.write_verdict(st.state, st.fault, refusal)
+
+    def write_verdict(self, state: int, fault: int, refusal: int) -> None:
+        """CONTROLLER_VERDICT: state, fault and refusal, MAC'd to the last judged nonce."""
+        vf = self.verdict_frames
+        v = vf.values
+        v[self.iv_state], v[self.iv_fault], v[self.iv_refusal] = state, fault, refusal
+        self._msg_verdict.data[:] = vf.pack()
+        self.port.send(self._msg_verdict)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
@@ -258,6 +304,9 @@ class ControllerHardware(OperatorCommands):
             "kernel_filters": self.port.kernel_filters,
             "last_bus_error": self.port.last_error,
             "bus_conflict_windows": self.feedback_watch.tripped,
+            "epoch_changes": self.rx_feedback.epoch_changes
+            if isinstance(self.rx_feedback, Receiver) else 0,
+            "epoch_latched": self.epoch_latched,
             "operator_authenticated": self.gate.authenticated,
             "secured_cyclic_frames": self.secured,
         }

@@ -11,6 +11,12 @@ The operator's e-stop acts like the drive's own quick-stop input: OPERATION_ENAB
 QUICK_STOP_ACTIVE (transition 11) and the powered states to SWITCH_ON_DISABLED (7, 10) at
 once, whatever the master's controlword says, and the drive stays out of the powered states
 until ``release`` (the operator's RESET); fault handling goes on as usual.
+
+A command-watchdog fault (EMCY 0x8250: the master went silent while the drive was enabled)
+latches beyond the drive's own fault reset: the master's FAULT_RESET edge is refused until
+the operator's RESET (``release``), so a master that died cannot be revived, nor
+impersonated, by whoever sends the next RPDOs; after the RESET the master walks the drive up
+again (fault reset, shutdown, switch on, enable operation: a fresh ENABLE).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from uwarm_common.cia402 import (
 )
 
 _POWERED = (DriveState.READY_TO_SWITCH_ON, DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED)
+EMCY_COMMAND_WATCHDOG = 0x8250  # no RPDO within the watchdog time while enabled
 
 
 class EmulatedDrive:
@@ -41,6 +48,7 @@ class EmulatedDrive:
         self.fault_code = 0  # the EMCY code of the latched fault, 0 when none
         self.faults = 0
         self.estopped = False
+        self.watchdog_latched = False  # a 0x8250 fault: FAULT_RESET refused until ``release``
         self._stop_since_sync = False  # a stop began between SYNCs: it ends one SYNC later
 
     def on_sync(self, latched: bool, controlword: int, target_permille: int) -> None:
@@ -52,9 +60,13 @@ class EmulatedDrive:
         if latched:
             command = command_of(controlword, self.last_controlword)
             self.last_controlword = controlword
+            held = False
             if command == Command.FAULT_RESET and self.state == DriveState.FAULT:
-                self.fault_code = 0
-            state = next_state(self.state, command, self.quick_stop_option)
+                held = self.watchdog_latched  # the operator's RESET first
+                if not held:
+                    self.fault_code = 0
+            state = self.state if held else next_state(self.state, command,
+                                                       self.quick_stop_option)
             if not (self.estopped and state in _POWERED):
                 self.state = state
             self.target_permille = target_permille
@@ -69,8 +81,9 @@ class EmulatedDrive:
             self.state = DriveState.SWITCH_ON_DISABLED  # 7, 10
 
     def release(self) -> None:
-        """RESET: the master may walk the drive back up."""
+        """RESET: the master may walk the drive back up (a watchdog fault too)."""
         self.estopped = False
+        self.watchdog_latched = False
 
     def fault(self, code: int) -> bool:
         """Enter the fault reaction (transition 13); False if a fault is already latched."""
@@ -78,6 +91,7 @@ class EmulatedDrive:
             return False
         self.state = DriveState.FAULT_REACTION_ACTIVE
         self.fault_code = code
+        self.watchdog_latched = code == EMCY_COMMAND_WATCHDOG
         self.faults += 1
         return True
 

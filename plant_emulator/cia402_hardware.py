@@ -29,7 +29,7 @@ from typing import Any
 import can
 import canopen
 
-from plant_emulator.cia402_drive import EmulatedDrive
+from plant_emulator.cia402_drive import EMCY_COMMAND_WATCHDOG, EmulatedDrive
 from plant_emulator.faults import BusFaultInjector, BusFaults, SendSchedule
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402_pdo import NODE_IDS, RPDO1, SYNC_ID, TPDO1, TPDO2, message_name
@@ -40,6 +40,7 @@ from uwarm_common.port import BusPort, is_classic_data, message_for
 from uwarm_common.protocol import OpCommand, OpTarget
 from uwarm_common.secoc import OperatorInbox
 from uwarm_common.timing import now_ns
+from uwarm_common.verdict import VerdictFrames
 
 EMCY_PDO_CONFIG = 0x8200  # protocol error: a PDO layout this drive cannot serve
 NMT_OPERATIONAL = "OPERATIONAL"
@@ -90,7 +91,8 @@ class Cia402PlantHardware:
                                                          cia402_pdo.HEARTBEAT_BASE,
                                                          cia402_pdo.SDO_TX_BASE)}
         self.foreign_ids = frozenset(dbc[n].frame_id for n in (
-            "CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE"))
+            "CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "CONTROLLER_VERDICT",
+            "PLANT_VERDICT"))
         self.library_ids = {0} | {cia402_pdo.SDO_RX_BASE + nid for nid in NODE_IDS}
         self._rx = [0.0, 0.0]  # decoded (controlword, target torque) of one RPDO
         self.latched = [False, False]
@@ -110,6 +112,9 @@ class Cia402PlantHardware:
         self._tpdo1 = [message_for(c.frame_id, c.length) for c in self.tx_tpdo1]
         self._tpdo2 = [message_for(c.frame_id, c.length) for c in self.tx_tpdo2]
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        # PLANT_VERDICT (0x207: RPDO1 of a node 7 this profile does not have)
+        self.verdict_frames = VerdictFrames(dbc, "PLANT_VERDICT", key)
+        self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         # SocketCAN's error frame for a CRC error: class CAN_ERR_PROT, location CRC sequence
         self._error_frame = can.Message(arbitration_id=0x008, is_extended_id=False,
                                         is_error_frame=True, data=bytes((0, 0, 0, 0x08, 0, 0,
@@ -216,7 +221,10 @@ class Cia402PlantHardware:
         return REJECTED
 
     def _operator(self, data: bytes | bytearray) -> int:
+        nonce = self.gate.nonces.current
         verdict = self.gate.judge(data, self.clock())
+        if self.gate.nonces.current != nonce:
+            self.verdict_frames.answered = nonce  # judged: the verdict answers it
         if verdict is None:
             return REJECTED
         if not verdict.accepted:
@@ -290,7 +298,7 @@ class Cia402PlantHardware:
         """No RPDO for ``watchdog_ns`` in OPERATION_ENABLED: the master is gone (0x8250)."""
         for j, drive in enumerate(self.drives):
             if drive.enabled and now - self.rpdo_ns[j] > watchdog_ns:
-                self.fault(j, 0x8250)
+                self.fault(j, EMCY_COMMAND_WATCHDOG)
 
     # ------------------------------------------------------------------ write
     def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float]) -> None:
@@ -323,6 +331,12 @@ class Cia402PlantHardware:
         ch.refusal = int(self.gate.last_refusal)
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
         self.port.send(self._msg_challenge)
+        vf = self.verdict_frames
+        for field, value in (("Estopped", self.estopped), ("WatchdogLatched", any(
+                d.watchdog_latched for d in self.drives)), ("LastRefusal", ch.refusal)):
+            vf.values[vf.index(field)] = value
+        self._msg_verdict.data[:] = vf.pack()
+        self.port.send(self._msg_verdict)
 
     def _emit(self, msg: can.Message) -> bool:
         """Send through the injector; False when the frame is lost (dropped)."""

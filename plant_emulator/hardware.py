@@ -45,6 +45,7 @@ from uwarm_common.protocol import FaultReason, OpTarget, State
 from uwarm_common.secoc import OperatorInbox
 from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
+from uwarm_common.verdict import VerdictFrames
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
 NOTHING = -1
@@ -67,6 +68,9 @@ class PlantHardware:
         # lockstep: frames come when the controller answers, not on a clock: no silence limit
         self.rx_torque = cyclic_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
                                          frame_key, sync_gap_ns=0 if lockstep else None)
+        if isinstance(self.rx_torque, Receiver):  # bound classic stream: the run's epoch
+            self.rx_torque.latch_epoch_change = True
+        self.epoch_changed = False  # latched with ``conflict`` until the operator's RESET
         self.secured = frame_key is not None
         self.gate = OperatorInbox(self.operator_frames.message, key, OpTarget.PLANT, clock())
         self.rx_operator = self.gate.rx
@@ -89,7 +93,8 @@ class PlantHardware:
                                                       self.torque_frames.message) if m.is_fd)
         self.controller_challenge_id = self.controller_challenge_frames.message.frame_id
         self.known_ids = {codec[n].frame_id for n in (
-            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS", "PLANT_CHALLENGE")}
+            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS", "PLANT_CHALLENGE",
+            "CONTROLLER_VERDICT", "PLANT_VERDICT")}
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
@@ -104,6 +109,10 @@ class PlantHardware:
         self._msg_feedback = message_for(fb.frame_id, fb.length, fb.is_fd)
         self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        self.verdict_frames = VerdictFrames(codec, "PLANT_VERDICT", key)
+        self.iv = tuple(self.verdict_frames.index(f) for f in (
+            "Estopped", "WatchdogLatched", "Conflict", "EpochChanged", "LastRefusal"))
+        self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         # what ``handle`` acts on; our own feedback ID too, to see a second talker on it
         self.port.receive_only((self.torque_id, self.operator_id, self.controller_challenge_id,
                                 self.controller_status_id, self.feedback_id))
@@ -171,7 +180,7 @@ class PlantHardware:
             if rx.accept(msg.data) != Status.OK:
                 return REJECTED
             self.controller_challenge_frames.unpack(rx.values, self.controller_challenge)
-            self.rx_torque.synchronise(self.controller_challenge.epoch)  # only while unsynced
+            self._sync_torque(self.controller_challenge.epoch, self.port.arrival_ns(msg))
             return KNOWN
         if fid == self.controller_status_id:
             rx = self.rx_controller_status
@@ -193,8 +202,35 @@ class PlantHardware:
         self.unknown_id += 1
         return REJECTED
 
+    def _sync_torque(self, epoch: int, arrival: int) -> None:
+        """The controller's published epoch: syncs an unsynced stream; within the run, an
+        epoch its stream cannot have reached (a restarted controller, or a forged challenge)
+        latches zero torque like a BUS_CONFLICT, until RESET."""
+        rx = self.rx_torque
+        if not isinstance(rx, Receiver):
+            return  # secured profile: the freshness is in the frame
+        rx.synchronise(epoch, arrival)
+        if rx.epoch_latched and not self.epoch_changed:
+            self.epoch_changed = self.conflict = True
+
+    @property
+    def epoch_changes(self) -> int:
+        """Challenge frames that carried an epoch the run's torque stream cannot have."""
+        rx = self.rx_torque
+        return rx.epoch_changes if isinstance(rx, Receiver) else 0
+
+    def clear_latches(self) -> None:
+        """The operator's RESET: BUS_CONFLICT and a changed epoch are released (the torque
+        stream then syncs afresh on the next challenge)."""
+        self.conflict = self.epoch_changed = False
+        if isinstance(self.rx_torque, Receiver):
+            self.rx_torque.release_epoch()
+
     def _operator(self, data: bytes | bytearray) -> int:
+        nonce = self.gate.nonces.current
         verdict = self.gate.judge(data, self.clock())
+        if self.gate.nonces.current != nonce:
+            self.verdict_frames.answered = nonce  # judged: the verdict frames answer it
         if verdict is None:
             return REJECTED
         if not verdict.accepted:
@@ -215,6 +251,17 @@ class PlantHardware:
         self.write_challenge()
         self._msg_status.data[:] = self.status_frames.pack(st)
         self.port.send(self._msg_status)
+        self.write_verdict(st.estopped, st.watchdog_latched)
+
+    def write_verdict(self, estopped: bool, watchdog_latched: bool) -> None:
+        """PLANT_VERDICT: the latches and the last refusal, MAC'd to the last judged nonce."""
+        vf = self.verdict_frames
+        v, (i_stop, i_wd, i_conflict, i_epoch, i_refusal) = vf.values, self.iv
+        v[i_stop], v[i_wd] = estopped, watchdog_latched
+        v[i_conflict], v[i_epoch] = self.conflict, self.epoch_changed
+        v[i_refusal] = int(self.gate.last_refusal)
+        self._msg_verdict.data[:] = vf.pack()
+        self.port.send(self._msg_verdict)
 
     def write_challenge(self) -> None:
         """Nonce, last refusal and the feedback stream's epoch (receivers sync on it)."""

@@ -132,12 +132,13 @@ class PlantNode(PlantNodeBase):
         if event.command == OpCommand.ESTOP:  # defence in depth: the drives obey too
             self.guard.estop()
         elif event.command == OpCommand.RESET:
-            self.guard.reset()
-            self.hw.conflict = False
+            self.guard.reset()  # a latched watchdog trip then waits for a fresh ENABLE
+            self.hw.clear_latches()  # BUS_CONFLICT, and a changed epoch (re-sync afresh)
 
     def _check_conflict(self) -> None:
-        """A second talker was seen: zero torque, latched like an e-stop, reported in the
-        feedback's fault bit, until a RESET."""
+        """A second talker was seen (or the torque stream's epoch changed within the run):
+        zero torque, latched like an e-stop, reported in the feedback's fault bit, until a
+        RESET."""
         if self.hw.conflict and not self.guard.estopped:
             self.guard.estop()
             self.conflicts += 1
@@ -153,6 +154,8 @@ class PlantNode(PlantNodeBase):
     def send_status(self) -> None:
         st = self.status
         st.watchdog_tripped = self.guard.tripped
+        st.watchdog_latched = self.guard.latched
+        st.estopped = self.guard.estopped
         st.faults_active = self.faults_active
         st.sim_time = self.plant.t % 16777.0
         st.rejected = self.hw.rejected_total()
@@ -193,6 +196,7 @@ class PlantNode(PlantNodeBase):
     def skipped(self, periods: int) -> None:
         """Substeps whose deadlines passed: integrate them anyway (time stays locked to the
         wall clock) with the torque held."""
+        self.guard.stalled(periods * self.runner.period_ns)  # our stall, not its silence
         for _ in range(periods):
             if self.sub_index % self.substeps == 0:
                 self.skipped_periods += 1
@@ -270,6 +274,9 @@ class PlantNode(PlantNodeBase):
             **self.hw.frames_summary(),
             "rejected": self.hw.rejected_summary(),
             "watchdog_trips": self.guard.trips,
+            "watchdog_latched": self.guard.latched,  # at the end: RESET + ENABLE never came
+            "watchdog_latched_s": self.guard.latched_time_ns(self.clock()) * 1e-9,
+            "epoch_changes": self.hw.epoch_changes,
             "missed_substeps": self.runner.missed,
             "skipped_periods": self.skipped_periods,
             "skipped_exchanges": self.skipped_exchanges,

@@ -317,12 +317,20 @@ class Receiver:
     in a row, or a silence of ``sync_gap_ns`` (default: the time the counter needs to wrap
     past the accepted window, from the DBC cycle time; needs ``now_ns``), the receiver asks for
     a sync again (``needs_sync``): after such a gap the epoch cannot be inferred safely.
+
+    ``latch_epoch_change=True`` (the nodes' receivers): the sender's epoch is the run's.  Once
+    a frame has been accepted, a sync value the same sender cannot have published (outside
+    the last accepted freshness .. what it can have sent since, by the DBC cycle time, plus
+    two counter wraps) is an epoch change: counted (``epoch_changes``) and latched
+    (``epoch_latched``): no re-sync, every frame refused NOT_SYNCED, until ``release_epoch``
+    (the operator's RESET).  A restarted sender, or a forger who sends a challenge frame,
+    cannot take over the stream by publishing a new epoch.
     """
 
     def __init__(self, codec: MessageCodec, max_delta: int | None = 3,
                  resync_after_ns: int = 0, bound: bool = False,
                  resync_after_failures: int = 32, epoch_bits: int = 32,
-                 sync_gap_ns: int | None = None) -> None:
+                 sync_gap_ns: int | None = None, latch_epoch_change: bool = False) -> None:
         if max_delta is None:  # the most tolerant step the counter width allows
             max_delta = codec.counter_modulus - 2
         if not 1 <= max_delta <= codec.counter_modulus - 2:
@@ -353,16 +361,54 @@ class Receiver:
         self._sync_epoch = -1
         self._failures = 0
         self._fv = self._delta = 0  # the last judged frame's full freshness and step
+        self.latch_epoch_change = latch_epoch_change
+        self.epoch_latched = False
+        self.epoch_changes = 0
+        self._run_fv = -1  # the run's last accepted freshness: kept over a re-sync
+        self._run_ns = 0
+        self._epoch_bits = epoch_bits
 
     @property
     def needs_sync(self) -> bool:
         return self.bound and self.freshness < 0 and self._sync_epoch < 0
 
-    def synchronise(self, epoch: int) -> None:
-        """The sender's published epoch (sync signal).  Used only while ``needs_sync``: a
-        synchronised receiver tracks the epoch itself, so a replayed sync frame cannot move it."""
-        if self.needs_sync:
-            self._sync_epoch = int(epoch) & self._epoch_mask
+    def synchronise(self, epoch: int, now_ns: int = 0) -> None:
+        """The sender's published epoch (sync signal; ``now_ns``: when it arrived).  Used only
+        while ``needs_sync``: a synchronised receiver tracks the epoch itself, so a replayed
+        sync frame cannot move it.  With ``latch_epoch_change`` every sync is checked against
+        the run's stream (see the class)."""
+        epoch = int(epoch) & self._epoch_mask
+        if self.latch_epoch_change and self._run_fv >= 0 \
+                and not self._epoch_plausible(epoch, now_ns):
+            self.epoch_changes += 1
+            self.epoch_latched = True
+            return
+        if self.needs_sync and not self.epoch_latched:
+            self._sync_epoch = epoch
+
+    def _epoch_plausible(self, epoch: int, now_ns: int) -> bool:
+        """Could the sender of the run's stream have published ``epoch`` now?  Its freshness
+        only grows, by at most one frame per cycle (a quarter more for clock drift and phase
+        lock), from the last one we accepted."""
+        width = self.codec.counter_width
+        ahead = 2 * self._modulus
+        if now_ns > self._run_ns and self._cycle_ns:
+            ahead += (now_ns - self._run_ns) * 5 // (4 * self._cycle_ns)
+        low = self._run_fv >> width
+        span = ((self._run_fv + 1 + ahead) >> width) - low
+        if span >> self._epoch_bits:
+            return True  # silent for longer than the epoch wraps: anything is possible
+        return ((epoch - low) & self._epoch_mask) <= span
+
+    def release_epoch(self) -> bool:
+        """The operator's RESET: a latched epoch change is cleared and the stream starts
+        afresh (the next sync is taken as the first).  True if one was latched."""
+        if not self.epoch_latched:
+            return False
+        self.epoch_latched = False
+        self.reset()
+        self._run_fv = -1
+        return True
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
         if self.bound:
@@ -396,6 +442,9 @@ class Receiver:
         return self.codec.decode(data, self._scratch, self.codec.crc_seed(epoch))
 
     def _accept_bound(self, data: bytes | bytearray, now_ns: int) -> Status:
+        if self.epoch_latched:  # nothing counts until the operator's RESET
+            self.rejected[Status.NOT_SYNCED] += 1
+            return Status.NOT_SYNCED
         guess = -1
         if self.sync_gap_ns and self.freshness >= 0 and now_ns \
                 and now_ns - self._last_accept_ns > self.sync_gap_ns:
@@ -416,7 +465,8 @@ class Receiver:
                 self.freshness, self._sync_epoch, status = anchor, sync_epoch, ordinary
         if status == Status.OK:
             fv = self._fv
-            self.freshness = fv
+            self.freshness = self._run_fv = fv
+            self._run_ns = now_ns
             self.last_counter = fv & (self._modulus - 1)
             self._sync_epoch = -1
             self.lost += self._delta - 1

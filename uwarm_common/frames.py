@@ -77,11 +77,14 @@ class ControllerStatus:
 
 
 class PlantStatus:
-    __slots__ = ("watchdog_tripped", "lockstep", "lagging", "faults_active", "sim_time",
-                 "rejected")
+    """PLANT_STATUS; ``estopped`` goes in PLANT_VERDICT only (sent with it)."""
+
+    __slots__ = ("watchdog_tripped", "watchdog_latched", "lockstep", "lagging", "faults_active",
+                 "sim_time", "rejected", "estopped")
 
     def __init__(self) -> None:
         self.watchdog_tripped = self.lockstep = self.lagging = False
+        self.watchdog_latched = self.estopped = False
         self.faults_active = 0
         self.sim_time = 0.0
         self.rejected = 0
@@ -231,12 +234,14 @@ class PlantStatusFrames:
         self.tx = Transmitter(codec["PLANT_STATUS"])
         self._i = self.tx.codec.indices(
             "PlantStatus_WatchdogTripped", "PlantStatus_Lockstep", "PlantStatus_FaultsActive",
-            "PlantStatus_SimTime", "PlantStatus_Rejected", "PlantStatus_Lagging")
+            "PlantStatus_SimTime", "PlantStatus_Rejected", "PlantStatus_Lagging",
+            "PlantStatus_WatchdogLatched")
 
     def pack(self, st: PlantStatus) -> bytearray:
         v = self.tx.values
-        i_wd, i_ls, i_faults, i_time, i_rej, i_lag = self._i
+        i_wd, i_ls, i_faults, i_time, i_rej, i_lag, i_latched = self._i
         v[i_wd] = 1 if st.watchdog_tripped else 0
+        v[i_latched] = 1 if st.watchdog_latched else 0
         v[i_ls] = 1 if st.lockstep else 0
         v[i_lag] = 1 if st.lagging else 0
         v[i_faults], v[i_time], v[i_rej] = st.faults_active, st.sim_time, st.rejected

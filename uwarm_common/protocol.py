@@ -91,6 +91,10 @@ _CHECKS: tuple[tuple[str, str, type[IntEnum]], ...] = (
     ("OPERATOR_COMMAND", "OpCmd_Target", OpTarget),
     ("CONTROLLER_CHALLENGE", "CtrlChallenge_LastRefusal", Refusal),
     ("PLANT_CHALLENGE", "PlantChallenge_LastRefusal", Refusal),
+    ("CONTROLLER_VERDICT", "CtrlVerdict_State", State),
+    ("CONTROLLER_VERDICT", "CtrlVerdict_FaultReason", FaultReason),
+    ("CONTROLLER_VERDICT", "CtrlVerdict_LastRefusal", Refusal),
+    ("PLANT_VERDICT", "PlantVerdict_LastRefusal", Refusal),
 )
 
 REQUIRED = {
@@ -113,7 +117,13 @@ REQUIRED = {
                             "CtrlTracking_TrajectoryRunning"),
     "PLANT_STATUS": ("PlantStatus_WatchdogTripped", "PlantStatus_Lockstep",
                      "PlantStatus_FaultsActive", "PlantStatus_SimTime", "PlantStatus_Rejected",
-                     "PlantStatus_Lagging"),
+                     "PlantStatus_Lagging", "PlantStatus_WatchdogLatched"),
+    # the nodes' MAC'd answers to the operator's tool (secoc.verdict_mac)
+    "CONTROLLER_VERDICT": ("CtrlVerdict_State", "CtrlVerdict_LastRefusal",
+                           "CtrlVerdict_FaultReason", "CtrlVerdict_NonceHint", "CtrlVerdict_MAC"),
+    "PLANT_VERDICT": ("PlantVerdict_Estopped", "PlantVerdict_WatchdogLatched",
+                      "PlantVerdict_Conflict", "PlantVerdict_EpochChanged",
+                      "PlantVerdict_LastRefusal", "PlantVerdict_NonceHint", "PlantVerdict_MAC"),
 }
 
 
@@ -145,6 +155,8 @@ def check_protocol(codec: Codec) -> None:
                            f"{message} must be an unsigned raw field of at most 32 bits "
                            f"with range [0|{layout.mask}]")
     for message, signal in (("OPERATOR_COMMAND", "OpCmd_MAC"),
+                            ("CONTROLLER_VERDICT", "CtrlVerdict_MAC"),
+                            ("PLANT_VERDICT", "PlantVerdict_MAC"),
                             ("CONTROLLER_CHALLENGE", "CtrlChallenge_Nonce"),
                             ("PLANT_CHALLENGE", "PlantChallenge_Nonce")):
         field = codec[message].signal(signal)
@@ -166,8 +178,11 @@ def bound_transmitter(codec: Codec, message: str, freshness: int | None = None) 
 
 
 def bound_receiver(codec: Codec, message: str, max_delta: int | None = 3,
-                   sync_gap_ns: int | None = None) -> Receiver:
+                   sync_gap_ns: int | None = None, latch_epoch_change: bool = False
+                   ) -> Receiver:
     """The matching receiver: feed it the sync signal's value while ``needs_sync``.
-    ``sync_gap_ns=0``: never drop the sync on silence (lockstep, observers of a log)."""
+    ``sync_gap_ns=0``: never drop the sync on silence (lockstep, observers of a log);
+    ``latch_epoch_change``: a node's receiver (codec.Receiver)."""
     return Receiver(codec[message], max_delta, bound=True,
-                    epoch_bits=epoch_bits(codec, message), sync_gap_ns=sync_gap_ns)
+                    epoch_bits=epoch_bits(codec, message), sync_gap_ns=sync_gap_ns,
+                    latch_epoch_change=latch_epoch_change)

@@ -23,7 +23,8 @@ from uwarm_common.plain_codec import load_plain_codec
 
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 # the status frames the cia402 profile still sends (the others sit on RPDO1 COB-IDs)
-CIA402_STATUS_FRAMES = ("CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE")
+CIA402_STATUS_FRAMES = ("CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE",
+                        "CONTROLLER_VERDICT", "PLANT_VERDICT")
 LOAD_BUDGET = 0.5  # a bus above half load leaves no room for retries and event traffic
 
 
