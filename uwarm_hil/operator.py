@@ -2,9 +2,13 @@
 
 With a key (``--key-file`` or $UWARM_KEY_FILE) a command that can move the arm is answered to
 the node's current challenge: read the nonce from its *_CHALLENGE frame, send the MAC'd
-command, then wait for the next challenge (a new nonce means the node judged it) and print
-its verdict and the controller's state.  Without a key the command goes out unauthenticated,
-as before, and the resulting state is printed if the controller reports one in time.
+command, then wait for the node's *_VERDICT frame about that nonce, whose MAC (the operator
+key's) shows it is the node's answer: its refusal, and the controller's state.  Challenge
+and status frames are E2E only (anyone can forge them), so they never decide the verdict.  A
+verdict frame about our nonce that fails its MAC is reported as forged; without a verified
+verdict the tool exits 1 (0 only for a verified acceptance).  Without a key the command goes
+out unauthenticated, as before, and the state is printed if the controller reports one in
+time (unverified).
 """
 
 from __future__ import annotations
@@ -28,11 +32,14 @@ from uwarm_common.protocol import (
     State,
 )
 from uwarm_common.secoc import KEY_ENV, KeyFileError, load_key, make_command
+from uwarm_common.verdict import VerdictFrames
 
 NONCE_LIFETIME_S = 1.0  # a node's nonce expires this long after it was drawn (secoc)
 BACKLOG_S = 0.2  # a challenge/status frame received longer ago than this is skipped
 CHALLENGE = {OpTarget.CONTROLLER: ("CONTROLLER_CHALLENGE", "CtrlChallenge"),
              OpTarget.PLANT: ("PLANT_CHALLENGE", "PlantChallenge")}
+VERDICT = {OpTarget.CONTROLLER: "CONTROLLER_VERDICT", OpTarget.PLANT: "PLANT_VERDICT"}
+PLANT_LATCHES = ("Estopped", "WatchdogLatched", "Conflict", "EpochChanged")
 
 
 class OperatorLink:
@@ -45,6 +52,8 @@ class OperatorLink:
                    ("CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "CONTROLLER_STATUS")}
         self.state: State | None = None
         self.law: str | None = None
+        self.verdicts = {t: VerdictFrames(codec, VERDICT[t], key) for t in OpTarget}
+        self.forged = {t: 0 for t in OpTarget}  # verdict frames about our nonce, bad MAC
 
     def send(self, command: OpCommand, law: int = 0,
              target: OpTarget = OpTarget.CONTROLLER, nonce: int | None = None) -> None:
@@ -53,15 +62,21 @@ class OperatorLink:
         self.bus.send(can.Message(arbitration_id=self.op.frame_id, is_extended_id=False,
                                   data=data))
 
-    def _poll(self, deadline: float) -> tuple[str, list[float]] | None:
-        """The next accepted challenge/status frame before ``deadline``."""
-        by_id = {rx.codec.frame_id: rx for rx in self.rx.values()}
+    def _recv(self, deadline: float) -> can.Message | None:
+        """The next data frame before ``deadline`` that is not stale backlog."""
         while (left := deadline - time.monotonic()) > 0:
             msg = self.bus.recv(timeout=left)
             if msg is None or msg.is_error_frame or msg.is_remote_frame:
                 continue
             if msg.timestamp and time.time() - msg.timestamp > BACKLOG_S:
                 continue  # read late from our socket's backlog: no longer the node's word
+            return msg
+        return None
+
+    def _poll(self, deadline: float) -> tuple[str, list[float]] | None:
+        """The next accepted challenge/status frame before ``deadline``."""
+        by_id = {rx.codec.frame_id: rx for rx in self.rx.values()}
+        while (msg := self._recv(deadline)) is not None:
             rx = by_id.get(msg.arbitration_id)
             if rx is None or rx.accept(msg.data) != Status.OK:
                 continue
@@ -72,6 +87,34 @@ class OperatorLink:
                 self.law = entry.name if entry else None
             return rx.codec.name, rx.values
         return None
+
+    def verdict(self, target: OpTarget, nonce: int, timeout: float,
+                want: State | None = None) -> list[float] | None:
+        """The decoded values of ``target``'s first verified *_VERDICT about ``nonce`` (the
+        first in controller state ``want``, if given) before the timeout; the last verified
+        one, or None, if none came in time.  Forged ones are counted in ``forged``."""
+        vf = self.verdicts[target]
+        out, got = [0.0] * len(vf.codec.signals), None
+        deadline = time.monotonic() + timeout
+        while (msg := self._recv(deadline)) is not None:
+            if msg.arbitration_id == self.rx["CONTROLLER_STATUS"].codec.frame_id:
+                self._status(msg.data)  # the law (unverified: not in the verdict)
+            if msg.arbitration_id != vf.codec.frame_id:
+                continue
+            result = vf.check(msg.data, nonce, out)
+            if result == "forged":
+                self.forged[target] += 1
+            elif result == "verified":
+                got = list(out)
+                if want is None or int(out[vf.index("State")]) == want:
+                    break
+        return got
+
+    def _status(self, data: bytes | bytearray) -> None:
+        rx = self.rx["CONTROLLER_STATUS"]
+        if rx.accept(data) == Status.OK:
+            entry = by_wire_id(int(rx.values[rx.codec.index("CtrlStatus_Law")]))
+            self.law = entry.name if entry else None
 
     def challenge(self, target: OpTarget, timeout: float) -> tuple[int, Refusal] | None:
         """(nonce, last refusal) of the next challenge frame of ``target``."""
@@ -133,9 +176,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: float) -> int:
+    """Each target's verdict from its MAC'd *_VERDICT frame; exit 0 only when every one is
+    a verified acceptance."""
     targets = [OpTarget.CONTROLLER, OpTarget.PLANT] if command == OpCommand.RESET \
         else [OpTarget.CONTROLLER]
-    refused = False
+    code, controller_nonce = 0, None
     for target in targets:
         who = target.name.lower()
         first = link.fresh_challenge(target, timeout)
@@ -145,26 +190,36 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: fl
             return 1
         nonce = first[0]
         link.send(command, law, target, nonce)
-        deadline = time.monotonic() + timeout
-        verdict = None
-        while (left := deadline - time.monotonic()) > 0:
-            answer = link.challenge(target, left)
-            if answer is not None and answer[0] != nonce:  # it judged our command
-                verdict = answer[1]
-                break
-        if verdict is None:
-            print(f"{command.name}: the {who} did not answer within {timeout} s",
-                  file=sys.stderr)
+        values = link.verdict(target, nonce, timeout)
+        vf = link.verdicts[target]
+        if link.forged[target]:
+            print(f"{command.name}: {link.forged[target]} FORGED {VERDICT[target]} frame(s) "
+                  f"about this command (MAC check failed): someone impersonates the {who}")
+        if values is None:
+            print(f"{command.name}: no verified verdict from the {who} within {timeout} s"
+                  + (" (only forged ones)" if link.forged[target] else ""), file=sys.stderr)
             return 1
-        if verdict != Refusal.NONE:
-            print(f"{command.name} refused by the {who}: {verdict.name}")
-            refused = True
+        refusal = Refusal(int(values[vf.index("LastRefusal")]))
+        if refusal != Refusal.NONE:
+            print(f"{command.name} refused by the {who}: {refusal.name}")
+            code = 1
         else:
             print(f"{command.name} accepted by the {who}")
-    state = link.status(timeout, EXPECTED.get(command))
-    if state is not None:
-        print(f"controller: {state.name}, law {link.law or '?'}")
-    return 1 if refused else 0
+        if target == OpTarget.CONTROLLER:
+            controller_nonce = nonce
+        else:
+            latched = [n for n in PLANT_LATCHES if values[vf.index(n)]]
+            if latched:
+                print(f"plant: latched {', '.join(latched)}"
+                      + (" (released by a fresh ENABLE)" if latched == ["WatchdogLatched"]
+                         else ""))
+    if controller_nonce is not None:
+        values = link.verdict(OpTarget.CONTROLLER, controller_nonce, timeout,
+                              EXPECTED.get(command))
+        if values is not None:
+            state = State(int(values[link.verdicts[OpTarget.CONTROLLER].index("State")]))
+            print(f"controller: {state.name}, law {link.law or '?'}")
+    return code
 
 
 def main(args: argparse.Namespace) -> int:

@@ -31,9 +31,10 @@ def test_cia402_loop_is_sync_and_one_pdo_each_way_per_drive() -> None:
 
 def test_cia402_all_cyclic_counts_the_status_and_challenge_frames() -> None:
     rows = {r["message"]: r for r in bus_load(profile="cia402")}
-    for name in ("CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE"):
+    for name in ("CONTROLLER_STATUS", "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE",
+                 "CONTROLLER_VERDICT", "PLANT_VERDICT"):
         assert rows[name]["cycle_ms"] == 10 and rows[name]["bits"] == 135
     # by hand: the 1 kHz loop, TPDO2 (4 bytes, 95 bits) per drive every 10 ms, heartbeats
-    # (1 byte, 65 bits) every 100 ms, three 8-byte frames (135 bits) every 10 ms
-    total = (65 + 2 * 95 + 2 * 135) * 1000 + 2 * 95 * 100 + 2 * 65 * 10 + 3 * 135 * 100
-    assert sum(r["bits_per_s"] for r in rows.values()) == total  # 585.8 kbit/s
+    # (1 byte, 65 bits) every 100 ms, five 8-byte frames (135 bits) every 10 ms
+    total = (65 + 2 * 95 + 2 * 135) * 1000 + 2 * 95 * 100 + 2 * 65 * 10 + 5 * 135 * 100
+    assert sum(r["bits_per_s"] for r in rows.values()) == total  # 612.8 kbit/s

@@ -11,6 +11,7 @@ import pytest
 from uwarm_common.codec import Receiver, Transmitter, load_codec
 from uwarm_common.protocol import OpCommand, OpTarget, Refusal, State
 from uwarm_common.secoc import CommandVerifier, NonceSource
+from uwarm_common.verdict import VerdictFrames
 from uwarm_hil.cli import main as cli_main
 
 CODEC = load_codec()
@@ -18,7 +19,8 @@ KEY = bytes(range(16))
 
 
 class ChallengeNode(threading.Thread):
-    """Publishes CONTROLLER_CHALLENGE + CONTROLLER_STATUS every 10 ms and judges commands."""
+    """Publishes CONTROLLER_CHALLENGE + CONTROLLER_STATUS + CONTROLLER_VERDICT every 10 ms
+    and judges commands."""
 
     def __init__(self, channel: str, key: bytes) -> None:
         super().__init__(daemon=True)
@@ -30,6 +32,7 @@ class ChallengeNode(threading.Thread):
         self.stop = threading.Event()
         self.tx_ch, self.tx_st = Transmitter(CODEC["CONTROLLER_CHALLENGE"]), \
             Transmitter(CODEC["CONTROLLER_STATUS"])
+        self.verdict = VerdictFrames(CODEC, "CONTROLLER_VERDICT", key)
 
     def run(self) -> None:
         ch, st = self.tx_ch.codec, self.tx_st.codec
@@ -41,6 +44,7 @@ class ChallengeNode(threading.Thread):
                     self.refusal = v.refusal
                     if v.accepted:
                         self.state = State.ACTIVE
+                    self.verdict.answered = self.nonces.current
                     self.nonces.rotate(0)
             self.tx_ch.values[ch.index("CtrlChallenge_Nonce")] = self.nonces.current
             self.tx_ch.values[ch.index("CtrlChallenge_LastRefusal")] = self.refusal
@@ -48,6 +52,11 @@ class ChallengeNode(threading.Thread):
             for tx in (self.tx_ch, self.tx_st):
                 self.bus.send(can.Message(arbitration_id=tx.codec.frame_id,
                                           is_extended_id=False, data=tx.pack()))
+            vf = self.verdict
+            vf.values[vf.index("State")] = self.state
+            vf.values[vf.index("LastRefusal")] = self.refusal
+            self.bus.send(can.Message(arbitration_id=vf.codec.frame_id, is_extended_id=False,
+                                      data=bytes(vf.pack())))
         self.bus.shutdown()
 
 
@@ -77,9 +86,12 @@ def test_authenticated_enable_is_accepted_and_the_state_printed(key_file, capsys
     assert "ENABLE accepted by the controller" in out and "controller: ACTIVE" in out
 
 
-def test_a_node_with_another_key_refuses_with_bad_mac(key_file, capsys) -> None:
+def test_a_node_with_another_key_cannot_give_a_verified_verdict(key_file, capsys) -> None:
+    """It refuses (BAD_MAC), but its verdict's MAC is made with its key, not ours: the tool
+    cannot tell it from a forger, says so, and exits 1."""
     code, out = _run(bytes(16), key_file, capsys, "op-bad")
-    assert code == 1 and "ENABLE refused by the controller: BAD_MAC" in out
+    assert code == 1 and "FORGED CONTROLLER_VERDICT frame(s) about this command" in out
+    assert "accepted" not in out
 
 
 def test_a_group_readable_key_file_is_refused_with_exit_2(key_file, capsys) -> None:
