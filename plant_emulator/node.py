@@ -71,7 +71,8 @@ class PlantNodeConfig:
 @dataclass(slots=True)
 class AcceptedTorqueFrame(FrameBytes):
     """One row of plant_torque_rx.csv per accepted torque frame: its bytes, and whether it
-    took effect (1) or arrived while zero torque was latched (0: e-stop, BUS_CONFLICT)."""
+    took effect (1) or arrived while zero torque was latched (0: e-stop, BUS_CONFLICT, a
+    changed epoch, a tripped watchdog awaiting RESET and a fresh ENABLE)."""
 
     applied: float = NAN
 
@@ -116,9 +117,10 @@ class PlantNode(PlantNodeBase):
 
     # ------------------------------------------------------------------ frames in
     def on_torque(self, cmd: TorqueCommand, now: int) -> None:
-        self.rx_row.applied = 0.0 if self.guard.estopped else 1.0
-        self.torque_rx.append(fill_frame_bytes(self.rx_row, self.hw.torque_data))
         first = self.guard.command(cmd.tau1, cmd.tau2, cmd.enable, now)
+        guard = self.guard  # latched (e-stop, BUS_CONFLICT, a tripped watchdog): not applied
+        self.rx_row.applied = 0.0 if guard.estopped or guard.latched else 1.0
+        self.torque_rx.append(fill_frame_bytes(self.rx_row, self.hw.torque_data))
         echo = cmd.echo_counter
         if first or echo == self.last_echo:
             return  # first reply after start or a trip, or a re-sent hold: not a latency

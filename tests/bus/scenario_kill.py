@@ -242,10 +242,24 @@ def main() -> None:
     c = controller("--run-dir", second_controller_log)
     w.until(lambda: w.state == State.READY, "restarted controller READY")
     out["restarted_controller_ready"] = True
-    # this time as a user would: the operator CLI
-    out["enable_attempts_after_restart"] = w.enable(lambda: subprocess.run(
+    cli_enable = lambda: subprocess.run(  # noqa: E731 - as a user would: the operator CLI
         [PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS], check=True,
-        capture_output=True))
+        capture_output=True)
+    # the plant's trip latched (and the new controller's epoch is a change within the run):
+    # an ENABLE alone makes the controller ACTIVE, but the plant applies nothing
+    out["enable_attempts_after_restart"] = w.enable(cli_enable)
+    w.mark()
+    w.until(lambda: w.fb_count >= 200, "200 encoder frames after the ENABLE alone")
+    out["plant_latched_after_enable_alone"] = w.fb.watchdog_tripped
+    out["plant_fault_bit_after_enable_alone"] = w.fb.plant_fault  # the epoch change
+    # the legit restart's recovery: DISABLE (the enable bit drops), RESET, a fresh ENABLE
+    w.op.send(OpCommand.DISABLE)
+    w.until(lambda: w.state != State.ACTIVE, "not ACTIVE after DISABLE")
+    seen = w.fb_at
+    w.op.send(OpCommand.RESET)
+    w.until(lambda s=seen: w.fb_at > s + 0.05 and w.state == State.READY
+            and not w.fb.plant_fault, "READY, and the plant's fault bit clear, after RESET")
+    out["enable_attempts_after_reset"] = w.enable(cli_enable)
     w.mark()
     w.until(lambda: w.fb_count > 0 and not w.fb.watchdog_tripped, "plant watchdog cleared")
     out["plant_watchdog_cleared"] = True
@@ -267,6 +281,10 @@ def main() -> None:
     w.until(lambda: w.fb_count >= 100 and w.torque_count >= 100, "restarted plant's frames")
     w.until(lambda: w.state_at > w.fb_at, "a status frame after the new feedback")
     out["still_fault_after_plant_restart"] = w.state == State.FAULT  # latched
+    # the new plant's epoch is a change within the controller's run: RESET first
+    seen = w.state_at
+    w.op.send(OpCommand.RESET)
+    w.until(lambda s=seen: w.state_at > s and w.state == State.READY, "READY after RESET")
     out["enable_attempts_after_plant_restart"] = w.enable(op_enable)
     for proc in (c, p):
         proc.send_signal(signal.SIGTERM)
@@ -276,6 +294,8 @@ def main() -> None:
         periods_until_watchdog(first_plant_log)
     cycles, age = stale_fault_from_log(second_controller_log)
     out["controller_cycles_until_fault"], out["feedback_age_at_fault_us"] = cycles, age
+    second = json.loads((Path(second_controller_log) / "controller_summary.json").read_text())
+    out["controller_epoch_changes"] = second["frames"]["epoch_changes"]
     w.bus.shutdown()
     print(json.dumps(out))
 

@@ -120,8 +120,10 @@ def test_realtime_run_ends_with_zero_torque_and_cantools_reads_the_log(isolated,
 
 
 def test_kill_and_restart_either_node(isolated) -> None:
-    """SIGKILL the controller: the plant's watchdog zeroes torque within 20 ms.  SIGKILL the
-    plant: the controller faults with zero torque.  Restart either: ACTIVE after ENABLE."""
+    """SIGKILL the controller: the plant's watchdog zeroes torque within 20 ms, and latches.
+    SIGKILL the plant: the controller faults with zero torque.  Restart either: the new
+    node's epoch is a change within the other's run, so recovery takes the operator's RESET
+    (and, at the plant, a fresh ENABLE: enable 0 after the RESET, then 1); then ACTIVE."""
     script = Path(__file__).with_name("scenario_kill.py")
     r = isolated([PY, str(script)], timeout=400)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -135,6 +137,8 @@ def test_kill_and_restart_either_node(isolated) -> None:
     assert 0.019 <= out["plant_watchdog_after_controller_kill_s"] < 1.0
     assert out["restarted_controller_ready"] and out["plant_watchdog_cleared"]
     assert out["enable_attempts_after_restart"] >= 1
+    assert out["plant_latched_after_enable_alone"]  # no revival without the RESET
+    assert out["enable_attempts_after_reset"] >= 1
     # the controller's own log: it faulted when the feedback got older than its timeout
     # (20 periods), not before, and at most two cycles of its own after that
     assert out["feedback_age_at_fault_us"] > 20_000
@@ -143,6 +147,9 @@ def test_kill_and_restart_either_node(isolated) -> None:
     assert out["fault_reason"] == 1  # FEEDBACK_STALE
     assert out["torque_after_plant_kill"] == {"tau1": 0.0, "tau2": 0.0, "enable": False}
     assert out["still_fault_after_plant_restart"]  # latched: no silent re-enable
+    # after the RESET.  (The new plant's random epoch is seen as a change unless it happens
+    # to fall in the window the old stream could have reached: ~0.5 % for a few seconds'
+    # gap; printed, not asserted)
     assert out["enable_attempts_after_plant_restart"] >= 1
     assert out["exit_codes"] == [0, 0]
 
