@@ -123,7 +123,8 @@ def main() -> None:
             else:
                 a.until(lambda: a.streams.feedback.watchdog_tripped, "the watchdog bit")
                 sent = blind(a, tau)
-            a.next_status(3)
+            seen = a.feedback_at  # the controller is dead: the plant's frames tell
+            a.until(lambda s=seen: a.feedback_at > s + 0.03, "the plant's frames after it")
             attacks.append({"trial": trial, "kind": kind, "tau": tau, "sent": sent,
                             "watchdog_bit_after": a.streams.feedback.watchdog_tripped,
                             "plant_fault_bit_after": a.streams.feedback.plant_fault})

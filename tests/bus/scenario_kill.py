@@ -245,13 +245,17 @@ def main() -> None:
     cli_enable = lambda: subprocess.run(  # noqa: E731 - as a user would: the operator CLI
         [PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS], check=True,
         capture_output=True)
-    # the plant's trip latched (and the new controller's epoch is a change within the run):
-    # an ENABLE alone makes the controller ACTIVE, but the plant applies nothing
-    out["enable_attempts_after_restart"] = w.enable(cli_enable)
+    # the plant's trip latched, and the new controller's epoch is a change within the
+    # plant's run (its fault bit): an ENABLE alone revives nothing (the controller goes
+    # ACTIVE and at once FAULT PLANT_FAULT on that bit; the plant applies no torque)
+    seen = w.state_at
+    cli_enable()
     w.mark()
-    w.until(lambda: w.fb_count >= 200, "200 encoder frames after the ENABLE alone")
+    w.until(lambda s=seen: w.fb_count >= 200 and w.state_at > s + 0.05,
+            "200 encoder frames and a status after the ENABLE alone")
     out["plant_latched_after_enable_alone"] = w.fb.watchdog_tripped
     out["plant_fault_bit_after_enable_alone"] = w.fb.plant_fault  # the epoch change
+    out["controller_after_enable_alone"] = [w.state.name if w.state else None, w.fault]
     # the legit restart's recovery: DISABLE (the enable bit drops), RESET, a fresh ENABLE
     w.op.send(OpCommand.DISABLE)
     w.until(lambda: w.state != State.ACTIVE, "not ACTIVE after DISABLE")

@@ -136,7 +136,6 @@ def test_kill_and_restart_either_node(isolated) -> None:
     assert 19 <= out["plant_periods_until_watchdog"] <= 22 + out["plant_periods_skipped_meanwhile"]
     assert 0.019 <= out["plant_watchdog_after_controller_kill_s"] < 1.0
     assert out["restarted_controller_ready"] and out["plant_watchdog_cleared"]
-    assert out["enable_attempts_after_restart"] >= 1
     assert out["plant_latched_after_enable_alone"]  # no revival without the RESET
     assert out["enable_attempts_after_reset"] >= 1
     # the controller's own log: it faulted when the feedback got older than its timeout
