@@ -44,10 +44,11 @@ def spoof(a: Attacker, tau: float, freshness: int | None) -> int:
     the genuine one's, kept in step with the clock), or the attacker's own."""
     tq = a.streams.torque_id
     sent, start = 0, time.monotonic()
-    own = freshness
+    # one frame per period from where the stream would be now, as the controller would
+    base = freshness if freshness is not None else \
+        current_freshness(a.streams.rx_torque, a.torque_at) + 1
     while sent < SPOOF_FRAMES:
-        fv = own + sent if own is not None else \
-            current_freshness(a.streams.rx_torque, a.torque_at) + 1
+        fv = base + sent
         a.send(tq, make_torque_frame(a.codec, 0, tau, 0.0, True, freshness=fv))
         sent += 1
         a.pump(0.0)
