@@ -192,10 +192,8 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: fl
         link.send(command, law, target, nonce)
         values = link.verdict(target, nonce, timeout)
         vf = link.verdicts[target]
-        if link.forged[target]:
-            print(f"{command.name}: {link.forged[target]} FORGED {VERDICT[target]} frame(s) "
-                  f"about this command (MAC check failed): someone impersonates the {who}")
         if values is None:
+            _report_forged(link, command)
             print(f"{command.name}: no verified verdict from the {who} within {timeout} s"
                   + (" (only forged ones)" if link.forged[target] else ""), file=sys.stderr)
             return 1
@@ -219,7 +217,17 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: fl
         if values is not None:
             state = State(int(values[link.verdicts[OpTarget.CONTROLLER].index("State")]))
             print(f"controller: {state.name}, law {link.law or '?'}")
+    _report_forged(link, command)  # printed; the exit code follows the verified verdict
     return code
+
+
+def _report_forged(link: OperatorLink, command: OpCommand) -> bool:
+    """One line per node whose verdict was forged during this exchange."""
+    for target, n in link.forged.items():
+        if n:
+            print(f"{command.name}: {n} FORGED {VERDICT[target]} frame(s) about this command "
+                  f"(MAC check failed): someone impersonates the {target.name.lower()}")
+    return any(link.forged.values())
 
 
 def main(args: argparse.Namespace) -> int:
