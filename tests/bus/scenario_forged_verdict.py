@@ -46,9 +46,10 @@ class Spoofer:
         self.ids = {c[n].frame_id: n for n in self.last_counter}
         self.sent = 0
 
-    def pump(self) -> bool:
-        """Read what is waiting; True if the operator tool's command was among it."""
-        command = False
+    def pump(self) -> int:
+        """Read what is waiting; the nonce the operator tool's command answered (the current
+        one when it came, in bus order), if one was among it, else -1."""
+        command = -1
         while (m := self.bus.recv(0.0)) is not None:
             name = self.ids.get(m.arbitration_id)
             if name is not None:
@@ -57,7 +58,8 @@ class Spoofer:
                     self.rx_ch.reset()
                     if self.rx_ch.accept(m.data) == Status.OK:
                         self.nonce = int(self.rx_ch.values[self.i_nonce])
-            command |= m.arbitration_id == self.op_id
+            if m.arbitration_id == self.op_id:
+                command = self.nonce
         return command
 
     def _send(self, name: str, fields: dict[str, int]) -> None:
@@ -86,9 +88,9 @@ def tool(s: Spoofer, spoof: bool) -> dict[str, Any]:
     answered, before = -1, s.sent
     end = time.monotonic() + PATIENCE_S
     while proc.poll() is None and time.monotonic() < end:
-        nonce = s.nonce
-        if s.pump() and answered < 0:
-            answered = nonce  # the nonce the tool's command answers (the current one)
+        nonce = s.pump()
+        if nonce >= 0 and answered < 0:
+            answered = nonce  # the nonce the tool's command answers
         if spoof and answered >= 0:
             s.forge(answered)
         time.sleep(0.002)
@@ -111,7 +113,7 @@ def main() -> None:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     end = time.monotonic() + PATIENCE_S
     while s.nonce < 0 and time.monotonic() < end:
-        s.pump()
+        s.pump()  # the controller's first challenge
         time.sleep(0.01)
     runs = [tool(s, True) for _ in range(tries)]
     genuine = tool(s, False)
