@@ -87,7 +87,8 @@ class PlantNodeConfig:
 @dataclass(slots=True)
 class AcceptedTorqueFrame(FrameBytes):
     """One row of plant_torque_rx.csv per accepted torque frame: its bytes, and whether it
-    took effect (1) or arrived while zero torque was latched (0: e-stop, BUS_CONFLICT)."""
+    took effect (1) or arrived while zero torque was latched (0: e-stop, BUS_CONFLICT, a
+    changed epoch, a tripped watchdog awaiting RESET and a fresh ENABLE)."""
 
     applied: float = NAN
 
@@ -134,9 +135,10 @@ class PlantNode(PlantNodeBase):
 
     # ------------------------------------------------------------------ frames in
     def on_torque(self, cmd: TorqueCommand, now: int) -> None:
-        self.rx_row.applied = 0.0 if self.guard.estopped else 1.0
-        self.torque_rx.append(fill_frame_bytes(self.rx_row, self.hw.torque_data))
         first = self.guard.command(cmd.tau1, cmd.tau2, cmd.enable, now)
+        guard = self.guard  # latched (e-stop, BUS_CONFLICT, a tripped watchdog): not applied
+        self.rx_row.applied = 0.0 if guard.estopped or guard.latched else 1.0
+        self.torque_rx.append(fill_frame_bytes(self.rx_row, self.hw.torque_data))
         echo = cmd.echo_counter
         if first or echo == self.last_echo:
             return  # first reply after start or a trip, or a re-sent hold: not a latency
@@ -150,12 +152,13 @@ class PlantNode(PlantNodeBase):
         if event.command == OpCommand.ESTOP:  # defence in depth: the drives obey too
             self.guard.estop()
         elif event.command == OpCommand.RESET:
-            self.guard.reset()
-            self.hw.conflict = False
+            self.guard.reset()  # a latched watchdog trip then waits for a fresh ENABLE
+            self.hw.clear_latches()  # BUS_CONFLICT, and a changed epoch (re-sync afresh)
 
     def _check_conflict(self) -> None:
-        """A second talker was seen: zero torque, latched like an e-stop, reported in the
-        feedback's fault bit, until a RESET."""
+        """A second talker was seen (or the torque stream's epoch changed within the run):
+        zero torque, latched like an e-stop, reported in the feedback's fault bit, until a
+        RESET."""
         if self.hw.conflict and not self.guard.estopped:
             self.guard.estop()
             self.conflicts += 1
@@ -173,6 +176,8 @@ class PlantNode(PlantNodeBase):
         st = self.status
         st.watchdog_tripped = self.guard.tripped
         st.lagging = self.lag.take_status()
+        st.watchdog_latched = self.guard.latched
+        st.estopped = self.guard.estopped
         st.faults_active = self.faults_active
         st.sim_time = self.plant.t % 16777.0
         st.rejected = self.hw.rejected_total()
@@ -218,13 +223,13 @@ class PlantNode(PlantNodeBase):
         while nobody could see it.
         They are counted, the watchdog does not count them, and the next frame says so
         (its lagging flag)."""
+        self.guard.stalled(periods * self.runner.period_ns)  # our stall, not its silence
         whole = periods // self.substeps
         if whole < self.freeze_periods:
             whole = 0  # a short miss: caught up, the feedback's arrival times tell it
         if whole:
             self.lag.lost(whole, self.clock(), self.plant.t)
             self.sub_index += whole * self.substeps  # the wall grid moves on, the arm does not
-            self.guard.stalled(whole * self.runner.period_ns * self.substeps)
         for _ in range(periods - whole * self.substeps):
             if self.sub_index % self.substeps == 0:
                 self.skipped_periods += 1
@@ -303,6 +308,9 @@ class PlantNode(PlantNodeBase):
             **self.hw.frames_summary(),
             "rejected": self.hw.rejected_summary(),
             "watchdog_trips": self.guard.trips,
+            "watchdog_latched": self.guard.latched,  # at the end: RESET + ENABLE never came
+            "watchdog_latched_s": self.guard.latched_time_ns(self.clock()) * 1e-9,
+            "epoch_changes": self.hw.epoch_changes,
             "missed_substeps": self.runner.missed,
             "skipped_periods": self.skipped_periods,
             "realtime_kept": self.lag.summary(self.plant.t, self.cfg.plant.period),
