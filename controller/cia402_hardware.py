@@ -35,7 +35,7 @@ from typing import Any
 import can
 import canopen
 
-from controller.operator_commands import MAX_EVENTS, OperatorCommands
+from controller.operator_commands import OperatorCommands, OperatorQueue
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
 from uwarm_common.cia402_pdo import (
@@ -55,7 +55,6 @@ from uwarm_common.frames import (
     ControllerStatus,
     ControllerStatusFrames,
     JointFeedback,
-    OperatorEvent,
     OperatorFrames,
 )
 from uwarm_common.plain_codec import PlainCodec
@@ -130,8 +129,7 @@ class Cia402ControllerHardware(OperatorCommands):
         self.fresh = False
         self.ready = False  # both drives one step from enabled (SWITCHED_ON or better)
         self.fault_stop = False  # set by the node: the supervisor is in FAULT or ESTOP
-        self.events = [OperatorEvent() for _ in range(MAX_EVENTS)]
-        self.n_events = 0
+        self.operator = OperatorQueue()  # stops latched, never queued
         self.verdict = FaultReason.NONE
         self.statusword = [0, 0]
         self.state: list[DriveState | None] = [None, None]
@@ -158,7 +156,6 @@ class Cia402ControllerHardware(OperatorCommands):
         self.rejected = [0] * len(Status)
         self.unknown_id = 0
         self.not_data = 0
-        self.events_overflow = 0
         self.library_frames = 0
         self.started = False
         self.setup: dict[str, Any] = {}
@@ -466,7 +463,7 @@ class Cia402ControllerHardware(OperatorCommands):
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         return (sum(self.rejected) + sum(self.rx_operator.rejected) + self.unknown_id
-                + self.not_data + self.port.receive_errors + self.events_overflow)
+                + self.not_data + self.port.receive_errors + self.gate.over_budget)
 
     def frames_summary(self) -> dict[str, Any]:
         rejected = {Status(i).name: n + self.rx_operator.rejected[i]
@@ -474,13 +471,15 @@ class Cia402ControllerHardware(OperatorCommands):
         rejected["UNKNOWN_ID"] += self.unknown_id
         rejected["NOT_DATA"] += self.not_data
         rejected["RECEIVE_ERROR"] = self.port.receive_errors
-        rejected["OPERATOR_OVERFLOW"] = self.events_overflow
+        rejected["MAC_BUDGET"] = self.gate.over_budget
         return {
             "profile": "cia402",
             "encoder_accepted": self.feedback_sets,
             "encoder_lost": max(0, self.syncs_sent - self.feedback_sets - 1),
             "partial_feedback": self.partial_sets,
             "operator_accepted": self.rx_operator.accepted,
+            "operator_displaced": self.operator.displaced,
+            "operator_stops": self.operator.stops,
             "operator_authenticated": self.gate.authenticated,
             "rejected": rejected,
             "torque_sent": self.torque_sent,

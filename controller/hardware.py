@@ -2,7 +2,10 @@
 
 ``read`` drains what arrived since the last cycle: ENCODER_FEEDBACK into ``feedback`` (with
 its arrival time, from the kernel's receive timestamp where there is one), OPERATOR_COMMAND
-into ``events``, and every other frame accepted as known traffic or rejected with a reason.
+into ``operator`` (stops latched, never queued), and every other frame counted: the plant's
+status checked (E2E) and counted as other-node traffic, our own status and challenge frames
+looped back counted as echoes (one on those IDs we did not send is rejected, NOT_OURS), the
+rest rejected with a reason.  So every frame read lands in exactly one count.
 E2E verdicts that must fault the controller (a run of CRC errors, a counter jump) are left in
 ``verdict`` for the supervisor.  ``write_*`` turn typed values into frames.  No other
 controller module knows a frame ID, a signal or a counter.
@@ -25,7 +28,7 @@ from typing import Any
 
 import can
 
-from controller.operator_commands import MAX_EVENTS, OperatorCommands
+from controller.operator_commands import OperatorCommands, OperatorQueue
 from uwarm_common.codec import Codec, Receiver, Status
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
@@ -35,7 +38,6 @@ from uwarm_common.frames import (
     ControllerStatusFrames,
     FeedbackFrames,
     JointFeedback,
-    OperatorEvent,
     OperatorFrames,
     TorqueCommand,
     TorqueFrames,
@@ -75,6 +77,9 @@ class ControllerHardware(OperatorCommands):
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
         self.rx_operator = self.gate.rx
         self.rx_plant_challenge = Receiver(self.plant_challenge_frames.message, None)
+        plant_status = codec["PLANT_STATUS"]
+        self.rx_plant_status = Receiver(plant_status, None)  # counted, not acted on
+        self.plant_status_id = plant_status.frame_id
         self.challenge = Challenge()
         self.plant_challenge = Challenge()
         self.own_torque = OwnIdWatch()
@@ -85,22 +90,25 @@ class ControllerHardware(OperatorCommands):
         self.fd_ids = frozenset(m.frame_id for m in (self.feedback_frames.message,
                                                       self.torque_frames.message) if m.is_fd)
         self.plant_challenge_id = self.plant_challenge_frames.message.frame_id
-        self.known_ids = {codec[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
-                                                      "CONTROLLER_TRACKING", "PLANT_STATUS",
-                                                      "CONTROLLER_CHALLENGE")}
+        # our own status and challenge frames: what comes back on them is our echo
+        # (udp_multicast loops frames back) or someone else's (NOT_OURS)
+        self.own_status_ids = frozenset(codec[n].frame_id for n in (
+            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING",
+            "CONTROLLER_CHALLENGE"))
+        self.own_status = OwnIdWatch(64)  # 4 IDs, each up to 1 kHz (lockstep challenge)
+        self.own_echo = 0  # our own frames looped back (torque, status, challenge)
+        self.not_ours = 0  # frames on our status/challenge IDs we did not send
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
         self.counter_modulus = 1 << fb.signals[fb.counter_index].length
         self.feedback = JointFeedback()
         self.fresh = False  # a new feedback frame arrived since the last ``consume``
-        self.events = [OperatorEvent() for _ in range(MAX_EVENTS)]
-        self.n_events = 0
+        self.operator = OperatorQueue()
         self.verdict = FaultReason.NONE  # for the supervisor; cleared by it
         self.crc_run = 0
         self.unknown_id = 0
         self.not_data = 0
-        self.events_overflow = 0
         self.foreign = 0  # frames on our own ID that we did not send
         self.torque = TorqueCommand()
         self.torque_sent = 0
@@ -111,6 +119,7 @@ class ControllerHardware(OperatorCommands):
         self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
         self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
+        self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
                                 self.torque_id))
@@ -151,6 +160,7 @@ class ControllerHardware(OperatorCommands):
         return self.rx_feedback.accepted != before
 
     def handle(self, msg: can.Message) -> int:
+        self.handled += 1
         if not is_protocol_data(msg, self.fd_ids):
             if msg.is_error_frame:
                 self.port.error_frames += 1
@@ -192,9 +202,18 @@ class ControllerHardware(OperatorCommands):
                 self.foreign += 1
                 self.verdict = FaultReason.BUS_CONFLICT
                 return 1
-            return 0  # our own echo (udp_multicast loops frames back)
-        if fid in self.known_ids:
-            return 0  # other nodes' traffic, and our own echo on some interfaces
+            self.own_echo += 1  # our own echo (udp_multicast loops frames back)
+            return 0
+        if fid in self.own_status_ids:
+            if self.own_status.seen(msg.data):
+                self.not_ours += 1  # not ours; not acted on (the operator tool's concern)
+                return 1
+            self.own_echo += 1
+            return 0
+        if fid == self.plant_status_id:
+            # the plant's status: not ours to act on (its bits come in the feedback), but
+            # checked, so that a frame on this ID is counted as traffic or as rejected
+            return 0 if self.rx_plant_status.accept(msg.data) == Status.OK else 1
         self.unknown_id += 1
         return 1
 
@@ -218,37 +237,56 @@ class ControllerHardware(OperatorCommands):
         ch.refusal = refusal
         ch.epoch = self.torque_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
+        self.own_status.sent(self._msg_challenge.data)
         self.port.send(self._msg_challenge)
 
     def write_status(self, st: ControllerStatus, refusal: int) -> None:
         self.write_challenge(refusal)
         frames, send = self.status_frames, self.port.send
+        own = self.own_status.sent
         self._msg_status.data[:] = frames.pack_status(st)
+        own(self._msg_status.data)
         send(self._msg_status)
         self._msg_surface.data[:] = frames.pack_surface(st)
+        own(self._msg_surface.data)
         send(self._msg_surface)
         self._msg_tracking.data[:] = frames.pack_tracking(st)
+        own(self._msg_tracking.data)
         send(self._msg_tracking)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         return (sum(self.rx_feedback.rejected) + sum(self.rx_operator.rejected)
-                + sum(self.rx_plant_challenge.rejected) + self.unknown_id + self.not_data
-                + self.port.receive_errors + self.events_overflow + self.foreign)
+                + sum(self.rx_plant_challenge.rejected) + sum(self.rx_plant_status.rejected)
+                + self.unknown_id + self.not_data + self.port.receive_errors
+                + self.gate.over_budget + self.foreign + self.not_ours)
+
+    def accepted_total(self) -> int:
+        """Frames judged and not rejected: acted on, or counted as traffic."""
+        return (self.rx_feedback.accepted + self.rx_operator.accepted
+                + self.rx_plant_challenge.accepted + self.rx_plant_status.accepted
+                + self.own_echo)
 
     def frames_summary(self) -> dict[str, Any]:
         rejected = {Status(i).name: n + self.rx_operator.rejected[i]
-                    + self.rx_plant_challenge.rejected[i]
+                    + self.rx_plant_challenge.rejected[i] + self.rx_plant_status.rejected[i]
                     for i, n in enumerate(self.rx_feedback.rejected) if i}
         rejected["UNKNOWN_ID"] += self.unknown_id
         rejected["NOT_DATA"] += self.not_data
         rejected["RECEIVE_ERROR"] = self.port.receive_errors
-        rejected["OPERATOR_OVERFLOW"] = self.events_overflow
+        rejected["MAC_BUDGET"] = self.gate.over_budget
         rejected["FOREIGN_SENDER"] = self.foreign
+        rejected["NOT_OURS"] = self.not_ours
         return {
             "encoder_accepted": self.rx_feedback.accepted,
             "encoder_lost": self.rx_feedback.lost,
             "operator_accepted": self.rx_operator.accepted,
+            "operator_displaced": self.operator.displaced,
+            "operator_stops": self.operator.stops,
+            "plant_challenge_accepted": self.rx_plant_challenge.accepted,
+            "other_node_traffic": self.rx_plant_status.accepted,
+            "own_echo": self.own_echo,
+            "handled": self.handled,
             "rejected": rejected,
             "torque_sent": self.torque_sent,
             "send_errors": self.port.send_errors,

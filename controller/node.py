@@ -196,20 +196,15 @@ class ControllerNode:
         if hw.verdict != FaultReason.NONE:
             sup.fault_verdict(hw.verdict)
             hw.verdict = FaultReason.NONE
-        for i in range(hw.n_events):
-            ev = hw.events[i]
-            if ev.refusal:
-                sup.refused_before(ev.command, Refusal(ev.refusal))
-            else:
-                sup.command(ev.command, ev.law, self.feedback_healthy(now))
-        hw.n_events = 0
+        if hw.operator.pending:  # stops in their place, never displaced by a queue
+            hw.operator.deliver(sup, self.feedback_healthy(now))
         if sup.law_changed:
             sup.law_changed = False
             self.core.set_law(self.laws[sup.law])
 
     def update(self, now: int) -> None:
         hw, sup = self.hw, self.sup
-        if hw.n_events or hw.verdict != FaultReason.NONE:
+        if hw.operator.pending or hw.verdict != FaultReason.NONE:
             self._supervise(now)
         fb = hw.feedback
         sup.observe(hw.fresh and hw.ready, self.feedback_healthy(now), fb.watchdog_tripped,
@@ -372,7 +367,7 @@ class ControllerNode:
             return True
         self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)
         hw.idle(now)
-        if hw.n_events or hw.verdict != FaultReason.NONE:
+        if hw.operator.pending or hw.verdict != FaultReason.NONE:
             self._supervise(now)  # an e-stop must not wait for the next feedback frame
         if self.sup.state == State.ACTIVE and self._waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
             self.sup.now = now

@@ -348,7 +348,7 @@ class Cia402PlantHardware:
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         return (sum(self.rejected) + sum(self.gate.rx.rejected) + self.unknown_id
-                + self.not_data + self.port.receive_errors)
+                + self.not_data + self.port.receive_errors + self.gate.over_budget)
 
     def frames_summary(self) -> dict[str, Any]:
         return {"profile": "cia402",
@@ -375,4 +375,5 @@ class Cia402PlantHardware:
         out["UNKNOWN_ID"] += self.unknown_id
         out["NOT_DATA"] += self.not_data
         out["RECEIVE_ERROR"] = self.port.receive_errors
+        out["MAC_BUDGET"] = self.gate.over_budget
         return out

@@ -2,10 +2,15 @@
 
 ``read`` drains what arrived: each valid TORQUE_COMMAND goes to ``on_torque`` as a typed
 value (with its arrival time from the kernel's receive timestamp where there is one),
-OPERATOR_COMMAND e-stop/reset to ``on_operator``; everything else is known traffic or
-rejected with a reason.  ``write_feedback`` sends ENCODER_FEEDBACK through the injector
-(drop, corrupt, duplicate, delay, reorder) and remembers when each alive counter went out,
-so the echo in the torque frame gives the encoder -> torque latency on one clock.
+OPERATOR_COMMAND e-stop/reset to ``on_operator`` at once (no queue: a stop can never wait
+for room, nor be pushed out); every other frame is counted: the controller's status frames
+checked (E2E) and counted as other-node traffic, our own status and challenge frames looped
+back counted as echoes (one on those IDs we did not send is rejected, NOT_OURS), the rest
+rejected with a reason.  So every frame read lands in exactly one count.
+
+``write_feedback`` sends ENCODER_FEEDBACK through the injector (drop, corrupt, duplicate,
+delay, reorder) and remembers when each alive counter went out, so the echo in the torque
+frame gives the encoder -> torque latency on one clock.
 
 Both cyclic streams are freshness-bound (the CRC covers the sender's epoch, published in its
 challenge frame); the plant's e-stop RESET is checked against its challenge nonce when a key
@@ -88,8 +93,18 @@ class PlantHardware:
         self.fd_ids = frozenset(m.frame_id for m in (self.feedback_frames.message,
                                                       self.torque_frames.message) if m.is_fd)
         self.controller_challenge_id = self.controller_challenge_frames.message.frame_id
-        self.known_ids = {codec[n].frame_id for n in (
-            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS", "PLANT_CHALLENGE")}
+        # the controller's other status frames: checked and counted, not acted on
+        self.rx_controller_other = {codec[n].frame_id: Receiver(codec[n], None) for n in (
+            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING")}
+        # our own status and challenge: what comes back is our echo or someone else's
+        self._other_rx = (self.rx_operator, self.rx_controller_challenge,
+                          self.rx_controller_status, *self.rx_controller_other.values())
+        self.own_status_ids = frozenset(codec[n].frame_id for n in ("PLANT_STATUS",
+                                                                   "PLANT_CHALLENGE"))
+        self.own_status = OwnIdWatch(32)
+        self.own_echo = 0  # our own frames looped back (feedback, status, challenge)
+        self.not_ours = 0  # frames on our status/challenge IDs we did not send
+        self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
@@ -145,6 +160,7 @@ class PlantHardware:
 
     def handle(self, msg: can.Message) -> int:
         """>= 0: an accepted torque frame (in ``self.torque``); else a code below."""
+        self.handled += 1
         if not is_protocol_data(msg, self.fd_ids):
             if msg.is_error_frame:
                 self.port.error_frames += 1
@@ -187,9 +203,17 @@ class PlantHardware:
                 self.foreign += 1
                 self.conflict = True
                 return REJECTED
-            return KNOWN  # our own echo
-        if fid in self.known_ids:
+            self.own_echo += 1
             return KNOWN
+        if fid in self.own_status_ids:
+            if self.own_status.seen(msg.data):
+                self.not_ours += 1
+                return REJECTED
+            self.own_echo += 1
+            return KNOWN
+        other = self.rx_controller_other.get(fid)
+        if other is not None:
+            return KNOWN if other.accept(msg.data) == Status.OK else REJECTED
         self.unknown_id += 1
         return REJECTED
 
@@ -214,6 +238,7 @@ class PlantHardware:
     def write_status(self, st: PlantStatus) -> None:
         self.write_challenge()
         self._msg_status.data[:] = self.status_frames.pack(st)
+        self.own_status.sent(self._msg_status.data)
         self.port.send(self._msg_status)
 
     def write_challenge(self) -> None:
@@ -223,6 +248,7 @@ class PlantHardware:
         ch.refusal = int(self.gate.last_refusal)
         ch.epoch = self.feedback_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
+        self.own_status.sent(self._msg_challenge.data)
         self.port.send(self._msg_challenge)
 
     def _send_own(self, msg: can.Message) -> None:
@@ -248,24 +274,39 @@ class PlantHardware:
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
-        return (sum(self.rx_torque.rejected) + sum(self.rx_operator.rejected)
-                + sum(self.rx_controller_challenge.rejected)
-                + sum(self.rx_controller_status.rejected) + self.unknown_id + self.not_data
-                + self.port.receive_errors + self.foreign)
+        n = (sum(self.rx_torque.rejected) + self.unknown_id + self.not_data
+             + self.port.receive_errors + self.gate.over_budget + self.foreign + self.not_ours)
+        for rx in self._other_rx:  # no allocation: it goes out in every status frame
+            n += sum(rx.rejected)
+        return n
+
+    def accepted_total(self) -> int:
+        """Frames judged and not rejected: acted on, or counted as traffic (torque frames
+        the fault injector dropped are counted there, ``drop_rx``)."""
+        return self.rx_torque.accepted + sum(rx.accepted for rx in self._other_rx) \
+            + self.own_echo
 
     def rejected_summary(self) -> dict[str, int]:
-        out = {Status(i).name: n + self.rx_operator.rejected[i]
-               + self.rx_controller_challenge.rejected[i] + self.rx_controller_status.rejected[i]
+        others = self._other_rx
+        out = {Status(i).name: n + sum(rx.rejected[i] for rx in others)
                for i, n in enumerate(self.rx_torque.rejected) if i}
         out["UNKNOWN_ID"] += self.unknown_id
         out["NOT_DATA"] += self.not_data
         out["RECEIVE_ERROR"] = self.port.receive_errors
+        out["MAC_BUDGET"] = self.gate.over_budget
         out["FOREIGN_SENDER"] = self.foreign
+        out["NOT_OURS"] = self.not_ours
         return out
 
     def frames_summary(self) -> dict[str, Any]:
         return {"torque_frames_accepted": self.rx_torque.accepted,
                 "torque_frames_lost": self.rx_torque.lost,
+                "other_node_traffic": self.rx_controller_challenge.accepted
+                + self.rx_controller_status.accepted
+                + sum(rx.accepted for rx in self.rx_controller_other.values()),
+                "operator_accepted": self.rx_operator.accepted,
+                "own_echo": self.own_echo,
+                "handled": self.handled,
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
                 "discarded_before_start": self.port.discarded_before_start,

@@ -9,6 +9,12 @@ bytes never work twice; a nonce also expires after ``lifetime_ns`` (1 s), so a c
 recorded more than ~1 s earlier is STALE_NONCE even if nothing was accepted meanwhile.
 ESTOP, DISABLE and STOP_TRAJECTORY need no MAC: stopping never needs a key.
 
+Bounded work per frame: every CMAC a node computes for an operator frame is paid from a
+``MacBudget`` (MAC_CHECKS_PER_MS, refilled with time), so a flood of frames with random MACs
+costs each cycle at most a known time; a frame whose checks the budget cannot pay is refused
+unchecked and counted (``OperatorGate.over_budget``, MAC_BUDGET in the nodes' summaries).
+Stop commands need no MAC and so never touch the budget.
+
 Pure: frame builders and a verifier; the nodes own the clock and the bus.
 """
 
@@ -18,7 +24,7 @@ import os
 import stat
 import sys
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +43,16 @@ from uwarm_common.protocol import (
 
 MAC_BYTES = 4
 KEY_ENV = "UWARM_KEY_FILE"
+
+# The MAC budget's arithmetic.  One check (CommandVerifier._mac: a prepared CMAC context
+# copied, the 9-byte input, the tag compared) measured 1.3 us on this 2-core VM idle and
+# about 4 us under the load of a real-time pair and a 2 kHz flood (an unprepared CMAC, key
+# schedule each time, was 4.4 us idle).  A forged frame costs at most 1 + 1 + 8 checks (the
+# current nonce, one just expired within its grace, the 8 remembered ones that name a replay
+# STALE_NONCE).  Allowed: 24 checks per millisecond, <= 24 x 4 us = 96 us, under 10 % of the
+# 1 kHz period even under load: 2 forged frames per ms are fully checked, the rest refused
+# (MAC_BUDGET) at the cost of a decode; an operator's genuine command needs 1 check.
+MAC_CHECKS_PER_MS = 24
 
 
 class KeyFileError(ConfigError):
@@ -97,6 +113,37 @@ def truncated_mac(key: bytes, nonce: int, data_id: int, command: int, law: int,
     """OpCmd_MAC's raw value: the CMAC's first 4 bytes land in frame bytes 4..7 in order."""
     tag = cmac(key, mac_input(nonce, data_id, command, law, target))
     return int.from_bytes(tag[:MAC_BYTES], "little")
+
+
+class MacBudget:
+    """At most ``per_ms`` CMAC checks per millisecond of the node's clock: a credit in
+    nanoseconds that refills with time, capped at one millisecond's worth, so no burst can
+    spend more than that in one cycle.  ``take`` asks for a frame's worst case up front
+    (all or nothing: a frame is checked completely or not at all), ``refund`` returns the
+    checks a frame did not need."""
+
+    def __init__(self, now_ns: int, per_ms: int = MAC_CHECKS_PER_MS) -> None:
+        if per_ms < 1:
+            raise ValueError("the MAC budget needs at least one check per millisecond")
+        self.check_ns = 1_000_000 // per_ms  # credit one check uses
+        self.cap_ns = self.check_ns * per_ms
+        self.credit_ns = self.cap_ns
+        self._at = now_ns
+        self.refused = 0  # frames refused unchecked
+
+    def take(self, checks: int, now_ns: int) -> bool:
+        credit = min(self.cap_ns, self.credit_ns + max(0, now_ns - self._at))
+        self._at = now_ns
+        need = checks * self.check_ns
+        if need > credit:
+            self.credit_ns = credit
+            self.refused += 1
+            return False
+        self.credit_ns = credit - need
+        return True
+
+    def refund(self, checks: int) -> None:
+        self.credit_ns = min(self.cap_ns, self.credit_ns + checks * self.check_ns)
 
 
 def new_nonce() -> int:
@@ -166,22 +213,35 @@ class Verdict:
     law: int
     for_us: bool = True  # False: an authenticated command for the other node (ignore it)
     status: Status = Status.OK  # the E2E layer's verdict on the frame
+    over_budget: bool = False  # refused unchecked: the MAC budget could not pay its checks
 
 
 class CommandVerifier:
     """What a node does with one OPERATOR_COMMAND frame.  ``key=None``: unauthenticated mode,
-    today's behaviour (every E2E-valid command accepted)."""
+    today's behaviour (every E2E-valid command accepted).  ``budget``: every CMAC is paid
+    from it (None: unbounded, for tools and tests)."""
 
-    def __init__(self, codec: MessageCodec, key: bytes | None, target: OpTarget) -> None:
+    def __init__(self, codec: MessageCodec, key: bytes | None, target: OpTarget,
+                 budget: MacBudget | None = None) -> None:
         self.codec, self.key, self.target = codec, key, target
+        self.budget = budget
         self.i_cmd, self.i_law, self.i_target, self.i_mac = codec.indices(
             "OpCmd_Command", "OpCmd_Law", "OpCmd_Target", "OpCmd_MAC")
         self._values = [0.0] * len(codec.signals)
+        # the key schedule once: each check copies this context (5x cheaper than a new one)
+        self._cmac = CMAC(algorithms.AES(key)) if key is not None else None
+
+    def _mac(self, nonce: int, command: int, law: int, target: int) -> int:
+        assert self._cmac is not None
+        c = self._cmac.copy()
+        c.update(mac_input(nonce, self.codec.data_id, command, law, target))
+        return int.from_bytes(c.finalize()[:MAC_BYTES], "little")
 
     def verify(self, frame: bytes | bytearray, nonce: int | tuple[int, ...],
-               previous: Iterable[int] = ()) -> Verdict:
+               previous: Collection[int] = (), now_ns: int = 0) -> Verdict:
         """``nonce``: the current nonce (or ``NonceSource.valid(now)``); ``previous``: older
-        ones, only to name a replay STALE_NONCE instead of BAD_MAC."""
+        ones, only to name a replay STALE_NONCE instead of BAD_MAC; ``now_ns``: for the
+        budget."""
         status = Status(self.codec.decode(frame, self._values))
         v = self._values
         if status != Status.OK:
@@ -197,12 +257,23 @@ class CommandVerifier:
             return Verdict(False, Refusal.NONE, command, law, for_us=False)
         if mac == 0:
             return Verdict(False, Refusal.NOT_AUTHENTICATED, command, law)
-        data_id = self.codec.data_id
-        for current in (nonce,) if isinstance(nonce, int) else nonce:
-            if mac == truncated_mac(self.key, current, data_id, int(command), law, target):
+        currents = (nonce,) if isinstance(nonce, int) else nonce
+        worst = len(currents) + len(previous)
+        budget = self.budget
+        if budget is not None and not budget.take(worst, now_ns):
+            return Verdict(False, Refusal.NONE, command, law, over_budget=True)
+        checks = 0
+        for current in currents:
+            checks += 1
+            if mac == self._mac(current, int(command), law, target):
+                if budget is not None:
+                    budget.refund(worst - checks)
                 return Verdict(True, Refusal.NONE, command, law)
         for old in previous:
-            if mac == truncated_mac(self.key, old, data_id, int(command), law, target):
+            checks += 1
+            if mac == self._mac(old, int(command), law, target):
+                if budget is not None:
+                    budget.refund(worst - checks)
                 return Verdict(False, Refusal.STALE_NONCE, command, law)
         return Verdict(False, Refusal.BAD_MAC, command, law)
 
@@ -210,20 +281,30 @@ class CommandVerifier:
 class OperatorGate:
     """A node's door for OPERATOR_COMMAND: the E2E check (CRC, the event stream's counter),
     then the MAC against this node's current nonce, which is rotated after every
-    authenticated command (accepted or refused).  None: the frame failed the E2E check."""
+    authenticated command (accepted or refused), its checks paid from the node's MAC budget.
+    None: the frame failed the E2E check (counted in ``rx.rejected``) or the budget could
+    not pay its checks (counted in ``over_budget``; the nonce stays: nothing was judged)."""
 
     def __init__(self, codec: MessageCodec, key: bytes | None, target: OpTarget,
-                 now_ns: int) -> None:
+                 now_ns: int, mac_checks_per_ms: int = MAC_CHECKS_PER_MS) -> None:
         self.rx = Receiver(codec, None, OPERATOR_RESYNC_NS)
-        self.verifier = CommandVerifier(codec, key, target)
+        self.budget = MacBudget(now_ns, mac_checks_per_ms)
+        self.verifier = CommandVerifier(codec, key, target, self.budget)
         self.authenticated = key is not None
         self.nonces = NonceSource(now_ns)
+
+    @property
+    def over_budget(self) -> int:
+        return self.budget.refused
 
     def judge(self, data: bytes | bytearray, now_ns: int) -> Verdict | None:
         if self.rx.accept(data, now_ns) != Status.OK:
             return None
         nonces = self.nonces
-        verdict = self.verifier.verify(data, nonces.valid(now_ns), nonces.previous)
+        verdict = self.verifier.verify(data, nonces.valid(now_ns), nonces.previous, now_ns)
+        if verdict.over_budget:
+            self.rx.accepted -= 1  # it passed E2E but is refused: counted once, here
+            return None
         if verdict.for_us and self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
             nonces.rotate(now_ns)  # judged: this nonce never works again
         return verdict

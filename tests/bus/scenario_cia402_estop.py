@@ -47,7 +47,7 @@ class Master:
         """RPDOs and a SYNC, then the drives' answer (lockstep: paced by the drives, so
         nothing piles up in a socket buffer on a loaded machine)."""
         hw = self.hw
-        hw.n_events = 0  # operator commands: ignored, on purpose
+        hw.operator.clear()  # operator commands: ignored, on purpose
         hw.verdict = 0
         hw.write_torque(TAU[0], TAU[1], True)
         self.controlwords.update(hw.controlword)

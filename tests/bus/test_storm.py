@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller.config import ControllerConfig
+from controller.hardware import ControllerHardware
 from controller.node import ControllerNode
 from plant_emulator.node import PlantNode, PlantNodeConfig
 from uwarm_common.bus import open_bus
@@ -31,20 +32,17 @@ def _nodes() -> tuple[ControllerNode, PlantNode, can.BusABC]:
 
 def _accounted_controller(node: ControllerNode) -> int:
     hw = node.hw
-    return (hw.rx_feedback.accepted + hw.rx_operator.accepted + hw.rx_plant_challenge.accepted
-            + hw.rejected_total())
+    assert isinstance(hw, ControllerHardware)
+    return hw.accepted_total() + hw.rejected_total()
 
 
 def _accounted_plant(node: PlantNode) -> int:
-    hw = node.hw
-    return (hw.rx_torque.accepted + hw.rx_operator.accepted
-            + hw.rx_controller_challenge.accepted + hw.rx_controller_status.accepted
-            + hw.rejected_total())
+    return node.hw.accepted_total() + node.hw.rejected_total()
 
 
 def _feed(cnode: ControllerNode, pnode: PlantNode, msg: can.Message) -> None:
     cnode.hw.handle(msg)
-    cnode.hw.n_events = 0  # operator commands are the supervisor's; only counting here
+    cnode.hw.operator.clear()  # operator commands are the supervisor's; only counting here
     if pnode.hw.handle(msg) >= 0:
         pnode.on_torque(pnode.hw.torque, 1)
 
@@ -60,16 +58,15 @@ frames = st.builds(
 @given(st.lists(frames, min_size=1, max_size=50))
 @settings(max_examples=300, deadline=None)
 def test_any_frame_is_counted_and_never_crashes(msgs) -> None:
+    """Every frame lands in exactly one count, on every ID: acted on, other-node traffic,
+    our own echo, or rejected with a reason."""
     cnode, pnode, bus = _nodes()
     try:
         for msg in msgs:
             c0, p0 = _accounted_controller(cnode), _accounted_plant(pnode)
             _feed(cnode, pnode, msg)
-            plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame)
-            c_ignored = plain and msg.arbitration_id in cnode.hw.known_ids
-            p_ignored = plain and msg.arbitration_id in pnode.hw.known_ids
-            assert _accounted_controller(cnode) - c0 == (0 if c_ignored else 1)
-            assert _accounted_plant(pnode) - p0 == (0 if p_ignored else 1)
+            assert _accounted_controller(cnode) - c0 == 1
+            assert _accounted_plant(pnode) - p0 == 1
             assert all(abs(t) <= 60.0 for t in pnode.guard.tau)
     finally:
         bus.shutdown()
@@ -78,21 +75,30 @@ def test_any_frame_is_counted_and_never_crashes(msgs) -> None:
 def test_100k_random_frames_all_accounted() -> None:
     rng = random.Random(11)
     cnode, pnode, bus = _nodes()
-    sent_c = sent_p = 0
+    sent = 0
+    status_ids = {CODEC[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
+                                              "CONTROLLER_TRACKING", "CONTROLLER_CHALLENGE",
+                                              "PLANT_STATUS", "PLANT_CHALLENGE")}
+    on_status_ids = 0
     try:
         for _ in range(100_000):
             fid = rng.choice(IDS) if rng.random() < 0.7 else rng.randrange(0x800)
             data = bytes(rng.randrange(256) for _ in range(rng.choice((0, 3, 7, 8, 8, 8))))
             msg = can.Message(arbitration_id=fid, data=data, is_extended_id=False)
             _feed(cnode, pnode, msg)
-            sent_c += fid not in cnode.hw.known_ids
-            sent_p += fid not in pnode.hw.known_ids
-        assert _accounted_controller(cnode) == sent_c
-        assert _accounted_plant(pnode) == sent_p
+            sent += 1
+            on_status_ids += fid in status_ids
+        # all of them, the status and challenge IDs' too (a quarter of a storm on IDs)
+        assert _accounted_controller(cnode) == sent == cnode.hw.handled
+        assert _accounted_plant(pnode) == sent == pnode.hw.handled
         rejected = cnode.hw.rejected_total()
-        print(f"\ncontroller: {sent_c} frames for it, {rejected} rejected, "
-              f"{cnode.hw.rx_feedback.accepted} encoder frames accepted (random CRC hits)")
-        assert rejected > 0.95 * sent_c
+        print(f"\ncontroller: {sent} frames, {on_status_ids} on status/challenge IDs, "
+              f"{rejected} rejected, {cnode.hw.rx_feedback.accepted} encoder frames accepted "
+              f"(random CRC hits)")
+        assert on_status_ids > 0.2 * sent
+        assert rejected > 0.95 * sent
+        # nothing was sent by these nodes: no frame on their own IDs is an echo
+        assert cnode.hw.own_echo == pnode.hw.own_echo == 0
     finally:
         bus.shutdown()
 

@@ -95,7 +95,8 @@ def test_controller_reads_feedback_and_operator_events_as_typed_values() -> None
     assert (got.counter, got.counts1, got.counts2, got.plant_fault, got.watchdog_tripped) == \
         (4, 1234, -77, True, False)
     assert hw.fresh and got.arrival_ns == 1000  # no receive timestamp: now
-    assert hw.n_events == 1 and (hw.events[0].command, hw.events[0].law) == (4, 1)
+    ops = hw.operator
+    assert ops.count == 1 and (ops.event(0).command, ops.event(0).law) == (4, 1)
 
 
 def test_controller_writes_the_torque_frame_answering_the_last_feedback() -> None:
