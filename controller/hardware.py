@@ -286,7 +286,8 @@ class ControllerHardware(OperatorCommands):
             "plant_challenge_accepted": self.rx_plant_challenge.accepted,
             "other_node_traffic": self.rx_plant_status.accepted,
             "own_echo": self.own_echo,
-            "handled": self.handled,
+            "handled": self.handled,  # = accepted + rejected - RECEIVE_ERROR (not handled)
+            "accepted": self.accepted_total(),
             "rejected": rejected,
             "torque_sent": self.torque_sent,
             "send_errors": self.port.send_errors,

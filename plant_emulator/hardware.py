@@ -306,7 +306,8 @@ class PlantHardware:
                 + sum(rx.accepted for rx in self.rx_controller_other.values()),
                 "operator_accepted": self.rx_operator.accepted,
                 "own_echo": self.own_echo,
-                "handled": self.handled,
+                "handled": self.handled,  # = accepted + rejected - RECEIVE_ERROR + drop_rx
+                "accepted": self.accepted_total(),
                 "send_errors": self.port.send_errors,
                 "error_frames": self.port.error_frames,
                 "discarded_before_start": self.port.discarded_before_start,

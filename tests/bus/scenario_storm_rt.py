@@ -8,6 +8,7 @@ frame: conditions, not fixed times.
 from __future__ import annotations
 
 import json
+import random
 import signal
 import subprocess
 import sys
@@ -22,11 +23,43 @@ from scenario_support import pump_until  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
+from uwarm_hil.inject import frames as storm_frames  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
 PATIENCE_S = 120.0
 TORQUE_FRAMES_BEFORE_STORM = 500
+STORM_SEED = 1  # the injector's default: its frames can be regenerated here
+
+# how each node treats an ID: the classes only the storm sends on (exactly countable)
+NODE_IDS = {
+    "controller": {"own_status": ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
+                                  "CONTROLLER_TRACKING", "CONTROLLER_CHALLENGE"),
+                   "own_stream": ("TORQUE_COMMAND",),
+                   "checked": ("ENCODER_FEEDBACK", "OPERATOR_COMMAND", "PLANT_CHALLENGE",
+                               "PLANT_STATUS")},
+    "plant": {"own_status": ("PLANT_STATUS", "PLANT_CHALLENGE"),
+              "own_stream": ("ENCODER_FEEDBACK",),
+              "checked": ("TORQUE_COMMAND", "OPERATOR_COMMAND", "CONTROLLER_CHALLENGE",
+                          "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING")},
+}
+
+
+def storm_by_class(sent: int) -> dict[str, dict[str, int]]:
+    """The injector's frames again (same seed), counted per node by how it treats their ID:
+    on its own status/challenge IDs (NOT_OURS), its own cyclic ID (FOREIGN_SENDER), IDs it
+    checks (E2E), and IDs it does not know (UNKNOWN_ID)."""
+    codec = load_codec()
+    gen = storm_frames("random", 0x050, random.Random(STORM_SEED))
+    ids = [next(gen).arbitration_id for _ in range(sent)]
+    out = {}
+    for role, classes in NODE_IDS.items():
+        named = {cls: {codec[n].frame_id for n in names} for cls, names in classes.items()}
+        counts = {cls: sum(1 for i in ids if i in fids) for cls, fids in named.items()}
+        known = set().union(*named.values())
+        counts["unknown"] = sum(1 for i in ids if i not in known)
+        out[role] = counts
+    return out
 
 
 class Watch:
@@ -99,7 +132,8 @@ def main() -> None:
                          f"{stopped_nodes(d, c, p)}") from None
     states = set(w.states_seen)
     inj = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "inject", "random", *BUS, "--rate",
-                            "5000", "--count", "100000", "--duration", "600"],
+                            "5000", "--count", "100000", "--duration", "600", "--seed",
+                            str(STORM_SEED)],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     w.until(lambda: inj.poll() is not None, "the storm's end")
     seen = dict(w.status_seen)
@@ -109,7 +143,9 @@ def main() -> None:
     for proc in (c, p):
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
-    print(json.dumps({"injector": json.loads(inj.stdout.read() if inj.stdout else "{}"),
+    injector = json.loads(inj.stdout.read() if inj.stdout else "{}")
+    print(json.dumps({"injector": injector,
+                      "storm_by_class": storm_by_class(injector["sent"]),
                       "dir": str(d),
                       "controller": json.loads((d / "controller_summary.json").read_text()),
                       "plant": json.loads((d / "plant_summary.json").read_text()),

@@ -159,6 +159,24 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
           f"{rejected_p}; controller final {c['final_state']} ({c['fault']}), "
           f"missed {c['overruns_missed_cycles']} of {c['cycles']} cycles")
     assert rejected_c > 1000 and rejected_p > 1000
+    # every frame counted, the status and challenge IDs' too: each node's counts add up to
+    # the frames it read, and the classes only the storm sends on match it exactly
+    storm = out["storm_by_class"]
+    for role, frames, rejected in (("controller", c["frames"], c["frames"]["rejected"]),
+                                   ("plant", p, p["rejected"])):
+        counted = frames["accepted"] + sum(rejected.values()) - rejected["RECEIVE_ERROR"]
+        print(f"{role}: storm {storm[role]}, handled {frames['handled']}, counted {counted}, "
+              f"socket drops {frames['socket_drops']}")
+        assert counted == frames["handled"]
+        assert frames["socket_drops"] == 0  # lossless: the exact checks below hold
+        assert rejected["UNKNOWN_ID"] == storm[role]["unknown"]
+        assert rejected["NOT_OURS"] == storm[role]["own_status"]
+        assert rejected["FOREIGN_SENDER"] == storm[role]["own_stream"]
+        # on the IDs it checks the storm's frames meet the genuine ones: all but the rare
+        # CRC-8 collision are rejected (E2E reasons)
+        e2e = sum(rejected.values()) - rejected["UNKNOWN_ID"] - rejected["NOT_OURS"] \
+            - rejected["FOREIGN_SENDER"] - rejected["RECEIVE_ERROR"]
+        assert e2e >= 0.99 * storm[role]["checked"]
     trace = np.loadtxt(Path(out["dir"]) / "plant_trace.csv", delimiter=",", skiprows=1)
     assert np.abs(trace[:, 6:8]).max() <= 60.0  # never outside the DBC range
     assert c["cycles"] > 20_000  # the loop kept running through the storm
