@@ -281,6 +281,7 @@ class ControllerHardware(OperatorCommands):
             "encoder_accepted": self.rx_feedback.accepted,
             "encoder_lost": self.rx_feedback.lost,
             "operator_accepted": self.rx_operator.accepted,
+            "operator_rejected": sum(self.rx_operator.rejected),  # E2E, also in ``rejected``
             "operator_displaced": self.operator.displaced,
             "operator_stops": self.operator.stops,
             "plant_challenge_accepted": self.rx_plant_challenge.accepted,

@@ -55,7 +55,8 @@ def test_a_2khz_random_mac_flood_is_refused_within_the_budget(isolated) -> None:
     exec_us = c["timing_us"]["exec"]
     checked = refusals.get("BAD_MAC", 0) + refusals.get("STALE_NONCE", 0)
     print(f"\nMAC flood: {out['sent']} frames in {out['seconds']:.2f} s; fully checked "
-          f"{checked}, MAC_BUDGET {frames['rejected']['MAC_BUDGET']}; exec p50 "
+          f"{checked}, MAC_BUDGET {frames['rejected']['MAC_BUDGET']}, E2E "
+          f"{frames['operator_rejected']}; exec p50 "
           f"{exec_us['p50']:.0f} p99 {exec_us['p99']:.0f} max {exec_us['max']:.0f} us; missed "
           f"{c['overruns_missed_cycles']} of {c['cycles']}; state {out['state_after']} "
           f"({c['fault']})")
@@ -64,8 +65,11 @@ def test_a_2khz_random_mac_flood_is_refused_within_the_budget(isolated) -> None:
     assert out["state_before"] == out["state_after"] == "ACTIVE"
     assert c["fault"] == "NONE"
     # every flood frame counted under its reason: checked and refused BAD_MAC (a random MAC
-    # matching is 2^-32), or refused unchecked for the budget; lossless loopback: exactly
-    assert checked + frames["rejected"]["MAC_BUDGET"] == out["sent"]
+    # matching is 2^-32), refused unchecked for the budget, or (after a stall of this
+    # machine) failed its E2E counter check; on a lossless loopback: exactly
+    assert frames["socket_drops"] == 0
+    assert checked + frames["rejected"]["MAC_BUDGET"] + frames["operator_rejected"] \
+        == out["sent"]
     assert frames["operator_accepted"] == checked
     assert frames["rejected"]["MAC_BUDGET"] > 0  # the budget, not the flood, set the work
     # the plant saw them all: the controller's commands, no MAC check of its own
