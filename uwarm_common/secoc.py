@@ -45,13 +45,13 @@ MAC_BYTES = 4
 KEY_ENV = "UWARM_KEY_FILE"
 
 # The MAC budget's arithmetic.  One check (CommandVerifier._mac: a prepared CMAC context
-# copied, the 9-byte input, the tag compared) measured 1.3 us on this 2-core VM idle and
-# about 4 us under the load of a real-time pair and a 2 kHz flood (an unprepared CMAC, key
-# schedule each time, was 4.4 us idle).  A forged frame costs at most 1 + 1 + 8 checks (the
-# current nonce, one just expired within its grace, the 8 remembered ones that name a replay
-# STALE_NONCE).  Allowed: 24 checks per millisecond, <= 24 x 4 us = 96 us, under 10 % of the
-# 1 kHz period even under load: 2 forged frames per ms are fully checked, the rest refused
-# (MAC_BUDGET) at the cost of a decode; an operator's genuine command needs 1 check.
+# copied, the 9-byte input, the tag) measured 1.8-1.9 us on this shared 2-core VM under load
+# (tests/unit/test_mac_budget.py; a fresh CMAC with its key schedule, as before: 3.9-4.9 us).
+# A forged frame costs at most 1 + 1 + 8 checks (the current nonce, one just expired within
+# its grace, the 8 remembered ones that name a replay STALE_NONCE): 25-42 us with its decode.
+# Allowed: 24 checks per millisecond, 24 x 1.9 = 46 us, and <= 24 x 4 = 96 us (under 10 % of
+# the 1 kHz period) should load double the cost: about 2 forged frames per ms are checked,
+# the rest refused (MAC_BUDGET) at the cost of a decode; a genuine command needs 1 check.
 MAC_CHECKS_PER_MS = 24
 
 
