@@ -212,13 +212,8 @@ class ControllerNode:
         if hw.verdict != FaultReason.NONE:
             sup.fault_verdict(hw.verdict)
             hw.verdict = FaultReason.NONE
-        for i in range(hw.n_events):
-            ev = hw.events[i]
-            if ev.refusal:
-                sup.refused_before(ev.command, Refusal(ev.refusal))
-            else:
-                sup.command(ev.command, ev.law, self.feedback_healthy(now))
-        hw.n_events = 0
+        if hw.operator.pending:  # stops in their place, never displaced by a queue
+            hw.operator.deliver(sup, self.feedback_healthy(now))
         if sup.law_changed:
             sup.law_changed = False
             self.core.set_law(self.laws[sup.law])
@@ -226,7 +221,7 @@ class ControllerNode:
     def update(self, now: int) -> None:
         hw, sup = self.hw, self.sup
         sup.now = now  # every event of this cycle (observe's transitions too) carries it
-        if hw.n_events or hw.verdict != FaultReason.NONE:
+        if hw.operator.pending or hw.verdict != FaultReason.NONE:
             self._supervise(now)
         fb = hw.feedback
         if hw.fresh:
@@ -404,7 +399,7 @@ class ControllerNode:
             return True
         self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)
         hw.idle(now)
-        if hw.n_events or hw.verdict != FaultReason.NONE:
+        if hw.operator.pending or hw.verdict != FaultReason.NONE:
             self._supervise(now)  # an e-stop must not wait for the next feedback frame
         if self.sup.state == State.ACTIVE and self._waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
             self.sup.now = now
