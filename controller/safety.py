@@ -98,6 +98,8 @@ class MotionGuard:
 
     def check(self, e1: float, e2: float, tau1: float, tau2: float) -> FaultReason:
         e = abs(e1) if abs(e1) > abs(e2) else abs(e2)
+        if e1 != e1 or e2 != e2:  # NaN: never "within the limit"
+            e = e1 if e1 != e1 else e2
         if not self.max_error:
             self.armed = True
         elif not self.armed:

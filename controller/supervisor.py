@@ -115,7 +115,7 @@ class Supervisor:
                 self._tripped_cycles += 1
             if plant_fault:
                 self.fault_verdict(FaultReason.PLANT_FAULT)
-            elif plant_watchdog and (self._plant_armed or self._tripped_cycles >= ARM_CYCLES):
+            elif plant_watchdog and (self._plant_armed or self._tripped_cycles > ARM_CYCLES):
                 # the drives zeroed the torque on their own (they missed our frames, or stay
                 # latched): we do not carry on as if they applied it
                 self.fault_verdict(FaultReason.PLANT_WATCHDOG)

@@ -1,0 +1,132 @@
+"""The pure pieces of issue 21: the controller's own stalls, the motion guard, the plant-lag
+rate, the resume ramp, the lagging flag in the feedback clock, the supervisor's plant-watchdog
+rule, and the launcher's cause line."""
+
+from __future__ import annotations
+
+from controller.feedback_clock import FeedbackClock
+from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
+from controller.supervisor import ARM_CYCLES, Supervisor
+from plant_emulator.lag import LagRecord
+from uwarm_common.protocol import FaultReason, State
+from uwarm_hil.run_cause import explain, host_timing
+
+MS = 1_000_000
+
+
+def test_stall_log_counts_only_gaps_of_a_whole_missed_period_and_keeps_the_longest() -> None:
+    log = StallLog(MS, limit_ns=100 * MS)
+    assert log.wake(0, 5 * MS) == 0  # no previous wake yet
+    assert log.wake(10 * MS, 11 * MS + 900_000) == 0  # 0.9 ms late: jitter, not a stall
+    assert log.wake(20 * MS, 23 * MS) == 2 * MS
+    gap = log.wake(30 * MS, 241 * MS)
+    assert gap == 210 * MS and log.exceeds_limit(gap) and not log.exceeds_limit(2 * MS)
+    s = log.summary(origin_ns=0)
+    assert s["count"] == 2 and s["over_limit"] == 1 and s["total_ms"] == 212.0
+    assert s["longest"][0] == {"ms": 210.0, "at_s": 0.241}  # longest first, with its time
+
+
+def test_motion_guard_arms_at_the_reference_then_trips_on_error_and_saturation() -> None:
+    g = MotionGuard(0.1, max_saturated=3, tau_max=(50.0, 50.0), max_approach=5)
+    # enabled 0.3 rad away: approaching, not a fault, even at the torque limit
+    for _ in range(5):
+        assert g.check(0.3, 0.0, 50.0, 0.0) == FaultReason.NONE
+    assert not g.armed
+    assert g.check(0.05, 0.0, 50.0, 0.0) == FaultReason.NONE and g.armed
+    for _ in range(2):  # at the limit: 3 steps in a row allowed, counted from arming
+        assert g.check(0.05, 0.0, 50.0, 0.0) == FaultReason.NONE
+    assert g.check(0.05, 0.0, -50.0, 0.0) == FaultReason.SATURATION_LIMIT
+    g.reset()
+    g.check(0.0, 0.0, 1.0, 1.0)
+    assert g.check(0.0, -0.11, 1.0, 1.0) == FaultReason.TRACKING_LIMIT
+    assert g.check(float("nan"), 0.0, 1.0, 1.0) == FaultReason.TRACKING_LIMIT
+
+
+def test_motion_guard_faults_an_arm_that_never_reaches_its_reference() -> None:
+    g = MotionGuard(0.1, max_saturated=0, tau_max=(50.0, 50.0), max_approach=3)
+    results = [g.check(0.5, 0.0, 50.0, 0.0) for _ in range(4)]
+    assert results == [FaultReason.NONE] * 3 + [FaultReason.TRACKING_LIMIT]
+
+
+def test_lag_meter_trips_on_the_rate_of_lagging_frames_not_on_one() -> None:
+    m = LagMeter(rate_hz=1000.0, limit=5.0)
+    # a leaky count over ~1 s: 4 a second settles near 4.5, under the limit of 5
+    assert not any([m.sample(k % 250 == 0) for k in range(5000)])
+    assert any([m.sample(k % 50 == 0) for k in range(2000)])  # 20 a second: over it
+    assert m.frames == 20 + 40
+
+
+def test_resume_ramp_scales_from_zero_after_a_gap_only() -> None:
+    r = ResumeRamp(max_gap=20, ramp_steps=4)
+    assert not r.gap(20) and r.scale() == 1.0
+    assert r.gap(21) and r.resumes == 1
+    assert [r.scale() for _ in range(5)] == [0.25, 0.5, 0.75, 1.0, 1.0]
+
+
+def test_feedback_clock_counts_a_lagging_frame_as_the_counter_says() -> None:
+    clock = FeedbackClock(MS)
+    clock.periods(1, 0)
+    assert clock.periods(1, 1 * MS) == 1
+    assert clock.periods(1, 11 * MS) == 10  # a plant that caught up: the arrival grid says 10
+    assert clock.periods(1, 31 * MS, lagging=True) == 1  # the emulator froze: one period
+    assert clock.periods(1, 32 * MS) == 1  # the grid moved on with it: no phantom periods
+
+
+def test_lag_record_flags_the_next_frame_and_status_once() -> None:
+    lag = LagRecord()
+    lag.origin_ns = 1_000 * MS
+    lag.lost(7, wall_ns=1_500 * MS, sim_t=0.4)
+    lag.lost(150, wall_ns=2_000 * MS, sim_t=0.6)
+    assert lag.take_pending() and not lag.take_pending()
+    assert lag.take_status() and not lag.take_status()
+    s = lag.summary(sim_t=1.0, period_s=1e-3)
+    assert s["periods_not_simulated"] == 157 and s["lag_events"] == 2
+    assert s["longest"][0] == {"ms": 150.0, "at_s": 1.0, "sim_t_s": 0.6}
+    assert s["fraction_simulated"] == round(1.0 / 1.157, 4)
+
+
+def _active(sup: Supervisor) -> None:
+    sup.observe(True, True, False, False)  # INIT -> READY
+    sup.command(1, 0, True)  # ENABLE
+    assert sup.state == State.ACTIVE
+
+
+def test_plant_watchdog_after_it_was_clear_is_a_fault() -> None:
+    sup = Supervisor()
+    _active(sup)
+    sup.observe(True, True, False, False)
+    assert sup.state == State.ACTIVE
+    sup.observe(False, True, True, False)  # the drives zeroed the torque on their own
+    assert (sup.state, sup.fault) == (State.FAULT, FaultReason.PLANT_WATCHDOG)
+
+
+def test_a_plant_that_stays_tripped_after_enable_is_a_fault_in_arm_cycles() -> None:
+    sup = Supervisor()
+    _active(sup)
+    for _ in range(ARM_CYCLES):
+        sup.observe(True, True, True, False)
+    assert sup.state == State.ACTIVE  # its first frames may predate our enabled torque
+    sup.observe(True, True, True, False)
+    assert sup.fault == FaultReason.PLANT_WATCHDOG
+
+
+def _ctrl(fault: str, stall_ms: float = 0.0) -> dict:
+    origin = 10_000_000_000
+    return {"final_state": "FAULT", "fault": fault, "origin_ns": origin,
+            "events": [{"event": "state -> FAULT", "t_ns": origin + 7_900_000_000}],
+            "stalls": {"count": 1 if stall_ms else 0, "over_limit": 0,
+                       "longest": [{"ms": stall_ms, "at_s": 7.9}] if stall_ms else []}}
+
+
+def test_the_cause_names_the_host_when_the_host_stalled() -> None:
+    cause, host = explain(_ctrl("OVERRUN", 99.8), {})
+    assert host and cause.startswith("host stall: controller woke 99.8 ms late at t = 7.9 s")
+    plant = {"realtime_kept": {"lag_events": 3, "simulated_s": 1.4, "not_simulated_s": 6.6,
+                               "longest": [{"ms": 900.0, "at_s": 4.0}]}}
+    cause, host = explain(_ctrl("FEEDBACK_STALE"), plant)
+    assert host and cause.startswith("plant could not keep real time: 1.4 s simulated")
+    assert "FEEDBACK_STALE at t = 7.9 s" in cause
+    cause, host = explain(_ctrl("TRACKING_LIMIT"), {})
+    assert not host and cause.startswith("controller fault TRACKING_LIMIT at t = 7.9 s")
+    assert explain({"final_state": "READY", "fault": "NONE"}, {}) == ("", False)
+    assert host_timing(_ctrl("OVERRUN", 99.8), plant)["controller_longest_stall_ms"] == 99.8
