@@ -49,3 +49,28 @@ def test_demo_refuses_virtual_and_a_channel_without_interface() -> None:
                         (["run", "-i", "socketcan"], "without -c/--channel")):
         with pytest.raises(Refused, match=words):
             demo_bus(build_parser().parse_args(argv))
+
+
+@pytest.mark.parametrize(("extra", "configs", "expected"), [
+    ([], {}, (50, 50.0)),  # nothing given: the demo's loosened limits, said so
+    (["--feedback-timeout", "3", "--watchdog-ms", "20"], {}, (3, 20.0)),
+    ([], {"c.toml": "feedback_timeout_periods = 3\n", "p.toml": "watchdog_ms = 20.0\n"},
+     (3, 20.0)),  # stricter limits in the nodes' configs are the limits used
+    (["--feedback-timeout", "7"], {"c.toml": "feedback_timeout_periods = 3\n"}, (7, 50.0)),
+])
+def test_the_limits_given_are_the_limits_a_run_uses(tmp_path, extra, configs, expected) -> None:
+    from uwarm_hil.run import check_children, limits_line
+
+    for name, text in configs.items():
+        (tmp_path / name).write_text(text)
+    cfg_flags = [*(["--controller-config", str(tmp_path / "c.toml")] if "c.toml" in configs
+                   else []),
+                 *(["--plant-config", str(tmp_path / "p.toml")] if "p.toml" in configs else [])]
+    args = build_parser().parse_args(["run", "-i", "socketcan", "-c", "vcan0", *extra,
+                                      *cfg_flags])
+    ctrl, plant = child_commands(args, demo_bus(args), tmp_path)
+    limits = check_children(ctrl, plant)  # configured exactly as the nodes will be
+    assert (limits["feedback_timeout_periods"], limits["watchdog_ms"]) == expected
+    line = limits_line(limits)
+    assert ("the nodes' defaults" in line) == (expected == (3, 20.0))
+    assert ("looser" in line) == (expected != (3, 20.0))

@@ -1,0 +1,100 @@
+"""Real-time runs in a row, with or without CPU hogs, tabulated from their own summaries.
+
+    .venv/bin/python tools/rt_runs.py --runs 10 --hog -- --duration 20
+    .venv/bin/python tools/rt_runs.py --runs 3 -- --duration 20 --profile cia402
+
+Each run is `uwarm-hil run ARGS --no-report --quiet` in a fresh folder under --out; with
+--hog, one normal-priority busy loop per core runs for the whole run (started before it,
+killed after it).  Prints one Markdown row per run (exit, ok, cause, max wake lateness,
+missed cycles, tracking error, TV, stalls, plant lag) and writes rows.json.  Measurements,
+not asserts: this host is shared and noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HOG = "while True: pass"
+
+
+def one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any]:
+    folder = out / f"run{i:02d}"
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(os.cpu_count() or 1)
+            ] if hog else []
+    start = time.monotonic()
+    try:
+        r = subprocess.run([sys.executable, "-m", "uwarm_hil.cli", "run", *run_args,
+                            "--no-report", "--quiet", "--out", str(folder)],
+                           capture_output=True, text=True)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    wall = time.monotonic() - start
+    try:
+        s = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        s = {}
+    c = s.get("controller") or {}
+    timing = c.get("timing_us") or {}
+    tr = s.get("tracking") or {}
+    ht = s.get("host_timing") or {}
+    return {
+        "run": i, "exit": r.returncode, "ok": s.get("ok"), "wall_s": round(wall, 1),
+        "cause": s.get("cause") or ("; ".join(s.get("problems", [])) or ""),
+        "max_lateness_ms": round((timing.get("wake_lateness") or {}).get("max", float("nan"))
+                                 * 1e-3, 2),
+        "missed": c.get("overruns_missed_cycles"),
+        "tracking_pct": tr.get("percent_tracking_error"),
+        "tv_nm_s": tr.get("chattering_tv_nm_per_s"),
+        "stalls": ht.get("controller_stalls"),
+        "longest_stall_ms": ht.get("controller_longest_stall_ms"),
+        "plant_lags": ht.get("plant_lag_events"),
+        "resumes": ht.get("controller_resumes_after_gap"),
+        "final_state": c.get("final_state"), "fault": c.get("fault"),
+    }
+
+
+def fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return "" if v is None else str(v)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--runs", type=int, default=5)
+    p.add_argument("--hog", action="store_true", help="a busy loop per core during each run")
+    p.add_argument("--out", default="runs/rt-runs")
+    p.add_argument("run_args", nargs=argparse.REMAINDER, help="after --: uwarm-hil run's")
+    a = p.parse_args()
+    if a.runs < 1:
+        p.error("--runs must be >= 1")
+    run_args = [x for x in a.run_args if x != "--"]
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cols = ["run", "exit", "ok", "cause", "max_lateness_ms", "missed", "tracking_pct",
+            "tv_nm_s", "stalls", "longest_stall_ms", "plant_lags", "resumes", "wall_s"]
+    print(f"uwarm-hil run {' '.join(run_args)}{'  (hog on each core)' if a.hog else ''}")
+    print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols), flush=True)
+    rows = []
+    for i in range(a.runs):
+        row = one_run(i, out, a.hog, run_args)
+        rows.append(row)
+        print("| " + " | ".join(fmt(row[k]) for k in cols) + " |", flush=True)
+    (out / "rows.json").write_text(json.dumps(rows, indent=1))
+    ok = sum(1 for r in rows if r["exit"] == 0)
+    print(f"{ok} of {len(rows)} exit 0")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
