@@ -134,7 +134,7 @@ def _loop(seconds: float, priority: int, spin_us: int, cpu: int, lock_memory: bo
     on_cpu = np.zeros(n, dtype=np.int16)
     spin = spin_us * 1000
     out["before"] = _snapshot(thread_first=False)
-    start = now_ns() + PERIOD_NS
+    start = out["start_ns"] = now_ns() + PERIOD_NS
     k = i = missed = 0
     while k < n:
         deadline = start + k * PERIOD_NS
@@ -178,7 +178,8 @@ def measure(seconds: float, priority: int | None = None, spin_us: int | None = N
     ru0, ru1 = before["rusage"], after["rusage"]
     loop = {"seconds": round(span, 3), "period_us": PERIOD_NS // 1000, "priority": priority,
             "spin_us": spin_us, "cpu": result["cpu"], "scheduling": result["scheduling"],
-            "mlockall": result["mlockall"], "missed_deadlines": int(result["missed"]),
+            "mlockall": result["mlockall"], "start_ns": result["start_ns"],
+            "missed_deadlines": int(result["missed"]),
             "page_faults": {"minor": ru1.ru_minflt - ru0.ru_minflt,
                             "major": ru1.ru_majflt - ru0.ru_majflt},
             "context_switches": {"voluntary": after["switches"][0] - before["switches"][0],
