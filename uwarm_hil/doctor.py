@@ -28,7 +28,15 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.cli_support import number
-from uwarm_common.timing import MCL_CURRENT, MCL_FUTURE, _libc, now_ns, sleep_until
+from uwarm_common.timing import (
+    MCL_CURRENT,
+    MCL_FUTURE,
+    _libc,
+    hold_cpu_dma_latency,
+    now_ns,
+    release_cpu_dma_latency,
+    sleep_until,
+)
 from uwarm_hil import hostfacts
 
 PERIOD_NS = 1_000_000  # the nodes' 1 kHz
@@ -107,8 +115,9 @@ def _snapshot(thread_first: bool) -> dict[str, Any]:
 
 
 def _loop(seconds: float, priority: int, spin_us: int, cpu: int, lock_memory: bool,
-          out: dict[str, Any]) -> None:
+          out: dict[str, Any], idle_poll: bool = False) -> None:
     """The measuring thread: privileges as the nodes take them, the loop, then undo them."""
+    out["idle_poll"] = hold_cpu_dma_latency(0) if idle_poll else "not asked"
     if cpu >= 0:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -157,12 +166,13 @@ def _loop(seconds: float, priority: int, spin_us: int, cpu: int, lock_memory: bo
     gc.unfreeze()
     if locked:
         _libc.munlockall()
+    release_cpu_dma_latency()
     out["late_ns"], out["index"], out["on_cpu"], out["missed"] = (late[:i], index[:i],
                                                                    on_cpu[:i], missed)
 
 
 def measure(seconds: float, priority: int | None = None, spin_us: int | None = None,
-            cpu: int = -1, lock_memory: bool = True) -> dict[str, Any]:
+            cpu: int = -1, lock_memory: bool = True, idle_poll: bool = False) -> dict[str, Any]:
     """Run the loop on its own thread (the caller's scheduling is left alone) and gather the
     host's counters around it."""
     default_priority, default_spin = controller_realtime()
@@ -170,7 +180,8 @@ def measure(seconds: float, priority: int | None = None, spin_us: int | None = N
     spin_us = default_spin if spin_us is None else spin_us
     result: dict[str, Any] = {"cpu": "any", "mlockall": "not asked"}
     thread = threading.Thread(target=_loop, name="doctor-loop",
-                              args=(seconds, priority, spin_us, cpu, lock_memory, result))
+                              args=(seconds, priority, spin_us, cpu, lock_memory, result,
+                                    idle_poll))
     thread.start()
     thread.join()
     before, after = result["before"], result["after"]
@@ -178,7 +189,8 @@ def measure(seconds: float, priority: int | None = None, spin_us: int | None = N
     ru0, ru1 = before["rusage"], after["rusage"]
     loop = {"seconds": round(span, 3), "period_us": PERIOD_NS // 1000, "priority": priority,
             "spin_us": spin_us, "cpu": result["cpu"], "scheduling": result["scheduling"],
-            "mlockall": result["mlockall"], "start_ns": result["start_ns"],
+            "mlockall": result["mlockall"], "idle_poll": result["idle_poll"],
+            "start_ns": result["start_ns"],
             "missed_deadlines": int(result["missed"]),
             "page_faults": {"minor": ru1.ru_minflt - ru0.ru_minflt,
                             "major": ru1.ru_majflt - ru0.ru_majflt},
@@ -209,9 +221,9 @@ def _delta(a: int | None, b: int | None) -> int | None:
 
 
 def host_figures(seconds: float = 1.0, priority: int | None = None, spin_us: int | None = None,
-                 cpu: int = -1) -> dict[str, Any]:
+                 cpu: int = -1, idle_poll: bool = False) -> dict[str, Any]:
     """The loop, the facts and the verdict: what ``uwarm-hil doctor --json`` prints."""
-    figures = measure(seconds, priority, spin_us, cpu)
+    figures = measure(seconds, priority, spin_us, cpu, idle_poll=idle_poll)
     figures["facts"] = host_facts(figures["loop"]["priority"])
     figures["verdict"] = verdict(figures)
     return figures
@@ -332,7 +344,7 @@ def report_lines(figures: dict[str, Any]) -> list[str]:
     lines = [
         f"uwarm-hil doctor: {loop['seconds']:g} s at {1e6 / loop['period_us']:g} Hz, "
         f"{loop['scheduling']}, spin tail {loop['spin_us']} us, mlockall {loop['mlockall']}, "
-        f"cpu {loop['cpu']}",
+        f"cpu {loop['cpu']}, idle poll {loop['idle_poll']}",
         f"wake lateness: p50 {_ms(loop['p50_us'])}, p99 {_ms(loop['p99_us'])}, p99.9 "
         f"{_ms(loop['p99.9_us'])}, max {_ms(loop['max_us'])} at {loop['longest']['at_s']:g} s "
         f"on cpu{loop['longest_on_cpu']} ({loop['wakes']} wakes, "
@@ -361,7 +373,9 @@ def report_lines(figures: dict[str, Any]) -> list[str]:
         f"CPUs: allowed {_cpus(cpus['allowed'])}, isolated {_cpus(cpus['isolated'])}, "
         f"nohz_full {_cpus(cpus['nohz_full'])}, governor "
         f"{', '.join(sorted(set(cpus['governor'].values()))) or 'none (no cpufreq)'}"
-        + (f", cmdline {' '.join(cpus['cmdline'])}" if cpus["cmdline"] else ""),
+        + (f", cmdline {' '.join(cpus['cmdline'])}" if cpus["cmdline"] else "")
+        + f", idle {cpus['idle']['driver']} (latency request "
+          f"{cpus['idle']['cpu_dma_latency_us']} us)",
         f"privileges: uid {priv['uid']}, CAP_SYS_NICE {_yes(priv['cap_sys_nice'])}, "
         f"CAP_IPC_LOCK {_yes(priv['cap_ipc_lock'])}, SCHED_FIFO {priv['sched_fifo']}, "
         f"rtprio limit {priv['rlimit_rtprio'][0]}, memlock limit "
@@ -409,6 +423,9 @@ def add_parser(sub: Any) -> None:
                    help="spin tail before each deadline (default: the controller's)")
     p.add_argument("--cpu", type=number(-1, 4095, integer=True), default=-1,
                    help="pin the loop to this CPU (default -1: where the kernel puts it)")
+    p.add_argument("--idle-poll", action="store_true",
+                   help="hold /dev/cpu_dma_latency at 0 during the loop (idle CPUs poll "
+                        "instead of halting)")
     p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
                    help="write the figures as JSON to FILE, or alone to stdout instead of "
                         "the report")
@@ -423,7 +440,8 @@ def main(args: argparse.Namespace) -> int:
     if args.json not in (None, "-") and not Path(args.json).parent.is_dir():
         print(f"error: --json {args.json}: no such folder", file=sys.stderr)
         return 2
-    figures = host_figures(args.seconds, args.priority, args.spin_us, args.cpu)
+    figures = host_figures(args.seconds, args.priority, args.spin_us, args.cpu,
+                           args.idle_poll)
     text = json.dumps(figures, indent=2) + "\n"
     if args.json == "-":
         sys.stdout.write(text)

@@ -271,7 +271,26 @@ def cpu_facts() -> dict[str, Any]:
             "cmdline": [w for w in cmdline.split()
                         if w.split("=")[0] in ("isolcpus", "nohz_full", "rcu_nocbs",
                                                "irqaffinity", "threadirqs", "idle")],
-            "governor": governors()}
+            "governor": governors(), "idle": idle_facts()}
+
+
+def idle_facts() -> dict[str, Any]:
+    """How idle CPUs wait: the cpuidle driver (``haltpoll`` in a KVM guest hands the vCPU
+    back to the hypervisor) and the PM QoS latency request in force (0: idle CPUs poll)."""
+    base = Path("/sys/devices/system/cpu/cpuidle")
+    request: int | str | None = None
+    try:
+        fd = os.open("/dev/cpu_dma_latency", os.O_RDONLY)
+        try:
+            request = int.from_bytes(os.read(fd, 4), "little", signed=True)
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        request = f"unreadable: {exc.strerror}"
+    return {"driver": (read_text(base / "current_driver") or "none").strip(),
+            "governor": (read_text(base / "current_governor_ro") or
+                         read_text(base / "current_governor") or "none").strip(),
+            "cpu_dma_latency_us": request}
 
 
 def load_average() -> list[float]:

@@ -101,8 +101,8 @@ def test_the_limits_the_verdict_names_are_the_nodes_defaults() -> None:
     from controller.config import ControllerConfig
     from plant_emulator.node import PlantNodeConfig
 
-    assert doctor.FEEDBACK_TIMEOUT_PERIODS == ControllerConfig().feedback_timeout_periods
-    assert doctor.PLANT_WATCHDOG_MS == PlantNodeConfig().watchdog_ms
+    assert ControllerConfig().feedback_timeout_periods == doctor.FEEDBACK_TIMEOUT_PERIODS
+    assert PlantNodeConfig().watchdog_ms == doctor.PLANT_WATCHDOG_MS
     assert doctor.controller_realtime() == (ControllerConfig().realtime.priority,
                                             ControllerConfig().realtime.spin_us)
 
