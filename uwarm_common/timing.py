@@ -73,36 +73,6 @@ class RealtimeConfig:
         require(0 <= self.spin_us <= 500, f"spin_us = {self.spin_us}: expected 0..500")
 
 
-CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
-_dma_latency_fd: int | None = None  # held open: the request lasts while the fd is open
-
-
-def hold_cpu_dma_latency(us: int) -> str:
-    """Ask the kernel's idle loop to wake within ``us`` (PM QoS): 0 keeps idle CPUs polling
-    instead of halting, so a VM's vCPU is not handed back to the hypervisor between two
-    deadlines.  Held until ``release_cpu_dma_latency`` or the process ends."""
-    global _dma_latency_fd
-    release_cpu_dma_latency()
-    try:
-        fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY)
-    except OSError as exc:
-        return f"refused: {exc.strerror}"
-    try:
-        os.write(fd, int(us).to_bytes(4, "little", signed=True))
-    except OSError as exc:
-        os.close(fd)
-        return f"refused: {exc.strerror}"
-    _dma_latency_fd = fd
-    return f"ok ({us} us)"
-
-
-def release_cpu_dma_latency() -> None:
-    global _dma_latency_fd
-    if _dma_latency_fd is not None:
-        os.close(_dma_latency_fd)
-        _dma_latency_fd = None
-
-
 def acquire_realtime(cfg: RealtimeConfig) -> dict[str, str]:
     """Try each privilege once; report what is in force ("ok") or why not."""
     report: dict[str, str] = {}

@@ -28,15 +28,7 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.cli_support import number
-from uwarm_common.timing import (
-    MCL_CURRENT,
-    MCL_FUTURE,
-    _libc,
-    hold_cpu_dma_latency,
-    now_ns,
-    release_cpu_dma_latency,
-    sleep_until,
-)
+from uwarm_common.timing import MCL_CURRENT, MCL_FUTURE, _libc, now_ns, sleep_until
 from uwarm_hil import hostfacts
 
 PERIOD_NS = 1_000_000  # the nodes' 1 kHz
@@ -60,6 +52,22 @@ def controller_realtime() -> tuple[int, int]:
 
 
 host_facts = hostfacts.host_facts
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_dma_latency(us: int) -> tuple[str, int | None]:
+    """Ask the idle loop to wake within ``us`` (PM QoS) while the returned fd is open: 0
+    keeps idle CPUs polling instead of halting (a VM's vCPU stays with the guest)."""
+    try:
+        fd = os.open(CPU_DMA_LATENCY, os.O_WRONLY)
+    except OSError as exc:
+        return f"refused: {exc.strerror}", None
+    try:
+        os.write(fd, int(us).to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        os.close(fd)
+        return f"refused: {exc.strerror}", None
+    return f"ok ({us} us)", fd
 
 
 # ------------------------------------------------------------------ the loop
@@ -117,7 +125,7 @@ def _snapshot(thread_first: bool) -> dict[str, Any]:
 def _loop(seconds: float, priority: int, spin_us: int, cpu: int, lock_memory: bool,
           out: dict[str, Any], idle_poll: bool = False) -> None:
     """The measuring thread: privileges as the nodes take them, the loop, then undo them."""
-    out["idle_poll"] = hold_cpu_dma_latency(0) if idle_poll else "not asked"
+    out["idle_poll"], qos_fd = hold_cpu_dma_latency(0) if idle_poll else ("not asked", None)
     if cpu >= 0:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -166,7 +174,8 @@ def _loop(seconds: float, priority: int, spin_us: int, cpu: int, lock_memory: bo
     gc.unfreeze()
     if locked:
         _libc.munlockall()
-    release_cpu_dma_latency()
+    if qos_fd is not None:
+        os.close(qos_fd)
     out["late_ns"], out["index"], out["on_cpu"], out["missed"] = (late[:i], index[:i],
                                                                    on_cpu[:i], missed)
 
