@@ -31,7 +31,7 @@ from uwarm_common.sockets import KernelDrops, grow_receive_buffer, socket_of
 LOG_SUFFIX = {"candump": ".log", "asc": ".asc", "blf": ".blf", "csv": ".csv"}
 RCVBUF_BYTES = 32 * 1024 * 1024  # asked for; the kernel caps it (net.core.rmem_max)
 # SCHED_FIFO below both nodes (controller 80, plant 70): at the plant's own priority a
-# recorder draining a burst of frames held the plant's CPU until it blocked (FIFO peers do
+# recorder draining a burst of frames can hold the plant's CPU until it blocks (FIFO peers do
 # not preempt each other); above every normal task, so the log still keeps up
 RECORDER_PRIORITY = 60
 DRAIN_IDLE_S = 0.2  # the socket is empty when nothing came for this long after the stop
