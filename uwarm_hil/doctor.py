@@ -349,6 +349,7 @@ def report_lines(figures: dict[str, Any]) -> list[str]:
     kern, cpus, priv, thr = (facts["kernel"], facts["cpus"], facts["privileges"],
                              facts["rt_throttling"])
     steal = during["steal"]
+    request = cpus["idle"]["cpu_dma_latency_us"]
     per_cpu = ", ".join(f"{c} {p:g} %" for c, p in steal["per_cpu_percent"].items())
     lines = [
         f"uwarm-hil doctor: {loop['seconds']:g} s at {1e6 / loop['period_us']:g} Hz, "
@@ -383,8 +384,7 @@ def report_lines(figures: dict[str, Any]) -> list[str]:
         f"nohz_full {_cpus(cpus['nohz_full'])}, governor "
         f"{', '.join(sorted(set(cpus['governor'].values()))) or 'none (no cpufreq)'}"
         + (f", cmdline {' '.join(cpus['cmdline'])}" if cpus["cmdline"] else "")
-        + f", idle {cpus['idle']['driver']} (latency request "
-          f"{cpus['idle']['cpu_dma_latency_us']} us)",
+        + f", idle {cpus['idle']['driver']} (latency request {_us(request)})",
         f"privileges: uid {priv['uid']}, CAP_SYS_NICE {_yes(priv['cap_sys_nice'])}, "
         f"CAP_IPC_LOCK {_yes(priv['cap_ipc_lock'])}, SCHED_FIFO {priv['sched_fifo']}, "
         f"rtprio limit {priv['rlimit_rtprio'][0]}, memlock limit "
@@ -402,6 +402,10 @@ def report_lines(figures: dict[str, Any]) -> list[str]:
         lines.append("advice:")
         lines += [f"  - {a}" for a in v["advice"]]
     return lines
+
+
+def _us(value: int | str) -> str:
+    return f"{value} us" if isinstance(value, int) else value
 
 
 def _known(value: Any, unknown: str) -> str:

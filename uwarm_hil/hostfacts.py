@@ -22,6 +22,7 @@ CAP_SYS_NICE = 23  # SCHED_FIFO at any priority
 PF_KTHREAD = 0x00200000  # /proc/PID/stat flags: a kernel thread
 SCHED_POLICY_NAMES = {0: "OTHER", 1: "FIFO", 2: "RR", 3: "BATCH", 5: "IDLE", 6: "DEADLINE"}
 REALTIME_POLICIES = (1, 2, 6)
+PM_QOS_NO_REQUEST_US = 2_000_000_000  # what /dev/cpu_dma_latency reads when nobody asked
 SCHED_DEBUG_PATHS = ("/proc/sched_debug", "/sys/kernel/debug/sched/debug")
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -283,6 +284,8 @@ def idle_facts() -> dict[str, Any]:
         fd = os.open("/dev/cpu_dma_latency", os.O_RDONLY)
         try:
             request = int.from_bytes(os.read(fd, 4), "little", signed=True)
+            if request >= PM_QOS_NO_REQUEST_US:
+                request = "none"
         finally:
             os.close(fd)
     except OSError as exc:
