@@ -230,9 +230,11 @@ def _delta(a: int | None, b: int | None) -> int | None:
 
 
 def host_figures(seconds: float = 1.0, priority: int | None = None, spin_us: int | None = None,
-                 cpu: int = -1, idle_poll: bool = False) -> dict[str, Any]:
-    """The loop, the facts and the verdict: what ``uwarm-hil doctor --json`` prints."""
-    figures = measure(seconds, priority, spin_us, cpu, idle_poll=idle_poll)
+                 cpu: int = -1, idle_poll: bool = False,
+                 lock_memory: bool = True) -> dict[str, Any]:
+    """The loop, the facts and the verdict: what ``uwarm-hil doctor --json`` prints.
+    ``lock_memory`` False spares a big caller the mlockall (≈ 0.6 s for the launcher here)."""
+    figures = measure(seconds, priority, spin_us, cpu, lock_memory, idle_poll)
     figures["facts"] = host_facts(figures["loop"]["priority"])
     figures["verdict"] = verdict(figures)
     return figures
