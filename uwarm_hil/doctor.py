@@ -266,7 +266,7 @@ def verdict(figures: dict[str, Any]) -> dict[str, Any]:
               f"{one_node} more of {FEEDBACK_TIMEOUT_PERIODS}-{PLANT_WATCHDOG_MS:g} ms fault a "
               f"run when they stop one node only")
     advice = _advice(loop, during, facts, fifo)
-    if faulting or not fifo:
+    if loop["over_3ms"] or not fifo:  # past the feedback timeout: a run at the defaults faults
         level = "not real-time"
     elif loop["over_1ms"]:
         level = "marginal"
@@ -429,7 +429,9 @@ def _bytes(value: int | str) -> str:
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("doctor", help="measure this host's real-time latency and say what "
                                       "a run can expect and what to change",
-                       description=__doc__.split("\n\n")[0])
+                       description="How late this host wakes a 1 kHz SCHED_FIFO loop "
+                                   "(the nodes' own), why, and what to change before a "
+                                   "real-time run.")
     p.add_argument("--seconds", type=number(0.05, MAX_SECONDS, unit="s"), default=5.0,
                    help="length of the measuring loop (default 5 s)")
     p.add_argument("--priority", type=number(1, 99, integer=True), default=None,

@@ -148,12 +148,18 @@ def test_stalls_over_the_watchdog_fault_a_run_and_are_counted() -> None:
     assert v["host_stalls"].startswith("the host's")
 
 
+def test_a_stall_past_the_feedback_timeout_is_not_real_time() -> None:
+    v = doctor.verdict(figures_with(loop__over_1ms=2, loop__over_3ms=1, loop__max_us=4500.0))
+    assert v["level"] == "not real-time"
+    assert "1 more of 3-20 ms" in v["faults"]
+
+
 def test_another_realtime_process_is_named_with_its_pid() -> None:
     hog = {"pid": 4242, "tid": 4242, "comm": "spinner", "policy": "FIFO", "priority": 90,
            "last_cpu": 1, "cpu_percent": 85.0}
-    f = figures_with(during__other_realtime=[hog], loop__over_1ms=3, loop__over_3ms=3)
+    f = figures_with(during__other_realtime=[hog], loop__over_1ms=3)
     v = doctor.verdict(f)
-    assert v["level"] == "marginal"
+    assert v["level"] == "marginal"  # late, but within the feedback timeout
     assert "PID 4242" in v["host_stalls"]
     assert any("PID 4242" in a and "stop it" in a for a in v["advice"])
 
