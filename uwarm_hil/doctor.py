@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import ctypes
 import gc
+import itertools
 import json
 import math
 import os
@@ -276,10 +277,20 @@ def verdict(figures: dict[str, Any]) -> dict[str, Any]:
             "host_stalls": _stall_owner(loop, during), "advice": advice}
 
 
+def looks_throttled(stalls: list[dict[str, float]]) -> bool:
+    """RT throttling's signature: stalls of about the unused share of the throttling period
+    (50 ms of 1 s by default), one a period apart."""
+    hits = [s["at_s"] for s in stalls if 40.0 <= s["late_ms"] <= 60.0]
+    return len(hits) >= 2 and all(0.9 <= b - a <= 1.1 for a, b in itertools.pairwise(hits))
+
+
 def _stall_owner(loop: dict[str, Any], during: dict[str, Any]) -> str:
     """Whose the stalls are, as far as the figures tell."""
     if not loop["over_1ms"]:
         return "no stall over 1 ms"
+    if looks_throttled(loop["stalls"]):
+        return ("RT throttling: stalls of about 50 ms once a second, real-time threads on this "
+                "CPU used up sched_rt_runtime_us")
     hogs = [t for t in during["other_realtime"] if t["cpu_percent"] >= OTHER_RT_NOTABLE_PERCENT]
     if hogs:
         return ("other real-time threads ran during the loop: " +
@@ -330,7 +341,7 @@ def _advice(loop: dict[str, Any], during: dict[str, Any], facts: dict[str, Any],
         advice.append(f"CPU frequency governor {sorted(set(bad_gov.values()))}: set "
                       "`performance` (cpupower frequency-set -g performance)")
     thr = during["throttled"]
-    if thr.get("rt_throttled") or thr.get("cfs_nr_throttled"):
+    if thr.get("rt_throttled") or thr.get("cfs_nr_throttled") or looks_throttled(loop["stalls"]):
         advice.append(f"throttling during the loop (RT {thr.get('rt_throttled')}, CFS quota "
                       f"{thr.get('cfs_nr_throttled')}): a real-time thread ran past "
                       "sched_rt_runtime_us, or the cgroup's CPU quota is too small")

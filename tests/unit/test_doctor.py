@@ -110,7 +110,7 @@ def test_the_limits_the_verdict_names_are_the_nodes_defaults() -> None:
 CLEAN: dict[str, Any] = {
     "loop": {"seconds": 5.0, "scheduling": "SCHED_FIFO 80", "priority": 80, "mlockall": "ok",
              "p50_us": 1.0, "p99_us": 30.0, "p99.9_us": 80.0, "max_us": 400.0,
-             "over_1ms": 0, "over_3ms": 0, "over_10ms": 0, "over_20ms": 0,
+             "over_1ms": 0, "over_3ms": 0, "over_10ms": 0, "over_20ms": 0, "stalls": [],
              "page_faults": {"minor": 0, "major": 0}},
     "during": {"steal": {"percent": 0.0, "ms": 0.0}, "other_realtime": [],
                "throttled": {"rt_throttled": None, "cfs_nr_throttled": 0}},
@@ -227,3 +227,17 @@ def test_doctor_measures_and_prints_json() -> None:
     assert figures["verdict"]["level"] in ("real-time", "marginal", "not real-time")
     numbers = _numbers(figures)
     assert numbers and all(math.isfinite(x) for x in numbers)
+
+
+def test_rt_throttlings_signature_is_named() -> None:
+    # measured here: a SCHED_FIFO 50 spinner on the loop's CPU
+    stalls = [{"at_s": 0.933, "late_ms": 52.45}, {"at_s": 1.939, "late_ms": 50.24},
+              {"at_s": 2.94, "late_ms": 49.25}, {"at_s": 3.94, "late_ms": 49.23}]
+    assert doctor.looks_throttled(stalls)
+    assert not doctor.looks_throttled(stalls[:1])
+    too_close = [{"at_s": 0.5, "late_ms": 50.0}, {"at_s": 0.7, "late_ms": 50.0}]
+    assert not doctor.looks_throttled(too_close)
+    f = figures_with(loop__over_1ms=4, loop__over_3ms=4, loop__over_20ms=4, loop__stalls=stalls)
+    v = doctor.verdict(f)
+    assert v["host_stalls"].startswith("RT throttling")
+    assert any("sched_rt_runtime_us" in a for a in v["advice"])
