@@ -70,6 +70,7 @@ from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
 from uwarm_hil.precheck import check_nodes
+from uwarm_hil.run_cause import host_snapshot
 from uwarm_hil.survivor import run_inner_launcher
 
 STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
@@ -408,6 +409,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
         received.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    args.host_before = host_snapshot()  # what the host is, and its steal counters
     recorder.start()
     t0 = time.monotonic()
     ctrl = plant = None

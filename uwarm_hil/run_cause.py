@@ -13,7 +13,34 @@ from typing import Any
 
 # a stall of ours this long is the host's doing, worth naming next to any fault
 NOTABLE_STALL_MS = 5.0
-HOST_FAULTS = {"OVERRUN", "PLANT_LAGGING"}
+# steal this high during a run: every stall that faulted a run on this VM coincided with
+# the hypervisor stopping a vCPU (docs/realtime.md), so a timing fault is the host's
+HOST_STEAL_PERCENT = 2.0
+TIMING_FAULTS = {"FEEDBACK_STALE", "PLANT_WATCHDOG", "OVERRUN", "PLANT_LAGGING"}
+
+
+def host_snapshot() -> dict[str, Any]:
+    """Before a run: the host's facts (uwarm-hil doctor's static part) and its CPU counters;
+    never fails a run."""
+    try:
+        from uwarm_hil.hostfacts import host_facts, proc_stat
+
+        return {"facts": host_facts(), "stat": proc_stat()}
+    except Exception as exc:  # facts are a courtesy: a run goes on without them
+        return {"facts": {"error": f"{type(exc).__name__}: {exc}"}, "stat": {}}
+
+
+def host_after(before: dict[str, Any] | None) -> dict[str, Any]:
+    """After a run: the facts and the steal during it (for summary.json ``host``)."""
+    if not before:
+        return {}
+    try:
+        from uwarm_hil.hostfacts import proc_stat, steal_between
+
+        steal = steal_between(before["stat"], proc_stat()) if before["stat"] else {}
+    except Exception as exc:
+        steal = {"error": f"{type(exc).__name__}: {exc}"}
+    return {**before["facts"], "steal_during_run": steal}
 
 
 def _fault_time(ctrl: dict[str, Any]) -> float | None:
@@ -57,8 +84,18 @@ def host_timing(ctrl: dict[str, Any], plant: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
+def explain(ctrl: dict[str, Any], plant: dict[str, Any],
+            steal_percent: float = 0.0) -> tuple[str, bool]:
     """(the cause of a fault in one line or '', whether the host is to blame)."""
+    cause, host = _explain(ctrl, plant)
+    fault = ctrl.get("fault") or "NONE"
+    if cause and steal_percent >= HOST_STEAL_PERCENT and fault in TIMING_FAULTS:
+        return (f"{cause} (the hypervisor stole {steal_percent:g} % of this machine's CPU "
+                "time during the run)"), True
+    return cause, host
+
+
+def _explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
     fault = ctrl.get("fault") or "NONE"
     if ctrl.get("final_state") != "FAULT" or fault == "NONE":
         return "", False

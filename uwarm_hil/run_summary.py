@@ -17,7 +17,7 @@ from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.monitor import LiveMonitor
-from uwarm_hil.run_cause import explain, host_timing
+from uwarm_hil.run_cause import explain, host_after, host_timing
 
 BUS_KEYS = tuple(k for k, _ in NAMED_FLAGS)
 
@@ -97,7 +97,9 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             problems.append(f"{name} stopped: {data['log_error']}")
     if ctrl.get("final_state") in ("FAULT", "ESTOP") and not args.lockstep:
         problems.append(f"controller ended in {ctrl['final_state']} ({ctrl.get('fault')})")
-    cause, host_to_blame = explain(ctrl, plant)
+    host = host_after(getattr(args, "host_before", None))
+    steal = (host.get("steal_during_run") or {}).get("percent", 0.0)
+    cause, host_to_blame = explain(ctrl, plant, steal if isinstance(steal, float) else 0.0)
     if cause:
         problems.insert(0, cause)
     if not bus_log["complete"]:
@@ -112,6 +114,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
         "host_could_not_keep_real_time": bool(problems) and host_to_blame,
         "safety_events": safety_events(ctrl, plant),
         "host_timing": host_timing(ctrl, plant),
+        "host": host,  # uwarm-hil doctor's facts, and the steal during the run
         "run_dir": str(run_dir),
         "mode": "lockstep" if args.lockstep else "realtime",
         "profile": getattr(args, "profile", "dbc"),
@@ -241,6 +244,10 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"real-time: controller {c.get('realtime', {})}; CPU: controller "
           f"{c.get('cpu_percent_of_one_core', '-')} %, plant "
           f"{p.get('cpu_percent_of_one_core', '-')} % of one core")
+    steal = ((s.get("host") or {}).get("steal_during_run") or {}).get("percent")
+    if steal is not None:
+        print(f"host: the hypervisor took {steal:g} % of the CPU time during the run "
+              "(`uwarm-hil doctor` measures what a run can expect)")
     plots = ", *.png" if any(Path(s["run_dir"]).glob("*.png")) else ""
     print(f"run folder: {s['run_dir']}  (summary.json, bus log, *.csv{plots})")
     if s["ok"]:
