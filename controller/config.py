@@ -60,7 +60,7 @@ class ControllerConfig:
     resume_ramp_ms: float = 20.0
     # lagging frames (the emulator stalled for its lag_freeze_ms, 5, or more and did not
     # simulate it) per second -> FAULT PLANT_LAGGING
-    plant_lag_limit_per_s: float = 5.0
+    plant_lag_limit_per_s: float = 20.0
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
     enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)

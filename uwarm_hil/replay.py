@@ -83,21 +83,26 @@ def read_log(path: str | Path, codec: Codec | None = None, key: bytes | None = N
     row_of = [-1] * modulus  # latest feedback row per alive counter
     frames = 0
     with can.LogReader(str(path)) as reader:
-        for msg in reader:
-            frames += 1
-            clock.at(msg.timestamp)
-            kind = obs.accept(msg)
-            if kind == "feedback":
-                fb = obs.feedback
-                sent_at[fb.counter] = msg.timestamp
-                row_of[fb.counter] = len(feedback)
-                feedback.append((msg.timestamp, fb.counter, fb.counts1, fb.counts2,
-                                 fb.counts1 * rad, fb.counts2 * rad, fb.watchdog_tripped))
-            elif kind == "torque":
-                tq = obs.torque
-                echo = tq.echo_counter
-                torque.append((msg.timestamp, tq.counter, echo, tq.tau1, tq.tau2, tq.enable,
-                               (msg.timestamp - sent_at[echo]) * 1e6, row_of[echo]))
+        # in the order of their receive stamps: on loopback (the isolated bus) a frame from
+        # a vCPU the host stopped for a moment can be delivered after a later one (seen:
+        # a feedback frame logged after the torque frame that followed it); the stamps,
+        # taken when each was sent into the stack, keep cause before effect
+        messages = sorted(reader, key=lambda m: m.timestamp)
+    for msg in messages:
+        frames += 1
+        clock.at(msg.timestamp)
+        kind = obs.accept(msg)
+        if kind == "feedback":
+            fb = obs.feedback
+            sent_at[fb.counter] = msg.timestamp
+            row_of[fb.counter] = len(feedback)
+            feedback.append((msg.timestamp, fb.counter, fb.counts1, fb.counts2,
+                             fb.counts1 * rad, fb.counts2 * rad, fb.watchdog_tripped))
+        elif kind == "torque":
+            tq = obs.torque
+            echo = tq.echo_counter
+            torque.append((msg.timestamp, tq.counter, echo, tq.tau1, tq.tau2, tq.enable,
+                           (msg.timestamp - sent_at[echo]) * 1e6, row_of[echo]))
     rejected = {f"{name}:{Status(i).name}": n for name, rx in (("encoder", obs.rx_feedback),
                                                                 ("torque", obs.rx_torque))
                 for i, n in enumerate(rx.rejected) if n and Status(i) != Status.NOT_SYNCED}
