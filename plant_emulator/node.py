@@ -223,7 +223,8 @@ class PlantNode(PlantNodeBase):
         while nobody could see it.
         They are counted, the watchdog does not count them, and the next frame says so
         (its lagging flag)."""
-        self.guard.stalled(periods * self.runner.period_ns)  # our stall, not its silence
+        if periods >= self.substeps:  # a whole period or more: our stall, not its silence
+            self.guard.stalled(periods * self.runner.period_ns)
         whole = periods // self.substeps
         if whole < self.freeze_periods:
             whole = 0  # a short miss: caught up, the feedback's arrival times tell it

@@ -16,9 +16,17 @@ from plant_emulator.node import PlantNode, PlantNodeConfig
 from plant_emulator.node_base import LockstepFace
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
+from uwarm_common.protocol import State
 from uwarm_common.timing import RealtimeConfig
 
 NO_RT = RealtimeConfig(enabled=False)
+
+
+def latched(pnode: PlantNode, cnode: ControllerNode) -> bool:
+    """Both nodes hold a latch only an operator RESET clears (a changed epoch, a second
+    talker): a lockstep pair then never advances again."""
+    return bool(pnode.hw.epoch_changed or pnode.hw.conflict) and \
+        cnode.sup.state in (State.FAULT, State.ESTOP)
 
 
 def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duration: float,
@@ -39,6 +47,8 @@ def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duratio
         deadline = time.monotonic() + timeout
         while pnode.runner.lockstep_poll(plant_task, 0.0):
             cnode.runner.lockstep_poll(cnode, 0.0)
+            if latched(pnode, cnode):
+                break  # stopped safe: nothing advances until an operator RESET
             if time.monotonic() > deadline:
                 raise TimeoutError("lockstep run did not finish")
         cnode.shutdown_output()

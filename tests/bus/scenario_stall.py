@@ -70,7 +70,11 @@ def _torque_steps(run: Path) -> dict[str, float]:
     split = on[0] + ACTIVE_FRAMES // 2 if on.size else len(rise)
     normal = float(rise[on[0] + 50:split].max()) if on.size else 0.0  # past the start
     after = float(rise[split:].max()) if split < len(rise) else 0.0
-    return {"normal_max_rise": normal, "later_max_rise": after,
+    # total variation per second in normal running (the run's chattering measure, N m/s)
+    steps = np.abs(np.diff(d[on[0] + 50:split, [header.index("tau1"), header.index("tau2")]],
+                           axis=0)).sum() if on.size else 0.0
+    tv = float(steps) / max(1e-9, (split - on[0] - 50) * 1e-3)
+    return {"normal_max_rise": normal, "later_max_rise": after, "normal_tv_nm_per_s": tv,
             "max_abs_tau": float(tau[on[0]:].max()) if on.size else 0.0}
 
 

@@ -34,14 +34,16 @@ STORM_SEED = 1  # the injector's default: its frames can be regenerated here
 # how each node treats an ID: the classes only the storm sends on (exactly countable)
 NODE_IDS = {
     "controller": {"own_status": ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
-                                  "CONTROLLER_TRACKING", "CONTROLLER_CHALLENGE"),
+                                  "CONTROLLER_TRACKING", "CONTROLLER_CHALLENGE",
+                                  "CONTROLLER_VERDICT"),
                    "own_stream": ("TORQUE_COMMAND",),
                    "checked": ("ENCODER_FEEDBACK", "OPERATOR_COMMAND", "PLANT_CHALLENGE",
-                               "PLANT_STATUS")},
-    "plant": {"own_status": ("PLANT_STATUS", "PLANT_CHALLENGE"),
+                               "PLANT_STATUS", "PLANT_VERDICT")},
+    "plant": {"own_status": ("PLANT_STATUS", "PLANT_CHALLENGE", "PLANT_VERDICT"),
               "own_stream": ("ENCODER_FEEDBACK",),
               "checked": ("TORQUE_COMMAND", "OPERATOR_COMMAND", "CONTROLLER_CHALLENGE",
-                          "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING")},
+                          "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING",
+                          "CONTROLLER_VERDICT")},
 }
 
 

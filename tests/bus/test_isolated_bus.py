@@ -228,10 +228,11 @@ def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> Non
     # ... and on ENCODER_FEEDBACK: the plant sees every frame on its own ID it did not send
     # (latched, fault bit); the controller stops on whichever it notices first: the
     # interleaving (BUS_CONFLICT), the plant's fault bit, or, when the attacker's estimate of
-    # the stream is off, a run of CRC errors or a counter jump.  Zero torque in every case.
+    # the stream is off, a run of CRC errors or a counter jump, or, when it also forged the
+    # plant's challenge, the changed epoch (EPOCH_CHANGED).  Zero torque in every case.
     assert out["spoof_encoder"]["state"] == "FAULT"
     assert out["spoof_encoder"]["fault"] in ("BUS_CONFLICT", "PLANT_FAULT", "CRC_ERRORS",
-                                             "COUNTER_JUMP")
+                                             "COUNTER_JUMP", "EPOCH_CHANGED")
     assert p["rejected"]["FOREIGN_SENDER"] >= (out["replay"]["feedback_frames"]
                                                + out["spoof_encoder"]["frames_sent"])
     assert p["bus_conflicts_latched"] >= 2

@@ -25,9 +25,11 @@ def _run(isolated, *names: str) -> dict:
 def _no_kick_no_divergence(s: dict) -> None:
     assert s["state_before"] == "ACTIVE"
     assert s["torque_after_fault"] == {"tau1": 0.0, "tau2": 0.0, "enable": False}
-    # the torque the plant applied never rose faster after the freeze than in normal running
-    # (a kick is a rise; the fault's drop to zero is not); 0.5 N m of slack for the jitter
-    assert s["later_max_rise"] <= 2 * s["normal_max_rise"] + 0.5, s
+    # no kick: the torque the plant applied never rose in one period after the freeze by
+    # more than the run's normal total variation in a second (issue 21's measure; a kick is
+    # a rise, the fault's drop to zero is not; the kick measured before was 50 N m)
+    assert s["later_max_rise"] <= max(2 * s["normal_max_rise"] + 0.5,
+                                      s["normal_tv_nm_per_s"] * 1.0), s
     assert s["worst_error_rad"] < 0.1 and s["longest_saturation_ms"] < 50
     assert s["exit_codes"] == [0, 0]
 

@@ -16,7 +16,7 @@ from controller.node import ControllerNode
 from plant_emulator.node import PlantNode, PlantNodeConfig
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
-from uwarm_common.protocol import State
+from uwarm_common.protocol import FaultReason, State
 from uwarm_hil import inprocess
 
 CODEC = load_codec()
@@ -141,7 +141,14 @@ def test_storm_into_a_running_lockstep_pair() -> None:
         t.join(5)
         inprocess.open_bus = real_open  # type: ignore[assignment]
     log = pnode.log.table()
-    assert len(log) == 5000
+    # it finishes, or (a storm frame that passed as a challenge with another epoch: 1 in 256
+    # random frames on those IDs has a valid CRC) both nodes stop latched with zero torque
+    if inprocess.latched(pnode, cnode):
+        assert cnode.sup.fault in (FaultReason.EPOCH_CHANGED, FaultReason.BUS_CONFLICT)
+        assert pnode.guard.tau == [0.0, 0.0] and not cnode.hw.torque.enable
+        print(f"\nstorm: stopped latched ({cnode.sup.fault.name}) after {len(log)} periods")
+    else:
+        assert len(log) == 5000
     assert np.abs(log[:, 6:8]).max() <= 60.0  # DBC range, whatever was accepted
     assert counter["sent"] > 2_000  # a real storm, whatever this machine's speed
     c_rej = cnode.hw.rejected_total()
