@@ -23,10 +23,10 @@ NO_RT = RealtimeConfig(enabled=False)
 
 
 def latched(pnode: PlantNode, cnode: ControllerNode) -> bool:
-    """Both nodes hold a latch only an operator RESET clears (a changed epoch, a second
-    talker): a lockstep pair then never advances again."""
-    return bool(pnode.hw.epoch_changed or pnode.hw.conflict) and \
-        cnode.sup.state in (State.FAULT, State.ESTOP)
+    """The plant's torque stream is latched on a changed epoch (it takes no frame until an
+    operator RESET) and the controller is stopped: a lockstep pair never advances again.
+    (A second talker alone zeroes the torque, but the plant still steps.)"""
+    return bool(pnode.hw.epoch_changed) and cnode.sup.state in (State.FAULT, State.ESTOP)
 
 
 def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duration: float,

@@ -144,13 +144,15 @@ def test_storm_into_a_running_lockstep_pair() -> None:
     # it finishes, or (a storm frame that passed as a challenge with another epoch: 1 in 256
     # random frames on those IDs has a valid CRC) both nodes stop latched with zero torque
     if inprocess.latched(pnode, cnode):
-        assert cnode.sup.fault in (FaultReason.EPOCH_CHANGED, FaultReason.BUS_CONFLICT)
+        assert cnode.sup.fault in (FaultReason.EPOCH_CHANGED, FaultReason.BUS_CONFLICT,
+                                   FaultReason.PLANT_FAULT)  # the plant's latch bit
         assert pnode.guard.tau == [0.0, 0.0] and not cnode.hw.torque.enable
         print(f"\nstorm: stopped latched ({cnode.sup.fault.name}) after {len(log)} periods")
     else:
         assert len(log) == 5000
-    assert np.abs(log[:, 6:8]).max() <= 60.0  # DBC range, whatever was accepted
-    assert counter["sent"] > 2_000  # a real storm, whatever this machine's speed
+    assert not len(log) or np.abs(log[:, 6:8]).max() <= 60.0  # DBC range, whatever came
+    # a real storm, whatever this machine's speed (a latched pair ends the run early)
+    assert counter["sent"] > (100 if inprocess.latched(pnode, cnode) else 2_000)
     c_rej = cnode.hw.rejected_total()
     p_rej = pnode.hw.rejected_total()
     print(f"\nstorm: {counter['sent']} frames; controller rejected {c_rej}, plant {p_rej}; "
