@@ -89,9 +89,12 @@ def explain(ctrl: dict[str, Any], plant: dict[str, Any],
     """(the cause of a fault in one line or '', whether the host is to blame)."""
     cause, host = _explain(ctrl, plant)
     fault = ctrl.get("fault") or "NONE"
-    if cause and steal_percent >= HOST_STEAL_PERCENT and fault in TIMING_FAULTS:
-        return (f"{cause} (the hypervisor stole {steal_percent:g} % of this machine's CPU "
-                "time during the run)"), True
+    if cause and steal_percent >= HOST_STEAL_PERCENT:
+        stolen = f"the hypervisor stole {steal_percent:g} % of this machine's CPU time"
+        if fault in TIMING_FAULTS:
+            return f"{cause} ({stolen} during the run)", True
+        # a motion limit: the host may have starved the emulator, or the law failed
+        return f"{cause} ({stolen} during the run: the host may be the cause)", host
     return cause, host
 
 
