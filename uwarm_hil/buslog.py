@@ -179,3 +179,13 @@ class BusRecorder:
             "first_errors": self.first_errors,
             "complete": lost == 0 and not self._thread.is_alive(),
         }
+
+
+def messages_in_stamp_order(path: str | Path) -> list[can.Message]:
+    """A log's frames in the order of their receive stamps.  On loopback (the isolated bus)
+    a frame from a vCPU the host stopped for a moment can be delivered after a later one
+    (seen: a feedback frame logged after the torque frame that answered it); the stamps,
+    taken as each went into the stack, keep cause before effect."""
+    with can.LogReader(str(path)) as reader:
+        return sorted(reader, key=lambda m: m.timestamp)
+

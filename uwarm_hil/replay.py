@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import can
 import numpy as np
 
 from controller.config import ControllerConfig
@@ -37,6 +36,7 @@ from uwarm_common.config import build
 from uwarm_common.observer import StreamObserver
 from uwarm_common.secoc import KeyFileError
 from uwarm_common.timing import percentiles, write_json_atomic
+from uwarm_hil.buslog import messages_in_stamp_order
 from uwarm_hil.replay_cia402 import is_cia402_log, read_cia402_log
 from uwarm_hil.replay_fd import (
     LogClock,
@@ -82,13 +82,7 @@ def read_log(path: str | Path, codec: Codec | None = None, key: bytes | None = N
     sent_at = [float("nan")] * modulus
     row_of = [-1] * modulus  # latest feedback row per alive counter
     frames = 0
-    with can.LogReader(str(path)) as reader:
-        # in the order of their receive stamps: on loopback (the isolated bus) a frame from
-        # a vCPU the host stopped for a moment can be delivered after a later one (seen:
-        # a feedback frame logged after the torque frame that followed it); the stamps,
-        # taken when each was sent into the stack, keep cause before effect
-        messages = sorted(reader, key=lambda m: m.timestamp)
-    for msg in messages:
+    for msg in messages_in_stamp_order(path):
         frames += 1
         clock.at(msg.timestamp)
         kind = obs.accept(msg)

@@ -35,6 +35,7 @@ from uwarm_common.cia402_pdo import (
 )
 from uwarm_common.codec import Status
 from uwarm_common.plain_codec import load_plain_codec
+from uwarm_hil.buslog import messages_in_stamp_order
 
 
 @dataclass(frozen=True)
@@ -98,47 +99,46 @@ def read_cia402_log(path: str | Path) -> tuple[list[tuple[float, ...]], list[tup
     cw, target = [0, 0], [0, 0]
     last_row, last_t, sent = -1, float("nan"), 0
     frames = 0
-    with can.LogReader(str(log)) as reader:
-        for msg in reader:
-            frames += 1
-            fid = msg.arbitration_id
-            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+    for msg in messages_in_stamp_order(log):
+        frames += 1
+        fid = msg.arbitration_id
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            continue
+        if fid == SYNC_ID:
+            sync_counter = msg.data[0] if len(msg.data) == 1 else 0
+            got = [False, False]
+            cmd_got = [False, False]
+        elif fid in tpdo:
+            j, codec = tpdo[fid]
+            if codec.decode(msg.data, values) != Status.OK:
+                rejected[f"{codec.name}:BAD_DLC"] = rejected.get(f"{codec.name}:BAD_DLC",
+                                                                 0) + 1
                 continue
-            if fid == SYNC_ID:
-                sync_counter = msg.data[0] if len(msg.data) == 1 else 0
+            pos[j] = int(values[i_pos])
+            enabled[j] = state_of(int(values[i_word])) == DriveState.OPERATION_ENABLED
+            got[j] = True
+            if got[0] and got[1]:
                 got = [False, False]
+                last_row, last_t = len(feedback), msg.timestamp
+                feedback.append((msg.timestamp, (sync_counter - 1) % SYNC_OVERFLOW, pos[0],
+                                 pos[1], pos[0] * rad, pos[1] * rad,
+                                 0.0 if enabled[0] and enabled[1] else 1.0))
+        elif fid in rpdo:
+            j, codec = rpdo[fid]
+            if codec.decode(msg.data, values) != Status.OK:
+                rejected[f"{codec.name}:BAD_DLC"] = rejected.get(f"{codec.name}:BAD_DLC",
+                                                                 0) + 1
+                continue
+            cw[j], target[j] = int(values[i_cw]), int(values[i_tq])
+            cmd_got[j] = True
+            if cmd_got[0] and cmd_got[1]:
                 cmd_got = [False, False]
-            elif fid in tpdo:
-                j, codec = tpdo[fid]
-                if codec.decode(msg.data, values) != Status.OK:
-                    rejected[f"{codec.name}:BAD_DLC"] = rejected.get(f"{codec.name}:BAD_DLC",
-                                                                     0) + 1
-                    continue
-                pos[j] = int(values[i_pos])
-                enabled[j] = state_of(int(values[i_word])) == DriveState.OPERATION_ENABLED
-                got[j] = True
-                if got[0] and got[1]:
-                    got = [False, False]
-                    last_row, last_t = len(feedback), msg.timestamp
-                    feedback.append((msg.timestamp, (sync_counter - 1) % SYNC_OVERFLOW, pos[0],
-                                     pos[1], pos[0] * rad, pos[1] * rad,
-                                     0.0 if enabled[0] and enabled[1] else 1.0))
-            elif fid in rpdo:
-                j, codec = rpdo[fid]
-                if codec.decode(msg.data, values) != Status.OK:
-                    rejected[f"{codec.name}:BAD_DLC"] = rejected.get(f"{codec.name}:BAD_DLC",
-                                                                     0) + 1
-                    continue
-                cw[j], target[j] = int(values[i_cw]), int(values[i_tq])
-                cmd_got[j] = True
-                if cmd_got[0] and cmd_got[1]:
-                    cmd_got = [False, False]
-                    echo = feedback[last_row][1] if last_row >= 0 else -1
-                    on = cw[0] == cia402.CW_ENABLE_OPERATION == cw[1]
-                    torque.append((msg.timestamp, sent, echo,
-                                   cia402.permille_to_torque(target[0], scaling.rated_mnm[0]),
-                                   cia402.permille_to_torque(target[1], scaling.rated_mnm[1]),
-                                   1.0 if on else 0.0, (msg.timestamp - last_t) * 1e6,
-                                   last_row))
-                    sent += 1
+                echo = feedback[last_row][1] if last_row >= 0 else -1
+                on = cw[0] == cia402.CW_ENABLE_OPERATION == cw[1]
+                torque.append((msg.timestamp, sent, echo,
+                               cia402.permille_to_torque(target[0], scaling.rated_mnm[0]),
+                               cia402.permille_to_torque(target[1], scaling.rated_mnm[1]),
+                               1.0 if on else 0.0, (msg.timestamp - last_t) * 1e6,
+                               last_row))
+                sent += 1
     return feedback, torque, rejected, frames, scaling
