@@ -44,8 +44,10 @@ class ControllerConfig:
     # the controller did not run for longer than this (a stall of its own) -> FAULT OVERRUN;
     # shorter stalls are counted and the law re-seeds if the plant moved on meanwhile
     stall_limit_ms: float = 100.0
-    # never diverge: |e| of either joint above this while ACTIVE -> FAULT TRACKING_LIMIT
-    max_tracking_error_rad: float = 0.1
+    # never diverge: |e| of either joint above this while ACTIVE -> FAULT TRACKING_LIMIT.
+    # 0.3: real-time runs the host merely degrades (17-27 % steal here) reached 0.16 rad and
+    # recovered; the diverging runs of issue 21 (207-276 % tracking error) went far beyond
+    max_tracking_error_rad: float = 0.3
     # ... armed once the error is first within it; an arm enabled farther away must get
     # there within this long
     max_approach_s: float = 2.0
