@@ -488,10 +488,11 @@ class ClassicSecuredReceiver(Receiver):
     ``authenticator`` (the MAC is in a frame of its own, sent right after the frame): the
     frame is given to ``hold`` and waits; ``authenticate`` with its authenticator frame pairs
     the two by the truncated freshness and judges the pair as one frame, as above (OK: the
-    sample is in ``values``, its arrival in ``sample_ns``).  A held frame whose authenticator
-    does not come within ``pair_window_ns`` (1.5 periods) of it is refused UNAUTHENTICATED,
-    never used; an authenticator that does not verify is refused BAD_MAC and its frame waits
-    for its own.  ``rejected``/``accepted`` count the frames, ``auth_rejected``/
+    sample is in ``values``, its arrival in ``sample_ns``).  A held frame is refused
+    UNAUTHENTICATED, never used, when its authenticator has not come within
+    ``pair_window_ns`` of it (1.5 periods; real time only), when a frame that came after it
+    is authenticated first, when the hold is full, or at the end (``expire(None)``); an
+    authenticator that does not verify is refused BAD_MAC and its frame waits for its own.  ``rejected``/``accepted`` count the frames, ``auth_rejected``/
     ``auth_accepted`` the authenticator frames."""
 
     def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int, max_delta: int = 3,
@@ -516,7 +517,10 @@ class ClassicSecuredReceiver(Receiver):
         self.auth_accepted = 0
         self.auth_rejected = [0] * len(Status)
         self.sample_ns = 0  # arrival of the frame of the last authenticated pair
-        self.pair_window_ns = 3 * (codec.cycle_time_ms or 1) * 1_000_000 // 2
+        # real time: an authenticator comes within 1.5 periods of its frame; lockstep has no
+        # time (a loaded host may pause the sender between the two): 0, no time limit
+        self.pair_window_ns = 0 if sync_gap_ns == 0 else \
+            3 * (codec.cycle_time_ms or 1) * 1_000_000 // 2
         self._held = [bytearray(codec.length) for _ in range(HELD_FRAMES)]
         self._held_ns = [0] * HELD_FRAMES
         self._held_used = [False] * HELD_FRAMES
@@ -586,8 +590,11 @@ class ClassicSecuredReceiver(Receiver):
         """Refuse (UNAUTHENTICATED) the held frames whose authenticator is overdue at
         ``now_ns`` (None: all of them, at the end of a run); returns how many."""
         n = 0
+        window = self.pair_window_ns
+        if now_ns is not None and not window:
+            return 0
         for i, used in enumerate(self._held_used):
-            if used and (now_ns is None or now_ns - self._held_ns[i] > self.pair_window_ns):
+            if used and (now_ns is None or now_ns - self._held_ns[i] > window):
                 self._held_used[i] = False
                 n += 1
         self.rejected[Status.UNAUTHENTICATED] += n
@@ -623,8 +630,12 @@ class ClassicSecuredReceiver(Receiver):
             self._held_used[i] = False  # judged: accepted, or refused with its reason
             status = verdict
             if verdict == Status.OK:
-                self.sample_ns = self._held_ns[i]
+                self.sample_ns = sample = self._held_ns[i]
                 self.auth_accepted += 1
+                for j, used in enumerate(self._held_used):  # overtaken: never authenticated
+                    if used and self._held_ns[j] <= sample:
+                        self._held_used[j] = False
+                        self.rejected[Status.UNAUTHENTICATED] += 1
                 return Status.OK
         self.auth_rejected[status] += 1
         return Status(status)

@@ -30,10 +30,12 @@ def _tx(key: bytes = KEY, start: int = START_MS) -> ClassicSecuredTransmitter:
     return ClassicSecuredTransmitter(FB, key, EPOCH_BITS, freshness=start, authenticator=AUTH)
 
 
-def _rx(tx: ClassicSecuredTransmitter) -> ClassicSecuredReceiver:
-    """A receiver synchronised on the epoch the sender published before its first frame."""
+def _rx(tx: ClassicSecuredTransmitter, sync_gap_ns: int | None = None
+        ) -> ClassicSecuredReceiver:
+    """A (real-time, unless ``sync_gap_ns=0``: lockstep) receiver synchronised on the epoch
+    the sender published before its first frame."""
     rx = ClassicSecuredReceiver(FB, KEY, EPOCH_BITS, 3, clock_ms=lambda: START_MS,
-                                sync_gap_ns=0, authenticator=AUTH)
+                                sync_gap_ns=sync_gap_ns, authenticator=AUTH)
     rx.synchronise((START_MS >> FB.counter_width) & ((1 << EPOCH_BITS) - 1))
     return rx
 
@@ -187,6 +189,21 @@ def test_a_frame_paired_with_another_frames_authenticator_is_refused() -> None:
     assert rx2.hold(spliced, 2 * PERIOD)
     assert rx2.authenticate(pairs[1][1], 2 * PERIOD + 100) == Status.BAD_MAC
     assert (rx.accepted, rx2.accepted) == (1, 1)
+
+
+def test_lockstep_has_no_time_limit_but_an_overtaken_frame_is_refused() -> None:
+    """Lockstep: a loaded host may pause the plant between the two frames for any time."""
+    tx = _tx()
+    pairs = _pairs(tx, 3)
+    rx = _rx(tx, sync_gap_ns=0)
+    assert rx.hold(pairs[0][0], PERIOD)
+    assert rx.expire(PERIOD + 50 * PERIOD) == 0
+    assert rx.authenticate(pairs[0][1], PERIOD + 60 * PERIOD) == Status.OK
+    assert rx.hold(pairs[1][0], 70 * PERIOD)  # its authenticator is lost
+    assert rx.hold(pairs[2][0], 71 * PERIOD)
+    assert rx.authenticate(pairs[2][1], 71 * PERIOD + 100) == Status.OK
+    assert rx.rejected[Status.UNAUTHENTICATED] == 1 and rx.held == 0  # overtaken
+    assert (rx.accepted, rx.lost) == (2, 1)
 
 
 def test_lost_pairs_are_counted_and_tracking_goes_on() -> None:
