@@ -55,7 +55,8 @@ class FeedbackWatch(Watch):
         self.spoofing = False
         # the genuine stream, verified with the key: spoofed frames (ours looped back
         # included) cannot move it, so the forger always has the stream's next value
-        rx = cyclic_receiver(self.codec, "ENCODER_FEEDBACK", 14, key, sync_gap_ns=0)
+        # (a real-time receiver: after frames it missed, it finds the stream again)
+        rx = cyclic_receiver(self.codec, "ENCODER_FEEDBACK", 3, key)
         assert isinstance(rx, ClassicSecuredReceiver) and rx.authenticator is not None
         self.genuine = rx
         challenge = self.codec["PLANT_CHALLENGE"]

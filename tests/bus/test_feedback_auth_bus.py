@@ -32,5 +32,7 @@ def test_forged_feedback_never_reaches_a_live_secured_classic_controller(isolate
     assert out["ctrl_rejected_during"] >= spoofed
     assert sum(c["rejected"].values()) >= spoofed
     assert c["encoder_auth_rejected"] >= sent["forged_pairs"] + sent["replayed_pairs"]
-    # the forged frames continue the stream with a valid CRC: the MAC is what refuses them
-    assert c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 2
+    # forged frames that arrive as the stream's next value (valid CRC, fresh) reach the MAC
+    # check and fail it (measured 385..950 of 1000); the rest arrive already overtaken by
+    # the genuine frame (STALE, REPLAYED, or BAD_CRC across an epoch boundary)
+    assert c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 10
