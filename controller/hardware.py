@@ -18,7 +18,9 @@ repeat and jump (two senders interleaving), is a BUS_CONFLICT verdict.
 
 ``frame_key`` (the secured CAN FD profile, ``--fd``): the two cyclic streams are CAN FD frames
 that carry a freshness value (the sender's microsecond clock) and a truncated CMAC instead of
-being epoch-bound, so a node without the key can neither forge nor replay them.
+being epoch-bound, so a node without the key can neither forge nor replay them.  The secured
+classic profile (``--secured-classic``): the feedback frame carries no MAC; it is held until
+its ENCODER_AUTH frame arrives and the pair verifies, and only then is it ``feedback``.
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ stream with interleaved counters, sets ``conflict`` (the node latches zero torqu
 ``frame_key`` (the secured CAN FD profile, ``--fd``): the cyclic streams are CAN FD frames with
 a freshness value and a truncated CMAC; a torque frame that does not verify never reaches
 the drive, so a sender without the key cannot feed the watchdog even when the controller is
-gone.
+gone.  The secured classic profile (``--secured-classic``): each feedback frame is followed
+by its ENCODER_AUTH frame (the MAC that does not fit in the feedback's 8 bytes).
 """
 
 from __future__ import annotations

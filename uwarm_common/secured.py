@@ -492,8 +492,9 @@ class ClassicSecuredReceiver(Receiver):
     UNAUTHENTICATED, never used, when its authenticator has not come within
     ``pair_window_ns`` of it (1.5 periods; real time only), when a frame that came after it
     is authenticated first, when the hold is full, or at the end (``expire(None)``); an
-    authenticator that does not verify is refused BAD_MAC and its frame waits for its own.  ``rejected``/``accepted`` count the frames, ``auth_rejected``/
-    ``auth_accepted`` the authenticator frames."""
+    authenticator that does not verify is refused BAD_MAC and its frame waits for its own.
+    ``rejected``/``accepted`` count the frames, ``auth_rejected``/``auth_accepted`` the
+    authenticator frames."""
 
     def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int, max_delta: int = 3,
                  clock_ms: Callable[[], int] | None = None, sync_gap_ns: int | None = None,

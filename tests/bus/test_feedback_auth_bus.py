@@ -34,6 +34,6 @@ def test_forged_feedback_never_reaches_a_live_secured_classic_controller(isolate
     assert c["encoder_auth_rejected"] >= sent["forged_pairs"] + sent["replayed_pairs"]
     # forged frames that arrive as the stream's next value (valid CRC, fresh) reach the MAC
     # check and fail it (385..1042 BAD_MAC in 8 runs, replayed authenticators included);
-    # the rest arrive already overtaken by
-    # the genuine frame (STALE, REPLAYED, or BAD_CRC across an epoch boundary)
+    # the rest arrive already overtaken by the genuine frame (STALE, REPLAYED, or BAD_CRC
+    # across an epoch boundary)
     assert c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 10
