@@ -140,7 +140,8 @@ class ControllerHardware(OperatorCommands):
         self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
-                                self.torque_id, self.feedback_auth_id))
+                                self.torque_id)
+                               + ((self.feedback_auth_id,) if self.feedback_auth_id >= 0 else ()))
 
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:

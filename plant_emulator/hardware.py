@@ -145,8 +145,8 @@ class PlantHardware:
         self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         # what ``handle`` acts on; our own feedback ID too, to see a second talker on it
         self.port.receive_only((self.torque_id, self.operator_id, self.controller_challenge_id,
-                                self.controller_status_id, self.feedback_id,
-                                self.feedback_auth_id))
+                                self.controller_status_id, self.feedback_id)
+                               + ((self.feedback_auth_id,) if self.feedback_auth_id >= 0 else ()))
 
     # ------------------------------------------------------------------ read
     def discard_backlog(self) -> None:
