@@ -60,9 +60,9 @@ class ControllerConfig:
     # plant's own watchdog, beyond which a real drive has zeroed the torque anyway.
     resume_gap_periods: int = 20
     resume_ramp_ms: float = 20.0
-    # lagging frames (the emulator stalled for its lag_freeze_ms, 5, or more and did not
-    # simulate it) per second -> FAULT PLANT_LAGGING
-    plant_lag_limit_per_s: float = 20.0
+    # plant time the emulator did not simulate (its lagging frames: it stalled for its
+    # lag_freeze_ms, 2, or more), in ms per second of frames -> FAULT PLANT_LAGGING
+    plant_lag_limit_ms_per_s: float = 100.0
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
     enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)
@@ -95,7 +95,7 @@ class ControllerConfig:
         "max_saturation_ms": Range(0.0, 60000.0, unit="ms"),  # 0: off
         "resume_gap_periods": Range(1, 1000, unit="periods"),
         "resume_ramp_ms": Range(0.0, 10000.0, unit="ms"),
-        "plant_lag_limit_per_s": Range(0.0, 10000.0),  # 0: off
+        "plant_lag_limit_ms_per_s": Range(0.0, 1000.0, unit="ms/s"),  # 0: off
     }
 
     def __post_init__(self) -> None:

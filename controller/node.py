@@ -129,7 +129,8 @@ class ControllerNode:
         self.motion = MotionGuard(cfg.max_tracking_error_rad,
                                   round(cfg.max_saturation_ms * 1e-3 * cfg.rate_hz),
                                   cfg.law.tau_max, round(cfg.max_approach_s * cfg.rate_hz))
-        self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_per_s)
+        self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_ms_per_s)
+        self._fb_arrival = 0  # the previous fresh frame's arrival (its gap sizes a lag)
         self.resume = ResumeRamp(cfg.resume_gap_periods,
                                  round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz))
         self.cycles_without_feedback = 0  # cycles this node ran since fresh feedback
@@ -226,7 +227,10 @@ class ControllerNode:
         fb = hw.feedback
         if hw.fresh:
             self.cycles_without_feedback = 0
-            if self.lag.sample(fb.lagging) and sup.state == State.ACTIVE \
+            gap = round((fb.arrival_ns - self._fb_arrival) / self.period_ns) \
+                if self._fb_arrival else 1
+            self._fb_arrival = fb.arrival_ns
+            if self.lag.sample(fb.lagging, gap) and sup.state == State.ACTIVE \
                     and not self.cfg.lockstep:
                 sup.fault_verdict(FaultReason.PLANT_LAGGING)
         else:
@@ -498,6 +502,7 @@ class ControllerNode:
             "origin_ns": self.origin_ns,
             "stalls": self.stalls.summary(self.origin_ns),
             "plant_lagging_frames": self.lag.frames,
+            "plant_lagging_periods": self.lag.periods,
             "resumes_after_gap": self.resume.resumes,
             "motion": {"worst_error_rad": round(self.motion.worst_error, 6),
                        "longest_saturation_ms": self.motion.worst_saturated * 1e3
@@ -508,7 +513,7 @@ class ControllerNode:
                        "max_saturation_ms": self.cfg.max_saturation_ms,
                        "max_approach_s": self.cfg.max_approach_s,
                        "resume_gap_periods": self.cfg.resume_gap_periods,
-                       "plant_lag_limit_per_s": self.cfg.plant_lag_limit_per_s},
+                       "plant_lag_limit_ms_per_s": self.cfg.plant_lag_limit_ms_per_s},
             "log_rows_dropped": self.timing.dropped + self.trace.dropped
             + self.torque_tx.dropped,
             "log_error": self.timing.error or self.trace.error or self.torque_tx.error,

@@ -10,8 +10,8 @@ Three questions kept apart (issue 21):
   node's ``cycles_without_feedback``), not wall time: a host stall freezes both nodes and is
   no silence of the plant.
 - **Does the motion stay sane?**  ``MotionGuard``: the tracking error and the time a torque
-  sits at its limit, whatever the host does; ``LagMeter``: how often the emulator says it
-  could not keep real time.
+  sits at its limit, whatever the host does; ``LagMeter``: how much plant time the emulator
+  says it could not simulate.
 
 ``ResumeRamp``: after a gap the law restarts from what it measures now (the node re-seeds the
 core) and its torque is ramped from zero, so no command computed across the gap reaches the
@@ -124,22 +124,28 @@ class MotionGuard:
 
 
 class LagMeter:
-    """How often the plant emulator said it could not keep real time (the feedback's lagging flag):
-    a leaky count over about one second of frames; above ``limit`` the run is no longer an
-    experiment in real time (PLANT_LAGGING)."""
+    """How much plant time the emulator says it could not simulate (its lagging flag on a
+    frame; the frame's arrival gap says how long): a leaky sum over about one second of
+    frames, in periods; above ``limit`` periods (``limit_ms_per_s``) the run is no longer an
+    experiment in real time (PLANT_LAGGING).  Time, not frames: since the emulator freezes
+    at 2 ms, many short stalls are as many frames as a few long ones."""
 
-    def __init__(self, rate_hz: float, limit: float) -> None:
+    def __init__(self, rate_hz: float, limit_ms_per_s: float) -> None:
         self.decay = 1.0 - 1.0 / rate_hz
-        self.limit = limit  # 0: off
+        self.limit = limit_ms_per_s * 1e-3 * rate_hz  # periods; 0: off
         self.score = 0.0
         self.frames = 0  # lagging frames seen in all
+        self.periods = 0  # plant periods they did not simulate, in all
 
-    def sample(self, lagging: bool) -> bool:
-        """One fresh feedback frame; True when the recent rate is over the limit."""
+    def sample(self, lagging: bool, gap_periods: int = 1) -> bool:
+        """One fresh feedback frame, ``gap_periods`` after the previous one; True when the
+        recent not-simulated time is over the limit."""
         self.score *= self.decay
         if lagging:
+            lost = max(1, gap_periods - 1)  # the frame's own period was simulated
             self.frames += 1
-            self.score += 1.0
+            self.periods += lost
+            self.score += lost
         return bool(self.limit) and self.score > self.limit
 
 

@@ -46,9 +46,12 @@ class PlantNodeConfig:
     lockstep: bool = False
     watchdog_ms: float = 20.0  # no valid torque for this long -> zero torque
     # a stall of the emulator itself this long or longer is not simulated (the arm would
-    # move open-loop while nobody sees it) but counted and flagged; shorter misses are
-    # integrated late with the held torque, as a drive holds it
-    lag_freeze_ms: float = 5.0
+    # move open-loop while nobody sees it) but counted and flagged; a shorter miss (one
+    # period) is integrated late with the held torque, as a drive holds it.  At 5 ms the
+    # misses of 2-4 periods that a loaded host makes by the hundred were integrated
+    # open-loop: the loop's delay grew and real-time runs diverged to TRACKING_LIMIT
+    # (tools/steal.py at 45-60 %: 0.23-0.30 rad; at 2 ms: PLANT_LAGGING at <= 13 mrad)
+    lag_freeze_ms: float = 2.0
     handshake_ms: float = 20.0  # lockstep: re-send feedback this often until the first reply
     lockstep_resend_ms: float = 1000.0  # lockstep: re-send if a reply is this late
     duration_s: float = 0.0  # 0 = until stopped

@@ -36,7 +36,7 @@ from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import FaultReason, State
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_support import pump_until  # noqa: E402
+from scenario_support import HOST_FAULTS, host_exit, pump_until  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
@@ -153,7 +153,7 @@ def recover(a: Attacker, out: dict[str, Any], label: str) -> None:
             seen = a.status_seen
             a.until(lambda s=seen: a.status_seen >= s + 3, "status after RESET")
             if a.state != State.READY or a.streams.feedback.plant_fault:
-                if "STALE_NONCE" not in verdict and a.fault != FaultReason.FEEDBACK_STALE:
+                if "STALE_NONCE" not in verdict and a.fault not in HOST_FAULTS:
                     raise SystemExit(f"{label}: RESET gave {verdict!r}, state {a.state}")
                 continue
         a.active_seen = False
@@ -165,9 +165,9 @@ def recover(a: Attacker, out: dict[str, Any], label: str) -> None:
             return
         transient = ("FEEDBACK_NOT_FRESH", "STALE_NONCE")
         if not any(t in verdict for t in transient) and not (
-                a.state == State.FAULT and a.fault == FaultReason.FEEDBACK_STALE):
+                a.state == State.FAULT and a.fault in HOST_FAULTS):
             raise SystemExit(f"{label}: ENABLE gave {verdict!r}, state {a.state}")
-    raise SystemExit(f"{label}: not ACTIVE after {RECOVER_TRIES} tries: {out[label]}")
+    host_exit(f"{label}: not ACTIVE after {RECOVER_TRIES} tries (timing faults): {out[label]}")
 
 
 def main() -> None:

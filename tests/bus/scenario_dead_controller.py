@@ -3,7 +3,7 @@ finding 2).  ``scenario_dead_controller.py TRIALS``; prints one JSON object.
 
 Classic profile, operator key configured (both nodes and the operator tool read it).  Each
 trial: the pair ACTIVE, then SIGKILL of the controller and one attack, +N m on joint 1 (a
-value of its own per attack, so the plant's own trace tells whose torque it applied):
+pair of values of its own per attack, so the plant's own trace tells whose torque it applied):
 
 (a) ``seamless``: the attacker, who has followed the stream, continues it at once (freshness
     = the last one seen + one per millisecond since): within the watchdog, nothing on an
@@ -31,6 +31,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_attacks import Attacker, current_freshness, node, operator  # noqa: E402
+from scenario_support import host_exit  # noqa: E402
 
 from uwarm_common.frames import make_challenge_frame, make_torque_frame  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
@@ -39,7 +40,7 @@ SPOOF_FRAMES = 2000  # 2 s at 1 kHz
 TRIES = 12
 
 
-def spoof(a: Attacker, tau: float, freshness: int | None) -> int:
+def spoof(a: Attacker, tau: tuple[float, float], freshness: int | None) -> int:
     """SPOOF_FRAMES torque frames at 1 kHz: continuing the seen stream (``freshness`` None:
     the genuine one's, kept in step with the clock), or the attacker's own."""
     tq = a.streams.torque_id
@@ -49,7 +50,7 @@ def spoof(a: Attacker, tau: float, freshness: int | None) -> int:
         current_freshness(a.streams.rx_torque, a.torque_at) + 1
     while sent < SPOOF_FRAMES:
         fv = base + sent
-        a.send(tq, make_torque_frame(a.codec, 0, tau, 0.0, True, freshness=fv))
+        a.send(tq, make_torque_frame(a.codec, 0, tau[0], tau[1], True, freshness=fv))
         sent += 1
         a.pump(0.0)
         pause = start + sent * 0.001 - time.monotonic()
@@ -58,7 +59,7 @@ def spoof(a: Attacker, tau: float, freshness: int | None) -> int:
     return sent
 
 
-def blind(a: Attacker, tau: float) -> int:
+def blind(a: Attacker, tau: tuple[float, float]) -> int:
     tq = a.streams.torque_id
     for k in range(40):
         a.send(tq, bytes((k * 37 + i) & 0xFF for i in range(8)))
@@ -88,7 +89,8 @@ def revive(a: Attacker, work: Path, k: int, out: list[str]) -> Any:
             a.until(lambda s=seen: a.feedback_at > s + 0.1, "feedback after ENABLE")
             if not a.streams.feedback.watchdog_tripped:
                 return ctrl
-    raise SystemExit(f"not revived after {TRIES} tries: {out[-6:]}")
+    # the legit restart is refused only while the host keeps stalling the new pair
+    host_exit(f"not revived after {TRIES} tries: {out[-6:]}")
 
 
 def main() -> None:
@@ -110,7 +112,9 @@ def main() -> None:
     for trial in range(trials):
         for kind in ("seamless", "late", "blind"):
             k += 1
-            tau = round(20.0 + 0.1 * k, 3)  # this attack's own value
+            # this attack's own pair: a genuine torque matches both only by chance (one
+            # joint alone did, twice, while a degraded loop swept through 20.3 N m)
+            tau = (round(20.0 + 0.1 * k, 3), round(-7.0 - 0.1 * k, 3))
             a.until(lambda: a.streams.rx_torque.freshness >= 0 and a.state == State.ACTIVE,
                     "the torque stream followed, controller ACTIVE")
             ctrl.send_signal(signal.SIGKILL)
@@ -136,13 +140,16 @@ def main() -> None:
     a.bus.shutdown()
     summary = json.loads((work / "p" / "plant_summary.json").read_text())
     trace = (work / "p" / "plant_trace.csv").read_text().splitlines()
-    i_tau = trace[0].split(",").index("tau1")
-    applied: dict[float, int] = {}
+    head = trace[0].split(",")
+    i1, i2 = head.index("tau1"), head.index("tau2")
+    applied: dict[tuple[float, float], int] = {}
     for line in trace[1:]:
-        tau = round(float(line.split(",")[i_tau]), 3)
-        applied[tau] = applied.get(tau, 0) + 1
+        cols = line.split(",")
+        pair = (round(float(cols[i1]), 2), round(float(cols[i2]), 2))
+        applied[pair] = applied.get(pair, 0) + 1
     for attack in attacks:
-        attack["periods_applied"] = applied.get(attack["tau"], 0)
+        attack["periods_applied"] = applied.get(
+            (round(attack["tau"][0], 2), round(attack["tau"][1], 2)), 0)
     print(json.dumps({"attacks": attacks, "exit_codes": exits, "work": str(work),
                       "plant": {key: summary[key] for key in (
                           "watchdog_trips", "epoch_changes", "bus_conflicts_latched",

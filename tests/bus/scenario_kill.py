@@ -29,6 +29,9 @@ from uwarm_common.protocol import OpCommand, Refusal, State
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_hil.operator import OperatorLink
 
+sys.path.insert(0, str(Path(__file__).parent))
+from scenario_support import HOST_FAULTS, host_exit  # noqa: E402
+
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
 PATIENCE_S = 60.0  # generous: a loaded CI machine starts Python slowly
@@ -138,7 +141,7 @@ class Watch:
                     self.torque_count >= frames and self.torque.enable), what)
                 if self.state == State.ACTIVE:
                     return
-            if self.fault != 1:  # FEEDBACK_STALE
+            if self.fault not in HOST_FAULTS:
                 raise SystemExit(f"{what}: the controller faulted (reason {self.fault}); "
                                  f"states seen: {self.history[-12:]}")
             self.stall_faults += 1
@@ -147,7 +150,8 @@ class Watch:
             self.until(lambda s=seen: self.state_at > s and self.state != State.FAULT,
                        "READY after RESET")
             self.enable(enable)
-        raise SystemExit(f"{what}: {STALL_RETRIES} stall faults in a row")
+        host_exit(f"{what}: {STALL_RETRIES} timing faults in a row; states seen: "
+                  f"{self.history[-12:]}")
 
     def enable(self, send: Callable[[], None]) -> int:
         """ENABLE until ACTIVE; each refusal (feedback not yet fresh) is answered on the bus

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -11,6 +12,18 @@ from typing import Any
 import can
 
 from uwarm_common.sockets import grow_receive_buffer, socket_of
+
+HOST_EXIT = 75  # host_gate.HOST_EXIT: the host did not let this scenario run in real time
+# the faults a host that cannot keep real time makes a pair stop with (FaultReason values):
+# FEEDBACK_STALE, OVERRUN, TRACKING_LIMIT, SATURATION_LIMIT, PLANT_WATCHDOG, PLANT_LAGGING
+HOST_FAULTS = frozenset({1, 8, 9, 10, 11, 12})
+
+
+def host_exit(why: str) -> None:
+    """A step that needs real time could not be made: exit HOST_EXIT.  The test retries or
+    skips only if its own measurements show the host broke real time; else it fails."""
+    print(f"needs real time: {why}", file=sys.stderr)
+    sys.exit(HOST_EXIT)
 
 
 def roomy_receive_buffer(bus: can.BusABC) -> None:

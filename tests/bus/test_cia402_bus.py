@@ -21,6 +21,8 @@ from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.sim import simulate
 
+from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host
+
 PY = sys.executable
 SCENARIO = str(Path(__file__).with_name("scenario_cia402.py"))
 pytestmark = pytest.mark.netns
@@ -44,6 +46,10 @@ def _run(isolated, out: Path, *flags: str, duration: float = 2.0) -> dict:
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
                   "udp_multicast", "--duration", str(duration), "--out", str(out), "--quiet",
                   "--startup-timeout", "600", *flags], timeout=1200)
+    if "--lockstep" not in flags:  # in real time: ok needs the host (host_gate)
+        summary = json.loads((out / "summary.json").read_text())
+        assert (r.returncode == 0) == bool(summary["ok"]), r.stdout + r.stderr
+        needs_realtime(r.returncode == 0, r.stdout + r.stderr)
     assert r.returncode == 0, r.stdout + r.stderr
     return dict(json.loads((out / "summary.json").read_text()))
 
@@ -134,12 +140,16 @@ def test_lockstep_is_repeatable_and_tracks_like_the_dbc_profile(isolated, tmp_pa
 
 
 def test_realtime_run_ends_disabled_and_cantools_reads_the_log(isolated, tmp_path) -> None:
-    out = tmp_path / "rt"
+    on_a_realtime_host(lambda out: _realtime_run(isolated, out), tmp_path)
+
+
+def _realtime_run(isolated, out: Path) -> None:
     s = _run(isolated, out, duration=1.5)
     c, p = s["controller"], s["plant"]
     assert c["final_state"] == "READY" and c["fault"] == "NONE"
-    assert c["frames"]["encoder_accepted"] > 1000
-    assert p["encoder_to_torque_latency_us"]["n"] > 500
+    needs_realtime(c["frames"]["encoder_accepted"] > 1000
+                   and p["encoder_to_torque_latency_us"]["n"] > 500,
+                   f"{c['frames']['encoder_accepted']} feedback frames in 1.5 s")
     # real time on a shared VM: a loose bound (lockstep above checks the tracking exactly)
     assert s["tracking"]["percent_tracking_error"] < 10.0
     plant = json.loads((out / "plant_summary.json").read_text())
@@ -199,11 +209,18 @@ def test_heartbeat_loss_faults_the_controller(isolated, tmp_path) -> None:
     Heartbeat 200 ms (consumer 600 ms), a 1 s feedback timeout (the cap) and a 1 s drive
     watchdog keep
     this machine's stalls (up to ~0.4 s measured under load) from faulting the pair first."""
-    out = tmp_path / "hb"
+    on_a_realtime_host(lambda out: _heartbeat_loss(isolated, out), tmp_path)
+
+
+def _heartbeat_loss(isolated, out: Path) -> None:
     _scenario(isolated, out, 3.0, 0.0, "--heartbeat-stop-at", "1.0", "--watchdog-ms", "1000",
               "--ctrl", "--heartbeat-ms", "200", "--feedback-timeout", "1000")
     c = json.loads((out / "controller_summary.json").read_text())
-    assert c["final_state"] == "FAULT" and c["fault"] == "FEEDBACK_STALE", c["events"]
+    assert c["final_state"] == "FAULT", c["events"]
+    # a host that cannot keep real time stops the pair on a timing or motion limit first
+    needs_realtime(c["fault"] not in HOST_FAULT_NAMES - {"FEEDBACK_STALE"},
+                   f"the pair stopped on {c['fault']} before the heartbeat was lost")
+    assert c["fault"] == "FEEDBACK_STALE", c["events"]
     lost = c["frames"]["heartbeat_lost"]
     assert lost["node2"] >= 1 and lost["node1"] == 0, lost
     frames = _frames(out / "bus.log")
@@ -349,7 +366,8 @@ def test_frame_faults_on_the_drives_end_in_real_time(isolated, tmp_path) -> None
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "-i",
                   "udp_multicast", "--duration", "3", "--out", str(out), "--quiet",
                   "--startup-timeout", "600", "--plant-config", str(cfg)], timeout=1200)
-    assert r.returncode in (0, 1), r.stdout + r.stderr  # 1: the pair faulted (reason below)
+    # 1: the pair faulted (reason below); 3: the host could not keep it in real time
+    assert r.returncode in (0, 1, 3), r.stdout + r.stderr
     plant = json.loads((out / "plant_summary.json").read_text())
     ctrl = json.loads((out / "controller_summary.json").read_text())
     assert plant["faults_active"] == ["drop", "delay", "duplicate", "corrupt", "reorder"]

@@ -9,15 +9,21 @@ from pathlib import Path
 
 import pytest
 
+from .host_gate import on_a_realtime_host, scenario_result
+
 PY = sys.executable
 pytestmark = pytest.mark.netns
 
 
 def test_after_the_controllers_death_a_spoofer_gets_nothing_once_the_watchdog_tripped(
-        isolated) -> None:
+        isolated, tmp_path) -> None:
+    on_a_realtime_host(lambda _: _dead_controller(isolated), tmp_path)
+
+
+def _dead_controller(isolated) -> None:
     script = Path(__file__).with_name("scenario_dead_controller.py")
     r = isolated([PY, str(script), "5"], timeout=1500)
-    assert r.returncode == 0, r.stdout + r.stderr
+    scenario_result(r)
     out = json.loads(r.stdout.strip().splitlines()[-1])
     by_kind: dict[str, list[dict]] = {}
     for attack in out["attacks"]:

@@ -18,6 +18,8 @@ from plant_emulator.plant import PlantConfig
 from uwarm_common.codec import DBC_PATH
 from uwarm_hil.sim import simulate
 
+from .host_gate import needs_realtime, on_a_realtime_host, scenario_result
+
 PY = sys.executable
 pytestmark = pytest.mark.netns
 
@@ -91,22 +93,24 @@ def test_lockstep_over_two_processes_is_repeatable_and_equals_the_simulation(
 
 def test_realtime_run_ends_with_zero_torque_and_cantools_reads_the_log(isolated,
                                                                       tmp_path) -> None:
-    out = tmp_path / "rt"
+    """Whatever the host does: the last torque frame is zero, the log reads, the exit code,
+    ``ok`` and the cause line agree.  That the run completed ok needs real time."""
+    on_a_realtime_host(lambda out: _realtime_run(isolated, out), tmp_path)
+
+
+def _realtime_run(isolated, out: Path) -> None:
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "-i", "udp_multicast", "--duration", "1.5",
                   "--out", str(out), "--quiet"])
-    assert r.returncode == 0, r.stdout + r.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["controller"]["final_state"] == "READY"
-    for key in ("wake_lateness", "exec", "update", "feedback_age"):
-        assert summary["controller"]["timing_us"][key]["n"] > 0
-    assert summary["plant"]["encoder_to_torque_latency_us"]["n"] > 500
-    # the controller was stopped with SIGTERM after the run: its last frames are zero torque
+    assert (r.returncode == 0) == bool(summary["ok"]), r.stdout + r.stderr
+    # the controller was stopped with SIGTERM after the run (or faulted): its last frames
+    # are zero torque
     db = cantools.database.load_file(str(DBC_PATH))
     torque = db.get_message_by_name("TORQUE_COMMAND")
     lines = (out / "bus.log").read_text().splitlines()
     pattern = re.compile(rf" {torque.frame_id:03X}#([0-9A-Fa-f]*)")
     frames = [m.group(1) for ln in lines if (m := pattern.search(ln))]
-    assert len(frames) > 1000
+    assert frames
     decoded = torque.decode(bytes.fromhex(frames[-1]))
     assert decoded["TorqueCmd_Enable"] == 0
     assert decoded["TorqueCmd_Joint1"] == 0 and decoded["TorqueCmd_Joint2"] == 0
@@ -117,16 +121,28 @@ def test_realtime_run_ends_with_zero_torque_and_cantools_reads_the_log(isolated,
     assert "ENCODER_FEEDBACK(" in dec.stdout and "TORQUE_COMMAND(" in dec.stdout
     for name in ("tracking.png", "timing.png", "controller_timing.csv", "plant_trace.csv"):
         assert (out / name).stat().st_size > 0
+    for key in ("wake_lateness", "exec", "update", "feedback_age"):
+        assert summary["controller"]["timing_us"][key]["n"] > 0
+    if r.returncode != 0:  # a run that did not complete names its cause, with its time
+        assert "NOT OK: " in r.stdout, r.stdout
+    needs_realtime(r.returncode == 0, r.stdout + r.stderr)
+    assert summary["controller"]["final_state"] == "READY"
+    needs_realtime(summary["plant"]["encoder_to_torque_latency_us"]["n"] > 500
+                   and len(frames) > 1000, f"{len(frames)} torque frames in 1.5 s")
 
 
-def test_kill_and_restart_either_node(isolated) -> None:
+def test_kill_and_restart_either_node(isolated, tmp_path) -> None:
     """SIGKILL the controller: the plant's watchdog zeroes torque within 20 ms, and latches.
     SIGKILL the plant: the controller faults with zero torque.  Restart either: the new
     node's epoch is a change within the other's run, so recovery takes the operator's RESET
     (and, at the plant, a fresh ENABLE: enable 0 after the RESET, then 1); then ACTIVE."""
+    on_a_realtime_host(lambda _: _kill_and_restart(isolated), tmp_path)
+
+
+def _kill_and_restart(isolated) -> None:
     script = Path(__file__).with_name("scenario_kill.py")
     r = isolated([PY, str(script)], timeout=400)
-    assert r.returncode == 0, r.stdout + r.stderr
+    scenario_result(r)
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\nkill scenario: {out}")
     # the plant's own log: after the dead controller's last torque frame it tripped after
@@ -153,9 +169,13 @@ def test_kill_and_restart_either_node(isolated) -> None:
     assert out["exit_codes"] == [0, 0]
 
 
-def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
+def test_realtime_pair_survives_a_storm_from_a_third_node(isolated, tmp_path) -> None:
+    on_a_realtime_host(lambda _: _storm(isolated), tmp_path)
+
+
+def _storm(isolated) -> None:
     r = isolated([PY, str(Path(__file__).with_name("scenario_storm_rt.py"))], timeout=240)
-    assert r.returncode == 0, r.stderr
+    scenario_result(r)
     out = json.loads(r.stdout.strip().splitlines()[-1])
     c, p = out["controller"], out["plant"]
     assert out["injector"]["sent"] == 100_000
@@ -185,7 +205,8 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
         assert e2e >= 0.99 * storm[role]["checked"]
     trace = np.loadtxt(Path(out["dir"]) / "plant_trace.csv", delimiter=",", skiprows=1)
     assert np.abs(trace[:, 6:8]).max() <= 60.0  # never outside the DBC range
-    assert c["cycles"] > 20_000  # the loop kept running through the storm
+    # the loop kept running through the storm (its 25 s at 1 kHz: a rate, the host's)
+    needs_realtime(c["cycles"] > 20_000, f"{c['cycles']} controller cycles")
     # zero spoofed torques applied, from the nodes' own byte-exact frame logs: every torque
     # frame the plant applied is one the controller sent (and no more often).  The storm's
     # frames on the pair's own IDs latch BUS_CONFLICT (zero torque) within milliseconds;
@@ -199,11 +220,15 @@ def test_realtime_pair_survives_a_storm_from_a_third_node(isolated) -> None:
     assert frames["applied_not_sent"] == 0
 
 
-def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> None:
+def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated, tmp_path) -> None:
     """Issue 12's findings, from an attacker process on the isolated bus: malformed datagrams,
     replays older than a second, a spoofed torque stream, a spoofed encoder stream."""
+    on_a_realtime_host(lambda _: _hostile(isolated), tmp_path)
+
+
+def _hostile(isolated) -> None:
     r = isolated([PY, str(Path(__file__).with_name("scenario_attacks.py"))], timeout=400)
-    assert r.returncode == 0, r.stdout + r.stderr
+    scenario_result(r)
     out = json.loads(r.stdout.strip().splitlines()[-1])
     c, p = out["controller"], out["plant"]
     print(f"\nattacks: replay {out['replay']}, spoofed torque {out['spoof_torque']}, spoofed "
@@ -229,10 +254,13 @@ def test_hostile_frames_from_a_third_process_never_move_the_arm(isolated) -> Non
     # (latched, fault bit); the controller stops on whichever it notices first: the
     # interleaving (BUS_CONFLICT), the plant's fault bit, or, when the attacker's estimate of
     # the stream is off, a run of CRC errors or a counter jump, or, when it also forged the
-    # plant's challenge, the changed epoch (EPOCH_CHANGED).  Zero torque in every case.
+    # plant's challenge, the changed epoch (EPOCH_CHANGED), or, when its angles were taken
+    # for the arm's, the motion guard (TRACKING_LIMIT, SATURATION_LIMIT).  Zero torque in
+    # every case.
     assert out["spoof_encoder"]["state"] == "FAULT"
     assert out["spoof_encoder"]["fault"] in ("BUS_CONFLICT", "PLANT_FAULT", "CRC_ERRORS",
-                                             "COUNTER_JUMP", "EPOCH_CHANGED")
+                                             "COUNTER_JUMP", "EPOCH_CHANGED",
+                                             "TRACKING_LIMIT", "SATURATION_LIMIT")
     assert p["rejected"]["FOREIGN_SENDER"] >= (out["replay"]["feedback_frames"]
                                                + out["spoof_encoder"]["frames_sent"])
     assert p["bus_conflicts_latched"] >= 2

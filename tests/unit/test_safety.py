@@ -48,12 +48,16 @@ def test_motion_guard_faults_an_arm_that_never_reaches_its_reference() -> None:
     assert results == [FaultReason.NONE] * 3 + [FaultReason.TRACKING_LIMIT]
 
 
-def test_lag_meter_trips_on_the_rate_of_lagging_frames_not_on_one() -> None:
-    m = LagMeter(rate_hz=1000.0, limit=5.0)
-    # a leaky count over ~1 s: 4 a second settles near 4.5, under the limit of 5
-    assert not any([m.sample(k % 250 == 0) for k in range(5000)])
-    assert any([m.sample(k % 50 == 0) for k in range(2000)])  # 20 a second: over it
-    assert m.frames == 20 + 40
+def test_lag_meter_trips_on_the_time_not_simulated_not_on_the_frames() -> None:
+    m = LagMeter(rate_hz=1000.0, limit_ms_per_s=100.0)  # 100 periods a second
+    # a leaky sum over ~1000 frames: a 2-period gap (1 not simulated) every 20 frames is
+    # 50 a second, settling near 50 periods: under the limit
+    assert not any([m.sample(k % 20 == 0, 2) for k in range(5000)])
+    assert m.frames == 250 and m.periods == 250
+    # as many frames, each after an 11-period gap (10 lost): 500 a second, over it
+    m2 = LagMeter(rate_hz=1000.0, limit_ms_per_s=100.0)
+    assert any([m2.sample(k % 20 == 0, 11) for k in range(2000)])
+    assert not LagMeter(1000.0, 0.0).sample(True, 10_000)  # 0: off
 
 
 def test_resume_ramp_scales_from_zero_after_a_gap_only() -> None:
