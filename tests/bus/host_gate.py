@@ -36,6 +36,10 @@ from uwarm_hil.hostfacts import proc_stat, realtime_tasks, steal_between
 
 HOST_EXIT = 75  # a scenario's "the host did not let me run", with its evidence on stderr
 TRIES = 3
+# retries in one test session: once the host has shown it cannot keep real time, further
+# tests do not each spend minutes finding it out again (CI stays within its time)
+SESSION_RETRIES = 4
+_retries_left = [SESSION_RETRIES]
 # what counts as "the host could not keep real time" during an attempt
 STEAL_PERCENT = 10.0  # quiet here: 1-5 %; CI's failing run: 34 %
 MISSED_PERCENT = 5.0  # controller's own missed cycles; ok runs here: 0.3-1.1 %
@@ -128,12 +132,25 @@ def on_a_realtime_host(attempt: Callable[[Path], None], folder: Path,
                 return
             except RealtimeNotKept as exc:
                 failure = exc
-        first = str(failure).strip().splitlines()[-1][:300] if str(failure).strip() else ""
         if not ev.host_broke_realtime():
             raise AssertionError(f"a real-time check failed and the host kept real time "
                                  f"({ev}): {failure}") from failure
-        seen.append(f"try {k}: {ev} ({first})")
-    pytest.skip(f"the host could not keep real time in {tries} tries: " + "; ".join(seen))
+        seen.append(f"try {k}: {ev} ({_gist(str(failure))})")
+        if _retries_left[0] <= 0:
+            break
+        if k < tries:
+            _retries_left[0] -= 1
+    pytest.skip(f"the host could not keep real time in {len(seen)} tries: " + "; ".join(seen))
+
+
+def _gist(text: str) -> str:
+    """The line that says why: a run's NOT OK line, a scenario's "needs real time", else
+    the first line."""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    for ln in lines:
+        if ln.startswith(("NOT OK:", "needs real time:")):
+            return ln[:300]
+    return lines[0][:300] if lines else ""
 
 
 def scenario_result(r: Any) -> None:

@@ -165,8 +165,10 @@ class Watch:
                 self.state_at > s + 0.05), "status after ENABLE")
             if self._became_active(n):
                 return attempt
-        raise SystemExit(f"ENABLE refused 40 times, last refusal {self.refusals[-5:]}; "
-                         f"states seen: {self.history[-12:]}")
+        # refused while the feedback is not fresh: a pair the host keeps stalling
+        host_exit(f"ENABLE refused 40 times, last refusal {self.refusals[-5:]}; "
+                  f"states seen: {self.history[-12:]}")
+        return 0
 
     def _became_active(self, since: int) -> bool:
         return self.state == State.ACTIVE or any(h[1] == "ACTIVE" for h in self.history[since:])
