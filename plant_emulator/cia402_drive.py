@@ -16,7 +16,10 @@ A command-watchdog fault (EMCY 0x8250: the master went silent while the drive wa
 latches beyond the drive's own fault reset: the master's FAULT_RESET edge is refused until
 the operator's RESET (``release``), so a master that died cannot be revived, nor
 impersonated, by whoever sends the next RPDOs; after the RESET the master walks the drive up
-again (fault reset, shutdown, switch on, enable operation: a fresh ENABLE).
+again (fault reset, shutdown, switch on, enable operation: a fresh ENABLE).  The silence that
+watchdog measures is the master's, not the emulator's: time in which the emulator itself did
+not run (``stalled``: the host stalled it, or a SIGSTOP) is not counted, as in the DBC
+profile's ``guard.DriveGuard``.
 """
 
 from __future__ import annotations
@@ -50,6 +53,9 @@ class EmulatedDrive:
         self.estopped = False
         self.watchdog_latched = False  # a 0x8250 fault: FAULT_RESET refused until ``release``
         self._stop_since_sync = False  # a stop began between SYNCs: it ends one SYNC later
+        self.last_rpdo_ns = 0  # arrival of the last valid RPDO
+        self.stalled_ns = 0  # the emulator's own stall since then (not the master's silence)
+        self._stall_start = self._stall_end = 0  # the last one
 
     def on_sync(self, latched: bool, controlword: int, target_permille: int) -> None:
         """A SYNC: finish stops, then apply the command latched since the last SYNC."""
@@ -70,6 +76,22 @@ class EmulatedDrive:
             if not (self.estopped and state in _POWERED):
                 self.state = state
             self.target_permille = target_permille
+
+    def commanded(self, arrival_ns: int) -> None:
+        """A valid RPDO arrived (its kernel stamp): the master is alive.  Read after a
+        stall of ours, it may have arrived within it: the rest of that stall stays ours."""
+        self.last_rpdo_ns = arrival_ns
+        self.stalled_ns = max(0, self._stall_end - max(self._stall_start, arrival_ns))
+
+    def stalled(self, start_ns: int, end_ns: int) -> None:
+        """The emulator itself did not run from ``start_ns`` to ``end_ns``: not silence of
+        the master's (only the part after the last RPDO counts against it)."""
+        self.stalled_ns += max(0, end_ns - max(start_ns, self.last_rpdo_ns))
+        self._stall_start, self._stall_end = start_ns, end_ns
+
+    def watchdog_expired(self, now: int, watchdog_ns: int) -> bool:
+        """Enabled, and the master silent (in time the emulator ran) for over ``watchdog_ns``."""
+        return self.enabled and now - self.last_rpdo_ns - self.stalled_ns > watchdog_ns
 
     def estop(self) -> None:
         """The e-stop input: stop now (no torque from here on), latched until ``release``."""

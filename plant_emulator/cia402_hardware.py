@@ -201,6 +201,7 @@ class Cia402PlantHardware:
             self.target[joint] = int(self._rx[1])
             self.latched[joint] = True
             self.rpdo_ns[joint] = self.port.arrival_ns(msg)
+            self.drives[joint].commanded(self.rpdo_ns[joint])
             self.rpdo_accepted += 1
             return RPDO
         if fid == SYNC_ID:
@@ -295,10 +296,16 @@ class Cia402PlantHardware:
             self.nodes[joint].emcy.send(code, 0x01)  # error register: generic error
 
     def check_watchdog(self, now: int, watchdog_ns: int) -> None:
-        """No RPDO for ``watchdog_ns`` in OPERATION_ENABLED: the master is gone (0x8250)."""
+        """No RPDO for ``watchdog_ns`` in OPERATION_ENABLED, in time the emulator ran: the
+        master is gone (0x8250)."""
         for j, drive in enumerate(self.drives):
-            if drive.enabled and now - self.rpdo_ns[j] > watchdog_ns:
+            if drive.watchdog_expired(now, watchdog_ns):
                 self.fault(j, EMCY_COMMAND_WATCHDOG)
+
+    def stalled(self, start_ns: int, end_ns: int) -> None:
+        """The emulator itself did not run in this interval: no drive's watchdog counts it."""
+        for drive in self.drives:
+            drive.stalled(start_ns, end_ns)
 
     # ------------------------------------------------------------------ write
     def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float]) -> None:

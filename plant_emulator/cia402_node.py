@@ -116,6 +116,9 @@ class Cia402PlantNode(PlantNodeBase):
 
     # ------------------------------------------------------------------ real time
     def read(self, now: int) -> None:
+        late = self._own_stall(now)  # frozen and flagged before this cycle's TPDOs
+        if late:
+            self.hw.stalled(now - late, now)  # before the watchdog looks at it
         self.hw.release_delayed(now)
         self.rejected += self.hw.read(self._on_sync)
 
@@ -144,8 +147,10 @@ class Cia402PlantNode(PlantNodeBase):
             self.rejected = 0
 
     def skipped(self, periods: int) -> None:
-        for _ in range(periods):
-            self._integrate_substep()
+        """Substeps whose deadlines passed: ``PlantNodeBase._catch_up``, the DBC profile's
+        policy (a short miss integrated with the torque held, ``lag_freeze_ms`` or more not
+        simulated but counted in ``realtime_kept``)."""
+        self._catch_up(periods)
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
@@ -183,6 +188,7 @@ class Cia402PlantNode(PlantNodeBase):
             if self.cfg.lockstep:
                 self.runner.run_lockstep(LockstepFace(self), 0.01)
             else:
+                self.lag.origin_ns = self.clock()
                 self.runner.run_realtime(self)
         finally:
             self.hw.shutdown()
@@ -198,6 +204,8 @@ class Cia402PlantNode(PlantNodeBase):
             "rejected": hw.rejected_summary(),
             "watchdog_trips": sum(1 for d in hw.drives if d.fault_code == 0x8250),
             "missed_substeps": self.runner.missed,
+            "skipped_periods": self.skipped_periods,
+            "realtime_kept": self.realtime_kept(),
             "faults_active": self.active_fault_names()
             + [n for n, on in (("drive_fault", self.options.drive_fault_at_s >= 0),
                                ("heartbeat_stop", self.options.heartbeat_stop_at_s >= 0)) if on],

@@ -25,7 +25,6 @@ import can
 from plant_emulator.faults import FaultConfig
 from plant_emulator.guard import DriveGuard
 from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
-from plant_emulator.lag import LagRecord
 from plant_emulator.node_base import NAN, LockstepFace, PlantNodeBase
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec
@@ -122,9 +121,6 @@ class PlantNode(PlantNodeBase):
         self.last_echo = -1
         self.tick = False  # this substep is the first of a period (feedback goes out)
         self.lateness_us = 0.0
-        self.skipped_periods = 0  # periods integrated late (caught up with the held torque)
-        self.lag = LagRecord()  # whole periods the emulator could not simulate (it stalled)
-        self.freeze_periods = max(1, round(cfg.lag_freeze_ms * 1e-3 * p.rate_hz))
         self.skipped_exchanges = 0  # lockstep periods advanced on held torque (injected loss)
         self.delivered = True
         self._waiting_for = -1
@@ -216,24 +212,11 @@ class PlantNode(PlantNodeBase):
             self.rejected = 0
 
     def skipped(self, periods: int) -> None:
-        """Substeps whose deadlines passed.  A short miss: integrated with the torque held
-        (the arm's time stays locked to the wall clock, as a drive holds its torque).
-        ``lag_freeze_ms`` or more: whole periods not simulated — the emulator stalled (the
-        host, a signal), not the arm, and integrating them open-loop would move the arm
-        while nobody could see it.
-        They are counted, the watchdog does not count them, and the next frame says so
-        (its lagging flag)."""
+        """Substeps whose deadlines passed (``PlantNodeBase._catch_up``: a short miss is
+        integrated, ``lag_freeze_ms`` or more is not simulated but counted and flagged); the
+        watchdog does not count them."""
         self.guard.stalled(periods * self.runner.period_ns)  # our stall, not its silence
-        whole = periods // self.substeps
-        if whole < self.freeze_periods:
-            whole = 0  # a short miss: caught up, the feedback's arrival times tell it
-        if whole:
-            self.lag.lost(whole, self.clock(), self.plant.t)
-            self.sub_index += whole * self.substeps  # the wall grid moves on, the arm does not
-        for _ in range(periods - whole * self.substeps):
-            if self.sub_index % self.substeps == 0:
-                self.skipped_periods += 1
-            self._integrate_substep()
+        self._catch_up(periods)
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
@@ -313,7 +296,7 @@ class PlantNode(PlantNodeBase):
             "epoch_changes": self.hw.epoch_changes,
             "missed_substeps": self.runner.missed,
             "skipped_periods": self.skipped_periods,
-            "realtime_kept": self.lag.summary(self.plant.t, self.cfg.plant.period),
+            "realtime_kept": self.realtime_kept(),
             "skipped_exchanges": self.skipped_exchanges,
             "faults_active": self.active_fault_names(),
             "faults_injected": dict(self.hw.injector.counts),

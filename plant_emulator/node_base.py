@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from plant_emulator.lag import LagRecord
 from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields, save_outputs
 from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.timing import CpuMeter, percentiles, realtime_privileges
@@ -82,6 +83,10 @@ class PlantNodeBase:
         self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
         self.stop_reason = ""
+        self.skipped_periods = 0  # periods integrated late (caught up with the held torque)
+        self.lag = LagRecord()  # whole periods the emulator could not simulate (it stalled)
+        self.freeze_periods = max(1, round(cfg.lag_freeze_ms * 1e-3 * p.rate_hz))
+        self._frozen_substeps = 0  # frozen at the wake already (``_own_stall``), not again
 
     def _file_log(self, stem: str, row: type) -> RecordLog:
         """A log kept in a partial file in the run folder while running, saved as stem.csv."""
@@ -129,6 +134,51 @@ class PlantNodeBase:
                 self.plant.finish_period()
             except FloatingPointError as exc:
                 self._diverged(exc)
+
+    # ------------------------------------------------------------------ our own stalls
+    def _own_stall(self, now: int) -> int:
+        """At the wake, before the bus is read: how long the emulator itself did not run
+        (ns past this deadline), with a stall of ``lag_freeze_ms`` or more frozen and flagged
+        *now*, so the first frame after it already says so and a watchdog checked in this
+        cycle need not count it.  The runner's ``skipped`` (after write) then integrates only
+        the rest."""
+        late = now - self.runner.times.deadline
+        period = self.runner.period_ns
+        if late < period:
+            return 0
+        whole = (late // period) // self.substeps
+        if whole >= self.freeze_periods:
+            self._freeze(whole)
+            self._frozen_substeps += whole * self.substeps
+        return late
+
+    def _freeze(self, whole: int) -> None:
+        """``whole`` periods not simulated: counted, flagged, and the wall grid moves on
+        while the arm does not."""
+        self.lag.lost(whole, self.clock(), self.plant.t)
+        self.sub_index += whole * self.substeps
+
+    def _catch_up(self, substeps: int) -> None:
+        """Substeps whose deadlines passed.  A short miss: integrated with the torque held
+        (the arm's time stays locked to the wall clock, as a drive holds its torque).
+        ``lag_freeze_ms`` or more: whole periods not simulated — the emulator stalled (the
+        host, a signal), not the arm, and integrating them open-loop would move the arm
+        while nobody could see it.  Counted in ``realtime_kept``; the next frame says so."""
+        frozen = min(substeps, self._frozen_substeps)
+        self._frozen_substeps = 0
+        substeps -= frozen  # frozen at the wake already
+        whole = substeps // self.substeps
+        if whole < self.freeze_periods:
+            whole = 0  # a short miss: caught up, the feedback's arrival times tell it
+        if whole:
+            self._freeze(whole)
+        for _ in range(substeps - whole * self.substeps):
+            if self.sub_index % self.substeps == 0:
+                self.skipped_periods += 1
+            self._integrate_substep()
+
+    def realtime_kept(self) -> dict[str, object]:
+        return self.lag.summary(self.plant.t, self.cfg.plant.period)
 
     def _advance(self) -> None:
         """Lockstep: one whole period with the torques held."""

@@ -1,0 +1,128 @@
+"""The CiA 402 plant's own stalls on a fake clock: the DBC profile's lag policy (a stall of
+``lag_freeze_ms`` or more is not simulated but counted, a short miss is caught up) and a
+drive watchdog that does not count the emulator's own stall as the master's silence."""
+
+from __future__ import annotations
+
+import itertools
+
+import can
+import pytest
+
+from plant_emulator.cia402_drive import EMCY_COMMAND_WATCHDOG, EmulatedDrive
+from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
+from plant_emulator.node import PlantNodeConfig
+from uwarm_common.cia402 import MODE_CST, DriveState
+
+MS = 1_000_000
+_channels = itertools.count()
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 1_000 * MS
+
+    def __call__(self) -> int:
+        return self.t
+
+
+@pytest.fixture
+def node():
+    clock = FakeClock()
+    bus = can.Bus(interface="virtual", channel=f"cia402-stall-{next(_channels)}",
+                  receive_own_messages=False)
+    n = Cia402PlantNode(PlantNodeConfig(), bus, Cia402Options(), clock=clock,
+                        sleep=lambda deadline, spin: None)
+    n.test_clock = clock  # type: ignore[attr-defined]
+    yield n
+    bus.shutdown()
+
+
+def _enable(node: Cia402PlantNode) -> None:
+    for j, drive in enumerate(node.hw.drives):
+        drive.mode = MODE_CST
+        drive.state = DriveState.OPERATION_ENABLED
+        drive.target_permille = 100  # a held torque the arm would move with
+        node.hw.operational[j] = True
+        drive.commanded(node.clock())
+
+
+def _wake(node: Cia402PlantNode, late_ns: int) -> None:
+    """One substep cycle whose wake is ``late_ns`` past its deadline, as the runner runs it:
+    read, update, write, then the deadlines lost."""
+    clock = node.test_clock  # type: ignore[attr-defined]
+    period = node.runner.period_ns
+    node.runner.times.deadline = clock.t
+    clock.t += late_ns
+    now = clock.t
+    node.read(now)
+    node.update(now)
+    node.write(now)
+    missed = (late_ns + 1) // period  # the runner's count: whole substeps past
+    if missed:
+        node.skipped(missed)
+
+
+def test_a_stall_of_lag_freeze_ms_or_more_is_not_simulated_but_counted(node) -> None:
+    _enable(node)
+    assert node.freeze_periods == 5  # the DBC profile's key and default: 5 ms at 1 kHz
+    t0, steps0 = node.plant.t, node.plant.steps
+    _wake(node, 150 * MS)  # SIGSTOPped for 150 ms
+    kept = node.summary()["realtime_kept"]
+    assert kept["lag_events"] == 1
+    assert kept["periods_not_simulated"] == 150
+    assert kept["longest"][0]["ms"] == pytest.approx(150.0)
+    # the arm did not move open-loop through the stall: less than one period simulated
+    assert node.plant.t - t0 < node.cfg.plant.period
+    assert node.plant.steps - steps0 <= 1
+    # the substep grid moved on with the wall clock (150 periods' worth), the arm did not
+    assert node.sub_index >= 150 * node.substeps
+
+
+def test_a_short_miss_is_caught_up_with_the_held_torque(node) -> None:
+    _enable(node)
+    t0 = node.plant.t
+    _wake(node, 3 * MS)  # 3 ms: below lag_freeze_ms
+    assert node.lag.events == 0
+    assert node.summary()["realtime_kept"]["periods_not_simulated"] == 0
+    assert node.plant.t - t0 == pytest.approx(3e-3, abs=node.sub_dt * 1.01)
+    assert node.skipped_periods >= 2
+
+
+def test_the_drives_watchdog_does_not_count_the_plants_own_stall(node) -> None:
+    _enable(node)
+    _wake(node, 150 * MS)  # no RPDO can arrive while we are stopped (none queued here)
+    assert [d.fault_code for d in node.hw.drives] == [0, 0]
+    assert all(d.enabled for d in node.hw.drives)
+    assert node.summary()["watchdog_trips"] == 0
+    # ... but the master's own silence after that, in time we ran, still trips it
+    period = node.runner.period_ns
+    for _ in range(round(21 * MS / period)):
+        _wake(node, 0)
+        node.test_clock.t += period  # type: ignore[attr-defined]
+    assert [d.fault_code for d in node.hw.drives] == [EMCY_COMMAND_WATCHDOG] * 2
+    assert node.summary()["watchdog_trips"] == 2
+
+
+def test_a_silent_master_trips_the_watchdog_without_a_stall_of_ours(node) -> None:
+    _enable(node)
+    period = node.runner.period_ns
+    for _ in range(round(19 * MS / period)):
+        _wake(node, 0)
+        node.test_clock.t += period  # type: ignore[attr-defined]
+    assert [d.fault_code for d in node.hw.drives] == [0, 0]
+    for _ in range(round(2 * MS / period) + 1):
+        _wake(node, 0)
+        node.test_clock.t += period  # type: ignore[attr-defined]
+    assert [d.fault_code for d in node.hw.drives] == [EMCY_COMMAND_WATCHDOG] * 2
+
+
+def test_drive_counts_only_the_part_of_our_stall_after_the_last_rpdo() -> None:
+    d = EmulatedDrive(rated_mnm=50_000, max_permille=1000)
+    d.mode, d.state = MODE_CST, DriveState.OPERATION_ENABLED
+    d.commanded(0)
+    d.stalled(10 * MS, 160 * MS)  # we were stopped 10..160 ms
+    d.commanded(40 * MS)  # an RPDO the master sent within our stall, read on resume
+    assert d.stalled_ns == 120 * MS  # 40..160 was ours, not the master's silence
+    assert not d.watchdog_expired(165 * MS, 20 * MS)  # 5 ms of the master's silence
+    assert d.watchdog_expired(181 * MS, 20 * MS)  # 21 ms of it
