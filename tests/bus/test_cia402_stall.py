@@ -1,0 +1,34 @@
+"""The CiA 402 plant SIGSTOPped for 150 ms in an ACTIVE real-time run (issue 21's silent
+plant, for the drives' profile): the controller faults with zero torque, the drives' own
+watchdog does not take the emulator's stall for the master's silence, and the plant's
+``realtime_kept`` says what it did not simulate."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+PY = sys.executable
+pytestmark = pytest.mark.netns
+
+
+def test_a_stalled_cia402_plant_faults_the_controller_and_says_so(isolated, tmp_path) -> None:
+    r = isolated([PY, str(Path(__file__).with_name("scenario_cia402_stall.py")),
+                  str(tmp_path)], timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"\ncia402 stall: {json.dumps(s, indent=1)}")
+    # was the plant silent while the controller ran? yes: FEEDBACK_STALE, zero torque
+    assert s["controller_fault"] == "FEEDBACK_STALE" and s["final_state"] == "FAULT", s
+    assert s["last_rpdo"]["target_permille"] == 0
+    assert s["last_rpdo"]["controlword"] in (0x0002, 0x0000)  # quick stop, disable voltage
+    assert all(t == (0.0, 0.0) for t in map(tuple, s["applied_torque_at_end"]))
+    assert s["worst_error_rad"] < 0.1 and s["longest_saturation_ms"] < 50
+    # the emulator's own 150 ms: not simulated, counted, and not the master's silence
+    kept = s["plant_realtime_kept"]
+    assert kept["lag_events"] >= 1 and kept["longest"][0]["ms"] >= 100, kept
+    assert s["plant_watchdog_trips"] == 0 and "0x8250" not in s["drive_faults"], s
+    assert s["exit_codes"] == [0, 0]
