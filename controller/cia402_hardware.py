@@ -128,6 +128,13 @@ class Cia402ControllerHardware(OperatorCommands):
                         codec["PLANT_VERDICT"].frame_id} | {
             c.frame_id for c in self.tx_rpdo} | {cia402_pdo.SDO_RX_BASE + n for n in NODE_IDS}
         self.feedback = JointFeedback()
+        # the emulator's lagging bit, from drives whose EDS says they are the emulator
+        self.trusts_lagging = [n.object_dictionary.device_information.vendor_name
+                               == cia402.EMULATOR_VENDOR for n in self.nodes]
+        self.lagging = [False, False]  # this set's TPDO1 said the emulator stalled
+        self.lagging_sets = 0
+        self._sync_answered = -1  # the SYNC counter the last feedback set answered
+        self._not_simulated = 0  # SYNCs the emulator said it did not simulate (mod 240)
         self.fresh = False
         self.ready = False  # both drives one step from enabled (SWITCHED_ON or better)
         self.fault_stop = False  # set by the node: the supervisor is in FAULT or ESTOP
@@ -331,6 +338,8 @@ class Cia402ControllerHardware(OperatorCommands):
                 self.rejected[Status.OUT_OF_RANGE] += 1  # not a CiA 402 state: corrupted
                 return 1
             self.statusword[joint] = word
+            self.lagging[joint] = bool(word & cia402.SW_EMULATOR_LAGGING) and \
+                self.trusts_lagging[joint]
             self.state[joint] = state
             self.position[joint] = int(v[1])
             self.torque_actual[joint] = int(v[2])
@@ -363,7 +372,18 @@ class Cia402ControllerHardware(OperatorCommands):
 
     def _feedback_complete(self) -> None:
         fb = self.feedback
-        fb.counter = (self.sync_counter - 1) % SYNC_OVERFLOW  # 0..239, the SYNC answered
+        answered = (self.sync_counter - 1) % SYNC_OVERFLOW  # 0..239, the SYNC answered
+        fb.lagging = self.lagging[0] or self.lagging[1]
+        if fb.lagging and self._sync_answered >= 0:
+            # The emulator stalled and did not simulate the SYNCs it missed (it says so in
+            # the statusword, the DBC profile in its feedback frame): its arm moved one period,
+            # not one per SYNC, so the counter counts the periods it simulated
+            self.lagging_sets += 1
+            missed = (answered - self._sync_answered) % SYNC_OVERFLOW - 1
+            self._not_simulated = (self._not_simulated + max(0, missed)) % SYNC_OVERFLOW
+        self._sync_answered = answered
+        self.lagging[0] = self.lagging[1] = False
+        fb.counter = (answered - self._not_simulated) % SYNC_OVERFLOW
         fb.counts1, fb.counts2 = self.position[0], self.position[1]
         s1, s2 = self.state
         fb.plant_fault = s1 in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE) or \
@@ -500,6 +520,8 @@ class Cia402ControllerHardware(OperatorCommands):
             "torque_sent": self.torque_sent,
             "syncs_sent": self.syncs_sent,
             "master_stalls": self.stalls_forgiven,
+            "emulator_lagging_sets": self.lagging_sets,
+            "lagging_bit_trusted": self.trusts_lagging,
             "library_frames": self.library_frames,
             "heartbeat_lost": dict(zip((f"node{n}" for n in NODE_IDS), self.heartbeat_lost,
                                        strict=True)),

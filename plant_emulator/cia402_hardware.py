@@ -308,14 +308,17 @@ class Cia402PlantHardware:
             drive.stalled(start_ns, end_ns)
 
     # ------------------------------------------------------------------ write
-    def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float]) -> None:
-        """The synchronous TPDOs for this SYNC: TPDO1 every SYNC, TPDO2 every 10th."""
+    def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float],
+                    lagging: bool = False) -> None:
+        """The synchronous TPDOs for this SYNC: TPDO1 every SYNC, TPDO2 every 10th.
+        ``lagging``: the emulator did not simulate a stall of its own since the last ones
+        (statusword bit 14, manufacturer-specific: ``cia402.SW_EMULATOR_LAGGING``)."""
         emit = self._emit
         every2 = TPDO2.transmission
         for j, drive in enumerate(self.drives):
             if not self.operational[j]:
                 continue
-            word = drive.statusword()
+            word = drive.statusword() | (cia402.SW_EMULATOR_LAGGING if lagging else 0)
             self.nodes[j].data_store.setdefault(cia402.STATUSWORD, {})[0] = \
                 word.to_bytes(2, "little")
             v = self._v1

@@ -102,7 +102,8 @@ class Cia402PlantNode(PlantNodeBase):
 
     def _send_tpdos(self) -> None:
         x, cpr = self.plant.x, self.counts_per_rad
-        self.hw.write_tpdos(self.plant.encoder_counts(), (x[2] * cpr, x[3] * cpr))
+        self.hw.write_tpdos(self.plant.encoder_counts(), (x[2] * cpr, x[3] * cpr),
+                            self.lag.take_pending())
         self.tpdo_sent_ns = self.clock()
 
     def torques(self) -> Sequence[float]:

@@ -60,6 +60,11 @@ _STATUS_PATTERN: dict[DriveState, tuple[int, int]] = {
 SW_VOLTAGE_ENABLED = 0x0010
 SW_REMOTE = 0x0200
 SW_TARGET_REACHED = 0x0400
+# bit 14, manufacturer-specific: uwarm-hil's emulated drive stalled (lag_freeze_ms or more)
+# before this TPDO and did not simulate that time; honoured only from drives whose EDS names
+# the emulator's vendor (a real drive may use the bit for something else)
+SW_EMULATOR_LAGGING = 0x4000
+EMULATOR_VENDOR = "uwarm-hil"
 
 
 class Command(IntEnum):

@@ -9,10 +9,14 @@ import itertools
 import can
 import pytest
 
+from controller.cia402_hardware import Cia402ControllerHardware
 from plant_emulator.cia402_drive import EMCY_COMMAND_WATCHDOG, EmulatedDrive
 from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
 from plant_emulator.node import PlantNodeConfig
-from uwarm_common.cia402 import MODE_CST, DriveState
+from uwarm_common.cia402 import MODE_CST, SW_EMULATOR_LAGGING, DriveState, state_of
+from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
+from uwarm_common.codec import load_codec
+from uwarm_common.plain_codec import load_plain_codec
 
 MS = 1_000_000
 _channels = itertools.count()
@@ -29,11 +33,12 @@ class FakeClock:
 @pytest.fixture
 def node():
     clock = FakeClock()
-    bus = can.Bus(interface="virtual", channel=f"cia402-stall-{next(_channels)}",
-                  receive_own_messages=False)
+    channel = f"cia402-stall-{next(_channels)}"
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     n = Cia402PlantNode(PlantNodeConfig(), bus, Cia402Options(), clock=clock,
                         sleep=lambda deadline, spin: None)
     n.test_clock = clock  # type: ignore[attr-defined]
+    n.test_channel = channel  # type: ignore[attr-defined]
     yield n
     bus.shutdown()
 
@@ -126,3 +131,62 @@ def test_drive_counts_only_the_part_of_our_stall_after_the_last_rpdo() -> None:
     assert d.stalled_ns == 120 * MS  # 40..160 was ours, not the master's silence
     assert not d.watchdog_expired(165 * MS, 20 * MS)  # 5 ms of the master's silence
     assert d.watchdog_expired(181 * MS, 20 * MS)  # 21 ms of it
+
+
+def _statuswords(rx: can.BusABC, fid: int) -> list[int]:
+    words = []
+    m = rx.recv(0.0)
+    while m is not None:
+        if m.arbitration_id == fid:
+            words.append(int.from_bytes(m.data[0:2], "little"))
+        m = rx.recv(0.0)
+    return words
+
+
+def test_the_first_tpdo_after_a_frozen_stall_carries_the_lagging_bit(node) -> None:
+    rx = can.Bus(interface="virtual", channel=node.test_channel)
+    try:
+        _enable(node)
+        node._on_sync(1)
+        _wake(node, 0)  # a SYNC answered on time: no bit
+        node._on_sync(2)  # the next SYNC arrives, then we stall 150 ms
+        _wake(node, 150 * MS)
+        node._on_sync(3)
+        _wake(node, 0)
+        words = _statuswords(rx, 0x181)
+        assert len(words) == 3
+        assert [bool(w & SW_EMULATOR_LAGGING) for w in words] == [False, True, False]
+        assert all(state_of(w) == DriveState.OPERATION_ENABLED for w in words)
+    finally:
+        rx.shutdown()
+
+
+def _tpdo1(word: int, counts: int) -> bytes:
+    return word.to_bytes(2, "little") + counts.to_bytes(4, "little", signed=True) + bytes(2)
+
+
+@pytest.mark.parametrize("trusted", [True, False])
+def test_the_master_counts_a_lagging_set_as_one_period(trusted: bool) -> None:
+    bus = can.Bus(interface="virtual", channel=f"cia402-master-{next(_channels)}")
+    try:
+        hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
+                                      [str(EDS_PATH)] * 2, 1_000_000)
+        assert hw.trusts_lagging == [True, True]  # the emulator's EDS
+        hw.trusts_lagging = [trusted, trusted]  # a real drive's EDS: its bit 14 is its own
+        enabled = 0x0027  # OPERATION_ENABLED
+
+        def feedback_set(sync_counter: int, word: int) -> tuple[int, bool]:
+            hw.sync_counter = sync_counter
+            for fid in (0x181, 0x182):
+                hw.handle(can.Message(arbitration_id=fid, data=_tpdo1(word, 7),
+                                      is_extended_id=False))
+            return hw.feedback.counter, hw.feedback.lagging
+
+        assert feedback_set(1, enabled) == (0, False)
+        # 150 SYNCs later, the emulator says it did not simulate them
+        lagging = feedback_set(151, enabled | SW_EMULATOR_LAGGING)
+        assert lagging == ((1, True) if trusted else (150, False))
+        assert feedback_set(152, enabled) == ((2, False) if trusted else (151, False))
+        assert hw.frames_summary()["emulator_lagging_sets"] == (1 if trusted else 0)
+    finally:
+        bus.shutdown()
