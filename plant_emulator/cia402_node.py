@@ -7,6 +7,21 @@ every drive apply the RPDO latched since the previous SYNC and sample: the TPDOs
 state at that instant.  A drive in OPERATION_ENABLED that gets no RPDO for ``watchdog_ms``
 faults (EMCY 0x8250) and zeroes its torque.
 
+A stall of the emulator itself (the host stopped it, a SIGSTOP) follows the DBC profile's
+policy (``PlantNodeBase``): ``lag_freeze_ms`` (5) or more is not simulated (the arm would move
+open-loop while nobody sees it) but counted in ``realtime_kept``; a shorter miss is caught up
+with the torque held.  It is caught at the wake, before the bus is read: the drives' watchdog
+does not count it as the master's silence, and the TPDOs of that cycle already say so.  How
+the master learns it: (1) the drives answer only SYNCs, so a stalled emulator is silence to
+it — FEEDBACK_STALE after ``feedback_timeout_periods`` (3 by default, under the 5 ms of
+``lag_freeze_ms``: at the defaults every frozen stall faults the controller, and the
+launcher's cause line names it from ``realtime_kept``); (2) with loosened limits, the first
+TPDO1 after the stall carries statusword bit 14 (manufacturer-specific,
+``cia402.SW_EMULATOR_LAGGING``), which the master honours only from drives whose EDS names
+the emulator: that feedback set counts as one period (the arm moved one, not one per SYNC
+sent) and as a lagging frame (PLANT_LAGGING above ``plant_lag_limit_per_s``), as the DBC
+profile's Encoder_Lagging.
+
 Lockstep: one period per SYNC that follows an RPDO to each drive, from the first SYNC at which
 both drives are OPERATION_ENABLED on (before that the arm is held still, so step 0 is the
 first enabled period; after it a drive that stops applies zero torque and time goes on).
