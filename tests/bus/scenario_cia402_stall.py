@@ -86,7 +86,7 @@ def main() -> int:
             ctrl, plant = _start(run)
             w.active, w.since_active = 0, -1
             w.until(lambda p=ctrl: w.active >= ACTIVE_RPDOS or w.since_active >= 0 or
-                    p.poll() is not None, f"{ACTIVE_RPDOS} RPDOs in ACTIVE", 600.0)
+                    p.poll() is not None, f"{ACTIVE_RPDOS} RPDOs in ACTIVE", 180.0)
             if w.since_active < 0 and ctrl.poll() is None:
                 break
             if restarts == RESTARTS:
