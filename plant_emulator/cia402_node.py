@@ -10,8 +10,11 @@ faults (EMCY 0x8250) and zeroes its torque.
 A stall of the emulator itself (the host stopped it, a SIGSTOP) follows the DBC profile's
 policy (``PlantNodeBase``): ``lag_freeze_ms`` (5) or more is not simulated (the arm would move
 open-loop while nobody sees it) but counted in ``realtime_kept``; a shorter miss is caught up
-with the torque held.  It is caught at the wake, before the bus is read: the drives' watchdog
-does not count it as the master's silence, and the TPDOs of that cycle already say so.  How
+with the torque held.  It is dealt with at the wake, before the bus is read: the drives'
+watchdog does not count it as the master's silence, and the TPDOs of that cycle report the
+state at that instant (reported first and integrated after, a 10 ms miss reached the master
+as 10 ms of motion in one SYNC: a velocity spike, the torque kicked, TRACKING_LIMIT) and
+carry the flag.  How
 the master learns it: (1) the drives answer only SYNCs, so a stalled emulator is silence to
 it — FEEDBACK_STALE after ``feedback_timeout_periods`` (3 by default, under the 5 ms of
 ``lag_freeze_ms``: at the defaults every frozen stall faults the controller, and the
@@ -132,7 +135,7 @@ class Cia402PlantNode(PlantNodeBase):
 
     # ------------------------------------------------------------------ real time
     def read(self, now: int) -> None:
-        late = self._own_stall(now)  # frozen and flagged before this cycle's TPDOs
+        late = self._own_stall(now)  # caught up or frozen before this cycle's TPDOs
         if late:
             self.hw.stalled(now - late, now)  # before the watchdog looks at it
         self.hw.release_delayed(now)
@@ -166,7 +169,7 @@ class Cia402PlantNode(PlantNodeBase):
         """Substeps whose deadlines passed: ``PlantNodeBase._catch_up``, the DBC profile's
         policy (a short miss integrated with the torque held, ``lag_freeze_ms`` or more not
         simulated but counted in ``realtime_kept``)."""
-        self._catch_up(periods)
+        self._catch_up_rest(periods)  # less what the wake dealt with (``read``)
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:

@@ -86,7 +86,7 @@ class PlantNodeBase:
         self.skipped_periods = 0  # periods integrated late (caught up with the held torque)
         self.lag = LagRecord()  # whole periods the emulator could not simulate (it stalled)
         self.freeze_periods = max(1, round(cfg.lag_freeze_ms * 1e-3 * p.rate_hz))
-        self._frozen_substeps = 0  # frozen at the wake already (``_own_stall``), not again
+        self._handled_substeps = 0  # dealt with at the wake already (``_own_stall``)
 
     def _file_log(self, stem: str, row: type) -> RecordLog:
         """A log kept in a partial file in the run folder while running, saved as stem.csv."""
@@ -138,18 +138,19 @@ class PlantNodeBase:
     # ------------------------------------------------------------------ our own stalls
     def _own_stall(self, now: int) -> int:
         """At the wake, before the bus is read: how long the emulator itself did not run
-        (ns past this deadline), with a stall of ``lag_freeze_ms`` or more frozen and flagged
-        *now*, so the first frame after it already says so and a watchdog checked in this
-        cycle need not count it.  The runner's ``skipped`` (after write) then integrates only
-        the rest."""
+        (ns past this deadline).  The missed substeps are dealt with *now*, with the torque
+        that was held through them: a stall of ``lag_freeze_ms`` or more frozen and flagged,
+        a shorter one integrated, so the state this cycle reports is the state at this
+        instant (reported first and integrated after, a miss of N periods reached the
+        master as N periods of motion in one step: a kick).  The runner's ``skipped``
+        (after write) then deals only with the rest."""
         late = now - self.runner.times.deadline
         period = self.runner.period_ns
         if late < period:
             return 0
-        whole = (late // period) // self.substeps
-        if whole >= self.freeze_periods:
-            self._freeze(whole)
-            self._frozen_substeps += whole * self.substeps
+        substeps = late // period
+        self._catch_up(substeps)
+        self._handled_substeps += substeps
         return late
 
     def _freeze(self, whole: int) -> None:
@@ -164,9 +165,6 @@ class PlantNodeBase:
         ``lag_freeze_ms`` or more: whole periods not simulated — the emulator stalled (the
         host, a signal), not the arm, and integrating them open-loop would move the arm
         while nobody could see it.  Counted in ``realtime_kept``; the next frame says so."""
-        frozen = min(substeps, self._frozen_substeps)
-        self._frozen_substeps = 0
-        substeps -= frozen  # frozen at the wake already
         whole = substeps // self.substeps
         if whole < self.freeze_periods:
             whole = 0  # a short miss: caught up, the feedback's arrival times tell it
@@ -176,6 +174,12 @@ class PlantNodeBase:
             if self.sub_index % self.substeps == 0:
                 self.skipped_periods += 1
             self._integrate_substep()
+
+    def _catch_up_rest(self, substeps: int) -> None:
+        """The runner's count of missed substeps, less those ``_own_stall`` dealt with."""
+        handled = min(substeps, self._handled_substeps)
+        self._handled_substeps = 0
+        self._catch_up(substeps - handled)
 
     def realtime_kept(self) -> dict[str, object]:
         return self.lag.summary(self.plant.t, self.cfg.plant.period)

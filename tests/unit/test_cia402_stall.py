@@ -190,3 +190,24 @@ def test_the_master_counts_a_lagging_set_as_one_period(trusted: bool) -> None:
         assert hw.frames_summary()["emulator_lagging_sets"] == (1 if trusted else 0)
     finally:
         bus.shutdown()
+
+
+def test_after_a_short_miss_the_tpdo_reports_the_caught_up_state(node) -> None:
+    """Reported first and integrated after, a 3 ms miss would reach the master as 3 ms of
+    motion in the next single SYNC step (a velocity spike: the torque kicks)."""
+    rx = can.Bus(interface="virtual", channel=node.test_channel)
+    try:
+        _enable(node)
+        for _ in range(50):  # let the arm move
+            node._integrate_substep()
+        node._on_sync(1)
+        before = node.plant.encoder_counts()
+        _wake(node, 3 * MS)
+        m = rx.recv(0.0)
+        while m is not None and m.arbitration_id != 0x181:
+            m = rx.recv(0.0)
+        assert m is not None
+        reported = int.from_bytes(m.data[2:6], "little", signed=True)
+        assert reported == node.plant.encoder_counts()[0] != before[0]
+    finally:
+        rx.shutdown()
