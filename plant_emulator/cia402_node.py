@@ -23,7 +23,7 @@ TPDO1 after the stall carries statusword bit 14 (manufacturer-specific,
 ``cia402.SW_EMULATOR_LAGGING``), which the master honours only from drives whose EDS names
 the emulator: that feedback set counts as one period (the arm moved one, not one per SYNC
 sent) and as a lagging frame (PLANT_LAGGING above ``plant_lag_limit_per_s``), as the DBC
-profile's Encoder_Lagging.
+profile's lagging flag.
 
 Lockstep: one period per SYNC that follows an RPDO to each drive, from the first SYNC at which
 both drives are OPERATION_ENABLED on (before that the arm is held still, so step 0 is the
