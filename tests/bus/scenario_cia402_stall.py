@@ -105,10 +105,15 @@ def main() -> int:
         bus.shutdown()
     c = json.loads((run / "controller_summary.json").read_text())
     p = json.loads((run / "plant_summary.json").read_text())
+    # the torque the drives applied from the freeze on (the plant's per-SYNC trace; the
+    # SYNCs sent during the freeze reach it as one)
     trace = (run / "plant_trace.csv").read_text().splitlines()
     header = trace[0].split(",")
-    i1, i2 = header.index("tau1"), header.index("tau2")
-    tail = [(float(r.split(",")[i1]), float(r.split(",")[i2])) for r in trace[-20:]]
+    it, i1, i2 = header.index("t"), header.index("tau1"), header.index("tau2")
+    frozen_at = p["realtime_kept"]["longest"][0]["sim_t_s"] if p["realtime_kept"]["longest"] \
+        else float("inf")
+    rows = [r.split(",") for r in trace[1:]]
+    tail = [(float(r[i1]), float(r[i2])) for r in rows if float(r[it]) > frozen_at]
     print(json.dumps({
         "restarts": restarts, "exit_codes": [ctrl_rc, plant.returncode],
         "last_rpdo": {"controlword": last[0], "target_permille": last[1]},
