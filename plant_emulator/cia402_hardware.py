@@ -201,6 +201,7 @@ class Cia402PlantHardware:
             self.target[joint] = int(self._rx[1])
             self.latched[joint] = True
             self.rpdo_ns[joint] = self.port.arrival_ns(msg)
+            self.drives[joint].commanded(self.rpdo_ns[joint])
             self.rpdo_accepted += 1
             return RPDO
         if fid == SYNC_ID:
@@ -295,20 +296,29 @@ class Cia402PlantHardware:
             self.nodes[joint].emcy.send(code, 0x01)  # error register: generic error
 
     def check_watchdog(self, now: int, watchdog_ns: int) -> None:
-        """No RPDO for ``watchdog_ns`` in OPERATION_ENABLED: the master is gone (0x8250)."""
+        """No RPDO for ``watchdog_ns`` in OPERATION_ENABLED, in time the emulator ran: the
+        master is gone (0x8250)."""
         for j, drive in enumerate(self.drives):
-            if drive.enabled and now - self.rpdo_ns[j] > watchdog_ns:
+            if drive.watchdog_expired(now, watchdog_ns):
                 self.fault(j, EMCY_COMMAND_WATCHDOG)
 
+    def stalled(self, start_ns: int, end_ns: int) -> None:
+        """The emulator itself did not run in this interval: no drive's watchdog counts it."""
+        for drive in self.drives:
+            drive.stalled(start_ns, end_ns)
+
     # ------------------------------------------------------------------ write
-    def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float]) -> None:
-        """The synchronous TPDOs for this SYNC: TPDO1 every SYNC, TPDO2 every 10th."""
+    def write_tpdos(self, counts: tuple[int, int], velocity: tuple[float, float],
+                    lagging: bool = False) -> None:
+        """The synchronous TPDOs for this SYNC: TPDO1 every SYNC, TPDO2 every 10th.
+        ``lagging``: the emulator did not simulate a stall of its own since the last ones
+        (statusword bit 14, manufacturer-specific: ``cia402.SW_EMULATOR_LAGGING``)."""
         emit = self._emit
         every2 = TPDO2.transmission
         for j, drive in enumerate(self.drives):
             if not self.operational[j]:
                 continue
-            word = drive.statusword()
+            word = drive.statusword() | (cia402.SW_EMULATOR_LAGGING if lagging else 0)
             self.nodes[j].data_store.setdefault(cia402.STATUSWORD, {})[0] = \
                 word.to_bytes(2, "little")
             v = self._v1

@@ -7,6 +7,24 @@ every drive apply the RPDO latched since the previous SYNC and sample: the TPDOs
 state at that instant.  A drive in OPERATION_ENABLED that gets no RPDO for ``watchdog_ms``
 faults (EMCY 0x8250) and zeroes its torque.
 
+A stall of the emulator itself (the host stopped it, a SIGSTOP) follows the DBC profile's
+policy (``PlantNodeBase``): ``lag_freeze_ms`` (2) or more is not simulated (the arm would move
+open-loop while nobody sees it) but counted in ``realtime_kept``; a shorter miss is caught up
+with the torque held.  It is dealt with at the wake, before the bus is read: the drives'
+watchdog does not count it as the master's silence, and the TPDOs of that cycle report the
+state at that instant (reported first and integrated after, a 10 ms miss reached the master
+as 10 ms of motion in one SYNC: a velocity spike, the torque kicked, TRACKING_LIMIT) and
+carry the flag.  How
+the master learns it: (1) the drives answer only SYNCs, so a stalled emulator is silence to
+it — FEEDBACK_STALE after ``feedback_timeout_periods`` (3 by default, over the 2 ms of
+``lag_freeze_ms``: at the defaults every frozen stall faults the controller, and the
+launcher's cause line names it from ``realtime_kept``); (2) with loosened limits, the first
+TPDO1 after the stall carries statusword bit 14 (manufacturer-specific,
+``cia402.SW_EMULATOR_LAGGING``), which the master honours only from drives whose EDS names
+the emulator: that feedback set counts as one period (the arm moved one, not one per SYNC
+sent) and as a lagging frame (PLANT_LAGGING above ``plant_lag_limit_per_s``), as the DBC
+profile's lagging flag.
+
 Lockstep: one period per SYNC that follows an RPDO to each drive, from the first SYNC at which
 both drives are OPERATION_ENABLED on (before that the arm is held still, so step 0 is the
 first enabled period; after it a drive that stops applies zero torque and time goes on).
@@ -102,7 +120,8 @@ class Cia402PlantNode(PlantNodeBase):
 
     def _send_tpdos(self) -> None:
         x, cpr = self.plant.x, self.counts_per_rad
-        self.hw.write_tpdos(self.plant.encoder_counts(), (x[2] * cpr, x[3] * cpr))
+        self.hw.write_tpdos(self.plant.encoder_counts(), (x[2] * cpr, x[3] * cpr),
+                            self.lag.take_pending())
         self.tpdo_sent_ns = self.clock()
 
     def torques(self) -> Sequence[float]:
@@ -116,6 +135,9 @@ class Cia402PlantNode(PlantNodeBase):
 
     # ------------------------------------------------------------------ real time
     def read(self, now: int) -> None:
+        late = self._own_stall(now)  # caught up or frozen before this cycle's TPDOs
+        if late:
+            self.hw.stalled(now - late, now)  # before the watchdog looks at it
         self.hw.release_delayed(now)
         self.rejected += self.hw.read(self._on_sync)
 
@@ -144,8 +166,10 @@ class Cia402PlantNode(PlantNodeBase):
             self.rejected = 0
 
     def skipped(self, periods: int) -> None:
-        for _ in range(periods):
-            self._integrate_substep()
+        """Substeps whose deadlines passed: ``PlantNodeBase._catch_up``, the DBC profile's
+        policy (a short miss integrated with the torque held, ``lag_freeze_ms`` or more not
+        simulated but counted in ``realtime_kept``)."""
+        self._catch_up_rest(periods)  # less what the wake dealt with (``read``)
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:
@@ -183,6 +207,7 @@ class Cia402PlantNode(PlantNodeBase):
             if self.cfg.lockstep:
                 self.runner.run_lockstep(LockstepFace(self), 0.01)
             else:
+                self.lag.origin_ns = self.clock()
                 self.runner.run_realtime(self)
         finally:
             self.hw.shutdown()
@@ -198,6 +223,8 @@ class Cia402PlantNode(PlantNodeBase):
             "rejected": hw.rejected_summary(),
             "watchdog_trips": sum(1 for d in hw.drives if d.fault_code == 0x8250),
             "missed_substeps": self.runner.missed,
+            "skipped_periods": self.skipped_periods,
+            "realtime_kept": self.realtime_kept(),
             "faults_active": self.active_fault_names()
             + [n for n, on in (("drive_fault", self.options.drive_fault_at_s >= 0),
                                ("heartbeat_stop", self.options.heartbeat_stop_at_s >= 0)) if on],
