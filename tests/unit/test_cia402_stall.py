@@ -70,7 +70,7 @@ def _wake(node: Cia402PlantNode, late_ns: int) -> None:
 
 def test_a_stall_of_lag_freeze_ms_or_more_is_not_simulated_but_counted(node) -> None:
     _enable(node)
-    assert node.freeze_periods == 5  # the DBC profile's key and default: 5 ms at 1 kHz
+    assert node.freeze_periods == 2  # the DBC profile's key and default: 2 ms at 1 kHz
     t0, steps0 = node.plant.t, node.plant.steps
     _wake(node, 150 * MS)  # SIGSTOPped for 150 ms
     kept = node.summary()["realtime_kept"]
@@ -87,11 +87,11 @@ def test_a_stall_of_lag_freeze_ms_or_more_is_not_simulated_but_counted(node) -> 
 def test_a_short_miss_is_caught_up_with_the_held_torque(node) -> None:
     _enable(node)
     t0 = node.plant.t
-    _wake(node, 3 * MS)  # 3 ms: below lag_freeze_ms
+    _wake(node, 3 * MS // 2)  # 1.5 ms: below lag_freeze_ms
     assert node.lag.events == 0
     assert node.summary()["realtime_kept"]["periods_not_simulated"] == 0
-    assert node.plant.t - t0 == pytest.approx(3e-3, abs=node.sub_dt * 1.01)
-    assert node.skipped_periods >= 2
+    assert node.plant.t - t0 == pytest.approx(1.5e-3, abs=node.sub_dt * 1.01)
+    assert node.skipped_periods >= 1
 
 
 def test_the_drives_watchdog_does_not_count_the_plants_own_stall(node) -> None:
@@ -193,8 +193,9 @@ def test_the_master_counts_a_lagging_set_as_one_period(trusted: bool) -> None:
 
 
 def test_after_a_short_miss_the_tpdo_reports_the_caught_up_state(node) -> None:
-    """Reported first and integrated after, a 3 ms miss would reach the master as 3 ms of
-    motion in the next single SYNC step (a velocity spike: the torque kicks)."""
+    """Reported first and integrated after, a short miss (1.5 ms: under lag_freeze_ms) would
+    reach the master as its motion in the next single SYNC step (a velocity spike: the
+    torque kicks)."""
     rx = can.Bus(interface="virtual", channel=node.test_channel)
     try:
         _enable(node)
@@ -202,7 +203,7 @@ def test_after_a_short_miss_the_tpdo_reports_the_caught_up_state(node) -> None:
             node._integrate_substep()
         node._on_sync(1)
         before = node.plant.encoder_counts()
-        _wake(node, 3 * MS)
+        _wake(node, 3 * MS // 2)
         m = rx.recv(0.0)
         while m is not None and m.arbitration_id != 0x181:
             m = rx.recv(0.0)
