@@ -66,6 +66,8 @@ from uwarm_common.netns import (
     isolated_command,
 )
 from uwarm_common.protocol import OpCommand
+from uwarm_common.timing import RealtimeConfig
+from uwarm_hil.bare_loop import start_bare_loop, stop_bare_loop
 from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.operator import OperatorLink
@@ -83,6 +85,7 @@ NODE_DEFAULT_LIMITS = {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}
 # stalls of 2-3 ms (the controller's own stalls no longer count as plant silence, and the
 # plant's own stalls no longer count as controller silence; what is left is one node
 # running while the other does not, which a shared 2-core VM does for a few ms).
+BARE_PRIORITY = RealtimeConfig().priority  # the bare reference loop runs at the nodes' default
 DEMO_LIMITS = {"feedback_timeout_periods": 50, "watchdog_ms": 50.0}
 
 
@@ -410,6 +413,11 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     args.host_before = host_snapshot()  # what the host is, and its steal counters
+    bare = None  # the host's floor for a wake-up, measured beside the run
+    bare_out = run_dir / "bare_loop.json"
+    if not args.lockstep and not args.no_realtime:
+        bare = start_bare_loop(args.duration + args.startup_timeout + 60.0, BARE_PRIORITY,
+                               bare_out)
     recorder.start()
     t0 = time.monotonic()
     ctrl = plant = None
@@ -420,6 +428,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
         if received:
             outcome.signal_name = signal.Signals(received[0]).name
         stop_nodes(args, bus, codec, monitor, ctrl, plant, outcome)
+        args.bare_loop = stop_bare_loop(bare, bare_out) if bare is not None else None
         recorder.stop()
         bus.shutdown()
         for s, h in old.items():

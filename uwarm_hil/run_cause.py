@@ -69,11 +69,19 @@ def _lag_text(plant: dict[str, Any]) -> str:
             f"{kept['not_simulated_s']:g} s not, in {kept['lag_events']} stalls{at}")
 
 
-def host_timing(ctrl: dict[str, Any], plant: dict[str, Any]) -> dict[str, Any]:
-    """What the host cost this run, from both nodes (for summary.json)."""
+def host_timing(ctrl: dict[str, Any], plant: dict[str, Any],
+                bare: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What the host cost this run, from both nodes and the bare loop beside them (for
+    summary.json)."""
     stalls = ctrl.get("stalls") or {}
     kept = plant.get("realtime_kept") or {}
+    wake_p99 = ((ctrl.get("timing_us") or {}).get("wake_lateness") or {}).get("p99")
+    bare_p99 = (bare or {}).get("p99_us")
+    ratio = round(wake_p99 / bare_p99, 2) if isinstance(wake_p99, float) and \
+        isinstance(bare_p99, float) and bare_p99 > 0 else None
     return {
+        "bare_loop": bare,  # the host's floor, measured in the same seconds (None: lockstep)
+        "wake_p99_over_bare_p99": ratio,
         "controller_stalls": stalls.get("count", 0),
         "controller_longest_stall_ms": ((stalls.get("longest") or [{}])[0]).get("ms", 0.0),
         "controller_stalls_over_limit": stalls.get("over_limit", 0),

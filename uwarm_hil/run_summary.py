@@ -113,7 +113,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
         # the host could not keep the run in real time (exit 3), not a controller failure
         "host_could_not_keep_real_time": bool(problems) and host_to_blame,
         "safety_events": safety_events(ctrl, plant),
-        "host_timing": host_timing(ctrl, plant),
+        "host_timing": host_timing(ctrl, plant, getattr(args, "bare_loop", None)),
         "host": host,  # uwarm-hil doctor's facts, and the steal during the run
         "run_dir": str(run_dir),
         "mode": "lockstep" if args.lockstep else "realtime",
@@ -244,6 +244,12 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"real-time: controller {c.get('realtime', {})}; CPU: controller "
           f"{c.get('cpu_percent_of_one_core', '-')} %, plant "
           f"{p.get('cpu_percent_of_one_core', '-')} % of one core")
+    bare = (s.get("host_timing") or {}).get("bare_loop") or {}
+    if "p99_us" in bare:
+        ratio = (s["host_timing"].get("wake_p99_over_bare_p99"))
+        print(f"bare SCHED_FIFO loop beside the run (the host's floor): wake lateness p50 "
+              f"{bare['p50_us']:g} us, p99 {bare['p99_us']:g} us, max {bare['max_us']:g} us; "
+              f"the controller's p99 is {ratio if ratio is not None else '-'}x that")
     steal = ((s.get("host") or {}).get("steal_during_run") or {}).get("percent")
     if steal is not None:
         print(f"host: the hypervisor took {steal:g} % of the CPU time during the run "
