@@ -18,7 +18,9 @@ repeat and jump (two senders interleaving), is a BUS_CONFLICT verdict.
 
 ``frame_key`` (the secured CAN FD profile, ``--fd``): the two cyclic streams are CAN FD frames
 that carry a freshness value (the sender's microsecond clock) and a truncated CMAC instead of
-being epoch-bound, so a node without the key can neither forge nor replay them.
+being epoch-bound, so a node without the key can neither forge nor replay them.  The secured
+classic profile (``--secured-classic``): the feedback frame carries no MAC; it is held until
+its ENCODER_AUTH frame arrives and the pair verifies, and only then is it ``feedback``.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from uwarm_common.protocol import (
     OpTarget,
 )
 from uwarm_common.secoc import OperatorGate
-from uwarm_common.secured import cyclic_receiver
+from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cyclic_receiver
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
 
@@ -77,6 +79,13 @@ class ControllerHardware(OperatorCommands):
                                            frame_key, sync_gap_ns=0 if lockstep else None)
         if isinstance(self.rx_feedback, Receiver):  # bound classic stream: the run's epoch
             self.rx_feedback.latch_epoch_change = True
+        # secured classic: a feedback frame waits for its ENCODER_AUTH frame, used only then
+        rx = self.rx_feedback
+        self.rx_feedback_auth = rx if isinstance(rx, ClassicSecuredReceiver) \
+            and rx.authenticator is not None else None
+        auth = authenticator_of(codec, "ENCODER_FEEDBACK")
+        self.feedback_auth_id = auth.frame_id if self.rx_feedback_auth is not None \
+            and auth is not None else -1
         self.epoch_latched = False  # the plant's epoch changed: EPOCH_CHANGED until RESET
         self.secured = frame_key is not None
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
@@ -131,7 +140,8 @@ class ControllerHardware(OperatorCommands):
         self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
-                                self.torque_id))
+                                self.torque_id)
+                               + ((self.feedback_auth_id,) if self.feedback_auth_id >= 0 else ()))
 
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:
@@ -157,6 +167,9 @@ class ControllerHardware(OperatorCommands):
         while msg is not None:
             rejected += self.handle(msg)
             msg = recv(0.0)
+        paired = self.rx_feedback_auth
+        if paired is not None:  # feedback frames whose authenticator is overdue: refused
+            rejected += paired.expire(now)
         return rejected + self.port.receive_errors - errors_before
 
     def read_one(self, timeout: float) -> bool:
@@ -181,22 +194,35 @@ class ControllerHardware(OperatorCommands):
             # the frame's own arrival time: after a stall of ours the backlog's frames carry
             # the times they really came, so the receiver's silence check sees the truth
             arrival = self.port.arrival_ns(msg)
-            status = rx.accept(msg.data, arrival)
-            if self.feedback_watch.observe(status):
-                self.verdict = FaultReason.BUS_CONFLICT  # two senders interleaving
-            if status == Status.OK:
-                self.feedback_frames.unpack(rx.values, self.feedback)
-                self.feedback.arrival_ns = arrival
-                self.fresh = True
-                self.crc_run = 0
-                return 0
-            if status == Status.BAD_CRC:
-                self.crc_run += 1
-                if self.crc_run >= self.crc_error_limit:
-                    self.verdict = FaultReason.CRC_ERRORS
-            elif status == Status.COUNTER_JUMP:
-                self.verdict = FaultReason.COUNTER_JUMP
-            return 1
+            if self.rx_feedback_auth is not None:  # judged with its authenticator frame
+                return 0 if self.rx_feedback_auth.hold(msg.data, arrival) else 1
+            return self._feedback_verdict(rx.accept(msg.data, arrival), arrival)
+        if fid == self.feedback_auth_id and self.rx_feedback_auth is not None:
+            paired = self.rx_feedback_auth
+            status = paired.authenticate(msg.data, self.port.arrival_ns(msg))
+            return self._feedback_verdict(status, paired.sample_ns)
+        return self._handle_other(msg, fid)
+
+    def _feedback_verdict(self, status: Status, arrival: int) -> int:
+        """A feedback sample's verdict (secured classic: its pair's): OK, it is ``feedback``."""
+        rx = self.rx_feedback
+        if self.feedback_watch.observe(status):
+            self.verdict = FaultReason.BUS_CONFLICT  # two senders interleaving
+        if status == Status.OK:
+            self.feedback_frames.unpack(rx.values, self.feedback)
+            self.feedback.arrival_ns = arrival
+            self.fresh = True
+            self.crc_run = 0
+            return 0
+        if status == Status.BAD_CRC:
+            self.crc_run += 1
+            if self.crc_run >= self.crc_error_limit:
+                self.verdict = FaultReason.CRC_ERRORS
+        elif status == Status.COUNTER_JUMP:
+            self.verdict = FaultReason.COUNTER_JUMP
+        return 1
+
+    def _handle_other(self, msg: can.Message, fid: int) -> int:
         if fid == self.operator_id:
             return self._judge_operator(msg.data)
         if fid == self.plant_challenge_id:
@@ -304,7 +330,9 @@ class ControllerHardware(OperatorCommands):
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
-        return (sum(self.rx_feedback.rejected) + sum(self.rx_operator.rejected)
+        paired = self.rx_feedback_auth
+        auth = sum(paired.auth_rejected) if paired is not None else 0
+        return (sum(self.rx_feedback.rejected) + auth + sum(self.rx_operator.rejected)
                 + sum(self.rx_plant_challenge.rejected)
                 + sum(sum(rx.rejected) for rx in self.rx_plant_other.values())
                 + self.unknown_id + self.not_data + self.port.receive_errors
@@ -312,7 +340,9 @@ class ControllerHardware(OperatorCommands):
 
     def accepted_total(self) -> int:
         """Frames judged and not rejected: acted on, or counted as traffic."""
-        return (self.rx_feedback.accepted + self.rx_operator.accepted
+        paired = self.rx_feedback_auth
+        auth = paired.auth_accepted if paired is not None else 0
+        return (self.rx_feedback.accepted + auth + self.rx_operator.accepted
                 + self.rx_plant_challenge.accepted + self._other_accepted()
                 + self.own_echo)
 
@@ -320,7 +350,11 @@ class ControllerHardware(OperatorCommands):
         return sum(rx.accepted for rx in self.rx_plant_other.values())
 
     def frames_summary(self) -> dict[str, Any]:
-        rejected = {Status(i).name: n + self.rx_operator.rejected[i]
+        paired = self.rx_feedback_auth
+        if paired is not None:
+            paired.expire(None)  # the end: a frame still without its authenticator is refused
+        auth_rejected = paired.auth_rejected if paired is not None else [0] * len(Status)
+        rejected = {Status(i).name: n + auth_rejected[i] + self.rx_operator.rejected[i]
                     + self.rx_plant_challenge.rejected[i]
                     + sum(rx.rejected[i] for rx in self.rx_plant_other.values())
                     for i, n in enumerate(self.rx_feedback.rejected) if i}
@@ -333,6 +367,9 @@ class ControllerHardware(OperatorCommands):
         return {
             "encoder_accepted": self.rx_feedback.accepted,
             "encoder_lost": self.rx_feedback.lost,
+            "encoder_auth_accepted": paired.auth_accepted if paired is not None else 0,
+            "encoder_auth_rejected": sum(auth_rejected),
+            "encoder_unauthenticated": self.rx_feedback.rejected[Status.UNAUTHENTICATED],
             "operator_accepted": self.rx_operator.accepted,
             "operator_rejected": sum(self.rx_operator.rejected),  # E2E, also in ``rejected``
             "operator_displaced": self.operator.displaced,

@@ -20,7 +20,8 @@ stream with interleaved counters, sets ``conflict`` (the node latches zero torqu
 ``frame_key`` (the secured CAN FD profile, ``--fd``): the cyclic streams are CAN FD frames with
 a freshness value and a truncated CMAC; a torque frame that does not verify never reaches
 the drive, so a sender without the key cannot feed the watchdog even when the controller is
-gone.
+gone.  The secured classic profile (``--secured-classic``): each feedback frame is followed
+by its ENCODER_AUTH frame (the MAC that does not fit in the feedback's 8 bytes).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from uwarm_common.frames import (
 from uwarm_common.port import BusPort, is_protocol_data, message_for
 from uwarm_common.protocol import FaultReason, OpTarget, State
 from uwarm_common.secoc import OperatorInbox
-from uwarm_common.secured import cyclic_receiver
+from uwarm_common.secured import ClassicSecuredTransmitter, authenticator_of, cyclic_receiver
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
 
@@ -113,14 +114,29 @@ class PlantHardware:
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
         self.sent_ns = [0] * (1 << fb.signals[fb.counter_index].length)  # per alive counter
+        # secured classic: each feedback frame is followed by its ENCODER_AUTH frame
+        tx = self.feedback_frames.tx
+        auth = authenticator_of(codec, "ENCODER_FEEDBACK")
+        self.feedback_tx_auth = tx if isinstance(tx, ClassicSecuredTransmitter) \
+            and tx.authenticator is not None else None
+        self.feedback_auth_id = auth.frame_id if self.feedback_tx_auth is not None \
+            and auth is not None else -1
+        self._msg_auth = message_for(auth.frame_id, auth.length) \
+            if self.feedback_tx_auth is not None and auth is not None else None
+        self.own_auth = OwnIdWatch(64)
+        self.auth_sent = 0
         self.injector = BusFaultInjector(faults)
-        self.schedule = SendSchedule[can.Message](self._send_own, clock, lockstep)
+        # what the injector plans for is the pair: the authenticator goes (or is lost,
+        # delayed, repeated, held back) with its frame, so it always follows it
+        self.schedule = SendSchedule[tuple[can.Message, can.Message | None]](
+            self._send_own, clock, lockstep)
         self.torque = TorqueCommand()
         self.torque_data: bytes | bytearray = b""  # the accepted torque frame's payload
         self.operator = OperatorEvent()
         self.unknown_id = 0
         self.not_data = 0
         self._msg_feedback = message_for(fb.frame_id, fb.length, fb.is_fd)
+        self._own_pair = (self._msg_feedback, self._msg_auth)  # no tuple per period
         self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
         self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
         self.verdict_frames = VerdictFrames(codec, "PLANT_VERDICT", key)
@@ -129,7 +145,8 @@ class PlantHardware:
         self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         # what ``handle`` acts on; our own feedback ID too, to see a second talker on it
         self.port.receive_only((self.torque_id, self.operator_id, self.controller_challenge_id,
-                                self.controller_status_id, self.feedback_id))
+                                self.controller_status_id, self.feedback_id)
+                               + ((self.feedback_auth_id,) if self.feedback_auth_id >= 0 else ()))
 
     # ------------------------------------------------------------------ read
     def discard_backlog(self) -> None:
@@ -208,6 +225,13 @@ class PlantHardware:
             return KNOWN
         if fid == self.feedback_id:
             if self.own_feedback.seen(msg.data):  # not ours: a second talker on our ID
+                self.foreign += 1
+                self.conflict = True
+                return REJECTED
+            self.own_echo += 1
+            return KNOWN
+        if fid == self.feedback_auth_id:
+            if self.own_auth.seen(msg.data):  # not ours: a second talker on our ID
                 self.foreign += 1
                 self.conflict = True
                 return REJECTED
@@ -298,13 +322,22 @@ class PlantHardware:
         self.own_status.sent(self._msg_challenge.data)
         self.port.send(self._msg_challenge)
 
-    def _send_own(self, msg: can.Message) -> None:
+    def _send_own(self, frames: tuple[can.Message, can.Message | None]) -> None:
+        """A feedback frame, then (secured classic) its authenticator frame."""
+        msg, auth = frames
         self.own_feedback.sent(msg.data)
         self.port.send(msg)
+        if auth is not None:
+            self.own_auth.sent(auth.data)
+            self.port.send(auth)
+            self.auth_sent += 1
 
     def _emit(self, msg: can.Message) -> bool:
+        auth = self._msg_auth
+        if auth is not None and self.feedback_tx_auth is not None:
+            auth.data[:] = self.feedback_tx_auth.auth_buffer  # made by the feedback's pack
         if not self.injector.active:
-            self._send_own(msg)
+            self._send_own(self._own_pair if msg is self._msg_feedback else (msg, auth))
             return True
         data = bytearray(msg.data)
         corrupted_before = self.injector.counts["corrupted"]
@@ -313,7 +346,10 @@ class PlantHardware:
             return False
         frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False,
                             is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
-        self.schedule.send(frame, copies, delay, hold)
+        # the authenticator of the frame as it was made: a corrupted frame fails its CRC
+        auth_copy = None if auth is None else can.Message(
+            arbitration_id=auth.arbitration_id, data=bytearray(auth.data), is_extended_id=False)
+        self.schedule.send((frame, auth_copy), copies, delay, hold)
         return self.injector.counts["corrupted"] == corrupted_before
 
     def release_delayed(self, now: int) -> None:
@@ -353,6 +389,7 @@ class PlantHardware:
                 + sum(rx.accepted for rx in self.rx_controller_other.values()),
                 "operator_accepted": self.rx_operator.accepted,
                 "own_echo": self.own_echo,
+                "encoder_auth_sent": self.auth_sent,
                 "handled": self.handled,  # = accepted + rejected - RECEIVE_ERROR + drop_rx
                 "accepted": self.accepted_total(),
                 "send_errors": self.port.send_errors,

@@ -25,6 +25,22 @@ KEY = bytes(range(16))
 N = 5000
 
 
+class AuthenticatedPair:
+    """ENCODER_FEEDBACK + its ENCODER_AUTH frame as one (tx, rx) step: pack both, hold the
+    frame, verify the pair (what the plant and the controller do each period)."""
+
+    def __init__(self, tx: ClassicSecuredTransmitter, rx: ClassicSecuredReceiver) -> None:
+        self.tx, self.rx, self.t = tx, rx, 0
+
+    def pack(self) -> bytearray:
+        return self.tx.pack()
+
+    def accept(self, data: bytearray) -> None:
+        self.t += 1_000_000
+        self.rx.hold(data, self.t)
+        self.rx.authenticate(self.tx.auth_buffer, self.t + 20_000)
+
+
 def _once_us(pairs) -> float:
     t0 = time.perf_counter_ns()
     for _ in range(N):
@@ -62,17 +78,28 @@ def main() -> None:
     fb_rx = bound_receiver(secoc, "ENCODER_FEEDBACK")
     fb_rx.synchronise(0)
     secured_classic = [(tq_tx, tq_rx), (fb_tx, fb_rx)]
+    # and the feedback authenticated by ENCODER_AUTH (the profile as it runs now)
+    fb = secoc["ENCODER_FEEDBACK"]
+    fa_tx = ClassicSecuredTransmitter(fb, KEY, 16, freshness=1 << 40,
+                                      authenticator=secoc["ENCODER_AUTH"])
+    fa_rx = ClassicSecuredReceiver(fb, KEY, 16, clock_ms=lambda: fa_tx.full,
+                                   authenticator=secoc["ENCODER_AUTH"])
+    fa_rx.synchronise(fa_tx.epoch)
+    pair = AuthenticatedPair(fa_tx, fa_rx)
+    feedback_auth = [(tq_tx, tq_rx), (pair, pair)]
     variants = {"classic E2E": plain, "classic, epoch-bound": bound,
                 "secured classic (torque MAC)": secured_classic,
+                "secured classic (+ ENCODER_AUTH)": feedback_auth,
                 "secured CAN FD (counter FV)": secured, "secured CAN FD (clock FV)": timed}
     rounds: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(9):
         for name, pairs in variants.items():
             rounds[name].append(_once_us(pairs))
+    assert fa_rx.accepted == fa_rx.auth_accepted == 9 * N and not sum(fa_rx.rejected)
     base = rounds["classic E2E"]
     for name, times in rounds.items():
         ratio = statistics.median(t / b for t, b in zip(times, base, strict=True))
-        print(f"{name:28s} {statistics.median(times):7.1f} us per cycle  ({ratio:.2f}x)")
+        print(f"{name:32s} {statistics.median(times):7.1f} us per cycle  ({ratio:.2f}x)")
 
 
 if __name__ == "__main__":

@@ -66,6 +66,7 @@ class Status(IntEnum):
     NOT_SYNCED = 9  # bound stream: the sender's freshness epoch is not known yet
     RECEIVE_ERROR = 10  # the bus driver refused the frame itself (counted by the node)
     BAD_MAC = 11  # secured (CAN FD) profile: the truncated CMAC does not verify
+    UNAUTHENTICATED = 12  # secured classic: a frame whose authenticator frame never came
 
 
 @dataclass(frozen=True)

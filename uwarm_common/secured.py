@@ -80,6 +80,40 @@ def _secured_layout(codec: MessageCodec) -> tuple[int, int, int]:
 
 
 SECURED_MESSAGES = ("TORQUE_COMMAND", "ENCODER_FEEDBACK")
+# secured classic: a message without room for a MAC is authenticated by a frame of its own
+AUTHENTICATORS = {"ENCODER_FEEDBACK": "ENCODER_AUTH"}
+
+
+def authenticator_of(codec: Codec, name: str) -> MessageCodec | None:
+    """The DBC's authenticator frame of message ``name`` (secured classic), if it has one."""
+    auth = AUTHENTICATORS.get(name)
+    return codec.messages.get(auth) if auth is not None else None
+
+
+def check_authenticator(codec: MessageCodec, auth: MessageCodec) -> SecuredLayout:
+    """The authenticator frame's layout: a classic frame whose alive counter is the
+    authenticated frame's truncated freshness (same width, so the two pair by it) and which
+    ends in a MAC of at least 24 bits; sent every period the authenticated frame is."""
+    if auth.is_fd:
+        raise DbcError(f"{auth.name}: the secured classic profile's authenticator is a CAN FD "
+                       "frame")
+    if is_mac_stream(codec):
+        raise DbcError(f"{codec.name} carries a MAC itself and has an authenticator frame "
+                       f"({auth.name}): give one")
+    layout = SecuredLayout(auth)
+    if not layout.classic:
+        raise DbcError(f"{auth.name}: an authenticator carries the authenticated frame's "
+                       "truncated freshness as its alive counter (no *_Freshness signal)")
+    if auth.counter_width != codec.counter_width:
+        raise DbcError(f"{auth.name}: its alive counter ({auth.counter_width} bits) must be as "
+                       f"wide as {codec.name}'s ({codec.counter_width}): they pair by it")
+    if auth.cycle_time_ms != codec.cycle_time_ms:
+        raise DbcError(f"{auth.name}: GenMsgCycleTime {auth.cycle_time_ms} ms, but it "
+                       f"authenticates {codec.name} every {codec.cycle_time_ms} ms")
+    if auth.frame_id <= codec.frame_id:
+        raise DbcError(f"{auth.name}: ID {auth.frame_id:#x} would win arbitration over "
+                       f"{codec.name} ({codec.frame_id:#x}), the frame it follows")
+    return layout
 FD_DBC_PATH = data_path("uwarm_fd_secoc.dbc")  # package data; in the repo a symlink
 CLASSIC_DBC_PATH = data_path("uwarm_classic_secoc.dbc")
 FRAME_KEY_ENV = "UWARM_FD_KEY_FILE"
@@ -97,7 +131,8 @@ def check_secured_profile(codec: Codec) -> None:
 def check_secured_classic_profile(codec: Codec) -> None:
     """The secured classic DBC: TORQUE_COMMAND is a classic frame whose alive counter is the
     truncated freshness, ending in a MAC of at least 24 bits (SecOC profile 1), and bound to
-    the epoch CtrlChallenge_TorqueEpoch publishes (the freshness bits above the counter)."""
+    the epoch CtrlChallenge_TorqueEpoch publishes (the freshness bits above the counter);
+    ENCODER_FEEDBACK is authenticated by its authenticator frame (``check_authenticator``)."""
     m = codec["TORQUE_COMMAND"]
     if m.is_fd:
         raise DbcError(f"{codec.path}: the secured classic profile's TORQUE_COMMAND is a CAN FD "
@@ -111,6 +146,17 @@ def check_secured_classic_profile(codec: Codec) -> None:
     for name in SECURED_MESSAGES:
         if codec[name].is_fd:
             raise DbcError(f"{codec.path}: {name} is a CAN FD frame in the classic profile")
+    feedback = codec["ENCODER_FEEDBACK"]
+    auth = authenticator_of(codec, "ENCODER_FEEDBACK")
+    if auth is None and not is_mac_stream(feedback):
+        raise DbcError(f"{codec.path}: ENCODER_FEEDBACK is not authenticated: the secured "
+                       f"classic profile needs its authenticator frame "
+                       f"{AUTHENTICATORS['ENCODER_FEEDBACK']}")
+    if auth is not None:
+        try:
+            check_authenticator(feedback, auth)
+        except DbcError as exc:
+            raise DbcError(f"{codec.path}: {exc}") from None
 
 
 def node_clock_us() -> int:
@@ -192,14 +238,17 @@ def cyclic_receiver(codec: Codec, name: str, max_delta: int, key: bytes | None,
                     sync_gap_ns: int | None = None
                     ) -> Receiver | SecuredReceiver | ClassicSecuredReceiver:
     """A node's receiver of the peer's 1 kHz stream: freshness-bound classic (no key, or a
-    message without a MAC in the secured classic DBC), secured CAN FD with the nodes' clock
-    freshness, or secured classic (truncated freshness, synced on the epoch)."""
+    message neither MAC'd nor with an authenticator frame), secured CAN FD with the nodes'
+    clock freshness, or secured classic (truncated freshness, synced on the epoch; the MAC
+    in the frame or in its authenticator frame)."""
     m = codec[name]
-    if key is None or not is_mac_stream(m):
+    auth = authenticator_of(codec, name) if not m.is_fd else None
+    if key is None or not (is_mac_stream(m) or auth is not None):
         return bound_receiver(codec, name, max_delta, sync_gap_ns=sync_gap_ns)
     if not m.is_fd:
         return ClassicSecuredReceiver(m, key, epoch_bits(codec, name), max_delta,
-                                      clock_ms=node_clock_ms, sync_gap_ns=sync_gap_ns)
+                                      clock_ms=node_clock_ms, sync_gap_ns=sync_gap_ns,
+                                      authenticator=auth)
     return SecuredReceiver(m, key, max_delta, clock_us=node_clock_us)
 
 
@@ -208,10 +257,12 @@ def cyclic_transmitter(codec: Codec, name: str, key: bytes | None
     """The matching sender of a node's own 1 kHz stream (``key``: secured where the DBC gives
     the message a MAC)."""
     m = codec[name]
-    if key is None or not is_mac_stream(m):
+    auth = authenticator_of(codec, name) if not m.is_fd else None
+    if key is None or not (is_mac_stream(m) or auth is not None):
         return bound_transmitter(codec, name)
     if not m.is_fd:
-        return ClassicSecuredTransmitter(m, key, epoch_bits(codec, name), clock_ms=node_clock_ms)
+        return ClassicSecuredTransmitter(m, key, epoch_bits(codec, name), clock_ms=node_clock_ms,
+                                         authenticator=auth)
     return SecuredTransmitter(m, key, clock_us=node_clock_us)
 
 
@@ -226,10 +277,12 @@ class _Mac:
         self._high_mask = (1 << (8 * high_bytes)) - 1
         self.high_bytes, self.mac_bytes = high_bytes, mac_bytes
 
-    def tag(self, high: int, authenticated: bytes | bytearray | memoryview) -> bytes:
+    def tag(self, high: int, authenticated: bytes | bytearray | memoryview,
+            more: bytes | bytearray | memoryview = b"") -> bytes:
+        """``more``: bytes after ``authenticated`` (an authenticator frame's own bytes)."""
         c = self._base.copy()
         c.update((high & self._high_mask).to_bytes(self.high_bytes, "little")
-                 + bytes(authenticated))
+                 + bytes(authenticated) + bytes(more))
         return c.finalize()[:self.mac_bytes]
 
 
@@ -349,14 +402,22 @@ class ClassicSecuredTransmitter(Transmitter):
     and bound into the CRC) whose frames also end in a truncated CMAC over the whole 64-bit
     freshness value.  The value starts at the sender's clock in milliseconds (``clock_ms``)
     and counts frames, so it never wraps and a new session's values lie above an old one's
-    (for a real-time sender, which sends at most one frame per ms)."""
+    (for a real-time sender, which sends at most one frame per ms).
+
+    ``authenticator`` (a frame without room for a MAC, ENCODER_FEEDBACK): the MAC goes into
+    that frame instead, built by each ``pack`` into ``auth_buffer``, to be sent right after
+    the frame; it carries the frame's truncated freshness and a MAC over the frame's bytes
+    1.. and its own bytes before the MAC."""
 
     def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int,
-                 freshness: int | None = None, clock_ms: Callable[[], int] | None = None
-                 ) -> None:
-        layout = SecuredLayout(codec)
-        if not layout.classic:
-            raise DbcError(f"{codec.name}: not a secured classic frame")
+                 freshness: int | None = None, clock_ms: Callable[[], int] | None = None,
+                 authenticator: MessageCodec | None = None) -> None:
+        if authenticator is None:
+            layout = SecuredLayout(codec)
+            if not layout.classic:
+                raise DbcError(f"{codec.name}: not a secured classic frame")
+        else:
+            layout = check_authenticator(codec, authenticator)
         if freshness is None:
             freshness = clock_ms() if clock_ms is not None else \
                 int.from_bytes(os.urandom(4), "little")
@@ -365,6 +426,11 @@ class ClassicSecuredTransmitter(Transmitter):
         self.full = freshness  # the next frame's 64-bit freshness value
         self._epoch_mask = (1 << epoch_bits) - 1
         self._mac = _Mac(key, codec.data_id, CLASSIC_HIGH_BYTES, layout.mac_bytes)
+        self.authenticator = authenticator
+        if authenticator is not None:
+            self.auth_values: list[float] = [0.0] * len(authenticator.signals)
+            self.auth_buffer = bytearray(authenticator.length)
+            self._auth_seed = authenticator.crc_seed(None)  # the MAC covers the freshness
 
     @property
     def epoch(self) -> int:
@@ -378,15 +444,34 @@ class ClassicSecuredTransmitter(Transmitter):
         if epoch != self._epoch:
             self._epoch, self._seed = epoch, codec.crc_seed(epoch)
         v[codec.counter_index] = full & (codec.counter_modulus - 1)
-        v[self.i_mac] = 0
-        codec.encode(v, self.buffer, self._seed)  # lays the frame out; again with the MAC
-        tag = self._mac.tag(full >> codec.counter_width,
-                            memoryview(self.buffer)[1:self.mac_at])
-        v[self.i_mac] = int.from_bytes(tag, "little")
-        codec.encode(v, self.buffer, self._seed)
+        if self.authenticator is None:
+            v[self.i_mac] = 0
+            codec.encode(v, self.buffer, self._seed)  # lays the frame out; again with the MAC
+            tag = self._mac.tag(full >> codec.counter_width,
+                                memoryview(self.buffer)[1:self.mac_at])
+            v[self.i_mac] = int.from_bytes(tag, "little")
+            codec.encode(v, self.buffer, self._seed)
+        else:
+            codec.encode(v, self.buffer, self._seed)
+            self._pack_authenticator(full)
         self.counter = (self.full & (codec.counter_modulus - 1))
         self.freshness = self.full & self._fv_mask
         return self.buffer
+
+    def _pack_authenticator(self, full: int) -> None:
+        auth, av = self.authenticator, self.auth_values
+        assert auth is not None
+        av[auth.counter_index] = full & (auth.counter_modulus - 1)
+        av[self.i_mac] = 0
+        auth.encode(av, self.auth_buffer, self._auth_seed)  # laid out; again with the MAC
+        tag = self._mac.tag(full >> self.codec.counter_width, memoryview(self.buffer)[1:],
+                            memoryview(self.auth_buffer)[1:self.mac_at])
+        av[self.i_mac] = int.from_bytes(tag, "little")
+        auth.encode(av, self.auth_buffer, self._auth_seed)
+
+
+HELD_FRAMES = 4  # feedback frames waiting for their authenticator (a forged one cannot
+# push the real one out at once; each authenticator costs at most this many MAC checks)
 
 
 class ClassicSecuredReceiver(Receiver):
@@ -398,14 +483,28 @@ class ClassicSecuredReceiver(Receiver):
     at its own clock; within +-2^19 frames, 8.7 min).  Unlike the unkeyed bound stream it never
     drops its anchor after refused frames: a run of forged frames cannot make it re-sync on a
     forged epoch.  A real-time receiver (``sync_gap_ns`` not 0) also refuses a value more than
-    ``ahead_ms`` ahead of its clock (a lockstep recording that ran ahead of time)."""
+    ``ahead_ms`` ahead of its clock (a lockstep recording that ran ahead of time).
+
+    ``authenticator`` (the MAC is in a frame of its own, sent right after the frame): the
+    frame is given to ``hold`` and waits; ``authenticate`` with its authenticator frame pairs
+    the two by the truncated freshness and judges the pair as one frame, as above (OK: the
+    sample is in ``values``, its arrival in ``sample_ns``).  A held frame is refused
+    UNAUTHENTICATED, never used, when its authenticator has not come within
+    ``pair_window_ns`` of it (1.5 periods; real time only), when a frame that came after it
+    is authenticated first, when the hold is full, or at the end (``expire(None)``); an
+    authenticator that does not verify is refused BAD_MAC and its frame waits for its own.
+    ``rejected``/``accepted`` count the frames, ``auth_rejected``/``auth_accepted`` the
+    authenticator frames."""
 
     def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int, max_delta: int = 3,
                  clock_ms: Callable[[], int] | None = None, sync_gap_ns: int | None = None,
-                 ahead_ms: int = 1000) -> None:
-        layout = SecuredLayout(codec)
-        if not layout.classic:
-            raise DbcError(f"{codec.name}: not a secured classic frame")
+                 ahead_ms: int = 1000, authenticator: MessageCodec | None = None) -> None:
+        if authenticator is None:
+            layout = SecuredLayout(codec)
+            if not layout.classic:
+                raise DbcError(f"{codec.name}: not a secured classic frame")
+        else:
+            layout = check_authenticator(codec, authenticator)
         super().__init__(codec, max_delta, bound=True, epoch_bits=epoch_bits,
                          sync_gap_ns=sync_gap_ns, resync_after_failures=1 << 62)
         self.mac_at, self.mac_bytes = layout.mac_at, layout.mac_bytes
@@ -415,6 +514,20 @@ class ClassicSecuredReceiver(Receiver):
         self._fv_bits = codec.counter_width + epoch_bits
         self.full = -1  # the last accepted 64-bit freshness value
         self._candidate = -1  # the full value of the last candidate that verified
+        self.authenticator = authenticator
+        self.auth_accepted = 0
+        self.auth_rejected = [0] * len(Status)
+        self.sample_ns = 0  # arrival of the frame of the last authenticated pair
+        # real time: an authenticator comes within 1.5 periods of its frame; lockstep has no
+        # time (a loaded host may pause the sender between the two): 0, no time limit
+        self.pair_window_ns = 0 if sync_gap_ns == 0 else \
+            3 * (codec.cycle_time_ms or 1) * 1_000_000 // 2
+        self._held = [bytearray(codec.length) for _ in range(HELD_FRAMES)]
+        self._held_ns = [0] * HELD_FRAMES
+        self._held_used = [False] * HELD_FRAMES
+        self._auth: bytes | bytearray = b""  # the authenticator being paired
+        self._auth_scratch: list[float] = [0.0] * len(authenticator.signals) \
+            if authenticator is not None else []
 
     def _decode_at(self, data: bytes | bytearray, freshness: int) -> int:
         status = super()._decode_at(data, freshness)  # length, the epoch-bound CRC, ranges
@@ -434,9 +547,15 @@ class ClassicSecuredReceiver(Receiver):
         if self.ahead_ms is not None and self.clock_ms is not None \
                 and full > self.clock_ms() + self.ahead_ms:
             return Status.REPLAYED  # ahead of time: recorded from a lockstep run
-        tag = self._mac.tag(full >> self.codec.counter_width,
-                            memoryview(data)[1:self.mac_at])
-        if tag != bytes(data[self.mac_at:self.mac_at + self.mac_bytes]):
+        high = full >> self.codec.counter_width
+        if self.authenticator is None:
+            tag = self._mac.tag(high, memoryview(data)[1:self.mac_at])
+            wire = data[self.mac_at:self.mac_at + self.mac_bytes]
+        else:
+            auth = self._auth
+            tag = self._mac.tag(high, memoryview(data)[1:], memoryview(auth)[1:self.mac_at])
+            wire = auth[self.mac_at:self.mac_at + self.mac_bytes]
+        if tag != bytes(wire):
             return Status.BAD_MAC
         self._candidate = full
         return Status.OK
@@ -446,3 +565,78 @@ class ClassicSecuredReceiver(Receiver):
         if status == Status.OK:
             self.full = self._candidate
         return status
+
+    # ------------------------------------------------------------ authenticator frames
+    def hold(self, data: bytes | bytearray, now_ns: int) -> bool:
+        """A frame that waits for its authenticator (``now_ns``: its arrival).  False: refused
+        at once (wrong length, counted BAD_DLC).  A full hold refuses its oldest frame."""
+        self.expire(now_ns)
+        if len(data) != self.codec.length:
+            self.rejected[Status.BAD_DLC] += 1
+            return False
+        used, held_ns = self._held_used, self._held_ns
+        slot = used.index(False) if False in used else held_ns.index(min(held_ns))
+        if used[slot]:
+            self.rejected[Status.UNAUTHENTICATED] += 1  # pushed out before its authenticator
+        self._held[slot][:] = data
+        held_ns[slot], used[slot] = now_ns, True
+        return True
+
+    @property
+    def held(self) -> int:
+        """Frames waiting for their authenticator (neither accepted nor refused yet)."""
+        return sum(self._held_used)
+
+    def expire(self, now_ns: int | None) -> int:
+        """Refuse (UNAUTHENTICATED) the held frames whose authenticator is overdue at
+        ``now_ns`` (None: all of them, at the end of a run); returns how many."""
+        n = 0
+        window = self.pair_window_ns
+        if now_ns is not None and not window:
+            return 0
+        for i, used in enumerate(self._held_used):
+            if used and (now_ns is None or now_ns - self._held_ns[i] > window):
+                self._held_used[i] = False
+                n += 1
+        self.rejected[Status.UNAUTHENTICATED] += n
+        return n
+
+    def authenticate(self, auth: bytes | bytearray, now_ns: int) -> Status:
+        """One authenticator frame (``now_ns``: its arrival): paired with the held frames of
+        its truncated freshness, newest first; the first pair that verifies is accepted.
+        Returns the verdict for the authenticator (OK: the sample is in ``values``)."""
+        a = self.authenticator
+        if a is None:
+            raise TypeError(f"{self.codec.name}: its MAC is in the frame, no authenticator")
+        self.expire(now_ns)
+        status: int = a.decode(auth, self._auth_scratch)  # its own E2E: length, CRC, ranges
+        if status != Status.OK:
+            self.auth_rejected[status] += 1
+            return Status(status)
+        counter = int(self._auth_scratch[a.counter_index])
+        status = Status.STALE if counter == self.last_counter else Status.UNAUTHENTICATED
+        self._auth = auth
+        order = sorted((i for i, u in enumerate(self._held_used) if u),
+                       key=self._held_ns.__getitem__, reverse=True)
+        for i in order:
+            frame = self._held[i]
+            if self.codec.wire_counter(frame) != counter:
+                continue
+            verdict = self.accept(frame, self._held_ns[i])
+            if verdict == Status.BAD_MAC:
+                # the authenticator's fault, not the frame's: it waits for its own
+                self.rejected[Status.BAD_MAC] -= 1
+                status = Status.BAD_MAC
+                continue
+            self._held_used[i] = False  # judged: accepted, or refused with its reason
+            status = verdict
+            if verdict == Status.OK:
+                self.sample_ns = sample = self._held_ns[i]
+                self.auth_accepted += 1
+                for j, used in enumerate(self._held_used):  # overtaken: never authenticated
+                    if used and self._held_ns[j] <= sample:
+                        self._held_used[j] = False
+                        self.rejected[Status.UNAUTHENTICATED] += 1
+                return Status.OK
+        self.auth_rejected[status] += 1
+        return Status(status)

@@ -97,6 +97,7 @@ def secured_classic_notes(dbc: str | None) -> list[str]:
     from uwarm_common.secured import (
         SECURED_MESSAGES,
         SecuredLayout,
+        authenticator_of,
         is_mac_stream,
         is_secured_classic,
     )
@@ -113,9 +114,20 @@ def secured_classic_notes(dbc: str | None) -> list[str]:
                          f"alive counter, MAC = the first {8 * layout.mac_bytes} bits of "
                          "AES-128-CMAC over the 64-bit freshness value; same frame count and "
                          "bus load as the classic profile)")
-        else:
+            continue
+        auth = authenticator_of(codec, name)
+        if auth is None:
             lines.append(f"(secured classic {name}: not authenticated, freshness-bound E2E "
                          "only: its 64 bits hold no MAC at the encoder's resolution)")
+            continue
+        layout = SecuredLayout(auth)
+        bits = frame_bits_worst_case(auth.length)
+        lines.append(f"(secured classic {name}: authenticated by {auth.name}, sent right after "
+                     f"it: its {m.counter_width}-bit truncated freshness + the first "
+                     f"{8 * layout.mac_bytes} bits of AES-128-CMAC over the 64-bit freshness "
+                     f"value and {name}'s bytes; its 64 bits hold no MAC at the encoder's "
+                     f"resolution, so one more {auth.length}-byte frame ({bits} bits worst "
+                     f"case) per period)")
     return lines
 
 

@@ -367,8 +367,14 @@ def test_secured_classic_pair_in_lockstep_completes_with_every_frame_accepted(
     plant = json.loads((out / "plant_summary.json").read_text())
     assert plant["secured_cyclic_frames"] and sum(plant["rejected"].values()) == 0
     assert plant["torque_frames_accepted"] >= 2000
+    # every feedback sample the controller stepped on came with its verified ENCODER_AUTH
+    ctrl = json.loads((out / "controller_summary.json").read_text())["frames"]
+    assert ctrl["encoder_accepted"] == ctrl["encoder_auth_accepted"] >= 2000
+    assert plant["encoder_auth_sent"] >= ctrl["encoder_auth_accepted"]
+    assert sum(ctrl["rejected"].values()) == 0 and ctrl["encoder_unauthenticated"] == 0
     log = (out / "bus.log").read_text()
     assert re.search(r" 100#[0-9A-F]{16} ", log)  # classic frames, 8 bytes
+    assert re.search(r" 102#[0-9A-F]{12} ", log)  # ENCODER_AUTH, 6 bytes
 
 
 def test_secured_classic_spoofer_without_the_key_cannot_feed_the_watchdog(isolated) -> None:

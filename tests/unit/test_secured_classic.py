@@ -216,8 +216,11 @@ def test_nodes_get_the_secured_classic_stream_only_where_the_dbc_has_a_mac() -> 
     assert isinstance(tx, ClassicSecuredTransmitter) and isinstance(rx, ClassicSecuredReceiver)
     fb_tx = cyclic_transmitter(CODEC, "ENCODER_FEEDBACK", KEY)
     fb_rx = cyclic_receiver(CODEC, "ENCODER_FEEDBACK", 3, KEY)
-    assert type(fb_tx).__name__ == "Transmitter" and fb_tx.bound
-    assert type(fb_rx).__name__ == "Receiver" and fb_rx.bound
+    # no MAC in the feedback frame: its authenticator frame carries it
+    assert isinstance(fb_tx, ClassicSecuredTransmitter) and fb_tx.authenticator is not None
+    assert isinstance(fb_rx, ClassicSecuredReceiver) and fb_rx.authenticator is not None
+    plain = load_codec()  # the classic profile: no authenticator frame, bound E2E
+    assert type(cyclic_transmitter(plain, "ENCODER_FEEDBACK", None)).__name__ == "Transmitter"
 
 
 def test_a_forger_interleaved_with_the_genuine_stream_is_a_second_talker() -> None:
@@ -272,8 +275,11 @@ def test_busload_secured_classic_prints_the_bit_budget(capsys: pytest.CaptureFix
     # 8 + 4 counter (the truncated freshness) + 24 MAC; 4 echo + 2 x 11 + 1 enable; 1 free
     assert "TORQUE_COMMAND              64      36      27     1       4" in out
     assert "TORQUE_COMMAND          0x100   8    1ms   135" in out  # classic: 8 bytes, 135 b
-    assert "  1000 kbit       27.0%" in out  # the same load as the classic profile
-    assert "secured classic ENCODER_FEEDBACK: not authenticated" in out
+    # + ENCODER_AUTH, 6 bytes (115 bits) a period: 27.0 % -> 38.5 % of the 1 kHz loop
+    assert "ENCODER_AUTH            0x102   6    1ms   115" in out
+    assert "  1000 kbit       38.5%       49.3%" in out  # all cyclic: still within half load
+    assert "ENCODER_AUTH                48      44       0     4       4" in out
+    assert "secured classic ENCODER_FEEDBACK: authenticated by ENCODER_AUTH" in out
 
 
 def _args(**kw: object) -> argparse.Namespace:

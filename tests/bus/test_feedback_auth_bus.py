@@ -1,0 +1,39 @@
+"""Secured classic, two real processes on the isolated bus: forged encoder samples."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+PY = sys.executable
+
+
+def test_forged_feedback_never_reaches_a_live_secured_classic_controller(isolated) -> None:
+    """A spoofer without the key sends, every millisecond for 1 s, a forged ENCODER_FEEDBACK
+    that continues the stream (valid epoch-bound CRC) with an ENCODER_AUTH made with another
+    key, and a replayed genuine pair: the controller steps on none of them."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_feedback_spoof.py"))],
+                 timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    c, sent = out["controller"], out["sent"]
+    print(f"\nfeedback spoof: sent {sent}, controller {c}, fault {out['controller_fault']}, "
+          f"states {out['states_while_spoofing']}, trace q1 {out['trace_q1_range']}")
+    assert sent["forged_pairs"] == sent["replayed_pairs"] == 1000
+    assert "ACTIVE" in out["states_while_spoofing"]  # spoofed while the loop ran
+    # 0 forged samples used: none in the trace, and every sample used came with a verified
+    # authenticator of the plant's (never more than the plant sent)
+    assert out["samples_at_forged_angle"] == 0 and out["trace_cycles"] > 200
+    assert c["encoder_accepted"] == c["encoder_auth_accepted"] <= out["plant_auth_sent"]
+    # every spoofed frame is counted refused: each forged or replayed feedback frame under
+    # UNAUTHENTICATED (or its stream verdict), each authenticator under BAD_MAC (or its pair's)
+    spoofed = 2 * (sent["forged_pairs"] + sent["replayed_pairs"])
+    assert out["ctrl_rejected_during"] >= spoofed
+    assert sum(c["rejected"].values()) >= spoofed
+    assert c["encoder_auth_rejected"] >= sent["forged_pairs"] + sent["replayed_pairs"]
+    # forged frames that arrive as the stream's next value (valid CRC, fresh) reach the MAC
+    # check and fail it (385..1042 BAD_MAC in 8 runs, replayed authenticators included);
+    # the rest arrive already overtaken by the genuine frame (STALE, REPLAYED, or BAD_CRC
+    # across an epoch boundary)
+    assert c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 10
