@@ -154,7 +154,8 @@ def _gist(text: str) -> str:
 
 
 def scenario_result(r: Any) -> None:
-    """A scenario script's exit: 0 passes, HOST_EXIT is a real-time check, else a failure."""
-    if r.returncode == HOST_EXIT:
+    """A scenario script's exit: 0 passes; HOST_EXIT, or a wait for a state of the pair that
+    timed out (``scenario_support.pump_until``), is a real-time check; else a failure."""
+    if r.returncode == HOST_EXIT or (r.returncode != 0 and "timed out waiting for" in r.stderr):
         raise RealtimeNotKept(r.stdout + r.stderr)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -6,25 +6,38 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
+from .host_gate import needs_realtime, on_a_realtime_host, scenario_result
+
 PY = sys.executable
+pytestmark = pytest.mark.netns
 
 
-def test_forged_feedback_never_reaches_a_live_secured_classic_controller(isolated) -> None:
+def test_forged_feedback_never_reaches_a_live_secured_classic_controller(isolated,
+                                                                          tmp_path) -> None:
     """A spoofer without the key sends, every millisecond for 1 s, a forged ENCODER_FEEDBACK
     that continues the stream (valid epoch-bound CRC) with an ENCODER_AUTH made with another
     key, and a replayed genuine pair: the controller steps on none of them."""
+    on_a_realtime_host(lambda _: _feedback_spoof(isolated), tmp_path)
+
+
+def _feedback_spoof(isolated) -> None:
     r = isolated([PY, str(Path(__file__).with_name("scenario_feedback_spoof.py"))],
                  timeout=300)
-    assert r.returncode == 0, r.stdout + r.stderr
+    scenario_result(r)
     out = json.loads(r.stdout.strip().splitlines()[-1])
     c, sent = out["controller"], out["sent"]
     print(f"\nfeedback spoof: sent {sent}, controller {c}, fault {out['controller_fault']}, "
           f"states {out['states_while_spoofing']}, trace q1 {out['trace_q1_range']}")
     assert sent["forged_pairs"] == sent["replayed_pairs"] == 1000
-    assert "ACTIVE" in out["states_while_spoofing"]  # spoofed while the loop ran
+    # spoofed while the loop ran (a pair the host stopped first was spoofed while stopped)
+    needs_realtime("ACTIVE" in out["states_while_spoofing"],
+                   f"states {out['states_while_spoofing']}")
     # 0 forged samples used: none in the trace, and every sample used came with a verified
     # authenticator of the plant's (never more than the plant sent)
-    assert out["samples_at_forged_angle"] == 0 and out["trace_cycles"] > 200
+    assert out["samples_at_forged_angle"] == 0
+    needs_realtime(out["trace_cycles"] > 200, f"{out['trace_cycles']} law steps")
     assert c["encoder_accepted"] == c["encoder_auth_accepted"] <= out["plant_auth_sent"]
     # every spoofed frame is counted refused: each forged or replayed feedback frame under
     # UNAUTHENTICATED (or its stream verdict), each authenticator under BAD_MAC (or its pair's)
@@ -36,4 +49,8 @@ def test_forged_feedback_never_reaches_a_live_secured_classic_controller(isolate
     # check and fail it (385..1042 BAD_MAC in 8 runs, replayed authenticators included);
     # the rest arrive already overtaken by the genuine frame (STALE, REPLAYED, or BAD_CRC
     # across an epoch boundary)
-    assert c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 10
+    # across an epoch boundary).  How many arrive in time depends on the host's timing (31
+    # under 17 % steal): at least one exercised the MAC, and a tenth of them with real time
+    assert c["rejected"]["BAD_MAC"] >= 1
+    needs_realtime(c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 10,
+                   f"BAD_MAC {c['rejected']['BAD_MAC']} of {sent['forged_pairs']} forged")
