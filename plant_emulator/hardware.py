@@ -224,19 +224,9 @@ class PlantHardware:
                 self.conflict = True  # the controller saw a second talker: so do we
             return KNOWN
         if fid == self.feedback_id:
-            if self.own_feedback.seen(msg.data):  # not ours: a second talker on our ID
-                self.foreign += 1
-                self.conflict = True
-                return REJECTED
-            self.own_echo += 1
-            return KNOWN
+            return self._own_stream(self.own_feedback, msg.data)
         if fid == self.feedback_auth_id:
-            if self.own_auth.seen(msg.data):  # not ours: a second talker on our ID
-                self.foreign += 1
-                self.conflict = True
-                return REJECTED
-            self.own_echo += 1
-            return KNOWN
+            return self._own_stream(self.own_auth, msg.data)
         if fid in self.own_status_ids:
             if self.own_status.seen(msg.data):
                 self.not_ours += 1
@@ -248,6 +238,15 @@ class PlantHardware:
             return KNOWN if other.accept(msg.data) == Status.OK else REJECTED
         self.unknown_id += 1
         return REJECTED
+
+    def _own_stream(self, own: OwnIdWatch, data: bytes | bytearray) -> int:
+        """A frame on one of our own cyclic IDs: our echo, or a second talker on it."""
+        if own.seen(data):  # not ours
+            self.foreign += 1
+            self.conflict = True
+            return REJECTED
+        self.own_echo += 1
+        return KNOWN
 
     def _sync_torque(self, epoch: int, arrival: int) -> None:
         """The controller's published epoch: syncs an unsynced stream; within the run, an

@@ -119,6 +119,17 @@ CLASSIC_DBC_PATH = data_path("uwarm_classic_secoc.dbc")
 FRAME_KEY_ENV = "UWARM_FD_KEY_FILE"
 
 
+def classic_layout(codec: MessageCodec, authenticator: MessageCodec | None) -> SecuredLayout:
+    """Where a secured classic frame's freshness and MAC are: in the frame itself, or (with
+    ``authenticator``) in its authenticator frame."""
+    if authenticator is not None:
+        return check_authenticator(codec, authenticator)
+    layout = SecuredLayout(codec)
+    if not layout.classic:
+        raise DbcError(f"{codec.name}: not a secured classic frame")
+    return layout
+
+
 def check_secured_profile(codec: Codec) -> None:
     """The secured DBC's 1 kHz messages are CAN FD frames with freshness + MAC at the end."""
     for name in SECURED_MESSAGES:
@@ -412,12 +423,7 @@ class ClassicSecuredTransmitter(Transmitter):
     def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int,
                  freshness: int | None = None, clock_ms: Callable[[], int] | None = None,
                  authenticator: MessageCodec | None = None) -> None:
-        if authenticator is None:
-            layout = SecuredLayout(codec)
-            if not layout.classic:
-                raise DbcError(f"{codec.name}: not a secured classic frame")
-        else:
-            layout = check_authenticator(codec, authenticator)
+        layout = classic_layout(codec, authenticator)
         if freshness is None:
             freshness = clock_ms() if clock_ms is not None else \
                 int.from_bytes(os.urandom(4), "little")
@@ -499,12 +505,7 @@ class ClassicSecuredReceiver(Receiver):
     def __init__(self, codec: MessageCodec, key: bytes, epoch_bits: int, max_delta: int = 3,
                  clock_ms: Callable[[], int] | None = None, sync_gap_ns: int | None = None,
                  ahead_ms: int = 1000, authenticator: MessageCodec | None = None) -> None:
-        if authenticator is None:
-            layout = SecuredLayout(codec)
-            if not layout.classic:
-                raise DbcError(f"{codec.name}: not a secured classic frame")
-        else:
-            layout = check_authenticator(codec, authenticator)
+        layout = classic_layout(codec, authenticator)
         super().__init__(codec, max_delta, bound=True, epoch_bits=epoch_bits,
                          sync_gap_ns=sync_gap_ns, resync_after_failures=1 << 62)
         self.mac_at, self.mac_bytes = layout.mac_at, layout.mac_bytes
