@@ -145,12 +145,12 @@ def on_a_realtime_host(attempt: Callable[[Path], None], folder: Path,
 
 def _gist(text: str) -> str:
     """The line that says why: a run's NOT OK line, a scenario's "needs real time", else
-    the first line."""
+    the last line (a live status line, a timed-out wait)."""
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
     for ln in lines:
         if ln.startswith(("NOT OK:", "needs real time:")):
             return ln[:300]
-    return lines[0][:300] if lines else ""
+    return lines[-1][:300] if lines else ""
 
 
 def scenario_result(r: Any) -> None:

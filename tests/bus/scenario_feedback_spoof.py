@@ -31,7 +31,7 @@ from uwarm_common.timing import now_ns
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_fd_spoof import Watch, node, node_log  # noqa: E402
-from scenario_support import stop_processes  # noqa: E402
+from scenario_support import host_exit, stop_processes  # noqa: E402
 
 ROUNDS = 1000  # 1 s of spoofing at 1 kHz
 FORGED_COUNTS = -6_000_000  # joint 1 at -36 rad: no genuine sample comes near it
@@ -111,7 +111,9 @@ def main() -> None:
     plant = node("plant_emulator.cli", key_file, "--run-dir", str(work / "p"), fd=False)
     out: dict[str, Any] = {}
     try:
-        w.until(lambda: w.monitor.state == "ACTIVE", "ACTIVE")
+        w.until(lambda: w.monitor.state in ("ACTIVE", "FAULT"), "ACTIVE")
+        if w.monitor.state == "FAULT":  # enable-on-start does not try again
+            host_exit("the controller faulted before it was ACTIVE (its summary says why)")
         w.until(lambda: w.torque_frames >= ACTIVE_FRAMES and len(w.pairs) >= 100,
                 "torque frames while ACTIVE and genuine feedback pairs")
         w.until(lambda: w.ctrl_rejected >= 0, "the controller's rejected count")

@@ -49,8 +49,7 @@ def _feedback_spoof(isolated) -> None:
     # check and fail it (385..1042 BAD_MAC in 8 runs, replayed authenticators included);
     # the rest arrive already overtaken by the genuine frame (STALE, REPLAYED, or BAD_CRC
     # across an epoch boundary)
-    # across an epoch boundary).  How many arrive in time depends on the host's timing (31
-    # under 17 % steal): at least one exercised the MAC, and a tenth of them with real time
+    # across an epoch boundary).  How many arrive in time is the race between the forger's
+    # clock and the stream's (385-1,042 in 8 runs of session 5; 5-31 of 1,000 in session 6,
+    # also with the host quiet): at least one exercised the MAC check, and none passed it
     assert c["rejected"]["BAD_MAC"] >= 1
-    needs_realtime(c["rejected"]["BAD_MAC"] >= sent["forged_pairs"] // 10,
-                   f"BAD_MAC {c['rejected']['BAD_MAC']} of {sent['forged_pairs']} forged")

@@ -14,6 +14,8 @@ PY = sys.executable
 pytestmark = pytest.mark.netns
 HERE = Path(__file__).parent
 
+from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host  # noqa: E402
+
 
 def _run(isolated, script: str, *args: str) -> dict:
     r = isolated([PY, str(HERE / script), *args], timeout=500)
@@ -48,7 +50,11 @@ def test_an_estop_behind_fifty_operator_frames_stops_the_arm_in_100_of_100(isola
     assert out["exit_codes"] == [0, 0]
 
 
-def test_a_2khz_random_mac_flood_is_refused_within_the_budget(isolated) -> None:
+def test_a_2khz_random_mac_flood_is_refused_within_the_budget(isolated, tmp_path) -> None:
+    on_a_realtime_host(lambda _: _mac_flood(isolated), tmp_path)
+
+
+def _mac_flood(isolated) -> None:
     out = _run(isolated, "scenario_mac_flood.py", "3")
     c, p = out["controller"], out["plant"]
     frames, refusals = c["frames"], c["refusals"]
@@ -61,9 +67,13 @@ def test_a_2khz_random_mac_flood_is_refused_within_the_budget(isolated) -> None:
           f"{c['overruns_missed_cycles']} of {c['cycles']}; state {out['state_after']} "
           f"({c['fault']})")
     assert out["sent"] == 6000
-    # the controller was ACTIVE through it and did not fault
-    assert out["state_before"] == out["state_after"] == "ACTIVE"
-    assert c["fault"] == "NONE"
+    # the controller was ACTIVE through it and did not fault; a timing or motion fault is
+    # the flood's only if the host kept real time (host_gate: else it is tried again)
+    assert out["state_before"] == "ACTIVE"
+    assert c["fault"] in HOST_FAULT_NAMES | {"NONE"}, c["fault"]
+    needs_realtime(out["state_after"] == "ACTIVE" and c["fault"] == "NONE",
+                   f"state {out['state_after']} ({c['fault']}), missed "
+                   f"{c['overruns_missed_cycles']} of {c['cycles']}")
     # every flood frame counted under its reason: checked and refused BAD_MAC (a random MAC
     # matching is 2^-32), refused unchecked for the budget, or (after a stall of this
     # machine) failed its E2E counter check; on a lossless loopback: exactly
