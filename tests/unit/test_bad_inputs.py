@@ -6,9 +6,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from tests.cli_forks import CliForks
 
 PY = sys.executable
 HIL = [PY, "-m", "uwarm_hil.cli"]
@@ -156,21 +159,51 @@ CASES = [
 ]
 
 
-def run_case(argv: list[str], files: dict[str, str]) -> subprocess.CompletedProcess[str]:
+def run_case(argv: list[str], files: dict[str, str], forks: CliForks | None = None
+             ) -> subprocess.CompletedProcess[str]:
+    """``argv`` ([VAR=value...] python -m MODULE ARGS) in the inputs' folder, CAN_* unset;
+    through ``forks`` (the same process, started cheaper) when given."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
     argv = [a.format(**files) for a in argv]
     while argv and "=" in argv[0] and not argv[0].startswith("/"):
         key, value = argv.pop(0).split("=", 1)
         env[key] = value
+    if forks is not None:
+        return forks.run(argv[1:], env=env, cwd=files["dir"], timeout=60)
     return subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env,
                           cwd=files["dir"])
 
 
+@pytest.fixture(scope="module")
+def forks() -> Iterator[CliForks]:
+    """One interpreter that imported the CLIs; each case is a process forked from it."""
+    server = CliForks()
+    yield server
+    server.close()
+
+
+def test_a_forked_cli_answers_as_a_fresh_interpreter(tmp_path, forks) -> None:
+    """The fork server is only a cheaper start: the same exit status and output as
+    ``python -m`` for bad inputs, a help text, an environment variable, a SystemExit with a
+    message, and (but for the frames above the module's) an uncaught exception."""
+    files = _files(tmp_path)
+    for argv in (CASES[0][0], CASES[-1][0], HIL + ["busload", "--help"],
+                 ["HOME={home}"] + CTRL, [PY, "-m", "json.tool", "{readme}"]):
+        fresh, forked = run_case(argv, files), run_case(argv, files, forks)
+        assert (forked.returncode, forked.stdout, forked.stderr) == \
+            (fresh.returncode, fresh.stdout, fresh.stderr), argv
+    argv = [PY, "-m", "zipfile", "-l", "{dir}/none.zip"]
+    fresh, forked = run_case(argv, files), run_case(argv, files, forks)
+    assert forked.returncode == fresh.returncode == 1
+    assert forked.stderr.startswith("Traceback") and fresh.stderr.startswith("Traceback")
+    assert forked.stderr.splitlines()[-1] == fresh.stderr.splitlines()[-1]
+
+
 @pytest.mark.parametrize("argv, expected", CASES, ids=[" ".join(c[0][2:]) if "=" not in c[0][0] else
                                              " ".join([c[0][0], *c[0][3:]]) for c in CASES])
-def test_bad_input_is_one_line_and_exit_2(tmp_path, argv, expected) -> None:
+def test_bad_input_is_one_line_and_exit_2(tmp_path, forks, argv, expected) -> None:
     files = _files(tmp_path)
-    r = run_case(argv, files)
+    r = run_case(argv, files, forks)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
