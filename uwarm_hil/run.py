@@ -39,6 +39,7 @@ from uwarm_common.bus import (
     config_from_namespace,
     vcan_exists,
 )
+from uwarm_common.cia402_pdo import SYNC_ID
 from uwarm_common.cli_support import (
     CURRENT_M_S,
     DURATION,
@@ -76,6 +77,9 @@ from uwarm_hil.survivor import run_inner_launcher
 STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
 STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
 ZERO_TORQUE_WAIT_S = 3.0
+# A lockstep run is not timed (the plant steps when the controller answers; under an emulator
+# a cycle took 70 ms): it has hung only when no cycle has passed for this long.
+LOCKSTEP_STALL_S = 60.0
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 NODE_DEFAULT_LIMITS = {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}
 # The demo's limits where neither a flag nor a node config sets one.  Measured: at the
@@ -468,8 +472,13 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
     next_line = 0.0
     active_since: float | None = None
     run_end = float("inf")
+    # the frame the controller sends once a cycle: SYNC in the CiA 402 profile
+    cycle_id = SYNC_ID if args.profile == "cia402" else monitor.codec["TORQUE_COMMAND"].frame_id
+    cycles, last_cycle = 0, time.monotonic()
     while not received:
         now = time.monotonic()
+        if monitor.counts.get(cycle_id, 0) != cycles:
+            cycles, last_cycle = monitor.counts.get(cycle_id, 0), now
         for proc, name in ((ctrl, "controller"), (plant, "plant")):
             if proc.poll() is not None and not (args.lockstep and name == "plant"):
                 outcome.problems.append(f"{name} exited during the run (exit "
@@ -493,10 +502,10 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
             break
         if active_since is None:
             if state == "ACTIVE":
-                active_since = now
+                active_since = last_cycle = now
                 outcome.reached_active = True
-                run_end = now + (args.duration if not args.lockstep
-                                 else max(60.0, 10 * args.duration))
+                if not args.lockstep:
+                    run_end = now + args.duration
             elif now > startup_end:
                 outcome.problems.append(f"controller not ACTIVE within {args.startup_timeout:g}"
                                         f" s (--startup-timeout); last state {state}")
@@ -509,12 +518,12 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
             if plant.returncode != 0:
                 outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
             break
+        if args.lockstep and active_since is not None and now - last_cycle >= LOCKSTEP_STALL_S:
+            outcome.problems.append(f"lockstep run hung: no cycle for {LOCKSTEP_STALL_S:g} s "
+                                    f"({cycles} frames 0x{cycle_id:03X} so far)")
+            break
         if now >= run_end:
-            if args.lockstep:
-                outcome.problems.append(f"lockstep run not done within "
-                                        f"{max(60.0, 10 * args.duration):g} s of going ACTIVE")
-            else:
-                outcome.duration_done = True
+            outcome.duration_done = True
             break
         if not args.quiet and now >= next_line:
             line = monitor.line(now - t0)  # a live line on a terminal; every 2 s into a file
