@@ -46,10 +46,13 @@ def test_wheel_installs_and_runs_from_a_fresh_venv(tmp_path) -> None:
     assert zipfile.ZipFile(wheel).read("uwarm_common/data/uwarm.dbc") == \
         (ROOT / "dbc" / "uwarm.dbc").read_bytes()
 
+    # a venv without its own pip (ensurepip costs 3 s of CPU), installed into by this pip
+    # (`--python`: it runs in the new venv's interpreter, with the same index and cache)
     venv = tmp_path / "venv"
-    sh([sys.executable, "-m", "venv", str(venv)], tmp_path)
-    sh([str(venv / "bin" / "pip"), "install", "-q", str(wheel)], tmp_path, timeout=600)
-    installed = sh([str(venv / "bin" / "pip"), "list", "--format", "json"], tmp_path).stdout
+    sh([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path)
+    pip = [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python")]
+    sh([*pip, "install", "-q", str(wheel)], tmp_path, timeout=600)
+    installed = sh([*pip, "list", "--format", "json"], tmp_path).stdout
     have = {p["name"].lower() for p in json.loads(installed)}
     assert not have & {"matplotlib", "scipy", "scikit-fuzzy", "networkx"}  # extras only
 
