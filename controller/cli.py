@@ -23,6 +23,7 @@ from uwarm_common.cli_support import (
     add_role_arguments,
     check_limit,
     node_frame_key,
+    number,
     parser_with_bus,
     profile_dbc,
     role_overrides,
@@ -56,6 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heartbeat-ms", type=int, default=100,
                    help="cia402: heartbeat time written to the drives (100); a drive silent "
                         "for 3 times this (lockstep: 2 s at least) faults the controller")
+    p.add_argument("--boot-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
+                   default=30.0, metavar="S",
+                   help="cia402: how long to wait for both drives' first heartbeat (30 s; "
+                        "`uwarm-hil run` gives its --startup-timeout: it starts the drives "
+                        "after the controller)")
     p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
                         "+30 %%, added mass and friction -30 %%)")
@@ -116,7 +122,8 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
 
         def hardware() -> Cia402ControllerHardware:
             return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
-                                            heartbeat_timeout, key=operator_key(cfg.key_file),
+                                            heartbeat_timeout, boot_timeout_s=args.boot_timeout,
+                                            key=operator_key(cfg.key_file),
                                             stall_cap_ns=LOCKSTEP_STALL_CAP_NS
                                             if cfg.lockstep else 0)
     return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware,

@@ -222,6 +222,8 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if args.profile != "dbc":
         ctrl += ["--profile", args.profile]
         plant += ["--profile", args.profile]
+    if args.profile == "cia402":  # the drives start after the controller: within our bound
+        ctrl += ["--boot-timeout", str(args.startup_timeout)]
     if args.fd_key_file:
         ctrl += ["--fd-key-file", args.fd_key_file]
         plant += ["--fd-key-file", args.fd_key_file]

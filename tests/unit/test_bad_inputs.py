@@ -82,6 +82,7 @@ CASES = [
     (PLANT + ["--watchdog-ms", "1e300"], "--watchdog-ms: 1e300: expected"),
     (PLANT + ["--substeps", "0"], "--substeps: 0: expected an integer in [1, 100]"),
     (CTRL + ["--feedback-timeout", "1e9"], "--feedback-timeout: '1e9': expected an integer"),
+    (CTRL + ["--boot-timeout", "0"], "--boot-timeout: 0: expected a finite number in (0, 3600] s"),
     (HIL + ["run", "--feedback-timeout", "1000000000"], "expected an integer in [1, 1000]"),
     (CTRL + ["--config", "{fb}", "-i", "virtual"], "feedback_timeout_periods = 1e+09: expected"),
     (PLANT + ["--config", "{wd}", "-i", "virtual"], "watchdog_ms = 1e+300: expected"),

@@ -74,3 +74,18 @@ def test_the_limits_given_are_the_limits_a_run_uses(tmp_path, extra, configs, ex
     line = limits_line(limits)
     assert ("the nodes' defaults" in line) == (expected == (3, 20.0))
     assert ("looser" in line) == (expected != (3, 20.0))
+
+
+def test_cia402_controller_waits_for_the_drives_as_long_as_the_launcher_waits(tmp_path) -> None:
+    """The launcher starts the drives after the controller is on the bus: the controller's
+    wait for their first heartbeat is the launcher's --startup-timeout (in the emulated vcan
+    guest the drives' process took more than the controller's own 30 s to start)."""
+    from controller.cli import build_parser as controller_parser
+
+    args = build_parser().parse_args(["run", "--profile", "cia402", "--startup-timeout", "300"])
+    ctrl, plant = child_commands(args, {"interface": "socketcan", "channel": "vcan0"}, tmp_path)
+    assert controller_parser().parse_args(ctrl).boot_timeout == 300.0
+    assert "--boot-timeout" not in plant
+    args = build_parser().parse_args(["run", "--startup-timeout", "300"])
+    assert "--boot-timeout" not in child_commands(args, {"interface": "socketcan",
+                                                         "channel": "vcan0"}, tmp_path)[0]
