@@ -20,6 +20,7 @@ import contextlib
 import datetime as dt
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -127,7 +128,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
     p.add_argument("--plant-config", help="plant TOML")
-    p.add_argument("--out", help="run folder (default runs/<time>-<law>-<mode>)")
+    p.add_argument("--out", help="run folder (default: a new "
+                                 "runs/<time>-<law>-<mode>-<pid>-<random>)")
     p.add_argument("--log-format", choices=sorted(LOG_SUFFIX), default="candump",
                    help="bus log format, python-can's writers (candump: bus.log)")
     p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
@@ -282,17 +284,29 @@ def check_children(ctrl: list[str], plant: list[str]) -> dict[str, Any]:
 
 
 def run_dir_path(args: argparse.Namespace) -> Path:
+    """--out, or a new folder under runs/.  The default name carries this process's id and a
+    random suffix after the time: two runs started in the same millisecond differ (the id),
+    and so does a later run that happens to get a recycled id (the suffix)."""
+    if args.out:
+        return Path(args.out).resolve()
     mode = "lockstep" if args.lockstep else "realtime"
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path(args.out or f"runs/{stamp}-{args.law}-{mode}").resolve()
+    unique = f"{os.getpid()}-{secrets.token_hex(2)}"
+    return Path(f"runs/{stamp}-{args.law}-{mode}-{unique}").resolve()
 
 
-def prepare_run_dir(run_dir: Path) -> None:
+def prepare_run_dir(run_dir: Path, *, fresh: bool) -> None:
+    """Create the run folder; ``fresh`` (the default name): it must not exist yet, so no
+    run ever writes into another's folder (mkdir is the exclusive claim)."""
     try:
-        run_dir.mkdir(parents=True, exist_ok=True)
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        run_dir.mkdir(exist_ok=not fresh)
         probe = run_dir / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
+    except FileExistsError:
+        raise Refused(f"run folder {run_dir}: already exists (another run made it); start "
+                      "again, or name one with --out") from None
     except OSError as exc:
         raise Refused(f"run folder {run_dir}: not writable ({exc.strerror or exc}); expected a "
                       "writable directory (--out)") from None
@@ -363,7 +377,7 @@ def main(args: argparse.Namespace) -> int:
         check_nodes(ctrl_argv, plant_argv, Refused)  # the nodes' own validation
         args.limits = check_children(ctrl_argv, plant_argv)
         codec = load_codec(secured_dbc_path(args) or None)
-        prepare_run_dir(run_dir)
+        prepare_run_dir(run_dir, fresh=not args.out)
         if bus_cfg is None:
             if os.environ.get(ENV_MARK):
                 raise Refused("inside the isolated namespace but it is not isolated")
