@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from uwarm_common.arm_model import MODELS
 from uwarm_common.cli_support import add_version
 from uwarm_hil.numfmt import sig3
+from uwarm_hil.outdir import writable_folder
 from uwarm_hil.report_busload import bus_load_figure
 from uwarm_hil.run_summary import run_figures
 
@@ -80,7 +82,7 @@ def _table(rows: list[list[Any]], header: list[str]) -> str:
 def _read(path: Path) -> dict[str, Any]:
     try:
         return dict(json.loads(path.read_text()))
-    except (OSError, ValueError):
+    except (OSError, ValueError, TypeError):  # TypeError: JSON that is not an object
         return {}
 
 
@@ -225,8 +227,35 @@ def _paper_section(run: Path) -> str:
     return "".join(parts)
 
 
+class NotAReportFolder(ValueError):
+    """The folder is not one `uwarm-hil run` or `paper` wrote; the message is one line."""
+
+
+def folder_kind(run: Path) -> str:
+    """'run' (the summary.json `uwarm-hil run` writes, or its survivor's: "ok" and
+    "problems") or 'paper' (`uwarm-hil paper`'s table.json and experiment.json); anything
+    else is refused, so a report never embeds other programs' files."""
+    summary = _read(run / "summary.json")
+    if {"ok", "problems"} <= summary.keys():
+        return "run"
+    if (run / "table.json").is_file() and (run / "experiment.json").is_file():
+        return "paper"
+    raise NotAReportFolder(f"{run}: not a run folder (no summary.json of `uwarm-hil run`) nor a "
+                           "paper folder (no table.json + experiment.json of `uwarm-hil "
+                           "paper`); expected the folder one of them wrote")
+
+
+def _paper_run_figures(folder: Path) -> list[Path]:
+    """The per-run figures `uwarm-hil paper` draws, in <plant>/<law>/ for its own plants
+    and laws only."""
+    laws = list(_read(folder / "table.json"))
+    return sorted(q for plant in MODELS for law in laws
+                  for q in (folder / plant / law).glob("*.png"))
+
+
 def render(run: Path) -> Path:
     run = run.resolve()
+    kind = folder_kind(run)
     parts = [f"<h1>uwarm-hil report: {html.escape(run.name)}</h1>",
              '<p id="image-check">images loaded: (script did not run)</p>']
     summary = _read(run / "summary.json")
@@ -260,7 +289,7 @@ def render(run: Path) -> Path:
     images = sorted(run.glob("*.png"))
     if load and load not in images:
         images.append(load)
-    images += sorted(q for q in run.glob("*/**/*.png"))
+    images += _paper_run_figures(run) if kind == "paper" else []
     if images:
         parts.append("<h2>Figures</h2>")
         parts += [_img(i, f"{i.relative_to(run)}: {FIGURE_NOTES[i.name]}"
@@ -286,5 +315,11 @@ def main(args: argparse.Namespace) -> int:
     if not run.is_dir():
         print(f"error: {run}: not a folder", file=sys.stderr)
         return 2
+    try:
+        folder_kind(run)
+    except NotAReportFolder as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    writable_folder(run, "report: run folder")  # report.html and any figures go there
     print(render(run))
     return 0

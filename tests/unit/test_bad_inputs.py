@@ -104,6 +104,8 @@ CASES = [
     (CTRL + ["--dbc", "{readme}", "-i", "virtual"], "cannot load DBC"),
     (HIL + ["run", "--controller-config", "{dbc_toml}"], "DBC file not found"),
     (HIL + ["replay", "{dir}/none.log"], "no such log file"),
+    (HIL + ["report", "{dir}"], "not a run folder (no summary.json of `uwarm-hil run`) nor a "
+                                "paper folder"),
     (CTRL + ["--config", "{dir}", "-i", "virtual"], "is a directory; expected a TOML file"),
     (PLANT + ["--config", "{latin1}", "-i", "virtual"], "not UTF-8 text"),
     (HIL + ["run", "--plant-config", "{latin1}"], "not UTF-8 text"),
