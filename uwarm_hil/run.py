@@ -299,14 +299,18 @@ def prepare_run_dir(run_dir: Path, *, fresh: bool) -> None:
     """Create the run folder; ``fresh`` (the default name): it must not exist yet, so no
     run ever writes into another's folder (mkdir is the exclusive claim)."""
     try:
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        run_dir.mkdir(exist_ok=not fresh)
+        if fresh:
+            run_dir.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                run_dir.mkdir()  # the exclusive claim
+            except FileExistsError:
+                raise Refused(f"run folder {run_dir}: already exists (another run made it); "
+                              "start again, or name one with --out") from None
+        else:
+            run_dir.mkdir(parents=True, exist_ok=True)
         probe = run_dir / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
-    except FileExistsError:
-        raise Refused(f"run folder {run_dir}: already exists (another run made it); start "
-                      "again, or name one with --out") from None
     except OSError as exc:
         raise Refused(f"run folder {run_dir}: not writable ({exc.strerror or exc}); expected a "
                       "writable directory (--out)") from None
