@@ -92,6 +92,9 @@ def number(low: float | None = None, high: float | None = None, *, low_open: boo
 
 DURATION = number(0.0, MAX_DURATION_S, low_open=True, unit="s")
 NODE_DURATION = number(0.0, MAX_DURATION_S, unit="s")  # a node's 0: until stopped
+# simulated seconds (paper, pareto, compare): a run needs a few steps of motion for its
+# metrics, and beyond an hour its traces no longer fit in memory (the campaign's bounds)
+SIM_DURATION = number(0.01, 3600.0, unit="s")
 RATE_HZ = number(10.0, MAX_RATE_HZ, unit="Hz")
 FRACTION = number(-0.9, 0.9)
 PROBABILITY = number(0.0, 1.0, low_open=False)
@@ -225,6 +228,8 @@ def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
     except can.CanInterfaceNotImplementedError as exc:
         if "Unknown interface type" in str(exc):
             name = str(exc).split('"')[1] if '"' in str(exc) else "?"
+            if name == "None":  # python-can's word for "none named anywhere"
+                raise BusConfigError(NO_INTERFACE) from None
             raise BusConfigError(f"interface {name!r} is not a python-can interface; expected "
                                  f"one of {', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
                                  ) from None
@@ -233,6 +238,8 @@ def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BusConfigError(f"cannot read the python-can configuration (~/.canrc, "
                              f"CAN_* variables): {type(exc).__name__}: {first}") from None
+    if not resolved.get("interface"):
+        raise BusConfigError(NO_INTERFACE)
     interface = str(resolved.get("interface", ""))
     if interface not in can.interfaces.VALID_INTERFACES:
         raise BusConfigError(f"interface {interface!r} is not a python-can interface; expected "
@@ -259,6 +266,10 @@ def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
 def _extra_hint(interface: str) -> str:
     extra = PIP_EXTRA.get(interface)
     return f"; install it with: pip install 'python-can[{extra}]'" if extra else ""
+
+
+NO_INTERFACE = ("no CAN interface named: pass -i/--interface and -c/--channel (e.g. -i socketcan "
+                "-c can0), or set CAN_INTERFACE/CAN_CHANNEL or ~/.canrc")
 
 
 class BusConfigError(ValueError):

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from uwarm_common.cli_support import add_version, number
 from uwarm_common.config import ConfigError
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.batch.sim import resolve_engine
@@ -31,19 +32,24 @@ from uwarm_hil.campaigns.runner import (
     run_scalar,
 )
 from uwarm_hil.campaigns.spec import Spec, load_spec
+from uwarm_hil.outdir import writable_folder
+
+WORKERS = number(1, 4096, integer=True)
+CHUNK = number(1, 10**8, integer=True)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("campaign", help="Monte Carlo robustness campaign over drawn scenarios",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("spec", help="campaign spec (TOML)")
     p.add_argument("--out", help="campaign folder (default results/campaigns/<name>)")
     p.add_argument("--n", type=int, help="override the spec's number of scenarios")
     p.add_argument("--seed", type=int, help="override the spec's seed")
     p.add_argument("--only", type=int, metavar="K",
                    help="re-run scenario K alone through the scalar simulation")
-    p.add_argument("--workers", type=int, default=0, help="local processes (default: all cores)")
-    p.add_argument("--chunk", type=int, default=0, help="scenarios per task (default: spec/auto)")
+    p.add_argument("--workers", type=WORKERS, help="local processes (default: all cores)")
+    p.add_argument("--chunk", type=CHUNK, help="scenarios per task (default: spec/auto)")
     p.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
                    help="batch inner loop: compiled (numba) or numpy (default: numba if "
                         "installed)")
@@ -81,9 +87,23 @@ def _where(args: argparse.Namespace) -> tuple[str, str | None, int]:
         if not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
             raise ConfigError(f"--scheduler {args.scheduler!r}: expected tcp://HOST:PORT")
         return "dask", args.scheduler, 0
-    if args.workers < 0:
-        raise ConfigError("--workers must be >= 0")
     return "local", None, args.workers or default_workers()
+
+
+def _reachable(address: str) -> None:
+    """A TCP connection to the scheduler's port, before any work is announced."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if address.startswith("inproc://"):
+        return
+    where = urlsplit(address)
+    try:
+        with socket.create_connection((where.hostname or "", where.port or 8786), timeout=10):
+            pass
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--scheduler {address}: cannot connect ({exc}); expected a running "
+                          "Dask scheduler (or --dask local:N)") from None
 
 
 def _need_dask() -> None:
@@ -140,13 +160,15 @@ def main(args: argparse.Namespace) -> int:
         kind, address, workers = _where(args)
         if kind == "dask":
             _need_dask()
-        if args.chunk < 0:
-            raise ConfigError("--chunk must be >= 0")
+        if address is not None:
+            _reachable(address)
         engine = resolve_engine(args.engine)
+        folder = Path(args.out or f"results/campaigns/{spec.name}")
+        if args.only is None:  # the others write the table, plots and report there
+            writable_folder(folder)
     except (ConfigError, ValueError) as exc:
         print(f"uwarm-hil campaign: {exc}", file=sys.stderr)
         return 2
-    folder = Path(args.out or f"results/campaigns/{spec.name}")
     if args.only is not None:
         if not 0 <= args.only < spec.n:
             print(f"uwarm-hil campaign: --only {args.only}: expected 0..{spec.n - 1}",
@@ -163,7 +185,6 @@ def main(args: argparse.Namespace) -> int:
         _report(folder, stored, spec, args.spec, old)
         print(f"wrote {folder}/report.html", file=sys.stderr)
         return 0
-    folder.mkdir(parents=True, exist_ok=True)
     parts = chunks(spec.n, max(workers, 2) if kind == "dask" else workers,
                    args.chunk or spec.chunk_size)
     where = (f"{workers} local processes" if kind == "local" else
@@ -176,10 +197,17 @@ def main(args: argparse.Namespace) -> int:
               else run_dask(spec, parts, address, workers, engine=engine))
     rows: list[dict[str, Any]] = []
     cpu = 0.0
-    for part in stream:
-        rows.extend(part.rows)
-        cpu += part.cpu_s
-        progress.add(len(part.rows))
+    try:
+        for part in stream:
+            rows.extend(part.rows)
+            cpu += part.cpu_s
+            progress.add(len(part.rows))
+    except OSError as exc:  # distributed's connect timeout, a refused connection
+        if kind != "dask":
+            raise
+        print(f"uwarm-hil campaign: {where}: {(str(exc).splitlines() or [''])[0]}; expected a "
+              "running Dask scheduler (or --dask local:N)", file=sys.stderr)
+        return 2
     wall = time.monotonic() - t0
     table = outputs.write_table(rows, folder)
     info = {"where": where, "engine": engine, "chunks": len(parts),

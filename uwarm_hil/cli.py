@@ -15,6 +15,7 @@ from uwarm_common.config import ConfigError
 # that `uwarm-hil operator estop` must not pay.
 SUBCOMMANDS = ("run", "paper", "pareto", "compare", "campaign", "report", "replay", "operator",
                "busload", "bustest", "inject", "isolated", "examples", "doctor")
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as `uwarm-hil run` exits on SIGINT
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -31,8 +32,15 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(sys.argv[1:] if argv is None else argv)
+    except KeyboardInterrupt:  # Ctrl-C while importing, parsing or working: no traceback
+        print("uwarm-hil: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str]) -> int:
     quiet_python_can()
-    argv = sys.argv[1:] if argv is None else argv
     # the top-level parser has no options taking a value: the first word is the subcommand
     first = next((a for a in argv if not a.startswith("-")), None)
     args = build_parser(first if first in SUBCOMMANDS else None).parse_args(argv)

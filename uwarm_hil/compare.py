@@ -11,30 +11,30 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
+from uwarm_common.cli_support import SIM_DURATION, add_version, number
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.comparison import COMPARED_LAWS, TV_BUDGET, compare, render_markdown
+from uwarm_hil.outdir import writable_folder
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="tune every law the same way, compare off-design",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
     p.add_argument("--measurement", nargs="+", choices=("ideal", "encoder"),
                    default=["ideal", "encoder"])
-    p.add_argument("--duration", type=float, default=10.0, help="seconds per run")
-    p.add_argument("--budget", type=float, default=TV_BUDGET, help="torque TV bound [N m/s]")
+    p.add_argument("--duration", type=SIM_DURATION, default=10.0,
+                   help="simulated seconds per run (10)")
+    p.add_argument("--budget", type=number(0.0, 1e9, low_open=True, unit="N m/s"),
+                   default=TV_BUDGET, help="torque TV bound [N m/s]")
     p.add_argument("--laws", nargs="+", choices=COMPARED_LAWS, default=list(COMPARED_LAWS))
     p.add_argument("--out", default="results/compare")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.duration <= 0 or args.budget <= 0:
-        print("compare: --duration and --budget must be > 0", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_folder(args.out)
     md = ["# Fair comparison", ""]
     results = {}
     for measurement in args.measurement:

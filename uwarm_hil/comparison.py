@@ -11,7 +11,6 @@ candidate unchanged on the evaluation cases.  Nothing is tuned per evaluation ca
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from typing import Any
 
@@ -20,6 +19,7 @@ from controller.trajectory import Trajectory
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
+from uwarm_hil.pool import interruptible_pool
 from uwarm_hil.sim import Measurement
 
 COMPARED_LAWS = ("smc", "smc_boundary", "sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")
@@ -82,7 +82,7 @@ def compare(measurement: Measurement, duration: float, budget: float = TV_BUDGET
             laws: tuple[str, ...] = COMPARED_LAWS, workers: int = 2) -> dict[str, Any]:
     grids = {law: candidates(law) for law in laws}
     jobs = [(p, DESIGN, measurement, duration) for law in laws for _, p in grids[law]]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with interruptible_pool(workers) as pool:
         results = iter(list(pool.map(_run, jobs)))
         tuned: dict[str, Any] = {}
         for law in laws:

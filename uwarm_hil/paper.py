@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -18,13 +17,16 @@ import numpy as np
 
 from controller.laws import LawName
 from uwarm_common.arm_model import MODELS, Model
-from uwarm_common.cli_support import add_version
+from uwarm_common.cli_support import SIM_DURATION, add_version, number
 from uwarm_common.config import to_dict
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil import experiment
 from uwarm_hil.evaluation import run_paper_case
+from uwarm_hil.outdir import writable_folder
+from uwarm_hil.pool import interruptible_pool
 from uwarm_hil.sim import Measurement
 
+GAIN_SCALE = number(0.0, 1e3, low_open=True)
 DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "
               "pooled over the whole run (RMS tracking error relative to RMS reference motion)")
 
@@ -33,10 +35,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's SMC vs SM-PIDFC comparison",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(p)
-    p.add_argument("--duration", type=float, default=experiment.DURATION_S)
+    p.add_argument("--duration", type=SIM_DURATION, default=experiment.DURATION_S,
+                   help=f"simulated seconds per run ({experiment.DURATION_S:g})")
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
                    help="ideal q, q' (the paper's assumption) or encoder counts + estimator")
-    p.add_argument("--baseline-gain-scale", type=float, default=1.0, metavar="X",
+    p.add_argument("--baseline-gain-scale", type=GAIN_SCALE, default=1.0, metavar="X",
                    help="multiply the conventional SMC's switching gain by X (the SM-PIDFC "
                         "laws keep theirs): X < 1 sizes the baseline below the model-error "
                         "bound, the condition under which the paper's 10 %% comes out")
@@ -62,16 +65,12 @@ def _job(args: tuple[Model, LawName, float, Measurement, str | None, float]
 
 
 def main(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not args.baseline_gain_scale > 0:
-        print("paper: --baseline-gain-scale must be > 0", file=sys.stderr)
-        return 2
+    out = writable_folder(args.out)
     jobs = [(plant, law, args.duration, args.measurement,
              None if args.no_plots else str(out / plant / law), args.baseline_gain_scale)
             for plant in MODELS for law in experiment.PAPER_LAWS]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with interruptible_pool(2) as pool:
         results = list(pool.map(_job, jobs))
     table: dict[str, dict[str, Any]] = {plant: {} for plant in MODELS}
     for r in results:

@@ -11,20 +11,21 @@ from __future__ import annotations
 
 import argparse
 import sys
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 from typing import Any
 
 from controller.laws import LAWS, LawName
 from uwarm_common.arm_model import MODELS
-from uwarm_common.cli_support import add_version
+from uwarm_common.cli_support import CURRENT_M_S, FRACTION, SIM_DURATION, add_version, number
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
+from uwarm_hil.outdir import writable_folder
+from uwarm_hil.pool import interruptible_pool
 from uwarm_hil.sim import Measurement
 
 SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+SCALE = number(0.0, 1e3, low_open=True)  # x0 would be no controller at all
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,15 +33,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(p)
     p.add_argument("--plant", choices=MODELS, default="paper")
-    p.add_argument("--duration", type=float, default=10.0)
-    p.add_argument("--scales", type=float, nargs="+", default=list(SCALES))
+    p.add_argument("--duration", type=SIM_DURATION, default=10.0,
+                   help="simulated seconds per run (10)")
+    p.add_argument("--scales", type=SCALE, nargs="+", default=list(SCALES),
+                   help="gain multipliers, each > 0 (default: x1/8 .. x8)")
     p.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
                    help="ideal q, q' or the HIL path: encoder counts + velocity estimator")
-    p.add_argument("--model-error", type=float, metavar="FRACTION",
+    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="nominal model off by +-FRACTION (default: the experiment's stated "
                         "error on the paper plant, Table 1 on the cylinder plant)")
-    p.add_argument("--current", type=float, default=0.0, metavar="M_PER_S")
+    p.add_argument("--current", type=CURRENT_M_S, default=0.0, metavar="M_PER_S")
     p.add_argument("--out", default="results/pareto")
     p.set_defaults(func=main)
 
@@ -68,13 +71,12 @@ def best_law_by_level(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def main(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_folder(args.out)
     case = Case("pareto", args.plant, args.model_error, args.current)
     jobs = [(case, law, args.duration, s, args.measurement) for law in args.laws
             for s in args.scales]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with interruptible_pool(2) as pool:
         points = list(pool.map(_job, jobs))
     verdict = best_law_by_level(points)
     write_json_atomic(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,

@@ -37,6 +37,7 @@ from uwarm_common.observer import StreamObserver
 from uwarm_common.secoc import KeyFileError
 from uwarm_common.timing import percentiles, write_json_atomic
 from uwarm_hil.buslog import messages_in_stamp_order
+from uwarm_hil.outdir import writable_folder
 from uwarm_hil.replay_cia402 import is_cia402_log, read_cia402_log
 from uwarm_hil.replay_fd import (
     LogClock,
@@ -198,6 +199,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {log}: no such log file; expected a bus log (bus.log, .asc, .blf, .csv)",
               file=sys.stderr)
         return 2
+    out = writable_folder(args.out or log.parent, "--out" if args.out else "replay: folder")
     try:
         secured = not is_cia402_log(log) and is_secured_log(log)
         key, key_file = replay_key(args.fd_key_file, secured)
@@ -219,8 +221,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {log}: no secured frame verified with the key in {key_file} ({bad_mac} "
               "failed their MAC): not this run's key", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else log.parent
-    out.mkdir(parents=True, exist_ok=True)
     first = first_responses(r)
     result: dict[str, Any] = {
         "frames": r.frames, "feedback_frames": len(r.feedback), "torque_frames": len(r.torque),

@@ -54,7 +54,7 @@ def _files(tmp: Path) -> dict[str, str]:
             "dir": str(tmp), "under_file": str(tmp / "a_file" / "run"),
             "fb": str(tmp / "fb.toml"), "wd": str(tmp / "wd.toml"), "rate": str(tmp / "rate.toml"),
             "dbc_toml": str(tmp / "dbc.toml"),
-            "readme": str(ROOT / "README.md"),
+            "readme": str(ROOT / "README.md"), "campaign": str(ROOT / "campaign.example.toml"),
             **{n: str(tmp / f"{n}.toml") for n in ("phase_inf", "cpu_huge", "cpu_float",
                                                   "delay_inf", "state_nan", "speed_inf", "deep",
                                                   "no_key")},
@@ -147,6 +147,28 @@ CASES = [
     (HIL + ["campaign", "{deep}"], "nested too deeply for a config"),
     (HIL + ["run", "--controller-config", "{no_key}"], "/nonexistent/uwarm.key"),
     (HIL + ["run", "--plant-config", "{no_key}"], "/nonexistent/uwarm.key"),
+    # issue 26: what a newcomer meets (each once a traceback, or taken silently)
+    (HIL + ["paper", "--duration", "0"], "--duration: 0: expected a finite number in [0.01, "
+                                         "3600] s"),
+    (HIL + ["paper", "--duration", "-1"], "--duration: -1: expected a finite number in [0.01"),
+    (HIL + ["pareto", "--duration", "0"], "--duration: 0: expected a finite number in [0.01"),
+    (HIL + ["pareto", "--scales", "1", "0"], "--scales: 0: expected a finite number in (0, "),
+    (HIL + ["compare", "--duration", "0"], "--duration: 0: expected a finite number in [0.01"),
+    (HIL + ["campaign", "{campaign}", "--workers", "0"], "--workers: 0: expected an integer in "
+                                                         "[1, 4096]"),
+    (HIL + ["paper", "--out", "{under_file}"], "--out {under_file}: not writable"),
+    (HIL + ["pareto", "--out", "{under_file}"], "--out {under_file}: not writable"),
+    (HIL + ["compare", "--out", "{under_file}"], "--out {under_file}: not writable"),
+    (HIL + ["campaign", "{campaign}", "--out", "{under_file}"], "--out {under_file}: not "
+                                                                "writable"),
+    (HIL + ["replay", "{readme}", "--out", "{under_file}"], "--out {under_file}: not writable"),
+    (HIL + ["campaign", "{campaign}", "--out", "{dir}/c", "--scheduler", "tcp://127.0.0.1:9"],
+     "--scheduler tcp://127.0.0.1:9: cannot connect ([Errno 111] Connection refused); expected "
+     "a running Dask scheduler"),
+    (["HOME={dir}"] + HIL + ["operator", "estop"], "no CAN interface named: pass -i/--interface "
+                                                   "and -c/--channel"),
+    (["HOME={dir}"] + CTRL, "no CAN interface named: pass -i/--interface"),
+    (["HOME={dir}"] + PLANT, "no CAN interface named: pass -i/--interface"),
     (CTRL + ["--dbc", "{narrow}", "-i", "virtual"], "TorqueCmd_Joint1: the actuator limit "
                                                     "+-tau_max[0] [-50.0|50.0] exceeds the DBC "
                                                     "range [-40.0|40.0]"),
@@ -327,3 +349,74 @@ def test_sweep_every_campaign_key_refuses_what_no_spec_means(tmp_path, section, 
         with pytest.raises(ConfigError) as info:
             load_spec(path)
         assert "\n" not in str(info.value) and key in str(info.value), (value, info.value)
+
+
+def test_ctrl_c_during_start_up_is_one_line_and_exit_130(tmp_path) -> None:
+    """Ctrl-C while `uwarm-hil paper` still imports its modules (once a traceback).  The
+    import-time lines on stderr pace the test: the child blocks on the full pipe until
+    they are read, so the signal lands while the subcommand's imports run."""
+    import signal
+
+    env = {**os.environ, "PYTHONPROFILEIMPORTTIME": "1"}
+    proc = subprocess.Popen(HIL + ["paper", "--duration", "1", "--no-plots", "--out",
+                                   str(tmp_path / "paper")], stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True, env=env)
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if line.rstrip().endswith(" numpy"):  # the paper's imports, not the launcher's
+            proc.send_signal(signal.SIGINT)
+            break
+    rest = proc.stderr.read()
+    proc.wait(timeout=120)
+    said = [ln for ln in rest.splitlines() if not ln.startswith("import time:")]
+    assert proc.returncode == 130, rest[-3000:]
+    assert said == ["uwarm-hil: interrupted"], said
+    assert not (tmp_path / "paper" / "table.json").exists()
+
+
+@pytest.fixture
+def read_only(tmp_path: Path):  # type: ignore[no-untyped-def]
+    """A folder the commands cannot write, and the prefix and environment that run them
+    there: as root (who writes anywhere) they run as nobody; otherwise it is mode 555."""
+    import shutil
+    import tempfile
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    if os.geteuid() != 0:
+        folder = tmp_path / "read-only"
+        folder.mkdir()
+        (folder / "summary.json").write_text('{"ok": true, "problems": []}')
+        folder.chmod(0o555)
+        yield folder, [], env
+        folder.chmod(0o755)
+        return
+    if shutil.which("setpriv") is None:
+        pytest.skip("root without setpriv: no way to make a folder root cannot write")
+    base = Path(tempfile.mkdtemp(prefix="uwarm-ro-"))  # /tmp: reachable for nobody
+    base.chmod(0o755)
+    home = base / "home"  # numba's cache, matplotlib's config: somewhere nobody can write
+    home.mkdir()
+    home.chmod(0o777)
+    folder = base / "read-only"
+    folder.mkdir()
+    (folder / "summary.json").write_text('{"ok": true, "problems": []}')
+    folder.chmod(0o555)
+    env["HOME"] = str(home)
+    yield folder, ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"], env
+    shutil.rmtree(base)
+
+
+@pytest.mark.parametrize("command", [
+    ["paper", "--out", "{ro}"], ["pareto", "--out", "{ro}"], ["compare", "--out", "{ro}"],
+    ["campaign", str(ROOT / "campaign.example.toml"), "--out", "{ro}"],
+    ["replay", str(ROOT / "README.md"), "--out", "{ro}"], ["report", "{ro}"]],
+    ids=lambda c: c[0])
+def test_a_read_only_output_folder_is_refused_before_any_work(read_only, command) -> None:
+    folder, prefix, env = read_only
+    argv = [*prefix, *HIL, *(a.format(ro=folder) for a in command)]
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=120, env=env,
+                       cwd=folder.parent)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert f"{folder}: not writable" in r.stderr and "running" not in r.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["summary.json"]

@@ -13,7 +13,7 @@ import os
 import sys
 import time
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -22,6 +22,7 @@ import numpy as np
 from uwarm_hil.batch.sim import Engine, simulate_batch
 from uwarm_hil.campaigns.spec import Spec
 from uwarm_hil.metrics import saturation_time_s, tracking_metrics
+from uwarm_hil.pool import interruptible_pool
 
 METRICS = ("percent_tracking_error", "max_error_rad", "max_error_1_rad", "max_error_2_rad",
            "rms_error_1_rad", "rms_error_2_rad", "chattering_tv_nm_per_s",
@@ -145,7 +146,7 @@ def run_local(spec: Spec, parts: list[Chunk], workers: int,
         for a, b in parts:
             yield run_chunk(spec, a, b, engine)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with interruptible_pool(workers) as pool:
         futures = [pool.submit(run_chunk, spec, a, b, engine) for a, b in parts]
         for f in as_completed(futures):
             yield f.result()
