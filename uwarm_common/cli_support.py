@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import math
 import signal
 import sys
@@ -15,11 +14,15 @@ from typing import Any, NoReturn, Protocol, TypeVar
 import can
 
 from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.cli_base import (  # re-exported: every console script's base
+    EXIT_CONFIG,
+    OneLineParser,
+    add_version,
+    quiet_python_can,
+)
 from uwarm_common.codec import Codec, DbcError, load_codec
 from uwarm_common.config import ConfigError
 from uwarm_common.netns import NamespaceError
-
-EXIT_CONFIG = 2
 
 # Safety caps: beyond these a lost controller leaves the drives on for too long.
 MAX_WATCHDOG_MS = 1000.0
@@ -37,27 +40,6 @@ PIP_EXTRA = {"serial": "serial", "seeedstudio": "seeedstudio", "neovi": "neovi",
 REQUIRED_KEYS = {"kvaser": ("channel",), "vector": ("channel",), "pcan": (),
                  "socketcand": ("channel", "host", "port"), "serial": ("channel",),
                  "slcan": ("channel",), "seeedstudio": ("channel",), "robotell": ("channel",)}
-
-
-def version() -> str:
-    from importlib.metadata import PackageNotFoundError
-    from importlib.metadata import version as dist_version
-
-    try:
-        return dist_version("uwarm-hil")
-    except PackageNotFoundError:
-        return "unknown (not installed)"
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage mistake is one line (and still exit 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def add_version(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
 
 
 def parser_with_bus(prog: str, description: str) -> argparse.ArgumentParser:
@@ -289,11 +271,6 @@ def open_checked_bus(config: dict[str, Any]) -> can.BusABC:
             from None
     except (can.CanError, OSError, ValueError, TypeError) as exc:
         raise BusConfigError(f"{type(exc).__name__}: {exc}") from None
-
-
-def quiet_python_can() -> None:
-    """python-can logs a warning per absent vendor library at import; our errors say it."""
-    logging.getLogger("can").setLevel(logging.ERROR)
 
 
 def open_bus_or_exit(namespace: argparse.Namespace) -> can.BusABC:

@@ -6,28 +6,46 @@ import argparse
 import importlib
 import sys
 
-from uwarm_common.cli_support import OneLineParser, add_version, quiet_python_can
-from uwarm_common.codec import DbcError
-from uwarm_common.config import ConfigError
+from uwarm_common.cli_base import OneLineParser, add_version, quiet_python_can
 
-# One module per subcommand, of the same name.  Only the chosen one is imported: the
-# plotting ones pull in matplotlib, which costs seconds a call (tens under an emulator)
-# that `uwarm-hil operator estop` must not pay.
-SUBCOMMANDS = ("run", "paper", "pareto", "compare", "campaign", "report", "replay", "operator",
-               "busload", "bustest", "inject", "isolated", "examples", "doctor")
+# command: (its module in uwarm_hil, the line `uwarm-hil --help` shows for it: the same as the
+# module's own parser says, tests/unit/test_startup.py checks).  Only the chosen command's
+# module is imported: the others pull in numpy, numba or matplotlib, which cost seconds a
+# call under load that `uwarm-hil --version` or `operator estop` must not pay.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("run", "run the HIL pair (plant + controller) and log everything"),
+    "paper": ("paper", "reproduce the paper's SMC vs SM-PIDFC comparison"),
+    "pareto": ("pareto", "sweep gains: tracking error vs chattering per law"),
+    "compare": ("compare", "tune every law the same way, compare off-design"),
+    "campaign": ("campaign", "Monte Carlo robustness campaign over drawn scenarios"),
+    "report": ("report", "HTML report of a run folder (HIL, lockstep or paper)"),
+    "replay": ("replay", "rebuild a run from its bus.log (and re-run a law on it)"),
+    "operator": ("operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),
+    "busload": ("busload", "worst-case bus load and bit budget of the DBC"),
+    "bustest": ("bustest", "two-process frame exchange: losses and latency"),
+    "inject": ("inject", "a misbehaving node: babble, unknown IDs, random frames"),
+    "isolated": ("isolated", "run a command inside an isolated loopback namespace"),
+    "example-config": ("examples", "print an example controller or plant TOML"),
+    "doctor": ("doctor", "measure this host's real-time latency and say what a run can expect "
+                         "and what to change"),
+}
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as `uwarm-hil run` exits on SIGINT
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser, with the full parser of ``only`` (every command's when None: tests and
+    the docs) and a one-line placeholder for each other command."""
     parser = OneLineParser(
         prog="uwarm-hil",
         description="Underwater-arm SM-PIDFC hardware-in-the-loop: run the controller against "
                     "the emulated arm over CAN, reproduce the paper, inspect the bus.")
     add_version(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in SUBCOMMANDS:
+    for name, (module, summary) in COMMANDS.items():
         if only in (None, name):
-            importlib.import_module(f"uwarm_hil.{name}").add_parser(sub)
+            importlib.import_module(f"uwarm_hil.{module}").add_parser(sub)
+        else:
+            sub.add_parser(name, help=summary, add_help=False)
     return parser
 
 
@@ -41,9 +59,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str]) -> int:
     quiet_python_can()
-    # the top-level parser has no options taking a value: the first word is the subcommand
+    # the top-level parser has no options taking a value: the first word is the command;
+    # none (--version, --help, a mistake) needs no command's module
     first = next((a for a in argv if not a.startswith("-")), None)
-    args = build_parser(first if first in SUBCOMMANDS else None).parse_args(argv)
+    args = build_parser(first if first in COMMANDS else "").parse_args(argv)
+    from uwarm_common.codec import DbcError  # imported by every command's module already
+    from uwarm_common.config import ConfigError
+
     try:
         code: int = args.func(args)
     except (ConfigError, DbcError) as exc:  # a bad DBC, config or key file: one line

@@ -20,10 +20,10 @@ import time
 
 import can
 
-from controller.laws import by_wire_id, registry
 from uwarm_common.bus import add_bus_arguments
 from uwarm_common.cli_support import COUNT, add_version, open_bus_or_exit
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
+from uwarm_common.law_ids import LAW_WIRE_IDS, law_name
 from uwarm_common.protocol import (
     AUTHENTICATED_COMMANDS,
     OpCommand,
@@ -83,8 +83,7 @@ class OperatorLink:
             if rx.codec.name == "CONTROLLER_STATUS":
                 v = rx.values
                 self.state = State(int(v[rx.codec.index("CtrlStatus_State")]))
-                entry = by_wire_id(int(v[rx.codec.index("CtrlStatus_Law")]))
-                self.law = entry.name if entry else None
+                self.law = law_name(int(v[rx.codec.index("CtrlStatus_Law")]))
             return rx.codec.name, rx.values
         return None
 
@@ -113,8 +112,7 @@ class OperatorLink:
     def _status(self, data: bytes | bytearray) -> None:
         rx = self.rx["CONTROLLER_STATUS"]
         if rx.accept(data) == Status.OK:
-            entry = by_wire_id(int(rx.values[rx.codec.index("CtrlStatus_Law")]))
-            self.law = entry.name if entry else None
+            self.law = law_name(int(rx.values[rx.codec.index("CtrlStatus_Law")]))
 
     def challenge(self, target: OpTarget, timeout: float) -> tuple[int, Refusal] | None:
         """(nonce, last refusal) of the next challenge frame of ``target``."""
@@ -164,7 +162,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_version(p)
     add_bus_arguments(p)
     p.add_argument("command", choices=sorted(COMMANDS))
-    p.add_argument("--law", choices=sorted(registry()), default="smc",
+    p.add_argument("--law", choices=sorted(LAW_WIRE_IDS), default="smc",
                    help="for select-law (the controller accepts it outside ACTIVE only)")
     p.add_argument("--repeat", type=COUNT, default=1, help="unauthenticated: send it this many "
                                                          "times (new counter each; lossy buses)")
@@ -231,7 +229,7 @@ def _report_forged(link: OperatorLink, command: OpCommand) -> bool:
 
 
 def main(args: argparse.Namespace) -> int:
-    command, law = COMMANDS[args.command], registry()[args.law].wire_id
+    command, law = COMMANDS[args.command], LAW_WIRE_IDS[args.law]
     try:
         key = load_key(args.key_file) if args.key_file else None
     except KeyFileError as exc:

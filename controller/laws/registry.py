@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from uwarm_common.codec import Codec, DbcError
 from uwarm_common.config import ConfigError
+from uwarm_common.law_ids import LAW_WIRE_IDS
 
 if TYPE_CHECKING:
     from controller.laws.params import LawParams
@@ -41,16 +42,18 @@ class LawEntry:
 def _entries() -> tuple[LawEntry, ...]:
     from controller.laws import sm_pidfc, sm_pidfc_fixed, smc, smc_boundary
 
+    ids = LAW_WIRE_IDS  # the wire IDs, shared with tools that do not load the laws
     return (
-        LawEntry("smc", 0, "SMC", smc.ConventionalSmc,
+        LawEntry("smc", ids["smc"], "SMC", smc.ConventionalSmc,
                  "conventional SMC: s = e' + lam e, K sign(s)"),
-        LawEntry("sm_pidfc_sign", 1, "SM_PIDFC_SIGN", sm_pidfc.sign_switch,
+        LawEntry("sm_pidfc_sign", ids["sm_pidfc_sign"], "SM_PIDFC_SIGN", sm_pidfc.sign_switch,
                  "SM-PIDFC, PID surface, fuzzy k1 sign(s) + k2 s"),
-        LawEntry("sm_pidfc_exp", 2, "SM_PIDFC_EXP", sm_pidfc.exp_switch,
+        LawEntry("sm_pidfc_exp", ids["sm_pidfc_exp"], "SM_PIDFC_EXP", sm_pidfc.exp_switch,
                  "SM-PIDFC with the exp(-alpha/|s|) sign(s) switch (the paper's)"),
-        LawEntry("smc_boundary", 3, "SMC_BOUNDARY", smc_boundary.BoundaryLayerSmc,
+        LawEntry("smc_boundary", ids["smc_boundary"], "SMC_BOUNDARY", smc_boundary.BoundaryLayerSmc,
                  "boundary-layer SMC: s = e' + lam e, K sat(s / phi)"),
-        LawEntry("sm_pidfc_fixed", 4, "SM_PIDFC_FIXED", sm_pidfc_fixed.FixedGainSmPidfc,
+        LawEntry("sm_pidfc_fixed", ids["sm_pidfc_fixed"], "SM_PIDFC_FIXED",
+                 sm_pidfc_fixed.FixedGainSmPidfc,
                  "SM-PIDFC exp switch with kfuzz held at kfuzz_fixed (no fuzzy tuner)"),
     )
 

@@ -1,0 +1,15 @@
+"""The control laws' names and their IDs on the wire (OpCmd_Law, CtrlStatus_Law).
+
+What a tool that only talks to the controller needs (`uwarm-hil operator`), without the
+laws' code and its numpy; controller.laws.registry takes its IDs from here, and
+``check_law_tables`` holds the DBC's value tables to them.
+"""
+
+from __future__ import annotations
+
+LAW_WIRE_IDS: dict[str, int] = {"smc": 0, "sm_pidfc_sign": 1, "sm_pidfc_exp": 2,
+                                "smc_boundary": 3, "sm_pidfc_fixed": 4}
+
+
+def law_name(wire_id: int) -> str | None:
+    return next((name for name, i in LAW_WIRE_IDS.items() if i == wire_id), None)
