@@ -107,6 +107,16 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
                              "default $UWARM_FD_KEY_FILE): the 1 kHz frames carry a freshness "
                              "value and a truncated CMAC")
     add_secured_classic_argument(parser)
+    add_key_file_argument(parser, default=None)
+
+
+def add_key_file_argument(parser: argparse.ArgumentParser, default: str | None) -> None:
+    """The operator-command key, the same flag on every node and tool (the config key is
+    ``key_file``, the environment variable $UWARM_KEY_FILE; `uwarm-hil keygen` makes one)."""
+    parser.add_argument("--key-file", metavar="FILE", default=default,
+                        help="operator-command key (AES-128: 16 bytes or 32 hex digits, mode "
+                             "600; `uwarm-hil keygen FILE` writes one); overrides the config's "
+                             "key_file; default $UWARM_KEY_FILE")
 
 
 def add_secured_classic_argument(parser: argparse.ArgumentParser) -> None:
@@ -129,6 +139,8 @@ def role_overrides(args: argparse.Namespace) -> dict[str, object]:
         changes["realtime"] = RealtimeConfig(enabled=False)
     if args.dbc:
         changes["dbc"] = args.dbc
+    if getattr(args, "key_file", None):
+        changes["key_file"] = args.key_file
     return changes
 
 
@@ -341,6 +353,18 @@ def check_run_dir(path: str | None) -> None:
              "directory")
 
 
+def check_operator_key(configured: str) -> None:
+    """The operator key a node will load (--key-file, key_file, $UWARM_KEY_FILE), read
+    before any bus is opened: a missing or readable-by-others key is exit 2 first."""
+    import os
+
+    from uwarm_common.secoc import KEY_ENV, load_key
+
+    path = configured or os.environ.get(KEY_ENV, "")
+    if path:
+        config_guard(lambda: load_key(path))
+
+
 def serve(args: argparse.Namespace, configure: Callable[[], C],
           make_node: Callable[[C, Codec, can.BusABC], N]) -> N:
     """A role's whole life: configure (exit 2 on mistakes, before any frame), open the bus,
@@ -348,6 +372,7 @@ def serve(args: argparse.Namespace, configure: Callable[[], C],
     quiet_python_can()
     cfg = config_guard(configure)
     codec = config_guard(lambda: load_codec(cfg.dbc or None))
+    check_operator_key(getattr(cfg, "key_file", ""))
     check_run_dir(getattr(args, "run_dir", None))
     check_bus_or_exit(args)
     early: list[int] = []  # a stop asked for while the node is still being built

@@ -21,6 +21,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report", "HTML report of a run folder (HIL, lockstep or paper)"),
     "replay": ("replay", "rebuild a run from its bus.log (and re-run a law on it)"),
     "operator": ("operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),
+    "keygen": ("keygen", "write a new AES-128 key file (mode 600) for operator commands or "
+                         "secured frames"),
     "busload": ("busload", "worst-case bus load and bit budget of the DBC"),
     "bustest": ("bustest", "two-process frame exchange: losses and latency"),
     "inject": ("inject", "a misbehaving node: babble, unknown IDs, random frames"),

@@ -21,7 +21,7 @@ import time
 import can
 
 from uwarm_common.bus import add_bus_arguments
-from uwarm_common.cli_support import COUNT, add_version, open_bus_or_exit
+from uwarm_common.cli_support import COUNT, add_key_file_argument, add_version, open_bus_or_exit
 from uwarm_common.codec import Codec, Receiver, Status, load_codec
 from uwarm_common.law_ids import LAW_WIRE_IDS, law_name
 from uwarm_common.protocol import (
@@ -52,6 +52,7 @@ class OperatorLink:
                    ("CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "CONTROLLER_STATUS")}
         self.state: State | None = None
         self.law: str | None = None
+        self.refusal: Refusal | None = None  # the last CONTROLLER_CHALLENGE's, since status()
         self.verdicts = {t: VerdictFrames(codec, VERDICT[t], key) for t in OpTarget}
         self.forged = {t: 0 for t in OpTarget}  # verdict frames about our nonce, bad MAC
 
@@ -80,6 +81,8 @@ class OperatorLink:
             rx = by_id.get(msg.arbitration_id)
             if rx is None or rx.accept(msg.data) != Status.OK:
                 continue
+            if rx.codec.name == "CONTROLLER_CHALLENGE":
+                self.refusal = Refusal(int(rx.values[rx.codec.index("CtrlChallenge_LastRefusal")]))
             if rx.codec.name == "CONTROLLER_STATUS":
                 v = rx.values
                 self.state = State(int(v[rx.codec.index("CtrlStatus_State")]))
@@ -143,7 +146,7 @@ class OperatorLink:
     def status(self, timeout: float, want: State | None = None) -> State | None:
         """Wait for a CONTROLLER_STATUS (in state ``want`` if given); the last state seen."""
         deadline = time.monotonic() + timeout
-        self.state = None
+        self.state, self.refusal = None, None
         while self._poll(deadline) is not None:
             if self.state is not None and (want is None or self.state == want):
                 break
@@ -166,8 +169,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="for select-law (the controller accepts it outside ACTIVE only)")
     p.add_argument("--repeat", type=COUNT, default=1, help="unauthenticated: send it this many "
                                                          "times (new counter each; lossy buses)")
-    p.add_argument("--key-file", default=os.environ.get(KEY_ENV),
-                   help=f"AES-128 key (16 bytes or 32 hex digits, mode 600); default ${KEY_ENV}")
+    add_key_file_argument(p, default=os.environ.get(KEY_ENV))
     p.add_argument("--timeout", type=float, default=1.0,
                    help="seconds to wait for a challenge and for the verdict (default 1)")
     p.set_defaults(func=main)
@@ -248,6 +250,25 @@ def main(args: argparse.Namespace) -> int:
         if state is not None:
             print(f"controller: {state.name}, law "
                   f"{link.law or '?'}")
-        return 0
+        return _unauthenticated_outcome(link, command, state, args.timeout)
     finally:
         bus.shutdown()
+
+
+def _unauthenticated_outcome(link: OperatorLink, command: OpCommand, state: State | None,
+                             timeout: float) -> int:
+    """1, and one line saying why, when the controller did not carry the command out and
+    its challenge frames name a refusal (a keyed controller answers NOT_AUTHENTICATED)."""
+    if state is None:
+        print(f"{command.name}: no CONTROLLER_STATUS within {timeout:g} s: not confirmed (is "
+              "a controller on this bus?)", file=sys.stderr)
+        return 0
+    want = EXPECTED.get(command)
+    if want is None or state == want or link.refusal in (None, Refusal.NONE):
+        return 0
+    assert link.refusal is not None
+    hint = (f"; the controller checks a key: give --key-file FILE or ${KEY_ENV}"
+            if link.refusal == Refusal.NOT_AUTHENTICATED else "")
+    print(f"{command.name} refused by the controller: {link.refusal.name} (it stays "
+          f"{state.name}){hint}", file=sys.stderr)
+    return 1

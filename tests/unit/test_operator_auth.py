@@ -22,7 +22,7 @@ class ChallengeNode(threading.Thread):
     """Publishes CONTROLLER_CHALLENGE + CONTROLLER_STATUS + CONTROLLER_VERDICT every 10 ms
     and judges commands."""
 
-    def __init__(self, channel: str, key: bytes) -> None:
+    def __init__(self, channel: str, key: bytes | None) -> None:
         super().__init__(daemon=True)
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.verifier = CommandVerifier(CODEC["OPERATOR_COMMAND"], key, OpTarget.CONTROLLER)
@@ -103,3 +103,37 @@ def test_a_group_readable_key_file_is_refused_with_exit_2(key_file, capsys) -> N
     assert len(err.strip().splitlines()) == 1
 
 
+
+
+def test_an_unauthenticated_enable_to_a_keyed_controller_says_refused_and_exits_1(
+        capsys, monkeypatch) -> None:
+    """Issue 26: it was ignored and the tool exited 0."""
+    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
+    node = ChallengeNode("op-nokey", KEY)
+    node.start()
+    try:
+        code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-nokey",
+                         "--timeout", "1"])
+    finally:
+        node.stop.set()
+        node.join()
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "ENABLE refused by the controller: NOT_AUTHENTICATED (it stays READY); the " \
+           "controller checks a key: give --key-file FILE or $UWARM_KEY_FILE" in err
+
+
+def test_an_unauthenticated_enable_to_an_unkeyed_controller_is_carried_out(
+        capsys, monkeypatch) -> None:
+    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
+    node = ChallengeNode("op-open", None)
+    node.start()
+    try:
+        code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-open",
+                         "--timeout", "2"])
+    finally:
+        node.stop.set()
+        node.join()
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "controller: ACTIVE" in captured.out

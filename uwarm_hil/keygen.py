@@ -1,0 +1,48 @@
+"""``uwarm-hil keygen FILE``: a new AES-128 key in a new file of mode 600.
+
+32 hex digits from the system's random source.  The same file serves every node and tool:
+``--key-file FILE`` (uwarm-controller, uwarm-plant, uwarm-hil operator), ``key_file = "FILE"``
+in a node's TOML, or ``UWARM_KEY_FILE=FILE`` in the environment.  A second key for the
+secured frame profiles (``--frame-key-file``, $UWARM_FD_KEY_FILE) is made the same way.  An
+existing file is never overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import sys
+from pathlib import Path
+
+from uwarm_common.cli_base import add_version
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("keygen", help="write a new AES-128 key file (mode 600) for operator "
+                                      "commands or secured frames",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_version(p)
+    p.add_argument("file", help="the key file to create (must not exist)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    path = Path(args.file)
+    try:  # O_EXCL: never another file's contents replaced, never a symlink followed
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        print(f"error: {path}: exists; a key file is never overwritten (remove it first, or "
+              "name a new file)", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {path}: cannot create it ({exc.strerror}); expected a new file in a "
+              "writable folder", file=sys.stderr)
+        return 2
+    with os.fdopen(fd, "w") as out:
+        os.fchmod(out.fileno(), 0o600)  # whatever the umask left
+        out.write(secrets.token_hex(16) + "\n")
+    print(f"wrote {path} (AES-128 key, mode 600); give it to each node and tool with "
+          f"--key-file {path}, key_file in its config, or UWARM_KEY_FILE={path}",
+          file=sys.stderr)
+    return 0
