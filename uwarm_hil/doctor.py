@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from uwarm_common.cli_support import number
+from uwarm_common.cli_support import add_version, number
 from uwarm_common.timing import MCL_CURRENT, MCL_FUTURE, _libc, now_ns, sleep_until
 from uwarm_hil import hostfacts
 
@@ -443,6 +443,7 @@ def add_parser(sub: Any) -> None:
                        description="How late this host wakes a 1 kHz SCHED_FIFO loop "
                                    "(the nodes' own), why, and what to change before a "
                                    "real-time run.")
+    add_version(p)
     p.add_argument("--seconds", type=number(0.05, MAX_SECONDS, unit="s"), default=5.0,
                    help="length of the measuring loop (default 5 s)")
     p.add_argument("--priority", type=number(1, 99, integer=True), default=None,

@@ -169,6 +169,14 @@ CASES = [
                                                    "and -c/--channel"),
     (["HOME={dir}"] + CTRL, "no CAN interface named: pass -i/--interface"),
     (["HOME={dir}"] + PLANT, "no CAN interface named: pass -i/--interface"),
+    # the operator key: one flag, config key and variable on every node and tool
+    (HIL + ["keygen", "{key}"], "{key}: exists; a key file is never overwritten"),
+    (HIL + ["keygen", "{under_file}"], "cannot create it (Not a directory)"),
+    (CTRL + ["--key-file", "{dir}/none.key", "-i", "virtual"],
+     "key file {dir}/none.key: No such file or directory"),
+    (PLANT + ["--key-file", "{key644}", "-i", "virtual"], "is accessible by group/others"),
+    (["UWARM_KEY_FILE={dir}/none.key"] + CTRL + ["-i", "virtual"],
+     "key file {dir}/none.key: No such file or directory"),
     (CTRL + ["--dbc", "{narrow}", "-i", "virtual"], "TorqueCmd_Joint1: the actuator limit "
                                                     "+-tau_max[0] [-50.0|50.0] exceeds the DBC "
                                                     "range [-40.0|40.0]"),
@@ -216,9 +224,9 @@ if __name__ == "__main__":  # prints the table of inputs and answers (for the no
 
 @pytest.mark.parametrize("argv", [
     ["uwarm-hil"], ["uwarm-plant"], ["uwarm-controller"],
-    *(["uwarm-hil", c] for c in ("run", "paper", "pareto", "report", "replay", "operator",
-                                  "busload", "bustest", "inject", "isolated",
-                                  "example-config")),
+    *(["uwarm-hil", c] for c in ("run", "paper", "pareto", "compare", "campaign", "report",
+                                  "replay", "operator", "keygen", "busload", "bustest",
+                                  "inject", "isolated", "example-config", "doctor")),
 ])
 def test_every_command_answers_version(argv) -> None:
     from importlib.metadata import version
