@@ -27,8 +27,20 @@ ISOLATED_PORT = 43113
 VIRTUAL_CHANNEL = "uwarm"
 
 
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+DEMO_INTERFACE_HELP = ("the CAN interface (with -c): the demo runs only on a bus named here, "
+                       "on vcan0, or on its isolated loopback bus; unlike the nodes it never "
+                       "falls back to ~/.canrc or $CAN_INTERFACE (they may name a real arm's "
+                       "bus)")
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, *, follows_config: bool = True) -> None:
+    """python-can's bus flags; ``follows_config=False`` (the demo): -i says it does not fall
+    back to python-can's configuration, as python-can's own help says."""
     can.cli.add_bus_arguments(parser, filter_arg=False)
+    if not follows_config:
+        for action in parser._actions:
+            if "--interface" in action.option_strings:
+                action.help = DEMO_INTERFACE_HELP
 
 
 def config_from_namespace(namespace: argparse.Namespace) -> dict[str, Any]:

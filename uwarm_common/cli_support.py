@@ -99,7 +99,10 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
                              "time)")
     parser.add_argument("--no-realtime", action="store_true",
                         help="do not ask for SCHED_FIFO, mlockall, gc freeze")
-    parser.add_argument("--run-dir", help="write the logs and the summary here on exit")
+    parser.add_argument("--out", dest="run_dir", metavar="RUN_DIR",
+                        help="write the logs and the summary here on exit (the run folder, "
+                             "as --out of every uwarm-hil command)")
+    parser.add_argument("--run-dir", dest="run_dir", help=argparse.SUPPRESS)  # the old name
     parser.add_argument("--fd-key-file", "--frame-key-file", dest="fd_key_file",
                         metavar="FILE",
                         help="with --fd or --secured-classic (DBC profile): the secured "

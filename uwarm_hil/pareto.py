@@ -32,7 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pareto", help="sweep gains: tracking error vs chattering per law",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(p)
-    p.add_argument("--plant", choices=MODELS, default="paper")
+    p.add_argument("--model", choices=MODELS, default="paper", dest="plant",
+                   help="plant arm model (the name `uwarm-hil run` and uwarm-plant use)")
+    p.add_argument("--plant", choices=MODELS, dest="plant", help=argparse.SUPPRESS)  # old name
     p.add_argument("--duration", type=SIM_DURATION, default=10.0,
                    help="simulated seconds per run (10)")
     p.add_argument("--scales", type=SCALE, nargs="+", default=list(SCALES),

@@ -248,4 +248,6 @@ def main(args: argparse.Namespace) -> int:
                            if n else None}
     write_json_atomic(out / "replay.json", result)
     print(json.dumps(result, indent=2))
+    print(f"wrote {out}/replay.json, replay_feedback.csv and replay_torque.csv",
+          file=sys.stderr)
     return 0

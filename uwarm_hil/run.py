@@ -91,7 +91,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the HIL pair (plant + controller) and log everything",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(p)
-    add_bus_arguments(p)
+    add_bus_arguments(p, follows_config=False)
     p.add_argument("--duration", type=DURATION, default=10.0, help="seconds of motion (10)")
     p.add_argument("--startup-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
                    default=STARTUP_TIMEOUT_S, metavar="S",
