@@ -24,7 +24,6 @@ from uwarm_common.timing import write_json_atomic
 from uwarm_hil.batch.sim import resolve_engine
 from uwarm_hil.campaigns import outputs
 from uwarm_hil.campaigns.runner import (
-    Progress,
     chunks,
     default_workers,
     run_dask,
@@ -33,6 +32,7 @@ from uwarm_hil.campaigns.runner import (
 )
 from uwarm_hil.campaigns.spec import Spec, load_spec
 from uwarm_hil.outdir import writable_folder
+from uwarm_hil.progress import Progress
 
 WORKERS = number(1, 4096, integer=True)
 CHUNK = number(1, 10**8, integer=True)

@@ -19,7 +19,7 @@ from controller.trajectory import Trajectory
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
-from uwarm_hil.pool import interruptible_pool
+from uwarm_hil.pool import interruptible_pool, map_with_progress
 from uwarm_hil.sim import Measurement
 
 COMPARED_LAWS = ("smc", "smc_boundary", "sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")
@@ -83,7 +83,7 @@ def compare(measurement: Measurement, duration: float, budget: float = TV_BUDGET
     grids = {law: candidates(law) for law in laws}
     jobs = [(p, DESIGN, measurement, duration) for law in laws for _, p in grids[law]]
     with interruptible_pool(workers) as pool:
-        results = iter(list(pool.map(_run, jobs)))
+        results = iter(map_with_progress(pool, _run, jobs, f"{measurement} tuning runs"))
         tuned: dict[str, Any] = {}
         for law in laws:
             points = [{**next(results), "knobs": k, "params": p} for k, p in grids[law]]
@@ -94,7 +94,7 @@ def compare(measurement: Measurement, duration: float, budget: float = TV_BUDGET
                                    for q in points]}
         ev_jobs = [(tuned[law]["params"], case, measurement, duration) for law in laws
                    for case in EVALUATION]
-        ev = iter(list(pool.map(_run, ev_jobs)))
+        ev = iter(map_with_progress(pool, _run, ev_jobs, f"{measurement} evaluation runs"))
     for law in laws:
         tuned[law]["cases"] = {case.name: next(ev) for case in EVALUATION}
         tuned[law]["params"] = asdict(tuned[law]["params"])

@@ -23,7 +23,7 @@ from uwarm_common.timing import write_json_atomic
 from uwarm_hil import experiment
 from uwarm_hil.evaluation import run_paper_case
 from uwarm_hil.outdir import writable_folder
-from uwarm_hil.pool import interruptible_pool
+from uwarm_hil.pool import interruptible_pool, map_with_progress
 from uwarm_hil.sim import Measurement
 
 GAIN_SCALE = number(0.0, 1e3, low_open=True)
@@ -71,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
             for plant in MODELS for law in experiment.PAPER_LAWS]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
     with interruptible_pool(2) as pool:
-        results = list(pool.map(_job, jobs))
+        results = map_with_progress(pool, _job, jobs)
     table: dict[str, dict[str, Any]] = {plant: {} for plant in MODELS}
     for r in results:
         table[r["plant"]][r["law"]] = r["metrics"]

@@ -21,7 +21,7 @@ from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
 from uwarm_hil.outdir import writable_folder
-from uwarm_hil.pool import interruptible_pool
+from uwarm_hil.pool import interruptible_pool, map_with_progress
 from uwarm_hil.sim import Measurement
 
 SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -79,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
             for s in args.scales]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)
     with interruptible_pool(2) as pool:
-        points = list(pool.map(_job, jobs))
+        points = map_with_progress(pool, _job, jobs)
     verdict = best_law_by_level(points)
     write_json_atomic(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,
                                             "case": case.describe(),

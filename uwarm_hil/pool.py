@@ -5,9 +5,15 @@ KeyboardInterrupt, cancels every job not started instead of waiting for all of t
 from __future__ import annotations
 
 import signal
-from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
+from typing import TypeVar
+
+from uwarm_hil.progress import Progress
+
+J = TypeVar("J")
+R = TypeVar("R")
 
 
 def _ignore_sigint() -> None:
@@ -23,3 +29,14 @@ def interruptible_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
         pool.shutdown(wait=False, cancel_futures=True)  # the running jobs end on their own
         raise
     pool.shutdown()
+
+
+def map_with_progress(pool: ProcessPoolExecutor, fn: Callable[[J], R], jobs: Sequence[J],
+                      what: str = "simulations") -> list[R]:
+    """``pool.map(fn, jobs)`` as a list, in order, with a progress line on a terminal."""
+    progress = Progress(len(jobs), what, only_on_tty=True)
+    futures = [pool.submit(fn, job) for job in jobs]
+    for done in as_completed(futures):
+        done.result()  # a failed job fails the command now, not after the others
+        progress.add()
+    return [f.result() for f in futures]

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections.abc import Iterator
 from concurrent.futures import as_completed
 from dataclasses import dataclass
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -105,36 +104,6 @@ def chunks(n: int, workers: int, chunk_size: int = 0) -> list[tuple[int, int]]:
         count = math.ceil(math.ceil(n / MAX_CHUNK) / workers) * workers
         chunk_size = max(1, math.ceil(n / count))
     return [(a, min(n, a + chunk_size)) for a in range(0, n, chunk_size)]
-
-
-class Progress:
-    """One self-rewriting stderr line: bar, count, elapsed time and ETA."""
-
-    def __init__(self, total: int, stream: TextIO = sys.stderr, width: int = 30) -> None:
-        self.total = total
-        self.stream = stream
-        self.width = width
-        self.t0 = time.monotonic()
-        self.done = 0
-        self.tty = stream.isatty()
-
-    @staticmethod
-    def _hms(s: float) -> str:
-        s = int(round(s))
-        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
-
-    def add(self, k: int) -> None:
-        self.done += k
-        elapsed = time.monotonic() - self.t0
-        frac = self.done / self.total
-        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
-        bar = "#" * int(self.width * frac) + "." * (self.width - int(self.width * frac))
-        line = (f"[{bar}] {self.done}/{self.total} scenarios {100 * frac:3.0f} %  "
-                f"elapsed {self._hms(elapsed)}  ETA {self._hms(eta) if frac < 1 else '0:00:00'}")
-        self.stream.write(("\r" + line) if self.tty else line + "\n")
-        if self.tty and self.done >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 Chunk = tuple[int, int]
