@@ -49,3 +49,18 @@ def test_operator_s_law_ids_are_the_registry_s() -> None:
     from uwarm_common.law_ids import LAW_WIRE_IDS
 
     assert {e.name: e.wire_id for e in registry().values()} == LAW_WIRE_IDS
+
+
+def test_campaign_starts_where_numba_has_no_writable_cache(tmp_path) -> None:
+    """A user who cannot write the installed package nor has a home: numba's on-disk cache
+    has nowhere to go (once a traceback from every command that imports the batch code)."""
+    import os
+    import shutil
+
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        pytest.skip("needs root and setpriv to run as a user who cannot write the checkout")
+    env = {**os.environ, "HOME": "/nonexistent"}
+    r = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups",
+                        sys.executable, "-m", "uwarm_hil.cli", "campaign", "--version"],
+                       capture_output=True, text=True, timeout=300, env=env, cwd="/")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]

@@ -69,7 +69,12 @@ _OUT = tuple(int(v) for v in _OUT_INDEX)
 
 
 def _jit(fn: Any) -> Any:
-    return numba.njit(cache=True, nogil=True)(fn) if numba is not None else fn
+    if numba is None:
+        return fn
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # "no locator available": no writable cache folder (a read-only
+        return numba.njit(nogil=True)(fn)  # install, no $HOME); compiled each run instead
 
 
 @_jit
