@@ -42,7 +42,8 @@ def main(args: argparse.Namespace) -> int:
     with os.fdopen(fd, "w") as out:
         os.fchmod(out.fileno(), 0o600)  # whatever the umask left
         out.write(secrets.token_hex(16) + "\n")
+    where = path.resolve()  # the nodes may start in another folder
     print(f"wrote {path} (AES-128 key, mode 600); give it to each node and tool with "
-          f"--key-file {path}, key_file in its config, or UWARM_KEY_FILE={path}",
+          f"--key-file {where}, key_file in its config, or UWARM_KEY_FILE={where}",
           file=sys.stderr)
     return 0

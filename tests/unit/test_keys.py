@@ -18,6 +18,7 @@ def test_keygen_writes_a_new_private_key_the_nodes_load(tmp_path) -> None:
                            env={"PATH": "/usr/bin:/bin"})
         assert r.returncode == 0, r.stderr
         assert f"--key-file {path}" in r.stderr and f"UWARM_KEY_FILE={path}" in r.stderr
+        assert path.is_absolute()  # the hint is the absolute path (tmp_path is one)
         assert stat.S_IMODE(path.stat().st_mode) == 0o600
     keys = [load_key(p) for p in paths]
     assert all(len(k) == 16 for k in keys) and keys[0] != keys[1]
@@ -45,3 +46,10 @@ def test_the_nodes_take_the_key_file_flag_into_their_config(tmp_path) -> None:
         assert configure(args).key_file == "from-flag.key"  # the flag over the config
         args = parser().parse_args(["--config", str(toml)])
         assert configure(args).key_file == "from-config.key"
+
+
+def test_keygen_names_the_key_by_its_absolute_path(tmp_path) -> None:
+    r = subprocess.run([*KEYGEN, "relative.key"], capture_output=True, text=True, timeout=60,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert f"UWARM_KEY_FILE={tmp_path / 'relative.key'}" in r.stderr
