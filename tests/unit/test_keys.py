@@ -18,7 +18,6 @@ def test_keygen_writes_a_new_private_key_the_nodes_load(tmp_path) -> None:
                            env={"PATH": "/usr/bin:/bin"})
         assert r.returncode == 0, r.stderr
         assert f"--key-file {path}" in r.stderr and f"UWARM_KEY_FILE={path}" in r.stderr
-        assert path.is_absolute()  # the hint is the absolute path (tmp_path is one)
         assert stat.S_IMODE(path.stat().st_mode) == 0o600
     keys = [load_key(p) for p in paths]
     assert all(len(k) == 16 for k in keys) and keys[0] != keys[1]
