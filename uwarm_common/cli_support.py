@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import math
 import signal
 import sys
@@ -15,11 +14,15 @@ from typing import Any, NoReturn, Protocol, TypeVar
 import can
 
 from uwarm_common.bus import add_bus_arguments, config_from_namespace, open_bus
+from uwarm_common.cli_base import (  # re-exported: every console script's base
+    EXIT_CONFIG,
+    OneLineParser,
+    add_version,
+    quiet_python_can,
+)
 from uwarm_common.codec import Codec, DbcError, load_codec
 from uwarm_common.config import ConfigError
 from uwarm_common.netns import NamespaceError
-
-EXIT_CONFIG = 2
 
 # Safety caps: beyond these a lost controller leaves the drives on for too long.
 MAX_WATCHDOG_MS = 1000.0
@@ -37,27 +40,6 @@ PIP_EXTRA = {"serial": "serial", "seeedstudio": "seeedstudio", "neovi": "neovi",
 REQUIRED_KEYS = {"kvaser": ("channel",), "vector": ("channel",), "pcan": (),
                  "socketcand": ("channel", "host", "port"), "serial": ("channel",),
                  "slcan": ("channel",), "seeedstudio": ("channel",), "robotell": ("channel",)}
-
-
-def version() -> str:
-    from importlib.metadata import PackageNotFoundError
-    from importlib.metadata import version as dist_version
-
-    try:
-        return dist_version("uwarm-hil")
-    except PackageNotFoundError:
-        return "unknown (not installed)"
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage mistake is one line (and still exit 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_CONFIG, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def add_version(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
 
 
 def parser_with_bus(prog: str, description: str) -> argparse.ArgumentParser:
@@ -92,6 +74,9 @@ def number(low: float | None = None, high: float | None = None, *, low_open: boo
 
 DURATION = number(0.0, MAX_DURATION_S, low_open=True, unit="s")
 NODE_DURATION = number(0.0, MAX_DURATION_S, unit="s")  # a node's 0: until stopped
+# simulated seconds (paper, pareto, compare): a run needs a few steps of motion for its
+# metrics, and beyond an hour its traces no longer fit in memory (the campaign's bounds)
+SIM_DURATION = number(0.01, 3600.0, unit="s")
 RATE_HZ = number(10.0, MAX_RATE_HZ, unit="Hz")
 FRACTION = number(-0.9, 0.9)
 PROBABILITY = number(0.0, 1.0, low_open=False)
@@ -114,7 +99,10 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
                              "time)")
     parser.add_argument("--no-realtime", action="store_true",
                         help="do not ask for SCHED_FIFO, mlockall, gc freeze")
-    parser.add_argument("--run-dir", help="write the logs and the summary here on exit")
+    parser.add_argument("--out", dest="run_dir", metavar="RUN_DIR",
+                        help="write the logs and the summary here on exit (the run folder, "
+                             "as --out of every uwarm-hil command)")
+    parser.add_argument("--run-dir", dest="run_dir", help=argparse.SUPPRESS)  # the old name
     parser.add_argument("--fd-key-file", "--frame-key-file", dest="fd_key_file",
                         metavar="FILE",
                         help="with --fd or --secured-classic (DBC profile): the secured "
@@ -122,6 +110,16 @@ def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> N
                              "default $UWARM_FD_KEY_FILE): the 1 kHz frames carry a freshness "
                              "value and a truncated CMAC")
     add_secured_classic_argument(parser)
+    add_key_file_argument(parser, default=None)
+
+
+def add_key_file_argument(parser: argparse.ArgumentParser, default: str | None) -> None:
+    """The operator-command key, the same flag on every node and tool (the config key is
+    ``key_file``, the environment variable $UWARM_KEY_FILE; `uwarm-hil keygen` makes one)."""
+    parser.add_argument("--key-file", metavar="FILE", default=default,
+                        help="operator-command key (AES-128: 16 bytes or 32 hex digits, mode "
+                             "600; `uwarm-hil keygen FILE` writes one); overrides the config's "
+                             "key_file; default $UWARM_KEY_FILE")
 
 
 def add_secured_classic_argument(parser: argparse.ArgumentParser) -> None:
@@ -144,6 +142,8 @@ def role_overrides(args: argparse.Namespace) -> dict[str, object]:
         changes["realtime"] = RealtimeConfig(enabled=False)
     if args.dbc:
         changes["dbc"] = args.dbc
+    if getattr(args, "key_file", None):
+        changes["key_file"] = args.key_file
     return changes
 
 
@@ -225,6 +225,8 @@ def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
     except can.CanInterfaceNotImplementedError as exc:
         if "Unknown interface type" in str(exc):
             name = str(exc).split('"')[1] if '"' in str(exc) else "?"
+            if name == "None":  # python-can's word for "none named anywhere"
+                raise BusConfigError(NO_INTERFACE) from None
             raise BusConfigError(f"interface {name!r} is not a python-can interface; expected "
                                  f"one of {', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
                                  ) from None
@@ -233,6 +235,8 @@ def check_bus_config(config: dict[str, Any]) -> dict[str, Any]:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BusConfigError(f"cannot read the python-can configuration (~/.canrc, "
                              f"CAN_* variables): {type(exc).__name__}: {first}") from None
+    if not resolved.get("interface"):
+        raise BusConfigError(NO_INTERFACE)
     interface = str(resolved.get("interface", ""))
     if interface not in can.interfaces.VALID_INTERFACES:
         raise BusConfigError(f"interface {interface!r} is not a python-can interface; expected "
@@ -261,6 +265,10 @@ def _extra_hint(interface: str) -> str:
     return f"; install it with: pip install 'python-can[{extra}]'" if extra else ""
 
 
+NO_INTERFACE = ("no CAN interface named: pass -i/--interface and -c/--channel (e.g. -i socketcan "
+                "-c can0), or set CAN_INTERFACE/CAN_CHANNEL or ~/.canrc")
+
+
 class BusConfigError(ValueError):
     """A bus cannot be opened as configured; the message is one line."""
 
@@ -278,11 +286,6 @@ def open_checked_bus(config: dict[str, Any]) -> can.BusABC:
             from None
     except (can.CanError, OSError, ValueError, TypeError) as exc:
         raise BusConfigError(f"{type(exc).__name__}: {exc}") from None
-
-
-def quiet_python_can() -> None:
-    """python-can logs a warning per absent vendor library at import; our errors say it."""
-    logging.getLogger("can").setLevel(logging.ERROR)
 
 
 def open_bus_or_exit(namespace: argparse.Namespace) -> can.BusABC:
@@ -353,6 +356,18 @@ def check_run_dir(path: str | None) -> None:
              "directory")
 
 
+def check_operator_key(configured: str) -> None:
+    """The operator key a node will load (--key-file, key_file, $UWARM_KEY_FILE), read
+    before any bus is opened: a missing or readable-by-others key is exit 2 first."""
+    import os
+
+    from uwarm_common.secoc import KEY_ENV, load_key
+
+    path = configured or os.environ.get(KEY_ENV, "")
+    if path:
+        config_guard(lambda: load_key(path))
+
+
 def serve(args: argparse.Namespace, configure: Callable[[], C],
           make_node: Callable[[C, Codec, can.BusABC], N]) -> N:
     """A role's whole life: configure (exit 2 on mistakes, before any frame), open the bus,
@@ -360,6 +375,7 @@ def serve(args: argparse.Namespace, configure: Callable[[], C],
     quiet_python_can()
     cfg = config_guard(configure)
     codec = config_guard(lambda: load_codec(cfg.dbc or None))
+    check_operator_key(getattr(cfg, "key_file", ""))
     check_run_dir(getattr(args, "run_dir", None))
     check_bus_or_exit(args)
     early: list[int] = []  # a stop asked for while the node is still being built
