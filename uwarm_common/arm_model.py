@@ -19,6 +19,9 @@ Two model structures share one parameter set:
 Drag (both): Eq. 8 read physically.  Strip theory, force per metre -rho/2 Cd dia v_n|v_n|
 along the link normal, projected on the joints by virtual power, integrated exactly even
 where v_n(x) changes sign.  So link 2's drag loads joint 1 too.
+
+Where the paper is wrong or silent (Eq. 1, 3, 5, 8, 10, 12) and what this module does instead:
+docs/errata.md E1-E8.
 """
 
 from __future__ import annotations
