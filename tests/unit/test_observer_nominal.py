@@ -1,0 +1,57 @@
+"""The controller's model-based parts receive only the nominal parameters, by construction.
+
+Not judged by performance (an observer given the plant's true parameters would merely do
+better): every call the controller makes into the arm model is recorded during a closed-loop
+run with a model error, and each one must carry the controller's nominal ``ArmParams``
+object, never the plant's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+import controller.core
+import controller.laws.common
+import controller.velocity_model
+from controller.config import ControllerConfig, with_model_error
+from controller.velocity_model import ModelAidedVelocity
+from plant_emulator.plant import PlantConfig
+from uwarm_common.arm_model import ArmParams
+from uwarm_hil.sim import build_core, simulate
+
+
+def _configs() -> tuple[ControllerConfig, PlantConfig]:
+    nominal = with_model_error(ArmParams(coulomb_smoothing=0.02), 0.3)
+    ctrl = replace(ControllerConfig(), nominal=nominal, velocity_estimator="model",
+                   compensate_bias=True)
+    return ctrl, PlantConfig(model="paper", arm=ArmParams())
+
+
+def test_the_core_builds_its_observer_and_law_from_the_nominal_model() -> None:
+    ctrl, plant = _configs()
+    core = build_core(ctrl, 2**20)
+    assert isinstance(core.velocity, ModelAidedVelocity)
+    assert core.velocity.nominal is ctrl.nominal
+    assert core.law.nominal is ctrl.nominal
+    assert core.velocity.nominal != plant.arm  # the case does have a model error
+
+
+@pytest.mark.parametrize("module, name", [(controller.velocity_model, "accelerations"),
+                                          (controller.laws.common, "terms"),
+                                          (controller.core, "terms")])
+def test_every_model_call_of_the_controller_carries_the_nominal(monkeypatch, module,
+                                                                name) -> None:
+    ctrl, plant = _configs()
+    real = getattr(module, name)
+    seen: list[ArmParams] = []
+
+    def recording(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(next(a for a in args if isinstance(a, ArmParams)))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, recording)
+    simulate(ctrl, plant, 0.05, "encoder")
+    assert len(seen) >= 40, f"{module.__name__}.{name} was called {len(seen)} times"
+    assert all(p is ctrl.nominal for p in seen)
