@@ -20,6 +20,7 @@ from controller.trajectory import Trajectory
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
+from uwarm_hil.metrics import STEADY_AFTER_S
 from uwarm_hil.sim import Measurement
 
 COMPARED_LAWS = ("smc", "smc_boundary", "sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")
@@ -67,8 +68,11 @@ def candidates(law: str) -> list[tuple[dict[str, float], LawParams]]:
 def _run(job: tuple[LawParams, Case, Measurement, float]) -> dict[str, Any]:
     law, case, measurement, duration = job
     m = run_case(law, case, measurement, duration)
+    steady = m["max_error_steady_rad"]
     return {"error": m["percent_tracking_error"], "tv": m["chattering_tv_nm_per_s"],
-            "hf": m["torque_hf_power_fraction"], "max_error_mrad": 1e3 * max(m["max_error_rad"])}
+            "tv_steady": m["chattering_tv_steady_nm_per_s"],
+            "hf": m["torque_hf_power_fraction"], "max_error_mrad": 1e3 * max(m["max_error_rad"]),
+            "max_error_steady_mrad": None if steady is None else 1e3 * max(steady)}
 
 
 def pick(points: list[dict[str, Any]], budget: float) -> dict[str, Any]:
@@ -103,6 +107,13 @@ def compare(measurement: Measurement, duration: float, budget: float = TV_BUDGET
             "cases": {c.name: c.describe() for c in EVALUATION}, "laws": tuned}
 
 
+def cell(m: dict[str, Any]) -> str:
+    """error % / max |e| mrad / TV (whole run, steady state); '-' where a run has none."""
+    steady = "-" if m.get("tv_steady") is None else f"{m['tv_steady']:.1f}"
+    return (f"{m['error']:.3f} % / {m['max_error_mrad']:.2f} / {m['tv']:.1f} "
+            f"({steady})")
+
+
 def render_markdown(result: dict[str, Any]) -> str:
     laws = result["laws"]
     cases = list(result["cases"])
@@ -114,8 +125,9 @@ def render_markdown(result: dict[str, Any]) -> str:
         knobs = ", ".join(f"{k} {v:g}" for k, v in r["knobs"].items())
         if not r["within_budget"]:
             knobs += " (none within budget)"
-        cells = [f"{r['cases'][c]['error']:.3f} % / {r['cases'][c]['tv']:.1f}" for c in cases]
+        cells = [cell(r["cases"][c]) for c in cases]
         lines.append(f"| {law} | {knobs} | " + " | ".join(cells) + " |")
-    lines += ["", "Cells: tracking error % / torque TV [N m/s]. Cases: "
+    lines += ["", "Cells: tracking error % / max |e| [mrad] / torque TV [N m/s] (whole run, "
+              f"after {STEADY_AFTER_S:g} s). Cases: "
               + "; ".join(f"{k}: {v}" for k, v in result["cases"].items()) + ".", ""]
     return "\n".join(lines)

@@ -23,6 +23,7 @@ from uwarm_common.config import to_dict
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil import experiment
 from uwarm_hil.evaluation import run_paper_case
+from uwarm_hil.metrics import STEADY_AFTER_S
 from uwarm_hil.sim import Measurement
 
 DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "
@@ -115,9 +116,11 @@ def render_markdown(table: dict[str, dict[str, Any]], args: argparse.Namespace) 
     for plant in MODELS:
         lines += [f"## {plant} plant", "",
                   "| law | % tracking error | paper's % | RMS e1, e2 [mrad] | max e1, e2 [mrad] "
-                  "| torque RMS [N m] | torque peak [N m] | torque TV [N m/s] | HF power >50 Hz "
+                  f"| max e1, e2 after {STEADY_AFTER_S:g} s [mrad] "
+                  "| torque RMS [N m] | torque peak [N m] | torque TV [N m/s] "
+                  f"| TV after {STEADY_AFTER_S:g} s [N m/s] | HF power >50 Hz "
                   "| Eq. 27 violations |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for law in experiment.PAPER_LAWS:
             m = table[plant][law]
             lines.append(
@@ -125,12 +128,23 @@ def render_markdown(table: dict[str, dict[str, Any]], args: argparse.Namespace) 
                 f"{experiment.PAPER_REPORTED[law]:g} | "
                 f"{m['rms_error_rad'][0] * 1e3:.2f}, {m['rms_error_rad'][1] * 1e3:.2f} | "
                 f"{m['max_error_rad'][0] * 1e3:.2f}, {m['max_error_rad'][1] * 1e3:.2f} | "
+                f"{_mrad_pair(m['max_error_steady_rad'])} | "
                 f"{m['torque_rms_nm'][0]:.2f}, {m['torque_rms_nm'][1]:.2f} | "
                 f"{m['torque_peak_nm'][0]:.1f}, {m['torque_peak_nm'][1]:.1f} | "
-                f"{m['chattering_tv_nm_per_s']:.1f} | {m['torque_hf_power_fraction']:.3f} | "
+                f"{m['chattering_tv_nm_per_s']:.1f} | "
+                f"{_tv(m['chattering_tv_steady_nm_per_s'])} | "
+                f"{m['torque_hf_power_fraction']:.3f} | "
                 f"{100 * m['lyapunov_violation_rate']:.1f} % |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _mrad_pair(values: list[float] | None) -> str:
+    return "-" if values is None else f"{values[0] * 1e3:.2f}, {values[1] * 1e3:.2f}"
+
+
+def _tv(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
 
 
 def dump(obj: Any) -> str:

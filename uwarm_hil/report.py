@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.cli_support import add_version
+from uwarm_hil.metrics import STEADY_AFTER_S
 from uwarm_hil.numfmt import sig3
 from uwarm_hil.report_busload import bus_load_figure
 from uwarm_hil.run_summary import run_figures
@@ -142,20 +143,29 @@ def _timing_section(summary: dict[str, Any]) -> str:
                           or "-") + "</p>")
 
 
+def _or_dash(value: Any) -> float | str:
+    """A metric that may be absent (an older run, or one too short for it)."""
+    return "-" if value is None else float(value)
+
+
 def _tracking_section(tr: dict[str, Any]) -> str:
     def joints(key: str, scale: float = 1.0) -> list[float]:
         v = tr.get(key) or [float("nan")] * 2
         return [float(v[0]) * scale, float(v[1]) * scale]
 
-    rows = [
+    rows: list[list[Any]] = [
         ["tracking error [%] (RMS e / RMS reference motion, joints pooled)", "", "",
          float(tr["percent_tracking_error"])],
         ["RMS error [mrad]", *joints("rms_error_rad", 1e3), ""],
         ["max |error| [mrad]", *joints("max_error_rad", 1e3), ""],
+        [f"max |error| after {STEADY_AFTER_S:g} s [mrad]", *joints("max_error_steady_rad", 1e3),
+         ""],
         ["torque RMS [N m]", *joints("torque_rms_nm"), ""],
         ["torque peak [N m]", *joints("torque_peak_nm"), ""],
         ["torque total variation [N m/s] (chattering)", "", "",
          float(tr["chattering_tv_nm_per_s"])],
+        [f"torque total variation after {STEADY_AFTER_S:g} s [N m/s]", "", "",
+         _or_dash(tr.get("chattering_tv_steady_nm_per_s"))],
         ["torque power above 50 Hz [%]", "", "", 100 * float(tr["torque_hf_power_fraction"])],
     ]
     return "<h2>Tracking</h2>" + _table(rows, ["", "joint 1", "joint 2", "both"])
@@ -212,6 +222,7 @@ def _paper_section(run: Path) -> str:
                          1e3 * m["max_error_rad"][0], 1e3 * m["max_error_rad"][1],
                          float(m["torque_rms_nm"][0]), float(m["torque_rms_nm"][1]),
                          float(m["chattering_tv_nm_per_s"]),
+                         _or_dash(m.get("chattering_tv_steady_nm_per_s")),
                          100 * float(m["torque_hf_power_fraction"]),
                          int(violations) if violations is not None else "-",
                          int(checked) if checked is not None else "-",
@@ -219,7 +230,8 @@ def _paper_section(run: Path) -> str:
         parts.append(f"<h3>{html.escape(plant)} plant</h3>" + _table(rows, [
             "law", "tracking error [%]", "paper reports [%]", "RMS e1 [mrad]",
             "RMS e2 [mrad]", "max e1 [mrad]", "max e2 [mrad]", "torque RMS 1 [N m]",
-            "torque RMS 2 [N m]", "torque TV [N m/s]", "power > 50 Hz [%]",
+            "torque RMS 2 [N m]", "torque TV [N m/s]",
+            f"torque TV after {STEADY_AFTER_S:g} s [N m/s]", "power > 50 Hz [%]",
             "Eq. 27 violations", "Eq. 27 checked", "Eq. 27 violation rate [%]"]))
     parts.append(f"<p>{html.escape(EQ27)}</p>")
     return "".join(parts)

@@ -15,7 +15,7 @@ import numpy as np
 from uwarm_common.bus import NAMED_FLAGS
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
 from uwarm_common.timing import write_json_atomic
-from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.metrics import STEADY_AFTER_S, tracking_metrics
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.run_cause import explain, host_after, host_timing
 
@@ -222,6 +222,11 @@ def print_summary(s: dict[str, Any]) -> None:
         print(f"tracking error {tr['percent_tracking_error']:.3f} % (RMS e / RMS reference "
               f"motion)   max |e| {max(tr['max_error_rad']) * 1e3:.2f} mrad   torque TV "
               f"{tr['chattering_tv_nm_per_s']:.1f} N m/s")
+        steady_e, steady_tv = tr.get("max_error_steady_rad"), tr.get(
+            "chattering_tv_steady_nm_per_s")
+        if steady_e is not None and steady_tv is not None:
+            print(f"after {STEADY_AFTER_S:g} s (the start transient excluded): max |e| "
+                  f"{max(steady_e) * 1e3:.2f} mrad   torque TV {steady_tv:.1f} N m/s")
     fr = c.get("frames") or {}
     rej = sum(fr.get("rejected", {}).values()) if fr else "-"
     print(f"frames: encoder accepted {fr.get('encoder_accepted', '-')}, lost "

@@ -80,3 +80,35 @@ def test_per_joint_rms_and_max_error_by_hand() -> None:
     # joint 1: |e| = 0.01 throughout; joint 2: 0.02 half the time -> RMS sqrt(2e-4)
     assert m["rms_error_rad"] == pytest.approx([0.01, math.sqrt(2e-4)], rel=1e-12)
     assert m["max_error_rad"] == pytest.approx([0.01, 0.02], rel=1e-12)
+
+
+# Steady state: samples at t >= 2 s.  With a 0.5 s period, samples 4..7 (t = 2.0 .. 3.5 s).
+STEADY_PERIOD = 0.5
+STEADY_TAU = np.array([[0.0, 0.0], [10.0, 0.0], [-10.0, 0.0], [10.0, 0.0],
+                       [1.0, 0.0], [2.0, 0.0], [1.0, 3.0], [2.0, 3.0]])
+
+
+def test_steady_state_total_variation_by_hand() -> None:
+    m = torque_metrics(STEADY_TAU, STEADY_PERIOD)
+    # whole run: joint 1 10 + 20 + 20 + 9 + 1 + 1 + 1 = 62, joint 2 3; 65 N m / 4 s = 16.25
+    assert m["chattering_tv_nm_per_s"] == pytest.approx(16.25, rel=1e-12)
+    # t >= 2 s: joint 1 (1, 2, 1, 2) 3 N m, joint 2 (0, 0, 3, 3) 3 N m; 6 N m / (4 * 0.5 s)
+    # = 3 N m/s (the 9 N m step into the window belongs to the start)
+    assert m["chattering_tv_steady_nm_per_s"] == pytest.approx(3.0, rel=1e-12)
+
+
+def test_steady_state_max_error_by_hand() -> None:
+    t = STEADY_PERIOD * np.arange(8)
+    ref = np.stack([np.sin(t), np.cos(t)], axis=1)  # any motion: only e = ref - q counts
+    e = np.array([[0.5, 0.0], [-0.2, 0.1], [0.0, 0.0], [0.0, 0.0],
+                  [0.01, -0.002], [-0.03, 0.0], [0.0, 0.004], [0.0, 0.0]])
+    m = tracking_metrics(t, ref - e, ref, STEADY_TAU, STEADY_PERIOD)
+    assert m["max_error_rad"] == pytest.approx([0.5, 0.1], rel=1e-12)
+    assert m["max_error_steady_rad"] == pytest.approx([0.03, 0.004], rel=1e-12)
+
+
+def test_a_run_that_ends_before_the_steady_state_has_none() -> None:
+    # 5 samples of 0.5 s: only t = 2.0 s is >= 2 s, no step to measure
+    m = torque_metrics(STEADY_TAU[:5], STEADY_PERIOD)
+    assert m["chattering_tv_steady_nm_per_s"] is None
+    assert m["chattering_tv_nm_per_s"] == pytest.approx(59.0 / 2.5, rel=1e-12)

@@ -36,7 +36,8 @@ def test_paper_folder_renders_its_table_as_html_with_eq27_counts(tmp_path: Path)
     assert page.count("<h3>") == 2  # paper and cylinder plants
     rows = re.findall(r"<tr><td>smc</td>(.*?)</tr>", page)
     cells = re.findall(r"<td>(.*?)</td>", rows[0])
-    # error %, paper's %, RMS e1/e2 [mrad], ..., TV, HF %, violations, checked, rate %
+    # error %, paper's %, RMS e1/e2 [mrad], ..., TV, TV after 2 s (absent in a table made
+    # before it existed: '-'), HF %, violations, checked, rate %
     assert cells[:4] == ["0.829", "10.0", "0.305", "2.69"]
-    assert cells[-5:] == ["15,400", "94.9", "7", "153", "4.58"]
+    assert cells[-6:] == ["15,400", "-", "94.9", "7", "153", "4.58"]
     assert "Lyapunov reaching condition" in page
