@@ -81,12 +81,11 @@ class ControllerCore:
         q2 = counts2 * self.rad_per_count
         self._estimate(q1, q2, steps)
         self._latency = latency_s
+        if self.compensate_bias and isinstance(self.velocity, ModelAidedVelocity):
+            self._bias_torque(q2, self.velocity.bias)
         # the law itself keeps dt = one period (the batch simulator mirrors that); giving it
         # the real gap changed nothing measurable (uwarm_hil.timing_sim, RESULTS.md)
-        tau = self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
-        if self.compensate_bias and isinstance(self.velocity, ModelAidedVelocity):
-            self._cancel_bias(q2, tau, self.velocity.bias)
-        return tau
+        return self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
 
     def _estimate(self, q1: float, q2: float, steps: int) -> None:
         """The velocity estimate's update; the torque held over the gap is ``ws.tau``."""
@@ -96,16 +95,14 @@ class ControllerCore:
         else:
             self.velocity.update(q1, q2, steps)
 
-    def _cancel_bias(self, q2: float, tau: list[float], bias: list[float]) -> None:
-        """tau -= M^ b: cancel the acceleration the nominal model misses (a disturbance
-        observer); clamped again to the actuator limits."""
+    def _bias_torque(self, q2: float, bias: list[float]) -> None:
+        """M^ b into ``ws.bias_torque``: the law subtracts it before its actuator clamp, which
+        cancels the acceleration the nominal model misses (a disturbance observer) and lets
+        the integral's saturation check see it (anti-windup)."""
         t = terms(0.0, q2, 0.0, 0.0, self.law.nominal, "paper")
-        lim = self.law.params.tau_max
-        d1 = t.m11 * bias[0] + t.m12 * bias[1]
-        d2 = t.m12 * bias[0] + t.m22 * bias[1]
-        for i, d in ((0, d1), (1, d2)):
-            v = tau[i] - d
-            tau[i] = lim[i] if v > lim[i] else (-lim[i] if v < -lim[i] else v)
+        ws = self.ws
+        ws.bias_torque[0] = t.m11 * bias[0] + t.m12 * bias[1]
+        ws.bias_torque[1] = t.m12 * bias[0] + t.m22 * bias[1]
 
     def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2

@@ -5,7 +5,8 @@ the measured state (lam2 = 0 for a surface without integral).  s' is a first-ord
 filtered backward difference of s; the Lyapunov reaching condition s s' <= -eta |s| (Eq. 27)
 is checked outside a small band and its violations counted.  Torques are clamped to the
 actuator limits; the integral of a PID surface is frozen while its joint saturates
-(conditional integration) and bounded.
+(conditional integration) and bounded.  The torque the clamp sees includes the bias
+cancellation (``Workspace.bias_torque``), so the integral cannot wind up behind it.
 """
 
 from __future__ import annotations

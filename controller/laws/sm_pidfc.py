@@ -3,7 +3,8 @@
 s = e' + lam1 e + lam2 int(e) (lam2 = lam1^2 / 2), tau = tau_eq + k1 sw(s) + k2 s with
 k1 = N1 kfuzz, k2 = N2 kfuzz and kfuzz = FIS(s, s') (Table 2).  ``sw`` is sign(s) for
 ``sm_pidfc_sign`` and exp(-alpha/|s|) sign(s), the paper's anti-chattering switch, for
-``sm_pidfc_exp``.
+``sm_pidfc_exp``.  Anti-windup: the integral is frozen while the joint's torque, bias
+cancellation included (``Workspace.bias_torque``), is beyond the actuator limit.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class SmPidfc:
                 sw = math.exp(-p.alpha / abs(s)) * sign(s) if s != 0.0 else 0.0
             else:
                 sw = sign(s)
-            tau = ws.tau_eq[i] + p.n1[i] * kf * sw + p.n2[i] * kf * s
+            tau = ws.tau_eq[i] + p.n1[i] * kf * sw + p.n2[i] * kf * s - ws.bias_torque[i]
             if not apply_limit(ws, i, tau, p.tau_max[i]):  # conditional integration
                 integrate_error(ws, i, e, dt, p.integral_limit)
         ws.started = True

@@ -57,7 +57,8 @@ class SlidingModeControl:
         for i, e, ed in ((0, e1, ed1), (1, e2, ed2)):
             s = ed + p.lam[i] * e
             update_surface(ws, i, s, p, beta, dt)
-            apply_limit(ws, i, ws.tau_eq[i] + p.smc_gain[i] * switch(s), p.tau_max[i])
+            apply_limit(ws, i, ws.tau_eq[i] + p.smc_gain[i] * switch(s) - ws.bias_torque[i],
+                        p.tau_max[i])
         ws.started = True
         return ws.tau
 
