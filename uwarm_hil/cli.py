@@ -14,7 +14,7 @@ from uwarm_common.config import ConfigError
 # plotting ones pull in matplotlib, which costs seconds a call (tens under an emulator)
 # that `uwarm-hil operator estop` must not pay.
 SUBCOMMANDS = ("run", "paper", "pareto", "compare", "campaign", "report", "replay", "operator",
-               "busload", "bustest", "inject", "isolated", "examples", "doctor")
+               "busload", "bustest", "inject", "isolated", "examples", "doctor", "results")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
