@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "example-config": ("examples", "print an example controller or plant TOML"),
     "doctor": ("doctor", "measure this host's real-time latency and say what a run can expect "
                          "and what to change"),
+    "results": ("results", "regenerate (or --check) RESULTS.md's key numbers"),
 }
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as `uwarm-hil run` exits on SIGINT
 
