@@ -5,17 +5,18 @@ drive's heartbeat, checks the device type (0x1000: profile 402), configures the 
 (mode 10 = cyclic synchronous torque, quick-stop option, heartbeat time, SYNC counter, the PDO
 mapping of ``cia402_pdo``), reads the scaling (rated torque 0x6076, max torque 0x6072, encoder
 resolution 0x608F) and starts the drives (NMT OPERATIONAL).  From then on the 1 kHz path is
-the project's own: per cycle ``read`` decodes TPDO1 of both drives (statusword, position
+the project's own: per cycle ``drain`` decodes TPDO1 of both drives (statusword, position
 actual, torque actual) with the plain codec compiled from ``dbc/uwarm_cia402_pdo.dbc``;
 ``write_torque`` sends an RPDO per drive (controlword, target torque in per-mille of the
 rated torque) and then the SYNC, with its counter.  Heartbeats, EMCY and SDO frames go to the
 library (``Network.notify``): it runs without a notifier thread of its own once started.
 
-Typed values out are those of ``hardware.ControllerHardware`` (``feedback`` a
-``JointFeedback`` with the SYNC counter as its counter), so the node, the supervisor and the
-law do not know which profile they drive.  Safety: a drive's EMCY or a lost heartbeat is a
+It implements the same contract as ``hardware.ControllerHardware`` (``controller.contract``,
+through ``controller.cyclic_io``): a complete TPDO1 set is one ``Sample`` whose counter is
+the SYNC it answered, so the node, the supervisor and the law do not know which profile
+they drive.  Safety: a drive's EMCY or a lost heartbeat is a
 verdict for the supervisor; the drive's fault bit is the plant fault; while the supervisor is
-in FAULT/ESTOP (``fault_stop``) the drives get a quick stop, then disable voltage.
+in FAULT/ESTOP (``Outputs.stop``) the drives get a quick stop, then disable voltage.
 
 Operator commands pass the same ``OperatorGate`` as in the DBC profile (E2E check, MAC
 against this node's nonce when a key is configured); CONTROLLER_STATUS goes out with
@@ -35,7 +36,9 @@ from typing import Any
 import can
 import canopen
 
+from controller.cyclic_io import CyclicIO
 from controller.operator_commands import OperatorCommands, OperatorQueue
+from controller.sampling import SampleMaker
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
 from uwarm_common.cia402_pdo import (
@@ -73,17 +76,19 @@ class DriveSetupError(RuntimeError):
     """A drive is missing or cannot be configured for the profile."""
 
 
-class Cia402ControllerHardware(OperatorCommands):
+class Cia402ControllerHardware(CyclicIO, OperatorCommands):
     phase_lockable = False  # we produce the SYNC: there is nothing to lock to
 
     def __init__(self, bus: can.BusABC, codec: Codec, pdo_codec: PlainCodec,
                  object_dictionaries: list[str], period_ns: int, heartbeat_ms: int = 100,
                  heartbeat_timeout_ms: int = 300, quick_stop_option: int = 2,
                  boot_timeout_s: float = 30.0, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None, stall_cap_ns: int = 0) -> None:
+                 key: bytes | None = None, stall_cap_ns: int = 0, *, lockstep: bool = False,
+                 stale_after: int = 3, command_latency_us: float = 0.0) -> None:
         """``stall_cap_ns`` (lockstep): one heartbeat check counts at most this much
         silence, so a machine that stood still (a loaded host, an emulator: every process
-        frozen, then the clock jumps) does not read as drives gone; 0: wall-clock time."""
+        frozen, then the clock jumps) does not read as drives gone; 0: wall-clock time.
+        ``stale_after``: cycles without feedback after which the stream restarts."""
         if len(object_dictionaries) != len(NODE_IDS):
             raise ValueError(f"one EDS/DCF per drive: {len(NODE_IDS)} needed")
         self.port = BusPort(bus, clock)
@@ -106,6 +111,9 @@ class Cia402ControllerHardware(OperatorCommands):
         self.counts_per_rev = _default(first, cia402.ENCODER_RESOLUTION, 1) // max(
             1, _default(first, cia402.ENCODER_RESOLUTION, 2))
         self.counter_modulus = SYNC_OVERFLOW
+        self.lockstep = lockstep
+        self.sampler = SampleMaker(period_ns, SYNC_OVERFLOW, lockstep, stale_after,
+                                   command_latency_us)
         self.operator_frames = OperatorFrames(codec)
         self.status_frames = ControllerStatusFrames(codec)
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
@@ -130,7 +138,7 @@ class Cia402ControllerHardware(OperatorCommands):
         self.feedback = JointFeedback()
         self.fresh = False
         self.ready = False  # both drives one step from enabled (SWITCHED_ON or better)
-        self.fault_stop = False  # set by the node: the supervisor is in FAULT or ESTOP
+        self.fault_stop = False  # the last Outputs' stop: the supervisor is in FAULT or ESTOP
         self.operator = OperatorQueue()  # stops latched, never queued
         self.verdict = FaultReason.NONE
         self.statusword = [0, 0]
@@ -283,7 +291,7 @@ class Cia402ControllerHardware(OperatorCommands):
             "torque_quantum_Nm": self.rated_mnm[joint] * 1e-6}
 
     # ------------------------------------------------------------------ read
-    def read(self, now: int) -> int:
+    def drain(self, now: int) -> int:
         rejected = 0
         recv = self.port.recv
         sets = self.feedback_sets
@@ -302,7 +310,11 @@ class Cia402ControllerHardware(OperatorCommands):
         return rejected
 
     def read_one(self, timeout: float) -> bool:
-        """Lockstep: at most one frame; True when it completed a feedback set."""
+        """Lockstep: at most one frame; True when it completed a feedback set.  No frame:
+        nothing is re-sent.  TPDOs carry no SYNC counter, so a reply to a re-sent SYNC could
+        not be told from a late reply to the first one, and a cycle on a duplicate would
+        break repeatability; lockstep needs a bus that neither loses nor reorders frames
+        (loopback, vcan), and a stall faults after the node's timeout."""
         msg = self.port.recv(timeout)
         if msg is None:
             return False
@@ -434,17 +446,12 @@ class Cia402ControllerHardware(OperatorCommands):
         self.sync_sent_ns = self.clock()
         self.syncs_sent += 1
 
-    def idle(self, now: int) -> None:
-        """Lockstep, no frame: nothing is re-sent.  TPDOs carry no SYNC counter, so a reply
-        to a re-sent SYNC could not be told from a late reply to the first one, and a cycle
-        on a duplicate would break repeatability; lockstep needs a bus that neither loses
-        nor reorders frames (loopback, vcan), and a stall faults after the node's timeout."""
-
     def write_challenge(self, refusal: int) -> None:
         """Lockstep, every cycle in the DBC profile (its torque stream's epoch must reach a
         plant that lost it): no bound stream here, so the challenge goes with the status."""
 
     def write_status(self, st: ControllerStatus, refusal: int = 0) -> None:
+        st.rejected = self.rejected_total()  # our own count, as of now
         # CONTROLLER_STATUS and CONTROLLER_CHALLENGE (0x204, RPDO1 of a node 4 this profile
         # does not have); SURFACE/TRACKING/PLANT_STATUS would sit on RPDO1 of nodes 1..3
         ch = self.challenge

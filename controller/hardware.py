@@ -1,13 +1,14 @@
 """The controller's hardware interface: frames in, typed values out, and back.
 
-``read`` drains what arrived since the last cycle: ENCODER_FEEDBACK into ``feedback`` (with
+``drain`` handles what arrived since the last cycle: ENCODER_FEEDBACK into ``feedback`` (with
 its arrival time, from the kernel's receive timestamp where there is one), OPERATOR_COMMAND
 into ``operator`` (stops latched, never queued), and every other frame counted: the plant's
 status checked (E2E) and counted as other-node traffic, our own status and challenge frames
 looped back counted as echoes (one on those IDs we did not send is rejected, NOT_OURS), the
 rest rejected with a reason.  So every frame read lands in exactly one count.
 E2E verdicts that must fault the controller (a run of CRC errors, a counter jump) are left in
-``verdict`` for the supervisor.  ``write_*`` turn typed values into frames.  No other
+``verdict``.  ``write_*`` turn typed values into frames.  ``controller.cyclic_io`` makes
+these the contract's values (``read`` -> Inputs, ``write`` <- Outputs).  No other
 controller module knows a frame ID, a signal or a counter.
 
 The two cyclic streams are freshness-bound (their CRC covers the sender's epoch, published
@@ -28,7 +29,9 @@ from typing import Any
 
 import can
 
+from controller.cyclic_io import CyclicIO
 from controller.operator_commands import OperatorCommands, OperatorQueue
+from controller.sampling import SampleMaker
 from uwarm_common.codec import Codec, Receiver, Status
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
@@ -48,22 +51,28 @@ from uwarm_common.protocol import (
     OpCommand,
     OpTarget,
 )
+from uwarm_common.runlog import FrameBytes, RecordLog, fill_frame_bytes
 from uwarm_common.secoc import OperatorGate
 from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
 
 
-class ControllerHardware(OperatorCommands):
+class ControllerHardware(CyclicIO, OperatorCommands):
     phase_lockable = True  # the plant sends on its own clock: the controller can lock to it
     ready = True  # the plant needs no start-up walk before it can be enabled
-    fault_stop = False  # set by the node in FAULT/ESTOP (enable off is this profile's stop)
+    fault_stop = False  # the last Outputs' stop (enable off is this profile's stop)
 
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  crc_error_limit: int, clock: Callable[[], int] = now_ns,
                  key: bytes | None = None, lockstep: bool = False,
-                 frame_key: bytes | None = None) -> None:
+                 frame_key: bytes | None = None, *, period_ns: int = 1_000_000,
+                 stale_after: int = 3, command_latency_us: float = 0.0,
+                 torque_log: RecordLog | None = None) -> None:
+        """``stale_after``: cycles without feedback after which the stream restarts
+        (``SampleMaker``); ``torque_log``: every torque frame sent, byte-exact."""
         self.port = BusPort(bus, clock)
+        self.lockstep = lockstep
         self.clock = clock
         self.crc_error_limit = crc_error_limit
         self.feedback_frames = FeedbackFrames(codec)
@@ -107,8 +116,10 @@ class ControllerHardware(OperatorCommands):
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
         self.counter_modulus = 1 << fb.signals[fb.counter_index].length
+        self.sampler = SampleMaker(period_ns, self.counter_modulus, lockstep, stale_after,
+                                   command_latency_us)
         self.feedback = JointFeedback()
-        self.fresh = False  # a new feedback frame arrived since the last ``consume``
+        self.fresh = False  # a new feedback frame arrived since the last ``read``
         self.operator = OperatorQueue()
         self.verdict = FaultReason.NONE  # for the supervisor; cleared by it
         self.crc_run = 0
@@ -117,7 +128,8 @@ class ControllerHardware(OperatorCommands):
         self.foreign = 0  # frames on our own ID that we did not send
         self.torque = TorqueCommand()
         self.torque_sent = 0
-        self.log_torque: Callable[[bytearray], object] | None = None  # each frame, before sending
+        self.torque_log = torque_log
+        self._tx_row = FrameBytes()
         tq = self.torque_frames.message
         self._msg_torque = message_for(tq.frame_id, tq.length, tq.is_fd)
         self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
@@ -141,14 +153,11 @@ class ControllerHardware(OperatorCommands):
         """Real time, right before the first cycle: what queued while we set up is not ours."""
         self.port.discard_backlog()
 
-    def idle(self, now: int) -> None:
-        """Lockstep, no frame: the plant re-sends on its own."""
-
     def close(self) -> None:
         """Nothing beyond the zero-torque frames."""
 
     # ------------------------------------------------------------------ read
-    def read(self, now: int) -> int:
+    def drain(self, now: int) -> int:
         """Handle every frame waiting; returns how many were rejected."""
         errors_before = self.port.receive_errors
         rejected = 0
@@ -263,8 +272,8 @@ class ControllerHardware(OperatorCommands):
         cmd.echo_counter = counter if counter >= 0 else 0
         self._msg_torque.data[:] = self.torque_frames.pack(cmd)
         self.own_torque.sent(self._msg_torque.data)
-        if self.log_torque is not None:
-            self.log_torque(self._msg_torque.data)  # before it can be on the bus
+        if self.torque_log is not None:  # before it can be on the bus
+            self.torque_log.append(fill_frame_bytes(self._tx_row, self._msg_torque.data))
         self.port.send(self._msg_torque)
         self.torque_sent += 1
 
@@ -279,6 +288,7 @@ class ControllerHardware(OperatorCommands):
         self.port.send(self._msg_challenge)
 
     def write_status(self, st: ControllerStatus, refusal: int) -> None:
+        st.rejected = self.rejected_total()  # our own count, as of now
         self.write_challenge(refusal)
         frames, send = self.status_frames, self.port.send
         own = self.own_status.sent

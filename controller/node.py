@@ -24,12 +24,13 @@ from typing import Any
 import can
 import numpy as np
 
-from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
+from controller.cia402_hardware import DriveSetupError
 from controller.config import ControllerConfig
+from controller.contract import ControllerIO, Inputs, Outputs, Sample
 from controller.core import ControllerCore
-from controller.feedback_clock import FeedbackClock
 from controller.hardware import ControllerHardware
 from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
+from controller.operator_commands import deliver
 from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
 from controller.supervisor import Supervisor
 from uwarm_common.codec import Codec
@@ -40,7 +41,6 @@ from uwarm_common.runlog import (
     PARTIAL_SUFFIX,
     FrameBytes,
     RecordLog,
-    fill_frame_bytes,
     record_fields,
     save_outputs,
 )
@@ -65,6 +65,7 @@ LOCKSTEP_POLL_SLACK_NS = 100_000_000
 REHEARSAL_NS = 80_000  # time allowed for the cache-warming rehearsal before the spin tail
 
 NAN = math.nan
+NOTHING = Inputs(None, (), FaultReason.NONE, False, 0)  # before the first read
 
 
 @dataclass(slots=True)
@@ -113,9 +114,9 @@ class ControllerNode:
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
                  run_dir: str | Path | None = None,
-                 hardware: Callable[[], Cia402ControllerHardware] | None = None,
+                 hardware: Callable[[], ControllerIO] | None = None,
                  frame_key: bytes | None = None) -> None:
-        """``hardware``: builds another profile's interface (default: the DBC profile's);
+        """``hardware``: builds another profile's I/O (default: the DBC profile's);
         ``frame_key``: the secured CAN FD profile's key (its DBC's cyclic frames are FD)."""
         check_protocol(codec)
         if hardware is None:
@@ -130,16 +131,23 @@ class ControllerNode:
                                   round(cfg.max_saturation_ms * 1e-3 * cfg.rate_hz),
                                   cfg.law.tau_max, round(cfg.max_approach_s * cfg.rate_hz))
         self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_ms_per_s)
-        self._fb_arrival = 0  # the previous fresh frame's arrival (its gap sizes a lag)
         self.resume = ResumeRamp(cfg.resume_gap_periods,
                                  round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz))
         self.cycles_without_feedback = 0  # cycles this node ran since fresh feedback
         self.origin_ns = 0  # the run's start (times in the summary are relative to it)
-        self.hw: ControllerHardware | Cia402ControllerHardware = hardware() if hardware \
-            else ControllerHardware(bus, codec, cfg.counter_max_delta, cfg.crc_error_limit,
-                                    clock, key=operator_key(cfg.key_file),
-                                    lockstep=cfg.lockstep, frame_key=frame_key)
-        self.profile = "cia402" if isinstance(self.hw, Cia402ControllerHardware) else "dbc"
+        d = Path(run_dir) if run_dir else None
+        self.timing = RecordLog(record_fields(ControllerCycle),
+                                d / f"controller_timing{PARTIAL_SUFFIX}" if d else None)
+        self.trace = RecordLog(record_fields(ControllerSample),
+                               d / f"controller_trace{PARTIAL_SUFFIX}" if d else None)
+        # every torque frame sent, byte-exact (the plant logs those it accepted)
+        self.torque_tx = RecordLog(record_fields(FrameBytes),
+                                   d / f"controller_torque_tx{PARTIAL_SUFFIX}" if d else None)
+        self.hw: ControllerIO = hardware() if hardware else ControllerHardware(
+            bus, codec, cfg.counter_max_delta, cfg.crc_error_limit, clock,
+            key=operator_key(cfg.key_file), lockstep=cfg.lockstep, frame_key=frame_key,
+            period_ns=self.period_ns, stale_after=cfg.feedback_timeout_periods,
+            command_latency_us=cfg.command_latency_us, torque_log=self.torque_tx)
         self.phase_lock = cfg.phase_lock and self.hw.phase_lockable
         self.setup_error = ""
         self.bus = bus
@@ -149,25 +157,12 @@ class ControllerNode:
                                    (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
         self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law))
-        self.counter_modulus = self.hw.counter_modulus
         rt = cfg.realtime
         spin = rt.spin_us * 1000 if rt.enabled else 0
         self.runner = Runner(self.period_ns, clock=clock, sleep=sleep, spin_ns=spin,
                              rehearse=self._rehearse if rt.warm_cache else None,
                              rehearsal_ns=REHEARSAL_NS)
         self.max_cycles = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else -1
-        d = Path(run_dir) if run_dir else None
-        self.timing = RecordLog(record_fields(ControllerCycle),
-                                d / f"controller_timing{PARTIAL_SUFFIX}" if d else None)
-        self.trace = RecordLog(record_fields(ControllerSample),
-                               d / f"controller_trace{PARTIAL_SUFFIX}" if d else None)
-        # every torque frame sent, byte-exact (the plant logs those it accepted)
-        self.torque_tx = RecordLog(record_fields(FrameBytes),
-                                   d / f"controller_torque_tx{PARTIAL_SUFFIX}" if d else None)
-        self.tx_row = FrameBytes()
-        if isinstance(self.hw, ControllerHardware):
-            self.hw.log_torque = lambda data: self.torque_tx.append(
-                fill_frame_bytes(self.tx_row, data))
         self.cycle_row = ControllerCycle()
         self.sample_row = ControllerSample()
         self.status = ControllerStatus()
@@ -176,8 +171,9 @@ class ControllerNode:
         self.phase_target_ns = int(cfg.phase_target_us * 1000)
         self.torque1 = self.torque2 = 0.0
         self.ref_time_cycles = 0  # reference time in periods since activation
-        self.used_counter = -1  # feedback counter the law last stepped on
-        self.feedback_clock = FeedbackClock(self.period_ns)  # real time: periods from arrivals
+        self.inputs = NOTHING  # this cycle's, as the I/O read them
+        self.last_sample: Sample | None = None  # the newest sample ever read
+        self.restart = True  # the estimate starts afresh: the next sample counts 1 period
         self.tracking = False  # the velocity estimate follows the arm since an unbroken run
         self.rejected = 0  # frames rejected since the last record
         self.stepped = False  # the law ran this cycle
@@ -194,7 +190,7 @@ class ControllerNode:
     def feedback_healthy(self, now: int) -> bool:
         """Feedback seen, and (real time) not missing for more cycles than the limit: cycles
         this node ran, so a stall of ours (the host froze us both) is no plant silence."""
-        if self.hw.feedback.counter < 0:
+        if self.last_sample is None:
             return False
         return self.cfg.lockstep or \
             self.cycles_without_feedback <= self.cfg.feedback_timeout_periods
@@ -204,39 +200,42 @@ class ControllerNode:
         if stall and self.stalls.exceeds_limit(stall) and self.sup.state == State.ACTIVE:
             self.sup.now = now
             self.sup.fault_verdict(FaultReason.OVERRUN)  # we did not run: no pick-up
-        self.rejected += self.hw.read(now)
+        self._take(self.hw.read(now))
+        self.rejected += self.inputs.rejected
 
-    def _supervise(self, now: int) -> None:
+    def _take(self, inputs: Inputs) -> None:
+        self.inputs = inputs
+        if inputs.sample is not None:
+            self.last_sample = inputs.sample
+
+    def _supervise(self, now: int, inputs: Inputs) -> None:
         """Verdicts and operator commands, in the order they matter."""
-        hw, sup = self.hw, self.sup
+        sup = self.sup
         sup.now = now
-        if hw.verdict != FaultReason.NONE:
-            sup.fault_verdict(hw.verdict)
-            hw.verdict = FaultReason.NONE
-        if hw.operator.pending:  # stops in their place, never displaced by a queue
-            hw.operator.deliver(sup, self.feedback_healthy(now))
+        if inputs.verdict != FaultReason.NONE:
+            sup.fault_verdict(inputs.verdict)
+        if inputs.commands:  # stops in their place, never displaced by a queue
+            deliver(inputs.commands, sup, self.feedback_healthy(now))
         if sup.law_changed:
             sup.law_changed = False
             self.core.set_law(self.laws[sup.law])
 
     def update(self, now: int) -> None:
-        hw, sup = self.hw, self.sup
+        sup, inputs = self.sup, self.inputs
         sup.now = now  # every event of this cycle (observe's transitions too) carries it
-        if hw.operator.pending or hw.verdict != FaultReason.NONE:
-            self._supervise(now)
-        fb = hw.feedback
-        if hw.fresh:
+        if inputs.commands or inputs.verdict != FaultReason.NONE:
+            self._supervise(now, inputs)
+        fb = inputs.sample
+        if fb is not None:
             self.cycles_without_feedback = 0
-            gap = round((fb.arrival_ns - self._fb_arrival) / self.period_ns) \
-                if self._fb_arrival else 1
-            self._fb_arrival = fb.arrival_ns
-            if self.lag.sample(fb.lagging, gap) and sup.state == State.ACTIVE \
+            if self.lag.sample(fb.lagging, fb.gap) and sup.state == State.ACTIVE \
                     and not self.cfg.lockstep:
                 sup.fault_verdict(FaultReason.PLANT_LAGGING)
         else:
             self.cycles_without_feedback += 1
-        sup.observe(hw.fresh and hw.ready, self.feedback_healthy(now), fb.watchdog_tripped,
-                    fb.plant_fault)
+        last = self.last_sample
+        sup.observe(fb is not None and inputs.ready, self.feedback_healthy(now),
+                    last.watchdog if last else False, last.fault if last else False)
         if sup.activated:
             sup.activated = False
             self.ref_time_cycles = 0
@@ -246,26 +245,9 @@ class ControllerNode:
             else:
                 self._restart_estimate()
         self.stepped = False
-        if sup.state == State.ACTIVE and hw.fresh:
-            steps = self._periods_since_last_sample()
-            if self.ref_time_cycles and self.resume.gap(steps):
-                self.core.reset()  # resume from what we measure now, not from the gap
-            if sup.trajectory_running:
-                self.ref_time_cycles += steps if self.ref_time_cycles else 1
-            t = (self.ref_time_cycles - 1) * self.cfg.period
-            tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps,
-                                        self._command_latency(now))
-            self.core.scale_output(self.resume.scale())
-            ws = self.core.ws
-            if ws.non_finite:
-                sup.fault_verdict(FaultReason.NON_FINITE)
-            verdict = self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1])
-            if verdict != FaultReason.NONE:
-                sup.fault_verdict(verdict)
-            self.torque1, self.torque2 = tau[0], tau[1]
-            self.stepped = True
-            self.tracking = not self.cfg.lockstep
-        elif hw.fresh and not self.cfg.lockstep and self.feedback_healthy(now):
+        if sup.state == State.ACTIVE and fb is not None:
+            self._step(now, fb)
+        elif fb is not None and not self.cfg.lockstep and self.feedback_healthy(now):
             # Torque off, and the real-time plant runs on the wall clock: the arm moves on
             # its own (from the plant's start until ENABLE).  The estimate follows it, so it
             # is not wrong by that motion when the law starts.  (In lockstep the plant's
@@ -273,59 +255,73 @@ class ControllerNode:
             if not self.tracking:
                 self._restart_estimate()
                 self.tracking = True
-            self.core.observe(fb.counts1, fb.counts2, self._periods_since_last_sample(),
-                              self._command_latency(now))
+            self.core.observe(fb.counts1, fb.counts2, self._periods(fb), fb.latency(now))
         elif self.tracking and not self.feedback_healthy(now):
             self.tracking = False  # a gap: the estimate starts afresh on the next sample
         if sup.state != State.ACTIVE:
             self.torque1 = self.torque2 = 0.0
 
-    def _periods_since_last_sample(self) -> int:
-        """Feedback periods since the sample the core last used (> 1 after lost frames)."""
-        fb = self.hw.feedback
-        steps = (fb.counter - self.used_counter) % self.counter_modulus \
-            if self.used_counter >= 0 else 1
-        self.used_counter = fb.counter
-        if not self.cfg.lockstep:  # a plant that stalled sent one frame for many periods
-            steps = self.feedback_clock.periods(max(1, steps), fb.arrival_ns, fb.lagging)
-        return max(1, steps)
+    def _step(self, now: int, fb: Sample) -> None:
+        """The law on a fresh sample, and the motion guards on what it did."""
+        sup = self.sup
+        steps = self._periods(fb)
+        if self.ref_time_cycles and self.resume.gap(steps):
+            self.core.reset()  # resume from what we measure now, not from the gap
+        if sup.trajectory_running:
+            self.ref_time_cycles += steps if self.ref_time_cycles else 1
+        t = (self.ref_time_cycles - 1) * self.cfg.period
+        tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps, fb.latency(now))
+        self.core.scale_output(self.resume.scale())
+        ws = self.core.ws
+        if ws.non_finite:
+            sup.fault_verdict(FaultReason.NON_FINITE)
+        verdict = self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1])
+        if verdict != FaultReason.NONE:
+            sup.fault_verdict(verdict)
+        self.torque1, self.torque2 = tau[0], tau[1]
+        self.stepped = True
+        self.tracking = not self.cfg.lockstep
 
-    def _command_latency(self, now: int) -> float:
-        """How long after its sample the torque computed now acts (0 in lockstep)."""
-        if self.cfg.lockstep:
-            return 0.0
-        return (now - self.hw.feedback.arrival_ns) * 1e-9 + self.cfg.command_latency_us * 1e-6
+    def _periods(self, fb: Sample) -> int:
+        """Feedback periods since the sample the core last used (the I/O's count, 1 right
+        after the estimate restarted)."""
+        if self.restart:
+            self.restart = False
+            return 1
+        return fb.periods
 
     def _restart_estimate(self) -> None:
         self.core.reset()
-        self.used_counter = -1
-        self.feedback_clock.reset()
+        self.restart = True
 
     def write(self, now: int) -> None:
-        active = self.sup.state == State.ACTIVE
-        self.hw.fault_stop = self.sup.state in (State.FAULT, State.ESTOP)
-        if self.cfg.lockstep:
-            # the plant steps only on our answer: if a storm made it lose our epoch it must
-            # get it back at once, not at the next status period
-            self.hw.write_challenge(int(self.sup.last_refusal))
-        self.hw.write_torque(self.torque1 if active else 0.0, self.torque2 if active else 0.0,
-                             active)
-        if self.runner.cycles % self.status_every == 0 or self.sup.state != self._published:
-            self.send_status()  # a state change goes out at once, not at the next period
+        state = self.sup.state
+        active = state == State.ACTIVE
+        status = None
+        if self.runner.cycles % self.status_every == 0 or state != self._published:
+            status = self._status()  # a state change goes out at once, not at the next period
+        self.hw.write(now, Outputs(self.torque1 if active else 0.0,
+                                   self.torque2 if active else 0.0, active,
+                                   state in (State.FAULT, State.ESTOP), status,
+                                   int(self.sup.last_refusal)))
 
     def send_status(self) -> None:
+        """The status frames alone (not in a cycle's ``write``)."""
+        self.hw.publish(self._status(), int(self.sup.last_refusal))
+
+    def _status(self) -> ControllerStatus:
         self._published = self.sup.state
         st, sup, ws = self.status, self.sup, self.core.ws
         st.state, st.law, st.fault = int(sup.state), sup.law, int(sup.fault)
-        st.overruns, st.rejected = self.runner.missed, self.hw.rejected_total()
+        st.overruns = self.runner.missed  # ``rejected``: the I/O's count, filled in there
         st.s1, st.s2, st.kfuzz1, st.kfuzz2 = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
         st.e1, st.e2 = ws.e[0], ws.e[1]
         st.ref_time = max(0, self.ref_time_cycles - 1) * self.cfg.period
         st.trajectory_running = sup.trajectory_running
-        self.hw.write_status(st, int(sup.last_refusal))
+        return st
 
     def record(self, c: CycleTimes) -> None:
-        fb = self.hw.feedback
+        last, fresh = self.last_sample, self.inputs.sample
         r = self.cycle_row
         r.cycle = self.runner.cycles
         r.deadline_ns, r.wake_ns = c.deadline, c.wake
@@ -335,8 +331,8 @@ class ControllerNode:
         r.update_us = (c.update_done - c.read_done) * 1e-3
         r.write_us = (c.write_done - c.update_done) * 1e-3
         r.exec_us = (c.write_done - c.wake) * 1e-3
-        r.feedback_age_us = (c.wake - fb.arrival_ns) * 1e-3 if fb.counter >= 0 else math.nan
-        r.feedback_counter = fb.counter if self.hw.fresh else -1
+        r.feedback_age_us = (c.wake - last.arrival_ns) * 1e-3 if last else math.nan
+        r.feedback_counter = fresh.counter if fresh else -1
         r.missed = c.missed
         r.rejected = self.rejected
         r.state = int(self.sup.state)
@@ -355,18 +351,15 @@ class ControllerNode:
             self.trace.append(s)
 
     def after(self, now: int) -> None:
-        hw = self.hw
-        if self.phase_lock and hw.fresh:
+        fb = self.inputs.sample
+        if self.phase_lock and fb is not None:
             # SYNC-consumer style PLL: move the wake so it lands `target` after arrival
-            error = (self._prev_wake - hw.feedback.arrival_ns) - self.phase_target_ns
+            error = (self._prev_wake - fb.arrival_ns) - self.phase_target_ns
             self.phase_ns -= max(-20_000, min(20_000, error // 8))
         # Off the critical path: our own echoes (multicast loops them back) and status
         # traffic are drained now, so the read after the next wake sees little but the new
         # feedback.  A feedback frame arriving already is fresh for the next cycle.
-        hw.fresh = False
-        self.rejected += hw.read(now)
-        if self.runner.cycles % 1000 == 0:
-            hw.port.resync_clock()
+        self.rejected += self.hw.idle(now)
 
     def skipped(self, periods: int) -> None:
         pass  # counted by the runner; the law does not make up lost periods
@@ -393,18 +386,16 @@ class ControllerNode:
 
     def poll(self, timeout: float) -> bool:
         """Lockstep: one frame; a cycle is due when it was fresh feedback."""
-        hw = self.hw
-        hw.fresh = False
         before = self.clock()
-        got = hw.read_one(timeout)
+        inputs = self.hw.poll(timeout)
         now = self.clock()
-        if got:
+        self._take(inputs)
+        if inputs.sample is not None:
             self._waited_ns = 0
             return True
         self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)
-        hw.idle(now)
-        if hw.operator.pending or hw.verdict != FaultReason.NONE:
-            self._supervise(now)  # an e-stop must not wait for the next feedback frame
+        if inputs.commands or inputs.verdict != FaultReason.NONE:
+            self._supervise(now, inputs)  # an e-stop must not wait for the next feedback
         if self.sup.state == State.ACTIVE and self._waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
             self.sup.now = now
             self.sup.fault_verdict(FaultReason.FEEDBACK_STALE)
@@ -423,7 +414,7 @@ class ControllerNode:
             self.cpu.start()
             self.origin_ns = self.clock()
             try:
-                self.hw.start(self._keep_alive)
+                self.hw.configure(self._keep_alive)
             except DriveSetupError as exc:
                 self.setup_error = str(exc)
                 self.stop_reason = f"drive setup: {exc}"
@@ -433,7 +424,7 @@ class ControllerNode:
                 if self.cfg.lockstep:
                     self.runner.run_lockstep(self, 0.05)
                 else:
-                    self.hw.discard_backlog()
+                    self.hw.activate()
                     self.send_status()  # our torque epoch before our first torque frame
                     self.runner.run_realtime(self)
             finally:
@@ -453,8 +444,7 @@ class ControllerNode:
         self.sup.now = self.clock()
         self.sup.shutdown()
         self.torque1 = self.torque2 = 0.0
-        for _ in range(3):  # a lost frame must not leave the drives on
-            self.hw.write_torque(0.0, 0.0, False)
+        self.hw.deactivate()
         self.hw.close()
         self.send_status()
 
@@ -465,11 +455,12 @@ class ControllerNode:
         fresh = col("feedback_counter") >= 0 if table.size else np.array([], dtype=bool)
         ws = self.core.ws
         law = by_wire_id(self.sup.law)
+        io = self.hw.summary()
         return {
             "role": "controller",
             "mode": "lockstep" if self.cfg.lockstep else "realtime",
-            "profile": self.profile,
-            "secured_fd": self.profile == "dbc" and bool(getattr(self.hw, "secured", False)),
+            "profile": io["profile"],
+            "secured_fd": io["profile"] == "dbc" and io["secured_fd"],
             "setup_error": self.setup_error,
             "rate_hz": self.cfg.rate_hz,
             "law": law.name if law else str(self.sup.law),
@@ -494,10 +485,10 @@ class ControllerNode:
                 else {"n": 0},
             },
             "wake_lateness_histogram": histogram(col("lateness_us")),
-            "frames": self.hw.frames_summary()
+            "frames": io["frames"]
             | {"cycles_without_fresh_feedback": int(np.sum(~fresh)) if table.size else 0},
             "lyapunov": {"checked": ws.lyapunov_checked, "violations": ws.lyapunov_violations},
-            "samples_spanning_more_periods_than_counted": self.feedback_clock.corrected,
+            "samples_spanning_more_periods_than_counted": io["clock_corrected"],
             # did I run? (our own stalls) / was the plant silent, lagging? / sane motion?
             "origin_ns": self.origin_ns,
             "stalls": self.stalls.summary(self.origin_ns),

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol
 
+from controller.contract import NO_COMMANDS, Command
 from uwarm_common.frames import OperatorEvent
 from uwarm_common.protocol import OpCommand, Refusal
 from uwarm_common.secoc import OperatorGate
@@ -82,22 +83,37 @@ class OperatorQueue:
 
     def deliver(self, sink: CommandSink, feedback_healthy: bool) -> None:
         """Everything of this cycle to the supervisor, then empty."""
+        deliver(self.take(), sink, feedback_healthy)
+
+    def take(self) -> tuple[Command, ...]:
+        """Everything of this cycle, in the order ``deliver`` hands it over; then empty."""
+        if not self.pending:
+            return NO_COMMANDS
         stop, stop_after = self.stop, self.stop_after
+        out: list[Command] = []
         for i in range(self.count):
             if i == stop_after and stop:
-                sink.command(stop, 0, feedback_healthy)
+                out.append(Command(stop, 0, 0))
             ev = self.event(i)
-            if ev.refusal:
-                sink.refused_before(ev.command, Refusal(ev.refusal))
-            else:
-                sink.command(ev.command, ev.law, feedback_healthy)
+            out.append(Command(ev.command, ev.law, ev.refusal))
         if stop and stop_after >= self.count:
-            sink.command(stop, 0, feedback_healthy)
+            out.append(Command(stop, 0, 0))
         self.clear()
+        return tuple(out)
 
     def clear(self) -> None:
         self.head = self.count = self.stop_after = 0
         self.stop = int(OpCommand.NONE)
+
+
+def deliver(commands: tuple[Command, ...], sink: CommandSink, feedback_healthy: bool) -> None:
+    """Commands in the order ``OperatorQueue.take`` made; those the I/O refused are kept,
+    counted and published as refused."""
+    for c in commands:
+        if c.refusal:
+            sink.refused_before(c.command, Refusal(c.refusal))
+        else:
+            sink.command(c.command, c.law, feedback_healthy)
 
 
 class OperatorCommands:

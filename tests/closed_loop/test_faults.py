@@ -116,9 +116,15 @@ def _plant_stream(node: ControllerNode) -> Transmitter:
 def _feed_encoder(node: ControllerNode, tx: Transmitter) -> None:
     import can
 
-    node.hw.fresh = False
     node.hw.handle(can.Message(arbitration_id=tx.codec.frame_id, data=bytes(tx.pack()),
                                is_extended_id=False))
+
+
+def _cycle(node: ControllerNode) -> None:
+    """What the runner does with the frames handled so far: read them, then update."""
+    now = node.clock()
+    node.read(now)
+    node.update(now)
 
 
 def _operator(node: ControllerNode, tx: Transmitter, command: OpCommand) -> None:
@@ -127,7 +133,7 @@ def _operator(node: ControllerNode, tx: Transmitter, command: OpCommand) -> None
     tx.values[tx.codec.index("OpCmd_Command")] = int(command)
     node.hw.handle(can.Message(arbitration_id=tx.codec.frame_id, data=bytes(tx.pack()),
                                is_extended_id=False))
-    node.update(node.clock())  # the supervisor consumes commands in the next update
+    _cycle(node)  # the supervisor consumes commands in the next update
 
 
 def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
@@ -138,11 +144,11 @@ def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
     try:
         for _ in range(3):
             _feed_encoder(node, enc)
-            node.update(node.clock())
+            _cycle(node)
         assert node.sup.state == State.ACTIVE and node.torque1 != 0.0
         _operator(node, op, OpCommand.ESTOP)
         _feed_encoder(node, enc)
-        node.update(node.clock())
+        _cycle(node)
         node.write(node.clock())
         assert node.sup.state == State.ESTOP
         assert not node.hw.torque.enable and node.hw.torque.tau1 == 0.0
@@ -161,7 +167,7 @@ def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
     enc = _plant_stream(node)
     try:
         _feed_encoder(node, enc)
-        node.update(node.clock())
+        _cycle(node)
         assert node.sup.state == State.ACTIVE
         class BrokenReference:  # e.g. a corrupted trajectory table
             def sample(self, t: float, out: list[float]) -> None:
@@ -169,7 +175,7 @@ def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
 
         monkeypatch.setattr(node.core, "trajectory", BrokenReference())
         _feed_encoder(node, enc)
-        node.update(node.clock())
+        _cycle(node)
         assert node.sup.state == State.FAULT and node.sup.fault.name == "NON_FINITE"
         node.write(node.clock())
         assert not node.hw.torque.enable
@@ -184,7 +190,7 @@ def test_feedback_errors_fault_the_controller(kind) -> None:
     import can
     try:
         _feed_encoder(node, enc)
-        node.update(node.clock())
+        _cycle(node)
         assert node.sup.state == State.ACTIVE
         if kind == "crc":
             for _ in range(node.cfg.crc_error_limit):
@@ -198,7 +204,7 @@ def test_feedback_errors_fault_the_controller(kind) -> None:
                 enc.pack()  # six frames never sent: a jump beyond counter_max_delta
             _feed_encoder(node, enc)
             expected = "COUNTER_JUMP"
-        node.update(node.clock())  # the verdict faults the same cycle, before the law
+        _cycle(node)  # the verdict faults the same cycle, before the law
         assert node.torque1 == 0.0
         assert node.sup.state == State.FAULT and node.sup.fault.name == expected
     finally:
@@ -224,7 +230,7 @@ def test_lockstep_plant_silence_is_time_spent_waiting_not_a_stalled_machine() ->
         enc = _plant_stream(node)
         for _ in range(3):
             _feed_encoder(node, enc)
-            node.update(node.clock())
+            _cycle(node)
         assert node.sup.state == State.ACTIVE
         node.begin()
         stall = [20_000_000_000]  # one poll that took 20 s of wall time: a frozen machine

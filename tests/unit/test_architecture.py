@@ -48,7 +48,8 @@ def test_the_control_law_and_the_supervisor_are_pure() -> None:
     """No I/O, clock or logging in the laws, the fuzzy tuner, the core or the supervisor."""
     files = [*(ROOT / "controller" / "laws").glob("*.py")] + [
         ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
-                                          "supervisor.py", "safety.py", "feedback_clock.py")]
+                                          "supervisor.py", "safety.py", "feedback_clock.py",
+                                          "contract.py", "sampling.py")]
     files += [ROOT / "plant_emulator" / "lag.py", ROOT / "plant_emulator" / "guard.py"]
     files += [ROOT / "plant_emulator" / "cia402_drive.py", ROOT / "uwarm_common" / "cia402.py"]
     assert len(files) > 8
@@ -66,3 +67,25 @@ def test_only_the_hardware_interface_knows_frames(package) -> None:
         if path.name not in ("hardware.py", "node.py", "cli.py", "cia402_hardware.py",
                              "cia402_node.py"):
             assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
+
+
+def test_the_node_uses_its_io_only_through_the_contract() -> None:
+    """controller/node.py reaches its I/O (``self.hw``) only by the members ControllerIO
+    declares, and never assigns to one of them (issue 22: values, not shared state)."""
+    contract = ast.parse((ROOT / "controller" / "contract.py").read_text())
+    protocol = next(n for n in contract.body
+                    if isinstance(n, ast.ClassDef) and n.name == "ControllerIO")
+    declared = {n.name for n in protocol.body if isinstance(n, ast.FunctionDef)} | {
+        n.target.id for n in protocol.body
+        if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+    used, assigned = set(), set()
+    for node in ast.walk(ast.parse((ROOT / "controller" / "node.py").read_text())):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) \
+                and node.value.attr == "hw":
+            used.add(node.attr)
+            if isinstance(node.ctx, ast.Store | ast.Del):
+                assigned.add(node.attr)
+    assert used and used <= declared, used - declared
+    assert not assigned, assigned
+    assert "sample" in {n.target.id for n in ast.walk(contract)  # the value types are there
+                        if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}

@@ -8,6 +8,7 @@ from typing import Any
 import can
 import pytest
 
+from controller.contract import Command
 from controller.hardware import ControllerHardware
 from plant_emulator.faults import BusFaults
 from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
@@ -90,18 +91,22 @@ def test_controller_reads_feedback_and_operator_events_as_typed_values() -> None
         fb(4, 1234, -77, plant_fault=True),
         frame(OPERATOR_ID, make_operator_frame(CODEC, 0, OpCommand.SELECT_LAW, 1)),
     ])
-    assert hw.read(0) == 1 and hw.rx_feedback.rejected[Status.NOT_SYNCED] == 1
-    got = hw.feedback
-    assert (got.counter, got.counts1, got.counts2, got.plant_fault, got.watchdog_tripped) == \
+    inputs = hw.read(0)
+    assert inputs.rejected == 1 and hw.rx_feedback.rejected[Status.NOT_SYNCED] == 1
+    got = inputs.sample
+    assert got is not None
+    assert (got.counter, got.counts1, got.counts2, got.fault, got.watchdog) == \
         (4, 1234, -77, True, False)
-    assert hw.fresh and got.arrival_ns == 1000  # no receive timestamp: now
-    ops = hw.operator
-    assert ops.count == 1 and (ops.event(0).command, ops.event(0).law) == (4, 1)
+    assert got.arrival_ns == 1000  # no receive timestamp: now
+    assert got.periods == 1 and got.restarted  # the stream's first sample
+    assert inputs.commands == (Command(OpCommand.SELECT_LAW, 1, 0),)
+    again = hw.read(0)  # what was handed over is gone
+    assert again.sample is None and again.commands == ()
 
 
 def test_controller_writes_the_torque_frame_answering_the_last_feedback() -> None:
     hw, bus = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), fb(7)])
-    hw.read(0)
+    hw.drain(0)
     freshness = (0xBEEF << 4) | 3
     hw.torque_frames.tx = bound_transmitter(CODEC, "TORQUE_COMMAND", freshness)
     hw.write_torque(12.5, -4.25, True)
@@ -116,10 +121,10 @@ def test_our_own_echo_is_known_and_a_frame_we_did_not_send_is_a_bus_conflict() -
     hw.write_torque(1.0, 2.0, True)
     own = bus.sent[-1][1]
     hw.port.bus.script = [frame(TORQUE_ID, own)]  # type: ignore[attr-defined]
-    assert hw.read(0) == 0 and hw.verdict == FaultReason.NONE
+    assert hw.drain(0) == 0 and hw.verdict == FaultReason.NONE
     spoof = make_torque_frame(CODEC, 0, 20.0, 0.0, True, freshness=hw.torque_frames.tx.freshness)
     hw.port.bus.script = [frame(TORQUE_ID, spoof)]  # type: ignore[attr-defined]
-    assert hw.read(0) == 1 and hw.verdict == FaultReason.BUS_CONFLICT and hw.foreign == 1
+    assert hw.drain(0) == 1 and hw.verdict == FaultReason.BUS_CONFLICT and hw.foreign == 1
 
 
 def test_interleaved_feedback_streams_are_a_bus_conflict() -> None:
@@ -131,7 +136,7 @@ def test_interleaved_feedback_streams_are_a_bus_conflict() -> None:
     for g, f in zip(genuine, spoofed, strict=True):
         script += [f, g]
     hw, _ = _controller(script)
-    hw.read(0)
+    hw.drain(0)
     assert hw.verdict == FaultReason.BUS_CONFLICT and hw.feedback_watch.tripped
 
 
@@ -140,7 +145,7 @@ def test_a_backlog_at_start_up_is_not_a_second_talker() -> None:
     old = [fb_seq(k) for k in range(10)] * 3  # the same frames three times: REPLAYED/STALE
     hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *old,
                          *[fb_seq(k) for k in range(10, 80)]])
-    hw.read(0)
+    hw.drain(0)
     assert hw.verdict == FaultReason.NONE and hw.feedback_watch.tripped == 0
 
 
@@ -154,7 +159,7 @@ def test_a_stall_backlog_is_judged_by_when_its_frames_came_not_when_we_read_them
     for k, m in zip([*range(5), *range(45, 60)], [*before, *after], strict=True):
         m.timestamp = t0 + k * 1e-3
     hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *before, *after])
-    assert hw.read(0) == 0 and hw.verdict == FaultReason.NONE
+    assert hw.drain(0) == 0 and hw.verdict == FaultReason.NONE
     assert hw.rx_feedback.accepted == 20 and hw.feedback.counter == 59 % 16
 
 
@@ -164,7 +169,7 @@ def test_what_queued_before_the_first_cycle_is_discarded_and_counted() -> None:
     hw.discard_backlog()
     assert hw.port.discarded_before_start == 32  # the challenge, 30 frames, the junk
     assert hw.frames_summary()["discarded_before_start"] == 32
-    assert hw.read(0) == 0 and hw.rx_feedback.accepted == 0  # nothing judged
+    assert hw.drain(0) == 0 and hw.rx_feedback.accepted == 0  # nothing judged
 
 
 def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
@@ -180,7 +185,7 @@ def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
     ])
     total = 0
     while hw.port.bus.script:  # type: ignore[attr-defined]
-        total += hw.read(0)  # a receive error ends one read; the next goes on
+        total += hw.drain(0)  # a receive error ends one read; the next goes on
     assert total == 6 and hw.rejected_total() == 6
     r = hw.frames_summary()["rejected"]
     assert (r["RECEIVE_ERROR"], r["UNKNOWN_ID"], r["NOT_DATA"], r["BAD_DLC"], r["BAD_CRC"]) == \
@@ -191,7 +196,7 @@ def test_controller_never_dies_on_a_frame_and_counts_each_rejection() -> None:
 
 def test_controller_counter_jump_is_a_verdict() -> None:
     hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), fb(0), fb(9)])
-    hw.read(0)
+    hw.drain(0)
     assert hw.verdict == FaultReason.COUNTER_JUMP
 
 
@@ -273,7 +278,7 @@ def test_on_socketcan_each_node_asks_the_kernel_for_exactly_what_it_acts_on() ->
                               clock=lambda: 1000)
     assert ctrl.port.kernel_filters == sorted(
         (FEEDBACK_ID, OPERATOR_ID, PLANT_CHALLENGE_ID, TORQUE_ID))
-    assert ctrl.read(0) == 1 and ctrl.fresh and ctrl.foreign == 1 and ctrl.unknown_id == 0
+    assert ctrl.drain(0) == 1 and ctrl.fresh and ctrl.foreign == 1 and ctrl.unknown_id == 0
     torques: list[float] = []
     bus = KernelFilteredBus([sync(CONTROLLER_CHALLENGE_ID, "CONTROLLER_CHALLENGE"), *other,
                              frame(TORQUE_ID, make_torque_frame(CODEC, 0, 12.5, -4.25, True, 7,
@@ -290,7 +295,7 @@ def test_elsewhere_no_filters_are_set_and_other_ids_are_still_counted() -> None:
     """python-can would filter after the wake-up and hide them: every frame is judged."""
     ctrl, _ = _controller([frame(0x123, b"\x00")])
     assert ctrl.port.kernel_filters is None
-    assert ctrl.read(0) == 1 and ctrl.unknown_id == 1
+    assert ctrl.drain(0) == 1 and ctrl.unknown_id == 1
 
 
 def test_arrival_and_latency_are_the_frames_receive_stamp_not_the_read_time() -> None:
@@ -302,10 +307,11 @@ def test_arrival_and_latency_are_the_frames_receive_stamp_not_the_read_time() ->
     msg = fb(1)
     msg.timestamp = stamp
     hw, _ = _controller([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), msg])
-    hw.read(0)
+    sample = hw.read(0).sample
+    assert sample is not None
     # BusPort maps the wall-clock stamp onto CLOCK_MONOTONIC with the offset it measured
-    assert hw.feedback.arrival_ns == int(stamp * 1e9) - hw.port._offset_ns  # noqa: SLF001
-    assert hw.feedback.arrival_ns != 1000  # the injected clock (what "now" would give)
+    assert sample.arrival_ns == int(stamp * 1e9) - hw.port._offset_ns  # noqa: SLF001
+    assert sample.arrival_ns != 1000  # the injected clock (what "now" would give)
 
     plant, bus = _plant([])
     sent = JointFeedback()

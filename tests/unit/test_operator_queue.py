@@ -112,9 +112,14 @@ def test_the_hardware_takes_an_estop_behind_a_burst_of_frames_in_one_read() -> N
 
     hw = ControllerHardware(Bus(), CODEC, counter_max_delta=3, crc_error_limit=2,  # type: ignore[arg-type]
                             clock=lambda: 1000)
-    assert hw.read(0) == 0  # nothing rejected: every frame passed its E2E check
+    inputs = hw.read(0)
+    assert inputs.rejected == 0  # nothing rejected: every frame passed its E2E check
     assert hw.rx_operator.accepted == 51
-    assert hw.operator.stop == OpCommand.ESTOP and hw.operator.stop_after == MAX_EVENTS
+    # the newest MAX_EVENTS commands, then the latched stop in the place it arrived
+    assert [c.command for c in inputs.commands] == \
+        [OpCommand.START_TRAJECTORY] * MAX_EVENTS + [OpCommand.ESTOP]
+    assert not hw.operator.pending  # handed over: read twice, the commands come once
+    assert hw.read(0).commands == ()
     summary = hw.frames_summary()
     assert summary["operator_displaced"] == 50 - MAX_EVENTS
     assert summary["operator_stops"] == 1

@@ -13,6 +13,7 @@ import pytest
 from controller.config import load_controller_config, with_model_error
 from controller.node import ControllerNode
 from plant_emulator.plant import Plant, PlantConfig
+from tests.fake_io import COUNTER_MODULUS, ScriptedIO
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.protocol import OpCommand, State
@@ -24,38 +25,38 @@ PERIOD_NS = 1_000_000
 
 
 class FreeArm:
-    """The plant with the drives off, one period per frame, its frames handed straight to
-    the node's feedback (the bus and its checks are tested elsewhere)."""
+    """The plant with the drives off, one period per frame, its frames handed to the node
+    through a scripted I/O (the bus and its checks are tested elsewhere)."""
 
-    def __init__(self, node: ControllerNode) -> None:
+    def __init__(self, node: ControllerNode, io: ScriptedIO) -> None:
         self.node = node
+        self.io = io
         self.plant = Plant(PlantConfig(model="paper"), node.hw.counts_per_rev)
         self.counter = 0
         self.now = 10 * PERIOD_NS
         self.sampled_velocity = 0.0  # joint 2's true velocity at the last frame
 
     def frame(self) -> None:
-        fb = self.node.hw.feedback
-        fb.counts1, fb.counts2 = self.plant.encoder_counts()
+        self.io.feed(*self.plant.encoder_counts(), self.counter, self.now)
         self.sampled_velocity = self.plant.x[3]
-        fb.counter = self.counter
-        fb.arrival_ns = self.now
-        fb.watchdog_tripped = False
-        self.node.hw.fresh = True
-        self.node.update(self.now + 200_000)
-        self.node.hw.fresh = False
+        self.cycle(self.now + 200_000)
         tau = (self.node.torque1, self.node.torque2)
         self.plant.advance(*tau)
-        self.counter = (self.counter + 1) % self.node.counter_modulus
+        self.counter = (self.counter + 1) % COUNTER_MODULUS
         self.now += PERIOD_NS
 
+    def cycle(self, now: int) -> None:
+        self.node.read(now)
+        self.node.update(now)
 
-def _node(lockstep: bool, channel: str) -> tuple[ControllerNode, object]:
+
+def _node(lockstep: bool, channel: str) -> tuple[FreeArm, object]:
     base = load_controller_config(OPERATING_POINT)
     cfg = replace(base, nominal=with_model_error(base.nominal, 0.3), lockstep=lockstep,
                   enable_on_start=False, realtime=inprocess.NO_RT)
     bus = open_bus(interface="virtual", channel=channel)
-    return ControllerNode(cfg, bus, CODEC), bus
+    io = ScriptedIO(PERIOD_NS, lockstep, cfg.feedback_timeout_periods, cfg.command_latency_us)
+    return FreeArm(ControllerNode(cfg, bus, CODEC, hardware=lambda: io), io), bus
 
 
 def _enable_after(arm: FreeArm, frames: int) -> None:
@@ -68,8 +69,8 @@ def _enable_after(arm: FreeArm, frames: int) -> None:
 
 
 def test_the_law_starts_with_the_velocity_of_the_arm_that_moved_while_ready() -> None:
-    node, bus = _node(lockstep=False, channel="startup-rt")
-    arm = FreeArm(node)
+    arm, bus = _node(lockstep=False, channel="startup-rt")
+    node = arm.node
     try:
         _enable_after(arm, 40)
         true = arm.sampled_velocity
@@ -83,16 +84,15 @@ def test_the_law_starts_with_the_velocity_of_the_arm_that_moved_while_ready() ->
 
 
 def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
-    node, bus = _node(lockstep=False, channel="startup-gap")
-    arm = FreeArm(node)
+    arm, bus = _node(lockstep=False, channel="startup-gap")
+    node = arm.node
     try:
         for _ in range(20):
             arm.frame()
         assert node.tracking
         for _ in range(node.cfg.feedback_timeout_periods + 1):  # cycles we ran, no feedback
             arm.now += PERIOD_NS
-            node.hw.fresh = False
-            node.update(arm.now)
+            arm.cycle(arm.now)
         assert not node.tracking  # stale: the estimate stops
         arm.frame()  # the first frame after the gap starts the estimate afresh
         assert node.tracking and node.core.velocity.velocity == [0.0, 0.0]
@@ -101,8 +101,8 @@ def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
 
 
 def test_lockstep_starts_the_estimate_on_the_first_active_sample() -> None:
-    node, bus = _node(lockstep=True, channel="startup-lockstep")
-    arm = FreeArm(node)
+    arm, bus = _node(lockstep=True, channel="startup-lockstep")
+    node = arm.node
     try:
         _enable_after(arm, 40)
         assert not node.tracking

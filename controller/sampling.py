@@ -1,0 +1,60 @@
+"""What a feedback frame means, decided once, on the I/O side: a ``Sample``.
+
+- **Periods**: the alive counter's step since the previous sample (modulo the counter's
+  range; 1 for the first), at least 1.  In real time the arrival times can say more: a plant
+  that stalled sends one frame for many periods (``FeedbackClock``).  Lockstep has no
+  wall-time grid: the counter alone.
+- **Restart**: the first sample, and (real time) the first after the stream went stale, that
+  is after more than ``stale_after`` cycles of the controller without one, count as one
+  period, and the arrival grid starts afresh at them.  Cycles are those the controller ran
+  (``read`` is called once per cycle), so a stall of the host that froze both nodes is no
+  silence of the plant.
+- **Gap**: whole periods between two arrivals (how much plant time a lagging frame stands for).
+- **Latency**: the arrival time and the fixed command latency; the sample says how old it
+  is at any instant (``Sample.latency``); none in lockstep.
+"""
+
+from __future__ import annotations
+
+from controller.contract import Sample
+from controller.feedback_clock import FeedbackClock
+from uwarm_common.frames import JointFeedback
+
+
+class SampleMaker:
+    def __init__(self, period_ns: int, counter_modulus: int, lockstep: bool,
+                 stale_after: int, command_latency_us: float) -> None:
+        self.period_ns = period_ns
+        self.counter_modulus = counter_modulus
+        self.lockstep = lockstep
+        self.stale_after = stale_after
+        self.command_latency_s = 0.0 if lockstep else command_latency_us * 1e-6
+        self.clock = FeedbackClock(period_ns)
+        self.previous = -1  # counter of the previous sample; -1: the stream (re)starts
+        self.previous_arrival = 0
+        self.silent = 0  # reads since the last sample
+
+    def nothing(self) -> None:
+        """A controller cycle without a sample."""
+        self.silent += 1
+        if not self.lockstep and self.silent > self.stale_after:
+            self.previous = -1  # stale: the next sample restarts the stream
+
+    def sample(self, fb: JointFeedback) -> Sample:
+        self.silent = 0
+        arrival = fb.arrival_ns
+        restarted = self.previous < 0
+        if restarted:
+            steps = 1
+            self.clock.reset()
+        else:
+            steps = (fb.counter - self.previous) % self.counter_modulus
+        self.previous = fb.counter
+        if not self.lockstep:  # a plant that stalled sent one frame for many periods
+            steps = self.clock.periods(max(1, steps), arrival, fb.lagging)
+        gap = round((arrival - self.previous_arrival) / self.period_ns) \
+            if self.previous_arrival else 1
+        self.previous_arrival = arrival
+        return Sample(fb.counter, fb.counts1, fb.counts2, max(1, steps), gap, arrival,
+                      self.command_latency_s, not self.lockstep, restarted,
+                      fb.watchdog_tripped, fb.plant_fault, fb.lagging)
