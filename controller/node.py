@@ -30,9 +30,8 @@ from controller.contract import ControllerIO, Inputs, Outputs, Sample
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
 from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
-from controller.operator_commands import deliver
 from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
-from controller.supervisor import Supervisor
+from controller.supervisor import LOCKSTEP_FEEDBACK_TIMEOUT_NS, Decision, Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
 from uwarm_common.frames import ControllerStatus, check_torque_limits
@@ -56,12 +55,12 @@ from uwarm_common.timing import (
     sleep_until,
 )
 
-# Lockstep: the plant is gone after this long spent waiting for its feedback.  Counted in
-# time the node really waited (each poll at most its own timeout plus a slack), not wall
-# time: a stalled machine (a loaded host, an emulator, 13 s measured) freezes both nodes
-# alike and is no silence of the plant.
-LOCKSTEP_FEEDBACK_TIMEOUT_NS = 5_000_000_000
+# Lockstep: the plant is gone after LOCKSTEP_FEEDBACK_TIMEOUT_NS spent waiting for its
+# feedback (the supervisor's rule).  Counted in time the node really waited (each poll at
+# most its own timeout plus a slack), not wall time: a stalled machine (a loaded host, an
+# emulator, 13 s measured) freezes both nodes alike and is no silence of the plant.
 LOCKSTEP_POLL_SLACK_NS = 100_000_000
+__all__ = ["LOCKSTEP_FEEDBACK_TIMEOUT_NS", "ControllerNode"]
 REHEARSAL_NS = 80_000  # time allowed for the cache-warming rehearsal before the spin tail
 
 NAN = math.nan
@@ -133,7 +132,6 @@ class ControllerNode:
         self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_ms_per_s)
         self.resume = ResumeRamp(cfg.resume_gap_periods,
                                  round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz))
-        self.cycles_without_feedback = 0  # cycles this node ran since fresh feedback
         self.origin_ns = 0  # the run's start (times in the summary are relative to it)
         d = Path(run_dir) if run_dir else None
         self.timing = RecordLog(record_fields(ControllerCycle),
@@ -156,7 +154,9 @@ class ControllerNode:
                                    cfg.velocity_estimator, cfg.compensate_bias,
                                    (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
         self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
-        self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law))
+        self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law),
+                              realtime=not cfg.lockstep,
+                              stale_after=cfg.feedback_timeout_periods, lag=self.lag)
         rt = cfg.realtime
         spin = rt.spin_us * 1000 if rt.enabled else 0
         self.runner = Runner(self.period_ns, clock=clock, sleep=sleep, spin_ns=spin,
@@ -187,19 +187,10 @@ class ControllerNode:
         self.stop_reason = ""
 
     # ------------------------------------------------------------------ the cycle
-    def feedback_healthy(self, now: int) -> bool:
-        """Feedback seen, and (real time) not missing for more cycles than the limit: cycles
-        this node ran, so a stall of ours (the host froze us both) is no plant silence."""
-        if self.last_sample is None:
-            return False
-        return self.cfg.lockstep or \
-            self.cycles_without_feedback <= self.cfg.feedback_timeout_periods
-
     def read(self, now: int) -> None:
         stall = self.stalls.wake(self._prev_wake, now)
-        if stall and self.stalls.exceeds_limit(stall) and self.sup.state == State.ACTIVE:
-            self.sup.now = now
-            self.sup.fault_verdict(FaultReason.OVERRUN)  # we did not run: no pick-up
+        if stall and self.stalls.exceeds_limit(stall):
+            self.sup.overran(now)
         self._take(self.hw.read(now))
         self.rejected += self.inputs.rejected
 
@@ -208,46 +199,26 @@ class ControllerNode:
         if inputs.sample is not None:
             self.last_sample = inputs.sample
 
-    def _supervise(self, now: int, inputs: Inputs) -> None:
-        """Verdicts and operator commands, in the order they matter."""
-        sup = self.sup
-        sup.now = now
-        if inputs.verdict != FaultReason.NONE:
-            sup.fault_verdict(inputs.verdict)
-        if inputs.commands:  # stops in their place, never displaced by a queue
-            deliver(inputs.commands, sup, self.feedback_healthy(now))
-        if sup.law_changed:
-            sup.law_changed = False
-            self.core.set_law(self.laws[sup.law])
-
-    def update(self, now: int) -> None:
-        sup, inputs = self.sup, self.inputs
-        sup.now = now  # every event of this cycle (observe's transitions too) carries it
-        if inputs.commands or inputs.verdict != FaultReason.NONE:
-            self._supervise(now, inputs)
-        fb = inputs.sample
-        if fb is not None:
-            self.cycles_without_feedback = 0
-            if self.lag.sample(fb.lagging, fb.gap) and sup.state == State.ACTIVE \
-                    and not self.cfg.lockstep:
-                sup.fault_verdict(FaultReason.PLANT_LAGGING)
-        else:
-            self.cycles_without_feedback += 1
-        last = self.last_sample
-        sup.observe(fb is not None and inputs.ready, self.feedback_healthy(now),
-                    last.watchdog if last else False, last.fault if last else False)
-        if sup.activated:
-            sup.activated = False
+    def _apply(self, decision: Decision) -> None:
+        """What the supervisor decided the core must do."""
+        if decision.law is not None:
+            self.core.set_law(self.laws[decision.law])
+        if decision.activated:
             self.ref_time_cycles = 0
             self.motion.reset()
             if self.tracking:  # the estimate has followed the free arm: it goes on
                 self.core.activate()
             else:
                 self._restart_estimate()
+
+    def update(self, now: int) -> None:
+        decision = self.sup.step(now, self.inputs)
+        self._apply(decision)
+        fb = self.inputs.sample
         self.stepped = False
-        if sup.state == State.ACTIVE and fb is not None:
+        if self.sup.state == State.ACTIVE and fb is not None:
             self._step(now, fb)
-        elif fb is not None and not self.cfg.lockstep and self.feedback_healthy(now):
+        elif fb is not None and not self.cfg.lockstep and decision.healthy:
             # Torque off, and the real-time plant runs on the wall clock: the arm moves on
             # its own (from the plant's start until ENABLE).  The estimate follows it, so it
             # is not wrong by that motion when the law starts.  (In lockstep the plant's
@@ -256,9 +227,9 @@ class ControllerNode:
                 self._restart_estimate()
                 self.tracking = True
             self.core.observe(fb.counts1, fb.counts2, self._periods(fb), fb.latency(now))
-        elif self.tracking and not self.feedback_healthy(now):
+        elif self.tracking and not decision.healthy:
             self.tracking = False  # a gap: the estimate starts afresh on the next sample
-        if sup.state != State.ACTIVE:
+        if self.sup.state != State.ACTIVE:
             self.torque1 = self.torque2 = 0.0
 
     def _step(self, now: int, fb: Sample) -> None:
@@ -273,11 +244,7 @@ class ControllerNode:
         tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps, fb.latency(now))
         self.core.scale_output(self.resume.scale())
         ws = self.core.ws
-        if ws.non_finite:
-            sup.fault_verdict(FaultReason.NON_FINITE)
-        verdict = self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1])
-        if verdict != FaultReason.NONE:
-            sup.fault_verdict(verdict)
+        sup.law_stepped(ws.non_finite, self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1]))
         self.torque1, self.torque2 = tau[0], tau[1]
         self.stepped = True
         self.tracking = not self.cfg.lockstep
@@ -394,11 +361,8 @@ class ControllerNode:
             self._waited_ns = 0
             return True
         self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)
-        if inputs.commands or inputs.verdict != FaultReason.NONE:
-            self._supervise(now, inputs)  # an e-stop must not wait for the next feedback
-        if self.sup.state == State.ACTIVE and self._waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
-            self.sup.now = now
-            self.sup.fault_verdict(FaultReason.FEEDBACK_STALE)
+        # an e-stop must not wait for the next feedback
+        self._apply(self.sup.between(now, inputs, self._waited_ns))
         if timeout > 0 and now - self._idle_status_ns > 10_000_000:
             self._idle_status_ns = now
             self.send_status()  # idle heartbeat: the operator sees we are alive

@@ -21,12 +21,22 @@ on the bus), never a silent drop.
 
 Refusal reasons are the DBC's (protocol.Refusal); the hardware interface adds the
 authentication ones (NOT_AUTHENTICATED, BAD_MAC, STALE_NONCE) before a command gets here.
+
+``step(now, Inputs) -> Decision`` is one cycle: the I/O's verdict, the operator commands, the
+feedback rules (silence counted in cycles this controller ran, the plant's lag, watchdog
+and fault bits) and the lifecycle, in that order; the Decision says what the owner must do
+(start the law afresh, load another law) and whether the feedback is healthy.  Nothing is
+left for the owner to clear.  ``between`` takes the verdict and the commands that came
+between two lockstep cycles, and the plant's silence measured in time waited.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
+from controller.contract import Inputs
+from controller.operator_commands import deliver
+from controller.safety import LagMeter
 from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 
 # after ENABLE, the plant's watchdog bit must clear within this many cycles (its first
@@ -36,11 +46,23 @@ ARM_CYCLES = 50
 # refusal flood has its own, smaller share of the log and is counted beyond it.
 STATE_EVENTS_KEPT = 1000
 REFUSAL_EVENTS_KEPT = 100
+# Lockstep: the plant is gone after this long spent waiting for its feedback (time the node
+# really waited, not wall time: a stalled machine freezes both nodes alike).
+LOCKSTEP_FEEDBACK_TIMEOUT_NS = 5_000_000_000
+
+
+class Decision(NamedTuple):
+    activated: bool  # entered ACTIVE since the last step: the law and reference start afresh
+    law: int | None  # the law selected since the last decision (None: unchanged)
+    healthy: bool  # feedback seen and, in real time, not silent beyond the limit
 
 
 class Supervisor:
     def __init__(self, enable_on_start: bool = False, known_laws: frozenset[int] = frozenset(),
-                 law: int = 0) -> None:
+                 law: int = 0, *, realtime: bool = False, stale_after: int = 0,
+                 lag: LagMeter | None = None) -> None:
+        """``realtime``: silence beyond ``stale_after`` cycles and a plant that lags beyond
+        ``lag``'s limit are faults (lockstep: the plant's time waits for us; neither is)."""
         self.state = State.INIT
         self.fault = FaultReason.NONE
         self.law = law
@@ -49,8 +71,14 @@ class Supervisor:
         self.trajectory_running = True
         self.last_refusal = Refusal.NONE
         self.refusals = [0] * len(Refusal)
-        self.activated = False  # set on entering ACTIVE; the owner resets the law, clears it
-        self.law_changed = False  # likewise after SELECT_LAW
+        self.realtime = realtime
+        self.stale_after = stale_after
+        self.lag = lag
+        self.seen = False  # a feedback sample came since the start
+        self.silent = 0  # cycles this controller ran since the last sample
+        self._plant_bits = (False, False)  # the newest sample's watchdog and fault bits
+        self._entered = False  # entered ACTIVE since the last step
+        self._selected: int | None = None  # law selected since the last decision
         self.events: list[dict[str, Any]] = []  # state changes and refusals, in order
         self.events_kept = {"state": 0, "refusal": 0}
         self.events_not_logged = {"state": 0, "refusal": 0}  # beyond each share: counted
@@ -78,7 +106,7 @@ class Supervisor:
         self.fault = FaultReason.NONE
         self._plant_armed = False
         self._tripped_cycles = 0
-        self.activated = True
+        self._entered = True
         self._set(State.ACTIVE)
 
     def _refuse(self, command: int, why: Refusal) -> Refusal:
@@ -93,6 +121,68 @@ class Supervisor:
         and published like the supervisor's own refusals."""
         self._refuse(command, why)
 
+    # ------------------------------------------------------------------ one cycle
+    @property
+    def feedback_healthy(self) -> bool:
+        """Feedback seen, and (real time) not missing for more cycles than the limit: cycles
+        this node ran, so a stall of ours (the host froze us both) is no plant silence."""
+        return self.seen and (not self.realtime or self.silent <= self.stale_after)
+
+    def step(self, now: int, inputs: Inputs) -> Decision:
+        """One cycle, before the law."""
+        self.now = now  # every event of this cycle (observe's transitions too) carries it
+        fb = inputs.sample
+        if fb is not None:
+            self.seen = True
+            self._plant_bits = (fb.watchdog, fb.fault)
+        self._take(inputs)  # judged on the feedback as it was before this sample
+        if fb is not None:
+            self.silent = 0
+            if self.lag is not None and self.lag.sample(fb.lagging, fb.gap) \
+                    and self.state == State.ACTIVE and self.realtime:
+                self.fault_verdict(FaultReason.PLANT_LAGGING)
+        else:
+            self.silent += 1
+        self.observe(fb is not None and inputs.ready, self.feedback_healthy, *self._plant_bits)
+        decision = Decision(self._entered, self._selected, self.feedback_healthy)
+        self._entered, self._selected = False, None
+        return decision
+
+    def between(self, now: int, inputs: Inputs, waited_ns: int) -> Decision:
+        """Lockstep, between two cycles: the verdict and the commands that came, and the
+        plant's silence (``waited_ns``: time spent waiting for its feedback).  An activation
+        is reported by the next ``step``."""
+        self.now = now
+        self._take(inputs)
+        if self.state == State.ACTIVE and waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
+            self.fault_verdict(FaultReason.FEEDBACK_STALE)
+        decision = Decision(False, self._selected, self.feedback_healthy)
+        self._selected = None
+        return decision
+
+    def overran(self, now: int) -> None:
+        """This controller did not run beyond its stall limit: no pick-up as if nothing
+        happened."""
+        if self.state == State.ACTIVE:
+            self.now = now
+            self.fault_verdict(FaultReason.OVERRUN)
+
+    def law_stepped(self, non_finite: bool, motion: FaultReason) -> None:
+        """After the law: a non-finite value in it, or a motion guard's verdict (tracking
+        error, saturation: controller.safety.MotionGuard), faults."""
+        if non_finite:
+            self.fault_verdict(FaultReason.NON_FINITE)
+        if motion != FaultReason.NONE:
+            self.fault_verdict(motion)
+
+    def _take(self, inputs: Inputs) -> None:
+        """Verdicts and operator commands, in the order they matter."""
+        if inputs.verdict != FaultReason.NONE:
+            self.fault_verdict(inputs.verdict)
+        if inputs.commands:  # stops in their place, never displaced by a queue
+            deliver(inputs.commands, self, self.feedback_healthy)
+
+    # ------------------------------------------------------------------ rules
     def fault_verdict(self, reason: FaultReason) -> None:
         """A frame check failed (CRC run, counter jump, non-finite): latch a fault."""
         if self.state in (State.ACTIVE, State.READY):
@@ -146,7 +236,7 @@ class Supervisor:
             if self.state == State.ACTIVE:  # never switch mid-motion
                 return self._refuse(command, Refusal.LAW_WHILE_ACTIVE)
             self.law = law
-            self.law_changed = True
+            self._selected = law
             self._event(f"law -> {law}")
         elif command == OpCommand.START_TRAJECTORY:
             self.trajectory_running = True

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from controller.contract import Inputs
 from controller.supervisor import Supervisor
 from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 
@@ -57,13 +58,17 @@ def test_operator_commands(before, command, law, healthy, after, refusal) -> Non
 def test_entering_active_asks_for_a_fresh_law_state_and_clears_the_fault() -> None:
     sup = _in(S.FAULT, F.COUNTER_JUMP)
     sup.command(C.ENABLE, 0, True)
-    assert sup.activated and sup.fault == F.NONE
+    assert sup.state == S.ACTIVE and sup.fault == F.NONE
+    decision = sup.step(0, Inputs(None, (), F.NONE, True, 0))
+    assert decision.activated  # the owner starts the law afresh; nothing to clear
+    assert not sup.step(0, Inputs(None, (), F.NONE, True, 0)).activated  # once
 
 
 def test_select_law_is_carried_out_outside_motion() -> None:
     sup = _in(S.READY)
     sup.command(C.SELECT_LAW, 0, True)
-    assert sup.law == 0 and sup.law_changed
+    assert sup.law == 0
+    assert sup.between(0, Inputs(None, (), F.NONE, True, 0), 0).law == 0  # to be loaded
 
 
 # (state, fault verdict) -> state after
