@@ -125,6 +125,7 @@ class ControllerNode:
         self.cfg = cfg
         self.clock = clock
         self.period_ns = round(1e9 / cfg.rate_hz)
+        self.period = cfg.period  # [s], read once (a property of the config)
         self.stalls = StallLog(self.period_ns, round(cfg.stall_limit_ms * 1e6))
         self.motion = MotionGuard(cfg.max_tracking_error_rad,
                                   round(cfg.max_saturation_ms * 1e-3 * cfg.rate_hz),
@@ -240,7 +241,7 @@ class ControllerNode:
             self.core.reset()  # resume from what we measure now, not from the gap
         if sup.trajectory_running:
             self.ref_time_cycles += steps if self.ref_time_cycles else 1
-        t = (self.ref_time_cycles - 1) * self.cfg.period
+        t = (self.ref_time_cycles - 1) * self.period
         tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps, fb.latency(now))
         self.core.scale_output(self.resume.scale())
         ws = self.core.ws
@@ -283,7 +284,7 @@ class ControllerNode:
         st.overruns = self.runner.missed  # ``rejected``: the I/O's count, filled in there
         st.s1, st.s2, st.kfuzz1, st.kfuzz2 = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
         st.e1, st.e2 = ws.e[0], ws.e[1]
-        st.ref_time = max(0, self.ref_time_cycles - 1) * self.cfg.period
+        st.ref_time = max(0, self.ref_time_cycles - 1) * self.period
         st.trajectory_running = sup.trajectory_running
         return st
 
@@ -308,7 +309,7 @@ class ControllerNode:
         self._prev_wake = c.wake
         if self.stepped:
             core, ws, s = self.core, self.core.ws, self.sample_row
-            s.t = (self.ref_time_cycles - 1) * self.cfg.period
+            s.t = (self.ref_time_cycles - 1) * self.period
             s.cycle = self.runner.cycles
             s.q1, s.q2, s.qd1, s.qd2 = core.q[0], core.q[1], core.qd[0], core.qd[1]
             s.q1d, s.q2d = core.ref[0], core.ref[1]
@@ -344,7 +345,7 @@ class ControllerNode:
     def _rehearse(self) -> None:
         core = self.core
         core.law.step(self._scratch_ws, core.q[0], core.q[1], core.qd[0], core.qd[1],
-                      core.ref, self.cfg.period)
+                      core.ref, self.period)
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:

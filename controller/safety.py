@@ -7,8 +7,8 @@ Three questions kept apart (issue 21):
   and time.  Beyond ``limit_ns`` it is the controller's own fault (OVERRUN): a controller that
   did not run that long does not pick up as if nothing happened.
 - **Was the plant silent while I ran?**  Counted in cycles the controller executed (the
-  node's ``cycles_without_feedback``), not wall time: a host stall freezes both nodes and is
-  no silence of the plant.
+  supervisor's ``silent``), not wall time: a host stall freezes both nodes and is no silence
+  of the plant.
 - **Does the motion stay sane?**  ``MotionGuard``: the tracking error and the time a torque
   sits at its limit, whatever the host does; ``LagMeter``: how much plant time the emulator
   says it could not simulate.

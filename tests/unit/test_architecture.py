@@ -89,3 +89,12 @@ def test_the_node_uses_its_io_only_through_the_contract() -> None:
     assert not assigned, assigned
     assert "sample" in {n.target.id for n in ast.walk(contract)  # the value types are there
                         if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+
+
+def test_every_module_docs_architecture_names_by_path_exists() -> None:
+    import re
+
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    named = set(re.findall(r"`((?:[a-z_0-9]+/)+[a-z_0-9]+\.py)`", text))
+    assert len(named) > 30
+    assert not {p for p in named if not (ROOT / p).is_file()}

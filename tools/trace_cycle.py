@@ -1,0 +1,158 @@
+"""Which project files one controller cycle runs through (docs/architecture.md's two walks).
+
+The real controller node and DBC-profile I/O, on a scripted bus: the plant's frames (one
+ENCODER_FEEDBACK per period, its PLANT_CHALLENGE every 10) with chosen arrival times, the
+paper plant advanced with the torque the node sent.  One cycle is traced with
+``sys.setprofile`` from ``ControllerNode.read`` to the end of ``ControllerNode.write``:
+
+- ``torque``: ACTIVE, one fresh feedback frame, no status frame due (encoder -> torque);
+- ``enable``: FAULT (the plant fell silent), then ENABLE arrives with a feedback frame.
+
+A cycle where one of the bound streams enters a new epoch (every 16 frames; the node's own
+torque stream starts at a random one) also runs ``uwarm_common/e2e.py`` (the new CRC seed).
+
+  python tools/trace_cycle.py [--functions]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import can
+
+from controller.config import load_controller_config
+from controller.node import ControllerNode
+from plant_emulator.plant import Plant, PlantConfig
+from uwarm_common.codec import Transmitter, load_codec
+from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame
+from uwarm_common.port import BusPort
+from uwarm_common.protocol import OpCommand, State, bound_transmitter
+from uwarm_common.runner import CycleTimes
+from uwarm_common.timing import RealtimeConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = tuple(str(ROOT / p) + "/" for p in ("controller", "uwarm_common", "plant_emulator"))
+P = 1_000_000  # 1 kHz
+CODEC = load_codec()
+
+
+class ScriptedBus:
+    """Frames handed out once the fake clock reaches their arrival stamp."""
+
+    def __init__(self, clock: list[int]) -> None:
+        self.clock = clock
+        self.queue: list[can.Message] = []
+
+    def recv(self, timeout: float = 0.0) -> can.Message | None:
+        if self.queue and self.queue[0].timestamp <= self.clock[0]:
+            return self.queue.pop(0)
+        return None
+
+    def send(self, msg: can.Message) -> None:
+        pass
+
+    def put(self, name: str, data: bytes | bytearray, arrival_ns: int) -> None:
+        m = can.Message(arbitration_id=CODEC[name].frame_id, data=bytes(data),
+                        is_extended_id=False)
+        m.timestamp = float(arrival_ns)  # read back exactly by the patched arrival_ns
+        self.queue.append(m)
+        self.queue.sort(key=lambda q: q.timestamp)
+
+
+class Tracer:
+    def __init__(self, functions: bool) -> None:
+        self.functions = functions
+        self.seen: list[str] = []
+        self.pairs: set[tuple[str, str]] = set()
+
+    def __call__(self, frame: FrameType, event: str, _arg: Any) -> None:
+        if event != "call":
+            return
+        here = _ours(frame.f_code.co_filename)
+        if here is None:
+            return
+        key = f"{here}:{frame.f_code.co_qualname}" if self.functions else here
+        if key not in self.seen:
+            self.seen.append(key)
+        caller = _ours(frame.f_back.f_code.co_filename) if frame.f_back else None
+        if caller is not None and caller != here:
+            self.pairs.add((caller, here))
+
+
+def _ours(path: str) -> str | None:
+    return str(Path(path).relative_to(ROOT)) if path.startswith(PACKAGES) else None
+
+
+def run(functions: bool) -> dict[str, Tracer]:
+    clock = [10_000 * P]
+    BusPort.arrival_ns = lambda self, msg: int(msg.timestamp)  # type: ignore[method-assign]
+    cfg = load_controller_config(ROOT / "configs" / "operating-point.toml")
+    cfg = replace(cfg, enable_on_start=True, realtime=RealtimeConfig(enabled=False))
+    bus = ScriptedBus(clock)
+    node = ControllerNode(cfg, bus, CODEC, clock=lambda: clock[0])  # type: ignore[arg-type]
+    plant = Plant(PlantConfig(model="paper"), node.hw.counts_per_rev)
+    stream = bound_transmitter(CODEC, "ENCODER_FEEDBACK", 0x2BAD << 4)
+    frames = FeedbackFrames(CODEC)
+    frames.tx = stream
+    operator = Transmitter(CODEC["OPERATOR_COMMAND"])
+    fb, c, tau = JointFeedback(), CycleTimes(), (0.0, 0.0)
+    traced: dict[str, Tracer] = {}
+    silent = range(150, 160)  # the plant falls silent: FEEDBACK_STALE, then FAULT
+    for k in range(200):
+        now = 10_000 * P + k * P + node.phase_ns
+        plant.advance(*tau)
+        if k % 10 == 0:
+            bus.put("PLANT_CHALLENGE", make_challenge_frame(CODEC, "PLANT_CHALLENGE",
+                                                            k // 10 % 16, stream.epoch),
+                    now - 500_000)
+        if k not in silent:
+            fb.counts1, fb.counts2 = plant.encoder_counts()
+            bus.put("ENCODER_FEEDBACK", frames.pack(fb), now - 300_000)
+        which = None
+        if k == 101 and node.sup.state == State.ACTIVE:
+            which = "torque"
+        if k == 170 and node.sup.state == State.FAULT:
+            operator.values[operator.codec.index("OpCmd_Command")] = int(OpCommand.ENABLE)
+            bus.put("OPERATOR_COMMAND", operator.pack(), now - 100_000)
+            which = "enable"
+        clock[0] = c.deadline = c.wake = now
+        if which:
+            traced[which] = Tracer(functions)
+            sys.setprofile(traced[which])
+        node.read(now)
+        clock[0] = c.read_done = now + 20_000
+        node.update(clock[0])
+        clock[0] = c.update_done = now + 40_000
+        node.write(clock[0])
+        sys.setprofile(None)
+        clock[0] = c.write_done = now + 60_000
+        node.record(c)
+        node.after(clock[0])
+        node.runner.cycles += 1
+        cmd = node.hw.torque  # type: ignore[attr-defined]
+        tau = (cmd.tau1, cmd.tau2) if cmd.enable else (0.0, 0.0)
+    if node.sup.state != State.ACTIVE or set(traced) != {"torque", "enable"}:
+        raise SystemExit(f"the script did not run as planned: {node.sup.state.name}, "
+                         f"traced {sorted(traced)}")
+    return traced
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--functions", action="store_true", help="list functions, not files")
+    args = p.parse_args(argv)
+    for name, t in run(args.functions).items():
+        files = {s.split(":")[0] for s in t.seen}
+        print(f"{name}: {len(files)} files, {len(t.pairs)} pairs of files calling each other")
+        for s in t.seen:
+            print(f"  {s}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
