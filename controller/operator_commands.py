@@ -87,7 +87,7 @@ class OperatorQueue:
 
     def take(self) -> tuple[Command, ...]:
         """Everything of this cycle, in the order ``deliver`` hands it over; then empty."""
-        if not self.pending:
+        if not self.count and self.stop == OpCommand.NONE:  # the common cycle: nothing
             return NO_COMMANDS
         stop, stop_after = self.stop, self.stop_after
         out: list[Command] = []

@@ -143,8 +143,9 @@ class Supervisor:
                 self.fault_verdict(FaultReason.PLANT_LAGGING)
         else:
             self.silent += 1
-        self.observe(fb is not None and inputs.ready, self.feedback_healthy, *self._plant_bits)
-        decision = Decision(self._entered, self._selected, self.feedback_healthy)
+        healthy = self.feedback_healthy
+        self.observe(fb is not None and inputs.ready, healthy, *self._plant_bits)
+        decision = Decision(self._entered, self._selected, healthy)
         self._entered, self._selected = False, None
         return decision
 
