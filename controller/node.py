@@ -1,11 +1,12 @@
-"""The controller process, wired: hardware interface + supervisor + core + runner + logs.
+"""The controller process, wired: I/O + supervisor + core + runner + logs.
 
 Everything is built here, before the first frame is sent (codec, law, buffers, logs).  Per
-cycle the runner calls ``read`` (the hardware interface drains the bus), ``update`` (the
-supervisor consumes verdicts, operator commands and feedback health; the core steps the law
-on the newest feedback, or, while the torque is off in real time, only its velocity
-estimate), ``write`` (one torque frame; status frames at 100 Hz) and
-``record``.  In lockstep a fresh feedback frame makes a cycle due instead of a clock.
+cycle the runner calls ``read`` (the I/O hands over ``Inputs``: the newest ``Sample``,
+operator commands with their verdicts; controller.contract), ``update``
+(``Supervisor.step`` decides; the core steps the law on the sample, or, while the torque is
+off in real time, only its velocity estimate), ``write`` (the ``Outputs``: one torque frame,
+status frames at 100 Hz) and ``record``.  In lockstep a fresh feedback frame makes a cycle
+due instead of a clock.  The node sets or clears nothing of its I/O.
 
 Safety: torques are clamped by the law to the actuator limits and by the codec to the DBC
 range; stale feedback, a CRC-error run, a counter jump or a non-finite value faults the
