@@ -38,7 +38,7 @@ import canopen
 
 from controller.cyclic_io import CyclicIO
 from controller.operator_commands import OperatorCommands, OperatorQueue
-from controller.sampling import SampleMaker
+from controller.sampling import SampleMaker, Sampling
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
 from uwarm_common.cia402_pdo import (
@@ -83,12 +83,12 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
                  object_dictionaries: list[str], period_ns: int, heartbeat_ms: int = 100,
                  heartbeat_timeout_ms: int = 300, quick_stop_option: int = 2,
                  boot_timeout_s: float = 30.0, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None, stall_cap_ns: int = 0, *, lockstep: bool = False,
-                 stale_after: int = 3, command_latency_us: float = 0.0) -> None:
+                 key: bytes | None = None, stall_cap_ns: int = 0, *,
+                 sampling: Sampling) -> None:
         """``stall_cap_ns`` (lockstep): one heartbeat check counts at most this much
         silence, so a machine that stood still (a loaded host, an emulator: every process
         frozen, then the clock jumps) does not read as drives gone; 0: wall-clock time.
-        ``stale_after``: cycles without feedback after which the stream restarts."""
+        ``sampling``: lockstep or real time, and how samples are judged (``SampleMaker``)."""
         if len(object_dictionaries) != len(NODE_IDS):
             raise ValueError(f"one EDS/DCF per drive: {len(NODE_IDS)} needed")
         self.port = BusPort(bus, clock)
@@ -111,9 +111,8 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
         self.counts_per_rev = _default(first, cia402.ENCODER_RESOLUTION, 1) // max(
             1, _default(first, cia402.ENCODER_RESOLUTION, 2))
         self.counter_modulus = SYNC_OVERFLOW
-        self.lockstep = lockstep
-        self.sampler = SampleMaker(period_ns, SYNC_OVERFLOW, lockstep, stale_after,
-                                   command_latency_us)
+        self.lockstep = sampling.lockstep
+        self.sampler = SampleMaker(sampling, SYNC_OVERFLOW)
         self.operator_frames = OperatorFrames(codec)
         self.status_frames = ControllerStatusFrames(codec)
         self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())

@@ -14,6 +14,7 @@ from controller.cia402_hardware import Cia402ControllerHardware, default_object_
 from controller.config import ControllerConfig, load_controller_config, with_model_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
+from controller.sampling import Sampling
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_common.cli_support import (
     FEEDBACK_PERIODS,
@@ -118,7 +119,8 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
             return Cia402ControllerHardware(bus, codec, pdo, ods, period_ns, args.heartbeat_ms,
                                             heartbeat_timeout, key=operator_key(cfg.key_file),
                                             stall_cap_ns=LOCKSTEP_STALL_CAP_NS
-                                            if cfg.lockstep else 0)
+                                            if cfg.lockstep else 0,
+                                            sampling=Sampling.of(cfg))
     return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware,
                           frame_key=node_frame_key(args))
 

@@ -31,7 +31,7 @@ import can
 
 from controller.cyclic_io import CyclicIO
 from controller.operator_commands import OperatorCommands, OperatorQueue
-from controller.sampling import SampleMaker
+from controller.sampling import SampleMaker, Sampling
 from uwarm_common.codec import Codec, Receiver, Status
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
@@ -65,14 +65,12 @@ class ControllerHardware(CyclicIO, OperatorCommands):
 
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  crc_error_limit: int, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None, lockstep: bool = False,
-                 frame_key: bytes | None = None, *, period_ns: int = 1_000_000,
-                 stale_after: int = 3, command_latency_us: float = 0.0,
-                 torque_log: RecordLog | None = None) -> None:
-        """``stale_after``: cycles without feedback after which the stream restarts
+                 key: bytes | None = None, frame_key: bytes | None = None, *,
+                 sampling: Sampling, torque_log: RecordLog | None = None) -> None:
+        """``sampling``: lockstep or real time, and how samples are judged
         (``SampleMaker``); ``torque_log``: every torque frame sent, byte-exact."""
         self.port = BusPort(bus, clock)
-        self.lockstep = lockstep
+        self.lockstep = lockstep = sampling.lockstep
         self.clock = clock
         self.crc_error_limit = crc_error_limit
         self.feedback_frames = FeedbackFrames(codec)
@@ -116,8 +114,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
                                                            "Encoder_Joint1")
         fb = self.feedback_frames.message
         self.counter_modulus = 1 << fb.signals[fb.counter_index].length
-        self.sampler = SampleMaker(period_ns, self.counter_modulus, lockstep, stale_after,
-                                   command_latency_us)
+        self.sampler = SampleMaker(sampling, self.counter_modulus)
         self.feedback = JointFeedback()
         self.fresh = False  # a new feedback frame arrived since the last ``read``
         self.operator = OperatorQueue()

@@ -32,6 +32,7 @@ from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
 from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
 from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
+from controller.sampling import Sampling
 from controller.supervisor import LOCKSTEP_FEEDBACK_TIMEOUT_NS, Decision, Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
@@ -145,9 +146,8 @@ class ControllerNode:
                                    d / f"controller_torque_tx{PARTIAL_SUFFIX}" if d else None)
         self.hw: ControllerIO = hardware() if hardware else ControllerHardware(
             bus, codec, cfg.counter_max_delta, cfg.crc_error_limit, clock,
-            key=operator_key(cfg.key_file), lockstep=cfg.lockstep, frame_key=frame_key,
-            period_ns=self.period_ns, stale_after=cfg.feedback_timeout_periods,
-            command_latency_us=cfg.command_latency_us, torque_log=self.torque_tx)
+            key=operator_key(cfg.key_file), frame_key=frame_key, sampling=Sampling.of(cfg),
+            torque_log=self.torque_tx)
         self.phase_lock = cfg.phase_lock and self.hw.phase_lockable
         self.setup_error = ""
         self.bus = bus
@@ -215,7 +215,8 @@ class ControllerNode:
 
     def update(self, now: int) -> None:
         decision = self.sup.step(now, self.inputs)
-        self._apply(decision)
+        if decision.activated or decision.law is not None:
+            self._apply(decision)
         fb = self.inputs.sample
         self.stepped = False
         if self.sup.state == State.ACTIVE and fb is not None:
@@ -364,7 +365,9 @@ class ControllerNode:
             return True
         self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)
         # an e-stop must not wait for the next feedback
-        self._apply(self.sup.between(now, inputs, self._waited_ns))
+        decision = self.sup.between(now, inputs, self._waited_ns)
+        if decision.law is not None:
+            self._apply(decision)
         if timeout > 0 and now - self._idle_status_ns > 10_000_000:
             self._idle_status_ns = now
             self.send_status()  # idle heartbeat: the operator sees we are alive

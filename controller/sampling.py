@@ -16,20 +16,37 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+from controller.config import ControllerConfig
 from controller.contract import Sample
 from controller.feedback_clock import FeedbackClock
 from uwarm_common.frames import JointFeedback
 
 
+@dataclass(frozen=True)
+class Sampling:
+    """How the I/O judges samples: given to every profile's I/O, never defaulted there."""
+
+    period_ns: int = 1_000_000
+    lockstep: bool = False
+    stale_after: int = 3  # cycles without a sample after which the stream restarts
+    command_latency_us: float = 0.0
+
+    @classmethod
+    def of(cls, cfg: ControllerConfig) -> Sampling:
+        return cls(round(1e9 / cfg.rate_hz), cfg.lockstep, cfg.feedback_timeout_periods,
+                   cfg.command_latency_us)
+
+
 class SampleMaker:
-    def __init__(self, period_ns: int, counter_modulus: int, lockstep: bool,
-                 stale_after: int, command_latency_us: float) -> None:
-        self.period_ns = period_ns
+    def __init__(self, sampling: Sampling, counter_modulus: int) -> None:
+        self.period_ns = sampling.period_ns
         self.counter_modulus = counter_modulus
-        self.lockstep = lockstep
-        self.stale_after = stale_after
-        self.command_latency_s = 0.0 if lockstep else command_latency_us * 1e-6
-        self.clock = FeedbackClock(period_ns)
+        self.lockstep = lockstep = sampling.lockstep
+        self.stale_after = sampling.stale_after
+        self.command_latency_s = 0.0 if lockstep else sampling.command_latency_us * 1e-6
+        self.clock = FeedbackClock(self.period_ns)
         self.previous = -1  # counter of the previous sample; -1: the stream (re)starts
         self.previous_arrival = 0
         self.silent = 0  # reads since the last sample

@@ -57,6 +57,10 @@ class Decision(NamedTuple):
     healthy: bool  # feedback seen and, in real time, not silent beyond the limit
 
 
+CARRY_ON = Decision(False, None, True)
+CARRY_ON_STALE = Decision(False, None, False)
+
+
 class Supervisor:
     def __init__(self, enable_on_start: bool = False, known_laws: frozenset[int] = frozenset(),
                  law: int = 0, *, realtime: bool = False, stale_after: int = 0,
@@ -145,6 +149,8 @@ class Supervisor:
             self.silent += 1
         healthy = self.feedback_healthy
         self.observe(fb is not None and inputs.ready, healthy, *self._plant_bits)
+        if not self._entered and self._selected is None:  # the common cycle: no allocation
+            return CARRY_ON if healthy else CARRY_ON_STALE
         decision = Decision(self._entered, self._selected, healthy)
         self._entered, self._selected = False, None
         return decision
@@ -157,6 +163,8 @@ class Supervisor:
         self._take(inputs)
         if self.state == State.ACTIVE and waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
             self.fault_verdict(FaultReason.FEEDBACK_STALE)
+        if self._selected is None:
+            return CARRY_ON if self.feedback_healthy else CARRY_ON_STALE
         decision = Decision(False, self._selected, self.feedback_healthy)
         self._selected = None
         return decision

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from controller.contract import Command, Inputs, Outputs
-from controller.sampling import SampleMaker
+from controller.sampling import SampleMaker, Sampling
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import ControllerStatus, JointFeedback
 from uwarm_common.protocol import FaultReason
@@ -23,8 +23,8 @@ class ScriptedIO:
 
     def __init__(self, period_ns: int = 1_000_000, lockstep: bool = False,
                  stale_after: int = 3, command_latency_us: float = 0.0) -> None:
-        self.sampler = SampleMaker(period_ns, COUNTER_MODULUS, lockstep, stale_after,
-                                   command_latency_us)
+        self.sampler = SampleMaker(Sampling(period_ns, lockstep, stale_after,
+                                            command_latency_us), COUNTER_MODULUS)
         self._feedback: JointFeedback | None = None
         self._commands: list[Command] = []
         self._verdict = FaultReason.NONE

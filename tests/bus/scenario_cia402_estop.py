@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
 
 from controller.cia402_hardware import Cia402ControllerHardware  # noqa: E402
+from controller.sampling import Sampling  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.cia402 import DriveState  # noqa: E402
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH  # noqa: E402
@@ -117,7 +118,8 @@ def main() -> int:
                              stdout=plant_log, stderr=subprocess.STDOUT)
     hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
                                   [str(EDS_PATH)] * 2, 1_000_000, heartbeat_ms=200,
-                                  heartbeat_timeout_ms=10_000, boot_timeout_s=60.0)
+                                  heartbeat_timeout_ms=10_000, boot_timeout_s=60.0,
+                                  sampling=Sampling())
     result: dict[str, Any] = {}
     m = Master(hw)
     try:

@@ -10,6 +10,7 @@ import can
 import pytest
 
 from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
+from controller.sampling import Sampling
 from plant_emulator.cia402_hardware import Cia402PlantHardware
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
 from uwarm_common.codec import load_codec
@@ -47,7 +48,8 @@ class Drives:
 def _master(channel: str) -> tuple[can.BusABC, Cia402ControllerHardware]:
     bus = can.Bus(interface="virtual", channel=channel)
     hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
-                                  [str(EDS_PATH)] * 2, 1_000_000, boot_timeout_s=10.0)
+                                  [str(EDS_PATH)] * 2, 1_000_000, boot_timeout_s=10.0,
+                                  sampling=Sampling())
     return bus, hw
 
 
@@ -78,7 +80,8 @@ def test_a_drive_that_is_not_cia402_is_refused_in_one_line() -> None:
 def test_missing_drives_time_out_and_the_cli_refuses_a_missing_eds() -> None:
     bus = can.Bus(interface="virtual", channel="cia402-none")
     hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
-                                  [str(EDS_PATH)] * 2, 1_000_000, boot_timeout_s=0.2)
+                                  [str(EDS_PATH)] * 2, 1_000_000, boot_timeout_s=0.2,
+                                  sampling=Sampling())
     try:
         with pytest.raises(DriveSetupError, match=r"no heartbeat from drive node\(s\) \[1, 2\]"):
             hw.start(lambda: True)
@@ -97,7 +100,8 @@ def _started_master(stall_cap_ns: int, clock: list[int]) -> Cia402ControllerHard
     bus = can.Bus(interface="virtual", channel="cia402-heartbeat")
     hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
                                   [str(EDS_PATH)] * 2, 1_000_000, heartbeat_timeout_ms=2000,
-                                  clock=lambda: clock[0], stall_cap_ns=stall_cap_ns)
+                                  clock=lambda: clock[0], stall_cap_ns=stall_cap_ns,
+                                  sampling=Sampling(lockstep=True))
     bus.shutdown()
     hw.started = True
     hw.heartbeat_ns = [clock[0], clock[0]]

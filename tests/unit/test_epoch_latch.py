@@ -6,6 +6,7 @@ from __future__ import annotations
 import can
 
 from controller.hardware import ControllerHardware
+from controller.sampling import Sampling
 from plant_emulator.faults import BusFaults
 from plant_emulator.hardware import PlantHardware
 from uwarm_common.codec import Receiver, Status, load_codec
@@ -134,7 +135,7 @@ def test_the_plant_latches_zero_torque_on_a_changed_controller_epoch_until_reset
 def test_the_controller_faults_epoch_changed_and_a_reset_releases_it() -> None:
     bus = _bus("epoch-ctrl")
     try:
-        hw = ControllerHardware(bus, CODEC, 3, 5)
+        hw = ControllerHardware(bus, CODEC, 3, 5, sampling=Sampling())
         tx = bound_transmitter(CODEC, "ENCODER_FEEDBACK", 0x0200 << 4)
         hw.handle(_msg("PLANT_CHALLENGE", make_challenge_frame(
             CODEC, "PLANT_CHALLENGE", 0, tx.epoch)))

@@ -10,6 +10,7 @@ import pytest
 
 from controller.contract import Command
 from controller.hardware import ControllerHardware
+from controller.sampling import Sampling
 from plant_emulator.faults import BusFaults
 from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
 from uwarm_common.codec import Status, load_codec
@@ -81,7 +82,7 @@ def test_pure_builders_give_the_hand_checked_golden_frames() -> None:
 def _controller(script: list[Any]) -> tuple[ControllerHardware, ScriptedBus]:
     bus = ScriptedBus(script)
     return ControllerHardware(bus, CODEC, counter_max_delta=3, crc_error_limit=2,  # type: ignore[arg-type]
-                              clock=lambda: 1000), bus
+                              clock=lambda: 1000, sampling=Sampling()), bus
 
 
 def test_controller_reads_feedback_and_operator_events_as_typed_values() -> None:
@@ -275,7 +276,7 @@ def test_on_socketcan_each_node_asks_the_kernel_for_exactly_what_it_acts_on() ->
     bus = KernelFilteredBus([sync(PLANT_CHALLENGE_ID, "PLANT_CHALLENGE"), *other, fb(1),
                              frame(TORQUE_ID, bytes(8))])
     ctrl = ControllerHardware(bus, CODEC, counter_max_delta=3, crc_error_limit=2,  # type: ignore[arg-type]
-                              clock=lambda: 1000)
+                              clock=lambda: 1000, sampling=Sampling())
     assert ctrl.port.kernel_filters == sorted(
         (FEEDBACK_ID, OPERATOR_ID, PLANT_CHALLENGE_ID, TORQUE_ID))
     assert ctrl.drain(0) == 1 and ctrl.fresh and ctrl.foreign == 1 and ctrl.unknown_id == 0

@@ -139,3 +139,28 @@ def test_lockstep_polls_the_io_for_the_due_cycle() -> None:
         assert r.node.poll(0.0) and r.node.inputs.sample is not None
     finally:
         r.close()
+
+
+@pytest.mark.parametrize("profile", ["dbc", "cia402"])
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_each_profiles_io_judges_samples_as_the_run_says(profile: str, lockstep: bool) -> None:
+    """The node built by the CLI hands its I/O the run's sampling (lockstep: the counter
+    alone, no latency), whatever the profile: no I/O falls back to a default of its own."""
+    import can
+
+    from controller.cli import build_parser, configure, make_node
+    from controller.sampling import Sampling
+
+    args = build_parser().parse_args(["--profile", profile, "--feedback-timeout", "7"]
+                                     + (["--lockstep"] if lockstep else []))
+    cfg = configure(args)
+    bus = can.Bus(interface="virtual", channel=f"sampling-{profile}-{lockstep}")
+    try:
+        node = make_node(args, cfg, CODEC, bus)
+        sampler = node.hw.sampler  # type: ignore[attr-defined]
+        expected = Sampling.of(cfg)
+        assert (sampler.lockstep, sampler.stale_after, sampler.period_ns) == \
+            (lockstep, 7, expected.period_ns)
+        assert sampler.command_latency_s == (0.0 if lockstep else cfg.command_latency_us * 1e-6)
+    finally:
+        bus.shutdown()

@@ -7,6 +7,7 @@ import can
 
 from controller.hardware import ControllerHardware
 from controller.operator_commands import MAX_EVENTS, OperatorQueue
+from controller.sampling import Sampling
 from controller.supervisor import Supervisor
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import make_operator_frame
@@ -111,7 +112,7 @@ def test_the_hardware_takes_an_estop_behind_a_burst_of_frames_in_one_read() -> N
             pass
 
     hw = ControllerHardware(Bus(), CODEC, counter_max_delta=3, crc_error_limit=2,  # type: ignore[arg-type]
-                            clock=lambda: 1000)
+                            clock=lambda: 1000, sampling=Sampling())
     inputs = hw.read(0)
     assert inputs.rejected == 0  # nothing rejected: every frame passed its E2E check
     assert hw.rx_operator.accepted == 51
