@@ -39,10 +39,10 @@ def _preload() -> None:
     one it runs)."""
     for name in CLI_MODULES:
         importlib.import_module(name)
-    from uwarm_hil.cli import SUBCOMMANDS
+    from uwarm_hil.cli import COMMANDS
 
-    for name in SUBCOMMANDS:
-        importlib.import_module(f"uwarm_hil.{name}")
+    for module, _ in COMMANDS.values():
+        importlib.import_module(f"uwarm_hil.{module}")
 
 
 def _child(request: dict[str, Any], out: str, err: str) -> NoReturn:
