@@ -5,10 +5,13 @@ mistakes are one line.  Standard library only, so `--version` and `--help` start
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
+import sys
 from typing import NoReturn
 
 EXIT_CONFIG = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
 
 
 def version() -> str:
@@ -35,3 +38,14 @@ def add_version(parser: argparse.ArgumentParser) -> None:
 def quiet_python_can() -> None:
     """python-can logs a warning per absent vendor library at import; our errors say it."""
     logging.getLogger("can").setLevel(logging.ERROR)
+
+
+def guarded_main(prog: str, module: str) -> int:
+    """A console script: ``module``'s main, imported inside a Ctrl-C guard.  Until a node
+    installs its own signal handling, python imports numpy and compiles the DBC (seconds
+    under load): Ctrl-C then is one line and exit 130, not a traceback."""
+    try:
+        return int(importlib.import_module(module).main() or 0)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-from uwarm_common.cli_base import OneLineParser, add_version, quiet_python_can
+from uwarm_common.cli_base import EXIT_INTERRUPTED, OneLineParser, add_version, quiet_python_can
 
 # command: (its module in uwarm_hil, the line `uwarm-hil --help` shows for it: the same as the
 # module's own parser says, tests/unit/test_startup.py checks).  Only the chosen command's
@@ -31,7 +31,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("doctor", "measure this host's real-time latency and say what a run can expect "
                          "and what to change"),
 }
-EXIT_INTERRUPTED = 130  # 128 + SIGINT, as `uwarm-hil run` exits on SIGINT
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

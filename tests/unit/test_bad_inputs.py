@@ -359,26 +359,38 @@ def test_sweep_every_campaign_key_refuses_what_no_spec_means(tmp_path, section, 
         assert "\n" not in str(info.value) and key in str(info.value), (value, info.value)
 
 
-def test_ctrl_c_during_start_up_is_one_line_and_exit_130(tmp_path) -> None:
-    """Ctrl-C while `uwarm-hil paper` still imports its modules (once a traceback).  The
-    import-time lines on stderr pace the test: the child blocks on the full pipe until
-    they are read, so the signal lands while the subcommand's imports run."""
+BIN = Path(sys.executable).parent
+
+
+@pytest.mark.parametrize("argv, marker, prog", [
+    (HIL + ["paper", "--duration", "1", "--no-plots", "--out", "{dir}/paper"],
+     "uwarm_hil.experiment", "uwarm-hil"),
+    ([str(BIN / "uwarm-controller"), "-i", "virtual"], "controller.config", "uwarm-controller"),
+    ([str(BIN / "uwarm-plant"), "-i", "virtual"], "plant_emulator.plant", "uwarm-plant"),
+], ids=["uwarm-hil paper", "uwarm-controller", "uwarm-plant"])
+def test_ctrl_c_during_start_up_is_one_line_and_exit_130(tmp_path, argv, marker, prog) -> None:
+    """Ctrl-C while a command still imports its modules (once a traceback).  The import-time
+    lines on stderr pace the test: through a one-page pipe the child blocks on its next
+    line until this reads it, so the signal lands while the command's imports run."""
+    import fcntl
     import signal
 
-    env = {**os.environ, "PYTHONPROFILEIMPORTTIME": "1"}
-    proc = subprocess.Popen(HIL + ["paper", "--duration", "1", "--no-plots", "--out",
-                                   str(tmp_path / "paper")], stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, text=True, env=env)
-    assert proc.stderr is not None
-    for line in proc.stderr:
-        if line.rstrip().endswith(" numpy"):  # the paper's imports, not the launcher's
-            proc.send_signal(signal.SIGINT)
-            break
-    rest = proc.stderr.read()
+    read_end, write_end = os.pipe()
+    fcntl.fcntl(write_end, 1031, 4096)  # F_SETPIPE_SZ: one page
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    proc = subprocess.Popen([a.format(dir=tmp_path) for a in argv], stderr=write_end,
+                            stdout=subprocess.DEVNULL, env={**env, "PYTHONPROFILEIMPORTTIME": "1"})
+    os.close(write_end)
+    with os.fdopen(read_end) as stderr:
+        for line in stderr:
+            if line.rstrip().endswith(f" {marker}"):  # the command's imports, not the guard's
+                proc.send_signal(signal.SIGINT)
+                break
+        rest = stderr.read()
     proc.wait(timeout=120)
     said = [ln for ln in rest.splitlines() if not ln.startswith("import time:")]
     assert proc.returncode == 130, rest[-3000:]
-    assert said == ["uwarm-hil: interrupted"], said
+    assert said == [f"{prog}: interrupted"], said
     assert not (tmp_path / "paper" / "table.json").exists()
 
 
