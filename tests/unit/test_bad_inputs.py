@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from uwarm_hil.cli import COMMANDS
+
 PY = sys.executable
 HIL = [PY, "-m", "uwarm_hil.cli"]
 CTRL = [PY, "-m", "controller.cli"]
@@ -224,9 +226,7 @@ if __name__ == "__main__":  # prints the table of inputs and answers (for the no
 
 @pytest.mark.parametrize("argv", [
     ["uwarm-hil"], ["uwarm-plant"], ["uwarm-controller"],
-    *(["uwarm-hil", c] for c in ("run", "paper", "pareto", "compare", "campaign", "report",
-                                  "replay", "operator", "keygen", "busload", "bustest",
-                                  "inject", "isolated", "example-config", "doctor")),
+    *(["uwarm-hil", c] for c in COMMANDS),  # every command `uwarm-hil --help` lists
 ])
 def test_every_command_answers_version(argv) -> None:
     from importlib.metadata import version
