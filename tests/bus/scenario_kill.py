@@ -249,7 +249,8 @@ def main() -> None:
     w.until(lambda: w.state == State.READY, "restarted controller READY")
     out["restarted_controller_ready"] = True
     cli_enable = lambda: subprocess.run(  # noqa: E731 - as a user would: the operator CLI
-        [PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS], check=True,
+        # exit 1 when refused (FEEDBACK_NOT_FRESH while the host stalls): the loop retries
+        [PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS], check=False,
         capture_output=True)
     # the plant's trip latched, and the new controller's epoch is a change within the
     # plant's run (its fault bit): an ENABLE alone revives nothing (the controller goes

@@ -10,6 +10,8 @@ import can
 import pytest
 
 from controller.cia402_hardware import Cia402ControllerHardware
+from controller.config import ControllerConfig
+from controller.sampling import Sampling
 from plant_emulator.cia402_drive import EMCY_COMMAND_WATCHDOG, EmulatedDrive
 from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
 from plant_emulator.node import PlantNodeConfig
@@ -170,7 +172,8 @@ def test_the_master_counts_a_lagging_set_as_one_period(trusted: bool) -> None:
     bus = can.Bus(interface="virtual", channel=f"cia402-master-{next(_channels)}")
     try:
         hw = Cia402ControllerHardware(bus, load_codec(), load_plain_codec(PDO_DBC_PATH),
-                                      [str(EDS_PATH)] * 2, 1_000_000)
+                                      [str(EDS_PATH)] * 2, 1_000_000,
+                                      sampling=Sampling.of(ControllerConfig()))
         assert hw.trusts_lagging == [True, True]  # the emulator's EDS
         hw.trusts_lagging = [trusted, trusted]  # a real drive's EDS: its bit 14 is its own
         enabled = 0x0027  # OPERATION_ENABLED
