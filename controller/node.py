@@ -193,13 +193,10 @@ class ControllerNode:
         stall = self.stalls.wake(self._prev_wake, now)
         if stall and self.stalls.exceeds_limit(stall):
             self.sup.overran(now)
-        self._take(self.hw.read(now))
-        self.rejected += self.inputs.rejected
-
-    def _take(self, inputs: Inputs) -> None:
-        self.inputs = inputs
+        self.inputs = inputs = self.hw.read(now)
         if inputs.sample is not None:
             self.last_sample = inputs.sample
+        self.rejected += inputs.rejected
 
     def _apply(self, decision: Decision) -> None:
         """What the supervisor decided the core must do."""
@@ -357,10 +354,10 @@ class ControllerNode:
     def poll(self, timeout: float) -> bool:
         """Lockstep: one frame; a cycle is due when it was fresh feedback."""
         before = self.clock()
-        inputs = self.hw.poll(timeout)
+        self.inputs = inputs = self.hw.poll(timeout)
         now = self.clock()
-        self._take(inputs)
         if inputs.sample is not None:
+            self.last_sample = inputs.sample
             self._waited_ns = 0
             return True
         self._waited_ns += min(now - before, int(timeout * 1e9) + LOCKSTEP_POLL_SLACK_NS)

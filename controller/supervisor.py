@@ -139,7 +139,8 @@ class Supervisor:
         if fb is not None:
             self.seen = True
             self._plant_bits = (fb.watchdog, fb.fault)
-        self._take(inputs)  # judged on the feedback as it was before this sample
+        if inputs.commands or inputs.verdict != FaultReason.NONE:
+            self._take(inputs)  # judged on the feedback as it was before this sample
         if fb is not None:
             self.silent = 0
             if self.lag is not None and self.lag.sample(fb.lagging, fb.gap) \
