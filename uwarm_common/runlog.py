@@ -34,8 +34,10 @@ import numpy as np
 
 CHUNK_ROWS = 4096  # growth step: ~0.5 MB for 15 columns; 4 s at 1 kHz
 PARTIAL_SUFFIX = ".partial.f64"
-# disk space kept free for a node's summary until it is saved (a summary is ~20-150 kB)
-SUMMARY_ROOM_BYTES = 512 * 1024
+# disk space kept free for a node's summary until it is saved (a summary is ~5-150 kB).
+# Four processes keep one each (two launchers, two nodes): at 512 kB they took a whole
+# 1 MB disk before the nodes started
+SUMMARY_ROOM_BYTES = 160 * 1024
 ROOM_PREFIX = ".summary-room-"
 
 

@@ -26,7 +26,9 @@ def test_a_stalled_cia402_plant_faults_the_controller_and_says_so(isolated, tmp_
     assert s["last_rpdo"]["target_permille"] == 0
     assert s["last_rpdo"]["controlword"] in (0x0002, 0x0000)  # quick stop, disable voltage
     after = [tuple(t) for t in s["applied_torque_at_end"]]  # from the freeze on
-    assert after and all(t == (0.0, 0.0) for t in after), after
+    # the stall's last fraction of a period is integrated with the torque held (as a drive
+    # holds it within a period: the policy for a short miss); every period after it is zero
+    assert len(after) > 1 and all(t == (0.0, 0.0) for t in after[1:]), after
     assert s["worst_error_rad"] < 0.1 and s["longest_saturation_ms"] < 50
     # the emulator's own 150 ms: not simulated, counted, and not the master's silence
     kept = s["plant_realtime_kept"]

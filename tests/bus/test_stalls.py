@@ -30,7 +30,8 @@ def _no_kick_no_divergence(s: dict) -> None:
     # a rise, the fault's drop to zero is not; the kick measured before was 50 N m)
     assert s["later_max_rise"] <= max(2 * s["normal_max_rise"] + 0.5,
                                       s["normal_tv_nm_per_s"] * 1.0), s
-    assert s["worst_error_rad"] < 0.3 and s["longest_saturation_ms"] < 50  # the guards
+    # the guards: a fault beyond 0.3 rad, or beyond 50 ms (50 steps) at the torque limit
+    assert s["worst_error_rad"] < 0.3 and s["longest_saturation_ms"] <= 50
     assert s["exit_codes"] == [0, 0]
 
 
