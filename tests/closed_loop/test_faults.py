@@ -70,16 +70,14 @@ def test_every_lost_or_damaged_frame_is_counted_by_the_controller() -> None:
 
 
 def test_tracking_under_model_error_current_and_frame_drop() -> None:
-    baseline = _percent(_run(FaultConfig())[1])
     # +-30 %: masses and drag +30 %, added mass and friction -30 %
     nominal = with_model_error(ArmParams(coulomb_smoothing=0.02), 0.3)
-    model_err = _percent(_run(FaultConfig(), nominal)[1])
     harsh = FaultConfig(bus=BusFaults(drop_rate=0.01, seed=9))
     sea = CurrentConfig(speed=0.2, direction_deg=30.0, gm_sigma=0.05)
     cnode, pnode = _run(harsh, nominal, current=sea)
     worst = _percent(pnode)
-    print(f"\ntracking error: baseline {baseline:.3f} %, +-30 % model error {model_err:.3f} %, "
-          f"+ 0.2 m/s current + 1 % frame drop {worst:.3f} % (x{worst / baseline:.2f})")
+    print(f"\ntracking error with +-30 % model error, a 0.2 m/s current and 1 % frame drop: "
+          f"{worst:.3f} %")
     assert worst < 2.0  # the same bound as the fault-free tracking tests
     assert _never_faulted(cnode)
     assert pnode.summary()["faults_active"] == ["drop", "current"]
