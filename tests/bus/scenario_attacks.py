@@ -200,7 +200,10 @@ def main() -> None:
             "the attacker's own receiver saw all 20")
     a.next_status()
     out["after_malformed"] = {"state": a.state.name if a.state else None,
+                              "fault": FaultReason(a.fault).name,
                               "alive": [ctrl.poll() is None, plant.poll() is None]}
+    if a.state != State.ACTIVE:  # the next step starts from ACTIVE again
+        recover(a, out, "after_malformed_recovery")
 
     # 2. replays, > 1 s old
     a.recording = False

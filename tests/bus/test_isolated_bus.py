@@ -18,7 +18,7 @@ from plant_emulator.plant import PlantConfig
 from uwarm_common.codec import DBC_PATH
 from uwarm_hil.sim import simulate
 
-from .host_gate import needs_realtime, on_a_realtime_host, scenario_result
+from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host, scenario_result
 
 PY = sys.executable
 pytestmark = pytest.mark.netns
@@ -235,7 +235,13 @@ def _hostile(isolated) -> None:
           f"encoder {out['spoof_encoder']}, periods with spoofed torque applied "
           f"{out['plant_periods_with_spoofed_torque']}")
     # 4. malformed datagrams: both nodes kept running, each one counted, exactly
-    assert out["after_malformed"] == {"state": "ACTIVE", "alive": [True, True]}
+    malformed = out["after_malformed"]
+    assert malformed["alive"] == [True, True]
+    # still ACTIVE: unless the host stopped the pair meanwhile (a timing or motion fault,
+    # never one of a frame's: those would be the datagrams' doing)
+    if malformed["state"] != "ACTIVE":
+        assert malformed["fault"] in HOST_FAULT_NAMES, malformed
+    needs_realtime(malformed["state"] == "ACTIVE", f"after the malformed datagrams: {malformed}")
     assert c["rejected"]["RECEIVE_ERROR"] == 20 and p["rejected"]["RECEIVE_ERROR"] == 20
     # 3. replays: no replayed frame accepted (the stream stops safely), the replayed
     # authenticated ENABLE refused as a stale nonce
