@@ -37,8 +37,9 @@ from uwarm_hil.hostfacts import proc_stat, realtime_tasks, steal_between
 HOST_EXIT = 75  # a scenario's "the host did not let me run", with its evidence on stderr
 TRIES = 3
 # retries in one test session: once the host has shown it cannot keep real time, further
-# tests do not each spend minutes finding it out again (CI stays within its time)
-SESSION_RETRIES = 4
+# tests do not each spend minutes finding it out again (CI stays within its time: at 31 %
+# steal the dead-controller test alone took 3 tries of 2 minutes)
+SESSION_RETRIES = 2
 _retries_left = [SESSION_RETRIES]
 # what counts as "the host could not keep real time" during an attempt
 STEAL_PERCENT = 10.0  # quiet here: 1-5 %; CI's failing run: 34 %
