@@ -1,0 +1,8 @@
+"""An XCP-on-CAN slave for the controller (ASAM MCD-1 XCP 1.x): measure and calibrate it.
+
+``protocol``: the command and error codes, packet layouts (pure); ``memory``: the parameter
+and measurement tables, the address map and the two calibration pages; ``daq``: dynamic DAQ
+lists; ``slave``: the command processor (no I/O, no clock of its own); ``link``: the node's
+side (frames in and out, changes applied at the cycle boundary, the change log); ``a2l``:
+the A2L generated from the same tables.
+"""

@@ -1,0 +1,333 @@
+"""Dynamic DAQ lists (XCP 1.x): FREE_DAQ, ALLOC_*, SET_DAQ_PTR, WRITE_DAQ, the list modes and
+START_STOP_*, and the sampling itself.
+
+Identification field: absolute ODT number (the PID), counted over all lists in order.  The
+first ODT of a timestamped list carries a 4-byte timestamp in microseconds after its PID.
+Event channels: 0, every cycle (1 kHz); 1, every 10 ms.  Starting a list is refused
+(ERR_DAQ_CONFIG) when its frames would take the bus past its budget, on top of the DBC's
+cyclic traffic.  Sampling writes into buffers allocated when the list starts; the loop only
+copies bytes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from controller.xcp.protocol import (
+    DAQ_MODE_DIRECTION_STIM,
+    DAQ_MODE_PID_OFF,
+    DAQ_MODE_RUNNING,
+    DAQ_MODE_SELECTED,
+    DAQ_MODE_TIMESTAMP,
+    MAX_DTO,
+    U16,
+    U32,
+    Cmd,
+    Err,
+    XcpError,
+    need,
+    positive,
+    u16,
+    u32,
+)
+
+MAX_DAQ = 8
+MAX_ODT_PER_LIST = 32
+MAX_ENTRIES_PER_ODT = MAX_DTO - 1  # one byte each at least, after the PID
+MAX_PID = 0xFB  # PIDs 0xFC..0xFF are the CTO packets'
+TIMESTAMP_SIZE = 4
+EVENT_NAMES = ("cycle_1ms", "cycle_10ms")
+EVENT_PERIODS_MS = (1, 10)
+# DAQ_PROPERTIES: dynamic config, prescaler, timestamps; DAQ_KEY_BYTE: absolute ODT number
+DAQ_PROPERTIES = 0x01 | 0x02 | 0x10
+DAQ_KEY_BYTE = 0x00
+TIMESTAMP_MODE = 0x04 | 0x08 | (3 << 4)  # 4 bytes, always on, unit 1 us
+TIMESTAMP_TICKS = 1
+
+
+def frame_bits_worst_case(data_bytes: int) -> int:
+    """Classic CAN, 11-bit ID, worst-case stuffing (uwarm_hil.busload's rule; a test keeps
+    the two equal)."""
+    n = 8 * data_bytes
+    return n + 47 + (34 + n - 1) // 4
+
+
+class Entry:
+    __slots__ = ("address", "extension", "size")
+
+    def __init__(self) -> None:
+        self.address = self.extension = self.size = 0
+
+
+class DaqList:
+    __slots__ = ("odts", "mode", "event", "prescaler", "priority", "countdown", "first_pid",
+                 "buffers", "plans")
+
+    def __init__(self) -> None:
+        self.odts: list[list[Entry]] = []
+        self.mode = 0
+        self.event = 0xFFFF  # none yet
+        self.prescaler = 1
+        self.priority = 0
+        self.countdown = 0
+        self.first_pid = 0
+        self.buffers: list[bytearray] = []  # one DTO per ODT, from START on
+        self.plans: list[list[tuple[memoryview, int, int, int]]] = []  # src, at, size, dst
+
+    @property
+    def running(self) -> bool:
+        return bool(self.mode & DAQ_MODE_RUNNING)
+
+    def dto_size(self, odt: int) -> int:
+        header = 0 if self.mode & DAQ_MODE_PID_OFF else 1
+        stamp = TIMESTAMP_SIZE if odt == 0 and self.mode & DAQ_MODE_TIMESTAMP else 0
+        return header + stamp + sum(e.size for e in self.odts[odt])
+
+
+# resolves (extension, address, size) to (buffer, offset), or raises XcpError
+Resolver = Callable[[int, int, int], tuple[memoryview, int]]
+
+
+class DaqProcessor:
+    def __init__(self, resolve: Resolver, rate_hz: float, bus_bits_per_s: float,
+                 budget_bits_per_s: float) -> None:
+        """``bus_bits_per_s``: what the DBC's cyclic traffic already takes (worst case);
+        ``budget_bits_per_s``: what the bus may carry in all."""
+        self.resolve = resolve
+        self.rate_hz = rate_hz
+        self.bus_bits_per_s = bus_bits_per_s
+        self.budget_bits_per_s = budget_bits_per_s
+        self.lists: list[DaqList] = []
+        self.stage = 0  # 0 freed, 1 lists allocated, 2 ODTs, 3 entries (the order required)
+        self.ptr: tuple[int, int, int] | None = None  # list, odt, entry
+        self.samples = 0  # DTOs sent
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def running(self) -> bool:
+        return any(d.running for d in self.lists)
+
+    def _list(self, number: int) -> DaqList:
+        if number >= len(self.lists):
+            raise XcpError(Err.OUT_OF_RANGE, f"DAQ list {number} not allocated "
+                           f"({len(self.lists)} are)")
+        return self.lists[number]
+
+    def command(self, cmd: Cmd, data: bytes) -> bytes:
+        if cmd == Cmd.FREE_DAQ:
+            self.lists, self.stage, self.ptr = [], 0, None
+            return positive()
+        if cmd == Cmd.ALLOC_DAQ:
+            need(data, 4, cmd)
+            count = u16(data, 2)
+            if self.stage > 1 or self.running:
+                raise XcpError(Err.SEQUENCE, "ALLOC_DAQ after ALLOC_ODT: FREE_DAQ first")
+            if count > MAX_DAQ:
+                raise XcpError(Err.MEMORY_OVERFLOW, f"{count} DAQ lists: at most {MAX_DAQ}")
+            self.lists = [DaqList() for _ in range(count)]
+            self.stage = 1
+            return positive()
+        if cmd == Cmd.ALLOC_ODT:
+            need(data, 5, cmd)
+            d = self._list(u16(data, 2))
+            if self.stage not in (1, 2):
+                raise XcpError(Err.SEQUENCE, "ALLOC_ODT needs ALLOC_DAQ first, and comes "
+                               "before ALLOC_ODT_ENTRY")
+            if d.odts or len(d.odts) + data[4] > MAX_ODT_PER_LIST or \
+                    sum(len(x.odts) for x in self.lists) + data[4] > MAX_PID + 1:
+                raise XcpError(Err.MEMORY_OVERFLOW, f"{data[4]} ODTs: at most "
+                               f"{MAX_ODT_PER_LIST} per list, once")
+            d.odts = [[] for _ in range(data[4])]
+            self.stage = 2
+            return positive()
+        if cmd == Cmd.ALLOC_ODT_ENTRY:
+            need(data, 6, cmd)
+            d = self._list(u16(data, 2))
+            if self.stage not in (2, 3):
+                raise XcpError(Err.SEQUENCE, "ALLOC_ODT_ENTRY needs ALLOC_ODT first")
+            if data[4] >= len(d.odts):
+                raise XcpError(Err.OUT_OF_RANGE, f"ODT {data[4]} not allocated")
+            if d.odts[data[4]] or data[5] > MAX_ENTRIES_PER_ODT:
+                raise XcpError(Err.MEMORY_OVERFLOW, f"{data[5]} entries: at most "
+                               f"{MAX_ENTRIES_PER_ODT} per ODT, once")
+            d.odts[data[4]] = [Entry() for _ in range(data[5])]
+            self.stage = 3
+            return positive()
+        if cmd == Cmd.SET_DAQ_PTR:
+            need(data, 6, cmd)
+            d = self._list(u16(data, 2))
+            if data[4] >= len(d.odts) or data[5] >= len(d.odts[data[4]]):
+                raise XcpError(Err.OUT_OF_RANGE, f"no entry {data[5]} in ODT {data[4]}")
+            if d.running:
+                raise XcpError(Err.DAQ_ACTIVE, "the list is running")
+            self.ptr = (u16(data, 2), data[4], data[5])
+            return positive()
+        if cmd == Cmd.WRITE_DAQ:
+            return self._write_daq(data)
+        if cmd == Cmd.SET_DAQ_LIST_MODE:
+            return self._set_mode(data)
+        if cmd == Cmd.GET_DAQ_LIST_MODE:
+            need(data, 4, cmd)
+            d = self._list(u16(data, 2))
+            return positive(d.mode, 0, 0) + U16.pack(d.event) + bytes((d.prescaler,
+                                                                       d.priority))
+        if cmd == Cmd.START_STOP_DAQ_LIST:
+            need(data, 4, cmd)
+            return self._start_stop(data[1], u16(data, 2))
+        if cmd == Cmd.START_STOP_SYNCH:
+            need(data, 2, cmd)
+            return self._synch(data[1])
+        if cmd == Cmd.GET_DAQ_PROCESSOR_INFO:
+            return positive(DAQ_PROPERTIES) + U16.pack(MAX_DAQ) + U16.pack(len(EVENT_NAMES)) \
+                + bytes((0, DAQ_KEY_BYTE))
+        if cmd == Cmd.GET_DAQ_RESOLUTION_INFO:
+            return positive(1, MAX_ENTRIES_PER_ODT, 1, 0, TIMESTAMP_MODE) \
+                + U16.pack(TIMESTAMP_TICKS)
+        raise XcpError(Err.CMD_UNKNOWN, f"{cmd.name} is not a DAQ command here")
+
+    def _write_daq(self, data: bytes) -> bytes:
+        need(data, 8, Cmd.WRITE_DAQ)
+        if self.ptr is None:
+            raise XcpError(Err.SEQUENCE, "WRITE_DAQ before SET_DAQ_PTR")
+        n, odt, entry = self.ptr
+        d = self.lists[n]
+        if entry >= len(d.odts[odt]):
+            raise XcpError(Err.OUT_OF_RANGE, f"ODT {odt} of list {n} has "
+                           f"{len(d.odts[odt])} entries")
+        size, ext, address = data[2], data[3], u32(data, 4)
+        if data[1] != 0xFF:
+            raise XcpError(Err.OUT_OF_RANGE, "bit-wise entries are not supported")
+        if not 1 <= size <= MAX_ENTRIES_PER_ODT:
+            raise XcpError(Err.OUT_OF_RANGE, f"entry size {size}: 1..{MAX_ENTRIES_PER_ODT}")
+        self.resolve(ext, address, size)  # readable memory, or refused now
+        e = d.odts[odt][entry]
+        e.address, e.extension, e.size = address, ext, size
+        self.ptr = (n, odt, entry + 1)
+        return positive()
+
+    def _set_mode(self, data: bytes) -> bytes:
+        need(data, 8, Cmd.SET_DAQ_LIST_MODE)
+        d = self._list(u16(data, 2))
+        mode, event, prescaler = data[1], u16(data, 4), data[6]
+        if mode & DAQ_MODE_DIRECTION_STIM:
+            raise XcpError(Err.MODE_NOT_VALID, "STIM is not supported")
+        if event >= len(EVENT_NAMES):
+            raise XcpError(Err.OUT_OF_RANGE, f"event channel {event}: 0..{len(EVENT_NAMES) - 1}")
+        if prescaler < 1:
+            raise XcpError(Err.OUT_OF_RANGE, "prescaler 0")
+        if d.running:
+            raise XcpError(Err.DAQ_ACTIVE, "the list is running")
+        keep = d.mode & DAQ_MODE_SELECTED
+        d.mode = keep | (mode & (DAQ_MODE_TIMESTAMP | DAQ_MODE_PID_OFF))
+        d.event, d.prescaler, d.priority = event, prescaler, data[7]
+        return positive()
+
+    # ------------------------------------------------------------------ start, stop
+    def load_bits_per_s(self, extra: DaqList | None = None) -> float:
+        """Worst-case bits/s of the running lists' DTOs (and ``extra``'s, if started)."""
+        total = 0.0
+        for d in self.lists:
+            if d.running or d is extra:
+                rate = self.rate_hz / round(EVENT_PERIODS_MS[d.event] * 1e-3 * self.rate_hz)
+                total += sum(frame_bits_worst_case(d.dto_size(i))
+                             for i in range(len(d.odts))) * rate / d.prescaler
+        return total
+
+    def _check(self, n: int, d: DaqList) -> None:
+        if d.event == 0xFFFF or not d.odts or not all(d.odts):
+            raise XcpError(Err.DAQ_CONFIG, f"DAQ list {n} has no event or an empty ODT")
+        for i, odt in enumerate(d.odts):
+            if any(e.size == 0 for e in odt):
+                raise XcpError(Err.DAQ_CONFIG, f"list {n} ODT {i} has an entry not written")
+            if d.dto_size(i) > MAX_DTO:
+                raise XcpError(Err.DAQ_CONFIG, f"list {n} ODT {i}: {d.dto_size(i)} bytes > "
+                               f"{MAX_DTO}")
+        bits = self.bus_bits_per_s + self.load_bits_per_s(extra=d)
+        if bits > self.budget_bits_per_s:
+            raise XcpError(Err.DAQ_CONFIG, f"list {n} would take the bus to {bits:.0f} bit/s,"
+                           f" over its budget of {self.budget_bits_per_s:.0f}")
+
+    def _prepare(self, d: DaqList) -> None:
+        """Buffers and copy plans, once, at START (the loop allocates nothing)."""
+        d.buffers, d.plans = [], []
+        for i, odt in enumerate(d.odts):
+            buf = bytearray(d.dto_size(i))
+            at = 0 if d.mode & DAQ_MODE_PID_OFF else 1
+            if at:
+                buf[0] = d.first_pid + i
+            if i == 0 and d.mode & DAQ_MODE_TIMESTAMP:
+                at += TIMESTAMP_SIZE
+            plan = []
+            for e in odt:
+                src, offset = self.resolve(e.extension, e.address, e.size)
+                plan.append((src, offset, e.size, at))
+                at += e.size
+            d.buffers.append(buf)
+            d.plans.append(plan)
+
+    def _pids(self) -> None:
+        pid = 0
+        for d in self.lists:
+            d.first_pid = pid
+            pid += len(d.odts)
+
+    def _start_stop(self, mode: int, n: int) -> bytes:
+        d = self._list(n)
+        self._pids()
+        if mode == 0:
+            d.mode &= ~DAQ_MODE_RUNNING
+        elif mode == 1:
+            self._check(n, d)
+            self._prepare(d)
+            d.countdown = 0
+            d.mode |= DAQ_MODE_RUNNING
+        elif mode == 2:
+            self._check(n, d)
+            d.mode |= DAQ_MODE_SELECTED
+        else:
+            raise XcpError(Err.MODE_NOT_VALID, f"START_STOP_DAQ_LIST mode {mode}")
+        return positive(d.first_pid)
+
+    def _synch(self, mode: int) -> bytes:
+        if mode == 0:
+            for d in self.lists:
+                d.mode &= ~(DAQ_MODE_RUNNING | DAQ_MODE_SELECTED)
+            return positive()
+        if mode not in (1, 2):
+            raise XcpError(Err.MODE_NOT_VALID, f"START_STOP_SYNCH mode {mode}")
+        chosen = [(n, d) for n, d in enumerate(self.lists) if d.mode & DAQ_MODE_SELECTED]
+        if mode == 1:
+            for n, d in chosen:  # all checked together: the budget of all of them
+                self._check(n, d)
+                d.mode |= DAQ_MODE_RUNNING
+            for _, d in chosen:
+                self._prepare(d)
+                d.countdown = 0
+        for _, d in chosen:
+            if mode == 2:
+                d.mode &= ~DAQ_MODE_RUNNING
+            d.mode &= ~DAQ_MODE_SELECTED
+        return positive()
+
+    def stop_all(self) -> None:
+        for d in self.lists:
+            d.mode &= ~(DAQ_MODE_RUNNING | DAQ_MODE_SELECTED)
+
+    # ------------------------------------------------------------------ sampling
+    def event(self, channel: int, timestamp_us: int, emit: Callable[[bytearray], None]) -> None:
+        """The event ``channel`` happened: every running list on it sends its ODTs."""
+        for d in self.lists:
+            if not d.mode & DAQ_MODE_RUNNING or d.event != channel:
+                continue
+            if d.countdown > 0:
+                d.countdown -= 1
+                continue
+            d.countdown = d.prescaler - 1
+            for i, buf in enumerate(d.buffers):
+                if i == 0 and d.mode & DAQ_MODE_TIMESTAMP:
+                    U32.pack_into(buf, 0 if d.mode & DAQ_MODE_PID_OFF else 1,
+                                  timestamp_us & 0xFFFFFFFF)
+                for src, offset, size, at in d.plans[i]:
+                    buf[at:at + size] = src[offset:offset + size]
+                emit(buf)
+                self.samples += 1
