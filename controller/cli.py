@@ -63,14 +63,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cia402: how long to wait for both drives' first heartbeat (30 s; "
                         "`uwarm-hil run` gives its --startup-timeout: it starts the drives "
                         "after the controller)")
+    p.add_argument("--xcp", action="store_true",
+                   help="serve XCP on CAN (measure and calibrate this controller; "
+                        "`uwarm-hil a2l` prints its A2L; calibration needs --key-file)")
+    p.add_argument("--xcp-ids", type=xcp_ids, default=None, metavar="RX,TX",
+                   help="XCP's CAN IDs, master->slave and slave->master (0x7E0,0x7E1); "
+                        "refused if the DBC uses one")
     p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
                    help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
                         "+30 %%, added mass and friction -30 %%)")
     return p
 
 
+def xcp_ids(text: str) -> tuple[int, int]:
+    try:
+        rx, tx = (int(part, 0) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected two IDs, e.g. 0x7E0,0x7E1") from None
+    return rx, tx
+
+
 def check_profile(args: argparse.Namespace) -> None:
     """The cia402 flags, checked before the bus is opened."""
+    if (args.xcp or args.xcp_ids) and args.profile != "dbc":
+        raise ConfigError("--xcp: only with the dbc profile (not --profile cia402)")
     if args.profile != "cia402":
         return
     if not 10 <= args.heartbeat_ms <= 10000:
@@ -128,8 +145,13 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
                                             stall_cap_ns=LOCKSTEP_STALL_CAP_NS
                                             if cfg.lockstep else 0,
                                             sampling=Sampling.of(cfg))
-    return ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware,
+    node = ControllerNode(cfg, bus, codec, run_dir=args.run_dir, hardware=hardware,
                           frame_key=node_frame_key(args))
+    if args.xcp or args.xcp_ids:
+        from controller.xcp.link import DEFAULT_IDS, attach
+
+        attach(node, codec, args.xcp_ids or DEFAULT_IDS, args.run_dir)
+    return node
 
 
 def main(argv: list[str] | None = None) -> int:

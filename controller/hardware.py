@@ -148,9 +148,21 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
-        self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
-                                self.torque_id)
-                               + ((self.feedback_auth_id,) if self.feedback_auth_id >= 0 else ()))
+        self._wanted = (self.feedback_id, self.operator_id, self.plant_challenge_id,
+                        self.torque_id) + ((self.feedback_auth_id,)
+                                           if self.feedback_auth_id >= 0 else ())
+        self.port.receive_only(self._wanted)
+        self.routes: dict[int, Callable[[can.Message], int]] = {}  # route(): XCP's IDs
+        self.routed_accepted = self.routed_rejected = 0
+
+    def route(self, frame_ids: tuple[int, ...], handler: Callable[[can.Message], int]
+              ) -> Callable[[can.Message], bool]:
+        """Frames on these IDs go to ``handler`` (returns 1 if it rejected the frame), not
+        UNKNOWN_ID; returns the send for its answers (controller.xcp)."""
+        for fid in frame_ids:
+            self.routes[fid] = handler
+        self.port.receive_only(self._wanted + tuple(self.routes))
+        return self.port.send
 
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:
@@ -251,6 +263,12 @@ class ControllerHardware(CyclicIO, OperatorCommands):
                 return 1
             self.own_echo += 1
             return 0
+        routed = self.routes.get(fid)
+        if routed is not None:
+            rejected = routed(msg)
+            self.routed_accepted += 1 - rejected
+            self.routed_rejected += rejected
+            return rejected
         other = self.rx_plant_other.get(fid)
         if other is not None:
             # the plant's status: not ours to act on (its bits come in the feedback), but
@@ -343,7 +361,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
                 + sum(self.rx_plant_challenge.rejected)
                 + sum(sum(rx.rejected) for rx in self.rx_plant_other.values())
                 + self.unknown_id + self.not_data + self.port.receive_errors
-                + self.gate.over_budget + self.foreign + self.not_ours)
+                + self.gate.over_budget + self.foreign + self.not_ours + self.routed_rejected)
 
     def accepted_total(self) -> int:
         """Frames judged and not rejected: acted on, or counted as traffic."""
@@ -351,7 +369,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         auth = paired.auth_accepted if paired is not None else 0
         return (self.rx_feedback.accepted + auth + self.rx_operator.accepted
                 + self.rx_plant_challenge.accepted + self._other_accepted()
-                + self.own_echo)
+                + self.own_echo + self.routed_accepted)
 
     def _other_accepted(self) -> int:
         return sum(rx.accepted for rx in self.rx_plant_other.values())
@@ -371,6 +389,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         rejected["MAC_BUDGET"] = self.gate.over_budget
         rejected["FOREIGN_SENDER"] = self.foreign
         rejected["NOT_OURS"] = self.not_ours
+        rejected["ROUTED_REFUSED"] = self.routed_rejected  # e.g. XCP's queue full
         return {
             "encoder_accepted": self.rx_feedback.accepted,
             "encoder_lost": self.rx_feedback.lost,

@@ -20,7 +20,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
@@ -56,6 +56,9 @@ from uwarm_common.timing import (
     realtime_privileges,
     sleep_until,
 )
+
+if TYPE_CHECKING:
+    from controller.xcp.link import XcpLink
 
 # Lockstep: the plant is gone after LOCKSTEP_FEEDBACK_TIMEOUT_NS spent waiting for its
 # feedback (the supervisor's rule).  Counted in time the node really waited (each poll at
@@ -187,6 +190,7 @@ class ControllerNode:
         self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
         self.stop_reason = ""
+        self.xcp: XcpLink | None = None  # --xcp: attached by the CLI (controller.xcp.link)
 
     # ------------------------------------------------------------------ the cycle
     def read(self, now: int) -> None:
@@ -316,6 +320,8 @@ class ControllerNode:
             s.s1, s.s2, s.kfuzz1, s.kfuzz2 = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
             s.state = int(self.sup.state)
             self.trace.append(s)
+        if self.xcp is not None:  # the cycle boundary: the torque frame is out
+            self.xcp.cycle()
 
     def after(self, now: int) -> None:
         fb = self.inputs.sample
@@ -365,6 +371,8 @@ class ControllerNode:
         decision = self.sup.between(now, inputs, self._waited_ns)
         if decision.law is not None:
             self._apply(decision)
+        if self.xcp is not None:
+            self.xcp.idle()
         if timeout > 0 and now - self._idle_status_ns > 10_000_000:
             self._idle_status_ns = now
             self.send_status()  # idle heartbeat: the operator sees we are alive
@@ -477,10 +485,13 @@ class ControllerNode:
             "events": self.sup.events,  # every state change; refusals: a bounded share
             "events_not_logged": self.sup.events_not_logged,
             "config": to_dict(self.cfg),
+            "xcp": self.xcp.summary() if self.xcp is not None else None,
         }
 
     def save(self, run_dir: str | Path) -> None:
         """The CSVs, then the summary; never raises (a full disk: see runlog.save_outputs)."""
+        if self.xcp is not None:
+            self.xcp.close()
         save_outputs(run_dir, {"controller_timing": self.timing, "controller_trace": self.trace,
                                "controller_torque_tx": self.torque_tx},
                      "controller_summary.json", self.summary)

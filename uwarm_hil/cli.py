@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("doctor", "measure this host's real-time latency and say what a run can expect "
                          "and what to change"),
     "results": ("results", "regenerate (or --check) RESULTS.md's key numbers"),
+    "a2l": ("a2l", "print the A2L of the controller's XCP slave (controller --xcp)"),
 }
 
 

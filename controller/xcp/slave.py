@@ -266,21 +266,21 @@ class XcpSlave:
     def _read(self, address: int, n: int) -> bytes:
         end = address + n
         cal = self.pages.page(self.xcp_page)
-        if CAL_BASE <= address and end <= CAL_BASE + len(cal):
+        if address >= CAL_BASE and end <= CAL_BASE + len(cal):
             return bytes(cal[address - CAL_BASE:end - CAL_BASE])
-        if MEAS_BASE <= address and end <= MEAS_BASE + len(self.measurements):
+        if address >= MEAS_BASE and end <= MEAS_BASE + len(self.measurements):
             self.refresh()
             return bytes(self.measurements[address - MEAS_BASE:end - MEAS_BASE])
-        if ID_BASE <= address and end <= ID_BASE + len(self.id_area):
+        if address >= ID_BASE and end <= ID_BASE + len(self.id_area):
             return self.id_area[address - ID_BASE:end - ID_BASE]
         raise XcpError(Err.OUT_OF_RANGE, f"0x{address:08X}+{n} is not readable memory")
 
     def _resolve_daq(self, extension: int, address: int, size: int) -> tuple[memoryview, int]:
         """Where a DAQ entry reads from: the measurement block or the ECU's page."""
         end = address + size
-        if MEAS_BASE <= address and end <= MEAS_BASE + len(self.measurements):
+        if address >= MEAS_BASE and end <= MEAS_BASE + len(self.measurements):
             return memoryview(self.measurements), address - MEAS_BASE
-        if CAL_BASE <= address and end <= CAL_BASE + self.pages.size:
+        if address >= CAL_BASE and end <= CAL_BASE + self.pages.size:
             return memoryview(self.pages.working), address - CAL_BASE
         raise XcpError(Err.OUT_OF_RANGE, f"0x{address:08X}+{size}: DAQ reads measurements "
                        "and calibration only")
@@ -331,7 +331,7 @@ class XcpSlave:
 
     def _check_writable(self, address: int, n: int) -> None:
         end = address + n
-        if CAL_BASE <= address and end <= CAL_BASE + self.pages.size:
+        if address >= CAL_BASE and end <= CAL_BASE + self.pages.size:
             if self.xcp_page != 0:
                 raise XcpError(Err.WRITE_PROTECTED, "the reference page (1) is read-only")
             return

@@ -1,0 +1,208 @@
+"""pyxcp (a master nobody here wrote) against the controller's XCP slave, in lockstep.
+
+Run inside an isolated namespace (the test does): ``scenario_xcp.py OUT``.  Starts the
+controller with ``--xcp`` (waiting in READY: calibration outside ACTIVE) and the plant, one
+operator key for both; records the bus.  Then pyxcp: CONNECT, GET_ID (the name, then the
+A2L itself), unlock with a key computed here from the seed (AES-CMAC via ``cryptography``),
+N1 read at the address the uploaded A2L gives, a new N1 downloaded (both joints, one block),
+a write outside N1's limits, and DAQ: the angles and the cycle on the 10 ms event, then on
+the 1 kHz event.  Prints one JSON object; the test judges it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+sys.path.insert(0, str(Path(__file__).parent))
+from scenario_operator_cli import StatusWatch  # noqa: E402
+from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+
+from uwarm_common.bus import open_bus  # noqa: E402
+from uwarm_common.protocol import State  # noqa: E402
+
+PY = sys.executable
+BUS = ["-i", "udp_multicast"]
+MASTER_ID, SLAVE_ID = 0x7E0, 0x7E1
+
+
+def key_function(key: bytes):  # type: ignore[no-untyped-def]
+    """The seed-and-key rule as the slave documents it, computed independently here."""
+    from cryptography.hazmat.primitives import cmac
+    from cryptography.hazmat.primitives.ciphers import algorithms
+
+    def compute(resource: int, seed: bytes) -> bytes:
+        c = cmac.CMAC(algorithms.AES(key))
+        c.update(b"uwarm-xcp-unlock" + bytes((resource,)) + bytes(seed))
+        return c.finalize()[:6]
+    return compute
+
+
+class DaqCollector(can.Listener):
+    """DTOs on the slave's ID (PID < 0xFC), with the time they came."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[float, bytes]] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == SLAVE_ID and msg.data and msg.data[0] < 0xFC:
+            self.frames.append((time.monotonic(), bytes(msg.data)))
+
+
+def a2l_address(a2l: str, kind: str, name: str) -> int:
+    if kind == "CHARACTERISTIC":
+        m = re.search(rf"/begin CHARACTERISTIC {name} \"[^\"]*\" \w+ (0x[0-9A-Fa-f]+)", a2l)
+    else:
+        m = re.search(rf"/begin MEASUREMENT {name} .*?ECU_ADDRESS (0x[0-9A-Fa-f]+)", a2l,
+                      re.S)
+    assert m is not None, name
+    return int(m.group(1), 16)
+
+
+def refused_code(call) -> int | None:  # type: ignore[no-untyped-def]
+    """pyxcp raises (SystemExit, its own errors) on a negative response: the error code."""
+    try:
+        call()
+    except BaseException as exc:  # noqa: BLE001 - pyxcp's refusal is a SystemExit
+        code = getattr(exc, "error_code", None)
+        text = str(code if code is not None else exc)
+        m = re.search(r"0x([0-9A-Fa-f]{2})|ERR_[A-Z_]+", text)
+        names = {"ERR_OUT_OF_RANGE": 0x22, "ERR_WRITE_PROTECTED": 0x23,
+                 "ERR_DAQ_CONFIG": 0x2A, "ERR_ACCESS_LOCKED": 0x25}
+        if m and m.group(0) in names:
+            return names[m.group(0)]
+        if hasattr(code, "value"):
+            return int(code.value)
+        return int(m.group(1), 16) if m and m.group(1) else -1
+    return None
+
+
+def wait(predicate, seconds: float) -> bool:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+def main() -> int:
+    out = Path(sys.argv[1])
+    out.mkdir(parents=True, exist_ok=True)
+    key_path = out / "operator.key"
+    key = os.urandom(16)
+    key_path.write_bytes(key)
+    key_path.chmod(0o600)
+    env = dict(os.environ, UWARM_KEY_FILE=str(key_path))
+    bus = open_bus(interface="udp_multicast")
+    roomy_receive_buffer(bus)
+    writer = can.Logger(str(out / "bus.log"))
+    watch, daq = StatusWatch(), DaqCollector()
+    notifier = can.Notifier(bus, [writer, watch, daq], timeout=0.05)
+    common = [*BUS, "--lockstep", "--no-realtime", "--run-dir", str(out)]
+    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--xcp",
+                             "--feedback-timeout", "1000"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "1000"],
+                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    result: dict[str, Any] = {}
+    master_bus = open_bus(interface="udp_multicast")
+    roomy_receive_buffer(master_bus)
+    try:
+        result["ready"] = wait(lambda: watch.state == State.READY, 60)
+        result.update(drive(master_bus, key, out, daq))
+    finally:
+        stop_processes(ctrl, plant)
+        notifier.stop()
+        writer.stop()
+        bus.shutdown()
+        master_bus.shutdown()
+    result["controller_stderr"] = ctrl.stderr.read()[-500:] if ctrl.stderr else ""
+    print(json.dumps(result))
+    return 0
+
+
+def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector) -> dict[str, Any]:
+    from pyxcp.config import create_application_from_config
+    from pyxcp.master import Master
+
+    app = create_application_from_config(
+        {"Transport": {"layer": "CAN", "CAN": {"can_id_master": MASTER_ID,
+                                               "can_id_slave": SLAVE_ID}}},
+        log_level=logging.ERROR)
+    r: dict[str, Any] = {}
+    with Master("can", config=app, transport_layer_interface=master_bus) as x:
+        x.seed_n_key_function = key_function(key)
+        conn = x.connect()
+        r["max_cto"], r["calpag"] = conn.maxCto, bool(conn.resource.calpag)
+        r["name"] = x.identifier(1)
+        a2l = x.identifier(4)
+        r["a2l_chars"] = len(a2l)
+        (out / "uploaded.a2l").write_text(a2l)
+        n1 = a2l_address(a2l, "CHARACTERISTIC", "N1")
+        r["locked_before"] = x.getCurrentProtectionStatus()["calpag"]
+        r["write_locked"] = refused_code(lambda: (x.setMta(n1), x.download(b"\0\0\0\0")))
+        x.cond_unlock("calpag")
+        r["locked_after"] = x.getCurrentProtectionStatus()["calpag"]
+        x.setMta(n1)
+        r["n1_before"] = list(struct.unpack("<2f", x.upload(8)))
+        new = struct.pack("<2f", 11.0, 3.0)
+        x.setMta(n1)
+        x.download(new[:6], block_mode_length=8)  # one block: both joints at one boundary
+        x.downloadNext(new[6:], 2, last=True)
+        r["n1_after"] = list(struct.unpack("<2f", x.shortUpload(8 - 1, n1)[:4]
+                                           + x.shortUpload(4, n1 + 4)))
+        log = out / "xcp_changes.csv"
+        r["logged"] = wait(lambda: log.exists() and "N1[1]" in log.read_text(), 10)
+        r["changes"] = log.read_text().splitlines() if log.exists() else []
+        r["out_of_range"] = refused_code(lambda: (x.setMta(n1),
+                                                  x.download(struct.pack("<f", 80.0))))
+        x.setMta(n1)
+        r["n1_after_refusal"] = list(struct.unpack("<2f", x.upload(8)))
+        r.update(run_daq(x, a2l, daq))
+        x.disconnect()
+    return r
+
+
+def run_daq(x: Any, a2l: str, daq: DaqCollector) -> dict[str, Any]:
+    addresses = [a2l_address(a2l, "MEASUREMENT", n) for n in ("cycle", "q1", "q2")]
+    x.freeDaq()
+    x.allocDaq(2)
+    for lst in (0, 1):
+        x.allocOdt(lst, 3)
+    for lst in (0, 1):
+        for odt in range(3):
+            x.allocOdtEntry(lst, odt, 1)
+    for lst in (0, 1):
+        for odt, address in enumerate(addresses):
+            x.setDaqPtr(lst, odt, 0)
+            x.writeDaq(0xFF, 4, 0, address)
+    x.setDaqListMode(0, 0, 1, 1, 0)  # list 0: event 1 (10 ms), no timestamp
+    x.setDaqListMode(0, 1, 0, 1, 0)  # list 1: event 0 (every cycle, 1 kHz)
+    r: dict[str, Any] = {}
+    first = x.startStopDaqList(1, 0)
+    r["first_pid_10ms"] = first.firstPid
+    wait(lambda: sum(1 for _, f in daq.frames if f[0] == 0) >= 30, 30)
+    r["budget_refusal"] = refused_code(lambda: x.startStopDaqList(1, 1))
+    x.startStopDaqList(0, 0)
+    slow = list(daq.frames)
+    r["first_pid_1ms"] = x.startStopDaqList(1, 1).firstPid
+    wait(lambda: sum(1 for _, f in daq.frames[len(slow):] if f[0] == 3) >= 500, 30)
+    x.startStopSynch(0)
+    r["daq_10ms"] = [f.hex() for _, f in slow]
+    r["daq_1ms"] = [f.hex() for _, f in daq.frames[len(slow):]]
+    return r
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

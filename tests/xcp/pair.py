@@ -1,0 +1,94 @@
+"""An in-process lockstep pair (virtual CAN) with the controller's XCP slave attached, and
+an XCP master on a third bus handle: every frame crosses python-can, one thread, no clock."""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import replace
+from pathlib import Path
+
+import can
+
+from controller.config import ControllerConfig
+from controller.node import ControllerNode
+from controller.xcp.link import DEFAULT_IDS, attach
+from plant_emulator.node import PlantNode, PlantNodeConfig
+from plant_emulator.node_base import LockstepFace
+from tests.xcp.master import Master
+from tests.xcp.slave_fixture import KEY
+from uwarm_common.bus import open_bus
+from uwarm_common.codec import load_codec
+from uwarm_hil.inprocess import NO_RT
+
+CODEC = load_codec()
+RX, TX = DEFAULT_IDS
+
+
+class Pair:
+    def __init__(self, run_dir: Path, xcp: bool = True, enable: bool = True,
+                 cfg: ControllerConfig | None = None) -> None:
+        channel = uuid.uuid4().hex
+        ctrl = replace(cfg or ControllerConfig(), lockstep=True, enable_on_start=enable,
+                       realtime=NO_RT)
+        plant = PlantNodeConfig(lockstep=True, duration_s=60.0, realtime=NO_RT)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        self.ctrl = ControllerNode(ctrl, open_bus(interface="virtual", channel=channel), CODEC,
+                                   run_dir=run_dir)
+        self.plant = PlantNode(plant, open_bus(interface="virtual", channel=channel), CODEC,
+                               run_dir=run_dir)
+        self.link = attach(self.ctrl, CODEC, DEFAULT_IDS, run_dir) if xcp else None
+        if self.link is not None:
+            self.link.slave.key = KEY  # the operator key (a key file in the real node)
+        self.bus = open_bus(interface="virtual", channel=channel)
+        self.face = LockstepFace(self.plant)
+        self.face.begin()
+        self.ctrl.begin()
+        self.dtos: list[tuple[int, bytes]] = []  # (controller cycles when seen, DTO)
+        self.master = Master(self.transact)
+
+    def step(self) -> None:
+        self.plant.runner.lockstep_poll(self.face, 0.0)
+        self.ctrl.runner.lockstep_poll(self.ctrl, 0.0)
+        self._collect()
+
+    def run_to(self, cycles: int) -> None:
+        while self.ctrl.runner.cycles < cycles:
+            self.step()
+
+    def _collect(self) -> list[bytes]:
+        cto = []
+        msg = self.bus.recv(0.0)
+        while msg is not None:
+            if msg.arbitration_id == TX:
+                data = bytes(msg.data)
+                if data[0] >= 0xFC:
+                    cto.append(data)
+                else:
+                    self.dtos.append((self.ctrl.runner.cycles, data))
+            msg = self.bus.recv(0.0)
+        return cto
+
+    def transact(self, packet: bytes) -> list[bytes]:
+        """Send one command; step the pair until the slave has handled it."""
+        assert self.link is not None
+        done = self.link.slave.commands + 1
+        self.bus.send(can.Message(arbitration_id=RX, data=packet, is_extended_id=False))
+        answers: list[bytes] = []
+        for _ in range(100):
+            self.step_collecting(answers)
+            if self.link.slave.commands >= done:
+                break
+        self.step_collecting(answers)  # the frames it sent are read now
+        return answers
+
+    def step_collecting(self, answers: list[bytes]) -> None:
+        self.plant.runner.lockstep_poll(self.face, 0.0)
+        self.ctrl.runner.lockstep_poll(self.ctrl, 0.0)
+        answers += self._collect()
+
+    def close(self) -> None:
+        self.ctrl.shutdown_output()
+        self.ctrl.save(self.ctrl.trace.path.parent if self.ctrl.trace.path else ".")
+        self.bus.shutdown()
+        self.ctrl.bus.shutdown()
+        self.plant.bus.shutdown()

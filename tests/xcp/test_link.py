@@ -1,0 +1,164 @@
+"""The slave in a lockstep pair (in process, virtual CAN): calibration at the cycle boundary,
+its log, and DAQ against what the controller itself recorded."""
+
+from __future__ import annotations
+
+import csv
+import math
+import struct
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.laws import make_law
+from controller.xcp.memory import layout, measurement_address
+from controller.xcp.slave import unlock_key
+from tests.xcp import master as x
+from tests.xcp.pair import Pair
+from tests.xcp.slave_fixture import KEY
+
+NEW_N1 = (11.0, 3.0)  # float32-exact, inside N1's limits
+
+
+def _key(resource: int, seed: bytes) -> bytes:
+    return unlock_key(KEY, resource, seed)
+
+
+def _address(pair: Pair, name: str) -> int:
+    return next(c.address for c in layout(pair.ctrl.cfg) if c.name == name)
+
+
+def _torques(run: Path) -> np.ndarray:
+    """(cycle, tau1, tau2) of every cycle the law stepped."""
+    t = np.genfromtxt(run / "controller_trace.csv", delimiter=",", names=True)
+    return np.column_stack([t["cycle"], t["tau1"], t["tau2"]])
+
+
+def _changes(run: Path) -> list[dict[str, str]]:
+    with (run / "xcp_changes.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_gain_downloaded_while_active_acts_from_the_next_cycle(tmp_path) -> None:
+    """The run whose N1 changed over XCP equals, torque for torque, a run whose law was
+    switched to that N1 by hand at the cycle the change log names; and it differs from the
+    unchanged run from that cycle on."""
+    a = Pair(tmp_path / "xcp")
+    a.run_to(300)
+    m = a.master
+    m.connect()
+    m.unlock(x.RESOURCE_CAL_PAG, _key)
+    n1 = _address(a, "N1")
+    m.download(n1, struct.pack("<2f", *NEW_N1))
+    acked_at = a.ctrl.runner.cycles  # the acknowledgement was read by now
+    a.run_to(800)
+    a.close()
+    changes = _changes(tmp_path / "xcp")
+    assert [c["parameter"] for c in changes] == ["N1[0]", "N1[1]"]
+    first = int(changes[0]["first_cycle"])
+    assert all(int(c["first_cycle"]) == first and c["state"] == "ACTIVE" for c in changes)
+    assert float(changes[0]["new"]) == NEW_N1[0]
+    assert float(changes[0]["old"]) == a.ctrl.cfg.law.n1[0]
+    assert first <= acked_at + 2  # in effect within 2 cycles of its acknowledgement
+
+    b = Pair(tmp_path / "by_hand", xcp=False)
+    b.run_to(first)
+    core = b.ctrl.core
+    core.law = make_law(replace(core.law.params, n1=NEW_N1), core.law.nominal)
+    b.run_to(800)
+    b.close()
+    c = Pair(tmp_path / "unchanged", xcp=False)
+    c.run_to(800)
+    c.close()
+    ta, tb, tc = (_torques(tmp_path / n) for n in ("xcp", "by_hand", "unchanged"))
+    assert np.array_equal(ta, tb)
+    before = ta[:, 0] < first
+    assert np.array_equal(ta[before], tc[before])
+    assert not np.array_equal(ta[~before][:5], tc[~before][:5])  # changed at once
+    summary = a.ctrl.summary()["xcp"]
+    assert summary["parameter_changes"] == 2 and summary["calibrations_applied"] == 1
+
+
+def test_in_active_a_parameter_that_is_not_live_safe_is_refused(tmp_path) -> None:
+    a = Pair(tmp_path / "run")
+    a.run_to(50)
+    m = a.master
+    m.connect()
+    m.unlock(x.RESOURCE_CAL_PAG, _key)
+    with pytest.raises(x.Refused) as e:
+        m.download(_address(a, "lambda"), struct.pack("<f", 5.0))
+    assert e.value.code == x.ERR_WRITE_PROTECTED
+    with pytest.raises(x.Refused) as e:
+        m.download(_address(a, "N1"), struct.pack("<f", 60.0))
+    assert e.value.code == x.ERR_OUT_OF_RANGE
+    a.run_to(80)
+    a.close()
+    assert _changes(tmp_path / "run") == []
+    assert a.ctrl.core.law.params == a.ctrl.cfg.law
+    assert a.ctrl.summary()["xcp"]["refusals"] == 2
+
+
+def test_outside_active_lambda_and_the_observer_change_and_copy_restores(tmp_path) -> None:
+    a = Pair(tmp_path / "run", enable=False)  # READY: the torque is off
+    a.run_to(20)
+    m = a.master
+    m.connect()
+    m.unlock(x.RESOURCE_CAL_PAG, _key)
+    m.download(_address(a, "lambda"), struct.pack("<2f", 8.0, 6.0))
+    m.download(_address(a, "observer_bandwidth"), struct.pack("<f", 20.0))
+    core = a.ctrl.core
+    assert core.law.params.lam == (8.0, 6.0)
+    r = math.exp(-2 * math.pi * 20.0 * core.period)  # the alpha-beta tracker's own rule
+    assert core.velocity.alpha == pytest.approx(1 - r * r)
+    m.ask(bytes((x.COPY_CAL_PAGE, 0, 1, 0, 0)))  # reference page -> working page
+    assert core.law.params == a.ctrl.cfg.law
+    a.run_to(40)
+    a.close()
+    names = [c["parameter"] for c in _changes(tmp_path / "run")]
+    assert names == ["lambda[0]", "lambda[1]", "observer_bandwidth", "lambda[0]",
+                     "lambda[1]", "observer_bandwidth"]
+
+
+def test_daq_of_the_angles_every_cycle_equals_the_controllers_own_trace(tmp_path) -> None:
+    a = Pair(tmp_path / "run")
+    a.run_to(10)
+    m = a.master
+    m.connect()
+    entries = [measurement_address(n) for n in ("cycle", "q1", "q2")]
+    m.ask(bytes((x.FREE_DAQ,)))
+    m.ask(bytes((x.ALLOC_DAQ, 0, 1, 0)))
+    m.ask(bytes((x.ALLOC_ODT, 0, 0, 0, 3)))
+    for odt in range(3):
+        m.ask(bytes((x.ALLOC_ODT_ENTRY, 0, 0, 0, odt, 1)))
+    for odt, address in enumerate(entries):
+        m.ask(bytes((x.SET_DAQ_PTR, 0, 0, 0, odt, 0)))
+        m.ask(x.write_daq(4, address))
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0, 0, 0, 0, 0, 1, 0)))  # event 0: every cycle
+    first_pid = m.ask(bytes((x.START_STOP_DAQ_LIST, 1, 0, 0)))[1]
+    a.run_to(400)
+    m.ask(bytes((x.START_STOP_SYNCH, 0)))
+    a.run_to(420)
+    a.close()
+    samples: dict[int, list[bytes]] = {}
+    current: list[bytes] = []
+    for _, dto in a.dtos:
+        if dto[0] == first_pid:
+            current = [dto]
+            samples[struct.unpack_from("<I", dto, 1)[0]] = current
+        else:
+            current.append(dto)
+    assert len(samples) >= 380
+    trace = np.genfromtxt(tmp_path / "run" / "controller_trace.csv", delimiter=",",
+                          names=True)
+    by_cycle = {int(c): (q1, q2) for c, q1, q2 in zip(trace["cycle"], trace["q1"],
+                                                        trace["q2"], strict=True)}
+    compared = 0
+    for cycle, (_c0, c1, c2) in samples.items():
+        q1 = struct.unpack_from("<f", c1, 1)[0]
+        q2 = struct.unpack_from("<f", c2, 1)[0]
+        want = by_cycle[cycle]
+        assert (q1, q2) == (np.float32(want[0]), np.float32(want[1]))
+        compared += 1
+    assert compared == len(samples)
