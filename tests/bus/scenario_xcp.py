@@ -5,8 +5,8 @@ controller with ``--xcp`` (waiting in READY: calibration outside ACTIVE) and the
 operator key for both; records the bus.  Then pyxcp: CONNECT, GET_ID (the name, then the
 A2L itself), unlock with a key computed here from the seed (AES-CMAC via ``cryptography``),
 N1 read at the address the uploaded A2L gives, a new N1 downloaded (both joints, one block),
-a write outside N1's limits, and DAQ: the angles and the cycle on the 10 ms event, then on
-the 1 kHz event.  Prints one JSON object; the test judges it.
+a write outside N1's limits, and DAQ: the angles and the cycle on the 10 ms event and on the
+1 kHz event, and eight signals at 1 kHz, which must be refused (bus budget).  Prints one JSON object; the test judges it.
 """
 
 from __future__ import annotations
@@ -69,21 +69,15 @@ def a2l_address(a2l: str, kind: str, name: str) -> int:
     return int(m.group(1), 16)
 
 
-def refused_code(call) -> int | None:  # type: ignore[no-untyped-def]
-    """pyxcp raises (SystemExit, its own errors) on a negative response: the error code."""
+def refused_code(call) -> int | str | None:  # type: ignore[no-untyped-def]
+    """pyxcp raises (its SystemExit) on a negative response: the XCP error code it carries,
+    or what it raised instead (ERR_ACCESS_LOCKED: the standard's pre-action, "unlock the
+    slave", which pyxcp does not implement); None when the call went through."""
     try:
         call()
-    except BaseException as exc:  # noqa: BLE001 - pyxcp's refusal is a SystemExit
+    except Exception as exc:  # noqa: BLE001 - pyxcp's refusal is its own SystemExit
         code = getattr(exc, "error_code", None)
-        text = str(code if code is not None else exc)
-        m = re.search(r"0x([0-9A-Fa-f]{2})|ERR_[A-Z_]+", text)
-        names = {"ERR_OUT_OF_RANGE": 0x22, "ERR_WRITE_PROTECTED": 0x23,
-                 "ERR_DAQ_CONFIG": 0x2A, "ERR_ACCESS_LOCKED": 0x25}
-        if m and m.group(0) in names:
-            return names[m.group(0)]
-        if hasattr(code, "value"):
-            return int(code.value)
-        return int(m.group(1), 16) if m and m.group(1) else -1
+        return int(code) if code is not None else f"{type(exc).__name__}: {exc}"
     return None
 
 
@@ -148,6 +142,10 @@ def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector) -> d
         r["name"] = x.identifier(1)
         a2l = x.identifier(4)
         r["a2l_chars"] = len(a2l)
+        from controller.config import ControllerConfig
+        from controller.xcp.a2l import a2l_text
+
+        r["a2l_is_the_generated_one"] = a2l == a2l_text(ControllerConfig())
         (out / "uploaded.a2l").write_text(a2l)
         n1 = a2l_address(a2l, "CHARACTERISTIC", "N1")
         r["locked_before"] = x.getCurrentProtectionStatus()["calpag"]
@@ -174,33 +172,38 @@ def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector) -> d
     return r
 
 
+EIGHT = ("q1", "q2", "e1", "e2", "s1", "s2", "tau1", "tau2")
+
+
 def run_daq(x: Any, a2l: str, daq: DaqCollector) -> dict[str, Any]:
-    addresses = [a2l_address(a2l, "MEASUREMENT", n) for n in ("cycle", "q1", "q2")]
+    """List 0: cycle, q1, q2 on the 10 ms event; list 1: the same every cycle (1 kHz); list
+    2: eight signals every cycle, which the bus budget must refuse beside the other two."""
+    angles = [a2l_address(a2l, "MEASUREMENT", n) for n in ("cycle", "q1", "q2")]
+    eight = [a2l_address(a2l, "MEASUREMENT", n) for n in EIGHT]
+    lists = (angles, angles, eight)
     x.freeDaq()
-    x.allocDaq(2)
-    for lst in (0, 1):
-        x.allocOdt(lst, 3)
-    for lst in (0, 1):
-        for odt in range(3):
-            x.allocOdtEntry(lst, odt, 1)
-    for lst in (0, 1):
-        for odt, address in enumerate(addresses):
-            x.setDaqPtr(lst, odt, 0)
+    x.allocDaq(len(lists))
+    for n, entries in enumerate(lists):
+        x.allocOdt(n, len(entries))
+    for n, entries in enumerate(lists):
+        for odt in range(len(entries)):
+            x.allocOdtEntry(n, odt, 1)
+    for n, entries in enumerate(lists):
+        for odt, address in enumerate(entries):
+            x.setDaqPtr(n, odt, 0)
             x.writeDaq(0xFF, 4, 0, address)
-    x.setDaqListMode(0, 0, 1, 1, 0)  # list 0: event 1 (10 ms), no timestamp
-    x.setDaqListMode(0, 1, 0, 1, 0)  # list 1: event 0 (every cycle, 1 kHz)
-    r: dict[str, Any] = {}
-    first = x.startStopDaqList(1, 0)
-    r["first_pid_10ms"] = first.firstPid
-    wait(lambda: sum(1 for _, f in daq.frames if f[0] == 0) >= 30, 30)
-    r["budget_refusal"] = refused_code(lambda: x.startStopDaqList(1, 1))
-    x.startStopDaqList(0, 0)
-    slow = list(daq.frames)
+    for n, event in enumerate((1, 0, 0)):  # event 1: 10 ms; 0: every cycle; no timestamps
+        x.setDaqListMode(0, n, event, 1, 0)
+    r: dict[str, Any] = {"first_pid_10ms": x.startStopDaqList(1, 0).firstPid}
+    wait(lambda: sum(1 for _, f in daq.frames if f[0] == 0) >= 30, 60)
     r["first_pid_1ms"] = x.startStopDaqList(1, 1).firstPid
-    wait(lambda: sum(1 for _, f in daq.frames[len(slow):] if f[0] == 3) >= 500, 30)
+    wait(lambda: sum(1 for _, f in daq.frames if f[0] == 3) >= 500, 60)
+    r["budget_refusal"] = refused_code(lambda: x.startStopDaqList(1, 2))
     x.startStopSynch(0)
-    r["daq_10ms"] = [f.hex() for _, f in slow]
-    r["daq_1ms"] = [f.hex() for _, f in daq.frames[len(slow):]]
+    frames = list(daq.frames)
+    r["daq_10ms"] = [f.hex() for _, f in frames if f[0] < 3]
+    r["daq_1ms"] = [f.hex() for _, f in frames if 3 <= f[0] < 6]
+    r["daq_eight"] = sum(1 for _, f in frames if f[0] >= 6)
     return r
 
 

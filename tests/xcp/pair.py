@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import can
+import numpy as np
 
 from controller.config import ControllerConfig
 from controller.node import ControllerNode
@@ -27,7 +28,7 @@ RX, TX = DEFAULT_IDS
 class Pair:
     def __init__(self, run_dir: Path, xcp: bool = True, enable: bool = True,
                  cfg: ControllerConfig | None = None) -> None:
-        channel = uuid.uuid4().hex
+        self.channel = channel = uuid.uuid4().hex
         ctrl = replace(cfg or ControllerConfig(), lockstep=True, enable_on_start=enable,
                        realtime=NO_RT)
         plant = PlantNodeConfig(lockstep=True, duration_s=60.0, realtime=NO_RT)
@@ -53,6 +54,13 @@ class Pair:
 
     def run_to(self, cycles: int) -> None:
         while self.ctrl.runner.cycles < cycles:
+            self.step()
+
+    def run_to_reference_time(self, t: float) -> None:
+        """Until the next cycle that steps the law is the one at reference time ``t`` (the
+        cycle index of a run depends on its start-up, its reference time does not)."""
+        target = round(t / self.ctrl.period)
+        while self.ctrl.ref_time_cycles < target:
             self.step()
 
     def _collect(self) -> list[bytes]:
@@ -92,3 +100,14 @@ class Pair:
         self.bus.shutdown()
         self.ctrl.bus.shutdown()
         self.plant.bus.shutdown()
+
+
+def assert_same_torques(ta: np.ndarray, other: Path, t_change: float) -> None:
+    """Row for row by reference time; and the change acted at ``t_change``."""
+    tb = np.genfromtxt(other / "controller_trace.csv", delimiter=",", names=True)
+    common = np.intersect1d(ta["t"], tb["t"])
+    assert common.size > 100 and common.max() > t_change + 0.1
+    a = ta[np.isin(ta["t"], common)]
+    b = tb[np.isin(tb["t"], common)]
+    differ = np.flatnonzero((a["tau1"] != b["tau1"]) | (a["tau2"] != b["tau2"]))
+    assert differ.size == 0, f"first differing t {a['t'][differ[0]]}, change at {t_change}"

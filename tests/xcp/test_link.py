@@ -16,7 +16,7 @@ from controller.laws import make_law
 from controller.xcp.memory import layout, measurement_address
 from controller.xcp.slave import unlock_key
 from tests.xcp import master as x
-from tests.xcp.pair import Pair
+from tests.xcp.pair import Pair, assert_same_torques
 from tests.xcp.slave_fixture import KEY
 
 NEW_N1 = (11.0, 3.0)  # float32-exact, inside N1's limits
@@ -28,12 +28,6 @@ def _key(resource: int, seed: bytes) -> bytes:
 
 def _address(pair: Pair, name: str) -> int:
     return next(c.address for c in layout(pair.ctrl.cfg) if c.name == name)
-
-
-def _torques(run: Path) -> np.ndarray:
-    """(cycle, tau1, tau2) of every cycle the law stepped."""
-    t = np.genfromtxt(run / "controller_trace.csv", delimiter=",", names=True)
-    return np.column_stack([t["cycle"], t["tau1"], t["tau2"]])
 
 
 def _changes(run: Path) -> list[dict[str, str]]:
@@ -63,20 +57,28 @@ def test_a_gain_downloaded_while_active_acts_from_the_next_cycle(tmp_path) -> No
     assert float(changes[0]["old"]) == a.ctrl.cfg.law.n1[0]
     assert first <= acked_at + 2  # in effect within 2 cycles of its acknowledgement
 
+    trace = np.genfromtxt(tmp_path / "xcp" / "controller_trace.csv", delimiter=",",
+                          names=True)
+    t_first = float(trace["t"][trace["cycle"] == first][0])
     b = Pair(tmp_path / "by_hand", xcp=False)
-    b.run_to(first)
+    b.run_to_reference_time(t_first)
     core = b.ctrl.core
     core.law = make_law(replace(core.law.params, n1=NEW_N1), core.law.nominal)
-    b.run_to(800)
+    b.run_to(b.ctrl.runner.cycles + 800 - first)
     b.close()
+    assert_same_torques(trace, tmp_path / "by_hand", t_first)
     c = Pair(tmp_path / "unchanged", xcp=False)
     c.run_to(800)
     c.close()
-    ta, tb, tc = (_torques(tmp_path / n) for n in ("xcp", "by_hand", "unchanged"))
-    assert np.array_equal(ta, tb)
-    before = ta[:, 0] < first
-    assert np.array_equal(ta[before], tc[before])
-    assert not np.array_equal(ta[~before][:5], tc[~before][:5])  # changed at once
+    unchanged = np.genfromtxt(tmp_path / "unchanged" / "controller_trace.csv", delimiter=",",
+                              names=True)
+    before, after = (trace[trace["t"] < t_first], trace[trace["t"] >= t_first][:5])
+    ref = {round(t * 1e6): tau for t, tau in zip(unchanged["t"], unchanged["tau1"],
+                                                 strict=True)}
+    assert all(ref[round(t * 1e6)] == tau for t, tau in zip(before["t"], before["tau1"],
+                                                          strict=True))
+    assert any(ref[round(t * 1e6)] != tau for t, tau in zip(after["t"], after["tau1"],
+                                                          strict=True))  # acts at once
     summary = a.ctrl.summary()["xcp"]
     assert summary["parameter_changes"] == 2 and summary["calibrations_applied"] == 1
 
