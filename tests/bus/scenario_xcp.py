@@ -2,7 +2,8 @@
 
 Run inside an isolated namespace (the test does): ``scenario_xcp.py OUT``.  Starts the
 controller with ``--xcp`` (waiting in READY: calibration outside ACTIVE) and the plant, one
-operator key for both; records the bus.  Then pyxcp: CONNECT, GET_ID (the name, then the
+operator key for both; records the bus.  After the calibration the operator enables the
+pair (``uwarm-hil operator enable``) and a parameter that is not live-safe is refused.  Then pyxcp: CONNECT, GET_ID (the name, then the
 A2L itself), unlock with a key computed here from the seed (AES-CMAC via ``cryptography``),
 N1 read at the address the uploaded A2L gives, a new N1 downloaded (both joints, one block),
 a write outside N1's limits, and DAQ: the angles and the cycle on the 10 ms event and on the
@@ -114,7 +115,12 @@ def main() -> int:
     roomy_receive_buffer(master_bus)
     try:
         result["ready"] = wait(lambda: watch.state == State.READY, 60)
-        result.update(drive(master_bus, key, out, daq))
+        def enable() -> None:  # the operator's ENABLE, as a separate process with the key
+            subprocess.run([PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS,
+                            "--timeout", "3"], env=env, capture_output=True, timeout=120)
+            result["active"] = wait(lambda: watch.state == State.ACTIVE, 60)
+
+        result.update(drive(master_bus, key, out, daq, enable))
     finally:
         stop_processes(ctrl, plant)
         notifier.stop()
@@ -126,7 +132,9 @@ def main() -> int:
     return 0
 
 
-def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector) -> dict[str, Any]:
+def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector,
+          before_daq: Any = None) -> dict[str, Any]:
+    """Calibration in the state the pair is in; ``before_daq`` (e.g. ENABLE) before DAQ."""
     from pyxcp.config import create_application_from_config
     from pyxcp.master import Master
 
@@ -167,6 +175,11 @@ def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector) -> d
                                                   x.download(struct.pack("<f", 80.0))))
         x.setMta(n1)
         r["n1_after_refusal"] = list(struct.unpack("<2f", x.upload(8)))
+        if before_daq is not None:
+            before_daq()
+            lam = a2l_address(a2l, "CHARACTERISTIC", "lambda")  # not live-safe: refused now
+            r["lambda_in_active"] = refused_code(lambda: (x.setMta(lam),
+                                                          x.download(struct.pack("<f", 5.0))))
         r.update(run_daq(x, a2l, daq))
         x.disconnect()
     return r
