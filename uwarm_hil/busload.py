@@ -154,6 +154,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
+def xcp_budget_lines(cyclic_bits_per_s: float) -> list[str]:
+    """XCP's share (``controller --xcp``): what DAQ may add at the slave's budget, in DTOs
+    (the frame of one 4-byte signal: PID + 4 bytes) per event; the slave refuses more."""
+    from controller.xcp.link import BUS_BITRATE, BUS_BUDGET
+
+    room = BUS_BUDGET * BUS_BITRATE - cyclic_bits_per_s
+    dto = frame_bits_worst_case(5)
+    return [f"\nXCP (controller --xcp, IDs 0x7E0/0x7E1, the bus's lowest priority): DAQ may "
+            f"take the bus to {100 * BUS_BUDGET:.0f} % of {BUS_BITRATE // 1000} kbit/s, "
+            f"{room / 1000:.1f} kbit/s beside the cyclic frames",
+            f"  one 4-byte signal a DTO ({dto} bits): at most {int(room // (dto * 1000))} "
+            f"DTOs per 1 ms event, {int(room // (dto * 100))} per 10 ms event; a DAQ start "
+            "beyond that is refused (ERR_DAQ_CONFIG)"]
+
+
 def required_bitrate(bits_per_s: float, budget: float = LOAD_BUDGET) -> int | None:
     """The lowest standard bit rate that carries ``bits_per_s`` within ``budget``."""
     return next((r for r in BITRATES if bits_per_s <= budget * r), None)
@@ -191,6 +206,9 @@ def main(args: argparse.Namespace) -> int:
           "epoch to the CRC without sending it)")
     for line in secured_classic_notes(args.dbc):
         print(line)
+    if args.profile == "dbc":
+        for line in xcp_budget_lines(sum(r["bits_per_s"] for r in rows)):
+            print(line)
     if any(r["fd"] for r in rows):
         print("(secured CAN FD frames: freshness = the low 32 bits of the sender's microsecond "
               "clock, the high 32 bits covered by the MAC without being sent; MAC = the first "

@@ -2,12 +2,13 @@
 
 Run inside an isolated namespace (the test does): ``scenario_xcp.py OUT``.  Starts the
 controller with ``--xcp`` (waiting in READY: calibration outside ACTIVE) and the plant, one
-operator key for both; records the bus.  After the calibration the operator enables the
-pair (``uwarm-hil operator enable``) and a parameter that is not live-safe is refused.  Then pyxcp: CONNECT, GET_ID (the name, then the
+operator key for both; records the bus.  Then pyxcp: CONNECT, GET_ID (the name, then the
 A2L itself), unlock with a key computed here from the seed (AES-CMAC via ``cryptography``),
 N1 read at the address the uploaded A2L gives, a new N1 downloaded (both joints, one block),
-a write outside N1's limits, and DAQ: the angles and the cycle on the 10 ms event and on the
-1 kHz event, and eight signals at 1 kHz, which must be refused (bus budget).  Prints one JSON object; the test judges it.
+a write outside N1's limits.  The operator enables the pair (``uwarm-hil operator enable``);
+a parameter that is not live-safe is refused then.  DAQ: the angles and the cycle on the
+10 ms event and on the 1 kHz event, and eight signals at 1 kHz, which the bus budget must
+refuse.  Prints one JSON object; the test judges it.
 """
 
 from __future__ import annotations
