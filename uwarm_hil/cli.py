@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                          "and what to change"),
     "results": ("results", "regenerate (or --check) RESULTS.md's key numbers"),
     "a2l": ("a2l", "print the A2L of the controller's XCP slave (controller --xcp)"),
+    "xcp": ("xcp", "read or calibrate the controller over XCP (pyxcp)"),
 }
 
 

@@ -133,6 +133,18 @@ def main() -> int:
     return 0
 
 
+def connect(x: Any, attempts: int = 3) -> tuple[Any, int]:
+    """CONNECT, again if pyxcp gave up: on a loaded host its reader thread can fall behind
+    the pair's traffic and lose an answer (pyxcp itself retries each attempt)."""
+    for n in range(1, attempts + 1):
+        try:
+            return x.connect(), n
+        except Exception:  # noqa: BLE001 - pyxcp's timeout after its own retries
+            if n == attempts:
+                raise
+    raise AssertionError("unreachable")
+
+
 def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector,
           before_daq: Any = None) -> dict[str, Any]:
     """Calibration in the state the pair is in; ``before_daq`` (e.g. ENABLE) before DAQ."""
@@ -146,7 +158,7 @@ def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector,
     r: dict[str, Any] = {}
     with Master("can", config=app, transport_layer_interface=master_bus) as x:
         x.seed_n_key_function = key_function(key)
-        conn = x.connect()
+        conn, r["connect_attempts"] = connect(x)
         r["max_cto"], r["calpag"] = conn.maxCto, bool(conn.resource.calpag)
         r["name"] = x.identifier(1)
         a2l = x.identifier(4)
