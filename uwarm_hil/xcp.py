@@ -18,6 +18,7 @@ import re
 import struct
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -166,7 +167,7 @@ def _read(x: Any, obj: dict[str, Any], size: int) -> list[float]:
     return [struct.unpack_from(obj["format"], data, i * size)[0] for i in range(obj["count"])]
 
 
-def _key_function(key: bytes):  # type: ignore[no-untyped-def]
+def _key_function(key: bytes) -> Callable[[int, bytes], bytes]:
     """The controller's seed & key rule: AES-CMAC(key, label | resource | seed), 6 bytes."""
     from uwarm_common.secoc import cmac
 
