@@ -83,6 +83,12 @@ def test_pyxcp_calibrates_and_measures_the_controller_across_processes(isolated,
     feedback = _feedback_angles(out / "bus.log")
     moving = [c for c in cycles if fast[c] != (0.0, 0.0)]
     assert len(moving) >= 400  # ACTIVE: the estimate follows the arm
-    first = moving[0]
-    offset = feedback.index(fast[first]) - first  # lockstep: one feedback frame a cycle
-    assert all(feedback[c + offset] == fast[c] for c in moving)
+    # each sample is a feedback frame of the bus, in the order the bus carried them (a frame
+    # the controller did not step on, e.g. one it rejected, is skipped, never reordered)
+    at, unmatched = 0, []
+    for c in moving:
+        try:
+            at = feedback.index(fast[c], at)
+        except ValueError:
+            unmatched.append(c)
+    assert not unmatched, f"{len(unmatched)} of {len(moving)} samples not on the bus in order"

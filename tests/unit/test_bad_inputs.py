@@ -3,6 +3,7 @@ was expected, no traceback, and nothing started (no bus opened, no namespace ent
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -66,6 +67,9 @@ def _files(tmp: Path) -> dict[str, str]:
             "narrow_toml": str(tmp / "narrow_dbc.toml")}
 
 
+# pyserial present (pyxcp, a dev dependency, brings it): the port's own error; absent: the hint
+SERIAL_ANSWER = "pip install 'python-can[serial]'" if importlib.util.find_spec("serial") is None \
+    else "could not open port /dev/ttyUSB9"
 # (command, expected words in the one line); {name} is filled from _files
 CASES = [
     (HIL + ["run", "--duration", "-1"], "--duration: -1: expected a finite number in (0,"),
@@ -101,7 +105,7 @@ CASES = [
     (HIL + ["operator", "enable", "-i", "kvaser"], "interface 'kvaser' needs -c/--channel"),
     (HIL + ["inject", "babble", "-i", "vector"], "interface 'vector' needs -c/--channel"),
     (HIL + ["bustest", "-i", "socketcand"], "interface 'socketcand' needs -c/--channel"),
-    (PLANT + ["-i", "serial", "-c", "/dev/ttyUSB9"], "pip install 'python-can[serial]'"),
+    (PLANT + ["-i", "serial", "-c", "/dev/ttyUSB9"], SERIAL_ANSWER),
     (["HOME={home}"] + CTRL, "cannot read the python-can configuration"),
     (["HOME={home}"] + HIL + ["operator", "enable"], "MissingSectionHeaderError"),
     (HIL + ["replay", "{readme}"], "not a readable CAN log"),
