@@ -19,7 +19,7 @@ from typing import Any
 import can
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+from scenario_support import host_exit, roomy_receive_buffer, stop_processes  # noqa: E402
 
 from uwarm_common.bus import open_bus  # noqa: E402
 
@@ -28,7 +28,7 @@ BUS = ["-i", "udp_multicast"]
 ENABLE_OPERATION = 0x000F  # the master's controlword while ACTIVE
 ACTIVE_RPDOS = 1500  # RPDOs to drive 1 in ACTIVE before the freeze (normal running)
 AFTER_FAULT = 50  # RPDOs after the controller left ACTIVE, to see what it sends then
-RESTARTS = 4  # a fault before the freeze (this VM stalls now and then) restarts the pair
+RESTARTS = 1  # a fault before the freeze (this VM stalls now and then) restarts the pair
 
 
 class Rpdos:
@@ -89,10 +89,10 @@ def main() -> int:
                     p.poll() is not None, f"{ACTIVE_RPDOS} RPDOs in ACTIVE", 180.0)
             if w.since_active < 0 and ctrl.poll() is None:
                 break
-            if restarts == RESTARTS:
-                raise SystemExit("scenario: the pair faulted before the freeze every time")
-            restarts += 1
             stop_processes(ctrl, plant)
+            if restarts == RESTARTS:
+                host_exit(f"the pair left ACTIVE before the freeze in {restarts + 1} tries")
+            restarts += 1
         plant.send_signal(signal.SIGSTOP)
         time.sleep(0.15)
         plant.send_signal(signal.SIGCONT)

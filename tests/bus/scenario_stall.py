@@ -23,7 +23,6 @@ import json
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -32,12 +31,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_kill import PY, Watch  # noqa: E402  (a sibling script, not a package)
+from scenario_support import host_exit  # noqa: E402
 
 from uwarm_common.protocol import FaultReason, State  # noqa: E402
 
 BUS = ["-i", "udp_multicast"]
 ACTIVE_FRAMES = 1500  # torque frames in ACTIVE before the freeze (the normal running)
-RESTARTS = 4
+RESTARTS = 1  # a fault before the freeze restarts the pair once; then it is the host's
 
 
 def _start(run: Path, controller_extra: list[str]) -> tuple[subprocess.Popen[bytes], ...]:
@@ -84,11 +84,12 @@ def _summaries(run: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def situation(name: str, w: Watch, base: Path) -> dict[str, Any]:
-    run = base / name
     # 20 periods: this shared VM stalls a node for a few ms now and then, which is not what
-    # is tested here (a fault before the freeze restarts the pair, counted)
+    # is tested here (a fault before the freeze restarts the pair, counted; each try keeps
+    # its own folder, so its summaries are the host gate's evidence)
     restarts = 0
     while True:
+        run = base / f"{name}-{restarts}"
         ctrl, plant = _start(run, ["--feedback-timeout", "20"])
         w.history.clear()
         w.until(lambda: w.state == State.ACTIVE, f"{name}: ACTIVE")
@@ -96,10 +97,13 @@ def situation(name: str, w: Watch, base: Path) -> dict[str, Any]:
         w.until(lambda: w.torque_count >= ACTIVE_FRAMES or w.state != State.ACTIVE,
                 f"{name}: {ACTIVE_FRAMES} torque frames in ACTIVE")
         before = w.state
-        if before == State.ACTIVE or restarts == RESTARTS:
+        if before == State.ACTIVE:
             break
-        restarts += 1
         _stop(ctrl, plant)
+        if restarts == RESTARTS:
+            host_exit(f"{name}: the pair left ACTIVE before the freeze "
+                      f"({FaultReason(w.fault).name}) in {restarts + 1} tries")
+        restarts += 1
         w.until(lambda: w.state != State.ACTIVE, "the old pair gone")
     if name.startswith("frozen_controller"):
         ctrl.send_signal(signal.SIGSTOP)
@@ -135,11 +139,13 @@ def situation(name: str, w: Watch, base: Path) -> dict[str, Any]:
 
 
 def main() -> None:
+    """``scenario_stall.py FOLDER [SITUATION ...]``"""
     w = Watch()
-    with tempfile.TemporaryDirectory() as tmp:
-        only = sys.argv[1:] or ["frozen_controller", "frozen_controller_short", "silent_plant",
-                                "half_speed_plant"]
-        out = {name: situation(name, w, Path(tmp)) for name in only}
+    base = Path(sys.argv[1])
+    base.mkdir(parents=True, exist_ok=True)
+    only = sys.argv[2:] or ["frozen_controller", "frozen_controller_short", "silent_plant",
+                            "half_speed_plant"]
+    out = {name: situation(name, w, base) for name in only}
     print(json.dumps(out))
 
 

@@ -10,13 +10,18 @@ from pathlib import Path
 
 import pytest
 
+from .host_gate import needs_realtime, on_a_realtime_host, scenario_result
+
 PY = sys.executable
 pytestmark = pytest.mark.netns
 
 
-def _run(isolated, *names: str) -> dict:
-    r = isolated([PY, str(Path(__file__).with_name("scenario_stall.py")), *names], timeout=400)
-    assert r.returncode == 0, r.stdout + r.stderr
+def _run(isolated, folder: Path, *names: str) -> dict:
+    """The scenario's situations; a pair that cannot reach ACTIVE before the freeze (the host
+    stopped it) is a real-time check (scenario exit 75)."""
+    r = isolated([PY, str(Path(__file__).with_name("scenario_stall.py")), str(folder), *names],
+                 timeout=400)
+    scenario_result(r)
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\nstall scenario: {json.dumps(out, indent=1)}")
     return out
@@ -35,8 +40,12 @@ def _no_kick_no_divergence(s: dict) -> None:
     assert s["exit_codes"] == [0, 0]
 
 
-def test_frozen_controller_faults_without_a_kick(isolated) -> None:
-    out = _run(isolated, "frozen_controller", "frozen_controller_short")
+def test_frozen_controller_faults_without_a_kick(isolated, tmp_path) -> None:
+    on_a_realtime_host(lambda folder: _frozen_controller(isolated, folder), tmp_path)
+
+
+def _frozen_controller(isolated, folder: Path) -> None:
+    out = _run(isolated, folder, "frozen_controller", "frozen_controller_short")
     long, short = out["frozen_controller"], out["frozen_controller_short"]
     for s in (long, short):
         _no_kick_no_divergence(s)
@@ -44,21 +53,33 @@ def test_frozen_controller_faults_without_a_kick(isolated) -> None:
     # "did I run?": 210 ms is over the controller's own stall limit (100 ms)
     assert long["fault_on_bus"] == long["controller_fault"] == "OVERRUN"
     assert long["stalls"]["longest"][0]["ms"] > 150 and long["stalls"]["over_limit"] == 1
-    # 60 ms is not, but the plant's watchdog (20 ms) tripped meanwhile
+    # 60 ms is not, but the plant's watchdog (20 ms) tripped meanwhile (a host stall on top
+    # of the freeze can take it over the stall limit: then the freeze was not the one meant)
+    stall = short["stalls"]["longest"][0]["ms"]
+    needs_realtime(40 < stall < 100, f"the 60 ms freeze was a {stall} ms stall")
     assert short["fault_on_bus"] == short["controller_fault"] == "PLANT_WATCHDOG"
-    assert 40 < short["stalls"]["longest"][0]["ms"] < 100
 
 
-def test_silent_plant_is_stale_feedback_and_the_plant_says_it_stalled(isolated) -> None:
-    s = _run(isolated, "silent_plant")["silent_plant"]
+def test_silent_plant_is_stale_feedback_and_the_plant_says_it_stalled(isolated,
+                                                                      tmp_path) -> None:
+    on_a_realtime_host(lambda folder: _silent_plant(isolated, folder), tmp_path)
+
+
+def _silent_plant(isolated, folder: Path) -> None:
+    s = _run(isolated, folder, "silent_plant")["silent_plant"]
     _no_kick_no_divergence(s)
     assert s["fault_on_bus"] == s["controller_fault"] == "FEEDBACK_STALE"
     kept = s["plant_realtime_kept"]
     assert kept["lag_events"] >= 1 and kept["longest"][0]["ms"] >= 100
 
 
-def test_half_speed_plant_stops_the_controller_instead_of_diverging(isolated) -> None:
-    s = _run(isolated, "half_speed_plant")["half_speed_plant"]
+def test_half_speed_plant_stops_the_controller_instead_of_diverging(isolated,
+                                                                   tmp_path) -> None:
+    on_a_realtime_host(lambda folder: _half_speed_plant(isolated, folder), tmp_path)
+
+
+def _half_speed_plant(isolated, folder: Path) -> None:
+    s = _run(isolated, folder, "half_speed_plant")["half_speed_plant"]
     _no_kick_no_divergence(s)
     assert s["controller_fault"] in ("PLANT_LAGGING", "FEEDBACK_STALE")
     assert s["plant_realtime_kept"]["lag_events"] >= 5
