@@ -86,8 +86,10 @@ def test_a_bad_spec_is_one_line_and_exit_2(tmp_path: Path, bad: str, message: st
 def test_campaign_writes_its_folder_and_only_reproduces_a_row(
         spec_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "camp"
+    # the numpy engine: a worker process compiling the numba kernels cost 141 s of a loaded
+    # CI host; the engines' agreement is tested on its own below
     assert main(["campaign", str(spec_file), "--out", str(out), "--workers", "1",
-                 "--chunk", "3"]) == 0
+                 "--engine", "numpy", "--chunk", "3"]) == 0
     rows = outputs.read_table(out)
     assert rows is not None and [r["index"] for r in rows] == list(range(6))
     summary = json.loads((out / "summary.json").read_text())
