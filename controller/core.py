@@ -1,28 +1,55 @@
 """The controller's computation for one period, with no I/O and no clock.
 
 Encoder counts -> angles -> alpha-beta velocity -> reference at t -> law -> torques.  Time
-is the cycle index times the period, never a wall clock, so the same core gives the same
-torques in the real-time node, in lockstep over a bus, and in the in-process simulation.
+is counted in feedback periods, never read from a wall clock, so the same core gives the
+same torques in the real-time node, in lockstep over a bus, in ``replay --rerun`` and in
+the simulations: each hands it ``Sample``s (controller.contract) and calls ``step``.
+
+``step(sample, active)`` owns what the callers used to count themselves:
+
+- **the reference time**: periods since activation, the activating sample being t = 0
+  (``start``); with ``from_plant_start`` the simulation's convention instead: active from
+  the plant's first tick, the first sample's periods count (t = k T at tick k);
+- **the periods the estimate spans**: the sample's, 1 right after the estimate restarted;
+- **the estimate across activation**: in real time it follows the free arm while the torque
+  is off (``active`` False) and goes on when the law starts; after a gap in the feedback
+  (``lost``), or in lockstep, it starts afresh;
+- **a resume after a gap** (``ResumeRamp``): longer than its limit, the law is re-seeded and
+  its torque ramps up.
+
+Params at a cycle boundary: ``law_params`` is what the law steps with; ``use_params``
+replaces it between two steps (same law: the law's state goes on; another law: it starts
+afresh, as an operator's law change does).
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
+from controller.contract import Sample
 from controller.laws import LawParams, Workspace, make_law
+from controller.safety import ResumeRamp
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity
 from uwarm_common.arm_model import ArmParams, terms
+
+if TYPE_CHECKING:
+    from controller.config import ControllerConfig
 
 
 class ControllerCore:
     def __init__(self, law: LawParams, nominal: ArmParams, trajectory: Trajectory,
                  period: float, counts_per_rev: int, velocity_bandwidth_hz: float,
                  velocity_estimator: str = "alpha_beta", compensate_bias: bool = False,
-                 velocity_start: tuple[float, float] = (0.0, 0.2)) -> None:
+                 velocity_start: tuple[float, float] = (0.0, 0.2),
+                 resume: ResumeRamp | None = None, follows_free_arm: bool = False) -> None:
         """``velocity_start``: (start bandwidth [Hz], decay time constant [s]) of the model
-        observer's start-up schedule; bandwidth 0: none."""
+        observer's start-up schedule; bandwidth 0: none.  ``resume``: the re-seed and ramp
+        after a gap (None: none).  ``follows_free_arm``: real time, the estimate carries on
+        across activation (lockstep: it starts afresh)."""
+        self.law_params = law
         self.law = make_law(law, nominal)
         self.trajectory = trajectory
         self.period = period
@@ -35,11 +62,112 @@ class ControllerCore:
                                                self.ws.tau, *velocity_start)
         else:
             self.velocity = AlphaBetaVelocity(velocity_bandwidth_hz, period)
+        self.resume = resume or ResumeRamp(1 << 62, 1)
+        self.follows_free_arm = follows_free_arm
         self.ref = [0.0] * 6
         self.q = [0.0, 0.0]
         self.qd = [0.0, 0.0]
         self._latency = 0.0  # of the torque computed at the previous sample [s]
+        self.ref_cycles = 0  # reference periods since activation (0: the next sample is t=0)
+        self.from_plant_start = False  # the first sample's periods count (the simulation)
+        self.tracking = False  # the estimate follows the arm in an unbroken run of samples
+        self._restarted = True  # the estimate starts afresh: the next sample spans 1 period
 
+    @classmethod
+    def of(cls, cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
+        """The core a controller config describes (the node's, replay's, the simulations')."""
+        return cls(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, counts_per_rev,
+                   cfg.velocity_bandwidth_hz, cfg.velocity_estimator, cfg.compensate_bias,
+                   (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s),
+                   ResumeRamp(cfg.resume_gap_periods,
+                              round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz)),
+                   follows_free_arm=not cfg.lockstep)
+
+    # ------------------------------------------------------------------ one period
+    def step(self, sample: Sample, active: bool, latency_s: float = 0.0,
+             running: bool = True) -> list[float]:
+        """One feedback sample.  ``active``: the torque is on (the law steps; else only the
+        estimate follows the arm and the torque is zero).  ``latency_s``: how long after its
+        sample instant this torque acts (``Sample.latency``; 0 in lockstep).  ``running``:
+        the reference advances (an operator's HOLD stops it)."""
+        if not active:
+            if not self.tracking:
+                self.restart()
+                self.tracking = True
+            self.observe(sample.counts1, sample.counts2, self._periods(sample), latency_s)
+            return self.ws.tau
+        steps = self._periods(sample)
+        if self.ref_cycles and self.resume.gap(steps):
+            self.reset()  # resume from what we measure now, not from the gap
+        t = self._advance(steps, sample.periods, running)
+        tau = self.from_counts(t, sample.counts1, sample.counts2, steps, latency_s)
+        self.scale_output(self.resume.scale())
+        self.tracking = self.follows_free_arm
+        return tau
+
+    def step_state(self, q1: float, q2: float, qd1: float, qd2: float, periods: int = 1
+                   ) -> list[float]:
+        """The law on a known state (the simulation's ideal measurement), active."""
+        return self.from_state(self._advance(periods, periods, True), q1, q2, qd1, qd2)
+
+    def _advance(self, steps: int, periods: int, running: bool) -> float:
+        """The reference time of this sample [s]."""
+        if running:
+            if self.ref_cycles:
+                self.ref_cycles += steps
+            else:
+                self.ref_cycles = periods if self.from_plant_start else 1
+        return (self.ref_cycles - 1) * self.period
+
+    @property
+    def ref_time(self) -> float:
+        """The reference time of the last step [s] (-T before the first)."""
+        return (self.ref_cycles - 1) * self.period
+
+    def _periods(self, sample: Sample) -> int:
+        if self._restarted:
+            self._restarted = False
+            return 1
+        return sample.periods
+
+    # ------------------------------------------------------------------ life
+    def start(self, from_plant_start: bool = False) -> None:
+        """Torque on: the law and the reference start afresh; the estimate goes on when it
+        followed the free arm (the arm moves on its own before it is enabled: an estimate
+        that starts at zero velocity then is wrong by that motion), else afresh too.
+        ``from_plant_start``: the reference started a period before the first sample."""
+        self.ref_cycles = 0
+        self.from_plant_start = from_plant_start
+        if self.tracking:
+            self.ws.reset()
+        else:
+            self.restart()
+
+    def lost(self) -> None:
+        """A gap in the feedback: the estimate starts afresh on the next sample."""
+        self.tracking = False
+
+    def restart(self) -> None:
+        self.reset()
+        self._restarted = True
+
+    def use_params(self, params: LawParams) -> None:
+        """Between two steps (a cycle boundary): the law steps with ``params`` from the next
+        step on.  The same law goes on from its state (a calibration); another starts
+        afresh (an operator's law change)."""
+        same = params.law == self.law_params.law
+        self.law_params = params
+        self.law = make_law(params, self.law.nominal)
+        if not same:
+            self.ws.reset()
+
+    def set_law(self, law: LawParams) -> None:
+        """Another law (the operator's choice): it starts afresh."""
+        self.law_params = law
+        self.law = make_law(law, self.law.nominal)
+        self.ws.reset()
+
+    # ------------------------------------------------------------------ the pieces
     def reset(self) -> None:
         """Everything from scratch: the law and the velocity estimate."""
         self.ws.reset()
@@ -54,9 +182,7 @@ class ControllerCore:
             self.ws.tau[1] *= k
 
     def activate(self) -> None:
-        """Torque on: the law starts afresh; the velocity estimate goes on from what
-        ``observe`` learnt while the torque was off (the arm moves on its own before it is
-        enabled: an estimate that starts at zero velocity then is wrong by that motion)."""
+        """The law starts afresh; the velocity estimate goes on."""
         self.ws.reset()
 
     def observe(self, counts1: float, counts2: float, steps: int = 1,
@@ -66,10 +192,6 @@ class ControllerCore:
         self._estimate(counts1 * self.rad_per_count, counts2 * self.rad_per_count, steps)
         self._latency = latency_s
         self.ws.tau[0] = self.ws.tau[1] = 0.0
-
-    def set_law(self, law: LawParams) -> None:
-        self.law = make_law(law, self.law.nominal)
-        self.ws.reset()
 
     def from_counts(self, t: float, counts1: float, counts2: float, steps: int = 1,
                     latency_s: float = 0.0) -> list[float]:

@@ -30,8 +30,8 @@ from controller.config import ControllerConfig
 from controller.contract import ControllerIO, Inputs, Outputs, Sample
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
-from controller.laws import Workspace, by_wire_id, check_law_tables, registry, wire_id
-from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
+from controller.laws import LawParams, Workspace, by_wire_id, check_law_tables, registry, wire_id
+from controller.safety import LagMeter, MotionGuard, StallLog
 from controller.sampling import Sampling
 from controller.supervisor import LOCKSTEP_FEEDBACK_TIMEOUT_NS, Decision, Supervisor
 from uwarm_common.codec import Codec
@@ -133,8 +133,6 @@ class ControllerNode:
                                   round(cfg.max_saturation_ms * 1e-3 * cfg.rate_hz),
                                   cfg.law.tau_max, round(cfg.max_approach_s * cfg.rate_hz))
         self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_ms_per_s)
-        self.resume = ResumeRamp(cfg.resume_gap_periods,
-                                 round(cfg.resume_ramp_ms * 1e-3 * cfg.rate_hz))
         self.origin_ns = 0  # the run's start (times in the summary are relative to it)
         d = Path(run_dir) if run_dir else None
         self.timing = RecordLog(record_fields(ControllerCycle),
@@ -151,11 +149,8 @@ class ControllerNode:
         self.phase_lock = cfg.phase_lock and self.hw.phase_lockable
         self.setup_error = ""
         self.bus = bus
-        self.core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period,
-                                   self.hw.counts_per_rev, cfg.velocity_bandwidth_hz,
-                                   cfg.velocity_estimator, cfg.compensate_bias,
-                                   (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
-        self.laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
+        self.core = ControllerCore.of(cfg, self.hw.counts_per_rev)
+        self.laws = {e.wire_id: e.name for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law),
                               realtime=not cfg.lockstep,
                               stale_after=cfg.feedback_timeout_periods, lag=self.lag)
@@ -172,11 +167,8 @@ class ControllerNode:
         self.phase_ns = 0  # phase-lock shift of the deadlines
         self.phase_target_ns = int(cfg.phase_target_us * 1000)
         self.torque1 = self.torque2 = 0.0
-        self.ref_time_cycles = 0  # reference time in periods since activation
         self.inputs = NOTHING  # this cycle's, as the I/O read them
         self.last_sample: Sample | None = None  # the newest sample ever read
-        self.restart = True  # the estimate starts afresh: the next sample counts 1 period
-        self.tracking = False  # the velocity estimate follows the arm since an unbroken run
         self.rejected = 0  # frames rejected since the last record
         self.stepped = False  # the law ran this cycle
         self._prev_wake = 0
@@ -201,14 +193,10 @@ class ControllerNode:
     def _apply(self, decision: Decision) -> None:
         """What the supervisor decided the core must do."""
         if decision.law is not None:
-            self.core.set_law(self.laws[decision.law])
+            self.core.set_law(replace(self.core.law_params, law=self.laws[decision.law]))
         if decision.activated:
-            self.ref_time_cycles = 0
             self.motion.reset()
-            if self.tracking:  # the estimate has followed the free arm: it goes on
-                self.core.activate()
-            else:
-                self._restart_estimate()
+            self.core.start()
 
     def update(self, now: int) -> None:
         decision = self.sup.step(now, self.inputs)
@@ -217,49 +205,25 @@ class ControllerNode:
         fb = self.inputs.sample
         self.stepped = False
         if self.sup.state == State.ACTIVE and fb is not None:
-            self._step(now, fb)
+            sup, ws = self.sup, self.core.ws
+            tau = self.core.step(fb, True, fb.latency(now), sup.trajectory_running)
+            sup.law_stepped(ws.non_finite, self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1]))
+            self.torque1, self.torque2 = tau[0], tau[1]
+            self.stepped = True
         elif fb is not None and not self.cfg.lockstep and decision.healthy:
             # Torque off, and the real-time plant runs on the wall clock: the arm moves on
             # its own (from the plant's start until ENABLE).  The estimate follows it, so it
             # is not wrong by that motion when the law starts.  (In lockstep the plant's
             # time waits for the controller, differently per profile: not here.)
-            if not self.tracking:
-                self._restart_estimate()
-                self.tracking = True
-            self.core.observe(fb.counts1, fb.counts2, self._periods(fb), fb.latency(now))
-        elif self.tracking and not decision.healthy:
-            self.tracking = False  # a gap: the estimate starts afresh on the next sample
+            self.core.step(fb, False, fb.latency(now))
+        elif not decision.healthy:
+            self.core.lost()  # a gap: the estimate starts afresh on the next sample
         if self.sup.state != State.ACTIVE:
             self.torque1 = self.torque2 = 0.0
 
-    def _step(self, now: int, fb: Sample) -> None:
-        """The law on a fresh sample, and the motion guards on what it did."""
-        sup = self.sup
-        steps = self._periods(fb)
-        if self.ref_time_cycles and self.resume.gap(steps):
-            self.core.reset()  # resume from what we measure now, not from the gap
-        if sup.trajectory_running:
-            self.ref_time_cycles += steps if self.ref_time_cycles else 1
-        t = (self.ref_time_cycles - 1) * self.period
-        tau = self.core.from_counts(t, fb.counts1, fb.counts2, steps, fb.latency(now))
-        self.core.scale_output(self.resume.scale())
-        ws = self.core.ws
-        sup.law_stepped(ws.non_finite, self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1]))
-        self.torque1, self.torque2 = tau[0], tau[1]
-        self.stepped = True
-        self.tracking = not self.cfg.lockstep
-
-    def _periods(self, fb: Sample) -> int:
-        """Feedback periods since the sample the core last used (the I/O's count, 1 right
-        after the estimate restarted)."""
-        if self.restart:
-            self.restart = False
-            return 1
-        return fb.periods
-
-    def _restart_estimate(self) -> None:
-        self.core.reset()
-        self.restart = True
+    def apply_params(self, params: LawParams) -> None:
+        """Calibrated law params (e.g. XCP), between two cycles: the next step uses them."""
+        self.core.use_params(params)
 
     def write(self, now: int) -> None:
         state = self.sup.state
@@ -283,7 +247,7 @@ class ControllerNode:
         st.overruns = self.runner.missed  # ``rejected``: the I/O's count, filled in there
         st.s1, st.s2, st.kfuzz1, st.kfuzz2 = ws.s[0], ws.s[1], ws.kfuzz[0], ws.kfuzz[1]
         st.e1, st.e2 = ws.e[0], ws.e[1]
-        st.ref_time = max(0, self.ref_time_cycles - 1) * self.period
+        st.ref_time = max(0, self.core.ref_cycles - 1) * self.period
         st.trajectory_running = sup.trajectory_running
         return st
 
@@ -308,7 +272,7 @@ class ControllerNode:
         self._prev_wake = c.wake
         if self.stepped:
             core, ws, s = self.core, self.core.ws, self.sample_row
-            s.t = (self.ref_time_cycles - 1) * self.period
+            s.t = core.ref_time
             s.cycle = self.runner.cycles
             s.q1, s.q2, s.qd1, s.qd2 = core.q[0], core.q[1], core.qd[0], core.qd[1]
             s.q1d, s.q2d = core.ref[0], core.ref[1]
@@ -460,7 +424,7 @@ class ControllerNode:
             "stalls": self.stalls.summary(self.origin_ns),
             "plant_lagging_frames": self.lag.frames,
             "plant_lagging_periods": self.lag.periods,
-            "resumes_after_gap": self.resume.resumes,
+            "resumes_after_gap": self.core.resume.resumes,
             "motion": {"worst_error_rad": round(self.motion.worst_error, 6),
                        "longest_saturation_ms": self.motion.worst_saturated * 1e3
                        / self.cfg.rate_hz},

@@ -55,7 +55,11 @@ class SampleMaker:
         """A controller cycle without a sample."""
         self.silent += 1
         if not self.lockstep and self.silent > self.stale_after:
-            self.previous = -1  # stale: the next sample restarts the stream
+            self.restart()  # stale
+
+    def restart(self) -> None:
+        """The next sample restarts the stream: one period, the arrival grid afresh."""
+        self.previous = -1
 
     def sample(self, fb: JointFeedback) -> Sample:
         self.silent = 0

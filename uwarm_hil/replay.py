@@ -27,12 +27,13 @@ import numpy as np
 
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
-from controller.feedback_clock import FeedbackClock
 from controller.laws import LAWS
+from controller.sampling import SampleMaker, Sampling
 from uwarm_common.cia402_pdo import SYNC_OVERFLOW
 from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
+from uwarm_common.frames import JointFeedback
 from uwarm_common.observer import StreamObserver
 from uwarm_common.secoc import KeyFileError
 from uwarm_common.timing import percentiles, write_json_atomic
@@ -119,47 +120,39 @@ def first_responses(r: Replay) -> np.ndarray:
 
 def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
     """Open loop: the controller core on exactly the feedback frames the controller used
-    (each torque frame names its feedback by the echoed counter), with the same counter
-    steps, from the first enabled torque on (a real-time run's velocity estimate follows the
-    feedback before it, as the node's).  Returns (n, 2) torques, one per enabled frame."""
-    core = ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, r.counts_per_rev,
-                          cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
-                          cfg.compensate_bias,
-                          (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
-    # real time: periods between samples from their arrival times, as the node counts them
-    clock = None if cfg.lockstep else FeedbackClock(round(cfg.period * 1e9))
+    (each torque frame names its feedback by the echoed counter), judged as its I/O judged
+    them (``SampleMaker``: the counter steps, and in real time the frames' arrival times),
+    from the first enabled torque on (a real-time run's velocity estimate follows the
+    feedback before it, as the node's).  The command latency the model observer was told
+    is not in the log: none.  Returns (n, 2) torques, one per enabled frame."""
+    core = ControllerCore.of(cfg, r.counts_per_rev)
+    samples = SampleMaker(replace(Sampling.of(cfg), command_latency_us=0.0), r.counter_modulus)
     tq = first_responses(r)
     answered = tq[tq[:, 7] >= 0]
     enabled = answered[:, 5] > 0.5
     first_on = int(np.argmax(enabled)) if enabled.any() else len(answered)
-    # real time: before ENABLE the node's estimate followed the free arm (core.observe),
-    # restarting after a gap longer than its feedback timeout
-    free = answered[:first_on] if clock is not None else answered[:0]
+    # real time: before ENABLE the node's estimate followed the free arm, restarting after a
+    # gap longer than its feedback timeout
+    free = answered[:first_on] if not cfg.lockstep else answered[:0]
     gap_s = cfg.feedback_timeout_periods * cfg.period
     out = []
-    ref_cycles = 0
-    prev = -1
     last_t = float("-inf")
+    fb = JointFeedback()
     for k, row in enumerate((*free, *answered[enabled])):
-        fb = r.feedback[int(row[7])]
-        if k < len(free) and fb[0] - last_t > gap_s:
-            core.reset()
-            prev = -1
-            if clock is not None:
-                clock.reset()
-        last_t = fb[0]
-        echo = int(row[2])
-        steps = 1 if prev < 0 else (echo - prev) % r.counter_modulus
-        prev = echo
-        if clock is not None:
-            steps = clock.periods(max(1, steps), round(fb[0] * 1e9))
+        frame = r.feedback[int(row[7])]
+        if k < len(free) and frame[0] - last_t > gap_s:
+            core.lost()
+            samples.restart()
+        last_t = frame[0]
+        fb.counter, fb.counts1, fb.counts2 = int(row[2]), frame[2], frame[3]
+        fb.arrival_ns = round(frame[0] * 1e9)
+        sample = samples.sample(fb)
         if k < len(free):
-            core.observe(fb[2], fb[3], max(1, steps))
+            core.step(sample, False)
             continue
-        if ref_cycles == 0:
-            core.activate()
-        ref_cycles += steps if ref_cycles else 1
-        tau = core.from_counts((ref_cycles - 1) * cfg.period, fb[2], fb[3], max(1, steps))
+        if k == len(free):
+            core.start()
+        tau = core.step(sample, True)
         out.append((tau[0], tau[1]))
     return np.array(out).reshape(-1, 2)
 

@@ -21,6 +21,7 @@ from typing import Literal
 import numpy as np
 
 from controller.config import ControllerConfig
+from controller.contract import Sample
 from controller.core import ControllerCore
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import Codec, load_codec
@@ -42,10 +43,16 @@ class SimResult:
 
 
 def build_core(cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
-    return ControllerCore(cfg.law, cfg.nominal, cfg.trajectory, cfg.period, counts_per_rev,
-                          cfg.velocity_bandwidth_hz, cfg.velocity_estimator,
-                          cfg.compensate_bias,
-                          (cfg.velocity_start_bandwidth_hz, cfg.velocity_start_s))
+    """The controller's core, active from the plant's first tick (t = k T at tick k)."""
+    core = ControllerCore.of(cfg, counts_per_rev)
+    core.start(from_plant_start=True)
+    return core
+
+
+def sample(counts: tuple[int, int], periods: int) -> Sample:
+    """A lockstep sample of the plant's encoders, ``periods`` ticks after the last one."""
+    return Sample(0, counts[0], counts[1], periods, periods, 0, 0.0, False, False, False,
+                  False, False)
 
 
 def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
@@ -81,9 +88,9 @@ def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
             core.trajectory.sample(t, core.ref)  # for the trace only
         else:
             if measurement == "encoder":
-                tau = core.from_counts(t, counts[0], counts[1], since)
+                tau = core.step(sample(counts, since), True)
             else:
-                tau = core.from_state(t, x[0], x[1], x[2], x[3])
+                tau = core.step_state(x[0], x[1], x[2], x[3], since)
             since = 1
             tau1, tau2 = tau[0], tau[1]
             if quantize_torque:

@@ -31,11 +31,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.config import ControllerConfig
-from controller.feedback_clock import FeedbackClock
+from controller.core import ControllerCore
+from controller.sampling import SampleMaker, Sampling
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import load_codec
-from uwarm_hil.sim import build_core
+from uwarm_common.frames import JointFeedback
 
+COUNTER_RANGE = 1 << 62  # the alive counter here never wraps
 # measured on a 20 s real-time run here (cylinder plant): extra periods per stall -> count
 STALL_EXTRA_PERIODS = ((1, 44), (2, 5), (3, 2), (4, 2), (7, 1), (8, 2))
 
@@ -81,7 +83,8 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
     node does); False: it starts at zero velocity on the first ACTIVE sample (as before)."""
     codec = load_codec(ctrl.dbc or None)
     cpr = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
-    core = build_core(ctrl, cpr)
+    core = ControllerCore.of(ctrl, cpr)
+    core.follows_free_arm = observe_before_enable
     plant = Plant(plant_cfg, cpr)
     torque = codec["TORQUE_COMMAND"]
     i1, i2 = torque.index("TorqueCmd_Joint1"), torque.index("TorqueCmd_Joint2")
@@ -89,15 +92,18 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
     decoded = [0.0] * len(torque.signals)
     frame = bytearray(torque.length)
     period_ns = round(ctrl.period * 1e9)
-    clock = FeedbackClock(period_ns)
+    # the counter alone (as before the arrival clock), or with the frames' arrival times
+    samples = SampleMaker(Sampling(period_ns, lockstep=not use_arrival_clock), COUNTER_RANGE)
     rng = random.Random(timing.seed)  # events: the same whatever the controller does
     jitter = random.Random(timing.seed + 1)
     sub_dt = plant_cfg.period / plant_cfg.substeps
+    latency = timing.latency_substeps * sub_dt if latency_aware else 0.0
     held = (0.0, 0.0)
     rows: list[tuple[float, ...]] = []
     stall_left = stalls = 0
-    frames_since = 1  # counter steps since the frame the law last used
-    ref_cycles = 0
+    fb = JointFeedback()
+    fb.counter = -1  # frames sent: the alive counter
+    active = False
     free = timing.free_run_periods
     for n in range(free + round(duration * ctrl.rate_hz)):
         pending: tuple[float, float] | None = None
@@ -107,36 +113,30 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
         if stall_left > 0:
             stall_left -= 1  # no frame this tick: the counter does not advance
         elif n > 0 and rng.random() < timing.unused_rate:
-            frames_since += 1  # sent, superseded before it was read
+            fb.counter += 1  # sent, superseded before it was read
         else:
-            steps = frames_since
-            frames_since = 1
-            if n >= free and ref_cycles == 0:  # the node's activation: the first ACTIVE frame
-                if observe_before_enable:
-                    core.activate()
-                else:
-                    core.reset()
-                    clock.reset()
-                    steps = 1
+            fb.counter += 1
+            if n >= free and not active:  # the node's activation: the first ACTIVE frame
+                active = True
+                if not observe_before_enable:
+                    samples.restart()  # the estimate and the arrival grid start afresh
+                core.start()
+            fb.counts1, fb.counts2 = plant.encoder_counts()
             if use_arrival_clock:
-                arrival = n * period_ns + jitter.randrange(timing.jitter_ns)
-                steps = clock.periods(steps, arrival)
-            c1, c2 = plant.encoder_counts()
-            latency = timing.latency_substeps * sub_dt if latency_aware else 0.0
-            if n < free:  # READY: enable off, zero torque
+                fb.arrival_ns = n * period_ns + jitter.randrange(timing.jitter_ns)
+            s = samples.sample(fb)
+            if not active:  # READY: enable off, zero torque
                 if observe_before_enable:
-                    core.observe(c1, c2, steps, latency)
+                    core.step(s, False, latency)
                 pending = (0.0, 0.0)
             else:
-                ref_cycles += steps if ref_cycles else 1
-                t = (ref_cycles - 1) * ctrl.period
-                tau = core.from_counts(t, c1, c2, steps, latency)
+                tau = core.step(s, True, latency)
                 values[i1], values[i2] = tau[0], tau[1]
                 torque.encode(values, frame)
                 torque.decode(frame, decoded)
                 pending = (decoded[i1], decoded[i2])
-                rows.append((t, core.q[0], core.q[1], core.ref[0], core.ref[1], *pending,
-                             core.qd[0], core.qd[1], plant.x[2], plant.x[3]))
+                rows.append((core.ref_time, core.q[0], core.q[1], core.ref[0], core.ref[1],
+                             *pending, core.qd[0], core.qd[1], plant.x[2], plant.x[3]))
         for sub in range(plant_cfg.substeps):
             if pending is not None and sub == timing.latency_substeps:
                 held = pending
@@ -144,4 +144,4 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
         plant.finish_period()
     a = np.array(rows)
     return TimingResult(a[:, 0], a[:, 1:3], a[:, 3:5], a[:, 5:7], a[:, 7:9], a[:, 9:11], stalls,
-                        clock.corrected)
+                        samples.clock.corrected)

@@ -89,13 +89,13 @@ def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
     try:
         for _ in range(20):
             arm.frame()
-        assert node.tracking
+        assert node.core.tracking
         for _ in range(node.cfg.feedback_timeout_periods + 1):  # cycles we ran, no feedback
             arm.now += PERIOD_NS
             arm.cycle(arm.now)
-        assert not node.tracking  # stale: the estimate stops
+        assert not node.core.tracking  # stale: the estimate stops
         arm.frame()  # the first frame after the gap starts the estimate afresh
-        assert node.tracking and node.core.velocity.velocity == [0.0, 0.0]
+        assert node.core.tracking and node.core.velocity.velocity == [0.0, 0.0]
     finally:
         bus.shutdown()  # type: ignore[attr-defined]
 
@@ -105,7 +105,7 @@ def test_lockstep_starts_the_estimate_on_the_first_active_sample() -> None:
     node = arm.node
     try:
         _enable_after(arm, 40)
-        assert not node.tracking
+        assert not node.core.tracking
         assert node.core.qd == [0.0, 0.0]  # as ``uwarm_hil.sim``: the estimate's first sample
     finally:
         bus.shutdown()  # type: ignore[attr-defined]
