@@ -30,14 +30,20 @@ from controller.config import ControllerConfig
 from controller.contract import ControllerIO, Inputs, Outputs, Sample
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
-from controller.laws import LawParams, Workspace, by_wire_id, check_law_tables, registry, wire_id
+from controller.laws import LawParams, Workspace, by_wire_id, registry, wire_id
 from controller.safety import LagMeter, MotionGuard, StallLog
 from controller.sampling import Sampling
 from controller.supervisor import LOCKSTEP_FEEDBACK_TIMEOUT_NS, Decision, Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.config import to_dict
 from uwarm_common.frames import ControllerStatus, check_torque_limits
-from uwarm_common.protocol import FaultReason, Refusal, State, check_protocol
+from uwarm_common.protocol import (
+    FaultReason,
+    Refusal,
+    State,
+    check_law_tables,
+    check_protocol,
+)
 from uwarm_common.runlog import (
     PARTIAL_SUFFIX,
     FrameBytes,

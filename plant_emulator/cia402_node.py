@@ -46,8 +46,8 @@ from typing import Any
 import can
 
 from plant_emulator.cia402_hardware import SYNC, Cia402PlantHardware
-from plant_emulator.node import PlantNodeConfig
 from plant_emulator.node_base import LockstepFace, PlantNodeBase
+from plant_emulator.node_config import PlantNodeConfig
 from plant_emulator.plant import Plant
 from uwarm_common import cia402
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH

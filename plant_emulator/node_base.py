@@ -21,7 +21,7 @@ from uwarm_common.runner import CycleTimes, Runner
 from uwarm_common.timing import CpuMeter, percentiles, realtime_privileges
 
 if TYPE_CHECKING:
-    from plant_emulator.node import PlantNodeConfig
+    from plant_emulator.node_config import PlantNodeConfig
     from plant_emulator.plant import Plant
 
 NAN = math.nan

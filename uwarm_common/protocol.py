@@ -9,6 +9,7 @@ from __future__ import annotations
 from enum import IntEnum
 
 from uwarm_common.codec import Codec, DbcError, Receiver, Transmitter, new_freshness
+from uwarm_common.law_ids import LAW_DBC_LABELS, LAW_WIRE_IDS
 
 
 class State(IntEnum):
@@ -38,7 +39,7 @@ class FaultReason(IntEnum):
 
 class Refusal(IntEnum):
     """Why an operator command was not carried out (*Challenge_LastRefusal); the law value
-    tables are the controller's law registry's (controller.laws.check_law_tables)."""
+    tables are the laws' (law_ids, ``check_law_tables``)."""
 
     NONE = 0
     NOT_AUTHENTICATED = 1  # a key is configured and the frame carries no MAC
@@ -125,6 +126,20 @@ REQUIRED = {
                       "PlantVerdict_Conflict", "PlantVerdict_EpochChanged",
                       "PlantVerdict_LastRefusal", "PlantVerdict_NonceHint", "PlantVerdict_MAC"),
 }
+
+
+LAW_TABLES = (("CONTROLLER_STATUS", "CtrlStatus_Law"), ("OPERATOR_COMMAND", "OpCmd_Law"))
+
+
+def check_law_tables(codec: Codec) -> None:
+    """The DBC's law value tables name exactly the laws of ``law_ids``, with their IDs."""
+    expected = {LAW_WIRE_IDS[name]: label for name, label in LAW_DBC_LABELS.items()}
+    for message, signal in LAW_TABLES:
+        sig = codec.database.get_message_by_name(message).get_signal_by_name(signal)
+        choices = {int(k): str(v) for k, v in (sig.choices or {}).items()}
+        if choices != expected:
+            raise DbcError(f"{codec.path}: {message}.{signal} value table {choices} does not "
+                           f"match the registered laws {expected}")
 
 
 def check_protocol(codec: Codec) -> None:

@@ -11,7 +11,6 @@ from controller.laws.registry import (
     ControlLaw,
     LawEntry,
     by_wire_id,
-    check_law_tables,
     make_law,
     registry,
     wire_id,
@@ -22,4 +21,4 @@ LawName = str
 LAWS: tuple[str, ...] = tuple(registry())
 
 __all__ = ["LAWS", "REGISTRY", "ControlLaw", "LawEntry", "LawName", "LawParams", "Workspace",
-           "by_wire_id", "check_law_tables", "make_law", "registry", "wire_id"]
+           "by_wire_id", "make_law", "registry", "wire_id"]

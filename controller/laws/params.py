@@ -7,12 +7,13 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from controller.fuzzy import FuzzyScaling
-from uwarm_common.config import Bounds, Range, check_bounds, require
+from uwarm_common.config import Bounds, ConfigError, Range, check_bounds, require
+from uwarm_common.law_ids import LAW_WIRE_IDS
 
 
 @dataclass(frozen=True)
 class LawParams:
-    law: str = "sm_pidfc_exp"  # a name in controller.laws.REGISTRY (checked there)
+    law: str = "sm_pidfc_exp"  # a name in controller.laws.REGISTRY (uwarm_common.law_ids)
     # Defaults: the documented procedure of uwarm_hil.gains (switching gain = 1.5 x the
     # model-error bound along the reference, N2 = N1 / s_scale), rounded; a test keeps
     # them in step with the procedure.
@@ -61,9 +62,8 @@ class LawParams:
         require(self.sdot_filter_tau >= 0, "sdot_filter_tau must be >= 0")
         require(self.eta >= 0 and self.lyapunov_band >= 0, "eta, lyapunov_band must be >= 0")
         check_bounds(self, self.BOUNDS)
-        from controller.laws.registry import require_known  # late: the registry imports us
-
-        require_known(self.law)
+        if self.law not in LAW_WIRE_IDS:  # the registry holds the same names (it checks)
+            raise ConfigError(f"law = {self.law!r}: expected one of {', '.join(LAW_WIRE_IDS)}")
 
     @property
     def lam2(self) -> tuple[float, float]:

@@ -119,3 +119,23 @@ def test_the_graph_sees_late_and_type_checking_imports() -> None:
 def test_no_import_circles() -> None:
     found = cycles(import_graph())
     assert not found, "import circles: " + "; ".join(" -> ".join(c) for c in found)
+
+
+def _reach(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for m in graph.get(todo.pop(), ()):
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
+    return seen
+
+
+def test_no_law_module_loads_the_codec() -> None:
+    """The laws are pure: the DBC's law tables are checked on the wire side
+    (``uwarm_common.protocol.check_law_tables``), so importing a law loads no cantools."""
+    graph = import_graph()
+    laws = [m for m in graph if m.startswith("controller.laws")]
+    assert len(laws) >= 7
+    for law in laws:
+        assert "uwarm_common.codec" not in _reach(graph, law), law

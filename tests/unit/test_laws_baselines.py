@@ -6,11 +6,11 @@ import math
 
 import pytest
 
-from controller.laws import LawParams, Workspace, check_law_tables, make_law, wire_id
+from controller.laws import LawParams, Workspace, make_law, wire_id
 from uwarm_common.arm_model import ArmParams, terms
 from uwarm_common.codec import load_codec
 from uwarm_common.config import ConfigError
-from uwarm_common.protocol import check_protocol
+from uwarm_common.protocol import check_law_tables, check_protocol
 
 NOMINAL = ArmParams()
 Q = (0.3, -0.2, 0.1, 0.05)
