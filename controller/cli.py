@@ -11,16 +11,16 @@ from pathlib import Path
 import can
 
 from controller.cia402_hardware import Cia402ControllerHardware, default_object_dictionaries
-from controller.config import ControllerConfig, load_controller_config, with_model_error
+from controller.config import ControllerConfig, load_controller_config, with_nominal_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
 from controller.sampling import Sampling
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_common.cli_support import (
     FEEDBACK_PERIODS,
-    FRACTION,
     MAX_FEEDBACK_TIMEOUT_PERIODS,
     RATE_HZ,
+    add_nominal_error,
     add_role_arguments,
     check_limit,
     node_frame_key,
@@ -63,9 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cia402: how long to wait for both drives' first heartbeat (30 s; "
                         "`uwarm-hil run` gives its --startup-timeout: it starts the drives "
                         "after the controller)")
-    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
-                   help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
-                        "+30 %%, added mass and friction -30 %%)")
+    add_nominal_error(p)
     return p
 
 
@@ -94,8 +92,8 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["phase_lock"] = False  # cia402: we are the SYNC producer
     if args.feedback_timeout is not None:
         changes["feedback_timeout_periods"] = args.feedback_timeout
-    if args.model_error is not None:
-        changes["nominal"] = with_model_error(cfg.nominal, args.model_error)
+    if args.nominal_error is not None:
+        changes["nominal"] = with_nominal_error(cfg.nominal, args.nominal_error)
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
     cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
     check_limit("feedback_timeout_periods", cfg.feedback_timeout_periods, 1,

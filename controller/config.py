@@ -119,11 +119,22 @@ class ControllerConfig:
         return 1.0 / self.rate_hz
 
 
-def with_model_error(nominal: ArmParams, error: float) -> ArmParams:
-    """A nominal model off by +-error: masses and drag high, added mass and friction low."""
+def with_nominal_error(nominal: ArmParams, error: float) -> ArmParams:
+    """The controller's *nominal error*: what it believes about the arm, off by +-error
+    (masses and drag high, added mass and friction low); the plant is not touched.
+
+    One convention for both ways a model and an arm differ, factors on Table 1
+    (``ArmParams.scaled``): the nominal error scales the controller's model (--nominal-error,
+    ``Case.nominal_error``), a campaign's *plant spread* (its [plant] factors) scales the
+    arm.  A factor of 1.3 on the plant's m1 with the nominal at Table 1 is +30 % of mass the
+    controller does not know of; a nominal error of 0.3 is a controller that believes in
+    30 % more mass than the arm has."""
     up, down = 1.0 + error, 1.0 - error
     return nominal.scaled(m1=up, m2=up, cd1=up, cd2=up, added_mass_scale=down, kc1=down,
                           kc2=down, kv1=down, kv2=down)
+
+
+with_model_error = with_nominal_error  # the old name
 
 
 def load_controller_config(path: str | Path | None) -> ControllerConfig:

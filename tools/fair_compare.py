@@ -86,7 +86,7 @@ class PlantCase:
 
     name: str
     plant: str
-    model_error: float | None
+    nominal_error: float | None  # the controller's, not the plant's
     current: float = 0.0
     direction_deg: float = 0.0
     trajectory: Trajectory = Trajectory()
@@ -127,7 +127,7 @@ def law_params(law: str, knobs: dict[str, float]) -> LawParams:
 
 
 def run(law: LawParams, case: PlantCase, estimator: str, duration: float) -> dict[str, Any]:
-    nominal = Case("x", case.plant, case.model_error).nominal()  # type: ignore[arg-type]
+    nominal = Case("x", case.plant, case.nominal_error).nominal()  # type: ignore[arg-type]
     ctrl = replace(ControllerConfig(), law=law, nominal=nominal, trajectory=case.trajectory,
                    **ESTIMATORS[estimator])
     plant = PlantConfig(model=case.plant,  # type: ignore[arg-type]

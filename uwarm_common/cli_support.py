@@ -88,6 +88,33 @@ NOISE_COUNTS = number(0.0, 1e6, unit="counts")
 COUNT = number(1, 10**9, integer=True)
 
 
+class _OldName(argparse.Action):
+    """An option's deprecated spelling: it still works, and says its new name once."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        if option_string in OLD_NAMES:
+            print(f"note: {option_string} is now {OLD_NAMES[option_string]} (the old name "
+                  "still works, deprecated)", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+OLD_NAMES = {"--model-error": "--nominal-error"}
+
+
+def add_nominal_error(parser: argparse.ArgumentParser, default_note: str = "") -> None:
+    """``--nominal-error FRACTION`` (old name ``--model-error``): what the controller
+    believes about the arm, never the plant (a campaign's plant spread is the arm's own
+    parameters).  Same convention for both: factors on Table 1 (controller.config)."""
+    parser.add_argument(
+        "--nominal-error", "--model-error", dest="nominal_error", type=FRACTION,
+        metavar="FRACTION", action=_OldName,
+        help="the controller's nominal model off by +-FRACTION (e.g. 0.3: masses and drag "
+             "+30 %%, added mass and friction -30 %%; the plant is unchanged)"
+             + (f"; {default_note}" if default_note else "")
+             + ". --model-error: its old name")
+
+
 def add_role_arguments(parser: argparse.ArgumentParser, duration_help: str) -> None:
     """The flags both roles take, beyond python-can's bus flags."""
     parser.add_argument("--config", help="TOML configuration (see the *.example.toml files)")

@@ -38,10 +38,10 @@ EVALUATION = (
     DESIGN,
     Case("fast reference", trajectory=Trajectory(amplitude1=0.8, amplitude2=0.4, period=6.0)),
     Case("cylinder plant", plant="cylinder"),
-    Case("paper, +-30 %", model_error=0.3),
-    Case("cylinder, +-30 %", plant="cylinder", model_error=0.3),
-    Case("paper, +-30 %, 0.2 m/s", model_error=0.3, current=0.2),
-    Case("cylinder, +-30 %, 0.2 m/s", plant="cylinder", model_error=0.3, current=0.2),
+    Case("paper, +-30 %", nominal_error=0.3),
+    Case("cylinder, +-30 %", plant="cylinder", nominal_error=0.3),
+    Case("paper, +-30 %, 0.2 m/s", nominal_error=0.3, current=0.2),
+    Case("cylinder, +-30 %, 0.2 m/s", plant="cylinder", nominal_error=0.3, current=0.2),
 )
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from controller.config import ControllerConfig, with_model_error
+from controller.config import ControllerConfig, with_nominal_error
 from controller.laws import LawName, LawParams
 from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
@@ -48,19 +48,21 @@ def run_paper_case(plant: Model, law: LawName, duration: float, measurement: Mea
 class Case:
     name: str
     plant: Model = "paper"
-    # None: the experiment's stated nominal for this plant; a fraction: with_model_error
-    model_error: float | None = None
+    # the controller's nominal error (not the plant's): None, the experiment's stated
+    # nominal for this plant; a fraction: with_nominal_error
+    nominal_error: float | None = None
     current: float = 0.0  # constant current along +x [m/s]
     trajectory: Trajectory = field(default_factory=Trajectory)
 
     def nominal(self) -> ArmParams:
-        if self.model_error is None:
+        if self.nominal_error is None:
             return experiment.nominal_for(self.plant)
-        return with_model_error(ArmParams(coulomb_smoothing=experiment.NOMINAL_SMOOTHING),
-                                self.model_error)
+        return with_nominal_error(ArmParams(coulomb_smoothing=experiment.NOMINAL_SMOOTHING),
+                                  self.nominal_error)
 
     def describe(self) -> str:
-        err = "stated error" if self.model_error is None else f"+-{self.model_error:.0%} error"
+        e = self.nominal_error
+        err = "stated error" if e is None else f"+-{e:.0%} error"
         cur = f", current {self.current:g} m/s" if self.current else ""
         tr = self.trajectory
         ref = "" if tr == Trajectory() else (f", ref A=({tr.amplitude1:g}, {tr.amplitude2:g}) "

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.config import load_controller_config, with_model_error
+from controller.config import load_controller_config, with_nominal_error
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import Model
@@ -81,7 +81,7 @@ class Runs:
         key = ("operating point", plant)
         if key not in self._cache:
             cfg = load_controller_config(self.root / OPERATING_POINT)
-            cfg = replace(cfg, nominal=with_model_error(cfg.nominal, 0.3))
+            cfg = replace(cfg, nominal=with_nominal_error(cfg.nominal, 0.3))
             plant_cfg = PlantConfig(model=plant, current=CurrentConfig(speed=0.2))
             result = simulate(cfg, plant_cfg, 20.0, "encoder")
             m = metrics_of(result)

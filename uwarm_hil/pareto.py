@@ -15,7 +15,13 @@ from typing import Any
 
 from controller.laws import LAWS, LawName
 from uwarm_common.arm_model import MODELS
-from uwarm_common.cli_support import CURRENT_M_S, FRACTION, SIM_DURATION, add_version, number
+from uwarm_common.cli_support import (
+    CURRENT_M_S,
+    SIM_DURATION,
+    add_nominal_error,
+    add_version,
+    number,
+)
 from uwarm_common.timing import write_json_atomic
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
@@ -42,9 +48,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
                    help="ideal q, q' or the HIL path: encoder counts + velocity estimator")
-    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
-                   help="nominal model off by +-FRACTION (default: the experiment's stated "
-                        "error on the paper plant, Table 1 on the cylinder plant)")
+    add_nominal_error(p, "default: the experiment's stated error on the paper plant, "
+                         "Table 1 on the cylinder plant")
     p.add_argument("--current", type=CURRENT_M_S, default=0.0, metavar="M_PER_S")
     p.add_argument("--out", default="results/pareto")
     p.set_defaults(func=main)
@@ -74,7 +79,7 @@ def best_law_by_level(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def main(args: argparse.Namespace) -> int:
     out = writable_folder(args.out)
-    case = Case("pareto", args.plant, args.model_error, args.current)
+    case = Case("pareto", args.plant, args.nominal_error, args.current)
     jobs = [(case, law, args.duration, s, args.measurement) for law in args.laws
             for s in args.scales]
     print(f"running {len(jobs)} simulations of {args.duration:g} s ...", file=sys.stderr)

@@ -197,7 +197,9 @@ def _frames_section(summary: dict[str, Any]) -> str:
 def _faults_section(summary: dict[str, Any]) -> str:
     injected = summary.get("faults_injected", {}) or {}
     rows: list[list[Any]] = [["active", ", ".join(summary.get("faults_active", [])) or "none"],
-                             ["model error [±%]", 100 * float(summary.get("model_error", 0.0))]]
+                             ["controller's nominal error [±%]",
+                              100 * float(summary.get("nominal_error",
+                                                      summary.get("model_error", 0.0)))]]
     rows += [[f"injected: {k.replace('_', ' ')}", int(v)] for k, v in injected.items()]
     return "<h2>Faults</h2>" + _table(rows, ["", ""])
 

@@ -45,10 +45,10 @@ from uwarm_common.cli_support import (
     CURRENT_M_S,
     DURATION,
     FEEDBACK_PERIODS,
-    FRACTION,
     PROBABILITY,
     WATCHDOG_MS,
     BusConfigError,
+    add_nominal_error,
     add_secured_classic_argument,
     add_version,
     check_bus_config,
@@ -119,8 +119,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="plant torque watchdog, counted in time the plant ran (default: "
                         f"--plant-config's, else the demo's {DEMO_LIMITS['watchdog_ms']:g}; the "
                         "node's own is 20)")
-    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
-                   help="controller's nominal model off by +-FRACTION")
+    add_nominal_error(p)
     p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
                    help="bus profile: the project's DBC, or CANopen CiA 402 drives (the "
                         "controller as master, the plant as two drives)")
@@ -235,8 +234,8 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if getattr(args, "secured_classic", False):
         ctrl.append("--secured-classic")
         plant.append("--secured-classic")
-    if args.model_error is not None:
-        ctrl += ["--model-error", str(args.model_error)]
+    if args.nominal_error is not None:
+        ctrl += ["--nominal-error", str(args.nominal_error)]
     if args.drop_rate is not None:
         plant += ["--drop-rate", str(args.drop_rate)]
     if args.current is not None:

@@ -133,7 +133,8 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
         "faults_active": plant.get("faults_active", []),
         "faults_injected": plant.get("faults_injected", {}),
-        "model_error": args.model_error or 0.0,
+        "nominal_error": args.nominal_error or 0.0,  # the controller's belief (--nominal-error)
+        "model_error": args.nominal_error or 0.0,  # its old name, kept for readers of old runs
         "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
         "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
                           for i, n in sorted(monitor.counts.items())},

@@ -10,6 +10,7 @@ from controller.laws.registry import (
     REGISTRY,
     ControlLaw,
     LawEntry,
+    LawForm,
     by_wire_id,
     make_law,
     registry,
@@ -20,5 +21,5 @@ from controller.laws.workspace import Workspace
 LawName = str
 LAWS: tuple[str, ...] = tuple(registry())
 
-__all__ = ["LAWS", "REGISTRY", "ControlLaw", "LawEntry", "LawName", "LawParams", "Workspace",
-           "by_wire_id", "make_law", "registry", "wire_id"]
+__all__ = ["LAWS", "REGISTRY", "ControlLaw", "LawEntry", "LawForm", "LawName", "LawParams",
+           "Workspace", "by_wire_id", "make_law", "registry", "wire_id"]

@@ -31,30 +31,48 @@ class ControlLaw(Protocol):
 
 
 @dataclass(frozen=True)
+class LawForm:
+    """What a law computes, for code that computes it another way (the batch simulator
+    derives its laws from these, never from their names).
+
+    ``surface``: "pd" (s = e' + lam e) or "pid" (+ lam2 int e, integrated while the joint
+    does not saturate); ``switch``: "sign", "exp" (exp(-alpha/|s|) sign s) or "sat"
+    (sat(s / phi)); ``gain``: "smc" (tau_eq + K sw), "fuzzy" (tau_eq + N1 kf sw + N2 kf s
+    with kf from Table 2) or "constant" (the same with kf = kfuzz_fixed)."""
+
+    surface: str
+    switch: str
+    gain: str
+
+
+@dataclass(frozen=True)
 class LawEntry:
     name: str
     wire_id: int  # value of CtrlStatus_Law / OpCmd_Law (uwarm_common.law_ids)
     build: Callable[[LawParams, ArmParams], ControlLaw]
+    form: LawForm
     summary: str
 
 
-def _entry(name: str, build: Callable[[LawParams, ArmParams], ControlLaw], summary: str
-           ) -> LawEntry:
+def _entry(name: str, build: Callable[[LawParams, ArmParams], ControlLaw], form: LawForm,
+           summary: str) -> LawEntry:
     if name not in LAW_WIRE_IDS:
         raise ConfigError(f"law {name!r} has no wire ID in uwarm_common.law_ids")
-    return LawEntry(name, LAW_WIRE_IDS[name], build, summary)
+    return LawEntry(name, LAW_WIRE_IDS[name], build, form, summary)
 
 
 def _entries() -> tuple[LawEntry, ...]:
     return (
-        _entry("smc", smc.ConventionalSmc, "conventional SMC: s = e' + lam e, K sign(s)"),
-        _entry("sm_pidfc_sign", sm_pidfc.sign_switch,
+        _entry("smc", smc.ConventionalSmc, LawForm("pd", "sign", "smc"),
+               "conventional SMC: s = e' + lam e, K sign(s)"),
+        _entry("sm_pidfc_sign", sm_pidfc.sign_switch, LawForm("pid", "sign", "fuzzy"),
                "SM-PIDFC, PID surface, fuzzy k1 sign(s) + k2 s"),
-        _entry("sm_pidfc_exp", sm_pidfc.exp_switch,
+        _entry("sm_pidfc_exp", sm_pidfc.exp_switch, LawForm("pid", "exp", "fuzzy"),
                "SM-PIDFC with the exp(-alpha/|s|) sign(s) switch (the paper's)"),
-        _entry("smc_boundary", smc.BoundaryLayerSmc,
+        _entry("smc_boundary", smc.BoundaryLayerSmc, LawForm("pd", "sat", "smc"),
                "boundary-layer SMC: s = e' + lam e, K sat(s / phi)"),
         _entry("sm_pidfc_fixed", sm_pidfc_fixed.FixedGainSmPidfc,
+               LawForm("pid", "exp", "constant"),
                "SM-PIDFC exp switch with kfuzz held at kfuzz_fixed (no fuzzy tuner)"),
     )
 

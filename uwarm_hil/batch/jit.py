@@ -36,20 +36,21 @@ COEF_FIELDS = ("l1", "l2", "l1_4", "l1_2", "l2_2", "p_a", "p_b", "p_d", "p_g1", 
 (L1, L2, L1_4, L1_2, L2_2, P_A, P_B, P_D, P_G1, P_G2, C_A0, C_A2, C_B, C_D, C_G1A, C_G2,
  K_DRAG1, K_DRAG2, KV1, KV2, KC1, KC2, EPS) = range(len(COEF_FIELDS))
 
-# laws, as the kernel knows them
-LAW_KINDS = ("smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary", "sm_pidfc_fixed")
-SMC, PID_SIGN, PID_EXP, BOUNDARY, PID_FIXED = range(len(LAW_KINDS))
+# the laws' switch functions, as the kernel knows them (``LawForm.switch``; the surface and
+# the gain are the flags ``pid`` and ``kconst``): uwarm_hil.batch.law maps the registry on them
+SWITCHES = ("sign", "exp", "sat")
+SIGN, EXP, SAT = range(len(SWITCHES))
 
 # per-scenario constants
-PARAM_FIELDS = ("kind", "pid", "lam0", "lam1", "lam2_0", "lam2_1", "gain0", "gain1", "n1_0", "n1_1",
-                "n2_0", "n2_1", "tau_max0", "tau_max1", "alpha", "bound", "beta", "eta",
-                "band", "inv_s", "inv_sd", "inv_phi", "kfixed", "counts_per_rad",
+PARAM_FIELDS = ("switch", "pid", "kconst", "lam0", "lam1", "lam2_0", "lam2_1", "gain0", "gain1",
+                "n1_0", "n1_1", "n2_0", "n2_1", "tau_max0", "tau_max1", "alpha", "bound", "beta",
+                "eta", "band", "inv_s", "inv_sd", "inv_phi", "kfixed", "counts_per_rad",
                 "rad_per_count", "ab_alpha", "ab_beta", "noise_sigma", "base_x", "base_y",
                 "gm_k", "gm_g", "gm_on", "cur_on", "drop_p", "limit", "a1", "a2", "w", "a1w",
                 "a2w", "a1ww", "a2ww")
-(KIND, PID, LAM0, LAM1, LAM2_0, LAM2_1, GAIN0, GAIN1, N1_0, N1_1, N2_0, N2_1, TMAX0, TMAX1, ALPHA,
- BOUND, BETA, ETA, BAND, INV_S, INV_SD, INV_PHI, KFIXED, CPRAD, RADPC, AB_A, AB_B, NSIGMA,
- BASE_X, BASE_Y, GM_K, GM_G, GM_ON, CUR_ON, DROP_P, LIMIT, A1, A2, W, A1W, A2W, A1WW,
+(SWITCH, PID, KCONST, LAM0, LAM1, LAM2_0, LAM2_1, GAIN0, GAIN1, N1_0, N1_1, N2_0, N2_1, TMAX0,
+ TMAX1, ALPHA, BOUND, BETA, ETA, BAND, INV_S, INV_SD, INV_PHI, KFIXED, CPRAD, RADPC, AB_A, AB_B,
+ NSIGMA, BASE_X, BASE_Y, GM_K, GM_G, GM_ON, CUR_ON, DROP_P, LIMIT, A1, A2, W, A1W, A2W, A1WW,
  A2WW) = range(len(PARAM_FIELDS))
 
 # per-scenario state (floats; flags as 0.0 / 1.0)
@@ -221,7 +222,7 @@ def _joint(p: Any, st: Any, cnt: Any, i: int, e: float, ed: float, teq: float,
            dt: float) -> float:
     """One joint of ``controller.laws``' step (surface, Eq. 27 check, tuner, switch, clamp,
     conditional integration); returns the clamped torque."""
-    kind = int(p[KIND])
+    switch = int(p[SWITCH])
     lam = p[LAM0 + i]
     s_col, sdot_col, int_col, kf_col = S0 + i, SDOT0 + i, INT0 + i, KF0 + i
     pid = p[PID] != 0.0  # a PID surface (with its integral)
@@ -238,19 +239,19 @@ def _joint(p: Any, st: Any, cnt: Any, i: int, e: float, ed: float, teq: float,
     st[s_col] = s
     st[sdot_col] = sdot
     if pid:
-        if kind == PID_FIXED:
+        if p[KCONST] != 0.0:
             kf = p[KFIXED]
         elif math.isfinite(s) and math.isfinite(sdot):
             kf = _kfuzz(s * p[INV_S], sdot * p[INV_SD])
         else:
             kf = 1.0
         st[kf_col] = kf
-        if kind == PID_SIGN:
+        if switch == SIGN:
             sw = _sign(s)
         else:
             sw = math.exp(-p[ALPHA] / abs(s)) * _sign(s) if s != 0.0 else 0.0
         tau = teq + p[N1_0 + i] * kf * sw + p[N2_0 + i] * kf * s
-    elif kind == SMC:
+    elif switch == SIGN:
         tau = teq + p[GAIN0 + i] * _sign(s)
     else:
         x = s * p[INV_PHI]

@@ -1,8 +1,9 @@
 """``controller.laws.Law.step`` and the fuzzy tuner over a scenario axis.
 
-Each scenario has its own law (any of ``controller.laws``' five), gains and nominal model;
-all laws are evaluated for every element and the result chosen by masks, in the scalar
-step's operation order (see ``uwarm_hil.batch.arm``).
+Each scenario has its own law (any registered law whose ``LawForm`` the batch computes:
+``BATCH_LAWS``, derived from the registry, never listed here), gains and nominal model; all
+forms are evaluated for every element and the result chosen by masks, in the scalar step's
+operation order (see ``uwarm_hil.batch.arm``).
 """
 
 from __future__ import annotations
@@ -13,14 +14,23 @@ from collections.abc import Sequence
 import numpy as np
 
 from controller.fuzzy import _OUT_INDEX
-from controller.laws import LawParams
+from controller.laws import LawForm, LawParams, registry
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.batch.arm import Array, Coefficients, exact_map, terms
-from uwarm_hil.batch.jit import LAW_KINDS
+from uwarm_hil.batch.jit import SWITCHES
 
-BATCH_LAWS = LAW_KINDS  # all five; their index is the compiled kernel's law code
-PID_LAWS = ("sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")  # PID surface, integral
-EXP_LAWS = ("sm_pidfc_exp", "sm_pidfc_fixed")  # the exp(-alpha/|s|) sign(s) switch
+
+def computes(form: LawForm) -> bool:
+    """The forms the batch computes: a PD surface with the SMC gain and a sign or sat
+    switch; a PID surface with the fuzzy or a constant kfuzz and a sign or exp switch."""
+    if form.surface == "pd":
+        return form.gain == "smc" and form.switch in ("sign", "sat")
+    return (form.surface == "pid" and form.gain in ("fuzzy", "constant")
+            and form.switch in ("sign", "exp"))
+
+
+FORMS = {name: e.form for name, e in registry().items() if computes(e.form)}
+BATCH_LAWS = tuple(FORMS)  # the registry's laws that the batch computes (today: all)
 OUT_INDEX = np.array(_OUT_INDEX, dtype=np.intp)
 
 
@@ -76,20 +86,22 @@ class BatchLaw:
         self.n = n
         self.dt = dt
         self.coef = Coefficients.of(nominal)
-        kinds = [p.law for p in params]
-        unknown = sorted(set(kinds) - set(BATCH_LAWS))
+        unknown = sorted({p.law for p in params} - set(FORMS))
         if unknown:
-            raise ValueError(f"the batch simulator has no law {unknown[0]!r}")
-        self.kind = np.array([BATCH_LAWS.index(k) for k in kinds], dtype=float)
-        self.pid = np.array([k in PID_LAWS for k in kinds])
-        self.exp = np.array([k in EXP_LAWS for k in kinds])
-        self.fixed = np.array([k == "sm_pidfc_fixed" for k in kinds])
-        self.boundary = np.array([k == "smc_boundary" for k in kinds])
+            raise ValueError(f"the batch simulator has no law {unknown[0]!r} (its form is not "
+                             f"one it computes)")
+        forms = [FORMS[p.law] for p in params]
+        self.switch = np.array([SWITCHES.index(f.switch) for f in forms], dtype=float)
+        self.pid = np.array([f.surface == "pid" for f in forms])
+        self.exp = np.array([f.switch == "exp" for f in forms])
+        self.fixed = np.array([f.gain == "constant" for f in forms])
+        self.boundary = np.array([f.switch == "sat" for f in forms])
         self.any_boundary = bool(self.boundary.any())
         self.exp_idx = np.flatnonzero(self.exp)
         self.any_pid = bool(self.pid.any())
         self.lam = _pair([p.lam for p in params])
-        self.lam2 = _pair([p.lam2 if p.law in PID_LAWS else (0.0, 0.0) for p in params])
+        self.lam2 = _pair([p.lam2 if f.surface == "pid" else (0.0, 0.0)
+                           for p, f in zip(params, forms, strict=True)])
         self.smc_gain = _pair([p.smc_gain for p in params])
         self.n1 = _pair([p.n1 for p in params])
         self.n2 = _pair([p.n2 for p in params])

@@ -318,9 +318,10 @@ def _run_compiled(law: BatchLaw, plant_k: Coefficients, sim: Array, x0: Array, x
     """The period loop in ``jit.run_block``, a block of random numbers at a time; fills
     the metric accumulators in place and returns (final state, Lyapunov counts)."""
     n = law.n
-    lp = np.stack([law.kind, law.pid.astype(float), *law.lam, *law.lam2, *law.smc_gain,
-                   *law.n1, *law.n2, *law.tau_max, law.alpha, law.bound, law.beta, law.eta,
-                   law.band, law.inv_s, law.inv_sd, law.inv_phi, law.kfixed], axis=1)
+    lp = np.stack([law.switch, law.pid.astype(float), law.fixed.astype(float), *law.lam,
+                   *law.lam2, *law.smc_gain, *law.n1, *law.n2, *law.tau_max, law.alpha,
+                   law.bound, law.beta, law.eta, law.band, law.inv_s, law.inv_sd, law.inv_phi,
+                   law.kfixed], axis=1)
     par = np.ascontiguousarray(np.concatenate([lp, sim], axis=1))
     assert par.shape[1] == len(jit.PARAM_FIELDS)
 

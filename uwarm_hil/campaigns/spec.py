@@ -6,9 +6,11 @@ the machine it runs on.  A value in the spec is a constant, or one of
 ``{dist = "uniform", low, high}``, ``{dist = "loguniform", low, high}``,
 ``{dist = "normal", mean, sd}`` (clipped to the parameter's range) or ``{choice = [...]}``.
 
-Plant parameters are factors on Table 1 (the controller's nominal model): the plant is
-``ArmParams().scaled(**factors)`` with exact Coulomb friction, the controller keeps Table 1
-with its smoothed Coulomb term, so a factor of 1.3 is a +30 % model error.
+The plant spread: the [plant] parameters are factors on Table 1 that make the *arm*
+(``ArmParams().scaled(**factors)``, exact Coulomb friction); the controller keeps Table 1
+with its smoothed Coulomb term as its nominal model, so a factor of 1.3 on m1 is 30 % of
+mass the controller does not know of.  Same convention as the controller's nominal error
+(``controller.config.with_nominal_error``), which scales what it believes instead.
 """
 
 from __future__ import annotations
