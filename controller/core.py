@@ -93,7 +93,7 @@ class ControllerCore:
         if not active:
             if not self.tracking:
                 self.restart()
-                self.tracking = True
+                self.tracking = self.follows_free_arm
             self.observe(sample.counts1, sample.counts2, self._periods(sample), latency_s)
             return self.ws.tau
         steps = self._periods(sample)
