@@ -181,10 +181,6 @@ class ControllerCore:
             self.ws.tau[0] *= k
             self.ws.tau[1] *= k
 
-    def activate(self) -> None:
-        """The law starts afresh; the velocity estimate goes on."""
-        self.ws.reset()
-
     def observe(self, counts1: float, counts2: float, steps: int = 1,
                 latency_s: float = 0.0) -> None:
         """A feedback sample while the torque is off (any state but ACTIVE): the estimate
