@@ -70,10 +70,13 @@ def test_two_runs_started_together_write_two_folders(tmp_path) -> None:
     procs = [subprocess.Popen(argv, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True) for _ in range(2)]
     outputs = [p.communicate(timeout=300)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], outputs
+    assert [p.returncode for p in procs] == [0, 0], [o[-1500:] for o in outputs]
     folders = sorted((tmp_path / "runs").iterdir())
     assert len(folders) == 2, outputs
-    for folder, pid in zip(folders, sorted(p.pid for p in procs), strict=True):
+    # each folder names its launcher's pid (the folders sort by their start second, which
+    # need not be the order of the pids)
+    named = sorted(int(folder.name.split("-")[-2]) for folder in folders)
+    assert named == sorted(p.pid for p in procs), (named, outputs)
+    for folder in folders:
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["run_dir"] == str(folder) and summary["controller"]["cycles"] > 0
-        assert f"-{pid}-" in folder.name
