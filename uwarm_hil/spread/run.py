@@ -1,0 +1,190 @@
+"""Scenarios through the compiled loop (``kernel``), and the same scenario the ordinary way.
+
+A scenario is what ``uwarm_hil.sim.simulate`` takes on the HIL sensing path (encoder counts,
+the controller's estimator, torques quantised as on the bus, no frame loss): a
+``ControllerConfig`` (its trajectory a ``Trajectory`` or a ``ShapedTrajectory``) and a
+``PlantConfig``.  ``simulate_spread`` runs many; the rows are grouped by what the compiled
+loop takes once per call (plant structure, substeps, estimator schedule) and come back in
+order.  Metrics as ``uwarm_hil.metrics`` defines them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controller.config import ControllerConfig
+from controller.trajectory import Trajectory
+from controller.velocity_model import ModelAidedVelocity
+from plant_emulator.plant import PlantConfig
+from uwarm_hil.batch import jit
+from uwarm_hil.batch.arm import Coefficients
+from uwarm_hil.batch.law import BatchLaw
+from uwarm_hil.batch.sim import BLOCK, _torque_codec
+from uwarm_hil.batch.streams import GaussStream
+from uwarm_hil.metrics import motion_rms, steady_start, torque_metrics
+from uwarm_hil.sim import SimResult, simulate
+from uwarm_hil.spread import kernel as K
+from uwarm_hil.spread.references import CIRCLE, N_PARAMS, ShapedTrajectory, reference_table
+
+COUNTS_PER_REV = 1 << 20
+
+
+@dataclass(frozen=True)
+class Scenario:
+    ctrl: ControllerConfig
+    plant: PlantConfig
+
+    def simulate(self, duration: float) -> SimResult:
+        """The ordinary scalar simulation (= a lockstep run's plant trajectory)."""
+        return simulate(self.ctrl, self.plant, duration, "encoder", True, None, COUNTS_PER_REV)
+
+
+def shape_of(tr: Trajectory) -> tuple[int, tuple[float, ...]]:
+    if isinstance(tr, ShapedTrajectory):
+        return tr.shape, tr.params
+    return CIRCLE, (tr.amplitude1, tr.amplitude2, tr.period, 0.0, 0.0)
+
+
+def observer_schedule(c: ControllerConfig) -> np.ndarray:
+    """The model observer's gain table, (len, 3), as ``ModelAidedVelocity`` builds it."""
+    obs = ModelAidedVelocity(c.nominal, c.velocity_bandwidth_hz, c.period, [0.0, 0.0],
+                             c.velocity_start_bandwidth_hz, c.velocity_start_s)
+    return np.array(obs.schedule, dtype=float)
+
+
+def _group_key(s: Scenario) -> tuple[Any, ...]:
+    c = s.ctrl
+    return (s.plant.model, s.plant.substeps, c.rate_hz, c.velocity_estimator,
+            c.velocity_bandwidth_hz, c.velocity_start_bandwidth_hz, c.velocity_start_s)
+
+
+def simulate_spread(scenarios: Sequence[Scenario], duration: float) -> list[dict[str, Any]]:
+    """Each scenario's metrics, in order."""
+    if not jit.AVAILABLE:
+        raise RuntimeError("the spread kernel needs numba: pip install -e '.[fast]'")
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, s in enumerate(scenarios):
+        groups.setdefault(_group_key(s), []).append(i)
+    out: list[dict[str, Any]] = [{} for _ in scenarios]
+    for rows in groups.values():
+        for i, m in zip(rows, _run_group([scenarios[i] for i in rows], duration), strict=True):
+            out[i] = m
+    return out
+
+
+def _law_params(law: BatchLaw) -> np.ndarray:
+    cols = {"kind": law.kind, "pid": law.pid.astype(float), "lam0": law.lam[0],
+            "lam1": law.lam[1], "lam2_0": law.lam2[0], "lam2_1": law.lam2[1],
+            "gain0": law.smc_gain[0], "gain1": law.smc_gain[1], "n1_0": law.n1[0],
+            "n1_1": law.n1[1], "n2_0": law.n2[0], "n2_1": law.n2[1],
+            "tau_max0": law.tau_max[0], "tau_max1": law.tau_max[1], "alpha": law.alpha,
+            "bound": law.bound, "beta": law.beta, "eta": law.eta, "band": law.band,
+            "inv_s": law.inv_s, "inv_sd": law.inv_sd, "inv_phi": law.inv_phi,
+            "kfixed": law.kfixed}
+    zero = np.zeros(law.n)
+    return np.ascontiguousarray(np.stack([cols.get(f, zero) for f in K.LAW_PARAM_FIELDS],
+                                         axis=1))
+
+
+def _sim_params(scenarios: Sequence[Scenario], period: float) -> np.ndarray:
+    rows = []
+    k0 = steady_start(1 << 62, period)
+    for s in scenarios:
+        c, p = s.ctrl, s.plant
+        cur = p.current
+        a = math.radians(cur.direction_deg)
+        shape, rp = shape_of(c.trajectory)
+        r = math.exp(-2.0 * math.pi * c.velocity_bandwidth_hz * period)
+        row = {"counts_per_rad": COUNTS_PER_REV / (2.0 * math.pi),
+               "rad_per_count": 2.0 * math.pi / COUNTS_PER_REV,
+               "base_x": cur.speed * math.cos(a), "base_y": cur.speed * math.sin(a),
+               "gm_k": period / cur.gm_tau,
+               "gm_g": cur.gm_sigma * math.sqrt(2.0 * (period / cur.gm_tau)),
+               "gm_on": float(cur.gm_sigma > 0), "cur_on": float(cur.active),
+               "limit": p.torque_limit, "shape": float(shape),
+               **{f"r{i}": rp[i] for i in range(N_PARAMS)},
+               "model_observer": float(c.velocity_estimator == "model"),
+               "bias": float(c.compensate_bias), "ab_alpha": 1.0 - r * r,
+               "ab_beta": (1.0 - r) ** 2, "steady_k0": float(k0 if k0 is not None else 0)}
+        rows.append([row[f] for f in K.SIM_FIELDS])
+    return np.ascontiguousarray(np.array(rows, dtype=float))
+
+
+def _coef(k: Coefficients) -> np.ndarray:
+    return np.ascontiguousarray(np.stack([getattr(k, f) for f in jit.COEF_FIELDS], axis=1))
+
+
+def _run_group(scenarios: Sequence[Scenario], duration: float) -> list[dict[str, Any]]:
+    n = len(scenarios)
+    first = scenarios[0]
+    period = first.ctrl.period
+    if any(abs(s.plant.rate_hz - s.ctrl.rate_hz) > 1e-9 for s in scenarios):
+        raise ValueError("controller and plant rates must match in simulation")
+    if any(s.plant.encoder_noise_counts > 0 for s in scenarios):
+        raise ValueError("the spread kernel has no encoder noise")
+    steps = round(duration * first.ctrl.rate_hz)
+    law = BatchLaw([s.ctrl.law for s in scenarios], [s.ctrl.nominal for s in scenarios],
+                   period)
+    par = _law_params(law)
+    sim = _sim_params(scenarios, period)
+    sched = (observer_schedule(first.ctrl) if first.ctrl.velocity_estimator == "model"
+             else np.zeros((1, 3)))
+    plant_k = _coef(Coefficients.of([s.plant.arm for s in scenarios]))
+    nom_k = _coef(law.coef)
+    st = np.zeros((n, len(K.LAW_STATE_FIELDS)))
+    loop = np.zeros((n, len(K.LOOP_FIELDS)))
+    for i, s in enumerate(scenarios):
+        loop[i, K.X0:K.X3 + 1] = s.plant.initial_state
+    counts = np.zeros((n, len(jit.COUNT_FIELDS)), dtype=np.int64)
+    torque_counts = np.zeros((steps, n, 2), dtype=np.int16)
+    streams = [GaussStream(s.plant.current.seed) if s.plant.current.gm_sigma > 0 else None
+               for s in scenarios]
+    gm = np.zeros((n, 2 * BLOCK))
+    codec = np.array(_torque_codec())
+    for k in range(0, steps, BLOCK):
+        todo = min(BLOCK, steps - k)
+        for i, g in enumerate(streams):
+            if g is not None:
+                gm[i, :2 * todo] = g.take(2 * todo)
+        K.run_block(k, todo, period, first.plant.substeps, first.plant.model == "cylinder",
+                    codec, par, sim, sched, plant_k, nom_k, st, loop, counts, gm,
+                    torque_counts)
+    return _metrics(scenarios, steps, period, loop, counts, torque_counts, codec, st)
+
+
+def _metrics(scenarios: Sequence[Scenario], steps: int, period: float, loop: np.ndarray,
+             counts: np.ndarray, torque_counts: np.ndarray, codec: np.ndarray,
+             st: np.ndarray) -> list[dict[str, Any]]:
+    scale, offset = codec[0], codec[1]
+    steady = steady_start(steps, period) is not None
+    out = []
+    for i, s in enumerate(scenarios):
+        shape, rp = shape_of(s.ctrl.trajectory)
+        ref = reference_table(shape, np.asarray(rp, dtype=float), steps, period)
+        lp = loop[i]
+        sum_e2 = lp[K.SUM_E2_0] + lp[K.SUM_E2_1]
+        tau = torque_counts[:, i, :] * scale + offset
+        checked = int(counts[i, jit.LYAP_CHECKED])
+        final = lp[K.X0:K.X3 + 1]
+        out.append({
+            "percent_tracking_error": float(100.0 * math.sqrt(sum_e2 / steps) / motion_rms(ref)),
+            "rms_error_rad": [math.sqrt(lp[K.SUM_E2_0] / steps),
+                              math.sqrt(lp[K.SUM_E2_1] / steps)],
+            "max_error_rad": [float(lp[K.MAX_E0]), float(lp[K.MAX_E1])],
+            "max_error_steady_rad": ([float(lp[K.SMAX0]), float(lp[K.SMAX1])] if steady
+                                     else None),
+            **torque_metrics(tau, period),
+            "saturation_time_s": float(counts[i, jit.SAT] * period),
+            "lyapunov_checked": checked,
+            "lyapunov_violations": int(counts[i, jit.LYAP_VIOL]),
+            "lyapunov_violation_rate": (int(counts[i, jit.LYAP_VIOL]) / checked
+                                        if checked else 0.0),
+            "non_finite": bool(st[i, jit.NON_FINITE] != 0.0),
+            "diverged": bool(not np.all(np.isfinite(final))),
+        })
+    return out
