@@ -60,6 +60,9 @@ class ArmParams:
     # 0 = exact sign(q') with sign(0) = 0.  > 0 = tanh(q'/eps): for integrator checks and for
     # a controller that must not chatter on encoder noise around zero speed.
     coulomb_smoothing: float = 0.0
+    # Buoyancy scale (1 = rho nabla g of Eq. 9): the displaced volume's lift alone, for a
+    # campaign that draws it apart from the added mass (the link's flooding, foam).
+    buoyancy_scale: float = 1.0
 
     # finite, and far beyond any arm (a campaign scales Table 1 by up to 20), so that no
     # product in the model overflows
@@ -69,7 +72,7 @@ class ArmParams:
         **{n: Range(0.0, 1e5, low_open=True, unit="kg") for n in ("m1", "m2")},
         "rho": Range(0.0, 1e5, low_open=True, unit="kg/m^3"),
         "g": Range(0.0, 100.0, low_open=True, unit="m/s^2"),
-        **{n: Range(0.0, 1e3) for n in ("cd1", "cd2", "added_mass_scale")},
+        **{n: Range(0.0, 1e3) for n in ("cd1", "cd2", "added_mass_scale", "buoyancy_scale")},
         **{n: Range(0.0, 1e4, unit="N m") for n in ("kc1", "kc2")},
         **{n: Range(0.0, 1e4, unit="N m s/rad") for n in ("kv1", "kv2")},
         "coulomb_smoothing": Range(0.0, 100.0, unit="rad/s"),
@@ -81,7 +84,7 @@ class ArmParams:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"ArmParams.{name} must be finite and > 0, got {value!r}")
         for name in ("cd1", "cd2", "kc1", "kc2", "kv1", "kv2", "added_mass_scale",
-                     "coulomb_smoothing"):
+                     "coulomb_smoothing", "buoyancy_scale"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ArmParams.{name} must be finite and >= 0, got {value!r}")
@@ -161,8 +164,8 @@ class _Coefficients:
 
     @classmethod
     def of(cls, p: ArmParams) -> _Coefficients:
-        w1 = p.m1 - p.displaced1
-        w2 = p.m2 - p.displaced2
+        w1 = p.m1 - p.buoyancy_scale * p.displaced1  # weight less buoyancy (x 1.0: exact)
+        w2 = p.m2 - p.buoyancy_scale * p.displaced2
         return cls(
             l1=p.l1,
             l2=p.l2,

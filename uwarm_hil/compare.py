@@ -29,6 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--budget", type=number(0.0, 1e9, low_open=True, unit="N m/s"),
                    default=TV_BUDGET, help="torque TV bound [N m/s]")
     p.add_argument("--laws", nargs="+", choices=COMPARED_LAWS, default=list(COMPARED_LAWS))
+    p.add_argument("--workers", type=int, default=2,
+                   help="simulation processes (2; 1 on a machine shared with real-time runs)")
     p.add_argument("--out", default="results/compare")
     p.set_defaults(func=main)
 
@@ -39,7 +41,8 @@ def main(args: argparse.Namespace) -> int:
     results = {}
     for measurement in args.measurement:
         print(f"tuning and evaluating on the {measurement} sensing path ...", file=sys.stderr)
-        r = compare(measurement, args.duration, args.budget, tuple(args.laws))
+        r = compare(measurement, args.duration, args.budget, tuple(args.laws),
+                    max(1, args.workers))
         results[measurement] = r
         md.append(render_markdown(r))
     write_json_atomic(out / "compare.json", results)

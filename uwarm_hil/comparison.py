@@ -14,8 +14,14 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from typing import Any
 
+from controller.config import ControllerConfig
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
+from plant_emulator.current import CurrentConfig
+from plant_emulator.plant import PlantConfig
+from uwarm_hil.batch import jit
+from uwarm_hil.batch.sim import Case as BatchCase
+from uwarm_hil.batch.sim import simulate_batch
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
@@ -75,6 +81,39 @@ def _run(job: tuple[LawParams, Case, Measurement, float]) -> dict[str, Any]:
             "max_error_steady_mrad": None if steady is None else 1e3 * max(steady)}
 
 
+def _batch_metrics(m: dict[str, Any]) -> dict[str, Any]:
+    return {"error": m["percent_tracking_error"], "tv": m["chattering_tv_nm_per_s"],
+            "tv_steady": m["chattering_tv_steady_nm_per_s"],
+            "hf": m["torque_hf_power_fraction"], "max_error_mrad": 1e3 * max(m["max_error_rad"]),
+            "max_error_steady_mrad": None}  # the batch keeps no steady-state max |e|
+
+
+def run_jobs(jobs: list[tuple[LawParams, Case, Measurement, float]], workers: int,
+             what: str) -> list[dict[str, Any]]:
+    """Every job's metrics, in order: through the compiled batch simulator where numba is
+    installed (each run the scalar simulation's trajectory to the bit; one process), else
+    the scalar simulation in ``workers`` processes."""
+    if not jit.AVAILABLE:
+        with interruptible_pool(workers) as pool:
+            return map_with_progress(pool, _run, jobs, what)
+    groups: dict[tuple[str, str, float], list[int]] = {}
+    for i, (_, case, measurement, duration) in enumerate(jobs):
+        groups.setdefault((case.plant, measurement, duration), []).append(i)
+    out: list[dict[str, Any]] = [{} for _ in jobs]
+    for (_, measurement, duration), rows in groups.items():
+        cases = []
+        for i in rows:
+            law, case, _, _ = jobs[i]
+            ctrl = replace(ControllerConfig(), law=law, nominal=case.nominal(),
+                           trajectory=case.trajectory)
+            plant = PlantConfig(model=case.plant, current=CurrentConfig(speed=case.current))
+            cases.append(BatchCase(ctrl, plant, measurement))
+        metrics = simulate_batch(cases, duration, engine="numba").metrics
+        for i, m in zip(rows, metrics, strict=True):
+            out[i] = _batch_metrics(m)
+    return out
+
+
 def pick(points: list[dict[str, Any]], budget: float) -> dict[str, Any]:
     within = [p for p in points if p["tv"] <= budget]
     if within:
@@ -86,19 +125,18 @@ def compare(measurement: Measurement, duration: float, budget: float = TV_BUDGET
             laws: tuple[str, ...] = COMPARED_LAWS, workers: int = 2) -> dict[str, Any]:
     grids = {law: candidates(law) for law in laws}
     jobs = [(p, DESIGN, measurement, duration) for law in laws for _, p in grids[law]]
-    with interruptible_pool(workers) as pool:
-        results = iter(map_with_progress(pool, _run, jobs, f"{measurement} tuning runs"))
-        tuned: dict[str, Any] = {}
-        for law in laws:
-            points = [{**next(results), "knobs": k, "params": p} for k, p in grids[law]]
-            best = pick(points, budget)
-            tuned[law] = {"knobs": best["knobs"], "within_budget": best["within_budget"],
-                          "params": best["params"],
-                          "grid": [{"knobs": q["knobs"], "error": q["error"], "tv": q["tv"]}
-                                   for q in points]}
-        ev_jobs = [(tuned[law]["params"], case, measurement, duration) for law in laws
-                   for case in EVALUATION]
-        ev = iter(map_with_progress(pool, _run, ev_jobs, f"{measurement} evaluation runs"))
+    results = iter(run_jobs(jobs, workers, f"{measurement} tuning runs"))
+    tuned: dict[str, Any] = {}
+    for law in laws:
+        points = [{**next(results), "knobs": k, "params": p} for k, p in grids[law]]
+        best = pick(points, budget)
+        tuned[law] = {"knobs": best["knobs"], "within_budget": best["within_budget"],
+                      "params": best["params"],
+                      "grid": [{"knobs": q["knobs"], "error": q["error"], "tv": q["tv"]}
+                               for q in points]}
+    ev_jobs = [(tuned[law]["params"], case, measurement, duration) for law in laws
+               for case in EVALUATION]
+    ev = iter(run_jobs(ev_jobs, workers, f"{measurement} evaluation runs"))
     for law in laws:
         tuned[law]["cases"] = {case.name: next(ev) for case in EVALUATION}
         tuned[law]["params"] = asdict(tuned[law]["params"])

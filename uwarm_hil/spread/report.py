@@ -1,0 +1,38 @@
+"""The spread campaign's tables, from its summary (``campaign.summarise``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from uwarm_hil.spread import draws as D
+from uwarm_hil.spread.campaign import TARGET_ERROR, TARGET_TV
+
+
+def _p(g: dict[str, Any], metric: str, fmt: str) -> str:
+    q = g[metric]
+    return " / ".join(format(q[k], fmt) for k in ("p50", "p95", "max"))
+
+
+def law_row(law: str, g: dict[str, Any]) -> str:
+    return (f"| {law} | {g['n']:,} | {_p(g, 'error', '.3f')} | {_p(g, 'tv_steady', '.1f')} | "
+            f"{_p(g, 'tv', '.1f')} | {_p(g, 'max_error_mrad', '.2f')} | "
+            f"{100.0 * g['within_target'] / g['n']:.1f} % | {g['diverged']} |")
+
+
+HEADER = ("| law | runs | error p50 / p95 / max [%] | steady TV p50 / p95 / max [N m/s] | "
+          "whole-run TV p50 / p95 / max | max \\|e\\| p50 / p95 / max [mrad] | "
+          f"within {TARGET_ERROR:g} % and {TARGET_TV:g} N m/s | diverged |")
+RULE = "|---|---|---|---|---|---|---|---|"
+
+
+def render(summary: dict[str, Any]) -> str:
+    laws = summary["laws"]
+    lines = [f"### All draws ({summary['n']:,} draws x {len(laws)} laws, "
+             f"{summary['duration_s']:g} s, seed {summary['seed']})", "", HEADER, RULE]
+    lines += [law_row(law, r["all"]) for law, r in laws.items()]
+    for ref in D.REFERENCES:
+        lines += ["", f"### Reference: {ref}", "", HEADER, RULE]
+        lines += [law_row(law, r[ref]) for law, r in laws.items() if ref in r]
+    lines += ["", "Steady state: after 2 s. Within target: error <= "
+              f"{TARGET_ERROR:g} % and steady TV <= {TARGET_TV:g} N m/s.", ""]
+    return "\n".join(lines)
