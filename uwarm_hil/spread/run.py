@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from controller.config import ControllerConfig
 from controller.trajectory import Trajectory
 from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.plant import PlantConfig
+from uwarm_common.arm_model import ArmParams
 from uwarm_hil.batch import jit
 from uwarm_hil.batch.arm import Coefficients
 from uwarm_hil.batch.law import BatchLaw
@@ -52,9 +54,18 @@ def shape_of(tr: Trajectory) -> tuple[int, tuple[float, ...]]:
 
 def observer_schedule(c: ControllerConfig) -> np.ndarray:
     """The model observer's gain table, (len, 3), as ``ModelAidedVelocity`` builds it."""
-    obs = ModelAidedVelocity(c.nominal, c.velocity_bandwidth_hz, c.period, [0.0, 0.0],
-                             c.velocity_start_bandwidth_hz, c.velocity_start_s)
-    return np.array(obs.schedule, dtype=float)
+    return _schedule(c.velocity_bandwidth_hz, c.period, c.velocity_start_bandwidth_hz,
+                     c.velocity_start_s)
+
+
+@lru_cache(maxsize=8)
+def _schedule(bandwidth_hz: float, period: float, start_hz: float, start_s: float
+              ) -> np.ndarray:
+    """Built once per setting: 1,000 pole placements take ~0.3 s of CPU."""
+    obs = ModelAidedVelocity(ArmParams(), bandwidth_hz, period, [0.0, 0.0], start_hz, start_s)
+    table = np.array(obs.schedule, dtype=float)
+    table.flags.writeable = False
+    return table
 
 
 def _group_key(s: Scenario) -> tuple[Any, ...]:
@@ -157,6 +168,11 @@ def _run_group(scenarios: Sequence[Scenario], duration: float) -> list[dict[str,
     return _metrics(scenarios, steps, period, loop, counts, torque_counts, codec, st)
 
 
+def _percent(sum_e2: float, steps: int, yardstick: float) -> float:
+    """100 RMS(e) / RMS(q_d - mean q_d); NaN for a reference that has not moved yet."""
+    return float(100.0 * math.sqrt(sum_e2 / steps) / yardstick) if yardstick > 0 else math.nan
+
+
 def _metrics(scenarios: Sequence[Scenario], steps: int, period: float, loop: np.ndarray,
              counts: np.ndarray, torque_counts: np.ndarray, codec: np.ndarray,
              st: np.ndarray) -> list[dict[str, Any]]:
@@ -172,7 +188,7 @@ def _metrics(scenarios: Sequence[Scenario], steps: int, period: float, loop: np.
         checked = int(counts[i, jit.LYAP_CHECKED])
         final = lp[K.X0:K.X3 + 1]
         out.append({
-            "percent_tracking_error": float(100.0 * math.sqrt(sum_e2 / steps) / motion_rms(ref)),
+            "percent_tracking_error": _percent(sum_e2, steps, motion_rms(ref)),
             "rms_error_rad": [math.sqrt(lp[K.SUM_E2_0] / steps),
                               math.sqrt(lp[K.SUM_E2_1] / steps)],
             "max_error_rad": [float(lp[K.MAX_E0]), float(lp[K.MAX_E1])],

@@ -1,0 +1,80 @@
+"""The spread kernel (``uwarm_hil.spread``) against the ordinary simulation, scenario by
+scenario: every law, every reference shape, the three estimator options, both plant
+structures, a drawn plant with a Gauss-Markov current.  The torque trace must be the same to
+the bit (the TV and the HF fraction are computed from it by the same function, so they are
+equal only if every torque is), and so must the max |e| and the Eq. 27 counts; the error %
+may differ in the last digits only (summation order).  Cost: ~2 s of scalar simulation, plus
+the kernel's compile on a cold numba cache (~15-40 s, once).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from uwarm_hil.batch import jit
+from uwarm_hil.evaluation import metrics_of
+from uwarm_hil.spread import draws as D
+from uwarm_hil.spread.campaign import scenario
+from uwarm_hil.spread.laws import ESTIMATORS, LAWS, law_params
+from uwarm_hil.spread.references import CHIRP, STEPS, ShapedTrajectory, reference
+from uwarm_hil.spread.run import simulate_spread
+
+pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+
+DURATION = 0.8
+KNOBS = {"gain": 2.0, "lam": 12.0, "n2_over_n1": 2.0, "s_scale": 0.5, "sdot_scale": 5.0,
+         "alpha": 0.05, "phi": 0.3}
+
+
+def _scenarios():
+    rows = D.draw(8, 3, DURATION)
+    out = []
+    for i, law in enumerate(LAWS):  # each law on a drawn plant, current and reference
+        knobs = {k: KNOBS[k] for k in ("gain", "lam", "n2_over_n1", "s_scale", "sdot_scale",
+                                         "alpha", "phi")}
+        out.append(scenario(rows[i], law_params(law, knobs)))
+    for i, est in enumerate(ESTIMATORS):  # the ablation's estimators
+        out.append(scenario(rows[5 + i], law_params("sm_pidfc_exp", KNOBS), est))
+    return rows, out
+
+
+def test_the_draws_cover_what_the_test_claims() -> None:
+    rows, scen = _scenarios()
+    assert {r["plant"] for r in rows} == {"cylinder", "paper"}
+    assert {r["reference"] for r in rows} >= {"paper", "chirp", "steps"}
+    assert any(r["gm_sigma"] > 0 for r in rows)
+    assert {s.ctrl.law.law for s in scen} == set(LAWS)
+
+
+def test_every_scenario_is_the_scalar_simulation() -> None:
+    _, scen = _scenarios()
+    fast = simulate_spread(scen, DURATION)
+    for s, f in zip(scen, fast, strict=True):
+        m = metrics_of(s.simulate(DURATION))
+        for key in ("chattering_tv_nm_per_s", "torque_hf_power_fraction", "torque_peak_nm",
+                    "max_error_rad", "lyapunov_checked", "lyapunov_violations"):
+            assert f[key] == m[key], (s.ctrl.law.law, key)
+        assert f["percent_tracking_error"] == pytest.approx(m["percent_tracking_error"],
+                                                            rel=1e-12)
+
+
+def test_shaped_references_are_continuous_and_their_derivatives_agree() -> None:
+    # q_d' and q_d'' are the derivatives of q_d (central differences), for chirp and steps
+    import numpy as np
+
+    for shape, p in ((CHIRP, (0.4, -0.3, 0.05, 0.3, 10.0)), (STEPS, (0.3, 0.2, 2.0, 0.9, 0.0))):
+        prm = np.array(p)
+        h = 1e-5
+        for t in np.linspace(0.01, 9.9, 137):
+            r0, rp, rm = (np.array(reference(shape, prm, x)) for x in (t, t + h, t - h))
+            assert np.allclose((rp[:2] - rm[:2]) / (2 * h), r0[2:4], atol=1e-5)
+            assert np.allclose((rp[2:4] - rm[2:4]) / (2 * h), r0[4:6], atol=1e-3)
+    traj = ShapedTrajectory(shape=STEPS, params=(0.3, 0.2, 2.0, 0.9, 0.0))
+    out = [9.0] * 6
+    traj.sample(0.0, out)
+    assert out == [0.0] * 6  # from rest at q = 0
+    with pytest.raises(ValueError, match="shape"):
+        ShapedTrajectory(shape=7)
+    assert replace(traj, shape=CHIRP).shape == CHIRP
