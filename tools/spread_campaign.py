@@ -1,7 +1,8 @@
 """The spread campaign of issue 25: every law with its tuned gains over drawn plants,
 currents and references (``uwarm_hil.spread.draws``), on the HIL sensing path.
 
-    nice -n 19 .venv/bin/python tools/spread_campaign.py --n 10000 --out docs/data/spread
+    nice -n 19 .venv/bin/python tools/spread_campaign.py --n 10000 --out docs/data/spread \
+        --figures docs
 
 One process (the compiled loop, ``uwarm_hil.spread.kernel``); a progress line per chunk.
 Writes rows.csv.gz (one row per draw and law), summary.json and spread.md (the tables).
@@ -32,8 +33,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tuned", type=Path, default=TUNED,
                     help="the laws' tuned knobs (tools/fair_compare.py writes it)")
     ap.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
+    ap.add_argument("--others", nargs="*", choices=LAWS, default=[],
+                    help="laws run on the first --others-n draws only (a paired subset)")
+    ap.add_argument("--others-n", type=int, default=1000)
     ap.add_argument("--chunk", type=int, default=250, help="runs per compiled call")
     ap.add_argument("--out", type=Path, default=Path("results/spread"))
+    ap.add_argument("--figures", type=Path, default=None,
+                    help="folder for the PNG figures (docs/ for RESULTS.md's)")
     args = ap.parse_args(argv)
     if args.n < 1 or not args.duration > 0 or args.chunk < 1:
         print("spread_campaign: --n and --chunk must be >= 1, --duration > 0", file=sys.stderr)
@@ -44,16 +50,29 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     tuned = C.load_tuned(args.tuned)
     laws = {law: tuned[law] for law in args.laws}
+    others = {law: tuned[law] for law in args.others if law not in laws}
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = D.draw(args.n, args.seed, args.duration)
     results = C.run_rows(rows, laws, args.duration, args.chunk)
+    if others:
+        results += C.run_rows(rows[:args.others_n], others, args.duration, args.chunk,
+                              label="spread, the other laws")
     wall = time.perf_counter() - t0
     summary = {"n": args.n, "seed": args.seed, "duration_s": args.duration,
-               "tuned": laws, "wall_s": wall, "laws": C.summarise(results)}
+               "tuned": {**laws, **others},
+               "runs": {**{law: args.n for law in laws},
+                        **{law: min(args.n, args.others_n) for law in others}},
+               "wall_s": wall, "laws": C.summarise(results)}
     C.write_rows(args.out / "rows.csv.gz", results)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     (args.out / "spread.md").write_text(render(summary))
+    if args.figures is not None:
+        from uwarm_hil.spread.plots import spread_figures
+
+        args.figures.mkdir(parents=True, exist_ok=True)
+        for p in spread_figures(results, args.figures):
+            print(f"wrote {p}", file=sys.stderr)
     print(render(summary))
     print(f"{len(results)} runs in {wall:.0f} s wall; wrote {args.out}", file=sys.stderr)
     return 0

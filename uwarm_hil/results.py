@@ -1,7 +1,9 @@
 """``uwarm-hil results``: recompute RESULTS.md's key numbers and rewrite them, or check them.
 
 Every number registered in ``uwarm_hil.key_numbers`` is recomputed by the simulation that
-produces it (in-process, deterministic, one process; about a minute in all).  Without
+produces it (in-process, deterministic, one process), and every table registered in
+``uwarm_hil.key_tables`` is rendered again from its runs (the compare tables, the fair
+comparison at its tuned knobs, the spread campaign from its rows after a spot check).  Without
 ``--check`` the file is rewritten in place with the new numbers; with it the file is left
 alone and the command exits 1 naming each stale number (old -> new).  ``--fast``: only the
 entries the test suite recomputes.
@@ -15,6 +17,7 @@ from pathlib import Path
 
 from uwarm_common.cli_base import add_version
 from uwarm_hil.key_numbers import KEY_NUMBERS, Runs, check, rewrite
+from uwarm_hil.key_tables import KEY_TABLES, check_tables, rewrite_tables
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -37,9 +40,10 @@ def main(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     entries = tuple(e for e in KEY_NUMBERS if e.fast or not args.fast)
+    tables = tuple(e for e in KEY_TABLES if e.fast or not args.fast)
     text = path.read_text()
     runs = Runs(path.resolve().parent)
-    findings = check(text, runs, entries)
+    findings = check(text, runs, entries) + check_tables(text, runs, tables)
     for f in findings:
         print(f"{'ok   ' if not f.problem else 'STALE'} {f.name}"
               + (f": {f.problem}" if f.problem else ""))
@@ -52,7 +56,11 @@ def main(args: argparse.Namespace) -> int:
     if unplaced:
         print("results: not written: an entry's text is not in the file once", file=sys.stderr)
         return 1
-    new = rewrite(text, runs, entries)
+    if any(f.problem.startswith("stale: ") and ": draw " in f.problem for f in bad):
+        print("results: not written: the spread campaign's stored rows are not what the code "
+              "gives now; run tools/spread_campaign.py again", file=sys.stderr)
+        return 1
+    new = rewrite_tables(rewrite(text, runs, entries), runs, tables)
     if new != text:
         path.write_text(new)
     print(f"rewrote {len(bad)} of {len(findings)} entries in {path}", file=sys.stderr)

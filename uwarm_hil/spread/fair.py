@@ -199,8 +199,8 @@ def render_starts(results: dict[str, Any]) -> str:
         feas = [s for s in ss if s["feasible"]]
         errors = ", ".join(f"{s['best']['mean_error']:.3f}" + ("" if s["feasible"] else "*")
                            for s in ss)
-        spread = (f"{max(s['best']['mean_error'] for s in feas) / min(s['best']['mean_error'] for s in feas):.2f}"
-                  if feas else "-")
+        best_errors = [s["best"]["mean_error"] for s in feas]
+        spread = f"{max(best_errors) / min(best_errors):.2f}" if feas else "-"
         gains = ", ".join(f"{s['best']['knobs']['gain']:.3g}" for s in ss)
         lines.append(f"| {law} | {len(feas)} of {len(ss)} | {errors} | {spread} | {gains} |")
     lines += ["", "* : that start found no point within the budget (its lowest-TV point)."]

@@ -23,13 +23,15 @@ LAWS = ("sm_pidfc_exp", "sm_pidfc_fixed", "smc_boundary", "sm_pidfc_sign", "smc"
 
 # name -> (low, high, default); all searched on a log scale
 KNOBS: dict[str, tuple[float, float, float]] = {
-    "gain": (0.1, 10.0, 1.0),  # x the procedure's switching gain (N1 = K), both joints
-    "lam": (3.0, 40.0, 10.0),
-    "n2_over_n1": (0.25, 8.0, 2.0),  # [s/rad]; the procedure's 1 / s_scale
-    "s_scale": (0.05, 2.0, 0.5),
-    "sdot_scale": (0.5, 50.0, 5.0),
+    # the bounds were widened where a first tuning ended within 2 % of one (exp: N2/N1 at
+    # 7.6 of 8; sign and SMC: gain at 0.1 and lambda at 40)
+    "gain": (0.01, 10.0, 1.0),  # x the procedure's switching gain (N1 = K), both joints
+    "lam": (3.0, 80.0, 10.0),
+    "n2_over_n1": (0.25, 32.0, 2.0),  # [s/rad]; the procedure's 1 / s_scale
+    "s_scale": (0.01, 2.0, 0.5),
+    "sdot_scale": (0.5, 200.0, 5.0),
     "alpha": (0.002, 0.5, 0.02),
-    "phi": (0.005, 1.0, 0.05),
+    "phi": (0.005, 2.0, 0.05),
 }
 LAW_KNOBS = {
     "smc": ("gain", "lam"),

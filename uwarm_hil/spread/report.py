@@ -27,8 +27,9 @@ RULE = "|---|---|---|---|---|---|---|---|"
 
 def render(summary: dict[str, Any]) -> str:
     laws = summary["laws"]
-    lines = [f"### All draws ({summary['n']:,} draws x {len(laws)} laws, "
-             f"{summary['duration_s']:g} s, seed {summary['seed']})", "", HEADER, RULE]
+    lines = [f"### All draws ({summary['n']:,} drawn, {summary['duration_s']:g} s runs, seed "
+             f"{summary['seed']}; a law run on fewer draws ran on the first ones)", "", HEADER,
+             RULE]
     lines += [law_row(law, r["all"]) for law, r in laws.items()]
     for ref in D.REFERENCES:
         lines += ["", f"### Reference: {ref}", "", HEADER, RULE]
