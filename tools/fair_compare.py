@@ -33,7 +33,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from uwarm_hil.spread.fair import DURATION_S, evaluate_tuned, render, tune
+from uwarm_hil.spread.fair import (
+    DURATION_S,
+    evaluate_tuned,
+    render,
+    tune,
+    with_operating_point,
+)
 from uwarm_hil.spread.laws import LAWS, law_params
 
 
@@ -72,7 +78,10 @@ def main(argv: list[str] | None = None) -> int:
         (out / "fair.md").write_text(render(results, args.starts, args.budget, args.duration))
         print(f"{law}: {tuned['evaluations']} evaluations, {results[law]['wall_s']:.0f} s",
               file=sys.stderr, flush=True)
-    print(render(results, args.starts, args.budget, args.duration))
+    table = render(with_operating_point(results, args.duration), args.starts, args.budget,
+                   args.duration)
+    (out / "fair.md").write_text(table)
+    print(table)
     return 0
 
 

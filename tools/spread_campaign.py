@@ -21,7 +21,8 @@ from uwarm_hil.spread import draws as D
 from uwarm_hil.spread.laws import LAWS
 from uwarm_hil.spread.report import render
 
-TUNED = Path("docs/data/tuned.json")
+LABELS = (*LAWS, C.OPERATING_POINT_LABEL)
+TUNED = Path("docs/data/fair/tuned.json")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,10 +33,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="seconds per run")
     ap.add_argument("--tuned", type=Path, default=TUNED,
                     help="the laws' tuned knobs (tools/fair_compare.py writes it)")
-    ap.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
-    ap.add_argument("--others", nargs="*", choices=LAWS, default=[],
+    ap.add_argument("--laws", nargs="+", choices=LABELS, default=list(LAWS))
+    ap.add_argument("--others", nargs="*", choices=LABELS, default=[],
                     help="laws run on the first --others-n draws only (a paired subset)")
     ap.add_argument("--others-n", type=int, default=1000)
+    ap.add_argument("--cycle", action="store_true",
+                    help="draw k runs with law k mod the number of --laws only (each law on "
+                         "1 / len(--laws) of the draws, all drawn alike)")
     ap.add_argument("--chunk", type=int, default=250, help="runs per compiled call")
     ap.add_argument("--out", type=Path, default=Path("results/spread"))
     ap.add_argument("--figures", type=Path, default=None,
@@ -54,15 +58,16 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = D.draw(args.n, args.seed, args.duration)
-    results = C.run_rows(rows, laws, args.duration, args.chunk)
+    results = C.run_rows(rows, laws, args.duration, args.chunk, cycle=args.cycle)
     if others:
         results += C.run_rows(rows[:args.others_n], others, args.duration, args.chunk,
                               label="spread, the other laws")
     wall = time.perf_counter() - t0
     summary = {"n": args.n, "seed": args.seed, "duration_s": args.duration,
                "tuned": {**laws, **others},
-               "runs": {**{law: args.n for law in laws},
-                        **{law: min(args.n, args.others_n) for law in others}},
+               "cycle": args.cycle,
+               "runs": {label: sum(r["law"] == label for r in results)
+                        for label in {**laws, **others}},
                "wall_s": wall, "laws": C.summarise(results)}
     C.write_rows(args.out / "rows.csv.gz", results)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1))

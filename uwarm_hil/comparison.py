@@ -96,14 +96,14 @@ def run_jobs(jobs: list[tuple[LawParams, Case, Measurement, float]], workers: in
     if not jit.AVAILABLE:
         with interruptible_pool(workers) as pool:
             return map_with_progress(pool, _run, jobs, what)
-    groups: dict[tuple[str, str, float], list[int]] = {}
-    for i, (_, case, measurement, duration) in enumerate(jobs):
-        groups.setdefault((case.plant, measurement, duration), []).append(i)
+    groups: dict[tuple[str, Measurement, float], list[int]] = {}
+    for i, (_, case, sensing, length) in enumerate(jobs):
+        groups.setdefault((case.plant, sensing, length), []).append(i)
     out: list[dict[str, Any]] = [{} for _ in jobs]
     for (_, measurement, duration), rows in groups.items():
         cases = []
         for i in rows:
-            law, case, _, _ = jobs[i]
+            law, case = jobs[i][0], jobs[i][1]
             ctrl = replace(ControllerConfig(), law=law, nominal=case.nominal(),
                            trajectory=case.trajectory)
             plant = PlantConfig(model=case.plant, current=CurrentConfig(speed=case.current))

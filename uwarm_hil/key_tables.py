@@ -57,7 +57,7 @@ def _compare(runs: Runs, measurement: str) -> str:
 
 
 def _fair(runs: Runs) -> str:
-    from uwarm_hil.spread.fair import evaluate_tuned, render
+    from uwarm_hil.spread.fair import evaluate_tuned, render, with_operating_point
 
     def make() -> str:
         record = json.loads((runs.root / FAIR / "fair.json").read_text())
@@ -69,7 +69,8 @@ def _fair(runs: Runs) -> str:
                                     "fair.json")
             results[law] = {**r, "evaluated": evaluate_tuned(law, r["knobs"],
                                                              record["duration_s"])}
-        return render(results, record["starts"], record["budget"], record["duration_s"])
+        return render(with_operating_point(results, record["duration_s"]), record["starts"],
+                      record["budget"], record["duration_s"])
 
     return _cached(runs, ("fair",), make)
 

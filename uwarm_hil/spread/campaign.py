@@ -32,9 +32,23 @@ TARGET_TV = 10.0  # [N m/s], steady state
 METRICS = ("error", "tv_steady", "tv", "max_error_mrad", "max_error_steady_mrad")
 
 
+# the hand-tuned operating point (configs/operating-point.toml) in knobs: x 3, lambda 15,
+# alpha 0.08, N2 = 2 N1, the default fuzzy scalings
+OPERATING_POINT = {"gain": 3.0, "lam": 15.0, "n2_over_n1": 2.0, "s_scale": 0.5,
+                   "sdot_scale": 5.0, "alpha": 0.08}
+OPERATING_POINT_LABEL = "sm_pidfc_exp@operating-point"
+
+
+def law_of(label: str) -> str:
+    """A run's label is its law, or law@variant (the same law with other knobs)."""
+    return label.split("@")[0]
+
+
 def load_tuned(path: Path) -> dict[str, dict[str, float]]:
-    """law -> its tuned knobs, from tools/fair_compare.py's tuned.json."""
-    return {law: r["knobs"] for law, r in json.loads(path.read_text()).items()}
+    """label -> its knobs: each law's from tools/fair_compare.py's tuned.json, and the
+    hand-tuned operating point."""
+    tuned = {law: r["knobs"] for law, r in json.loads(path.read_text()).items()}
+    return {**tuned, OPERATING_POINT_LABEL: OPERATING_POINT}
 
 
 def scenario(row: dict[str, Any], law: LawParams, estimator: str = TUNED_WITH) -> Scenario:
@@ -54,10 +68,14 @@ def _result(row: dict[str, Any], law: str, m: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_rows(rows: Sequence[dict[str, Any]], laws: dict[str, dict[str, float]],
-             duration: float, chunk: int = 250, label: str = "spread") -> list[dict[str, Any]]:
-    """Every law on every row; results in (row, law) order."""
-    jobs = [(row, law) for row in rows for law in laws]
-    params = {law: law_params(law, knobs) for law, knobs in laws.items()}
+             duration: float, chunk: int = 250, label: str = "spread",
+             cycle: bool = False) -> list[dict[str, Any]]:
+    """Every law on every row (``cycle``: row k with law k mod the number of laws only);
+    results in (row, law) order."""
+    names = list(laws)
+    jobs = ([(row, names[row["draw"] % len(names)]) for row in rows] if cycle
+            else [(row, law) for row in rows for law in laws])
+    params = {label: law_params(law_of(label), knobs) for label, knobs in laws.items()}
     out: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     c0 = time.process_time()

@@ -151,6 +151,18 @@ def evaluate_tuned(law: str, knobs: dict[str, float], duration: float
                           strict=True)) for est in ESTIMATORS}
 
 
+def with_operating_point(results: dict[str, Any], duration: float) -> dict[str, Any]:
+    """``results`` and the hand-tuned operating point (configs/operating-point.toml), run
+    through the same cases: not tuned here, shown for comparison."""
+    from uwarm_hil.spread.campaign import OPERATING_POINT, OPERATING_POINT_LABEL
+
+    evaluated = evaluate_tuned("sm_pidfc_exp", OPERATING_POINT, duration)
+    design = [evaluated[TUNED_WITH][c.name] for c in DESIGN]
+    return {**results, OPERATING_POINT_LABEL: {
+        "knobs": OPERATING_POINT, "at_bound": [], "evaluated": evaluated,
+        "within_budget": max(m["tv"] for m in design) <= TV_BUDGET}}
+
+
 def cell(m: dict[str, Any]) -> str:
     steady = "-" if m["tv_steady"] is None else f"{m['tv_steady']:.1f}"
     return f"{m['error']:.3f} % / {m['max_error_mrad']:.2f} / {m['tv']:.1f} ({steady})"
@@ -167,7 +179,8 @@ def render(results: dict[str, Any], n_starts: int, budget: int, duration: float)
     for law, r in results.items():
         knobs = ", ".join(f"{k} {v:.3g}" for k, v in r["knobs"].items())
         if not r["within_budget"]:
-            knobs += " (none within the budget)"
+            knobs += (" (none within the budget)" if "starts" in r
+                      else " (hand-tuned; over the budget)")
         cells = [cell(r["evaluated"][TUNED_WITH][c]) for c in cases]
         lines.append(f"| {law} | {knobs} | {', '.join(r['at_bound']) or 'none'} | "
                      + " | ".join(cells) + " |")
@@ -195,6 +208,8 @@ def render_starts(results: dict[str, Any]) -> str:
              "(the tuned one first) | spread (max / min) | gain of each start's best |",
              "|---|---|---|---|---|"]
     for law, r in results.items():
+        if "starts" not in r:
+            continue
         ss = sorted(r["starts"], key=lambda s: (not s["feasible"], s["best"]["objective"]))
         feas = [s for s in ss if s["feasible"]]
         errors = ", ".join(f"{s['best']['mean_error']:.3f}" + ("" if s["feasible"] else "*")

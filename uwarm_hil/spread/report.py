@@ -27,9 +27,10 @@ RULE = "|---|---|---|---|---|---|---|---|"
 
 def render(summary: dict[str, Any]) -> str:
     laws = summary["laws"]
+    how = (f"draw k ran with law k mod {len(laws)}" if summary.get("cycle")
+           else "a law run on fewer draws ran on the first ones")
     lines = [f"### All draws ({summary['n']:,} drawn, {summary['duration_s']:g} s runs, seed "
-             f"{summary['seed']}; a law run on fewer draws ran on the first ones)", "", HEADER,
-             RULE]
+             f"{summary['seed']}; {how})", "", HEADER, RULE]
     lines += [law_row(law, r["all"]) for law, r in laws.items()]
     for ref in D.REFERENCES:
         lines += ["", f"### Reference: {ref}", "", HEADER, RULE]
