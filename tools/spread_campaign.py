@@ -40,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cycle", action="store_true",
                     help="draw k runs with law k mod the number of --laws only (each law on "
                          "1 / len(--laws) of the draws, all drawn alike)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="processes (at most one per core on a shared machine)")
     ap.add_argument("--chunk", type=int, default=250, help="runs per compiled call")
     ap.add_argument("--out", type=Path, default=Path("results/spread"))
     ap.add_argument("--figures", type=Path, default=None,
@@ -58,10 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows = D.draw(args.n, args.seed, args.duration)
-    results = C.run_rows(rows, laws, args.duration, args.chunk, cycle=args.cycle)
+    results = C.run_rows(rows, laws, args.duration, args.chunk, cycle=args.cycle,
+                         workers=args.workers)
     if others:
         results += C.run_rows(rows[:args.others_n], others, args.duration, args.chunk,
-                              label="spread, the other laws")
+                              label="spread, the other laws", workers=args.workers)
     wall = time.perf_counter() - t0
     summary = {"n": args.n, "seed": args.seed, "duration_s": args.duration,
                "tuned": {**laws, **others},

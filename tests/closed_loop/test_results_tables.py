@@ -57,3 +57,16 @@ def test_the_spread_rows_are_spot_checked_against_the_code(tmp_path) -> None:
     C.write_rows(folder / "rows.csv.gz", rows)
     (f,) = check_tables(text, Runs(tmp_path), (spread,))
     assert f.problem.startswith("stale: spread: draw 0, smc_boundary: tv")
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+def test_compare_through_the_batch_simulator_is_the_scalar_simulation() -> None:
+    from uwarm_hil.comparison import EVALUATION, _run, candidates, run_jobs
+
+    law = candidates("smc_boundary")[5][1]
+    jobs = [(law, case, m, 0.5) for case in EVALUATION[1:3] for m in ("ideal", "encoder")]
+    fast = run_jobs(jobs, 1, "test")
+    for job, f in zip(jobs, fast, strict=True):
+        slow = _run(job)
+        assert f["tv"] == slow["tv"] and f["max_error_mrad"] == slow["max_error_mrad"]
+        assert f["error"] == pytest.approx(slow["error"], rel=1e-12)

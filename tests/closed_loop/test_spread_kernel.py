@@ -78,3 +78,26 @@ def test_shaped_references_are_continuous_and_their_derivatives_agree() -> None:
     with pytest.raises(ValueError, match="shape"):
         ShapedTrajectory(shape=7)
     assert replace(traj, shape=CHIRP).shape == CHIRP
+
+
+def test_the_spread_draws_every_parameter_on_both_sides_of_the_nominal() -> None:
+    rows = D.draw(400, 2025, 10.0)
+    assert D.draw(3, 2025, 10.0) == rows[:3]  # row k depends on (seed, k) only
+    for name in D.DYNAMIC:  # buoyancy included
+        values = [r[name] for r in rows]
+        assert min(values) >= 0.7 and max(values) <= 1.3
+        assert sum(v < 1.0 for v in values) > 150 and sum(v > 1.0 for v in values) > 150
+    plant = D.plant_of(rows[0])
+    assert plant.arm.buoyancy_scale == rows[0]["buoyancy_scale"]
+    assert D.nominal().buoyancy_scale == 1.0 and D.nominal().m1 == 5.0  # Table 1
+    assert {r["reference"] for r in rows} == set(D.REFERENCES)
+
+
+def test_buoyancy_scale_moves_only_the_weight_terms() -> None:
+    from uwarm_common.arm_model import ArmParams
+
+    a, b = ArmParams().coefficients, ArmParams(buoyancy_scale=1.3).coefficients
+    moved = {f for f in a.__dataclass_fields__ if getattr(a, f) != getattr(b, f)}
+    assert moved == {"p_g1", "p_g2", "c_g1a", "c_g2"}
+    w2 = ArmParams().m2 - 1.3 * ArmParams().displaced2  # link 2 is buoyant: w2 < 0
+    assert b.p_g2 == pytest.approx(w2 * 0.4 * 9.81)

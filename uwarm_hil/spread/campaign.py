@@ -29,7 +29,8 @@ from uwarm_hil.spread.run import Scenario, simulate_spread
 
 TARGET_ERROR = 0.1  # [%]
 TARGET_TV = 10.0  # [N m/s], steady state
-METRICS = ("error", "tv_steady", "tv", "max_error_mrad", "max_error_steady_mrad")
+METRICS = ("error", "tv_steady", "tv", "max_error_mrad", "max_error_steady_mrad", "eq27_rate",
+           "hf")
 
 
 # the hand-tuned operating point (configs/operating-point.toml) in knobs: x 3, lambda 15,
@@ -69,26 +70,45 @@ def _result(row: dict[str, Any], law: str, m: dict[str, Any]) -> dict[str, Any]:
 
 def run_rows(rows: Sequence[dict[str, Any]], laws: dict[str, dict[str, float]],
              duration: float, chunk: int = 250, label: str = "spread",
-             cycle: bool = False) -> list[dict[str, Any]]:
+             cycle: bool = False, workers: int = 1) -> list[dict[str, Any]]:
     """Every law on every row (``cycle``: row k with law k mod the number of laws only);
-    results in (row, law) order."""
+    results in (row, law) order.  ``workers`` > 1: chunks in that many processes."""
     names = list(laws)
     jobs = ([(row, names[row["draw"] % len(names)]) for row in rows] if cycle
             else [(row, law) for row in rows for law in laws])
     params = {label: law_params(law_of(label), knobs) for label, knobs in laws.items()}
+    parts = [[(r, law, params[law]) for r, law in jobs[i:i + chunk]]
+             for i in range(0, len(jobs), chunk)]
     out: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     c0 = time.process_time()
-    for start in range(0, len(jobs), chunk):
-        part = jobs[start:start + chunk]
-        metrics = simulate_spread([scenario(r, params[law]) for r, law in part], duration)
-        out += [_result(r, law, m) for (r, law), m in zip(part, metrics, strict=True)]
+
+    def progress() -> None:
         wall = time.perf_counter() - t0
         left = wall / len(out) * (len(jobs) - len(out))
         print(f"{label}: {len(out)} / {len(jobs)} runs, {wall:.0f} s wall, "
-              f"{time.process_time() - c0:.0f} s CPU, {len(out) / wall:.1f} runs/s, "
+              f"{time.process_time() - c0:.0f} s CPU here, {len(out) / wall:.1f} runs/s, "
               f"~{left / 60:.1f} min left", file=sys.stderr, flush=True)
+
+    if workers <= 1:
+        for part in parts:
+            out += _run_part((part, duration))
+            progress()
+        return out
+    from uwarm_hil.pool import interruptible_pool
+
+    with interruptible_pool(workers) as pool:
+        for done in pool.map(_run_part, [(part, duration) for part in parts]):
+            out += done
+            progress()
     return out
+
+
+def _run_part(job: tuple[list[tuple[dict[str, Any], str, LawParams]], float]
+              ) -> list[dict[str, Any]]:
+    part, duration = job
+    metrics = simulate_spread([scenario(r, p) for r, _, p in part], duration)
+    return [_result(r, law, m) for (r, law, _), m in zip(part, metrics, strict=True)]
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:

@@ -36,5 +36,14 @@ def render(summary: dict[str, Any]) -> str:
         lines += ["", f"### Reference: {ref}", "", HEADER, RULE]
         lines += [law_row(law, r[ref]) for law, r in laws.items() if ref in r]
     lines += ["", "Steady state: after 2 s. Within target: error <= "
-              f"{TARGET_ERROR:g} % and steady TV <= {TARGET_TV:g} N m/s.", ""]
+              f"{TARGET_ERROR:g} % and steady TV <= {TARGET_TV:g} N m/s.", "",
+              "### The same runs: Eq. 27, torque spectrum, saturation, the worst draw", "",
+              "| law | Eq. 27 violation rate p50 / p95 | torque power above 50 Hz p50 / p95 | "
+              "draws that saturated | worst draw (error) |", "|---|---|---|---|---|"]
+    for law, r in laws.items():
+        g = r["all"]
+        lines.append(f"| {law} | {100 * g['eq27_rate']['p50']:.0f} / "
+                     f"{100 * g['eq27_rate']['p95']:.0f} % | {100 * g['hf']['p50']:.2f} / "
+                     f"{100 * g['hf']['p95']:.2f} % | {g['saturated']} | #{g['worst_draw']} |")
+    lines.append("")
     return "\n".join(lines)
