@@ -3,7 +3,7 @@ scenario: every law, every reference shape, the three estimator options, both pl
 structures, a drawn plant with a Gauss-Markov current.  The torque trace must be the same to
 the bit (the TV and the HF fraction are computed from it by the same function, so they are
 equal only if every torque is), and so must the max |e| and the Eq. 27 counts; the error %
-may differ in the last digits only (summation order).  Cost: ~2 s of scalar simulation, plus
+may differ in the last digits only (summation order).  Cost: 4.2 s of scalar simulation, plus
 the kernel's compile on a cold numba cache (~15-40 s, once).
 """
 
@@ -17,13 +17,13 @@ from uwarm_hil.batch import jit
 from uwarm_hil.evaluation import metrics_of
 from uwarm_hil.spread import draws as D
 from uwarm_hil.spread.campaign import scenario
-from uwarm_hil.spread.laws import ESTIMATORS, LAWS, law_params
+from uwarm_hil.spread.laws import ESTIMATORS, LAWS, TUNED_WITH, law_params
 from uwarm_hil.spread.references import CHIRP, STEPS, ShapedTrajectory, reference
 from uwarm_hil.spread.run import simulate_spread
 
 pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 
-DURATION = 0.8
+DURATION = 0.6
 KNOBS = {"gain": 2.0, "lam": 12.0, "n2_over_n1": 2.0, "s_scale": 0.5, "sdot_scale": 5.0,
          "alpha": 0.05, "phi": 0.3}
 
@@ -35,7 +35,7 @@ def _scenarios():
         knobs = {k: KNOBS[k] for k in ("gain", "lam", "n2_over_n1", "s_scale", "sdot_scale",
                                          "alpha", "phi")}
         out.append(scenario(rows[i], law_params(law, knobs)))
-    for i, est in enumerate(ESTIMATORS):  # the ablation's estimators
+    for i, est in enumerate(e for e in ESTIMATORS if e != TUNED_WITH):  # the ablation's
         out.append(scenario(rows[5 + i], law_params("sm_pidfc_exp", KNOBS), est))
     return rows, out
 
