@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                "cycle": args.cycle,
                "runs": {label: sum(r["law"] == label for r in results)
                         for label in {**laws, **others}},
-               "wall_s": wall, "laws": C.summarise(results)}
+               "wall_s": wall, "laws": C.summarise(results), "paired": C.paired(results)}
     C.write_rows(args.out / "rows.csv.gz", results)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     (args.out / "spread.md").write_text(render(summary))

@@ -17,8 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
-from dataclasses import fields
 import sys
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -39,10 +39,10 @@ def _toml(sections: dict[str, dict[str, Any]]) -> str:
         return repr(float(v)) if isinstance(v, float) else str(v)
 
     out = []
-    for name, fields in sections.items():
+    for name, entries in sections.items():
         if name:
             out.append(f"[{name}]")
-        out += [f"{k} = {value(v)}" for k, v in fields.items()]
+        out += [f"{k} = {value(v)}" for k, v in entries.items()]
         out.append("")
     return "\n".join(out)
 
@@ -82,7 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     cmd = [str(Path(sys.executable).parent / "uwarm-hil"), "run", "--lockstep", "--duration",
            f"{summary['duration_s']:g}", "--plant-config", str(args.out / "plant.toml"),
            "--controller-config", str(args.out / "controller.toml"), "--out",
-           str(args.out / "run")]
+           str(args.out / "run"),
+           # `uwarm-hil run` passes its own --law / --model (defaults: sm_pidfc_exp, cylinder)
+           # to the nodes, over the config files' values: name them
+           "--law", law.law, "--model", plant.model]
     print(" ".join(cmd), file=sys.stderr)
     rc = subprocess.run(cmd, check=False).returncode
     stored = [r for r in C.read_rows(args.campaign / "rows.csv.gz")

@@ -10,9 +10,10 @@ line by line (a stale table is reported with its first differing line, old -> ne
   design and held-out cases with the three estimators (the compiled loop, seconds); the
   starts' table from the tuning's record (docs/data/fair/fair.json).  Re-tuning is not
   repeated: it is the tool's job, and its record is what the knobs come from.
-- ``spread``: the campaign's percentiles recomputed from its rows
-  (docs/data/spread/rows.csv.gz), after a spot check: every 500th draw is simulated again
-  with every law and must give the stored row's numbers exactly.
+- ``spread`` (and its paired run, every law on the same 1,000 draws): the campaign's
+  percentiles recomputed from its rows (docs/data/spread*/rows.csv.gz), after a spot check:
+  every 500th draw is simulated again with its laws and must give the stored rows' numbers
+  exactly.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from uwarm_hil.key_numbers import Finding, Runs
 
 FAIR = Path("docs/data/fair")
 SPREAD = Path("docs/data/spread")
+SPREAD_PAIRED = Path("docs/data/spread_paired")
 SPOT_EVERY = 500
 
 
@@ -75,12 +77,12 @@ def _fair(runs: Runs) -> str:
     return _cached(runs, ("fair",), make)
 
 
-def _spread(runs: Runs) -> str:
+def _spread(runs: Runs, where: Path = SPREAD, by_reference: bool = True) -> str:
     from uwarm_hil.spread import campaign as C
     from uwarm_hil.spread.report import render
 
     def make() -> str:
-        folder = runs.root / SPREAD
+        folder = runs.root / where
         summary = json.loads((folder / "summary.json").read_text())
         rows = C.read_rows(folder / "rows.csv.gz")
         laws = summary["tuned"]
@@ -94,9 +96,10 @@ def _spread(runs: Runs) -> str:
                     if old[k] != r[k]:
                         raise StaleArtefact(f"spread: draw {r['draw']}, {law}: {k} "
                                             f"{old[k]!r} stored, {r[k]!r} now")
-        return render({**summary, "laws": C.summarise(rows)})
+        return render({**summary, "laws": C.summarise(rows), "paired": C.paired(rows)},
+                      by_reference)
 
-    return _cached(runs, ("spread",), make)
+    return _cached(runs, ("spread", str(where)), make)
 
 
 _DRAW_COLUMNS = ("draw", "plant", "m1", "m2", "added_mass_scale", "buoyancy_scale", "cd1",
@@ -109,6 +112,7 @@ KEY_TABLES: tuple[TableEntry, ...] = (
     TableEntry("compare, encoder sensing", lambda r: _compare(r, "encoder")),
     TableEntry("fair comparison", _fair),
     TableEntry("spread campaign", _spread),
+    TableEntry("spread campaign, paired", lambda r: _spread(r, SPREAD_PAIRED, False)),
 )
 
 

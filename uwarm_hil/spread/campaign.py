@@ -139,6 +139,24 @@ def summarise(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def paired(results: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """Each law against the first, draw by draw, when every law ran on the same draws: the
+    share of draws on which it tracks better, and the error ratio's p5 / p50 / p95."""
+    by: dict[str, dict[int, float]] = {}
+    for r in results:
+        by.setdefault(r["law"], {})[r["draw"]] = r["error"]
+    laws = list(by)
+    if len(laws) < 2 or any(by[law].keys() != by[laws[0]].keys() for law in laws):
+        return None
+    base = by[laws[0]]
+    out = {}
+    for law in laws[1:]:
+        ratio = np.array([by[law][k] / base[k] for k in base])
+        out[law] = {"better": float(np.mean(ratio < 1.0)),
+                    "ratio": [float(v) for v in np.percentile(ratio, [5, 50, 95])]}
+    return {"against": laws[0], "laws": out}
+
+
 def write_rows(path: Path, results: Sequence[dict[str, Any]]) -> None:
     with gzip.open(path, "wt", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(results[0]))

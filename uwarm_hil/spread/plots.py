@@ -12,7 +12,8 @@ from uwarm_hil.spread.campaign import TARGET_ERROR, TARGET_TV
 from uwarm_hil.spread.draws import REFERENCES
 
 COLOURS = {"sm_pidfc_exp": "tab:blue", "sm_pidfc_fixed": "tab:orange",
-           "smc_boundary": "tab:green", "sm_pidfc_sign": "tab:red", "smc": "tab:purple"}
+           "smc_boundary": "tab:green", "sm_pidfc_sign": "tab:red", "smc": "tab:purple",
+           "sm_pidfc_exp@operating-point": "black"}
 
 
 def _plt() -> Any:

@@ -25,16 +25,25 @@ HEADER = ("| law | runs | error p50 / p95 / max [%] | steady TV p50 / p95 / max 
 RULE = "|---|---|---|---|---|---|---|---|"
 
 
-def render(summary: dict[str, Any]) -> str:
+def render(summary: dict[str, Any], by_reference: bool = True) -> str:
     laws = summary["laws"]
     how = (f"draw k ran with law k mod {len(laws)}" if summary.get("cycle")
            else "a law run on fewer draws ran on the first ones")
     lines = [f"### All draws ({summary['n']:,} drawn, {summary['duration_s']:g} s runs, seed "
              f"{summary['seed']}; {how})", "", HEADER, RULE]
     lines += [law_row(law, r["all"]) for law, r in laws.items()]
-    for ref in D.REFERENCES:
+    for ref in D.REFERENCES if by_reference else ():
         lines += ["", f"### Reference: {ref}", "", HEADER, RULE]
         lines += [law_row(law, r[ref]) for law, r in laws.items() if ref in r]
+    pair = summary.get("paired")
+    if pair:
+        base = pair["against"]
+        lines += ["", f"Draw by draw against {base} (the same draws):", "",
+                  f"| law | draws on which it tracks better than {base} | error ratio to "
+                  f"{base}, p5 / p50 / p95 |", "|---|---|---|"]
+        lines += [f"| {law} | {100 * q['better']:.0f} % | "
+                  + " / ".join(f"{v:.3f}" for v in q["ratio"]) + " |"
+                  for law, q in pair["laws"].items()]
     lines += ["", "Steady state: after 2 s. Within target: error <= "
               f"{TARGET_ERROR:g} % and steady TV <= {TARGET_TV:g} N m/s.", "",
               "### The same runs: Eq. 27, torque spectrum, saturation, the worst draw", "",
