@@ -43,13 +43,13 @@ class PlantCase:
 
     name: str
     plant: str
-    model_error: float | None
+    nominal_error: float | None  # the controller's, not the plant's
     current: float = 0.0
     direction_deg: float = 0.0
     trajectory: Trajectory = Trajectory()
 
     def scenario(self, law: LawParams, estimator: str) -> Scenario:
-        nominal = Case("x", self.plant, self.model_error).nominal()  # type: ignore[arg-type]
+        nominal = Case("x", self.plant, self.nominal_error).nominal()  # type: ignore[arg-type]
         plant = PlantConfig(model=self.plant,  # type: ignore[arg-type]
                             current=CurrentConfig(speed=self.current,
                                                   direction_deg=self.direction_deg))

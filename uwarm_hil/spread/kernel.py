@@ -34,9 +34,9 @@ from uwarm_hil.batch.jit import (
     INV_PHI,
     INV_S,
     INV_SD,
+    KCONST,
     KF0,
     KFIXED,
-    KIND,
     LAM0,
     LAM1,
     LAM2_0,
@@ -47,13 +47,12 @@ from uwarm_hil.batch.jit import (
     N2_0,
     NON_FINITE,
     PID,
-    PID_FIXED,
-    PID_SIGN,
     S0,
     SAT,
     SDOT0,
-    SMC,
+    SIGN,
     STARTED,
+    SWITCH,
     TMAX0,
     TMAX1,
     _accel,
@@ -83,7 +82,7 @@ def _joint(p: Any, st: Any, cnt: Any, i: int, e: float, ed: float, teq: float, b
            dt: float) -> float:
     """``jit._joint`` with ``controller.laws``' bias cancellation (``- ws.bias_torque[i]``
     before the clamp, so the conditional integration sees it)."""
-    kind = int(p[KIND])
+    switch = int(p[SWITCH])
     lam = p[LAM0 + i]
     s_col, sdot_col, int_col, kf_col = S0 + i, SDOT0 + i, INT0 + i, KF0 + i
     pid = p[PID] != 0.0
@@ -100,19 +99,19 @@ def _joint(p: Any, st: Any, cnt: Any, i: int, e: float, ed: float, teq: float, b
     st[s_col] = s
     st[sdot_col] = sdot
     if pid:
-        if kind == PID_FIXED:
+        if p[KCONST] != 0.0:
             kf = p[KFIXED]
         elif math.isfinite(s) and math.isfinite(sdot):
             kf = _kfuzz(s * p[INV_S], sdot * p[INV_SD])
         else:
             kf = 1.0
         st[kf_col] = kf
-        if kind == PID_SIGN:
+        if switch == SIGN:
             sw = _sign(s)
         else:
             sw = math.exp(-p[ALPHA] / abs(s)) * _sign(s) if s != 0.0 else 0.0
         tau = teq + p[N1_0 + i] * kf * sw + p[N2_0 + i] * kf * s - bias
-    elif kind == SMC:
+    elif switch == SIGN:
         tau = teq + p[GAIN0 + i] * _sign(s) - bias
     else:
         x = s * p[INV_PHI]

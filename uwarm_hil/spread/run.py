@@ -89,7 +89,8 @@ def simulate_spread(scenarios: Sequence[Scenario], duration: float) -> list[dict
 
 
 def _law_params(law: BatchLaw) -> np.ndarray:
-    cols = {"kind": law.kind, "pid": law.pid.astype(float), "lam0": law.lam[0],
+    cols = {"switch": law.switch, "pid": law.pid.astype(float),
+            "kconst": law.fixed.astype(float), "lam0": law.lam[0],
             "lam1": law.lam[1], "lam2_0": law.lam2[0], "lam2_1": law.lam2[1],
             "gain0": law.smc_gain[0], "gain1": law.smc_gain[1], "n1_0": law.n1[0],
             "n1_1": law.n1[1], "n2_0": law.n2[0], "n2_1": law.n2[1],
