@@ -10,7 +10,7 @@ and documented: normalised universes, evenly spaced triangles with shoulders at 
 
 Inference is what the text says: Mamdani, AND = min, implication = min, aggregation = max,
 centroid defuzzification.  (Eq. 31 prints a centre-average formula that contradicts the text;
-it is not used: docs/errata.md E12-E13.)  Three evaluators of the same system:
+it is not used: docs/paper-errata.md E12-E13.)  Three evaluators of the same system:
 
 * ``build_skfuzzy_system``: scikit-fuzzy, the independent reference (20-60 ms a call);
 * ``mamdani_centroid``: exact, vectorised numpy (the aggregate is piecewise linear, so the

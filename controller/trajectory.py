@@ -1,7 +1,7 @@
 """The paper's reference: q1 cosine-type, q2 sine-type, from rest at q = 0.
 
 q1d = A1 (1 - cos wt), q2d = A2 sin wt.  This is the only reading of "cosine and sine
-trajectories with zero initial conditions" that starts at q = 0 (docs/errata.md E15).  With
+trajectories with zero initial conditions" that starts at q = 0 (docs/paper-errata.md E15).  With
 A1 = A2 the reference is a circle in the joint plane, centred at (A1, 0); the tip path in
 x-y is the image of that circle, a closed curve that is not exactly a circle.
 q2d starts with speed A2 w, so the arm must accelerate at once: the initial transient is

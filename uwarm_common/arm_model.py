@@ -21,7 +21,7 @@ along the link normal, projected on the joints by virtual power, integrated exac
 where v_n(x) changes sign.  So link 2's drag loads joint 1 too.
 
 Where the paper is wrong or silent (Eq. 1, 3, 5, 8, 10, 12) and what this module does instead:
-docs/errata.md E1-E8.
+docs/paper-errata.md E1-E8.
 """
 
 from __future__ import annotations

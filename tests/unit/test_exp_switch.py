@@ -54,7 +54,7 @@ def test_exp_switch_uses_the_tuners_kfuzz_and_alpha() -> None:
     expected = [N1[0] * k[0] * math.exp(-0.02 / 0.2) + N2[0] * k[0] * 0.2,
                 -N1[1] * k[1] * math.exp(-0.02 / 0.07) + N2[1] * k[1] * -0.07]
     assert _reaching(ws) == pytest.approx(expected, abs=1e-9)
-    assert all(1 / 6 <= v <= 5 / 6 for v in k)  # the centroid's range (docs/errata.md E13)
+    assert all(1 / 6 <= v <= 5 / 6 for v in k)  # the centroid's range (docs/paper-errata.md E13)
 
 
 def test_alpha_zero_is_the_sign_switch() -> None:

@@ -39,7 +39,7 @@ def _dop853(params: PlantParams, duration: float) -> np.ndarray:
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("rate_hz, bound", [(1000, 1e-9), (5000, 1e-10)])
 def test_rk4_matches_dop853_over_5s(model, rate_hz, bound) -> None:
-    # smooth Coulomb friction: with exact sign() DOP853 stalls at stiction (docs/errata.md E8)
+    # smooth Coulomb friction: with exact sign() DOP853 stalls at stiction (docs/paper-errata.md E8)
     params = PlantParams(ArmParams(coulomb_smoothing=0.05), model)
     err = np.max(np.abs(_rk4_run(params, 1.0 / rate_hz, 5.0) - _dop853(params, 5.0)))
     print(f"RK4 {rate_hz} Hz vs DOP853, {model}: max |x error| after 5 s = {err:.2e}")

@@ -1,7 +1,7 @@
 """The arm model's terms at hand-picked states against Table 1 and Eq. 5-13 retyped here.
 
 Every number below is typed from the paper (Table 1; Eq. 5 with M22 = l2^2 mT2, Eq. 6, 7,
-10, 11-13; Eq. 8 read as strip theory with a moment arm, see docs/errata.md E6) and
+10, 11-13; Eq. 8 read as strip theory with a moment arm, see docs/paper-errata.md E6) and
 evaluated in the test with its own formulas and a brute-force quadrature; nothing is read
 back from ``ArmParams``.  A changed drag coefficient, swapped viscous coefficients, scaled Coulomb
 friction or a changed mass fails here, which the Lagrangian test (built from the code's own

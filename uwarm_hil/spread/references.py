@@ -2,7 +2,7 @@
 ordinary controller (``ShapedTrajectory``), so both see the same bits.
 
 Every shape starts from rest at q = 0 except where the paper's does not (its q2d starts at
-A2 w, docs/errata.md E15):
+A2 w, docs/paper-errata.md E15):
 
 - ``CIRCLE`` (p = A1, A2, T): the paper's q1d = A1 (1 - cos wt), q2d = A2 sin wt, w = 2 pi / T;
   ``Trajectory.sample``'s formula and operation order.
