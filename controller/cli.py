@@ -11,16 +11,16 @@ from pathlib import Path
 import can
 
 from controller.cia402_hardware import Cia402ControllerHardware, default_object_dictionaries
-from controller.config import ControllerConfig, load_controller_config, with_model_error
+from controller.config import ControllerConfig, load_controller_config, with_nominal_error
 from controller.laws import LAWS
 from controller.node import ControllerNode
 from controller.sampling import Sampling
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_common.cli_support import (
     FEEDBACK_PERIODS,
-    FRACTION,
     MAX_FEEDBACK_TIMEOUT_PERIODS,
     RATE_HZ,
+    add_nominal_error,
     add_role_arguments,
     check_limit,
     node_frame_key,
@@ -69,9 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--xcp-ids", type=xcp_ids, default=None, metavar="RX,TX",
                    help="XCP's CAN IDs, master->slave and slave->master (0x7E0,0x7E1); "
                         "refused if the DBC uses one")
-    p.add_argument("--model-error", type=FRACTION, metavar="FRACTION",
-                   help="offset the nominal model by +-FRACTION (e.g. 0.3: masses and drag "
-                        "+30 %%, added mass and friction -30 %%)")
+    add_nominal_error(p)
     return p
 
 
@@ -111,8 +109,8 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["phase_lock"] = False  # cia402: we are the SYNC producer
     if args.feedback_timeout is not None:
         changes["feedback_timeout_periods"] = args.feedback_timeout
-    if args.model_error is not None:
-        changes["nominal"] = with_model_error(cfg.nominal, args.model_error)
+    if args.nominal_error is not None:
+        changes["nominal"] = with_nominal_error(cfg.nominal, args.nominal_error)
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
     cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
     check_limit("feedback_timeout_periods", cfg.feedback_timeout_periods, 1,

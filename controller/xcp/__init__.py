@@ -6,3 +6,17 @@ lists; ``slave``: the command processor (no I/O, no clock of its own); ``link``:
 side (frames in and out, changes applied at the cycle boundary, the change log); ``a2l``:
 the A2L generated from the same tables.
 """
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+
+class CycleHook(Protocol):
+    """What the node calls (``controller.xcp.link.XcpLink``): typed here, so the node needs
+    no import of the link (which knows the node)."""
+
+    def cycle(self) -> None: ...
+    def idle(self) -> None: ...
+    def close(self) -> None: ...
+    def summary(self) -> dict[str, Any]: ...

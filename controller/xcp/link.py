@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import can
 
-from controller.laws import make_law, registry
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity
 from controller.xcp.a2l import a2l_text
@@ -61,9 +60,10 @@ def attach(node: ControllerNode, codec: Codec, ids: tuple[int, int],
 
     if not isinstance(node.hw, ControllerHardware):
         raise ConfigError("--xcp: only with the dbc profile's hardware")
-    node.xcp = XcpLink(node, node.hw, codec, ids, run_dir, cyclic_bits_per_s(codec),
-                       BUS_BUDGET * BUS_BITRATE)
-    return node.xcp
+    link = XcpLink(node, node.hw, codec, ids, run_dir, cyclic_bits_per_s(codec),
+                   BUS_BUDGET * BUS_BITRATE)
+    node.xcp = link
+    return link
 
 
 def check_ids(codec: Codec, ids: tuple[int, int]) -> None:
@@ -162,14 +162,12 @@ class XcpLink:
         """Build everything the change needs, then swap references (nothing in between)."""
         node, core = self.node, self.node.core
         cfg = staged.config
-        law = make_law(replace(cfg.law, law=core.law.name), core.law.nominal)
-        laws = {e.wire_id: replace(cfg.law, law=e.name) for e in registry().values()}
+        params = replace(cfg.law, law=core.law_params.law)  # the law running now
         velocity = None
         if any(c.path == "velocity_bandwidth_hz" for c, _ in staged.changes):
             velocity = _estimator(core.velocity, cfg.velocity_bandwidth_hz, core.period,
                                   core.ws.tau)
-        core.law = law
-        node.laws = laws
+        core.use_params(params)  # the core's own cycle-boundary swap (same law: no reset)
         if velocity is not None:
             core.velocity = velocity
         self.applied += 1

@@ -60,7 +60,7 @@ class Pair:
         """Until the next cycle that steps the law is the one at reference time ``t`` (the
         cycle index of a run depends on its start-up, its reference time does not)."""
         target = round(t / self.ctrl.period)
-        while self.ctrl.ref_time_cycles < target:
+        while self.ctrl.core.ref_cycles < target:
             self.step()
 
     def _collect(self) -> list[bytes]:

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.laws import make_law
 from controller.xcp.memory import layout, measurement_address
 from controller.xcp.slave import unlock_key
 from tests.xcp import master as x
@@ -63,7 +62,7 @@ def test_a_gain_downloaded_while_active_acts_from_the_next_cycle(tmp_path) -> No
     b = Pair(tmp_path / "by_hand", xcp=False)
     b.run_to_reference_time(t_first)
     core = b.ctrl.core
-    core.law = make_law(replace(core.law.params, n1=NEW_N1), core.law.nominal)
+    core.use_params(replace(core.law_params, n1=NEW_N1))
     b.run_to(b.ctrl.runner.cycles + 800 - first)
     b.close()
     assert_same_torques(trace, tmp_path / "by_hand", t_first)

@@ -12,7 +12,6 @@ import can
 import numpy as np
 import pytest
 
-from controller.laws import make_law
 from tests.bus.scenario_xcp import DaqCollector, drive
 from tests.xcp.pair import Pair, assert_same_torques
 from tests.xcp.slave_fixture import KEY
@@ -77,7 +76,7 @@ def test_pyxcp_measures_and_calibrates_a_running_pair(tmp_path) -> None:
     by_hand = Pair(tmp_path / "by_hand", xcp=False)
     by_hand.run_to_reference_time(t_first)
     core = by_hand.ctrl.core
-    core.law = make_law(replace(core.law.params, n1=(11.0, 3.0)), core.law.nominal)
+    core.use_params(replace(core.law_params, n1=(11.0, 3.0)))
     by_hand.run_to(by_hand.ctrl.runner.cycles + last - first)
     by_hand.close()
     assert_same_torques(ta, tmp_path / "by_hand", t_first)
