@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("compare", "tune every law the same way, compare off-design"),
     "campaign": ("campaign", "Monte Carlo robustness campaign over drawn scenarios"),
     "report": ("report", "HTML report of a run folder (HIL, lockstep or paper)"),
+    "monitor": ("console.cli", "browser console for a running rig: live plots and the operator "
+                               "panel"),
     "replay": ("replay", "rebuild a run from its bus.log (and re-run a law on it)"),
     "operator": ("operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),
     "keygen": ("keygen", "write a new AES-128 key file (mode 600) for operator commands or "

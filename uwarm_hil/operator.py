@@ -17,6 +17,7 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 
 import can
 
@@ -153,6 +154,13 @@ class OperatorLink:
         return self.state
 
 
+Say = Callable[[str, bool], None]  # one output line, and whether it goes to stderr
+
+
+def print_line(line: str, error: bool = False) -> None:
+    print(line, file=sys.stderr if error else sys.stdout)
+
+
 EXPECTED = {OpCommand.ENABLE: State.ACTIVE, OpCommand.DISABLE: State.READY,
             OpCommand.ESTOP: State.ESTOP, OpCommand.RESET: State.READY}
 
@@ -175,7 +183,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: float) -> int:
+def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: float,
+                   say: Say = print_line) -> int:
     """Each target's verdict from its MAC'd *_VERDICT frame; exit 0 only when every one is
     a verified acceptance."""
     targets = [OpTarget.CONTROLLER, OpTarget.PLANT] if command == OpCommand.RESET \
@@ -185,48 +194,48 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: fl
         who = target.name.lower()
         first = link.fresh_challenge(target, timeout)
         if first is None:
-            print(f"{command.name}: no {CHALLENGE[target][0]} within {timeout} s: the {who} is "
-                  "not running or does not authenticate commands", file=sys.stderr)
+            say(f"{command.name}: no {CHALLENGE[target][0]} within {timeout} s: the {who} is "
+                "not running or does not authenticate commands", True)
             return 1
         nonce = first[0]
         link.send(command, law, target, nonce)
         values = link.verdict(target, nonce, timeout)
         vf = link.verdicts[target]
         if values is None:
-            _report_forged(link, command)
-            print(f"{command.name}: no verified verdict from the {who} within {timeout} s"
-                  + (" (only forged ones)" if link.forged[target] else ""), file=sys.stderr)
+            _report_forged(link, command, say)
+            say(f"{command.name}: no verified verdict from the {who} within {timeout} s"
+                + (" (only forged ones)" if link.forged[target] else ""), True)
             return 1
         refusal = Refusal(int(values[vf.index("LastRefusal")]))
         if refusal != Refusal.NONE:
-            print(f"{command.name} refused by the {who}: {refusal.name}")
+            say(f"{command.name} refused by the {who}: {refusal.name}", False)
             code = 1
         else:
-            print(f"{command.name} accepted by the {who}")
+            say(f"{command.name} accepted by the {who}", False)
         if target == OpTarget.CONTROLLER:
             controller_nonce = nonce
         else:
             latched = [n for n in PLANT_LATCHES if values[vf.index(n)]]
             if latched:
-                print(f"plant: latched {', '.join(latched)}"
-                      + (" (released by a fresh ENABLE)" if latched == ["WatchdogLatched"]
-                         else ""))
+                say(f"plant: latched {', '.join(latched)}"
+                    + (" (released by a fresh ENABLE)" if latched == ["WatchdogLatched"]
+                       else ""), False)
     if controller_nonce is not None:
         values = link.verdict(OpTarget.CONTROLLER, controller_nonce, timeout,
                               EXPECTED.get(command))
         if values is not None:
             state = State(int(values[link.verdicts[OpTarget.CONTROLLER].index("State")]))
-            print(f"controller: {state.name}, law {link.law or '?'}")
-    _report_forged(link, command)  # printed; the exit code follows the verified verdict
+            say(f"controller: {state.name}, law {link.law or '?'}", False)
+    _report_forged(link, command, say)  # said; the exit code follows the verified verdict
     return code
 
 
-def _report_forged(link: OperatorLink, command: OpCommand) -> bool:
+def _report_forged(link: OperatorLink, command: OpCommand, say: Say = print_line) -> bool:
     """One line per node whose verdict was forged during this exchange."""
     for target, n in link.forged.items():
         if n:
-            print(f"{command.name}: {n} FORGED {VERDICT[target]} frame(s) about this command "
-                  f"(MAC check failed): someone impersonates the {target.name.lower()}")
+            say(f"{command.name}: {n} FORGED {VERDICT[target]} frame(s) about this command "
+                f"(MAC check failed): someone impersonates the {target.name.lower()}", False)
     return any(link.forged.values())
 
 
@@ -239,29 +248,35 @@ def main(args: argparse.Namespace) -> int:
         return 2
     bus = open_bus_or_exit(args)
     try:
-        link = OperatorLink(bus, load_codec(), key)
-        if key is not None and command in AUTHENTICATED_COMMANDS:
-            return _authenticated(link, command, law, args.timeout)
-        for _ in range(args.repeat):
-            link.send(command, law)
-        print(f"sent {args.command}" + (f" {args.law}" if command == OpCommand.SELECT_LAW
-                                        else ""))
-        state = link.status(args.timeout, EXPECTED.get(command))
-        if state is not None:
-            print(f"controller: {state.name}, law "
-                  f"{link.law or '?'}")
-        return _unauthenticated_outcome(link, command, state, args.timeout)
+        return execute(OperatorLink(bus, load_codec(), key), command, law, args.timeout,
+                       args.repeat)
     finally:
         bus.shutdown()
 
 
+def execute(link: OperatorLink, command: OpCommand, law: int, timeout: float,
+            repeat: int = 1, say: Say = print_line) -> int:
+    """One command, as the tool carries it out (the console's panel calls this too): its
+    lines go to ``say``; the exit code."""
+    if link.key is not None and command in AUTHENTICATED_COMMANDS:
+        return _authenticated(link, command, law, timeout, say)
+    for _ in range(repeat):
+        link.send(command, law)
+    say(f"sent {command.name.lower().replace('_', '-')}"
+        + (f" {law_name(law)}" if command == OpCommand.SELECT_LAW else ""), False)
+    state = link.status(timeout, EXPECTED.get(command))
+    if state is not None:
+        say(f"controller: {state.name}, law {link.law or '?'}", False)
+    return _unauthenticated_outcome(link, command, state, timeout, say)
+
+
 def _unauthenticated_outcome(link: OperatorLink, command: OpCommand, state: State | None,
-                             timeout: float) -> int:
+                             timeout: float, say: Say = print_line) -> int:
     """1, and one line saying why, when the controller did not carry the command out and
     its challenge frames name a refusal (a keyed controller answers NOT_AUTHENTICATED)."""
     if state is None:
-        print(f"{command.name}: no CONTROLLER_STATUS within {timeout:g} s: not confirmed (is "
-              "a controller on this bus?)", file=sys.stderr)
+        say(f"{command.name}: no CONTROLLER_STATUS within {timeout:g} s: not confirmed (is "
+            "a controller on this bus?)", True)
         return 0
     want = EXPECTED.get(command)
     if want is None or state == want or link.refusal in (None, Refusal.NONE):
@@ -269,6 +284,6 @@ def _unauthenticated_outcome(link: OperatorLink, command: OpCommand, state: Stat
     assert link.refusal is not None
     hint = (f"; the controller checks a key: give --key-file FILE or ${KEY_ENV}"
             if link.refusal == Refusal.NOT_AUTHENTICATED else "")
-    print(f"{command.name} refused by the controller: {link.refusal.name} (it stays "
-          f"{state.name}){hint}", file=sys.stderr)
+    say(f"{command.name} refused by the controller: {link.refusal.name} (it stays "
+        f"{state.name}){hint}", True)
     return 1

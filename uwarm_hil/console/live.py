@@ -1,0 +1,239 @@
+"""What the console shows, decoded from frames as a passive node: no bus, no server here.
+
+Every frame goes through ``LiveModel.feed`` (the reader thread); ``LiveModel.tick`` (the
+server, ~30 Hz) turns what came since the last tick into one bucket per signal, its minimum
+and maximum (so no spike between two updates is hidden), and the rig's status.  The 1 kHz
+streams are decoded by ``StreamObserver`` (freshness-bound E2E, synchronised on the nodes'
+challenge frames, as the replay and the launcher's monitor do); the 100 Hz frames by the
+DBC codec (CRC, DLC and ranges checked).  The reference is not on the bus: it is the
+controller's error added to the angle the plant reported (e = ref - q, controller/laws).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import can
+
+from uwarm_common.codec import Codec, Status
+from uwarm_common.law_ids import law_name
+from uwarm_common.observer import StreamObserver
+from uwarm_common.protocol import FaultReason, Refusal
+from uwarm_hil.busload import frame_bits_worst_case
+from uwarm_hil.monitor import state_name
+
+# signal name on the page -> (unit, what it is)
+SERIES: dict[str, str] = {
+    "q1": "rad", "q2": "rad", "ref1": "rad", "ref2": "rad", "e1": "mrad", "e2": "mrad",
+    "tau1": "N.m", "tau2": "N.m", "s1": "rad/s", "s2": "rad/s", "k1": "", "k2": "",
+    "state": "", "missed": "cycles", "period_ms": "ms",
+}
+HIST_EDGES_MS = tuple(0.25 * k for k in range(0, 21))  # torque-frame gaps, 0..5 ms, and over
+RATE_WINDOW_S = 1.0
+
+
+class Bucket:
+    """Minimum and maximum of one signal since the last tick."""
+
+    __slots__ = ("lo", "hi")
+
+    def __init__(self) -> None:
+        self.lo, self.hi = math.inf, -math.inf
+
+    def add(self, v: float) -> None:
+        if v < self.lo:
+            self.lo = v
+        if v > self.hi:
+            self.hi = v
+
+    def take(self) -> list[float] | None:
+        if self.lo > self.hi:
+            return None
+        out = [self.lo, self.hi]
+        self.lo, self.hi = math.inf, -math.inf
+        return out
+
+
+def _enum_name(enum: Any, value: float) -> str:
+    try:
+        return str(enum(int(value)).name)
+    except ValueError:
+        return f"UNKNOWN({int(value)})"
+
+
+class LiveModel:
+    def __init__(self, codec: Codec, key: bytes | None = None, bitrate: int = 1_000_000) -> None:
+        """``key``: the secured profile's frame key, to verify its 1 kHz frames (without it a
+        secured stream is checked by its CRC only, see observer)."""
+        self.codec, self.bitrate = codec, bitrate
+        self.lock = threading.Lock()
+        self.obs = StreamObserver(codec, key)
+        self.rad = 2.0 * math.pi / codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
+                                                                "Encoder_Joint1")
+        self.buckets = {name: Bucket() for name in SERIES}
+        self._plain = {codec[n].frame_id: codec[n] for n in (
+            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS",
+            "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "PLANT_VERDICT", "CONTROLLER_VERDICT",
+            "OPERATOR_COMMAND") if n in codec.messages}
+        self._out = {fid: [0.0] * len(m.signal_names) for fid, m in self._plain.items()}
+        self._ix = {m.name: {s: i for i, s in enumerate(m.signal_names)}
+                    for m in self._plain.values()}
+        self.frames = 0
+        self.counts: dict[int, int] = {}
+        self.bits: dict[int, int] = {}  # worst-case bits on the wire per ID, summed
+        self._rate_mark: tuple[float, dict[int, int], dict[int, int]] | None = None
+        self.rates: dict[int, float] = {}
+        self.bus_load = 0.0
+        self.rejected: dict[str, int] = {}  # "MESSAGE:REASON" -> frames this node rejected
+        self.hist = [0] * len(HIST_EDGES_MS)
+        self._last_torque_t: float | None = None
+        self.q = (0.0, 0.0)
+        self.status: dict[str, Any] = {"state": "-", "fault": "-", "law": "-"}
+        self.plant: dict[str, Any] = {}
+        self.refusals: dict[str, str] = {}
+        self.zero_torque_since: float | None = None  # first frame of the current zero run
+        self.last_torque: tuple[float, float, bool] | None = None
+
+    # ------------------------------------------------------------------ the reader thread
+    def feed(self, msg: can.Message) -> None:
+        with self.lock:
+            self._feed(msg)
+
+    def _feed(self, msg: can.Message) -> None:
+        fid = msg.arbitration_id
+        self.frames += 1
+        self.counts[fid] = self.counts.get(fid, 0) + 1
+        self.bits[fid] = self.bits.get(fid, 0) + frame_bits_worst_case(len(msg.data),
+                                                                        msg.is_extended_id)
+        if msg.is_error_frame or msg.is_remote_frame:
+            return
+        kind = self.obs.accept(msg)
+        if kind == "feedback":
+            fb = self.obs.feedback
+            self.q = (fb.counts1 * self.rad, fb.counts2 * self.rad)
+            self.buckets["q1"].add(self.q[0])
+            self.buckets["q2"].add(self.q[1])
+            return
+        if kind == "torque":
+            self._on_torque(msg.timestamp)
+            return
+        if fid in (self.obs.feedback_id, self.obs.torque_id):
+            return  # rejected by the observer: counted there (rejected_by_reason)
+        codec = self._plain.get(fid)
+        if codec is None:
+            return
+        out = self._out[fid]
+        status = codec.decode(msg.data, out)
+        if status != Status.OK:
+            key = f"{codec.name}:{Status(status).name}"
+            self.rejected[key] = self.rejected.get(key, 0) + 1
+            return
+        getattr(self, "_on_" + codec.name.lower(), _ignore)(self._ix[codec.name], out)
+
+    def _on_torque(self, t: float) -> None:
+        tq = self.obs.torque
+        self.buckets["tau1"].add(tq.tau1)
+        self.buckets["tau2"].add(tq.tau2)
+        zero = not tq.enable and tq.tau1 == 0.0 and tq.tau2 == 0.0
+        if zero and self.zero_torque_since is None:
+            self.zero_torque_since = t
+        elif not zero:
+            self.zero_torque_since = None
+        self.last_torque = (tq.tau1, tq.tau2, tq.enable)
+        if self._last_torque_t is not None:
+            gap_ms = (t - self._last_torque_t) * 1e3
+            self.buckets["period_ms"].add(gap_ms)
+            k = min(int(gap_ms / 0.25), len(self.hist) - 1) if gap_ms >= 0 else 0
+            self.hist[k] += 1
+        self._last_torque_t = t
+
+    def _on_controller_status(self, ix: dict[str, int], v: list[float]) -> None:
+        state = state_name(v[ix["CtrlStatus_State"]])
+        self.status.update(
+            state=state, fault=_enum_name(FaultReason, v[ix["CtrlStatus_FaultReason"]]),
+            law=law_name(int(v[ix["CtrlStatus_Law"]])) or "?",
+            missed=int(v[ix["CtrlStatus_Overruns"]]), rejected=int(v[ix["CtrlStatus_Rejected"]]))
+        self.buckets["state"].add(v[ix["CtrlStatus_State"]])
+        self.buckets["missed"].add(v[ix["CtrlStatus_Overruns"]])
+
+    def _on_controller_surface(self, ix: dict[str, int], v: list[float]) -> None:
+        for name, sig in (("s1", "CtrlSurface_S1"), ("s2", "CtrlSurface_S2"),
+                          ("k1", "CtrlSurface_Kfuzz1"), ("k2", "CtrlSurface_Kfuzz2")):
+            self.buckets[name].add(v[ix[sig]])
+
+    def _on_controller_tracking(self, ix: dict[str, int], v: list[float]) -> None:
+        e1, e2 = v[ix["CtrlTracking_E1"]], v[ix["CtrlTracking_E2"]]
+        self.buckets["e1"].add(e1 * 1e3)
+        self.buckets["e2"].add(e2 * 1e3)
+        self.buckets["ref1"].add(self.q[0] + e1)
+        self.buckets["ref2"].add(self.q[1] + e2)
+        self.status["trajectory_running"] = bool(v[ix["CtrlTracking_TrajectoryRunning"]])
+        self.status["ref_time"] = v[ix["CtrlTracking_Time"]]
+
+    def _on_plant_status(self, ix: dict[str, int], v: list[float]) -> None:
+        self.plant.update(
+            watchdog=bool(v[ix["PlantStatus_WatchdogTripped"]]),
+            watchdog_latched=bool(v[ix["PlantStatus_WatchdogLatched"]]),
+            lagging=bool(v[ix["PlantStatus_Lagging"]]),
+            lockstep=bool(v[ix["PlantStatus_Lockstep"]]),
+            faults_active=int(v[ix["PlantStatus_FaultsActive"]]),
+            sim_time=v[ix["PlantStatus_SimTime"]], rejected=int(v[ix["PlantStatus_Rejected"]]))
+
+    def _on_plant_verdict(self, ix: dict[str, int], v: list[float]) -> None:
+        # E2E only here: verified verdicts are the panel's (operator code, with the key)
+        self.plant["estopped"] = bool(v[ix["PlantVerdict_Estopped"]])
+
+    def _on_controller_challenge(self, ix: dict[str, int], v: list[float]) -> None:
+        self.refusals["controller"] = _enum_name(Refusal, v[ix["CtrlChallenge_LastRefusal"]])
+
+    def _on_plant_challenge(self, ix: dict[str, int], v: list[float]) -> None:
+        self.refusals["plant"] = _enum_name(Refusal, v[ix["PlantChallenge_LastRefusal"]])
+
+    # ------------------------------------------------------------------ the server's tick
+    def rejected_by_reason(self) -> dict[str, int]:
+        out = dict(self.rejected)
+        for name, rx in (("ENCODER_FEEDBACK", self.obs.rx_feedback),
+                         ("TORQUE_COMMAND", self.obs.rx_torque)):
+            for i, n in enumerate(rx.rejected):
+                if n and Status(i) != Status.NOT_SYNCED:
+                    out[f"{name}:{Status(i).name}"] = n
+        return out
+
+    def _update_rates(self, now: float) -> None:
+        if self._rate_mark is None:
+            self._rate_mark = (now, dict(self.counts), dict(self.bits))
+            return
+        t0, counts0, bits0 = self._rate_mark
+        dt = now - t0
+        if dt < RATE_WINDOW_S:
+            return
+        self.rates = {fid: (n - counts0.get(fid, 0)) / dt for fid, n in self.counts.items()}
+        bits = sum(b - bits0.get(fid, 0) for fid, b in self.bits.items())
+        self.bus_load = bits / dt / self.bitrate
+        self._rate_mark = (now, dict(self.counts), dict(self.bits))
+
+    def tick(self, now: float) -> dict[str, Any]:
+        """One update for the page: every signal's [min, max] since the last tick (None when
+        nothing came), the status, rates per ID over the last second."""
+        with self.lock:
+            self._update_rates(now)
+            series = {name: b.take() for name, b in self.buckets.items()}
+            names = {fid: (self.codec.by_id[fid].name if fid in self.codec.by_id
+                           else f"0x{fid:03X}") for fid in self.counts}
+            return {
+                "series": series,
+                "status": dict(self.status), "plant": dict(self.plant),
+                "refusals": dict(self.refusals),
+                "frames": self.frames,
+                "rates": {f"0x{fid:03X} {names[fid]}": round(r, 1)
+                          for fid, r in sorted(self.rates.items())},
+                "bus_load": self.bus_load, "bitrate": self.bitrate,
+                "rejected": self.rejected_by_reason(),
+                "hist": {"edges_ms": HIST_EDGES_MS, "counts": list(self.hist)},
+            }
+
+
+def _ignore(_ix: dict[str, int], _v: list[float]) -> None:
+    """A frame the console decodes for its checks only (counted, E2E-checked)."""
