@@ -200,9 +200,10 @@ class Console:
 
 
 async def serve(console: Console, sock: socket.socket, stop: asyncio.Event) -> None:
-    runner = web.AppRunner(console.app(), access_log=None, handle_signals=False)
+    runner = web.AppRunner(console.app(), access_log=None, handle_signals=False,
+                           shutdown_timeout=1.0)
     await runner.setup()
-    await web.SockSite(runner, sock, shutdown_timeout=1.0).start()
+    await web.SockSite(runner, sock).start()
     pusher = asyncio.create_task(console.push(stop))
     try:
         await stop.wait()

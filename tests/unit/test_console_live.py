@@ -1,0 +1,125 @@
+"""The console's model: what the page gets from frames (min/max buckets, the reference,
+rates, rejections), decoded by the project's codec and stream observer."""
+
+from __future__ import annotations
+
+import math
+
+import can
+import pytest
+
+from uwarm_common.codec import load_codec
+from uwarm_common.frames import make_challenge_frame, make_feedback_frame, make_torque_frame
+from uwarm_common.protocol import State
+from uwarm_hil.console.live import Bucket, LiveModel
+
+EPOCH = 0x1234
+
+
+@pytest.fixture(scope="module")
+def codec():
+    return load_codec()
+
+
+def msg(codec, name: str, data: bytes, t: float) -> can.Message:
+    return can.Message(arbitration_id=codec[name].frame_id, data=data, timestamp=t,
+                       is_extended_id=False)
+
+
+def synced(codec) -> LiveModel:
+    """A model that has seen both nodes' challenge frames (the bound streams' epochs)."""
+    model = LiveModel(codec)
+    for name in ("CONTROLLER_CHALLENGE", "PLANT_CHALLENGE"):
+        model.feed(msg(codec, name, make_challenge_frame(codec, name, 0, EPOCH), 0.0))
+    return model
+
+
+def bound_freshness(k: int) -> int:
+    return (EPOCH << 4) + k  # epoch above the 4-bit counter; it carries on as the counter wraps
+
+
+def torque(codec, k: int, tau1: float, tau2: float, enable: bool, t: float) -> can.Message:
+    return msg(codec, "TORQUE_COMMAND",
+               make_torque_frame(codec, k % 16, tau1, tau2, enable, freshness=bound_freshness(k)),
+               t)
+
+
+def test_bucket_keeps_the_extremes_and_empties() -> None:
+    b = Bucket()
+    assert b.take() is None
+    for v in (0.5, -2.0, 7.0, 1.0):
+        b.add(v)
+    assert b.take() == [-2.0, 7.0]
+    assert b.take() is None
+
+
+def test_a_one_frame_spike_survives_decimation(codec) -> None:
+    """Between two ticks 50 torque frames, one of them a spike: the bucket's max is it."""
+    model = synced(codec)
+    for k in range(50):
+        model.feed(torque(codec, k, 12.5 if k == 23 else 1.0, -1.0, True, 1.0 + k * 1e-3))
+    series = model.tick(0.0)["series"]
+    assert series["tau1"] == [1.0, 12.5]
+    assert series["tau2"] == [-1.0, -1.0]
+    assert model.tick(0.1)["series"]["tau1"] is None  # nothing new: no point, not a repeat
+
+
+def test_zero_torque_run_and_spacing(codec) -> None:
+    model = synced(codec)
+    times = [1.0, 1.001, 1.0025, 1.0035]
+    for k, t in enumerate(times):
+        model.feed(torque(codec, k, 0.0 if k >= 2 else 3.0, 0.0, k < 2, t))
+    assert model.zero_torque_since == times[2]
+    up = model.tick(0.0)
+    lo, hi = up["series"]["period_ms"]
+    assert lo == pytest.approx(1.0) and hi == pytest.approx(1.5)
+    assert sum(up["hist"]["counts"]) == len(times) - 1
+
+
+def test_reference_is_angle_plus_error(codec) -> None:
+    """e = ref - q (controller/laws): the page's reference is q from the last feedback + e."""
+    model = synced(codec)
+    counts = codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
+    fb = make_feedback_frame(codec, 1, counts // 8, -counts // 4, freshness=bound_freshness(1))
+    model.feed(msg(codec, "ENCODER_FEEDBACK", fb, 1.0))
+    tr = codec["CONTROLLER_TRACKING"]
+    values = [0.0] * len(tr.signal_names)
+    values[tr.index("CtrlTracking_E1")], values[tr.index("CtrlTracking_E2")] = 0.01, -0.02
+    data = bytearray(tr.length)
+    tr.encode(values, data)
+    model.feed(msg(codec, "CONTROLLER_TRACKING", bytes(data), 1.0))
+    series = model.tick(0.0)["series"]
+    assert series["q1"][0] == pytest.approx(math.pi / 4)
+    assert series["ref1"][0] == pytest.approx(math.pi / 4 + 0.01)
+    assert series["ref2"][0] == pytest.approx(-math.pi / 2 - 0.02)
+    assert series["e1"][0] == pytest.approx(10.0) and series["e2"][0] == pytest.approx(-20.0)
+
+
+def test_status_state_and_rejections_by_reason(codec) -> None:
+    model = synced(codec)
+    st = codec["CONTROLLER_STATUS"]
+    values = [0.0] * len(st.signal_names)
+    values[st.index("CtrlStatus_State")] = State.FAULT
+    values[st.index("CtrlStatus_FaultReason")] = 9  # TRACKING_LIMIT
+    values[st.index("CtrlStatus_Overruns")] = 7
+    data = bytearray(st.length)
+    st.encode(values, data)
+    model.feed(msg(codec, "CONTROLLER_STATUS", bytes(data), 1.0))
+    bad = bytearray(data)
+    bad[3] ^= 0xFF  # the CRC no longer matches
+    model.feed(msg(codec, "CONTROLLER_STATUS", bytes(bad), 1.01))
+    model.feed(msg(codec, "TORQUE_COMMAND", b"\x00" * 8, 1.02))  # a torque frame, bad CRC
+    up = model.tick(0.0)
+    assert (up["status"]["state"], up["status"]["fault"], up["status"]["missed"]) == \
+        ("FAULT", "TRACKING_LIMIT", 7)
+    assert up["rejected"] == {"CONTROLLER_STATUS:BAD_CRC": 1, "TORQUE_COMMAND:BAD_CRC": 1}
+
+
+def test_rates_per_id_over_a_second(codec) -> None:
+    model = synced(codec)
+    model.tick(10.0)  # the rate window starts here
+    for k in range(200):
+        model.feed(torque(codec, k, 1.0, 1.0, True, 10.0 + k * 1e-3))
+    up = model.tick(12.0)
+    assert up["rates"]["0x100 TORQUE_COMMAND"] == pytest.approx(100.0)
+    assert up["bus_load"] > 0
