@@ -16,7 +16,7 @@ import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import cache
 
 LOOPBACK_SETUP = (
@@ -105,12 +105,16 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
 _libc = ctypes.CDLL(None, use_errno=True)  # resolved before any fork
 
 
-def call_forwarding(argv: Sequence[str]) -> int:
+def call_forwarding(argv: Sequence[str],
+                    started: Callable[[int], object] | None = None) -> int:
     """Run ``argv`` (an ``isolated_command``) to its end; SIGINT/SIGTERM/SIGHUP here are
     passed to the namespace's init (unshare itself ignores them), and the whole namespace
-    dies with this process."""
+    dies with this process.  ``started(pid)``: called with unshare's PID once it runs (its
+    /proc/PID/ns/net is the namespace's, once it has unshared)."""
     proc = subprocess.Popen(list(argv), preexec_fn=lambda: _libc.prctl(
         PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0))
+    if started is not None:
+        started(proc.pid)
 
     def forward(signum: int, _frame: object) -> None:
         for pid in [*_children(proc.pid), proc.pid]:  # init first: unshare ignores them

@@ -142,6 +142,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
                    help="rotate the bus log at this size (python-can's SizedRotatingLogger)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--live", action="store_true",
+                   help="also start the browser console (`uwarm-hil monitor`) as a process of "
+                        "its own on this bus; it prints its live: URL line")
+    p.add_argument("--live-port", type=number(0, 65535, integer=True), default=0,
+                   metavar="PORT", help="the console's port on 127.0.0.1 (0: a free one)")
     p.add_argument("--no-report", action="store_true",
                    help="no plots or HTML report (`uwarm-hil report RUN_DIR` makes them later)")
     p.set_defaults(func=main)
@@ -390,21 +395,75 @@ def main(args: argparse.Namespace) -> int:
         check_nodes(ctrl_argv, plant_argv, Refused)  # the nodes' own validation
         args.limits = check_children(ctrl_argv, plant_argv)
         codec = load_codec(secured_dbc_path(args) or None)
+        if args.live:
+            from uwarm_hil.console.launch import check_port_free
+
+            if (busy := check_port_free(args.live_port)) is not None:
+                raise Refused(f"--live: {busy}")
         prepare_run_dir(run_dir, fresh=not args.out)
         if bus_cfg is None:
             if os.environ.get(ENV_MARK):
                 raise Refused("inside the isolated namespace but it is not isolated")
-            argv = [sys.executable, "-m", "uwarm_hil.cli", *sys.argv[1:], "-i", "udp_multicast",
-                    "--out", str(run_dir)]  # the same folder inside (the last --out wins)
-            isolated = isolated_command(argv)
+            argv = [sys.executable, "-m", "uwarm_hil.cli", *without_live(sys.argv[1:]), "-i",
+                    "udp_multicast", "--out", str(run_dir)]  # the same folder inside (the last
+            isolated = isolated_command(argv)                # --out wins); the console: here
             print("no CAN bus named and no vcan0: running on the isolated loopback bus "
                   "(private network namespace)", file=sys.stderr)
-            return run_inner_launcher(isolated, run_dir)  # its summary, or ours if none
+            return isolated_with_console(args, isolated, run_dir)
     except (Refused, BusConfigError, NamespaceError, DbcError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     key = node_frame_key(args)  # read and checked by check_children already
     return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv, key)
+
+
+def without_live(argv: list[str]) -> list[str]:
+    """The inner launcher's arguments: the console runs outside, where the browser is."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--live-port":
+            skip = True
+        elif a != "--live" and not a.startswith("--live-port="):
+            out.append(a)
+    return out
+
+
+def isolated_with_console(args: argparse.Namespace, isolated: list[str], run_dir: Path) -> int:
+    """The inner launcher, and with --live the console: serving here, reading the bus in the
+    namespace (it joins it by unshare's PID; needs root)."""
+    if not args.live:
+        return run_inner_launcher(isolated, run_dir)  # its summary, or ours if none
+    from uwarm_hil.console.launch import ConsoleNotStarted, start_console, stop_console
+
+    consoles = []
+
+    def on_start(pid: int) -> None:
+        try:
+            proc, line = start_console(["-i", "udp_multicast"], args.live_port,
+                                       run_dir / "console.json", bus_netns_of=pid)
+        except ConsoleNotStarted as exc:
+            print(f"error: --live: the console did not start: {exc}; the run goes on without "
+                  "it", file=sys.stderr)
+            return
+        consoles.append(proc)
+        print(line, file=sys.stderr, flush=True)
+
+    try:
+        return run_inner_launcher(isolated, run_dir, on_start)
+    finally:
+        for proc in consoles:
+            stop_console(proc)
+            _console_summary_line(run_dir)
+
+
+def _console_summary_line(run_dir: Path) -> None:
+    from uwarm_hil.console.launch import console_line
+
+    line = console_line(run_dir / "console.json")
+    if line:
+        print(line, file=sys.stderr)
 
 
 def frames_label(args: argparse.Namespace, key: bytes | None) -> str:
@@ -426,6 +485,18 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     except (BusConfigError, NamespaceError) as exc:
         print(f"error: cannot open the CAN bus: {exc}", file=sys.stderr)
         return 2
+    console = None
+    if args.live:  # a process of its own, never a thread of this launcher
+        from uwarm_hil.console.launch import ConsoleNotStarted, start_console
+
+        try:
+            console, line = start_console(bus_flags(bus_cfg), args.live_port,
+                                          run_dir / "console.json")
+        except ConsoleNotStarted as exc:
+            bus.shutdown()
+            print(f"error: --live: the console did not start: {exc}", file=sys.stderr)
+            return 2
+        print(line, file=sys.stderr, flush=True)
     monitor = LiveMonitor(codec, key)
     recorder = BusRecorder(bus, codec, make_writer(log_path(run_dir, args.log_format),
                                                    args.log_max_bytes), [monitor])
@@ -455,6 +526,10 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
         args.bare_loop = stop_bare_loop(bare, bare_out) if bare is not None else None
         recorder.stop()
         bus.shutdown()
+        if console is not None:
+            from uwarm_hil.console.launch import stop_console
+
+            stop_console(console)
         for s, h in old.items():
             signal.signal(s, h)
     if not args.quiet:
@@ -470,6 +545,8 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
               f"({getattr(exc, 'filename', None) or run_dir})", file=sys.stderr)
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 1
     print_summary(summary)
+    if console is not None:
+        _console_summary_line(run_dir)
     write_report(run_dir, args.no_report)
     if received:
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)

@@ -16,7 +16,7 @@ import json
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,12 +35,13 @@ NODE_KEYS = ("final_state", "fault", "stop_reason", "cycles", "steps", "save_err
              "log_error", "watchdog_trips")
 
 
-def run_inner_launcher(isolated_argv: Sequence[str], run_dir: Path) -> int:
+def run_inner_launcher(isolated_argv: Sequence[str], run_dir: Path,
+                       on_start: Callable[[int], object] | None = None) -> int:
     """Run the inner launcher (an ``isolated_command``) to its end; if it left no summary,
-    write one.  Returns its exit status."""
+    write one.  Returns its exit status.  ``on_start(pid)``: see ``call_forwarding``."""
     started = time.time()
     reserve_summary_room(run_dir)  # room for ours if the disk fills during the run
-    code = call_forwarding(isolated_argv)
+    code = call_forwarding(isolated_argv, on_start)
     release_summary_room(run_dir)
     if code != 2:  # 2: refused before anything started; there is no run to summarise
         write_if_missing(run_dir, code, started)
