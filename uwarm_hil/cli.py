@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report", "HTML report of a run folder (HIL, lockstep or paper)"),
     "monitor": ("console.cli", "browser console for a running rig: live plots and the operator "
                                "panel"),
+    "export": ("export", "a run's bus decoded to CSV, MF4 (asammdf) or MCAP"),
     "replay": ("replay", "rebuild a run from its bus.log (and re-run a law on it)"),
     "operator": ("operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),
     "keygen": ("keygen", "write a new AES-128 key file (mode 600) for operator commands or "
