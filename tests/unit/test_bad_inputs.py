@@ -190,6 +190,14 @@ CASES = [
                                                      "not on the scale grid"),
     (PLANT + ["--dbc", "{negscale}", "-i", "virtual"], "TorqueCmd_Joint1: negative scale -0.002 "
                                                        "flips the sign on the wire"),
+    # the browser console and the export
+    (HIL + ["monitor", "-i", "virtual", "--port", "70000"], "--port: 70000: expected an integer"),
+    (HIL + ["monitor", "-i", "virtual", "--key-file", "{key644}"],
+     "is accessible by group/others"),
+    (HIL + ["monitor", "-i", "socketcan", "-c", "vcan0"], "no SocketCAN"),
+    (HIL + ["run", "--live-port", "-1"], "--live-port: -1: expected an integer"),
+    (HIL + ["export", "{dir}"], "{dir}: no bus.log; expected a run folder"),
+    (HIL + ["export", "{dir}", "--format", "xls"], "invalid choice: 'xls'"),
 ]
 
 
