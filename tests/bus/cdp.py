@@ -108,7 +108,8 @@ class Page:
             if value:
                 return value
             await asyncio.sleep(0.02)
-        raise TimeoutError(f"timed out waiting for {what} ({expression})")
+        raise TimeoutError(f"timed out waiting for {what} ({expression}); the page's errors: "
+                           f"{self.errors}")
 
     async def close(self) -> None:
         self._reader.cancel()

@@ -136,7 +136,7 @@ class Console:
         return web.Response(text=page(nonce), content_type="text/html", headers={
             "Content-Security-Policy": (
                 f"default-src 'none'; script-src 'nonce-{nonce}'; style-src 'unsafe-inline'; "
-                f"connect-src ws://127.0.0.1:{self.port} ws://localhost:{self.port}; "
+                f"connect-src 'self' ws://127.0.0.1:{self.port} ws://localhost:{self.port}; "
                 "img-src data:; frame-ancestors 'none'; base-uri 'none'; form-action 'none'"),
             "X-Frame-Options": "DENY", "Referrer-Policy": "no-referrer",
             "Cache-Control": "no-store", "X-Content-Type-Options": "nosniff"})
