@@ -17,7 +17,7 @@ import aiohttp
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--remote-debugging-port=0", "--window-size=1500,1100"]
+         "--remote-debugging-port=0", "--window-size=1500,1250"]
 
 
 def start_chromium(profile: Path) -> tuple[subprocess.Popen[bytes], int]:
