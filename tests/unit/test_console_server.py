@@ -133,6 +133,13 @@ def test_a_command_needs_token_same_origin_and_json() -> None:
         assert result["command"] == "ESTOP" and result["rc"] == 0
         assert result["lines"][0] == "sent estop"
         assert operator_frames(bus) == [OpCommand.ESTOP]
+        # any other command: `uwarm-hil operator`'s own code, on a bus of its own
+        async with s.post(base + "/api/command", json={"command": "disable"}, headers=good) as r:
+            result = await r.json()
+        assert result["lines"][:2] == [
+            "sent disable", "DISABLE: no CONTROLLER_STATUS within 0.1 s: not confirmed (is a "
+            "controller on this bus?)"]
+        assert operator_frames(bus) == [OpCommand.DISABLE]
 
     with_console(check)
 
@@ -149,3 +156,12 @@ def test_a_port_in_use_is_one_line_and_exit_2() -> None:
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and f"127.0.0.1:{port}" in lines[0] and "in use" in lines[0]
     assert r.stdout == ""
+
+
+def test_run_live_runs_the_console_outside_the_namespace() -> None:
+    """The inner launcher gets the run's arguments without --live (the outer one serves)."""
+    from uwarm_hil.run import without_live
+
+    assert without_live(["--duration", "3", "--live", "--live-port", "8080", "--lockstep",
+                         "--live-port=9", "--quiet"]) == ["--duration", "3", "--lockstep",
+                                                          "--quiet"]
