@@ -11,7 +11,8 @@ with the DBC's names and units, the frames' bus times in seconds:
 - ``mcap``: ``RUN/export/bus.mcap``: one JSON channel per message (``/can/<MESSAGE>``, its
   JSON schema with the units), opened by Foxglove and Lichtblick.
 
-asammdf and mcap come with the ``export`` extra (in ``dev``).  CiA 402 and secured runs are
+asammdf and mcap come with the ``export`` extra (mcap is in ``dev`` too; asammdf is not:
+python-can imports it, when installed, on every ``import can``).  CiA 402 and secured runs are
 not exported yet (their PDO / secured DBCs): one line, exit 2.
 """
 

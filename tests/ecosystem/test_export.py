@@ -78,7 +78,9 @@ def test_csv_equals_cantools(run_dir, reference) -> None:
 
 
 def test_mf4_reads_back_with_asammdf(run_dir, reference) -> None:
-    asammdf = pytest.importorskip("asammdf")
+    asammdf = pytest.importorskip(
+        "asammdf", reason="asammdf is the export extra, not in dev (python-can imports it on "
+                          "every `import can`): pip install -e '.[export]'")
     export(run_dir, "mf4")
     mdf = asammdf.MDF(str(run_dir / "export" / "bus.mf4"))
     try:
