@@ -35,7 +35,7 @@ def one_run(folder: Path, live: bool, run_args: list[str]) -> dict[str, Any]:
                wake_p99=timing.get("wake_lateness", {}).get("p99"),
                missed=s.get("controller", {}).get("overruns_missed_cycles"),
                steal=(s.get("host", {}).get("steal_during_run") or {}).get("percent"),
-               log_frames=s.get("bus_log", {}).get("frames"))
+               log_frames=s.get("bus_log", {}).get("frames_logged"))
     if live:
         try:
             c = json.loads((folder / "console.json").read_text())
