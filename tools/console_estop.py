@@ -1,11 +1,12 @@
 """ESTOP through the console's HTTP endpoint during a real-time run, timed on the bus.
 
-    flock /tmp/uwarm-rt.lock .venv/bin/python tools/console_estop.py --after 8 -- --duration 20
+    flock /tmp/uwarm-rt.lock .venv/bin/python tools/console_estop.py --after 3 -- --duration 30
 
 Starts `uwarm-hil run --live ARGS` (the console outside the run's namespace, as a user's
-browser sees it), waits for its live: line and ``--after`` seconds, POSTs ESTOP as the
-page does (token, Origin, JSON), and reads the run's bus.log: the first TORQUE_COMMAND
-after the POST with enable off and both torques zero.  Prints the POST's round trip and
+browser sees it), waits for ACTIVE on its websocket and ``--after`` seconds more, POSTs
+ESTOP as the page does (token, Origin, JSON), and reads the run's bus.log: the first TORQUE_COMMAND
+after the POST with enable off and both torques zero (none: the arm was not driven just
+before it).  Prints the POST's round trip and
 the POST -> zero-torque time (the page's click adds the browser's fetch, ~1 ms).  The run
 then ends on ESTOP (exit 1: an ESTOP is not a complete run).  A measurement, not a test.
 """
@@ -24,9 +25,17 @@ from pathlib import Path
 import aiohttp
 
 
-async def post_estop(url: str) -> tuple[float, float, dict]:
+async def post_estop(url: str, after: float) -> tuple[float, float, dict]:
+    """ESTOP ``after`` seconds into ACTIVE (as the console's websocket reports it)."""
     base, token = url.split("/?token=")
     async with aiohttp.ClientSession() as s:
+        ws = await s.ws_connect(f"{base.replace('http', 'ws')}/ws?token={token}",
+                                headers={"Origin": base})
+        async for msg in ws:
+            if json.loads(msg.data).get("status", {}).get("state") == "ACTIVE":
+                break
+        await ws.close()
+        await asyncio.sleep(after)
         t0 = time.time()
         async with s.post(base + "/api/command", json={"command": "estop"},
                           headers={"X-Uwarm-Token": token, "Origin": base}) as r:
@@ -40,18 +49,21 @@ def first_zero_after(log: Path, t: float) -> float | None:
     from uwarm_hil.buslog import messages_in_stamp_order
 
     obs = StreamObserver(load_codec())
+    enabled = False  # the arm was driven up to the ESTOP: the time means something
     for msg in messages_in_stamp_order(log):
-        if obs.accept(msg) == "torque" and msg.timestamp > t:
+        if obs.accept(msg) == "torque":
             tq = obs.torque
-            if not tq.enable and tq.tau1 == 0.0 and tq.tau2 == 0.0:
-                return float(msg.timestamp)
+            if msg.timestamp <= t:
+                enabled = tq.enable
+            elif not tq.enable and tq.tau1 == 0.0 and tq.tau2 == 0.0:
+                return float(msg.timestamp) if enabled else None
     return None
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--after", type=float, default=8.0, help="seconds after the live line")
+    p.add_argument("--after", type=float, default=3.0, help="seconds of ACTIVE before ESTOP")
     p.add_argument("--out", default="runs/console-estop")
     p.add_argument("run_args", nargs=argparse.REMAINDER)
     args = p.parse_args()
@@ -69,8 +81,7 @@ def main() -> int:
     if url is None:
         print("no live: line", file=sys.stderr)
         return 1
-    time.sleep(args.after)
-    t0, t1, body = asyncio.run(post_estop(url))
+    t0, t1, body = asyncio.run(post_estop(url, args.after))
     rest = run.stderr.read()
     code = run.wait()
     zero = first_zero_after(out / "bus.log", t0)
