@@ -75,7 +75,8 @@ class Page:
                 self.errors.append("exception: " + str(d.get("exception", {}).get(
                     "description", d.get("text"))))
             elif method == "Log.entryAdded" and params["entry"]["level"] == "error":
-                self.errors.append("log: " + params["entry"]["text"])
+                entry = params["entry"]
+                self.errors.append(f"log: {entry['text']} {entry.get('url', '')}".strip())
             elif method == "Page.loadEventFired":
                 self.loaded.set()
 

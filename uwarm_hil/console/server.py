@@ -194,9 +194,15 @@ class Console:
     def app(self) -> web.Application:
         app = web.Application()
         app.router.add_get("/", self.index)
+        # nothing, but no 404 in the browser's console (it asks even for the refusal page)
+        app.router.add_get("/favicon.ico", _no_content)
         app.router.add_get("/ws", self.websocket)
         app.router.add_post("/api/command", self.command)
         return app
+
+
+async def _no_content(_request: web.Request) -> web.Response:
+    return web.Response(status=204)
 
 
 async def serve(console: Console, sock: socket.socket, stop: asyncio.Event) -> None:
