@@ -52,11 +52,22 @@ class Panel:
             raise CommandError(f"unknown law {law!r}; one of {', '.join(sorted(LAW_WIRE_IDS))}")
         return COMMANDS[name], LAW_WIRE_IDS[law]
 
-    def run(self, command: OpCommand, law: int) -> dict[str, Any]:
-        """Blocking (a worker thread): the command's exit code and the tool's lines."""
-        t0 = time.time()
+    def send_estop(self) -> float:
+        """ESTOP's frame, at once (the server calls this in its request handler, before any
+        thread hand-off); the time it went out."""
+        with self._estop_lock:
+            self._estop_link.send(OpCommand.ESTOP)
+        return time.time()
+
+    def run(self, command: OpCommand, law: int, sent_at: float | None = None
+            ) -> dict[str, Any]:
+        """Blocking (a worker thread): the command's exit code and the tool's lines.  ESTOP:
+        sent here unless ``sent_at`` says it went out already."""
+        t0 = time.time() if sent_at is None else sent_at
         lines: list[str] = []
         if command == OpCommand.ESTOP:
+            if sent_at is None:
+                self.send_estop()
             code = self._estop(lines)
         else:
             with self._one_at_a_time:
@@ -73,8 +84,6 @@ class Panel:
         return result
 
     def _estop(self, lines: list[str]) -> int:
-        with self._estop_lock:
-            self._estop_link.send(OpCommand.ESTOP)
         lines.append("sent estop")
         deadline = time.monotonic() + self.timeout
         while time.monotonic() < deadline:

@@ -24,6 +24,7 @@ from typing import Any
 import can
 from aiohttp import WSMsgType, web
 
+from uwarm_common.protocol import OpCommand
 from uwarm_common.sockets import KernelDrops
 from uwarm_hil.console.live import LiveModel
 from uwarm_hil.console.panel import CommandError, Panel
@@ -169,8 +170,11 @@ class Console:
             command, law = self.panel.parse(body)
         except (ValueError, CommandError) as exc:
             return web.json_response({"rc": None, "lines": [f"refused: {exc}"]}, status=400)
+        # ESTOP leaves now, from this handler; its verdict (and any other command) is
+        # waited for in a worker thread
+        sent_at = self.panel.send_estop() if command == OpCommand.ESTOP else None
         result = await asyncio.get_running_loop().run_in_executor(
-            None, self.panel.run, command, law)
+            None, self.panel.run, command, law, sent_at)
         return web.json_response(result)
 
     # ------------------------------------------------------------------ the updates
