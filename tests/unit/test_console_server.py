@@ -14,6 +14,7 @@ import can
 import pytest
 
 from uwarm_common.codec import load_codec
+from uwarm_common.law_ids import LAW_WIRE_IDS
 from uwarm_common.protocol import OpCommand
 from uwarm_hil.console.cli import listen
 from uwarm_hil.console.live import LiveModel
@@ -99,7 +100,8 @@ def test_the_websocket_needs_the_token_and_our_origin() -> None:
         hello = await ws.receive_json(timeout=10)
         update = await ws.receive_json(timeout=10)
         await ws.close()
-        assert hello == {"hello": {"key_configured": False, "update_hz": 30.0}}
+        assert hello == {"hello": {"key_configured": False, "update_hz": 30.0,
+                                   "laws": list(LAW_WIRE_IDS)}}  # the page's SELECT-LAW list
         assert {"series", "status", "rates", "rejected", "own"} <= set(update)
 
     with_console(check)

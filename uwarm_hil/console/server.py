@@ -24,6 +24,7 @@ from typing import Any
 import can
 from aiohttp import WSMsgType, web
 
+from uwarm_common.law_ids import LAW_WIRE_IDS
 from uwarm_common.protocol import OpCommand
 from uwarm_common.sockets import KernelDrops
 from uwarm_hil.console.live import LiveModel
@@ -149,7 +150,8 @@ class Console:
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
         await ws.send_str(json.dumps({"hello": {"key_configured": self.key_configured,
-                                                "update_hz": UPDATE_HZ}}))
+                                                "update_hz": UPDATE_HZ,
+                                                "laws": list(LAW_WIRE_IDS)}}))
         self.clients.add(ws)
         try:
             async for msg in ws:  # the page sends nothing; this waits for its close
