@@ -85,8 +85,12 @@ def main() -> int:
     rest = run.stderr.read()
     code = run.wait()
     zero = first_zero_after(out / "bus.log", t0)
+    sent = body.get("sent_at")  # when the console's ESTOP frame went out (its clock: ours)
     print(json.dumps({"run_exit": code, "verdict": body, "post_round_trip_ms": (t1 - t0) * 1e3,
                       "post_to_zero_torque_ms": None if zero is None else (zero - t0) * 1e3,
+                      "post_to_frame_sent_ms": None if sent is None else (sent - t0) * 1e3,
+                      "frame_sent_to_zero_torque_ms": None if zero is None or sent is None
+                      else (zero - sent) * 1e3,
                       "run_tail": rest.strip().splitlines()[-3:]}, indent=1))
     return 0
 
