@@ -83,7 +83,7 @@ async def browse(url: str, out: Path, obs: Observer, result: dict[str, Any]) -> 
                                 "plots[3].data[1].slice(-30).some((v) => v !== null && v != 0)",
                                 "torque points on the plot")
             result["points"] = {"before": n0, "after": await page.eval("plots[3].data[0].length")}
-            await asyncio.sleep(2.0)  # a few seconds of motion on the plots for the picture
+            await asyncio.sleep(1.0)  # a second more of motion on the plots for the picture
             shot = await page.call("Page.captureScreenshot", format="png")
             (out / "console.png").write_bytes(base64.b64decode(shot["data"]))
             await page.eval("window.__lastCommand = null")
