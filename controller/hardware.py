@@ -146,6 +146,12 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         self.iv_state, self.iv_fault, self.iv_refusal = (self.verdict_frames.index(f) for f in (
             "State", "FaultReason", "LastRefusal"))
         self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
+        # each sends its preallocated frame as it is at the call (a template on udp_multicast)
+        sender = self.port.sender
+        self._send_torque, self._send_status, self._send_surface, self._send_tracking, \
+            self._send_challenge, self._send_verdict = (sender(m) for m in (
+                self._msg_torque, self._msg_status, self._msg_surface, self._msg_tracking,
+                self._msg_challenge, self._msg_verdict))
         self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self.port.receive_only((self.feedback_id, self.operator_id, self.plant_challenge_id,
@@ -297,7 +303,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         self.own_torque.sent(self._msg_torque.data)
         if self.torque_log is not None:  # before it can be on the bus
             self.torque_log.append(fill_frame_bytes(self._tx_row, self._msg_torque.data))
-        self.port.send(self._msg_torque)
+        self._send_torque()
         self.torque_sent += 1
 
     def write_challenge(self, refusal: int) -> None:
@@ -308,22 +314,21 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         ch.epoch = self.torque_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
         self.own_status.sent(self._msg_challenge.data)
-        self.port.send(self._msg_challenge)
+        self._send_challenge()
 
     def write_status(self, st: ControllerStatus, refusal: int) -> None:
         st.rejected = self.rejected_total()  # our own count, as of now
         self.write_challenge(refusal)
-        frames, send = self.status_frames, self.port.send
-        own = self.own_status.sent
+        frames, own = self.status_frames, self.own_status.sent
         self._msg_status.data[:] = frames.pack_status(st)
         own(self._msg_status.data)
-        send(self._msg_status)
+        self._send_status()
         self._msg_surface.data[:] = frames.pack_surface(st)
         own(self._msg_surface.data)
-        send(self._msg_surface)
+        self._send_surface()
         self._msg_tracking.data[:] = frames.pack_tracking(st)
         own(self._msg_tracking.data)
-        send(self._msg_tracking)
+        self._send_tracking()
         self.write_verdict(st.state, st.fault, refusal)
 
     def write_verdict(self, state: int, fault: int, refusal: int) -> None:
@@ -333,7 +338,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         v[self.iv_state], v[self.iv_fault], v[self.iv_refusal] = state, fault, refusal
         self._msg_verdict.data[:] = vf.pack()
         self.own_status.sent(self._msg_verdict.data)
-        self.port.send(self._msg_verdict)
+        self._send_verdict()
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:

@@ -69,6 +69,10 @@ class Status(IntEnum):
     UNAUTHENTICATED = 12  # secured classic: a frame whose authenticator frame never came
 
 
+# module names for the per-frame paths: an enum member's attribute lookup costs ~0.5 us here
+_OK, _STALE, _COUNTER_JUMP = Status.OK, Status.STALE, Status.COUNTER_JUMP
+
+
 @dataclass(frozen=True)
 class SignalLayout:
     name: str
@@ -193,13 +197,13 @@ class MessageCodec(SignalIndex):
 def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
     """Generate straight-line Python for this layout and compile it once."""
     n = codec.length
-    enc = ["def encode(v, out, c=CRC0):", "    x = 0"]
+    # the CRC over bytes 1..n-1 unrolled, the table a local (a loop and a global cost ~40 %)
+    enc = ["def encode(v, out, c=CRC0, T=TABLE):", "    x = 0"]
     dec = [
-        "def decode(data, out, c=CRC0):",
+        "def decode(data, out, c=CRC0, T=TABLE):",
         f"    if len(data) != {n}:",
         "        return BAD_DLC",
-        "    for b in data[1:]:",
-        "        c = TABLE[c ^ b]",
+        *(f"    c = T[c ^ data[{k}]]" for k in range(1, n)),
         "    if (c ^ 0xFF) != data[0]:",
         "        return BAD_CRC",
         "    x = int.from_bytes(data, 'little')",
@@ -211,11 +215,13 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
                                                                       s.offset)))
         if raw_limits(s.length, s.signed) != (lo, hi):
             dec += [f"    if r < {lo} or r > {hi}:", "        return OUT_OF_RANGE"]
-        dec.append(f"    out[{i}] = r * {s.scale!r} + {s.offset!r}")
+        if s.offset == 0.0 and s.scale > 0.0:  # r * scale + 0.0, bit for bit (no -0.0)
+            dec.append(f"    out[{i}] = r * {s.scale!r}")
+        else:
+            dec.append(f"    out[{i}] = r * {s.scale!r} + {s.offset!r}")
     enc += [
         f"    b = x.to_bytes({n}, 'little')",
-        "    for i in b[1:]:",
-        "        c = TABLE[c ^ i]",
+        *(f"    c = T[c ^ b[{k}]]" for k in range(1, n)),
         "    out[:] = b",
         "    out[0] = c ^ 0xFF",
     ]
@@ -234,13 +240,16 @@ def _compile(codec: MessageCodec) -> tuple[EncodeFn, DecodeFn]:
 def encode_signal_lines(i: int, s: SignalLayout) -> list[str]:
     """Generated encoder lines for value ``v[i]``: NaN -> 0, clamped to the DBC range, packed
     into ``x``."""
+    # (p - 0.0) / 1.0 is p, bit for bit (-0.0 too): the common integer signal skips both
+    raw = "round(p)" if (s.offset, s.scale) == (0.0, 1.0) \
+        else f"round((p - {s.offset!r}) / {s.scale!r})"
     return [
         f"    p = v[{i}]",
         "    if p != p:",
         "        p = 0.0",  # NaN never reaches the wire
         f"    p = {s.minimum!r} if p < {s.minimum!r} else ({s.maximum!r} if p > {s.maximum!r}"
         " else p)",
-        f"    x |= (round((p - {s.offset!r}) / {s.scale!r}) & {s.mask}) << {s.start}",
+        f"    x |= ({raw} & {s.mask}) << {s.start}",
     ]
 
 
@@ -328,6 +337,8 @@ class Receiver:
     cannot take over the stream by publishing a new epoch.
     """
 
+    fast_path = True  # False: every frame by the full path (the tests' reference)
+
     def __init__(self, codec: MessageCodec, max_delta: int | None = 3,
                  resync_after_ns: int = 0, bound: bool = False,
                  resync_after_failures: int = 32, epoch_bits: int = 32,
@@ -362,6 +373,7 @@ class Receiver:
         self._sync_epoch = -1
         self._failures = 0
         self._fv = self._delta = 0  # the last judged frame's full freshness and step
+        self._seed_epoch, self._seed = -1, 0  # the fast path's CRC seed, for this epoch
         self.latch_epoch_change = latch_epoch_change
         self.epoch_latched = False
         self.epoch_changes = 0
@@ -423,18 +435,18 @@ class Receiver:
             if self.last_counter >= 0:
                 delta = (counter - self.last_counter) % self._modulus
                 if delta == 0:
-                    status = Status.STALE
+                    status = _STALE
                 elif delta > self.max_delta:
-                    status = Status.COUNTER_JUMP
+                    status = _COUNTER_JUMP
                 else:
                     self.lost += delta - 1
-            if status != Status.STALE:
+            if status != _STALE:
                 self.last_counter = counter  # a jump resynchronises
         if status == 0:
             self._scratch, self.values = self.values, scratch
             self.accepted += 1
             self._last_accept_ns = now_ns
-            return Status.OK
+            return _OK
         self.rejected[status] += 1
         return Status(status)
 
@@ -443,6 +455,42 @@ class Receiver:
         return self.codec.decode(data, self._scratch, self.codec.crc_seed(epoch))
 
     def _accept_bound(self, data: bytes | bytearray, now_ns: int) -> Status:
+        fv = self.freshness
+        if self.fast_path and fv >= 0 and not self.epoch_latched \
+                and not (self.sync_gap_ns and now_ns
+                         and now_ns - self._last_accept_ns > self.sync_gap_ns):
+            # the 1 kHz case, decided with no call but the decode: the next frame (a step of
+            # 1..max_delta) of a synchronised stream.  Anything else, or a frame that fails,
+            # takes the full path below, which judges it from the same state.
+            codec = self.codec
+            if len(data) == codec.length:
+                delta = (((int.from_bytes(data, "little") >> codec.counter_start)
+                          & (self._modulus - 1)) - fv) % self._modulus
+                if 0 < delta <= self.max_delta:
+                    fv = (fv + delta) & self._fv_mask
+                    epoch = (fv >> codec.counter_width) & self._epoch_mask
+                    if epoch != self._seed_epoch:
+                        self._seed_epoch, self._seed = epoch, codec.crc_seed(epoch)
+                    if codec.decode(data, self._scratch, self._seed) == _OK:
+                        self._fv, self._delta = fv, delta
+                        return self._accepted_bound(now_ns)
+        return self._accept_bound_full(data, now_ns)
+
+    def _accepted_bound(self, now_ns: int) -> Status:
+        """The frame just judged (``_fv``, ``_delta``) is accepted."""
+        fv = self._fv
+        self.freshness = self._run_fv = fv
+        self._run_ns = now_ns
+        self.last_counter = fv & (self._modulus - 1)
+        self._sync_epoch = -1
+        self.lost += self._delta - 1
+        self._scratch, self.values = self.values, self._scratch
+        self.accepted += 1
+        self._failures = 0
+        self._last_accept_ns = now_ns
+        return _OK
+
+    def _accept_bound_full(self, data: bytes | bytearray, now_ns: int) -> Status:
         if self.epoch_latched:  # nothing counts until the operator's RESET
             self.rejected[Status.NOT_SYNCED] += 1
             return Status.NOT_SYNCED
@@ -464,18 +512,8 @@ class Receiver:
             status = self._judge(data)
             if status != Status.OK:  # the anchor and the ordinary verdict stand
                 self.freshness, self._sync_epoch, status = anchor, sync_epoch, ordinary
-        if status == Status.OK:
-            fv = self._fv
-            self.freshness = self._run_fv = fv
-            self._run_ns = now_ns
-            self.last_counter = fv & (self._modulus - 1)
-            self._sync_epoch = -1
-            self.lost += self._delta - 1
-            self._scratch, self.values = self.values, self._scratch
-            self.accepted += 1
-            self._failures = 0
-            self._last_accept_ns = now_ns
-            return Status.OK
+        if status == _OK:
+            return self._accepted_bound(now_ns)
         self.rejected[status] += 1
         if status != Status.NOT_SYNCED:
             self._failures += 1

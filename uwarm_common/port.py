@@ -15,6 +15,7 @@ import can
 from uwarm_common.bus import id_filters
 from uwarm_common.sockets import KernelDrops, grow_receive_buffer, socket_of
 from uwarm_common.timing import now_ns
+from uwarm_common.udp_wire import UdpWire
 
 # A node's socket holds this much (about 1 s of the bus at 1 kHz) before the kernel drops:
 # a stall of this shared VM (tens of ms) must not cost frames; what still overflows is
@@ -35,6 +36,8 @@ class BusPort:
         self.receive_buffer_bytes = grow_receive_buffer(socket_of(bus), RCVBUF_BYTES)
         self._kernel = KernelDrops(bus)
         self.kernel_filters: list[int] | None = None  # IDs the kernel lets through, if set
+        # udp_multicast: frames read and written without python-can's per-frame Python
+        self.wire = UdpWire.of(bus)
 
     def receive_only(self, frame_ids: Iterable[int]) -> None:
         """SocketCAN: have the kernel deliver only these IDs (and error frames), so the
@@ -51,6 +54,8 @@ class BusPort:
 
     def recv(self, timeout: float) -> can.Message | None:
         try:
+            if self.wire is not None:
+                return self.wire.recv(timeout)
             return self.bus.recv(timeout)
         except Exception as exc:  # noqa: BLE001 - any receive-side failure is one bad frame
             self._receive_errors += 1
@@ -87,6 +92,24 @@ class BusPort:
             self.last_error = f"send: {type(exc).__name__}: {exc}"
             return False
         return True
+
+    def sender(self, msg: can.Message) -> Callable[[], bool]:
+        """``send(msg)`` as a function of no arguments for a preallocated frame whose data the
+        loop overwrites in place (its other fields fixed from now on): on udp_multicast the
+        datagram is built from a template instead of python-can's pack per frame."""
+        fast = self.wire.sender(msg) if self.wire is not None else None
+        if fast is None:
+            return lambda: self.send(msg)
+
+        def send() -> bool:
+            try:
+                fast()
+            except (can.CanError, OSError, ValueError) as exc:
+                self.send_errors += 1
+                self.last_error = f"send: {type(exc).__name__}: {exc}"
+                return False
+            return True
+        return send
 
     def arrival_ns(self, msg: can.Message) -> int:
         """When the frame arrived, on CLOCK_MONOTONIC: the kernel's receive timestamp where
