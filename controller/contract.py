@@ -98,6 +98,10 @@ class ControllerIO(Protocol):
     def publish(self, status: ControllerStatus, refusal: int) -> None:
         """The status frames alone (before the first cycle, idle, after the last)."""
 
+    def rehearse(self) -> None:
+        """In the spin tail before a deadline: the hot path once, nothing sent, taken or
+        changed (warms the caches)."""
+
     def idle(self, now: int) -> int:
         """Off the critical path, after a real-time cycle: drain echoes and status traffic
         (a feedback frame read here is the next read's sample); returns frames rejected."""

@@ -58,6 +58,9 @@ class CyclicIO:
     def discard_backlog(self) -> None:
         raise NotImplementedError
 
+    def rehearse(self) -> None:
+        """Warm the I/O's hot path before a deadline, changing nothing (default: nothing)."""
+
     def frames_summary(self) -> dict[str, Any]:
         raise NotImplementedError
 

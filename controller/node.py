@@ -345,6 +345,7 @@ class ControllerNode:
         core = self.core
         core.law.step(self._scratch_ws, core.q[0], core.q[1], core.qd[0], core.qd[1],
                       core.ref, self.period)
+        self.hw.rehearse()
 
     # ------------------------------------------------------------------ lockstep
     def begin(self) -> None:

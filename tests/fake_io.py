@@ -80,6 +80,9 @@ class ScriptedIO:
     def publish(self, status: ControllerStatus, refusal: int) -> None:
         self.published += 1
 
+    def rehearse(self) -> None:
+        pass  # nothing to warm
+
     def idle(self, now: int) -> int:
         return 0
 

@@ -283,6 +283,7 @@ class Transmitter:
         self.codec = codec
         self.values: list[float] = [0.0] * len(codec.signals)
         self.buffer = bytearray(codec.length)
+        self._rehearsal = bytearray(codec.length)
         self.counter = 0
         self.bound = freshness is not None
         self._fv_mask = (1 << (codec.counter_width + epoch_bits)) - 1
@@ -296,6 +297,10 @@ class Transmitter:
     def epoch(self) -> int:
         """Epoch of the next frame: the value a sync signal publishes."""
         return self.freshness >> self.codec.counter_width
+
+    def rehearse(self) -> None:
+        """``pack``'s encode once into a buffer of its own: no state changes (the rehearsal)."""
+        self.codec.encode(self.values, self._rehearsal, self._seed)
 
     def pack(self) -> bytearray:
         """Encode ``self.values`` (the counter slot is overwritten) into ``self.buffer``."""
@@ -374,6 +379,7 @@ class Receiver:
         self._failures = 0
         self._fv = self._delta = 0  # the last judged frame's full freshness and step
         self._seed_epoch, self._seed = -1, 0  # the fast path's CRC seed, for this epoch
+        self._rehearsal: list[float] = [0.0] * len(codec.signals)
         self.latch_epoch_change = latch_epoch_change
         self.epoch_latched = False
         self.epoch_changes = 0
@@ -449,6 +455,11 @@ class Receiver:
             return _OK
         self.rejected[status] += 1
         return Status(status)
+
+    def rehearse(self, data: bytes | bytearray) -> None:
+        """The 1 kHz decode once on ``data`` (the last frame), into a list of its own: no
+        state changes; warms the caches before a deadline (the runner's rehearsal)."""
+        self.codec.decode(data, self._rehearsal, self._seed)
 
     def _decode_at(self, data: bytes | bytearray, freshness: int) -> int:
         epoch = (freshness >> self.codec.counter_width) & self._epoch_mask

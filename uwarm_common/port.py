@@ -62,6 +62,11 @@ class BusPort:
             self.last_error = f"{type(exc).__name__}: {exc}"
             return None
 
+    def rehearse(self) -> None:
+        """The receive path once, taking nothing (udp_multicast's fast path; else nothing)."""
+        if self.wire is not None:
+            self.wire.rehearse()
+
     def discard_backlog(self, limit: int = 1_000_000) -> int:
         """Drop (and count) what queued up while the node was setting up: frames sent before
         it took part are not this session's, and judging them by the protocol reads a

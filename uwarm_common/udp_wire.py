@@ -37,6 +37,7 @@ SO_TIMESTAMPNS = 35  # linux (python-can's constant)
 _TIMESPEC = struct.Struct("@ll")
 _ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
 DONTWAIT = getattr(socket, "MSG_DONTWAIT", 0x40)
+PEEK = socket.MSG_PEEK
 
 # the fixed pieces of pack_message's map, in its key order
 _HEAD = b"\x8b\xa9timestamp\xcb"  # map of 11, "timestamp", float64 (8 bytes follow)
@@ -63,6 +64,7 @@ class UdpWire:
         self.fd = bus.protocol == can.CanProtocol.CAN_FD
         self.buffer = bytearray(MAX_DATAGRAM)
         self._view = memoryview(self.buffer)
+        self._peek = bytearray(MAX_DATAGRAM)  # the rehearsal's: never the frames' buffer
         self.fast = 0  # datagrams taken apart here
         self.slow = 0  # datagrams handed to python-can's unpack
 
@@ -99,6 +101,15 @@ class UdpWire:
                 return None
             if not select.select([self.sock], [], [], end - now)[0]:
                 return None
+
+    def rehearse(self) -> None:
+        """The receive path once without taking anything: the next datagram is peeked (left
+        queued) and parsed into a frame that is dropped (the runner's rehearsal)."""
+        try:
+            n, _, _, _ = self.sock.recvmsg_into((self._peek,), _ANC_SIZE, DONTWAIT | PEEK)
+        except OSError:
+            return
+        parse(self._peek, n, 0.0)
 
     def _read_one(self) -> tuple[can.Message | None, bool]:
         """(frame or None, whether a datagram was read)."""

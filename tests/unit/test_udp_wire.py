@@ -13,7 +13,7 @@ from typing import Any
 import can
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 
 from uwarm_common.port import message_for
