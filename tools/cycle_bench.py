@@ -79,8 +79,8 @@ class Pieces:
                       f"{np.median(t) / 1000:6.1f} us  mean {np.mean(t) / 1000:6.1f} us")
 
 
-def run(cycles: int, profile: bool, pieces: bool = False, fast: bool = True
-        ) -> dict[str, object]:
+def run(cycles: int, profile: bool, pieces: bool = False, fast: bool = True,
+        pace: bool = True) -> dict[str, object]:
     """One sitting; ``fast=False``: python-can's own receive and send (no ``UdpWire``)."""
     prepare_loopback()
     UdpWire.of = _WIRE_OF if fast else (lambda bus: None)  # type: ignore[method-assign]
@@ -114,7 +114,8 @@ def run(cycles: int, profile: bool, pieces: bool = False, fast: bool = True
         while plant_bus.recv(0.0) is not None:  # the plant's own socket: keep it empty
             pass
         deadline += P
-        sleep_until(deadline)  # paced at 1 kHz: the plant's frame is 0-1 ms old, caches cool
+        if pace:
+            sleep_until(deadline)  # paced at 1 kHz: the plant's frame is 0-1 ms old
         if prof is not None:
             prof.enable()
         if timed is not None:
@@ -175,13 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cycles", type=int, default=3000)
     p.add_argument("--profile", action="store_true", help="cProfile read + update + write")
     p.add_argument("--pieces", action="store_true", help="per-call time of the pieces")
+    p.add_argument("--no-pace", action="store_true",
+                   help="cycles back to back (warm caches) instead of at 1 kHz")
     p.add_argument("--compare", type=int, metavar="PAIRS",
                    help="A/B against python-can's own receive and send, PAIRS times")
     a = p.parse_args(argv)
     if a.compare:
         compare(a.compare, a.cycles)
         return 0
-    r = run(a.cycles, a.profile, a.pieces)
+    r = run(a.cycles, a.profile, a.pieces, pace=not a.no_pace)
     print(" ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}"
                    for k, v in r.items()))
     return 0

@@ -6,13 +6,17 @@
 Each run is `uwarm-hil run ARGS --no-report --quiet` in a fresh folder under --out; with
 --hog, one normal-priority busy loop per core runs for the whole run (started before it,
 killed after it).  Prints one Markdown row per run (exit, ok, cause, max wake lateness,
-missed cycles, tracking error, TV, stalls, plant lag) and writes rows.json.  Measurements,
+missed cycles, tracking error, TV, stalls, plant lag, exec p50, the steal during the run and
+the 1-min load when it started) and writes rows.json.  --lock FILE holds that flock around
+each run, not between runs, so other work can interleave.  Measurements,
 not asserts: this host is shared and noisy.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import os
 import subprocess
@@ -24,7 +28,28 @@ from typing import Any
 HOG = "while True: pass"
 
 
-def one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any]:
+@contextlib.contextmanager
+def held(lock: str | None) -> Any:
+    """The machine's real-time lock (flock) for one run, or nothing."""
+    if lock is None:
+        yield
+        return
+    with open(lock, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def one_run(i: int, out: Path, hog: bool, run_args: list[str],
+            lock: str | None = None) -> dict[str, Any]:
+    with held(lock):
+        load = os.getloadavg()[0]
+        return {**_one_run(i, out, hog, run_args), "load1": round(load, 2)}
+
+
+def _one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any]:
     folder = out / f"run{i:02d}"
     hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(os.cpu_count() or 1)
             ] if hog else []
@@ -46,6 +71,7 @@ def one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any]
     timing = c.get("timing_us") or {}
     tr = s.get("tracking") or {}
     ht = s.get("host_timing") or {}
+    steal = ((s.get("host") or {}).get("steal_during_run") or {}).get("percent")
     return {
         "run": i, "exit": r.returncode, "ok": s.get("ok"), "wall_s": round(wall, 1),
         "cause": s.get("cause") or ("; ".join(s.get("problems", [])) or ""),
@@ -59,6 +85,8 @@ def one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any]
         "plant_lags": ht.get("plant_lag_events"),
         "resumes": ht.get("controller_resumes_after_gap"),
         "final_state": c.get("final_state"), "fault": c.get("fault"),
+        "steal_pct": steal,
+        "exec_p50_us": (timing.get("exec") or {}).get("p50"),
     }
 
 
@@ -74,6 +102,9 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--hog", action="store_true", help="a busy loop per core during each run")
     p.add_argument("--out", default="runs/rt-runs")
+    p.add_argument("--lock", metavar="FILE",
+                   help="hold this flock for each run (not between runs): the machine's "
+                        "one-real-time-pair rule, e.g. /tmp/uwarm-rt.lock")
     p.add_argument("run_args", nargs=argparse.REMAINDER, help="after --: uwarm-hil run's")
     a = p.parse_args()
     if a.runs < 1:
@@ -82,12 +113,13 @@ def main() -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cols = ["run", "exit", "ok", "cause", "max_lateness_ms", "missed", "tracking_pct",
-            "tv_nm_s", "stalls", "longest_stall_ms", "plant_lags", "resumes", "wall_s"]
+            "tv_nm_s", "stalls", "longest_stall_ms", "plant_lags", "resumes", "exec_p50_us",
+            "steal_pct", "load1", "wall_s"]
     print(f"uwarm-hil run {' '.join(run_args)}{'  (hog on each core)' if a.hog else ''}")
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols), flush=True)
     rows = []
     for i in range(a.runs):
-        row = one_run(i, out, a.hog, run_args)
+        row = one_run(i, out, a.hog, run_args, a.lock)
         rows.append(row)
         print("| " + " | ".join(fmt(row[k]) for k in cols) + " |", flush=True)
     (out / "rows.json").write_text(json.dumps(rows, indent=1))
