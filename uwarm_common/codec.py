@@ -380,6 +380,10 @@ class Receiver:
         self._fv = self._delta = 0  # the last judged frame's full freshness and step
         self._seed_epoch, self._seed = -1, 0  # the fast path's CRC seed, for this epoch
         self._rehearsal: list[float] = [0.0] * len(codec.signals)
+        # a subclass that judges more than the CRC (secured classic: the MAC, in its own
+        # ``_decode_at``) must never be decided by the plain decode: full path always
+        self._fast = self.fast_path and type(self)._decode_at is Receiver._decode_at \
+            and type(self)._judge is Receiver._judge
         self.latch_epoch_change = latch_epoch_change
         self.epoch_latched = False
         self.epoch_changes = 0
@@ -467,7 +471,7 @@ class Receiver:
 
     def _accept_bound(self, data: bytes | bytearray, now_ns: int) -> Status:
         fv = self.freshness
-        if self.fast_path and fv >= 0 and not self.epoch_latched \
+        if self._fast and fv >= 0 and not self.epoch_latched \
                 and not (self.sync_gap_ns and now_ns
                          and now_ns - self._last_accept_ns > self.sync_gap_ns):
             # the 1 kHz case, decided with no call but the decode: the next frame (a step of

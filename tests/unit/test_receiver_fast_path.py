@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uwarm_common.codec import Receiver, load_codec
-from uwarm_common.protocol import bound_receiver, bound_transmitter
+from uwarm_common.protocol import bound_receiver, bound_transmitter, epoch_bits
 
 CODEC = load_codec()
 MS = 1_000_000
@@ -43,7 +43,7 @@ def test_fast_and_full_paths_agree_on_every_frame(start: int, latch: bool,
     tx = bound_transmitter(CODEC, "ENCODER_FEEDBACK", start)
     fast, full = (bound_receiver(CODEC, "ENCODER_FEEDBACK", latch_epoch_change=latch)
                   for _ in range(2))
-    full.fast_path = False
+    full._fast = False
     j1 = CODEC["ENCODER_FEEDBACK"].index("Encoder_Joint1")
     sent: list[bytes] = []
     now = 10 * MS
@@ -80,6 +80,19 @@ def test_fast_and_full_paths_agree_on_every_frame(start: int, latch: bool,
         if data is not None:
             assert fast.accept(data, now) == full.accept(data, now)
         assert state(fast) == state(full)
+
+
+def test_a_receiver_that_checks_a_mac_never_takes_the_fast_path() -> None:
+    """Secured classic judges the MAC in its own ``_decode_at``: the plain decode must not
+    decide its frames (it would accept a forged MAC)."""
+    from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of
+
+    secured = load_codec("dbc/uwarm_classic_secoc.dbc")
+    rx = ClassicSecuredReceiver(secured["ENCODER_FEEDBACK"], bytes(16),
+                                epoch_bits(secured, "ENCODER_FEEDBACK"), 3,
+                                authenticator=authenticator_of(secured, "ENCODER_FEEDBACK"))
+    plain = bound_receiver(CODEC, "ENCODER_FEEDBACK")
+    assert not rx._fast and plain._fast
 
 
 def test_an_in_order_stream_takes_the_fast_path_after_its_first_frame() -> None:
