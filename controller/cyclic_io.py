@@ -98,12 +98,20 @@ class CyclicIO:
             self.write_challenge(out.refusal)
         self.write_torque(out.tau1, out.tau2, out.enable)
         if out.status is not None:
-            self.write_status(out.status, out.refusal)
+            if self.lockstep:
+                self.write_status(out.status, out.refusal)
+            else:
+                # real time: sent by ``idle`` right after the cycle (the runner's ``after``),
+                # off its critical path: the deadline is for the torque frame, and the five
+                # status frames took ~130 us of every tenth cycle
+                self._pending_status = (out.status, out.refusal)
 
     def publish(self, status: ControllerStatus, refusal: int) -> None:
+        self._flush_status()  # in order: a cycle's status not yet sent goes first
         self.write_status(status, refusal)
 
     def idle(self, now: int) -> int:
+        self._flush_status()
         rejected = self.drain(now)
         if self._idles % RESYNC_EVERY == 0:
             self.port.resync_clock()
@@ -111,8 +119,16 @@ class CyclicIO:
         return rejected
 
     _idles = 0
+    _pending_status: tuple[ControllerStatus, int] | None = None
+
+    def _flush_status(self) -> None:
+        pending = self._pending_status
+        if pending is not None:
+            self._pending_status = None
+            self.write_status(*pending)
 
     def deactivate(self) -> None:
+        self._flush_status()  # a cycle's status not yet sent goes before the zero torques
         for _ in range(3):  # a lost frame must not leave the drives on
             self.write_torque(0.0, 0.0, False)
 

@@ -327,3 +327,34 @@ def test_arrival_and_latency_are_the_frames_receive_stamp_not_the_read_time() ->
     plant.read(0, lambda c, now: got.append(c.arrival_ns), lambda e: None)
     # the latency the plant logs (arrival - sent_ns[echo]): 250 µs, to the float's resolution
     assert len(got) == 1 and abs(got[0] - plant.sent_ns[echo] - 250_000) <= 1_000
+
+
+def test_real_time_status_frames_go_out_right_after_the_cycle_lockstep_ones_at_once() -> None:
+    """Real time: the cycle's write sends only the torque frame; the status frames follow in
+    ``idle`` (the runner's ``after``), and a stop sends them before its zero torques.  In
+    lockstep, where nothing calls ``idle``, they go with the torque frame."""
+    from controller.contract import Outputs
+    from uwarm_common.frames import ControllerStatus
+
+    status_ids = {CODEC[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
+                                               "CONTROLLER_TRACKING", "CONTROLLER_CHALLENGE",
+                                               "CONTROLLER_VERDICT")}
+    hw, bus = _controller([])
+    hw.write(0, Outputs(1.0, 2.0, True, False, ControllerStatus(), 0))
+    assert [fid for fid, _ in bus.sent] == [TORQUE_ID]
+    hw.idle(0)
+    assert {fid for fid, _ in bus.sent[1:]} == status_ids and len(bus.sent) == 6
+    hw.idle(0)
+    assert len(bus.sent) == 6  # sent once
+    hw.write(0, Outputs(0.0, 0.0, False, True, ControllerStatus(), 0))
+    hw.deactivate()
+    assert [fid for fid, _ in bus.sent[6:]] == [TORQUE_ID, *[f for f, _ in bus.sent[7:12]],
+                                               TORQUE_ID, TORQUE_ID, TORQUE_ID]
+    assert {fid for fid, _ in bus.sent[7:12]} == status_ids
+    bus2 = ScriptedBus()
+    lock = ControllerHardware(bus2, CODEC, counter_max_delta=3, crc_error_limit=2,  # type: ignore[arg-type]
+                              clock=lambda: 1000, sampling=Sampling(lockstep=True))
+    lock.write(0, Outputs(1.0, 2.0, True, False, ControllerStatus(), 0))
+    sent = [fid for fid, _ in bus2.sent]
+    assert sent[0] == CODEC["CONTROLLER_CHALLENGE"].frame_id and sent[1] == TORQUE_ID
+    assert set(sent[2:]) == status_ids
