@@ -186,6 +186,10 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
         # CONTROLLER_VERDICT (0x206: RPDO1 of a node 6 this profile does not have)
         self.verdict_frames = VerdictFrames(codec, "CONTROLLER_VERDICT", key)
         self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
+        # the 1 kHz frames: each sends its preallocated frame as it is at the call (a
+        # template on udp_multicast instead of python-can's pack per frame)
+        self._send_rpdo = [self.port.sender(m) for m in self._msg_rpdo]
+        self._send_sync = self.port.sender(self._msg_sync)
         self.port.receive_only({*self.tpdo1_ids, *self.tpdo2_ids, *self.library_ids,
                                 self.operator_id})  # what ``handle`` acts on
         for j, node in enumerate(self.nodes):
@@ -441,16 +445,15 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
                 self.enable_since_ns = 0
         else:
             self.enable_since_ns = 0
-        send, tx = self.port.send, self._tx
+        tx = self._tx
         for j, tau in enumerate((tau1, tau2)):
             cw = controlword_towards(self.state[j], target, self.controlword[j])
             self.controlword[j] = cw
             tx[0] = cw
             tx[1] = cia402.torque_to_permille(tau, self.rated_mnm[j], self.max_permille[j]) \
                 if enable else 0
-            msg = self._msg_rpdo[j]
-            self.tx_rpdo[j].encode(tx, msg.data)
-            send(msg)
+            self.tx_rpdo[j].encode(tx, self._msg_rpdo[j].data)
+            self._send_rpdo[j]()
         self.torque_sent += 1
         self.send_sync()
 
@@ -461,7 +464,7 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
         self.sync_counter = self.sync_counter % SYNC_OVERFLOW + 1
         self._sync_v[0] = self.sync_counter
         self.tx_sync.encode(self._sync_v, self._msg_sync.data)
-        self.port.send(self._msg_sync)
+        self._send_sync()
         self.sync_sent_ns = self.clock()
         self.syncs_sent += 1
 
