@@ -20,6 +20,7 @@ from uwarm_common.port import BusPort
 from uwarm_common.protocol import FaultReason
 
 RESYNC_EVERY = 1000  # idle calls between two re-measures of the wall/monotonic offset
+_NO_FAULT = FaultReason.NONE  # a module name: an enum member's lookup costs ~0.5 us here
 
 
 class CyclicIO:
@@ -87,7 +88,7 @@ class CyclicIO:
             sample = self.sampler.sample(self.feedback)
         elif counted:
             self.sampler.nothing()
-        verdict, self.verdict = self.verdict, FaultReason.NONE
+        verdict, self.verdict = self.verdict, _NO_FAULT
         return Inputs(sample, self.operator.take(), verdict, self.ready, rejected)
 
     def write(self, now: int, out: Outputs) -> None:

@@ -59,6 +59,8 @@ from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cycli
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
 
+_OK = Status.OK  # a module name: an enum member's lookup costs ~0.5 us here
+
 
 class ControllerHardware(CyclicIO, OperatorCommands):
     phase_lockable = True  # the plant sends on its own clock: the controller can lock to it
@@ -234,7 +236,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         rx = self.rx_feedback
         if self.feedback_watch.observe(status):
             self.verdict = FaultReason.BUS_CONFLICT  # two senders interleaving
-        if status == Status.OK:
+        if status == _OK:
             self.feedback_frames.unpack(rx.values, self.feedback)
             self.feedback.arrival_ns = arrival
             self.fresh = True
