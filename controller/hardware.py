@@ -34,7 +34,7 @@ import can
 from controller.cyclic_io import CyclicIO
 from controller.operator_commands import OperatorCommands, OperatorQueue
 from controller.sampling import SampleMaker, Sampling
-from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.codec import Codec, Receiver, Status, Transmitter
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
     Challenge,
@@ -58,6 +58,8 @@ from uwarm_common.secoc import OperatorGate
 from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cyclic_receiver
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
+
+_OK = Status.OK  # a module name: an enum member's lookup costs ~0.5 us here
 
 
 class ControllerHardware(CyclicIO, OperatorCommands):
@@ -146,7 +148,14 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         self.iv_state, self.iv_fault, self.iv_refusal = (self.verdict_frames.index(f) for f in (
             "State", "FaultReason", "LastRefusal"))
         self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
+        # each sends its preallocated frame as it is at the call (a template on udp_multicast)
+        sender = self.port.sender
+        self._send_torque, self._send_status, self._send_surface, self._send_tracking, \
+            self._send_challenge, self._send_verdict = (sender(m) for m in (
+                self._msg_torque, self._msg_status, self._msg_surface, self._msg_tracking,
+                self._msg_challenge, self._msg_verdict))
         self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
+        self._last_feedback: bytes | bytearray | None = None  # for ``rehearse``
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self._wanted = (self.feedback_id, self.operator_id, self.plant_challenge_id,
                         self.torque_id) + ((self.feedback_auth_id,)
@@ -167,6 +176,18 @@ class ControllerHardware(CyclicIO, OperatorCommands):
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:
         """Nothing to set up: the plant speaks as soon as it runs."""
+
+    def rehearse(self) -> None:
+        """In the spin tail before a deadline (the node's rehearsal): the feedback decode,
+        the torque encode and the socket's receive once, on copies of their own, nothing
+        sent, taken or changed; the cycle then finds their code and data in the caches
+        (a cycle's read took ~20 % less so, measured in real-time runs here)."""
+        if self._last_feedback is not None and isinstance(self.rx_feedback, Receiver):
+            self.rx_feedback.rehearse(self._last_feedback)
+        tx = self.torque_frames.tx
+        if isinstance(tx, Transmitter):
+            tx.rehearse()
+        self.port.rehearse()
 
     def discard_backlog(self) -> None:
         """Real time, right before the first cycle: what queued while we set up is not ours."""
@@ -214,6 +235,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
             arrival = self.port.arrival_ns(msg)
             if self.rx_feedback_auth is not None:  # judged with its authenticator frame
                 return 0 if self.rx_feedback_auth.hold(msg.data, arrival) else 1
+            self._last_feedback = msg.data  # the rehearsal decodes it again (a fresh object)
             return self._feedback_verdict(rx.accept(msg.data, arrival), arrival)
         if fid == self.feedback_auth_id and self.rx_feedback_auth is not None:
             paired = self.rx_feedback_auth
@@ -226,7 +248,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         rx = self.rx_feedback
         if self.feedback_watch.observe(status):
             self.verdict = FaultReason.BUS_CONFLICT  # two senders interleaving
-        if status == Status.OK:
+        if status == _OK:
             self.feedback_frames.unpack(rx.values, self.feedback)
             self.feedback.arrival_ns = arrival
             self.fresh = True
@@ -315,7 +337,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         self.own_torque.sent(self._msg_torque.data)
         if self.torque_log is not None:  # before it can be on the bus
             self.torque_log.append(fill_frame_bytes(self._tx_row, self._msg_torque.data))
-        self.port.send(self._msg_torque)
+        self._send_torque()
         self.torque_sent += 1
 
     def write_challenge(self, refusal: int) -> None:
@@ -326,22 +348,21 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         ch.epoch = self.torque_frames.tx.epoch
         self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
         self.own_status.sent(self._msg_challenge.data)
-        self.port.send(self._msg_challenge)
+        self._send_challenge()
 
     def write_status(self, st: ControllerStatus, refusal: int) -> None:
         st.rejected = self.rejected_total()  # our own count, as of now
         self.write_challenge(refusal)
-        frames, send = self.status_frames, self.port.send
-        own = self.own_status.sent
+        frames, own = self.status_frames, self.own_status.sent
         self._msg_status.data[:] = frames.pack_status(st)
         own(self._msg_status.data)
-        send(self._msg_status)
+        self._send_status()
         self._msg_surface.data[:] = frames.pack_surface(st)
         own(self._msg_surface.data)
-        send(self._msg_surface)
+        self._send_surface()
         self._msg_tracking.data[:] = frames.pack_tracking(st)
         own(self._msg_tracking.data)
-        send(self._msg_tracking)
+        self._send_tracking()
         self.write_verdict(st.state, st.fault, refusal)
 
     def write_verdict(self, state: int, fault: int, refusal: int) -> None:
@@ -351,7 +372,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         v[self.iv_state], v[self.iv_fault], v[self.iv_refusal] = state, fault, refusal
         self._msg_verdict.data[:] = vf.pack()
         self.own_status.sent(self._msg_verdict.data)
-        self.port.send(self._msg_verdict)
+        self._send_verdict()
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
