@@ -123,6 +123,10 @@ def _explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
     if fault == "PLANT_WATCHDOG" and longest >= NOTABLE_STALL_MS:
         return (f"host stall: {stall}; the plant ran on and its watchdog tripped: "
                 f"PLANT_WATCHDOG{when}", True)
+    if fault == "PLANT_FAULT" and plant.get("watchdog_trips") and longest >= NOTABLE_STALL_MS:
+        # CiA 402: the drives' command watchdog (EMCY 0x8250) is the DBC plant's watchdog
+        return (f"host stall: {stall}; the drives ran on and their command watchdog tripped "
+                f"(EMCY 0x8250): PLANT_FAULT{when}", True)
     what = {
         "FEEDBACK_STALE": "no fresh feedback for longer than the feedback timeout while the "
                           "controller ran (the plant or the bus went silent)",

@@ -133,4 +133,10 @@ def test_the_cause_names_the_host_when_the_host_stalled() -> None:
     cause, host = explain(_ctrl("TRACKING_LIMIT"), {})
     assert not host and cause.startswith("controller fault TRACKING_LIMIT at t = 7.9 s")
     assert explain({"final_state": "READY", "fault": "NONE"}, {}) == ("", False)
+    # CiA 402: a stalled master makes the drives' command watchdog fault them (0x8250)
+    cause, host = explain(_ctrl("PLANT_FAULT", 50.9), {"watchdog_trips": 2})
+    assert host and cause.startswith("host stall: controller woke 50.9 ms late")
+    assert "command watchdog" in cause and "PLANT_FAULT at t = 7.9 s" in cause
+    assert explain(_ctrl("PLANT_FAULT", 50.9), {"watchdog_trips": 0})[1] is False
+    assert explain(_ctrl("PLANT_FAULT", 1.0), {"watchdog_trips": 2})[1] is False
     assert host_timing(_ctrl("OVERRUN", 99.8), plant)["controller_longest_stall_ms"] == 99.8
