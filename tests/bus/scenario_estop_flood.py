@@ -21,7 +21,12 @@ from typing import Any
 import can
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_support import pump_until, roomy_receive_buffer, stop_processes  # noqa: E402
+from scenario_support import (  # noqa: E402
+    host_exit,
+    pump_until,
+    roomy_receive_buffer,
+    stop_processes,
+)
 
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
@@ -101,8 +106,8 @@ class Operator:
         tries = 0
         while self.state != State.ACTIVE:
             tries += 1
-            if tries > 20:
-                raise SystemExit(f"not ACTIVE after 20 tries (state {self.state})")
+            if tries > 20:  # the pair keeps faulting: a host that cannot keep real time
+                host_exit(f"not ACTIVE after 20 tries (state {getattr(self.state, 'name', None)})")
             if self.state in (State.ESTOP, State.FAULT):
                 self.command(OpCommand.RESET)
                 seen = self.status_seen

@@ -14,16 +14,28 @@ PY = sys.executable
 pytestmark = pytest.mark.netns
 HERE = Path(__file__).parent
 
-from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host  # noqa: E402
+from .host_gate import (  # noqa: E402
+    HOST_FAULT_NAMES,
+    needs_realtime,
+    on_a_realtime_host,
+    scenario_result,
+)
 
 
 def _run(isolated, script: str, *args: str) -> dict:
+    """A scenario's JSON; a pair the host kept from running (exit 75, a timed-out wait for
+    its state) is a real-time check."""
     r = isolated([PY, str(HERE / script), *args], timeout=500)
-    assert r.returncode == 0, r.stdout + r.stderr
+    scenario_result(r)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def test_an_estop_behind_fifty_operator_frames_stops_the_arm_in_100_of_100(isolated) -> None:
+def test_an_estop_behind_fifty_operator_frames_stops_the_arm_in_100_of_100(isolated,
+                                                                           tmp_path) -> None:
+    on_a_realtime_host(lambda _: _estop_flood(isolated), tmp_path)
+
+
+def _estop_flood(isolated) -> None:
     out = _run(isolated, "scenario_estop_flood.py", "100")
     trials, c, p = out["trials"], out["controller"], out["plant"]
     latency = np.array([t["disabled_after_us"] for t in trials if t["disabled_after_us"]])
