@@ -374,7 +374,7 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
             nonce = self.gate.nonces.current
             rejected = self._operator(msg.data)
             if self.gate.nonces.current != nonce:
-                self.verdict_frames.answered = nonce  # judged: the verdict answers it
+                self.verdict_frames.answered = self.gate.answered  # the nonce it answered
             return rejected
         if fid in self.own_ids:
             return 0

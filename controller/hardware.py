@@ -266,7 +266,7 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         nonce, queued, displaced = self.gate.nonces.current, q.count, q.displaced
         rejected = self._operator(data)
         if self.gate.nonces.current != nonce:
-            self.verdict_frames.answered = nonce  # judged: this nonce is what it answers
+            self.verdict_frames.answered = self.gate.answered  # the nonce it answered
         newest = q.event(q.count - 1) if q.count > queued or q.displaced > displaced else None
         if self.epoch_latched and newest is not None and \
                 newest.command == OpCommand.RESET and not newest.refusal:

@@ -225,7 +225,7 @@ class Cia402PlantHardware:
         nonce = self.gate.nonces.current
         verdict = self.gate.judge(data, self.clock())
         if self.gate.nonces.current != nonce:
-            self.verdict_frames.answered = nonce  # judged: the verdict answers it
+            self.verdict_frames.answered = self.gate.answered  # the nonce it answered
         if verdict is None:
             return REJECTED
         if not verdict.accepted:

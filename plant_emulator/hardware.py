@@ -276,7 +276,7 @@ class PlantHardware:
         nonce = self.gate.nonces.current
         verdict = self.gate.judge(data, self.clock())
         if self.gate.nonces.current != nonce:
-            self.verdict_frames.answered = nonce  # judged: the verdict frames answer it
+            self.verdict_frames.answered = self.gate.answered  # the nonce it answered
         if verdict is None:
             return REJECTED
         if not verdict.accepted:

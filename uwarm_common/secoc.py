@@ -214,6 +214,7 @@ class Verdict:
     for_us: bool = True  # False: an authenticated command for the other node (ignore it)
     status: Status = Status.OK  # the E2E layer's verdict on the frame
     over_budget: bool = False  # refused unchecked: the MAC budget could not pay its checks
+    nonce: int = 0  # the nonce its MAC answered (a stale one: that old one; else the current)
 
 
 class CommandVerifier:
@@ -255,9 +256,9 @@ class CommandVerifier:
             return Verdict(True, Refusal.NONE, command, law)
         if target != self.target:
             return Verdict(False, Refusal.NONE, command, law, for_us=False)
-        if mac == 0:
-            return Verdict(False, Refusal.NOT_AUTHENTICATED, command, law)
         currents = (nonce,) if isinstance(nonce, int) else nonce
+        if mac == 0:
+            return Verdict(False, Refusal.NOT_AUTHENTICATED, command, law, nonce=currents[0])
         worst = len(currents) + len(previous)
         budget = self.budget
         if budget is not None and not budget.take(worst, now_ns):
@@ -268,20 +269,21 @@ class CommandVerifier:
             if mac == self._mac(current, int(command), law, target):
                 if budget is not None:
                     budget.refund(worst - checks)
-                return Verdict(True, Refusal.NONE, command, law)
+                return Verdict(True, Refusal.NONE, command, law, nonce=current)
         for old in previous:
             checks += 1
             if mac == self._mac(old, int(command), law, target):
                 if budget is not None:
                     budget.refund(worst - checks)
-                return Verdict(False, Refusal.STALE_NONCE, command, law)
-        return Verdict(False, Refusal.BAD_MAC, command, law)
+                return Verdict(False, Refusal.STALE_NONCE, command, law, nonce=old)
+        return Verdict(False, Refusal.BAD_MAC, command, law, nonce=currents[0])
 
 
 class OperatorGate:
     """A node's door for OPERATOR_COMMAND: the E2E check (CRC, the event stream's counter),
     then the MAC against this node's current nonce, which is rotated after every
-    authenticated command (accepted or refused), its checks paid from the node's MAC budget.
+    authenticated command (accepted or refused on its MAC; not one that carries no MAC), its
+    checks paid from the node's MAC budget.
     None: the frame failed the E2E check (counted in ``rx.rejected``) or the budget could
     not pay its checks (counted in ``over_budget``; the nonce stays: nothing was judged)."""
 
@@ -292,6 +294,10 @@ class OperatorGate:
         self.verifier = CommandVerifier(codec, key, target, self.budget)
         self.authenticated = key is not None
         self.nonces = NonceSource(now_ns)
+        # the nonce the last judged command answered: what the *_VERDICT frames are MAC'd to,
+        # so its sender finds the verdict about its own command, also when it answered a
+        # nonce just expired (the grace) or an old one (STALE_NONCE)
+        self.answered = 0
 
     @property
     def over_budget(self) -> int:
@@ -305,8 +311,13 @@ class OperatorGate:
         if verdict.over_budget:
             self.rx.accepted -= 1  # it passed E2E but is refused: counted once, here
             return None
-        if verdict.for_us and self.authenticated and verdict.command in AUTHENTICATED_COMMANDS:
-            nonces.rotate(now_ns)  # judged: this nonce never works again
+        if verdict.for_us and self.authenticated and verdict.command in AUTHENTICATED_COMMANDS \
+                and verdict.refusal != Refusal.NOT_AUTHENTICATED:
+            # judged: this nonce never works again.  A frame with no MAC at all is no guess
+            # at it and costs no check: rotating on one let any unauthenticated sender (a
+            # tool run without the key) make a genuine operator's answer STALE_NONCE
+            nonces.rotate(now_ns)
+            self.answered = verdict.nonce
         return verdict
 
 

@@ -40,6 +40,7 @@ CHALLENGE = {OpTarget.CONTROLLER: ("CONTROLLER_CHALLENGE", "CtrlChallenge"),
              OpTarget.PLANT: ("PLANT_CHALLENGE", "PlantChallenge")}
 VERDICT = {OpTarget.CONTROLLER: "CONTROLLER_VERDICT", OpTarget.PLANT: "PLANT_VERDICT"}
 PLANT_LATCHES = ("Estopped", "WatchdogLatched", "Conflict", "EpochChanged")
+STALE_TRIES = 2  # answers per node when the first was too late for its nonce (STALE_NONCE)
 
 
 class OperatorLink:
@@ -55,11 +56,14 @@ class OperatorLink:
         self.refusal: Refusal | None = None  # the last CONTROLLER_CHALLENGE's, since status()
         self.verdicts = {t: VerdictFrames(codec, VERDICT[t], key) for t in OpTarget}
         self.forged = {t: 0 for t in OpTarget}  # verdict frames about our nonce, bad MAC
+        self.sent_at = 0.0  # wall clock (the frames' timestamps) of our last command
+        self.received_at = 0.0  # timestamp of the last frame read
 
     def send(self, command: OpCommand, law: int = 0,
              target: OpTarget = OpTarget.CONTROLLER, nonce: int | None = None) -> None:
         data = make_command(self.op, self.counter, command, int(law), target, nonce, self.key)
         self.counter = (self.counter + 1) % self.op.counter_modulus
+        self.sent_at = time.time()
         self.bus.send(can.Message(arbitration_id=self.op.frame_id, is_extended_id=False,
                                   data=data))
 
@@ -71,6 +75,7 @@ class OperatorLink:
                 continue
             if msg.timestamp and time.time() - msg.timestamp > BACKLOG_S:
                 continue  # read late from our socket's backlog: no longer the node's word
+            self.received_at = msg.timestamp or time.time()
             return msg
         return None
 
@@ -143,6 +148,13 @@ class OperatorLink:
                 return got
         return first
 
+    def challenges_after_send(self, n: int, timeout: float) -> None:
+        """Read until ``n`` CONTROLLER_CHALLENGE frames received after our last command came
+        (their refusal in ``refusal``), or the timeout."""
+        deadline = time.monotonic() + timeout
+        while n > 0 and (got := self._poll(deadline)) is not None:
+            n -= got[0] == "CONTROLLER_CHALLENGE" and self.received_at > self.sent_at
+
     def status(self, timeout: float, want: State | None = None) -> State | None:
         """Wait for a CONTROLLER_STATUS (in state ``want`` if given); the last state seen."""
         deadline = time.monotonic() + timeout
@@ -183,21 +195,30 @@ def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: fl
     code, controller_nonce = 0, None
     for target in targets:
         who = target.name.lower()
-        first = link.fresh_challenge(target, timeout)
-        if first is None:
-            print(f"{command.name}: no {CHALLENGE[target][0]} within {timeout} s: the {who} is "
-                  "not running or does not authenticate commands", file=sys.stderr)
-            return 1
-        nonce = first[0]
-        link.send(command, law, target, nonce)
-        values = link.verdict(target, nonce, timeout)
         vf = link.verdicts[target]
-        if values is None:
-            _report_forged(link, command)
-            print(f"{command.name}: no verified verdict from the {who} within {timeout} s"
-                  + (" (only forged ones)" if link.forged[target] else ""), file=sys.stderr)
-            return 1
-        refusal = Refusal(int(values[vf.index("LastRefusal")]))
+        for attempt in range(1, STALE_TRIES + 1):
+            first = link.fresh_challenge(target, timeout)
+            if first is None:
+                print(f"{command.name}: no {CHALLENGE[target][0]} within {timeout} s: the {who} "
+                      "is not running or does not authenticate commands", file=sys.stderr)
+                return 1
+            nonce = first[0]
+            link.send(command, law, target, nonce)
+            values = link.verdict(target, nonce, timeout)
+            if values is None:
+                _report_forged(link, command)
+                print(f"{command.name}: no verified verdict from the {who} within {timeout} s"
+                      + (" (only forged ones)" if link.forged[target] else ""),
+                      file=sys.stderr)
+                return 1
+            refusal = Refusal(int(values[vf.index("LastRefusal")]))
+            if refusal != Refusal.STALE_NONCE or attempt == STALE_TRIES:
+                break
+            # not carried out: the node drew a new nonce before our answer came (this tool
+            # or the node was held up past the nonce's life); the next nonce is asked for
+            print(f"{command.name} refused by the {who}: STALE_NONCE (its nonce changed before "
+                  "this answer arrived); answering its next nonce", file=sys.stderr)
+        assert values is not None  # (each attempt either has a verdict or returned)
         if refusal != Refusal.NONE:
             print(f"{command.name} refused by the {who}: {refusal.name}")
             code = 1
@@ -257,18 +278,28 @@ def main(args: argparse.Namespace) -> int:
 
 def _unauthenticated_outcome(link: OperatorLink, command: OpCommand, state: State | None,
                              timeout: float) -> int:
-    """1, and one line saying why, when the controller did not carry the command out and
-    its challenge frames name a refusal (a keyed controller answers NOT_AUTHENTICATED)."""
+    """1, and one line saying why, when nobody confirmed the command, or the controller did
+    not carry it out and its challenge frames name a refusal.  A keyed controller refuses
+    every unauthenticated ENABLE/RESET/SELECT_LAW/START_TRAJECTORY (NOT_AUTHENTICATED), also
+    when its state already is the one the command asks for (a RESET in READY)."""
     if state is None:
         print(f"{command.name}: no CONTROLLER_STATUS within {timeout:g} s: not confirmed (is "
               "a controller on this bus?)", file=sys.stderr)
-        return 0
+        return 1
     want = EXPECTED.get(command)
-    if want is None or state == want or link.refusal in (None, Refusal.NONE):
+    if command in AUTHENTICATED_COMMANDS:
+        # the status in the wanted state may have left before our frame was judged: of the
+        # challenge frames received after it went out (every 10 ms), the second was
+        # written after it was judged
+        link.challenges_after_send(2, timeout)
+    not_authenticated = command in AUTHENTICATED_COMMANDS and \
+        link.refusal == Refusal.NOT_AUTHENTICATED
+    if link.refusal in (None, Refusal.NONE) or (
+            not not_authenticated and (want is None or state == want)):
         return 0
     assert link.refusal is not None
     hint = (f"; the controller checks a key: give --key-file FILE or ${KEY_ENV}"
-            if link.refusal == Refusal.NOT_AUTHENTICATED else "")
+            if not_authenticated else "")
     print(f"{command.name} refused by the controller: {link.refusal.name} (it stays "
           f"{state.name}){hint}", file=sys.stderr)
     return 1

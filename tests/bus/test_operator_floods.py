@@ -89,3 +89,18 @@ def _mac_flood(isolated) -> None:
     assert p["operator_accepted"] == out["sent"]
     assert p["rejected"]["MAC_BUDGET"] == 0
     assert out["exit_codes"] == [0, 0]
+
+
+def test_an_unauthenticated_command_does_not_make_a_genuine_answer_stale(isolated) -> None:
+    """Issue 26: an authenticated RESET straight after an unauthenticated one was refused
+    STALE_NONCE.  A frame without a MAC rotated the node's nonce, so an operator who had
+    read the nonce before it was judged answered an old one.  Cross-process, lockstep (no
+    real time needed): read the nonce, an unauthenticated RESET, the MAC'd RESET."""
+    out = _run(isolated, "scenario_unauthenticated_between.py")
+    print(f"\n{out}")
+    assert out["nonce_after_unauthenticated"] == "same"
+    # judged under its nonce: accepted by the gate, then the controller's own answer (in
+    # INIT a RESET has nothing to reset), not STALE_NONCE
+    assert out["refusals"] == ["refused RESET: NOT_AUTHENTICATED",
+                               "refused RESET: STATE_FORBIDS"]
+    assert out["verdict"] == "STATE_FORBIDS"  # the verified verdict is about our command

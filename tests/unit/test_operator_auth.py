@@ -22,8 +22,11 @@ class ChallengeNode(threading.Thread):
     """Publishes CONTROLLER_CHALLENGE + CONTROLLER_STATUS + CONTROLLER_VERDICT every 10 ms
     and judges commands."""
 
-    def __init__(self, channel: str, key: bytes | None) -> None:
+    def __init__(self, channel: str, key: bytes | None, stale_first: bool = False) -> None:
+        """``stale_first``: the nonce changes before the first MAC'd command arrives (a
+        tool or node held up past the nonce's life): that one is STALE_NONCE."""
         super().__init__(daemon=True)
+        self.stale_first = stale_first
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.verifier = CommandVerifier(CODEC["OPERATOR_COMMAND"], key, OpTarget.CONTROLLER)
         self.rx = Receiver(CODEC["OPERATOR_COMMAND"], None, 100_000_000)
@@ -39,12 +42,15 @@ class ChallengeNode(threading.Thread):
         while not self.stop.is_set():
             msg = self.bus.recv(timeout=0.01)
             if msg is not None and msg.arbitration_id == CODEC["OPERATOR_COMMAND"].frame_id:
+                if self.stale_first:
+                    self.stale_first = False
+                    self.nonces.rotate(0)
                 v = self.verifier.verify(msg.data, self.nonces.current, self.nonces.previous)
-                if v.for_us and v.command == OpCommand.ENABLE:
+                if v.for_us and v.command in (OpCommand.ENABLE, OpCommand.RESET):
                     self.refusal = v.refusal
-                    if v.accepted:
+                    if v.accepted and v.command == OpCommand.ENABLE:
                         self.state = State.ACTIVE
-                    self.verdict.answered = self.nonces.current
+                    self.verdict.answered = v.nonce  # as the nodes' OperatorGate.answered
                     self.nonces.rotate(0)
             self.tx_ch.values[ch.index("CtrlChallenge_Nonce")] = self.nonces.current
             self.tx_ch.values[ch.index("CtrlChallenge_LastRefusal")] = self.refusal
@@ -68,8 +74,9 @@ def key_file(tmp_path):
     return path
 
 
-def _run(node_key: bytes, key_file, capsys, channel: str) -> tuple[int, str]:
-    node = ChallengeNode(channel, node_key)
+def _run(node_key: bytes, key_file, capsys, channel: str, stale_first: bool = False
+         ) -> tuple[int, str]:
+    node = ChallengeNode(channel, node_key, stale_first)
     node.start()
     try:
         code = cli_main(["operator", "enable", "-i", "virtual", "-c", channel,
@@ -83,6 +90,26 @@ def _run(node_key: bytes, key_file, capsys, channel: str) -> tuple[int, str]:
 def test_authenticated_enable_is_accepted_and_the_state_printed(key_file, capsys) -> None:
     code, out = _run(KEY, key_file, capsys, "op-ok")
     assert code == 0
+    assert "ENABLE accepted by the controller" in out and "controller: ACTIVE" in out
+
+
+def test_an_answer_too_late_for_its_nonce_is_said_and_answered_again(key_file, capsys
+                                                                    ) -> None:
+    """Issue 26 (STALE_NONCE): the node's verdict about the stale answer is found (it is MAC'd
+    to the nonce the command answered), said, and the command sent once more under the
+    node's next nonce; before, the tool waited for a verdict that never came and exited 1."""
+    node = ChallengeNode("op-stale", KEY, stale_first=True)
+    node.start()
+    try:
+        code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-stale",
+                         "--key-file", str(key_file), "--timeout", "2"])
+    finally:
+        node.stop.set()
+        node.join()
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
+    assert "ENABLE refused by the controller: STALE_NONCE (its nonce changed before this " \
+           "answer arrived); answering its next nonce" in err
     assert "ENABLE accepted by the controller" in out and "controller: ACTIVE" in out
 
 
@@ -137,3 +164,33 @@ def test_an_unauthenticated_enable_to_an_unkeyed_controller_is_carried_out(
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "controller: ACTIVE" in captured.out
+
+
+def test_an_unauthenticated_reset_to_a_keyed_controller_already_ready_says_refused(
+        capsys, monkeypatch) -> None:
+    """Issue 26: the controller stays READY (what a RESET asks for) and refuses it
+    NOT_AUTHENTICATED; the tool printed "controller: READY" and exited 0."""
+    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
+    node = ChallengeNode("op-reset-nokey", KEY)
+    node.start()
+    try:
+        code = cli_main(["operator", "reset", "-i", "virtual", "-c", "op-reset-nokey",
+                         "--timeout", "1"])
+    finally:
+        node.stop.set()
+        node.join()
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "RESET refused by the controller: NOT_AUTHENTICATED (it stays READY); the " \
+           "controller checks a key" in err
+
+
+def test_a_command_nobody_confirms_exits_1_and_says_so(capsys, monkeypatch) -> None:
+    """No controller on the bus: the ESTOP went out, nobody answered; it exited 0."""
+    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
+    code = cli_main(["operator", "estop", "-i", "virtual", "-c", "op-nobody", "--timeout",
+                     "0.2"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "ESTOP: no CONTROLLER_STATUS within 0.2 s: not confirmed (is a controller on " \
+           "this bus?)" in err

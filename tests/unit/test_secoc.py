@@ -136,6 +136,49 @@ def test_nonce_expires_after_its_lifetime_with_a_short_grace() -> None:
     assert nonces.valid(2002 * ms) == (nonces.current,)
 
 
+@pytest.mark.parametrize("target", [OpTarget.CONTROLLER, OpTarget.PLANT])
+def test_a_command_without_a_mac_leaves_the_nonce_an_operator_is_answering(target) -> None:
+    """Issue 26: an unauthenticated RESET judged after an operator read the nonce rotated
+    it, and the operator's MAC'd RESET was refused STALE_NONCE.  A frame with no MAC is no
+    guess at the nonce: refused, and the nonce stays; one with a wrong MAC still rotates."""
+    ms = 1_000_000
+    inbox = OperatorInbox(OP, KEY, target, 0)
+    nonce = inbox.nonces.current  # read off the challenge frame by the operator
+    bare = inbox.judge(make_command(OP, 1, OpCommand.RESET, 0, target), 1 * ms)
+    assert bare is not None and bare.refusal == Refusal.NOT_AUTHENTICATED
+    assert inbox.nonces.current == nonce
+    genuine = inbox.judge(make_command(OP, 2, OpCommand.RESET, 0, target, nonce, KEY), 2 * ms)
+    assert genuine is not None and genuine.accepted, genuine
+    assert inbox.nonces.current != nonce  # judged on its MAC: this nonce never works again
+    guess = inbox.nonces.current
+    wrong = inbox.judge(make_command(OP, 3, OpCommand.RESET, 0, target, guess, bytes(16)),
+                        3 * ms)
+    assert wrong is not None and wrong.refusal == Refusal.BAD_MAC
+    assert inbox.nonces.current != guess  # one guess per nonce
+
+
+def test_the_gate_names_the_nonce_each_judged_command_answered() -> None:
+    """What the *_VERDICT frames are MAC'd to (``OperatorGate.answered``): the nonce the
+    command's MAC answered, so its sender finds its verdict.  Before, the nodes took the nonce
+    current when it came: an answer to a nonce just expired (accepted in the grace) or to an
+    old one (STALE_NONCE) got a verdict about another nonce, and the tool waited in vain."""
+    ms = 1_000_000
+    inbox = OperatorInbox(OP, KEY, OpTarget.PLANT, 0)
+    expired = inbox.nonces.current
+    inbox.nonces.tick(1000 * ms)  # expires: `expired` is still valid for the grace
+    late = make_command(OP, 1, OpCommand.RESET, 0, OpTarget.PLANT, expired, KEY)
+    v = inbox.judge(late, 1010 * ms)
+    assert v is not None and v.accepted and inbox.answered == expired
+    again = inbox.judge(make_command(OP, 2, OpCommand.RESET, 0, OpTarget.PLANT, expired, KEY),
+                        1020 * ms)  # the same answer once more: stale
+    assert again is not None and again.refusal == Refusal.STALE_NONCE
+    assert inbox.answered == expired
+    current = inbox.nonces.current
+    v = inbox.judge(make_command(OP, 3, OpCommand.RESET, 0, OpTarget.PLANT, current, KEY),
+                    1030 * ms)
+    assert v is not None and v.accepted and inbox.answered == current
+
+
 def test_inbox_keeps_the_last_refusal_and_counts_only_refusals_of_its_own_commands() -> None:
     inbox = OperatorInbox(OP, KEY, OpTarget.PLANT, 0)
     t = 0

@@ -13,11 +13,11 @@ from uwarm_hil.cli import COMMANDS, build_parser
 HEAVY = {"numpy", "numba", "matplotlib", "scipy", "skfuzzy", "distributed", "pandas"}
 
 
-def _imported(*argv: str) -> set[str]:
+def _imported(*argv: str, codes: tuple[int, ...] = (0,)) -> set[str]:
     """The top-level packages `uwarm-hil ARGV` imports (python -X importtime)."""
     r = subprocess.run([sys.executable, "-X", "importtime", "-m", "uwarm_hil.cli", *argv],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.returncode in codes, r.stderr[-2000:]
     names = [line.rsplit("|", 1)[-1].strip() for line in r.stderr.splitlines()
              if line.startswith("import time:") and "|" in line]
     assert "uwarm_common.cli_base" in names  # a guard against parsing nothing
@@ -33,7 +33,7 @@ def test_version_and_help_import_no_command_and_no_bus_library(argv) -> None:
 @pytest.mark.parametrize("argv", [["operator", "--help"],
                                   ["operator", "estop", "-i", "virtual", "--timeout", "0"]])
 def test_operator_starts_without_numpy_numba_or_matplotlib(argv) -> None:
-    imported = _imported(*argv)
+    imported = _imported(*argv, codes=(0, 1))  # 1: the estop, nobody on the bus to confirm it
     assert "can" in imported and not imported & HEAVY, imported & HEAVY
 
 
