@@ -49,6 +49,7 @@ from uwarm_common.cli_support import (
     PROBABILITY,
     WATCHDOG_MS,
     BusConfigError,
+    add_key_file_argument,
     add_secured_classic_argument,
     add_version,
     check_bus_config,
@@ -68,6 +69,7 @@ from uwarm_common.netns import (
     isolated_command,
 )
 from uwarm_common.protocol import OpCommand
+from uwarm_common.secoc import KEY_ENV, load_key
 from uwarm_common.timing import RealtimeConfig
 from uwarm_hil.bare_loop import start_bare_loop, stop_bare_loop
 from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
@@ -131,6 +133,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(16 bytes or 32 hex digits, mode 600; default $UWARM_FD_KEY_FILE); "
                         "--fd alone runs the 1 kHz frames as CAN FD frames with a freshness "
                         "value and a truncated CMAC (dbc/uwarm_fd_secoc.dbc)")
+    add_key_file_argument(p, default=None)  # to both nodes and the launcher's own commands
     p.add_argument("--drop-rate", type=PROBABILITY, help="plant-side frame loss (probability)")
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
@@ -229,6 +232,10 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
         plant += ["--profile", args.profile]
     if args.profile == "cia402":  # the drives start after the controller: within our bound
         ctrl += ["--boot-timeout", str(args.startup_timeout)]
+    if args.key_file:  # a path: the key itself is never on a command line (ps shows those)
+        key_file = str(Path(args.key_file).resolve())
+        ctrl += ["--key-file", key_file]
+        plant += ["--key-file", key_file]
     if args.fd_key_file:
         ctrl += ["--fd-key-file", args.fd_key_file]
         plant += ["--fd-key-file", args.fd_key_file]
@@ -288,8 +295,25 @@ def check_children(ctrl: list[str], plant: list[str]) -> dict[str, Any]:
         except ValueError as exc:
             raise Refused(f"invalid setting: {exc}") from None
         cfgs.append(cfg)
+    env_key = os.environ.get(KEY_ENV, "")
     return {"feedback_timeout_periods": getattr(cfgs[0], "feedback_timeout_periods", None),
-            "watchdog_ms": getattr(cfgs[1], "watchdog_ms", None)}
+            "watchdog_ms": getattr(cfgs[1], "watchdog_ms", None),
+            # the operator key each node checks commands with: --key-file, else its
+            # config's key_file, else $UWARM_KEY_FILE (as the nodes choose)
+            "operator_key": {role: (str(Path(k).resolve()) if k else None) for role, k in (
+                ("controller", getattr(cfgs[0], "key_file", "") or env_key),
+                ("plant", getattr(cfgs[1], "key_file", "") or env_key))}}
+
+
+def keys_line(keys: dict[str, str | None]) -> str:
+    """Which operator key the nodes check ENABLE/RESET with (none: anyone on the bus can)."""
+    if len(set(keys.values())) == 1:
+        key = next(iter(keys.values()))
+        return (f"operator commands: authenticated (key {key}, both nodes)" if key else
+                "operator commands: unauthenticated (no --key-file, key_file or "
+                f"${KEY_ENV}): anyone on the bus can ENABLE and RESET")
+    return "operator commands: " + ", ".join(
+        f"{role} {'key ' + k if k else 'unauthenticated'}" for role, k in keys.items())
 
 
 def run_dir_path(args: argparse.Namespace) -> Path:
@@ -407,6 +431,12 @@ def main(args: argparse.Namespace) -> int:
     return launch(args, resolved, bus_cfg, run_dir, codec, ctrl_argv, plant_argv, key)
 
 
+def operator_key(args: argparse.Namespace) -> bytes | None:
+    """The controller's operator key, for the launcher's own commands (checked already)."""
+    path = getattr(args, "limits", {}).get("operator_key", {}).get("controller")
+    return load_key(path) if path else None
+
+
 def frames_label(args: argparse.Namespace, key: bytes | None) -> str:
     if key is None:
         return ""
@@ -420,7 +450,8 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     mode = "lockstep" if args.lockstep else "realtime"
     print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
           f"mode: {mode}  law: {args.law}  plant: {args.model}"
-          f"{frames_label(args, key)}\n{limits_line(args.limits)}", file=sys.stderr)
+          f"{frames_label(args, key)}\n{limits_line(args.limits)}\n"
+          f"{keys_line(args.limits['operator_key'])}", file=sys.stderr)
     try:
         bus = open_checked_bus(bus_cfg)
     except (BusConfigError, NamespaceError) as exc:
@@ -585,8 +616,8 @@ def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor:
     zero_before = monitor.zero_torque_frames
     if ctrl is not None:
         if ctrl.poll() is None and not args.lockstep:
-            try:  # end of motion: drives off, then stop
-                OperatorLink(bus, codec).send(OpCommand.DISABLE)
+            try:  # end of motion: drives off, then stop (with the controller's key, if any)
+                OperatorLink(bus, codec, operator_key(args)).send(OpCommand.DISABLE)
             except can.CanError as exc:
                 outcome.problems.append(f"could not send DISABLE: {exc}")
         was_running = ctrl.poll() is None

@@ -131,6 +131,8 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             "watchdog_ms": plant.get("config", {}).get(
                 "watchdog_ms", getattr(args, "limits", {}).get("watchdog_ms")),
             "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
+        # the operator key each node checked commands with (None: unauthenticated)
+        "operator_key": getattr(args, "limits", {}).get("operator_key"),
         "faults_active": plant.get("faults_active", []),
         "faults_injected": plant.get("faults_injected", {}),
         "model_error": args.model_error or 0.0,

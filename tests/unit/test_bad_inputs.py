@@ -182,6 +182,9 @@ CASES = [
     (PLANT + ["--key-file", "{key644}", "-i", "virtual"], "is accessible by group/others"),
     (["UWARM_KEY_FILE={dir}/none.key"] + CTRL + ["-i", "virtual"],
      "key file {dir}/none.key: No such file or directory"),
+    (HIL + ["run", "--key-file", "{dir}/none.key"], "key file {dir}/none.key: No such file"),
+    (HIL + ["run", "--key-file", "{key644}"], "is accessible by group/others (mode 0644)"),
+    (["UWARM_KEY_FILE={dir}/none.key"] + HIL + ["run"], "key file {dir}/none.key: No such"),
     (CTRL + ["--dbc", "{narrow}", "-i", "virtual"], "TorqueCmd_Joint1: the actuator limit "
                                                     "+-tau_max[0] [-50.0|50.0] exceeds the DBC "
                                                     "range [-40.0|40.0]"),
