@@ -110,6 +110,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", choices=MODELS, default="cylinder", help="plant arm model")
     p.add_argument("--lockstep", action="store_true",
                    help="plant advances per torque frame: repeatable, faster than real time")
+    p.add_argument("--lockstep-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
+                   default=LOCKSTEP_STALL_S, metavar="S",
+                   help="with --lockstep: give up when no cycle has passed for this long once "
+                        f"ACTIVE ({LOCKSTEP_STALL_S:g}; an emulated guest may need more)")
     p.add_argument("--no-phase-lock", action="store_true",
                    help="controller deadlines free-running instead of locked to feedback")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
@@ -578,9 +582,11 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
             if plant.returncode != 0:
                 outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
             break
-        if args.lockstep and active_since is not None and now - last_cycle >= LOCKSTEP_STALL_S:
-            outcome.problems.append(f"lockstep run hung: no cycle for {LOCKSTEP_STALL_S:g} s "
-                                    f"({cycles} frames 0x{cycle_id:03X} so far)")
+        if args.lockstep and active_since is not None and \
+                now - last_cycle >= args.lockstep_timeout:
+            outcome.problems.append(f"lockstep run hung: no cycle for {args.lockstep_timeout:g}"
+                                    f" s (--lockstep-timeout; {cycles} frames 0x{cycle_id:03X} "
+                                    "so far)")
             break
         if now >= run_end:
             outcome.duration_done = True

@@ -117,6 +117,8 @@ CASES = [
     (HIL + ["run", "--out", "{under_file}"], "not writable"),
     (CTRL + ["-i", "virtual", "--run-dir", "{under_file}"], "not writable"),
     (HIL + ["run", "--log-max-bytes", "10"], "--log-max-bytes: 10: expected an integer"),
+    (HIL + ["run", "--lockstep-timeout", "0"], "--lockstep-timeout: 0: expected a finite number "
+                                               "in (0, 3600] s"),
     (HIL + ["operator", "enable", "--repeat", "0"], "--repeat: 0: expected an integer"),
     # the secured CAN FD profile: a key it needs, kept private; --fd and the DBC agree
     (CTRL + ["--fd", "-i", "virtual"], "--fd: the secured CAN FD profile needs a key"),

@@ -4,6 +4,7 @@ took 70 ms in the emulated vcan guest), is let finish; one that stops stepping i
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -59,10 +60,9 @@ def _supervise(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, profile: str, cy
                cycles: int) -> Outcome:
     plant = FakeProcess()
     monkeypatch.setattr(run, "start", lambda *_: plant)
-    monkeypatch.setattr(run, "LOCKSTEP_STALL_S", 0.2)  # the hang bound, shortened
     monitor: Any = SteppingMonitor(cycle_id, cycles, plant, tmp_path)
     args = argparse.Namespace(lockstep=True, profile=profile, duration=1.0, quiet=True,
-                              startup_timeout=60.0)
+                              startup_timeout=60.0, lockstep_timeout=0.2)  # --lockstep-timeout
     outcome = Outcome()
     supervise(args, monitor, FakeProcess(), tmp_path, [], [], outcome,  # type: ignore[arg-type]
               t0=run.time.monotonic())
@@ -81,6 +81,85 @@ def test_a_lockstep_run_that_keeps_stepping_is_let_finish(monkeypatch, tmp_path,
 def test_a_lockstep_run_that_stops_stepping_is_ended(monkeypatch, tmp_path, profile,
                                                      cycle_id) -> None:
     outcome = _supervise(monkeypatch, tmp_path, profile, cycle_id, cycles=0)
-    assert len(outcome.problems) == 1 and "lockstep run hung: no cycle for 0.2 s" in \
-        outcome.problems[0], outcome.problems
+    hung = "lockstep run hung: no cycle for 0.2 s (--lockstep-timeout; "
+    assert len(outcome.problems) == 1 and hung in outcome.problems[0], outcome.problems
     assert not outcome.duration_done
+
+
+def test_the_hang_bound_is_a_flag_a_user_can_raise_or_lower(tmp_path) -> None:
+    """Issue 26: under emulation a lockstep run gave up after a fixed 60 s.  As a user types
+    it: the plant frozen (SIGSTOP) while stepping, `--lockstep-timeout 3` ends the run, with
+    that bound named, exit 1, well before the 60 s default would (1 s is too short on a
+    loaded host: the first cycles after ACTIVE once took longer)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from uwarm_common.netns import unshare_prefix
+
+    if unshare_prefix() is None:
+        pytest.skip("cannot create an isolated network namespace for the demo bus")
+    out = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    proc = subprocess.Popen([sys.executable, "-m", "uwarm_hil.cli", "run", "--lockstep",
+                             "--duration", "600", "--no-report", "--no-realtime",
+                             "--lockstep-timeout", "3", "--out", str(out)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    plant = None
+    try:
+        end = time.monotonic() + 240
+        # stepping: 500 torque frames (ID 100) in the bus log, the plant's pid known
+        while time.monotonic() < end and proc.poll() is None and (
+                plant is None or _frames(out / "bus.log", " 100#") < 500):
+            plant = plant or _pid_of(b"plant_emulator.cli", str(out).encode())
+            time.sleep(0.05)
+        assert plant is not None and proc.poll() is None, "the run never stepped"
+        controller = _pid_of(b"controller.cli", str(out).encode())
+        os.kill(plant, signal.SIGSTOP)
+        # the launcher gives up and stops the controller first: then the plant may go on
+        # (frozen, it would hold its SIGTERM for the launcher's 10 s stop bound)
+        while controller is not None and proc.poll() is None and _alive(controller):
+            time.sleep(0.05)
+        os.kill(plant, signal.SIGCONT)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if plant is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(plant, signal.SIGCONT)
+        if proc.poll() is None:
+            proc.kill()
+    summary = json.loads((out / "summary.json").read_text())
+    assert proc.returncode == 1, stdout
+    assert any("lockstep run hung: no cycle for 3 s (--lockstep-timeout; " in p
+               for p in summary["problems"]), summary["problems"]
+
+
+def _frames(log: Path, text: str) -> int:
+    try:
+        return log.read_text(errors="replace").count(text)
+    except OSError:
+        return 0
+
+
+def _pid_of(*words: bytes) -> int | None:
+    """A process whose command line has every word (``None``: none yet)."""
+    import os
+
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if all(w in cmd for w in words):
+            return int(pid)
+    return None
+
+
+def _alive(pid: int) -> bool:
+    """Running, not a zombie waiting for its parent."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
