@@ -40,7 +40,13 @@ from controller.cyclic_io import CyclicIO
 from controller.operator_commands import OperatorCommands, OperatorQueue
 from controller.sampling import SampleMaker, Sampling
 from uwarm_common import cia402, cia402_pdo
-from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
+from uwarm_common.cia402 import (
+    EMCY_MEANING,
+    DriveState,
+    Target,
+    controlword_towards,
+    state_of,
+)
 from uwarm_common.cia402_pdo import (
     NODE_IDS,
     PDOS,
@@ -69,6 +75,8 @@ from uwarm_common.verdict import VerdictFrames
 
 ENABLE_TIMEOUT_NS = 500_000_000  # a drive that is not enabled this long after ENABLE faults
 NMT_OPERATIONAL = 5  # heartbeat state byte
+DRIVE_FAULTS_KEPT = 20  # drive faults recorded (which drive, why) for the summary
+FAULTED = frozenset({DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE})
 SDO_TIMEOUT_S = 2.0  # the library default 0.3 s is short for a drive emulated on a busy host
 
 
@@ -149,6 +157,9 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
         self.verdict = FaultReason.NONE
         self.statusword = [0, 0]
         self.state: list[DriveState | None] = [None, None]
+        # which drive faulted the pair and why, in order (the run's cause line names it)
+        self.drive_faults: list[dict[str, Any]] = []
+        self._in_fault = [False, False]
         self.position = [0, 0]
         self.torque_actual = [0, 0]
         self.velocity_actual = [0, 0]
@@ -209,8 +220,23 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
             if len(self.emcy) < 100:
                 self.emcy.append({"t_ns": self.clock(), "node": NODE_IDS[joint],
                                   "code": f"0x{err.code:04X}", "register": err.register})
+            self._drive_fault(joint, f"EMCY 0x{err.code:04X} "
+                                     f"({EMCY_MEANING.get(err.code, 'see the drive manual')})")
             self.verdict = FaultReason.PLANT_FAULT
         return on_emcy
+
+    def _fault_edges(self, *faulted: bool) -> None:
+        """A drive's statusword went to (or left) a fault state: the first is recorded."""
+        for j, now_faulted in enumerate(faulted):
+            state = self.state[j]
+            if now_faulted and not self._in_fault[j] and state is not None:
+                self._drive_fault(j, f"statusword 0x{self.statusword[j]:04X}: {state.name}")
+            self._in_fault[j] = now_faulted
+
+    def _drive_fault(self, joint: int, why: str) -> None:
+        if len(self.drive_faults) < DRIVE_FAULTS_KEPT:
+            self.drive_faults.append({"t_ns": self.clock(), "node": NODE_IDS[joint],
+                                      "joint": joint + 1, "why": why})
 
     # ------------------------------------------------------------------ start-up
     def start(self, keep_alive: Callable[[], bool]) -> None:
@@ -397,8 +423,10 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
         fb.counter = (answered - self._not_simulated) % SYNC_OVERFLOW
         fb.counts1, fb.counts2 = self.position[0], self.position[1]
         s1, s2 = self.state
-        fb.plant_fault = s1 in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE) or \
-            s2 in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
+        f1, f2 = s1 in FAULTED, s2 in FAULTED
+        if f1 != self._in_fault[0] or f2 != self._in_fault[1]:  # rare: only on a change
+            self._fault_edges(f1, f2)
+        fb.plant_fault = f1 or f2
         fb.watchdog_tripped = False
         fb.arrival_ns = max(self.arrival)
         up = (DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED)
@@ -416,11 +444,15 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
             self.silent_ns[j] += min(elapsed, self.stall_cap_ns) if self.stall_cap_ns \
                 else elapsed
             if self.silent_ns[j] > self.heartbeat_timeout_ns:
+                self._drive_fault(j, f"heartbeat silent for more than "
+                                     f"{self.heartbeat_timeout_ns * 1e-6:g} ms")
                 self.heartbeat_lost[j] += 1
                 self.silent_ns[j] = 0  # one verdict per timeout, not one per cycle
                 self.verdict = FaultReason.FEEDBACK_STALE
             elif self.seen_operational[j] and self.heartbeat_state[j] != NMT_OPERATIONAL:
                 self.seen_operational[j] = False  # it left OPERATIONAL (rebooted, stopped)
+                self._drive_fault(j, f"left NMT OPERATIONAL (heartbeat state "
+                                     f"0x{self.heartbeat_state[j]:02X})")
                 self.verdict = FaultReason.PLANT_FAULT
         self._checked_ns = now
 
@@ -532,6 +564,7 @@ class Cia402ControllerHardware(CyclicIO, OperatorCommands):
             "heartbeat_lost": dict(zip((f"node{n}" for n in NODE_IDS), self.heartbeat_lost,
                                        strict=True)),
             "emcy": self.emcy,
+            "drive_faults": self.drive_faults,
             "enable_not_followed": self.not_followed,
             "drive_states": [s.name if s is not None else None for s in self.state],
             "drives": self.setup,

@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import pytest
 
@@ -23,9 +24,10 @@ def isolated() -> Callable[..., subprocess.CompletedProcess[str]]:
         pytest.skip("cannot create an isolated network namespace (unshare --net and "
                     "unprivileged user namespaces both refused)")
 
-    def run(argv: Sequence[str], timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
+    def run(argv: Sequence[str], timeout: float = 300.0,
+            cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
         return subprocess.run(isolated_command(list(argv)), capture_output=True, text=True,
-                              timeout=timeout)
+                              timeout=timeout, cwd=cwd)
 
     return run
 

@@ -33,6 +33,13 @@ MODE_CST = 10  # cyclic synchronous torque
 EMCY_HEARTBEAT = 0x8130  # life guard / heartbeat error: the master went silent
 EMCY_GENERIC = 0x1000
 EMCY_DRIVE_FAULT = 0x5000  # device hardware (injected fault)
+# what an EMCY code says, for the run's cause line (CiA 301's table, the codes met here)
+EMCY_MEANING = {
+    0x1000: "generic error",
+    0x5000: "device hardware",
+    0x8130: "life guard or heartbeat error: the master went silent",
+    0x8250: "RPDO timeout: no command within the drive's watchdog time",
+}
 
 
 class DriveState(IntEnum):

@@ -142,8 +142,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
     p.add_argument("--plant-config", help="plant TOML")
-    p.add_argument("--out", help="run folder (default: a new "
-                                 "runs/<time>-<law>-<mode>-<pid>-<random>)")
+    p.add_argument("--out", help="run folder (default: a new runs/<time>-<law>-[<profile>-]"
+                                 "<mode>-<pid>-<random>)")
     p.add_argument("--log-format", choices=sorted(LOG_SUFFIX), default="candump",
                    help="bus log format, python-can's writers (candump: bus.log)")
     p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
@@ -326,10 +326,20 @@ def run_dir_path(args: argparse.Namespace) -> Path:
     and so does a later run that happens to get a recycled id (the suffix)."""
     if args.out:
         return Path(args.out).resolve()
-    mode = "lockstep" if args.lockstep else "realtime"
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     unique = f"{os.getpid()}-{secrets.token_hex(2)}"
-    return Path(f"runs/{stamp}-{args.law}-{mode}-{unique}").resolve()
+    return Path(f"runs/{stamp}-{run_kind(args)}-{unique}").resolve()
+
+
+def run_kind(args: argparse.Namespace) -> str:
+    """The law, the profile where it is not the DBC's (cia402, fd, secured-classic) and the
+    mode: what a folder name in runs/ says about its run."""
+    profile = getattr(args, "profile", "dbc")
+    if profile == "dbc":
+        profile = "fd" if getattr(args, "fd", False) else \
+            "secured-classic" if getattr(args, "secured_classic", False) else ""
+    mode = "lockstep" if args.lockstep else "realtime"
+    return "-".join(p for p in (args.law, profile, mode) if p)
 
 
 def prepare_run_dir(run_dir: Path, *, fresh: bool) -> None:
@@ -461,7 +471,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     except (BusConfigError, NamespaceError) as exc:
         print(f"error: cannot open the CAN bus: {exc}", file=sys.stderr)
         return 2
-    monitor = LiveMonitor(codec, key)
+    monitor = LiveMonitor(codec, key, args.profile)
     recorder = BusRecorder(bus, codec, make_writer(log_path(run_dir, args.log_format),
                                                    args.log_max_bytes), [monitor])
     outcome = Outcome()

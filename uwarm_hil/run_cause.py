@@ -69,6 +69,34 @@ def _lag_text(plant: dict[str, Any]) -> str:
             f"{kept['not_simulated_s']:g} s not, in {kept['lag_events']} stalls{at}")
 
 
+def _drive_text(ctrl: dict[str, Any]) -> str:
+    """CiA 402: the first drive that faulted the pair, and why (the master's record)."""
+    faults = (ctrl.get("frames") or {}).get("drive_faults") or []
+    if not faults:
+        return ""
+    # the drive fault that came last before the controller's final FAULT (an earlier one
+    # may have been reset since)
+    fault_ns = max((ev["t_ns"] for ev in ctrl.get("events", [])
+                    if ev.get("event") == "state -> FAULT"), default=None)
+    before = [f for f in faults if fault_ns is None or f["t_ns"] <= fault_ns]
+    f, origin = (before or faults)[-1], ctrl.get("origin_ns") or 0
+    at = f" at t = {(f['t_ns'] - origin) * 1e-9:.3f} s" if origin else ""
+    more = f"; {len(faults)} drive faults in all (controller_summary.json)" \
+        if len(faults) > 1 else ""
+    return f"drive node {f['node']} (joint {f['joint']}): {f['why']}{at}{more}"
+
+
+def _plant_fault_text(plant: dict[str, Any]) -> str:
+    """The DBC profile: what the plant latched (its feedback's fault bit)."""
+    latched = [what for key, what in (
+        ("estopped", "its e-stop"), ("bus_conflicts_latched", "a second talker on its IDs "
+                                                              "(BUS_CONFLICT)"),
+        ("epoch_changes", "the torque stream's epoch changed (a restarted controller?)"))
+        if plant.get(key)]
+    return "the plant reported a fault" + (f": {', '.join(latched)}" if latched else
+                                           " (plant_summary.json)")
+
+
 def host_timing(ctrl: dict[str, Any], plant: dict[str, Any],
                 bare: dict[str, Any] | None = None) -> dict[str, Any]:
     """What the host cost this run, from both nodes and the bare loop beside them (for
@@ -123,7 +151,11 @@ def _explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
     if fault == "PLANT_WATCHDOG" and longest >= NOTABLE_STALL_MS:
         return (f"host stall: {stall}; the plant ran on and its watchdog tripped: "
                 f"PLANT_WATCHDOG{when}", True)
+    drive = _drive_text(ctrl)
+    if drive and fault in ("PLANT_FAULT", "FEEDBACK_STALE"):
+        return f"controller fault {fault}{when}: {drive}", False
     what = {
+        "PLANT_FAULT": _plant_fault_text(plant),
         "FEEDBACK_STALE": "no fresh feedback for longer than the feedback timeout while the "
                           "controller ran (the plant or the bus went silent)",
         "PLANT_WATCHDOG": "the plant's watchdog tripped (it missed the controller's frames)",

@@ -69,6 +69,18 @@ def safety_events(ctrl: dict[str, Any], plant: dict[str, Any]) -> list[str]:
     return events
 
 
+def frame_names(codec: Any, profile: str) -> dict[int, str]:
+    """Frame ID -> message name; in the CiA 402 profile the PDOs' names first (0x201 and
+    0x202 are the drives' RPDO1s there, not CONTROLLER_SURFACE and PLANT_STATUS)."""
+    names = {i: m.name for i, m in codec.by_id.items()}
+    if profile == "cia402":
+        from uwarm_common.cia402_pdo import PDO_DBC_PATH
+        from uwarm_common.plain_codec import load_plain_codec
+
+        names |= {i: m.name for i, m in load_plain_codec(PDO_DBC_PATH).by_id.items()}
+    return names
+
+
 def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
               monitor: LiveMonitor, bus_log: dict[str, Any], outcome: Any,
               ctrl_rc: int | None, plant_rc: int | None) -> dict[str, Any]:
@@ -78,7 +90,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
     recover_partials(run_dir, problems)
     ctrl = _read_json(run_dir / "controller_summary.json")
     plant = _read_json(run_dir / "plant_summary.json")
-    codec = monitor.codec
+    names = frame_names(monitor.codec, getattr(args, "profile", "dbc"))
     if not outcome.reached_active and not any("ACTIVE" in p for p in problems):
         problems.append("the controller never reached ACTIVE")
     if outcome.reached_active and not outcome.duration_done and not outcome.signal_name \
@@ -137,8 +149,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
         "faults_injected": plant.get("faults_injected", {}),
         "model_error": args.model_error or 0.0,
         "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
-        "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
-                          for i, n in sorted(monitor.counts.items())},
+        "frames_on_bus": {names.get(i, hex(i)): n for i, n in sorted(monitor.counts.items())},
         "bus_log": bus_log | {"format": args.log_format, "max_bytes": args.log_max_bytes},
     }
     if ctrl:

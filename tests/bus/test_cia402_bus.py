@@ -19,6 +19,7 @@ from controller.laws import LawParams
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_hil.metrics import tracking_metrics
+from uwarm_hil.run_cause import explain
 from uwarm_hil.sim import simulate
 
 from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host
@@ -178,6 +179,23 @@ def _statuswords(frames, fid: int, after: float) -> list[int]:
     return [int.from_bytes(d[:2], "little") for t, f, d in frames if f == fid and t > after]
 
 
+def test_a_cia402_run_names_its_profile_and_shows_the_drives_live(isolated, tmp_path) -> None:
+    """Issue 26, as a user types it: the default run folder says cia402, the live line shows
+    SYNCs and both drives (it stayed blank the whole run), the frame counts name the PDOs
+    (0x201/0x202 were counted as CONTROLLER_SURFACE and PLANT_STATUS)."""
+    r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "--lockstep",
+                  "--duration", "1", "--no-report", "--startup-timeout", "600",
+                  "-i", "udp_multicast"], timeout=1200, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    (folder,) = (tmp_path / "runs").iterdir()
+    assert "-sm_pidfc_exp-cia402-lockstep-" in folder.name
+    live = [line for line in r.stderr.splitlines() if " SYNC " in line]
+    assert live and "drive 1 on" in live[-1] and "drive 2 on" in live[-1], r.stderr
+    counts = json.loads((folder / "summary.json").read_text())["frames_on_bus"]
+    assert counts["RPDO1_J1"] > 900 and counts["TPDO1_J2"] > 900 and counts["SYNC"] > 900
+    assert "PLANT_STATUS" not in counts and "CONTROLLER_SURFACE" not in counts, counts
+
+
 def test_emcy_faults_the_controller_and_the_other_drive_quick_stops(isolated,
                                                                     tmp_path) -> None:
     out = tmp_path / "emcy"
@@ -185,6 +203,12 @@ def test_emcy_faults_the_controller_and_the_other_drive_quick_stops(isolated,
     c = json.loads((out / "controller_summary.json").read_text())
     assert c["final_state"] == "FAULT" and c["fault"] == "PLANT_FAULT"
     assert c["frames"]["emcy"][0]["node"] == 2 and c["frames"]["emcy"][0]["code"] == "0x5000"
+    # the run's cause line names the drive and why (issue 26: it said PLANT_FAULT alone)
+    plant = json.loads((out / "plant_summary.json").read_text())
+    cause, host = explain(c, plant)
+    print(f"\ncause: {cause}")
+    assert "PLANT_FAULT" in cause and not host
+    assert "drive node 2 (joint 2): EMCY 0x5000 (device hardware) at t = " in cause
     frames = _frames(out / "bus.log")
     t_emcy = next(t for t, fid, d in frames if fid == 0x082)
     cw1 = [int.from_bytes(d[:2], "little") for t, f, d in frames if f == 0x201 and t >= t_emcy]

@@ -77,3 +77,16 @@ def test_two_runs_started_together_write_two_folders(tmp_path) -> None:
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["run_dir"] == str(folder) and summary["controller"]["cycles"] > 0
         assert f"-{pid}-" in folder.name
+
+
+@pytest.mark.parametrize("changes, kind", [
+    ({}, "smc-lockstep"),
+    ({"profile": "cia402", "lockstep": False}, "smc-cia402-realtime"),
+    ({"profile": "dbc", "fd": True}, "smc-fd-lockstep"),
+    ({"profile": "dbc", "secured_classic": True}, "smc-secured-classic-lockstep"),
+])
+def test_the_default_folder_names_the_profile(monkeypatch, tmp_path, changes, kind) -> None:
+    """Issue 26: a CiA 402 run's folder did not say it was one."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(run.dt, "datetime", FrozenClock)
+    assert run.run_dir_path(_args(**changes)).name.startswith(f"20261220-120000-{kind}-")
