@@ -1,8 +1,8 @@
 """``uwarm-hil keygen FILE``: a new AES-128 key in a new file of mode 600.
 
 32 hex digits from the system's random source.  The same file serves every node and tool:
-``--key-file FILE`` (uwarm-controller, uwarm-plant, uwarm-hil operator), ``key_file = "FILE"``
-in a node's TOML, or ``UWARM_KEY_FILE=FILE`` in the environment.  A second key for the
+``--key-file FILE`` (uwarm-controller, uwarm-plant, uwarm-hil operator and run),
+``key_file = "FILE"`` in a node's TOML, or ``UWARM_KEY_FILE=FILE`` in the environment.  A second key for the
 secured frame profiles (``--frame-key-file``, $UWARM_FD_KEY_FILE) is made the same way.  An
 existing file is never overwritten.
 """
