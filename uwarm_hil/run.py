@@ -401,9 +401,10 @@ class Outcome:
     duration_done: bool = False
 
 
-def write_report(run_dir: Path, skip: bool) -> None:
+def write_report(run_dir: Path, skip: str) -> None:
+    """The plots and HTML page, unless ``skip`` says why not."""
     if skip:
-        print(f"report: skipped (--no-report; `uwarm-hil report {run_dir}` makes it)")
+        print(f"report: skipped ({skip}; `uwarm-hil report {run_dir}` makes it)")
         return
     try:
         from uwarm_hil.report import render
@@ -515,7 +516,9 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
               f"({getattr(exc, 'filename', None) or run_dir})", file=sys.stderr)
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 1
     print_summary(summary)
-    write_report(run_dir, args.no_report)
+    # stopped by a signal: the user wants the prompt back, not plots (35 s under load)
+    write_report(run_dir, "--no-report" if args.no_report else
+                 f"stopped by {signal.Signals(received[0]).name}" if received else "")
     if received:
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
     if summary["ok"]:

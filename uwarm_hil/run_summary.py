@@ -161,13 +161,13 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             "steps", "sim_time_s", "encoder_to_torque_latency_us", "torque_frames_accepted",
             "torque_frames_lost", "rejected", "watchdog_trips", "realtime",
             "cpu_percent_of_one_core")}
-    _tracking(run_dir, args, ctrl, summary)
+    _tracking(run_dir, args, ctrl, summary, outcome.signal_name)
     write_json_atomic(run_dir / "summary.json", summary)
     return summary
 
 
 def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
-              summary: dict[str, Any]) -> None:
+              summary: dict[str, Any], outcome_signal: str | None = None) -> None:
     trace_path = run_dir / "controller_trace.csv"
     if trace_path.exists():
         header, tr = _load_csv(trace_path)
@@ -177,7 +177,9 @@ def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
             summary["tracking"] = tracking_metrics(
                 tr[:, c["t"]], tr[:, [c["q1"], c["q2"]]], tr[:, [c["q1d"], c["q2d"]]],
                 tr[:, [c["tau1"], c["tau2"]]], period)
-    if not getattr(args, "no_report", False):  # --no-report: no plots either
+    # --no-report: no plots either; nor after a Ctrl-C or SIGTERM (the user wants the prompt
+    # back: the plots took 35 s of the 40 s between a Ctrl-C and the prompt under load)
+    if not getattr(args, "no_report", False) and not outcome_signal:
         run_figures(run_dir, args.law, bool(args.lockstep))
 
 

@@ -94,7 +94,8 @@ def _signal_stops(out: Path, sig: signal.Signals, code: int) -> None:
     assert (tau1, tau2, enable) == (0.0, 0.0, 0.0)  # drives off, and it is in the log
     assert summary["bus_log"]["complete"] and summary["bus_log"]["lost"] == 0
     assert processes_mentioning(str(out)) == []  # nothing left running
-    assert (out / "report.html").exists()
+    # the prompt back, not plots: `uwarm-hil report` makes them (issue 26: 40 s under load)
+    assert not (out / "report.html").exists() and not list(out.glob("*.png"))
 
 
 def test_odd_frames_do_not_stop_the_run_and_an_estop_ends_it(isolated, tmp_path) -> None:

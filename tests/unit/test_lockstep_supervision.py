@@ -136,6 +136,44 @@ def test_the_hang_bound_is_a_flag_a_user_can_raise_or_lower(tmp_path) -> None:
                for p in summary["problems"]), summary["problems"]
 
 
+def test_ctrl_c_gives_the_prompt_back_without_drawing_the_plots(tmp_path) -> None:
+    """Issue 26 ("the prompt came back 19 s after Ctrl-C"): measured 40-44 s at load 13-15,
+    of which 35 s were the plots and the report the launcher drew after the signal; 5-6 s
+    without them.  As a user types it: Ctrl-C (SIGINT) once the pair steps: exit 130, the
+    summary, no plots, and the line that says how to make them."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from uwarm_common.netns import unshare_prefix
+
+    if unshare_prefix() is None:
+        pytest.skip("cannot create an isolated network namespace for the demo bus")
+    out = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    proc = subprocess.Popen([sys.executable, "-m", "uwarm_hil.cli", "run", "--lockstep",
+                             "--duration", "600", "--no-realtime", "--out", str(out)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        end = time.monotonic() + 240
+        while time.monotonic() < end and proc.poll() is None and \
+                _frames(out / "bus.log", " 100#") < 500:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run never stepped"
+        proc.send_signal(signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stdout
+    assert json.loads((out / "summary.json").read_text())["problems"][0] == "stopped by SIGINT"
+    assert f"report: skipped (stopped by SIGINT; `uwarm-hil report {out}` makes it)" in stdout
+    assert not (out / "report.html").exists() and not list(out.glob("*.png"))
+    assert "Traceback" not in stdout
+
+
 def _frames(log: Path, text: str) -> int:
     try:
         return log.read_text(errors="replace").count(text)
