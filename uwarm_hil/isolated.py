@@ -18,12 +18,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("isolated", help="run a command inside an isolated loopback namespace",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version(p)
-    p.add_argument("cmd", nargs=argparse.REMAINDER, help="the command (after --)")
+    p.add_argument("cmd", nargs=argparse.REMAINDER,
+                   help="the command (after --); none: an interactive shell")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    cmd = [c for c in args.cmd if c != "--"] if args.cmd[:1] == ["--"] else list(args.cmd)
+    # only the first "--" is ours: the command may have its own (`... -- sh -c 'x' -- y`)
+    cmd = args.cmd[1:] if args.cmd[:1] == ["--"] else list(args.cmd)
     if not cmd:
         cmd = ["sh"]
     try:

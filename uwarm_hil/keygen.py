@@ -2,9 +2,9 @@
 
 32 hex digits from the system's random source.  The same file serves every node and tool:
 ``--key-file FILE`` (uwarm-controller, uwarm-plant, uwarm-hil operator and run),
-``key_file = "FILE"`` in a node's TOML, or ``UWARM_KEY_FILE=FILE`` in the environment.  A second key for the
-secured frame profiles (``--frame-key-file``, $UWARM_FD_KEY_FILE) is made the same way.  An
-existing file is never overwritten.
+``key_file = "FILE"`` in a node's TOML, or ``UWARM_KEY_FILE=FILE`` in the environment.  A
+second key for the secured frame profiles (``--frame-key-file``, $UWARM_FD_KEY_FILE) is made
+the same way.  An existing file is never overwritten.
 """
 
 from __future__ import annotations
@@ -43,7 +43,10 @@ def main(args: argparse.Namespace) -> int:
         os.fchmod(out.fileno(), 0o600)  # whatever the umask left
         out.write(secrets.token_hex(16) + "\n")
     where = path.resolve()  # the nodes may start in another folder
-    print(f"wrote {path} (AES-128 key, mode 600); give it to each node and tool with "
-          f"--key-file {where}, key_file in its config, or UWARM_KEY_FILE={where}",
+    # the same key format serves two uses; a frames key given as --key-file would be the
+    # operator's (issue 26: `keygen frames.key` named only the operator's three ways)
+    print(f"wrote {path} (AES-128 key, mode 600); as the operator key give it with --key-file "
+          f"{where}, key_file in a node's config, or UWARM_KEY_FILE={where}; as the secured "
+          f"frames' key with --frame-key-file {where} or UWARM_FD_KEY_FILE={where}",
           file=sys.stderr)
     return 0

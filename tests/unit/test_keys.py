@@ -52,3 +52,14 @@ def test_keygen_names_the_key_by_its_absolute_path(tmp_path) -> None:
                        cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert f"UWARM_KEY_FILE={tmp_path / 'relative.key'}" in r.stderr
+
+
+def test_keygen_names_both_uses_of_a_key(tmp_path) -> None:
+    """Issue 26: `keygen frames.key` (the README's secured-frames key) said to give it with
+    --key-file, the operator's flag, and named neither --frame-key-file nor its variable."""
+    r = subprocess.run([*KEYGEN, "frames.key"], capture_output=True, text=True, timeout=60,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    where = tmp_path / "frames.key"
+    assert f"--frame-key-file {where} or UWARM_FD_KEY_FILE={where}" in r.stderr
+    assert f"--key-file {where}" in r.stderr and len(r.stderr.strip().splitlines()) == 1
