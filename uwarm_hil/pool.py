@@ -1,6 +1,7 @@
 """Worker pools that Ctrl-C stops at once: the workers ignore SIGINT (a terminal sends it to
 the whole process group; each worker would print its own traceback), and the parent, on
-KeyboardInterrupt, cancels every job not started instead of waiting for all of them."""
+KeyboardInterrupt, cancels every job not started and ends the workers still running one (at
+its exit Python joined them: a campaign's Ctrl-C came back after 37 s, its chunks' time)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,12 @@ def interruptible_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
     try:
         yield pool
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)  # the running jobs end on their own
+        # the running jobs' results are not wanted: their workers go now (the executor
+        # keeps them in ``_processes`` until shutdown; 3.14 has ``terminate_workers``)
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in workers:
+            proc.terminate()
         raise
     pool.shutdown()
 
