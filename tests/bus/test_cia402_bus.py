@@ -185,7 +185,7 @@ def test_a_cia402_run_names_its_profile_and_shows_the_drives_live(isolated, tmp_
     (0x201/0x202 were counted as CONTROLLER_SURFACE and PLANT_STATUS)."""
     r = isolated([PY, "-m", "uwarm_hil.cli", "run", "--profile", "cia402", "--lockstep",
                   "--duration", "1", "--no-report", "--startup-timeout", "600",
-                  "-i", "udp_multicast"], timeout=1200, cwd=tmp_path)
+                  "--no-realtime", "-i", "udp_multicast"], timeout=1200, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     (folder,) = (tmp_path / "runs").iterdir()
     assert "-sm_pidfc_exp-cia402-lockstep-" in folder.name
