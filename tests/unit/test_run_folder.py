@@ -73,10 +73,12 @@ def test_two_runs_started_together_write_two_folders(tmp_path) -> None:
     assert [p.returncode for p in procs] == [0, 0], outputs
     folders = sorted((tmp_path / "runs").iterdir())
     assert len(folders) == 2, outputs
-    for folder, pid in zip(folders, sorted(p.pid for p in procs), strict=True):
+    # each folder names its own run's pid (sorted by name they are in time order, which
+    # under load need not be the pids' order: the two starts may straddle a second)
+    assert sorted(int(f.name.split("-")[-2]) for f in folders) == sorted(p.pid for p in procs)
+    for folder in folders:
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["run_dir"] == str(folder) and summary["controller"]["cycles"] > 0
-        assert f"-{pid}-" in folder.name
 
 
 @pytest.mark.parametrize("changes, kind", [
