@@ -29,9 +29,9 @@ def interruptible_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
     except BaseException:
         # the running jobs' results are not wanted: their workers go now (the executor
         # keeps them in ``_processes`` until shutdown; 3.14 has ``terminate_workers``)
-        workers = list((getattr(pool, "_processes", None) or {}).values())
+        running = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
-        for proc in workers:
+        for proc in running:
             proc.terminate()
         raise
     pool.shutdown()
