@@ -88,9 +88,9 @@ def test_a_lockstep_run_that_stops_stepping_is_ended(monkeypatch, tmp_path, prof
 
 def test_the_hang_bound_is_a_flag_a_user_can_raise_or_lower(tmp_path) -> None:
     """Issue 26: under emulation a lockstep run gave up after a fixed 60 s.  As a user types
-    it: the plant frozen (SIGSTOP) while stepping, `--lockstep-timeout 3` ends the run, with
-    that bound named, exit 1, well before the 60 s default would (1 s is too short on a
-    loaded host: the first cycles after ACTIVE once took longer)."""
+    it: the pair frozen (SIGSTOP) while stepping, `--lockstep-timeout 8` ends the run, with
+    that bound named, exit 1, well before the 60 s default would (1-3 s is too short on a
+    loaded host: the first cycles after ACTIVE took longer there)."""
     import os
     import signal
     import subprocess
@@ -105,7 +105,7 @@ def test_the_hang_bound_is_a_flag_a_user_can_raise_or_lower(tmp_path) -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
     proc = subprocess.Popen([sys.executable, "-m", "uwarm_hil.cli", "run", "--lockstep",
                              "--duration", "600", "--no-report", "--no-realtime",
-                             "--lockstep-timeout", "3", "--out", str(out)],
+                             "--lockstep-timeout", "8", "--out", str(out)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     plant = None
     try:
@@ -117,22 +117,29 @@ def test_the_hang_bound_is_a_flag_a_user_can_raise_or_lower(tmp_path) -> None:
             time.sleep(0.05)
         assert plant is not None and proc.poll() is None, "the run never stepped"
         controller = _pid_of(b"controller.cli", str(out).encode())
-        os.kill(plant, signal.SIGSTOP)
-        # the launcher gives up and stops the controller first: then the plant may go on
-        # (frozen, it would hold its SIGTERM for the launcher's 10 s stop bound)
-        while controller is not None and proc.poll() is None and _alive(controller):
+        assert controller is not None
+        # a hung pair: both frozen (the plant alone: the controller's own 5 s lockstep
+        # feedback timeout would fault it first, and the launcher end on that FAULT)
+        frozen = (controller, plant)
+        for pid in frozen:
+            os.kill(pid, signal.SIGSTOP)
+        # the launcher gives up and sends the controller SIGTERM: then both may go on
+        # (frozen, they would hold it for the launcher's 10 s stop bound)
+        while proc.poll() is None and not _pending(controller):
             time.sleep(0.05)
-        os.kill(plant, signal.SIGCONT)
+        for pid in frozen:
+            os.kill(pid, signal.SIGCONT)
         stdout, _ = proc.communicate(timeout=120)
     finally:
-        if plant is not None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(plant, signal.SIGCONT)
+        for pid in (plant, _pid_of(b"controller.cli", str(out).encode())):
+            if pid is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGCONT)
         if proc.poll() is None:
             proc.kill()
     summary = json.loads((out / "summary.json").read_text())
     assert proc.returncode == 1, stdout
-    assert any("lockstep run hung: no cycle for 3 s (--lockstep-timeout; " in p
+    assert any("lockstep run hung: no cycle for 8 s (--lockstep-timeout; " in p
                for p in summary["problems"]), summary["problems"]
 
 
@@ -195,9 +202,14 @@ def _pid_of(*words: bytes) -> int | None:
     return None
 
 
-def _alive(pid: int) -> bool:
-    """Running, not a zombie waiting for its parent."""
+def _pending(pid: int) -> bool:
+    """The launcher's SIGTERM waits for the (stopped) process."""
+    import signal
+
     try:
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
-    except (OSError, IndexError):
-        return False
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return True  # gone
+    bit = 1 << (signal.SIGTERM - 1)
+    return any(line.startswith(("SigPnd:", "ShdPnd:")) and int(line.split()[1], 16) & bit
+               for line in status.splitlines())
