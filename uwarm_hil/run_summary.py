@@ -69,6 +69,18 @@ def safety_events(ctrl: dict[str, Any], plant: dict[str, Any]) -> list[str]:
     return events
 
 
+def frame_names(codec: Any, profile: str) -> dict[int, str]:
+    """Frame ID -> message name; in the CiA 402 profile the PDOs' names first (0x201 and
+    0x202 are the drives' RPDO1s there, not CONTROLLER_SURFACE and PLANT_STATUS)."""
+    names = {i: m.name for i, m in codec.by_id.items()}
+    if profile == "cia402":
+        from uwarm_common.cia402_pdo import PDO_DBC_PATH
+        from uwarm_common.plain_codec import load_plain_codec
+
+        names |= {i: m.name for i, m in load_plain_codec(PDO_DBC_PATH).by_id.items()}
+    return names
+
+
 def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
               monitor: LiveMonitor, bus_log: dict[str, Any], outcome: Any,
               ctrl_rc: int | None, plant_rc: int | None) -> dict[str, Any]:
@@ -78,7 +90,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
     recover_partials(run_dir, problems)
     ctrl = _read_json(run_dir / "controller_summary.json")
     plant = _read_json(run_dir / "plant_summary.json")
-    codec = monitor.codec
+    names = frame_names(monitor.codec, getattr(args, "profile", "dbc"))
     if not outcome.reached_active and not any("ACTIVE" in p for p in problems):
         problems.append("the controller never reached ACTIVE")
     if outcome.reached_active and not outcome.duration_done and not outcome.signal_name \
@@ -131,13 +143,14 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             "watchdog_ms": plant.get("config", {}).get(
                 "watchdog_ms", getattr(args, "limits", {}).get("watchdog_ms")),
             "node_defaults": {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}},
+        # the operator key each node checked commands with (None: unauthenticated)
+        "operator_key": getattr(args, "limits", {}).get("operator_key"),
         "faults_active": plant.get("faults_active", []),
         "faults_injected": plant.get("faults_injected", {}),
         "nominal_error": args.nominal_error or 0.0,  # the controller's belief (--nominal-error)
         "model_error": args.nominal_error or 0.0,  # its old name, kept for readers of old runs
         "exit_codes": {"controller": ctrl_rc, "plant": plant_rc},
-        "frames_on_bus": {codec.by_id[i].name if i in codec.by_id else hex(i): n
-                          for i, n in sorted(monitor.counts.items())},
+        "frames_on_bus": {names.get(i, hex(i)): n for i, n in sorted(monitor.counts.items())},
         "bus_log": bus_log | {"format": args.log_format, "max_bytes": args.log_max_bytes},
     }
     if ctrl:
@@ -149,13 +162,13 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             "steps", "sim_time_s", "encoder_to_torque_latency_us", "torque_frames_accepted",
             "torque_frames_lost", "rejected", "watchdog_trips", "realtime",
             "cpu_percent_of_one_core")}
-    _tracking(run_dir, args, ctrl, summary)
+    _tracking(run_dir, args, ctrl, summary, outcome.signal_name)
     write_json_atomic(run_dir / "summary.json", summary)
     return summary
 
 
 def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
-              summary: dict[str, Any]) -> None:
+              summary: dict[str, Any], outcome_signal: str | None = None) -> None:
     trace_path = run_dir / "controller_trace.csv"
     if trace_path.exists():
         header, tr = _load_csv(trace_path)
@@ -165,7 +178,9 @@ def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
             summary["tracking"] = tracking_metrics(
                 tr[:, c["t"]], tr[:, [c["q1"], c["q2"]]], tr[:, [c["q1d"], c["q2d"]]],
                 tr[:, [c["tau1"], c["tau2"]]], period)
-    if not getattr(args, "no_report", False):  # --no-report: no plots either
+    # --no-report: no plots either; nor after a Ctrl-C or SIGTERM (the user wants the prompt
+    # back: the plots took 35 s of the 40 s between a Ctrl-C and the prompt under load)
+    if not getattr(args, "no_report", False) and not outcome_signal:
         run_figures(run_dir, args.law, bool(args.lockstep))
 
 

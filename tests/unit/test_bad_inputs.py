@@ -121,6 +121,8 @@ CASES = [
     (HIL + ["run", "--out", "{under_file}"], "not writable"),
     (CTRL + ["-i", "virtual", "--run-dir", "{under_file}"], "not writable"),
     (HIL + ["run", "--log-max-bytes", "10"], "--log-max-bytes: 10: expected an integer"),
+    (HIL + ["run", "--lockstep-timeout", "0"], "--lockstep-timeout: 0: expected a finite number "
+                                               "in (0, 3600] s"),
     (HIL + ["operator", "enable", "--repeat", "0"], "--repeat: 0: expected an integer"),
     # the secured CAN FD profile: a key it needs, kept private; --fd and the DBC agree
     (CTRL + ["--fd", "-i", "virtual"], "--fd: the secured CAN FD profile needs a key"),
@@ -186,6 +188,9 @@ CASES = [
     (PLANT + ["--key-file", "{key644}", "-i", "virtual"], "is accessible by group/others"),
     (["UWARM_KEY_FILE={dir}/none.key"] + CTRL + ["-i", "virtual"],
      "key file {dir}/none.key: No such file or directory"),
+    (HIL + ["run", "--key-file", "{dir}/none.key"], "key file {dir}/none.key: No such file"),
+    (HIL + ["run", "--key-file", "{key644}"], "is accessible by group/others (mode 0644)"),
+    (["UWARM_KEY_FILE={dir}/none.key"] + HIL + ["run"], "key file {dir}/none.key: No such"),
     (CTRL + ["--dbc", "{narrow}", "-i", "virtual"], "TorqueCmd_Joint1: the actuator limit "
                                                     "+-tau_max[0] [-50.0|50.0] exceeds the DBC "
                                                     "range [-40.0|40.0]"),
