@@ -48,6 +48,7 @@ from uwarm_common.cli_support import (
     PROBABILITY,
     WATCHDOG_MS,
     BusConfigError,
+    add_key_file_argument,
     add_nominal_error,
     add_secured_classic_argument,
     add_version,
@@ -68,6 +69,7 @@ from uwarm_common.netns import (
     isolated_command,
 )
 from uwarm_common.protocol import OpCommand
+from uwarm_common.secoc import KEY_ENV, load_key
 from uwarm_common.timing import RealtimeConfig
 from uwarm_hil.bare_loop import start_bare_loop, stop_bare_loop
 from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
@@ -108,6 +110,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", choices=MODELS, default="cylinder", help="plant arm model")
     p.add_argument("--lockstep", action="store_true",
                    help="plant advances per torque frame: repeatable, faster than real time")
+    p.add_argument("--lockstep-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
+                   default=LOCKSTEP_STALL_S, metavar="S",
+                   help="with --lockstep: give up when no cycle has passed for this long once "
+                        f"ACTIVE ({LOCKSTEP_STALL_S:g}; an emulated guest may need more)")
     p.add_argument("--no-phase-lock", action="store_true",
                    help="controller deadlines free-running instead of locked to feedback")
     p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO/mlockall")
@@ -130,12 +136,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(16 bytes or 32 hex digits, mode 600; default $UWARM_FD_KEY_FILE); "
                         "--fd alone runs the 1 kHz frames as CAN FD frames with a freshness "
                         "value and a truncated CMAC (dbc/uwarm_fd_secoc.dbc)")
+    add_key_file_argument(p, default=None)  # to both nodes and the launcher's own commands
     p.add_argument("--drop-rate", type=PROBABILITY, help="plant-side frame loss (probability)")
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="ocean current")
     p.add_argument("--controller-config", help="controller TOML")
     p.add_argument("--plant-config", help="plant TOML")
-    p.add_argument("--out", help="run folder (default: a new "
-                                 "runs/<time>-<law>-<mode>-<pid>-<random>)")
+    p.add_argument("--out", help="run folder (default: a new runs/<time>-<law>-[<profile>-]"
+                                 "<mode>-<pid>-<random>)")
     p.add_argument("--log-format", choices=sorted(LOG_SUFFIX), default="candump",
                    help="bus log format, python-can's writers (candump: bus.log)")
     p.add_argument("--log-max-bytes", type=number(65536, 2**62, integer=True), metavar="BYTES",
@@ -233,6 +240,10 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
         plant += ["--profile", args.profile]
     if args.profile == "cia402":  # the drives start after the controller: within our bound
         ctrl += ["--boot-timeout", str(args.startup_timeout)]
+    if args.key_file:  # a path: the key itself is never on a command line (ps shows those)
+        key_file = str(Path(args.key_file).resolve())
+        ctrl += ["--key-file", key_file]
+        plant += ["--key-file", key_file]
     if args.fd_key_file:
         ctrl += ["--fd-key-file", args.fd_key_file]
         plant += ["--fd-key-file", args.fd_key_file]
@@ -292,8 +303,25 @@ def check_children(ctrl: list[str], plant: list[str]) -> dict[str, Any]:
         except ValueError as exc:
             raise Refused(f"invalid setting: {exc}") from None
         cfgs.append(cfg)
+    env_key = os.environ.get(KEY_ENV, "")
     return {"feedback_timeout_periods": getattr(cfgs[0], "feedback_timeout_periods", None),
-            "watchdog_ms": getattr(cfgs[1], "watchdog_ms", None)}
+            "watchdog_ms": getattr(cfgs[1], "watchdog_ms", None),
+            # the operator key each node checks commands with: --key-file, else its
+            # config's key_file, else $UWARM_KEY_FILE (as the nodes choose)
+            "operator_key": {role: (str(Path(k).resolve()) if k else None) for role, k in (
+                ("controller", getattr(cfgs[0], "key_file", "") or env_key),
+                ("plant", getattr(cfgs[1], "key_file", "") or env_key))}}
+
+
+def keys_line(keys: dict[str, str | None]) -> str:
+    """Which operator key the nodes check ENABLE/RESET with (none: anyone on the bus can)."""
+    if len(set(keys.values())) == 1:
+        key = next(iter(keys.values()))
+        return (f"operator commands: authenticated (key {key}, both nodes)" if key else
+                "operator commands: unauthenticated (no --key-file, key_file or "
+                f"${KEY_ENV}): anyone on the bus can ENABLE and RESET")
+    return "operator commands: " + ", ".join(
+        f"{role} {'key ' + k if k else 'unauthenticated'}" for role, k in keys.items())
 
 
 def run_dir_path(args: argparse.Namespace) -> Path:
@@ -302,10 +330,20 @@ def run_dir_path(args: argparse.Namespace) -> Path:
     and so does a later run that happens to get a recycled id (the suffix)."""
     if args.out:
         return Path(args.out).resolve()
-    mode = "lockstep" if args.lockstep else "realtime"
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     unique = f"{os.getpid()}-{secrets.token_hex(2)}"
-    return Path(f"runs/{stamp}-{args.law}-{mode}-{unique}").resolve()
+    return Path(f"runs/{stamp}-{run_kind(args)}-{unique}").resolve()
+
+
+def run_kind(args: argparse.Namespace) -> str:
+    """The law, the profile where it is not the DBC's (cia402, fd, secured-classic) and the
+    mode: what a folder name in runs/ says about its run."""
+    profile = getattr(args, "profile", "dbc")
+    if profile == "dbc":
+        profile = "fd" if getattr(args, "fd", False) else \
+            "secured-classic" if getattr(args, "secured_classic", False) else ""
+    mode = "lockstep" if args.lockstep else "realtime"
+    return "-".join(p for p in (args.law, profile, mode) if p)
 
 
 def prepare_run_dir(run_dir: Path, *, fresh: bool) -> None:
@@ -367,9 +405,10 @@ class Outcome:
     duration_done: bool = False
 
 
-def write_report(run_dir: Path, skip: bool) -> None:
+def write_report(run_dir: Path, skip: str) -> None:
+    """The plots and HTML page, unless ``skip`` says why not."""
     if skip:
-        print(f"report: skipped (--no-report; `uwarm-hil report {run_dir}` makes it)")
+        print(f"report: skipped ({skip}; `uwarm-hil report {run_dir}` makes it)")
         return
     try:
         from uwarm_hil.report import render
@@ -465,6 +504,12 @@ def _console_summary_line(run_dir: Path) -> None:
         print(line, file=sys.stderr)
 
 
+def operator_key(args: argparse.Namespace) -> bytes | None:
+    """The controller's operator key, for the launcher's own commands (checked already)."""
+    path = getattr(args, "limits", {}).get("operator_key", {}).get("controller")
+    return load_key(path) if path else None
+
+
 def frames_label(args: argparse.Namespace, key: bytes | None) -> str:
     if key is None:
         return ""
@@ -478,7 +523,8 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     mode = "lockstep" if args.lockstep else "realtime"
     print(f"run folder: {run_dir}\nbus: {resolved.get('interface')} {resolved.get('channel')}  "
           f"mode: {mode}  law: {args.law}  plant: {args.model}"
-          f"{frames_label(args, key)}\n{limits_line(args.limits)}", file=sys.stderr)
+          f"{frames_label(args, key)}\n{limits_line(args.limits)}\n"
+          f"{keys_line(args.limits['operator_key'])}", file=sys.stderr)
     try:
         bus = open_checked_bus(bus_cfg)
     except (BusConfigError, NamespaceError) as exc:
@@ -496,7 +542,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
             print(f"error: --live: the console did not start: {exc}", file=sys.stderr)
             return 2
         print(line, file=sys.stderr, flush=True)
-    monitor = LiveMonitor(codec, key)
+    monitor = LiveMonitor(codec, key, args.profile)
     recorder = BusRecorder(bus, codec, make_writer(log_path(run_dir, args.log_format),
                                                    args.log_max_bytes), [monitor])
     outcome = Outcome()
@@ -546,7 +592,9 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
     print_summary(summary)
     if console is not None:
         _console_summary_line(run_dir)
-    write_report(run_dir, args.no_report)
+    # stopped by a signal: the user wants the prompt back, not plots (35 s under load)
+    write_report(run_dir, "--no-report" if args.no_report else
+                 f"stopped by {signal.Signals(received[0]).name}" if received else "")
     if received:
         return EXIT_SIGNAL.get(signal.Signals(received[0]), 1)
     if summary["ok"]:
@@ -623,9 +671,11 @@ def supervise(args: argparse.Namespace, monitor: LiveMonitor, ctrl: subprocess.P
             if plant.returncode != 0:
                 outcome.problems.append(f"plant exited with {plant.returncode} (see plant.log)")
             break
-        if args.lockstep and active_since is not None and now - last_cycle >= LOCKSTEP_STALL_S:
-            outcome.problems.append(f"lockstep run hung: no cycle for {LOCKSTEP_STALL_S:g} s "
-                                    f"({cycles} frames 0x{cycle_id:03X} so far)")
+        if args.lockstep and active_since is not None and \
+                now - last_cycle >= args.lockstep_timeout:
+            outcome.problems.append(f"lockstep run hung: no cycle for {args.lockstep_timeout:g}"
+                                    f" s (--lockstep-timeout; {cycles} frames 0x{cycle_id:03X} "
+                                    "so far)")
             break
         if now >= run_end:
             outcome.duration_done = True
@@ -661,8 +711,8 @@ def stop_nodes(args: argparse.Namespace, bus: can.BusABC, codec: Codec, monitor:
     zero_before = monitor.zero_torque_frames
     if ctrl is not None:
         if ctrl.poll() is None and not args.lockstep:
-            try:  # end of motion: drives off, then stop
-                OperatorLink(bus, codec).send(OpCommand.DISABLE)
+            try:  # end of motion: drives off, then stop (with the controller's key, if any)
+                OperatorLink(bus, codec, operator_key(args)).send(OpCommand.DISABLE)
             except can.CanError as exc:
                 outcome.problems.append(f"could not send DISABLE: {exc}")
         was_running = ctrl.poll() is None

@@ -73,10 +73,22 @@ def test_two_runs_started_together_write_two_folders(tmp_path) -> None:
     assert [p.returncode for p in procs] == [0, 0], [o[-1500:] for o in outputs]
     folders = sorted((tmp_path / "runs").iterdir())
     assert len(folders) == 2, outputs
-    # each folder names its launcher's pid (the folders sort by their start second, which
-    # need not be the order of the pids)
-    named = sorted(int(folder.name.split("-")[-2]) for folder in folders)
-    assert named == sorted(p.pid for p in procs), (named, outputs)
+    # each folder names its own run's pid (sorted by name they are in time order, which
+    # under load need not be the pids' order: the two starts may straddle a second)
+    assert sorted(int(f.name.split("-")[-2]) for f in folders) == sorted(p.pid for p in procs)
     for folder in folders:
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["run_dir"] == str(folder) and summary["controller"]["cycles"] > 0
+
+
+@pytest.mark.parametrize("changes, kind", [
+    ({}, "smc-lockstep"),
+    ({"profile": "cia402", "lockstep": False}, "smc-cia402-realtime"),
+    ({"profile": "dbc", "fd": True}, "smc-fd-lockstep"),
+    ({"profile": "dbc", "secured_classic": True}, "smc-secured-classic-lockstep"),
+])
+def test_the_default_folder_names_the_profile(monkeypatch, tmp_path, changes, kind) -> None:
+    """Issue 26: a CiA 402 run's folder did not say it was one."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(run.dt, "datetime", FrozenClock)
+    assert run.run_dir_path(_args(**changes)).name.startswith(f"20261220-120000-{kind}-")
