@@ -106,8 +106,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    default=STARTUP_TIMEOUT_S, metavar="S",
                    help=f"give up when the controller is not ACTIVE after this long "
                         f"({STARTUP_TIMEOUT_S:g})")
-    p.add_argument("--law", choices=LAWS, default="sm_pidfc_exp")
-    p.add_argument("--model", choices=MODELS, default="cylinder", help="plant arm model")
+    p.add_argument("--law", choices=LAWS, default=None,
+                   help="control law (default: the controller config's [law] law, else "
+                        "sm_pidfc_exp)")
+    p.add_argument("--model", choices=MODELS, default=None,
+                   help="plant arm model (default: the plant config's [plant] model, else "
+                        "cylinder)")
     p.add_argument("--lockstep", action="store_true",
                    help="plant advances per torque frame: repeatable, faster than real time")
     p.add_argument("--lockstep-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
@@ -218,8 +222,11 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if args.no_realtime:
         common.append("--no-realtime")
     # limits: a flag given here, else the node's config file, else the node's default
-    ctrl = ["--law", args.law, "--enable-on-start", *common]
-    plant = ["--model", args.model, *common]
+    # a flag given here, else the node's config file, else the demo's default
+    # (resolve_law_and_model): the law and model are passed unless a config names them
+    ctrl = [*(["--law", args.law] if _passed(args, "law") else []), "--enable-on-start",
+            *common]
+    plant = [*(["--model", args.model] if _passed(args, "model") else []), *common]
     feedback_timeout, watchdog_ms = args.feedback_timeout, args.watchdog_ms
     if feedback_timeout is None and not _sets(args.controller_config,
                                               "feedback_timeout_periods"):
@@ -261,6 +268,38 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if args.plant_config:
         plant += ["--config", args.plant_config]
     return ctrl, plant
+
+
+def resolve_law_and_model(args: argparse.Namespace) -> None:
+    """``args.law`` / ``args.model`` as the nodes will run them: the flag, else the node's
+    config (``[law] law``, ``[plant] model``), else the demo's default.  A config's law was
+    silently overridden by the flag's default before."""
+    args.law_from = "flag" if args.law else None
+    args.model_from = "flag" if args.model else None
+    if not args.law:
+        law = _value(args.controller_config, "law", "law")
+        args.law, args.law_from = (law, "controller config") if isinstance(law, str) \
+            else ("sm_pidfc_exp", "default")
+    if not args.model:
+        model = _value(args.plant_config, "plant", "model")
+        args.model, args.model_from = (model, "plant config") if isinstance(model, str) \
+            else ("cylinder", "default")
+
+
+def _passed(args: argparse.Namespace, name: str) -> bool:
+    return bool(getattr(args, name)) and getattr(args, f"{name}_from", "flag") != \
+        f"{'controller' if name == 'law' else 'plant'} config"
+
+
+def _value(config: str | None, section: str, key: str) -> object:
+    """``[section] key`` of a node's TOML, or None (a bad file is refused by check_children)."""
+    if not config:
+        return None
+    try:
+        table = load_toml(config).get(section)
+    except ConfigError:
+        return None
+    return table.get(key) if isinstance(table, dict) else None
 
 
 def _sets(config: str | None, key: str) -> bool:
@@ -426,6 +465,7 @@ def main(args: argparse.Namespace) -> int:
         bus_cfg = demo_bus(args)
         forget_can_environment()
         resolved = check_bus_config(bus_cfg) if bus_cfg is not None else {}
+        resolve_law_and_model(args)
         run_dir = run_dir_path(args)
         inside = {"interface": "udp_multicast", **({"fd": True} if getattr(args, "fd", False)
                                                    else {})}  # the bus after the re-run

@@ -89,3 +89,27 @@ def test_cia402_controller_waits_for_the_drives_as_long_as_the_launcher_waits(tm
     args = build_parser().parse_args(["run", "--startup-timeout", "300"])
     assert "--boot-timeout" not in child_commands(args, {"interface": "socketcan",
                                                          "channel": "vcan0"}, tmp_path)[0]
+
+
+@pytest.mark.parametrize("flags, config_law, config_model, law, model, passed", [
+    ([], "sm_pidfc_fixed", "paper", "sm_pidfc_fixed", "paper", False),  # the configs decide
+    (["--law", "smc", "--model", "cylinder"], "sm_pidfc_fixed", "paper", "smc", "cylinder",
+     True),  # a flag given wins, and is passed on
+    ([], None, None, "sm_pidfc_exp", "cylinder", True),  # neither: the demo's defaults
+])
+def test_a_config_s_law_and_model_are_not_overridden_by_the_launcher_s_defaults(
+        tmp_path, flags, config_law, config_model, law, model, passed) -> None:
+    """Issue 25's helper ran a config with law = "sm_pidfc_fixed" and got the exp law: the
+    launcher passed its own default --law over it."""
+    from uwarm_hil.run import check_children, resolve_law_and_model
+
+    c, p = tmp_path / "c.toml", tmp_path / "p.toml"
+    c.write_text(f'[law]\nlaw = "{config_law}"\n' if config_law else "")
+    p.write_text(f'[plant]\nmodel = "{config_model}"\n' if config_model else "")
+    args = build_parser().parse_args(["run", "-i", "socketcan", "-c", "vcan0", *flags,
+                                      "--controller-config", str(c), "--plant-config", str(p)])
+    resolve_law_and_model(args)
+    assert (args.law, args.model) == (law, model)
+    ctrl, plant = child_commands(args, demo_bus(args), tmp_path)
+    assert ("--law" in ctrl, "--model" in plant) == (passed, passed)
+    check_children(ctrl, plant)  # the nodes accept what they are given
