@@ -38,8 +38,9 @@ HOST_EXIT = 75  # a scenario's "the host did not let me run", with its evidence 
 TRIES = 3
 # retries in one test session: once the host has shown it cannot keep real time, further
 # tests do not each spend minutes finding it out again (CI stays within its time: at 31 %
-# steal the dead-controller test alone took 3 tries of 2 minutes)
-SESSION_RETRIES = 2
+# steal the dead-controller test alone took 3 tries of 2 minutes; a whole suite on this
+# 2-core machine took 1118 s of the 1064 s CI gives it with 2)
+SESSION_RETRIES = 1
 _retries_left = [SESSION_RETRIES]
 # what counts as "the host could not keep real time" during an attempt
 STEAL_PERCENT = 10.0  # quiet here: 1-5 %; CI's failing run: 34 %

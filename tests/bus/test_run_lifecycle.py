@@ -107,7 +107,10 @@ def _odd_frames(isolated) -> None:
                  timeout=300)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    assert res["running_after_odd"] is True
+    # still running after the odd frames: a run the host stopped meanwhile (exit 3) is not
+    # the frames' doing only with its evidence (host_gate); any other end fails
+    needs_realtime(res["running_after_odd"], f"the run ended during the odd frames: "
+                                             f"{res['stderr'][-300:]}")
     # ACTIVE before and after the odd frames (30 status frames): a pair the host stopped
     # meanwhile is not the frames' doing only with its evidence (host_gate)
     needs_realtime(res["active_frames"] == 5 and res["active_after_odd"] == 30,
@@ -142,9 +145,11 @@ def test_demo_ignores_canrc_and_can_env_and_writes_asc_with_rotation(tmp_path) -
     (home / ".canrc").write_text("[default]\ninterface = socketcan\nchannel = can0\n")
     env = {**os.environ, "HOME": str(home), "CAN_INTERFACE": "socketcan", "CAN_CHANNEL": "can0"}
     out = tmp_path / "run"
-    r = subprocess.run([*RUN, "--duration", "1", "--out", str(out), "--quiet", "--log-format",
-                        "asc", "--log-max-bytes", "65536"], capture_output=True, text=True,
-                       timeout=180, env=env)
+    # lockstep: what is tested is the bus chosen and the log written, not real time (a
+    # real-time run here ended exit 3 on a loaded CI host)
+    r = subprocess.run([*RUN, "--lockstep", "--duration", "1.5", "--out", str(out), "--quiet",
+                        "--log-format", "asc", "--log-max-bytes", "65536"],
+                       capture_output=True, text=True, timeout=180, env=env)
     assert r.returncode == 0, r.stderr
     notes = [line for line in r.stderr.splitlines() if line.startswith("note: ignoring")]
     assert len(notes) == 1 and "socketcan can0" in notes[0]
