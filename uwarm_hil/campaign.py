@@ -20,7 +20,7 @@ from typing import Any
 
 from uwarm_common.cli_support import add_version, number
 from uwarm_common.config import ConfigError
-from uwarm_common.timing import write_json_atomic
+from uwarm_common.runlog import write_json
 from uwarm_hil.batch.sim import resolve_engine
 from uwarm_hil.campaigns import outputs
 from uwarm_hil.campaigns.runner import (
@@ -149,7 +149,7 @@ def _report(folder: Path, rows: list[dict[str, Any]], spec: Spec, spec_path: str
     plots.error_vs_tv(rows, folder / "error_vs_tv.png")
     summary["sensitivity_spearman"] = plots.sensitivity(rows, spec.varying(),
                                                         folder / "sensitivity.png")
-    write_json_atomic(folder / "summary.json", summary)
+    write_json(folder / "summary.json", summary)
     outputs.render_html(folder, summary)
     return summary
 

@@ -13,7 +13,7 @@ import argparse
 import sys
 
 from uwarm_common.cli_support import SIM_DURATION, add_version, number
-from uwarm_common.timing import write_json_atomic
+from uwarm_common.runlog import write_json
 from uwarm_hil.comparison import COMPARED_LAWS, TV_BUDGET, compare, render_markdown
 from uwarm_hil.outdir import writable_folder
 
@@ -45,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
                     max(1, args.workers))
         results[measurement] = r
         md.append(render_markdown(r))
-    write_json_atomic(out / "compare.json", results)
+    write_json(out / "compare.json", results)
     (out / "compare.md").write_text("\n".join(md))
     print("\n".join(md))
     print(f"wrote {out}/compare.json and compare.md", file=sys.stderr)

@@ -19,7 +19,7 @@ from controller.laws import LawName
 from uwarm_common.arm_model import MODELS, Model
 from uwarm_common.cli_support import SIM_DURATION, add_version, number
 from uwarm_common.config import to_dict
-from uwarm_common.timing import write_json_atomic
+from uwarm_common.runlog import write_json
 from uwarm_hil import experiment
 from uwarm_hil.evaluation import run_paper_case
 from uwarm_hil.metrics import STEADY_AFTER_S
@@ -76,9 +76,9 @@ def main(args: argparse.Namespace) -> int:
     table: dict[str, dict[str, Any]] = {plant: {} for plant in MODELS}
     for r in results:
         table[r["plant"]][r["law"]] = r["metrics"]
-    write_json_atomic(out / "table.json", table["paper"])
-    write_json_atomic(out / "table_cylinder.json", table["cylinder"])
-    write_json_atomic(out / "experiment.json", {
+    write_json(out / "table.json", table["paper"])
+    write_json(out / "table_cylinder.json", table["cylinder"])
+    write_json(out / "experiment.json", {
         "definition": DEFINITION, "duration_s": args.duration, "measurement": args.measurement,
         "nominal_error_paper_plant": experiment.NOMINAL_ERROR,
         "gain_margin": experiment.GAIN_MARGIN,

@@ -22,7 +22,7 @@ from uwarm_common.cli_support import (
     add_version,
     number,
 )
-from uwarm_common.timing import write_json_atomic
+from uwarm_common.runlog import write_json
 from uwarm_hil.evaluation import Case, run_case
 from uwarm_hil.experiment import default_law_params
 from uwarm_hil.gains import scaled_gains
@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
     with interruptible_pool(2) as pool:
         points = map_with_progress(pool, _job, jobs)
     verdict = best_law_by_level(points)
-    write_json_atomic(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,
+    write_json(out / "pareto.json", {"plant": args.plant, "duration_s": args.duration,
                                             "case": case.describe(),
                                             "measurement": args.measurement,
                                             "points": points, "best_by_budget": verdict})

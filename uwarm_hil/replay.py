@@ -35,8 +35,9 @@ from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
 from uwarm_common.frames import JointFeedback
 from uwarm_common.observer import StreamObserver
+from uwarm_common.runlog import write_json
 from uwarm_common.secoc import KeyFileError
-from uwarm_common.timing import percentiles, write_json_atomic
+from uwarm_common.timing import percentiles
 from uwarm_hil.buslog import messages_in_stamp_order
 from uwarm_hil.outdir import writable_folder
 from uwarm_hil.replay_cia402 import is_cia402_log, read_cia402_log
@@ -239,7 +240,7 @@ def main(args: argparse.Namespace) -> int:
                            "max_abs_diff_nm": float(np.abs(diff).max()) if n else None,
                            "rms_diff_nm": [float(v) for v in np.sqrt(np.mean(diff**2, axis=0))]
                            if n else None}
-    write_json_atomic(out / "replay.json", result)
+    write_json(out / "replay.json", result)
     print(json.dumps(result, indent=2))
     print(f"wrote {out}/replay.json, replay_feedback.csv and replay_torque.csv",
           file=sys.stderr)

@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.bus import NAMED_FLAGS
-from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
-from uwarm_common.timing import write_json_atomic
+from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial, write_json
 from uwarm_hil.metrics import STEADY_AFTER_S, tracking_metrics
 from uwarm_hil.monitor import LiveMonitor
 from uwarm_hil.run_cause import explain, host_after, host_timing
@@ -163,7 +162,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
             "torque_frames_lost", "rejected", "watchdog_trips", "realtime",
             "cpu_percent_of_one_core")}
     _tracking(run_dir, args, ctrl, summary, outcome.signal_name)
-    write_json_atomic(run_dir / "summary.json", summary)
+    write_json(run_dir / "summary.json", summary)
     return summary
 
 
