@@ -55,6 +55,25 @@ def sample(counts: tuple[int, int], periods: int) -> Sample:
                   False, False)
 
 
+
+class TorqueWire:
+    """The torque as the plant receives it: through the DBC's TORQUE_COMMAND encoding and back
+    (its scaling and range), with the frame and signal lists allocated once."""
+
+    def __init__(self, codec: Codec) -> None:
+        self._msg = codec["TORQUE_COMMAND"]
+        self._i1 = self._msg.index("TorqueCmd_Joint1")
+        self._i2 = self._msg.index("TorqueCmd_Joint2")
+        self._values = [0.0] * len(self._msg.signals)
+        self._decoded = [0.0] * len(self._msg.signals)
+        self._frame = bytearray(self._msg.length)
+
+    def round_trip(self, tau1: float, tau2: float) -> tuple[float, float]:
+        self._values[self._i1], self._values[self._i2] = tau1, tau2
+        self._msg.encode(self._values, self._frame)
+        self._msg.decode(self._frame, self._decoded)
+        return self._decoded[self._i1], self._decoded[self._i2]
+
 def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
              measurement: Measurement = "ideal", quantize_torque: bool = True,
              codec: Codec | None = None, counts_per_rev: int | None = None,
@@ -66,11 +85,7 @@ def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
     cpr = counts_per_rev or codec.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")
     core = build_core(ctrl, cpr)
     plant = Plant(plant_cfg, cpr)
-    torque = codec["TORQUE_COMMAND"]
-    i1, i2 = torque.index("TorqueCmd_Joint1"), torque.index("TorqueCmd_Joint2")
-    values = [0.0] * len(torque.signals)
-    decoded = [0.0] * len(torque.signals)
-    frame = bytearray(torque.length)
+    wire = TorqueWire(codec)
     steps = round(duration * ctrl.rate_hz)
     trace = np.zeros((steps, len(TRACE_NAMES)))
     ws = core.ws
@@ -94,10 +109,7 @@ def simulate(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: float,
             since = 1
             tau1, tau2 = tau[0], tau[1]
             if quantize_torque:
-                values[i1], values[i2] = tau1, tau2
-                torque.encode(values, frame)
-                torque.decode(frame, decoded)
-                tau1, tau2 = decoded[i1], decoded[i2]
+                tau1, tau2 = wire.round_trip(tau1, tau2)
             command = (tau1, tau2)
         if not torque_lost:
             applied = command

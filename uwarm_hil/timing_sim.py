@@ -36,6 +36,7 @@ from controller.sampling import SampleMaker, Sampling
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import JointFeedback
+from uwarm_hil.sim import TorqueWire
 
 COUNTER_RANGE = 1 << 62  # the alive counter here never wraps
 # measured on a 20 s real-time run here (cylinder plant): extra periods per stall -> count
@@ -86,11 +87,7 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
     core = ControllerCore.of(ctrl, cpr)
     core.follows_free_arm = observe_before_enable
     plant = Plant(plant_cfg, cpr)
-    torque = codec["TORQUE_COMMAND"]
-    i1, i2 = torque.index("TorqueCmd_Joint1"), torque.index("TorqueCmd_Joint2")
-    values = [0.0] * len(torque.signals)
-    decoded = [0.0] * len(torque.signals)
-    frame = bytearray(torque.length)
+    wire = TorqueWire(codec)
     period_ns = round(ctrl.period * 1e9)
     # the counter alone (as before the arrival clock), or with the frames' arrival times
     samples = SampleMaker(Sampling(period_ns, lockstep=not use_arrival_clock), COUNTER_RANGE)
@@ -131,10 +128,7 @@ def simulate_timing(ctrl: ControllerConfig, plant_cfg: PlantConfig, duration: fl
                 pending = (0.0, 0.0)
             else:
                 tau = core.step(s, True, latency)
-                values[i1], values[i2] = tau[0], tau[1]
-                torque.encode(values, frame)
-                torque.decode(frame, decoded)
-                pending = (decoded[i1], decoded[i2])
+                pending = wire.round_trip(tau[0], tau[1])
                 rows.append((core.ref_time, core.q[0], core.q[1], core.ref[0], core.ref[1],
                              *pending, core.qd[0], core.qd[1], plant.x[2], plant.x[3]))
         for sub in range(plant_cfg.substeps):
