@@ -90,3 +90,15 @@ def pytest_runtest_makereport(item, call):  # type: ignore[no-untyped-def]
     if report.skipped and os.environ.get("UWARM_REQUIRE_VCAN") and "vcan" in item.keywords:
         report.outcome = "failed"
         report.longrepr = f"UWARM_REQUIRE_VCAN is set but the test skipped: {report.longrepr}"
+
+
+BUS_TESTS = Path(__file__).resolve().parent / "bus"
+
+
+def pytest_collection_modifyitems(config, items):  # type: ignore[no-untyped-def]
+    """Every test in tests/bus is a ``bus`` test: a real-time pair (or its scenario) that must
+    have the machine to itself, so the README runs them alone (``-m bus``) after the rest has
+    run in parallel (``-m 'not bus' -n auto``)."""
+    for item in items:
+        if item.path.is_relative_to(BUS_TESTS):
+            item.add_marker(pytest.mark.bus)
