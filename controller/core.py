@@ -24,6 +24,7 @@ afresh, as an operator's law change does).
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import TYPE_CHECKING
 
@@ -33,7 +34,7 @@ from controller.safety import ResumeRamp
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity
-from uwarm_common.arm_model import ArmParams, terms
+from uwarm_common.arm_model import ArmParams, paper_mass
 
 if TYPE_CHECKING:
     from controller.config import ControllerConfig
@@ -72,6 +73,14 @@ class ControllerCore:
         self.from_plant_start = False  # the first sample's periods count (the simulation)
         self.tracking = False  # the estimate follows the arm in an unbroken run of samples
         self._restarted = True  # the estimate starts afresh: the next sample spans 1 period
+        # the rehearsal's own copies (cache warming: ``rehearse``), built once
+        self._scratch_ws = Workspace()
+        self._scratch_ref = [0.0] * 6
+        self._scratch_velocity = copy.copy(self.velocity)
+        sv = self._scratch_velocity
+        sv.position, sv.velocity = [0.0, 0.0], [0.0, 0.0]
+        if isinstance(sv, ModelAidedVelocity):  # its own state, the scratch law's torque
+            sv.bias, sv.older, sv.torque = [0.0, 0.0], [0.0, 0.0], self._scratch_ws.tau
 
     @classmethod
     def of(cls, cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
@@ -167,6 +176,27 @@ class ControllerCore:
         self.law = make_law(law, self.law.nominal)
         self.ws.reset()
 
+    def rehearse(self) -> None:
+        """Just before a deadline (the real-time node's cache warming): the estimate's
+        update, the bias cancellation, the reference and the law once on copies of their own,
+        from the last step's state, so the cycle finds their code and data in the caches.
+        Nothing the core computes with changes (tests/unit/test_core_rehearsal.py)."""
+        v, sv, q, qd = self.velocity, self._scratch_velocity, self.q, self.qd
+        sv.position[0], sv.position[1] = v.position[0], v.position[1]
+        sv.velocity[0], sv.velocity[1] = v.velocity[0], v.velocity[1]
+        sv.started = True
+        if isinstance(sv, ModelAidedVelocity) and isinstance(v, ModelAidedVelocity):
+            sv.bias[0], sv.bias[1] = v.bias[0], v.bias[1]
+            sv.older[0], sv.older[1] = v.older[0], v.older[1]
+            sv.samples = v.samples
+            sv.update(q[0], q[1], 1, 0.5)
+            if self.compensate_bias:
+                paper_mass(q[1], self.law.nominal)
+        else:
+            sv.update(q[0], q[1], 1)
+        self.trajectory.sample(self.ref_time, self._scratch_ref)
+        self.law.step(self._scratch_ws, q[0], q[1], qd[0], qd[1], self.ref, self.period)
+
     # ------------------------------------------------------------------ the pieces
     def reset(self) -> None:
         """Everything from scratch: the law and the velocity estimate."""
@@ -217,10 +247,10 @@ class ControllerCore:
         """M^ b into ``ws.bias_torque``: the law subtracts it before its actuator clamp, which
         cancels the acceleration the nominal model misses (a disturbance observer) and lets
         the integral's saturation check see it (anti-windup)."""
-        t = terms(0.0, q2, 0.0, 0.0, self.law.nominal, "paper")
+        m11, m12, m22 = paper_mass(q2, self.law.nominal)
         ws = self.ws
-        ws.bias_torque[0] = t.m11 * bias[0] + t.m12 * bias[1]
-        ws.bias_torque[1] = t.m12 * bias[0] + t.m22 * bias[1]
+        ws.bias_torque[0] = m11 * bias[0] + m12 * bias[1]
+        ws.bias_torque[1] = m12 * bias[0] + m22 * bias[1]
 
     def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2

@@ -178,8 +178,12 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
     Evenly spaced triangles: at most two sets of each input are active, so at most four
     rules fire.  The output splits at 0.5 into [S, M] and [M, B] halves of the same shape.
     """
-    x = (min(max(s_n, -1.0), 1.0) + 1.0) * 2.0  # 0..4 over NB..PB
-    y = min(max(sdot_n, -1.0), 1.0) + 1.0  # 0..2 over N..P
+    # the clamps and the four rules written out (no builtin call, no loop): the same
+    # arithmetic as the loop over (dj, di), ~1 us a call less here
+    x = 1.0 if s_n > 1.0 else s_n  # a NaN stays NaN (int() refuses it, as before)
+    x = ((-1.0 if x < -1.0 else x) + 1.0) * 2.0  # 0..4 over NB..PB
+    y = 1.0 if sdot_n > 1.0 else sdot_n
+    y = (-1.0 if y < -1.0 else y) + 1.0  # 0..2 over N..P
     i = int(x)
     if i > 3:
         i = 3
@@ -188,17 +192,26 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
         j = 1
     fx = x - i
     fy = y - j
-    mu_s = (1.0 - fx, fx)
-    mu_d = (1.0 - fy, fy)
+    s0, s1 = 1.0 - fx, fx
+    d0, d1 = 1.0 - fy, fy
     w = [0.0, 0.0, 0.0]
-    for dj in (0, 1):
-        md = mu_d[dj]
-        base = (j + dj) * 5 + i
-        for di in (0, 1):
-            strength = mu_s[di] if mu_s[di] < md else md
-            k = _OUT_INDEX[base + di]
-            if strength > w[k]:
-                w[k] = strength
+    base = j * 5 + i
+    k = _OUT_INDEX[base]
+    strength = s0 if s0 < d0 else d0
+    if strength > w[k]:
+        w[k] = strength
+    k = _OUT_INDEX[base + 1]
+    strength = s1 if s1 < d0 else d0
+    if strength > w[k]:
+        w[k] = strength
+    k = _OUT_INDEX[base + 5]
+    strength = s0 if s0 < d1 else d1
+    if strength > w[k]:
+        w[k] = strength
+    k = _OUT_INDEX[base + 6]
+    strength = s1 if s1 < d1 else d1
+    if strength > w[k]:
+        w[k] = strength
     area1, moment1 = _half(w[0], w[1])
     area2, moment2 = _half(w[1], w[2])
     area = 0.5 * (area1 + area2)

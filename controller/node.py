@@ -30,7 +30,7 @@ from controller.config import ControllerConfig
 from controller.contract import ControllerIO, Inputs, Outputs, Sample
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
-from controller.laws import LawParams, Workspace, by_wire_id, registry, wire_id
+from controller.laws import LawParams, by_wire_id, registry, wire_id
 from controller.safety import LagMeter, MotionGuard, StallLog
 from controller.sampling import Sampling
 from controller.supervisor import LOCKSTEP_FEEDBACK_TIMEOUT_NS, Decision, Supervisor
@@ -75,6 +75,9 @@ __all__ = ["LOCKSTEP_FEEDBACK_TIMEOUT_NS", "ControllerNode"]
 REHEARSAL_NS = 80_000  # time allowed for the cache-warming rehearsal before the spin tail
 
 NAN = math.nan
+# module names for the per-cycle checks: an enum member's lookup costs ~1 us here
+_ACTIVE = State.ACTIVE
+_STOPPED = (State.FAULT, State.ESTOP)
 NOTHING = Inputs(None, (), FaultReason.NONE, False, 0)  # before the first read
 
 
@@ -184,7 +187,6 @@ class ControllerNode:
         self._waited_ns = 0  # lockstep: time spent waiting since the last feedback frame
         self._idle_status_ns = 0
         self._published = State.INIT  # the state the last status frame carried
-        self._scratch_ws = Workspace()  # for cache warming only
         self.cpu = CpuMeter()
         self.realtime_report: dict[str, str] = {}
         self.stop_reason = ""
@@ -214,7 +216,7 @@ class ControllerNode:
             self._apply(decision)
         fb = self.inputs.sample
         self.stepped = False
-        if self.sup.state == State.ACTIVE and fb is not None:
+        if self.sup.state == _ACTIVE and fb is not None:
             sup, ws = self.sup, self.core.ws
             tau = self.core.step(fb, True, fb.latency(now), sup.trajectory_running)
             sup.law_stepped(ws.non_finite, self.motion.check(ws.e[0], ws.e[1], tau[0], tau[1]))
@@ -228,7 +230,7 @@ class ControllerNode:
             self.core.step(fb, False, fb.latency(now))
         elif not decision.healthy:
             self.core.lost()  # a gap: the estimate starts afresh on the next sample
-        if self.sup.state != State.ACTIVE:
+        if self.sup.state != _ACTIVE:
             self.torque1 = self.torque2 = 0.0
 
     def apply_params(self, params: LawParams) -> None:
@@ -237,13 +239,13 @@ class ControllerNode:
 
     def write(self, now: int) -> None:
         state = self.sup.state
-        active = state == State.ACTIVE
+        active = state == _ACTIVE
         status = None
         if self.runner.cycles % self.status_every == 0 or state != self._published:
             status = self._status()  # a state change goes out at once, not at the next period
         self.hw.write(now, Outputs(self.torque1 if active else 0.0,
                                    self.torque2 if active else 0.0, active,
-                                   state in (State.FAULT, State.ESTOP), status,
+                                   state in _STOPPED, status,
                                    int(self.sup.last_refusal)))
 
     def send_status(self) -> None:
@@ -318,9 +320,7 @@ class ControllerNode:
         return False
 
     def _rehearse(self) -> None:
-        core = self.core
-        core.law.step(self._scratch_ws, core.q[0], core.q[1], core.qd[0], core.qd[1],
-                      core.ref, self.period)
+        self.core.rehearse()  # the estimate, the bias, the reference, the law: on copies
         self.hw.rehearse()
 
     # ------------------------------------------------------------------ lockstep

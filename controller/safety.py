@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from uwarm_common.protocol import FaultReason
 
+_NO_FAULT = FaultReason.NONE  # a module name: an enum member's lookup costs ~1 us here
 STALL_EVENTS = 32  # the longest stalls kept for the summary (fixed size)
 
 
@@ -108,7 +109,7 @@ class MotionGuard:
             else:  # still approaching the reference (NaN too, until the limit)
                 self.approach += 1
                 return FaultReason.TRACKING_LIMIT if self.approach > self.max_approach \
-                    else FaultReason.NONE
+                    else _NO_FAULT
         if e > self.worst_error:
             self.worst_error = e
         if self.max_error and not e <= self.max_error:  # NaN fails too
@@ -120,7 +121,7 @@ class MotionGuard:
                 self.worst_saturated = self.saturated[i]
             if self.max_saturated and self.saturated[i] > self.max_saturated:
                 return FaultReason.SATURATION_LIMIT
-        return FaultReason.NONE
+        return _NO_FAULT
 
 
 class LagMeter:

@@ -49,6 +49,9 @@ REFUSAL_EVENTS_KEPT = 100
 # Lockstep: the plant is gone after this long spent waiting for its feedback (time the node
 # really waited, not wall time: a stalled machine freezes both nodes alike).
 LOCKSTEP_FEEDBACK_TIMEOUT_NS = 5_000_000_000
+# module names for the per-cycle checks: an enum member's lookup costs ~1 us here
+_INIT, _READY, _ACTIVE = State.INIT, State.READY, State.ACTIVE
+_NO_FAULT = FaultReason.NONE
 
 
 class Decision(NamedTuple):
@@ -139,12 +142,12 @@ class Supervisor:
         if fb is not None:
             self.seen = True
             self._plant_bits = (fb.watchdog, fb.fault)
-        if inputs.commands or inputs.verdict != FaultReason.NONE:
+        if inputs.commands or inputs.verdict != _NO_FAULT:
             self._take(inputs)  # judged on the feedback as it was before this sample
         if fb is not None:
             self.silent = 0
             if self.lag is not None and self.lag.sample(fb.lagging, fb.gap) \
-                    and self.state == State.ACTIVE and self.realtime:
+                    and self.state == _ACTIVE and self.realtime:
                 self.fault_verdict(FaultReason.PLANT_LAGGING)
         else:
             self.silent += 1
@@ -182,7 +185,7 @@ class Supervisor:
         error, saturation: controller.safety.MotionGuard), faults."""
         if non_finite:
             self.fault_verdict(FaultReason.NON_FINITE)
-        if motion != FaultReason.NONE:
+        if motion != _NO_FAULT:
             self.fault_verdict(motion)
 
     def _take(self, inputs: Inputs) -> None:
@@ -202,13 +205,13 @@ class Supervisor:
     def observe(self, feedback_seen: bool, feedback_healthy: bool, plant_watchdog: bool,
                 plant_fault: bool) -> None:
         """Once per cycle, before the law."""
-        if self.state == State.INIT and feedback_seen:
+        if self.state == _INIT and feedback_seen:
             self._set(State.READY)
-        if (self.state == State.READY and self.enable_on_start and not self._auto_enabled
+        if (self.state == _READY and self.enable_on_start and not self._auto_enabled
                 and feedback_seen and not plant_watchdog):
             self._auto_enabled = True
             self._activate()
-        if self.state == State.ACTIVE:
+        if self.state == _ACTIVE:
             if feedback_seen and not plant_watchdog:
                 self._plant_armed = True
             elif plant_watchdog and not self._plant_armed:

@@ -100,7 +100,8 @@ class ModelAidedVelocity:
         h = self.dt * steps
         self.samples += steps
         last = len(self.schedule) - 1
-        self.k1, self.k2, self.k3 = self.schedule[self.samples if self.samples < last else last]
+        self.k1, self.k2, self.k3 = k1, k2, k3 = self.schedule[
+            self.samples if self.samples < last else last]
         p, v, b = self.position, self.velocity, self.bias
         tau, old = self.torque, self.older
         phi = held_fraction
@@ -110,10 +111,11 @@ class ModelAidedVelocity:
         else:
             a = accelerations(p[0], p[1], v[0], v[1], tau[0], tau[1], self.nominal, "paper")
         old[0], old[1] = tau[0], tau[1]
-        for i, z in ((0, q1), (1, q2)):
+        hh = h * h
+        for i, z in ((0, q1), (1, q2)):  # the gains as locals: the loop reads no attribute
             acc = a[i] + b[i]
             predicted = p[i] + v[i] * h + 0.5 * acc * h * h
             residual = z - predicted
-            p[i] = predicted + self.k1 * residual
-            v[i] += acc * h + self.k2 * residual / h
-            b[i] += self.k3 * residual / (h * h)
+            p[i] = predicted + k1 * residual
+            v[i] += acc * h + k2 * residual / h
+            b[i] += k3 * residual / hh

@@ -304,6 +304,14 @@ def _terms(
     return m11, m12, m22, c_1, c_2, d1, d2, h1, h2, f1, f2
 
 
+def paper_mass(q2: float, params: ArmParams) -> tuple[float, float, float]:
+    """The paper model's M(q2) as (m11, m12, m22), the very expressions of ``terms``: the
+    controller's bias cancellation needs M alone, not the other ten terms."""
+    k = params.coefficients
+    c2 = math.cos(q2)
+    return k.p_a + 2.0 * k.p_b * c2, k.p_d + k.p_b * c2, k.p_d
+
+
 def accelerations(
     q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
     params: ArmParams, model: Model = "paper", current_x: float = 0.0, current_y: float = 0.0,

@@ -15,7 +15,7 @@ import math
 
 from controller.laws.params import LawParams
 from controller.laws.workspace import Workspace
-from uwarm_common.arm_model import ArmParams, terms
+from uwarm_common.arm_model import ArmParams, _terms
 
 
 def sign(x: float) -> float:
@@ -38,11 +38,13 @@ def equivalent_control(ws: Workspace, nominal: ArmParams, lam: tuple[float, floa
     e1, e2 = ref[0] - q1, ref[1] - q2
     ed1, ed2 = ref[2] - qd1, ref[3] - qd2
     ws.e[0], ws.e[1] = e1, e2
-    t = terms(q1, q2, qd1, qd2, nominal, "paper")
+    # the plain tuple, not the NamedTuple ``terms`` (~1 us a step less)
+    m11, m12, m22, c1, c2, d1, d2, h1, h2, f1, f2 = _terms(q1, q2, qd1, qd2, nominal,
+                                                          "paper", 0.0, 0.0)
     v1 = ref[4] + lam[0] * ed1 + lam2[0] * e1
     v2 = ref[5] + lam[1] * ed2 + lam2[1] * e2
-    ws.tau_eq[0] = t.m11 * v1 + t.m12 * v2 + t.c1 + t.d1 + t.h1 + t.f1
-    ws.tau_eq[1] = t.m12 * v1 + t.m22 * v2 + t.c2 + t.d2 + t.h2 + t.f2
+    ws.tau_eq[0] = m11 * v1 + m12 * v2 + c1 + d1 + h1 + f1
+    ws.tau_eq[1] = m12 * v1 + m22 * v2 + c2 + d2 + h2 + f2
     return e1, e2, ed1, ed2
 
 

@@ -46,16 +46,19 @@ class SmPidfc:
         e1, e2, ed1, ed2 = equivalent_control(ws, self.nominal, lam, lam2, q1, q2, qd1, qd2,
                                               ref)
         beta = dt / (p.sdot_filter_tau + dt)
+        # read once, not per joint (the same arithmetic; attribute chains cost here)
+        fuzzy, smooth, alpha, n1, n2 = self.fuzzy, self.smooth_switch, p.alpha, p.n1, p.n2
+        tau_eq, bias, integral, kfuzz = ws.tau_eq, ws.bias_torque, ws.integral, ws.kfuzz
         for i, e, ed in ((0, e1, ed1), (1, e2, ed2)):
-            s = ed + lam[i] * e + lam2[i] * ws.integral[i]
+            s = ed + lam[i] * e + lam2[i] * integral[i]
             sdot = update_surface(ws, i, s, p, beta, dt)
-            kf = self.fuzzy(s, sdot)
-            ws.kfuzz[i] = kf
-            if self.smooth_switch:
-                sw = math.exp(-p.alpha / abs(s)) * sign(s) if s != 0.0 else 0.0
+            kf = fuzzy(s, sdot)
+            kfuzz[i] = kf
+            if smooth:
+                sw = math.exp(-alpha / abs(s)) * sign(s) if s != 0.0 else 0.0
             else:
                 sw = sign(s)
-            tau = ws.tau_eq[i] + p.n1[i] * kf * sw + p.n2[i] * kf * s - ws.bias_torque[i]
+            tau = tau_eq[i] + n1[i] * kf * sw + n2[i] * kf * s - bias[i]
             if not apply_limit(ws, i, tau, p.tau_max[i]):  # conditional integration
                 integrate_error(ws, i, e, dt, p.integral_limit)
         ws.started = True
