@@ -54,10 +54,12 @@ class SmPidfc:
             sdot = update_surface(ws, i, s, p, beta, dt)
             kf = fuzzy(s, sdot)
             kfuzz[i] = kf
-            if smooth:
-                sw = math.exp(-alpha / abs(s)) * sign(s) if s != 0.0 else 0.0
-            else:
+            if not smooth:
                 sw = sign(s)
+            elif s != 0.0:
+                sw = math.exp(-alpha / abs(s)) * sign(s)
+            else:
+                sw = 0.0
             tau = tau_eq[i] + n1[i] * kf * sw + n2[i] * kf * s - bias[i]
             if not apply_limit(ws, i, tau, p.tau_max[i]):  # conditional integration
                 integrate_error(ws, i, e, dt, p.integral_limit)
