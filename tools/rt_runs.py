@@ -6,10 +6,11 @@
 Each run is `uwarm-hil run ARGS --no-report --quiet` in a fresh folder under --out; with
 --hog, one normal-priority busy loop per core runs for the whole run (started before it,
 killed after it).  Prints one Markdown row per run (exit, ok, cause, max wake lateness,
-missed cycles, tracking error, TV, stalls, plant lag, exec p50, the steal during the run and
-the 1-min load when it started) and writes rows.json.  --lock FILE holds that flock around
-each run, not between runs, so other work can interleave.  Measurements,
-not asserts: this host is shared and noisy.
+missed cycles, tracking error, TV, worst error and longest time at the torque limit while
+ACTIVE, stalls, plant lag, exec p50/p90 and its pieces, both nodes' CPU, the steal during
+the run and the 1-min load when the lock was taken) and writes rows.json.  --lock FILE
+holds that flock around each run, not between runs, so other work can interleave.
+Measurements, not asserts: this host is shared and noisy.
 """
 
 from __future__ import annotations
@@ -62,18 +63,26 @@ def _one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any
         for h in hogs:
             h.kill()
             h.wait()
-    wall = time.monotonic() - start
+    return row_of(i, folder, r.returncode, time.monotonic() - start)
+
+
+def row_of(i: int, folder: Path, returncode: int, wall: float) -> dict[str, Any]:
+    """One run's row, from the summaries in its folder."""
     try:
         s = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         s = {}
     c = s.get("controller") or {}
+    try:  # the controller's own summary: its motion guard's worst error and saturation
+        cs = json.loads((folder / "controller_summary.json").read_text())
+    except (OSError, ValueError):
+        cs = {}
     timing = c.get("timing_us") or {}
     tr = s.get("tracking") or {}
     ht = s.get("host_timing") or {}
     steal = ((s.get("host") or {}).get("steal_during_run") or {}).get("percent")
     return {
-        "run": i, "exit": r.returncode, "ok": s.get("ok"), "wall_s": round(wall, 1),
+        "run": i, "exit": returncode, "ok": s.get("ok"), "wall_s": round(wall, 1),
         "cause": s.get("cause") or ("; ".join(s.get("problems", [])) or ""),
         "max_lateness_ms": round((timing.get("wake_lateness") or {}).get("max", float("nan"))
                                  * 1e-3, 2),
@@ -87,7 +96,20 @@ def _one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any
         "final_state": c.get("final_state"), "fault": c.get("fault"),
         "steal_pct": steal,
         "exec_p50_us": (timing.get("exec") or {}).get("p50"),
+        "exec_p90_us": (timing.get("exec") or {}).get("p90"),
+        "read_update_write_p50_us": "/".join(
+            fmt((timing.get(k) or {}).get("p50")) for k in ("read", "update", "write")),
+        "worst_error_mrad": _mrad((cs.get("motion") or {}).get("worst_error_rad")),
+        "at_limit_ms": (cs.get("motion") or {}).get("longest_saturation_ms"),
+        "active_s": s.get("active_s"),
+        "cpu_ctl_plant_pct": "/".join(fmt(x.get("cpu_percent_of_one_core"))
+                                      for x in (c, s.get("plant") or {})),
+        "plant_simulated": ht.get("plant_fraction_simulated"),
     }
+
+
+def _mrad(rad: float | None) -> float | None:
+    return None if rad is None else round(rad * 1e3, 2)
 
 
 def fmt(v: Any) -> str:
@@ -113,8 +135,10 @@ def main() -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     cols = ["run", "exit", "ok", "cause", "max_lateness_ms", "missed", "tracking_pct",
-            "tv_nm_s", "stalls", "longest_stall_ms", "plant_lags", "resumes", "exec_p50_us",
-            "steal_pct", "load1", "wall_s"]
+            "tv_nm_s", "worst_error_mrad", "at_limit_ms", "active_s", "stalls",
+            "longest_stall_ms", "plant_lags", "plant_simulated", "resumes", "exec_p50_us",
+            "exec_p90_us", "read_update_write_p50_us", "cpu_ctl_plant_pct", "steal_pct",
+            "load1", "wall_s"]
     print(f"uwarm-hil run {' '.join(run_args)}{'  (hog on each core)' if a.hog else ''}")
     print("| " + " | ".join(cols) + " |\n|" + "---|" * len(cols), flush=True)
     rows = []

@@ -39,8 +39,8 @@ def test_the_core_builds_its_observer_and_law_from_the_nominal_model() -> None:
 
 
 @pytest.mark.parametrize("module, name", [(controller.velocity_model, "accelerations"),
-                                          (controller.laws.common, "terms"),
-                                          (controller.core, "terms")])
+                                          (controller.laws.common, "_terms"),
+                                          (controller.core, "paper_mass")])
 def test_every_model_call_of_the_controller_carries_the_nominal(monkeypatch, module,
                                                                 name) -> None:
     ctrl, plant = _configs()
