@@ -65,8 +65,10 @@ class ScriptedBus:
         self.queue.append(m)
 
 
-def run(cycles: int, trace: list[str] | None = None) -> dict[str, list[int]]:
-    """Per-piece thread CPU times [ns] of the cycles after the warm-up."""
+def run(cycles: int, trace: list[str] | None = None, node_off: bool = False
+        ) -> dict[str, list[int]]:
+    """Per-piece thread CPU times [ns] of the cycles after the warm-up.  ``node_off``: the
+    plant and the frames only (the count to subtract from a run's to get the node's)."""
     codec = load_codec()
     clock = [10_000 * P]
     BusPort.arrival_ns = lambda self, msg: int(msg.timestamp)  # type: ignore[method-assign]
@@ -91,6 +93,9 @@ def run(cycles: int, trace: list[str] | None = None) -> dict[str, list[int]]:
         fb.counts1, fb.counts2 = plant.encoder_counts()
         bus.put(fb_id, frames.pack(fb), now - 300_000)
         clock[0] = c.deadline = c.wake = now
+        if node_off:
+            bus.queue.clear()
+            continue
         t0 = tick()
         node.read(now)
         t1 = tick()
@@ -115,7 +120,7 @@ def run(cycles: int, trace: list[str] | None = None) -> dict[str, list[int]]:
             out["write"].append(t3 - t2)
             out["record"].append(t4 - t3)
             out["exec"].append(t3 - t0)
-    if node.sup.state != State.ACTIVE:
+    if not node_off and node.sup.state != State.ACTIVE:
         raise SystemExit(f"the script did not stay ACTIVE: {node.sup.state.name}, "
                          f"fault {node.sup.fault.name}")
     return out
@@ -131,11 +136,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cycles", type=int, default=2000)
     p.add_argument("--repeat", type=int, default=1, help="passes; the minimum of medians")
     p.add_argument("--trace", type=Path, help="write each cycle's state and torques here")
+    p.add_argument("--node-off", action="store_true",
+                   help="the scripted plant and frames only (subtract from a run's count)")
     a = p.parse_args(argv)
     best: dict[str, float] = {}
     for i in range(a.repeat):
         trace: list[str] | None = [] if a.trace and i == 0 else None
-        t = run(a.cycles, trace)
+        t = run(a.cycles, trace, a.node_off)
         if trace is not None:
             a.trace.write_text("\n".join(trace) + "\n")
         for k, v in t.items():

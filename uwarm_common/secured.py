@@ -35,6 +35,8 @@ from uwarm_common.data_files import data_path
 from uwarm_common.protocol import bound_receiver, bound_transmitter, epoch_bits
 from uwarm_common.secoc import MAC_BYTES, KeyFileError, load_key
 
+_OK = Status.OK  # a module name: an enum member's lookup costs ~1 us here, per frame
+
 FV_MOD = 1 << 32
 HALF = 1 << 31
 
@@ -358,17 +360,17 @@ class SecuredReceiver:
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
         status = self._judge(data)
-        if status == Status.OK:
+        if status == _OK:
             self._scratch, self.values = self.values, self._scratch
             self.accepted += 1
-            return Status.OK
+            return _OK
         self.rejected[status] += 1
         return status
 
     def _judge(self, data: bytes | bytearray) -> Status:
         scratch = self._scratch
         status = self.codec.decode(data, scratch)
-        if status != Status.OK:
+        if status != _OK:
             return Status(status)
         fv = int(scratch[self.i_fv])
         if self.clock_us is not None:
@@ -395,7 +397,7 @@ class SecuredReceiver:
             if delta == 0 or delta > self.max_delta:
                 return Status.COUNTER_JUMP
             self.lost += delta - 1
-        return Status.OK
+        return _OK
 
 
 CLASSIC_HIGH_BYTES = 8  # the 64-bit freshness value above the counter: never wraps in a run
@@ -532,7 +534,7 @@ class ClassicSecuredReceiver(Receiver):
 
     def _decode_at(self, data: bytes | bytearray, freshness: int) -> int:
         status = super()._decode_at(data, freshness)  # length, the epoch-bound CRC, ranges
-        if status != Status.OK:
+        if status != _OK:
             return status
         if self.full >= 0:
             reference = self.full
@@ -543,7 +545,7 @@ class ClassicSecuredReceiver(Receiver):
         full = _nearest(reference, freshness & self._fv_mask, self._fv_bits)
         if full <= self.full:
             if self.freshness >= 0:
-                return Status.OK  # tracking: the caller names it REPLAYED/STALE, no MAC paid
+                return _OK  # tracking: the caller names it REPLAYED/STALE, no MAC paid
             return Status.REPLAYED  # the guess after a silence never goes back in time
         if self.ahead_ms is not None and self.clock_ms is not None \
                 and full > self.clock_ms() + self.ahead_ms:
@@ -559,11 +561,11 @@ class ClassicSecuredReceiver(Receiver):
         if tag != bytes(wire):
             return Status.BAD_MAC
         self._candidate = full
-        return Status.OK
+        return _OK
 
     def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
         status = super().accept(data, now_ns)
-        if status == Status.OK:
+        if status == _OK:
             self.full = self._candidate
         return status
 
@@ -611,7 +613,7 @@ class ClassicSecuredReceiver(Receiver):
             raise TypeError(f"{self.codec.name}: its MAC is in the frame, no authenticator")
         self.expire(now_ns)
         status: int = a.decode(auth, self._auth_scratch)  # its own E2E: length, CRC, ranges
-        if status != Status.OK:
+        if status != _OK:
             self.auth_rejected[status] += 1
             return Status(status)
         counter = int(self._auth_scratch[a.counter_index])
@@ -631,13 +633,13 @@ class ClassicSecuredReceiver(Receiver):
                 continue
             self._held_used[i] = False  # judged: accepted, or refused with its reason
             status = verdict
-            if verdict == Status.OK:
+            if verdict == _OK:
                 self.sample_ns = sample = self._held_ns[i]
                 self.auth_accepted += 1
                 for j, used in enumerate(self._held_used):  # overtaken: never authenticated
                     if used and self._held_ns[j] <= sample:
                         self._held_used[j] = False
                         self.rejected[Status.UNAUTHENTICATED] += 1
-                return Status.OK
+                return _OK
         self.auth_rejected[status] += 1
         return Status(status)
