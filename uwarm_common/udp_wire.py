@@ -65,12 +65,6 @@ class UdpWire:
         self.buffer = bytearray(MAX_DATAGRAM)
         self._view = memoryview(self.buffer)
         self._peek = bytearray(MAX_DATAGRAM)  # the rehearsal's: never the frames' buffer
-        # "anything queued?" asked with poll(0), not with a receive that fails: an empty
-        # socket's EAGAIN raises BlockingIOError, ~2.5 us here against ~0.6 us for the poll,
-        # and every drain ends on one (a controller read: 1 frame + 1 empty, the plant 5 a ms)
-        poller = select.poll()
-        poller.register(self.sock, select.POLLIN)
-        self._queued = poller.poll
         self.fast = 0  # datagrams taken apart here
         self.slow = 0  # datagrams handed to python-can's unpack
 
@@ -111,8 +105,6 @@ class UdpWire:
     def rehearse(self) -> None:
         """The receive path once without taking anything: the next datagram is peeked (left
         queued) and parsed into a frame that is dropped (the runner's rehearsal)."""
-        if not self._queued(0):
-            return
         try:
             n, _, _, _ = self.sock.recvmsg_into((self._peek,), _ANC_SIZE, DONTWAIT | PEEK)
         except OSError:
@@ -121,8 +113,6 @@ class UdpWire:
 
     def _read_one(self) -> tuple[can.Message | None, bool]:
         """(frame or None, whether a datagram was read)."""
-        if not self._queued(0):  # nothing, or only an error: recvmsg_into raises that below
-            return None, False
         try:
             n, anc, _, _ = self.sock.recvmsg_into((self.buffer,), _ANC_SIZE, DONTWAIT)
         except BlockingIOError:

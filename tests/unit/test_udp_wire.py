@@ -8,7 +8,6 @@ the wire.
 
 from __future__ import annotations
 
-import socket
 from typing import Any
 
 import can
@@ -115,10 +114,6 @@ def test_python_can_refusals_stay_python_cans() -> None:
 class FakeSocket:
     def __init__(self) -> None:
         self.sent: list[tuple[bytes, Any]] = []
-        self._fd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # what poll() registers
-
-    def fileno(self) -> int:
-        return self._fd.fileno()
 
     def sendto(self, data: bytes, destination: Any) -> int:
         self.sent.append((bytes(data), destination))
