@@ -10,7 +10,7 @@ from pathlib import Path
 
 import can
 
-from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
+from plant_emulator.hardware.cia402 import Cia402Options
 from plant_emulator.node import PlantNode, PlantNodeConfig
 from uwarm_common.arm_model import MODELS
 from uwarm_common.cia402_pdo import EDS_PATH
@@ -100,7 +100,7 @@ def check_cia402_lockstep_faults(cfg: PlantNodeConfig) -> None:
 
 
 def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
-              bus: can.BusABC) -> PlantNode | Cia402PlantNode:
+              bus: can.BusABC) -> PlantNode:
     if args.profile == "dbc":
         return PlantNode(cfg, bus, codec, run_dir=args.run_dir, frame_key=node_frame_key(args))
     options = Cia402Options(eds=args.eds or str(EDS_PATH),
@@ -108,7 +108,7 @@ def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
                             else args.drive_fault_at,
                             heartbeat_stop_at_s=-1.0 if args.heartbeat_stop_at is None
                             else args.heartbeat_stop_at)
-    return Cia402PlantNode(cfg, bus, options, codec, run_dir=args.run_dir)
+    return PlantNode(cfg, bus, codec, run_dir=args.run_dir, cia402=options)
 
 
 def main(argv: list[str] | None = None) -> int:

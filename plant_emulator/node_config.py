@@ -6,8 +6,8 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from plant_emulator.faults import FaultConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.hardware.faults import FaultConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.config import Bounds, Range, check_bounds, require
 from uwarm_common.timing import RealtimeConfig
 

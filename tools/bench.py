@@ -30,8 +30,8 @@ sys.path.insert(0, str(ROOT))
 
 from controller.config import ControllerConfig  # noqa: E402
 from controller.fuzzy import build_skfuzzy_system  # noqa: E402
-from plant_emulator.dynamics import PlantParams, arm_rhs  # noqa: E402
-from plant_emulator.integrator import RK4  # noqa: E402
+from plant_emulator.physics.dynamics import PlantParams, arm_rhs  # noqa: E402
+from plant_emulator.physics.integrator import RK4  # noqa: E402
 from uwarm_common.codec import Receiver, Transmitter, load_codec  # noqa: E402
 from uwarm_common.netns import isolated_command  # noqa: E402
 from uwarm_hil.sim import build_core  # noqa: E402

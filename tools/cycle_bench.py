@@ -27,7 +27,7 @@ import numpy as np
 
 from controller.config import load_controller_config
 from controller.node import ControllerNode
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame

@@ -29,8 +29,8 @@ from controller.config import ControllerConfig  # noqa: E402
 from controller.node import ControllerNode  # noqa: E402
 from controller.xcp.link import DEFAULT_IDS, attach  # noqa: E402
 from controller.xcp.memory import measurement_address  # noqa: E402
+from plant_emulator.lockstep import LockstepFace  # noqa: E402
 from plant_emulator.node import PlantNode, PlantNodeConfig  # noqa: E402
-from plant_emulator.node_base import LockstepFace  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import load_codec  # noqa: E402
 from uwarm_hil.inprocess import NO_RT  # noqa: E402

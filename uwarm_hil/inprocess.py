@@ -12,8 +12,9 @@ from dataclasses import replace
 
 from controller.config import ControllerConfig
 from controller.node import ControllerNode
+from plant_emulator.hardware.dbc import DbcPlantIO
+from plant_emulator.lockstep import LockstepFace
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from plant_emulator.node_base import LockstepFace
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.protocol import State
@@ -26,7 +27,9 @@ def latched(pnode: PlantNode, cnode: ControllerNode) -> bool:
     """The plant's torque stream is latched on a changed epoch (it takes no frame until an
     operator RESET) and the controller is stopped: a lockstep pair never advances again.
     (A second talker alone zeroes the torque, but the plant still steps.)"""
-    return bool(pnode.hw.epoch_changed) and cnode.sup.state in (State.FAULT, State.ESTOP)
+    io = pnode.io
+    return isinstance(io, DbcPlantIO) and io.hw.epoch_changed \
+        and cnode.sup.state in (State.FAULT, State.ESTOP)
 
 
 def run_lockstep_virtual(ctrl: ControllerConfig, plant: PlantNodeConfig, duration: float,

@@ -16,7 +16,7 @@ import pytest
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.laws import LawParams
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.run_cause import explain

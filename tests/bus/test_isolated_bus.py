@@ -14,7 +14,7 @@ import pytest
 
 from controller.config import ControllerConfig
 from controller.laws import LawParams
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.codec import DBC_PATH
 from uwarm_hil.sim import simulate
 

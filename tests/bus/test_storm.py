@@ -37,14 +37,14 @@ def _accounted_controller(node: ControllerNode) -> int:
 
 
 def _accounted_plant(node: PlantNode) -> int:
-    return node.hw.accepted_total() + node.hw.rejected_total()
+    return node.io.hw.accepted_total() + node.io.hw.rejected_total()
 
 
 def _feed(cnode: ControllerNode, pnode: PlantNode, msg: can.Message) -> None:
     cnode.hw.handle(msg)
     cnode.hw.operator.clear()  # operator commands are the supervisor's; only counting here
-    if pnode.hw.handle(msg) >= 0:
-        pnode.on_torque(pnode.hw.torque, 1)
+    if pnode.io.hw.handle(msg) >= 0:
+        pnode.io.on_torque(pnode.io.hw.torque, 1)
 
 
 frames = st.builds(
@@ -67,7 +67,7 @@ def test_any_frame_is_counted_and_never_crashes(msgs) -> None:
             _feed(cnode, pnode, msg)
             assert _accounted_controller(cnode) - c0 == 1
             assert _accounted_plant(pnode) - p0 == 1
-            assert all(abs(t) <= 60.0 for t in pnode.guard.tau)
+            assert all(abs(t) <= 60.0 for t in pnode.io.guard.tau)
     finally:
         bus.shutdown()
 
@@ -90,7 +90,7 @@ def test_100k_random_frames_all_accounted() -> None:
             on_status_ids += fid in status_ids
         # all of them, the status and challenge IDs' too (a quarter of a storm on IDs)
         assert _accounted_controller(cnode) == sent == cnode.hw.handled
-        assert _accounted_plant(pnode) == sent == pnode.hw.handled
+        assert _accounted_plant(pnode) == sent == pnode.io.hw.handled
         rejected = cnode.hw.rejected_total()
         print(f"\ncontroller: {sent} frames, {on_status_ids} on status/challenge IDs, "
               f"{rejected} rejected, {cnode.hw.rx_feedback.accepted} encoder frames accepted "
@@ -98,7 +98,7 @@ def test_100k_random_frames_all_accounted() -> None:
         assert on_status_ids > 0.2 * sent
         assert rejected > 0.95 * sent
         # nothing was sent by these nodes: no frame on their own IDs is an echo
-        assert cnode.hw.own_echo == pnode.hw.own_echo == 0
+        assert cnode.hw.own_echo == pnode.io.hw.own_echo == 0
     finally:
         bus.shutdown()
 
@@ -146,7 +146,7 @@ def test_storm_into_a_running_lockstep_pair() -> None:
     if inprocess.latched(pnode, cnode):
         assert cnode.sup.fault in (FaultReason.EPOCH_CHANGED, FaultReason.BUS_CONFLICT,
                                    FaultReason.PLANT_FAULT)  # the plant's latch bit
-        assert pnode.guard.tau == [0.0, 0.0] and not cnode.hw.torque.enable
+        assert pnode.io.guard.tau == [0.0, 0.0] and not cnode.hw.torque.enable
         print(f"\nstorm: stopped latched ({cnode.sup.fault.name}) after {len(log)} periods")
     else:
         assert len(log) == 5000
@@ -154,7 +154,7 @@ def test_storm_into_a_running_lockstep_pair() -> None:
     # a real storm, whatever this machine's speed (a latched pair ends the run early)
     assert counter["sent"] > (100 if inprocess.latched(pnode, cnode) else 2_000)
     c_rej = cnode.hw.rejected_total()
-    p_rej = pnode.hw.rejected_total()
+    p_rej = pnode.io.hw.rejected_total()
     print(f"\nstorm: {counter['sent']} frames; controller rejected {c_rej}, plant {p_rej}; "
           f"final state {cnode.sup.state.name} ({cnode.sup.fault.name})")
     assert c_rej > 0 and p_rej > 0

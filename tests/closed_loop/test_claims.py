@@ -12,8 +12,8 @@ import numpy as np
 
 from controller.config import ControllerConfig, with_model_error
 from controller.laws import LawParams
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil import experiment
 from uwarm_hil.evaluation import metrics_of

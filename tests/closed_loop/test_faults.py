@@ -8,10 +8,10 @@ import pytest
 
 from controller.config import ControllerConfig, with_model_error
 from controller.node import ControllerNode
-from plant_emulator.current import CurrentConfig
-from plant_emulator.faults import BusFaults, FaultConfig
+from plant_emulator.hardware.faults import BusFaults, FaultConfig
 from plant_emulator.node import PlantNodeConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Status, Transmitter, load_codec
@@ -54,7 +54,7 @@ def test_every_lost_or_damaged_frame_is_counted_by_the_controller() -> None:
     faults = FaultConfig(bus=BusFaults(drop_rate=0.01, corrupt_rate=0.005,
                                        duplicate_rate=0.01, seed=4))
     cnode, pnode = _run(faults)
-    inj = pnode.hw.injector.counts
+    inj = pnode.io.hw.injector.counts
     rx = cnode.hw.rx_feedback
     rej = rx.rejected
     print(f"\ninjected {inj}; controller: lost {rx.lost}, "
@@ -64,7 +64,7 @@ def test_every_lost_or_damaged_frame_is_counted_by_the_controller() -> None:
     assert rej[Status.STALE] == inj["duplicated"]
     # a dropped or corrupted encoder frame is a counter gap at the next good one
     assert rx.lost == inj["tx_dropped"] + inj["corrupted"]
-    assert pnode.skipped_exchanges == inj["tx_dropped"] + inj["corrupted"] + inj["rx_dropped"]
+    assert pnode.io.skipped_exchanges == inj["tx_dropped"] + inj["corrupted"] + inj["rx_dropped"]
     assert len(pnode.log.table()) == round(DURATION * 1000)
     assert _never_faulted(cnode)
 

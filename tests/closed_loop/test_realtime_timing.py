@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controller.config import load_controller_config, with_model_error
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_hil.metrics import tracking_metrics
 from uwarm_hil.timing_sim import RealtimeTiming, simulate_timing
 

@@ -50,8 +50,10 @@ def test_the_control_law_and_the_supervisor_are_pure() -> None:
         ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
                                           "supervisor.py", "safety.py", "feedback_clock.py",
                                           "contract.py", "sampling.py")]
-    files += [ROOT / "plant_emulator" / "lag.py", ROOT / "plant_emulator" / "guard.py"]
-    files += [ROOT / "plant_emulator" / "cia402_drive.py", ROOT / "uwarm_common" / "cia402.py"]
+    files += [ROOT / "plant_emulator" / n for n in ("lag.py", "stepping.py")]
+    files += [*(ROOT / "plant_emulator" / "physics").glob("*.py"),  # the arm's physics
+              *(ROOT / "plant_emulator" / "drives").glob("*.py"),
+              ROOT / "uwarm_common" / "cia402.py"]
     assert len(files) > 8
     for path in files:
         assert not _modules(path) & IMPURE, path.name
@@ -66,6 +68,19 @@ def test_only_the_hardware_interface_knows_frames(package) -> None:
             assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
         if path.name not in ("hardware.py", "node.py", "cli.py", "cia402_hardware.py",
                              "cia402_node.py"):
+            assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
+
+
+def test_only_the_plants_hardware_folder_knows_frames() -> None:
+    """plant_emulator: signal names only in ``hardware/``; the bus there, in the node's
+    wiring and the CLI (its physics and drives: pure, above)."""
+    hardware = ROOT / "plant_emulator" / "hardware"
+    for path in (ROOT / "plant_emulator").rglob("*.py"):
+        if hardware in path.parents:
+            continue
+        text = path.read_text()
+        assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
+        if path.name not in ("node.py", "cli.py"):
             assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
 
 

@@ -416,7 +416,7 @@ BIN = Path(sys.executable).parent
     (HIL + ["paper", "--duration", "1", "--no-plots", "--out", "{dir}/paper"],
      "uwarm_hil.experiment", "uwarm-hil"),
     ([str(BIN / "uwarm-controller"), "-i", "virtual"], "controller.config", "uwarm-controller"),
-    ([str(BIN / "uwarm-plant"), "-i", "virtual"], "plant_emulator.plant", "uwarm-plant"),
+    ([str(BIN / "uwarm-plant"), "-i", "virtual"], "plant_emulator.physics.arm", "uwarm-plant"),
 ], ids=["uwarm-hil paper", "uwarm-controller", "uwarm-plant"])
 def test_ctrl_c_during_start_up_is_one_line_and_exit_130(tmp_path, argv, marker, prog) -> None:
     """Ctrl-C while a command still imports its modules (once a traceback).  The import-time

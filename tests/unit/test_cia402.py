@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from plant_emulator.cia402_drive import EmulatedDrive
+from plant_emulator.drives.cia402 import EmulatedDrive
 from uwarm_common.cia402 import (
     DriveState,
     Target,

@@ -7,9 +7,9 @@ import os
 import can
 import pytest
 
-from plant_emulator.cia402_drive import EmulatedDrive
-from plant_emulator.cia402_hardware import Cia402PlantHardware
-from plant_emulator.faults import BusFaults
+from plant_emulator.drives.cia402 import EmulatedDrive
+from plant_emulator.hardware.cia402_link import Cia402PlantHardware
+from plant_emulator.hardware.faults import BusFaults
 from uwarm_common.cia402 import DriveState as D
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
 from uwarm_common.codec import load_codec
@@ -97,7 +97,7 @@ def test_operator_frames_estop_and_reset_both_drives() -> None:
         hw = drives.hw
         assert hw.estopped and hw.estops == 1
         assert [d.state for d in hw.drives] == [D.QUICK_STOP_ACTIVE] * 2
-        assert hw.torques() == (0.0, 0.0)
+        assert [d.torque_nm() for d in hw.drives] == [0.0, 0.0]
         drives.frame(make_operator_frame(codec, 2, OpCommand.RESET))
         assert not hw.estopped and not any(d.estopped for d in hw.drives)
         assert hw.frames_summary()["estops"] == 1

@@ -11,7 +11,7 @@ import pytest
 
 from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
 from controller.sampling import Sampling
-from plant_emulator.cia402_hardware import Cia402PlantHardware
+from plant_emulator.hardware.cia402_link import Cia402PlantHardware
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
 from uwarm_common.codec import load_codec
 from uwarm_common.plain_codec import load_plain_codec
@@ -24,13 +24,13 @@ class Drives:
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.hw = Cia402PlantHardware(self.bus, load_plain_codec(PDO_DBC_PATH), EDS_PATH)
         if device_type is not None:
-            for node in self.hw.nodes:
+            for node in self.hw.bringup.nodes:
                 node.data_store.setdefault(0x1000, {})[0] = device_type.to_bytes(4, "little")
         self.running = True
         self.thread = threading.Thread(target=self._serve, daemon=True)
 
     def _serve(self) -> None:
-        self.hw.boot()
+        self.hw.bringup.boot()
         while self.running:
             self.hw.read_one(0.005)
 
@@ -41,7 +41,7 @@ class Drives:
     def __exit__(self, *_: object) -> None:
         self.running = False
         self.thread.join()
-        self.hw.shutdown()
+        self.hw.bringup.shutdown()
         self.bus.shutdown()
 
 
@@ -62,7 +62,7 @@ def test_master_configures_the_drives_and_they_accept_the_mapping() -> None:
             bus.shutdown()
         assert hw.setup["node1"]["mode"] == 10 and hw.setup["node2"]["rated_torque_mNm"] == 20000
         assert hw.counts_per_rev == 1048576
-    assert drives.hw.refused == ["", ""]  # the PDO layout the master wrote is the served one
+    assert drives.hw.bringup.refused == ["", ""]  # the PDO layout the master wrote is the served one
     assert [d.mode for d in drives.hw.drives] == [10, 10]
 
 

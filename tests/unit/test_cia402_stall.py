@@ -12,9 +12,9 @@ import pytest
 from controller.cia402_hardware import Cia402ControllerHardware
 from controller.config import ControllerConfig
 from controller.sampling import Sampling
-from plant_emulator.cia402_drive import EMCY_COMMAND_WATCHDOG, EmulatedDrive
-from plant_emulator.cia402_node import Cia402Options, Cia402PlantNode
-from plant_emulator.node import PlantNodeConfig
+from plant_emulator.drives.cia402 import EMCY_COMMAND_WATCHDOG, EmulatedDrive
+from plant_emulator.hardware.cia402 import Cia402Options
+from plant_emulator.node import PlantNode, PlantNodeConfig
 from uwarm_common.cia402 import MODE_CST, SW_EMULATOR_LAGGING, DriveState, state_of
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
 from uwarm_common.codec import load_codec
@@ -37,24 +37,24 @@ def node():
     clock = FakeClock()
     channel = f"cia402-stall-{next(_channels)}"
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    n = Cia402PlantNode(PlantNodeConfig(), bus, Cia402Options(), clock=clock,
-                        sleep=lambda deadline, spin: None)
+    n = PlantNode(PlantNodeConfig(), bus, clock=clock, sleep=lambda deadline, spin: None,
+                  cia402=Cia402Options())
     n.test_clock = clock  # type: ignore[attr-defined]
     n.test_channel = channel  # type: ignore[attr-defined]
     yield n
     bus.shutdown()
 
 
-def _enable(node: Cia402PlantNode) -> None:
-    for j, drive in enumerate(node.hw.drives):
+def _enable(node: PlantNode) -> None:
+    for j, drive in enumerate(node.io.hw.drives):
         drive.mode = MODE_CST
         drive.state = DriveState.OPERATION_ENABLED
         drive.target_permille = 100  # a held torque the arm would move with
-        node.hw.operational[j] = True
+        node.io.hw.operational[j] = True
         drive.commanded(node.clock())
 
 
-def _wake(node: Cia402PlantNode, late_ns: int) -> None:
+def _wake(node: PlantNode, late_ns: int) -> None:
     """One substep cycle whose wake is ``late_ns`` past its deadline, as the runner runs it:
     read, update, write, then the deadlines lost."""
     clock = node.test_clock  # type: ignore[attr-defined]
@@ -72,7 +72,7 @@ def _wake(node: Cia402PlantNode, late_ns: int) -> None:
 
 def test_a_stall_of_lag_freeze_ms_or_more_is_not_simulated_but_counted(node) -> None:
     _enable(node)
-    assert node.freeze_periods == 2  # the DBC profile's key and default: 2 ms at 1 kHz
+    assert node.arm.freeze_periods == 2  # the DBC profile's key and default: 2 ms at 1 kHz
     t0, steps0 = node.plant.t, node.plant.steps
     _wake(node, 150 * MS)  # SIGSTOPped for 150 ms
     kept = node.summary()["realtime_kept"]
@@ -83,31 +83,31 @@ def test_a_stall_of_lag_freeze_ms_or_more_is_not_simulated_but_counted(node) -> 
     assert node.plant.t - t0 < node.cfg.plant.period
     assert node.plant.steps - steps0 <= 1
     # the substep grid moved on with the wall clock (150 periods' worth), the arm did not
-    assert node.sub_index >= 150 * node.substeps
+    assert node.arm.sub_index >= 150 * node.substeps
 
 
 def test_a_short_miss_is_caught_up_with_the_held_torque(node) -> None:
     _enable(node)
     t0 = node.plant.t
     _wake(node, 3 * MS // 2)  # 1.5 ms: below lag_freeze_ms
-    assert node.lag.events == 0
+    assert node.arm.lag.events == 0
     assert node.summary()["realtime_kept"]["periods_not_simulated"] == 0
-    assert node.plant.t - t0 == pytest.approx(1.5e-3, abs=node.sub_dt * 1.01)
-    assert node.skipped_periods >= 1
+    assert node.plant.t - t0 == pytest.approx(1.5e-3, abs=node.arm.sub_dt * 1.01)
+    assert node.arm.skipped_periods >= 1
 
 
 def test_the_drives_watchdog_does_not_count_the_plants_own_stall(node) -> None:
     _enable(node)
     _wake(node, 150 * MS)  # no RPDO can arrive while we are stopped (none queued here)
-    assert [d.fault_code for d in node.hw.drives] == [0, 0]
-    assert all(d.enabled for d in node.hw.drives)
+    assert [d.fault_code for d in node.io.hw.drives] == [0, 0]
+    assert all(d.enabled for d in node.io.hw.drives)
     assert node.summary()["watchdog_trips"] == 0
     # ... but the master's own silence after that, in time we ran, still trips it
     period = node.runner.period_ns
     for _ in range(round(21 * MS / period)):
         _wake(node, 0)
         node.test_clock.t += period  # type: ignore[attr-defined]
-    assert [d.fault_code for d in node.hw.drives] == [EMCY_COMMAND_WATCHDOG] * 2
+    assert [d.fault_code for d in node.io.hw.drives] == [EMCY_COMMAND_WATCHDOG] * 2
     assert node.summary()["watchdog_trips"] == 2
 
 
@@ -117,11 +117,11 @@ def test_a_silent_master_trips_the_watchdog_without_a_stall_of_ours(node) -> Non
     for _ in range(round(19 * MS / period)):
         _wake(node, 0)
         node.test_clock.t += period  # type: ignore[attr-defined]
-    assert [d.fault_code for d in node.hw.drives] == [0, 0]
+    assert [d.fault_code for d in node.io.hw.drives] == [0, 0]
     for _ in range(round(2 * MS / period) + 1):
         _wake(node, 0)
         node.test_clock.t += period  # type: ignore[attr-defined]
-    assert [d.fault_code for d in node.hw.drives] == [EMCY_COMMAND_WATCHDOG] * 2
+    assert [d.fault_code for d in node.io.hw.drives] == [EMCY_COMMAND_WATCHDOG] * 2
 
 
 def test_drive_counts_only_the_part_of_our_stall_after_the_last_rpdo() -> None:
@@ -149,11 +149,11 @@ def test_the_first_tpdo_after_a_frozen_stall_carries_the_lagging_bit(node) -> No
     rx = can.Bus(interface="virtual", channel=node.test_channel)
     try:
         _enable(node)
-        node._on_sync(1)
+        node.io._on_sync(1)
         _wake(node, 0)  # a SYNC answered on time: no bit
-        node._on_sync(2)  # the next SYNC arrives, then we stall 150 ms
+        node.io._on_sync(2)  # the next SYNC arrives, then we stall 150 ms
         _wake(node, 150 * MS)
-        node._on_sync(3)
+        node.io._on_sync(3)
         _wake(node, 0)
         words = _statuswords(rx, 0x181)
         assert len(words) == 3
@@ -203,8 +203,8 @@ def test_after_a_short_miss_the_tpdo_reports_the_caught_up_state(node) -> None:
     try:
         _enable(node)
         for _ in range(50):  # let the arm move
-            node._integrate_substep()
-        node._on_sync(1)
+            node.after(0)
+        node.io._on_sync(1)
         before = node.plant.encoder_counts()
         _wake(node, 3 * MS // 2)
         m = rx.recv(0.0)

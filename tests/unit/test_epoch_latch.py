@@ -7,8 +7,8 @@ import can
 
 from controller.hardware import ControllerHardware
 from controller.sampling import Sampling
-from plant_emulator.faults import BusFaults
-from plant_emulator.hardware import PlantHardware
+from plant_emulator.hardware.dbc_link import PlantHardware
+from plant_emulator.hardware.faults import BusFaults
 from uwarm_common.codec import Receiver, Status, load_codec
 from uwarm_common.frames import make_challenge_frame, make_operator_frame
 from uwarm_common.protocol import FaultReason, OpCommand, bound_receiver, bound_transmitter

@@ -11,8 +11,8 @@ import pytest
 from controller.contract import Command
 from controller.hardware import ControllerHardware
 from controller.sampling import Sampling
-from plant_emulator.faults import BusFaults
-from plant_emulator.hardware import LOST_ON_BUS, PlantHardware
+from plant_emulator.hardware.dbc_link import LOST_ON_BUS, PlantHardware
+from plant_emulator.hardware.faults import BusFaults
 from uwarm_common.codec import Status, load_codec
 from uwarm_common.frames import (
     JointFeedback,
@@ -228,7 +228,7 @@ def test_plant_writes_feedback_and_remembers_when() -> None:
     fbk = JointFeedback()
     fbk.counts1, fbk.counts2, fbk.watchdog_tripped, fbk.lockstep = 262144, -131072, True, True
     hw.feedback_frames.tx = bound_transmitter(CODEC, "ENCODER_FEEDBACK", (EPOCH << 4) | 9)
-    assert hw.write_feedback(fbk)
+    assert hw.sender.write(fbk)
     expected = make_feedback_frame(CODEC, 0, 262144, -131072, watchdog_tripped=True,
                                    lockstep=True, freshness=(EPOCH << 4) | 9)
     assert bus.sent == [(FEEDBACK_ID, expected)]
@@ -316,7 +316,7 @@ def test_arrival_and_latency_are_the_frames_receive_stamp_not_the_read_time() ->
 
     plant, bus = _plant([])
     sent = JointFeedback()
-    plant.write_feedback(sent)  # stamped with the plant's clock (5000 ns) by its counter
+    plant.sender.write(sent)  # stamped with the plant's clock (5000 ns) by its counter
     echo = sent.counter
     assert plant.sent_ns[echo] == 5000
     torque = frame(TORQUE_ID, make_torque_frame(CODEC, 0, 1.0, 2.0, True, echo_counter=echo,

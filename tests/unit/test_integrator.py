@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant_emulator.dynamics import PlantParams, arm_rhs
-from plant_emulator.integrator import RK4
+from plant_emulator.physics.dynamics import PlantParams, arm_rhs
+from plant_emulator.physics.integrator import RK4
 from uwarm_common.arm_model import MODELS, ArmParams, kinetic_energy, potential_energy
 
 X0 = [0.3, -0.6, 0.5, -1.0]

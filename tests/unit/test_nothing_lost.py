@@ -117,7 +117,7 @@ def test_both_nodes_save_without_raising_on_a_full_disk(tmp_path, monkeypatch, c
     pnode.save(tmp_path)
     for role, logs in (("controller", ("controller_timing", "controller_trace",
                                        "controller_torque_tx")),
-                       ("plant", tuple(pnode.file_logs))):
+                       ("plant", tuple(pnode.logs.file_logs))):
         summary = json.loads((tmp_path / f"{role}_summary.json").read_text())
         assert summary["save_errors"] == [f"{stem}.csv not written (disk full)"
                                           for stem in logs]
@@ -155,7 +155,7 @@ from pathlib import Path
 from controller.config import ControllerConfig
 from controller.node import ControllerNode
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from plant_emulator.node_base import LockstepFace
+from plant_emulator.lockstep import LockstepFace
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_hil.inprocess import NO_RT

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from plant_emulator.faults import SendSchedule
+from plant_emulator.hardware.faults import SendSchedule
 
 
 class _Wire:

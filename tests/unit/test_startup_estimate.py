@@ -12,7 +12,7 @@ import pytest
 
 from controller.config import load_controller_config, with_model_error
 from controller.node import ControllerNode
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from tests.fake_io import COUNTER_MODULUS, ScriptedIO
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec

@@ -10,7 +10,7 @@ import pytest
 
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity, observer_gains
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.arm_model import ArmParams
 
 

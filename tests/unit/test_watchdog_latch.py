@@ -3,8 +3,8 @@ the controller, not the plant's own stall (issue 27 finding 2, issue 21)."""
 
 from __future__ import annotations
 
-from plant_emulator.cia402_drive import EMCY_COMMAND_WATCHDOG, EmulatedDrive
-from plant_emulator.guard import DriveGuard
+from plant_emulator.drives.cia402 import EMCY_COMMAND_WATCHDOG, EmulatedDrive
+from plant_emulator.drives.guard import DriveGuard
 from uwarm_common.cia402 import DriveState as D
 
 MS = 1_000_000

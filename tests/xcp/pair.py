@@ -13,8 +13,8 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.node import ControllerNode
 from controller.xcp.link import DEFAULT_IDS, attach
+from plant_emulator.lockstep import LockstepFace
 from plant_emulator.node import PlantNode, PlantNodeConfig
-from plant_emulator.node_base import LockstepFace
 from tests.xcp.master import Master
 from tests.xcp.slave_fixture import KEY
 from uwarm_common.bus import open_bus

@@ -31,31 +31,29 @@ from typing import Any
 
 import can
 
-from plant_emulator.faults import BusFaultInjector, BusFaults, SendSchedule
+from plant_emulator.hardware.dbc_senders import FeedbackSender, StatusSender
+from plant_emulator.hardware.faults import BusFaultInjector, BusFaults
 from uwarm_common.codec import Codec, Receiver, Status
 from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
     Challenge,
     ChallengeFrames,
     FeedbackFrames,
-    JointFeedback,
     OperatorEvent,
     OperatorFrames,
-    PlantStatus,
-    PlantStatusFrames,
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, is_protocol_data, message_for
+from uwarm_common.port import BusPort, is_protocol_data
 from uwarm_common.protocol import FaultReason, OpTarget, State
 from uwarm_common.secoc import OperatorInbox
-from uwarm_common.secured import ClassicSecuredTransmitter, authenticator_of, cyclic_receiver
+from uwarm_common.secured import cyclic_receiver
 from uwarm_common.timing import now_ns
-from uwarm_common.verdict import VerdictFrames
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
 NOTHING = -1
 REJECTED, DROPPED, OPERATOR, KNOWN = -1, -2, -3, -4  # _handle's codes (>= 0: torque)
+EPOCH, CONFLICT = -5, -6  # ControllerFrames.judge: known, and it carries news
 
 
 class PlantHardware:
@@ -68,9 +66,6 @@ class PlantHardware:
         self.torque_frames = TorqueFrames(codec)
         self.operator_frames = OperatorFrames(codec)
         self.feedback_frames = FeedbackFrames(codec, bound=True, key=frame_key)
-        self.status_frames = PlantStatusFrames(codec)
-        self.challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")
-        self.controller_challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
         # lockstep: frames come when the controller answers, not on a clock: no silence limit
         self.rx_torque = cyclic_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
                                          frame_key, sync_gap_ns=0 if lockstep else None)
@@ -80,15 +75,7 @@ class PlantHardware:
         self.secured = frame_key is not None
         self.gate = OperatorInbox(self.operator_frames.message, key, OpTarget.PLANT, clock())
         self.rx_operator = self.gate.rx
-        self.rx_controller_challenge = Receiver(self.controller_challenge_frames.message, None)
-        status = codec["CONTROLLER_STATUS"]
-        self.rx_controller_status = Receiver(status, None)
-        self.controller_status_id = status.frame_id
-        self.i_ctrl_state, self.i_ctrl_fault = status.indices("CtrlStatus_State",
-                                                              "CtrlStatus_FaultReason")
-        self.challenge = Challenge()
-        self.controller_challenge = Challenge()
-        self.own_feedback = OwnIdWatch(64)  # delayed/reordered injections go out late
+        self.controller = ControllerFrames(codec)
         self.torque_watch = InterleaveWatch()
         self.conflict = False  # a second talker was seen: the node latches zero torque
         self.foreign = 0
@@ -97,55 +84,26 @@ class PlantHardware:
         self.feedback_id = self.feedback_frames.message.frame_id
         self.fd_ids = frozenset(m.frame_id for m in (self.feedback_frames.message,
                                                       self.torque_frames.message) if m.is_fd)
-        self.controller_challenge_id = self.controller_challenge_frames.message.frame_id
-        # the controller's other status frames: checked and counted, not acted on
-        self.rx_controller_other = {codec[n].frame_id: Receiver(codec[n], None) for n in (
-            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "CONTROLLER_VERDICT")}
-        # our own status and challenge: what comes back is our echo or someone else's
-        self._other_rx = (self.rx_operator, self.rx_controller_challenge,
-                          self.rx_controller_status, *self.rx_controller_other.values())
-        self.own_status_ids = frozenset(codec[n].frame_id for n in (
-            "PLANT_STATUS", "PLANT_CHALLENGE", "PLANT_VERDICT"))
-        self.own_status = OwnIdWatch(32)
+        self.other_rx = (self.rx_operator, *self.controller.receivers)
+        self.status = StatusSender(self.port, codec, self.gate, key, self.feedback_frames, clock)
         self.own_echo = 0  # our own frames looped back (feedback, status, challenge)
         self.not_ours = 0  # frames on our status/challenge IDs we did not send
         self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
-        fb = self.feedback_frames.message
-        self.sent_ns = [0] * (1 << fb.signals[fb.counter_index].length)  # per alive counter
-        # secured classic: each feedback frame is followed by its ENCODER_AUTH frame
-        tx = self.feedback_frames.tx
-        auth = authenticator_of(codec, "ENCODER_FEEDBACK")
-        self.feedback_tx_auth = tx if isinstance(tx, ClassicSecuredTransmitter) \
-            and tx.authenticator is not None else None
-        self.feedback_auth_id = auth.frame_id if self.feedback_tx_auth is not None \
-            and auth is not None else -1
-        self._msg_auth = message_for(auth.frame_id, auth.length) \
-            if self.feedback_tx_auth is not None and auth is not None else None
-        self.own_auth = OwnIdWatch(64)
-        self.auth_sent = 0
         self.injector = BusFaultInjector(faults)
-        # what the injector plans for is the pair: the authenticator goes (or is lost,
-        # delayed, repeated, held back) with its frame, so it always follows it
-        self.schedule = SendSchedule[tuple[can.Message, can.Message | None]](
-            self._send_own, clock, lockstep)
+        self.sender = FeedbackSender(self.port, codec, self.feedback_frames, self.injector,
+                                     clock, lockstep)
+        self.sent_ns = self.sender.sent_ns  # when each alive counter went out
+        self.feedback_auth_id = self.sender.auth_id
         self.torque = TorqueCommand()
         self.torque_data: bytes | bytearray = b""  # the accepted torque frame's payload
         self.operator = OperatorEvent()
         self.unknown_id = 0
         self.not_data = 0
-        self._msg_feedback = message_for(fb.frame_id, fb.length, fb.is_fd)
-        self._own_pair = (self._msg_feedback, self._msg_auth)  # no tuple per period
-        self._msg_status = message_for(self.status_frames.tx.codec.frame_id, 8)
-        self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
-        self.verdict_frames = VerdictFrames(codec, "PLANT_VERDICT", key)
-        self.iv = tuple(self.verdict_frames.index(f) for f in (
-            "Estopped", "WatchdogLatched", "Conflict", "EpochChanged", "LastRefusal"))
-        self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
         # what ``handle`` acts on; our own feedback ID too, to see a second talker on it
-        self.port.receive_only((self.torque_id, self.operator_id, self.controller_challenge_id,
-                                self.controller_status_id, self.feedback_id)
+        self.port.receive_only((self.torque_id, self.operator_id, self.controller.challenge_id,
+                                self.controller.status_id, self.feedback_id)
                                + ((self.feedback_auth_id,) if self.feedback_auth_id >= 0 else ()))
 
     # ------------------------------------------------------------------ read
@@ -207,35 +165,23 @@ class PlantHardware:
             return 0
         if fid == self.operator_id:
             return self._operator(msg.data)
-        if fid == self.controller_challenge_id:
-            rx = self.rx_controller_challenge
-            if rx.accept(msg.data) != Status.OK:
-                return REJECTED
-            self.controller_challenge_frames.unpack(rx.values, self.controller_challenge)
-            self._sync_torque(self.controller_challenge.epoch, self.port.arrival_ns(msg))
-            return KNOWN
-        if fid == self.controller_status_id:
-            rx = self.rx_controller_status
-            if rx.accept(msg.data) != Status.OK:
-                return REJECTED
-            v = rx.values
-            if int(v[self.i_ctrl_state]) == State.FAULT and \
-                    int(v[self.i_ctrl_fault]) == FaultReason.BUS_CONFLICT:
+        if fid in self.controller.ids:
+            code = self.controller.judge(fid, msg.data)
+            if code == EPOCH:
+                self._sync_torque(self.controller.challenge.epoch, self.port.arrival_ns(msg))
+            elif code == CONFLICT:
                 self.conflict = True  # the controller saw a second talker: so do we
-            return KNOWN
+            return REJECTED if code == REJECTED else KNOWN
         if fid == self.feedback_id:
-            return self._own_stream(self.own_feedback, msg.data)
+            return self._own_stream(self.sender.own_feedback, msg.data)
         if fid == self.feedback_auth_id:
-            return self._own_stream(self.own_auth, msg.data)
-        if fid in self.own_status_ids:
-            if self.own_status.seen(msg.data):
+            return self._own_stream(self.sender.own_auth, msg.data)
+        if fid in self.status.own_ids:
+            if self.status.own.seen(msg.data):
                 self.not_ours += 1
                 return REJECTED
             self.own_echo += 1
             return KNOWN
-        other = self.rx_controller_other.get(fid)
-        if other is not None:
-            return KNOWN if other.accept(msg.data) == Status.OK else REJECTED
         self.unknown_id += 1
         return REJECTED
 
@@ -273,10 +219,7 @@ class PlantHardware:
             self.rx_torque.release_epoch()
 
     def _operator(self, data: bytes | bytearray) -> int:
-        nonce = self.gate.nonces.current
-        verdict = self.gate.judge(data, self.clock())
-        if self.gate.nonces.current != nonce:
-            self.verdict_frames.answered = self.gate.answered  # the nonce it answered
+        verdict = self.status.link.judge(data, self.clock())
         if verdict is None:
             return REJECTED
         if not verdict.accepted:
@@ -285,121 +228,96 @@ class PlantHardware:
         return OPERATOR
 
     # ------------------------------------------------------------------ write
-    def write_feedback(self, fb: JointFeedback) -> bool:
-        """Send through the injector.  False: the frame will not arrive intact (in lockstep
-        that skips the exchange instead of waiting for a reply that cannot come)."""
-        msg = self._msg_feedback
-        msg.data[:] = self.feedback_frames.pack(fb)
-        self.sent_ns[fb.counter] = self.clock()
-        return self._emit(msg)
-
-    def write_status(self, st: PlantStatus) -> None:
-        self.write_challenge()
-        self._msg_status.data[:] = self.status_frames.pack(st)
-        self.own_status.sent(self._msg_status.data)
-        self.port.send(self._msg_status)
-        self.write_verdict(st.estopped, st.watchdog_latched)
-
-    def write_verdict(self, estopped: bool, watchdog_latched: bool) -> None:
-        """PLANT_VERDICT: the latches and the last refusal, MAC'd to the last judged nonce."""
-        vf = self.verdict_frames
-        v, (i_stop, i_wd, i_conflict, i_epoch, i_refusal) = vf.values, self.iv
-        v[i_stop], v[i_wd] = estopped, watchdog_latched
-        v[i_conflict], v[i_epoch] = self.conflict, self.epoch_changed
-        v[i_refusal] = int(self.gate.last_refusal)
-        self._msg_verdict.data[:] = vf.pack()
-        self.own_status.sent(self._msg_verdict.data)
-        self.port.send(self._msg_verdict)
-
-    def write_challenge(self) -> None:
-        """Nonce, last refusal and the feedback stream's epoch (receivers sync on it)."""
-        ch = self.challenge
-        ch.nonce = self.gate.nonces.tick(self.clock())
-        ch.refusal = int(self.gate.last_refusal)
-        ch.epoch = self.feedback_frames.tx.epoch
-        self._msg_challenge.data[:] = self.challenge_frames.pack(ch)
-        self.own_status.sent(self._msg_challenge.data)
-        self.port.send(self._msg_challenge)
-
-    def _send_own(self, frames: tuple[can.Message, can.Message | None]) -> None:
-        """A feedback frame, then (secured classic) its authenticator frame."""
-        msg, auth = frames
-        self.own_feedback.sent(msg.data)
-        self.port.send(msg)
-        if auth is not None:
-            self.own_auth.sent(auth.data)
-            self.port.send(auth)
-            self.auth_sent += 1
-
-    def _emit(self, msg: can.Message) -> bool:
-        auth = self._msg_auth
-        if auth is not None and self.feedback_tx_auth is not None:
-            auth.data[:] = self.feedback_tx_auth.auth_buffer  # made by the feedback's pack
-        if not self.injector.active:
-            self._send_own(self._own_pair if msg is self._msg_feedback else (msg, auth))
-            return True
-        data = bytearray(msg.data)
-        corrupted_before = self.injector.counts["corrupted"]
-        copies, delay, hold = self.injector.plan_tx(data)
-        if copies == 0:
-            return False
-        frame = can.Message(arbitration_id=msg.arbitration_id, data=data, is_extended_id=False,
-                            is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
-        # the authenticator of the frame as it was made: a corrupted frame fails its CRC
-        auth_copy = None if auth is None else can.Message(
-            arbitration_id=auth.arbitration_id, data=bytearray(auth.data), is_extended_id=False)
-        self.schedule.send((frame, auth_copy), copies, delay, hold)
-        return self.injector.counts["corrupted"] == corrupted_before
-
     def release_delayed(self, now: int) -> None:
-        self.schedule.release(now)
+        self.sender.schedule.release(now)
 
     # ------------------------------------------------------------------ accounting
     def rejected_total(self) -> int:
         n = (sum(self.rx_torque.rejected) + self.unknown_id + self.not_data
              + self.port.receive_errors + self.gate.over_budget + self.foreign + self.not_ours)
-        for rx in self._other_rx:  # no allocation: it goes out in every status frame
+        for rx in self.other_rx:  # no allocation: it goes out in every status frame
             n += sum(rx.rejected)
         return n
 
     def accepted_total(self) -> int:
         """Frames judged and not rejected: acted on, or counted as traffic (torque frames
         the fault injector dropped are counted there, ``drop_rx``)."""
-        return self.rx_torque.accepted + sum(rx.accepted for rx in self._other_rx) \
+        return self.rx_torque.accepted + sum(rx.accepted for rx in self.other_rx) \
             + self.own_echo
 
-    def rejected_summary(self) -> dict[str, int]:
-        others = self._other_rx
-        out = {Status(i).name: n + sum(rx.rejected[i] for rx in others)
-               for i, n in enumerate(self.rx_torque.rejected) if i}
-        out["UNKNOWN_ID"] += self.unknown_id
-        out["NOT_DATA"] += self.not_data
-        out["RECEIVE_ERROR"] = self.port.receive_errors
-        out["MAC_BUDGET"] = self.gate.over_budget
-        out["FOREIGN_SENDER"] = self.foreign
-        out["NOT_OURS"] = self.not_ours
-        return out
 
-    def frames_summary(self) -> dict[str, Any]:
-        return {"torque_frames_accepted": self.rx_torque.accepted,
-                "torque_frames_lost": self.rx_torque.lost,
-                "other_node_traffic": self.rx_controller_challenge.accepted
-                + self.rx_controller_status.accepted
-                + sum(rx.accepted for rx in self.rx_controller_other.values()),
-                "operator_accepted": self.rx_operator.accepted,
-                "own_echo": self.own_echo,
-                "encoder_auth_sent": self.auth_sent,
-                "handled": self.handled,  # = accepted + rejected - RECEIVE_ERROR + drop_rx
-                "accepted": self.accepted_total(),
-                "send_errors": self.port.send_errors,
-                "error_frames": self.port.error_frames,
-                "discarded_before_start": self.port.discarded_before_start,
-                "socket_drops": self.port.socket_drops(),
-                "kernel_filters": self.port.kernel_filters,
-                "last_bus_error": self.port.last_error,
-                "bus_conflict": self.conflict,
-                "bus_conflict_windows": self.torque_watch.tripped,
-                "operator_authenticated": self.gate.authenticated,
-                "operator_refusals": self.gate.refusals,
-                "secured_cyclic_frames": self.secured}
+class ControllerFrames:
+    """The controller's status, challenge and verdict frames as the plant sees them: checked
+    (E2E) and counted as other-node traffic; its challenge carries the torque stream's epoch
+    (EPOCH), its status a BUS_CONFLICT the plant then shares (CONFLICT)."""
 
+    def __init__(self, codec: Codec) -> None:
+        self.challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
+        self.challenge = Challenge()
+        self.rx_challenge = Receiver(self.challenge_frames.message, None)
+        status = codec["CONTROLLER_STATUS"]
+        self.rx_status = Receiver(status, None)
+        self.challenge_id = self.challenge_frames.message.frame_id
+        self.status_id = status.frame_id
+        self.i_state, self.i_fault = status.indices("CtrlStatus_State", "CtrlStatus_FaultReason")
+        # the controller's other status frames: checked and counted, not acted on
+        self.rx_other = {codec[n].frame_id: Receiver(codec[n], None) for n in (
+            "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "CONTROLLER_VERDICT")}
+        self.receivers = (self.rx_challenge, self.rx_status, *self.rx_other.values())
+        self.ids = frozenset((self.challenge_id, self.status_id, *self.rx_other))
+
+    def judge(self, fid: int, data: bytes | bytearray) -> int:
+        """KNOWN, REJECTED, EPOCH (in ``challenge``) or CONFLICT, for a frame on ``ids``."""
+        if fid == self.challenge_id:
+            rx = self.rx_challenge
+            if rx.accept(data) != Status.OK:
+                return REJECTED
+            self.challenge_frames.unpack(rx.values, self.challenge)
+            return EPOCH
+        if fid == self.status_id:
+            rx = self.rx_status
+            if rx.accept(data) != Status.OK:
+                return REJECTED
+            v = rx.values
+            if int(v[self.i_state]) == State.FAULT and \
+                    int(v[self.i_fault]) == FaultReason.BUS_CONFLICT:
+                return CONFLICT
+            return KNOWN
+        return KNOWN if self.rx_other[fid].accept(data) == Status.OK else REJECTED
+
+
+def rejected_summary(hw: PlantHardware) -> dict[str, int]:
+    """Every frame rejected, by reason (the torque stream's and the other streams')."""
+    others = hw.other_rx
+    out = {Status(i).name: n + sum(rx.rejected[i] for rx in others)
+           for i, n in enumerate(hw.rx_torque.rejected) if i}
+    out["UNKNOWN_ID"] += hw.unknown_id
+    out["NOT_DATA"] += hw.not_data
+    out["RECEIVE_ERROR"] = hw.port.receive_errors
+    out["MAC_BUDGET"] = hw.gate.over_budget
+    out["FOREIGN_SENDER"] = hw.foreign
+    out["NOT_OURS"] = hw.not_ours
+    return out
+
+
+def frames_summary(hw: PlantHardware) -> dict[str, Any]:
+    """The summary's frame counts of the DBC profile's plant."""
+    return {"torque_frames_accepted": hw.rx_torque.accepted,
+            "torque_frames_lost": hw.rx_torque.lost,
+            "other_node_traffic": sum(rx.accepted for rx in hw.controller.receivers),
+            "operator_accepted": hw.rx_operator.accepted,
+            "own_echo": hw.own_echo,
+            "encoder_auth_sent": hw.sender.auth_sent,
+            "handled": hw.handled,  # = accepted + rejected - RECEIVE_ERROR + drop_rx
+            "accepted": hw.accepted_total(),
+            "send_errors": hw.port.send_errors,
+            "error_frames": hw.port.error_frames,
+            "discarded_before_start": hw.port.discarded_before_start,
+            "socket_drops": hw.port.socket_drops(),
+            "kernel_filters": hw.port.kernel_filters,
+            "last_bus_error": hw.port.last_error,
+            "bus_conflict": hw.conflict,
+            "bus_conflict_windows": hw.torque_watch.tripped,
+            "operator_authenticated": hw.gate.authenticated,
+            "operator_refusals": hw.gate.refusals,
+            "secured_cyclic_frames": hw.secured}
