@@ -98,7 +98,6 @@ class PlantNode:
             self.logs.fill(self.sample, self.plant, self.io, 0.0, 0)
             if not self.arm.advance(self.io.torques()):
                 self._diverged()
-            self.io.stepped()
 
     def lockstep_record(self) -> None:
         if self.advanced:

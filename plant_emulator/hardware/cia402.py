@@ -195,9 +195,6 @@ class Cia402PlantIO:
             self.started = True  # step 0: the first SYNC with both drives enabled
         return run and self.started
 
-    def stepped(self) -> None:
-        pass
-
     def reply(self) -> None:
         self._send_tpdos()
 

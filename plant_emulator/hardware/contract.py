@@ -34,7 +34,6 @@ class PlantIO(Protocol):
     def begin(self) -> None: ...
     def poll(self, timeout: float) -> bool: ...  # a period is due
     def step_due(self) -> bool: ...  # the arm advances this period
-    def stepped(self) -> None: ...  # after it advanced
     def reply(self) -> None: ...  # the state of the period just stepped goes out
 
     def summary(self, common: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any],

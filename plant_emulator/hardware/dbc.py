@@ -221,11 +221,9 @@ class DbcPlantIO:
     def step_due(self) -> bool:
         return True  # every due period advances (a lost exchange on the held torque)
 
-    def stepped(self) -> None:
-        if self.plant.steps % self.status_every == 0:
-            self.send_status()
-
     def reply(self) -> None:
+        if self.plant.steps % self.status_every == 0:
+            self.send_status()  # the status of the period just stepped, then its feedback
         self._next_feedback()
 
     # ------------------------------------------------------------------ results

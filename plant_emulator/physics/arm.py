@@ -52,6 +52,12 @@ class PlantConfig:
         return 1.0 / self.rate_hz
 
 
+def _finite(x: list[float]) -> bool:
+    """All four state values finite (unrolled: once or twice per period)."""
+    isfinite = math.isfinite
+    return isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])
+
+
 class Plant:
     def __init__(self, config: PlantConfig, counts_per_rev: int) -> None:
         self.config = config
@@ -90,7 +96,7 @@ class Plant:
         else:
             n = max(1, round(cfg.substeps * duration / cfg.period))
             self.t = self.rk4.advance(self.t, self.x, self.u, self.params, duration, n)
-        if not all(math.isfinite(v) for v in self.x):
+        if not _finite(self.x):
             raise FloatingPointError(f"plant state diverged at t = {self.t:.4f} s: {self.x}")
 
     def substep(self, tau1: float, tau2: float, dt: float) -> None:
@@ -104,7 +110,7 @@ class Plant:
         self.steps += 1
         self.t = self.steps * self.config.period
         self._step_current()
-        if not all(math.isfinite(v) for v in self.x):
+        if not _finite(self.x):
             raise FloatingPointError(f"plant state diverged at t = {self.t:.4f} s: {self.x}")
 
     def encoder_counts(self) -> tuple[int, int]:

@@ -62,7 +62,7 @@ def test_master_configures_the_drives_and_they_accept_the_mapping() -> None:
             bus.shutdown()
         assert hw.setup["node1"]["mode"] == 10 and hw.setup["node2"]["rated_torque_mNm"] == 20000
         assert hw.counts_per_rev == 1048576
-    assert drives.hw.bringup.refused == ["", ""]  # the PDO layout the master wrote is the served one
+    assert drives.hw.bringup.refused == ["", ""]  # the layout the master wrote is served
     assert [d.mode for d in drives.hw.drives] == [10, 10]
 
 
