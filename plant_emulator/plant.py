@@ -1,4 +1,5 @@
-"""Moved to ``plant_emulator.physics.arm``; this name stays for modules not yet moved over."""
+"""Moved to ``plant_emulator.physics.arm``; the old name stays for its importers in
+uwarm_hil/ (other branches change those modules now; switch them after the merge)."""
 
 from plant_emulator.physics.arm import Plant, PlantConfig
 

@@ -17,8 +17,8 @@ from typing import Any
 from controller.config import ControllerConfig
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
-from plant_emulator.physics.arm import PlantConfig
-from plant_emulator.physics.current import CurrentConfig
+from plant_emulator.current import CurrentConfig
+from plant_emulator.plant import PlantConfig
 from uwarm_hil.batch import jit
 from uwarm_hil.batch.sim import Case as BatchCase
 from uwarm_hil.batch.sim import simulate_batch

@@ -18,8 +18,8 @@ import pytest
 
 from controller.fuzzy import kfuzz_exact
 from controller.trajectory import Trajectory
-from plant_emulator.physics.arm import PlantConfig
-from plant_emulator.physics.current import CurrentConfig
+from plant_emulator.current import CurrentConfig
+from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams, accelerations, strip_drag_integrals
 from uwarm_hil import experiment
 from uwarm_hil.batch import arm, jit, law

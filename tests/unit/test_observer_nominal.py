@@ -17,7 +17,7 @@ import controller.laws.common
 import controller.velocity_model
 from controller.config import ControllerConfig, with_model_error
 from controller.velocity_model import ModelAidedVelocity
-from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.sim import build_core, simulate
 
