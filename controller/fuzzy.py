@@ -15,8 +15,8 @@ it is not used: docs/paper-errata.md E12-E13.)  Three evaluators of the same sys
 * ``build_skfuzzy_system``: scikit-fuzzy, the independent reference (20-60 ms a call);
 * ``mamdani_centroid``: exact, vectorised numpy (the aggregate is piecewise linear, so the
   centroid is integrated exactly between its breakpoints): for plots and as a second check;
-* ``kfuzz_exact`` / ``FuzzyTuner``: the same exact centroid in closed form and plain floats,
-  a few microseconds a call, for the 1 kHz loop.  (A bilinear table on a 401^2 grid was
+* ``kfuzz_exact`` / ``fuzzy_gain`` / ``FuzzyTuner``: the same exact centroid in closed form
+  and plain floats, a few microseconds a call, for the 1 kHz loop (and, compiled, the batch).  (A bilinear table on a 401^2 grid was
   tried first: 0.002 worst error at the rule kinks, over budget; the closed form has none.)
 """
 
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -177,6 +177,8 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
 
     Evenly spaced triangles: at most two sets of each input are active, so at most four
     rules fire.  The output splits at 0.5 into [S, M] and [M, B] halves of the same shape.
+    The one definition of the centroid: the batch simulator compiles this function (so no
+    list, and the three firing levels as scalars; as fast as a list in CPython).
     """
     x = (min(max(s_n, -1.0), 1.0) + 1.0) * 2.0  # 0..4 over NB..PB
     y = min(max(sdot_n, -1.0), 1.0) + 1.0  # 0..2 over N..P
@@ -190,21 +192,35 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
     fy = y - j
     mu_s = (1.0 - fx, fx)
     mu_d = (1.0 - fy, fy)
-    w = [0.0, 0.0, 0.0]
+    w0 = w1 = w2 = 0.0
     for dj in (0, 1):
         md = mu_d[dj]
         base = (j + dj) * 5 + i
         for di in (0, 1):
             strength = mu_s[di] if mu_s[di] < md else md
             k = _OUT_INDEX[base + di]
-            if strength > w[k]:
-                w[k] = strength
-    area1, moment1 = _half(w[0], w[1])
-    area2, moment2 = _half(w[1], w[2])
+            if k == 0:
+                if strength > w0:
+                    w0 = strength
+            elif k == 1:
+                if strength > w1:
+                    w1 = strength
+            elif strength > w2:
+                w2 = strength
+    area1, moment1 = _half(w0, w1)
+    area2, moment2 = _half(w1, w2)
     area = 0.5 * (area1 + area2)
     if area <= 0.0:
         return 0.5
     return 0.25 * (moment1 + moment2 + area2) / area
+
+
+def fuzzy_gain(g: Any, s: float, sdot: float) -> float:
+    """kfuzz(s, s') with the input scaling gains applied (``g.inv_s``, ``g.inv_sd``: their
+    inverses; a law's ``Gains``, or a ``FuzzyTuner``)."""
+    if not (math.isfinite(s) and math.isfinite(sdot)):
+        return 1.0  # the most conservative gain; the node faults on non-finite input
+    return kfuzz_exact(s * g.inv_s, sdot * g.inv_sd)
 
 
 class FuzzyTuner:
@@ -212,10 +228,8 @@ class FuzzyTuner:
 
     def __init__(self, scaling: FuzzyScaling = FuzzyScaling()) -> None:
         self.scaling = scaling
-        self._inv_s = 1.0 / scaling.s_scale
-        self._inv_sd = 1.0 / scaling.sdot_scale
+        self.inv_s = 1.0 / scaling.s_scale
+        self.inv_sd = 1.0 / scaling.sdot_scale
 
     def __call__(self, s: float, sdot: float) -> float:
-        if not (math.isfinite(s) and math.isfinite(sdot)):
-            return 1.0  # the most conservative gain; the node faults on non-finite input
-        return kfuzz_exact(s * self._inv_s, sdot * self._inv_sd)
+        return fuzzy_gain(self, s, sdot)

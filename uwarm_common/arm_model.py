@@ -140,6 +140,7 @@ class _Coefficients:
 
     l1: float
     l2: float
+    l1_4: float  # l1**4, once: a compiled kernel's power need not round as CPython's does
     # paper model
     p_a: float  # l1^2 (mT1 + mT2) + l2^2 mT2
     p_b: float  # l1 l2 mT2
@@ -169,6 +170,7 @@ class _Coefficients:
         return cls(
             l1=p.l1,
             l2=p.l2,
+            l1_4=p.l1**4,
             p_a=p.l1**2 * (p.m_t1 + p.m_t2) + p.l2**2 * p.m_t2,
             p_b=p.l1 * p.l2 * p.m_t2,
             p_d=p.l2**2 * p.m_t2,
@@ -258,12 +260,24 @@ def _terms(
     current_x: float, current_y: float,
 ) -> tuple[float, ...]:
     """``terms`` as a plain tuple (the integrator's hot path skips the NamedTuple)."""
-    k = params.coefficients
+    cylinder = model == "cylinder"
+    if not cylinder and model != "paper":
+        raise ValueError(f"unknown arm model {model!r}; expected one of {MODELS}")
+    return arm_terms(q1, q2, qd1, qd2, params.coefficients, cylinder, current_x, current_y)
+
+
+def arm_terms(
+    q1: float, q2: float, qd1: float, qd2: float, k: _Coefficients, cylinder: bool,
+    current_x: float, current_y: float,
+) -> tuple[float, float, float, float, float, float, float, float, float, float, float]:
+    """The Eq. 14 terms from the coefficients ``k`` (anything with their fields: the batch
+    simulator compiles this function over a record array), as (m11, m12, m22, c1, c2, d1,
+    d2, h1, h2, f1, f2).  The one definition of the arm's terms."""
     c2 = math.cos(q2)
     s2 = math.sin(q2)
     c1 = math.cos(q1)
     c12 = math.cos(q1 + q2)
-    if model == "paper":
+    if not cylinder:
         m11 = k.p_a + 2.0 * k.p_b * c2
         m12 = k.p_d + k.p_b * c2
         m22 = k.p_d
@@ -272,7 +286,7 @@ def _terms(
         dm12 = -k.p_b * s2
         h1 = k.p_g2 * c12 + k.p_g1 * c1
         h2 = k.p_g2 * c12
-    elif model == "cylinder":
+    else:
         m22 = k.c_d
         m12 = k.c_d + 0.5 * k.c_b * c2
         m11 = k.c_a0 + k.c_a2 * c2 * c2 + k.c_b * c2 + k.c_d
@@ -280,14 +294,12 @@ def _terms(
         dm12 = -0.5 * k.c_b * s2
         h1 = k.c_g1a * c1 + k.c_g2 * c12
         h2 = k.c_g2 * c12
-    else:
-        raise ValueError(f"unknown arm model {model!r}; expected one of {MODELS}")
     # M depends on q2 only, so C = M' q' q2' - 1/2 [0, q'^T M' q'] (M' = dM/dq2, dM22 = 0).
     c_1 = (dm11 * qd1 + dm12 * qd2) * qd2
     c_2 = dm12 * qd1 * qd2 - 0.5 * (dm11 * qd1 * qd1 + 2.0 * dm12 * qd1 * qd2)
     # Strip-theory drag.  Link 1: v_n = x q1'.  Link 2: v_n = l1 cos(q2) q1' + x (q1' + q2').
     if current_x == 0.0 and current_y == 0.0:
-        d1 = k.k_drag1 * qd1 * abs(qd1) * k.l1**4 / 4.0
+        d1 = k.k_drag1 * qd1 * abs(qd1) * k.l1_4 / 4.0
         i0, i1 = strip_drag_integrals(k.l1 * c2 * qd1, qd1 + qd2, k.l2)
     else:
         # the current's normal component on each link: u . n_i, n_i = (-sin, cos)
@@ -309,8 +321,20 @@ def accelerations(
     params: ArmParams, model: Model = "paper", current_x: float = 0.0, current_y: float = 0.0,
 ) -> tuple[float, float]:
     """Eq. 18: q'' = M^-1 (tau - C - D - h - F), with the 2x2 inverse written out."""
-    m11, m12, m22, c1, c2, d1, d2, h1, h2, f1, f2 = _terms(q1, q2, qd1, qd2, params, model,
-                                                          current_x, current_y)
+    cylinder = model == "cylinder"
+    if not cylinder and model != "paper":
+        raise ValueError(f"unknown arm model {model!r}; expected one of {MODELS}")
+    return arm_accelerations(q1, q2, qd1, qd2, tau1, tau2, params.coefficients, cylinder,
+                             current_x, current_y)
+
+
+def arm_accelerations(
+    q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
+    k: _Coefficients, cylinder: bool, current_x: float, current_y: float,
+) -> tuple[float, float]:
+    """``accelerations`` from the coefficients (``arm_terms``' arguments)."""
+    m11, m12, m22, c1, c2, d1, d2, h1, h2, f1, f2 = arm_terms(q1, q2, qd1, qd2, k, cylinder,
+                                                             current_x, current_y)
     r1 = tau1 - c1 - d1 - h1 - f1
     r2 = tau2 - c2 - d2 - h2 - f2
     det = m11 * m22 - m12 * m12

@@ -2,13 +2,15 @@
 
 Each law is a pure step over a preallocated workspace: it reads the measured state and the
 reference and writes torques (clamped to the actuator limits), s, s', kfuzz and monitors
-into the workspace; no I/O, clock, logging or allocation.
+into the workspace; no I/O, clock, logging or allocation.  The steps are plain functions,
+the node's and (compiled) the batch simulator's alike.
 """
 
 from controller.laws.params import LawParams
 from controller.laws.registry import (
     REGISTRY,
     ControlLaw,
+    Law,
     LawEntry,
     LawForm,
     by_wire_id,
@@ -21,5 +23,5 @@ from controller.laws.workspace import Workspace
 LawName = str
 LAWS: tuple[str, ...] = tuple(registry())
 
-__all__ = ["LAWS", "REGISTRY", "ControlLaw", "LawEntry", "LawForm", "LawName", "LawParams",
+__all__ = ["LAWS", "REGISTRY", "ControlLaw", "Law", "LawEntry", "LawForm", "LawName", "LawParams",
            "Workspace", "by_wire_id", "make_law", "registry", "wire_id"]

@@ -1,44 +1,49 @@
 """Every control law by name, with the ID it has on the wire (the DBC's Law value tables).
 
-Adding a law: one module with a class that has ``name``, ``params``, ``nominal`` and
-``step(ws, q1, q2, qd1, qd2, ref, dt) -> ws.tau``, one entry here, its wire ID in
-``uwarm_common.law_ids`` (this module refuses a law without one) and the matching VAL_
-entries in the DBC (the wire side, ``protocol.check_law_tables``, refuses to run when they
-differ).  Nothing here loads the codec.
+A law is its step, one plain function of its module (``smc.pd_step``, ``sm_pidfc.pid_step``),
+and its ``LawForm``, which the step reads as flags of its gains (``Gains``).  The node calls
+the step bound to the law's gains and nominal model (``Law``); the batch simulator compiles
+the same functions and derives its laws from this list (``uwarm_hil.batch.records``).
+
+Adding a law: its step (or a form of an existing step) in a module here, one entry below,
+its wire ID in ``uwarm_common.law_ids`` (this module refuses a law without one) and the
+matching VAL_ entries in the DBC (the wire side, ``protocol.check_law_tables``, refuses to
+run when they differ).  Nothing here loads the codec.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from functools import partial
+from typing import Any, Protocol
 
-from controller.laws import sm_pidfc, sm_pidfc_fixed, smc
+from controller.laws.gains import Gains
 from controller.laws.params import LawParams
+from controller.laws.sm_pidfc import pid_step
+from controller.laws.smc import pd_step
 from controller.laws.workspace import Workspace
 from uwarm_common.arm_model import ArmParams
 from uwarm_common.config import ConfigError
 from uwarm_common.law_ids import LAW_WIRE_IDS
+
+Step = Callable[[Workspace, float, float, float, float, list[float], float], list[float]]
 
 
 class ControlLaw(Protocol):
     name: str
     params: LawParams
     nominal: ArmParams
-
-    def step(self, ws: Workspace, q1: float, q2: float, qd1: float, qd2: float,
-             ref: list[float], dt: float) -> list[float]: ...
+    step: Step
 
 
 @dataclass(frozen=True)
 class LawForm:
-    """What a law computes, for code that computes it another way (the batch simulator
-    derives its laws from these, never from their names).
-
-    ``surface``: "pd" (s = e' + lam e) or "pid" (+ lam2 int e, integrated while the joint
-    does not saturate); ``switch``: "sign", "exp" (exp(-alpha/|s|) sign s) or "sat"
-    (sat(s / phi)); ``gain``: "smc" (tau_eq + K sw), "fuzzy" (tau_eq + N1 kf sw + N2 kf s
-    with kf from Table 2) or "constant" (the same with kf = kfuzz_fixed)."""
+    """What a law computes: ``surface`` "pd" (s = e' + lam e) or "pid" (+ lam2 int e,
+    integrated while the joint does not saturate); ``switch`` "sign", "exp"
+    (exp(-alpha/|s|) sign s) or "sat" (sat(s / phi)); ``gain`` "smc" (tau_eq + K sw),
+    "fuzzy" (tau_eq + N1 kf sw + N2 kf s with kf from Table 2) or "constant" (the same with
+    kf = kfuzz_fixed)."""
 
     surface: str
     switch: str
@@ -49,30 +54,46 @@ class LawForm:
 class LawEntry:
     name: str
     wire_id: int  # value of CtrlStatus_Law / OpCmd_Law (uwarm_common.law_ids)
-    build: Callable[[LawParams, ArmParams], ControlLaw]
+    step: Callable[..., Any]  # step(gains, coefficients, ws, q1, q2, qd1, qd2, ref, dt)
     form: LawForm
     summary: str
 
+    def build(self, params: LawParams, nominal: ArmParams) -> Law:
+        return Law(self, params, nominal)
 
-def _entry(name: str, build: Callable[[LawParams, ArmParams], ControlLaw], form: LawForm,
-           summary: str) -> LawEntry:
+
+class Law:
+    """A registered law with its gains and nominal model bound: ``step(ws, q1, q2, qd1, qd2,
+    ref, dt) -> ws.tau`` is the law's step function itself (a partial: no frame between)."""
+
+    step: Step
+
+    def __init__(self, entry: LawEntry, params: LawParams, nominal: ArmParams) -> None:
+        self.name = entry.name
+        self.params = params
+        self.nominal = nominal
+        self.gains = Gains(params, entry.form.switch, entry.form.gain)
+        self.step = partial(entry.step, self.gains, nominal.coefficients)
+
+
+def _entry(name: str, form: LawForm, summary: str) -> LawEntry:
     if name not in LAW_WIRE_IDS:
         raise ConfigError(f"law {name!r} has no wire ID in uwarm_common.law_ids")
-    return LawEntry(name, LAW_WIRE_IDS[name], build, form, summary)
+    step = {"pd": pd_step, "pid": pid_step}[form.surface]
+    return LawEntry(name, LAW_WIRE_IDS[name], step, form, summary)
 
 
 def _entries() -> tuple[LawEntry, ...]:
     return (
-        _entry("smc", smc.ConventionalSmc, LawForm("pd", "sign", "smc"),
+        _entry("smc", LawForm("pd", "sign", "smc"),
                "conventional SMC: s = e' + lam e, K sign(s)"),
-        _entry("sm_pidfc_sign", sm_pidfc.sign_switch, LawForm("pid", "sign", "fuzzy"),
+        _entry("sm_pidfc_sign", LawForm("pid", "sign", "fuzzy"),
                "SM-PIDFC, PID surface, fuzzy k1 sign(s) + k2 s"),
-        _entry("sm_pidfc_exp", sm_pidfc.exp_switch, LawForm("pid", "exp", "fuzzy"),
+        _entry("sm_pidfc_exp", LawForm("pid", "exp", "fuzzy"),
                "SM-PIDFC with the exp(-alpha/|s|) sign(s) switch (the paper's)"),
-        _entry("smc_boundary", smc.BoundaryLayerSmc, LawForm("pd", "sat", "smc"),
+        _entry("smc_boundary", LawForm("pd", "sat", "smc"),
                "boundary-layer SMC: s = e' + lam e, K sat(s / phi)"),
-        _entry("sm_pidfc_fixed", sm_pidfc_fixed.FixedGainSmPidfc,
-               LawForm("pid", "exp", "constant"),
+        _entry("sm_pidfc_fixed", LawForm("pid", "exp", "constant"),
                "SM-PIDFC exp switch with kfuzz held at kfuzz_fixed (no fuzzy tuner)"),
     )
 

@@ -1,8 +1,9 @@
-"""The batch simulator against the scalar code it vectorises, part by part and end to end.
+"""The batch simulator against the scalar simulation, part by part and end to end.
 
 The end-to-end check runs 20 random scenarios (all five laws, encoder resolutions, encoder
 noise, currents, frame loss, both plant models) through ``simulate_batch``, with each engine
-(numba where installed, numpy), and, one by one, through the ordinary ``simulate``.  CI runs
+(numba where installed, the same kernel as plain Python), and, one by one, through the
+ordinary ``simulate``.  CI runs
 them over 2 s to stay quick; set UWARM_BATCH_AGREEMENT_S=10 for the full 10 s check.
 """
 
@@ -20,9 +21,11 @@ from controller.fuzzy import kfuzz_exact
 from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
-from uwarm_common.arm_model import ArmParams, accelerations, strip_drag_integrals
+from uwarm_common.arm_model import ArmParams, accelerations, arm_accelerations
 from uwarm_hil import experiment
-from uwarm_hil.batch import arm, jit, law
+from uwarm_hil.batch import jit
+from uwarm_hil.batch import records as R
+from uwarm_hil.batch.compile import Kernel
 from uwarm_hil.batch.sim import Case, simulate_batch
 from uwarm_hil.batch.streams import GaussStream, UniformStream, box_muller
 from uwarm_hil.metrics import tracking_metrics
@@ -32,7 +35,7 @@ AGREEMENT_S = float(os.environ.get("UWARM_BATCH_AGREEMENT_S", "2"))
 ALL_LAWS = ("smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary", "sm_pidfc_fixed")
 ENGINES = [pytest.param("numba", marks=pytest.mark.skipif(not jit.AVAILABLE,
                                                           reason="numba is not installed")),
-           "numpy"]
+           "python"]
 
 
 def test_streams_are_the_scalar_random_streams() -> None:
@@ -51,55 +54,46 @@ def test_streams_are_the_scalar_random_streams() -> None:
         assert np.array_equal(u.take(777), [r.random() for _ in range(777)])
 
 
-def test_kfuzz_is_bit_equal_to_the_scalar_closed_form() -> None:
+def _compiled(fn):  # type: ignore[no-untyped-def]
+    return getattr(Kernel({"fn": fn}), "fn")
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+def test_the_compiled_centroid_is_the_scalar_one_to_the_bit() -> None:
     rng = np.random.default_rng(3)
     s = np.concatenate([rng.uniform(-1.5, 1.5, 4000), np.linspace(-1, 1, 41)])
     d = np.concatenate([rng.uniform(-1.5, 1.5, 4000), np.linspace(-1, 1, 41)[::-1]])
-    got = law.kfuzz_exact(s, d)
-    expected = [kfuzz_exact(a, b) for a, b in zip(s, d, strict=True)]
-    assert np.array_equal(got, expected)
-    if jit.AVAILABLE:
-        assert [jit._kfuzz(a, b) for a, b in zip(s, d, strict=True)] == expected
+    fast = _compiled(kfuzz_exact)
+    assert [fast(a, b) for a, b in zip(s, d, strict=True)] == [
+        kfuzz_exact(float(a), float(b)) for a, b in zip(s, d, strict=True)]
 
 
-def test_strip_drag_all_branches_bit_equal() -> None:
-    rng = np.random.default_rng(4)
-    n = 3000
-    a = rng.normal(0, 1, n)
-    b = rng.normal(0, 3, n)
-    b[::7] = 0.0  # still link
-    a[::11] = 0.0
-    length = rng.uniform(0.2, 0.8, n)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        i0, i1 = arm.strip_drag(a, b, length, length * length)
-    expected = np.array([strip_drag_integrals(x, y, z) for x, y, z in zip(a, b, length,
-                                                                           strict=True)])
-    inside = (-a / np.where(b == 0, 1, b) > 0) & (-a / np.where(b == 0, 1, b) < length)
-    assert inside.sum() > 100  # the sign-change branch is exercised
-    assert np.array_equal(i0, expected[:, 0]) and np.array_equal(i1, expected[:, 1])
-
-
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("model", ["paper", "cylinder"])
 @pytest.mark.parametrize("flowing", [False, True])
-def test_accelerations_bit_equal(model: str, flowing: bool) -> None:
+def test_the_compiled_arm_terms_are_the_scalar_ones_to_the_bit(model: str,
+                                                                flowing: bool) -> None:
     rng = np.random.default_rng(5)
     n = 500
     arms = [ArmParams().scaled(m1=f, cd2=g, kc1=h)
             for f, g, h in rng.uniform(0.7, 1.3, (n, 3))]
     q1, q2, qd1, qd2, t1, t2 = (rng.normal(0, s, n) for s in (1, 1, 2, 2, 20, 5))
     qd1[::9] = 0.0  # Coulomb sign(0)
+    b = rng.normal(0, 3, n)
+    b[::7] = 0.0  # a still link 2 (strip drag's b = 0 branch)
+    qd2 = np.where(b == 0.0, -qd1, qd2)
     cx = rng.normal(0, 0.3, n) if flowing else np.zeros(n)
     cy = rng.normal(0, 0.3, n) if flowing else np.zeros(n)
     if flowing:
-        cx[::5] = cy[::5] = 0.0  # mixed still and flowing water in one batch
-    current = (cx, cy, (cx != 0) | (cy != 0)) if flowing else None
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a1, a2 = arm.accelerations(q1, q2, qd1, qd2, t1, t2, arm.Coefficients.of(arms),
-                                   model, current)  # type: ignore[arg-type]
-    expected = np.array([accelerations(*v, p, model, x, y)  # type: ignore[arg-type]
-                         for *v, p, x, y in zip(q1, q2, qd1, qd2, t1, t2, arms, cx, cy,
-                                                strict=True)])
-    assert np.array_equal(a1, expected[:, 0]) and np.array_equal(a2, expected[:, 1])
+        cx[::5] = cy[::5] = 0.0  # mixed still and flowing water
+    fast = _compiled(arm_accelerations)
+    k = R.coefficients(arms, compiled=True)
+    cyl = model == "cylinder"
+    got = [fast(*v, k[i], cyl, x, y) for i, (*v, x, y) in
+           enumerate(zip(q1, q2, qd1, qd2, t1, t2, cx, cy, strict=True))]
+    expected = [accelerations(*(float(a) for a in v), p, model, float(x), float(y))  # type: ignore[arg-type]
+                for *v, p, x, y in zip(q1, q2, qd1, qd2, t1, t2, arms, cx, cy, strict=True)]
+    assert got == expected
 
 
 def random_cases(count: int, seed: int) -> list[Case]:

@@ -11,13 +11,18 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable
 
 import numpy as np
 
 from uwarm_hil.batch import jit
-from uwarm_hil.batch.arm import exact_map
 
 TWOPI = 2.0 * math.pi
+
+
+def exact_map(fn: Callable[[float], float], x: np.ndarray) -> np.ndarray:
+    """``fn`` from ``math`` applied element-wise: the scalar code's value, bit for bit."""
+    return np.fromiter(map(fn, x.tolist()), dtype=float, count=x.size)
 
 
 class UniformStream:

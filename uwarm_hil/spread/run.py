@@ -24,8 +24,7 @@ from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.batch import jit
-from uwarm_hil.batch.arm import Coefficients
-from uwarm_hil.batch.law import BatchLaw
+from uwarm_hil.batch import records as R
 from uwarm_hil.batch.sim import BLOCK, _torque_codec
 from uwarm_hil.batch.streams import GaussStream
 from uwarm_hil.metrics import motion_rms, steady_start, torque_metrics
@@ -88,21 +87,6 @@ def simulate_spread(scenarios: Sequence[Scenario], duration: float) -> list[dict
     return out
 
 
-def _law_params(law: BatchLaw) -> np.ndarray:
-    cols = {"switch": law.switch, "pid": law.pid.astype(float),
-            "kconst": law.fixed.astype(float), "lam0": law.lam[0],
-            "lam1": law.lam[1], "lam2_0": law.lam2[0], "lam2_1": law.lam2[1],
-            "gain0": law.smc_gain[0], "gain1": law.smc_gain[1], "n1_0": law.n1[0],
-            "n1_1": law.n1[1], "n2_0": law.n2[0], "n2_1": law.n2[1],
-            "tau_max0": law.tau_max[0], "tau_max1": law.tau_max[1], "alpha": law.alpha,
-            "bound": law.bound, "beta": law.beta, "eta": law.eta, "band": law.band,
-            "inv_s": law.inv_s, "inv_sd": law.inv_sd, "inv_phi": law.inv_phi,
-            "kfixed": law.kfixed}
-    zero = np.zeros(law.n)
-    return np.ascontiguousarray(np.stack([cols.get(f, zero) for f in K.LAW_PARAM_FIELDS],
-                                         axis=1))
-
-
 def _sim_params(scenarios: Sequence[Scenario], period: float) -> np.ndarray:
     rows = []
     k0 = steady_start(1 << 62, period)
@@ -127,10 +111,6 @@ def _sim_params(scenarios: Sequence[Scenario], period: float) -> np.ndarray:
     return np.ascontiguousarray(np.array(rows, dtype=float))
 
 
-def _coef(k: Coefficients) -> np.ndarray:
-    return np.ascontiguousarray(np.stack([getattr(k, f) for f in jit.COEF_FIELDS], axis=1))
-
-
 def _run_group(scenarios: Sequence[Scenario], duration: float) -> list[dict[str, Any]]:
     n = len(scenarios)
     first = scenarios[0]
@@ -140,33 +120,30 @@ def _run_group(scenarios: Sequence[Scenario], duration: float) -> list[dict[str,
     if any(s.plant.encoder_noise_counts > 0 for s in scenarios):
         raise ValueError("the spread kernel has no encoder noise")
     steps = round(duration * first.ctrl.rate_hz)
-    law = BatchLaw([s.ctrl.law for s in scenarios], [s.ctrl.nominal for s in scenarios],
-                   period)
-    par = _law_params(law)
-    sim = _sim_params(scenarios, period)
+    laws = [s.ctrl.law for s in scenarios]
     sched = (observer_schedule(first.ctrl) if first.ctrl.velocity_estimator == "model"
              else np.zeros((1, 3)))
-    plant_k = _coef(Coefficients.of([s.plant.arm for s in scenarios]))
-    nom_k = _coef(law.coef)
-    st = np.zeros((n, len(K.LAW_STATE_FIELDS)))
+    ws = R.workspaces(n, True)
     loop = np.zeros((n, len(K.LOOP_FIELDS)))
     for i, s in enumerate(scenarios):
         loop[i, K.X0:K.X3 + 1] = s.plant.initial_state
-    counts = np.zeros((n, len(jit.COUNT_FIELDS)), dtype=np.int64)
+    args = (R.law_index(laws), R.gains(laws, True), _sim_params(scenarios, period), sched,
+            R.coefficients([s.plant.arm for s in scenarios], True),
+            R.coefficients([s.ctrl.nominal for s in scenarios], True), ws, loop)
     torque_counts = np.zeros((steps, n, 2), dtype=np.int16)
     streams = [GaussStream(s.plant.current.seed) if s.plant.current.gm_sigma > 0 else None
                for s in scenarios]
     gm = np.zeros((n, 2 * BLOCK))
     codec = np.array(_torque_codec())
+    run, ref = K.kernel().run_block, np.zeros(6)
     for k in range(0, steps, BLOCK):
         todo = min(BLOCK, steps - k)
         for i, g in enumerate(streams):
             if g is not None:
                 gm[i, :2 * todo] = g.take(2 * todo)
-        K.run_block(k, todo, period, first.plant.substeps, first.plant.model == "cylinder",
-                    codec, par, sim, sched, plant_k, nom_k, st, loop, counts, gm,
-                    torque_counts)
-    return _metrics(scenarios, steps, period, loop, counts, torque_counts, codec, st)
+        run(k, todo, period, first.plant.substeps, first.plant.model == "cylinder", codec,
+            *args, gm, torque_counts, ref)
+    return _metrics(scenarios, steps, period, loop, ws, torque_counts, codec)
 
 
 def _percent(sum_e2: float, steps: int, yardstick: float) -> float:
@@ -175,8 +152,8 @@ def _percent(sum_e2: float, steps: int, yardstick: float) -> float:
 
 
 def _metrics(scenarios: Sequence[Scenario], steps: int, period: float, loop: np.ndarray,
-             counts: np.ndarray, torque_counts: np.ndarray, codec: np.ndarray,
-             st: np.ndarray) -> list[dict[str, Any]]:
+             ws: np.ndarray, torque_counts: np.ndarray, codec: np.ndarray
+             ) -> list[dict[str, Any]]:
     scale, offset = codec[0], codec[1]
     steady = steady_start(steps, period) is not None
     out = []
@@ -186,7 +163,8 @@ def _metrics(scenarios: Sequence[Scenario], steps: int, period: float, loop: np.
         lp = loop[i]
         sum_e2 = lp[K.SUM_E2_0] + lp[K.SUM_E2_1]
         tau = torque_counts[:, i, :] * scale + offset
-        checked = int(counts[i, jit.LYAP_CHECKED])
+        checked = int(ws[i]["lyapunov_checked"])
+        violations = int(ws[i]["lyapunov_violations"])
         final = lp[K.X0:K.X3 + 1]
         out.append({
             "percent_tracking_error": _percent(sum_e2, steps, motion_rms(ref)),
@@ -196,12 +174,11 @@ def _metrics(scenarios: Sequence[Scenario], steps: int, period: float, loop: np.
             "max_error_steady_rad": ([float(lp[K.SMAX0]), float(lp[K.SMAX1])] if steady
                                      else None),
             **torque_metrics(tau, period),
-            "saturation_time_s": float(counts[i, jit.SAT] * period),
+            "saturation_time_s": float(int(lp[K.SAT]) * period),
             "lyapunov_checked": checked,
-            "lyapunov_violations": int(counts[i, jit.LYAP_VIOL]),
-            "lyapunov_violation_rate": (int(counts[i, jit.LYAP_VIOL]) / checked
-                                        if checked else 0.0),
-            "non_finite": bool(st[i, jit.NON_FINITE] != 0.0),
+            "lyapunov_violations": violations,
+            "lyapunov_violation_rate": violations / checked if checked else 0.0,
+            "non_finite": bool(ws[i]["non_finite"]),
             "diverged": bool(not np.all(np.isfinite(final))),
         })
     return out
