@@ -253,7 +253,7 @@ def first_call_row() -> tuple[str, str, str, str]:
 def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
     from uwarm_hil.batch import jit
 
-    engines = ("numba", "numpy") if jit.AVAILABLE else ("numpy",)
+    engines = ("numba", "python") if jit.AVAILABLE else ("python",)
     rows = []
     d = 1.0 if q else 2.0
     for n in (256, 1024):

@@ -243,7 +243,7 @@ def judge_spec(path: Path, bad: bool, runtime: bool) -> str:
 
         for i in range(min(spec.n, 3)):
             spec.case(i)
-        run_chunk(replace(spec, duration_s=0.05), 0, min(spec.n, 2), engine="numpy")
+        run_chunk(replace(spec, duration_s=0.05), 0, min(spec.n, 2), engine="python")
     return "accepted_bad" if bad else "accepted"
 
 

@@ -50,9 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="re-run scenario K alone through the scalar simulation")
     p.add_argument("--workers", type=WORKERS, help="local processes (default: all cores)")
     p.add_argument("--chunk", type=CHUNK, help="scenarios per task (default: spec/auto)")
-    p.add_argument("--engine", choices=("auto", "numba", "numpy"), default="auto",
-                   help="batch inner loop: compiled (numba) or numpy (default: numba if "
-                        "installed)")
+    p.add_argument("--engine", choices=("auto", "numba", "python", "numpy"), default="auto",
+                   help="batch inner loop: compiled (numba) or the same code as plain Python "
+                        "(slow; 'numpy' is read as 'python'; default: numba if installed)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--dask", metavar="local:N", help="run on a local Dask cluster of N workers")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler")

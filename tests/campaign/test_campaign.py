@@ -86,10 +86,10 @@ def test_a_bad_spec_is_one_line_and_exit_2(tmp_path: Path, bad: str, message: st
 def test_campaign_writes_its_folder_and_only_reproduces_a_row(
         spec_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "camp"
-    # the numpy engine: a worker process compiling the numba kernels cost 141 s of a loaded
-    # CI host; the engines' agreement is tested on its own below
+    # the plain-Python engine: a worker process compiling the numba kernels cost 141 s of a
+    # loaded CI host; the engines' agreement is tested on its own below
     assert main(["campaign", str(spec_file), "--out", str(out), "--workers", "1",
-                 "--engine", "numpy", "--chunk", "3"]) == 0
+                 "--engine", "python", "--chunk", "3"]) == 0
     rows = outputs.read_table(out)
     assert rows is not None and [r["index"] for r in rows] == list(range(6))
     summary = json.loads((out / "summary.json").read_text())
@@ -132,7 +132,7 @@ def test_all_five_laws_both_engines_and_the_scalar_rerun_agree() -> None:
                                      "sm_pidfc_fixed"]}
     data["campaign"]["n"] = 12
     spec = parse_spec(data)
-    rows = run_chunk(spec, 0, spec.n, "numpy").rows
+    rows = run_chunk(spec, 0, spec.n, "python").rows
     assert {r["law.law"] for r in rows} == {"smc", "sm_pidfc_sign", "sm_pidfc_exp",
                                            "smc_boundary", "sm_pidfc_fixed"}
     if jit.AVAILABLE:

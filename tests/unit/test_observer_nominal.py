@@ -18,7 +18,7 @@ import controller.velocity_model
 from controller.config import ControllerConfig, with_model_error
 from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.plant import PlantConfig
-from uwarm_common.arm_model import ArmParams
+from uwarm_common.arm_model import ArmParams, _Coefficients
 from uwarm_hil.sim import build_core, simulate
 
 
@@ -39,19 +39,20 @@ def test_the_core_builds_its_observer_and_law_from_the_nominal_model() -> None:
 
 
 @pytest.mark.parametrize("module, name", [(controller.velocity_model, "accelerations"),
-                                          (controller.laws.common, "terms"),
+                                          (controller.laws.common, "arm_terms"),
                                           (controller.core, "terms")])
 def test_every_model_call_of_the_controller_carries_the_nominal(monkeypatch, module,
                                                                 name) -> None:
     ctrl, plant = _configs()
     real = getattr(module, name)
-    seen: list[ArmParams] = []
+    seen: list[object] = []
 
     def recording(*args, **kwargs):  # type: ignore[no-untyped-def]
-        seen.append(next(a for a in args if isinstance(a, ArmParams)))
+        # the law's step reads the model's coefficients (arm_terms), the rest the params
+        seen.append(next(a for a in args if isinstance(a, (ArmParams, _Coefficients))))
         return real(*args, **kwargs)
 
     monkeypatch.setattr(module, name, recording)
     simulate(ctrl, plant, 0.05, "encoder")
     assert len(seen) >= 40, f"{module.__name__}.{name} was called {len(seen)} times"
-    assert all(p is ctrl.nominal for p in seen)
+    assert all(p is ctrl.nominal or p is ctrl.nominal.coefficients for p in seen)

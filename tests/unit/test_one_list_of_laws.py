@@ -1,5 +1,6 @@
 """One list of laws: the registry (issue 22).  The batch simulator derives its laws from
-the registry's ``LawForm``s, so a second list of law names cannot drift from it."""
+the registry (it calls each entry's own step), so a second list of law names cannot drift
+from it."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 
 from controller.laws import registry
 from uwarm_common.law_ids import LAW_WIRE_IDS
-from uwarm_hil.batch.law import BATCH_LAWS
+from uwarm_hil.batch.records import BATCH_LAWS
 
 ROOT = Path(__file__).resolve().parents[2]
 
