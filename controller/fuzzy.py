@@ -16,8 +16,9 @@ it is not used: docs/paper-errata.md E12-E13.)  Three evaluators of the same sys
 * ``mamdani_centroid``: exact, vectorised numpy (the aggregate is piecewise linear, so the
   centroid is integrated exactly between its breakpoints): for plots and as a second check;
 * ``kfuzz_exact`` / ``fuzzy_gain`` / ``FuzzyTuner``: the same exact centroid in closed form
-  and plain floats, a few microseconds a call, for the 1 kHz loop (and, compiled, the batch).  (A bilinear table on a 401^2 grid was
-  tried first: 0.002 worst error at the rule kinks, over budget; the closed form has none.)
+  and plain floats, a few microseconds a call, for the 1 kHz loop (and, compiled, the
+  batch).  (A bilinear table on a 401^2 grid was tried first: 0.002 worst error at the rule
+  kinks, over budget; the closed form has none.)
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ def pid_step(g: Any, k: Any, ws: Any, q1: float, q2: float, qd1: float, qd2: flo
         sdot = update_surface(ws, i, s, g, beta, dt)
         kf = g.kfixed if g.fixed else fuzzy_gain(g, s, sdot)
         ws.kfuzz[i] = kf
-        if g.exp:
+        if g.exp:  # noqa: SIM108 (a branch, not a nested conditional expression)
             sw = math.exp(-g.alpha / abs(s)) * sign(s) if s != 0.0 else 0.0
         else:
             sw = sign(s)

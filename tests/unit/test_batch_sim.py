@@ -55,7 +55,7 @@ def test_streams_are_the_scalar_random_streams() -> None:
 
 
 def _compiled(fn):  # type: ignore[no-untyped-def]
-    return getattr(Kernel({"fn": fn}), "fn")
+    return Kernel({"fn": fn}).fn
 
 
 @pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")

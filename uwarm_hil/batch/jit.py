@@ -212,7 +212,7 @@ def run_block(k0: int, periods: int, period: float, substeps: int, cylinder: boo
 @lru_cache(maxsize=1)
 def kernel() -> Kernel:
     """``run_block`` compiled with the laws, the arm terms and the centroid it reaches."""
-    return Kernel({"run_block": run_block}, [LAW_STEP_SOURCE])
+    return Kernel({"run_block": run_block}, [LAW_STEP_SOURCE])  # type: ignore[dict-item]
 
 
 @_jit
