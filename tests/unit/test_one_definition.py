@@ -131,3 +131,25 @@ def test_the_check_finds_a_transcription(tmp_path: Path) -> None:
     found = copies(tmp_path, one_definitions(), ratio)
     assert any("_kf: reads like kfuzz_exact" in f for f in found), found
     assert any("_t: reads like arm_terms" in f for f in found), found
+
+
+def test_the_kernel_cache_is_keyed_on_every_source_it_is_built_from(tmp_path: Path) -> None:
+    """numba's own cache checks the entry point's file only: an edit of the centroid left a
+    stale kernel.  The kernels' cache folder is named by a hash over all their sources."""
+    import importlib.util
+
+    from uwarm_hil.batch import jit
+    from uwarm_hil.batch.compile import source_hash
+
+    sources = set(jit.kernel().sources)
+    assert {"fuzzy.py", "arm_model.py", "common.py", "sm_pidfc.py", "smc.py", "jit.py",
+            "<generated>"} <= sources, sources
+    dep = tmp_path / "dep.py"
+    dep.write_text("def f(x):\n    return x + 1.0\n")
+    spec = importlib.util.spec_from_file_location("dep", dep)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    before = source_hash([module.f])
+    dep.write_text("def f(x):\n    return x + 2.0\n")
+    assert source_hash([module.f]) != before

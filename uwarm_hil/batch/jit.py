@@ -149,21 +149,25 @@ def _control(st: Any, p: Any, law: int, g: Any, nk: Any, ws: Any, qm1: float, qm
     st[SINCE] = 1.0
 
 
-def _plant(st: Any, p: Any, u1: float, u2: float, z1: float, z2: float, pk: Any,
-           cylinder: bool, substeps: int, period: float) -> None:
-    """The torque limit, the current's step, one period of RK4: ``st``'s state advanced."""
-    lim = p[LIMIT]
+def plant_period(st: Any, x: int, gm: int, c: int, u1: float, u2: float, lim: float,
+                 on: float, gm_on: float, base_x: float, base_y: float, gm_k: float,
+                 gm_g: float, z1: float, z2: float, pk: Any, cylinder: bool, substeps: int,
+                 period: float) -> None:
+    """The torque limit (``lim`` > 0), the current's step (constant + Gauss-Markov where
+    ``on``), one period of RK4: the state in ``st[x:x + 4]`` advanced, the Gauss-Markov
+    part in ``st[gm:gm + 2]``, the current in ``st[c:c + 2]``."""
     if lim > 0.0:
         u1 = clip(u1, lim)
         u2 = clip(u2, lim)
-    if p[CUR_ON] != 0.0:
-        if p[GM_ON] != 0.0:
-            st[GMX] = gauss_markov(st[GMX], p[GM_K], p[GM_G], z1)
-            st[GMY] = gauss_markov(st[GMY], p[GM_K], p[GM_G], z2)
-        st[CX] = p[BASE_X] + st[GMX]
-        st[CY] = p[BASE_Y] + st[GMY]
-    st[X0], st[X1], st[X2], st[X3] = rk4(st[X0], st[X1], st[X2], st[X3], u1, u2, pk, cylinder,
-                                         st[CX], st[CY], substeps, period)
+    if on != 0.0:
+        if gm_on != 0.0:
+            st[gm] = gauss_markov(st[gm], gm_k, gm_g, z1)
+            st[gm + 1] = gauss_markov(st[gm + 1], gm_k, gm_g, z2)
+        st[c] = base_x + st[gm]
+        st[c + 1] = base_y + st[gm + 1]
+    st[x], st[x + 1], st[x + 2], st[x + 3] = rk4(st[x], st[x + 1], st[x + 2], st[x + 3], u1,
+                                                 u2, pk, cylinder, st[c], st[c + 1], substeps,
+                                                 period)
 
 
 def run_block(k0: int, periods: int, period: float, substeps: int, cylinder: bool,
@@ -205,8 +209,9 @@ def run_block(k0: int, periods: int, period: float, substeps: int, cylinder: boo
             if record:
                 q_trace[k, n, 0] = x0
                 q_trace[k, n, 1] = x1
-            _plant(st, p, u1, u2, gm[n, 2 * jj], gm[n, 2 * jj + 1], plant_k[n], cylinder,
-                   substeps, period)
+            plant_period(st, X0, GMX, CX, u1, u2, p[LIMIT], p[CUR_ON], p[GM_ON], p[BASE_X],
+                         p[BASE_Y], p[GM_K], p[GM_G], gm[n, 2 * jj], gm[n, 2 * jj + 1],
+                         plant_k[n], cylinder, substeps, period)
 
 
 @lru_cache(maxsize=1)

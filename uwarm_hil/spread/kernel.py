@@ -18,15 +18,7 @@ from typing import Any
 
 from uwarm_common.arm_model import arm_accelerations, arm_terms
 from uwarm_hil.batch.compile import Kernel
-from uwarm_hil.batch.jit import (
-    LAW_STEP_SOURCE,
-    clip,
-    gauss_markov,
-    law_step,
-    quantise,
-    rk4,
-    track_error,
-)
+from uwarm_hil.batch.jit import LAW_STEP_SOURCE, law_step, plant_period, quantise, track_error
 from uwarm_hil.spread.references import reference
 
 # per-scenario constants of the loop (the law's are its gains)
@@ -129,19 +121,9 @@ def run_block(k0: int, periods: int, period: float, substeps: int, cylinder: boo
             u1 = cmd1 * codec[0] + codec[1]
             u2 = cmd2 * codec[0] + codec[1]
             _record(sp, lp, g, k, ref[0] - lp[X0], ref[1] - lp[X1], u1, u2)
-            lim = sp[LIMIT]
-            if lim > 0.0:
-                u1 = clip(u1, lim)
-                u2 = clip(u2, lim)
-            if sp[CUR_ON] != 0.0:
-                if sp[GM_ON] != 0.0:
-                    lp[GMX] = gauss_markov(lp[GMX], sp[GM_K], sp[GM_G], gm[n, 2 * jj])
-                    lp[GMY] = gauss_markov(lp[GMY], sp[GM_K], sp[GM_G], gm[n, 2 * jj + 1])
-                lp[CX] = sp[BASE_X] + lp[GMX]
-                lp[CY] = sp[BASE_Y] + lp[GMY]
-            lp[X0], lp[X1], lp[X2], lp[X3] = rk4(lp[X0], lp[X1], lp[X2], lp[X3], u1, u2,
-                                                 plant_k[n], cylinder, lp[CX], lp[CY],
-                                                 substeps, period)
+            plant_period(lp, X0, GMX, CX, u1, u2, sp[LIMIT], sp[CUR_ON], sp[GM_ON],
+                         sp[BASE_X], sp[BASE_Y], sp[GM_K], sp[GM_G], gm[n, 2 * jj],
+                         gm[n, 2 * jj + 1], plant_k[n], cylinder, substeps, period)
 
 
 @lru_cache(maxsize=1)
