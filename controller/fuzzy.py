@@ -15,16 +15,17 @@ it is not used: docs/paper-errata.md E12-E13.)  Three evaluators of the same sys
 * ``build_skfuzzy_system``: scikit-fuzzy, the independent reference (20-60 ms a call);
 * ``mamdani_centroid``: exact, vectorised numpy (the aggregate is piecewise linear, so the
   centroid is integrated exactly between its breakpoints): for plots and as a second check;
-* ``kfuzz_exact`` / ``FuzzyTuner``: the same exact centroid in closed form and plain floats,
-  a few microseconds a call, for the 1 kHz loop.  (A bilinear table on a 401^2 grid was
-  tried first: 0.002 worst error at the rule kinks, over budget; the closed form has none.)
+* ``kfuzz_exact`` / ``fuzzy_gain`` / ``FuzzyTuner``: the same exact centroid in closed form
+  and plain floats, a few microseconds a call, for the 1 kHz loop (and, compiled, the
+  batch).  (A bilinear table on a 401^2 grid was tried first: 0.002 worst error at the rule
+  kinks, over budget; the closed form has none.)
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -177,9 +178,10 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
 
     Evenly spaced triangles: at most two sets of each input are active, so at most four
     rules fire.  The output splits at 0.5 into [S, M] and [M, B] halves of the same shape.
+    The one definition of the centroid: the batch simulator compiles this function (so no
+    list, and the three firing levels as scalars; as fast as a list in CPython).
     """
-    # the clamps and the four rules written out (no builtin call, no loop): the same
-    # arithmetic as the loop over (dj, di), ~1 us a call less here
+    # the clamps as conditionals (no builtin call): the same arithmetic as min/max
     x = 1.0 if s_n > 1.0 else s_n  # a NaN stays NaN (int() refuses it, as before)
     x = ((-1.0 if x < -1.0 else x) + 1.0) * 2.0  # 0..4 over NB..PB
     y = 1.0 if sdot_n > 1.0 else sdot_n
@@ -194,30 +196,64 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
     fy = y - j
     s0, s1 = 1.0 - fx, fx
     d0, d1 = 1.0 - fy, fy
-    w = [0.0, 0.0, 0.0]
+    r00 = s0 if s0 < d0 else d0
+    r01 = s1 if s1 < d0 else d0
+    r10 = s0 if s0 < d1 else d1
+    r11 = s1 if s1 < d1 else d1
+    # each rule raises its output set's firing level; written out (a loop costs ~1 us a
+    # call more in CPython), the levels scalars (the batch compiles this function)
     base = j * 5 + i
+    w0 = w1 = w2 = 0.0
     k = _OUT_INDEX[base]
-    strength = s0 if s0 < d0 else d0
-    if strength > w[k]:
-        w[k] = strength
+    if k == 0:
+        if r00 > w0:
+            w0 = r00
+    elif k == 1:
+        if r00 > w1:
+            w1 = r00
+    elif r00 > w2:
+        w2 = r00
     k = _OUT_INDEX[base + 1]
-    strength = s1 if s1 < d0 else d0
-    if strength > w[k]:
-        w[k] = strength
+    if k == 0:
+        if r01 > w0:
+            w0 = r01
+    elif k == 1:
+        if r01 > w1:
+            w1 = r01
+    elif r01 > w2:
+        w2 = r01
     k = _OUT_INDEX[base + 5]
-    strength = s0 if s0 < d1 else d1
-    if strength > w[k]:
-        w[k] = strength
+    if k == 0:
+        if r10 > w0:
+            w0 = r10
+    elif k == 1:
+        if r10 > w1:
+            w1 = r10
+    elif r10 > w2:
+        w2 = r10
     k = _OUT_INDEX[base + 6]
-    strength = s1 if s1 < d1 else d1
-    if strength > w[k]:
-        w[k] = strength
-    area1, moment1 = _half(w[0], w[1])
-    area2, moment2 = _half(w[1], w[2])
+    if k == 0:
+        if r11 > w0:
+            w0 = r11
+    elif k == 1:
+        if r11 > w1:
+            w1 = r11
+    elif r11 > w2:
+        w2 = r11
+    area1, moment1 = _half(w0, w1)
+    area2, moment2 = _half(w1, w2)
     area = 0.5 * (area1 + area2)
     if area <= 0.0:
         return 0.5
     return 0.25 * (moment1 + moment2 + area2) / area
+
+
+def fuzzy_gain(g: Any, s: float, sdot: float) -> float:
+    """kfuzz(s, s') with the input scaling gains applied (``g.inv_s``, ``g.inv_sd``: their
+    inverses; a law's ``Gains``, or a ``FuzzyTuner``)."""
+    if not (math.isfinite(s) and math.isfinite(sdot)):
+        return 1.0  # the most conservative gain; the node faults on non-finite input
+    return kfuzz_exact(s * g.inv_s, sdot * g.inv_sd)
 
 
 class FuzzyTuner:
@@ -225,10 +261,8 @@ class FuzzyTuner:
 
     def __init__(self, scaling: FuzzyScaling = FuzzyScaling()) -> None:
         self.scaling = scaling
-        self._inv_s = 1.0 / scaling.s_scale
-        self._inv_sd = 1.0 / scaling.sdot_scale
+        self.inv_s = 1.0 / scaling.s_scale
+        self.inv_sd = 1.0 / scaling.sdot_scale
 
     def __call__(self, s: float, sdot: float) -> float:
-        if not (math.isfinite(s) and math.isfinite(sdot)):
-            return 1.0  # the most conservative gain; the node faults on non-finite input
-        return kfuzz_exact(s * self._inv_s, sdot * self._inv_sd)
+        return fuzzy_gain(self, s, sdot)
