@@ -26,6 +26,7 @@ from uwarm_common.bus import add_bus_arguments
 from uwarm_common.cli_support import add_key_file_argument, add_version, open_bus_or_exit
 from uwarm_common.secoc import KEY_ENV, load_key
 from uwarm_common.sockets import grow_receive_buffer, socket_of
+from uwarm_common.udp_filters import filter_ids
 
 ERRORS = {0x22: "ERR_OUT_OF_RANGE", 0x23: "ERR_WRITE_PROTECTED", 0x24: "ERR_ACCESS_DENIED",
           0x25: "ERR_ACCESS_LOCKED", 0x29: "ERR_SEQUENCE"}
@@ -101,7 +102,10 @@ def main(args: argparse.Namespace) -> int:
         log_level=logging.CRITICAL)
     logging.getLogger("pyxcp").setLevel(logging.CRITICAL)
     bus = open_bus_or_exit(args)
-    # pyxcp reads every frame of the bus in Python: room for a loaded host's pauses
+    # pyxcp reads what its bus gives it in Python, one frame at a time: on the isolated bus
+    # the kernel keeps the pair's cyclic frames from it (as SocketCAN's filters do), and a
+    # roomy buffer rides out a loaded host's pauses
+    filter_ids(bus, (tx,))
     grow_receive_buffer(socket_of(bus), 8 << 20)
     try:
         with Master("can", config=app, transport_layer_interface=bus) as x:
