@@ -97,7 +97,8 @@ def main(args: argparse.Namespace) -> int:
     key = load_key(args.key_file) if args.action == "set" and args.key_file else None
     rx, tx = (int(i, 0) for i in args.ids.split(","))
     app = create_application_from_config(
-        {"Transport": {"layer": "CAN", "timeout": 2.0,
+        {"General": {"diagnostics_on_failure": False},  # our one line says what failed
+         "Transport": {"layer": "CAN", "timeout": 2.0,
                        "CAN": {"can_id_master": rx, "can_id_slave": tx}}},
         log_level=logging.CRITICAL)
     logging.getLogger("pyxcp").setLevel(logging.CRITICAL)

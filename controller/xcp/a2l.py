@@ -118,8 +118,7 @@ def _if_data(ids: tuple[int, int], bitrate: int) -> list[str]:
         f"      /begin DAQ DYNAMIC {MAX_DAQ} {len(EVENT_NAMES)} 0 OPTIMISATION_TYPE_DEFAULT "
         "ADDRESS_EXTENSION_FREE IDENTIFICATION_FIELD_TYPE_ABSOLUTE "
         f"GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE {MAX_ENTRIES_PER_ODT} NO_OVERLOAD_INDICATION",
-        "        /begin TIMESTAMP_SUPPORTED 1 SIZE_DWORD UNIT_1US TIMESTAMP_FIXED "
-        "/end TIMESTAMP_SUPPORTED",
+        "        /begin TIMESTAMP_SUPPORTED 1 SIZE_DWORD UNIT_1US /end TIMESTAMP_SUPPORTED",
     ]
     for channel, (name, ms) in enumerate(zip(EVENT_NAMES, EVENT_PERIODS_MS, strict=True)):
         lines.append(f"        /begin EVENT {_quote(name)} {_quote(str(ms) + 'ms')} {channel} DAQ "

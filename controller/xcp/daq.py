@@ -2,7 +2,8 @@
 START_STOP_*, and the sampling itself.
 
 Identification field: absolute ODT number (the PID), counted over all lists in order.  The
-first ODT of a timestamped list carries a 4-byte timestamp in microseconds after its PID.
+first ODT of a timestamped list carries a 4-byte timestamp in microseconds after its PID: the
+time of the event (for the cycle's events, the cycle's wake-up), on GET_DAQ_CLOCK's clock.
 Event channels: 0, every cycle (1 kHz); 1, every 10 ms.  Starting a list is refused
 (ERR_DAQ_CONFIG) when its frames would take the bus past its budget, on top of the DBC's
 cyclic traffic.  Sampling writes into buffers allocated when the list starts; the loop only
@@ -41,7 +42,10 @@ EVENT_PERIODS_MS = (1, 10)
 # DAQ_PROPERTIES: dynamic config, prescaler, timestamps; DAQ_KEY_BYTE: absolute ODT number
 DAQ_PROPERTIES = 0x01 | 0x02 | 0x10
 DAQ_KEY_BYTE = 0x00
-TIMESTAMP_MODE = 0x04 | 0x08 | (3 << 4)  # 4 bytes, always on, unit 1 us
+# 4 bytes, unit 1 us, not TIMESTAMP_FIXED (0x08): a list carries them when its mode asks
+# (SET_DAQ_LIST_MODE 0x10), as pyxcp expects of a slave that does not say FIXED; FIXED would
+# make every list carry them, the mode bit notwithstanding
+TIMESTAMP_MODE = 0x04 | (3 << 4)
 TIMESTAMP_TICKS = 1
 
 

@@ -127,10 +127,12 @@ class XcpLink:
         daq = self.slave.daq
         if daq.running:
             self.refresh()
-            now_us = self.node.clock() // 1000
-            daq.event(0, now_us, self._emit)
+            # the events' time: this cycle's wake-up (what its values were read after), on
+            # the node's clock, as GET_DAQ_CLOCK answers
+            wake_us = int(self.node.cycle_row.wake_ns) // 1000
+            daq.event(0, wake_us, self._emit)
             if self.node.runner.cycles % self.every_10ms == 0:
-                daq.event(1, now_us, self._emit)
+                daq.event(1, wake_us, self._emit)
 
     def idle(self) -> None:
         """Lockstep, between feedback frames: answer and apply, no DAQ event."""

@@ -163,3 +163,66 @@ def test_daq_of_the_angles_every_cycle_equals_the_controllers_own_trace(tmp_path
         assert (q1, q2) == (np.float32(want[0]), np.float32(want[1]))
         compared += 1
     assert compared == len(samples)
+
+
+def test_daq_timestamps_are_each_cycles_wake_up_on_the_daq_clock(tmp_path) -> None:
+    """A list in timestamp mode: its first ODT carries the cycle's wake-up in microseconds
+    (controller_timing.csv's wake_ns of the cycle its values belong to), on the clock that
+    GET_DAQ_CLOCK reads; a list without the mode bit carries none (timestamps are not FIXED:
+    pyxcp then asks for them per list)."""
+    a = Pair(tmp_path / "run")
+    a.run_to(10)
+    m = a.master
+    m.connect()
+    res = m.ask(bytes((x.GET_DAQ_RESOLUTION_INFO,)))
+    assert res[5] & 0x07 == 4 and not res[5] & 0x08 and res[5] >> 4 == 3  # DWORD, 1 us
+    m.ask(bytes((x.FREE_DAQ,)))
+    m.ask(bytes((x.ALLOC_DAQ, 0, 2, 0)))
+    for n in (0, 1):  # the standard's order: every ALLOC_ODT, then every ALLOC_ODT_ENTRY
+        m.ask(bytes((x.ALLOC_ODT, 0, n, 0, 2)))
+    for n in (0, 1):
+        for odt in range(2):
+            m.ask(bytes((x.ALLOC_ODT_ENTRY, 0, n, 0, odt, 1)))
+    for n in (0, 1):
+        m.ask(bytes((x.SET_DAQ_PTR, 0, n, 0, 0, 0)))
+        m.ask(x.write_daq(1, measurement_address("state")))  # [PID, stamp, state]: 6 bytes
+        m.ask(bytes((x.SET_DAQ_PTR, 0, n, 0, 1, 0)))
+        m.ask(x.write_daq(4, measurement_address("cycle")))
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0x10, 0, 0, 0, 0, 1, 0)))  # list 0: timestamps
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0x00, 1, 0, 0, 0, 1, 0)))  # list 1: none
+    for n in (0, 1):
+        m.ask(bytes((x.START_STOP_DAQ_LIST, 1, n, 0)))
+    clock_before = struct.unpack_from("<I", m.ask(bytes((x.GET_DAQ_CLOCK,))), 4)[0]
+    a.run_to(200)
+    clock_after = struct.unpack_from("<I", m.ask(bytes((x.GET_DAQ_CLOCK,))), 4)[0]
+    m.ask(bytes((x.START_STOP_SYNCH, 0)))
+    a.run_to(a.ctrl.runner.cycles + 5)  # cycles after the last GET_DAQ_CLOCK
+    a.close()
+    stamped: dict[int, int] = {}
+    plain = 0
+    pending: int | None = None
+    for _, dto in a.dtos:
+        if dto[0] == 0:
+            assert len(dto) == 6
+            pending = struct.unpack_from("<I", dto, 1)[0]
+        elif dto[0] == 1 and pending is not None:
+            stamped[struct.unpack_from("<I", dto, 1)[0]] = pending
+            pending = None
+        elif dto[0] == 2:
+            assert len(dto) == 2  # [PID, state]: no stamp
+            plain += 1
+    assert len(stamped) >= 180 and plain >= 180
+    with (tmp_path / "run" / "controller_timing.csv").open() as f:
+        wake = {int(r["cycle"]): int(float(r["wake_ns"])) for r in csv.DictReader(f)}
+    for cycle, stamp in stamped.items():
+        assert stamp == (wake[cycle] // 1000) & 0xFFFFFFFF, cycle
+    stamps = [stamped[c] for c in sorted(stamped)]
+
+    def later(a: int, b: int) -> bool:  # b at or after a on the 32-bit microsecond clock
+        return (b - a) % (1 << 32) < (1 << 31)
+    assert all(later(p, q) for p, q in zip(stamps, stamps[1:], strict=False))
+    # GET_DAQ_CLOCK, answered at some cycle's boundary, reads between two cycles' wake-ups
+    wakes = [(wake[c] // 1000) & 0xFFFFFFFF for c in sorted(wake)]
+    for clock in (clock_before, clock_after):
+        assert any(later(p, clock) and later(clock, q) for p, q in zip(wakes, wakes[1:],
+                                                                       strict=False))
