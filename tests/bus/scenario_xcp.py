@@ -32,6 +32,7 @@ from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
 
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
+from uwarm_common.udp_filters import filter_ids  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
@@ -59,6 +60,22 @@ class DaqCollector(can.Listener):
     def on_message_received(self, msg: can.Message) -> None:
         if msg.arbitration_id == SLAVE_ID and msg.data and msg.data[0] < 0xFC:
             self.frames.append((time.monotonic(), bytes(msg.data)))
+
+
+def angle_samples(frames: list[bytes], first_pid: int) -> dict[int, tuple[float, float]]:
+    """cycle -> (q1, q2) from the DTOs of a list [cycle], [q1], [q2] (PIDs first_pid..+2)."""
+    out: dict[int, tuple[float, float]] = {}
+    parts: list[bytes] = []
+    for dto in frames:
+        if dto[0] == first_pid:
+            parts = [dto]
+        elif parts and dto[0] == parts[-1][0] + 1:
+            parts.append(dto)
+            if len(parts) == 3:
+                out[struct.unpack_from("<I", parts[0], 1)[0]] = (
+                    struct.unpack_from("<f", parts[1], 1)[0],
+                    struct.unpack_from("<f", parts[2], 1)[0])
+    return out
 
 
 def a2l_address(a2l: str, kind: str, name: str) -> int:
@@ -113,6 +130,7 @@ def main() -> int:
                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     result: dict[str, Any] = {}
     master_bus = open_bus(interface="udp_multicast")
+    filter_ids(master_bus, (SLAVE_ID,))  # pyxcp reads in Python: the slave's frames only
     roomy_receive_buffer(master_bus)
     try:
         result["ready"] = wait(lambda: watch.state == State.READY, 60)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 import sys
 from pathlib import Path
 
@@ -13,28 +12,13 @@ import can
 import numpy as np
 import pytest
 
+from tests.bus.scenario_xcp import angle_samples
 from uwarm_common.codec import load_codec
 
 PY = sys.executable
 pytestmark = pytest.mark.netns
 HERE = Path(__file__).parent
 pytest.importorskip("pyxcp")
-
-
-def _samples(frames: list[str], first_pid: int) -> dict[int, tuple[float, float]]:
-    out: dict[int, tuple[float, float]] = {}
-    parts: list[bytes] = []
-    for hexed in frames:
-        dto = bytes.fromhex(hexed)
-        if dto[0] == first_pid:
-            parts = [dto]
-        elif parts and dto[0] == parts[-1][0] + 1:
-            parts.append(dto)
-            if len(parts) == 3:
-                out[struct.unpack_from("<I", parts[0], 1)[0]] = (
-                    struct.unpack_from("<f", parts[1], 1)[0],
-                    struct.unpack_from("<f", parts[2], 1)[0])
-    return out
 
 
 def _feedback_angles(bus_log: Path) -> list[tuple[float, float]]:
@@ -74,8 +58,8 @@ def test_pyxcp_calibrates_and_measures_the_controller_across_processes(isolated,
     assert summary["config"]["law"]["n1"] == start  # the start-up config, as configured
     # DAQ: the 1 kHz list gives every cycle; its angles are the feedback frames' on the bus
     assert res["budget_refusal"] == 0x2A and res["daq_eight"] == 0
-    fast = _samples(res["daq_1ms"], res["first_pid_1ms"])
-    slow = _samples(res["daq_10ms"], res["first_pid_10ms"])
+    fast = angle_samples([bytes.fromhex(f) for f in res["daq_1ms"]], res["first_pid_1ms"])
+    slow = angle_samples([bytes.fromhex(f) for f in res["daq_10ms"]], res["first_pid_10ms"])
     assert len(fast) >= 500 and len(slow) >= 30
     cycles = sorted(fast)
     assert cycles == list(range(cycles[0], cycles[0] + len(cycles)))

@@ -4,7 +4,6 @@ the cross-process run on the isolated bus (tests/bus/test_xcp_bus.py)."""
 
 from __future__ import annotations
 
-import struct
 import threading
 from dataclasses import replace
 
@@ -12,28 +11,11 @@ import can
 import numpy as np
 import pytest
 
-from tests.bus.scenario_xcp import DaqCollector, drive
+from tests.bus.scenario_xcp import DaqCollector, angle_samples, drive
 from tests.xcp.pair import Pair, assert_same_torques
 from tests.xcp.slave_fixture import KEY
 
 pytest.importorskip("pyxcp")
-
-
-def daq_samples(frames: list[str], first_pid: int) -> dict[int, tuple[float, float]]:
-    """cycle -> (q1, q2) from DTOs [PID, cycle], [PID+1, q1], [PID+2, q2]."""
-    out: dict[int, tuple[float, float]] = {}
-    parts: list[bytes] = []
-    for hexed in frames:
-        dto = bytes.fromhex(hexed)
-        if dto[0] == first_pid:
-            parts = [dto]
-        elif parts and dto[0] == parts[-1][0] + 1:
-            parts.append(dto)
-            if len(parts) == 3:
-                out[struct.unpack_from("<I", parts[0], 1)[0]] = (
-                    struct.unpack_from("<f", parts[1], 1)[0],
-                    struct.unpack_from("<f", parts[2], 1)[0])
-    return out
 
 
 def test_pyxcp_measures_and_calibrates_a_running_pair(tmp_path) -> None:
@@ -82,8 +64,8 @@ def test_pyxcp_measures_and_calibrates_a_running_pair(tmp_path) -> None:
     assert_same_torques(ta, tmp_path / "by_hand", t_first)
     # DAQ: the angles on both events; eight signals at 1 kHz do not fit the bus budget
     assert r["budget_refusal"] == 0x2A and r["daq_eight"] == 0
-    slow = daq_samples(r["daq_10ms"], r["first_pid_10ms"])
-    fast = daq_samples(r["daq_1ms"], r["first_pid_1ms"])
+    slow = angle_samples([bytes.fromhex(f) for f in r["daq_10ms"]], r["first_pid_10ms"])
+    fast = angle_samples([bytes.fromhex(f) for f in r["daq_1ms"]], r["first_pid_1ms"])
     assert len(slow) >= 30 and len(fast) >= 500
     assert all(b - a == 10 for a, b in zip(sorted(slow), sorted(slow)[1:], strict=False))
     assert sorted(fast) == list(range(min(fast), min(fast) + len(fast)))  # every cycle
