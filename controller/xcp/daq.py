@@ -92,21 +92,15 @@ class DaqList:
 Resolver = Callable[[int, int, int], tuple[memoryview, int]]
 
 
-class DaqProcessor:
-    def __init__(self, resolve: Resolver, rate_hz: float, bus_bits_per_s: float,
-                 budget_bits_per_s: float) -> None:
-        """``bus_bits_per_s``: what the DBC's cyclic traffic already takes (worst case);
-        ``budget_bits_per_s``: what the bus may carry in all."""
+class DaqConfig:
+    """The dynamic configuration: FREE_DAQ, ALLOC_*, SET_DAQ_PTR, WRITE_DAQ, the list modes."""
+
+    def __init__(self, resolve: Resolver) -> None:
         self.resolve = resolve
-        self.rate_hz = rate_hz
-        self.bus_bits_per_s = bus_bits_per_s
-        self.budget_bits_per_s = budget_bits_per_s
         self.lists: list[DaqList] = []
         self.stage = 0  # 0 freed, 1 lists allocated, 2 ODTs, 3 entries (the order required)
         self.ptr: tuple[int, int, int] | None = None  # list, odt, entry
-        self.samples = 0  # DTOs sent
 
-    # ------------------------------------------------------------------ configuration
     @property
     def running(self) -> bool:
         return any(d.running for d in self.lists)
@@ -117,46 +111,16 @@ class DaqProcessor:
                            f"({len(self.lists)} are)")
         return self.lists[number]
 
-    def command(self, cmd: Cmd, data: bytes) -> bytes:
+    def configure(self, cmd: Cmd, data: bytes) -> bytes:
         if cmd == Cmd.FREE_DAQ:
             self.lists, self.stage, self.ptr = [], 0, None
             return positive()
         if cmd == Cmd.ALLOC_DAQ:
-            need(data, 4, cmd)
-            count = u16(data, 2)
-            if self.stage > 1 or self.running:
-                raise XcpError(Err.SEQUENCE, "ALLOC_DAQ after ALLOC_ODT: FREE_DAQ first")
-            if count > MAX_DAQ:
-                raise XcpError(Err.MEMORY_OVERFLOW, f"{count} DAQ lists: at most {MAX_DAQ}")
-            self.lists = [DaqList() for _ in range(count)]
-            self.stage = 1
-            return positive()
+            return self._alloc_daq(data)
         if cmd == Cmd.ALLOC_ODT:
-            need(data, 5, cmd)
-            d = self._list(u16(data, 2))
-            if self.stage not in (1, 2):
-                raise XcpError(Err.SEQUENCE, "ALLOC_ODT needs ALLOC_DAQ first, and comes "
-                               "before ALLOC_ODT_ENTRY")
-            if d.odts or len(d.odts) + data[4] > MAX_ODT_PER_LIST or \
-                    sum(len(x.odts) for x in self.lists) + data[4] > MAX_PID + 1:
-                raise XcpError(Err.MEMORY_OVERFLOW, f"{data[4]} ODTs: at most "
-                               f"{MAX_ODT_PER_LIST} per list, once")
-            d.odts = [[] for _ in range(data[4])]
-            self.stage = 2
-            return positive()
+            return self._alloc_odt(data)
         if cmd == Cmd.ALLOC_ODT_ENTRY:
-            need(data, 6, cmd)
-            d = self._list(u16(data, 2))
-            if self.stage not in (2, 3):
-                raise XcpError(Err.SEQUENCE, "ALLOC_ODT_ENTRY needs ALLOC_ODT first")
-            if data[4] >= len(d.odts):
-                raise XcpError(Err.OUT_OF_RANGE, f"ODT {data[4]} not allocated")
-            if d.odts[data[4]] or data[5] > MAX_ENTRIES_PER_ODT:
-                raise XcpError(Err.MEMORY_OVERFLOW, f"{data[5]} entries: at most "
-                               f"{MAX_ENTRIES_PER_ODT} per ODT, once")
-            d.odts[data[4]] = [Entry() for _ in range(data[5])]
-            self.stage = 3
-            return positive()
+            return self._alloc_entries(data)
         if cmd == Cmd.SET_DAQ_PTR:
             need(data, 6, cmd)
             d = self._list(u16(data, 2))
@@ -175,19 +139,53 @@ class DaqProcessor:
             d = self._list(u16(data, 2))
             return positive(d.mode, 0, 0) + U16.pack(d.event) + bytes((d.prescaler,
                                                                        d.priority))
-        if cmd == Cmd.START_STOP_DAQ_LIST:
-            need(data, 4, cmd)
-            return self._start_stop(data[1], u16(data, 2))
-        if cmd == Cmd.START_STOP_SYNCH:
-            need(data, 2, cmd)
-            return self._synch(data[1])
-        if cmd == Cmd.GET_DAQ_PROCESSOR_INFO:
-            return positive(DAQ_PROPERTIES) + U16.pack(MAX_DAQ) + U16.pack(len(EVENT_NAMES)) \
-                + bytes((0, DAQ_KEY_BYTE))
-        if cmd == Cmd.GET_DAQ_RESOLUTION_INFO:
-            return positive(1, MAX_ENTRIES_PER_ODT, 1, 0, TIMESTAMP_MODE) \
-                + U16.pack(TIMESTAMP_TICKS)
         raise XcpError(Err.CMD_UNKNOWN, f"{cmd.name} is not a DAQ command here")
+
+    def _alloc_daq(self, data: bytes) -> bytes:
+        need(data, 4, Cmd.ALLOC_DAQ)
+        count = u16(data, 2)
+        if self.stage > 1 or self.running:
+            raise XcpError(Err.SEQUENCE, "ALLOC_DAQ after ALLOC_ODT: FREE_DAQ first")
+        if count > MAX_DAQ:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"{count} DAQ lists: at most {MAX_DAQ}")
+        self.lists = [DaqList() for _ in range(count)]
+        self.stage = 1
+        return positive()
+
+    def _in_stage(self, data: bytes, cmd: Cmd, length: int, stage: int,
+                  why: str) -> DaqList:
+        """The list an ALLOC_ODT (stage 2) or ALLOC_ODT_ENTRY (3) is for, in the order the
+        standard requires: each step after the one before, repeated, never back."""
+        need(data, length, cmd)
+        d = self._list(u16(data, 2))
+        if self.stage not in (stage - 1, stage):
+            raise XcpError(Err.SEQUENCE, why)
+        return d
+
+    def _alloc_odt(self, data: bytes) -> bytes:
+        d = self._in_stage(data, Cmd.ALLOC_ODT, 5, 2, "ALLOC_ODT needs ALLOC_DAQ first, and "
+                           "comes before ALLOC_ODT_ENTRY")
+        count = data[4]
+        if d.odts or count > MAX_ODT_PER_LIST or \
+                sum(len(x.odts) for x in self.lists) + count > MAX_PID + 1:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"{count} ODTs: at most {MAX_ODT_PER_LIST} "
+                           "per list, once")
+        d.odts = [[] for _ in range(count)]
+        self.stage = 2
+        return positive()
+
+    def _alloc_entries(self, data: bytes) -> bytes:
+        d = self._in_stage(data, Cmd.ALLOC_ODT_ENTRY, 6, 3, "ALLOC_ODT_ENTRY needs ALLOC_ODT "
+                           "first")
+        odt, count = data[4], data[5]
+        if odt >= len(d.odts):
+            raise XcpError(Err.OUT_OF_RANGE, f"ODT {odt} not allocated")
+        if d.odts[odt] or count > MAX_ENTRIES_PER_ODT:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"{count} entries: at most "
+                           f"{MAX_ENTRIES_PER_ODT} per ODT, once")
+        d.odts[odt] = [Entry() for _ in range(count)]
+        self.stage = 3
+        return positive()
 
     def _write_daq(self, data: bytes) -> bytes:
         need(data, 8, Cmd.WRITE_DAQ)
@@ -225,6 +223,35 @@ class DaqProcessor:
         d.mode = keep | (mode & (DAQ_MODE_TIMESTAMP | DAQ_MODE_PID_OFF))
         d.event, d.prescaler, d.priority = event, prescaler, data[7]
         return positive()
+
+
+class DaqProcessor(DaqConfig):
+    """The configuration, and starting, stopping and sampling the lists."""
+
+    def __init__(self, resolve: Resolver, rate_hz: float, bus_bits_per_s: float,
+                 budget_bits_per_s: float) -> None:
+        """``bus_bits_per_s``: what the DBC's cyclic traffic already takes (worst case);
+        ``budget_bits_per_s``: what the bus may carry in all."""
+        super().__init__(resolve)
+        self.rate_hz = rate_hz
+        self.bus_bits_per_s = bus_bits_per_s
+        self.budget_bits_per_s = budget_bits_per_s
+        self.samples = 0  # DTOs sent
+
+    def command(self, cmd: Cmd, data: bytes) -> bytes:
+        if cmd == Cmd.START_STOP_DAQ_LIST:
+            need(data, 4, cmd)
+            return self._start_stop(data[1], u16(data, 2))
+        if cmd == Cmd.START_STOP_SYNCH:
+            need(data, 2, cmd)
+            return self._synch(data[1])
+        if cmd == Cmd.GET_DAQ_PROCESSOR_INFO:
+            return positive(DAQ_PROPERTIES) + U16.pack(MAX_DAQ) + U16.pack(len(EVENT_NAMES)) \
+                + bytes((0, DAQ_KEY_BYTE))
+        if cmd == Cmd.GET_DAQ_RESOLUTION_INFO:
+            return positive(1, MAX_ENTRIES_PER_ODT, 1, 0, TIMESTAMP_MODE) \
+                + U16.pack(TIMESTAMP_TICKS)
+        return self.configure(cmd, data)
 
     # ------------------------------------------------------------------ start, stop
     def load_bits_per_s(self, extra: DaqList | None = None) -> float:

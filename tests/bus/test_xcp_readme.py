@@ -33,8 +33,10 @@ def readme_commands(section: str) -> list[str]:
 
 def readme_promises(section: str) -> list[str]:
     """The lines the README says the commands print, in order."""
-    sentence = " ".join(section.split("It prints ", 1)[1].split(".", 1)[0].split())
-    return re.findall(r"`([^`]+)`", sentence)
+    text = " ".join(section.split())
+    listed = re.search(r"It prints ((?:`[^`]+`(?:, then )?)+)", text)
+    assert listed is not None, "the README no longer says what the commands print"
+    return re.findall(r"`([^`]+)`", listed.group(1))
 
 
 def test_readme_calibration_over_xcp_runs_as_written(isolated, tmp_path) -> None:
