@@ -112,34 +112,33 @@ class DaqConfig:
         return self.lists[number]
 
     def configure(self, cmd: Cmd, data: bytes) -> bytes:
-        if cmd == Cmd.FREE_DAQ:
-            self.lists, self.stage, self.ptr = [], 0, None
-            return positive()
-        if cmd == Cmd.ALLOC_DAQ:
-            return self._alloc_daq(data)
-        if cmd == Cmd.ALLOC_ODT:
-            return self._alloc_odt(data)
-        if cmd == Cmd.ALLOC_ODT_ENTRY:
-            return self._alloc_entries(data)
-        if cmd == Cmd.SET_DAQ_PTR:
-            need(data, 6, cmd)
-            d = self._list(u16(data, 2))
-            if data[4] >= len(d.odts) or data[5] >= len(d.odts[data[4]]):
-                raise XcpError(Err.OUT_OF_RANGE, f"no entry {data[5]} in ODT {data[4]}")
-            if d.running:
-                raise XcpError(Err.DAQ_ACTIVE, "the list is running")
-            self.ptr = (u16(data, 2), data[4], data[5])
-            return positive()
-        if cmd == Cmd.WRITE_DAQ:
-            return self._write_daq(data)
-        if cmd == Cmd.SET_DAQ_LIST_MODE:
-            return self._set_mode(data)
-        if cmd == Cmd.GET_DAQ_LIST_MODE:
-            need(data, 4, cmd)
-            d = self._list(u16(data, 2))
-            return positive(d.mode, 0, 0) + U16.pack(d.event) + bytes((d.prescaler,
-                                                                       d.priority))
-        raise XcpError(Err.CMD_UNKNOWN, f"{cmd.name} is not a DAQ command here")
+        handler = {Cmd.FREE_DAQ: self._free, Cmd.ALLOC_DAQ: self._alloc_daq,
+                   Cmd.ALLOC_ODT: self._alloc_odt, Cmd.ALLOC_ODT_ENTRY: self._alloc_entries,
+                   Cmd.SET_DAQ_PTR: self._set_ptr, Cmd.WRITE_DAQ: self._write_daq,
+                   Cmd.SET_DAQ_LIST_MODE: self._set_mode,
+                   Cmd.GET_DAQ_LIST_MODE: self._get_mode}.get(cmd)
+        if handler is None:
+            raise XcpError(Err.CMD_UNKNOWN, f"{cmd.name} is not a DAQ command here")
+        return handler(data)
+
+    def _free(self, data: bytes) -> bytes:
+        self.lists, self.stage, self.ptr = [], 0, None
+        return positive()
+
+    def _set_ptr(self, data: bytes) -> bytes:
+        need(data, 6, Cmd.SET_DAQ_PTR)
+        d = self._list(u16(data, 2))
+        if data[4] >= len(d.odts) or data[5] >= len(d.odts[data[4]]):
+            raise XcpError(Err.OUT_OF_RANGE, f"no entry {data[5]} in ODT {data[4]}")
+        if d.running:
+            raise XcpError(Err.DAQ_ACTIVE, "the list is running")
+        self.ptr = (u16(data, 2), data[4], data[5])
+        return positive()
+
+    def _get_mode(self, data: bytes) -> bytes:
+        need(data, 4, Cmd.GET_DAQ_LIST_MODE)
+        d = self._list(u16(data, 2))
+        return positive(d.mode, 0, 0) + U16.pack(d.event) + bytes((d.prescaler, d.priority))
 
     def _alloc_daq(self, data: bytes) -> bytes:
         need(data, 4, Cmd.ALLOC_DAQ)

@@ -10,7 +10,6 @@ output lines.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -20,9 +19,14 @@ from typing import Any
 import can
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+from scenario_support import (  # noqa: E402
+    Recording,
+    lockstep_pair,
+    operator_key_env,
+    stop_processes,
+    wait_until,
+)
 
-from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
 
@@ -47,30 +51,16 @@ class StatusWatch(can.Listener):
 def main() -> int:
     out, profile = Path(sys.argv[1]), sys.argv[2]
     out.mkdir(parents=True, exist_ok=True)
-    key = out / "operator.key"
-    key.write_bytes(os.urandom(16))
-    key.chmod(0o600)
-    env = dict(os.environ, UWARM_KEY_FILE=str(key))
-    bus = open_bus(interface="udp_multicast")
-    roomy_receive_buffer(bus)
-    writer = can.Logger(str(out / "bus.log"))
+    _, env = operator_key_env(out)
     watch = StatusWatch()
-    notifier = can.Notifier(bus, [writer, watch], timeout=0.05)
+    rec = Recording(out, watch)
     # lockstep: paced by the exchange, so a loaded machine slows the pair down instead of
     # starving one node (the commands and verdicts are the same as in real time)
     common = [*BUS, "--profile", profile, "--lockstep", "--no-realtime", "--run-dir", str(out)]
-    # limits wider than this machine's stalls: the test is about the commands
-    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--feedback-timeout", "1000",
-                             "--heartbeat-ms", "1000"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "1000"],
-                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ctrl, plant = lockstep_pair(common, env, "--heartbeat-ms", "1000")
     result: dict[str, Any] = {"profile": profile, "steps": []}
     try:
-        end = time.monotonic() + 60
-        while watch.state != State.READY and time.monotonic() < end:
-            time.sleep(0.02)
-        result["ready"] = watch.state == State.READY
+        result["ready"] = wait_until(lambda: watch.state == State.READY, 60)
         for step in STEPS:
             t0 = time.time()  # the bus log's clock
             r = subprocess.run([PY, "-m", "uwarm_hil.cli", "operator", step, *BUS, "--timeout",
@@ -79,9 +69,7 @@ def main() -> int:
                                     "lines": (r.stdout + r.stderr).strip().splitlines()})
     finally:
         stop_processes(ctrl, plant)
-        notifier.stop()
-        writer.stop()
-        bus.shutdown()
+        rec.close()
     result["controller_stderr"] = ctrl.stderr.read()[-300:] if ctrl.stderr else ""
     print(json.dumps(result))
     return 0

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import can
@@ -52,3 +54,54 @@ def stop_processes(*procs: subprocess.Popen[Any]) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+# ------------------------------------------------ a keyed lockstep pair, recorded (XCP, operator)
+def operator_key_env(out: Path) -> tuple[bytes, dict[str, str]]:
+    """A fresh operator key in ``out`` (mode 600), and the environment that gives it to the
+    nodes and tools started with it ($UWARM_KEY_FILE)."""
+    key = os.urandom(16)
+    path = out / "operator.key"
+    path.write_bytes(key)
+    path.chmod(0o600)
+    return key, dict(os.environ, UWARM_KEY_FILE=str(path))
+
+
+class Recording:
+    """The isolated bus recorded to ``out``/bus.log, and fed to ``listeners``, until closed."""
+
+    def __init__(self, out: Path, *listeners: can.Listener) -> None:
+        from uwarm_common.bus import open_bus
+
+        self.bus = open_bus(interface="udp_multicast")
+        roomy_receive_buffer(self.bus)
+        self.writer = can.Logger(str(out / "bus.log"))
+        self.notifier = can.Notifier(self.bus, [self.writer, *listeners], timeout=0.05)
+
+    def close(self) -> None:
+        self.notifier.stop()
+        self.writer.stop()
+        self.bus.shutdown()
+
+
+def lockstep_pair(common: list[str], env: dict[str, str], *controller_flags: str) -> tuple[
+        subprocess.Popen[str], subprocess.Popen[str]]:
+    """The controller (its stderr kept) and the plant, in lockstep with limits wider than a
+    loaded machine's stalls (these scenarios are about commands, not timing)."""
+    ctrl = subprocess.Popen([sys.executable, "-m", "controller.cli", *common, *controller_flags,
+                             "--feedback-timeout", "1000"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    plant = subprocess.Popen([sys.executable, "-m", "plant_emulator.cli", *common,
+                              "--watchdog-ms", "1000"], env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, text=True)
+    return ctrl, plant
+
+
+def wait_until(predicate: Callable[[], bool], seconds: float) -> bool:
+    """Poll ``predicate`` (another thread makes it true) for up to ``seconds``."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import re
 import struct
 import subprocess
@@ -28,7 +27,14 @@ import can
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_operator_cli import StatusWatch  # noqa: E402
-from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+from scenario_support import (  # noqa: E402
+    Recording,
+    lockstep_pair,
+    operator_key_env,
+    roomy_receive_buffer,
+    stop_processes,
+    wait_until,
+)
 
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
@@ -100,51 +106,29 @@ def refused_code(call) -> int | str | None:  # type: ignore[no-untyped-def]
     return None
 
 
-def wait(predicate, seconds: float) -> bool:  # type: ignore[no-untyped-def]
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
-
-
 def main() -> int:
     out = Path(sys.argv[1])
     out.mkdir(parents=True, exist_ok=True)
-    key_path = out / "operator.key"
-    key = os.urandom(16)
-    key_path.write_bytes(key)
-    key_path.chmod(0o600)
-    env = dict(os.environ, UWARM_KEY_FILE=str(key_path))
-    bus = open_bus(interface="udp_multicast")
-    roomy_receive_buffer(bus)
-    writer = can.Logger(str(out / "bus.log"))
+    key, env = operator_key_env(out)
     watch, daq = StatusWatch(), DaqCollector()
-    notifier = can.Notifier(bus, [writer, watch, daq], timeout=0.05)
+    rec = Recording(out, watch, daq)
     common = [*BUS, "--lockstep", "--no-realtime", "--run-dir", str(out)]
-    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--xcp",
-                             "--feedback-timeout", "1000"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "1000"],
-                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ctrl, plant = lockstep_pair(common, env, "--xcp")
     result: dict[str, Any] = {}
     master_bus = open_bus(interface="udp_multicast")
     filter_ids(master_bus, (SLAVE_ID,))  # pyxcp reads in Python: the slave's frames only
     roomy_receive_buffer(master_bus)
     try:
-        result["ready"] = wait(lambda: watch.state == State.READY, 60)
+        result["ready"] = wait_until(lambda: watch.state == State.READY, 60)
         def enable() -> None:  # the operator's ENABLE, as a separate process with the key
             subprocess.run([PY, "-m", "uwarm_hil.cli", "operator", "enable", *BUS,
                             "--timeout", "3"], env=env, capture_output=True, timeout=120)
-            result["active"] = wait(lambda: watch.state == State.ACTIVE, 60)
+            result["active"] = wait_until(lambda: watch.state == State.ACTIVE, 60)
 
         result.update(drive(master_bus, key, out, daq, enable))
     finally:
         stop_processes(ctrl, plant)
-        notifier.stop()
-        writer.stop()
-        bus.shutdown()
+        rec.close()
         master_bus.shutdown()
     result["controller_stderr"] = ctrl.stderr.read()[-500:] if ctrl.stderr else ""
     print(json.dumps(result))
@@ -200,7 +184,7 @@ def drive(master_bus: can.BusABC, key: bytes, out: Path, daq: DaqCollector,
         r["n1_after"] = list(struct.unpack("<2f", x.shortUpload(8 - 1, n1)[:4]
                                            + x.shortUpload(4, n1 + 4)))
         log = out / "xcp_changes.csv"
-        r["logged"] = wait(lambda: log.exists() and "N1[1]" in log.read_text(), 10)
+        r["logged"] = wait_until(lambda: log.exists() and "N1[1]" in log.read_text(), 10)
         r["changes"] = log.read_text().splitlines() if log.exists() else []
         r["out_of_range"] = refused_code(lambda: (x.setMta(n1),
                                                   x.download(struct.pack("<f", 80.0))))
@@ -239,9 +223,9 @@ def run_daq(x: Any, a2l: str, daq: DaqCollector) -> dict[str, Any]:
     for n, event in enumerate((1, 0, 0)):  # event 1: 10 ms; 0: every cycle; no timestamps
         x.setDaqListMode(0, n, event, 1, 0)
     r: dict[str, Any] = {"first_pid_10ms": x.startStopDaqList(1, 0).firstPid}
-    wait(lambda: sum(1 for _, f in daq.frames if f[0] == 0) >= 30, 60)
+    wait_until(lambda: sum(1 for _, f in daq.frames if f[0] == 0) >= 30, 60)
     r["first_pid_1ms"] = x.startStopDaqList(1, 1).firstPid
-    wait(lambda: sum(1 for _, f in daq.frames if f[0] == 3) >= 500, 60)
+    wait_until(lambda: sum(1 for _, f in daq.frames if f[0] == 3) >= 500, 60)
     r["budget_refusal"] = refused_code(lambda: x.startStopDaqList(1, 2))
     x.startStopSynch(0)
     frames = list(daq.frames)

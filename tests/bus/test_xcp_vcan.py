@@ -19,6 +19,7 @@ import can
 import numpy as np
 import pytest
 
+from tests.bus.scenario_support import wait_until
 from tests.bus.scenario_xcp import (
     MASTER_ID,
     SLAVE_ID,
@@ -28,7 +29,6 @@ from tests.bus.scenario_xcp import (
     connect,
     key_function,
     refused_code,
-    wait,
 )
 from tests.bus.vcan_support import BIN, WAIT_S, Processes
 from uwarm_common.bus import open_bus
@@ -128,6 +128,6 @@ def _daq_of_the_angles(x: object, a2l: str, daq: DaqCollector) -> int:
         x.writeDaq(0xFF, 4, 0, address)  # type: ignore[attr-defined]
     x.setDaqListMode(0, 0, 0, 1, 0)  # type: ignore[attr-defined]
     first = int(x.startStopDaqList(1, 0).firstPid)  # type: ignore[attr-defined]
-    wait(lambda: sum(1 for _, f in daq.frames if f[0] == first) > DAQ_SAMPLES + 1, WAIT_S)
+    wait_until(lambda: sum(1 for _, f in daq.frames if f[0] == first) > DAQ_SAMPLES + 1, WAIT_S)
     x.startStopSynch(0)  # type: ignore[attr-defined]
     return first
