@@ -61,8 +61,9 @@ def test_pyxcp_calibrates_and_measures_the_controller_on_vcan0(vcan0, tmp_path: 
         log_level=logging.ERROR)
     r: dict[str, object] = {}
     with Processes(tmp_path) as procs:
+        # ACTIVE from the start: the law steps every cycle (N1 is live-safe)
         procs.start("controller", ["nice", "-n", "10", str(BIN / "uwarm-controller"), *common,
-                                   "--xcp"])
+                                   "--xcp", "--enable-on-start"])
         procs.start("plant", ["nice", "-n", "10", str(BIN / "uwarm-plant"), *common])
         bus = open_bus(interface="socketcan", channel=vcan0)
         listen = open_bus(interface="socketcan", channel=vcan0,
@@ -112,7 +113,7 @@ def test_pyxcp_calibrates_and_measures_the_controller_on_vcan0(vcan0, tmp_path: 
     trace = np.genfromtxt(run / "controller_trace.csv", delimiter=",", names=True)
     by_cycle = {int(c): (np.float32(a), np.float32(b))
                 for c, a, b in zip(trace["cycle"], trace["q1"], trace["q2"], strict=True)}
-    # the trace has the cycles the law stepped on (fresh feedback): most, not all, at start
+    # the trace has the cycles the law stepped on (fresh feedback)
     traced = [c for c in cycles if c in by_cycle]
     assert len(traced) >= DAQ_SAMPLES // 2
     assert all(samples[c] == by_cycle[c] for c in traced)
