@@ -2,7 +2,8 @@
 START_STOP_*, and the sampling itself.
 
 Identification field: absolute ODT number (the PID), counted over all lists in order.  The
-first ODT of a timestamped list carries a 4-byte timestamp in microseconds after its PID.
+first ODT of a timestamped list carries a 4-byte timestamp in microseconds after its PID: the
+time of the event (for the cycle's events, the cycle's wake-up), on GET_DAQ_CLOCK's clock.
 Event channels: 0, every cycle (1 kHz); 1, every 10 ms.  Starting a list is refused
 (ERR_DAQ_CONFIG) when its frames would take the bus past its budget, on top of the DBC's
 cyclic traffic.  Sampling writes into buffers allocated when the list starts; the loop only
@@ -41,7 +42,10 @@ EVENT_PERIODS_MS = (1, 10)
 # DAQ_PROPERTIES: dynamic config, prescaler, timestamps; DAQ_KEY_BYTE: absolute ODT number
 DAQ_PROPERTIES = 0x01 | 0x02 | 0x10
 DAQ_KEY_BYTE = 0x00
-TIMESTAMP_MODE = 0x04 | 0x08 | (3 << 4)  # 4 bytes, always on, unit 1 us
+# 4 bytes, unit 1 us, not TIMESTAMP_FIXED (0x08): a list carries them when its mode asks
+# (SET_DAQ_LIST_MODE 0x10), as pyxcp expects of a slave that does not say FIXED; FIXED would
+# make every list carry them, the mode bit notwithstanding
+TIMESTAMP_MODE = 0x04 | (3 << 4)
 TIMESTAMP_TICKS = 1
 
 
@@ -88,21 +92,15 @@ class DaqList:
 Resolver = Callable[[int, int, int], tuple[memoryview, int]]
 
 
-class DaqProcessor:
-    def __init__(self, resolve: Resolver, rate_hz: float, bus_bits_per_s: float,
-                 budget_bits_per_s: float) -> None:
-        """``bus_bits_per_s``: what the DBC's cyclic traffic already takes (worst case);
-        ``budget_bits_per_s``: what the bus may carry in all."""
+class DaqConfig:
+    """The dynamic configuration: FREE_DAQ, ALLOC_*, SET_DAQ_PTR, WRITE_DAQ, the list modes."""
+
+    def __init__(self, resolve: Resolver) -> None:
         self.resolve = resolve
-        self.rate_hz = rate_hz
-        self.bus_bits_per_s = bus_bits_per_s
-        self.budget_bits_per_s = budget_bits_per_s
         self.lists: list[DaqList] = []
         self.stage = 0  # 0 freed, 1 lists allocated, 2 ODTs, 3 entries (the order required)
         self.ptr: tuple[int, int, int] | None = None  # list, odt, entry
-        self.samples = 0  # DTOs sent
 
-    # ------------------------------------------------------------------ configuration
     @property
     def running(self) -> bool:
         return any(d.running for d in self.lists)
@@ -113,77 +111,80 @@ class DaqProcessor:
                            f"({len(self.lists)} are)")
         return self.lists[number]
 
-    def command(self, cmd: Cmd, data: bytes) -> bytes:
-        if cmd == Cmd.FREE_DAQ:
-            self.lists, self.stage, self.ptr = [], 0, None
-            return positive()
-        if cmd == Cmd.ALLOC_DAQ:
-            need(data, 4, cmd)
-            count = u16(data, 2)
-            if self.stage > 1 or self.running:
-                raise XcpError(Err.SEQUENCE, "ALLOC_DAQ after ALLOC_ODT: FREE_DAQ first")
-            if count > MAX_DAQ:
-                raise XcpError(Err.MEMORY_OVERFLOW, f"{count} DAQ lists: at most {MAX_DAQ}")
-            self.lists = [DaqList() for _ in range(count)]
-            self.stage = 1
-            return positive()
-        if cmd == Cmd.ALLOC_ODT:
-            need(data, 5, cmd)
-            d = self._list(u16(data, 2))
-            if self.stage not in (1, 2):
-                raise XcpError(Err.SEQUENCE, "ALLOC_ODT needs ALLOC_DAQ first, and comes "
-                               "before ALLOC_ODT_ENTRY")
-            if d.odts or len(d.odts) + data[4] > MAX_ODT_PER_LIST or \
-                    sum(len(x.odts) for x in self.lists) + data[4] > MAX_PID + 1:
-                raise XcpError(Err.MEMORY_OVERFLOW, f"{data[4]} ODTs: at most "
-                               f"{MAX_ODT_PER_LIST} per list, once")
-            d.odts = [[] for _ in range(data[4])]
-            self.stage = 2
-            return positive()
-        if cmd == Cmd.ALLOC_ODT_ENTRY:
-            need(data, 6, cmd)
-            d = self._list(u16(data, 2))
-            if self.stage not in (2, 3):
-                raise XcpError(Err.SEQUENCE, "ALLOC_ODT_ENTRY needs ALLOC_ODT first")
-            if data[4] >= len(d.odts):
-                raise XcpError(Err.OUT_OF_RANGE, f"ODT {data[4]} not allocated")
-            if d.odts[data[4]] or data[5] > MAX_ENTRIES_PER_ODT:
-                raise XcpError(Err.MEMORY_OVERFLOW, f"{data[5]} entries: at most "
-                               f"{MAX_ENTRIES_PER_ODT} per ODT, once")
-            d.odts[data[4]] = [Entry() for _ in range(data[5])]
-            self.stage = 3
-            return positive()
-        if cmd == Cmd.SET_DAQ_PTR:
-            need(data, 6, cmd)
-            d = self._list(u16(data, 2))
-            if data[4] >= len(d.odts) or data[5] >= len(d.odts[data[4]]):
-                raise XcpError(Err.OUT_OF_RANGE, f"no entry {data[5]} in ODT {data[4]}")
-            if d.running:
-                raise XcpError(Err.DAQ_ACTIVE, "the list is running")
-            self.ptr = (u16(data, 2), data[4], data[5])
-            return positive()
-        if cmd == Cmd.WRITE_DAQ:
-            return self._write_daq(data)
-        if cmd == Cmd.SET_DAQ_LIST_MODE:
-            return self._set_mode(data)
-        if cmd == Cmd.GET_DAQ_LIST_MODE:
-            need(data, 4, cmd)
-            d = self._list(u16(data, 2))
-            return positive(d.mode, 0, 0) + U16.pack(d.event) + bytes((d.prescaler,
-                                                                       d.priority))
-        if cmd == Cmd.START_STOP_DAQ_LIST:
-            need(data, 4, cmd)
-            return self._start_stop(data[1], u16(data, 2))
-        if cmd == Cmd.START_STOP_SYNCH:
-            need(data, 2, cmd)
-            return self._synch(data[1])
-        if cmd == Cmd.GET_DAQ_PROCESSOR_INFO:
-            return positive(DAQ_PROPERTIES) + U16.pack(MAX_DAQ) + U16.pack(len(EVENT_NAMES)) \
-                + bytes((0, DAQ_KEY_BYTE))
-        if cmd == Cmd.GET_DAQ_RESOLUTION_INFO:
-            return positive(1, MAX_ENTRIES_PER_ODT, 1, 0, TIMESTAMP_MODE) \
-                + U16.pack(TIMESTAMP_TICKS)
-        raise XcpError(Err.CMD_UNKNOWN, f"{cmd.name} is not a DAQ command here")
+    def configure(self, cmd: Cmd, data: bytes) -> bytes:
+        handler = {Cmd.FREE_DAQ: self._free, Cmd.ALLOC_DAQ: self._alloc_daq,
+                   Cmd.ALLOC_ODT: self._alloc_odt, Cmd.ALLOC_ODT_ENTRY: self._alloc_entries,
+                   Cmd.SET_DAQ_PTR: self._set_ptr, Cmd.WRITE_DAQ: self._write_daq,
+                   Cmd.SET_DAQ_LIST_MODE: self._set_mode,
+                   Cmd.GET_DAQ_LIST_MODE: self._get_mode}.get(cmd)
+        if handler is None:
+            raise XcpError(Err.CMD_UNKNOWN, f"{cmd.name} is not a DAQ command here")
+        return handler(data)
+
+    def _free(self, data: bytes) -> bytes:
+        self.lists, self.stage, self.ptr = [], 0, None
+        return positive()
+
+    def _set_ptr(self, data: bytes) -> bytes:
+        need(data, 6, Cmd.SET_DAQ_PTR)
+        d = self._list(u16(data, 2))
+        if data[4] >= len(d.odts) or data[5] >= len(d.odts[data[4]]):
+            raise XcpError(Err.OUT_OF_RANGE, f"no entry {data[5]} in ODT {data[4]}")
+        if d.running:
+            raise XcpError(Err.DAQ_ACTIVE, "the list is running")
+        self.ptr = (u16(data, 2), data[4], data[5])
+        return positive()
+
+    def _get_mode(self, data: bytes) -> bytes:
+        need(data, 4, Cmd.GET_DAQ_LIST_MODE)
+        d = self._list(u16(data, 2))
+        return positive(d.mode, 0, 0) + U16.pack(d.event) + bytes((d.prescaler, d.priority))
+
+    def _alloc_daq(self, data: bytes) -> bytes:
+        need(data, 4, Cmd.ALLOC_DAQ)
+        count = u16(data, 2)
+        if self.stage > 1 or self.running:
+            raise XcpError(Err.SEQUENCE, "ALLOC_DAQ after ALLOC_ODT: FREE_DAQ first")
+        if count > MAX_DAQ:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"{count} DAQ lists: at most {MAX_DAQ}")
+        self.lists = [DaqList() for _ in range(count)]
+        self.stage = 1
+        return positive()
+
+    def _in_stage(self, data: bytes, cmd: Cmd, length: int, stage: int,
+                  why: str) -> DaqList:
+        """The list an ALLOC_ODT (stage 2) or ALLOC_ODT_ENTRY (3) is for, in the order the
+        standard requires: each step after the one before, repeated, never back."""
+        need(data, length, cmd)
+        d = self._list(u16(data, 2))
+        if self.stage not in (stage - 1, stage):
+            raise XcpError(Err.SEQUENCE, why)
+        return d
+
+    def _alloc_odt(self, data: bytes) -> bytes:
+        d = self._in_stage(data, Cmd.ALLOC_ODT, 5, 2, "ALLOC_ODT needs ALLOC_DAQ first, and "
+                           "comes before ALLOC_ODT_ENTRY")
+        count = data[4]
+        if d.odts or count > MAX_ODT_PER_LIST or \
+                sum(len(x.odts) for x in self.lists) + count > MAX_PID + 1:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"{count} ODTs: at most {MAX_ODT_PER_LIST} "
+                           "per list, once")
+        d.odts = [[] for _ in range(count)]
+        self.stage = 2
+        return positive()
+
+    def _alloc_entries(self, data: bytes) -> bytes:
+        d = self._in_stage(data, Cmd.ALLOC_ODT_ENTRY, 6, 3, "ALLOC_ODT_ENTRY needs ALLOC_ODT "
+                           "first")
+        odt, count = data[4], data[5]
+        if odt >= len(d.odts):
+            raise XcpError(Err.OUT_OF_RANGE, f"ODT {odt} not allocated")
+        if d.odts[odt] or count > MAX_ENTRIES_PER_ODT:
+            raise XcpError(Err.MEMORY_OVERFLOW, f"{count} entries: at most "
+                           f"{MAX_ENTRIES_PER_ODT} per ODT, once")
+        d.odts[odt] = [Entry() for _ in range(count)]
+        self.stage = 3
+        return positive()
 
     def _write_daq(self, data: bytes) -> bytes:
         need(data, 8, Cmd.WRITE_DAQ)
@@ -221,6 +222,35 @@ class DaqProcessor:
         d.mode = keep | (mode & (DAQ_MODE_TIMESTAMP | DAQ_MODE_PID_OFF))
         d.event, d.prescaler, d.priority = event, prescaler, data[7]
         return positive()
+
+
+class DaqProcessor(DaqConfig):
+    """The configuration, and starting, stopping and sampling the lists."""
+
+    def __init__(self, resolve: Resolver, rate_hz: float, bus_bits_per_s: float,
+                 budget_bits_per_s: float) -> None:
+        """``bus_bits_per_s``: what the DBC's cyclic traffic already takes (worst case);
+        ``budget_bits_per_s``: what the bus may carry in all."""
+        super().__init__(resolve)
+        self.rate_hz = rate_hz
+        self.bus_bits_per_s = bus_bits_per_s
+        self.budget_bits_per_s = budget_bits_per_s
+        self.samples = 0  # DTOs sent
+
+    def command(self, cmd: Cmd, data: bytes) -> bytes:
+        if cmd == Cmd.START_STOP_DAQ_LIST:
+            need(data, 4, cmd)
+            return self._start_stop(data[1], u16(data, 2))
+        if cmd == Cmd.START_STOP_SYNCH:
+            need(data, 2, cmd)
+            return self._synch(data[1])
+        if cmd == Cmd.GET_DAQ_PROCESSOR_INFO:
+            return positive(DAQ_PROPERTIES) + U16.pack(MAX_DAQ) + U16.pack(len(EVENT_NAMES)) \
+                + bytes((0, DAQ_KEY_BYTE))
+        if cmd == Cmd.GET_DAQ_RESOLUTION_INFO:
+            return positive(1, MAX_ENTRIES_PER_ODT, 1, 0, TIMESTAMP_MODE) \
+                + U16.pack(TIMESTAMP_TICKS)
+        return self.configure(cmd, data)
 
     # ------------------------------------------------------------------ start, stop
     def load_bits_per_s(self, extra: DaqList | None = None) -> float:
