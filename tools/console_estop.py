@@ -1,14 +1,16 @@
-"""ESTOP through the console's HTTP endpoint during a real-time run, timed on the bus.
+"""ESTOP through the console's HTTP endpoint against a real-time pair, timed on the bus.
 
-    flock /tmp/uwarm-rt.lock .venv/bin/python tools/console_estop.py --after 3 -- --duration 30
+    flock /tmp/uwarm-rt.lock uwarm-hil isolated -- python tools/console_estop.py --clicks 12
 
-Starts `uwarm-hil run --live ARGS` (the console outside the run's namespace, as a user's
-browser sees it), waits for ACTIVE on its websocket and ``--after`` seconds more, POSTs
-ESTOP as the page does (token, Origin, JSON), and reads the run's bus.log: the first TORQUE_COMMAND
-after the POST with enable off and both torques zero (none: the arm was not driven just
-before it).  Prints the POST's round trip and
-the POST -> zero-torque time (the page's click adds the browser's fetch, ~1 ms).  The run
-then ends on ESTOP (exit 1: an ESTOP is not a complete run).  A measurement, not a test.
+Inside an isolated namespace: starts the controller and the plant in real time (SCHED_FIFO,
+as `uwarm-hil run` does; limits wide enough that a loaded host does not fault them) and
+`uwarm-hil monitor`, and records the bus with a passive node of its own (the frames' kernel
+receive times).  Then, ``--clicks`` times: ENABLE, ACTIVE on the bus with the arm driven,
+a random 0.2-0.6 s, ESTOP POSTed as the page does (token, Origin, JSON), and from the bus:
+when the console's OPERATOR_COMMAND went out and the first TORQUE_COMMAND after it with
+enable off and both torques zero; then RESET.  Prints one JSON object: each click's
+POST -> ESTOP frame on the bus -> zero torque, and their percentiles.  The page's click
+adds the browser's fetch (~1 ms, tests/bus/test_console.py).  A measurement, not a test.
 """
 
 from __future__ import annotations
@@ -16,82 +18,151 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import re
+import random
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import aiohttp
+import can
+import numpy as np
+
+from uwarm_common.bus import open_bus
+from uwarm_common.codec import load_codec
+from uwarm_common.sockets import grow_receive_buffer, socket_of
+from uwarm_hil.monitor import LiveMonitor
+
+PY = sys.executable
+BUS = ["-i", "udp_multicast"]
 
 
-async def post_estop(url: str, after: float) -> tuple[float, float, dict]:
-    """ESTOP ``after`` seconds into ACTIVE (as the console's websocket reports it)."""
+class Tape(can.Listener):
+    """Every torque frame's (bus time, zero?) and every OPERATOR_COMMAND's bus time."""
+
+    def __init__(self) -> None:
+        codec = load_codec()
+        self.monitor = LiveMonitor(codec)
+        self.op_id = codec["OPERATOR_COMMAND"].frame_id
+        self.torques: list[tuple[float, bool]] = []
+        self.commands: list[float] = []
+        self.lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.monitor(msg)
+        with self.lock:
+            if msg.arbitration_id == self.op_id:
+                self.commands.append(msg.timestamp)
+            elif msg.arbitration_id == self.monitor.streams.torque_id:
+                tq = self.monitor.streams.torque
+                if tq.counter >= 0:
+                    self.torques.append((msg.timestamp, not tq.enable and tq.tau1 == 0.0
+                                         and tq.tau2 == 0.0))
+
+    def after(self, t: float) -> tuple[float | None, float | None, bool]:
+        """The first ESTOP frame and the first zero-torque frame after ``t``, and whether
+        the arm was driven up to ``t``."""
+        with self.lock:
+            cmd = next((c for c in self.commands if c > t), None)
+            driven = any(not z for ts, z in self.torques[-3000:] if t - 0.05 < ts <= t)
+            zero = next((ts for ts, z in self.torques if ts > t and z), None)
+        return cmd, zero, driven
+
+
+async def wait_state(tape: Tape, state: str, timeout: float = 20.0) -> None:
+    end = time.monotonic() + timeout
+    while tape.monitor.state != state:
+        if time.monotonic() > end:
+            raise TimeoutError(f"no {state} on the bus within {timeout:g} s "
+                               f"(the controller says {tape.monitor.state})")
+        await asyncio.sleep(0.01)
+
+
+async def clicks(url: str, tape: Tape, n: int) -> list[dict[str, Any]]:
     base, token = url.split("/?token=")
+    headers = {"X-Uwarm-Token": token, "Origin": base}
+    out: list[dict[str, Any]] = []
     async with aiohttp.ClientSession() as s:
-        ws = await s.ws_connect(f"{base.replace('http', 'ws')}/ws?token={token}",
-                                headers={"Origin": base})
-        async for msg in ws:
-            if json.loads(msg.data).get("status", {}).get("state") == "ACTIVE":
-                break
-        await ws.close()
-        await asyncio.sleep(after)
-        t0 = time.time()
-        async with s.post(base + "/api/command", json={"command": "estop"},
-                          headers={"X-Uwarm-Token": token, "Origin": base}) as r:
-            body = await r.json()
-        return t0, time.time(), body
+
+        async def post(command: str) -> dict[str, Any]:
+            async with s.post(base + "/api/command", json={"command": command},
+                              headers=headers) as r:
+                return dict(await r.json())
+
+        await wait_state(tape, "READY", 60)
+        while len(out) < n:
+            if tape.monitor.state != "READY":  # a FAULT the loaded host made: start again
+                await post("reset")
+                await wait_state(tape, "READY")
+            await post("enable")
+            try:
+                await wait_state(tape, "ACTIVE", 5.0)
+            except TimeoutError:  # refused (feedback not healthy yet): again
+                continue
+            await asyncio.sleep(random.uniform(0.2, 0.6))
+            t0 = time.time()
+            verdict = await post("estop")
+            t1 = time.time()
+            await wait_state(tape, "ESTOP")
+            await asyncio.sleep(0.05)
+            cmd, zero, driven = tape.after(t0)
+            out.append({"post_ms": round((t1 - t0) * 1e3, 2), "driven": driven,
+                        "post_to_frame_ms": None if cmd is None else round((cmd - t0) * 1e3, 2),
+                        "frame_to_zero_ms": None if cmd is None or zero is None
+                        else round((zero - cmd) * 1e3, 2),
+                        "post_to_zero_ms": None if zero is None else round((zero - t0) * 1e3, 2),
+                        "rc": verdict.get("rc")})
+            print(json.dumps(out[-1]), file=sys.stderr, flush=True)
+            await post("reset")
+            await wait_state(tape, "READY")
+    return out
 
 
-def first_zero_after(log: Path, t: float) -> float | None:
-    from uwarm_common.codec import load_codec
-    from uwarm_common.observer import StreamObserver
-    from uwarm_hil.buslog import messages_in_stamp_order
-
-    obs = StreamObserver(load_codec())
-    enabled = False  # the arm was driven up to the ESTOP: the time means something
-    for msg in messages_in_stamp_order(log):
-        if obs.accept(msg) == "torque":
-            tq = obs.torque
-            if msg.timestamp <= t:
-                enabled = tq.enable
-            elif not tq.enable and tq.tau1 == 0.0 and tq.tau2 == 0.0:
-                return float(msg.timestamp) if enabled else None
-    return None
+def summary(rows: list[dict[str, Any]], key: str) -> dict[str, float] | None:
+    v = np.array([r[key] for r in rows if r[key] is not None and r["driven"]], dtype=float)
+    if not len(v):
+        return None
+    return {"n": len(v), **{f"p{q}": round(float(np.percentile(v, q)), 2)
+                            for q in (0, 50, 90, 100)}}
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--after", type=float, default=3.0, help="seconds of ACTIVE before ESTOP")
-    p.add_argument("--out", default="runs/console-estop")
-    p.add_argument("run_args", nargs=argparse.REMAINDER)
+    p.add_argument("--clicks", type=int, default=12)
+    p.add_argument("--out", default=None, help="the run folder (default: a temporary one)")
     args = p.parse_args()
-    out = Path(args.out)
-    run = subprocess.Popen([sys.executable, "-m", "uwarm_hil.cli", "run", "--live", "--quiet",
-                            "--no-report", "--out", str(out),
-                            *[a for a in args.run_args if a != "--"]],
-                           stderr=subprocess.PIPE, text=True)
-    assert run.stderr is not None
-    url = None
-    for line in run.stderr:
-        if m := re.match(r"live: (\S+)", line):
-            url = m.group(1)
-            break
-    if url is None:
-        print("no live: line", file=sys.stderr)
-        return 1
-    t0, t1, body = asyncio.run(post_estop(url, args.after))
-    rest = run.stderr.read()
-    code = run.wait()
-    zero = first_zero_after(out / "bus.log", t0)
-    sent = body.get("sent_at")  # when the console's ESTOP frame went out (its clock: ours)
-    print(json.dumps({"run_exit": code, "verdict": body, "post_round_trip_ms": (t1 - t0) * 1e3,
-                      "post_to_zero_torque_ms": None if zero is None else (zero - t0) * 1e3,
-                      "post_to_frame_sent_ms": None if sent is None else (sent - t0) * 1e3,
-                      "frame_sent_to_zero_torque_ms": None if zero is None or sent is None
-                      else (zero - sent) * 1e3,
-                      "run_tail": rest.strip().splitlines()[-3:]}, indent=1))
+    out = Path(args.out or tempfile.mkdtemp(prefix="console-estop-"))
+    out.mkdir(parents=True, exist_ok=True)
+    bus = open_bus(interface="udp_multicast")
+    grow_receive_buffer(socket_of(bus), 8 << 20)
+    tape = Tape()
+    notifier = can.Notifier(bus, [tape], timeout=0.05)
+    common = [*BUS, "--run-dir", str(out)]
+    # real time (SCHED_FIFO, as `uwarm-hil run`); wide limits: a loaded host must not fault
+    # the pair, the measurement is the ESTOP's path
+    ctrl = subprocess.Popen([PY, "-m", "controller.cli", *common, "--feedback-timeout", "200"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "500"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    console = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "monitor", *BUS, "--timeout", "2",
+                                "--stats-out", str(out / "console.json")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert console.stdout is not None
+        url = console.stdout.readline().strip().removeprefix("live: ")
+        rows = asyncio.run(clicks(url, tape, args.clicks))
+    finally:
+        for proc in (console, ctrl, plant):
+            proc.terminate()
+            proc.wait(timeout=20)
+        notifier.stop()
+        bus.shutdown()
+    print(json.dumps({"clicks": rows, **{k: summary(rows, k) for k in (
+        "post_to_frame_ms", "frame_to_zero_ms", "post_to_zero_ms", "post_ms")}}, indent=1))
     return 0
 
 

@@ -1,9 +1,17 @@
 """`uwarm-hil export`: CSV, MF4 and MCAP read back with their own readers (asammdf, mcap),
-signal for signal equal to cantools' decode of the same bus.log."""
+signal for signal equal to cantools' decode of the same bus.log.
+
+asammdf is not in the dev venv (python-can imports it, when installed, on every
+`import can`: ~1 s per node start here), so the MF4 test installs it aside, once per
+machine, into a folder of its own (only what the venv lacks: pip resolves against the venv,
+then installs those exact versions there, no dependencies), and runs the export and the
+read-back in subprocesses with that folder first on their path; nothing else sees it.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from collections import defaultdict
@@ -17,6 +25,27 @@ import pytest
 from uwarm_common.codec import DBC_PATH
 
 PY = sys.executable
+ASAMMDF = "asammdf>=8"  # the export extra's requirement (pyproject.toml)
+# asammdf's read-back, in the subprocess: every channel group as (message, signal) -> arrays
+READ_MF4 = """
+import json, sys
+import asammdf
+import numpy as np
+mdf = asammdf.MDF(sys.argv[1])
+out, units = {}, {}
+for i, group in enumerate(mdf.groups):
+    name = group.channel_group.acq_name
+    for ch in group.channels:
+        if ch.name == "time":
+            continue
+        sig = mdf.get(ch.name, group=i)
+        out[name + "/t"] = sig.timestamps
+        out[name + "/" + ch.name] = sig.samples.astype(float)
+        units[name + "/" + ch.name] = sig.unit
+mdf.close()
+np.savez(sys.argv[2], **out)
+print(json.dumps({"units": units, "version": asammdf.__version__}))
+"""
 
 
 @pytest.fixture(scope="module")
@@ -77,25 +106,53 @@ def test_csv_equals_cantools(run_dir, reference) -> None:
     assert "TorqueCmd_Joint1 [N.m]" in head  # the DBC's unit
 
 
-def test_mf4_reads_back_with_asammdf(run_dir, reference) -> None:
-    asammdf = pytest.importorskip(
-        "asammdf", reason="asammdf is the export extra, not in dev (python-can imports it on "
-                          "every `import can`): pip install -e '.[export]'")
-    export(run_dir, "mf4")
-    mdf = asammdf.MDF(str(run_dir / "export" / "bus.mf4"))
-    try:
-        got: dict[str, dict[str, np.ndarray]] = {}
-        for i, group in enumerate(mdf.groups):
-            name = group.channel_group.acq_name
-            sigs = [ch.name for ch in group.channels if ch.name != "time"]
-            cols = {s: mdf.get(s, group=i) for s in sigs}
-            first = next(iter(cols.values()))
-            got[name] = {"t": first.timestamps, **{s: v.samples.astype(float)
-                                                  for s, v in cols.items()}}
-            assert cols["TorqueCmd_Joint1"].unit == "N.m" if name == "TORQUE_COMMAND" else True
-    finally:
-        mdf.close()
-    check_equal(reference, got)
+def asammdf_aside() -> Path:
+    """A folder holding asammdf and what of its dependencies this venv lacks (installed once
+    per machine and Python; later runs find it); skipped if the package registry cannot be
+    reached, except in CI, where it fails."""
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    target = cache / "uwarm-hil" / f"asammdf-py{sys.version_info[0]}{sys.version_info[1]}"
+    if (target / "asammdf").is_dir() and (target / ".complete").exists():
+        return target
+    wanted: list[str] = []
+    report = target.with_suffix(".report.json")
+    report.parent.mkdir(parents=True, exist_ok=True)
+    pip = [PY, "-m", "pip", "--disable-pip-version-check", "-q"]
+    r = subprocess.run([*pip, "install", "--dry-run", "--report", str(report), ASAMMDF],
+                       capture_output=True, text=True, timeout=600)
+    if r.returncode == 0:
+        wanted = [f"{i['metadata']['name']}=={i['metadata']['version']}"
+                  for i in json.loads(report.read_text())["install"]]
+        r = subprocess.run([*pip, "install", "--no-deps", "--upgrade", "--target", str(target),
+                            *wanted], capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        why = f"asammdf could not be installed aside: {r.stderr.strip().splitlines()[-1:]}"
+        if os.environ.get("CI"):
+            pytest.fail(why)
+        pytest.skip(why)
+    (target / ".complete").write_text("\n".join(wanted) + "\n")
+    return target
+
+
+def test_mf4_reads_back_with_asammdf(run_dir, reference, tmp_path) -> None:
+    aside = asammdf_aside()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(aside), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    r = subprocess.run([PY, "-m", "uwarm_hil.cli", "export", str(run_dir), "--format", "mf4"],
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    arrays = tmp_path / "mf4.npz"
+    r = subprocess.run([PY, "-c", READ_MF4, str(run_dir / "export" / "bus.mf4"), str(arrays)],
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    read = json.loads(r.stdout)
+    assert read["units"]["TORQUE_COMMAND/TorqueCmd_Joint1"] == "N.m"  # the DBC's unit
+    got: dict[str, dict[str, np.ndarray]] = defaultdict(dict)
+    with np.load(arrays) as npz:
+        for key in npz.files:
+            name, sig = key.split("/")
+            got[name][sig] = npz[key]
+    check_equal(reference, dict(got))
 
 
 def test_mcap_reads_back_with_the_mcap_reader(run_dir, reference) -> None:

@@ -9,8 +9,11 @@ fault reason, the plant's watchdog and e-stop, message rates, bus load, frames r
 reason and this monitor's own socket drops.  Its operator panel sends ENABLE, DISABLE,
 ESTOP, RESET, SELECT-LAW and the trajectory commands through `uwarm-hil operator`'s code,
 with --key-file / $UWARM_KEY_FILE when set (the key stays in this process); ESTOP is one
-click and never needs a key.  Exit 0 at --duration, 130/143 on SIGINT/SIGTERM, 2 for bad
-input (a port in use, a bus that cannot open: one line).
+click and never needs a key.  The console runs at SCHED_FIFO 50 when it may (below both
+nodes and the run's recorder; --no-realtime: normal priority): a console at normal priority
+on a loaded host took 12-116 ms from the ESTOP request to its frame on the bus.  Exit 0 at
+--duration, 130/143 on SIGINT/SIGTERM, 2 for bad input (a port in use, a bus that cannot
+open: one line).
 """
 
 from __future__ import annotations
@@ -39,6 +42,10 @@ from uwarm_common.cli_support import (
 HELP = "browser console for a running rig: live plots and the operator panel"
 CLONE_NEWNET = 0x40000000
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+# below the controller (80), the plant (70) and the run's bus recorder (60): the console can
+# never delay them, and the host's normal load cannot delay an ESTOP request in it
+CONSOLE_PRIORITY = 50
+SWITCH_INTERVAL_S = 0.0005  # the GIL: the server's thread waits <= this for the reader's
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -55,6 +62,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="stop after this many seconds (0: until stopped)")
     p.add_argument("--timeout", type=number(0.05, 30.0, unit="s"), default=1.0,
                    help="seconds a panel command waits for the node's verdict (1)")
+    p.add_argument("--no-realtime", action="store_true",
+                   help=f"normal priority (default: SCHED_FIFO {CONSOLE_PRIORITY} when allowed, "
+                        "below the nodes)")
     p.add_argument("--stats-out", metavar="FILE",
                    help="write this monitor's own figures (frames, socket drops, CPU) as "
                         "JSON here when it stops")
@@ -113,6 +123,25 @@ def enter_bus_netns(pid: int, timeout: float = 10.0) -> None:
         os.close(fd)
 
 
+def raise_priority(enabled: bool) -> str:
+    """Every thread of this process at SCHED_FIFO CONSOLE_PRIORITY (threads started later
+    inherit it): the ESTOP request's path is the server's thread, and the reader's thread
+    holds the GIL it needs, so both are raised (a normal-priority GIL holder preempted by the
+    host's load would stall the server behind it).  What is in force, for the stats."""
+    import gc
+
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    if not enabled:
+        return "normal (--no-realtime)"
+    gc.collect()
+    gc.freeze()  # the set-up's objects: the collector's passes stay short
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CONSOLE_PRIORITY))
+        return f"SCHED_FIFO {CONSOLE_PRIORITY}"
+    except (OSError, AttributeError) as exc:
+        return f"normal (SCHED_FIFO refused: {getattr(exc, 'strerror', exc)})"
+
+
 def main(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -137,6 +166,7 @@ def main(args: argparse.Namespace) -> int:
     model = LiveModel(codec, bitrate=int(getattr(args, "bitrate", None) or 1_000_000))
     bus = open_bus_or_exit(args)
     rcvbuf = grow_receive_buffer(socket_of(bus), 4 << 20)  # ~20 s of the pair's frames
+    scheduling = raise_priority(not args.no_realtime)  # before any thread starts
     reader = Reader(bus, model)
     figures = OwnFigures(bus, reader)
     reader.start()
@@ -169,7 +199,8 @@ def main(args: argparse.Namespace) -> int:
         own = figures.sample()
         bus.shutdown()
         if args.stats_out:
-            _write_stats(Path(args.stats_out), model, console, own, rcvbuf)
+            _write_stats(Path(args.stats_out), model, console,
+                         {**own, "scheduling": scheduling}, rcvbuf)
     return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 0
 
 
