@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import random
 import subprocess
@@ -93,10 +94,15 @@ async def clicks(url: str, tape: Tape, n: int) -> list[dict[str, Any]]:
                 return dict(await r.json())
 
         await wait_state(tape, "READY", 60)
-        while len(out) < n:
+        tries = 0
+        while len(out) < n and tries < 4 * n:
+            tries += 1
             if tape.monitor.state != "READY":  # a FAULT the loaded host made: start again
                 await post("reset")
-                await wait_state(tape, "READY")
+                try:
+                    await wait_state(tape, "READY", 3.0)
+                except TimeoutError:
+                    continue
             await post("enable")
             try:
                 await wait_state(tape, "ACTIVE", 5.0)
@@ -117,7 +123,8 @@ async def clicks(url: str, tape: Tape, n: int) -> list[dict[str, Any]]:
                         "rc": verdict.get("rc")})
             print(json.dumps(out[-1]), file=sys.stderr, flush=True)
             await post("reset")
-            await wait_state(tape, "READY")
+            with contextlib.suppress(TimeoutError):
+                await wait_state(tape, "READY", 3.0)
     return out
 
 

@@ -73,7 +73,39 @@ def test_zero_torque_run_and_spacing(codec) -> None:
     up = model.tick(0.0)
     lo, hi = up["series"]["period_ms"]
     assert lo == pytest.approx(1.0) and hi == pytest.approx(1.5)
-    assert sum(up["hist"]["counts"]) == len(times) - 1
+    assert sum(up["hist"]["counts"]) == len(times)  # each frame's lateness, rolling
+
+
+def test_lateness_on_the_grid_and_frames_lost_on_the_bus(codec) -> None:
+    """Frames on a 1 ms grid, one 0.7 ms late, one missing: the lateness histogram has the
+    late frame in its 0.7 ms bin and the rest in the first; one frame lost."""
+    model = synced(codec)
+    ks = [k for k in range(40) if k != 30]  # frame 30 never came
+    for k in ks:
+        model.feed(torque(codec, k, 1.0, 1.0, True, 5.0 + k * 1e-3 + (7e-4 if k == 20 else 0)))
+    up = model.tick(0.0)
+    lo, hi = up["series"]["late_ms"]
+    assert lo == pytest.approx(0.0, abs=1e-6) and hi == pytest.approx(0.7, abs=1e-6)
+    counts = up["hist"]["counts"]
+    assert counts[7] == 1 and counts[0] == len(ks) - 1 and up["hist"]["lost"] == 1
+    assert up["series"]["lost"] == [0, 1]
+
+
+def test_cia402_drives_are_shown_and_their_pdos_not_read_as_dbc_messages(codec) -> None:
+    """A drive's TPDO1 (statusword 0x0627: OPERATION_ENABLED), a heartbeat (operational), an
+    EMCY; an RPDO1 on the ID the DBC profile's CONTROLLER_SURFACE has is not rejected."""
+    model = LiveModel(codec)
+    tpdo = (0x0627).to_bytes(2, "little") + bytes(4) + (250).to_bytes(2, "little", signed=True)
+    for fid, data in ((0x181, tpdo), (0x701, b"\x05"), (0x082, b"\x10\x23" + bytes(6)),
+                      (0x201, bytes(8))):
+        model.feed(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                               timestamp=1.0))
+    up = model.tick(0.0)
+    assert up["profile"] == "cia402" and up["rejected"] == {}
+    assert up["drives"][0] == {"statusword": "0x0627", "state": "OPERATION_ENABLED",
+                               "torque_permille": 250, "nmt": "OPERATIONAL"}
+    assert up["drives"][1] == {"emcy": "0x2310"}
+    assert LiveModel(codec).tick(0.0)["drives"] is None  # not shown on a DBC-profile bus
 
 
 def test_reference_is_angle_plus_error(codec) -> None:

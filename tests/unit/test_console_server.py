@@ -38,6 +38,18 @@ def with_console(test: Callable[[aiohttp.ClientSession, str, can.BusABC], Awaita
     port = sock.getsockname()[1]
     console = Console(model, panel, OwnFigures(bus, Reader(bus, model)), port, TOKEN, False)
 
+    try:
+        serving(console, sock, lambda session, base: test(session, base, listener))
+    finally:
+        bus.shutdown()
+        listener.shutdown()
+
+
+def serving(console: Console, sock: Any,
+            test: Callable[[aiohttp.ClientSession, str], Awaitable[None]]) -> None:
+    """``test(session, base_url)`` against ``console`` served on ``sock``."""
+    port = sock.getsockname()[1]
+
     async def main() -> None:
         stop = asyncio.Event()
         server = asyncio.create_task(serve(console, sock, stop))
@@ -50,16 +62,12 @@ def with_console(test: Callable[[aiohttp.ClientSession, str, can.BusABC], Awaita
                             break
                     except aiohttp.ClientConnectionError:
                         await asyncio.sleep(0.01)
-                await test(session, base, listener)
+                await test(session, base)
         finally:
             stop.set()
             await server
 
-    try:
-        asyncio.run(main())
-    finally:
-        bus.shutdown()
-        listener.shutdown()
+    asyncio.run(main())
 
 
 def operator_frames(listener: can.BusABC) -> list[int]:
@@ -100,8 +108,8 @@ def test_the_websocket_needs_the_token_and_our_origin() -> None:
         hello = await ws.receive_json(timeout=10)
         update = await ws.receive_json(timeout=10)
         await ws.close()
-        assert hello == {"hello": {"key_configured": False, "update_hz": 30.0,
-                                   "laws": list(LAW_WIRE_IDS)}}  # the page's SELECT-LAW list
+        assert hello["hello"]["laws"] == list(LAW_WIRE_IDS)  # the page's SELECT-LAW list
+        assert hello["hello"]["key_configured"] is False and hello["hello"]["replay"] is None
         assert {"series", "status", "rates", "rejected", "own"} <= set(update)
 
     with_console(check)

@@ -62,6 +62,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="stop after this many seconds (0: until stopped)")
     p.add_argument("--timeout", type=number(0.05, 30.0, unit="s"), default=1.0,
                    help="seconds a panel command waits for the node's verdict (1)")
+    p.add_argument("--replay", metavar="BUS_LOG",
+                   help="play a recorded bus (a run's bus.log, any python-can log) into the "
+                        "page instead of listening: no bus opened, no operator panel")
+    p.add_argument("--speed", type=number(0.01, 1000.0), default=None,
+                   help="with --replay: times the log's own pace (1; the page can change it)")
+    p.add_argument("--step", type=number(0.001, 60.0, unit="s"), default=None,
+                   help="with --replay: seconds of the log one click on the page's step plays "
+                        "(0.1)")
     p.add_argument("--no-realtime", action="store_true",
                    help=f"normal priority (default: SCHED_FIFO {CONSOLE_PRIORITY} when allowed, "
                         "below the nodes)")
@@ -143,16 +151,20 @@ def raise_priority(enabled: bool) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    import asyncio
-
     from uwarm_common.cli_support import open_checked_bus
     from uwarm_common.codec import load_codec
     from uwarm_common.secoc import KeyFileError, load_key
     from uwarm_common.sockets import grow_receive_buffer, socket_of
     from uwarm_hil.console.live import LiveModel
     from uwarm_hil.console.panel import Panel
-    from uwarm_hil.console.server import Console, OwnFigures, Reader, new_token, serve
+    from uwarm_hil.console.server import Console, OwnFigures, Reader, new_token
 
+    if args.replay is None and (args.speed is not None or args.step is not None):
+        print("uwarm-hil monitor: error: --speed and --step go with --replay BUS_LOG",
+              file=sys.stderr)
+        return 2
+    if args.replay is not None:
+        return replay_main(args)
     try:
         key = load_key(args.key_file) if args.key_file else None
     except KeyFileError as exc:
@@ -176,6 +188,25 @@ def main(args: argparse.Namespace) -> int:
     token = new_token()
     console = Console(model, panel, figures, port, token, key is not None)
     received: list[int] = []
+    print(f"live: http://127.0.0.1:{port}/?token={token}", flush=True)
+    try:
+        serve_until_stopped(console, sock, args.duration, received)
+    finally:
+        reader.stop()
+        own = figures.sample()
+        bus.shutdown()
+        if args.stats_out:
+            _write_stats(Path(args.stats_out), model, console,
+                         {**own, "scheduling": scheduling}, rcvbuf)
+    return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 0
+
+
+def serve_until_stopped(console: Any, sock: socket.socket, duration: float,
+                        received: list[int]) -> None:
+    """Serve until --duration or a signal (its number into ``received``)."""
+    import asyncio
+
+    from uwarm_hil.console.server import serve
 
     async def run() -> None:
         stop = asyncio.Event()
@@ -187,20 +218,46 @@ def main(args: argparse.Namespace) -> int:
 
         for s in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(s, on_signal, s)
-        if args.duration:
-            loop.call_later(args.duration, stop.set)
+        if duration:
+            loop.call_later(duration, stop.set)
         await serve(console, sock, stop)
 
-    print(f"live: http://127.0.0.1:{port}/?token={token}", flush=True)
+    asyncio.run(run())
+
+
+def replay_main(args: argparse.Namespace) -> int:
+    """--replay: the log's frames into the page at --speed; no bus, no panel."""
+    from uwarm_common.codec import load_codec
+    from uwarm_hil.buslog import messages_in_stamp_order
+    from uwarm_hil.console.live import LiveModel
+    from uwarm_hil.console.replay import Replayer, ReplayFigures
+    from uwarm_hil.console.server import Console, new_token
+
+    log = Path(args.replay)
     try:
-        asyncio.run(run())
+        messages = messages_in_stamp_order(log)
+    except (OSError, ValueError) as exc:  # none there, unreadable, a format python-can lacks
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        print(f"uwarm-hil monitor: error: --replay {log}: {why}", file=sys.stderr)
+        return 2
+    if not messages:
+        print(f"uwarm-hil monitor: error: --replay {log}: no frames in it", file=sys.stderr)
+        return 2
+    sock = listen(args.port)
+    model = LiveModel(load_codec())
+    replayer = Replayer(messages, model.feed, args.speed or 1.0, args.step or 0.1)
+    token = new_token()
+    console = Console(model, None, ReplayFigures(), sock.getsockname()[1], token, False,
+                      replay=replayer)
+    received: list[int] = []
+    replayer.start()
+    print(f"live: http://127.0.0.1:{console.port}/?token={token}  (replay of {log}, "
+          f"{len(messages)} frames, {messages[-1].timestamp - messages[0].timestamp:.1f} s)",
+          flush=True)
+    try:
+        serve_until_stopped(console, sock, args.duration, received)
     finally:
-        reader.stop()
-        own = figures.sample()
-        bus.shutdown()
-        if args.stats_out:
-            _write_stats(Path(args.stats_out), model, console,
-                         {**own, "scheduling": scheduling}, rcvbuf)
+        replayer.stop()
     return EXIT_SIGNAL.get(signal.Signals(received[0]), 1) if received else 0
 
 

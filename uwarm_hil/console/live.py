@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from typing import Any
 
 import can
 
+from uwarm_common import cia402
+from uwarm_common.cia402_pdo import EMCY_BASE, HEARTBEAT_BASE, NODE_IDS, RPDO1, SYNC_ID, TPDO1
 from uwarm_common.codec import Codec, Status
 from uwarm_common.law_ids import law_name
 from uwarm_common.observer import StreamObserver
@@ -28,10 +31,20 @@ from uwarm_hil.monitor import state_name
 SERIES: dict[str, str] = {
     "q1": "rad", "q2": "rad", "ref1": "rad", "ref2": "rad", "e1": "mrad", "e2": "mrad",
     "tau1": "N.m", "tau2": "N.m", "s1": "rad/s", "s2": "rad/s", "k1": "", "k2": "",
-    "state": "", "missed": "cycles", "period_ms": "ms",
+    "state": "", "missed": "cycles", "period_ms": "ms", "late_ms": "ms", "lost": "frames",
 }
-HIST_EDGES_MS = tuple(0.25 * k for k in range(0, 21))  # torque-frame gaps, 0..5 ms, and over
+PERIOD_S = 1e-3  # the controller's 1 kHz: the grid the torque frames' lateness is taken on
+GRID_WINDOW = 1000  # torque frames: the grid is anchored on the earliest of the last second
+HIST_EDGES_MS = tuple(0.1 * k for k in range(0, 21))  # lateness 0..2 ms, and over
+HIST_TICKS = 300  # the rolling histogram: the last 10 s of 30 Hz ticks
 RATE_WINDOW_S = 1.0
+NMT = {0x00: "BOOT", 0x04: "STOPPED", 0x05: "OPERATIONAL", 0x7F: "PRE-OPERATIONAL"}
+TPDO1_IDS = {TPDO1.cob_base + n: j for j, n in enumerate(NODE_IDS)}
+RPDO1_IDS = frozenset(RPDO1.cob_base + n for n in NODE_IDS)
+HEARTBEAT_IDS = {HEARTBEAT_BASE + n: j for j, n in enumerate(NODE_IDS)}
+EMCY_IDS = {EMCY_BASE + n: j for j, n in enumerate(NODE_IDS)}
+# a secured stream's verdicts: what its receiver rejected for authentication
+AUTH_STATUSES = (Status.BAD_MAC, Status.STALE, Status.REPLAYED, Status.UNAUTHENTICATED)
 
 
 class Bucket:
@@ -63,23 +76,63 @@ def _enum_name(enum: Any, value: float) -> str:
         return f"UNKNOWN({int(value)})"
 
 
+class Lateness:
+    """Each torque frame's delay behind the 1 kHz grid anchored on the earliest frame of the
+    last second (on the bus: the controller's wake lateness plus its exec jitter), a rolling
+    histogram of it, and torque frames missing on the bus (a gap of k periods: k - 1).  A
+    frame's place on the grid is the one its alive counter says, nearest its time: a frame
+    0.7 ms late is late, not the next period's."""
+
+    def __init__(self) -> None:
+        self.index = 0
+        self.last_t: float | None = None
+        self.last_counter = 0
+        self._mins: deque[tuple[int, float]] = deque()  # a sliding minimum of t - i*T
+        self.tick_counts = [0] * len(HIST_EDGES_MS)
+        self._ticks: deque[list[int]] = deque()
+        self.rolling = [0] * len(HIST_EDGES_MS)
+        self.lost = 0
+
+    def add(self, t: float, counter: int, modulus: int) -> float:
+        if self.last_t is not None:
+            periods = (t - self.last_t) / PERIOD_S
+            dc = (counter - self.last_counter) % modulus
+            steps = max(1, dc + modulus * max(0, round((periods - dc) / modulus)))
+            self.index += steps
+            self.lost += steps - 1
+        self.last_t, self.last_counter = t, counter
+        x = t - self.index * PERIOD_S
+        mins = self._mins
+        while mins and mins[-1][1] >= x:
+            mins.pop()
+        mins.append((self.index, x))
+        while mins[0][0] <= self.index - GRID_WINDOW:
+            mins.popleft()
+        late_ms = (x - mins[0][1]) * 1e3
+        self.tick_counts[min(int(late_ms / 0.1), len(HIST_EDGES_MS) - 1)] += 1
+        return late_ms
+
+    def tick(self) -> list[int]:
+        """This tick's counts into the rolling window; the window's histogram."""
+        counts, self.tick_counts = self.tick_counts, [0] * len(HIST_EDGES_MS)
+        self._ticks.append(counts)
+        self.rolling = [a + b for a, b in zip(self.rolling, counts, strict=True)]
+        if len(self._ticks) > HIST_TICKS:
+            old = self._ticks.popleft()
+            self.rolling = [a - b for a, b in zip(self.rolling, old, strict=True)]
+        return list(self.rolling)
+
+
 class LiveModel:
     def __init__(self, codec: Codec, key: bytes | None = None, bitrate: int = 1_000_000) -> None:
         """``key``: the secured profile's frame key, to verify its 1 kHz frames (without it a
-        secured stream is checked by its CRC only, see observer)."""
-        self.codec, self.bitrate = codec, bitrate
+        secured stream is checked by its CRC only, see observer).  A CAN FD frame on the bus
+        switches the model to the secured profile's DBC; a SYNC or a drive's TPDO1 to the
+        CiA 402 profile (its drives' states shown, its RPDO IDs not read as DBC messages)."""
+        self.key, self.bitrate = key, bitrate
         self.lock = threading.Lock()
-        self.obs = StreamObserver(codec, key)
-        self.rad = 2.0 * math.pi / codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
-                                                                "Encoder_Joint1")
+        self.profile = "dbc"
         self.buckets = {name: Bucket() for name in SERIES}
-        self._plain = {codec[n].frame_id: codec[n] for n in (
-            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS",
-            "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "PLANT_VERDICT", "CONTROLLER_VERDICT",
-            "OPERATOR_COMMAND") if n in codec.messages}
-        self._out = {fid: [0.0] * len(m.signal_names) for fid, m in self._plain.items()}
-        self._ix = {m.name: {s: i for i, s in enumerate(m.signal_names)}
-                    for m in self._plain.values()}
         self.frames = 0
         self.counts: dict[int, int] = {}
         self.bits: dict[int, int] = {}  # worst-case bits on the wire per ID, summed
@@ -87,7 +140,6 @@ class LiveModel:
         self.rates: dict[int, float] = {}
         self.bus_load = 0.0
         self.rejected: dict[str, int] = {}  # "MESSAGE:REASON" -> frames this node rejected
-        self.hist = [0] * len(HIST_EDGES_MS)
         self._last_torque_t: float | None = None
         self.q = (0.0, 0.0)
         self.status: dict[str, Any] = {"state": "-", "fault": "-", "law": "-"}
@@ -95,6 +147,24 @@ class LiveModel:
         self.refusals: dict[str, str] = {}
         self.zero_torque_since: float | None = None  # first frame of the current zero run
         self.last_torque: tuple[float, float, bool] | None = None
+        self.lateness = Lateness()
+        self.drives: list[dict[str, Any]] = [{} for _ in NODE_IDS]
+        self._use(codec)
+
+    def _use(self, codec: Codec) -> None:
+        """Decode with ``codec`` from now on (at start, and on the first CAN FD frame)."""
+        self.codec = codec
+        self.obs = StreamObserver(codec, self.key)
+        self._torque_modulus = codec["TORQUE_COMMAND"].counter_modulus or 16
+        self.rad = 2.0 * math.pi / codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
+                                                                "Encoder_Joint1")
+        self._plain = {codec[n].frame_id: codec[n] for n in (
+            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING", "PLANT_STATUS",
+            "CONTROLLER_CHALLENGE", "PLANT_CHALLENGE", "PLANT_VERDICT", "CONTROLLER_VERDICT",
+            "OPERATOR_COMMAND") if n in codec.messages}
+        self._out = {fid: [0.0] * len(m.signal_names) for fid, m in self._plain.items()}
+        self._ix = {m.name: {s: i for i, s in enumerate(m.signal_names)}
+                    for m in self._plain.values()}
 
     # ------------------------------------------------------------------ the reader thread
     def feed(self, msg: can.Message) -> None:
@@ -108,6 +178,14 @@ class LiveModel:
         self.bits[fid] = self.bits.get(fid, 0) + frame_bits_worst_case(len(msg.data),
                                                                         msg.is_extended_id)
         if msg.is_error_frame or msg.is_remote_frame:
+            return
+        if msg.is_fd and self.profile == "dbc":
+            from uwarm_hil.replay_fd import secured_codec
+
+            self.profile = "secured FD"
+            self._use(secured_codec())
+        if (self.profile == "cia402" or fid == SYNC_ID or fid in TPDO1_IDS) and \
+                self._cia402(msg, fid):
             return
         kind = self.obs.accept(msg)
         if kind == "feedback":
@@ -143,11 +221,47 @@ class LiveModel:
             self.zero_torque_since = None
         self.last_torque = (tq.tau1, tq.tau2, tq.enable)
         if self._last_torque_t is not None:
-            gap_ms = (t - self._last_torque_t) * 1e3
-            self.buckets["period_ms"].add(gap_ms)
-            k = min(int(gap_ms / 0.25), len(self.hist) - 1) if gap_ms >= 0 else 0
-            self.hist[k] += 1
+            self.buckets["period_ms"].add((t - self._last_torque_t) * 1e3)
         self._last_torque_t = t
+        self.buckets["late_ms"].add(self.lateness.add(t, tq.counter, self._torque_modulus))
+        self.buckets["lost"].add(self.lateness.lost)
+
+    def _cia402(self, msg: can.Message, fid: int) -> bool:
+        """A CiA 402 profile frame: the drives' statusword (TPDO1), NMT heartbeat, EMCY; the
+        controller's RPDO1s (its IDs are DBC messages of the other profile).  True if
+        handled here."""
+        self.profile = "cia402"
+        data = msg.data
+        joint = TPDO1_IDS.get(fid)
+        if joint is not None and len(data) == 8:
+            word = int.from_bytes(data[0:2], "little")
+            state = cia402.state_of(word)
+            self.drives[joint].update(statusword=f"0x{word:04X}",
+                                      state=state.name if state is not None else "UNDEFINED",
+                                      torque_permille=int.from_bytes(data[6:8], "little",
+                                                                     signed=True))
+            return True
+        joint = HEARTBEAT_IDS.get(fid)
+        if joint is not None and data:
+            self.drives[joint]["nmt"] = NMT.get(data[0] & 0x7F, f"0x{data[0]:02X}")
+            return True
+        joint = EMCY_IDS.get(fid)
+        if joint is not None and len(data) >= 2:
+            self.drives[joint]["emcy"] = f"0x{int.from_bytes(data[0:2], 'little'):04X}"
+            return True
+        return fid == SYNC_ID or fid in RPDO1_IDS
+
+    def auth(self) -> dict[str, Any] | None:
+        """The secured profile's verdicts on its 1 kHz frames; None in another profile."""
+        if self.profile != "secured FD":
+            return None
+        out: dict[str, Any] = {"verified": self.key is not None}
+        for name, rx in (("ENCODER_FEEDBACK", self.obs.rx_feedback),
+                         ("TORQUE_COMMAND", self.obs.rx_torque)):
+            row = {"accepted": int(getattr(rx, "accepted", 0) or 0)}
+            row.update({st.name: rx.rejected[st] for st in AUTH_STATUSES})
+            out[name] = row
+        return out
 
     def _on_controller_status(self, ix: dict[str, int], v: list[float]) -> None:
         state = state_name(v[ix["CtrlStatus_State"]])
@@ -231,7 +345,11 @@ class LiveModel:
                           for fid, r in sorted(self.rates.items())},
                 "bus_load": self.bus_load, "bitrate": self.bitrate,
                 "rejected": self.rejected_by_reason(),
-                "hist": {"edges_ms": HIST_EDGES_MS, "counts": list(self.hist)},
+                "hist": {"edges_ms": HIST_EDGES_MS, "counts": self.lateness.tick(),
+                         "window_s": HIST_TICKS / 30.0, "lost": self.lateness.lost},
+                "profile": self.profile,
+                "drives": [dict(d) for d in self.drives] if self.profile == "cia402" else None,
+                "auth": self.auth(),
             }
 
 

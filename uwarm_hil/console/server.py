@@ -29,6 +29,7 @@ from uwarm_common.protocol import OpCommand
 from uwarm_common.sockets import KernelDrops
 from uwarm_hil.console.live import LiveModel
 from uwarm_hil.console.panel import CommandError, Panel
+from uwarm_hil.console.replay import SPEEDS, Replayer
 
 UPDATE_HZ = 30.0
 TOKEN_HEADER = "X-Uwarm-Token"
@@ -101,9 +102,10 @@ class OwnFigures:
 
 
 class Console:
-    def __init__(self, model: LiveModel, panel: Panel, figures: OwnFigures, port: int,
-                 token: str, key_configured: bool) -> None:
-        self.model, self.panel, self.figures = model, panel, figures
+    def __init__(self, model: LiveModel, panel: Panel | None, figures: Any, port: int,
+                 token: str, key_configured: bool, replay: Replayer | None = None) -> None:
+        """``panel`` None: a replay (``replay``), no bus to command."""
+        self.model, self.panel, self.figures, self.replay = model, panel, figures, replay
         self.token, self.port, self.key_configured = token, port, key_configured
         self.hosts = {f"127.0.0.1:{port}", f"localhost:{port}"}
         self.origins = {f"http://{h}" for h in self.hosts}
@@ -149,10 +151,13 @@ class Console:
             return web.Response(status=403, text=f"403 forbidden: {why}\n")
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
-        await ws.send_str(json.dumps({"hello": {"key_configured": self.key_configured,
-                                                "update_hz": UPDATE_HZ,
-                                                "laws": list(LAW_WIRE_IDS)}}))
+        await ws.send_str(json.dumps({"hello": {
+            "key_configured": self.key_configured, "update_hz": UPDATE_HZ,
+            "laws": list(LAW_WIRE_IDS), "speeds": SPEEDS,
+            "replay": self.replay.state() if self.replay else None}}))
         self.clients.add(ws)
+        if self.replay is not None and not self.replay.clock.started:
+            self.replay.clock.run()  # from the first page on: it sees the log's start
         try:
             async for msg in ws:  # the page sends nothing; this waits for its close
                 if msg.type == WSMsgType.ERROR:
@@ -165,6 +170,10 @@ class Console:
         why = self._refusal(request, request.headers.get(TOKEN_HEADER), command=True)
         if why:
             return web.json_response({"rc": None, "lines": [f"refused: {why}"]}, status=403)
+        if self.panel is None:
+            return web.json_response({"rc": None, "lines": [
+                "refused: a replay: no bus to command (the panel acts on a running rig)"]},
+                status=409)
         try:
             body = await request.json()
             if not isinstance(body, dict):
@@ -179,23 +188,48 @@ class Console:
             None, self.panel.run, command, law, sent_at)
         return web.json_response(result)
 
+    async def replay_control(self, request: web.Request) -> web.StreamResponse:
+        """The page's replay buttons (same checks as a command)."""
+        why = self._refusal(request, request.headers.get(TOKEN_HEADER), command=True)
+        if why:
+            return web.json_response({"error": f"refused: {why}"}, status=403)
+        if self.replay is None:
+            return web.json_response({"error": "not a replay"}, status=409)
+        try:
+            body = await request.json()
+            if not isinstance(body, dict):
+                raise ValueError("the body must be a JSON object")
+            speed = body.get("speed")
+            self.replay.control(str(body.get("action")),
+                                None if speed is None else float(speed))
+        except (ValueError, TypeError) as exc:
+            return web.json_response({"error": f"refused: {exc}"}, status=400)
+        return web.json_response(self.replay.state())
+
     # ------------------------------------------------------------------ the updates
     async def push(self, stop: asyncio.Event) -> None:
         period = 1.0 / UPDATE_HZ
-        t0 = time.monotonic()
+        replay = self.replay
+        t0 = replay.clock.start if replay else time.monotonic()
+        last = None
         while not stop.is_set():
-            now = time.monotonic()
+            wall = time.monotonic()
+            now = replay.clock.now() if replay else wall  # the model runs on the log's clock
             update = self.model.tick(now)
+            if now == last:
+                update["series"] = None  # a paused replay: no new point (the page skips it)
+            last = now
             update["t"] = round(now - t0, 4)
             update["own"] = self.figures.sample()
-            update["commands"] = self.panel.history[-8:]
+            update["commands"] = self.panel.history[-8:] if self.panel else []
+            update["replay"] = replay.state() if replay else None
             data = json.dumps(update)
             self.updates += 1
             for ws in list(self.clients):
                 with contextlib.suppress(ConnectionError, RuntimeError):
                     await ws.send_str(data)
             with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(stop.wait(), max(0.0, period - (time.monotonic() - now)))
+                await asyncio.wait_for(stop.wait(), max(0.0, period - (time.monotonic() - wall)))
 
     def app(self) -> web.Application:
         app = web.Application()
@@ -204,6 +238,7 @@ class Console:
         app.router.add_get("/favicon.ico", _no_content)
         app.router.add_get("/ws", self.websocket)
         app.router.add_post("/api/command", self.command)
+        app.router.add_post("/api/replay", self.replay_control)
         return app
 
 
