@@ -205,6 +205,12 @@ CASES = [
      "is accessible by group/others"),
     (HIL + ["monitor", "-i", "socketcan", "-c", "vcan0"], "no SocketCAN"),
     (HIL + ["run", "--live-port", "-1"], "--live-port: -1: expected an integer"),
+    (HIL + ["monitor", "--speed", "2"], "--speed and --step go with --replay BUS_LOG"),
+    (HIL + ["monitor", "--replay", "{dir}/none.log"],
+     "--replay {dir}/none.log: No such file or directory"),
+    (HIL + ["monitor", "--replay", "{dir}/none.log", "--speed", "0"],
+     "--speed: 0: expected a finite number in [0.01, 1000]"),
+    (HIL + ["monitor", "--replay", "{dir}/a_file"], "No read support for unknown log format"),
     (HIL + ["export", "{dir}"], "{dir}: no bus.log; expected a run folder"),
     (HIL + ["export", "{dir}", "--format", "xls"], "invalid choice: 'xls'"),
 ]
