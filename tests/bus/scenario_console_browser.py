@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import base64
 import json
-import os
 import subprocess
 import sys
 import time
@@ -27,14 +26,12 @@ import can
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cdp import Page, start_chromium  # noqa: E402
-from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+from scenario_support import BUS, keyed_scenario, stop_processes  # noqa: E402
 
-from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import load_codec  # noqa: E402
 from uwarm_hil.monitor import LiveMonitor  # noqa: E402
 
 PY = sys.executable
-BUS = ["-i", "udp_multicast"]
 
 
 class Observer(can.Listener):
@@ -60,59 +57,79 @@ def wait(pred: Any, what: str, timeout: float = 90.0) -> None:
         time.sleep(0.01)
 
 
-async def browse(url: str, out: Path, obs: Observer, result: dict[str, Any]) -> None:
-    chromium, port = start_chromium(out / "chromium-profile")
-    try:
-        async with aiohttp.ClientSession() as session:
-            page = await Page.open(session, port)
-            await page.goto(url.split("?")[0])
-            result["without_token"] = await page.eval("document.body.innerText")
-            page.errors.clear()  # the refused page's own 403 is expected
-            await page.goto(url)
-            await page.wait_for("window.__updates > 3", "the page's first updates")
-            await page.wait_for("document.getElementById('state').textContent == 'READY'",
-                                "READY on the page")
-            result["key_label"] = await page.eval("document.getElementById('key').textContent")
-            await page.eval("document.querySelector('[data-cmd=enable]').click()")
-            cmd = await page.wait_for("window.__lastCommand", "ENABLE's verdict", 30)
-            result["enable"] = cmd
-            await page.wait_for("document.getElementById('state').textContent == 'ACTIVE'",
-                                "ACTIVE on the page")
-            n0 = await page.eval("plots[3].data[0].length")
-            await page.wait_for(f"plots[3].data[0].length > {n0} + 30 && "
-                                "plots[3].data[1].slice(-30).some((v) => v !== null && v != 0)",
-                                "torque points on the plot")
-            result["points"] = {"before": n0, "after": await page.eval("plots[3].data[0].length")}
-            await asyncio.sleep(1.0)  # a second more of motion on the plots for the picture
-            shot = await page.call("Page.captureScreenshot", format="png")
-            (out / "console.png").write_bytes(base64.b64decode(shot["data"]))
-            await page.eval("window.__lastCommand = null")
-            result["click_at"] = await page.eval(
-                "(() => { const t = (performance.timeOrigin + performance.now()) / 1000;"
-                " document.getElementById('estop').click(); return t; })()")
-            result["estop"] = await page.wait_for("window.__lastCommand", "ESTOP's verdict", 30)
-            await page.wait_for("document.getElementById('state').textContent == 'ESTOP'",
-                                "ESTOP on the page")
-            wait(lambda: obs.monitor.state == "ESTOP", "ESTOP on the bus", 30)
-            result["errors"] = list(page.errors)
-            result["updates"] = await page.eval("window.__updates")
-            await page.close()
-    finally:
-        chromium.terminate()
-        chromium.wait(timeout=30)
+async def browse(port: int, url: str, out: Path, obs: Observer, result: dict[str, Any]
+                 ) -> None:
+    async with aiohttp.ClientSession() as session:
+        page = await Page.open(session, port)
+        await page.goto(url.split("?")[0])
+        result["without_token"] = await page.eval("document.body.innerText")
+        page.errors.clear()  # the refused page's own 403 is expected
+        await page.goto(url)
+        await page.wait_for("window.__updates > 3", "the page's first updates")
+        await page.wait_for("document.getElementById('state').textContent == 'READY'",
+                            "READY on the page")
+        result["key_label"] = await page.eval("document.getElementById('key').textContent")
+        await page.eval("document.querySelector('[data-cmd=enable]').click()")
+        cmd = await page.wait_for("window.__lastCommand", "ENABLE's verdict", 30)
+        result["enable"] = cmd
+        await page.wait_for("document.getElementById('state').textContent == 'ACTIVE'",
+                            "ACTIVE on the page")
+        n0 = await page.eval("plots[3].data[0].length")
+        await page.wait_for(f"plots[3].data[0].length > {n0} + 30 && "
+                            "plots[3].data[1].slice(-30).some((v) => v !== null && v != 0)",
+                            "torque points on the plot")
+        result["points"] = {"before": n0, "after": await page.eval("plots[3].data[0].length")}
+        await asyncio.sleep(1.0)  # a second more of motion on the plots for the picture
+        shot = await page.call("Page.captureScreenshot", format="png")
+        (out / "console.png").write_bytes(base64.b64decode(shot["data"]))
+        await page.eval("window.__lastCommand = null")
+        result["click_at"] = await page.eval(
+            "(() => { const t = (performance.timeOrigin + performance.now()) / 1000;"
+            " document.getElementById('estop').click(); return t; })()")
+        result["estop"] = await page.wait_for("window.__lastCommand", "ESTOP's verdict", 30)
+        await page.wait_for("document.getElementById('state').textContent == 'ESTOP'",
+                            "ESTOP on the page")
+        wait(lambda: obs.monitor.state == "ESTOP", "ESTOP on the bus", 30)
+        result["errors"] = list(page.errors)
+        result["updates"] = await page.eval("window.__updates")
+        result["lateness_counts"] = await page.eval("window.__hist.counts")
+        await page.close()
+
+
+async def browse_replay(port: int, url: str, result: dict[str, Any]) -> None:
+    """The recorded bus in the same page: the panel hidden, pause, one step, 10x to the end
+    (the log ends in ESTOP)."""
+    async with aiohttp.ClientSession() as session:
+        page = await Page.open(session, port)
+        await page.goto(url)
+        await page.wait_for("window.__replay && window.__replay.at_s > 0.2", "the replay")
+        result["panel_hidden"] = await page.eval("document.getElementById('panel').hidden")
+        await page.eval("document.getElementById('pause').click()")
+        at = await page.wait_for("window.__replay.paused && window.__replay.at_s",
+                                 "the replay paused")
+        await page.eval("document.getElementById('step').click()")
+        result["stepped_s"] = await page.wait_for(
+            f"window.__replay.paused && window.__replay.at_s > {at} && "
+            f"window.__replay.at_s - {at}", "one step")
+        await page.eval("(() => { const s = document.getElementById('speed'); s.value = '10';"
+                        " s.dispatchEvent(new Event('change')); })()")
+        await page.eval("document.getElementById('pause').click()")
+        result["replay_end"] = await page.wait_for("window.__replay.done && window.__replay",
+                                                   "the replay played out", 120)
+        await page.wait_for("document.getElementById('state').textContent == 'ESTOP'",
+                            "the log's ESTOP on the page")
+        result["replay_torque_points"] = await page.eval(
+            "plots[3].data[1].filter((v) => v !== null).length")
+        result["replay_errors"] = list(page.errors)
+        await page.close()
 
 
 def main() -> int:
     out = Path(sys.argv[1])
-    out.mkdir(parents=True, exist_ok=True)
-    key = out / "operator.key"
-    key.write_bytes(os.urandom(16))
-    key.chmod(0o600)
-    env = dict(os.environ, UWARM_KEY_FILE=str(key))
-    bus = open_bus(interface="udp_multicast")
-    roomy_receive_buffer(bus)
+    env, bus = keyed_scenario(out)
     obs = Observer()
-    notifier = can.Notifier(bus, [obs], timeout=0.05)
+    writer = can.Logger(str(out / "bus.log"))  # for the replay in the page, afterwards
+    notifier = can.Notifier(bus, [obs, writer], timeout=0.05)
     monitor = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "monitor", *BUS, "--stats-out",
                                 str(out / "monitor.json"), "--timeout", "3"], env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -122,22 +139,37 @@ def main() -> int:
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "1000"],
                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     result: dict[str, Any] = {}
+    chromium, port = start_chromium(out / "chromium-profile")
     try:
         assert monitor.stdout is not None
         line = monitor.stdout.readline().strip()
         result["live_line"] = line
         wait(lambda: obs.monitor.state == "READY", "the controller in READY")
-        asyncio.run(browse(line.removeprefix("live: "), out, obs, result))
+        asyncio.run(browse(port, line.removeprefix("live: "), out, obs, result))
         click = result["click_at"]
         zero = next((t for t, t1, t2, on in obs.torques
                      if t > click and not on and t1 == 0.0 and t2 == 0.0), None)
         result["zero_torque_after_click_s"] = None if zero is None else zero - click
         result["torque_after_zero"] = [f for f in obs.torques if zero and f[0] > zero
                                        and (f[3] or f[1] or f[2])][:3]
+        stop_processes(monitor, ctrl, plant)
+        notifier.stop()
+        writer.stop()
+        replay = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "monitor", "--replay",
+                                   str(out / "bus.log"), "--speed", "2", "--no-realtime"],
+                                  stdout=subprocess.PIPE, text=True)
+        try:
+            assert replay.stdout is not None
+            result["replay_line"] = replay.stdout.readline().strip()
+            asyncio.run(browse_replay(port, result["replay_line"].split()[1], result))
+        finally:
+            stop_processes(replay)
     finally:
         stop_processes(monitor, ctrl, plant)
         notifier.stop()
         bus.shutdown()
+        chromium.terminate()
+        chromium.wait(timeout=30)
     result["monitor_rc"] = monitor.returncode
     result["monitor_stderr"] = monitor.stderr.read()[-500:] if monitor.stderr else ""
     result["monitor_stats"] = json.loads((out / "monitor.json").read_text())

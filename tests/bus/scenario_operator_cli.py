@@ -10,7 +10,6 @@ output lines.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -20,14 +19,12 @@ from typing import Any
 import can
 
 sys.path.insert(0, str(Path(__file__).parent))
-from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
+from scenario_support import BUS, keyed_scenario, stop_processes  # noqa: E402
 
-from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
 
 PY = sys.executable
-BUS = ["-i", "udp_multicast"]
 STEPS = ("enable", "estop", "enable", "reset", "enable")
 
 
@@ -46,13 +43,7 @@ class StatusWatch(can.Listener):
 
 def main() -> int:
     out, profile = Path(sys.argv[1]), sys.argv[2]
-    out.mkdir(parents=True, exist_ok=True)
-    key = out / "operator.key"
-    key.write_bytes(os.urandom(16))
-    key.chmod(0o600)
-    env = dict(os.environ, UWARM_KEY_FILE=str(key))
-    bus = open_bus(interface="udp_multicast")
-    roomy_receive_buffer(bus)
+    env, bus = keyed_scenario(out)
     writer = can.Logger(str(out / "bus.log"))
     watch = StatusWatch()
     notifier = can.Notifier(bus, [writer, watch], timeout=0.05)

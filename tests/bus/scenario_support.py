@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import can
 
 from uwarm_common.sockets import grow_receive_buffer, socket_of
+
+BUS = ["-i", "udp_multicast"]
 
 HOST_EXIT = 75  # host_gate.HOST_EXIT: the host did not let this scenario run in real time
 # the faults a host that cannot keep real time makes a pair stop with (FaultReason values):
@@ -29,6 +33,20 @@ def host_exit(why: str) -> None:
 def roomy_receive_buffer(bus: can.BusABC) -> None:
     """The logger must not lose frames when this machine is loaded: a 8 MB socket buffer."""
     grow_receive_buffer(socket_of(bus), 8 << 20)
+
+
+def keyed_scenario(out: Path) -> tuple[dict[str, str], can.BusABC]:
+    """``out`` made, a fresh operator key in it, the environment that hands it to every node
+    and tool ($UWARM_KEY_FILE), and this scenario's own bus (a roomy buffer)."""
+    from uwarm_common.bus import open_bus
+
+    out.mkdir(parents=True, exist_ok=True)
+    key = out / "operator.key"
+    key.write_bytes(os.urandom(16))
+    key.chmod(0o600)
+    bus = open_bus(interface="udp_multicast")
+    roomy_receive_buffer(bus)
+    return dict(os.environ, UWARM_KEY_FILE=str(key)), bus
 
 
 def pump_until(pump: Callable[[], None], predicate: Callable[[], bool], what: str,

@@ -39,8 +39,18 @@ def test_console_in_chromium_enable_and_estop(isolated, tmp_path) -> None:
     assert latency is not None and latency >= 0, "no zero-torque frame after the click"
     assert res["torque_after_zero"] == []  # once zero, nothing moved the arm again
     assert res["errors"] == []
+    assert sum(res["lateness_counts"]) > 0  # the wake-lateness histogram is filled
+    # the same page replays the scenario's bus.log: no panel, paused, one step, to the end
+    assert re.match(r"live: http://127\.0\.0\.1:\d+/\?token=\S+ +\(replay of ",
+                    res["replay_line"])
+    assert res["panel_hidden"] is True
+    assert 0.05 < res["stepped_s"] < 0.2  # one step: 0.1 s of the log (the page's cadence)
+    end = res["replay_end"]
+    assert end["done"] and end["frames"] == end["of"] and end["speed"] == 10
+    assert res["replay_torque_points"] > 30 and res["replay_errors"] == []
     stats = res["monitor_stats"]
     assert isinstance(stats["socket_drops"], int)  # counted (SO_MEMINFO), shown on the page
+    assert stats["scheduling"] == "SCHED_FIFO 50" or stats["scheduling"].startswith("normal")
     print(f"\nconsole: ESTOP click -> first zero-torque frame on the bus {latency * 1e3:.1f} ms "
           f"(lockstep pair); the page got {res['updates']} updates; monitor: "
           f"{stats['frames']} frames, {stats['socket_drops']} socket drops")

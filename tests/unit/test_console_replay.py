@@ -12,8 +12,8 @@ from tests.unit.test_console_live import synced, torque
 from tests.unit.test_console_server import TOKEN, serving
 from uwarm_common.codec import load_codec
 from uwarm_hil.console.cli import listen
-from uwarm_hil.console.replay import ReplayClock, Replayer, ReplayFigures
-from uwarm_hil.console.server import TOKEN_HEADER, Console
+from uwarm_hil.console.replay import ReplayClock, Replayer
+from uwarm_hil.console.server import TOKEN_HEADER, Console, OwnFigures
 
 
 def test_the_clock_pauses_steps_and_changes_speed() -> None:
@@ -70,7 +70,7 @@ def test_a_replay_page_gets_the_log_on_its_clock_and_refuses_commands() -> None:
     msgs = frames(2000)  # 2 s of torque frames, one spike at 1 s
     replayer = Replayer(msgs, model.feed, speed=20.0, step_s=0.1)
     sock = listen(0)
-    console = Console(model, None, ReplayFigures(), sock.getsockname()[1], TOKEN, False,
+    console = Console(model, None, OwnFigures(), sock.getsockname()[1], TOKEN, False,
                       replay=replayer)
 
     async def check(s: aiohttp.ClientSession, base: str) -> None:

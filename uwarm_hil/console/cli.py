@@ -230,8 +230,8 @@ def replay_main(args: argparse.Namespace) -> int:
     from uwarm_common.codec import load_codec
     from uwarm_hil.buslog import messages_in_stamp_order
     from uwarm_hil.console.live import LiveModel
-    from uwarm_hil.console.replay import Replayer, ReplayFigures
-    from uwarm_hil.console.server import Console, new_token
+    from uwarm_hil.console.replay import Replayer
+    from uwarm_hil.console.server import Console, OwnFigures, new_token
 
     log = Path(args.replay)
     try:
@@ -247,7 +247,7 @@ def replay_main(args: argparse.Namespace) -> int:
     model = LiveModel(load_codec())
     replayer = Replayer(messages, model.feed, args.speed or 1.0, args.step or 0.1)
     token = new_token()
-    console = Console(model, None, ReplayFigures(), sock.getsockname()[1], token, False,
+    console = Console(model, None, OwnFigures(), sock.getsockname()[1], token, False,
                       replay=replayer)
     received: list[int] = []
     replayer.start()

@@ -16,6 +16,8 @@ from typing import Any
 
 import can
 
+from uwarm_hil.console.worker import Worker
+
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 50.0)  # the page's choices (any is accepted)
 
 
@@ -65,8 +67,10 @@ class ReplayClock:
             self.speed = speed
 
 
-class Replayer:
+class Replayer(Worker):
     """The log's frames to ``feed`` as the clock reaches their stamps, in a thread."""
+
+    name = "console-replay"
 
     def __init__(self, messages: list[can.Message], feed: Any, speed: float,
                  step_s: float) -> None:
@@ -75,15 +79,7 @@ class Replayer:
         t1 = messages[-1].timestamp if messages else 0.0
         self.clock = ReplayClock(t0, t1, speed)
         self.fed = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="console-replay", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        super().__init__()
 
     def _run(self) -> None:
         msgs, n = self.messages, len(self.messages)
@@ -116,19 +112,3 @@ class Replayer:
                 "frames": self.fed, "of": len(self.messages),
                 "done": self.fed >= len(self.messages)}
 
-
-class ReplayFigures:
-    """The page's "this monitor" rows in a replay: no socket, its CPU share only."""
-
-    def __init__(self) -> None:
-        self.t0 = time.monotonic()
-        self._mark = (self.t0, time.process_time())
-        self.cpu_share = 0.0
-
-    def sample(self) -> dict[str, Any]:
-        now, cpu = time.monotonic(), time.process_time()
-        if now - self._mark[0] >= 1.0:
-            self.cpu_share = (cpu - self._mark[1]) / (now - self._mark[0])
-            self._mark = (now, cpu)
-        return {"socket_drops": None, "recv_errors": 0, "cpu_share": round(self.cpu_share, 4),
-                "uptime_s": round(now - self.t0, 1), "cpu_s": round(cpu, 3)}

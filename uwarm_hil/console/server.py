@@ -16,7 +16,6 @@ import hmac
 import json
 import secrets
 import socket
-import threading
 import time
 from importlib import resources
 from typing import Any
@@ -30,6 +29,7 @@ from uwarm_common.sockets import KernelDrops
 from uwarm_hil.console.live import LiveModel
 from uwarm_hil.console.panel import CommandError, Panel
 from uwarm_hil.console.replay import SPEEDS, Replayer
+from uwarm_hil.console.worker import Worker
 
 UPDATE_HZ = 30.0
 TOKEN_HEADER = "X-Uwarm-Token"
@@ -52,22 +52,16 @@ def page(nonce: str) -> str:
             .replace("__NONCE__", nonce))
 
 
-class Reader:
+class Reader(Worker):
     """The bus in a thread of its own: every frame to the model, errors counted."""
+
+    name = "console-reader"
 
     def __init__(self, bus: can.BusABC, model: LiveModel) -> None:
         self.bus, self.model = bus, model
         self.recv_errors = 0
         self.first_error = ""
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="console-reader", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        super().__init__()
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -82,10 +76,11 @@ class Reader:
 
 
 class OwnFigures:
-    """The console's own cost and losses: its socket's kernel drops, its CPU share."""
+    """The console's own cost and losses: its socket's kernel drops, its CPU share (a replay:
+    no bus, no reader; its CPU share only)."""
 
-    def __init__(self, bus: can.BusABC, reader: Reader) -> None:
-        self.drops = KernelDrops(bus)
+    def __init__(self, bus: can.BusABC | None = None, reader: Reader | None = None) -> None:
+        self.drops = KernelDrops(bus) if bus is not None else None
         self.reader = reader
         self.t0 = time.monotonic()
         self._mark = (self.t0, time.process_time())
@@ -96,7 +91,8 @@ class OwnFigures:
         if now - self._mark[0] >= 1.0:
             self.cpu_share = (cpu - self._mark[1]) / (now - self._mark[0])
             self._mark = (now, cpu)
-        return {"socket_drops": self.drops.since_start(), "recv_errors": self.reader.recv_errors,
+        return {"socket_drops": self.drops.since_start() if self.drops else None,
+                "recv_errors": self.reader.recv_errors if self.reader else 0,
                 "cpu_share": round(self.cpu_share, 4), "uptime_s": round(now - self.t0, 1),
                 "cpu_s": round(cpu, 3)}
 
