@@ -93,6 +93,7 @@ async def browse(port: int, url: str, out: Path, obs: Observer, result: dict[str
         result["errors"] = list(page.errors)
         result["updates"] = await page.eval("window.__updates")
         result["lateness_counts"] = await page.eval("window.__hist.counts")
+        await page.goto("about:blank")  # the tab's next page: no reconnects to this console
         await page.close()
 
 
@@ -108,6 +109,8 @@ async def browse_replay(port: int, url: str, result: dict[str, Any]) -> None:
         at = await page.wait_for("window.__replay.paused && window.__replay.at_s",
                                  "the replay paused")
         await page.eval("document.getElementById('step').click()")
+        await page.wait_for("document.getElementById('pause').textContent == 'resume'",
+                            "the page paused by the step")
         result["stepped_s"] = await page.wait_for(
             f"window.__replay.paused && window.__replay.at_s > {at} && "
             f"window.__replay.at_s - {at}", "one step")
