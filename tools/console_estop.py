@@ -19,6 +19,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import random
 import subprocess
 import sys
@@ -141,6 +142,8 @@ def main() -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--clicks", type=int, default=12)
     p.add_argument("--out", default=None, help="the run folder (default: a temporary one)")
+    p.add_argument("--console-normal", action="store_true",
+                   help="the console at normal priority (its --no-realtime): the comparison")
     args = p.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="console-estop-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -156,7 +159,8 @@ def main() -> int:
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "500"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     console = subprocess.Popen([PY, "-m", "uwarm_hil.cli", "monitor", *BUS, "--timeout", "2",
-                                "--stats-out", str(out / "console.json")],
+                                "--stats-out", str(out / "console.json"),
+                                *(["--no-realtime"] if args.console_normal else [])],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert console.stdout is not None
@@ -168,7 +172,7 @@ def main() -> int:
             proc.wait(timeout=20)
         notifier.stop()
         bus.shutdown()
-    print(json.dumps({"clicks": rows, **{k: summary(rows, k) for k in (
+    print(json.dumps({"clicks": rows, "load": os.getloadavg(), **{k: summary(rows, k) for k in (
         "post_to_frame_ms", "frame_to_zero_ms", "post_to_zero_ms", "post_ms")}}, indent=1))
     return 0
 
