@@ -142,13 +142,23 @@ def main() -> int:
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *common, "--watchdog-ms", "1000"],
                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     result: dict[str, Any] = {}
+    t0 = time.monotonic()
+    phases = result["phases_s"] = {}  # where the scenario's time goes (the test prints it)
+
+    def mark(name: str) -> None:
+        phases[name] = round(time.monotonic() - t0, 1)
+
     chromium, port = start_chromium(out / "chromium-profile")
+    mark("chromium up")
     try:
         assert monitor.stdout is not None
         line = monitor.stdout.readline().strip()
         result["live_line"] = line
+        mark("console up")
         wait(lambda: obs.monitor.state == "READY", "the controller in READY")
+        mark("pair READY")
         asyncio.run(browse(port, line.removeprefix("live: "), out, obs, result))
+        mark("live page done")
         click = result["click_at"]
         zero = next((t for t, t1, t2, on in obs.torques
                      if t > click and not on and t1 == 0.0 and t2 == 0.0), None)
@@ -164,7 +174,9 @@ def main() -> int:
         try:
             assert replay.stdout is not None
             result["replay_line"] = replay.stdout.readline().strip()
+            mark("pair stopped, replay up")
             asyncio.run(browse_replay(port, result["replay_line"].split()[1], result))
+            mark("replay page done")
         finally:
             stop_processes(replay)
     finally:

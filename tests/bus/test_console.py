@@ -53,7 +53,8 @@ def test_console_in_chromium_enable_and_estop(isolated, tmp_path) -> None:
     assert stats["scheduling"] == "SCHED_FIFO 50" or stats["scheduling"].startswith("normal")
     print(f"\nconsole: ESTOP click -> first zero-torque frame on the bus {latency * 1e3:.1f} ms "
           f"(lockstep pair); the page got {res['updates']} updates; monitor: "
-          f"{stats['frames']} frames, {stats['socket_drops']} socket drops")
+          f"{stats['frames']} frames, {stats['socket_drops']} socket drops; phases (s from "
+          f"the start): {res['phases_s']}")
     shot = tmp_path / "console.png"
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 20_000
     if os.environ.get("UWARM_UPDATE_SCREENSHOT"):

@@ -155,3 +155,30 @@ def test_rates_per_id_over_a_second(codec) -> None:
     up = model.tick(12.0)
     assert up["rates"]["0x100 TORQUE_COMMAND"] == pytest.approx(100.0)
     assert up["bus_load"] > 0
+
+
+def test_secured_fd_frames_switch_the_model_and_show_their_mac_verdicts() -> None:
+    """A CAN FD frame: the secured profile's DBC from then on; with the frame key the page
+    gets each stream's verdicts: authentic frames accepted, one MAC'd with another key
+    BAD_MAC; without the key the page says the frames are not verified."""
+    from uwarm_common.secured import SecuredTransmitter, node_clock_us
+    from uwarm_hil.replay_fd import secured_codec
+
+    fd = secured_codec()
+    tq = fd["TORQUE_COMMAND"]
+    key, other = bytes(range(16)), bytes(range(1, 17))
+    good = SecuredTransmitter(tq, key, clock_us=node_clock_us)
+    forged = SecuredTransmitter(tq, other, clock_us=node_clock_us)
+    model = LiveModel(load_codec(), key=key)
+    assert model.tick(0.0)["auth"] is None  # a classic bus: nothing to show
+    for k, tx in enumerate([good] * 5 + [forged]):
+        tx.counter = k % tq.counter_modulus
+        model.feed(can.Message(arbitration_id=tq.frame_id, data=bytes(tx.pack()), is_fd=True,
+                               is_extended_id=False, timestamp=1.0 + k * 1e-3))
+    auth = model.tick(0.0)["auth"]
+    assert model.profile == "secured FD" and auth["verified"] is True
+    assert auth["TORQUE_COMMAND"]["accepted"] == 5 and auth["TORQUE_COMMAND"]["BAD_MAC"] == 1
+    unkeyed = LiveModel(load_codec())
+    unkeyed.feed(can.Message(arbitration_id=tq.frame_id, data=bytes(good.pack()), is_fd=True,
+                             is_extended_id=False, timestamp=2.0))
+    assert unkeyed.tick(0.0)["auth"]["verified"] is False
