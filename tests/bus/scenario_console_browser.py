@@ -92,7 +92,7 @@ async def browse(port: int, url: str, out: Path, obs: Observer, result: dict[str
         wait(lambda: obs.monitor.state == "ESTOP", "ESTOP on the bus", 30)
         result["errors"] = list(page.errors)
         result["updates"] = await page.eval("window.__updates")
-        result["lateness_counts"] = await page.eval("window.__hist.counts")
+        result["lateness"] = await page.eval("window.__hist")
         await page.goto("about:blank")  # the tab's next page: no reconnects to this console
         await page.close()
 

@@ -39,7 +39,8 @@ def test_console_in_chromium_enable_and_estop(isolated, tmp_path) -> None:
     assert latency is not None and latency >= 0, "no zero-torque frame after the click"
     assert res["torque_after_zero"] == []  # once zero, nothing moved the arm again
     assert res["errors"] == []
-    assert sum(res["lateness_counts"]) > 0  # the wake-lateness histogram is filled
+    # a lockstep pair has no 1 kHz grid: the page says so instead of a lateness (model tests)
+    assert res["lateness"]["lockstep"] is True and sum(res["lateness"]["counts"]) == 0
     # the same page replays the scenario's bus.log: no panel, paused, one step, to the end
     assert re.match(r"live: http://127\.0\.0\.1:\d+/\?token=\S+ +\(replay of ",
                     res["replay_line"])

@@ -182,3 +182,14 @@ def test_secured_fd_frames_switch_the_model_and_show_their_mac_verdicts() -> Non
     unkeyed.feed(can.Message(arbitration_id=tq.frame_id, data=bytes(good.pack()), is_fd=True,
                              is_extended_id=False, timestamp=2.0))
     assert unkeyed.tick(0.0)["auth"]["verified"] is False
+
+
+def test_no_lateness_in_a_lockstep_run(codec) -> None:
+    """The plant says lockstep: frames come as the exchange paces them, late on no grid."""
+    model = synced(codec)
+    model.plant["lockstep"] = True
+    for k in range(20):
+        model.feed(torque(codec, k, 1.0, 1.0, True, 5.0 + k * 7e-3))
+    up = model.tick(0.0)
+    assert up["hist"]["lockstep"] and sum(up["hist"]["counts"]) == 0
+    assert up["series"]["late_ms"] is None and up["series"]["tau1"] == [1.0, 1.0]

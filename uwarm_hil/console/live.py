@@ -223,6 +223,8 @@ class LiveModel:
         if self._last_torque_t is not None:
             self.buckets["period_ms"].add((t - self._last_torque_t) * 1e3)
         self._last_torque_t = t
+        if self.plant.get("lockstep"):
+            return  # paced by the exchange, not the clock: no 1 kHz grid to be late on
         self.buckets["late_ms"].add(self.lateness.add(t, tq.counter, self._torque_modulus))
         self.buckets["lost"].add(self.lateness.lost)
 
@@ -346,7 +348,8 @@ class LiveModel:
                 "bus_load": self.bus_load, "bitrate": self.bitrate,
                 "rejected": self.rejected_by_reason(),
                 "hist": {"edges_ms": HIST_EDGES_MS, "counts": self.lateness.tick(),
-                         "window_s": HIST_TICKS / 30.0, "lost": self.lateness.lost},
+                         "window_s": HIST_TICKS / 30.0, "lost": self.lateness.lost,
+                         "lockstep": bool(self.plant.get("lockstep"))},
                 "profile": self.profile,
                 "drives": [dict(d) for d in self.drives] if self.profile == "cia402" else None,
                 "auth": self.auth(),
