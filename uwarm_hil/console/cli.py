@@ -10,8 +10,8 @@ reason and this monitor's own socket drops.  Its operator panel sends ENABLE, DI
 ESTOP, RESET, SELECT-LAW and the trajectory commands through `uwarm-hil operator`'s code,
 with --key-file / $UWARM_KEY_FILE when set (the key stays in this process); ESTOP is one
 click and never needs a key.  The console runs at SCHED_FIFO 50 when it may (below both
-nodes and the run's recorder; --no-realtime: normal priority): a console at normal priority
-on a loaded host took 12-116 ms from the ESTOP request to its frame on the bus.  Exit 0 at
+nodes and the run's recorder; --no-realtime: normal priority): on a loaded host an ESTOP
+request reached the bus in 1.8-20 ms so, 8.7-46 ms at normal priority (README).  Exit 0 at
 --duration, 130/143 on SIGINT/SIGTERM, 2 for bad input (a port in use, a bus that cannot
 open: one line).
 """
