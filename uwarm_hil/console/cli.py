@@ -11,7 +11,7 @@ ESTOP, RESET, SELECT-LAW and the trajectory commands through `uwarm-hil operator
 with --key-file / $UWARM_KEY_FILE when set (the key stays in this process); ESTOP is one
 click and never needs a key.  The console runs at SCHED_FIFO 50 when it may (below both
 nodes and the run's recorder; --no-realtime: normal priority): on a loaded host an ESTOP
-request reached the bus in 1.8-20 ms so, 8.7-46 ms at normal priority (README).  Exit 0 at
+request reached zero torque on the bus in 1.8-20 ms so, in 8.7-46 ms at normal priority.  Exit 0 at
 --duration, 130/143 on SIGINT/SIGTERM, 2 for bad input (a port in use, a bus that cannot
 open: one line).
 """
