@@ -186,10 +186,15 @@ def test_secured_fd_frames_switch_the_model_and_show_their_mac_verdicts() -> Non
 
 def test_no_lateness_in_a_lockstep_run(codec) -> None:
     """The plant says lockstep: frames come as the exchange paces them, late on no grid."""
+    from uwarm_common.codec import Transmitter
+
+    status = Transmitter(codec["PLANT_STATUS"])  # CRC and counter as the plant sends it
+    status.values[codec["PLANT_STATUS"].index("PlantStatus_Lockstep")] = 1
     model = synced(codec)
-    model.plant["lockstep"] = True
-    for k in range(20):
+    for k in range(20):  # the first frames come before the plant's first status
         model.feed(torque(codec, k, 1.0, 1.0, True, 5.0 + k * 7e-3))
+        if k == 9:
+            model.feed(msg(codec, "PLANT_STATUS", bytes(status.pack()), 5.0 + k * 7e-3))
     up = model.tick(0.0)
     assert up["hist"]["lockstep"] and sum(up["hist"]["counts"]) == 0
     assert up["series"]["late_ms"] is None and up["series"]["tau1"] == [1.0, 1.0]

@@ -289,6 +289,10 @@ class LiveModel:
         self.status["ref_time"] = v[ix["CtrlTracking_Time"]]
 
     def _on_plant_status(self, ix: dict[str, int], v: list[float]) -> None:
+        if v[ix["PlantStatus_Lockstep"]] and not self.plant.get("lockstep"):
+            # what came before the plant said lockstep is on no grid either
+            self.lateness = Lateness()
+            self.buckets["late_ms"], self.buckets["lost"] = Bucket(), Bucket()
         self.plant.update(
             watchdog=bool(v[ix["PlantStatus_WatchdogTripped"]]),
             watchdog_latched=bool(v[ix["PlantStatus_WatchdogLatched"]]),
