@@ -15,6 +15,8 @@ import can
 
 from uwarm_common.sockets import grow_receive_buffer, socket_of
 
+BUS = ["-i", "udp_multicast"]
+
 HOST_EXIT = 75  # host_gate.HOST_EXIT: the host did not let this scenario run in real time
 # the faults a host that cannot keep real time makes a pair stop with (FaultReason values):
 # FEEDBACK_STALE, OVERRUN, TRACKING_LIMIT, SATURATION_LIMIT, PLANT_WATCHDOG, PLANT_LAGGING
@@ -31,6 +33,18 @@ def host_exit(why: str) -> None:
 def roomy_receive_buffer(bus: can.BusABC) -> None:
     """The logger must not lose frames when this machine is loaded: a 8 MB socket buffer."""
     grow_receive_buffer(socket_of(bus), 8 << 20)
+
+
+def keyed_scenario(out: Path) -> tuple[dict[str, str], can.BusABC]:
+    """``out`` made, a fresh operator key in it, the environment that hands it to every node
+    and tool ($UWARM_KEY_FILE), and this scenario's own bus (a roomy buffer)."""
+    from uwarm_common.bus import open_bus
+
+    out.mkdir(parents=True, exist_ok=True)
+    _, env = operator_key_env(out)
+    bus = open_bus(interface="udp_multicast")
+    roomy_receive_buffer(bus)
+    return env, bus
 
 
 def pump_until(pump: Callable[[], None], predicate: Callable[[], bool], what: str,

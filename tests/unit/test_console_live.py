@@ -73,7 +73,39 @@ def test_zero_torque_run_and_spacing(codec) -> None:
     up = model.tick(0.0)
     lo, hi = up["series"]["period_ms"]
     assert lo == pytest.approx(1.0) and hi == pytest.approx(1.5)
-    assert sum(up["hist"]["counts"]) == len(times) - 1
+    assert sum(up["hist"]["counts"]) == len(times)  # each frame's lateness, rolling
+
+
+def test_lateness_on_the_grid_and_frames_lost_on_the_bus(codec) -> None:
+    """Frames on a 1 ms grid, one 0.7 ms late, one missing: the lateness histogram has the
+    late frame in its 0.7 ms bin and the rest in the first; one frame lost."""
+    model = synced(codec)
+    ks = [k for k in range(40) if k != 30]  # frame 30 never came
+    for k in ks:
+        model.feed(torque(codec, k, 1.0, 1.0, True, 5.0 + k * 1e-3 + (7e-4 if k == 20 else 0)))
+    up = model.tick(0.0)
+    lo, hi = up["series"]["late_ms"]
+    assert lo == pytest.approx(0.0, abs=1e-6) and hi == pytest.approx(0.7, abs=1e-6)
+    counts = up["hist"]["counts"]
+    assert counts[7] == 1 and counts[0] == len(ks) - 1 and up["hist"]["lost"] == 1
+    assert up["series"]["lost"] == [0, 1]
+
+
+def test_cia402_drives_are_shown_and_their_pdos_not_read_as_dbc_messages(codec) -> None:
+    """A drive's TPDO1 (statusword 0x0627: OPERATION_ENABLED), a heartbeat (operational), an
+    EMCY; an RPDO1 on the ID the DBC profile's CONTROLLER_SURFACE has is not rejected."""
+    model = LiveModel(codec)
+    tpdo = (0x0627).to_bytes(2, "little") + bytes(4) + (250).to_bytes(2, "little", signed=True)
+    for fid, data in ((0x181, tpdo), (0x701, b"\x05"), (0x082, b"\x10\x23" + bytes(6)),
+                      (0x201, bytes(8))):
+        model.feed(can.Message(arbitration_id=fid, data=data, is_extended_id=False,
+                               timestamp=1.0))
+    up = model.tick(0.0)
+    assert up["profile"] == "cia402" and up["rejected"] == {}
+    assert up["drives"][0] == {"statusword": "0x0627", "state": "OPERATION_ENABLED",
+                               "torque_permille": 250, "nmt": "OPERATIONAL"}
+    assert up["drives"][1] == {"emcy": "0x2310"}
+    assert LiveModel(codec).tick(0.0)["drives"] is None  # not shown on a DBC-profile bus
 
 
 def test_reference_is_angle_plus_error(codec) -> None:
@@ -123,3 +155,46 @@ def test_rates_per_id_over_a_second(codec) -> None:
     up = model.tick(12.0)
     assert up["rates"]["0x100 TORQUE_COMMAND"] == pytest.approx(100.0)
     assert up["bus_load"] > 0
+
+
+def test_secured_fd_frames_switch_the_model_and_show_their_mac_verdicts() -> None:
+    """A CAN FD frame: the secured profile's DBC from then on; with the frame key the page
+    gets each stream's verdicts: authentic frames accepted, one MAC'd with another key
+    BAD_MAC; without the key the page says the frames are not verified."""
+    from uwarm_common.secured import SecuredTransmitter, node_clock_us
+    from uwarm_hil.replay_fd import secured_codec
+
+    fd = secured_codec()
+    tq = fd["TORQUE_COMMAND"]
+    key, other = bytes(range(16)), bytes(range(1, 17))
+    good = SecuredTransmitter(tq, key, clock_us=node_clock_us)
+    forged = SecuredTransmitter(tq, other, clock_us=node_clock_us)
+    model = LiveModel(load_codec(), key=key)
+    assert model.tick(0.0)["auth"] is None  # a classic bus: nothing to show
+    for k, tx in enumerate([good] * 5 + [forged]):
+        tx.counter = k % tq.counter_modulus
+        model.feed(can.Message(arbitration_id=tq.frame_id, data=bytes(tx.pack()), is_fd=True,
+                               is_extended_id=False, timestamp=1.0 + k * 1e-3))
+    auth = model.tick(0.0)["auth"]
+    assert model.profile == "secured FD" and auth["verified"] is True
+    assert auth["TORQUE_COMMAND"]["accepted"] == 5 and auth["TORQUE_COMMAND"]["BAD_MAC"] == 1
+    unkeyed = LiveModel(load_codec())
+    unkeyed.feed(can.Message(arbitration_id=tq.frame_id, data=bytes(good.pack()), is_fd=True,
+                             is_extended_id=False, timestamp=2.0))
+    assert unkeyed.tick(0.0)["auth"]["verified"] is False
+
+
+def test_no_lateness_in_a_lockstep_run(codec) -> None:
+    """The plant says lockstep: frames come as the exchange paces them, late on no grid."""
+    from uwarm_common.codec import Transmitter
+
+    status = Transmitter(codec["PLANT_STATUS"])  # CRC and counter as the plant sends it
+    status.values[codec["PLANT_STATUS"].index("PlantStatus_Lockstep")] = 1
+    model = synced(codec)
+    for k in range(20):  # the first frames come before the plant's first status
+        model.feed(torque(codec, k, 1.0, 1.0, True, 5.0 + k * 7e-3))
+        if k == 9:
+            model.feed(msg(codec, "PLANT_STATUS", bytes(status.pack()), 5.0 + k * 7e-3))
+    up = model.tick(0.0)
+    assert up["hist"]["lockstep"] and sum(up["hist"]["counts"]) == 0
+    assert up["series"]["late_ms"] is None and up["series"]["tau1"] == [1.0, 1.0]

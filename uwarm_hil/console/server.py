@@ -16,7 +16,6 @@ import hmac
 import json
 import secrets
 import socket
-import threading
 import time
 from importlib import resources
 from typing import Any
@@ -29,6 +28,8 @@ from uwarm_common.protocol import OpCommand
 from uwarm_common.sockets import KernelDrops
 from uwarm_hil.console.live import LiveModel
 from uwarm_hil.console.panel import CommandError, Panel
+from uwarm_hil.console.replay import SPEEDS, Replayer
+from uwarm_hil.console.worker import Worker
 
 UPDATE_HZ = 30.0
 TOKEN_HEADER = "X-Uwarm-Token"
@@ -51,22 +52,16 @@ def page(nonce: str) -> str:
             .replace("__NONCE__", nonce))
 
 
-class Reader:
+class Reader(Worker):
     """The bus in a thread of its own: every frame to the model, errors counted."""
+
+    name = "console-reader"
 
     def __init__(self, bus: can.BusABC, model: LiveModel) -> None:
         self.bus, self.model = bus, model
         self.recv_errors = 0
         self.first_error = ""
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="console-reader", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        super().__init__()
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -81,10 +76,11 @@ class Reader:
 
 
 class OwnFigures:
-    """The console's own cost and losses: its socket's kernel drops, its CPU share."""
+    """The console's own cost and losses: its socket's kernel drops, its CPU share (a replay:
+    no bus, no reader; its CPU share only)."""
 
-    def __init__(self, bus: can.BusABC, reader: Reader) -> None:
-        self.drops = KernelDrops(bus)
+    def __init__(self, bus: can.BusABC | None = None, reader: Reader | None = None) -> None:
+        self.drops = KernelDrops(bus) if bus is not None else None
         self.reader = reader
         self.t0 = time.monotonic()
         self._mark = (self.t0, time.process_time())
@@ -95,15 +91,17 @@ class OwnFigures:
         if now - self._mark[0] >= 1.0:
             self.cpu_share = (cpu - self._mark[1]) / (now - self._mark[0])
             self._mark = (now, cpu)
-        return {"socket_drops": self.drops.since_start(), "recv_errors": self.reader.recv_errors,
+        return {"socket_drops": self.drops.since_start() if self.drops else None,
+                "recv_errors": self.reader.recv_errors if self.reader else 0,
                 "cpu_share": round(self.cpu_share, 4), "uptime_s": round(now - self.t0, 1),
                 "cpu_s": round(cpu, 3)}
 
 
 class Console:
-    def __init__(self, model: LiveModel, panel: Panel, figures: OwnFigures, port: int,
-                 token: str, key_configured: bool) -> None:
-        self.model, self.panel, self.figures = model, panel, figures
+    def __init__(self, model: LiveModel, panel: Panel | None, figures: Any, port: int,
+                 token: str, key_configured: bool, replay: Replayer | None = None) -> None:
+        """``panel`` None: a replay (``replay``), no bus to command."""
+        self.model, self.panel, self.figures, self.replay = model, panel, figures, replay
         self.token, self.port, self.key_configured = token, port, key_configured
         self.hosts = {f"127.0.0.1:{port}", f"localhost:{port}"}
         self.origins = {f"http://{h}" for h in self.hosts}
@@ -149,10 +147,13 @@ class Console:
             return web.Response(status=403, text=f"403 forbidden: {why}\n")
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
-        await ws.send_str(json.dumps({"hello": {"key_configured": self.key_configured,
-                                                "update_hz": UPDATE_HZ,
-                                                "laws": list(LAW_WIRE_IDS)}}))
+        await ws.send_str(json.dumps({"hello": {
+            "key_configured": self.key_configured, "update_hz": UPDATE_HZ,
+            "laws": list(LAW_WIRE_IDS), "speeds": SPEEDS,
+            "replay": self.replay.state() if self.replay else None}}))
         self.clients.add(ws)
+        if self.replay is not None and not self.replay.clock.started:
+            self.replay.clock.run()  # from the first page on: it sees the log's start
         try:
             async for msg in ws:  # the page sends nothing; this waits for its close
                 if msg.type == WSMsgType.ERROR:
@@ -165,6 +166,10 @@ class Console:
         why = self._refusal(request, request.headers.get(TOKEN_HEADER), command=True)
         if why:
             return web.json_response({"rc": None, "lines": [f"refused: {why}"]}, status=403)
+        if self.panel is None:
+            return web.json_response({"rc": None, "lines": [
+                "refused: a replay: no bus to command (the panel acts on a running rig)"]},
+                status=409)
         try:
             body = await request.json()
             if not isinstance(body, dict):
@@ -179,23 +184,48 @@ class Console:
             None, self.panel.run, command, law, sent_at)
         return web.json_response(result)
 
+    async def replay_control(self, request: web.Request) -> web.StreamResponse:
+        """The page's replay buttons (same checks as a command)."""
+        why = self._refusal(request, request.headers.get(TOKEN_HEADER), command=True)
+        if why:
+            return web.json_response({"error": f"refused: {why}"}, status=403)
+        if self.replay is None:
+            return web.json_response({"error": "not a replay"}, status=409)
+        try:
+            body = await request.json()
+            if not isinstance(body, dict):
+                raise ValueError("the body must be a JSON object")
+            speed = body.get("speed")
+            self.replay.control(str(body.get("action")),
+                                None if speed is None else float(speed))
+        except (ValueError, TypeError) as exc:
+            return web.json_response({"error": f"refused: {exc}"}, status=400)
+        return web.json_response(self.replay.state())
+
     # ------------------------------------------------------------------ the updates
     async def push(self, stop: asyncio.Event) -> None:
         period = 1.0 / UPDATE_HZ
-        t0 = time.monotonic()
+        replay = self.replay
+        t0 = replay.clock.start if replay else time.monotonic()
+        last = None
         while not stop.is_set():
-            now = time.monotonic()
+            wall = time.monotonic()
+            now = replay.clock.now() if replay else wall  # the model runs on the log's clock
             update = self.model.tick(now)
+            if now == last:
+                update["series"] = None  # a paused replay: no new point (the page skips it)
+            last = now
             update["t"] = round(now - t0, 4)
             update["own"] = self.figures.sample()
-            update["commands"] = self.panel.history[-8:]
+            update["commands"] = self.panel.history[-8:] if self.panel else []
+            update["replay"] = replay.state() if replay else None
             data = json.dumps(update)
             self.updates += 1
             for ws in list(self.clients):
                 with contextlib.suppress(ConnectionError, RuntimeError):
                     await ws.send_str(data)
             with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(stop.wait(), max(0.0, period - (time.monotonic() - now)))
+                await asyncio.wait_for(stop.wait(), max(0.0, period - (time.monotonic() - wall)))
 
     def app(self) -> web.Application:
         app = web.Application()
@@ -204,6 +234,7 @@ class Console:
         app.router.add_get("/favicon.ico", _no_content)
         app.router.add_get("/ws", self.websocket)
         app.router.add_post("/api/command", self.command)
+        app.router.add_post("/api/replay", self.replay_control)
         return app
 
 
