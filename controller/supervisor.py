@@ -22,12 +22,14 @@ on the bus), never a silent drop.
 Refusal reasons are the DBC's (protocol.Refusal); the hardware interface adds the
 authentication ones (NOT_AUTHENTICATED, BAD_MAC, STALE_NONCE) before a command gets here.
 
-``step(now, Inputs) -> Decision`` is one cycle: the I/O's verdict, the operator commands, the
-feedback rules (silence counted in cycles this controller ran, the plant's lag, watchdog
-and fault bits) and the lifecycle, in that order; the Decision says what the owner must do
-(start the law afresh, load another law) and whether the feedback is healthy.  Nothing is
-left for the owner to clear.  ``between`` takes the verdict and the commands that came
-between two lockstep cycles, and the plant's silence measured in time waited.
+``step(now, Inputs, stalled) -> Decision`` is one cycle: our own stall, the I/O's verdict,
+the operator commands, the feedback rules (silence counted in cycles this controller ran,
+the plant's lag, watchdog and fault bits) and the lifecycle, in that order; the Decision
+says what the owner must do (start the law afresh, load another law) and whether the
+feedback is healthy.  Nothing is left for the owner to clear or to count.  ``between``
+takes what came between two lockstep cycles: the verdict, the commands, and how long the
+node waited for the plant (summed here: the lockstep FEEDBACK_STALE rule).  The law's own
+verdicts (non-finite, motion guards) come after the law: ``law_stepped``.
 """
 
 from __future__ import annotations
@@ -61,6 +63,22 @@ CARRY_ON = Decision(False, None, True)
 CARRY_ON_STALE = Decision(False, None, False)
 
 
+class EventLog:
+    """State changes and refusals, in order; each kind has its share, beyond it counted."""
+
+    def __init__(self) -> None:
+        self.events: list[dict[str, Any]] = []
+        self.kept = {"state": 0, "refusal": 0}
+        self.not_logged = {"state": 0, "refusal": 0}
+
+    def add(self, kind: str, row: dict[str, Any]) -> None:
+        if self.kept[kind] >= (REFUSAL_EVENTS_KEPT if kind == "refusal" else STATE_EVENTS_KEPT):
+            self.not_logged[kind] += 1
+        else:
+            self.kept[kind] += 1
+            self.events.append(row)
+
+
 class Supervisor:
     def __init__(self, enable_on_start: bool = False, known_laws: frozenset[int] = frozenset(),
                  law: int = 0, *, realtime: bool = False, stale_after: int = 0,
@@ -83,23 +101,18 @@ class Supervisor:
         self._plant_bits = (False, False)  # the newest sample's watchdog and fault bits
         self._entered = False  # entered ACTIVE since the last step
         self._selected: int | None = None  # law selected since the last decision
-        self.events: list[dict[str, Any]] = []  # state changes and refusals, in order
-        self.events_kept = {"state": 0, "refusal": 0}
-        self.events_not_logged = {"state": 0, "refusal": 0}  # beyond each share: counted
-        self.now = 0  # time stamp for events, set by the owner
+        self.log = EventLog()
+        self.events, self.events_not_logged = self.log.events, self.log.not_logged
+        self.now = 0  # the time stamp of this step's events
+        self.waited_ns = 0  # lockstep: time the node waited for feedback since the last
         self._auto_enabled = False
         self._plant_armed = False  # the plant's watchdog was seen clear since activation
         self._tripped_cycles = 0  # cycles ACTIVE with the plant's watchdog never clear
 
     # ------------------------------------------------------------------ transitions
     def _event(self, what: str, kind: str = "state") -> None:
-        if self.events_kept[kind] >= (REFUSAL_EVENTS_KEPT if kind == "refusal"
-                                      else STATE_EVENTS_KEPT):
-            self.events_not_logged[kind] += 1
-        else:
-            self.events_kept[kind] += 1
-            self.events.append({"t_ns": self.now, "event": what, "state": self.state.name,
-                                "fault": self.fault.name})
+        self.log.add(kind, {"t_ns": self.now, "event": what, "state": self.state.name,
+                            "fault": self.fault.name})
 
     def _set(self, state: State) -> None:
         if state != self.state:
@@ -132,12 +145,16 @@ class Supervisor:
         this node ran, so a stall of ours (the host froze us both) is no plant silence."""
         return self.seen and (not self.realtime or self.silent <= self.stale_after)
 
-    def step(self, now: int, inputs: Inputs) -> Decision:
-        """One cycle, before the law."""
+    def step(self, now: int, inputs: Inputs, stalled: bool = False) -> Decision:
+        """One cycle, before the law; ``stalled``: this controller did not run beyond its
+        stall limit before this cycle (no pick-up as if nothing happened)."""
         self.now = now  # every event of this cycle (observe's transitions too) carries it
+        if stalled and self.state == State.ACTIVE:
+            self.fault_verdict(FaultReason.OVERRUN)
         fb = inputs.sample
         if fb is not None:
             self.seen = True
+            self.waited_ns = 0
             self._plant_bits = (fb.watchdog, fb.fault)
         if inputs.commands or inputs.verdict != FaultReason.NONE:
             self._take(inputs)  # judged on the feedback as it was before this sample
@@ -157,25 +174,20 @@ class Supervisor:
         return decision
 
     def between(self, now: int, inputs: Inputs, waited_ns: int) -> Decision:
-        """Lockstep, between two cycles: the verdict and the commands that came, and the
-        plant's silence (``waited_ns``: time spent waiting for its feedback).  An activation
-        is reported by the next ``step``."""
+        """Lockstep, between two cycles: the verdict and the commands that came, and
+        ``waited_ns`` more spent waiting for the plant's feedback (beyond
+        LOCKSTEP_FEEDBACK_TIMEOUT_NS in all since the last sample: it is gone).  An
+        activation is reported by the next ``step``."""
         self.now = now
         self._take(inputs)
-        if self.state == State.ACTIVE and waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
+        self.waited_ns += waited_ns
+        if self.state == State.ACTIVE and self.waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
             self.fault_verdict(FaultReason.FEEDBACK_STALE)
         if self._selected is None:
             return CARRY_ON if self.feedback_healthy else CARRY_ON_STALE
         decision = Decision(False, self._selected, self.feedback_healthy)
         self._selected = None
         return decision
-
-    def overran(self, now: int) -> None:
-        """This controller did not run beyond its stall limit: no pick-up as if nothing
-        happened."""
-        if self.state == State.ACTIVE:
-            self.now = now
-            self.fault_verdict(FaultReason.OVERRUN)
 
     def law_stepped(self, non_finite: bool, motion: FaultReason) -> None:
         """After the law: a non-finite value in it, or a motion guard's verdict (tracking
@@ -257,12 +269,9 @@ class Supervisor:
         self.last_refusal = Refusal.NONE
         return Refusal.NONE
 
-    def shutdown(self) -> None:
+    def shutdown(self, now: int) -> None:
         """The process is stopping: drives off."""
+        self.now = now
         if self.state == State.ACTIVE:
             self._set(State.READY)
             self._event("shutdown")
-
-    @property
-    def active(self) -> bool:
-        return self.state == State.ACTIVE

@@ -212,7 +212,7 @@ def test_feedback_errors_fault_the_controller(kind) -> None:
 def test_lockstep_plant_silence_is_time_spent_waiting_not_a_stalled_machine() -> None:
     """Lockstep: a frozen machine (one 20 s jump of the clock inside a poll, as a loaded
     host or an emulator stalls both nodes) does not fault; 5 s of real waiting does."""
-    from controller.node import LOCKSTEP_FEEDBACK_TIMEOUT_NS
+    from controller.supervisor import LOCKSTEP_FEEDBACK_TIMEOUT_NS
 
     now = [1_000_000_000]
     bus = open_bus(interface="virtual", channel="lockstep-silence-unit")

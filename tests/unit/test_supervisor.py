@@ -118,5 +118,5 @@ def test_auto_enable_happens_once() -> None:
 
 def test_shutdown_leaves_active() -> None:
     sup = _in(S.ACTIVE)
-    sup.shutdown()
+    sup.shutdown(0)
     assert sup.state == S.READY
