@@ -17,6 +17,9 @@ move the arm are checked against this node's challenge nonce when a key is confi
 frame on our own TORQUE_COMMAND ID that we did not send, or a feedback stream that starts to
 repeat and jump (two senders interleaving), is a BUS_CONFLICT verdict.
 
+The bus link (frames, receivers, transmitters, the operator gate, the counts) is
+``controller.dbc_link``'s, one for both DBC profiles; this class runs the cycle on it.
+
 ``frame_key`` (the secured CAN FD profile, ``--fd``): the two cyclic streams are CAN FD frames
 that carry a freshness value (the sender's microsecond clock) and a truncated CMAC instead of
 being epoch-bound, so a node without the key can neither forge nor replay them.  The secured
@@ -27,151 +30,25 @@ its ENCODER_AUTH frame arrives and the pair verifies, and only then is it ``feed
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import can
 
 from controller.cyclic_io import CyclicIO
-from controller.operator_commands import OperatorCommands, OperatorQueue
-from controller.sampling import SampleMaker, Sampling
-from uwarm_common.codec import Codec, Receiver, Status, Transmitter
-from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
-from uwarm_common.frames import (
-    Challenge,
-    ChallengeFrames,
-    ControllerStatus,
-    ControllerStatusFrames,
-    FeedbackFrames,
-    JointFeedback,
-    OperatorFrames,
-    TorqueCommand,
-    TorqueFrames,
-)
-from uwarm_common.port import BusPort, is_protocol_data, message_for
-from uwarm_common.protocol import (
-    FaultReason,
-    OpCommand,
-    OpTarget,
-)
-from uwarm_common.runlog import FrameBytes, RecordLog, fill_frame_bytes
-from uwarm_common.secoc import OperatorGate
-from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cyclic_receiver
-from uwarm_common.timing import now_ns
-from uwarm_common.verdict import VerdictFrames
+from controller.dbc_link import DbcLink
+from controller.operator_commands import OperatorCommands
+from uwarm_common.codec import Receiver, Status, Transmitter
+from uwarm_common.frames import ControllerStatus
+from uwarm_common.port import is_protocol_data
+from uwarm_common.protocol import FaultReason, OpCommand
+from uwarm_common.runlog import fill_frame_bytes
 
 _OK = Status.OK  # a module name: an enum member's lookup costs ~0.5 us here
 
 
-class ControllerHardware(CyclicIO, OperatorCommands):
+class ControllerHardware(DbcLink, CyclicIO, OperatorCommands):
     phase_lockable = True  # the plant sends on its own clock: the controller can lock to it
     ready = True  # the plant needs no start-up walk before it can be enabled
     fault_stop = False  # the last Outputs' stop (enable off is this profile's stop)
-
-    def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
-                 crc_error_limit: int, clock: Callable[[], int] = now_ns,
-                 key: bytes | None = None, frame_key: bytes | None = None, *,
-                 sampling: Sampling, torque_log: RecordLog | None = None) -> None:
-        """``sampling``: lockstep or real time, and how samples are judged
-        (``SampleMaker``); ``torque_log``: every torque frame sent, byte-exact."""
-        self.port = BusPort(bus, clock)
-        self.lockstep = lockstep = sampling.lockstep
-        self.clock = clock
-        self.crc_error_limit = crc_error_limit
-        self.feedback_frames = FeedbackFrames(codec)
-        self.operator_frames = OperatorFrames(codec)
-        self.torque_frames = TorqueFrames(codec, bound=True, key=frame_key)
-        self.status_frames = ControllerStatusFrames(codec)
-        self.challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
-        self.plant_challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")
-        # lockstep: frames come when the plant steps, not on a clock: no silence limit
-        self.rx_feedback = cyclic_receiver(codec, "ENCODER_FEEDBACK", counter_max_delta,
-                                           frame_key, sync_gap_ns=0 if lockstep else None)
-        if isinstance(self.rx_feedback, Receiver):  # bound classic stream: the run's epoch
-            self.rx_feedback.latch_epoch_change = True
-        # secured classic: a feedback frame waits for its ENCODER_AUTH frame, used only then
-        rx = self.rx_feedback
-        self.rx_feedback_auth = rx if isinstance(rx, ClassicSecuredReceiver) \
-            and rx.authenticator is not None else None
-        auth = authenticator_of(codec, "ENCODER_FEEDBACK")
-        self.feedback_auth_id = auth.frame_id if self.rx_feedback_auth is not None \
-            and auth is not None else -1
-        self.epoch_latched = False  # the plant's epoch changed: EPOCH_CHANGED until RESET
-        self.secured = frame_key is not None
-        self.gate = OperatorGate(self.operator_frames.message, key, OpTarget.CONTROLLER, clock())
-        self.rx_operator = self.gate.rx
-        self.rx_plant_challenge = Receiver(self.plant_challenge_frames.message, None)
-        # the plant's status and verdict: counted (checked), not acted on
-        self.rx_plant_other = {codec[n].frame_id: Receiver(codec[n], None)
-                               for n in ("PLANT_STATUS", "PLANT_VERDICT")}
-        self.challenge = Challenge()
-        self.plant_challenge = Challenge()
-        self.own_torque = OwnIdWatch()
-        self.feedback_watch = InterleaveWatch()
-        self.feedback_id = self.feedback_frames.message.frame_id
-        self.operator_id = self.operator_frames.message.frame_id
-        self.torque_id = self.torque_frames.message.frame_id
-        self.fd_ids = frozenset(m.frame_id for m in (self.feedback_frames.message,
-                                                      self.torque_frames.message) if m.is_fd)
-        self.plant_challenge_id = self.plant_challenge_frames.message.frame_id
-        # our own status and challenge frames: what comes back on them is our echo
-        # (udp_multicast loops frames back) or someone else's (NOT_OURS)
-        self.own_status_ids = frozenset(codec[n].frame_id for n in (
-            "CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING",
-            "CONTROLLER_CHALLENGE", "CONTROLLER_VERDICT"))
-        self.own_status = OwnIdWatch(64)  # 5 IDs, each up to 1 kHz (lockstep challenge)
-        self.own_echo = 0  # our own frames looped back (torque, status, challenge)
-        self.not_ours = 0  # frames on our status/challenge IDs we did not send
-        self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
-                                                           "Encoder_Joint1")
-        fb = self.feedback_frames.message
-        self.counter_modulus = 1 << fb.signals[fb.counter_index].length
-        self.sampler = SampleMaker(sampling, self.counter_modulus)
-        self.feedback = JointFeedback()
-        self.fresh = False  # a new feedback frame arrived since the last ``read``
-        self.operator = OperatorQueue()
-        self.verdict = FaultReason.NONE  # for the supervisor; cleared by it
-        self.crc_run = 0
-        self.unknown_id = 0
-        self.not_data = 0
-        self.foreign = 0  # frames on our own ID that we did not send
-        self.torque = TorqueCommand()
-        self.torque_sent = 0
-        self.torque_log = torque_log
-        self._tx_row = FrameBytes()
-        tq = self.torque_frames.message
-        self._msg_torque = message_for(tq.frame_id, tq.length, tq.is_fd)
-        self._msg_status = message_for(self.status_frames.status.codec.frame_id, 8)
-        self._msg_surface = message_for(self.status_frames.surface.codec.frame_id, 8)
-        self._msg_tracking = message_for(self.status_frames.tracking.codec.frame_id, 8)
-        self._msg_challenge = message_for(self.challenge_frames.message.frame_id, 8)
-        self.verdict_frames = VerdictFrames(codec, "CONTROLLER_VERDICT", key)
-        self.iv_state, self.iv_fault, self.iv_refusal = (self.verdict_frames.index(f) for f in (
-            "State", "FaultReason", "LastRefusal"))
-        self._msg_verdict = message_for(self.verdict_frames.codec.frame_id, 8)
-        # each sends its preallocated frame as it is at the call (a template on udp_multicast)
-        sender = self.port.sender
-        self._send_torque, self._send_status, self._send_surface, self._send_tracking, \
-            self._send_challenge, self._send_verdict = (sender(m) for m in (
-                self._msg_torque, self._msg_status, self._msg_surface, self._msg_tracking,
-                self._msg_challenge, self._msg_verdict))
-        self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
-        self._last_feedback: bytes | bytearray | None = None  # for ``rehearse``
-        # what ``handle`` acts on; our own torque ID too, to see a second talker on it
-        self._wanted = (self.feedback_id, self.operator_id, self.plant_challenge_id,
-                        self.torque_id) + ((self.feedback_auth_id,)
-                                           if self.feedback_auth_id >= 0 else ())
-        self.port.receive_only(self._wanted)
-        self.routes: dict[int, Callable[[can.Message], int]] = {}  # route(): XCP's IDs
-        self.routed_accepted = self.routed_rejected = 0
-
-    def route(self, frame_ids: tuple[int, ...], handler: Callable[[can.Message], int]
-              ) -> Callable[[can.Message], bool]:
-        """Frames on these IDs go to ``handler`` (returns 1 if it rejected the frame), not
-        UNKNOWN_ID; returns the send for its answers (controller.xcp)."""
-        for fid in frame_ids:
-            self.routes[fid] = handler
-        self.port.receive_only(self._wanted + tuple(self.routes))
-        return self.port.send
 
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:
@@ -315,18 +192,6 @@ class ControllerHardware(CyclicIO, OperatorCommands):
                 self.rx_feedback.release_epoch()  # the plant's stream syncs afresh
         return rejected
 
-    def _sync_feedback(self, epoch: int, arrival: int) -> None:
-        """The plant's published epoch: syncs an unsynced stream; within the run, an epoch
-        its stream cannot have reached (a restarted plant, or a forged challenge) is the
-        EPOCH_CHANGED fault, latched (no feedback accepted) until an operator RESET."""
-        rx = self.rx_feedback
-        if not isinstance(rx, Receiver):
-            return  # secured profile: the freshness is in the frame
-        rx.synchronise(epoch, arrival)
-        if rx.epoch_latched and not self.epoch_latched:
-            self.epoch_latched = True
-            self.verdict = FaultReason.EPOCH_CHANGED
-
     # ------------------------------------------------------------------ write
     def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:
         cmd = self.torque
@@ -373,71 +238,3 @@ class ControllerHardware(CyclicIO, OperatorCommands):
         self._msg_verdict.data[:] = vf.pack()
         self.own_status.sent(self._msg_verdict.data)
         self._send_verdict()
-
-    # ------------------------------------------------------------------ accounting
-    def rejected_total(self) -> int:
-        paired = self.rx_feedback_auth
-        auth = sum(paired.auth_rejected) if paired is not None else 0
-        return (sum(self.rx_feedback.rejected) + auth + sum(self.rx_operator.rejected)
-                + sum(self.rx_plant_challenge.rejected)
-                + sum(sum(rx.rejected) for rx in self.rx_plant_other.values())
-                + self.unknown_id + self.not_data + self.port.receive_errors
-                + self.gate.over_budget + self.foreign + self.not_ours + self.routed_rejected)
-
-    def accepted_total(self) -> int:
-        """Frames judged and not rejected: acted on, or counted as traffic."""
-        paired = self.rx_feedback_auth
-        auth = paired.auth_accepted if paired is not None else 0
-        return (self.rx_feedback.accepted + auth + self.rx_operator.accepted
-                + self.rx_plant_challenge.accepted + self._other_accepted()
-                + self.own_echo + self.routed_accepted)
-
-    def _other_accepted(self) -> int:
-        return sum(rx.accepted for rx in self.rx_plant_other.values())
-
-    def frames_summary(self) -> dict[str, Any]:
-        paired = self.rx_feedback_auth
-        if paired is not None:
-            paired.expire(None)  # the end: a frame still without its authenticator is refused
-        auth_rejected = paired.auth_rejected if paired is not None else [0] * len(Status)
-        rejected = {Status(i).name: n + auth_rejected[i] + self.rx_operator.rejected[i]
-                    + self.rx_plant_challenge.rejected[i]
-                    + sum(rx.rejected[i] for rx in self.rx_plant_other.values())
-                    for i, n in enumerate(self.rx_feedback.rejected) if i}
-        rejected["UNKNOWN_ID"] += self.unknown_id
-        rejected["NOT_DATA"] += self.not_data
-        rejected["RECEIVE_ERROR"] = self.port.receive_errors
-        rejected["MAC_BUDGET"] = self.gate.over_budget
-        rejected["FOREIGN_SENDER"] = self.foreign
-        rejected["NOT_OURS"] = self.not_ours
-        rejected["ROUTED_REFUSED"] = self.routed_rejected  # e.g. XCP's queue full
-        return {
-            "encoder_accepted": self.rx_feedback.accepted,
-            "encoder_lost": self.rx_feedback.lost,
-            "encoder_auth_accepted": paired.auth_accepted if paired is not None else 0,
-            "encoder_auth_rejected": sum(auth_rejected),
-            "encoder_unauthenticated": self.rx_feedback.rejected[Status.UNAUTHENTICATED],
-            "operator_accepted": self.rx_operator.accepted,
-            "operator_rejected": sum(self.rx_operator.rejected),  # E2E, also in ``rejected``
-            "operator_displaced": self.operator.displaced,
-            "operator_stops": self.operator.stops,
-            "plant_challenge_accepted": self.rx_plant_challenge.accepted,
-            "other_node_traffic": self._other_accepted(),
-            "own_echo": self.own_echo,
-            "handled": self.handled,  # = accepted + rejected - RECEIVE_ERROR (not handled)
-            "accepted": self.accepted_total(),
-            "rejected": rejected,
-            "torque_sent": self.torque_sent,
-            "send_errors": self.port.send_errors,
-            "error_frames": self.port.error_frames,
-            "discarded_before_start": self.port.discarded_before_start,
-            "socket_drops": self.port.socket_drops(),
-            "kernel_filters": self.port.kernel_filters,
-            "last_bus_error": self.port.last_error,
-            "bus_conflict_windows": self.feedback_watch.tripped,
-            "epoch_changes": self.rx_feedback.epoch_changes
-            if isinstance(self.rx_feedback, Receiver) else 0,
-            "epoch_latched": self.epoch_latched,
-            "operator_authenticated": self.gate.authenticated,
-            "secured_cyclic_frames": self.secured,
-        }
