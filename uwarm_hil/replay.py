@@ -48,7 +48,9 @@ from uwarm_hil.replay_fd import (
     secured_codec,
 )
 
-FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog")
+# lagging, fault: the plant's bits as its frame carried them (the Sample the node made)
+FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog", "lagging",
+                    "fault")
 TORQUE_COLUMNS = ("t", "counter", "echo", "tau1", "tau2", "enable", "latency_us",
                   "feedback_row")
 
@@ -93,7 +95,8 @@ def read_log(path: str | Path, codec: Codec | None = None, key: bytes | None = N
             sent_at[fb.counter] = msg.timestamp
             row_of[fb.counter] = len(feedback)
             feedback.append((msg.timestamp, fb.counter, fb.counts1, fb.counts2,
-                             fb.counts1 * rad, fb.counts2 * rad, fb.watchdog_tripped))
+                             fb.counts1 * rad, fb.counts2 * rad, fb.watchdog_tripped,
+                             fb.lagging, fb.plant_fault))
         elif kind == "torque":
             tq = obs.torque
             echo = tq.echo_counter
@@ -146,6 +149,8 @@ def rerun(r: Replay, cfg: ControllerConfig) -> np.ndarray:
         last_t = frame[0]
         fb.counter, fb.counts1, fb.counts2 = int(row[2]), frame[2], frame[3]
         fb.arrival_ns = round(frame[0] * 1e9)
+        # a lagging frame spans the periods its arrival gap says (real time), as in the node
+        fb.lagging, fb.plant_fault = bool(frame[7]), bool(frame[8])
         sample = samples.sample(fb)
         if k < len(free):
             core.step(sample, False)

@@ -95,6 +95,7 @@ def read_cia402_log(path: str | Path) -> tuple[list[tuple[float, ...]], list[tup
     sync_counter = 0
     got = [False, False]
     pos, enabled = [0, 0], [False, False]
+    lagging, faulted = [False, False], [False, False]  # the statuswords' bits (the Sample's)
     cmd_got = [False, False]
     cw, target = [0, 0], [0, 0]
     last_row, last_t, sent = -1, float("nan"), 0
@@ -115,14 +116,19 @@ def read_cia402_log(path: str | Path) -> tuple[list[tuple[float, ...]], list[tup
                                                                  0) + 1
                 continue
             pos[j] = int(values[i_pos])
-            enabled[j] = state_of(int(values[i_word])) == DriveState.OPERATION_ENABLED
+            word = int(values[i_word])
+            enabled[j] = state_of(word) == DriveState.OPERATION_ENABLED
+            lagging[j] = bool(word & cia402.SW_EMULATOR_LAGGING)
+            faulted[j] = state_of(word) in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
             got[j] = True
             if got[0] and got[1]:
                 got = [False, False]
                 last_row, last_t = len(feedback), msg.timestamp
                 feedback.append((msg.timestamp, (sync_counter - 1) % SYNC_OVERFLOW, pos[0],
                                  pos[1], pos[0] * rad, pos[1] * rad,
-                                 0.0 if enabled[0] and enabled[1] else 1.0))
+                                 0.0 if enabled[0] and enabled[1] else 1.0,
+                                 float(lagging[0] or lagging[1]),
+                                 float(faulted[0] or faulted[1])))
         elif fid in rpdo:
             j, codec = rpdo[fid]
             if codec.decode(msg.data, values) != Status.OK:
