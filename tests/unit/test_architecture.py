@@ -62,16 +62,17 @@ def test_only_the_hardware_interface_knows_frames(package) -> None:
     """Signal names and the bus live in the hardware interface (and the wiring's types)."""
     for path in (ROOT / package).glob("*.py"):
         text = path.read_text()
-        if path.name != "hardware.py":
+        if path.name not in ("hardware.py", "dbc_link.py"):
             assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
-        if path.name not in ("hardware.py", "node.py", "cli.py", "cia402_hardware.py",
-                             "cia402_node.py"):
+        if path.name not in ("hardware.py", "dbc_link.py", "node.py", "node_parts.py", "cli.py",
+                             "cia402_hardware.py", "cia402_bringup.py", "cia402_node.py"):
             assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
 
 
 def test_the_node_uses_its_io_only_through_the_contract() -> None:
-    """controller/node.py reaches its I/O (``self.hw``) only by the members ControllerIO
-    declares, and never assigns to one of them (issue 22: values, not shared state)."""
+    """The controller node (controller/node.py and its parts, node_parts.py) reaches its I/O
+    (``self.hw``) only by the members ControllerIO declares, and never assigns to one of
+    them (issue 22: values, not shared state)."""
     contract = ast.parse((ROOT / "controller" / "contract.py").read_text())
     protocol = next(n for n in contract.body
                     if isinstance(n, ast.ClassDef) and n.name == "ControllerIO")
@@ -79,7 +80,8 @@ def test_the_node_uses_its_io_only_through_the_contract() -> None:
         n.target.id for n in protocol.body
         if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
     used, assigned = set(), set()
-    for node in ast.walk(ast.parse((ROOT / "controller" / "node.py").read_text())):
+    for node in (n for f in ("node.py", "node_parts.py")
+                 for n in ast.walk(ast.parse((ROOT / "controller" / f).read_text()))):
         if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) \
                 and node.value.attr == "hw":
             used.add(node.attr)
