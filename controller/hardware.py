@@ -36,7 +36,7 @@ import can
 from controller.cyclic_io import CyclicIO
 from controller.dbc_link import DbcLink
 from controller.operator_commands import OperatorCommands
-from uwarm_common.codec import Receiver, Status, Transmitter
+from uwarm_common.codec import Receiver, Status
 from uwarm_common.frames import ControllerStatus
 from uwarm_common.port import is_protocol_data
 from uwarm_common.protocol import FaultReason, OpCommand
@@ -53,18 +53,6 @@ class ControllerHardware(DbcLink, CyclicIO, OperatorCommands):
     # ------------------------------------------------------------------ life
     def start(self, keep_alive: Callable[[], bool]) -> None:
         """Nothing to set up: the plant speaks as soon as it runs."""
-
-    def rehearse(self) -> None:
-        """In the spin tail before a deadline (the node's rehearsal): the feedback decode,
-        the torque encode and the socket's receive once, on copies of their own, nothing
-        sent, taken or changed; the cycle then finds their code and data in the caches
-        (a cycle's read took ~20 % less so, measured in real-time runs here)."""
-        if self._last_feedback is not None and isinstance(self.rx_feedback, Receiver):
-            self.rx_feedback.rehearse(self._last_feedback)
-        tx = self.torque_frames.tx
-        if isinstance(tx, Transmitter):
-            tx.rehearse()
-        self.port.rehearse()
 
     def discard_backlog(self) -> None:
         """Real time, right before the first cycle: what queued while we set up is not ours."""
@@ -191,6 +179,18 @@ class ControllerHardware(DbcLink, CyclicIO, OperatorCommands):
             if isinstance(self.rx_feedback, Receiver):
                 self.rx_feedback.release_epoch()  # the plant's stream syncs afresh
         return rejected
+
+    def _sync_feedback(self, epoch: int, arrival: int) -> None:
+        """The plant's published epoch: syncs an unsynced stream; within the run, an epoch
+        its stream cannot have reached (a restarted plant, or a forged challenge) is the
+        EPOCH_CHANGED fault, latched (no feedback accepted) until an operator RESET."""
+        rx = self.rx_feedback
+        if not isinstance(rx, Receiver):
+            return  # secured profile: the freshness is in the frame
+        rx.synchronise(epoch, arrival)
+        if rx.epoch_latched and not self.epoch_latched:
+            self.epoch_latched = True
+            self.verdict = FaultReason.EPOCH_CHANGED
 
     # ------------------------------------------------------------------ write
     def write_torque(self, tau1: float, tau2: float, enable: bool) -> None:

@@ -1,21 +1,20 @@
 """The controller process, wired: read -> decide -> step -> write -> record, once a cycle.
 
-``read``: the I/O hands over ``Inputs`` (the newest ``Sample``, operator commands with their
-verdicts; controller.contract); ``update``: ``Supervisor.step`` decides (every fault rule),
-the core steps the law on the sample (or, while the torque is off in real time, only its
-velocity estimate); ``write``: the ``Outputs`` (one torque frame, status frames at 100 Hz);
-``record``: the logs (controller.records).  The parts, the status frames and the shutdown
-(zero torque, enable off, whatever ends the run) are controller.node_parts'; the
-bring-up and the lockstep wait controller.node_life's.  The node sets nothing of its I/O.
+``read``: the I/O's ``Inputs`` (controller.contract); ``update``: ``Supervisor.step``
+decides, the core steps the law on the sample; ``write``: the ``Outputs``; ``record``: the
+logs (controller.records).  Parts, status frames, shutdown: controller.node_parts;
+bring-up, the lockstep wait: controller.node_life.  The node sets nothing of its I/O.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from controller.contract import Outputs
 from controller.node_life import bring_up, lockstep_wait
 from controller.node_parts import NodeParts
+from controller.supervisor import Decision
 from uwarm_common.protocol import State
 from uwarm_common.runner import CycleTimes
 from uwarm_common.timing import realtime_privileges
@@ -35,6 +34,14 @@ class ControllerNode(NodeParts):
             self.last_sample = inputs.sample
         self.records.rejected += inputs.rejected
 
+    def apply(self, decision: Decision) -> None:
+        """What the supervisor decided the core must do."""
+        if decision.law is not None:
+            self.core.set_law(replace(self.core.law_params, law=self.laws[decision.law]))
+        if decision.activated:
+            self.motion.reset()
+            self.core.start()
+
     def update(self, now: int) -> None:
         sup, core, fb = self.sup, self.core, self.inputs.sample
         decision = sup.step(now, self.inputs, self.stalled)
@@ -48,10 +55,8 @@ class ControllerNode(NodeParts):
             self.torque1, self.torque2 = tau[0], tau[1]
             self.stepped = True
         elif fb is not None and not self.cfg.lockstep and decision.healthy:
-            # Torque off, and the real-time plant runs on the wall clock: the arm moves on
-            # its own (from the plant's start until ENABLE).  The estimate follows it, so it
-            # is not wrong by that motion when the law starts.  (In lockstep the plant's
-            # time waits for the controller, differently per profile: not here.)
+            # Torque off; the real-time plant's arm moves on its own until ENABLE: the
+            # estimate follows it (lockstep: the plant's time waits for us, so not here)
             core.step(fb, False, fb.latency(now))
         elif not decision.healthy:
             core.lost()  # a gap: the estimate starts afresh on the next sample
@@ -140,7 +145,6 @@ class ControllerNode(NodeParts):
             finally:
                 self.shutdown_output()
 
-    def _keep_alive(self) -> bool:
-        """While the I/O starts up: the idle status frame (alive, in INIT); False: stop."""
+    def _keep_alive(self) -> bool:  # during bring-up: alive (in INIT); False: give up
         self.idle_status.due(self.clock())
         return self.runner.running

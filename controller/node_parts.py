@@ -3,14 +3,13 @@
 Built from the config before the first frame is sent: the checks of the codec against this
 build (protocol version, law tables, torque range, profile), the logs (controller.records),
 the I/O (the DBC profile's unless another is given), the guards, the core, the supervisor
-and the runner.  Outside the cycle (controller.node has the cycle): the status frames, what
-a decision asks of the core, the shutdown, the summary (controller.node_summary).
+and the runner.  Outside the cycle (controller.node has the cycle): the status frames, the
+shutdown, the summary (controller.node_summary).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,7 +25,7 @@ from controller.node_summary import controller_summary
 from controller.records import ControllerRecords
 from controller.safety import LagMeter, MotionGuard, StallLog
 from controller.sampling import Sampling
-from controller.supervisor import Decision, Supervisor
+from controller.supervisor import Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.frames import ControllerStatus, check_torque_limits
 from uwarm_common.protocol import FaultReason, State, check_law_tables, check_protocol
@@ -103,14 +102,6 @@ class NodeParts:
         core.law.step(self._scratch_ws, core.q[0], core.q[1], core.qd[0], core.qd[1],
                       core.ref, self.period)
         self.hw.rehearse()
-
-    def apply(self, decision: Decision) -> None:
-        """What the supervisor decided the core must do."""
-        if decision.law is not None:
-            self.core.set_law(replace(self.core.law_params, law=self.laws[decision.law]))
-        if decision.activated:
-            self.motion.reset()
-            self.core.start()
 
     def apply_params(self, params: LawParams) -> None:
         """Calibrated law params (e.g. XCP), between two cycles: the next step uses them."""
