@@ -75,9 +75,8 @@ class ControllerNode(NodeParts):
 
     def record(self, c: CycleTimes) -> None:
         state, cycles = int(self.sup.state), self.runner.cycles
-        self.records.cycle(c, cycles, self.last_sample, self.inputs.sample, state)
-        if self.stepped:
-            self.records.law_step(self.core, cycles, state)
+        self.records.cycle(c, cycles, self.last_sample, self.inputs.sample, state,
+                           self.core if self.stepped else None)
         if self.xcp is not None:  # the cycle boundary: the torque frame is out
             self.xcp.cycle()
 

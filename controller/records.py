@@ -85,8 +85,9 @@ class ControllerRecords:
         self.rejected = 0  # frames rejected since the last row
 
     def cycle(self, c: CycleTimes, cycles: int, last: Sample | None, fresh: Sample | None,
-              state: int) -> None:
-        """The cycle's timing row; ``last``: the newest sample ever, ``fresh``: this cycle's."""
+              state: int, stepped: ControllerCore | None) -> None:
+        """The cycle's timing row (``last``: the newest sample ever, ``fresh``: this
+        cycle's) and, if the law ``stepped``, its trace row (one call: the hot path)."""
         r = self.cycle_row
         r.cycle = cycles
         r.deadline_ns, r.wake_ns = c.deadline, c.wake
@@ -104,10 +105,10 @@ class ControllerRecords:
         self.timing.append(r)
         self.rejected = 0
         self.prev_wake = c.wake
-
-    def law_step(self, core: ControllerCore, cycles: int, state: int) -> None:
-        """The trace row of a cycle the law stepped."""
-        ws, s = core.ws, self.sample_row
+        if stepped is None:
+            return
+        core, s = stepped, self.sample_row
+        ws = core.ws
         s.t = core.ref_time
         s.cycle = cycles
         s.q1, s.q2, s.qd1, s.qd2 = core.q[0], core.q[1], core.qd[0], core.qd[1]
