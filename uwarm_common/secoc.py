@@ -178,9 +178,20 @@ class NonceSource:
                  grace_ns: int = 50_000_000) -> None:
         self.lifetime_ns, self.grace_ns = lifetime_ns, grace_ns
         self.previous: deque[int] = deque(maxlen=remember)
-        self.current = new_nonce()
+        # the low byte no new nonce may have: the *_VERDICT frames' hint (the low byte of the
+        # nonce the last judged command answered; 0 before any).  A new nonce sharing it made
+        # the verdicts still about the old nonce look like ours with a bad MAC to a tool
+        # answering the new one: a false FORGED (seen once in a CiA 402 test, 1 in 256)
+        self.avoid_hint = 0
+        self.current = self._draw()
         self._since = now_ns
         self._expired: int | None = None  # the nonce an expiry replaced, within its grace
+
+    def _draw(self) -> int:
+        n = new_nonce()
+        while n & 0xFF == self.avoid_hint or n in self.previous:
+            n = new_nonce()
+        return n
 
     def tick(self, now_ns: int) -> int:
         if now_ns - self._since >= self.lifetime_ns:
@@ -191,9 +202,7 @@ class NonceSource:
 
     def rotate(self, now_ns: int) -> int:
         self.previous.append(self.current)
-        self.current = new_nonce()
-        while self.current in self.previous:
-            self.current = new_nonce()
+        self.current = self._draw()
         self._since = now_ns
         self._expired = None
         return self.current
@@ -316,8 +325,9 @@ class OperatorGate:
             # judged: this nonce never works again.  A frame with no MAC at all is no guess
             # at it and costs no check: rotating on one let any unauthenticated sender (a
             # tool run without the key) make a genuine operator's answer STALE_NONCE
-            nonces.rotate(now_ns)
             self.answered = verdict.nonce
+            nonces.avoid_hint = verdict.nonce & 0xFF  # before the next nonce is drawn
+            nonces.rotate(now_ns)
         return verdict
 
 

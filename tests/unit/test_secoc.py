@@ -210,3 +210,25 @@ def test_inbox_keeps_the_last_refusal_and_counts_only_refusals_of_its_own_comman
     v = judge(6, OpCommand.ESTOP)  # stopping needs no key
     assert v is not None and v.accepted
     assert (inbox.last_refusal, inbox.refusals) == (Refusal.NONE, 2)
+
+
+def test_no_new_nonce_shares_its_low_byte_with_the_verdicts_hint(monkeypatch) -> None:
+    """The *_VERDICT frames carry the low byte of the nonce the last judged command answered
+    (0 before any).  A new nonce with that low byte made the verdicts still about the old one
+    look like ours with a bad MAC to a tool answering the new one: a false FORGED (a CiA 402
+    bus test, RESET answering nonce 3653311744, low byte 0, while the verdicts carried 0).
+    The draws are forced to collide here: each colliding one is drawn again."""
+    from uwarm_common import secoc
+
+    draws = iter([0x1234_5600, 0x1234_5601,  # the first collides with the initial hint 0
+                  0xAAAA_AA01, 0xAAAA_AA02,  # after the RESET answering ...01: 01 collides
+                  0xBBBB_BB01, 0xBBBB_BB03])  # the expiry tick: 01 again refused
+    monkeypatch.setattr(secoc, "new_nonce", lambda: next(draws))
+    ms = 1_000_000
+    inbox = OperatorInbox(OP, KEY, OpTarget.PLANT, 0)
+    assert inbox.nonces.current == 0x1234_5601
+    v = inbox.judge(make_command(OP, 1, OpCommand.RESET, 0, OpTarget.PLANT, 0x1234_5601, KEY),
+                    ms)
+    assert v is not None and v.accepted and inbox.answered == 0x1234_5601
+    assert inbox.nonces.current == 0xAAAA_AA02
+    assert inbox.nonces.tick(2000 * ms) == 0xBBBB_BB03
