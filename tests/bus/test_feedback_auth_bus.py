@@ -51,5 +51,10 @@ def _feedback_spoof(isolated) -> None:
     # across an epoch boundary)
     # across an epoch boundary).  How many arrive in time is the race between the forger's
     # clock and the stream's (385-1,042 in 8 runs of session 5; 5-31 of 1,000 in session 6,
-    # also with the host quiet): at least one exercised the MAC check, and none passed it
-    assert c["rejected"]["BAD_MAC"] >= 1
+    # also with the host quiet): at least one exercised the MAC check, and none passed it.
+    # Reaching it is that race, so a timing check: CI saw 0 BAD_MAC once (3,852 BAD_CRC, the
+    # pair in PLANT_FAULT during the spoof: the forger's frames all overtaken or off-epoch),
+    # the safety assertions above holding
+    needs_realtime(c["rejected"]["BAD_MAC"] >= 1,
+                   f"no forged frame reached the MAC check (rejected {c['rejected']}, fault "
+                   f"{out['controller_fault']})")
