@@ -12,6 +12,55 @@ from __future__ import annotations
 LAG_EVENTS = 32  # the longest lags kept for the summary
 
 
+class Longest:
+    """The ``LAG_EVENTS`` longest events (length, wall time it ended, the arm's time then),
+    longest first: fixed size, insertion in place."""
+
+    def __init__(self) -> None:
+        self.len = [0] * LAG_EVENTS
+        self.wall = [0] * LAG_EVENTS
+        self.sim = [0.0] * LAG_EVENTS
+
+    def add(self, length: int, wall_ns: int, sim_t: float) -> None:
+        n, w, s = self.len, self.wall, self.sim
+        if length <= n[-1]:
+            return
+        i = LAG_EVENTS - 1
+        while i > 0 and n[i - 1] < length:
+            n[i], w[i], s[i] = n[i - 1], w[i - 1], s[i - 1]
+            i -= 1
+        n[i], w[i], s[i] = length, wall_ns, sim_t
+
+    def rows(self, unit_ms: float, origin_ns: int) -> list[dict[str, float | None]]:
+        return [{"ms": round(n * unit_ms, 3),
+                 "at_s": round((w - origin_ns) * 1e-9, 3) if origin_ns else None,
+                 "sim_t_s": round(s, 3)}
+                for n, w, s in zip(self.len, self.wall, self.sim, strict=True) if n][:10]
+
+
+class FrameGaps:
+    """Feedback frames that went out a period or more late: a stall of the emulator shorter
+    than ``lag_freeze_ms`` is caught up (simulated, no lagging flag), yet its frames were
+    late, and at the controller's 3-period feedback timeout such a gap is a stale stream.
+    Kept apart so that the launcher can name the host's stall of the plant, not the
+    controller, as the cause."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = period_ns
+        self.count = 0  # gaps of two periods or more between consecutive feedback frames
+        self.last_ns = 0
+        self.longest = Longest()  # in µs
+
+    def sent(self, now: int, sim_t: float) -> None:
+        if self.last_ns and now - self.last_ns >= 2 * self.period_ns:
+            self.count += 1
+            self.longest.add((now - self.last_ns) // 1000, now, sim_t)
+        self.last_ns = now
+
+    def summary(self, origin_ns: int) -> dict[str, object]:
+        return {"count": self.count, "longest": self.longest.rows(1e-3, origin_ns)}
+
+
 class LagRecord:
     def __init__(self) -> None:
         self.events = 0
@@ -19,21 +68,13 @@ class LagRecord:
         self.origin_ns = 0  # wall time of the run's start (set by the node)
         self._pending_frame = False
         self._pending_status = False
-        self._len = [0] * LAG_EVENTS  # periods, longest first
-        self._wall = [0] * LAG_EVENTS  # wall time it ended [ns]
-        self._sim = [0.0] * LAG_EVENTS  # the arm's time then [s]
+        self.longest = Longest()  # in periods
 
     def lost(self, periods: int, wall_ns: int, sim_t: float) -> None:
         self.events += 1
         self.periods += periods
         self._pending_frame = self._pending_status = True
-        if periods > self._len[-1]:
-            i = LAG_EVENTS - 1
-            while i > 0 and self._len[i - 1] < periods:
-                self._len[i], self._wall[i], self._sim[i] = (self._len[i - 1],
-                                                             self._wall[i - 1], self._sim[i - 1])
-                i -= 1
-            self._len[i], self._wall[i], self._sim[i] = periods, wall_ns, sim_t
+        self.longest.add(periods, wall_ns, sim_t)
 
     def take_pending(self) -> bool:
         """For the next feedback frame: True once after a lag."""
@@ -52,9 +93,6 @@ class LagRecord:
             "simulated_s": round(sim_t, 3),
             "not_simulated_s": round(lost_s, 3),
             "fraction_simulated": round(sim_t / (sim_t + lost_s), 4) if sim_t + lost_s else 1.0,
-            "longest": [{"ms": round(n * period_s * 1e3, 3),
-                         "at_s": round((w - self.origin_ns) * 1e-9, 3) if self.origin_ns
-                         else None, "sim_t_s": round(s, 3)}
-                        for n, w, s in zip(self._len, self._wall, self._sim, strict=True)
-                        if n][:10],
+            "longest": self.longest.rows(period_s * 1e3, self.origin_ns),
+            "origin_ns": self.origin_ns,  # CLOCK_MONOTONIC: the launcher aligns both nodes
         }

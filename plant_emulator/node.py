@@ -72,6 +72,8 @@ class PlantNode:
 
     def write(self, now: int) -> None:
         self.reported = self.io.write(now)
+        if self.reported:
+            self.arm.gaps.sent(now, self.plant.t)
 
     def record(self, c: CycleTimes) -> None:
         if self.reported:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from plant_emulator.lag import LagRecord
+from plant_emulator.lag import FrameGaps, LagRecord
 from plant_emulator.physics.arm import Plant
 
 
@@ -20,6 +20,7 @@ class ArmClock:
         self.sub_index = 0  # next substep to integrate
         self.skipped_periods = 0  # periods integrated late (caught up with the held torque)
         self.lag = LagRecord()  # whole periods the emulator could not simulate (it stalled)
+        self.gaps = FrameGaps(round(1e9 * p.period))  # frames a caught-up stall made late
         self.freeze_periods = max(1, round(lag_freeze_ms * 1e-3 * p.rate_hz))
         self.error = ""  # the state diverged: why (the node stops)
         self._handled_substeps = 0  # dealt with at the wake already (``own_stall``)
@@ -86,4 +87,5 @@ class ArmClock:
         return self.catch_up(substeps - handled, tau)
 
     def realtime_kept(self) -> dict[str, object]:
-        return self.lag.summary(self.plant.t, self.plant.config.period)
+        return self.lag.summary(self.plant.t, self.plant.config.period) | {
+            "late_frames": self.gaps.summary(self.lag.origin_ns)}

@@ -44,11 +44,8 @@ def host_after(before: dict[str, Any] | None) -> dict[str, Any]:
 
 
 def _fault_time(ctrl: dict[str, Any]) -> float | None:
-    origin = ctrl.get("origin_ns") or 0
-    for ev in ctrl.get("events", []):
-        if ev.get("event") == "state -> FAULT" and origin:
-            return round((ev["t_ns"] - origin) * 1e-9, 3)
-    return None
+    origin, fault_ns = ctrl.get("origin_ns") or 0, _fault_ns(ctrl)
+    return round((fault_ns - origin) * 1e-9, 3) if origin and fault_ns is not None else None
 
 
 def _stall_text(ctrl: dict[str, Any]) -> str:
@@ -59,14 +56,52 @@ def _stall_text(ctrl: dict[str, Any]) -> str:
     return f"controller woke {s['ms']:g} ms late at t = {s['at_s']:g} s"
 
 
-def _lag_text(plant: dict[str, Any]) -> str:
+def _on_controller_clock(at_s: float | None, ctrl: dict[str, Any],
+                         kept: dict[str, Any]) -> float | None:
+    """A plant time stamp (s from the plant's start) on the controller's time line, which
+    the fault's time uses: the plant starts its clock later, once the controller is up."""
+    plant0, ctrl0 = kept.get("origin_ns") or 0, ctrl.get("origin_ns") or 0
+    if at_s is None or not plant0 or not ctrl0:
+        return at_s
+    return round(at_s + (plant0 - ctrl0) * 1e-9, 3)
+
+
+def _lag_text(plant: dict[str, Any], ctrl: dict[str, Any] | None = None) -> str:
     kept = plant.get("realtime_kept") or {}
     if not kept.get("lag_events"):
         return ""
     worst = (kept.get("longest") or [{}])[0]
-    at = f" (longest {worst.get('ms', 0):g} ms at t = {worst.get('at_s')} s)" if worst else ""
+    when = _on_controller_clock(worst.get("at_s"), ctrl or {}, kept) if worst else None
+    at = f" (longest {worst.get('ms', 0):g} ms at t = {when} s)" if worst else ""
     return (f"plant could not keep real time: {kept['simulated_s']:g} s simulated, "
             f"{kept['not_simulated_s']:g} s not, in {kept['lag_events']} stalls{at}")
+
+
+def _late_frame_text(ctrl: dict[str, Any], plant: dict[str, Any]) -> str:
+    """A stall of the emulator too short to freeze it (caught up, every period simulated)
+    that still held its feedback back for the controller's feedback timeout, ending about
+    when the controller faulted: the host stopped the plant, the controller saw it."""
+    kept = plant.get("realtime_kept") or {}
+    gaps = (kept.get("late_frames") or {}).get("longest") or []
+    origin, fault_ns = kept.get("origin_ns") or 0, _fault_ns(ctrl)
+    timeout = ((ctrl.get("limits") or {}).get("feedback_timeout_periods") or 3)
+    period_ms = 1e3 / ((ctrl.get("config") or {}).get("rate_hz") or 1000.0)
+    if not origin or fault_ns is None:
+        return ""
+    for gap in gaps:  # longest first
+        end_ns = origin + gap["at_s"] * 1e9
+        # the gap spans the fault (2 ms slack: the plant times its frame at its write)
+        if gap["ms"] >= timeout * period_ms and \
+                end_ns - gap["ms"] * 1e6 <= fault_ns <= end_ns + 2e6:
+            return (f"host stall of the plant: it sent no feedback for {gap['ms']:g} ms "
+                    f"(caught up, too short to freeze), until t = "
+                    f"{_on_controller_clock(gap['at_s'], ctrl, kept)} s")
+    return ""
+
+
+def _fault_ns(ctrl: dict[str, Any]) -> int | None:
+    return next((ev["t_ns"] for ev in ctrl.get("events", [])
+                 if ev.get("event") == "state -> FAULT"), None)
 
 
 def _drive_text(ctrl: dict[str, Any]) -> str:
@@ -140,7 +175,7 @@ def _explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
         return "", False
     at = _fault_time(ctrl)
     when = f" at t = {at:g} s" if at is not None else ""
-    stall, lag = _stall_text(ctrl), _lag_text(plant)
+    stall, lag = _stall_text(ctrl), _lag_text(plant, ctrl)
     longest = ((ctrl.get("stalls") or {}).get("longest") or [{}])[0].get("ms", 0.0)
     if fault == "OVERRUN":
         return f"host stall: {stall} (over the controller's stall limit){when}", True
@@ -148,6 +183,9 @@ def _explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
         return f"{lag or 'plant could not keep real time'}: PLANT_LAGGING{when}", True
     if fault == "FEEDBACK_STALE" and lag:
         return f"{lag}; the controller saw no feedback while it ran: FEEDBACK_STALE{when}", True
+    late = _late_frame_text(ctrl, plant) if fault == "FEEDBACK_STALE" else ""
+    if late:
+        return f"{late}; the controller saw no feedback while it ran: FEEDBACK_STALE{when}", True
     if fault == "PLANT_WATCHDOG" and longest >= NOTABLE_STALL_MS:
         return (f"host stall: {stall}; the plant ran on and its watchdog tripped: "
                 f"PLANT_WATCHDOG{when}", True)

@@ -62,6 +62,10 @@ def safety_events(ctrl: dict[str, Any], plant: dict[str, Any]) -> list[str]:
     if kept.get("lag_events"):
         events.append(f"plant stalled {kept['lag_events']} times ({kept['not_simulated_s']:g} s "
                       "not simulated)")
+    late = kept.get("late_frames") or {}
+    if late.get("count"):
+        events.append(f"plant's feedback {late['count']} times a period or more late (caught-up "
+                      f"stalls of the emulator, longest {late['longest'][0]['ms']:g} ms)")
     trips = int(plant.get("watchdog_trips") or 0) - 1  # one is expected: the controller stops
     if trips > 0:
         events.append(f"plant watchdog tripped {trips} times during the run")

@@ -7,7 +7,7 @@ from __future__ import annotations
 from controller.feedback_clock import FeedbackClock
 from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
 from controller.supervisor import ARM_CYCLES, Supervisor
-from plant_emulator.lag import LagRecord
+from plant_emulator.lag import FrameGaps, LagRecord
 from uwarm_common.protocol import FaultReason, State
 from uwarm_hil.run_cause import explain, host_timing
 
@@ -86,6 +86,7 @@ def test_lag_record_flags_the_next_frame_and_status_once() -> None:
     s = lag.summary(sim_t=1.0, period_s=1e-3)
     assert s["periods_not_simulated"] == 157 and s["lag_events"] == 2
     assert s["longest"][0] == {"ms": 150.0, "at_s": 1.0, "sim_t_s": 0.6}
+    assert s["origin_ns"] == 1_000 * MS
     assert s["fraction_simulated"] == round(1.0 / 1.157, 4)
 
 
@@ -140,3 +141,52 @@ def test_the_cause_names_the_host_when_the_host_stalled() -> None:
     assert explain(_ctrl("PLANT_FAULT", 50.9), {"watchdog_trips": 0})[1] is False
     assert explain(_ctrl("PLANT_FAULT", 1.0), {"watchdog_trips": 2})[1] is False
     assert host_timing(_ctrl("OVERRUN", 99.8), plant)["controller_longest_stall_ms"] == 99.8
+
+
+def test_a_frame_gap_of_two_periods_or_more_is_counted_with_its_length() -> None:
+    gaps = FrameGaps(period_ns=1 * MS)
+    t = 1_000 * MS
+    for _ in range(5):  # on time, and 1.9 periods (jitter, not a missed slot)
+        t += 1 * MS
+        gaps.sent(t, 0.0)
+    t += 1_900_000
+    gaps.sent(t, 0.0)
+    assert gaps.count == 0
+    t += 3_400_000  # a caught-up stall: 3.4 periods without a frame
+    gaps.sent(t, 0.5)
+    t += 2 * MS
+    gaps.sent(t, 0.6)
+    s = gaps.summary(origin_ns=1_000 * MS)
+    assert s["count"] == 2
+    assert s["longest"][0] == {"ms": 3.4, "at_s": round((t - 2 * MS - 1_000 * MS) * 1e-9, 3),
+                               "sim_t_s": 0.5}
+    assert s["longest"][1]["ms"] == 2.0
+
+
+def _plant_with_gap(gap_ms: float, end_s: float) -> dict:
+    origin = 10_000_000_000  # the plant's clock origin: the controller's, here
+    return {"realtime_kept": {"lag_events": 0, "origin_ns": origin,
+                              "late_frames": {"count": 1, "longest": [
+                                  {"ms": gap_ms, "at_s": end_s, "sim_t_s": end_s}]}}}
+
+
+def test_a_stale_stream_from_a_caught_up_plant_stall_is_the_hosts() -> None:
+    ctrl = _ctrl("FEEDBACK_STALE") | {"limits": {"feedback_timeout_periods": 3}}
+    # the gap spans the fault at 7.9 s: the host stopped the plant, not the controller
+    cause, host = explain(ctrl, _plant_with_gap(3.6, 7.9012))
+    assert host and cause.startswith("host stall of the plant: it sent no feedback for 3.6 ms")
+    assert "FEEDBACK_STALE at t = 7.9 s" in cause
+    # a gap long ago, or shorter than the timeout, is not this fault's cause
+    for plant in (_plant_with_gap(3.6, 5.0), _plant_with_gap(2.5, 7.9012)):
+        cause, host = explain(ctrl, plant)
+        assert not host and cause.startswith("controller fault FEEDBACK_STALE")
+
+
+def test_late_feedback_frames_are_a_safety_event_an_ok_run_says() -> None:
+    from uwarm_hil.run_summary import safety_events
+
+    plant = _plant_with_gap(3.6, 1.0) | {"watchdog_trips": 1}
+    events = safety_events({}, plant)
+    assert events == ["plant's feedback 1 times a period or more late (caught-up stalls of the "
+                      "emulator, longest 3.6 ms)"]
+    assert safety_events({}, {"watchdog_trips": 1}) == []
