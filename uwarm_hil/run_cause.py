@@ -178,7 +178,8 @@ def _explain(ctrl: dict[str, Any], plant: dict[str, Any]) -> tuple[str, bool]:
     stall, lag = _stall_text(ctrl), _lag_text(plant, ctrl)
     longest = ((ctrl.get("stalls") or {}).get("longest") or [{}])[0].get("ms", 0.0)
     if fault == "OVERRUN":
-        return f"host stall: {stall} (over the controller's stall limit){when}", True
+        # the stall's own time is the fault's: said once
+        return f"host stall: {stall}, over the controller's stall limit: OVERRUN", True
     if fault == "PLANT_LAGGING":
         return f"{lag or 'plant could not keep real time'}: PLANT_LAGGING{when}", True
     if fault == "FEEDBACK_STALE" and lag:

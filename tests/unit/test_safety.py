@@ -126,6 +126,7 @@ def _ctrl(fault: str, stall_ms: float = 0.0) -> dict:
 def test_the_cause_names_the_host_when_the_host_stalled() -> None:
     cause, host = explain(_ctrl("OVERRUN", 99.8), {})
     assert host and cause.startswith("host stall: controller woke 99.8 ms late at t = 7.9 s")
+    assert cause.endswith("over the controller's stall limit: OVERRUN") and cause.count("t = ") == 1
     plant = {"realtime_kept": {"lag_events": 3, "simulated_s": 1.4, "not_simulated_s": 6.6,
                                "longest": [{"ms": 900.0, "at_s": 4.0}]}}
     cause, host = explain(_ctrl("FEEDBACK_STALE"), plant)
