@@ -63,11 +63,13 @@ def _one_run(i: int, out: Path, hog: bool, run_args: list[str]) -> dict[str, Any
         for h in hogs:
             h.kill()
             h.wait()
-    return row_of(i, folder, r.returncode, time.monotonic() - start)
+    return row_of(i, folder, r.returncode, time.monotonic() - start, r.stderr)
 
 
-def row_of(i: int, folder: Path, returncode: int, wall: float) -> dict[str, Any]:
-    """One run's row, from the summaries in its folder."""
+def row_of(i: int, folder: Path, returncode: int, wall: float,
+           stderr: str = "") -> dict[str, Any]:
+    """One run's row, from the summaries in its folder (a run refused before it started has
+    none: its last line of stderr is the cause)."""
     try:
         s = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
@@ -77,13 +79,18 @@ def row_of(i: int, folder: Path, returncode: int, wall: float) -> dict[str, Any]
         cs = json.loads((folder / "controller_summary.json").read_text())
     except (OSError, ValueError):
         cs = {}
+    try:  # the plant's own: whether it kept real time
+        ps = json.loads((folder / "plant_summary.json").read_text())
+    except (OSError, ValueError):
+        ps = {}
     timing = c.get("timing_us") or {}
     tr = s.get("tracking") or {}
     ht = s.get("host_timing") or {}
     steal = ((s.get("host") or {}).get("steal_during_run") or {}).get("percent")
     return {
         "run": i, "exit": returncode, "ok": s.get("ok"), "wall_s": round(wall, 1),
-        "cause": s.get("cause") or ("; ".join(s.get("problems", [])) or ""),
+        "cause": s.get("cause") or ("; ".join(s.get("problems", [])) or "") or (
+            "" if s else (stderr.strip().splitlines() or [""])[-1]),
         "max_lateness_ms": round((timing.get("wake_lateness") or {}).get("max", float("nan"))
                                  * 1e-3, 2),
         "missed": c.get("overruns_missed_cycles"),
@@ -105,6 +112,9 @@ def row_of(i: int, folder: Path, returncode: int, wall: float) -> dict[str, Any]
         "cpu_ctl_plant_pct": "/".join(fmt(x.get("cpu_percent_of_one_core"))
                                       for x in (c, s.get("plant") or {})),
         "plant_simulated": ht.get("plant_fraction_simulated"),
+        "plant_late_frames": ((ps.get("realtime_kept") or {}).get("late_frames") or {}
+                              ).get("count"),
+        "wake_p99_over_bare_p99": ht.get("wake_p99_over_bare_p99"),
     }
 
 
@@ -136,7 +146,8 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     cols = ["run", "exit", "ok", "cause", "max_lateness_ms", "missed", "tracking_pct",
             "tv_nm_s", "worst_error_mrad", "at_limit_ms", "active_s", "stalls",
-            "longest_stall_ms", "plant_lags", "plant_simulated", "resumes", "exec_p50_us",
+            "longest_stall_ms", "plant_lags", "plant_late_frames", "plant_simulated", "resumes",
+            "wake_p99_over_bare_p99", "exec_p50_us",
             "exec_p90_us", "read_update_write_p50_us", "cpu_ctl_plant_pct", "steal_pct",
             "load1", "wall_s"]
     print(f"uwarm-hil run {' '.join(run_args)}{'  (hog on each core)' if a.hog else ''}")
