@@ -76,16 +76,20 @@ class RecordLog:
             assert isinstance(self._buf, bytearray)
             self._buf.extend(bytes(size - len(self._buf)))
         else:
+            start = self.capacity * self._row.size  # the rows before it have their blocks
             try:
-                os.posix_fallocate(self._fd, 0, size)
+                os.posix_fallocate(self._fd, start, size - start)
             except OSError as exc:
                 what = "disk full" if exc.errno == errno.ENOSPC else exc.strerror
                 self.error = f"{self.path}: cannot extend the log ({what})"
                 return False
-            old = self._buf
-            self._buf = mmap.mmap(self._fd, size)
-            if isinstance(old, mmap.mmap):
-                old.close()
+            if isinstance(self._buf, mmap.mmap):
+                # mremap: only the new chunk is mapped (and, under mlockall, faulted in); a
+                # fresh mapping of the whole file made each growth cost more as the run went
+                # on (0.4 -> 0.75 ms at 7 chunks, in the real-time loop)
+                self._buf.resize(size)
+            else:
+                self._buf = mmap.mmap(self._fd, size)
         self.capacity = rows
         return True
 
