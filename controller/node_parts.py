@@ -29,6 +29,7 @@ from controller.supervisor import Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.frames import ControllerStatus, check_torque_limits
 from uwarm_common.protocol import FaultReason, State, check_law_tables, check_protocol
+from uwarm_common.runlog import CHUNK_ROWS
 from uwarm_common.runner import Runner
 from uwarm_common.secoc import operator_key
 from uwarm_common.secured import check_profile_choice
@@ -56,7 +57,10 @@ class NodeParts:
             check_torque_limits(codec, cfg.law.tau_max)
         check_law_tables(codec)
         self.cfg, self.clock, self.bus, self.period = cfg, clock, bus, cfg.period
-        self.records = rec = ControllerRecords(run_dir)
+        cycles = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else 0
+        # room for the run's rows before the loop (plus the wait for ACTIVE): no log growth
+        # inside a run that says how long it is
+        self.records = rec = ControllerRecords(run_dir, cycles + CHUNK_ROWS if cycles else 0)
         self.timing, self.trace, self.cycle_row = rec.timing, rec.trace, rec.cycle_row
         self.hw: ControllerIO = hardware() if hardware else ControllerHardware(
             bus, codec, cfg.counter_max_delta, cfg.crc_error_limit, clock,

@@ -70,11 +70,13 @@ class ControllerSample:
 class ControllerRecords:
     """The node's three logs (in memory; written to ``run_dir`` as they fill, if given)."""
 
-    def __init__(self, run_dir: str | Path | None) -> None:
+    def __init__(self, run_dir: str | Path | None, expected_cycles: int = 0) -> None:
+        """``expected_cycles``: the run's length, if known: its rows are made room for now."""
         d = Path(run_dir) if run_dir else None
 
         def log(fields: tuple[str, ...], name: str) -> RecordLog:
-            return RecordLog(fields, d / f"{name}{PARTIAL_SUFFIX}" if d else None)
+            return RecordLog(fields, d / f"{name}{PARTIAL_SUFFIX}" if d else None,
+                             expected_rows=expected_cycles)
 
         self.timing = log(record_fields(ControllerCycle), "controller_timing")
         self.trace = log(record_fields(ControllerSample), "controller_trace")

@@ -33,6 +33,9 @@ from typing import Any
 import numpy as np
 
 CHUNK_ROWS = 4096  # growth step: ~0.5 MB for 15 columns; 4 s at 1 kHz
+# rows a log may take at its start when the run says how many it will need (its growth then
+# falls outside the run), up to 64 s at 1 kHz: ~8 MB for 15 columns, locked under mlockall
+MAX_RESERVED_ROWS = 16 * CHUNK_ROWS
 PARTIAL_SUFFIX = ".partial.f64"
 # disk space kept free for a node's summary until it is saved (a summary is ~5-150 kB).
 # Four processes keep one each (two launchers, two nodes): at 512 kB they took a whole
@@ -48,7 +51,9 @@ def record_fields(record_type: type) -> tuple[str, ...]:
 
 class RecordLog:
     def __init__(self, fields: tuple[str, ...], path: str | Path | None = None,
-                 chunk_rows: int = CHUNK_ROWS) -> None:
+                 chunk_rows: int = CHUNK_ROWS, expected_rows: int = 0) -> None:
+        """``expected_rows``: what the run will append, if it knows (its duration): room
+        for them is made now, before the loop, instead of a chunk at a time inside it."""
         self.fields = fields
         getter = attrgetter(*fields)  # one name: a value, not a tuple
         self._values = getter if len(fields) > 1 else (lambda r: (getter(r),))
@@ -62,6 +67,8 @@ class RecordLog:
         self.path = Path(path) if path is not None else None
         self._fd = -1
         self._buf: mmap.mmap | bytearray = bytearray()
+        first = min(max(expected_rows, 0), MAX_RESERVED_ROWS)
+        self._first_rows = -(-first // chunk_rows) * chunk_rows if first else chunk_rows
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             reserve_summary_room(self.path.parent)
@@ -70,7 +77,7 @@ class RecordLog:
         self._grow()
 
     def _grow(self) -> bool:
-        rows = self.capacity + self.chunk_rows
+        rows = self.capacity + (self.chunk_rows if self.capacity else self._first_rows)
         size = rows * self._row.size
         if self._fd < 0:
             assert isinstance(self._buf, bytearray)

@@ -127,3 +127,19 @@ def test_percentiles_and_histogram() -> None:
     assert h["counts"][:2] == [1, 2]  # 1 us bins below 1 ms
     assert 2500.0 in h["edges_us"]  # 100 us bins from 1 ms
     assert h["above_100ms"] == 1
+
+
+def test_a_log_told_its_length_makes_room_before_the_loop(tmp_path) -> None:
+    from uwarm_common.runlog import CHUNK_ROWS, MAX_RESERVED_ROWS
+
+    log = RecordLog(("a", "b"), tmp_path / "x.partial.f64", expected_rows=3 * CHUNK_ROWS + 1)
+    assert log.capacity == 4 * CHUNK_ROWS  # whole chunks, made now
+    grows = []
+    log._grow = lambda: grows.append(1) or False  # type: ignore[method-assign]
+    row = type("Row", (), {"a": 1.0, "b": 2.0})()
+    assert all(log.append(row) for _ in range(3 * CHUNK_ROWS + 1))
+    assert grows == [] and log.rows == 3 * CHUNK_ROWS + 1
+    log.close(remove=True)
+    # an hour's run does not lock an hour of rows at its start: the cap, then chunks
+    assert RecordLog(("a",), expected_rows=3_600_000).capacity == MAX_RESERVED_ROWS
+    assert RecordLog(("a",)).capacity == CHUNK_ROWS
