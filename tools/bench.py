@@ -34,7 +34,7 @@ from plant_emulator.physics.dynamics import PlantParams, arm_rhs  # noqa: E402
 from plant_emulator.physics.integrator import RK4  # noqa: E402
 from uwarm_common.codec import Receiver, Transmitter, load_codec  # noqa: E402
 from uwarm_common.netns import isolated_command  # noqa: E402
-from uwarm_hil.sim import build_core  # noqa: E402
+from uwarm_hil.simulation.closed_loop import build_core  # noqa: E402
 
 
 def per_call_us(fn: Callable[[], object], n: int, repeats: int = 5) -> float:
@@ -125,7 +125,7 @@ def bench_rk4() -> tuple[float, float]:
 
 def bench_lockstep_inprocess(duration: float) -> float:
     from plant_emulator.node import PlantNodeConfig
-    from uwarm_hil.inprocess import run_lockstep_virtual
+    from uwarm_hil.simulation.inprocess import run_lockstep_virtual
 
     t0 = time.perf_counter()
     run_lockstep_virtual(ControllerConfig(), PlantNodeConfig(), duration)
@@ -175,7 +175,7 @@ print(json.dumps({{"p50": float(np.percentile(lat, 50)), "p99": float(np.percent
 
 def campaign_cases(n: int) -> list[Any]:
     """N scenarios of the example campaign: three laws, +-30 % plant, currents, noise, loss."""
-    from uwarm_hil.campaigns.spec import load_spec
+    from uwarm_hil.experiments.campaigns.spec import load_spec
 
     spec = load_spec(ROOT / "campaign.example.toml")
     return [spec.case(i % spec.n) for i in range(n)]
@@ -188,7 +188,7 @@ def bench_batch(n: int, duration: float, engines: tuple[str, ...]) -> tuple[list
     CPU time (process_time), not wall time: both sides are single-threaded and CPU-bound, and
     on this shared machine other jobs' load swings wall times by several times within a run.
     The scalar reference runs three scenarios (one per law) before and three after."""
-    from uwarm_hil.batch.sim import simulate_batch
+    from uwarm_hil.simulation.batch.sim import simulate_batch
 
     cases = campaign_cases(n)
 
@@ -213,7 +213,7 @@ def bench_batch_memory(n: int, duration: float, engine: str) -> float:
     the compiled loop allocates nothing of its own)."""
     import tracemalloc
 
-    from uwarm_hil.batch.sim import simulate_batch
+    from uwarm_hil.simulation.batch.sim import simulate_batch
 
     cases = campaign_cases(n)
     simulate_batch(cases[:1], 0.01, engine=engine)
@@ -231,7 +231,7 @@ def bench_first_call(cold: bool) -> float:
     import time, sys
     sys.path.insert(0, {str(ROOT / "tools")!r})
     import bench
-    from uwarm_hil.batch.sim import simulate_batch
+    from uwarm_hil.simulation.batch.sim import simulate_batch
     cases = bench.campaign_cases(1)
     t0 = time.process_time(); simulate_batch(cases, 0.01, engine="numba")
     t1 = time.process_time(); simulate_batch(cases, 0.01, engine="numba")
@@ -251,7 +251,7 @@ def first_call_row() -> tuple[str, str, str, str]:
 
 
 def batch_rows(q: bool) -> list[tuple[str, str, str, str]]:
-    from uwarm_hil.batch import jit
+    from uwarm_hil.simulation.batch import jit
 
     engines = ("numba", "python") if jit.AVAILABLE else ("python",)
     rows = []

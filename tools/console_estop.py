@@ -36,7 +36,7 @@ import numpy as np
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.sockets import grow_receive_buffer, socket_of
-from uwarm_hil.monitor import LiveMonitor
+from uwarm_hil.bus.monitor import LiveMonitor
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]

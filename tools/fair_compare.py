@@ -1,21 +1,21 @@
 """The fair comparison: every law, the same estimator, the same optimiser and budget.
 
-Each law is tuned with scipy's COBYLA on the same design set, from several starts
-(``--starts``: the procedure's defaults, x 1 and lambda 10, then points of a seeded Sobol
-sequence over the knobs' box), each start with the same number of closed-loop evaluations
-(``--budget``), so every law gets starts x budget.  The objective is the mean log10 of the
-tracking error % over the design cases, under the constraint that the whole-run torque TV of
-every design case is <= 10 N m/s.  Every gain the law has is free, within log-scaled bounds
-(``uwarm_hil.spread.laws``).  Per start the best feasible evaluation is kept; the law's tuned
-point is the best over its starts (if none was feasible, the lowest-TV one, flagged), and the
-spread over the starts is reported.  The tuned point is then run unchanged on held-out cases
-that had no say in the tuning, and, as an ablation at the same gains, with the two other
-estimator options.
+Each law is tuned with scipy's COBYLA on the same design set, from several starts (``--starts``:
+the procedure's defaults, x 1 and lambda 10, then points of a seeded Sobol sequence over the
+knobs' box), each start with the same number of closed-loop evaluations (``--budget``), so every
+law gets starts x budget.  The objective is the mean log10 of the tracking error % over the
+design cases, under the constraint that the whole-run torque TV of every design case is <= 10 N
+m/s.  Every gain the law has is free, within log-scaled bounds
+(``uwarm_hil.experiments.spread.laws``).  Per start the best feasible evaluation is kept; the
+law's tuned point is the best over its starts (if none was feasible, the lowest-TV one,
+flagged), and the spread over the starts is reported.  The tuned point is then run unchanged on
+held-out cases that had no say in the tuning, and, as an ablation at the same gains, with the
+two other estimator options.
 
-Every law runs on the HIL sensing path (2^20-count encoders, the torque quantised as on the
-bus; bit for bit a lockstep run) with the operating point's estimator: the model-aided
-observer at 8 Hz (started at 30 Hz, tau 0.2 s) with bias cancellation.  The runs go through
-the compiled loop (``uwarm_hil.spread.kernel``: the scalar simulation's torques to the bit).
+Every law runs on the HIL sensing path (2^20-count encoders, the torque quantised as on the bus;
+bit for bit a lockstep run) with the operating point's estimator: the model-aided observer at 8
+Hz (started at 30 Hz, tau 0.2 s) with bias cancellation.  The runs go through the compiled loop
+(``uwarm_hil.experiments.spread.kernel``: the scalar simulation's torques to the bit).
 
     nice -n 19 .venv/bin/python tools/fair_compare.py --out docs/data/fair   # one process
 
@@ -33,14 +33,14 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from uwarm_hil.spread.fair import (
+from uwarm_hil.experiments.spread.fair import (
     DURATION_S,
     evaluate_tuned,
     render,
     tune,
     with_operating_point,
 )
-from uwarm_hil.spread.laws import LAWS, law_params
+from uwarm_hil.experiments.spread.laws import LAWS, law_params
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -116,7 +116,7 @@ def guarded(step: Callable[[], Any]) -> Any:
 
 def launcher_precheck(ctrl_argv: list[str], plant_argv: list[str]) -> str:
     """'' if ``uwarm-hil run``'s pre-check passes (the checkout's own one)."""
-    from uwarm_hil import run
+    from uwarm_hil.launch import pair as run
 
     check_nodes = getattr(run, "check_nodes", None)  # the checkout's launcher's own check
 
@@ -156,7 +156,7 @@ def build_node(role: str, argv: list[str]) -> tuple[Any, Any]:
 
 
 def lockstep_pair(ctrl_cfg: Any, plant_cfg: Any) -> None:
-    from uwarm_hil.inprocess import run_lockstep_virtual
+    from uwarm_hil.simulation.inprocess import run_lockstep_virtual
 
     _, pnode = run_lockstep_virtual(ctrl_cfg, plant_cfg, 0.05, timeout=60)
     if not all(math.isfinite(v) for v in pnode.plant.x):
@@ -232,14 +232,14 @@ def judge_node_config(role: str, path: Path, bad: bool, work: Path, runtime: boo
 
 
 def judge_spec(path: Path, bad: bool, runtime: bool) -> str:
-    from uwarm_hil.campaigns.spec import load_spec
+    from uwarm_hil.experiments.campaigns.spec import load_spec
 
     try:
         spec = guarded(lambda: load_spec(path))
     except Refused:
         return "refused"
     if runtime:
-        from uwarm_hil.campaigns.runner import run_chunk
+        from uwarm_hil.experiments.campaigns.runner import run_chunk
 
         for i in range(min(spec.n, 3)):
             spec.case(i)

@@ -1,10 +1,10 @@
 """The spread campaign of issue 25: every law with its tuned gains over drawn plants,
-currents and references (``uwarm_hil.spread.draws``), on the HIL sensing path.
+currents and references (``uwarm_hil.experiments.spread.draws``), on the HIL sensing path.
 
     nice -n 19 .venv/bin/python tools/spread_campaign.py --n 10000 --out docs/data/spread \
         --figures docs
 
-One process (the compiled loop, ``uwarm_hil.spread.kernel``); a progress line per chunk.
+One process (the compiled loop, ``uwarm_hil.experiments.spread.kernel``); a progress line per chunk.
 Writes rows.csv.gz (one row per draw and law), summary.json and spread.md (the tables).
 """
 
@@ -16,10 +16,10 @@ import sys
 import time
 from pathlib import Path
 
-from uwarm_hil.spread import campaign as C
-from uwarm_hil.spread import draws as D
-from uwarm_hil.spread.laws import LAWS
-from uwarm_hil.spread.report import render
+from uwarm_hil.experiments.spread import campaign as C
+from uwarm_hil.experiments.spread import draws as D
+from uwarm_hil.experiments.spread.laws import LAWS
+from uwarm_hil.experiments.spread.report import render
 
 LABELS = (*LAWS, C.OPERATING_POINT_LABEL)
 TUNED = Path("docs/data/fair/tuned.json")
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     (args.out / "spread.md").write_text(render(summary))
     if args.figures is not None:
-        from uwarm_hil.spread.plots import spread_figures
+        from uwarm_hil.experiments.spread.plots import spread_figures
 
         args.figures.mkdir(parents=True, exist_ok=True)
         for p in spread_figures(results, args.figures):

@@ -22,10 +22,10 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from uwarm_hil.spread import campaign as C
-from uwarm_hil.spread import draws as D
-from uwarm_hil.spread.laws import ESTIMATORS, TUNED_WITH, law_params
-from uwarm_hil.spread.references import CIRCLE
+from uwarm_hil.experiments.spread import campaign as C
+from uwarm_hil.experiments.spread import draws as D
+from uwarm_hil.experiments.spread.laws import ESTIMATORS, TUNED_WITH, law_params
+from uwarm_hil.experiments.spread.references import CIRCLE
 
 
 def _toml(sections: dict[str, dict[str, Any]]) -> str:

@@ -33,7 +33,7 @@ from plant_emulator.lockstep import LockstepFace  # noqa: E402
 from plant_emulator.node import PlantNode, PlantNodeConfig  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import load_codec  # noqa: E402
-from uwarm_hil.inprocess import NO_RT  # noqa: E402
+from uwarm_hil.simulation.inprocess import NO_RT  # noqa: E402
 
 CODEC = load_codec()
 EIGHT = ("q1", "q2", "e1", "e2", "s1", "s2", "tau1", "tau2")

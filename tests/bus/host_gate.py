@@ -32,7 +32,7 @@ from typing import Any
 
 import pytest
 
-from uwarm_hil.hostfacts import proc_stat, realtime_tasks, steal_between
+from uwarm_hil.host.hostfacts import proc_stat, realtime_tasks, steal_between
 
 HOST_EXIT = 75  # a scenario's "the host did not let me run", with its evidence on stderr
 TRIES = 3

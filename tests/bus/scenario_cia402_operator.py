@@ -17,7 +17,7 @@ from uwarm_common.bus import open_bus
 from uwarm_common.cia402 import state_of
 from uwarm_common.codec import Receiver, Status, load_codec
 from uwarm_common.protocol import OpCommand, State
-from uwarm_hil.operator import OperatorLink
+from uwarm_hil.bus.operator import OperatorLink
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402

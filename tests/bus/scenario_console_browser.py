@@ -29,7 +29,7 @@ from cdp import Page, start_chromium  # noqa: E402
 from scenario_support import BUS, keyed_scenario, stop_processes  # noqa: E402
 
 from uwarm_common.codec import load_codec  # noqa: E402
-from uwarm_hil.monitor import LiveMonitor  # noqa: E402
+from uwarm_hil.bus.monitor import LiveMonitor  # noqa: E402
 
 PY = sys.executable
 

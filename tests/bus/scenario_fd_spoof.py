@@ -42,7 +42,7 @@ from uwarm_common.secured import (
     SecuredTransmitter,
     node_clock_us,
 )
-from uwarm_hil.monitor import LiveMonitor
+from uwarm_hil.bus.monitor import LiveMonitor
 
 sys.path.insert(0, str(Path(__file__).parent))
 from frame_match import unsent_frames_applied  # noqa: E402

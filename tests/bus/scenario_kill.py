@@ -27,7 +27,7 @@ from uwarm_common.frames import Challenge, ChallengeFrames
 from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import OpCommand, Refusal, State
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
-from uwarm_hil.operator import OperatorLink
+from uwarm_hil.bus.operator import OperatorLink
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_support import HOST_FAULTS, host_exit  # noqa: E402

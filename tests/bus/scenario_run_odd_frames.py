@@ -23,7 +23,7 @@ from uwarm_common.bus import ISOLATED_GROUP, ISOLATED_PORT, open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.e2e import e2e_crc
 from uwarm_common.protocol import OpCommand, State
-from uwarm_hil.operator import OperatorLink
+from uwarm_hil.bus.operator import OperatorLink
 
 PY = sys.executable
 

@@ -23,7 +23,7 @@ from scenario_support import pump_until  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.codec import Receiver, Status, load_codec  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
-from uwarm_hil.inject import frames as storm_frames  # noqa: E402
+from uwarm_hil.commands.inject import frames as storm_frames  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]

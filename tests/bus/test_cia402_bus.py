@@ -18,9 +18,9 @@ from controller.core import ControllerCore
 from controller.laws import LawParams
 from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
-from uwarm_hil.metrics import tracking_metrics
-from uwarm_hil.run_cause import explain
-from uwarm_hil.sim import simulate
+from uwarm_hil.experiments.metrics import tracking_metrics
+from uwarm_hil.launch.cause import explain
+from uwarm_hil.simulation.closed_loop import simulate
 
 from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host
 
@@ -120,7 +120,7 @@ def test_lockstep_is_repeatable_and_tracks_like_the_dbc_profile(isolated, tmp_pa
     # DBC), as in the DBC profile: the commanded torques are the applied ones, the angles
     # each torque answered are the plant's at that step (within one count), and a re-run of
     # the law on them gives the recorded torques to half a per-mille
-    from uwarm_hil.replay import first_responses, read_log, rerun, run_config
+    from uwarm_hil.replay.log import first_responses, read_log, rerun, run_config
 
     rep = read_log(tmp_path / "a" / "bus.log")
     assert rep.rejected == {} and rep.counter_modulus == 240

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from tests.unit.test_report_busload import CLASSIC_8, FD_16_DATA, FD_16_NOMINAL
-from uwarm_hil.replay import first_responses, read_log, rerun, run_config
-from uwarm_hil.replay_fd import secured_codec
-from uwarm_hil.report import render
-from uwarm_hil.report_busload import read_bus_load
+from uwarm_hil.replay.fd import secured_codec
+from uwarm_hil.replay.log import first_responses, read_log, rerun, run_config
+from uwarm_hil.reporting.busload_figure import read_bus_load
+from uwarm_hil.reporting.report import render
 
 PY = sys.executable
 pytestmark = pytest.mark.netns

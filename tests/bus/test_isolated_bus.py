@@ -16,7 +16,7 @@ from controller.config import ControllerConfig
 from controller.laws import LawParams
 from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.codec import DBC_PATH
-from uwarm_hil.sim import simulate
+from uwarm_hil.simulation.closed_loop import simulate
 
 from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host, scenario_result
 
@@ -78,7 +78,7 @@ def test_lockstep_over_two_processes_is_repeatable_and_equals_the_simulation(
     # the bus log alone rebuilds the run: the commanded torques are the applied ones, the
     # reported angles are the plant's within one encoder count, and a re-run of the law
     # on the recorded feedback gives the recorded torques (to the DBC's half LSB)
-    from uwarm_hil.replay import first_responses, read_log, rerun, run_config
+    from uwarm_hil.replay.log import first_responses, read_log, rerun, run_config
 
     rep = read_log(tmp_path / "a" / "bus.log")
     assert rep.rejected == {}

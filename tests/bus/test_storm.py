@@ -17,7 +17,7 @@ from plant_emulator.node import PlantNode, PlantNodeConfig
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.protocol import FaultReason, State
-from uwarm_hil import inprocess
+from uwarm_hil.simulation import inprocess
 
 CODEC = load_codec()
 IDS = [m.frame_id for m in CODEC.messages.values()]

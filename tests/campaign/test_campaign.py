@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from uwarm_common.config import ConfigError
-from uwarm_hil.campaigns import outputs
-from uwarm_hil.campaigns.runner import chunks, run_chunk, run_dask, run_scalar
-from uwarm_hil.campaigns.spec import load_spec, parse_spec
 from uwarm_hil.cli import main
+from uwarm_hil.experiments.campaigns import outputs
+from uwarm_hil.experiments.campaigns.runner import chunks, run_chunk, run_dask, run_scalar
+from uwarm_hil.experiments.campaigns.spec import load_spec, parse_spec
 
 SPEC = """
 [campaign]
@@ -125,7 +125,7 @@ def test_scalar_rerun_equals_batch_rows(spec_file: Path) -> None:
 def test_all_five_laws_both_engines_and_the_scalar_rerun_agree() -> None:
     import tomllib
 
-    from uwarm_hil.batch import jit
+    from uwarm_hil.simulation.batch import jit
 
     data = tomllib.loads(SPEC)
     data["law"]["law"] = {"choice": ["smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary",

@@ -15,10 +15,10 @@ from controller.laws import LawParams
 from plant_emulator.physics.arm import PlantConfig
 from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams
-from uwarm_hil import experiment
-from uwarm_hil.evaluation import metrics_of
-from uwarm_hil.gains import scaled_gains
-from uwarm_hil.sim import Measurement, SimResult, simulate
+from uwarm_hil.experiments import experiment
+from uwarm_hil.experiments.evaluation import metrics_of
+from uwarm_hil.experiments.gains import scaled_gains
+from uwarm_hil.simulation.closed_loop import Measurement, SimResult, simulate
 
 
 def _tv_after(r: SimResult, t0: float) -> float:
@@ -97,7 +97,7 @@ def test_fixed_kfuzz_law_runs_and_tracks() -> None:
 def _tuned(law: str, plant: str, model_error: float | None) -> SimResult:
     """The compare command's ideal-sensing pick for both SM-PIDFC exp laws: x8, lam 30,
     alpha 0.08 (see RESULTS.md)."""
-    from uwarm_hil.evaluation import Case
+    from uwarm_hil.experiments.evaluation import Case
 
     p = replace(scaled_gains(experiment.default_law_params(law), law, 8.0), lam=(30.0, 30.0),
                 alpha=0.08)

@@ -1,5 +1,5 @@
 """The real-time run's torque chattering comes from plant stalls the counter cannot see, and
-the arrival clock removes it (uwarm_hil.timing_sim reproduces the measured timing)."""
+the arrival clock removes it (uwarm_hil.simulation.timing reproduces the measured timing)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 
 from controller.config import load_controller_config, with_model_error
 from plant_emulator.physics.arm import PlantConfig
-from uwarm_hil.metrics import tracking_metrics
-from uwarm_hil.timing_sim import RealtimeTiming, simulate_timing
+from uwarm_hil.experiments.metrics import tracking_metrics
+from uwarm_hil.simulation.timing import RealtimeTiming, simulate_timing
 
 DURATION = 5.0
 OPERATING_POINT = Path(__file__).resolve().parents[2] / "configs" / "operating-point.toml"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from uwarm_hil.key_numbers import KEY_NUMBERS, Runs, check, pattern, rewrite
+from uwarm_hil.reporting.key_numbers import KEY_NUMBERS, Runs, check, pattern, rewrite
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "RESULTS.md"

@@ -1,4 +1,4 @@
-"""RESULTS.md's regenerated tables (``uwarm_hil.key_tables``): each table's markers are in
+"""RESULTS.md's regenerated tables (``uwarm_hil.reporting.key_tables``): each table's markers are in
 the file once; a changed table is reported with its first differing line and rewritten; the
 spread campaign's stored rows are spot-checked against a new simulation, and a row that the
 code no longer gives is reported.  Cost: one 0.5 s kernel run (plus a cold numba compile)."""
@@ -10,9 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from uwarm_hil.batch import jit
-from uwarm_hil.key_numbers import Runs
-from uwarm_hil.key_tables import KEY_TABLES, SPREAD, TableEntry, check_tables, rewrite_tables
+from uwarm_hil.reporting.key_numbers import Runs
+from uwarm_hil.reporting.key_tables import (
+    KEY_TABLES,
+    SPREAD,
+    TableEntry,
+    check_tables,
+    rewrite_tables,
+)
+from uwarm_hil.simulation.batch import jit
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,8 +45,8 @@ def test_a_changed_table_is_reported_and_rewritten(tmp_path) -> None:
 
 @pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 def test_the_spread_rows_are_spot_checked_against_the_code(tmp_path) -> None:
-    from uwarm_hil.spread import campaign as C
-    from uwarm_hil.spread import draws as D
+    from uwarm_hil.experiments.spread import campaign as C
+    from uwarm_hil.experiments.spread import draws as D
 
     knobs = {"gain": 2.0, "lam": 10.0, "phi": 0.3}
     rows = C.run_rows(D.draw(1, 5, 0.5), {"smc_boundary": knobs}, 0.5)
@@ -61,7 +67,7 @@ def test_the_spread_rows_are_spot_checked_against_the_code(tmp_path) -> None:
 
 @pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 def test_compare_through_the_batch_simulator_is_the_scalar_simulation() -> None:
-    from uwarm_hil.comparison import EVALUATION, _run, candidates, run_jobs
+    from uwarm_hil.experiments.comparison import EVALUATION, _run, candidates, run_jobs
 
     law = candidates("smc_boundary")[5][1]
     jobs = [(law, case, m, 0.5) for case in EVALUATION[1:3] for m in ("ideal", "encoder")]

@@ -1,4 +1,4 @@
-"""The spread kernel (``uwarm_hil.spread``) against the ordinary simulation, scenario by
+"""The spread kernel (``uwarm_hil.experiments.spread``) against the ordinary simulation, scenario by
 scenario: every law, every reference shape, the three estimator options, both plant
 structures, a drawn plant with a Gauss-Markov current.  The torque trace must be the same to
 the bit (the TV and the HF fraction are computed from it by the same function, so they are
@@ -13,13 +13,13 @@ from dataclasses import replace
 
 import pytest
 
-from uwarm_hil.batch import jit
-from uwarm_hil.evaluation import metrics_of
-from uwarm_hil.spread import draws as D
-from uwarm_hil.spread.campaign import scenario
-from uwarm_hil.spread.laws import ESTIMATORS, LAWS, TUNED_WITH, law_params
-from uwarm_hil.spread.references import CHIRP, STEPS, ShapedTrajectory, reference
-from uwarm_hil.spread.run import simulate_spread
+from uwarm_hil.experiments.evaluation import metrics_of
+from uwarm_hil.experiments.spread import draws as D
+from uwarm_hil.experiments.spread.campaign import scenario
+from uwarm_hil.experiments.spread.laws import ESTIMATORS, LAWS, TUNED_WITH, law_params
+from uwarm_hil.experiments.spread.references import CHIRP, STEPS, ShapedTrajectory, reference
+from uwarm_hil.experiments.spread.run import simulate_spread
+from uwarm_hil.simulation.batch import jit
 
 pytestmark = pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 

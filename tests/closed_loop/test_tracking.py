@@ -12,10 +12,10 @@ from controller.config import ControllerConfig
 from controller.laws import LAWS
 from plant_emulator.node import PlantNodeConfig
 from uwarm_common.arm_model import ArmParams
-from uwarm_hil import experiment
-from uwarm_hil.evaluation import metrics_of
-from uwarm_hil.inprocess import run_lockstep_virtual
-from uwarm_hil.sim import simulate
+from uwarm_hil.experiments import experiment
+from uwarm_hil.experiments.evaluation import metrics_of
+from uwarm_hil.simulation.closed_loop import simulate
+from uwarm_hil.simulation.inprocess import run_lockstep_virtual
 
 DURATION = 5.0
 # Bound on the percentage tracking error (RMS e / RMS reference motion) over 5 s, with

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from uwarm_hil.report import render
+from uwarm_hil.reporting.report import render
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

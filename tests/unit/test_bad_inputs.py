@@ -373,7 +373,7 @@ def test_sweep_every_numeric_key_refuses_what_no_config_means(tmp_path, root, ke
 def test_sweep_through_the_launchers_precheck_refuses_before_any_bus(tmp_path, root) -> None:
     """`uwarm-hil run`'s pre-check (the nodes' own validation, no bus): every numeric key
     set to inf is refused with one line naming the key."""
-    from uwarm_hil.precheck import check_nodes
+    from uwarm_hil.launch.precheck import check_nodes
 
     class Refused(Exception):
         pass
@@ -391,7 +391,7 @@ def test_sweep_through_the_launchers_precheck_refuses_before_any_bus(tmp_path, r
 
 
 def _campaign_keys() -> list[tuple[str, str]]:
-    from uwarm_hil.campaigns.spec import PARAMETERS, TOP_BOUNDS
+    from uwarm_hil.experiments.campaigns.spec import PARAMETERS, TOP_BOUNDS
 
     keys = [("campaign", k) for k in TOP_BOUNDS]
     keys += [(section, k) for section, params in PARAMETERS.items() for k in params
@@ -402,7 +402,7 @@ def _campaign_keys() -> list[tuple[str, str]]:
 @pytest.mark.parametrize("section, key", _campaign_keys())
 def test_sweep_every_campaign_key_refuses_what_no_spec_means(tmp_path, section, key) -> None:
     from uwarm_common.config import ConfigError
-    from uwarm_hil.campaigns.spec import load_spec
+    from uwarm_hil.experiments.campaigns.spec import load_spec
 
     values = ["inf", "-inf", "nan", "1e308", str(10**20), '"x"', "-1e9",
               '{dist = "uniform", low = 0.5, high = inf}', '{dist = "normal", mean = nan, '
@@ -420,7 +420,7 @@ BIN = Path(sys.executable).parent
 
 @pytest.mark.parametrize("argv, marker, prog", [
     (HIL + ["paper", "--duration", "1", "--no-plots", "--out", "{dir}/paper"],
-     "uwarm_hil.experiment", "uwarm-hil"),
+     "uwarm_hil.experiments.experiment", "uwarm-hil"),
     ([str(BIN / "uwarm-controller"), "-i", "virtual"], "controller.config", "uwarm-controller"),
     ([str(BIN / "uwarm-plant"), "-i", "virtual"], "plant_emulator.physics.arm", "uwarm-plant"),
 ], ids=["uwarm-hil paper", "uwarm-controller", "uwarm-plant"])

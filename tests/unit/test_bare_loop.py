@@ -6,8 +6,8 @@ import json
 import threading
 import time
 
-from uwarm_hil.bare_loop import BareLoop, start_bare_loop, stop_bare_loop
-from uwarm_hil.run_cause import host_timing
+from uwarm_hil.host.bare_loop import BareLoop, start_bare_loop, stop_bare_loop
+from uwarm_hil.launch.cause import host_timing
 
 
 def test_bare_loop_stops_when_told_and_summarises_its_wakes() -> None:

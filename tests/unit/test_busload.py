@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from uwarm_hil.busload import bus_load, frame_bits_worst_case, required_bitrate
+from uwarm_hil.bus.busload import bus_load, frame_bits_worst_case, required_bitrate
 
 
 def test_worst_case_frame_bits() -> None:

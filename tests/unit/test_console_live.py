@@ -162,7 +162,7 @@ def test_secured_fd_frames_switch_the_model_and_show_their_mac_verdicts() -> Non
     gets each stream's verdicts: authentic frames accepted, one MAC'd with another key
     BAD_MAC; without the key the page says the frames are not verified."""
     from uwarm_common.secured import SecuredTransmitter, node_clock_us
-    from uwarm_hil.replay_fd import secured_codec
+    from uwarm_hil.replay.fd import secured_codec
 
     fd = secured_codec()
     tq = fd["TORQUE_COMMAND"]

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uwarm_hil import doctor, hostfacts
+from uwarm_hil.host import doctor, hostfacts
 
 PROC_STAT = """cpu  100 0 50 800 10 5 5 30 0 0
 cpu0 50 0 25 400 5 2 3 15 0 0

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from controller.laws import LawParams
-from uwarm_hil import experiment
-from uwarm_hil.gains import gains_from_bound
+from uwarm_hil.experiments import experiment
+from uwarm_hil.experiments.gains import gains_from_bound
 
 
 def test_defaults_come_from_the_uncertainty_bound_procedure() -> None:

@@ -13,8 +13,8 @@ import pytest
 
 from uwarm_common.cia402_pdo import SYNC_ID
 from uwarm_common.codec import load_codec
-from uwarm_hil import run
-from uwarm_hil.run import Outcome, supervise
+from uwarm_hil.launch import pair as run
+from uwarm_hil.launch.pair import Outcome, supervise
 
 STATUS_ID = load_codec()["CONTROLLER_STATUS"].frame_id
 TORQUE_ID = load_codec()["TORQUE_COMMAND"].frame_id

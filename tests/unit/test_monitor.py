@@ -8,7 +8,7 @@ import can
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import ControllerStatus, ControllerStatusFrames
 from uwarm_common.protocol import State
-from uwarm_hil.monitor import LiveMonitor
+from uwarm_hil.bus.monitor import LiveMonitor
 
 CODEC = load_codec()
 

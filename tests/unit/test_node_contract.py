@@ -15,7 +15,7 @@ from tests.fake_io import CODEC, ScriptedIO
 from uwarm_common.bus import open_bus
 from uwarm_common.protocol import FaultReason, OpCommand, Refusal, State
 from uwarm_common.runner import CycleTimes
-from uwarm_hil import inprocess
+from uwarm_hil.simulation import inprocess
 
 P = 1_000_000
 

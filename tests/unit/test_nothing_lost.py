@@ -30,7 +30,7 @@ from uwarm_common.runlog import (
     remove_stale_rooms,
     save_outputs,
 )
-from uwarm_hil import inprocess
+from uwarm_hil.simulation import inprocess
 
 
 @dataclass(slots=True)
@@ -158,7 +158,7 @@ from plant_emulator.node import PlantNode, PlantNodeConfig
 from plant_emulator.lockstep import LockstepFace
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
-from uwarm_hil.inprocess import NO_RT
+from uwarm_hil.simulation.inprocess import NO_RT
 
 run = Path(sys.argv[1]) / "run"
 codec = load_codec()
@@ -212,7 +212,7 @@ def test_a_real_full_disk_loses_no_summary(tmp_path) -> None:
 
 
 def test_the_survivor_writes_the_summary_the_inner_launcher_could_not(tmp_path, capsys) -> None:
-    from uwarm_hil.survivor import write_if_missing
+    from uwarm_hil.launch.survivor import write_if_missing
 
     run = tmp_path / "run"
     run.mkdir()

@@ -19,7 +19,7 @@ from controller.config import ControllerConfig, with_model_error
 from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams, _Coefficients
-from uwarm_hil.sim import build_core, simulate
+from uwarm_hil.simulation.closed_loop import build_core, simulate
 
 
 def _configs() -> tuple[ControllerConfig, PlantConfig]:

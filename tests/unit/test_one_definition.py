@@ -1,11 +1,11 @@
 """One definition of each law's step, the arm terms and the fuzzy centroid (issue 22).
 
 The node runs these plain functions and the batch kernels compile the very same ones
-(``uwarm_hil.batch.compile``).  A second definition (a numpy or compiled transcription, a
+(``uwarm_hil.simulation.batch.compile``).  A second definition (a numpy or compiled transcription, a
 copy under another name) fails here: by name, each is defined once outside tests; by shape,
 no other function outside tests reads like one of them (identifiers, attribute names and
 numbers blanked, token sequences compared).  Both checks failed on the tree that had the
-numpy and numba copies (uwarm_hil/batch/law.py, arm.py, jit.py, spread/kernel.py).
+numpy and numba copies (uwarm_hil/simulation/batch/law.py, arm.py, jit.py, spread/kernel.py).
 """
 
 from __future__ import annotations
@@ -138,8 +138,8 @@ def test_the_kernel_cache_is_keyed_on_every_source_it_is_built_from(tmp_path: Pa
     stale kernel.  The kernels' cache folder is named by a hash over all their sources."""
     import importlib.util
 
-    from uwarm_hil.batch import jit
-    from uwarm_hil.batch.compile import source_hash
+    from uwarm_hil.simulation.batch import jit
+    from uwarm_hil.simulation.batch.compile import source_hash
 
     sources = set(jit.kernel().sources)
     assert {"fuzzy.py", "arm_model.py", "common.py", "sm_pidfc.py", "smc.py", "jit.py",

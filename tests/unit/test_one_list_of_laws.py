@@ -9,7 +9,7 @@ from pathlib import Path
 
 from controller.laws import registry
 from uwarm_common.law_ids import LAW_WIRE_IDS
-from uwarm_hil.batch.records import BATCH_LAWS
+from uwarm_hil.simulation.batch.records import BATCH_LAWS
 
 ROOT = Path(__file__).resolve().parents[2]
 

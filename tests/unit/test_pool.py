@@ -10,7 +10,7 @@ from concurrent.futures import wait
 
 import pytest
 
-from uwarm_hil.pool import interruptible_pool
+from uwarm_hil.experiments.pool import interruptible_pool
 
 
 def _sleep(seconds: float) -> float:

@@ -11,8 +11,8 @@ import pytest
 
 from uwarm_common.secoc import KeyFileError
 from uwarm_common.secured import SecuredTransmitter
-from uwarm_hil.replay import read_log
-from uwarm_hil.replay_fd import is_secured_log, replay_key, secured_codec
+from uwarm_hil.replay.fd import is_secured_log, replay_key, secured_codec
+from uwarm_hil.replay.log import read_log
 
 KEY = bytes(range(16))
 T0_US = 1_797_226_254_000_000

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller.config import ControllerConfig
-from uwarm_hil.replay import FEEDBACK_COLUMNS, TORQUE_COLUMNS, Replay, rerun
+from uwarm_hil.replay.log import FEEDBACK_COLUMNS, TORQUE_COLUMNS, Replay, rerun
 
 LATE = 12  # the frame that arrives late
 

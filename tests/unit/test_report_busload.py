@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from uwarm_hil.report_busload import bus_load_figure, read_bus_load
+from uwarm_hil.reporting.busload_figure import bus_load_figure, read_bus_load
 
 # Classic data frame, 11-bit ID, 8 data bytes (ISO 11898-1):
 #   stuffed region: SOF 1 + ID 11 + RTR 1 + IDE 1 + r0 1 + DLC 4 + data 64 + CRC 15 = 98 bits;

@@ -6,8 +6,8 @@ import json
 import re
 from pathlib import Path
 
-from uwarm_hil.numfmt import sig3
-from uwarm_hil.report import render
+from uwarm_hil.reporting.numfmt import sig3
+from uwarm_hil.reporting.report import render
 
 
 def test_three_significant_figures_without_exponents() -> None:

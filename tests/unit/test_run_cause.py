@@ -3,7 +3,7 @@ did not say which drive or why)."""
 
 from __future__ import annotations
 
-from uwarm_hil.run_cause import explain
+from uwarm_hil.launch.cause import explain
 
 S = 1_000_000_000
 

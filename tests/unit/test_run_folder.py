@@ -9,7 +9,7 @@ import os
 
 import pytest
 
-from uwarm_hil import run
+from uwarm_hil.launch import pair as run
 
 INSTANT = dt.datetime(2026, 12, 20, 12, 0, 0, 123000)
 

@@ -9,7 +9,7 @@ from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
 from controller.supervisor import ARM_CYCLES, Supervisor
 from plant_emulator.lag import LagRecord
 from uwarm_common.protocol import FaultReason, State
-from uwarm_hil.run_cause import explain, host_timing
+from uwarm_hil.launch.cause import explain, host_timing
 
 MS = 1_000_000
 

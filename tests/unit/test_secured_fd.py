@@ -9,7 +9,7 @@ from uwarm_common.codec import DbcError, Status, load_codec
 from uwarm_common.protocol import check_protocol
 from uwarm_common.secoc import cmac
 from uwarm_common.secured import SecuredReceiver, SecuredTransmitter, check_secured_profile
-from uwarm_hil.busload import bus_load, fd_frame_bits_worst_case
+from uwarm_hil.bus.busload import bus_load, fd_frame_bits_worst_case
 
 FD_DBC = "dbc/uwarm_fd_secoc.dbc"
 CODEC = load_codec(FD_DBC)

@@ -17,7 +17,7 @@ from tests.fake_io import COUNTER_MODULUS, ScriptedIO
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
 from uwarm_common.protocol import OpCommand, State
-from uwarm_hil import inprocess
+from uwarm_hil.simulation import inprocess
 
 OPERATING_POINT = Path(__file__).resolve().parents[2] / "configs" / "operating-point.toml"
 CODEC = load_codec()
@@ -106,6 +106,7 @@ def test_lockstep_starts_the_estimate_on_the_first_active_sample() -> None:
     try:
         _enable_after(arm, 40)
         assert not node.core.tracking
-        assert node.core.qd == [0.0, 0.0]  # as ``uwarm_hil.sim``: the estimate's first sample
+        # as ``uwarm_hil.simulation.closed_loop``: the estimate's first sample
+        assert node.core.qd == [0.0, 0.0]
     finally:
         bus.shutdown()  # type: ignore[attr-defined]

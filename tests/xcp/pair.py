@@ -19,7 +19,7 @@ from tests.xcp.master import Master
 from tests.xcp.slave_fixture import KEY
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
-from uwarm_hil.inprocess import NO_RT
+from uwarm_hil.simulation.inprocess import NO_RT
 
 CODEC = load_codec()
 RX, TX = DEFAULT_IDS

@@ -114,7 +114,7 @@ def test_get_daq_clock_is_the_callers_microseconds() -> None:
 
 def test_the_slaves_frame_bits_are_busloads() -> None:
     from controller.xcp.daq import frame_bits_worst_case
-    from uwarm_hil import busload
+    from uwarm_hil.bus import busload
 
     assert all(frame_bits_worst_case(n) == busload.frame_bits_worst_case(n)
                for n in range(9))

@@ -40,7 +40,7 @@ READY = "ready"  # the responder's first line: its bus is open
 def main(args: argparse.Namespace) -> int:
     check_bus_or_exit(args)  # refused here, not in the two children
     flags = bus_flags(config_from_namespace(args))
-    responder = subprocess.Popen([sys.executable, "-m", "uwarm_hil.bustest", "respond",
+    responder = subprocess.Popen([sys.executable, "-m", "uwarm_hil.commands.bustest", "respond",
                                   "--count", str(args.count), "--timeout-ms",
                                   str(args.timeout_ms), *flags], stdout=subprocess.PIPE,
                                  text=True)
@@ -49,7 +49,7 @@ def main(args: argparse.Namespace) -> int:
         print("error: the responder did not come up", file=sys.stderr)
         responder.kill()
         return 1
-    initiator = subprocess.run([sys.executable, "-m", "uwarm_hil.bustest", "initiate",
+    initiator = subprocess.run([sys.executable, "-m", "uwarm_hil.commands.bustest", "initiate",
                                 "--count", str(args.count), "--timeout-ms",
                                 str(args.timeout_ms), *flags], stdout=subprocess.PIPE, text=True)
     out_r, _ = responder.communicate(timeout=60 + 2 * args.timeout_ms / 1e3)
@@ -129,7 +129,7 @@ def respond(count: int, timeout_s: float, bus_cfg: dict[str, Any]) -> dict[str, 
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(prog="python -m uwarm_hil.bustest")
+    parser = argparse.ArgumentParser(prog="python -m uwarm_hil.commands.bustest")
     parser.add_argument("role", choices=("initiate", "respond"))
     parser.add_argument("--count", type=int, default=10000)
     parser.add_argument("--timeout-ms", type=float, default=50.0)

@@ -21,18 +21,18 @@ from typing import Any
 from uwarm_common.cli_support import add_version, number
 from uwarm_common.config import ConfigError
 from uwarm_common.runlog import write_json
-from uwarm_hil.batch.sim import resolve_engine
-from uwarm_hil.campaigns import outputs
-from uwarm_hil.campaigns.runner import (
+from uwarm_hil.experiments.campaigns import outputs
+from uwarm_hil.experiments.campaigns.runner import (
     chunks,
     default_workers,
     run_dask,
     run_local,
     run_scalar,
 )
-from uwarm_hil.campaigns.spec import Spec, load_spec
-from uwarm_hil.outdir import writable_folder
-from uwarm_hil.progress import Progress
+from uwarm_hil.experiments.campaigns.spec import Spec, load_spec
+from uwarm_hil.experiments.progress import Progress
+from uwarm_hil.reporting.outdir import writable_folder
+from uwarm_hil.simulation.batch.sim import resolve_engine
 
 WORKERS = number(1, 4096, integer=True)
 CHUNK = number(1, 10**8, integer=True)
@@ -143,7 +143,7 @@ def _only(spec: Spec, k: int, folder: Path) -> int:
 def _report(folder: Path, rows: list[dict[str, Any]], spec: Spec, spec_path: str,
             run_info: dict[str, Any]) -> dict[str, Any]:
     summary = outputs.summarise(rows, spec, spec_path, run_info)
-    from uwarm_hil.campaigns import plots  # the plots extra, only when drawing
+    from uwarm_hil.experiments.campaigns import plots  # the plots extra, only when drawing
 
     plots.distributions(rows, folder / "distributions.png")
     plots.error_vs_tv(rows, folder / "error_vs_tv.png")

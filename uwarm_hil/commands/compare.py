@@ -4,7 +4,7 @@ For each sensing path (ideal q, q' and the HIL's encoder counts + velocity estim
 the torque quantised as on the bus): a small grid per law on the design case, the best
 candidate within the torque-TV budget kept, and run unchanged on other cases (another
 reference, the other plant, +-30 % model error, a 0.2 m/s current).  The procedure is in
-``uwarm_hil.comparison``.  Deterministic, simulated time.
+``uwarm_hil.experiments.comparison``.  Deterministic, simulated time.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import sys
 
 from uwarm_common.cli_support import SIM_DURATION, add_version, number
 from uwarm_common.runlog import write_json
-from uwarm_hil.comparison import COMPARED_LAWS, TV_BUDGET, compare, render_markdown
-from uwarm_hil.outdir import writable_folder
+from uwarm_hil.experiments.comparison import COMPARED_LAWS, TV_BUDGET, compare, render_markdown
+from uwarm_hil.reporting.outdir import writable_folder
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

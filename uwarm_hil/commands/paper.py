@@ -20,12 +20,12 @@ from uwarm_common.arm_model import MODELS, Model
 from uwarm_common.cli_support import SIM_DURATION, add_version, number
 from uwarm_common.config import to_dict
 from uwarm_common.runlog import write_json
-from uwarm_hil import experiment
-from uwarm_hil.evaluation import run_paper_case
-from uwarm_hil.metrics import STEADY_AFTER_S
-from uwarm_hil.outdir import writable_folder
-from uwarm_hil.pool import interruptible_pool, map_with_progress
-from uwarm_hil.sim import Measurement
+from uwarm_hil.experiments import experiment
+from uwarm_hil.experiments.evaluation import run_paper_case
+from uwarm_hil.experiments.metrics import STEADY_AFTER_S
+from uwarm_hil.experiments.pool import interruptible_pool, map_with_progress
+from uwarm_hil.reporting.outdir import writable_folder
+from uwarm_hil.simulation.closed_loop import Measurement
 
 GAIN_SCALE = number(0.0, 1e3, low_open=True)
 DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "
@@ -55,7 +55,7 @@ def _job(args: tuple[Model, LawName, float, Measurement, str | None, float]
     scale = baseline_scale if law == "smc" else 1.0
     m, result = run_paper_case(plant, law, duration, measurement, scale)
     if plot_dir:
-        from uwarm_hil.plots import tracking_figures
+        from uwarm_hil.reporting.plots import tracking_figures
 
         tr = result.trace
         kf = tr[:, 15:17] if law != "smc" else None
@@ -93,13 +93,13 @@ def main(args: argparse.Namespace) -> int:
     (out / "table.md").write_text(md)
     print(md)
     if not args.no_plots:
-        from uwarm_hil.figures import comparison_figure, fuzzy_surface_figure
+        from uwarm_hil.reporting.figures import comparison_figure, fuzzy_surface_figure
 
         fuzzy_surface_figure(out / "fuzzy_surface.png")
         for plant in MODELS:
             comparison_figure(out / f"comparison_{plant}.png", out / plant, experiment.PAPER_LAWS,
                               plant)
-    from uwarm_hil.report import render
+    from uwarm_hil.reporting.report import render
 
     print(f"wrote {out}/table.json, table.md, figures; report {render(out)}", file=sys.stderr)
     return 0

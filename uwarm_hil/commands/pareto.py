@@ -23,12 +23,12 @@ from uwarm_common.cli_support import (
     number,
 )
 from uwarm_common.runlog import write_json
-from uwarm_hil.evaluation import Case, run_case
-from uwarm_hil.experiment import default_law_params
-from uwarm_hil.gains import scaled_gains
-from uwarm_hil.outdir import writable_folder
-from uwarm_hil.pool import interruptible_pool, map_with_progress
-from uwarm_hil.sim import Measurement
+from uwarm_hil.experiments.evaluation import Case, run_case
+from uwarm_hil.experiments.experiment import default_law_params
+from uwarm_hil.experiments.gains import scaled_gains
+from uwarm_hil.experiments.pool import interruptible_pool, map_with_progress
+from uwarm_hil.reporting.outdir import writable_folder
+from uwarm_hil.simulation.closed_loop import Measurement
 
 SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 SCALE = number(0.0, 1e3, low_open=True)  # x0 would be no controller at all
@@ -91,7 +91,7 @@ def main(args: argparse.Namespace) -> int:
                                             "measurement": args.measurement,
                                             "points": points, "best_by_budget": verdict})
 
-    from uwarm_hil.figures import pareto_figure  # plots extra, only when drawing
+    from uwarm_hil.reporting.figures import pareto_figure  # plots extra, only when drawing
 
     pareto_figure(out / "pareto.png", points,
                   f"{case.describe()}, {args.measurement} sensing, {args.duration:g} s")

@@ -1,8 +1,8 @@
 """``uwarm-hil results``: recompute RESULTS.md's key numbers and rewrite them, or check them.
 
-Every number registered in ``uwarm_hil.key_numbers`` is recomputed by the simulation that
+Every number registered in ``uwarm_hil.reporting.key_numbers`` is recomputed by the simulation that
 produces it (in-process, deterministic, one process), and every table registered in
-``uwarm_hil.key_tables`` is rendered again from its runs (the compare tables, the fair
+``uwarm_hil.reporting.key_tables`` is rendered again from its runs (the compare tables, the fair
 comparison at its tuned knobs, the spread campaign from its rows after a spot check).  Without
 ``--check`` the file is rewritten in place with the new numbers; with it the file is left
 alone and the command exits 1 naming each stale number (old -> new).  ``--fast``: only the
@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 
 from uwarm_common.cli_base import add_version
-from uwarm_hil.key_numbers import KEY_NUMBERS, Runs, check, rewrite
-from uwarm_hil.key_tables import KEY_TABLES, check_tables, rewrite_tables
+from uwarm_hil.reporting.key_numbers import KEY_NUMBERS, Runs, check, rewrite
+from uwarm_hil.reporting.key_tables import KEY_TABLES, check_tables, rewrite_tables
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -228,7 +228,7 @@ def serve_until_stopped(console: Any, sock: socket.socket, duration: float,
 def replay_main(args: argparse.Namespace) -> int:
     """--replay: the log's frames into the page at --speed; no bus, no panel."""
     from uwarm_common.codec import load_codec
-    from uwarm_hil.buslog import messages_in_stamp_order
+    from uwarm_hil.bus.buslog import messages_in_stamp_order
     from uwarm_hil.console.live import LiveModel
     from uwarm_hil.console.replay import Replayer
     from uwarm_hil.console.server import Console, OwnFigures, new_token

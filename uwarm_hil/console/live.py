@@ -24,8 +24,8 @@ from uwarm_common.codec import Codec, Status
 from uwarm_common.law_ids import law_name
 from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import FaultReason, Refusal
-from uwarm_hil.busload import frame_bits_worst_case
-from uwarm_hil.monitor import state_name
+from uwarm_hil.bus.busload import frame_bits_worst_case
+from uwarm_hil.bus.monitor import state_name
 
 # signal name on the page -> (unit, what it is)
 SERIES: dict[str, str] = {
@@ -180,7 +180,7 @@ class LiveModel:
         if msg.is_error_frame or msg.is_remote_frame:
             return
         if msg.is_fd and self.profile == "dbc":
-            from uwarm_hil.replay_fd import secured_codec
+            from uwarm_hil.replay.fd import secured_codec
 
             self.profile = "secured FD"
             self._use(secured_codec())

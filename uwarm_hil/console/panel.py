@@ -19,7 +19,7 @@ import can
 from uwarm_common.codec import Codec
 from uwarm_common.law_ids import LAW_WIRE_IDS
 from uwarm_common.protocol import OpCommand
-from uwarm_hil.operator import COMMANDS, EXPECTED, OperatorLink, execute
+from uwarm_hil.bus.operator import COMMANDS, EXPECTED, OperatorLink, execute
 
 PANEL = ("enable", "disable", "estop", "reset", "select-law", "start-trajectory",
          "stop-trajectory")

@@ -19,15 +19,15 @@ from controller.laws import LawParams
 from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
-from uwarm_hil.batch import jit
-from uwarm_hil.batch.sim import Case as BatchCase
-from uwarm_hil.batch.sim import simulate_batch
-from uwarm_hil.evaluation import Case, run_case
-from uwarm_hil.experiment import default_law_params
-from uwarm_hil.gains import scaled_gains
-from uwarm_hil.metrics import STEADY_AFTER_S
-from uwarm_hil.pool import interruptible_pool, map_with_progress
-from uwarm_hil.sim import Measurement
+from uwarm_hil.experiments.evaluation import Case, run_case
+from uwarm_hil.experiments.experiment import default_law_params
+from uwarm_hil.experiments.gains import scaled_gains
+from uwarm_hil.experiments.metrics import STEADY_AFTER_S
+from uwarm_hil.experiments.pool import interruptible_pool, map_with_progress
+from uwarm_hil.simulation.batch import jit
+from uwarm_hil.simulation.batch.sim import Case as BatchCase
+from uwarm_hil.simulation.batch.sim import simulate_batch
+from uwarm_hil.simulation.closed_loop import Measurement
 
 COMPARED_LAWS = ("smc", "smc_boundary", "sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")
 SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)

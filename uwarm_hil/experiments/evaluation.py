@@ -16,9 +16,9 @@ from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams, Model
-from uwarm_hil import experiment
-from uwarm_hil.metrics import tracking_metrics
-from uwarm_hil.sim import Measurement, SimResult, simulate
+from uwarm_hil.experiments import experiment
+from uwarm_hil.experiments.metrics import tracking_metrics
+from uwarm_hil.simulation.closed_loop import Measurement, SimResult, simulate
 
 
 def metrics_of(result: SimResult) -> dict[str, Any]:

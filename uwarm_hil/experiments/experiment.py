@@ -24,7 +24,7 @@ from controller.laws import LawName, LawParams
 from controller.trajectory import Trajectory
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams, Model
-from uwarm_hil.gains import scaled_gains, uncertainty_bound
+from uwarm_hil.experiments.gains import scaled_gains, uncertainty_bound
 
 DURATION_S = 20.0
 NOMINAL_SMOOTHING = 0.02

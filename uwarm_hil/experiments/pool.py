@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from typing import TypeVar
 
-from uwarm_hil.progress import Progress
+from uwarm_hil.experiments.progress import Progress
 
 J = TypeVar("J")
 R = TypeVar("R")

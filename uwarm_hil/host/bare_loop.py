@@ -7,7 +7,7 @@ else: no spin tail (a spinning reference would cost a tenth of a CPU and compete
 pair it measures), no bus, no law.  Its lateness is the floor the host sets; the
 controller's own lateness above it is ours (its spin tail should bring it *below*).  Its
 arrays are preallocated for the run's length; it stops on SIGTERM, or when they are full.
-A process of its own (``python -m uwarm_hil.bare_loop``), not a thread of the launcher: the
+A process of its own (``python -m uwarm_hil.host.bare_loop``), not a thread of the launcher: the
 launcher's threads would add their GIL waits to what it measures.
 """
 
@@ -68,7 +68,7 @@ class BareLoop:
 
     def stop(self) -> dict[str, Any]:
         """Summarise (after ``_run``): lateness percentiles (us), missed deadlines."""
-        from uwarm_hil.doctor import lateness_summary
+        from uwarm_hil.host.doctor import lateness_summary
 
         out: dict[str, Any] = {"scheduling": self.scheduling, "spin_us": 0,
                                "missed_deadlines": int(self.missed)}
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
 def start_bare_loop(seconds: float, priority: int, out: Path) -> subprocess.Popen[bytes] | None:
     """Start it beside a run, or None where it cannot start; never fails a run."""
     try:
-        return subprocess.Popen([sys.executable, "-m", "uwarm_hil.bare_loop", "--seconds",
+        return subprocess.Popen([sys.executable, "-m", "uwarm_hil.host.bare_loop", "--seconds",
                                  str(seconds), "--priority", str(priority), "--out", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:

@@ -30,7 +30,7 @@ import numpy as np
 
 from uwarm_common.cli_support import add_version, number
 from uwarm_common.timing import MCL_CURRENT, MCL_FUTURE, _libc, now_ns, sleep_until
-from uwarm_hil import hostfacts
+from uwarm_hil.host import hostfacts
 
 PERIOD_NS = 1_000_000  # the nodes' 1 kHz
 # The nodes' default safety limits (a test checks them against the configs): a node silent

@@ -23,7 +23,7 @@ def host_snapshot() -> dict[str, Any]:
     """Before a run: the host's facts (uwarm-hil doctor's static part) and its CPU counters;
     never fails a run."""
     try:
-        from uwarm_hil.hostfacts import host_facts, proc_stat
+        from uwarm_hil.host.hostfacts import host_facts, proc_stat
 
         return {"facts": host_facts(), "stat": proc_stat()}
     except Exception as exc:  # facts are a courtesy: a run goes on without them
@@ -35,7 +35,7 @@ def host_after(before: dict[str, Any] | None) -> dict[str, Any]:
     if not before:
         return {}
     try:
-        from uwarm_hil.hostfacts import proc_stat, steal_between
+        from uwarm_hil.host.hostfacts import proc_stat, steal_between
 
         steal = steal_between(before["stat"], proc_stat()) if before["stat"] else {}
     except Exception as exc:

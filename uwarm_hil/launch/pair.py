@@ -71,13 +71,13 @@ from uwarm_common.netns import (
 from uwarm_common.protocol import OpCommand
 from uwarm_common.secoc import KEY_ENV, load_key
 from uwarm_common.timing import RealtimeConfig
-from uwarm_hil.bare_loop import start_bare_loop, stop_bare_loop
-from uwarm_hil.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
-from uwarm_hil.monitor import LiveMonitor
-from uwarm_hil.operator import OperatorLink
-from uwarm_hil.precheck import check_nodes
-from uwarm_hil.run_cause import host_snapshot
-from uwarm_hil.survivor import run_inner_launcher
+from uwarm_hil.bus.buslog import LOG_SUFFIX, BusRecorder, log_path, make_writer
+from uwarm_hil.bus.monitor import LiveMonitor
+from uwarm_hil.bus.operator import OperatorLink
+from uwarm_hil.host.bare_loop import start_bare_loop, stop_bare_loop
+from uwarm_hil.launch.cause import host_snapshot
+from uwarm_hil.launch.precheck import check_nodes
+from uwarm_hil.launch.survivor import run_inner_launcher
 
 STARTUP_TIMEOUT_S = 60.0  # imports, DBC compile and the first exchange on a loaded VM
 STOP_TIMEOUT_S = 10.0  # per node, after SIGTERM, before SIGKILL
@@ -450,7 +450,7 @@ def write_report(run_dir: Path, skip: str) -> None:
         print(f"report: skipped ({skip}; `uwarm-hil report {run_dir}` makes it)")
         return
     try:
-        from uwarm_hil.report import render
+        from uwarm_hil.reporting.report import render
 
         print(f"report: {render(run_dir)}")
     except ImportError as exc:  # the plots extra is not installed
@@ -619,7 +619,7 @@ def launch(args: argparse.Namespace, resolved: dict[str, Any], bus_cfg: dict[str
             signal.signal(s, h)
     if not args.quiet:
         sys.stderr.write(monitor.line(time.monotonic() - t0).lstrip("\r") + "\n")
-    from uwarm_hil.run_summary import print_summary, summarize
+    from uwarm_hil.launch.summary import print_summary, summarize
 
     try:
         summary = summarize(run_dir, args, resolved, monitor, recorder.report(), outcome,

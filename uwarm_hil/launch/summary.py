@@ -14,9 +14,9 @@ import numpy as np
 
 from uwarm_common.bus import NAMED_FLAGS
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial, write_json
-from uwarm_hil.metrics import STEADY_AFTER_S, tracking_metrics
-from uwarm_hil.monitor import LiveMonitor
-from uwarm_hil.run_cause import explain, host_after, host_timing
+from uwarm_hil.bus.monitor import LiveMonitor
+from uwarm_hil.experiments.metrics import STEADY_AFTER_S, tracking_metrics
+from uwarm_hil.launch.cause import explain, host_after, host_timing
 
 BUS_KEYS = tuple(k for k, _ in NAMED_FLAGS)
 
@@ -187,7 +187,7 @@ def run_figures(run_dir: Path, law: str, lockstep: bool) -> None:
     """A run folder's tracking and timing figures, from its CSVs (nothing without the plots
     extra: matplotlib); `uwarm-hil report` calls it for a run made with --no-report."""
     try:
-        from uwarm_hil.plots import timing_figure, tracking_figures
+        from uwarm_hil.reporting.plots import timing_figure, tracking_figures
     except ImportError:
         return
     trace_path = run_dir / "controller_trace.csv"

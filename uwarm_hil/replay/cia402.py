@@ -35,7 +35,7 @@ from uwarm_common.cia402_pdo import (
 )
 from uwarm_common.codec import Status
 from uwarm_common.plain_codec import load_plain_codec
-from uwarm_hil.buslog import messages_in_stamp_order
+from uwarm_hil.bus.buslog import messages_in_stamp_order
 
 
 @dataclass(frozen=True)

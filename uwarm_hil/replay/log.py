@@ -38,16 +38,16 @@ from uwarm_common.observer import StreamObserver
 from uwarm_common.runlog import write_json
 from uwarm_common.secoc import KeyFileError
 from uwarm_common.timing import percentiles
-from uwarm_hil.buslog import messages_in_stamp_order
-from uwarm_hil.outdir import writable_folder
-from uwarm_hil.replay_cia402 import is_cia402_log, read_cia402_log
-from uwarm_hil.replay_fd import (
+from uwarm_hil.bus.buslog import messages_in_stamp_order
+from uwarm_hil.replay.cia402 import is_cia402_log, read_cia402_log
+from uwarm_hil.replay.fd import (
     LogClock,
     frame_check,
     is_secured_log,
     replay_key,
     secured_codec,
 )
+from uwarm_hil.reporting.outdir import writable_folder
 
 # lagging, fault: the plant's bits as its frame carried them (the Sample the node made)
 FEEDBACK_COLUMNS = ("t", "counter", "counts1", "counts2", "q1", "q2", "watchdog", "lagging",

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.codec import load_codec
-from uwarm_hil.busload import fd_frame_bits_worst_case, frame_bits_worst_case
-from uwarm_hil.numfmt import sig3
+from uwarm_hil.bus.busload import fd_frame_bits_worst_case, frame_bits_worst_case
+from uwarm_hil.reporting.numfmt import sig3
 
 NOMINAL_RATES = (500_000, 1_000_000)  # the figure's two bars per message
 DEFAULT_DATA_BITRATE = 2_000_000  # uwarm-hil busload --data-bitrate's default

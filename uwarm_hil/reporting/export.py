@@ -48,8 +48,8 @@ class Decoded:
 def decode_log(log: Path) -> Decoded:
     from uwarm_common.codec import Status, load_codec
     from uwarm_common.observer import StreamObserver
-    from uwarm_hil.buslog import messages_in_stamp_order
-    from uwarm_hil.replay_fd import LogClock
+    from uwarm_hil.bus.buslog import messages_in_stamp_order
+    from uwarm_hil.replay.fd import LogClock
 
     codec = load_codec()
     clock = LogClock()
@@ -158,8 +158,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from uwarm_hil.replay_cia402 import is_cia402_log
-    from uwarm_hil.replay_fd import is_secured_log
+    from uwarm_hil.replay.cia402 import is_cia402_log
+    from uwarm_hil.replay.fd import is_secured_log
 
     run = Path(args.run)
     log = run / "bus.log"

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controller.fuzzy import mamdani_centroid  # noqa: E402
-from uwarm_hil.numfmt import sig3  # noqa: E402
+from uwarm_hil.reporting.numfmt import sig3  # noqa: E402
 
 
 def fuzzy_surface_figure(path: Path) -> Path:

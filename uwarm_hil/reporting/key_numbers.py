@@ -23,9 +23,9 @@ from controller.config import load_controller_config, with_nominal_error
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import Model
-from uwarm_hil.evaluation import metrics_of, run_paper_case
-from uwarm_hil.metrics import STEADY_AFTER_S
-from uwarm_hil.sim import Measurement, simulate
+from uwarm_hil.experiments.evaluation import metrics_of, run_paper_case
+from uwarm_hil.experiments.metrics import STEADY_AFTER_S
+from uwarm_hil.simulation.closed_loop import Measurement, simulate
 
 NUMBER = r"(-?[0-9][0-9,]*(?:\.[0-9]+)?)"
 OPERATING_POINT = "configs/operating-point.toml"

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uwarm_hil.key_numbers import Finding, Runs
+from uwarm_hil.reporting.key_numbers import Finding, Runs
 
 FAIR = Path("docs/data/fair")
 SPREAD = Path("docs/data/spread")
@@ -52,14 +52,14 @@ def _cached(runs: Runs, key: tuple[Any, ...], make: Callable[[], Any]) -> Any:
 
 
 def _compare(runs: Runs, measurement: str) -> str:
-    from uwarm_hil.comparison import compare, render_markdown
+    from uwarm_hil.experiments.comparison import compare, render_markdown
 
     return _cached(runs, ("compare", measurement),
                    lambda: render_markdown(compare(measurement, 10.0)))  # type: ignore[arg-type]
 
 
 def _fair(runs: Runs) -> str:
-    from uwarm_hil.spread.fair import evaluate_tuned, render, with_operating_point
+    from uwarm_hil.experiments.spread.fair import evaluate_tuned, render, with_operating_point
 
     def make() -> str:
         record = json.loads((runs.root / FAIR / "fair.json").read_text())
@@ -78,8 +78,8 @@ def _fair(runs: Runs) -> str:
 
 
 def _spread(runs: Runs, where: Path = SPREAD, by_reference: bool = True) -> str:
-    from uwarm_hil.spread import campaign as C
-    from uwarm_hil.spread.report import render
+    from uwarm_hil.experiments.spread import campaign as C
+    from uwarm_hil.experiments.spread.report import render
 
     def make() -> str:
         folder = runs.root / where

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from uwarm_common.arm_model import ArmParams, tip_position  # noqa: E402
-from uwarm_hil.numfmt import sig3  # noqa: E402
+from uwarm_hil.reporting.numfmt import sig3  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:

@@ -19,11 +19,11 @@ import numpy as np
 
 from uwarm_common.arm_model import MODELS
 from uwarm_common.cli_support import add_version
-from uwarm_hil.metrics import STEADY_AFTER_S
-from uwarm_hil.numfmt import sig3
-from uwarm_hil.outdir import writable_folder
-from uwarm_hil.report_busload import bus_load_figure
-from uwarm_hil.run_summary import run_figures
+from uwarm_hil.experiments.metrics import STEADY_AFTER_S
+from uwarm_hil.launch.summary import run_figures
+from uwarm_hil.reporting.busload_figure import bus_load_figure
+from uwarm_hil.reporting.numfmt import sig3
+from uwarm_hil.reporting.outdir import writable_folder
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:24px;max-width:1500px;color:#222}

@@ -1,8 +1,9 @@
 """The real-time run's timing, reproduced in simulated time: deterministic A/B of a fix.
 
-``uwarm_hil.sim`` is the lockstep data path: the torque computed from the sample at t_k is
-held over exactly [t_k, t_k+1].  A real-time run differs in three ways, each measured on
-this machine's runs (controller_timing.csv, plant_trace.csv) and each reproduced here:
+``uwarm_hil.simulation.closed_loop`` is the lockstep data path: the torque computed from the
+sample at t_k is held over exactly [t_k, t_k+1].  A real-time run differs in three ways, each
+measured on this machine's runs (controller_timing.csv, plant_trace.csv) and each reproduced
+here:
 
 - **latency**: the torque from the sample at t_k reaches the plant ~0.34 ms later and is
   applied from the next 0.2 ms substep on; until then the previous torque holds;
@@ -36,7 +37,7 @@ from controller.sampling import SampleMaker, Sampling
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import JointFeedback
-from uwarm_hil.sim import TorqueWire
+from uwarm_hil.simulation.closed_loop import TorqueWire
 
 COUNTER_RANGE = 1 << 62  # the alive counter here never wraps
 # measured on a 20 s real-time run here (cylinder plant): extra periods per stall -> count

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from uwarm_hil.campaigns.spec import Spec
+from uwarm_hil.experiments.campaigns.spec import Spec
 
 PERCENTILES = (5, 25, 50, 75, 95, 99)
 SUMMARY_METRICS = ("percent_tracking_error", "max_error_rad", "chattering_tv_nm_per_s",

@@ -29,10 +29,10 @@ from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import MODELS, ArmParams
 from uwarm_common.config import ConfigError, Range, load_toml, shown
-from uwarm_hil.batch.records import BATCH_LAWS
-from uwarm_hil.batch.sim import Case
-from uwarm_hil.experiment import NOMINAL_SMOOTHING
-from uwarm_hil.gains import scaled_gains
+from uwarm_hil.experiments.experiment import NOMINAL_SMOOTHING
+from uwarm_hil.experiments.gains import scaled_gains
+from uwarm_hil.simulation.batch.records import BATCH_LAWS
+from uwarm_hil.simulation.batch.sim import Case
 
 # section -> parameter -> (lowest, highest, default): the canonical draw order
 PARAMETERS: dict[str, dict[str, tuple[float, float, Any]]] = {

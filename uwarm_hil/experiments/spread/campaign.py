@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from controller.laws import LawParams
-from uwarm_hil.spread import draws as D
-from uwarm_hil.spread.laws import TUNED_WITH, controller_config, law_params
-from uwarm_hil.spread.run import Scenario, simulate_spread
+from uwarm_hil.experiments.spread import draws as D
+from uwarm_hil.experiments.spread.laws import TUNED_WITH, controller_config, law_params
+from uwarm_hil.experiments.spread.run import Scenario, simulate_spread
 
 TARGET_ERROR = 0.1  # [%]
 TARGET_TV = 10.0  # [N m/s], steady state
@@ -95,7 +95,7 @@ def run_rows(rows: Sequence[dict[str, Any]], laws: dict[str, dict[str, float]],
             out += _run_part((part, duration))
             progress()
         return out
-    from uwarm_hil.pool import interruptible_pool
+    from uwarm_hil.experiments.pool import interruptible_pool
 
     with interruptible_pool(workers) as pool:
         for done in pool.map(_run_part, [(part, duration) for part in parts]):

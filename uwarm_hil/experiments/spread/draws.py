@@ -28,8 +28,8 @@ from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams
-from uwarm_hil.experiment import NOMINAL_SMOOTHING
-from uwarm_hil.spread.references import CHIRP, CIRCLE, STEPS, ShapedTrajectory
+from uwarm_hil.experiments.experiment import NOMINAL_SMOOTHING
+from uwarm_hil.experiments.spread.references import CHIRP, CIRCLE, STEPS, ShapedTrajectory
 
 DYNAMIC = ("m1", "m2", "added_mass_scale", "buoyancy_scale", "cd1", "cd2", "kc1", "kc2",
            "kv1", "kv2")

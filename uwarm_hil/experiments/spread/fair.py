@@ -1,6 +1,6 @@
 """The fair comparison's pieces (tools/fair_compare.py drives them): the design and
 held-out cases, the multi-start COBYLA tuning, the evaluation at the tuned gains and the
-tables.  Every run goes through the compiled loop (``uwarm_hil.spread.run``)."""
+tables.  Every run goes through the compiled loop (``uwarm_hil.experiments.spread.run``)."""
 
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ from controller.laws import LawParams
 from controller.trajectory import Trajectory
 from plant_emulator.current import CurrentConfig
 from plant_emulator.plant import PlantConfig
-from uwarm_hil.evaluation import Case
-from uwarm_hil.metrics import STEADY_AFTER_S
-from uwarm_hil.spread.laws import (
+from uwarm_hil.experiments.evaluation import Case
+from uwarm_hil.experiments.metrics import STEADY_AFTER_S
+from uwarm_hil.experiments.spread.laws import (
     ESTIMATORS,
     KNOBS,
     LAW_KNOBS,
@@ -30,7 +30,7 @@ from uwarm_hil.spread.laws import (
     knob_value,
     law_params,
 )
-from uwarm_hil.spread.run import Scenario, simulate_spread
+from uwarm_hil.experiments.spread.run import Scenario, simulate_spread
 
 TV_BUDGET = 10.0  # [N m/s], whole run, every design case
 DURATION_S = 10.0
@@ -154,7 +154,7 @@ def evaluate_tuned(law: str, knobs: dict[str, float], duration: float
 def with_operating_point(results: dict[str, Any], duration: float) -> dict[str, Any]:
     """``results`` and the hand-tuned operating point (configs/operating-point.toml), run
     through the same cases: not tuned here, shown for comparison."""
-    from uwarm_hil.spread.campaign import OPERATING_POINT, OPERATING_POINT_LABEL
+    from uwarm_hil.experiments.spread.campaign import OPERATING_POINT, OPERATING_POINT_LABEL
 
     evaluated = evaluate_tuned("sm_pidfc_exp", OPERATING_POINT, duration)
     design = [evaluated[TUNED_WITH][c.name] for c in DESIGN]

@@ -1,13 +1,13 @@
 """The closed loop with the operating point's estimator, compiled: one scenario per row.
 
-``uwarm_hil.batch`` has the alpha-beta tracker and the paper's circle only; the laws' tuned
-gains (tools/fair_compare.py) hold with the model-aided observer and bias cancellation, and
-the spread campaign draws references of other shapes.  This loop adds both and shares the
-rest with ``uwarm_hil.batch.jit``: the law (the registry's own steps, ``law_step``), DBC
-torque quantisation, the current, RK4 with the plant's substeps.  Encoder counts (floor, no
-noise); no frame loss (lockstep).  Each scenario's trajectory is ``uwarm_hil.sim.simulate``'s
-on the HIL sensing path to the bit (tests/closed_loop/test_spread_kernel.py), so a lockstep
-run of the same draw reproduces it.
+``uwarm_hil.simulation.batch`` has the alpha-beta tracker and the paper's circle only; the laws'
+tuned gains (tools/fair_compare.py) hold with the model-aided observer and bias cancellation,
+and the spread campaign draws references of other shapes.  This loop adds both and shares the
+rest with ``uwarm_hil.simulation.batch.jit``: the law (the registry's own steps, ``law_step``),
+DBC torque quantisation, the current, RK4 with the plant's substeps.  Encoder counts (floor, no
+noise); no frame loss (lockstep).  Each scenario's trajectory is
+``uwarm_hil.simulation.closed_loop.simulate``'s on the HIL sensing path to the bit
+(tests/closed_loop/test_spread_kernel.py), so a lockstep run of the same draw reproduces it.
 """
 
 from __future__ import annotations
@@ -17,9 +17,15 @@ from functools import lru_cache
 from typing import Any
 
 from uwarm_common.arm_model import arm_accelerations, arm_terms
-from uwarm_hil.batch.compile import Kernel
-from uwarm_hil.batch.jit import LAW_STEP_SOURCE, law_step, plant_period, quantise, track_error
-from uwarm_hil.spread.references import reference
+from uwarm_hil.experiments.spread.references import reference
+from uwarm_hil.simulation.batch.compile import Kernel
+from uwarm_hil.simulation.batch.jit import (
+    LAW_STEP_SOURCE,
+    law_step,
+    plant_period,
+    quantise,
+    track_error,
+)
 
 # per-scenario constants of the loop (the law's are its gains)
 SIM_FIELDS = ("counts_per_rad", "rad_per_count", "base_x", "base_y", "gm_k", "gm_g", "gm_on",

@@ -17,7 +17,7 @@ from controller.fuzzy import FuzzyScaling
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
 from uwarm_common.arm_model import ArmParams
-from uwarm_hil.experiment import default_law_params
+from uwarm_hil.experiments.experiment import default_law_params
 
 LAWS = ("sm_pidfc_exp", "sm_pidfc_fixed", "smc_boundary", "sm_pidfc_sign", "smc")
 

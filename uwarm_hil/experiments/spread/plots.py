@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from uwarm_hil.spread.campaign import TARGET_ERROR, TARGET_TV
-from uwarm_hil.spread.draws import REFERENCES
+from uwarm_hil.experiments.spread.campaign import TARGET_ERROR, TARGET_TV
+from uwarm_hil.experiments.spread.draws import REFERENCES
 
 COLOURS = {"sm_pidfc_exp": "tab:blue", "sm_pidfc_fixed": "tab:orange",
            "smc_boundary": "tab:green", "sm_pidfc_sign": "tab:red", "smc": "tab:purple",

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from controller.trajectory import Trajectory
-from uwarm_hil.batch.compile import _jit
+from uwarm_hil.simulation.batch.compile import _jit
 
 CIRCLE, CHIRP, STEPS = 0, 1, 2
 SHAPES = ("circle", "chirp", "steps")

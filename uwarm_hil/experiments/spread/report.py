@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from uwarm_hil.spread import draws as D
-from uwarm_hil.spread.campaign import TARGET_ERROR, TARGET_TV
+from uwarm_hil.experiments.spread import draws as D
+from uwarm_hil.experiments.spread.campaign import TARGET_ERROR, TARGET_TV
 
 
 def _p(g: dict[str, Any], metric: str, fmt: str) -> str:

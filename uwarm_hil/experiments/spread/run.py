@@ -1,11 +1,11 @@
 """Scenarios through the compiled loop (``kernel``), and the same scenario the ordinary way.
 
-A scenario is what ``uwarm_hil.sim.simulate`` takes on the HIL sensing path (encoder counts,
-the controller's estimator, torques quantised as on the bus, no frame loss): a
+A scenario is what ``uwarm_hil.simulation.closed_loop.simulate`` takes on the HIL sensing path
+(encoder counts, the controller's estimator, torques quantised as on the bus, no frame loss): a
 ``ControllerConfig`` (its trajectory a ``Trajectory`` or a ``ShapedTrajectory``) and a
-``PlantConfig``.  ``simulate_spread`` runs many; the rows are grouped by what the compiled
-loop takes once per call (plant structure, substeps, estimator schedule) and come back in
-order.  Metrics as ``uwarm_hil.metrics`` defines them.
+``PlantConfig``.  ``simulate_spread`` runs many; the rows are grouped by what the compiled loop
+takes once per call (plant structure, substeps, estimator schedule) and come back in order.
+Metrics as ``uwarm_hil.experiments.metrics`` defines them.
 """
 
 from __future__ import annotations
@@ -23,14 +23,19 @@ from controller.trajectory import Trajectory
 from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.plant import PlantConfig
 from uwarm_common.arm_model import ArmParams
-from uwarm_hil.batch import jit
-from uwarm_hil.batch import records as R
-from uwarm_hil.batch.sim import BLOCK, _torque_codec
-from uwarm_hil.batch.streams import GaussStream
-from uwarm_hil.metrics import motion_rms, steady_start, torque_metrics
-from uwarm_hil.sim import SimResult, simulate
-from uwarm_hil.spread import kernel as K
-from uwarm_hil.spread.references import CIRCLE, N_PARAMS, ShapedTrajectory, reference_table
+from uwarm_hil.experiments.metrics import motion_rms, steady_start, torque_metrics
+from uwarm_hil.experiments.spread import kernel as K
+from uwarm_hil.experiments.spread.references import (
+    CIRCLE,
+    N_PARAMS,
+    ShapedTrajectory,
+    reference_table,
+)
+from uwarm_hil.simulation.batch import jit
+from uwarm_hil.simulation.batch import records as R
+from uwarm_hil.simulation.batch.sim import BLOCK, _torque_codec
+from uwarm_hil.simulation.batch.streams import GaussStream
+from uwarm_hil.simulation.closed_loop import SimResult, simulate
 
 COUNTS_PER_REV = 1 << 20
 

@@ -10,8 +10,8 @@ as they are without numba.
 
 The loop's own state and parameters travel as 2-D float arrays, one row per scenario,
 columns named by the constants below; the law's workspace, gains and the arm coefficients
-as record arrays (``uwarm_hil.batch.records``); random numbers as the blocks
-``uwarm_hil.batch.sim`` draws.
+as record arrays (``uwarm_hil.simulation.batch.records``); random numbers as the blocks
+``uwarm_hil.simulation.batch.sim`` draws.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.arm_model import arm_accelerations
-from uwarm_hil.batch.compile import AVAILABLE, Kernel, _jit
-from uwarm_hil.batch.records import law_dispatch
+from uwarm_hil.simulation.batch.compile import AVAILABLE, Kernel, _jit
+from uwarm_hil.simulation.batch.records import law_dispatch
 
 __all__ = ["AVAILABLE", "box_muller", "kernel"]
 

@@ -1,15 +1,15 @@
-"""``uwarm_hil.sim.simulate`` for N scenarios at once, in one compiled loop.
+"""``uwarm_hil.simulation.closed_loop.simulate`` for N scenarios at once, in one compiled loop.
 
-Same data path per period: encoder counts (floor, optional Gaussian noise from the plant's
-own seeded stream), alpha-beta velocity, reference, law, DBC torque quantisation, frame loss
+Same data path per period: encoder counts (floor, optional Gaussian noise from the plant's own
+seeded stream), alpha-beta velocity, reference, law, DBC torque quantisation, frame loss
 (``random.Random(drop_seed)``, feedback draw then torque draw), current (constant +
-Gauss-Markov), RK4 with the plant's substeps under zero-order hold (``uwarm_hil.batch.jit``,
-on the laws' and the arm model's own functions).  Each scenario's trajectory is the scalar
-simulation's, to the bit.
+Gauss-Markov), RK4 with the plant's substeps under zero-order hold
+(``uwarm_hil.simulation.batch.jit``, on the laws' and the arm model's own functions).  Each
+scenario's trajectory is the scalar simulation's, to the bit.
 
 Only metrics leave: errors are accumulated per period; the torque trace is kept as int16
 DBC counts (lossless: it is quantised), 4 bytes per scenario-period, for the spectrum and the
-total variation, then reduced with ``uwarm_hil.metrics.torque_metrics``.
+total variation, then reduced with ``uwarm_hil.experiments.metrics.torque_metrics``.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ import numpy as np
 from controller.config import ControllerConfig
 from plant_emulator.plant import PlantConfig
 from uwarm_common.codec import load_codec
-from uwarm_hil.batch import jit
-from uwarm_hil.batch import records as R
-from uwarm_hil.batch.streams import GaussStream, UniformStream
-from uwarm_hil.metrics import torque_metrics
-from uwarm_hil.sim import Measurement, SimResult, simulate
+from uwarm_hil.experiments.metrics import torque_metrics
+from uwarm_hil.simulation.batch import jit
+from uwarm_hil.simulation.batch import records as R
+from uwarm_hil.simulation.batch.streams import GaussStream, UniformStream
+from uwarm_hil.simulation.closed_loop import Measurement, SimResult, simulate
 
 BLOCK = 250  # periods of random numbers drawn at a time
 Array = np.ndarray

@@ -3,8 +3,8 @@
 ``random.Random(seed)`` and numpy's legacy ``RandomState`` are the same Mersenne Twister with
 the same 53-bit ``random()``; copying the state makes numpy draw the identical sequence.
 ``gauss`` is CPython's Box-Muller pair (cos part first, sin part cached for the next call),
-evaluated with ``math`` (or compiled, ``uwarm_hil.batch.jit``) so every value is bit-equal
-to the scalar plant's.
+evaluated with ``math`` (or compiled, ``uwarm_hil.simulation.batch.jit``) so every value is
+bit-equal to the scalar plant's.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from uwarm_hil.batch import jit
+from uwarm_hil.simulation.batch import jit
 
 TWOPI = 2.0 * math.pi
 
