@@ -116,16 +116,12 @@ def guarded(step: Callable[[], Any]) -> Any:
 
 def launcher_precheck(ctrl_argv: list[str], plant_argv: list[str]) -> str:
     """'' if ``uwarm-hil run``'s pre-check passes (the checkout's own one)."""
-    from uwarm_hil.launch import pair as run
-
-    check_nodes = getattr(run, "check_nodes", None)  # the checkout's launcher's own check
+    from uwarm_hil.launch.bus_policy import Refused
+    from uwarm_hil.launch.precheck import check_nodes  # the checkout's launcher's own check
 
     try:
-        if check_nodes is not None:
-            check_nodes(ctrl_argv, plant_argv, run.Refused)
-        else:
-            run.check_children(ctrl_argv, plant_argv)
-    except run.Refused as exc:
+        check_nodes(ctrl_argv, plant_argv, Refused)
+    except Refused as exc:
         return str(exc)
     except SystemExit:
         return "argparse"

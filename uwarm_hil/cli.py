@@ -13,25 +13,25 @@ from uwarm_common.cli_base import EXIT_INTERRUPTED, OneLineParser, add_version, 
 # module is imported: the others pull in numpy, numba or matplotlib, which cost seconds a
 # call under load that `uwarm-hil --version` or `operator estop` must not pay.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("launch.pair", "run the HIL pair (plant + controller) and log everything"),
+    "run": ("commands.run", "run the HIL pair (plant + controller) and log everything"),
     "paper": ("commands.paper", "reproduce the paper's SMC vs SM-PIDFC comparison"),
     "pareto": ("commands.pareto", "sweep gains: tracking error vs chattering per law"),
     "compare": ("commands.compare", "tune every law the same way, compare off-design"),
     "campaign": ("commands.campaign", "Monte Carlo robustness campaign over drawn scenarios"),
-    "report": ("reporting.report", "HTML report of a run folder (HIL, lockstep or paper)"),
+    "report": ("commands.report", "HTML report of a run folder (HIL, lockstep or paper)"),
     "monitor": ("console.cli", "browser console for a running rig: live plots and the operator "
                                "panel"),
-    "export": ("reporting.export", "a run's bus decoded to CSV, MF4 (asammdf) or MCAP"),
-    "replay": ("replay.log", "rebuild a run from its bus.log (and re-run a law on it)"),
-    "operator": ("bus.operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),
+    "export": ("commands.export", "a run's bus decoded to CSV, MF4 (asammdf) or MCAP"),
+    "replay": ("commands.replay", "rebuild a run from its bus.log (and re-run a law on it)"),
+    "operator": ("commands.operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),
     "keygen": ("commands.keygen", "write a new AES-128 key file (mode 600) for operator "
                                   "commands or secured frames"),
-    "busload": ("bus.busload", "worst-case bus load and bit budget of the DBC"),
+    "busload": ("commands.busload", "worst-case bus load and bit budget of the DBC"),
     "bustest": ("commands.bustest", "two-process frame exchange: losses and latency"),
     "inject": ("commands.inject", "a misbehaving node: babble, unknown IDs, random frames"),
     "isolated": ("commands.isolated", "run a command inside an isolated loopback namespace"),
     "example-config": ("commands.example_config", "print an example controller or plant TOML"),
-    "doctor": ("host.doctor", "measure this host's real-time latency and say what a run can "
+    "doctor": ("commands.doctor", "measure this host's real-time latency and say what a run can "
                               "expect and what to change"),
     "results": ("commands.results", "regenerate (or --check) RESULTS.md's key numbers"),
     "a2l": ("commands.a2l", "print the A2L of the controller's XCP slave (controller --xcp)"),

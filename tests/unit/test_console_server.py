@@ -170,7 +170,7 @@ def test_a_port_in_use_is_one_line_and_exit_2() -> None:
 
 def test_run_live_runs_the_console_outside_the_namespace() -> None:
     """The inner launcher gets the run's arguments without --live (the outer one serves)."""
-    from uwarm_hil.launch.pair import without_live
+    from uwarm_hil.launch.live_console import without_live
 
     assert without_live(["--duration", "3", "--live", "--live-port", "8080", "--lockstep",
                          "--live-port=9", "--quiet"]) == ["--duration", "3", "--lockstep",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +14,8 @@ import pytest
 
 from uwarm_common.cia402_pdo import SYNC_ID
 from uwarm_common.codec import load_codec
-from uwarm_hil.launch import pair as run
-from uwarm_hil.launch.pair import Outcome, supervise
+from uwarm_hil.launch import supervise as run
+from uwarm_hil.launch.supervise import Outcome, supervise
 
 STATUS_ID = load_codec()["CONTROLLER_STATUS"].frame_id
 TORQUE_ID = load_codec()["TORQUE_COMMAND"].frame_id
@@ -65,7 +66,7 @@ def _supervise(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, profile: str, cy
                               startup_timeout=60.0, lockstep_timeout=0.2)  # --lockstep-timeout
     outcome = Outcome()
     supervise(args, monitor, FakeProcess(), tmp_path, [], [], outcome,  # type: ignore[arg-type]
-              t0=run.time.monotonic())
+              t0=time.monotonic())
     return outcome
 
 

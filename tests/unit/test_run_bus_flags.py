@@ -9,7 +9,8 @@ import pytest
 
 from uwarm_common.bus import add_bus_arguments, bus_flags, config_from_namespace
 from uwarm_hil.cli import build_parser
-from uwarm_hil.launch.pair import Refused, child_commands, demo_bus
+from uwarm_hil.launch.bus_policy import Refused, demo_bus
+from uwarm_hil.launch.children import child_commands
 
 
 def _bus_parser() -> argparse.ArgumentParser:
@@ -59,7 +60,7 @@ def test_demo_refuses_virtual_and_a_channel_without_interface() -> None:
     (["--feedback-timeout", "7"], {"c.toml": "feedback_timeout_periods = 3\n"}, (7, 50.0)),
 ])
 def test_the_limits_given_are_the_limits_a_run_uses(tmp_path, extra, configs, expected) -> None:
-    from uwarm_hil.launch.pair import check_children, limits_line
+    from uwarm_hil.launch.children import check_children, limits_line
 
     for name, text in configs.items():
         (tmp_path / name).write_text(text)
@@ -101,7 +102,7 @@ def test_a_config_s_law_and_model_are_not_overridden_by_the_launcher_s_defaults(
         tmp_path, flags, config_law, config_model, law, model, passed) -> None:
     """Issue 25's helper ran a config with law = "sm_pidfc_fixed" and got the exp law: the
     launcher passed its own default --law over it."""
-    from uwarm_hil.launch.pair import check_children, resolve_law_and_model
+    from uwarm_hil.launch.children import check_children, resolve_law_and_model
 
     c, p = tmp_path / "c.toml", tmp_path / "p.toml"
     c.write_text(f'[law]\nlaw = "{config_law}"\n' if config_law else "")

@@ -9,7 +9,8 @@ import os
 
 import pytest
 
-from uwarm_hil.launch import pair as run
+from uwarm_hil.launch import bus_policy
+from uwarm_hil.launch import folder as run
 
 INSTANT = dt.datetime(2026, 12, 20, 12, 0, 0, 123000)
 
@@ -41,7 +42,7 @@ def test_a_default_folder_that_exists_is_never_reused(tmp_path) -> None:
     folder = tmp_path / "runs" / "taken"
     folder.mkdir(parents=True)
     (folder / "summary.json").write_text("{}")
-    with pytest.raises(run.Refused, match="already exists"):
+    with pytest.raises(bus_policy.Refused, match="already exists"):
         run.prepare_run_dir(folder, fresh=True)
     run.prepare_run_dir(folder, fresh=False)  # --out: the user named it, it is theirs
     assert (folder / "summary.json").read_text() == "{}"

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from uwarm_hil.cli import build_parser
-from uwarm_hil.launch.pair import child_commands
+from uwarm_hil.launch.children import child_commands
 
 
 def _key(tmp_path):

@@ -1,19 +1,8 @@
-"""``uwarm-hil operator``: the OPERATOR node's side of the contract (OPERATOR_COMMAND).
-
-With a key (``--key-file`` or $UWARM_KEY_FILE) a command that can move the arm is answered to
-the node's current challenge: read the nonce from its *_CHALLENGE frame, send the MAC'd
-command, then wait for the node's *_VERDICT frame about that nonce, whose MAC (the operator
-key's) shows it is the node's answer: its refusal, and the controller's state.  Challenge
-and status frames are E2E only (anyone can forge them), so they never decide the verdict.  A
-verdict frame about our nonce that fails its MAC is reported as forged; without a verified
-verdict the tool exits 1 (0 only for a verified acceptance).  Without a key the command goes
-out unauthenticated, as before, and the state is printed if the controller reports one in
-time (unverified).
-"""
+"""The OPERATOR node's link: a command sent (authenticated with a key: challenge, answer,
+verdict), and what the nodes answered."""
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -21,10 +10,8 @@ from collections.abc import Callable
 
 import can
 
-from uwarm_common.bus import add_bus_arguments
-from uwarm_common.cli_support import COUNT, add_key_file_argument, add_version, open_bus_or_exit
-from uwarm_common.codec import Codec, Receiver, Status, load_codec
-from uwarm_common.law_ids import LAW_WIRE_IDS, law_name
+from uwarm_common.codec import Codec, Receiver, Status
+from uwarm_common.law_ids import law_name
 from uwarm_common.protocol import (
     AUTHENTICATED_COMMANDS,
     OpCommand,
@@ -32,7 +19,7 @@ from uwarm_common.protocol import (
     Refusal,
     State,
 )
-from uwarm_common.secoc import KEY_ENV, KeyFileError, load_key, make_command
+from uwarm_common.secoc import KEY_ENV, make_command
 from uwarm_common.verdict import VerdictFrames
 
 NONCE_LIFETIME_S = 1.0  # a node's nonce expires this long after it was drawn (secoc)
@@ -179,22 +166,6 @@ EXPECTED = {OpCommand.ENABLE: State.ACTIVE, OpCommand.DISABLE: State.READY,
 COMMANDS = {c.name.lower().replace("_", "-"): c for c in OpCommand if c != OpCommand.NONE}
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("operator", help="send an OPERATOR_COMMAND (enable, estop, law, ...)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
-    add_bus_arguments(p)
-    p.add_argument("command", choices=sorted(COMMANDS))
-    p.add_argument("--law", choices=sorted(LAW_WIRE_IDS), default="smc",
-                   help="for select-law (the controller accepts it outside ACTIVE only)")
-    p.add_argument("--repeat", type=COUNT, default=1, help="unauthenticated: send it this many "
-                                                         "times (new counter each; lossy buses)")
-    add_key_file_argument(p, default=os.environ.get(KEY_ENV))
-    p.add_argument("--timeout", type=float, default=1.0,
-                   help="seconds to wait for a challenge and for the verdict (default 1)")
-    p.set_defaults(func=main)
-
-
 def _authenticated(link: OperatorLink, command: OpCommand, law: int, timeout: float,
                    say: Say = print_line) -> int:
     """Each target's verdict from its MAC'd *_VERDICT frame; exit 0 only when every one is
@@ -257,21 +228,6 @@ def _report_forged(link: OperatorLink, command: OpCommand, say: Say = print_line
             say(f"{command.name}: {n} FORGED {VERDICT[target]} frame(s) about this command "
                 f"(MAC check failed): someone impersonates the {target.name.lower()}", False)
     return any(link.forged.values())
-
-
-def main(args: argparse.Namespace) -> int:
-    command, law = COMMANDS[args.command], LAW_WIRE_IDS[args.law]
-    try:
-        key = load_key(args.key_file) if args.key_file else None
-    except KeyFileError as exc:
-        print(f"uwarm-hil operator: {exc}", file=sys.stderr)
-        return 2
-    bus = open_bus_or_exit(args)
-    try:
-        return execute(OperatorLink(bus, load_codec(), key), command, law, args.timeout,
-                       args.repeat)
-    finally:
-        bus.shutdown()
 
 
 def execute(link: OperatorLink, command: OpCommand, law: int, timeout: float,

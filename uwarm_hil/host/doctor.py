@@ -12,23 +12,18 @@ whole measurement, the dict ``--json`` prints.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import ctypes
 import gc
 import itertools
-import json
 import math
 import os
 import resource
-import sys
 import threading
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from uwarm_common.cli_support import add_version, number
 from uwarm_common.timing import MCL_CURRENT, MCL_FUTURE, _libc, now_ns, sleep_until
 from uwarm_hil.host import hostfacts
 
@@ -393,8 +388,8 @@ def report_lines(figures: dict[str, Any]) -> list[str]:
         f"kernel: {kern['release']} {kern['preempt']}"
         f"{' (PREEMPT_RT)' if kern['preempt_rt'] else ' (not PREEMPT_RT)'}"
         f"{', preempt mode ' + kern['preempt_mode'] if kern['preempt_mode'] else ''}",
-        f"CPUs: allowed {_cpus(cpus['allowed'])}, isolated {_cpus(cpus['isolated'])}, "
-        f"nohz_full {_cpus(cpus['nohz_full'])}, governor "
+        f"CPUs: allowed {cpus_text(cpus['allowed'])}, isolated {cpus_text(cpus['isolated'])}, "
+        f"nohz_full {cpus_text(cpus['nohz_full'])}, governor "
         f"{', '.join(sorted(set(cpus['governor'].values()))) or 'none (no cpufreq)'}"
         + (f", cmdline {' '.join(cpus['cmdline'])}" if cpus["cmdline"] else "")
         + f", idle {cpus['idle']['driver']} (latency request {_us(request)})",
@@ -429,7 +424,7 @@ def _yes(flag: bool) -> str:
     return "yes" if flag else "no"
 
 
-def _cpus(cpus: list[int]) -> str:
+def cpus_text(cpus: list[int]) -> str:
     return ",".join(map(str, cpus)) or "none"
 
 
@@ -437,49 +432,3 @@ def _bytes(value: int | str) -> str:
     return value if isinstance(value, str) else f"{value // 1024} kB"
 
 
-def add_parser(sub: Any) -> None:
-    p = sub.add_parser("doctor", help="measure this host's real-time latency and say what "
-                                      "a run can expect and what to change",
-                       description="How late this host wakes a 1 kHz SCHED_FIFO loop "
-                                   "(the nodes' own), why, and what to change before a "
-                                   "real-time run.")
-    add_version(p)
-    p.add_argument("--seconds", type=number(0.05, MAX_SECONDS, unit="s"), default=5.0,
-                   help="length of the measuring loop (default 5 s)")
-    p.add_argument("--priority", type=number(1, 99, integer=True), default=None,
-                   help="SCHED_FIFO priority (default: the controller's)")
-    p.add_argument("--spin-us", type=number(0, 500, integer=True), default=None,
-                   help="spin tail before each deadline (default: the controller's)")
-    p.add_argument("--cpu", type=number(-1, 4095, integer=True), default=-1,
-                   help="pin the loop to this CPU (default -1: where the kernel puts it)")
-    p.add_argument("--idle-poll", action="store_true",
-                   help="hold /dev/cpu_dma_latency at 0 during the loop (idle CPUs poll "
-                        "instead of halting)")
-    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
-                   help="write the figures as JSON to FILE, or alone to stdout instead of "
-                        "the report")
-    p.set_defaults(func=main)
-
-
-def main(args: argparse.Namespace) -> int:
-    if args.cpu >= 0 and args.cpu not in os.sched_getaffinity(0):
-        print(f"error: --cpu {args.cpu}: not one of this process's CPUs "
-              f"({_cpus(sorted(os.sched_getaffinity(0)))})", file=sys.stderr)
-        return 2
-    if args.json not in (None, "-") and not Path(args.json).parent.is_dir():
-        print(f"error: --json {args.json}: no such folder", file=sys.stderr)
-        return 2
-    figures = host_figures(args.seconds, args.priority, args.spin_us, args.cpu,
-                           args.idle_poll)
-    text = json.dumps(figures, indent=2) + "\n"
-    if args.json == "-":
-        sys.stdout.write(text)
-        return 0
-    print("\n".join(report_lines(figures)))
-    if args.json is not None:
-        try:
-            Path(args.json).write_text(text)
-        except OSError as exc:
-            print(f"error: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
-            return 1
-    return 0

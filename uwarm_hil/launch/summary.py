@@ -90,24 +90,7 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
     ctrl = _read_json(run_dir / "controller_summary.json")
     plant = _read_json(run_dir / "plant_summary.json")
     names = frame_names(monitor.codec, getattr(args, "profile", "dbc"))
-    if not outcome.reached_active and not any("ACTIVE" in p for p in problems):
-        problems.append("the controller never reached ACTIVE")
-    if outcome.reached_active and not outcome.duration_done and not outcome.signal_name \
-            and not problems:
-        problems.append("the run did not last its duration")
-    for name, data, rc in (("controller", ctrl, ctrl_rc), ("plant", plant, plant_rc)):
-        if not data:
-            problems.append(f"no {name}_summary.json (see {name}.log)")
-        if rc not in (0, None):
-            problems.append(f"{name} exit code {rc}")
-        if data.get("log_rows_dropped"):
-            problems.append(f"{name} log dropped {data['log_rows_dropped']} rows")
-        for error in data.get("save_errors", []):  # e.g. a CSV the full disk refused
-            problems.append(f"{name}: {error}")
-        if data.get("log_error"):  # e.g. a full disk: the node stopped, zero torque first
-            problems.append(f"{name} stopped: {data['log_error']}")
-    if ctrl.get("final_state") in ("FAULT", "ESTOP") and not args.lockstep:
-        problems.append(f"controller ended in {ctrl['final_state']} ({ctrl.get('fault')})")
+    _node_problems(problems, args, outcome, ctrl, plant, ctrl_rc, plant_rc)
     host = host_after(getattr(args, "host_before", None))
     steal = (host.get("steal_during_run") or {}).get("percent", 0.0)
     cause, host_to_blame = explain(ctrl, plant, steal if isinstance(steal, float) else 0.0)
@@ -164,6 +147,30 @@ def summarize(run_dir: Path, args: argparse.Namespace, bus_cfg: dict[str, Any],
     _tracking(run_dir, args, ctrl, summary, outcome.signal_name)
     write_json(run_dir / "summary.json", summary)
     return summary
+
+
+def _node_problems(problems: list[str], args: argparse.Namespace, outcome: Any,
+                   ctrl: dict[str, Any], plant: dict[str, Any], ctrl_rc: int | None,
+                   plant_rc: int | None) -> None:
+    """What the run and the nodes' own summaries say went wrong, into ``problems``."""
+    if not outcome.reached_active and not any("ACTIVE" in p for p in problems):
+        problems.append("the controller never reached ACTIVE")
+    if outcome.reached_active and not outcome.duration_done and not outcome.signal_name \
+            and not problems:
+        problems.append("the run did not last its duration")
+    for name, data, rc in (("controller", ctrl, ctrl_rc), ("plant", plant, plant_rc)):
+        if not data:
+            problems.append(f"no {name}_summary.json (see {name}.log)")
+        if rc not in (0, None):
+            problems.append(f"{name} exit code {rc}")
+        if data.get("log_rows_dropped"):
+            problems.append(f"{name} log dropped {data['log_rows_dropped']} rows")
+        for error in data.get("save_errors", []):  # e.g. a CSV the full disk refused
+            problems.append(f"{name}: {error}")
+        if data.get("log_error"):  # e.g. a full disk: the node stopped, zero torque first
+            problems.append(f"{name} stopped: {data['log_error']}")
+    if ctrl.get("final_state") in ("FAULT", "ESTOP") and not args.lockstep:
+        problems.append(f"controller ended in {ctrl['final_state']} ({ctrl.get('fault')})")
 
 
 def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],

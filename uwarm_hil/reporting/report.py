@@ -1,29 +1,20 @@
-"""``uwarm-hil report RUN_DIR``: one self-contained HTML page of a run (or of a paper folder).
-
-Images are embedded (data URIs) so the page can be mailed or archived alone; the PNGs stay
-in the folder too.  A small script marks, after load, how many images decoded, which the
-headless-browser test reads.
-"""
+"""A run folder's HTML page (HIL, lockstep or paper): its figures, tables and sections."""
 
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uwarm_common.arm_model import MODELS
-from uwarm_common.cli_support import add_version
 from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.launch.summary import run_figures
 from uwarm_hil.reporting.busload_figure import bus_load_figure
 from uwarm_hil.reporting.numfmt import sig3
-from uwarm_hil.reporting.outdir import writable_folder
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:24px;max-width:1500px;color:#222}
@@ -46,14 +37,6 @@ window.addEventListener('load', function () {
 });
 </script>
 """
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("report", help="HTML report of a run folder (HIL, lockstep or paper)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
-    p.add_argument("run_dir")
-    p.set_defaults(func=main)
 
 
 def _img(path: Path, caption: str = "") -> str:
@@ -324,16 +307,3 @@ def render(run: Path) -> Path:
     return out
 
 
-def main(args: argparse.Namespace) -> int:
-    run = Path(args.run_dir)
-    if not run.is_dir():
-        print(f"error: {run}: not a folder", file=sys.stderr)
-        return 2
-    try:
-        folder_kind(run)
-    except NotAReportFolder as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    writable_folder(run, "report: run folder")  # report.html and any figures go there
-    print(render(run))
-    return 0
