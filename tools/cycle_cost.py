@@ -30,7 +30,7 @@ import can
 
 from controller.config import load_controller_config
 from controller.node import ControllerNode
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame
 from uwarm_common.port import BusPort

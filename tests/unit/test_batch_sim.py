@@ -19,8 +19,8 @@ import pytest
 
 from controller.fuzzy import kfuzz_exact
 from controller.trajectory import Trajectory
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams, accelerations, arm_accelerations
 from uwarm_hil.experiments import experiment
 from uwarm_hil.experiments.metrics import tracking_metrics

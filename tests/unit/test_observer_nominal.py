@@ -17,7 +17,7 @@ import controller.laws.common
 import controller.velocity_model
 from controller.config import ControllerConfig, with_model_error
 from controller.velocity_model import ModelAidedVelocity
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.arm_model import ArmParams, _Coefficients
 from uwarm_hil.simulation.closed_loop import build_core, simulate
 

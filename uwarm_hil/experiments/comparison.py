@@ -17,8 +17,8 @@ from typing import Any
 from controller.config import ControllerConfig
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_hil.experiments.evaluation import Case, run_case
 from uwarm_hil.experiments.experiment import default_law_params
 from uwarm_hil.experiments.gains import scaled_gains

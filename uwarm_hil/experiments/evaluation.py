@@ -13,8 +13,8 @@ from typing import Any
 from controller.config import ControllerConfig, with_nominal_error
 from controller.laws import LawName, LawParams
 from controller.trajectory import Trajectory
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams, Model
 from uwarm_hil.experiments import experiment
 from uwarm_hil.experiments.metrics import tracking_metrics

@@ -22,7 +22,7 @@ from dataclasses import replace
 from controller.config import ControllerConfig
 from controller.laws import LawName, LawParams
 from controller.trajectory import Trajectory
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.arm_model import ArmParams, Model
 from uwarm_hil.experiments.gains import scaled_gains, uncertainty_bound
 

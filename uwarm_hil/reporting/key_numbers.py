@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from controller.config import load_controller_config, with_nominal_error
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import Model
 from uwarm_hil.experiments.evaluation import metrics_of, run_paper_case
 from uwarm_hil.experiments.metrics import STEADY_AFTER_S

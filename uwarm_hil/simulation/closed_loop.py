@@ -23,7 +23,7 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.contract import Sample
 from controller.core import ControllerCore
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.codec import Codec, load_codec
 
 Measurement = Literal["ideal", "encoder"]

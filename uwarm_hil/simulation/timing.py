@@ -34,7 +34,7 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.core import ControllerCore
 from controller.sampling import SampleMaker, Sampling
-from plant_emulator.plant import Plant, PlantConfig
+from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import JointFeedback
 from uwarm_hil.simulation.closed_loop import TorqueWire

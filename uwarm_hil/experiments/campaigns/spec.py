@@ -25,8 +25,8 @@ import numpy as np
 
 from controller.config import ControllerConfig
 from controller.trajectory import Trajectory
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import MODELS, ArmParams
 from uwarm_common.config import ConfigError, Range, load_toml, shown
 from uwarm_hil.experiments.experiment import NOMINAL_SMOOTHING

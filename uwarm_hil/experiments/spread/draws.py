@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from controller.trajectory import Trajectory
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.experiments.experiment import NOMINAL_SMOOTHING
 from uwarm_hil.experiments.spread.references import CHIRP, CIRCLE, STEPS, ShapedTrajectory

@@ -16,8 +16,8 @@ from scipy.stats import qmc
 
 from controller.laws import LawParams
 from controller.trajectory import Trajectory
-from plant_emulator.current import CurrentConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
+from plant_emulator.physics.current import CurrentConfig
 from uwarm_hil.experiments.evaluation import Case
 from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.experiments.spread.laws import (

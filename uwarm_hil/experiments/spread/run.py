@@ -21,7 +21,7 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.trajectory import Trajectory
 from controller.velocity_model import ModelAidedVelocity
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.experiments.metrics import motion_rms, steady_start, torque_metrics
 from uwarm_hil.experiments.spread import kernel as K

@@ -22,7 +22,7 @@ from typing import Any, Literal, TypeVar
 import numpy as np
 
 from controller.config import ControllerConfig
-from plant_emulator.plant import PlantConfig
+from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.codec import load_codec
 from uwarm_hil.experiments.metrics import torque_metrics
 from uwarm_hil.simulation.batch import jit
