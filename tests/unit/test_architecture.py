@@ -113,6 +113,37 @@ def test_every_module_docs_architecture_names_by_path_exists() -> None:
     import re
 
     text = (ROOT / "docs" / "architecture.md").read_text()
-    named = set(re.findall(r"`((?:[a-z_0-9]+/)+[a-z_0-9]+\.py)`", text))
+    named = set(re.findall(r"`((?:[a-z_0-9]+/)+[a-z_0-9]+\.py)(?::[^`]*)?`", text))
     assert len(named) > 30
     assert not {p for p in named if not (ROOT / p).is_file()}
+    # `path.py: name`: the name is defined at the top of that module
+    for path, name in re.findall(r"`((?:[a-z_0-9]+/)+[a-z_0-9]+\.py): ([A-Za-z_]\w*)", text):
+        tree = ast.parse((ROOT / path).read_text())
+        defined = {n.name for n in tree.body
+                   if isinstance(n, ast.FunctionDef | ast.ClassDef)} | {
+            t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets
+            if isinstance(t, ast.Name)}
+        assert name in defined, (path, name)
+
+
+def test_every_package_is_in_docs_architecture() -> None:
+    """A newcomer finds each room from the doc: every package of the four roles is named
+    there (as its folder, or by a module path inside it)."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    packages = sorted(str(p.parent.relative_to(ROOT))
+                      for role in ("controller", "plant_emulator", "uwarm_common", "uwarm_hil")
+                      for p in (ROOT / role).rglob("__init__.py"))
+    assert "uwarm_hil/launch" in packages and len(packages) > 15
+    assert not [p for p in packages if f"`{p}/" not in text], packages
+
+
+def test_uwarm_hil_has_rooms_not_a_flat_list() -> None:
+    """Commands in commands/, library modules in their rooms: at the top only the entry
+    point, and every subcommand's module in commands/ (monitor: the console's own)."""
+    from uwarm_hil.cli import COMMANDS
+
+    top = {p.name for p in (ROOT / "uwarm_hil").glob("*.py")}
+    assert top == {"__init__.py", "cli.py"}, top
+    outside = {name for name, (module, _) in COMMANDS.items()
+               if not module.startswith("commands.")}
+    assert outside == {"monitor"}, outside
