@@ -232,7 +232,7 @@ class ControllerCore:
         if self.compensate_bias and isinstance(self.velocity, ModelAidedVelocity):
             self._bias_torque(q2, self.velocity.bias)
         # the law itself keeps dt = one period (the batch simulator mirrors that); giving it
-        # the real gap changed nothing measurable (uwarm_hil.timing_sim, RESULTS.md)
+        # the real gap changed nothing measurable (uwarm_hil.simulation.timing, RESULTS.md)
         return self.from_state(t, q1, q2, self.velocity.velocity[0], self.velocity.velocity[1])
 
     def _estimate(self, q1: float, q2: float, steps: int) -> None:

@@ -14,7 +14,7 @@ from uwarm_common.law_ids import LAW_WIRE_IDS
 @dataclass(frozen=True)
 class LawParams:
     law: str = "sm_pidfc_exp"  # a name in controller.laws.REGISTRY (uwarm_common.law_ids)
-    # Defaults: the documented procedure of uwarm_hil.gains (switching gain = 1.5 x the
+    # Defaults: the documented procedure of uwarm_hil.experiments.gains (switching gain = 1.5 x the
     # model-error bound along the reference, N2 = N1 / s_scale), rounded; a test keeps
     # them in step with the procedure.
     lam: tuple[float, float] = (10.0, 10.0)  # lambda (SMC) / lambda1 (SM-PIDFC) [1/s]

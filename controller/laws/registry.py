@@ -3,7 +3,7 @@
 A law is its step, one plain function of its module (``smc.pd_step``, ``sm_pidfc.pid_step``),
 and its ``LawForm``, which the step reads as flags of its gains (``Gains``).  The node calls
 the step bound to the law's gains and nominal model (``Law``); the batch simulator compiles
-the same functions and derives its laws from this list (``uwarm_hil.batch.records``).
+the same functions and derives its laws from this list (``uwarm_hil.simulation.batch.records``).
 
 Adding a law: its step (or a form of an existing step) in a module here, one entry below,
 its wire ID in ``uwarm_common.law_ids`` (this module refuses a law without one) and the

@@ -50,7 +50,7 @@ TIMESTAMP_TICKS = 1
 
 
 def frame_bits_worst_case(data_bytes: int) -> int:
-    """Classic CAN, 11-bit ID, worst-case stuffing (uwarm_hil.busload's rule; a test keeps
+    """Classic CAN, 11-bit ID, worst-case stuffing (uwarm_hil.bus.busload's rule; a test keeps
     the two equal)."""
     n = 8 * data_bytes
     return n + 47 + (34 + n - 1) // 4
