@@ -10,13 +10,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from uwarm_common.bus import NAMED_FLAGS
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial, write_json
 from uwarm_hil.bus.monitor import LiveMonitor
 from uwarm_hil.experiments.metrics import STEADY_AFTER_S, tracking_metrics
 from uwarm_hil.launch.cause import explain, host_after, host_timing
+from uwarm_hil.reporting.run_figures import load_csv, run_figures
 
 BUS_KEYS = tuple(k for k, _ in NAMED_FLAGS)
 
@@ -26,13 +25,6 @@ def _read_json(path: Path) -> dict[str, Any]:
         return dict(json.loads(path.read_text()))
     except (OSError, ValueError):
         return {}
-
-
-def _load_csv(path: Path) -> tuple[list[str], np.ndarray]:
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return header, data
 
 
 def recover_partials(run_dir: Path, problems: list[str]) -> None:
@@ -177,7 +169,7 @@ def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
               summary: dict[str, Any], outcome_signal: str | None = None) -> None:
     trace_path = run_dir / "controller_trace.csv"
     if trace_path.exists():
-        header, tr = _load_csv(trace_path)
+        header, tr = load_csv(trace_path)
         if tr.size and len(tr) > 10:
             c = {name: i for i, name in enumerate(header)}
             period = 1.0 / float(ctrl.get("rate_hz", 1000.0)) if ctrl else 1e-3
@@ -188,35 +180,6 @@ def _tracking(run_dir: Path, args: argparse.Namespace, ctrl: dict[str, Any],
     # back: the plots took 35 s of the 40 s between a Ctrl-C and the prompt under load)
     if not getattr(args, "no_report", False) and not outcome_signal:
         run_figures(run_dir, args.law, bool(args.lockstep))
-
-
-def run_figures(run_dir: Path, law: str, lockstep: bool) -> None:
-    """A run folder's tracking and timing figures, from its CSVs (nothing without the plots
-    extra: matplotlib); `uwarm-hil report` calls it for a run made with --no-report."""
-    try:
-        from uwarm_hil.reporting.plots import timing_figure, tracking_figures
-    except ImportError:
-        return
-    trace_path = run_dir / "controller_trace.csv"
-    if trace_path.exists():
-        header, tr = _load_csv(trace_path)
-        if tr.size and len(tr) > 10:
-            c = {name: i for i, name in enumerate(header)}
-            kf = tr[:, [c["kfuzz1"], c["kfuzz2"]]] if not law.startswith("smc") else None
-            tracking_figures(run_dir, f"HIL {law}", tr[:, c["t"]], tr[:, [c["q1"], c["q2"]]],
-                             tr[:, [c["q1d"], c["q2d"]]], tr[:, [c["tau1"], c["tau2"]]], kf,
-                             tr[:, [c["s1"], c["s2"]]])
-    timing_path = run_dir / "controller_timing.csv"
-    if timing_path.exists():
-        header, tm = _load_csv(timing_path)
-        if tm.size:
-            c = {name: i for i, name in enumerate(header)}
-            lat = None
-            if (run_dir / "plant_trace.csv").exists():
-                ph, pt = _load_csv(run_dir / "plant_trace.csv")
-                lat = pt[:, ph.index("latency_us")] if pt.size else None
-            timing_figure(run_dir, tm[:, c["lateness_us"]], tm[:, c["period_us"]], lat,
-                          tm[:, c["missed"]], lockstep=lockstep)
 
 
 def _fmt(stats: dict[str, Any] | None, key: str) -> str:
