@@ -18,9 +18,9 @@ from controller.core import ControllerCore
 from controller.laws import LawParams
 from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
-from uwarm_hil.experiments.metrics import tracking_metrics
 from uwarm_hil.launch.cause import explain
 from uwarm_hil.simulation.closed_loop import simulate
+from uwarm_hil.simulation.metrics import tracking_metrics
 
 from .host_gate import HOST_FAULT_NAMES, needs_realtime, on_a_realtime_host
 

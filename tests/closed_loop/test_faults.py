@@ -17,8 +17,8 @@ from uwarm_common.bus import open_bus
 from uwarm_common.codec import Status, Transmitter, load_codec
 from uwarm_common.frames import make_challenge_frame
 from uwarm_common.protocol import FaultReason, OpCommand, State, bound_transmitter
-from uwarm_hil.experiments.metrics import tracking_metrics
 from uwarm_hil.simulation import inprocess
+from uwarm_hil.simulation.metrics import tracking_metrics
 
 DURATION = 5.0
 CODEC = load_codec()

@@ -11,7 +11,7 @@ import pytest
 
 from controller.config import load_controller_config, with_model_error
 from plant_emulator.physics.arm import PlantConfig
-from uwarm_hil.experiments.metrics import tracking_metrics
+from uwarm_hil.simulation.metrics import tracking_metrics
 from uwarm_hil.simulation.timing import RealtimeTiming, simulate_timing
 
 DURATION = 5.0

@@ -23,13 +23,13 @@ from plant_emulator.physics.arm import PlantConfig
 from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams, accelerations, arm_accelerations
 from uwarm_hil.experiments import experiment
-from uwarm_hil.experiments.metrics import tracking_metrics
 from uwarm_hil.simulation.batch import jit
 from uwarm_hil.simulation.batch import records as R
 from uwarm_hil.simulation.batch.compile import Kernel
 from uwarm_hil.simulation.batch.sim import Case, simulate_batch
 from uwarm_hil.simulation.batch.streams import GaussStream, UniformStream, box_muller
 from uwarm_hil.simulation.closed_loop import SimResult
+from uwarm_hil.simulation.metrics import tracking_metrics
 
 AGREEMENT_S = float(os.environ.get("UWARM_BATCH_AGREEMENT_S", "2"))
 ALL_LAWS = ("smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary", "sm_pidfc_fixed")

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from uwarm_hil.experiments.metrics import torque_metrics, tracking_metrics
+from uwarm_hil.simulation.metrics import torque_metrics, tracking_metrics
 
 PERIOD = 0.1  # [s]; four samples -> T = n * period = 0.4 s
 

@@ -22,10 +22,10 @@ from uwarm_common.config import to_dict
 from uwarm_common.runlog import write_json
 from uwarm_hil.experiments import experiment
 from uwarm_hil.experiments.evaluation import run_paper_case
-from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.experiments.pool import interruptible_pool, map_with_progress
 from uwarm_hil.reporting.outdir import writable_folder
 from uwarm_hil.simulation.closed_loop import Measurement
+from uwarm_hil.simulation.metrics import STEADY_AFTER_S
 
 GAIN_SCALE = number(0.0, 1e3, low_open=True)
 DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), both joints "

@@ -1,2 +1,2 @@
-"""The paper's experiment and what is built on it: metrics, the gain procedure, the fair
-comparison, Monte Carlo campaigns, the plant-spread campaign, worker pools."""
+"""The paper's experiment and what is built on it: the gain procedure, the fair comparison,
+Monte Carlo campaigns, the plant-spread campaign, worker pools."""

@@ -22,12 +22,12 @@ from plant_emulator.physics.current import CurrentConfig
 from uwarm_hil.experiments.evaluation import Case, run_case
 from uwarm_hil.experiments.experiment import default_law_params
 from uwarm_hil.experiments.gains import scaled_gains
-from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.experiments.pool import interruptible_pool, map_with_progress
 from uwarm_hil.simulation.batch import jit
 from uwarm_hil.simulation.batch.sim import Case as BatchCase
 from uwarm_hil.simulation.batch.sim import simulate_batch
 from uwarm_hil.simulation.closed_loop import Measurement
+from uwarm_hil.simulation.metrics import STEADY_AFTER_S
 
 COMPARED_LAWS = ("smc", "smc_boundary", "sm_pidfc_sign", "sm_pidfc_exp", "sm_pidfc_fixed")
 SCALES = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)

@@ -17,8 +17,8 @@ from plant_emulator.physics.arm import PlantConfig
 from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import ArmParams, Model
 from uwarm_hil.experiments import experiment
-from uwarm_hil.experiments.metrics import tracking_metrics
 from uwarm_hil.simulation.closed_loop import Measurement, SimResult, simulate
+from uwarm_hil.simulation.metrics import tracking_metrics
 
 
 def metrics_of(result: SimResult) -> dict[str, Any]:

@@ -13,9 +13,9 @@ from typing import Any
 from uwarm_common.bus import NAMED_FLAGS
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial, write_json
 from uwarm_hil.bus.monitor import LiveMonitor
-from uwarm_hil.experiments.metrics import STEADY_AFTER_S, tracking_metrics
 from uwarm_hil.launch.cause import explain, host_after, host_timing
 from uwarm_hil.reporting.run_figures import load_csv, run_figures
+from uwarm_hil.simulation.metrics import STEADY_AFTER_S, tracking_metrics
 
 BUS_KEYS = tuple(k for k, _ in NAMED_FLAGS)
 

@@ -24,8 +24,8 @@ from plant_emulator.physics.arm import PlantConfig
 from plant_emulator.physics.current import CurrentConfig
 from uwarm_common.arm_model import Model
 from uwarm_hil.experiments.evaluation import metrics_of, run_paper_case
-from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.simulation.closed_loop import Measurement, simulate
+from uwarm_hil.simulation.metrics import STEADY_AFTER_S
 
 NUMBER = r"(-?[0-9][0-9,]*(?:\.[0-9]+)?)"
 OPERATING_POINT = "configs/operating-point.toml"

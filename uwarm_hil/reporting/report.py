@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.arm_model import MODELS
-from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.reporting.busload_figure import bus_load_figure
 from uwarm_hil.reporting.numfmt import sig3
 from uwarm_hil.reporting.run_figures import run_figures
+from uwarm_hil.simulation.metrics import STEADY_AFTER_S
 
 CSS = """
 body{font-family:system-ui,sans-serif;margin:24px;max-width:1500px;color:#222}

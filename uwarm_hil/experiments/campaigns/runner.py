@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from uwarm_hil.experiments.campaigns.spec import Spec
-from uwarm_hil.experiments.metrics import saturation_time_s, tracking_metrics
 from uwarm_hil.experiments.pool import interruptible_pool
 from uwarm_hil.simulation.batch.sim import Engine, simulate_batch
+from uwarm_hil.simulation.metrics import saturation_time_s, tracking_metrics
 
 METRICS = ("percent_tracking_error", "max_error_rad", "max_error_1_rad", "max_error_2_rad",
            "rms_error_1_rad", "rms_error_2_rad", "chattering_tv_nm_per_s",

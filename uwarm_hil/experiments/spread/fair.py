@@ -19,7 +19,6 @@ from controller.trajectory import Trajectory
 from plant_emulator.physics.arm import PlantConfig
 from plant_emulator.physics.current import CurrentConfig
 from uwarm_hil.experiments.evaluation import Case
-from uwarm_hil.experiments.metrics import STEADY_AFTER_S
 from uwarm_hil.experiments.spread.laws import (
     ESTIMATORS,
     KNOBS,
@@ -31,6 +30,7 @@ from uwarm_hil.experiments.spread.laws import (
     law_params,
 )
 from uwarm_hil.experiments.spread.run import Scenario, simulate_spread
+from uwarm_hil.simulation.metrics import STEADY_AFTER_S
 
 TV_BUDGET = 10.0  # [N m/s], whole run, every design case
 DURATION_S = 10.0

@@ -5,7 +5,7 @@ A scenario is what ``uwarm_hil.simulation.closed_loop.simulate`` takes on the HI
 ``ControllerConfig`` (its trajectory a ``Trajectory`` or a ``ShapedTrajectory``) and a
 ``PlantConfig``.  ``simulate_spread`` runs many; the rows are grouped by what the compiled loop
 takes once per call (plant structure, substeps, estimator schedule) and come back in order.
-Metrics as ``uwarm_hil.experiments.metrics`` defines them.
+Metrics as ``uwarm_hil.simulation.metrics`` defines them.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from controller.trajectory import Trajectory
 from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.arm_model import ArmParams
-from uwarm_hil.experiments.metrics import motion_rms, steady_start, torque_metrics
 from uwarm_hil.experiments.spread import kernel as K
 from uwarm_hil.experiments.spread.references import (
     CIRCLE,
@@ -36,6 +35,7 @@ from uwarm_hil.simulation.batch import records as R
 from uwarm_hil.simulation.batch.sim import BLOCK, _torque_codec
 from uwarm_hil.simulation.batch.streams import GaussStream
 from uwarm_hil.simulation.closed_loop import SimResult, simulate
+from uwarm_hil.simulation.metrics import motion_rms, steady_start, torque_metrics
 
 COUNTS_PER_REV = 1 << 20
 

@@ -9,7 +9,7 @@ scenario's trajectory is the scalar simulation's, to the bit.
 
 Only metrics leave: errors are accumulated per period; the torque trace is kept as int16
 DBC counts (lossless: it is quantised), 4 bytes per scenario-period, for the spectrum and the
-total variation, then reduced with ``uwarm_hil.experiments.metrics.torque_metrics``.
+total variation, then reduced with ``uwarm_hil.simulation.metrics.torque_metrics``.
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ import numpy as np
 from controller.config import ControllerConfig
 from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.codec import load_codec
-from uwarm_hil.experiments.metrics import torque_metrics
 from uwarm_hil.simulation.batch import jit
 from uwarm_hil.simulation.batch import records as R
 from uwarm_hil.simulation.batch.streams import GaussStream, UniformStream
 from uwarm_hil.simulation.closed_loop import Measurement, SimResult, simulate
+from uwarm_hil.simulation.metrics import torque_metrics
 
 BLOCK = 250  # periods of random numbers drawn at a time
 Array = np.ndarray
