@@ -123,6 +123,68 @@ class Lateness:
         return list(self.rolling)
 
 
+def drive_frame(drives: list[dict[str, Any]], msg: can.Message, fid: int) -> bool:
+    """A CiA 402 profile frame into ``drives``: the drives' statusword (TPDO1), NMT heartbeat,
+    EMCY; the controller's RPDO1s (its IDs are DBC messages of the other profile).  True if
+    handled here."""
+    data = msg.data
+    joint = TPDO1_IDS.get(fid)
+    if joint is not None and len(data) == 8:
+        word = int.from_bytes(data[0:2], "little")
+        state = cia402.state_of(word)
+        drives[joint].update(statusword=f"0x{word:04X}",
+                             state=state.name if state is not None else "UNDEFINED",
+                             torque_permille=int.from_bytes(data[6:8], "little", signed=True))
+        return True
+    joint = HEARTBEAT_IDS.get(fid)
+    if joint is not None and data:
+        drives[joint]["nmt"] = NMT.get(data[0] & 0x7F, f"0x{data[0]:02X}")
+        return True
+    joint = EMCY_IDS.get(fid)
+    if joint is not None and len(data) >= 2:
+        drives[joint]["emcy"] = f"0x{int.from_bytes(data[0:2], 'little'):04X}"
+        return True
+    return fid == SYNC_ID or fid in RPDO1_IDS
+
+
+def _streams(obs: StreamObserver) -> tuple[tuple[str, Any], ...]:
+    return ("ENCODER_FEEDBACK", obs.rx_feedback), ("TORQUE_COMMAND", obs.rx_torque)
+
+
+def rejections(obs: StreamObserver, rejected: dict[str, int]) -> dict[str, int]:
+    """Frames rejected per "MESSAGE:REASON": the plain messages' and the two streams' (their
+    frames before the first sync not counted)."""
+    out = dict(rejected)
+    for name, rx in _streams(obs):
+        for i, n in enumerate(rx.rejected):
+            if n and Status(i) != Status.NOT_SYNCED:
+                out[f"{name}:{Status(i).name}"] = n
+    return out
+
+
+def auth_verdicts(obs: StreamObserver, key: bytes | None) -> dict[str, Any]:
+    """The secured profile's verdicts on its two 1 kHz streams, and whether MACs were
+    verified (a key) or only CRCs."""
+    out: dict[str, Any] = {"verified": key is not None}
+    for name, rx in _streams(obs):
+        row = {"accepted": int(getattr(rx, "accepted", 0) or 0)}
+        row.update({st.name: rx.rejected[st] for st in AUTH_STATUSES})
+        out[name] = row
+    return out
+
+
+Mark = tuple[float, dict[int, int], dict[int, int]]  # time, frames and bits per ID so far
+
+
+def rates_since(before: Mark, now: Mark, bitrate: int) -> tuple[dict[int, float], float]:
+    """Frames per second per ID between two marks, and the share of the bus their worst-case
+    bits took."""
+    (t0, counts0, bits0), (t1, counts, bits) = before, now
+    dt = t1 - t0
+    rates = {fid: (n - counts0.get(fid, 0)) / dt for fid, n in counts.items()}
+    return rates, sum(b - bits0.get(fid, 0) for fid, b in bits.items()) / dt / bitrate
+
+
 class LiveModel:
     def __init__(self, codec: Codec, key: bytes | None = None, bitrate: int = 1_000_000) -> None:
         """``key``: the secured profile's frame key, to verify its 1 kHz frames (without it a
@@ -136,7 +198,7 @@ class LiveModel:
         self.frames = 0
         self.counts: dict[int, int] = {}
         self.bits: dict[int, int] = {}  # worst-case bits on the wire per ID, summed
-        self._rate_mark: tuple[float, dict[int, int], dict[int, int]] | None = None
+        self._rate_mark: Mark | None = None
         self.rates: dict[int, float] = {}
         self.bus_load = 0.0
         self.rejected: dict[str, int] = {}  # "MESSAGE:REASON" -> frames this node rejected
@@ -229,41 +291,13 @@ class LiveModel:
         self.buckets["lost"].add(self.lateness.lost)
 
     def _cia402(self, msg: can.Message, fid: int) -> bool:
-        """A CiA 402 profile frame: the drives' statusword (TPDO1), NMT heartbeat, EMCY; the
-        controller's RPDO1s (its IDs are DBC messages of the other profile).  True if
-        handled here."""
+        """A CiA 402 profile frame (see ``drive_frame``): True if handled here."""
         self.profile = "cia402"
-        data = msg.data
-        joint = TPDO1_IDS.get(fid)
-        if joint is not None and len(data) == 8:
-            word = int.from_bytes(data[0:2], "little")
-            state = cia402.state_of(word)
-            self.drives[joint].update(statusword=f"0x{word:04X}",
-                                      state=state.name if state is not None else "UNDEFINED",
-                                      torque_permille=int.from_bytes(data[6:8], "little",
-                                                                     signed=True))
-            return True
-        joint = HEARTBEAT_IDS.get(fid)
-        if joint is not None and data:
-            self.drives[joint]["nmt"] = NMT.get(data[0] & 0x7F, f"0x{data[0]:02X}")
-            return True
-        joint = EMCY_IDS.get(fid)
-        if joint is not None and len(data) >= 2:
-            self.drives[joint]["emcy"] = f"0x{int.from_bytes(data[0:2], 'little'):04X}"
-            return True
-        return fid == SYNC_ID or fid in RPDO1_IDS
+        return drive_frame(self.drives, msg, fid)
 
     def auth(self) -> dict[str, Any] | None:
         """The secured profile's verdicts on its 1 kHz frames; None in another profile."""
-        if self.profile != "secured FD":
-            return None
-        out: dict[str, Any] = {"verified": self.key is not None}
-        for name, rx in (("ENCODER_FEEDBACK", self.obs.rx_feedback),
-                         ("TORQUE_COMMAND", self.obs.rx_torque)):
-            row = {"accepted": int(getattr(rx, "accepted", 0) or 0)}
-            row.update({st.name: rx.rejected[st] for st in AUTH_STATUSES})
-            out[name] = row
-        return out
+        return auth_verdicts(self.obs, self.key) if self.profile == "secured FD" else None
 
     def _on_controller_status(self, ix: dict[str, int], v: list[float]) -> None:
         state = state_name(v[ix["CtrlStatus_State"]])
@@ -313,26 +347,16 @@ class LiveModel:
 
     # ------------------------------------------------------------------ the server's tick
     def rejected_by_reason(self) -> dict[str, int]:
-        out = dict(self.rejected)
-        for name, rx in (("ENCODER_FEEDBACK", self.obs.rx_feedback),
-                         ("TORQUE_COMMAND", self.obs.rx_torque)):
-            for i, n in enumerate(rx.rejected):
-                if n and Status(i) != Status.NOT_SYNCED:
-                    out[f"{name}:{Status(i).name}"] = n
-        return out
+        return rejections(self.obs, self.rejected)
 
     def _update_rates(self, now: float) -> None:
+        """Frames per second per ID and the bus load, over at least RATE_WINDOW_S."""
+        mark = (now, dict(self.counts), dict(self.bits))
         if self._rate_mark is None:
-            self._rate_mark = (now, dict(self.counts), dict(self.bits))
-            return
-        t0, counts0, bits0 = self._rate_mark
-        dt = now - t0
-        if dt < RATE_WINDOW_S:
-            return
-        self.rates = {fid: (n - counts0.get(fid, 0)) / dt for fid, n in self.counts.items()}
-        bits = sum(b - bits0.get(fid, 0) for fid, b in self.bits.items())
-        self.bus_load = bits / dt / self.bitrate
-        self._rate_mark = (now, dict(self.counts), dict(self.bits))
+            self._rate_mark = mark
+        elif now - self._rate_mark[0] >= RATE_WINDOW_S:
+            self.rates, self.bus_load = rates_since(self._rate_mark, mark, self.bitrate)
+            self._rate_mark = mark
 
     def tick(self, now: float) -> dict[str, Any]:
         """One update for the page: every signal's [min, max] since the last tick (None when
