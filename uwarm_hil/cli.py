@@ -19,8 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("commands.compare", "tune every law the same way, compare off-design"),
     "campaign": ("commands.campaign", "Monte Carlo robustness campaign over drawn scenarios"),
     "report": ("commands.report", "HTML report of a run folder (HIL, lockstep or paper)"),
-    "monitor": ("console.cli", "browser console for a running rig: live plots and the operator "
-                               "panel"),
+    "monitor": ("commands.monitor", "browser console for a running rig: live plots and the "
+                                    "operator panel"),
     "export": ("commands.export", "a run's bus decoded to CSV, MF4 (asammdf) or MCAP"),
     "replay": ("commands.replay", "rebuild a run from its bus.log (and re-run a law on it)"),
     "operator": ("commands.operator", "send an OPERATOR_COMMAND (enable, estop, law, ...)"),

@@ -139,11 +139,12 @@ def test_every_package_is_in_docs_architecture() -> None:
 
 def test_uwarm_hil_has_rooms_not_a_flat_list() -> None:
     """Commands in commands/, library modules in their rooms: at the top only the entry
-    point, and every subcommand's module in commands/ (monitor: the console's own)."""
+    point, and every subcommand's module in commands/, which holds nothing else."""
     from uwarm_hil.cli import COMMANDS
 
     top = {p.name for p in (ROOT / "uwarm_hil").glob("*.py")}
     assert top == {"__init__.py", "cli.py"}, top
-    outside = {name for name, (module, _) in COMMANDS.items()
-               if not module.startswith("commands.")}
-    assert outside == {"monitor"}, outside
+    modules = {module for module, _ in COMMANDS.values()}
+    assert all(m.startswith("commands.") for m in modules), modules
+    files = {f"commands.{p.stem}" for p in (ROOT / "uwarm_hil" / "commands").glob("*.py")}
+    assert files - {"commands.__init__"} == modules

@@ -11,8 +11,8 @@ import can
 from tests.unit.test_console_live import synced, torque
 from tests.unit.test_console_server import TOKEN, serving
 from uwarm_common.codec import load_codec
-from uwarm_hil.console.cli import listen
 from uwarm_hil.console.replay import ReplayClock, Replayer
+from uwarm_hil.console.runtime import listen
 from uwarm_hil.console.server import TOKEN_HEADER, Console, OwnFigures
 
 

@@ -16,9 +16,9 @@ import pytest
 from uwarm_common.codec import load_codec
 from uwarm_common.law_ids import LAW_WIRE_IDS
 from uwarm_common.protocol import OpCommand
-from uwarm_hil.console.cli import listen
 from uwarm_hil.console.live import LiveModel
 from uwarm_hil.console.panel import Panel
+from uwarm_hil.console.runtime import listen
 from uwarm_hil.console.server import TOKEN_HEADER, Console, OwnFigures, Reader, serve
 
 CHANNEL = "console-server-test"

@@ -351,11 +351,10 @@ class LiveModel:
 
     def _update_rates(self, now: float) -> None:
         """Frames per second per ID and the bus load, over at least RATE_WINDOW_S."""
-        mark = (now, dict(self.counts), dict(self.bits))
-        if self._rate_mark is None:
-            self._rate_mark = mark
-        elif now - self._rate_mark[0] >= RATE_WINDOW_S:
-            self.rates, self.bus_load = rates_since(self._rate_mark, mark, self.bitrate)
+        if self._rate_mark is None or now - self._rate_mark[0] >= RATE_WINDOW_S:
+            mark = (now, dict(self.counts), dict(self.bits))
+            if self._rate_mark is not None:
+                self.rates, self.bus_load = rates_since(self._rate_mark, mark, self.bitrate)
             self._rate_mark = mark
 
     def tick(self, now: float) -> dict[str, Any]:
