@@ -116,16 +116,12 @@ def guarded(step: Callable[[], Any]) -> Any:
 
 def launcher_precheck(ctrl_argv: list[str], plant_argv: list[str]) -> str:
     """'' if ``uwarm-hil run``'s pre-check passes (the checkout's own one)."""
-    from uwarm_hil import run
-
-    check_nodes = getattr(run, "check_nodes", None)  # the checkout's launcher's own check
+    from uwarm_hil.launch.bus_policy import Refused
+    from uwarm_hil.launch.precheck import check_nodes  # the checkout's launcher's own check
 
     try:
-        if check_nodes is not None:
-            check_nodes(ctrl_argv, plant_argv, run.Refused)
-        else:
-            run.check_children(ctrl_argv, plant_argv)
-    except run.Refused as exc:
+        check_nodes(ctrl_argv, plant_argv, Refused)
+    except Refused as exc:
         return str(exc)
     except SystemExit:
         return "argparse"
@@ -156,7 +152,7 @@ def build_node(role: str, argv: list[str]) -> tuple[Any, Any]:
 
 
 def lockstep_pair(ctrl_cfg: Any, plant_cfg: Any) -> None:
-    from uwarm_hil.inprocess import run_lockstep_virtual
+    from uwarm_hil.simulation.inprocess import run_lockstep_virtual
 
     _, pnode = run_lockstep_virtual(ctrl_cfg, plant_cfg, 0.05, timeout=60)
     if not all(math.isfinite(v) for v in pnode.plant.x):
@@ -232,14 +228,14 @@ def judge_node_config(role: str, path: Path, bad: bool, work: Path, runtime: boo
 
 
 def judge_spec(path: Path, bad: bool, runtime: bool) -> str:
-    from uwarm_hil.campaigns.spec import load_spec
+    from uwarm_hil.experiments.campaigns.spec import load_spec
 
     try:
         spec = guarded(lambda: load_spec(path))
     except Refused:
         return "refused"
     if runtime:
-        from uwarm_hil.campaigns.runner import run_chunk
+        from uwarm_hil.experiments.campaigns.runner import run_chunk
 
         for i in range(min(spec.n, 3)):
             spec.case(i)
