@@ -184,7 +184,7 @@ def test_a_stale_stream_from_a_caught_up_plant_stall_is_the_hosts() -> None:
 
 
 def test_late_feedback_frames_are_a_safety_event_an_ok_run_says() -> None:
-    from uwarm_hil.run_summary import safety_events
+    from uwarm_hil.launch.summary import safety_events
 
     plant = _plant_with_gap(3.6, 1.0) | {"watchdog_trips": 1}
     events = safety_events({}, plant)
