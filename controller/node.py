@@ -77,7 +77,7 @@ class ControllerNode(NodeParts):
         state, cycles = int(self.sup.state), self.runner.cycles
         self.records.cycle(c, cycles, self.last_sample, self.inputs.sample, state,
                            self.core if self.stepped else None)
-        if self.xcp is not None:  # the cycle boundary: the torque frame is out
+        if self.xcp is not None:  # the torque frame is out: DAQ samples (sent in the idle part)
             self.xcp.cycle()
 
     def after(self, now: int) -> None:
@@ -89,6 +89,8 @@ class ControllerNode(NodeParts):
         # Off the critical path: our own echoes (multicast loops them back) and status
         # traffic are drained now, so the read after the next wake sees little but the new
         # feedback.  A feedback frame arriving already is fresh for the next cycle.
+        if self.xcp is not None:
+            self.xcp.after()  # the DTOs sampled in ``record``, the commands (echoes: drained)
         self.records.rejected += self.hw.idle(now)
 
     def skipped(self, periods: int) -> None:
@@ -109,6 +111,8 @@ class ControllerNode(NodeParts):
 
     def poll(self, timeout: float) -> bool:
         """Lockstep: one frame; a cycle is due when it was fresh feedback."""
+        if self.xcp is not None:
+            self.xcp.idle()  # the last cycle's DTOs, after its torque frame, before the wait
         self.inputs, decision, now = lockstep_wait(self.hw, self.sup, self.clock, timeout)
         if decision is None:
             self.last_sample = self.inputs.sample

@@ -1,18 +1,24 @@
-"""What the XCP slave costs the controller's loop (issue 24), in process, lockstep pairs on
-virtual CAN: the hook's own time per cycle (``XcpLink.cycle``, after the torque frame), and
-the whole pair's time per cycle with the hook attached and idle vs. without it (A/B
-interleaved, ratio of medians: a shared host's noise hits both alike).
+"""What the XCP slave costs the controller's loop (issue 24), in process, lockstep pairs: the
+cycle's part (``XcpLink.cycle``, in ``record`` after the torque frame: the DAQ samples), the
+idle part's (``XcpLink.idle``: the DTOs sent, the commands answered), and the whole pair's
+time per cycle with the slave attached vs. without it (A/B interleaved in chunks of 100
+cycles, ratio of the sums: a shared host's noise hits both alike).
 
     .venv/bin/python tools/xcp_hook_cost.py [--cycles 4000] [--rounds 5]
+    uwarm-hil isolated -- .venv/bin/python tools/xcp_hook_cost.py -i udp_multicast
 
 Cases: idle (attached, nothing asked); DAQ of cycle + q1 + q2 every cycle (3 DTOs); DAQ of 8
 signals every cycle (8 DTOs: over the bus budget on the project's 1 Mbit/s CAN, measured
-here with the budget lifted); SHORT_UPLOAD of q1 at 100 Hz (one command every 10 cycles).
+here with the budget lifted), with its sends in the idle part (as the node does) and, the
+placement before issue 24's fix, in the cycle's hook ("sends in hook"); SHORT_UPLOAD of q1
+at 100 Hz (one command every 10 cycles).  ``-i udp_multicast`` (inside an isolated
+namespace only): every pair on its own port, python-can's real socket path.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import struct
 import sys
@@ -39,28 +45,47 @@ CODEC = load_codec()
 EIGHT = ("q1", "q2", "e1", "e2", "s1", "s2", "tau1", "tau2")
 
 
+PORTS = itertools.count(43200)  # udp_multicast: one port per pair (no cross-talk)
+
+
+def _bus(interface: str, channel: str, port: int) -> can.BusABC:
+    if interface == "udp_multicast":
+        return open_bus(interface=interface, port=port)
+    return open_bus(interface=interface, channel=channel)
+
+
 class Pair:
-    def __init__(self, xcp: bool) -> None:
-        ch = uuid.uuid4().hex
+    def __init__(self, xcp: bool, interface: str = "virtual", in_hook: bool = False) -> None:
+        """``in_hook``: the DTOs sent in the cycle's hook (the placement before the fix)."""
+        ch, port = uuid.uuid4().hex, next(PORTS)
         ctrl = replace(ControllerConfig(), lockstep=True, enable_on_start=True, realtime=NO_RT)
-        self.ctrl = ControllerNode(ctrl, open_bus(interface="virtual", channel=ch), CODEC)
+        self.ctrl = ControllerNode(ctrl, _bus(interface, ch, port), CODEC)
         self.plant = PlantNode(PlantNodeConfig(lockstep=True, duration_s=600.0,
                                                realtime=NO_RT),
-                               open_bus(interface="virtual", channel=ch), CODEC)
+                               _bus(interface, ch, port), CODEC)
         self.link = attach(self.ctrl, CODEC, DEFAULT_IDS, None) if xcp else None
-        self.master = open_bus(interface="virtual", channel=ch)
+        self.master = _bus(interface, ch, port)
         self.face = LockstepFace(self.plant)
         self.face.begin()
         self.ctrl.begin()
         self.hook_ns: list[int] = []
+        self.idle_ns = 0  # the idle part's, summed
         if self.link is not None:
-            inner = self.link.cycle
+            hook, idle, flush = self.link.cycle, self.link.idle, self.link.slave.daq.flush
 
-            def timed() -> None:
+            def timed_hook() -> None:
                 t0 = time.perf_counter_ns()
-                inner()
+                hook()
+                if in_hook:
+                    flush()
                 self.hook_ns.append(time.perf_counter_ns() - t0)
-            self.link.cycle = timed  # type: ignore[method-assign]
+
+            def timed_idle() -> None:
+                t0 = time.perf_counter_ns()
+                idle()
+                self.idle_ns += time.perf_counter_ns() - t0
+            self.link.cycle = timed_hook  # type: ignore[method-assign]
+            self.link.idle = timed_idle  # type: ignore[method-assign]
 
     def step(self) -> None:
         self.plant.runner.lockstep_poll(self.face, 0.0)
@@ -107,38 +132,64 @@ def per_cycle_ns(pair: Pair, cycles: int, poll_every: int = 0) -> float:
     return (time.perf_counter_ns() - t0) / cycles
 
 
+CHUNK = 100  # cycles of A, then of B, and again: both see the host's same moments
+
+
+def interleaved(a: Pair, b: Pair, cycles: int, poll: int) -> tuple[float, float]:
+    """Per-cycle ns of ``a`` and ``b``, run in alternating chunks."""
+    ta = tb = 0.0
+    for _ in range(max(1, cycles // CHUNK)):
+        ta += per_cycle_ns(a, CHUNK, poll)
+        tb += per_cycle_ns(b, CHUNK)
+    n = max(1, cycles // CHUNK)
+    return ta / n, tb / n
+
+
+CASES = (("idle", (), 0, False), ("DAQ cycle+q1+q2 @1 kHz", ("cycle", "q1", "q2"), 0, False),
+         ("DAQ 8 signals @1 kHz", EIGHT, 0, False),
+         ("DAQ 8, sends in hook", EIGHT, 0, True),
+         ("SHORT_UPLOAD @100 Hz", (), 10, False))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=4000)
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("-i", "--interface", default="virtual",
+                    choices=("virtual", "udp_multicast"),
+                    help="udp_multicast: inside an isolated namespace only")
     args = ap.parse_args()
     rows = []
-    for label, names, poll in (("idle", (), 0), ("DAQ cycle+q1+q2 @1 kHz", ("cycle", "q1", "q2"),
-                                                 0),
-                               ("DAQ 8 signals @1 kHz", EIGHT, 0),
-                               ("SHORT_UPLOAD @100 Hz", (), 10)):
-        hook, with_, without = [], [], []
+    for label, names, poll, in_hook in CASES:
+        hook: list[int] = []
+        idle, with_, without = [], [], []
         for _ in range(args.rounds):
-            a, b = Pair(xcp=True), Pair(xcp=False)
+            a = Pair(xcp=True, interface=args.interface, in_hook=in_hook)
+            b = Pair(xcp=False, interface=args.interface)
             if names:
                 a.daq(names)
             elif poll:
                 a.send(bytes((0xFF, 0)))
-            a.run_warm = per_cycle_ns(a, 200, poll)  # type: ignore[attr-defined]
-            per_cycle_ns(b, 200)
+            interleaved(a, b, 2 * CHUNK, poll)  # warm
             a.hook_ns.clear()
-            with_.append(per_cycle_ns(a, args.cycles, poll))
-            without.append(per_cycle_ns(b, args.cycles))
+            a.idle_ns, start = 0, a.ctrl.runner.cycles
+            w, wo = interleaved(a, b, args.cycles, poll)
+            with_.append(w)
+            without.append(wo)
+            idle.append(a.idle_ns / (a.ctrl.runner.cycles - start))
             hook += a.hook_ns
             a.close()
             b.close()
         hook.sort()
         rows.append((label, statistics.median(hook) / 1e3, hook[int(0.99 * len(hook))] / 1e3,
-                     statistics.median(with_) / 1e3, statistics.median(without) / 1e3))
-    print(f"{'case':26s} {'hook p50 us':>11s} {'hook p99 us':>11s} {'pair us/cycle':>13s} "
-          f"{'no xcp':>8s} {'ratio':>6s}")
-    for label, p50, p99, w, wo in rows:
-        print(f"{label:26s} {p50:11.2f} {p99:11.2f} {w:13.1f} {wo:8.1f} {w / wo:6.3f}")
+                     statistics.median(idle) / 1e3, statistics.median(with_) / 1e3,
+                     statistics.median(without) / 1e3))
+    print(f"{args.interface}, {args.rounds} rounds x {args.cycles} cycles per case")
+    print(f"{'case':22s} {'hook p50 us':>11s} {'hook p99 us':>11s} {'idle us/cyc':>11s} "
+          f"{'pair us/cycle':>13s} {'no xcp':>8s} {'ratio':>6s}")
+    for label, p50, p99, idle_us, w, wo in rows:
+        print(f"{label:22s} {p50:11.2f} {p99:11.2f} {idle_us:11.2f} {w:13.1f} {wo:8.1f} "
+              f"{w / wo:6.3f}")
     return 0
 
 

@@ -6,8 +6,12 @@ first ODT of a timestamped list carries a 4-byte timestamp in microseconds after
 time of the event (for the cycle's events, the cycle's wake-up), on GET_DAQ_CLOCK's clock.
 Event channels: 0, every cycle (1 kHz); 1, every 10 ms.  Starting a list is refused
 (ERR_DAQ_CONFIG) when its frames would take the bus past its budget, on top of the DBC's
-cyclic traffic.  Sampling writes into buffers allocated when the list starts; the loop only
-copies bytes.
+cyclic traffic.
+
+Sampling and sending are apart: ``sample`` (in the cycle, after the torque frame) copies
+the entries into each list's DTO buffers, allocated with their frames when the list starts,
+and marks the list due; ``flush`` (the idle part of the cycle) sends the due lists' frames.
+So the cycle pays for a few byte copies, never for the bus.
 """
 
 from __future__ import annotations
@@ -65,7 +69,7 @@ class Entry:
 
 class DaqList:
     __slots__ = ("odts", "mode", "event", "prescaler", "priority", "countdown", "first_pid",
-                 "buffers", "plans")
+                 "buffers", "copies", "senders", "stamp_at", "due")
 
     def __init__(self) -> None:
         self.odts: list[list[Entry]] = []
@@ -76,7 +80,13 @@ class DaqList:
         self.countdown = 0
         self.first_pid = 0
         self.buffers: list[bytearray] = []  # one DTO per ODT, from START on
-        self.plans: list[list[tuple[memoryview, int, int, int]]] = []  # src, at, size, dst
+        # every entry of every ODT: (its bytes in its DTO, its bytes in the slave's memory);
+        # views made at START: ``dst[:] = src`` is one copy (a slice of a bytearray per
+        # entry made three times the cost, measured)
+        self.copies: list[tuple[memoryview, memoryview]] = []
+        self.senders: list[Callable[[], object]] = []  # one per DTO, sends it as it is
+        self.stamp_at = -1  # offset of the timestamp in the first DTO (-1: none)
+        self.due = False  # sampled, not sent yet
 
     @property
     def running(self) -> bool:
@@ -90,6 +100,9 @@ class DaqList:
 
 # resolves (extension, address, size) to (buffer, offset), or raises XcpError
 Resolver = Callable[[int, int, int], tuple[memoryview, int]]
+# turns a DTO buffer into the function that sends its bytes as they are at the call (built
+# once at START, called every sample: no frame is built in the loop)
+Framer = Callable[[bytearray], Callable[[], object]]
 
 
 class DaqConfig:
@@ -232,12 +245,21 @@ class DaqProcessor(DaqConfig):
         """``bus_bits_per_s``: what the DBC's cyclic traffic already takes (worst case);
         ``budget_bits_per_s``: what the bus may carry in all."""
         super().__init__(resolve)
+        self.framer: Framer | None = None  # the link's; without one, ``event`` hands DTOs out
         self.rate_hz = rate_hz
         self.bus_bits_per_s = bus_bits_per_s
         self.budget_bits_per_s = budget_bits_per_s
         self.samples = 0  # DTOs sent
+        self.live = False  # a list runs (``running``, kept after each command: the cycle's
+        # check is one attribute, not a walk over the lists)
 
     def command(self, cmd: Cmd, data: bytes) -> bytes:
+        try:
+            return self._command(cmd, data)
+        finally:
+            self.live = self.running
+
+    def _command(self, cmd: Cmd, data: bytes) -> bytes:
         if cmd == Cmd.START_STOP_DAQ_LIST:
             need(data, 4, cmd)
             return self._start_stop(data[1], u16(data, 2))
@@ -278,22 +300,26 @@ class DaqProcessor(DaqConfig):
                            f" over its budget of {self.budget_bits_per_s:.0f}")
 
     def _prepare(self, d: DaqList) -> None:
-        """Buffers and copy plans, once, at START (the loop allocates nothing)."""
-        d.buffers, d.plans = [], []
+        """Buffers, copy plans and frames, once, at START (the loop allocates nothing)."""
+        d.buffers, d.copies = [], []
+        pid_off = bool(d.mode & DAQ_MODE_PID_OFF)
+        d.stamp_at = (0 if pid_off else 1) if d.mode & DAQ_MODE_TIMESTAMP else -1
         for i, odt in enumerate(d.odts):
             buf = bytearray(d.dto_size(i))
-            at = 0 if d.mode & DAQ_MODE_PID_OFF else 1
+            at = 0 if pid_off else 1
             if at:
                 buf[0] = d.first_pid + i
-            if i == 0 and d.mode & DAQ_MODE_TIMESTAMP:
+            if i == 0 and d.stamp_at >= 0:
                 at += TIMESTAMP_SIZE
-            plan = []
             for e in odt:
                 src, offset = self.resolve(e.extension, e.address, e.size)
-                plan.append((src, offset, e.size, at))
+                d.copies.append((memoryview(buf)[at:at + e.size],
+                                 src[offset:offset + e.size]))
                 at += e.size
             d.buffers.append(buf)
-            d.plans.append(plan)
+        framer = self.framer
+        d.senders = [framer(buf) for buf in d.buffers] if framer is not None else []
+        d.due = False
 
     def _pids(self) -> None:
         pid = 0
@@ -342,10 +368,12 @@ class DaqProcessor(DaqConfig):
     def stop_all(self) -> None:
         for d in self.lists:
             d.mode &= ~(DAQ_MODE_RUNNING | DAQ_MODE_SELECTED)
+        self.live = False
 
     # ------------------------------------------------------------------ sampling
-    def event(self, channel: int, timestamp_us: int, emit: Callable[[bytearray], None]) -> None:
-        """The event ``channel`` happened: every running list on it sends its ODTs."""
+    def sample(self, channel: int, timestamp_us: int) -> None:
+        """The event ``channel`` happened: every running list on it copies its entries into
+        its DTOs (and the event's time into the first), to be sent by ``flush``."""
         for d in self.lists:
             if not d.mode & DAQ_MODE_RUNNING or d.event != channel:
                 continue
@@ -353,11 +381,32 @@ class DaqProcessor(DaqConfig):
                 d.countdown -= 1
                 continue
             d.countdown = d.prescaler - 1
-            for i, buf in enumerate(d.buffers):
-                if i == 0 and d.mode & DAQ_MODE_TIMESTAMP:
-                    U32.pack_into(buf, 0 if d.mode & DAQ_MODE_PID_OFF else 1,
-                                  timestamp_us & 0xFFFFFFFF)
-                for src, offset, size, at in d.plans[i]:
-                    buf[at:at + size] = src[offset:offset + size]
-                emit(buf)
-                self.samples += 1
+            if d.stamp_at >= 0:
+                U32.pack_into(d.buffers[0], d.stamp_at, timestamp_us & 0xFFFFFFFF)
+            for dst, src in d.copies:
+                dst[:] = src
+            d.due = True
+
+    def flush(self) -> int:
+        """Send the sampled DTOs (the link's frames), list by list; how many were sent."""
+        sent = 0
+        for d in self.lists:
+            if d.due:
+                d.due = False
+                if not d.mode & DAQ_MODE_RUNNING:
+                    continue  # stopped since: after STOP's answer, no DTO of it
+                for send in d.senders:
+                    send()
+                sent += len(d.senders)
+        self.samples += sent
+        return sent
+
+    def event(self, channel: int, timestamp_us: int, emit: Callable[[bytearray], None]) -> None:
+        """``sample`` and hand each DTO to ``emit`` at once (no framer: the slave alone)."""
+        self.sample(channel, timestamp_us)
+        for d in self.lists:
+            if d.due:
+                d.due = False
+                for buf in d.buffers:
+                    emit(buf)
+                    self.samples += 1

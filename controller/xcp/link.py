@@ -1,20 +1,24 @@
 """The XCP slave in the controller node: frames in and out, the cycle-boundary hook.
 
 The hardware routes frames on the two XCP IDs here (``ControllerHardware.route``); commands
-wait in a bounded queue.  ``cycle`` runs at the end of each cycle, after the torque frame
-went out: it answers the queued commands, applies a calibration that passed the slave's
-checks (both joints, every parameter of one transfer, by swapping references to objects
-built just before: the law never sees half of a change), then samples the DAQ events.
-``idle`` (lockstep, between feedback frames) answers and applies the same way, so a master
-is served while the plant waits.  Every change is one line of ``xcp_changes.csv`` (time,
-the first cycle that runs with it, parameter, old, new, state), written and flushed when
-it is applied.
+wait in a bounded queue.  ``cycle`` runs in the cycle, after the torque frame went out, and
+only samples: the measurement block is filled and the DAQ lists due copy their entries
+into their DTOs (a few byte copies, nothing sent, nothing allocated).  The bus work is in
+the idle part of the cycle: ``after`` (real time, the runner's ``after``, where the status
+frames go) and ``idle`` (lockstep, before and between the waits for feedback) send the
+sampled DTOs, each through a frame built when its list started, then answer the queued
+commands and apply a calibration that passed the slave's checks (both joints, every
+parameter of one transfer, by swapping references to objects built just before: the law
+never sees half of a change), so the next cycle runs with it.  Every change is one line of
+``xcp_changes.csv`` (time, the first cycle that runs with it, parameter, old, new, state),
+written and flushed when it is applied.
 """
 
 from __future__ import annotations
 
 import os
 from collections import deque
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
@@ -100,6 +104,8 @@ class XcpLink:
         self._tx = can.Message(arbitration_id=self.tx_id, is_extended_id=False,
                                data=bytearray(8))
         self.send = hw.route((self.rx_id, self.tx_id), self.receive)
+        self.sender = hw.port.sender
+        self.slave.daq.framer = self._framer
         self.log: TextIO | None = None
         if run_dir is not None:
             self.log = (Path(run_dir) / CHANGES_FILE).open("w", encoding="utf-8")
@@ -120,22 +126,29 @@ class XcpLink:
 
     # ------------------------------------------------------------------ the boundary
     def cycle(self) -> None:
-        """End of a cycle (the torque frame is out): commands, calibration, DAQ."""
-        self.last_cycle = self.node.runner.cycles  # the cycle whose values are measured
-        if self.queue:
-            self._serve(self.node.runner.cycles + 1)
+        """In the cycle, the torque frame out: the events' samples, nothing sent."""
+        self.last_cycle = cycles = self.node.runner.cycles  # whose values are measured
         daq = self.slave.daq
-        if daq.running:
+        if daq.live:
             self.refresh()
             # the events' time: this cycle's wake-up (what its values were read after), on
             # the node's clock, as GET_DAQ_CLOCK answers
             wake_us = int(self.node.cycle_row.wake_ns) // 1000
-            daq.event(0, wake_us, self._emit)
-            if self.node.runner.cycles % self.every_10ms == 0:
-                daq.event(1, wake_us, self._emit)
+            daq.sample(0, wake_us)
+            if cycles % self.every_10ms == 0:
+                daq.sample(1, wake_us)
+
+    def after(self) -> None:
+        """Real time, the idle part of the cycle (the runner's ``after``): the DTOs sampled,
+        then the commands; what is applied runs from the next cycle."""
+        self.slave.daq.flush()
+        if self.queue:
+            self._serve(self.node.runner.cycles + 1)
 
     def idle(self) -> None:
-        """Lockstep, between feedback frames: answer and apply, no DAQ event."""
+        """Lockstep, before and between the waits for feedback: the same (the cycle that
+        ran is counted already)."""
+        self.slave.daq.flush()
         if self.queue:
             self._serve(self.node.runner.cycles)
 
@@ -148,6 +161,21 @@ class XcpLink:
         staged = self.slave.take_staged()
         if staged is not None:
             self._apply(staged, next_cycle)
+
+    def _framer(self, buf: bytearray) -> Callable[[], object]:
+        """A DTO's frame over its buffer, and its sender (udp_multicast: the datagram from a
+        template, not python-can's pack).  python-can keeps a bytearray as the frame's data,
+        so what ``sample`` copies in is what goes out."""
+        msg = can.Message(arbitration_id=self.tx_id, is_extended_id=False, data=buf)
+        send = self.sender(msg)
+        if msg.data is buf:
+            return send
+        data = msg.data  # a python-can that copied it: the sample goes in at each send
+
+        def copy_and_send() -> object:
+            data[:] = buf
+            return send()
+        return copy_and_send
 
     def _emit(self, data: bytes | bytearray) -> None:
         msg = self._tx
