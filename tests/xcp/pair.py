@@ -27,7 +27,9 @@ RX, TX = DEFAULT_IDS
 
 class Pair:
     def __init__(self, run_dir: Path, xcp: bool = True, enable: bool = True,
-                 cfg: ControllerConfig | None = None) -> None:
+                 cfg: ControllerConfig | None = None, record: bool = False) -> None:
+        """``record``: every frame of the bus, in the order it carried them, in
+        ``run_dir/bus.log`` (as the isolated bus's recorder writes it)."""
         self.channel = channel = uuid.uuid4().hex
         ctrl = replace(cfg or ControllerConfig(), lockstep=True, enable_on_start=enable,
                        realtime=NO_RT)
@@ -41,6 +43,10 @@ class Pair:
         if self.link is not None:
             self.link.slave.key = KEY  # the operator key (a key file in the real node)
         self.bus = open_bus(interface="virtual", channel=channel)
+        # a handle of its own sees every other handle's frames (the master's too) in the
+        # order they were sent: the bus's order, on one thread
+        self.recorder = open_bus(interface="virtual", channel=channel) if record else None
+        self.log = can.Logger(str(run_dir / "bus.log")) if record else None
         self.face = LockstepFace(self.plant)
         self.face.begin()
         self.ctrl.begin()
@@ -64,6 +70,11 @@ class Pair:
             self.step()
 
     def _collect(self) -> list[bytes]:
+        if self.recorder is not None and self.log is not None:
+            frame = self.recorder.recv(0.0)
+            while frame is not None:
+                self.log(frame)
+                frame = self.recorder.recv(0.0)
         cto = []
         msg = self.bus.recv(0.0)
         while msg is not None:
@@ -97,6 +108,10 @@ class Pair:
     def close(self) -> None:
         self.ctrl.shutdown_output()
         self.ctrl.save(self.ctrl.trace.path.parent if self.ctrl.trace.path else ".")
+        self._collect()  # the shutdown's frames
+        if self.recorder is not None and self.log is not None:
+            self.log.stop()
+            self.recorder.shutdown()
         self.bus.shutdown()
         self.ctrl.bus.shutdown()
         self.plant.bus.shutdown()

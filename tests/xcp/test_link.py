@@ -9,13 +9,14 @@ import struct
 from dataclasses import replace
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
 from controller.xcp.memory import layout, measurement_address
 from controller.xcp.slave import unlock_key
 from tests.xcp import master as x
-from tests.xcp.pair import Pair, assert_same_torques
+from tests.xcp.pair import CODEC, RX, TX, Pair, assert_same_torques
 from tests.xcp.slave_fixture import KEY
 
 NEW_N1 = (11.0, 3.0)  # float32-exact, inside N1's limits
@@ -80,6 +81,51 @@ def test_a_gain_downloaded_while_active_acts_from_the_next_cycle(tmp_path) -> No
                                                           strict=True))  # acts at once
     summary = a.ctrl.summary()["xcp"]
     assert summary["parameter_changes"] == 2 and summary["calibrations_applied"] == 1
+
+
+def _bus_order(bus_log: Path) -> tuple[list[tuple[int, int]], int]:
+    """bus.log's torque frames (raw joint values, in the bus's order) and how many of them
+    came before the last command's positive response (the master's last frame, answered)."""
+    tc = CODEC.database.get_message_by_name("TORQUE_COMMAND")
+    torques: list[tuple[int, int]] = []
+    last_command, ack = -1, -1
+    for msg in can.LogReader(str(bus_log)):
+        if msg.arbitration_id == tc.frame_id:
+            v = tc.decode(msg.data, scaling=False)
+            torques.append((int(v["TorqueCmd_Joint1"]), int(v["TorqueCmd_Joint2"])))
+        elif msg.arbitration_id == RX:
+            last_command, ack = len(torques), -1
+        elif msg.arbitration_id == TX and msg.data[0] == x.RES and ack < 0 <= last_command:
+            ack = len(torques)
+    assert ack >= 0, "no answer to the last command on the bus"
+    return torques, ack
+
+
+def test_a_download_acts_on_the_bus_within_two_cycles_of_its_acknowledgement(tmp_path) -> None:
+    """On the bus (bus.log), the DOWNLOAD's positive response, then the torque frames: the
+    first one computed with the new N1 is at most the second after the response (one torque
+    frame a cycle).  Which one that is: a run that downloaded the N1 it had (the same
+    frames, the same cycles) sent the same torques up to it, and other torques from it."""
+    orders = {}
+    for name, n1 in (("new", NEW_N1), ("same", None)):
+        a = Pair(tmp_path / name, record=True)
+        a.run_to(300)
+        a.master.connect()
+        a.master.unlock(x.RESOURCE_CAL_PAG, _key)
+        a.master.download(_address(a, "N1"), struct.pack("<2f", *(n1 or a.ctrl.cfg.law.n1)))
+        a.run_to(a.ctrl.runner.cycles + 20)
+        a.close()
+        orders[name] = _bus_order(tmp_path / name / "bus.log")
+    assert [c["parameter"] for c in _changes(tmp_path / "new")] == ["N1[0]", "N1[1]"]
+    assert _changes(tmp_path / "same") == []  # the values it had: no change
+    (new, new_ack), (same, same_ack) = orders["new"], orders["same"]
+    assert new_ack == same_ack >= 290
+    assert new[:new_ack] == same[:same_ack]  # nothing changed before the response
+    after = [i for i, (t, u) in enumerate(zip(new[new_ack:], same[same_ack:], strict=False))
+             if t != u]
+    assert after, "the new N1 never changed a torque frame"
+    assert after[0] < 2, f"the first torque frame with the new N1 is number {after[0] + 1} " \
+        "after the acknowledgement"
 
 
 def test_in_active_a_parameter_that_is_not_live_safe_is_refused(tmp_path) -> None:
