@@ -69,27 +69,32 @@ class Pair:
         self.face.begin()
         self.ctrl.begin()
         self.hook_ns: list[int] = []
-        self.idle_ns = 0  # the idle part's, summed
+        self.flush_ns = 0  # the DTOs' sends, summed (wherever they are)
+        self.ctrl_ns = 0  # the controller's whole time (its lockstep polls), summed
         if self.link is not None:
-            hook, idle, flush = self.link.cycle, self.link.idle, self.link.slave.daq.flush
+            hook, daq = self.link.cycle, self.link.slave.daq
+            flush = daq.flush
+
+            def timed_flush() -> int:
+                t0 = time.perf_counter_ns()
+                n = flush()
+                self.flush_ns += time.perf_counter_ns() - t0
+                return n
 
             def timed_hook() -> None:
                 t0 = time.perf_counter_ns()
                 hook()
                 if in_hook:
-                    flush()
+                    daq.flush()
                 self.hook_ns.append(time.perf_counter_ns() - t0)
-
-            def timed_idle() -> None:
-                t0 = time.perf_counter_ns()
-                idle()
-                self.idle_ns += time.perf_counter_ns() - t0
+            daq.flush = timed_flush  # type: ignore[method-assign]
             self.link.cycle = timed_hook  # type: ignore[method-assign]
-            self.link.idle = timed_idle  # type: ignore[method-assign]
 
     def step(self) -> None:
         self.plant.runner.lockstep_poll(self.face, 0.0)
+        t0 = time.perf_counter_ns()
         self.ctrl.runner.lockstep_poll(self.ctrl, 0.0)
+        self.ctrl_ns += time.perf_counter_ns() - t0
         while self.master.recv(0.0) is not None:
             pass
 
@@ -162,7 +167,7 @@ def main() -> int:
     rows = []
     for label, names, poll, in_hook in CASES:
         hook: list[int] = []
-        idle, with_, without = [], [], []
+        sends, ctrl_a, ctrl_b, with_, without = [], [], [], [], []
         for _ in range(args.rounds):
             a = Pair(xcp=True, interface=args.interface, in_hook=in_hook)
             b = Pair(xcp=False, interface=args.interface)
@@ -172,24 +177,31 @@ def main() -> int:
                 a.send(bytes((0xFF, 0)))
             interleaved(a, b, 2 * CHUNK, poll)  # warm
             a.hook_ns.clear()
-            a.idle_ns, start = 0, a.ctrl.runner.cycles
+            a.flush_ns = a.ctrl_ns = b.ctrl_ns = 0
+            start_a, start_b = a.ctrl.runner.cycles, b.ctrl.runner.cycles
             w, wo = interleaved(a, b, args.cycles, poll)
             with_.append(w)
             without.append(wo)
-            idle.append(a.idle_ns / (a.ctrl.runner.cycles - start))
+            sends.append(a.flush_ns / (a.ctrl.runner.cycles - start_a))
+            ctrl_a.append(a.ctrl_ns / (a.ctrl.runner.cycles - start_a))
+            ctrl_b.append(b.ctrl_ns / (b.ctrl.runner.cycles - start_b))
             hook += a.hook_ns
             a.close()
             b.close()
         hook.sort()
         rows.append((label, statistics.median(hook) / 1e3, hook[int(0.99 * len(hook))] / 1e3,
-                     statistics.median(idle) / 1e3, statistics.median(with_) / 1e3,
+                     statistics.median(sends) / 1e3, statistics.median(ctrl_a) / 1e3,
+                     statistics.median(ctrl_b) / 1e3, statistics.median(with_) / 1e3,
                      statistics.median(without) / 1e3))
     print(f"{args.interface}, {args.rounds} rounds x {args.cycles} cycles per case")
-    print(f"{'case':22s} {'hook p50 us':>11s} {'hook p99 us':>11s} {'idle us/cyc':>11s} "
-          f"{'pair us/cycle':>13s} {'no xcp':>8s} {'ratio':>6s}")
-    for label, p50, p99, idle_us, w, wo in rows:
-        print(f"{label:22s} {p50:11.2f} {p99:11.2f} {idle_us:11.2f} {w:13.1f} {wo:8.1f} "
-              f"{w / wo:6.3f}")
+    print("hook: XcpLink.cycle (+ the sends, 'in hook'); sends: DTOs sent per cycle; ctrl: "
+          "the controller's whole CPU per cycle (its polls: reads, cycle, echoes), with the "
+          "slave vs without; pair: both nodes and the master, with vs without (us)")
+    print(f"{'case':22s} {'hook p50':>8s} {'hook p99':>8s} {'sends':>7s} {'ctrl':>7s} "
+          f"{'no xcp':>7s} {'ratio':>6s} {'pair':>7s} {'no xcp':>7s} {'ratio':>6s}")
+    for label, p50, p99, send_us, ca, cb, w, wo in rows:
+        print(f"{label:22s} {p50:8.2f} {p99:8.2f} {send_us:7.1f} {ca:7.1f} {cb:7.1f} "
+              f"{ca / cb:6.3f} {w:7.1f} {wo:7.1f} {w / wo:6.3f}")
     return 0
 
 

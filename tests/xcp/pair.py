@@ -23,6 +23,7 @@ from uwarm_hil.inprocess import NO_RT
 
 CODEC = load_codec()
 RX, TX = DEFAULT_IDS
+NEVER_RESEND_MS = 1e6  # the config's upper limit: 1000 s
 
 
 class Pair:
@@ -33,7 +34,12 @@ class Pair:
         self.channel = channel = uuid.uuid4().hex
         ctrl = replace(cfg or ControllerConfig(), lockstep=True, enable_on_start=enable,
                        realtime=NO_RT)
-        plant = PlantNodeConfig(lockstep=True, duration_s=60.0, realtime=NO_RT)
+        # one thread steps both nodes over virtual CAN: no frame is ever lost, so the plant's
+        # lockstep re-send (after 1 s without its reply) could only answer a stall of the
+        # host, and the re-sent frame is a cycle more, which the run compared with would not
+        # have (test_pyxcp failed so, at load 10-20, torques differing before the change)
+        plant = PlantNodeConfig(lockstep=True, duration_s=60.0, realtime=NO_RT,
+                                lockstep_resend_ms=NEVER_RESEND_MS)
         run_dir.mkdir(parents=True, exist_ok=True)
         self.ctrl = ControllerNode(ctrl, open_bus(interface="virtual", channel=channel), CODEC,
                                    run_dir=run_dir)

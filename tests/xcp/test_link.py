@@ -211,6 +211,65 @@ def test_daq_of_the_angles_every_cycle_equals_the_controllers_own_trace(tmp_path
     assert compared == len(samples)
 
 
+def test_the_cycle_only_samples_and_the_dtos_follow_the_torque_frame(tmp_path) -> None:
+    """DAQ of eight signals every cycle (the bus budget lifted): the cycle's hook sends no
+    frame; each cycle's DTOs go out after its torque frame, before the next feedback is
+    waited for, and carry that cycle's values."""
+    a = Pair(tmp_path / "run")
+    a.run_to(10)
+    m = a.master
+    m.connect()
+    link = a.link
+    assert link is not None
+    link.slave.daq.budget_bits_per_s = 1e12
+    names = ("cycle", "q1", "q2", "e1", "e2", "s1", "s2", "tau1")
+    m.ask(bytes((x.FREE_DAQ,)))
+    m.ask(bytes((x.ALLOC_DAQ, 0, 1, 0)))
+    m.ask(bytes((x.ALLOC_ODT, 0, 0, 0, len(names))))
+    for odt in range(len(names)):
+        m.ask(bytes((x.ALLOC_ODT_ENTRY, 0, 0, 0, odt, 1)))
+    for odt, name in enumerate(names):
+        m.ask(bytes((x.SET_DAQ_PTR, 0, 0, 0, odt, 0)))
+        m.ask(x.write_daq(4, measurement_address(name)))
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0, 0, 0, 0, 0, 1, 0)))
+    first_pid = m.ask(bytes((x.START_STOP_DAQ_LIST, 1, 0, 0)))[1]
+    sent: list[tuple[bool, int, bytes]] = []  # (in the hook, ID, data) as the controller sends
+    in_hook = [False]
+    send, hook = a.ctrl.bus.send, link.cycle
+
+    def spy_send(msg: can.Message, timeout: float | None = None) -> None:
+        sent.append((in_hook[0], msg.arbitration_id, bytes(msg.data)))
+        send(msg, timeout)
+
+    def spy_hook() -> None:
+        in_hook[0] = True
+        hook()
+        in_hook[0] = False
+    a.ctrl.bus.send = spy_send  # type: ignore[method-assign]
+    link.cycle = spy_hook  # type: ignore[method-assign]
+    a.run_to(a.ctrl.runner.cycles + 200)
+    a.close()
+    assert not [s for s in sent if s[0]], "the hook sent frames"
+    torque_id = CODEC.database.get_message_by_name("TORQUE_COMMAND").frame_id
+    trace = np.genfromtxt(tmp_path / "run" / "controller_trace.csv", delimiter=",",
+                          names=True)
+    tau1 = {int(c): t for c, t in zip(trace["cycle"], trace["tau1"], strict=True)}
+    torques, checked = 0, 0  # torque frames since the last DTOs
+    for i, (_, fid, data) in enumerate(sent):
+        if fid == torque_id:
+            torques += 1
+        elif fid == TX and data[0] == first_pid:
+            cycle = struct.unpack_from("<I", data, 1)[0]
+            dtos = [d for _, f, d in sent[i:i + len(names)] if f == TX]
+            assert [d[0] for d in dtos] == list(range(first_pid, first_pid + len(names)))
+            assert torques == 1, cycle  # this cycle's torque frame, and only it, went first
+            torques = 0
+            if cycle in tau1:
+                assert struct.unpack_from("<f", dtos[-1], 1)[0] == np.float32(tau1[cycle])
+                checked += 1
+    assert checked >= 190
+
+
 def test_daq_timestamps_are_each_cycles_wake_up_on_the_daq_clock(tmp_path) -> None:
     """A list in timestamp mode: its first ODT carries the cycle's wake-up in microseconds
     (controller_timing.csv's wake_ns of the cycle its values belong to), on the clock that
