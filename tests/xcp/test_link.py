@@ -270,6 +270,52 @@ def test_the_cycle_only_samples_and_the_dtos_follow_the_torque_frame(tmp_path) -
     assert checked >= 190
 
 
+def test_in_real_time_the_runners_after_sends_the_dtos_and_answers(tmp_path) -> None:
+    """The real-time order (the runner: ... write, record, after): the cycle's ``record``
+    samples and sends nothing; the node's ``after`` sends the DTOs, then answers a command
+    that came in the cycle, and what it applies runs from the next cycle."""
+    a = Pair(tmp_path / "run")
+    a.run_to(10)
+    m = a.master
+    m.connect()
+    m.unlock(x.RESOURCE_CAL_PAG, _key)
+    link = a.link
+    assert link is not None
+    m.ask(bytes((x.FREE_DAQ,)))
+    m.ask(bytes((x.ALLOC_DAQ, 0, 1, 0)))
+    m.ask(bytes((x.ALLOC_ODT, 0, 0, 0, 2)))
+    for odt in range(2):
+        m.ask(bytes((x.ALLOC_ODT_ENTRY, 0, 0, 0, odt, 1)))
+    for odt, name in enumerate(("cycle", "q1")):
+        m.ask(bytes((x.SET_DAQ_PTR, 0, 0, 0, odt, 0)))
+        m.ask(x.write_daq(4, measurement_address(name)))
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0, 0, 0, 0, 0, 1, 0)))
+    first_pid = m.ask(bytes((x.START_STOP_DAQ_LIST, 1, 0, 0)))[1]
+    a.run_to(a.ctrl.runner.cycles + 3)
+    a._collect()
+    sent: list[bytes] = []
+    send = a.ctrl.bus.send
+
+    def spy(msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == TX:
+            sent.append(bytes(msg.data))
+        send(msg, timeout)
+    a.ctrl.bus.send = spy  # type: ignore[method-assign]
+    ctrl = a.ctrl
+    ctrl.record(ctrl.runner.times)  # a cycle's end: the torque frame is out
+    assert sent == []
+    for packet in (x.set_mta(_address(a, "N1")), x.download(4, struct.pack("<f", 12.0))):
+        link.receive(can.Message(arbitration_id=RX, data=packet))  # came in the cycle
+    ctrl.after(ctrl.clock())
+    cycle = ctrl.runner.cycles
+    assert [d[0] for d in sent] == [first_pid, first_pid + 1, x.RES, x.RES]  # DTOs first
+    assert struct.unpack_from("<I", sent[0], 1)[0] == cycle
+    a.close()
+    changes = _changes(tmp_path / "run")
+    assert [(c["parameter"], float(c["new"]), int(c["first_cycle"])) for c in changes] == [
+        ("N1[0]", 12.0, cycle + 1)]  # the runner counts this cycle after ``after``
+
+
 def test_daq_timestamps_are_each_cycles_wake_up_on_the_daq_clock(tmp_path) -> None:
     """A list in timestamp mode: its first ODT carries the cycle's wake-up in microseconds
     (controller_timing.csv's wake_ns of the cycle its values belong to), on the clock that
