@@ -9,6 +9,7 @@ guest emulates every instruction, and CI's vcan stage is time-bounded.
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import os
 import struct
@@ -98,8 +99,8 @@ def test_pyxcp_calibrates_and_measures_the_controller_on_vcan0(vcan0, tmp_path: 
             bus.shutdown()
             r["pyxcp_s"] = round(time.monotonic() - t0, 1)
             print(f"pyxcp session on {vcan0}: {r['pyxcp_s']} s")
-        assert procs.interrupt("controller") == 0
-        assert procs.interrupt("plant") == 0
+        for name in ("controller", "plant"):
+            assert procs.interrupt(name) == 0, procs.output(name)[-1500:]
     assert r["name"] == "uwarm" and not r["locked_after"]
     assert r["n1_before"] == list(ControllerConfig().law.n1)
     assert r["out_of_range"] == 0x22  # ERR_OUT_OF_RANGE
@@ -115,8 +116,16 @@ def test_pyxcp_calibrates_and_measures_the_controller_on_vcan0(vcan0, tmp_path: 
                 for c, a, b in zip(trace["cycle"], trace["q1"], trace["q2"], strict=True)}
     # the trace has the cycles the law stepped on (fresh feedback)
     traced = [c for c in cycles if c in by_cycle]
-    assert len(traced) >= DAQ_SAMPLES // 2
+    assert len(traced) >= DAQ_SAMPLES // 2, _controller_said(run)
     assert all(samples[c] == by_cycle[c] for c in traced)
+
+
+def _controller_said(run: Path) -> str:
+    """Its own account of a run whose law did not step while DAQ ran (the guest's files are
+    gone after the boot): the state it ended in and its last events."""
+    s = json.loads((run / "controller_summary.json").read_text())
+    return (f"controller ended {s['final_state']} (fault {s['fault']}) after {s['cycles']} "
+            f"cycles, stop: {s['stop_reason']}; last events: {s['events'][-4:]}")
 
 
 def _daq_of_the_angles(x: object, a2l: str, daq: DaqCollector) -> int:
