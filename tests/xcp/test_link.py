@@ -9,13 +9,14 @@ import struct
 from dataclasses import replace
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
 from controller.xcp.memory import layout, measurement_address
 from controller.xcp.slave import unlock_key
 from tests.xcp import master as x
-from tests.xcp.pair import Pair, assert_same_torques
+from tests.xcp.pair import CODEC, RX, TX, Pair, assert_same_torques
 from tests.xcp.slave_fixture import KEY
 
 NEW_N1 = (11.0, 3.0)  # float32-exact, inside N1's limits
@@ -80,6 +81,51 @@ def test_a_gain_downloaded_while_active_acts_from_the_next_cycle(tmp_path) -> No
                                                           strict=True))  # acts at once
     summary = a.ctrl.summary()["xcp"]
     assert summary["parameter_changes"] == 2 and summary["calibrations_applied"] == 1
+
+
+def _bus_order(bus_log: Path) -> tuple[list[tuple[int, int]], int]:
+    """bus.log's torque frames (raw joint values, in the bus's order) and how many of them
+    came before the last command's positive response (the master's last frame, answered)."""
+    tc = CODEC.database.get_message_by_name("TORQUE_COMMAND")
+    torques: list[tuple[int, int]] = []
+    last_command, ack = -1, -1
+    for msg in can.LogReader(str(bus_log)):
+        if msg.arbitration_id == tc.frame_id:
+            v = tc.decode(msg.data, scaling=False)
+            torques.append((int(v["TorqueCmd_Joint1"]), int(v["TorqueCmd_Joint2"])))
+        elif msg.arbitration_id == RX:
+            last_command, ack = len(torques), -1
+        elif msg.arbitration_id == TX and msg.data[0] == x.RES and ack < 0 <= last_command:
+            ack = len(torques)
+    assert ack >= 0, "no answer to the last command on the bus"
+    return torques, ack
+
+
+def test_a_download_acts_on_the_bus_within_two_cycles_of_its_acknowledgement(tmp_path) -> None:
+    """On the bus (bus.log), the DOWNLOAD's positive response, then the torque frames: the
+    first one computed with the new N1 is at most the second after the response (one torque
+    frame a cycle).  Which one that is: a run that downloaded the N1 it had (the same
+    frames, the same cycles) sent the same torques up to it, and other torques from it."""
+    orders = {}
+    for name, n1 in (("new", NEW_N1), ("same", None)):
+        a = Pair(tmp_path / name, record=True)
+        a.run_to(300)
+        a.master.connect()
+        a.master.unlock(x.RESOURCE_CAL_PAG, _key)
+        a.master.download(_address(a, "N1"), struct.pack("<2f", *(n1 or a.ctrl.cfg.law.n1)))
+        a.run_to(a.ctrl.runner.cycles + 20)
+        a.close()
+        orders[name] = _bus_order(tmp_path / name / "bus.log")
+    assert [c["parameter"] for c in _changes(tmp_path / "new")] == ["N1[0]", "N1[1]"]
+    assert _changes(tmp_path / "same") == []  # the values it had: no change
+    (new, new_ack), (same, same_ack) = orders["new"], orders["same"]
+    assert new_ack == same_ack >= 290
+    assert new[:new_ack] == same[:same_ack]  # nothing changed before the response
+    after = [i for i, (t, u) in enumerate(zip(new[new_ack:], same[same_ack:], strict=False))
+             if t != u]
+    assert after, "the new N1 never changed a torque frame"
+    assert after[0] < 2, f"the first torque frame with the new N1 is number {after[0] + 1} " \
+        "after the acknowledgement"
 
 
 def test_in_active_a_parameter_that_is_not_live_safe_is_refused(tmp_path) -> None:
@@ -163,6 +209,111 @@ def test_daq_of_the_angles_every_cycle_equals_the_controllers_own_trace(tmp_path
         assert (q1, q2) == (np.float32(want[0]), np.float32(want[1]))
         compared += 1
     assert compared == len(samples)
+
+
+def test_the_cycle_only_samples_and_the_dtos_follow_the_torque_frame(tmp_path) -> None:
+    """DAQ of eight signals every cycle (the bus budget lifted): the cycle's hook sends no
+    frame; each cycle's DTOs go out after its torque frame, before the next feedback is
+    waited for, and carry that cycle's values."""
+    a = Pair(tmp_path / "run")
+    a.run_to(10)
+    m = a.master
+    m.connect()
+    link = a.link
+    assert link is not None
+    link.slave.daq.budget_bits_per_s = 1e12
+    names = ("cycle", "q1", "q2", "e1", "e2", "s1", "s2", "tau1")
+    m.ask(bytes((x.FREE_DAQ,)))
+    m.ask(bytes((x.ALLOC_DAQ, 0, 1, 0)))
+    m.ask(bytes((x.ALLOC_ODT, 0, 0, 0, len(names))))
+    for odt in range(len(names)):
+        m.ask(bytes((x.ALLOC_ODT_ENTRY, 0, 0, 0, odt, 1)))
+    for odt, name in enumerate(names):
+        m.ask(bytes((x.SET_DAQ_PTR, 0, 0, 0, odt, 0)))
+        m.ask(x.write_daq(4, measurement_address(name)))
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0, 0, 0, 0, 0, 1, 0)))
+    first_pid = m.ask(bytes((x.START_STOP_DAQ_LIST, 1, 0, 0)))[1]
+    sent: list[tuple[bool, int, bytes]] = []  # (in the hook, ID, data) as the controller sends
+    in_hook = [False]
+    send, hook = a.ctrl.bus.send, link.cycle
+
+    def spy_send(msg: can.Message, timeout: float | None = None) -> None:
+        sent.append((in_hook[0], msg.arbitration_id, bytes(msg.data)))
+        send(msg, timeout)
+
+    def spy_hook() -> None:
+        in_hook[0] = True
+        hook()
+        in_hook[0] = False
+    a.ctrl.bus.send = spy_send  # type: ignore[method-assign]
+    link.cycle = spy_hook  # type: ignore[method-assign]
+    a.run_to(a.ctrl.runner.cycles + 200)
+    a.close()
+    assert not [s for s in sent if s[0]], "the hook sent frames"
+    torque_id = CODEC.database.get_message_by_name("TORQUE_COMMAND").frame_id
+    trace = np.genfromtxt(tmp_path / "run" / "controller_trace.csv", delimiter=",",
+                          names=True)
+    tau1 = {int(c): t for c, t in zip(trace["cycle"], trace["tau1"], strict=True)}
+    torques, checked = 0, 0  # torque frames since the last DTOs
+    for i, (_, fid, data) in enumerate(sent):
+        if fid == torque_id:
+            torques += 1
+        elif fid == TX and data[0] == first_pid:
+            cycle = struct.unpack_from("<I", data, 1)[0]
+            dtos = [d for _, f, d in sent[i:i + len(names)] if f == TX]
+            assert [d[0] for d in dtos] == list(range(first_pid, first_pid + len(names)))
+            assert torques == 1, cycle  # this cycle's torque frame, and only it, went first
+            torques = 0
+            if cycle in tau1:
+                assert struct.unpack_from("<f", dtos[-1], 1)[0] == np.float32(tau1[cycle])
+                checked += 1
+    assert checked >= 190
+
+
+def test_in_real_time_the_runners_after_sends_the_dtos_and_answers(tmp_path) -> None:
+    """The real-time order (the runner: ... write, record, after): the cycle's ``record``
+    samples and sends nothing; the node's ``after`` sends the DTOs, then answers a command
+    that came in the cycle, and what it applies runs from the next cycle."""
+    a = Pair(tmp_path / "run")
+    a.run_to(10)
+    m = a.master
+    m.connect()
+    m.unlock(x.RESOURCE_CAL_PAG, _key)
+    link = a.link
+    assert link is not None
+    m.ask(bytes((x.FREE_DAQ,)))
+    m.ask(bytes((x.ALLOC_DAQ, 0, 1, 0)))
+    m.ask(bytes((x.ALLOC_ODT, 0, 0, 0, 2)))
+    for odt in range(2):
+        m.ask(bytes((x.ALLOC_ODT_ENTRY, 0, 0, 0, odt, 1)))
+    for odt, name in enumerate(("cycle", "q1")):
+        m.ask(bytes((x.SET_DAQ_PTR, 0, 0, 0, odt, 0)))
+        m.ask(x.write_daq(4, measurement_address(name)))
+    m.ask(bytes((x.SET_DAQ_LIST_MODE, 0, 0, 0, 0, 0, 1, 0)))
+    first_pid = m.ask(bytes((x.START_STOP_DAQ_LIST, 1, 0, 0)))[1]
+    a.run_to(a.ctrl.runner.cycles + 3)
+    a._collect()
+    sent: list[bytes] = []
+    send = a.ctrl.bus.send
+
+    def spy(msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == TX:
+            sent.append(bytes(msg.data))
+        send(msg, timeout)
+    a.ctrl.bus.send = spy  # type: ignore[method-assign]
+    ctrl = a.ctrl
+    ctrl.record(ctrl.runner.times)  # a cycle's end: the torque frame is out
+    assert sent == []
+    for packet in (x.set_mta(_address(a, "N1")), x.download(4, struct.pack("<f", 12.0))):
+        link.receive(can.Message(arbitration_id=RX, data=packet))  # came in the cycle
+    ctrl.after(ctrl.clock())
+    cycle = ctrl.runner.cycles
+    assert [d[0] for d in sent] == [first_pid, first_pid + 1, x.RES, x.RES]  # DTOs first
+    assert struct.unpack_from("<I", sent[0], 1)[0] == cycle
+    a.close()
+    changes = _changes(tmp_path / "run")
+    assert [(c["parameter"], float(c["new"]), int(c["first_cycle"])) for c in changes] == [
+        ("N1[0]", 12.0, cycle + 1)]  # the runner counts this cycle after ``after``
 
 
 def test_daq_timestamps_are_each_cycles_wake_up_on_the_daq_clock(tmp_path) -> None:
