@@ -34,7 +34,7 @@ from controller.safety import ResumeRamp
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity
-from uwarm_common.arm_model import ArmParams, paper_mass
+from uwarm_common.arm_model import ArmParams, mass_matrix
 
 if TYPE_CHECKING:
     from controller.config import ControllerConfig
@@ -191,7 +191,7 @@ class ControllerCore:
             sv.samples = v.samples
             sv.update(q[0], q[1], 1, 0.5)
             if self.compensate_bias:
-                paper_mass(q[1], self.law.nominal)
+                mass_matrix(math.cos(q[1]), self.law.nominal.coefficients, False)
         else:
             sv.update(q[0], q[1], 1)
         self.trajectory.sample(self.ref_time, self._scratch_ref)
@@ -247,7 +247,7 @@ class ControllerCore:
         """M^ b into ``ws.bias_torque``: the law subtracts it before its actuator clamp, which
         cancels the acceleration the nominal model misses (a disturbance observer) and lets
         the integral's saturation check see it (anti-windup)."""
-        m11, m12, m22 = paper_mass(q2, self.law.nominal)
+        m11, m12, m22 = mass_matrix(math.cos(q2), self.law.nominal.coefficients, False)
         ws = self.ws
         ws.bias_torque[0] = m11 * bias[0] + m12 * bias[1]
         ws.bias_torque[1] = m12 * bias[0] + m22 * bias[1]

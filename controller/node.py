@@ -16,13 +16,12 @@ from controller.node_life import bring_up, lockstep_wait
 from controller.node_parts import NodeParts
 from controller.supervisor import Decision
 from uwarm_common.protocol import State
-from uwarm_common.runner import CycleTimes
-from uwarm_common.timing import realtime_privileges
+from uwarm_common.runner import CycleTimes, RunnerNode
 
 _ACTIVE, _STOPS = State.ACTIVE, (State.FAULT, State.ESTOP)
 
 
-class ControllerNode(NodeParts):
+class ControllerNode(NodeParts, RunnerNode):
     """Built by NodeParts(cfg, bus, codec, clock, sleep, run_dir, hardware, frame_key)."""
 
     # ------------------------------------------------------------------ the cycle
@@ -121,28 +120,21 @@ class ControllerNode(NodeParts):
             self.idle_status.due(now)
         return False
 
-    def stop(self, *_: object) -> None:
-        self.stop_reason = self.stop_reason or "stopped by signal"
-        self.runner.stop()
+    def prepare(self) -> bool:
+        self.origin_ns = self.clock()
+        self.setup_error = bring_up(self.hw, self._keep_alive)
+        if self.setup_error:
+            self.stop_reason = f"drive setup: {self.setup_error}"
+            return False
+        self.core.rad_per_count = math.tau / self.hw.counts_per_rev
+        return True
 
-    def run(self) -> None:
-        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
-            self.cpu.start()
-            self.origin_ns = self.clock()
-            self.setup_error = bring_up(self.hw, self._keep_alive)
-            if self.setup_error:
-                self.stop_reason = f"drive setup: {self.setup_error}"
-                return
-            self.core.rad_per_count = math.tau / self.hw.counts_per_rev
-            try:
-                if self.cfg.lockstep:
-                    self.runner.run_lockstep(self, 0.05)
-                else:
-                    self.hw.activate()
-                    self.send_status()  # our torque epoch before our first torque frame
-                    self.runner.run_realtime(self)
-            finally:
-                self.shutdown_output()
+    def start_realtime(self) -> None:
+        self.hw.activate()
+        self.send_status()  # our torque epoch before our first torque frame
+
+    def finish(self) -> None:
+        self.shutdown_output()
 
     def _keep_alive(self) -> bool:  # during bring-up: alive (in INIT); False: give up
         self.idle_status.due(self.clock())

@@ -14,57 +14,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from controller.contract import Sample
 from controller.core import ControllerCore
-from uwarm_common.runlog import PARTIAL_SUFFIX, FrameBytes, RecordLog, record_fields, save_outputs
+from uwarm_common.runlog import (
+    PARTIAL_SUFFIX,
+    FrameBytes,
+    RecordLog,
+    log_row,
+    record_fields,
+    save_outputs,
+)
 from uwarm_common.runner import CycleTimes
 
 NAN = math.nan
 
-
-@dataclass(slots=True)
-class ControllerCycle:
-    """One row of controller_timing.csv per cycle."""
-
-    cycle: float = NAN
-    deadline_ns: float = NAN
-    wake_ns: float = NAN
-    lateness_us: float = NAN
-    period_us: float = NAN
-    read_us: float = NAN
-    update_us: float = NAN
-    write_us: float = NAN
-    exec_us: float = NAN
-    feedback_age_us: float = NAN
-    feedback_counter: float = NAN
-    missed: float = NAN
-    rejected: float = NAN
-    state: float = NAN
-
-
-@dataclass(slots=True)
-class ControllerSample:
-    """One row of controller_trace.csv per cycle the law stepped on fresh feedback."""
-
-    t: float = NAN
-    cycle: float = NAN
-    q1: float = NAN
-    q2: float = NAN
-    qd1: float = NAN
-    qd2: float = NAN
-    q1d: float = NAN
-    q2d: float = NAN
-    tau1: float = NAN
-    tau2: float = NAN
-    s1: float = NAN
-    s2: float = NAN
-    kfuzz1: float = NAN
-    kfuzz2: float = NAN
-    state: float = NAN
+ControllerCycle = log_row(
+    "ControllerCycle", "cycle deadline_ns wake_ns lateness_us period_us read_us update_us "
+    "write_us exec_us feedback_age_us feedback_counter missed rejected state",
+    "One row of controller_timing.csv per cycle.", __name__)
+ControllerSample = log_row(
+    "ControllerSample", "t cycle q1 q2 qd1 qd2 q1d q2d tau1 tau2 s1 s2 kfuzz1 kfuzz2 state",
+    "One row of controller_trace.csv per cycle the law stepped on fresh feedback.", __name__)
 
 
 class ControllerRecords:

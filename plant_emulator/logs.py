@@ -6,43 +6,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 from plant_emulator.node_config import PlantNodeConfig
 from plant_emulator.physics.arm import Plant
 from uwarm_common.config import to_dict
-from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, record_fields
+from uwarm_common.runlog import PARTIAL_SUFFIX, RecordLog, log_row, record_fields
 from uwarm_common.timing import CpuMeter, percentiles
 
-NAN = math.nan
-
-
-@dataclass(slots=True)
-class PlantSample:
-    """One row of plant_trace.csv per period."""
-
-    t: float = NAN
-    step: float = NAN
-    q1: float = NAN
-    q2: float = NAN
-    qd1: float = NAN
-    qd2: float = NAN
-    tau1: float = NAN
-    tau2: float = NAN
-    enable: float = NAN
-    watchdog: float = NAN
-    latency_us: float = NAN
-    lateness_us: float = NAN
-    rejected: float = NAN
-
-
-@dataclass(slots=True)
-class Latency:
-    """One encoder -> torque latency sample."""
-
-    latency_us: float = NAN
+PlantSample = log_row(
+    "PlantSample", "t step q1 q2 qd1 qd2 tau1 tau2 enable watchdog latency_us lateness_us "
+    "rejected", "One row of plant_trace.csv per period.", __name__)
+Latency = log_row("Latency", "latency_us", "One encoder -> torque latency sample.", __name__)
 
 
 class Drives(Protocol):
@@ -67,7 +43,7 @@ class PlantLogs:
         self.file_logs[stem] = log
         return log
 
-    def fill(self, s: PlantSample, p: Plant, drives: Drives, lateness_us: float,
+    def fill(self, s: Any, p: Plant, drives: Drives, lateness_us: float,
              rejected: int) -> None:
         """A trace row of the arm and its drives now."""
         x, tau = p.x, drives.torques()

@@ -22,11 +22,11 @@ from plant_emulator.physics.arm import Plant
 from plant_emulator.stepping import ArmClock
 from uwarm_common.codec import Codec
 from uwarm_common.runlog import save_outputs
-from uwarm_common.runner import CycleTimes, Runner
-from uwarm_common.timing import CpuMeter, now_ns, realtime_privileges, sleep_until
+from uwarm_common.runner import CycleTimes, Runner, RunnerNode
+from uwarm_common.timing import CpuMeter, now_ns, sleep_until
 
 
-class PlantNode:
+class PlantNode(RunnerNode):
     def __init__(self, cfg: PlantNodeConfig, bus: can.BusABC, codec: Codec | None = None,
                  clock: Callable[[], int] = now_ns,
                  sleep: Callable[[int, int], None] = sleep_until,
@@ -114,22 +114,20 @@ class PlantNode:
         return False
 
     # ------------------------------------------------------------------ life
-    def stop(self, *_: object) -> None:
-        self.stop_reason = self.stop_reason or "stopped by signal"
-        self.runner.stop()
+    lockstep_timeout = 0.01
 
-    def run(self) -> None:
-        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
-            self.cpu.start()
-            self.io.start(self.cfg.lockstep)
-            try:
-                if self.cfg.lockstep:
-                    self.runner.run_lockstep(LockstepFace(self), 0.01)
-                else:
-                    self.arm.lag.origin_ns = self.clock()
-                    self.runner.run_realtime(self)
-            finally:
-                self.io.stop()
+    def prepare(self) -> bool:
+        self.io.start(self.cfg.lockstep)
+        return True
+
+    def start_realtime(self) -> None:
+        self.arm.lag.origin_ns = self.clock()
+
+    def lockstep_task(self) -> LockstepFace:
+        return LockstepFace(self)
+
+    def finish(self) -> None:
+        self.io.stop()
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:

@@ -277,19 +277,14 @@ def arm_terms(
     s2 = math.sin(q2)
     c1 = math.cos(q1)
     c12 = math.cos(q1 + q2)
+    m11, m12, m22 = mass_matrix(c2, k, cylinder)
     if not cylinder:
-        m11 = k.p_a + 2.0 * k.p_b * c2
-        m12 = k.p_d + k.p_b * c2
-        m22 = k.p_d
         # dM/dq2 = -p_b s2 [[2, 1], [1, 0]]
         dm11 = -2.0 * k.p_b * s2
         dm12 = -k.p_b * s2
         h1 = k.p_g2 * c12 + k.p_g1 * c1
         h2 = k.p_g2 * c12
     else:
-        m22 = k.c_d
-        m12 = k.c_d + 0.5 * k.c_b * c2
-        m11 = k.c_a0 + k.c_a2 * c2 * c2 + k.c_b * c2 + k.c_d
         dm11 = -2.0 * k.c_a2 * c2 * s2 - k.c_b * s2
         dm12 = -0.5 * k.c_b * s2
         h1 = k.c_g1a * c1 + k.c_g2 * c12
@@ -316,12 +311,12 @@ def arm_terms(
     return m11, m12, m22, c_1, c_2, d1, d2, h1, h2, f1, f2
 
 
-def paper_mass(q2: float, params: ArmParams) -> tuple[float, float, float]:
-    """The paper model's M(q2) as (m11, m12, m22), the very expressions of ``terms``: the
-    controller's bias cancellation needs M alone, not the other ten terms."""
-    k = params.coefficients
-    c2 = math.cos(q2)
-    return k.p_a + 2.0 * k.p_b * c2, k.p_d + k.p_b * c2, k.p_d
+def mass_matrix(c2: float, k: _Coefficients, cylinder: bool) -> tuple[float, float, float]:
+    """M(q2) as (m11, m12, m22) from c2 = cos(q2): the one home of M's expressions, for
+    ``arm_terms`` and for the controller's bias cancellation (which needs M alone)."""
+    if not cylinder:
+        return k.p_a + 2.0 * k.p_b * c2, k.p_d + k.p_b * c2, k.p_d
+    return k.c_a0 + k.c_a2 * c2 * c2 + k.c_b * c2 + k.c_d, k.c_d + 0.5 * k.c_b * c2, k.c_d
 
 
 def accelerations(

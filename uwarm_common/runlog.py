@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import errno
 import json
+import math
 import mmap
 import os
 import struct
@@ -44,6 +45,17 @@ ROOM_PREFIX = ".summary-room-"
 def record_fields(record_type: type) -> tuple[str, ...]:
     """The column names of a record dataclass, in order."""
     return tuple(f.name for f in dataclasses.fields(record_type))
+
+
+def log_row(name: str, columns: str, doc: str, module: str) -> type[Any]:
+    """A record type of float columns, NaN until set: a slotted dataclass whose fields are
+    ``columns`` (names apart by white space) in that order, the CSV's column order.  Both
+    nodes declare their rows so (one home for the shape; a misspelt name still raises, the
+    slots have no room for it)."""
+    fields = [(c, float, dataclasses.field(default=math.nan)) for c in columns.split()]
+    row = dataclasses.make_dataclass(name, fields, slots=True,
+                                     namespace={"__doc__": doc, "__module__": module})
+    return row
 
 
 class RecordLog:

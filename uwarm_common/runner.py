@@ -11,9 +11,9 @@ fake clock.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
+from typing import Any, Protocol
 
-from uwarm_common.timing import now_ns, sleep_until
+from uwarm_common.timing import CpuMeter, now_ns, realtime_privileges, sleep_until
 
 
 class CycleTimes:
@@ -130,3 +130,50 @@ class Runner:
         task.record(c)
         self.cycles += 1
         return True
+
+
+class RunnerNode:
+    """Both nodes' life around their runner: the process's real-time privileges and CPU
+    meter, the set-up, real time or lockstep, and what goes out at the end (in ``finally``).
+    A node says what is its own: ``prepare`` (before the cycles; False: the set-up failed,
+    the run ends there), ``start_realtime``, ``lockstep_task`` and ``finish``."""
+
+    cfg: Any  # a node config: ``realtime``, ``lockstep``
+    runner: Runner
+    cpu: CpuMeter
+    stop_reason: str
+    realtime_report: dict[str, str]
+    lockstep_timeout = 0.05  # one poll's wait for the peer's frame [s]
+
+    def stop(self, *_: object) -> None:
+        self.stop_reason = self.stop_reason or "stopped by signal"
+        self.runner.stop()
+
+    def run(self) -> None:
+        with realtime_privileges(self.cfg.realtime) as self.realtime_report:
+            self.cpu.start()
+            if not self.prepare():
+                return
+            try:
+                if self.cfg.lockstep:
+                    self.runner.run_lockstep(self.lockstep_task(), self.lockstep_timeout)
+                else:
+                    self.start_realtime()
+                    self.runner.run_realtime(self.realtime_task())
+            finally:
+                self.finish()
+
+    def prepare(self) -> bool:
+        return True
+
+    def start_realtime(self) -> None:
+        """Right before the first real-time cycle."""
+
+    def realtime_task(self) -> CyclicTask:
+        return self  # type: ignore[return-value]  # a node is its own cyclic task
+
+    def lockstep_task(self) -> LockstepTask:
+        return self  # type: ignore[return-value]
+
+    def finish(self) -> None:
+        """After the last cycle (also after an exception in one)."""

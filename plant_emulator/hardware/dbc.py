@@ -27,7 +27,7 @@ from plant_emulator.hardware.dbc_link import (
     frames_summary,
     rejected_summary,
 )
-from plant_emulator.logs import NAN, PlantLogs
+from plant_emulator.logs import PlantLogs
 from plant_emulator.node_config import PlantNodeConfig
 from plant_emulator.stepping import ArmClock
 from uwarm_common.codec import Codec, load_codec
@@ -44,7 +44,7 @@ class AcceptedTorqueFrame(FrameBytes):
     took effect (1) or arrived while zero torque was latched (0: e-stop, BUS_CONFLICT, a
     changed epoch, a tripped watchdog awaiting RESET and a fresh ENABLE)."""
 
-    applied: float = NAN
+    applied: float = math.nan
 
 
 class DbcPlantIO:

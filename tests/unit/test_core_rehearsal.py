@@ -14,7 +14,7 @@ from controller.config import ControllerConfig, load_controller_config
 from controller.contract import Sample
 from controller.core import ControllerCore
 from controller.fuzzy import _OUT_INDEX, _half, kfuzz_exact
-from uwarm_common.arm_model import ArmParams, paper_mass, terms
+from uwarm_common.arm_model import ArmParams, mass_matrix, terms
 
 CPR = 1 << 20
 ROOT = Path(__file__).resolve().parents[2]
@@ -83,7 +83,10 @@ def test_the_unrolled_fuzzy_rules_equal_the_loop_bit_for_bit() -> None:
 def test_the_mass_matrix_alone_is_the_terms_mass_matrix() -> None:
     rng = random.Random(22)
     for params in (ArmParams(), ArmParams().scaled(m1=1.3, m2=0.7)):
-        for _ in range(2000):
-            q2 = rng.uniform(-7.0, 7.0)
-            t = terms(rng.uniform(-3, 3), q2, rng.uniform(-3, 3), rng.uniform(-3, 3), params)
-            assert paper_mass(q2, params) == (t.m11, t.m12, t.m22)
+        for model in ("paper", "cylinder"):
+            for _ in range(2000):
+                q2 = rng.uniform(-7.0, 7.0)
+                t = terms(rng.uniform(-3, 3), q2, rng.uniform(-3, 3), rng.uniform(-3, 3),
+                          params, model)
+                m = mass_matrix(math.cos(q2), params.coefficients, model == "cylinder")
+                assert m == (t.m11, t.m12, t.m22)

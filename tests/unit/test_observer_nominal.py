@@ -40,7 +40,7 @@ def test_the_core_builds_its_observer_and_law_from_the_nominal_model() -> None:
 
 @pytest.mark.parametrize("module, name", [(controller.velocity_model, "accelerations"),
                                           (controller.laws.common, "arm_terms"),
-                                          (controller.core, "paper_mass")])
+                                          (controller.core, "mass_matrix")])
 def test_every_model_call_of_the_controller_carries_the_nominal(monkeypatch, module,
                                                                 name) -> None:
     ctrl, plant = _configs()

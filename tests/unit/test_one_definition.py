@@ -36,7 +36,8 @@ def one_definitions() -> list[FunctionType]:
     law = [f for _, f in inspect.getmembers(common, inspect.isfunction)
            if f.__module__ == common.__name__]
     arm = [arm_model.arm_terms, arm_model.arm_accelerations, arm_model.strip_drag_integrals,
-           arm_model._coulomb, arm_model.terms, arm_model._terms, arm_model.accelerations]
+           arm_model._coulomb, arm_model.mass_matrix, arm_model.terms, arm_model._terms,
+           arm_model.accelerations]
     centroid = [fuzzy.kfuzz_exact, fuzzy._half, fuzzy.fuzzy_gain]
     return sorted(steps | set(law) | set(arm) | set(centroid), key=lambda f: f.__name__)
 
