@@ -30,7 +30,7 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, message_for
+from uwarm_common.port import BusPort, LinkCounts, message_for
 from uwarm_common.protocol import FaultReason, OpTarget
 from uwarm_common.runlog import FrameBytes, RecordLog
 from uwarm_common.secoc import OperatorGate
@@ -44,7 +44,7 @@ OWN_STATUS = ("CONTROLLER_STATUS", "CONTROLLER_SURFACE", "CONTROLLER_TRACKING",
               "CONTROLLER_CHALLENGE", "CONTROLLER_VERDICT")
 
 
-class DbcLink:
+class DbcLink(LinkCounts):
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  crc_error_limit: int, clock: Callable[[], int] = now_ns,
                  key: bytes | None = None, frame_key: bytes | None = None, *,
@@ -66,15 +66,12 @@ class DbcLink:
         self.operator = OperatorQueue()
         self.verdict = FaultReason.NONE  # for the supervisor; cleared by it
         self.crc_run = 0
-        self.unknown_id = 0
-        self.not_data = 0
-        self.foreign = 0  # frames on our own ID that we did not send
+        self.count_frames()
         self.torque = TorqueCommand()
         self.torque_sent = 0
         self.torque_log = torque_log
         self._tx_row = FrameBytes()
         self._frames_to_send(codec, key)
-        self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         self._last_feedback: bytes | bytearray | None = None  # for ``rehearse``
         # what ``handle`` acts on; our own torque ID too, to see a second talker on it
         self._wanted = (self.feedback_id, self.operator_id, self.plant_challenge_id,
@@ -126,8 +123,6 @@ class DbcLink:
         self.plant_challenge_id = self.plant_challenge_frames.message.frame_id
         self.own_status_ids = frozenset(codec[n].frame_id for n in OWN_STATUS)
         self.own_status = OwnIdWatch(64)  # 5 IDs, each up to 1 kHz (lockstep challenge)
-        self.own_echo = 0  # our own frames looped back (torque, status, challenge)
-        self.not_ours = 0  # frames on our status/challenge IDs we did not send
 
     def _frames_to_send(self, codec: Codec, key: bytes | None) -> None:
         """The preallocated frames we send, each with its sender."""
@@ -195,16 +190,10 @@ class DbcLink:
         if paired is not None:
             paired.expire(None)  # the end: a frame still without its authenticator is refused
         auth_rejected = paired.auth_rejected if paired is not None else [0] * len(Status)
-        rejected = {Status(i).name: n + auth_rejected[i] + self.rx_operator.rejected[i]
-                    + self.rx_plant_challenge.rejected[i]
-                    + sum(rx.rejected[i] for rx in self.rx_plant_other.values())
-                    for i, n in enumerate(self.rx_feedback.rejected) if i}
-        rejected["UNKNOWN_ID"] += self.unknown_id
-        rejected["NOT_DATA"] += self.not_data
-        rejected["RECEIVE_ERROR"] = self.port.receive_errors
-        rejected["MAC_BUDGET"] = self.gate.over_budget
-        rejected["FOREIGN_SENDER"] = self.foreign
-        rejected["NOT_OURS"] = self.not_ours
+        rejected = self.rejected_by_reason(
+            (self.rx_feedback.rejected, auth_rejected, self.rx_operator.rejected,
+             self.rx_plant_challenge.rejected,
+             *(rx.rejected for rx in self.rx_plant_other.values())), self.gate.over_budget)
         rejected["ROUTED_REFUSED"] = self.routed_rejected  # e.g. XCP's queue full
         return {
             "encoder_accepted": self.rx_feedback.accepted,

@@ -88,9 +88,7 @@ class ControllerHardware(DbcLink, CyclicIO, OperatorCommands):
     def handle(self, msg: can.Message) -> int:
         self.handled += 1
         if not is_protocol_data(msg, self.fd_ids):
-            if msg.is_error_frame:
-                self.port.error_frames += 1
-            self.not_data += 1
+            self.not_data_frame(msg)
             return 1
         fid = msg.arbitration_id
         if fid == self.feedback_id:

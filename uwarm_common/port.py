@@ -8,11 +8,12 @@ every receive error is counted, its text kept, and the read goes on at the next 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 import can
 
 from uwarm_common.bus import id_filters
+from uwarm_common.message_codec import Status
 from uwarm_common.sockets import KernelDrops, grow_receive_buffer, socket_of
 from uwarm_common.timing import now_ns
 from uwarm_common.udp_wire import UdpWire
@@ -144,3 +145,38 @@ def message_for(frame_id: int, length: int, fd: bool = False) -> can.Message:
     with bit-rate switch, the secured profile's)."""
     return can.Message(arbitration_id=frame_id, is_extended_id=False, data=bytearray(length),
                        is_fd=fd, bitrate_switch=fd)
+
+
+class LinkCounts:
+    """What both DBC links count of the frames they read beside their receivers' verdicts
+    (one home for both nodes' shape): frames judged, non-data frames, unknown IDs, a second
+    sender on our own cyclic ID, frames on our status IDs we did not send, our own echoes."""
+
+    port: BusPort
+
+    def count_frames(self) -> None:
+        self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
+        self.unknown_id = self.not_data = 0
+        self.foreign = 0  # frames on our own cyclic ID that we did not send
+        self.not_ours = 0  # frames on our status/challenge IDs we did not send
+        self.own_echo = 0  # our own frames looped back
+
+    def not_data_frame(self, msg: can.Message) -> None:
+        """A remote, error or otherwise non-data frame: rejected (NOT_DATA)."""
+        if msg.is_error_frame:
+            self.port.error_frames += 1
+        self.not_data += 1
+
+    def rejected_by_reason(self, per_status: Iterable[Sequence[int]],
+                           mac_over_budget: int) -> dict[str, int]:
+        """Every frame rejected, by reason: the receivers' ``rejected`` (per ``Status``)
+        summed, then what the link counted itself."""
+        rows = list(per_status)
+        out = {Status(i).name: sum(r[i] for r in rows) for i in range(1, len(Status))}
+        out["UNKNOWN_ID"] += self.unknown_id
+        out["NOT_DATA"] += self.not_data
+        out["RECEIVE_ERROR"] = self.port.receive_errors
+        out["MAC_BUDGET"] = mac_over_budget
+        out["FOREIGN_SENDER"] = self.foreign
+        out["NOT_OURS"] = self.not_ours
+        return out

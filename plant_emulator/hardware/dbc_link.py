@@ -44,7 +44,7 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, is_protocol_data
+from uwarm_common.port import BusPort, LinkCounts, is_protocol_data
 from uwarm_common.protocol import FaultReason, OpTarget, State
 from uwarm_common.secoc import OperatorInbox
 from uwarm_common.secured import cyclic_receiver
@@ -56,7 +56,7 @@ REJECTED, DROPPED, OPERATOR, KNOWN = -1, -2, -3, -4  # _handle's codes (>= 0: to
 EPOCH, CONFLICT = -5, -6  # ControllerFrames.judge: known, and it carries news
 
 
-class PlantHardware:
+class PlantHardware(LinkCounts):
     def __init__(self, bus: can.BusABC, codec: Codec, counter_max_delta: int,
                  faults: BusFaults, lockstep: bool, clock: Callable[[], int] = now_ns,
                  key: bytes | None = None, frame_key: bytes | None = None) -> None:
@@ -78,7 +78,7 @@ class PlantHardware:
         self.controller = ControllerFrames(codec)
         self.torque_watch = InterleaveWatch()
         self.conflict = False  # a second talker was seen: the node latches zero torque
-        self.foreign = 0
+        self.count_frames()
         self.torque_id = self.torque_frames.message.frame_id
         self.operator_id = self.operator_frames.message.frame_id
         self.feedback_id = self.feedback_frames.message.frame_id
@@ -86,9 +86,6 @@ class PlantHardware:
                                                       self.torque_frames.message) if m.is_fd)
         self.other_rx = (self.rx_operator, *self.controller.receivers)
         self.status = StatusSender(self.port, codec, self.gate, key, self.feedback_frames, clock)
-        self.own_echo = 0  # our own frames looped back (feedback, status, challenge)
-        self.not_ours = 0  # frames on our status/challenge IDs we did not send
-        self.handled = 0  # frames ``handle`` judged: each lands in exactly one count
         self.counts_per_rev = codec.encoder_counts_per_rev("ENCODER_FEEDBACK",
                                                            "Encoder_Joint1")
         self.injector = BusFaultInjector(faults)
@@ -99,8 +96,6 @@ class PlantHardware:
         self.torque = TorqueCommand()
         self.torque_data: bytes | bytearray = b""  # the accepted torque frame's payload
         self.operator = OperatorEvent()
-        self.unknown_id = 0
-        self.not_data = 0
         # what ``handle`` acts on; our own feedback ID too, to see a second talker on it
         self.port.receive_only((self.torque_id, self.operator_id, self.controller.challenge_id,
                                 self.controller.status_id, self.feedback_id)
@@ -145,9 +140,7 @@ class PlantHardware:
         """>= 0: an accepted torque frame (in ``self.torque``); else a code below."""
         self.handled += 1
         if not is_protocol_data(msg, self.fd_ids):
-            if msg.is_error_frame:
-                self.port.error_frames += 1
-            self.not_data += 1
+            self.not_data_frame(msg)
             return REJECTED
         fid = msg.arbitration_id
         if fid == self.torque_id:
@@ -288,16 +281,8 @@ class ControllerFrames:
 
 def rejected_summary(hw: PlantHardware) -> dict[str, int]:
     """Every frame rejected, by reason (the torque stream's and the other streams')."""
-    others = hw.other_rx
-    out = {Status(i).name: n + sum(rx.rejected[i] for rx in others)
-           for i, n in enumerate(hw.rx_torque.rejected) if i}
-    out["UNKNOWN_ID"] += hw.unknown_id
-    out["NOT_DATA"] += hw.not_data
-    out["RECEIVE_ERROR"] = hw.port.receive_errors
-    out["MAC_BUDGET"] = hw.gate.over_budget
-    out["FOREIGN_SENDER"] = hw.foreign
-    out["NOT_OURS"] = hw.not_ours
-    return out
+    return hw.rejected_by_reason((hw.rx_torque.rejected, *(rx.rejected for rx in hw.other_rx)),
+                                 hw.gate.over_budget)
 
 
 def frames_summary(hw: PlantHardware) -> dict[str, Any]:
