@@ -31,9 +31,8 @@ import can
 
 from controller.cia402_bringup import DriveBringUp, DriveSetupError
 from controller.cia402_link import Cia402Link
+from controller.contract import OperatorQueue, SampleMaker, Sampling
 from controller.cyclic_io import CyclicIO
-from controller.operator_commands import OperatorQueue
-from controller.sampling import SampleMaker, Sampling
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
 from uwarm_common.cia402_pdo import (

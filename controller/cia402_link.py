@@ -15,7 +15,7 @@ from typing import Any
 import can
 import canopen
 
-from controller.operator_commands import OperatorCommands
+from controller.contract import OperatorCommands
 from uwarm_common import cia402_pdo
 from uwarm_common.cia402 import DriveState
 from uwarm_common.cia402_pdo import NODE_IDS, RPDO1, SYNC_ID, TPDO1, TPDO2, message_name

@@ -12,9 +12,9 @@ import can
 
 from controller.cia402_hardware import Cia402ControllerHardware, default_object_dictionaries
 from controller.config import ControllerConfig, load_controller_config, with_nominal_error
+from controller.contract import Sampling
 from controller.laws import LAWS
 from controller.node import ControllerNode
-from controller.sampling import Sampling
 from uwarm_common.cia402_pdo import PDO_DBC_PATH
 from uwarm_common.cli_support import (
     FEEDBACK_PERIODS,

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 from controller.contract import Sample
 from controller.laws import LawParams, Workspace, make_law
-from controller.safety import ResumeRamp
+from controller.supervisor import ResumeRamp
 from controller.trajectory import Trajectory
 from controller.velocity import AlphaBetaVelocity
 from controller.velocity_model import ModelAidedVelocity

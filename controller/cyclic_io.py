@@ -12,9 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from controller.contract import Inputs, Outputs
-from controller.operator_commands import OperatorQueue
-from controller.sampling import SampleMaker
+from controller.contract import Inputs, OperatorQueue, Outputs, SampleMaker
 from uwarm_common.frames import ControllerStatus, JointFeedback
 from uwarm_common.port import BusPort
 from uwarm_common.protocol import FaultReason

@@ -16,10 +16,8 @@ from typing import Any
 
 import can
 
-from controller.operator_commands import OperatorQueue
-from controller.sampling import SampleMaker, Sampling
+from controller.contract import OperatorQueue, SampleMaker, Sampling
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
-from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
     Challenge,
     ChallengeFrames,
@@ -35,6 +33,7 @@ from uwarm_common.protocol import FaultReason, OpTarget
 from uwarm_common.runlog import FrameBytes, RecordLog
 from uwarm_common.secoc import OperatorGate
 from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cyclic_receiver
+from uwarm_common.streams import InterleaveWatch, OwnIdWatch
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
 

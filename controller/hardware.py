@@ -33,9 +33,9 @@ from collections.abc import Callable
 
 import can
 
+from controller.contract import OperatorCommands
 from controller.cyclic_io import CyclicIO
 from controller.dbc_link import DbcLink
-from controller.operator_commands import OperatorCommands
 from uwarm_common.codec import Receiver, Status
 from uwarm_common.frames import ControllerStatus
 from uwarm_common.port import is_protocol_data

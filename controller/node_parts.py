@@ -16,16 +16,14 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from controller.config import ControllerConfig
-from controller.contract import ControllerIO, Inputs, Sample
+from controller.contract import ControllerIO, Inputs, Sample, Sampling
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
 from controller.laws import LawParams, registry, wire_id
 from controller.node_life import IdleStatus
 from controller.node_summary import controller_summary
 from controller.records import ControllerRecords
-from controller.safety import LagMeter, MotionGuard, StallLog
-from controller.sampling import Sampling
-from controller.supervisor import Supervisor
+from controller.supervisor import LagMeter, MotionGuard, StallLog, Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.frames import ControllerStatus, check_torque_limits
 from uwarm_common.protocol import FaultReason, State, check_law_tables, check_protocol

@@ -15,8 +15,7 @@ from controller.contract import ControllerIO
 from controller.core import ControllerCore
 from controller.laws import by_wire_id
 from controller.records import ControllerRecords
-from controller.safety import LagMeter, MotionGuard, StallLog
-from controller.supervisor import Supervisor
+from controller.supervisor import LagMeter, MotionGuard, StallLog, Supervisor
 from uwarm_common.config import to_dict
 from uwarm_common.protocol import Refusal
 from uwarm_common.runlog import RecordLog

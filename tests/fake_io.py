@@ -6,8 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from controller.contract import Command, Inputs, Outputs
-from controller.sampling import SampleMaker, Sampling
+from controller.contract import Command, Inputs, Outputs, SampleMaker, Sampling
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import ControllerStatus, JointFeedback
 from uwarm_common.protocol import FaultReason

@@ -30,8 +30,7 @@ from uwarm_common.message_codec import (
     encode_signal_lines,
     raw_decode_lines,
 )
-from uwarm_common.receiver import Receiver
-from uwarm_common.transmitter import Transmitter, new_freshness
+from uwarm_common.streams import Receiver, Transmitter, new_freshness
 
 __all__ = ["DBC_PATH", "Codec", "DbcError", "DecodeFn", "EncodeFn", "MessageCodec", "Receiver",
            "SignalIndex", "SignalLayout", "Status", "Transmitter", "compile_pair",

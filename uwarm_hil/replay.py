@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from controller.config import ControllerConfig
+from controller.contract import SampleMaker, Sampling
 from controller.core import ControllerCore
 from controller.laws import LAWS
-from controller.sampling import SampleMaker, Sampling
 from uwarm_common.cia402_pdo import SYNC_OVERFLOW
 from uwarm_common.cli_support import add_version
 from uwarm_common.codec import Codec, Status, load_codec

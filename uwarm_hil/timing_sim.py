@@ -18,7 +18,7 @@ this machine's runs (controller_timing.csv, plant_trace.csv) and each reproduced
 Per period the plant integrates ``substeps`` RK4 substeps; the encoder sample at the tick
 goes to the controller core unless the tick is stalled or the frame unused.  The controller
 learns the gap either from the counter alone (``use_arrival_clock=False``, as before) or
-through ``controller.feedback_clock`` from the frames' arrival times (tick time plus a
+through ``controller.contract`` from the frames' arrival times (tick time plus a
 jitter below a substep).  Events are drawn from ``random.Random(seed)``, jitter from
 ``seed + 1``: an A/B sees the same events.
 """
@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.config import ControllerConfig
+from controller.contract import SampleMaker, Sampling
 from controller.core import ControllerCore
-from controller.sampling import SampleMaker, Sampling
 from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import JointFeedback

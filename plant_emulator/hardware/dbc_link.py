@@ -34,7 +34,6 @@ import can
 from plant_emulator.hardware.dbc_senders import FeedbackSender, StatusSender
 from plant_emulator.hardware.faults import BusFaultInjector, BusFaults
 from uwarm_common.codec import Codec, Receiver, Status
-from uwarm_common.conflict import InterleaveWatch, OwnIdWatch
 from uwarm_common.frames import (
     Challenge,
     ChallengeFrames,
@@ -48,6 +47,7 @@ from uwarm_common.port import BusPort, LinkCounts, is_protocol_data
 from uwarm_common.protocol import FaultReason, OpTarget, State
 from uwarm_common.secoc import OperatorInbox
 from uwarm_common.secured import cyclic_receiver
+from uwarm_common.streams import InterleaveWatch, OwnIdWatch
 from uwarm_common.timing import now_ns
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it

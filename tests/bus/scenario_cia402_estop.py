@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from scenario_support import roomy_receive_buffer, stop_processes  # noqa: E402
 
 from controller.cia402_hardware import Cia402ControllerHardware  # noqa: E402
-from controller.sampling import Sampling  # noqa: E402
+from controller.contract import Sampling  # noqa: E402
 from uwarm_common.bus import open_bus  # noqa: E402
 from uwarm_common.cia402 import DriveState  # noqa: E402
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH  # noqa: E402

@@ -48,8 +48,7 @@ def test_the_control_law_and_the_supervisor_are_pure() -> None:
     """No I/O, clock or logging in the laws, the fuzzy tuner, the core or the supervisor."""
     files = [*(ROOT / "controller" / "laws").glob("*.py")] + [
         ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
-                                          "supervisor.py", "safety.py", "feedback_clock.py",
-                                          "contract.py", "sampling.py")]
+                                          "supervisor.py", "contract.py")]
     files += [ROOT / "plant_emulator" / n for n in ("lag.py", "stepping.py")]
     files += [*(ROOT / "plant_emulator" / "physics").glob("*.py"),  # the arm's physics
               *(ROOT / "plant_emulator" / "drives").glob("*.py"),

@@ -10,7 +10,7 @@ import can
 import pytest
 
 from controller.cia402_hardware import Cia402ControllerHardware, DriveSetupError
-from controller.sampling import Sampling
+from controller.contract import Sampling
 from plant_emulator.hardware.cia402_link import Cia402PlantHardware
 from uwarm_common.cia402_pdo import EDS_PATH, PDO_DBC_PATH
 from uwarm_common.codec import load_codec

@@ -11,7 +11,7 @@ import pytest
 
 from controller.cia402_hardware import Cia402ControllerHardware
 from controller.config import ControllerConfig
-from controller.sampling import Sampling
+from controller.contract import Sampling
 from plant_emulator.drives.cia402 import EMCY_COMMAND_WATCHDOG, EmulatedDrive
 from plant_emulator.hardware.cia402 import Cia402Options
 from plant_emulator.node import PlantNode, PlantNodeConfig

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import can
 
+from controller.contract import Sampling
 from controller.hardware import ControllerHardware
-from controller.sampling import Sampling
 from plant_emulator.hardware.dbc_link import PlantHardware
 from plant_emulator.hardware.faults import BusFaults
 from uwarm_common.codec import Receiver, Status, load_codec

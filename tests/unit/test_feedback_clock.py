@@ -1,10 +1,10 @@
-"""Periods between feedback samples from the frames' arrival times (controller.feedback_clock)."""
+"""Periods between feedback samples from the frames' arrival times (controller.contract)."""
 
 from __future__ import annotations
 
 import random
 
-from controller.feedback_clock import FeedbackClock
+from controller.contract import FeedbackClock
 
 T = 1_000_000  # 1 ms in ns
 

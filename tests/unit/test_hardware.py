@@ -8,9 +8,8 @@ from typing import Any
 import can
 import pytest
 
-from controller.contract import Command
+from controller.contract import Command, Sampling
 from controller.hardware import ControllerHardware
-from controller.sampling import Sampling
 from plant_emulator.hardware.dbc_link import LOST_ON_BUS, PlantHardware
 from plant_emulator.hardware.faults import BusFaults
 from uwarm_common.codec import Status, load_codec

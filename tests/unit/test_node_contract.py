@@ -149,7 +149,7 @@ def test_each_profiles_io_judges_samples_as_the_run_says(profile: str, lockstep:
     import can
 
     from controller.cli import build_parser, configure, make_node
-    from controller.sampling import Sampling
+    from controller.contract import Sampling
 
     args = build_parser().parse_args(["--profile", profile, "--feedback-timeout", "7"]
                                      + (["--lockstep"] if lockstep else []))

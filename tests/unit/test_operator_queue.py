@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import can
 
+from controller.contract import MAX_EVENTS, OperatorQueue, Sampling
 from controller.hardware import ControllerHardware
-from controller.operator_commands import MAX_EVENTS, OperatorQueue
-from controller.sampling import Sampling
 from controller.supervisor import Supervisor
 from uwarm_common.codec import load_codec
 from uwarm_common.frames import make_operator_frame

@@ -9,7 +9,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 PLANT = ROOT / "plant_emulator"
 SHARED_LINK = [ROOT / "uwarm_common" / n for n in (
-    "codec.py", "message_codec.py", "transmitter.py", "receiver.py", "freshness.py",
+    "codec.py", "message_codec.py", "streams.py",
     "operator_link.py")]
 
 

@@ -4,9 +4,15 @@ rule, and the launcher's cause line."""
 
 from __future__ import annotations
 
-from controller.feedback_clock import FeedbackClock
-from controller.safety import LagMeter, MotionGuard, ResumeRamp, StallLog
-from controller.supervisor import ARM_CYCLES, Supervisor
+from controller.contract import FeedbackClock
+from controller.supervisor import (
+    ARM_CYCLES,
+    LagMeter,
+    MotionGuard,
+    ResumeRamp,
+    StallLog,
+    Supervisor,
+)
 from plant_emulator.lag import LagRecord
 from uwarm_common.protocol import FaultReason, State
 from uwarm_hil.run_cause import explain, host_timing

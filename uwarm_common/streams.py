@@ -1,9 +1,16 @@
-"""A bound stream's freshness check (the part of ``receiver.Receiver`` for ``bound=True``).
+"""One stream of a DBC message, in and out, and who else sends on it.
 
-The freshness value FV is a wide counter whose low bits are the wire's alive counter; the CRC
-also covers its high part, the *epoch*, never on the wire (SecOC's truncated-FV scheme with the
-CRC in place of the MAC).  A bound ``transmitter.Transmitter`` publishes its epoch in its sync
-signal (the node's challenge frame); the receiver learns it once and then tracks it.
+**In** (``Receiver``): length, CRC, then the alive counter (E2E profile 1 style), or for a
+bound stream the freshness value (``BoundStream``); every outcome a ``Status``.
+**Out** (``Transmitter``): the alive counter and, for a bound stream, the freshness value
+whose epoch the CRC covers.  **Who else** (``OwnIdWatch``, ``InterleaveWatch``): a second
+talker on a stream.
+
+The bound stream's freshness check.  The freshness value FV is a wide counter whose low
+bits are the wire's alive counter; the CRC also covers its high part, the *epoch*, never on
+the wire (SecOC's truncated-FV scheme with the CRC in place of the MAC).  A bound
+``Transmitter`` publishes its epoch in its sync signal (the node's challenge frame); the
+receiver learns it once and then tracks it.
 
 ``bound=True`` (the sender is a bound ``Transmitter``): nothing is accepted before
 ``synchronise(epoch)`` (NOT_SYNCED).  Each frame's full freshness is reconstructed from the
@@ -22,9 +29,22 @@ two counter wraps) is an epoch change: counted (``epoch_changes``) and latched
 (``epoch_latched``): no re-sync, every frame refused NOT_SYNCED, until ``release_epoch``
 (the operator's RESET).  A restarted sender, or a forger who sends a challenge frame,
 cannot take over the stream by publishing a new epoch.
+
+Second-talker detection: CAN has no sender address, so a node notices another sender by
+what it sees.
+
+* ``OwnIdWatch``: frames on an ID only we send.  Where the bus loops our own frames back
+  (udp_multicast) each must be byte-equal to one we sent recently; any other frame on our ID
+  was sent by someone else.
+* ``InterleaveWatch``: a peer's stream that suddenly carries repeats, replays, counter
+  jumps or (secured profile) frames that fail their MAC: two senders interleaving.
+  Isolated duplicates or reordering (a noisy bus) stay well under the threshold; an
+  interleaved second stream makes every other frame one.
 """
 
 from __future__ import annotations
+
+import os
 
 from uwarm_common.message_codec import MessageCodec, Status
 
@@ -220,3 +240,191 @@ class BoundStream:
         self.freshness = -1
         self._sync_epoch = -1
         self._failures = 0
+
+
+# module names for the per-frame paths: an enum member's attribute lookup costs ~0.5 us here
+_STALE, _COUNTER_JUMP = Status.STALE, Status.COUNTER_JUMP
+
+
+class Receiver(BoundStream):
+    """One incoming stream: length, CRC, then the alive counter (E2E profile 1 style).
+
+    A counter step of 1 is fresh; 2..max_delta is accepted with the missing frames counted as
+    lost; 0 is a repeat (STALE); anything larger is a COUNTER_JUMP, after which the receiver
+    resynchronises on the next frame.  ``values`` is only overwritten by accepted frames.
+
+    ``bound=True`` (the sender is a bound ``Transmitter``): freshness, epochs, replays and the
+    epoch-change latch (``latch_epoch_change``), as ``freshness.BoundStream`` describes.
+    """
+
+    fast_path = True  # False: every frame by the full path (the tests' reference)
+
+    def __init__(self, codec: MessageCodec, max_delta: int | None = 3,
+                 resync_after_ns: int = 0, bound: bool = False,
+                 resync_after_failures: int = 32, epoch_bits: int = 32,
+                 sync_gap_ns: int | None = None, latch_epoch_change: bool = False) -> None:
+        if max_delta is None:  # the most tolerant step the counter width allows
+            max_delta = codec.counter_modulus - 2
+        if not 1 <= max_delta <= codec.counter_modulus - 2:
+            raise ValueError(f"max_delta must be in 1..{codec.counter_modulus - 2}")
+        self.codec = codec
+        self.max_delta = max_delta
+        # Event streams (operator commands) may come from more than one tool, each with its
+        # own counter: after this long without a frame the counter check starts afresh, so
+        # only a repeat within the window counts as STALE.  0 = never (cyclic streams).
+        self.resync_after_ns = resync_after_ns
+        self._last_accept_ns = 0
+        self.values: list[float] = [0.0] * len(codec.signals)
+        self._scratch: list[float] = [0.0] * len(codec.signals)
+        self.last_counter = -1
+        self.accepted = 0
+        self.lost = 0
+        self.rejected = [0] * len(Status)
+        self._modulus = codec.counter_modulus
+        self.bound = bound
+        self._init_bound(codec, max_delta, resync_after_failures, epoch_bits, sync_gap_ns,
+                         latch_epoch_change)
+        self._rehearsal: list[float] = [0.0] * len(codec.signals)
+        # a subclass that judges more than the CRC (secured classic: the MAC, in its own
+        # ``_decode_at``) must never be decided by the plain decode: full path always
+        self._fast = self.fast_path and type(self)._decode_at is BoundStream._decode_at \
+            and type(self)._judge is BoundStream._judge
+
+    def accept(self, data: bytes | bytearray, now_ns: int = 0) -> Status:
+        if self.bound:
+            return self._accept_bound(data, now_ns)
+        if self.resync_after_ns and now_ns - self._last_accept_ns > self.resync_after_ns:
+            self.last_counter = -1
+        scratch = self._scratch
+        status = self.codec.decode(data, scratch)
+        if status == 0:
+            counter = int(scratch[self.codec.counter_index])
+            if self.last_counter >= 0:
+                delta = (counter - self.last_counter) % self._modulus
+                if delta == 0:
+                    status = _STALE
+                elif delta > self.max_delta:
+                    status = _COUNTER_JUMP
+                else:
+                    self.lost += delta - 1
+            if status != _STALE:
+                self.last_counter = counter  # a jump resynchronises
+        if status == 0:
+            self._scratch, self.values = self.values, scratch
+            self.accepted += 1
+            self._last_accept_ns = now_ns
+            return _OK
+        self.rejected[status] += 1
+        return Status(status)
+
+    def rehearse(self, data: bytes | bytearray) -> None:
+        """The 1 kHz decode once on ``data`` (the last frame), into a list of its own: no
+        state changes; warms the caches before a deadline (the runner's rehearsal)."""
+        self.codec.decode(data, self._rehearsal, self._seed)
+
+
+class Transmitter:
+    """One outgoing stream: fills the alive counter, owns the frame buffer.
+
+    ``freshness`` (an int, e.g. ``new_freshness()``) makes it a bound stream: the counter is the
+    low ``counter_width`` bits of a freshness value that advances by one per frame, and the CRC
+    also covers its epoch (the high bits); publish ``epoch`` in the sync signal so receivers can
+    synchronise.  Without it the stream is today's E2E profile-1 stream.
+    """
+
+    def __init__(self, codec: MessageCodec, freshness: int | None = None,
+                 epoch_bits: int = 32) -> None:
+        self.codec = codec
+        self.values: list[float] = [0.0] * len(codec.signals)
+        self.buffer = bytearray(codec.length)
+        self._rehearsal = bytearray(codec.length)
+        self.counter = 0
+        self.bound = freshness is not None
+        self._fv_mask = (1 << (codec.counter_width + epoch_bits)) - 1
+        self.freshness = (freshness or 0) & self._fv_mask
+        self._epoch = -1
+        self._seed = codec.crc_seed(None)
+        if self.bound:
+            self.counter = self.freshness & (codec.counter_modulus - 1)
+
+    @property
+    def epoch(self) -> int:
+        """Epoch of the next frame: the value a sync signal publishes."""
+        return self.freshness >> self.codec.counter_width
+
+    def rehearse(self) -> None:
+        """``pack``'s encode once into a buffer of its own: no state changes (the rehearsal)."""
+        self.codec.encode(self.values, self._rehearsal, self._seed)
+
+    def pack(self) -> bytearray:
+        """Encode ``self.values`` (the counter slot is overwritten) into ``self.buffer``."""
+        codec = self.codec
+        if self.bound:
+            epoch = self.freshness >> codec.counter_width
+            if epoch != self._epoch:
+                self._epoch, self._seed = epoch, codec.crc_seed(epoch)
+            self.freshness = (self.freshness + 1) & self._fv_mask
+        self.values[codec.counter_index] = self.counter
+        codec.encode(self.values, self.buffer, self._seed)
+        self.counter = (self.counter + 1) & (codec.counter_modulus - 1)
+        return self.buffer
+
+
+
+
+def new_freshness() -> int:
+    """A random 32-bit start for a bound stream's freshness value: a new session's epochs are
+    unrelated to any recorded session's."""
+    return int.from_bytes(os.urandom(4), "little")
+
+
+# BAD_MAC (secured profile): a frame with a valid CRC that fails its MAC was made by a sender
+# without the key (corruption that slips past the CRC-8 is ~1 in 256 corrupted frames)
+SUSPICIOUS = frozenset((Status.STALE, Status.REPLAYED, Status.COUNTER_JUMP, Status.BAD_MAC))
+
+
+class OwnIdWatch:
+    def __init__(self, remember: int = 16) -> None:
+        self._sent = [-1] * remember  # recent payloads as ints (no allocation per frame)
+        self._next = 0
+        self.foreign = 0
+
+    def sent(self, data: bytes | bytearray) -> None:
+        self._sent[self._next] = int.from_bytes(data, "little") | (len(data) << 512)
+        self._next = (self._next + 1) % len(self._sent)
+
+    def seen(self, data: bytes | bytearray) -> bool:
+        """A frame on our own ID arrived; True if we did not send it."""
+        if (int.from_bytes(data, "little") | (len(data) << 512)) in self._sent:
+            return False
+        self.foreign += 1
+        return True
+
+
+class InterleaveWatch:
+    """Armed once ``window`` frames of the stream have been accepted: at start-up a node finds
+    the peer's frames queued from before it listened (old epochs, REPLAYED), not a second
+    talker."""
+
+    def __init__(self, window: int = 64, threshold: int = 8) -> None:
+        self._ring = [False] * window
+        self._next = 0
+        self._count = 0
+        self.threshold = threshold
+        self.tripped = 0
+        self._warmup = window
+
+    def observe(self, status: int) -> bool:
+        """One frame's verdict on the watched stream; True when the window says conflict."""
+        if self._warmup:
+            self._warmup -= status == Status.OK
+            return False
+        suspicious = status in SUSPICIOUS
+        ring, i = self._ring, self._next
+        self._count += suspicious - ring[i]
+        ring[i] = suspicious
+        self._next = (i + 1) % len(ring)
+        if self._count >= self.threshold:
+            self.tripped += 1
+            return True
+        return False
