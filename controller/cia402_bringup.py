@@ -38,7 +38,7 @@ class DriveSetupError(RuntimeError):
 
 class DriveBringUp:
     port: BusPort
-    verdict: FaultReason  # for the supervisor (the I/O's contract, controller.cyclic_io)
+    verdict: FaultReason  # for the supervisor (the I/O's contract, controller.contract)
     state: list[DriveState | None]  # the drives' states, from their statuswords
     statusword: list[int]
     _in_fault: list[bool]

@@ -10,7 +10,7 @@ EMCY and SDO frames go to the library (``Network.notify``): it runs without a no
 thread of its own once started.
 
 It implements the same contract as ``hardware.ControllerHardware`` (``controller.contract``,
-through ``controller.cyclic_io``): a complete TPDO1 set is one ``Sample`` whose counter is
+through ``controller.contract``): a complete TPDO1 set is one ``Sample`` whose counter is
 the SYNC it answered, so the node, the supervisor and the law do not know which profile
 they drive.  Safety: the drive's fault bit is the plant fault; while the supervisor is in
 FAULT/ESTOP (``Outputs.stop``) the drives get a quick stop, then disable voltage.
@@ -31,8 +31,7 @@ import can
 
 from controller.cia402_bringup import DriveBringUp, DriveSetupError
 from controller.cia402_link import Cia402Link
-from controller.contract import OperatorQueue, SampleMaker, Sampling
-from controller.cyclic_io import CyclicIO
+from controller.contract import CyclicIO, OperatorQueue, SampleMaker, Sampling
 from uwarm_common import cia402, cia402_pdo
 from uwarm_common.cia402 import DriveState, Target, controlword_towards, state_of
 from uwarm_common.cia402_pdo import (

@@ -7,7 +7,7 @@ status checked (E2E) and counted as other-node traffic, our own status and chall
 looped back counted as echoes (one on those IDs we did not send is rejected, NOT_OURS), the
 rest rejected with a reason.  So every frame read lands in exactly one count.
 E2E verdicts that must fault the controller (a run of CRC errors, a counter jump) are left in
-``verdict``.  ``write_*`` turn typed values into frames.  ``controller.cyclic_io`` makes
+``verdict``.  ``write_*`` turn typed values into frames.  ``controller.contract`` makes
 these the contract's values (``read`` -> Inputs, ``write`` <- Outputs).  No other
 controller module knows a frame ID, a signal or a counter.
 
@@ -33,8 +33,7 @@ from collections.abc import Callable
 
 import can
 
-from controller.contract import OperatorCommands
-from controller.cyclic_io import CyclicIO
+from controller.contract import CyclicIO, OperatorCommands
 from controller.dbc_link import DbcLink
 from uwarm_common.codec import Receiver, Status
 from uwarm_common.frames import ControllerStatus

@@ -6,6 +6,7 @@ into the workspace; no I/O, clock, logging or allocation.  The steps are plain f
 the node's and (compiled) the batch simulator's alike.
 """
 
+from controller.laws.common import Workspace
 from controller.laws.params import LawParams
 from controller.laws.registry import (
     REGISTRY,
@@ -18,7 +19,6 @@ from controller.laws.registry import (
     registry,
     wire_id,
 )
-from controller.laws.workspace import Workspace
 
 LawName = str
 LAWS: tuple[str, ...] = tuple(registry())

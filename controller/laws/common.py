@@ -11,6 +11,9 @@ cancellation (``Workspace.bias_torque``), so the integral cannot wind up behind 
 Written for two callers: CPython in the node (``ws`` a ``Workspace``, ``g`` ``Gains``, ``k``
 the nominal ``ArmParams.coefficients``) and numba in the batch simulator (the same names as
 fields of record arrays).  So: plain arithmetic, attribute and index reads, no objects made.
+
+``Workspace``: what a law step reads back and writes: sized once, reset in place, never
+reallocated.
 """
 
 from __future__ import annotations
@@ -79,3 +82,32 @@ def apply_limit(ws: Any, i: int, tau: float, limit: float) -> bool:
 def integrate_error(ws: Any, i: int, e: float, dt: float, bound: float) -> None:
     integral = ws.integral[i] + e * dt
     ws.integral[i] = bound if integral > bound else (-bound if integral < -bound else integral)
+
+
+class Workspace:
+    def __init__(self) -> None:
+        self.tau = [0.0, 0.0]
+        self.tau_eq = [0.0, 0.0]
+        self.s = [0.0, 0.0]
+        self.sdot = [0.0, 0.0]
+        self.kfuzz = [0.0, 0.0]
+        self.e = [0.0, 0.0]
+        self.integral = [0.0, 0.0]
+        # subtracted from the law's torque before the actuator clamp (the core's bias
+        # cancellation, M^ b): so the clamp, and the integral's saturation check, see it
+        self.bias_torque = [0.0, 0.0]
+        self.saturated = [False, False]
+        self.started = False
+        self.lyapunov_checked = 0
+        self.lyapunov_violations = 0
+        self.non_finite = False
+
+    def reset(self) -> None:
+        """Back to the initial state, in place (the lists keep their identity)."""
+        for values in (self.tau, self.tau_eq, self.s, self.sdot, self.kfuzz, self.e,
+                       self.integral, self.bias_torque):
+            values[0] = values[1] = 0.0
+        self.saturated[0] = self.saturated[1] = False
+        self.started = False
+        self.lyapunov_checked = self.lyapunov_violations = 0
+        self.non_finite = False

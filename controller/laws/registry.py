@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any, Protocol
 
+from controller.laws.common import Workspace
 from controller.laws.gains import Gains
 from controller.laws.params import LawParams
 from controller.laws.sm_pidfc import pid_step
 from controller.laws.smc import pd_step
-from controller.laws.workspace import Workspace
 from uwarm_common.arm_model import ArmParams
 from uwarm_common.config import ConfigError
 from uwarm_common.law_ids import LAW_WIRE_IDS
