@@ -69,6 +69,7 @@ class Tracer:
         self.functions = functions
         self.seen: list[str] = []
         self.pairs: set[tuple[str, str]] = set()
+        self.outside_core: set[str] = set()  # files entered other than below the core's step
 
     def __call__(self, frame: FrameType, event: str, _arg: Any) -> None:
         if event != "call":
@@ -79,9 +80,21 @@ class Tracer:
         key = f"{here}:{frame.f_code.co_qualname}" if self.functions else here
         if key not in self.seen:
             self.seen.append(key)
+        if not _below_core(frame):
+            self.outside_core.add(here)
         caller = _ours(frame.f_back.f_code.co_filename) if frame.f_back else None
         if caller is not None and caller != here:
             self.pairs.add((caller, here))
+
+
+def _below_core(frame: FrameType) -> bool:
+    """Called (directly or not) by ``ControllerCore.step``: the law's side of the walk."""
+    f = frame.f_back
+    while f is not None:
+        if f.f_code.co_qualname == "ControllerCore.step":
+            return True
+        f = f.f_back
+    return False
 
 
 def _ours(path: str) -> str | None:
@@ -149,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, t in run(args.functions).items():
         files = {s.split(":")[0] for s in t.seen}
         print(f"{name}: {len(files)} files, {len(t.pairs)} pairs of files calling each other")
+        law = files - t.outside_core
+        print(f"  ({len(files) - len(law)} outside the law: the core and what runs around it; "
+              f"{len(law)} only below ControllerCore.step: {', '.join(sorted(law))})")
         for s in t.seen:
             print(f"  {s}")
     return 0
