@@ -78,8 +78,7 @@ def run(periods: int, fd: bool) -> dict[str, list[int]]:
     tick = time.thread_time_ns
     out: dict[str, list[int]] = {"plant_period": [], "plant_tick": [], "controller_exec": [],
                                  "controller_cycle": []}
-    plant.hw.write_challenge()  # the epoch first, as the real-time node does
-    plant.send_status()
+    plant.io.send_status()  # the epoch first (its challenge frame), as the real-time I/O does
     for k in range(WARMUP + periods):
         base = 10_000 * P + k * P
         period_ns = tick_ns = 0

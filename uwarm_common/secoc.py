@@ -273,18 +273,15 @@ class CommandVerifier:
         if budget is not None and not budget.take(worst, now_ns):
             return Verdict(False, Refusal.NONE, command, law, over_budget=True)
         checks = 0
-        for current in currents:
-            checks += 1
-            if mac == self._mac(current, int(command), law, target):
-                if budget is not None:
-                    budget.refund(worst - checks)
-                return Verdict(True, Refusal.NONE, command, law, nonce=current)
-        for old in previous:
-            checks += 1
-            if mac == self._mac(old, int(command), law, target):
-                if budget is not None:
-                    budget.refund(worst - checks)
-                return Verdict(False, Refusal.STALE_NONCE, command, law, nonce=old)
+        # the current nonces first (accepted), then the expired ones (refused, STALE_NONCE)
+        for nonces, accepted, why in ((currents, True, Refusal.NONE),
+                                      (previous, False, Refusal.STALE_NONCE)):
+            for nonce in nonces:
+                checks += 1
+                if mac == self._mac(nonce, int(command), law, target):
+                    if budget is not None:
+                        budget.refund(worst - checks)
+                    return Verdict(accepted, why, command, law, nonce=nonce)
         return Verdict(False, Refusal.BAD_MAC, command, law, nonce=currents[0])
 
 
