@@ -11,13 +11,14 @@ from __future__ import annotations
 import math
 
 
-class AlphaBetaVelocity:
+class JointEstimate:
+    """What both velocity estimators (this one, ``velocity_model.ModelAidedVelocity``) hold
+    and how they start afresh: per joint the angle and the velocity, and whether the first
+    sample came."""
+
     def __init__(self, bandwidth_hz: float, dt: float) -> None:
         if bandwidth_hz <= 0 or dt <= 0:
             raise ValueError("bandwidth_hz and dt must be > 0")
-        r = math.exp(-2.0 * math.pi * bandwidth_hz * dt)
-        self.alpha = 1.0 - r * r
-        self.beta = (1.0 - r) ** 2
         self.dt = dt
         self.position = [0.0, 0.0]
         self.velocity = [0.0, 0.0]
@@ -26,6 +27,14 @@ class AlphaBetaVelocity:
     def reset(self) -> None:
         self.started = False
         self.velocity[0] = self.velocity[1] = 0.0
+
+
+class AlphaBetaVelocity(JointEstimate):
+    def __init__(self, bandwidth_hz: float, dt: float) -> None:
+        super().__init__(bandwidth_hz, dt)
+        r = math.exp(-2.0 * math.pi * bandwidth_hz * dt)
+        self.alpha = 1.0 - r * r
+        self.beta = (1.0 - r) ** 2
 
     def update(self, q1: float, q2: float, steps: int = 1) -> None:
         """A new measurement ``steps`` periods after the previous one (>1 after lost frames)."""

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from controller.velocity import JointEstimate
 from uwarm_common.arm_model import ArmParams, accelerations
 
 
@@ -51,15 +52,14 @@ def observer_gains(r: float) -> tuple[float, float, float]:
     return float(k[0]), float(k[1]), float(k[2])
 
 
-class ModelAidedVelocity:
+class ModelAidedVelocity(JointEstimate):
     """Same interface as ``AlphaBetaVelocity``; reads the applied torque from ``torque``
     (the law workspace's list, which holds the torque sent in the previous period)."""
 
     def __init__(self, nominal: ArmParams, bandwidth_hz: float, dt: float,
                  torque: list[float], start_bandwidth_hz: float = 0.0,
                  start_s: float = 0.2) -> None:
-        if bandwidth_hz <= 0 or dt <= 0:
-            raise ValueError("bandwidth_hz and dt must be > 0")
+        super().__init__(bandwidth_hz, dt)
         if start_bandwidth_hz < 0 or start_s <= 0:
             raise ValueError("start_bandwidth_hz must be >= 0 and start_s > 0")
         self.nominal = nominal
@@ -71,17 +71,12 @@ class ModelAidedVelocity:
                 bandwidth_hz + decay * math.exp(-k * dt / start_s))))
                 for k in range(round(5.0 * start_s / dt))] + self.schedule
         self.samples = 0  # periods since the start: the schedule's index
-        self.dt = dt
         self.torque = torque
         self.older = [0.0, 0.0]  # the torque held before ``torque`` (its latency's share)
-        self.position = [0.0, 0.0]
-        self.velocity = [0.0, 0.0]
         self.bias = [0.0, 0.0]
-        self.started = False
 
     def reset(self) -> None:
-        self.started = False
-        self.velocity[0] = self.velocity[1] = 0.0
+        super().reset()
         self.bias[0] = self.bias[1] = 0.0
         self.older[0] = self.older[1] = 0.0
         self.samples = 0
