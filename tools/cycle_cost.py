@@ -23,75 +23,27 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
-import can
+from scripted import T0, P, Scripted, min_of_medians
 
-from controller.config import load_controller_config
-from controller.node import ControllerNode
-from plant_emulator.plant import Plant, PlantConfig
 from uwarm_common.codec import load_codec
-from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame
-from uwarm_common.port import BusPort
-from uwarm_common.protocol import State, bound_transmitter
-from uwarm_common.runner import CycleTimes
-from uwarm_common.timing import RealtimeConfig
+from uwarm_common.protocol import State
 
-ROOT = Path(__file__).resolve().parents[1]
-P = 1_000_000  # 1 kHz
 WARMUP = 300  # cycles before the timed ones (ENABLE, the observer's start)
-
-
-class ScriptedBus:
-    """Frames handed out once the fake clock reaches their arrival stamp."""
-
-    def __init__(self, clock: list[int]) -> None:
-        self.clock = clock
-        self.queue: list[can.Message] = []
-        self.sent = 0
-
-    def recv(self, timeout: float = 0.0) -> can.Message | None:
-        if self.queue and self.queue[0].timestamp <= self.clock[0]:
-            return self.queue.pop(0)
-        return None
-
-    def send(self, msg: can.Message) -> None:
-        self.sent += 1
-
-    def put(self, frame_id: int, data: bytes | bytearray, arrival_ns: int) -> None:
-        m = can.Message(arbitration_id=frame_id, data=bytes(data), is_extended_id=False)
-        m.timestamp = float(arrival_ns)  # read back exactly by the patched arrival_ns
-        self.queue.append(m)
 
 
 def run(cycles: int, trace: list[str] | None = None, node_off: bool = False
         ) -> dict[str, list[int]]:
     """Per-piece thread CPU times [ns] of the cycles after the warm-up.  ``node_off``: the
     plant and the frames only (the count to subtract from a run's to get the node's)."""
-    codec = load_codec()
-    clock = [10_000 * P]
-    BusPort.arrival_ns = lambda self, msg: int(msg.timestamp)  # type: ignore[method-assign]
-    cfg = load_controller_config(ROOT / "configs" / "operating-point.toml")
-    cfg = replace(cfg, enable_on_start=True, realtime=RealtimeConfig(enabled=False))
-    bus = ScriptedBus(clock)
-    node = ControllerNode(cfg, bus, codec, clock=lambda: clock[0])  # type: ignore[arg-type]
-    plant = Plant(PlantConfig(model="paper"), node.hw.counts_per_rev)
-    stream = bound_transmitter(codec, "ENCODER_FEEDBACK", 0x2BAD << 4)
-    frames = FeedbackFrames(codec)
-    frames.tx = stream
-    fb_id, ch_id = codec["ENCODER_FEEDBACK"].frame_id, codec["PLANT_CHALLENGE"].frame_id
-    fb, c, tau = JointFeedback(), CycleTimes(), (0.0, 0.0)
+    sc = Scripted(load_codec())
+    node, bus, clock, c = sc.node, sc.bus, sc.clock, sc.times
     out: dict[str, list[int]] = {k: [] for k in ("read", "update", "write", "record", "exec")}
     tick = time.thread_time_ns
     for k in range(WARMUP + cycles):
-        now = 10_000 * P + k * P + node.phase_ns
-        plant.advance(*tau)
-        if k % 10 == 0:
-            bus.put(ch_id, make_challenge_frame(codec, "PLANT_CHALLENGE", k // 10 % 16,
-                                                stream.epoch), now - 500_000)
-        fb.counts1, fb.counts2 = plant.encoder_counts()
-        bus.put(fb_id, frames.pack(fb), now - 300_000)
+        now = T0 + k * P + node.phase_ns
+        sc.plant_period(k, now)
         clock[0] = c.deadline = c.wake = now
         if node_off:
             bus.queue.clear()
@@ -110,8 +62,7 @@ def run(cycles: int, trace: list[str] | None = None, node_off: bool = False
         node.after(clock[0])
         t4 = tick()
         node.runner.cycles += 1
-        cmd = node.hw.torque  # type: ignore[attr-defined]
-        tau = (cmd.tau1, cmd.tau2) if cmd.enable else (0.0, 0.0)
+        tau = sc.torque_sent()
         if trace is not None:
             trace.append(f"{k} {int(node.sup.state)} {tau[0]!r} {tau[1]!r}")
         if k >= WARMUP:
@@ -120,15 +71,9 @@ def run(cycles: int, trace: list[str] | None = None, node_off: bool = False
             out["write"].append(t3 - t2)
             out["record"].append(t4 - t3)
             out["exec"].append(t3 - t0)
-    if not node_off and node.sup.state != State.ACTIVE:
-        raise SystemExit(f"the script did not stay ACTIVE: {node.sup.state.name}, "
-                         f"fault {node.sup.fault.name}")
+    if not node_off:
+        sc.check(State.ACTIVE, "stay ACTIVE")
     return out
-
-
-def _median(v: list[int]) -> float:
-    s = sorted(v)
-    return s[len(s) // 2] / 1000.0 if s else float("nan")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,15 +84,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--node-off", action="store_true",
                    help="the scripted plant and frames only (subtract from a run's count)")
     a = p.parse_args(argv)
-    best: dict[str, float] = {}
-    for i in range(a.repeat):
-        trace: list[str] | None = [] if a.trace and i == 0 else None
-        t = run(a.cycles, trace, a.node_off)
-        if trace is not None:
-            a.trace.write_text("\n".join(trace) + "\n")
-        for k, v in t.items():
-            m = _median(v)
-            best[k] = min(best.get(k, m), m)
+    trace: list[str] | None = [] if a.trace else None
+    best = min_of_medians(run(a.cycles, trace if i == 0 else None, a.node_off)
+                          for i in range(a.repeat))
+    if a.trace and trace is not None:
+        a.trace.write_text("\n".join(trace) + "\n")
     print(" ".join(f"{k} {v:.2f}" for k, v in best.items()) + " (us, thread CPU, "
           f"min of {a.repeat} medians of {a.cycles} cycles)")
     return 0

@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import can
+from scripted import min_of_medians
 
 from controller.config import load_controller_config
 from controller.node import ControllerNode
@@ -127,11 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--periods", type=int, default=2000)
     p.add_argument("--repeat", type=int, default=3)
     a = p.parse_args(argv)
-    best: dict[str, float] = {}
-    for _ in range(a.repeat):
-        for name, v in run(a.periods, a.fd).items():
-            m = sorted(v)[len(v) // 2] / 1000.0
-            best[name] = min(best.get(name, m), m)
+    best = min_of_medians(run(a.periods, a.fd) for _ in range(a.repeat))
     print(("fd " if a.fd else "dbc ") + " ".join(f"{k} {v:.1f}" for k, v in best.items())
           + f" (us per period, thread CPU, min of {a.repeat} medians of {a.periods})")
     return 0

@@ -18,50 +18,17 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
-import can
+from scripted import T0, P, Scripted
 
-from controller.config import load_controller_config
-from controller.node import ControllerNode
-from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.codec import Transmitter, load_codec
-from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame
-from uwarm_common.port import BusPort
-from uwarm_common.protocol import OpCommand, State, bound_transmitter
-from uwarm_common.runner import CycleTimes
-from uwarm_common.timing import RealtimeConfig
+from uwarm_common.protocol import OpCommand, State
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = tuple(str(ROOT / p) + "/" for p in ("controller", "uwarm_common", "plant_emulator"))
-P = 1_000_000  # 1 kHz
-CODEC = load_codec()
-
-
-class ScriptedBus:
-    """Frames handed out once the fake clock reaches their arrival stamp."""
-
-    def __init__(self, clock: list[int]) -> None:
-        self.clock = clock
-        self.queue: list[can.Message] = []
-
-    def recv(self, timeout: float = 0.0) -> can.Message | None:
-        if self.queue and self.queue[0].timestamp <= self.clock[0]:
-            return self.queue.pop(0)
-        return None
-
-    def send(self, msg: can.Message) -> None:
-        pass
-
-    def put(self, name: str, data: bytes | bytearray, arrival_ns: int) -> None:
-        m = can.Message(arbitration_id=CODEC[name].frame_id, data=bytes(data),
-                        is_extended_id=False)
-        m.timestamp = float(arrival_ns)  # read back exactly by the patched arrival_ns
-        self.queue.append(m)
-        self.queue.sort(key=lambda q: q.timestamp)
 
 
 class Tracer:
@@ -102,36 +69,20 @@ def _ours(path: str) -> str | None:
 
 
 def run(functions: bool) -> dict[str, Tracer]:
-    clock = [10_000 * P]
-    BusPort.arrival_ns = lambda self, msg: int(msg.timestamp)  # type: ignore[method-assign]
-    cfg = load_controller_config(ROOT / "configs" / "operating-point.toml")
-    cfg = replace(cfg, enable_on_start=True, realtime=RealtimeConfig(enabled=False))
-    bus = ScriptedBus(clock)
-    node = ControllerNode(cfg, bus, CODEC, clock=lambda: clock[0])  # type: ignore[arg-type]
-    plant = Plant(PlantConfig(model="paper"), node.hw.counts_per_rev)
-    stream = bound_transmitter(CODEC, "ENCODER_FEEDBACK", 0x2BAD << 4)
-    frames = FeedbackFrames(CODEC)
-    frames.tx = stream
-    operator = Transmitter(CODEC["OPERATOR_COMMAND"])
-    fb, c, tau = JointFeedback(), CycleTimes(), (0.0, 0.0)
+    sc = Scripted(load_codec())
+    node, bus, clock, c = sc.node, sc.bus, sc.clock, sc.times
+    operator = Transmitter(sc.codec["OPERATOR_COMMAND"])
     traced: dict[str, Tracer] = {}
     silent = range(150, 160)  # the plant falls silent: FEEDBACK_STALE, then FAULT
     for k in range(200):
-        now = 10_000 * P + k * P + node.phase_ns
-        plant.advance(*tau)
-        if k % 10 == 0:
-            bus.put("PLANT_CHALLENGE", make_challenge_frame(CODEC, "PLANT_CHALLENGE",
-                                                            k // 10 % 16, stream.epoch),
-                    now - 500_000)
-        if k not in silent:
-            fb.counts1, fb.counts2 = plant.encoder_counts()
-            bus.put("ENCODER_FEEDBACK", frames.pack(fb), now - 300_000)
+        now = T0 + k * P + node.phase_ns
+        sc.plant_period(k, now, feedback=k not in silent)
         which = None
         if k == 101 and node.sup.state == State.ACTIVE:
             which = "torque"
         if k == 170 and node.sup.state == State.FAULT:
             operator.values[operator.codec.index("OpCmd_Command")] = int(OpCommand.ENABLE)
-            bus.put("OPERATOR_COMMAND", operator.pack(), now - 100_000)
+            bus.put(operator.codec.frame_id, operator.pack(), now - 100_000)
             which = "enable"
         clock[0] = c.deadline = c.wake = now
         if which:
@@ -147,11 +98,10 @@ def run(functions: bool) -> dict[str, Tracer]:
         node.record(c)
         node.after(clock[0])
         node.runner.cycles += 1
-        cmd = node.hw.torque  # type: ignore[attr-defined]
-        tau = (cmd.tau1, cmd.tau2) if cmd.enable else (0.0, 0.0)
-    if node.sup.state != State.ACTIVE or set(traced) != {"torque", "enable"}:
-        raise SystemExit(f"the script did not run as planned: {node.sup.state.name}, "
-                         f"traced {sorted(traced)}")
+        sc.torque_sent()
+    sc.check(State.ACTIVE, "run as planned")
+    if set(traced) != {"torque", "enable"}:
+        raise SystemExit(f"the script did not run as planned: traced {sorted(traced)}")
     return traced
 
 
