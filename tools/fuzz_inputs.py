@@ -199,6 +199,16 @@ def privileges_alone(cfg: object) -> None:
 
 
 # ------------------------------------------------------------------ one input
+def _refusal(precheck: str, build: Callable[[], object]) -> str | None:
+    """Who refused an input: the launcher's check (``precheck``: its refusal, if any) and
+    the node's own build; None when both took it."""
+    try:
+        build()
+    except (Refused, SystemExit):
+        return "refused" if precheck else "late_refusal"
+    return "refused" if precheck else None
+
+
 def judge_node_config(role: str, path: Path, bad: bool, work: Path, runtime: bool) -> str:
     from controller.config import ControllerConfig
     from plant_emulator.node import PlantNodeConfig
@@ -206,13 +216,12 @@ def judge_node_config(role: str, path: Path, bad: bool, work: Path, runtime: boo
     flag = ["--config", str(path)]
     ctrl_argv = flag if role == "controller" else []
     plant_argv = flag if role == "plant" else []
-    pre = launcher_precheck(ctrl_argv, plant_argv)
-    try:
-        cfg, _ = build_node(role, flag)
-    except (Refused, SystemExit):
-        return "refused" if pre else "late_refusal"
-    if pre:
-        return "refused"
+    built: list[Any] = []
+    verdict = _refusal(launcher_precheck(ctrl_argv, plant_argv),
+                       lambda: built.append(build_node(role, flag)[0]))
+    if verdict:
+        return verdict
+    cfg = built[0]
     # the launcher would start the nodes now
     if runtime:
         try:
@@ -252,14 +261,10 @@ def judge_dbc(path: Path, bad: bool, work: Path, runtime: bool) -> str:
     from plant_emulator.node import PlantNodeConfig
 
     flag = ["--dbc", str(path)]
-    pre = launcher_precheck(flag, flag)
-    try:
-        build_node("controller", flag)
-        build_node("plant", flag)
-    except (Refused, SystemExit):
-        return "refused" if pre else "late_refusal"
-    if pre:
-        return "refused"
+    verdict = _refusal(launcher_precheck(flag, flag),
+                       lambda: (build_node("controller", flag), build_node("plant", flag)))
+    if verdict:
+        return verdict
     if runtime:
         try:
             lockstep_pair(ControllerConfig(dbc=str(path)), PlantNodeConfig(dbc=str(path)))
