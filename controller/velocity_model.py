@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from controller.velocity import JointEstimate
-from uwarm_common.arm_model import ArmParams, accelerations
+from uwarm_common.arm_model import ArmParams, arm_accelerations
 
 
 def observer_gains(r: float) -> tuple[float, float, float]:
@@ -100,11 +100,12 @@ class ModelAidedVelocity(JointEstimate):
         p, v, b = self.position, self.velocity, self.bias
         tau, old = self.torque, self.older
         phi = held_fraction
+        k = self.nominal.coefficients  # the paper model's (arm_accelerations: no wrapper)
         if phi > 0.0:
-            a = accelerations(p[0], p[1], v[0], v[1], tau[0] + phi * (old[0] - tau[0]),
-                              tau[1] + phi * (old[1] - tau[1]), self.nominal, "paper")
+            a = arm_accelerations(p[0], p[1], v[0], v[1], tau[0] + phi * (old[0] - tau[0]),
+                                  tau[1] + phi * (old[1] - tau[1]), k, False, 0.0, 0.0)
         else:
-            a = accelerations(p[0], p[1], v[0], v[1], tau[0], tau[1], self.nominal, "paper")
+            a = arm_accelerations(p[0], p[1], v[0], v[1], tau[0], tau[1], k, False, 0.0, 0.0)
         old[0], old[1] = tau[0], tau[1]
         hh = h * h
         for i, z in ((0, q1), (1, q2)):  # the gains as locals: the loop reads no attribute

@@ -7,6 +7,7 @@ every receive error is counted, its text kept, and the read goes on at the next 
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterable, Sequence
 
@@ -105,7 +106,7 @@ class BusPort:
         datagram is built from a template instead of python-can's pack per frame."""
         fast = self.wire.sender(msg) if self.wire is not None else None
         if fast is None:
-            return lambda: self.send(msg)
+            fast = functools.partial(self.bus.send, msg)  # ``send``, one call less a frame
 
         def send() -> bool:
             try:

@@ -38,7 +38,7 @@ def test_the_core_builds_its_observer_and_law_from_the_nominal_model() -> None:
     assert core.velocity.nominal != plant.arm  # the case does have a model error
 
 
-@pytest.mark.parametrize("module, name", [(controller.velocity_model, "accelerations"),
+@pytest.mark.parametrize("module, name", [(controller.velocity_model, "arm_accelerations"),
                                           (controller.laws.common, "arm_terms"),
                                           (controller.core, "mass_matrix")])
 def test_every_model_call_of_the_controller_carries_the_nominal(monkeypatch, module,
