@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from controller.config import ControllerConfig
+from controller.contract import SampleMaker, Sampling
 from controller.core import ControllerCore
-from controller.sampling import SampleMaker, Sampling
 from uwarm_common.cia402_pdo import SYNC_OVERFLOW
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
