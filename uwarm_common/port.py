@@ -7,7 +7,6 @@ every receive error is counted, its text kept, and the read goes on at the next 
 
 from __future__ import annotations
 
-import functools
 import time
 from collections.abc import Callable, Iterable, Sequence
 
@@ -106,7 +105,10 @@ class BusPort:
         datagram is built from a template instead of python-can's pack per frame."""
         fast = self.wire.sender(msg) if self.wire is not None else None
         if fast is None:
-            fast = functools.partial(self.bus.send, msg)  # ``send``, one call less a frame
+            bus = self.bus
+
+            def fast() -> None:  # the bus's ``send`` looked up per frame: a test (or a fault
+                bus.send(msg)  # injector) that replaces it later sees every frame
 
         def send() -> bool:
             try:
