@@ -73,14 +73,7 @@ class ControllerCore:
         self.from_plant_start = False  # the first sample's periods count (the simulation)
         self.tracking = False  # the estimate follows the arm in an unbroken run of samples
         self._restarted = True  # the estimate starts afresh: the next sample spans 1 period
-        # the rehearsal's own copies (cache warming: ``rehearse``), built once
-        self._scratch_ws = Workspace()
-        self._scratch_ref = [0.0] * 6
-        self._scratch_velocity = copy.copy(self.velocity)
-        sv = self._scratch_velocity
-        sv.position, sv.velocity = [0.0, 0.0], [0.0, 0.0]
-        if isinstance(sv, ModelAidedVelocity):  # its own state, the scratch law's torque
-            sv.bias, sv.older, sv.torque = [0.0, 0.0], [0.0, 0.0], self._scratch_ws.tau
+        self._rehearsal = Rehearsal(self.velocity)  # cache warming's copies, built once
 
     @classmethod
     def of(cls, cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
@@ -177,25 +170,8 @@ class ControllerCore:
         self.ws.reset()
 
     def rehearse(self) -> None:
-        """Just before a deadline (the real-time node's cache warming): the estimate's
-        update, the bias cancellation, the reference and the law once on copies of their own,
-        from the last step's state, so the cycle finds their code and data in the caches.
-        Nothing the core computes with changes (tests/unit/test_core_rehearsal.py)."""
-        v, sv, q, qd = self.velocity, self._scratch_velocity, self.q, self.qd
-        sv.position[0], sv.position[1] = v.position[0], v.position[1]
-        sv.velocity[0], sv.velocity[1] = v.velocity[0], v.velocity[1]
-        sv.started = True
-        if isinstance(sv, ModelAidedVelocity) and isinstance(v, ModelAidedVelocity):
-            sv.bias[0], sv.bias[1] = v.bias[0], v.bias[1]
-            sv.older[0], sv.older[1] = v.older[0], v.older[1]
-            sv.samples = v.samples
-            sv.update(q[0], q[1], 1, 0.5)
-            if self.compensate_bias:
-                mass_matrix(math.cos(q[1]), self.law.nominal.coefficients, False)
-        else:
-            sv.update(q[0], q[1], 1)
-        self.trajectory.sample(self.ref_time, self._scratch_ref)
-        self.law.step(self._scratch_ws, q[0], q[1], qd[0], qd[1], self.ref, self.period)
+        """Just before a deadline (the real-time node's cache warming): ``Rehearsal``."""
+        self._rehearsal.run(self)
 
     # ------------------------------------------------------------------ the pieces
     def reset(self) -> None:
@@ -256,3 +232,35 @@ class ControllerCore:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2
         self.trajectory.sample(t, self.ref)
         return self.law.step(self.ws, q1, q2, qd1, qd2, self.ref, self.period)
+
+
+class Rehearsal:
+    """The estimate's update, the bias cancellation, the reference and the law once on
+    copies of their own, from the core's last step, just before a deadline: the cycle then
+    finds their code and data in the caches.  Nothing the core computes with changes
+    (tests/unit/test_core_rehearsal.py)."""
+
+    def __init__(self, velocity: AlphaBetaVelocity | ModelAidedVelocity) -> None:
+        self.ws = Workspace()
+        self.ref = [0.0] * 6
+        self.velocity = sv = copy.copy(velocity)
+        sv.position, sv.velocity = [0.0, 0.0], [0.0, 0.0]
+        if isinstance(sv, ModelAidedVelocity):  # its own state, the scratch law's torque
+            sv.bias, sv.older, sv.torque = [0.0, 0.0], [0.0, 0.0], self.ws.tau
+
+    def run(self, core: ControllerCore) -> None:
+        v, sv, q, qd = core.velocity, self.velocity, core.q, core.qd
+        sv.position[0], sv.position[1] = v.position[0], v.position[1]
+        sv.velocity[0], sv.velocity[1] = v.velocity[0], v.velocity[1]
+        sv.started = True
+        if isinstance(sv, ModelAidedVelocity) and isinstance(v, ModelAidedVelocity):
+            sv.bias[0], sv.bias[1] = v.bias[0], v.bias[1]
+            sv.older[0], sv.older[1] = v.older[0], v.older[1]
+            sv.samples = v.samples
+            sv.update(q[0], q[1], 1, 0.5)
+            if core.compensate_bias:
+                mass_matrix(math.cos(q[1]), core.law.nominal.coefficients, False)
+        else:
+            sv.update(q[0], q[1], 1)
+        core.trajectory.sample(core.ref_time, self.ref)
+        core.law.step(self.ws, q[0], q[1], qd[0], qd[1], core.ref, core.period)
