@@ -18,7 +18,9 @@ def run_dir_path(args: argparse.Namespace) -> Path:
     if args.out:
         return Path(args.out).resolve()
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    unique = f"{os.getpid()}-{secrets.token_hex(2)}"
+    # 32 random bits: 50 names drawn in one process in the same second collided in CI with
+    # 16 (the birthday bound: 1.9 %); mkdir's exclusive claim is what keeps runs apart
+    unique = f"{os.getpid()}-{secrets.token_hex(4)}"
     return Path(f"runs/{stamp}-{run_kind(args)}-{unique}").resolve()
 
 
