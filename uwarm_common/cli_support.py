@@ -366,6 +366,13 @@ C = TypeVar("C", bound=HasDbc)
 N = TypeVar("N", bound=Node)
 
 
+def probe_writable(d: Any) -> None:
+    """OSError unless a file can be made in the folder ``d`` (a Path) now."""
+    probe = d / ".write-test"
+    probe.write_bytes(b"")
+    probe.unlink()
+
+
 def check_run_dir(path: str | None) -> None:
     """The run folder must be creatable and writable before anything starts."""
     if not path:
@@ -375,9 +382,7 @@ def check_run_dir(path: str | None) -> None:
     d = Path(path)
     try:
         d.mkdir(parents=True, exist_ok=True)
-        probe = d / ".write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
+        probe_writable(d)
     except OSError as exc:
         fail(f"run folder {d}: not writable ({exc.strerror or exc}); expected a writable "
              "directory")

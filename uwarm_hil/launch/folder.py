@@ -8,6 +8,7 @@ import os
 import secrets
 from pathlib import Path
 
+from uwarm_common.cli_support import probe_writable
 from uwarm_hil.launch.bus_policy import Refused
 
 
@@ -48,9 +49,7 @@ def prepare_run_dir(run_dir: Path, *, fresh: bool) -> None:
                               "start again, or name one with --out") from None
         else:
             run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
+        probe_writable(run_dir)
     except OSError as exc:
         raise Refused(f"run folder {run_dir}: not writable ({exc.strerror or exc}); expected a "
                       "writable directory (--out)") from None
