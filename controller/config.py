@@ -63,6 +63,9 @@ class ControllerConfig:
     # plant time the emulator did not simulate (its lagging frames: it stalled for its
     # lag_freeze_ms, 2, or more), in ms per second of frames -> FAULT PLANT_LAGGING
     plant_lag_limit_ms_per_s: float = 100.0
+    # lockstep: ACTIVE and waiting this long in all for the plant's next feedback -> FAULT
+    # FEEDBACK_STALE (the plant is gone); an emulated guest under load needs more
+    lockstep_feedback_timeout_s: float = 5.0
     crc_error_limit: int = 3  # consecutive bad-CRC feedback frames -> FAULT
     counter_max_delta: int = 3  # alive-counter step accepted (2..delta counted as lost)
     enable_on_start: bool = False  # go ACTIVE on the first valid feedback (launcher, tests)
@@ -96,6 +99,7 @@ class ControllerConfig:
         "resume_gap_periods": Range(1, 1000, unit="periods"),
         "resume_ramp_ms": Range(0.0, 10000.0, unit="ms"),
         "plant_lag_limit_ms_per_s": Range(0.0, 1000.0, unit="ms/s"),  # 0: off
+        "lockstep_feedback_timeout_s": Range(0.1, 86400.0, unit="s"),
     }
 
     def __post_init__(self) -> None:

@@ -74,7 +74,8 @@ class NodeParts:
         self.laws = {e.wire_id: e.name for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law),
                               realtime=not cfg.lockstep,
-                              stale_after=cfg.feedback_timeout_periods, lag=self.lag)
+                              stale_after=cfg.feedback_timeout_periods, lag=self.lag,
+                              lockstep_timeout_ns=round(cfg.lockstep_feedback_timeout_s * 1e9))
         rt = cfg.realtime
         self.runner = Runner(period_ns, clock=clock, sleep=sleep,
                              spin_ns=rt.spin_us * 1000 if rt.enabled else 0,

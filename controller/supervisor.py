@@ -103,9 +103,11 @@ class EventLog:
 class Supervisor:
     def __init__(self, enable_on_start: bool = False, known_laws: frozenset[int] = frozenset(),
                  law: int = 0, *, realtime: bool = False, stale_after: int = 0,
-                 lag: LagMeter | None = None) -> None:
+                 lag: LagMeter | None = None,
+                 lockstep_timeout_ns: int = LOCKSTEP_FEEDBACK_TIMEOUT_NS) -> None:
         """``realtime``: silence beyond ``stale_after`` cycles and a plant that lags beyond
-        ``lag``'s limit are faults (lockstep: the plant's time waits for us; neither is)."""
+        ``lag``'s limit are faults (lockstep: the plant's time waits for us; neither is,
+        but a wait for feedback beyond ``lockstep_timeout_ns`` while ACTIVE is)."""
         self.state = State.INIT
         self.fault = FaultReason.NONE
         self.law = law
@@ -117,6 +119,7 @@ class Supervisor:
         self.realtime = realtime
         self.stale_after = stale_after
         self.lag = lag
+        self.lockstep_timeout_ns = lockstep_timeout_ns
         self.seen = False  # a feedback sample came since the start
         self.silent = 0  # cycles this controller ran since the last sample
         self._plant_bits = (False, False)  # the newest sample's watchdog and fault bits
@@ -197,12 +200,12 @@ class Supervisor:
     def between(self, now: int, inputs: Inputs, waited_ns: int) -> Decision:
         """Lockstep, between two cycles: the verdict and the commands that came, and
         ``waited_ns`` more spent waiting for the plant's feedback (beyond
-        LOCKSTEP_FEEDBACK_TIMEOUT_NS in all since the last sample: it is gone).  An
+        ``lockstep_timeout_ns`` in all since the last sample: it is gone).  An
         activation is reported by the next ``step``."""
         self.now = now
         self._take(inputs)
         self.waited_ns += waited_ns
-        if self.state == State.ACTIVE and self.waited_ns > LOCKSTEP_FEEDBACK_TIMEOUT_NS:
+        if self.state == State.ACTIVE and self.waited_ns > self.lockstep_timeout_ns:
             self.fault_verdict(FaultReason.FEEDBACK_STALE)
         if self._selected is None:
             return CARRY_ON if self.feedback_healthy else CARRY_ON_STALE

@@ -63,8 +63,12 @@ def test_pyxcp_calibrates_and_measures_the_controller_on_vcan0(vcan0, tmp_path: 
     r: dict[str, object] = {}
     with Processes(tmp_path) as procs:
         # ACTIVE from the start: the law steps every cycle (N1 is live-safe)
+        # the emulated guest under load stalled the pair for seconds: 5 s without feedback
+        # is the lockstep fault (FEEDBACK_STALE), and DAQ then saw no law step (2 of 10)
+        config = tmp_path / "controller.toml"
+        config.write_text("lockstep_feedback_timeout_s = 600.0\n")
         procs.start("controller", ["nice", "-n", "10", str(BIN / "uwarm-controller"), *common,
-                                   "--xcp", "--enable-on-start"])
+                                   "--xcp", "--enable-on-start", "--config", str(config)])
         procs.start("plant", ["nice", "-n", "10", str(BIN / "uwarm-plant"), *common])
         bus = open_bus(interface="socketcan", channel=vcan0)
         listen = open_bus(interface="socketcan", channel=vcan0,

@@ -197,3 +197,18 @@ def test_late_feedback_frames_are_a_safety_event_an_ok_run_says() -> None:
     assert events == ["plant's feedback 1 times a period or more late (caught-up stalls of the "
                       "emulator, longest 3.6 ms)"]
     assert safety_events({}, {"watchdog_trips": 1}) == []
+
+
+def test_the_lockstep_wait_for_feedback_is_a_bound_a_config_sets() -> None:
+    from controller.config import ControllerConfig
+    from controller.contract import Inputs
+
+    nothing = Inputs(None, (), FaultReason.NONE, True, 0)
+    assert ControllerConfig().lockstep_feedback_timeout_s == 5.0
+    for bound_s, waits_s, faulted in ((1.0, (0.6, 0.3), False), (1.0, (0.6, 0.5), True),
+                                      (600.0, (60.0, 60.0), False)):
+        sup = Supervisor(lockstep_timeout_ns=round(bound_s * 1e9))
+        _active(sup)
+        for w in waits_s:
+            sup.between(0, nothing, round(w * 1e9))
+        assert (sup.fault == FaultReason.FEEDBACK_STALE) is faulted, (bound_s, waits_s)
