@@ -55,10 +55,11 @@ class NodeParts:
             check_torque_limits(codec, cfg.law.tau_max)
         check_law_tables(codec)
         self.cfg, self.clock, self.bus, self.period = cfg, clock, bus, cfg.period
-        cycles = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else 0
+        self.max_cycles = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else -1
         # room for the run's rows before the loop (plus the wait for ACTIVE): no log growth
         # inside a run that says how long it is
-        self.records = rec = ControllerRecords(run_dir, cycles + CHUNK_ROWS if cycles else 0)
+        self.records = rec = ControllerRecords(
+            run_dir, self.max_cycles + CHUNK_ROWS if self.max_cycles > 0 else 0)
         self.timing, self.trace, self.cycle_row = rec.timing, rec.trace, rec.cycle_row
         self.hw: ControllerIO = hardware() if hardware else ControllerHardware(
             bus, codec, cfg.counter_max_delta, cfg.crc_error_limit, clock,
@@ -81,7 +82,6 @@ class NodeParts:
                              spin_ns=rt.spin_us * 1000 if rt.enabled else 0,
                              rehearse=self._rehearse if rt.warm_cache else None,
                              rehearsal_ns=REHEARSAL_NS)
-        self.max_cycles = round(cfg.duration_s * cfg.rate_hz) if cfg.duration_s > 0 else -1
         self.status = ControllerStatus()
         self.status_every = max(1, round(cfg.status_period_ms * 1e-3 * cfg.rate_hz))
         self._published = State.INIT  # the state the last status frame carried
