@@ -25,7 +25,7 @@ class ControllerConfig:
     trajectory: Trajectory = field(default_factory=Trajectory)
     velocity_bandwidth_hz: float = 40.0
     # "alpha_beta": kinematic tracker; "model": observer with the nominal model, the applied
-    # torque and an acceleration bias (controller.velocity_model)
+    # torque and an acceleration bias (controller.core.ModelAidedVelocity)
     velocity_estimator: str = "alpha_beta"
     # with the "model" observer: subtract M^ times its acceleration bias from the torque
     compensate_bias: bool = False

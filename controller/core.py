@@ -1,6 +1,6 @@
 """The controller's computation for one period, with no I/O and no clock.
 
-Encoder counts -> angles -> alpha-beta velocity -> reference at t -> law -> torques.  Time
+Encoder counts -> angles -> velocity estimate -> reference at t -> law -> torques.  Time
 is counted in feedback periods, never read from a wall clock, so the same core gives the
 same torques in the real-time node, in lockstep over a bus, in ``replay --rerun`` and in
 the simulations: each hands it ``Sample``s (controller.contract) and calls ``step``.
@@ -20,24 +20,212 @@ the simulations: each hands it ``Sample``s (controller.contract) and calls ``ste
 Params at a cycle boundary: ``law_params`` is what the law steps with; ``use_params``
 replaces it between two steps (same law: the law's state goes on; another law: it starts
 afresh, as an operator's law change does).
+
+**The workspace** (``Workspace``): what a law step (``controller.laws.steps``) reads back and
+writes: sized once, reset in place, never reallocated.
+
+**The velocity estimate**, one of two estimators of the same interface (config
+``velocity_estimator``):
+
+*``AlphaBetaVelocity``*: joint velocity from encoder angles, an alpha-beta tracker per
+joint.  A raw backward difference of 2^20-count encoders at 1 kHz has ~6e-3 rad/s quantization
+noise and no smoothing; the alpha-beta (constant-velocity Kalman steady-state) tracker
+predicts, then corrects by the residual.  Parameterised by a bandwidth so it is tuned in Hz;
+critically damped: alpha = 1 - r^2, beta = (1 - r)^2 with r = exp(-w dt).
+
+*``ModelAidedVelocity``*: joint velocity from encoder angles with the nominal model and the
+applied torque.  Per joint a three-state observer (angle, velocity, acceleration bias):
+the prediction integrates the nominal model's acceleration M^-1 (tau - C - D - h - F) under
+the torque held over the last period plus the bias; the encoder residual corrects all
+three.  The
+bias absorbs what the model gets wrong (parameter error, a current), so the correction
+can be slower than the alpha-beta tracker's -- less quantisation noise in the velocity --
+without the alpha-beta's lag under acceleration.  Gains: all three observer poles at
+r = exp(-2 pi bandwidth dt) (critically damped), computed once by pole placement.
+
+Start-up: the bias starts at zero, while the nominal model's static error (gravity and
+buoyancy with +-30 % masses: ~20 N m on joint 1) is there from the first sample; at 8 Hz the
+bias takes ~0.1 s to learn it and the arm is thrown off the reference meanwhile.  With
+``start_bandwidth_hz`` the observer starts that fast and its bandwidth decays exponentially
+(time constant ``start_s``) to ``bandwidth_hz``: a fast first estimate, the quiet observer
+for the rest of the run.  The gains of that schedule are tabulated at build time, one entry
+per period for five time constants; the loop only indexes the table.
+
+Command latency (real time): the torque computed from the sample at t_k reaches the plant
+L later, so over the period that ends at the next sample the plant held the torque before
+it for L and the new one for the rest.  ``update`` takes the fraction of the gap that the
+previous torque still acted (``held_fraction``, from the measured feedback age; 0 in
+lockstep, where the plant waits for the torque) and predicts with the mean torque
+phi * tau_older + (1 - phi) * tau: exact for the velocity, within h^2 phi (1 - phi) / 2 of
+the acceleration change for the angle.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from controller.contract import Sample
-from controller.laws import LawParams, Workspace, make_law
+from controller.laws import LawParams, make_law
 from controller.supervisor import ResumeRamp
 from controller.trajectory import Trajectory
-from controller.velocity import AlphaBetaVelocity
-from controller.velocity_model import ModelAidedVelocity
-from uwarm_common.arm_model import ArmParams, mass_matrix
+from uwarm_common.arm_model import ArmParams, arm_accelerations, mass_matrix
 
 if TYPE_CHECKING:
     from controller.config import ControllerConfig
+
+
+class Workspace:
+    def __init__(self) -> None:
+        self.tau = [0.0, 0.0]
+        self.tau_eq = [0.0, 0.0]
+        self.s = [0.0, 0.0]
+        self.sdot = [0.0, 0.0]
+        self.kfuzz = [0.0, 0.0]
+        self.e = [0.0, 0.0]
+        self.integral = [0.0, 0.0]
+        # subtracted from the law's torque before the actuator clamp (the core's bias
+        # cancellation, M^ b): so the clamp, and the integral's saturation check, see it
+        self.bias_torque = [0.0, 0.0]
+        self.saturated = [False, False]
+        self.started = False
+        self.lyapunov_checked = 0
+        self.lyapunov_violations = 0
+        self.non_finite = False
+
+    def reset(self) -> None:
+        """Back to the initial state, in place (the lists keep their identity)."""
+        for values in (self.tau, self.tau_eq, self.s, self.sdot, self.kfuzz, self.e,
+                       self.integral, self.bias_torque):
+            values[0] = values[1] = 0.0
+        self.saturated[0] = self.saturated[1] = False
+        self.started = False
+        self.lyapunov_checked = self.lyapunov_violations = 0
+        self.non_finite = False
+
+
+class JointEstimate:
+    """What both velocity estimators (``AlphaBetaVelocity``, ``ModelAidedVelocity``) hold
+    and how they start afresh: per joint the angle and the velocity, and whether the first
+    sample came."""
+
+    def __init__(self, bandwidth_hz: float, dt: float) -> None:
+        if bandwidth_hz <= 0 or dt <= 0:
+            raise ValueError("bandwidth_hz and dt must be > 0")
+        self.dt = dt
+        self.position = [0.0, 0.0]
+        self.velocity = [0.0, 0.0]
+        self.started = False
+
+    def reset(self) -> None:
+        self.started = False
+        self.velocity[0] = self.velocity[1] = 0.0
+
+
+class AlphaBetaVelocity(JointEstimate):
+    def __init__(self, bandwidth_hz: float, dt: float) -> None:
+        super().__init__(bandwidth_hz, dt)
+        r = math.exp(-2.0 * math.pi * bandwidth_hz * dt)
+        self.alpha = 1.0 - r * r
+        self.beta = (1.0 - r) ** 2
+
+    def update(self, q1: float, q2: float, steps: int = 1) -> None:
+        """A new measurement ``steps`` periods after the previous one (>1 after lost frames)."""
+        if not self.started:
+            self.position[0], self.position[1] = q1, q2
+            self.velocity[0] = self.velocity[1] = 0.0
+            self.started = True
+            return
+        dt, a, b = self.dt * steps, self.alpha, self.beta
+        for i, z in ((0, q1), (1, q2)):
+            predicted = self.position[i] + self.velocity[i] * dt
+            residual = z - predicted
+            self.position[i] = predicted + a * residual
+            self.velocity[i] += b * residual / dt
+
+
+def observer_gains(r: float) -> tuple[float, float, float]:
+    """(k1, k2, k3) for x+ = x- + k (z - q-), x- = F x with dt = 1, F the constant-
+    acceleration transition; the error dynamics (I - k H) F has every pole at r."""
+    f = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    hf = np.array([1.0, 1.0, 0.5])  # H F with H = [1, 0, 0]
+
+    def poly(k: np.ndarray) -> np.ndarray:
+        return np.poly(f - np.outer(k, hf))[1:]
+
+    # det(zI - F + k HF) is affine in k: solve from four evaluations
+    base = poly(np.zeros(3))
+    columns = np.stack([poly(np.eye(3)[i]) - base for i in range(3)], axis=1)
+    target = np.poly([r, r, r])[1:]
+    k = np.linalg.solve(columns, target - base)
+    return float(k[0]), float(k[1]), float(k[2])
+
+
+class ModelAidedVelocity(JointEstimate):
+    """Same interface as ``AlphaBetaVelocity``; reads the applied torque from ``torque``
+    (the law workspace's list, which holds the torque sent in the previous period)."""
+
+    def __init__(self, nominal: ArmParams, bandwidth_hz: float, dt: float,
+                 torque: list[float], start_bandwidth_hz: float = 0.0,
+                 start_s: float = 0.2) -> None:
+        super().__init__(bandwidth_hz, dt)
+        if start_bandwidth_hz < 0 or start_s <= 0:
+            raise ValueError("start_bandwidth_hz must be >= 0 and start_s > 0")
+        self.nominal = nominal
+        self.k1, self.k2, self.k3 = observer_gains(math.exp(-2.0 * math.pi * bandwidth_hz * dt))
+        self.schedule = [(self.k1, self.k2, self.k3)]
+        if start_bandwidth_hz > bandwidth_hz:
+            decay = start_bandwidth_hz - bandwidth_hz
+            self.schedule = [observer_gains(math.exp(-2.0 * math.pi * dt * (
+                bandwidth_hz + decay * math.exp(-k * dt / start_s))))
+                for k in range(round(5.0 * start_s / dt))] + self.schedule
+        self.samples = 0  # periods since the start: the schedule's index
+        self.torque = torque
+        self.older = [0.0, 0.0]  # the torque held before ``torque`` (its latency's share)
+        self.bias = [0.0, 0.0]
+
+    def reset(self) -> None:
+        super().reset()
+        self.bias[0] = self.bias[1] = 0.0
+        self.older[0] = self.older[1] = 0.0
+        self.samples = 0
+
+    def update(self, q1: float, q2: float, steps: int = 1, held_fraction: float = 0.0) -> None:
+        """``held_fraction``: share of the gap during which the plant still held the torque
+        before the last command (the last command's latency / the gap), in [0, 1]."""
+        if not self.started:
+            self.position[0], self.position[1] = q1, q2
+            self.velocity[0] = self.velocity[1] = 0.0
+            self.bias[0] = self.bias[1] = 0.0
+            self.samples = 0
+            self.older[0], self.older[1] = self.torque[0], self.torque[1]
+            self.started = True
+            return
+        h = self.dt * steps
+        self.samples += steps
+        last = len(self.schedule) - 1
+        self.k1, self.k2, self.k3 = k1, k2, k3 = self.schedule[
+            self.samples if self.samples < last else last]
+        p, v, b = self.position, self.velocity, self.bias
+        tau, old = self.torque, self.older
+        phi = held_fraction
+        k = self.nominal.coefficients  # the paper model's (arm_accelerations: no wrapper)
+        if phi > 0.0:
+            a = arm_accelerations(p[0], p[1], v[0], v[1], tau[0] + phi * (old[0] - tau[0]),
+                                  tau[1] + phi * (old[1] - tau[1]), k, False, 0.0, 0.0)
+        else:
+            a = arm_accelerations(p[0], p[1], v[0], v[1], tau[0], tau[1], k, False, 0.0, 0.0)
+        old[0], old[1] = tau[0], tau[1]
+        hh = h * h
+        for i, z in ((0, q1), (1, q2)):  # the gains as locals: the loop reads no attribute
+            acc = a[i] + b[i]
+            predicted = p[i] + v[i] * h + 0.5 * acc * h * h
+            residual = z - predicted
+            p[i] = predicted + k1 * residual
+            v[i] += acc * h + k2 * residual / h
+            b[i] += k3 * residual / hh
 
 
 class ControllerCore:
@@ -73,7 +261,6 @@ class ControllerCore:
         self.from_plant_start = False  # the first sample's periods count (the simulation)
         self.tracking = False  # the estimate follows the arm in an unbroken run of samples
         self._restarted = True  # the estimate starts afresh: the next sample spans 1 period
-        self._rehearsal = Rehearsal(self.velocity)  # cache warming's copies, built once
 
     @classmethod
     def of(cls, cfg: ControllerConfig, counts_per_rev: int) -> ControllerCore:
@@ -169,10 +356,6 @@ class ControllerCore:
         self.law = make_law(law, self.law.nominal)
         self.ws.reset()
 
-    def rehearse(self) -> None:
-        """Just before a deadline (the real-time node's cache warming): ``Rehearsal``."""
-        self._rehearsal.run(self)
-
     # ------------------------------------------------------------------ the pieces
     def reset(self) -> None:
         """Everything from scratch: the law and the velocity estimate."""
@@ -232,35 +415,3 @@ class ControllerCore:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2
         self.trajectory.sample(t, self.ref)
         return self.law.step(self.ws, q1, q2, qd1, qd2, self.ref, self.period)
-
-
-class Rehearsal:
-    """The estimate's update, the bias cancellation, the reference and the law once on
-    copies of their own, from the core's last step, just before a deadline: the cycle then
-    finds their code and data in the caches.  Nothing the core computes with changes
-    (tests/unit/test_core_rehearsal.py)."""
-
-    def __init__(self, velocity: AlphaBetaVelocity | ModelAidedVelocity) -> None:
-        self.ws = Workspace()
-        self.ref = [0.0] * 6
-        self.velocity = sv = copy.copy(velocity)
-        sv.position, sv.velocity = [0.0, 0.0], [0.0, 0.0]
-        if isinstance(sv, ModelAidedVelocity):  # its own state, the scratch law's torque
-            sv.bias, sv.older, sv.torque = [0.0, 0.0], [0.0, 0.0], self.ws.tau
-
-    def run(self, core: ControllerCore) -> None:
-        v, sv, q, qd = core.velocity, self.velocity, core.q, core.qd
-        sv.position[0], sv.position[1] = v.position[0], v.position[1]
-        sv.velocity[0], sv.velocity[1] = v.velocity[0], v.velocity[1]
-        sv.started = True
-        if isinstance(sv, ModelAidedVelocity) and isinstance(v, ModelAidedVelocity):
-            sv.bias[0], sv.bias[1] = v.bias[0], v.bias[1]
-            sv.older[0], sv.older[1] = v.older[0], v.older[1]
-            sv.samples = v.samples
-            sv.update(q[0], q[1], 1, 0.5)
-            if core.compensate_bias:
-                mass_matrix(math.cos(q[1]), core.law.nominal.coefficients, False)
-        else:
-            sv.update(q[0], q[1], 1)
-        core.trajectory.sample(core.ref_time, self.ref)
-        core.law.step(self.ws, q[0], q[1], qd[0], qd[1], core.ref, core.period)

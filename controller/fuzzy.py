@@ -15,17 +15,17 @@ it is not used: docs/paper-errata.md E12-E13.)  Three evaluators of the same sys
 * ``build_skfuzzy_system``: scikit-fuzzy, the independent reference (20-60 ms a call);
 * ``mamdani_centroid``: exact, vectorised numpy (the aggregate is piecewise linear, so the
   centroid is integrated exactly between its breakpoints): for plots and as a second check;
-* ``kfuzz_exact`` / ``fuzzy_gain`` / ``FuzzyTuner``: the same exact centroid in closed form
-  and plain floats, a few microseconds a call, for the 1 kHz loop (and, compiled, the
-  batch).  (A bilinear table on a 401^2 grid was tried first: 0.002 worst error at the rule
-  kinks, over budget; the closed form has none.)
+* ``controller.laws.steps.kfuzz_exact`` / ``fuzzy_gain`` / ``FuzzyTuner``: the same exact
+  centroid in closed form and plain floats, a few microseconds a call, with the law steps
+  that call it in the 1 kHz loop (and, compiled, in the batch).  (A bilinear table on a
+  401^2 grid was tried first: 0.002 worst error at the rule kinks, over budget; the closed
+  form has none.)
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -145,124 +145,3 @@ class FuzzyScaling:
         if not (self.s_scale > 0 and self.sdot_scale > 0):
             raise ValueError("fuzzy s_scale and sdot_scale must be > 0")
         check_bounds(self, self.BOUNDS)
-
-
-def _half(a: float, b: float) -> tuple[float, float]:
-    """Area and first moment over u in [0, 1] of max(min(a, 1-u), min(b, u)).
-
-    max(g, h) = g + h - min(g, h), and min(g, h) = min(a, b, u, 1-u) is a symmetric
-    trapezoid, so all three pieces integrate in closed form.
-    """
-    p = 1.0 - a
-    area_g = a - 0.5 * a * a
-    moment_g = 0.5 * a * p * p + (1.0 / 6.0 - 0.5 * p * p + p * p * p / 3.0)
-    area_h = b - 0.5 * b * b
-    moment_h = b * b * b / 3.0 + 0.5 * b * (1.0 - b * b)
-    c = a if a < b else b
-    if c > 0.5:
-        c = 0.5
-    area_min = c - c * c
-    return area_g + area_h - area_min, moment_g + moment_h - 0.5 * area_min
-
-
-# Table 2 flattened: OUT_INDEX[j_sdot * 5 + i_s] is 0 (S), 1 (M) or 2 (B)
-_S_ORDER = ("NB", "NS", "ZE", "PS", "PB")
-_SDOT_ORDER = ("N", "Z", "P")
-_OUT_INDEX = tuple("SMB".index(RULES[d][s]) for d in _SDOT_ORDER for s in _S_ORDER)
-assert K_SETS == {"S": (0.0, 0.0, 0.5), "M": (0.0, 0.5, 1.0), "B": (0.5, 1.0, 1.0)}, \
-    "kfuzz_exact's closed form assumes these output sets"
-
-
-def kfuzz_exact(s_n: float, sdot_n: float) -> float:
-    """Exact Mamdani min/max centroid at one normalised point, in plain floats (~3 us).
-
-    Evenly spaced triangles: at most two sets of each input are active, so at most four
-    rules fire.  The output splits at 0.5 into [S, M] and [M, B] halves of the same shape.
-    The one definition of the centroid: the batch simulator compiles this function (so no
-    list, and the three firing levels as scalars; as fast as a list in CPython).
-    """
-    # the clamps as conditionals (no builtin call): the same arithmetic as min/max
-    x = 1.0 if s_n > 1.0 else s_n  # a NaN stays NaN (int() refuses it, as before)
-    x = ((-1.0 if x < -1.0 else x) + 1.0) * 2.0  # 0..4 over NB..PB
-    y = 1.0 if sdot_n > 1.0 else sdot_n
-    y = (-1.0 if y < -1.0 else y) + 1.0  # 0..2 over N..P
-    i = int(x)
-    if i > 3:
-        i = 3
-    j = int(y)
-    if j > 1:
-        j = 1
-    fx = x - i
-    fy = y - j
-    s0, s1 = 1.0 - fx, fx
-    d0, d1 = 1.0 - fy, fy
-    r00 = s0 if s0 < d0 else d0
-    r01 = s1 if s1 < d0 else d0
-    r10 = s0 if s0 < d1 else d1
-    r11 = s1 if s1 < d1 else d1
-    # each rule raises its output set's firing level; written out (a loop costs ~1 us a
-    # call more in CPython), the levels scalars (the batch compiles this function)
-    base = j * 5 + i
-    w0 = w1 = w2 = 0.0
-    k = _OUT_INDEX[base]
-    if k == 0:
-        if r00 > w0:
-            w0 = r00
-    elif k == 1:
-        if r00 > w1:
-            w1 = r00
-    elif r00 > w2:
-        w2 = r00
-    k = _OUT_INDEX[base + 1]
-    if k == 0:
-        if r01 > w0:
-            w0 = r01
-    elif k == 1:
-        if r01 > w1:
-            w1 = r01
-    elif r01 > w2:
-        w2 = r01
-    k = _OUT_INDEX[base + 5]
-    if k == 0:
-        if r10 > w0:
-            w0 = r10
-    elif k == 1:
-        if r10 > w1:
-            w1 = r10
-    elif r10 > w2:
-        w2 = r10
-    k = _OUT_INDEX[base + 6]
-    if k == 0:
-        if r11 > w0:
-            w0 = r11
-    elif k == 1:
-        if r11 > w1:
-            w1 = r11
-    elif r11 > w2:
-        w2 = r11
-    area1, moment1 = _half(w0, w1)
-    area2, moment2 = _half(w1, w2)
-    area = 0.5 * (area1 + area2)
-    if area <= 0.0:
-        return 0.5
-    return 0.25 * (moment1 + moment2 + area2) / area
-
-
-def fuzzy_gain(g: Any, s: float, sdot: float) -> float:
-    """kfuzz(s, s') with the input scaling gains applied (``g.inv_s``, ``g.inv_sd``: their
-    inverses; a law's ``Gains``, or a ``FuzzyTuner``)."""
-    if not (math.isfinite(s) and math.isfinite(sdot)):
-        return 1.0  # the most conservative gain; the node faults on non-finite input
-    return kfuzz_exact(s * g.inv_s, sdot * g.inv_sd)
-
-
-class FuzzyTuner:
-    """kfuzz(s, s') with the input scaling gains applied; exact, so no table to build."""
-
-    def __init__(self, scaling: FuzzyScaling = FuzzyScaling()) -> None:
-        self.scaling = scaling
-        self.inv_s = 1.0 / scaling.s_scale
-        self.inv_sd = 1.0 / scaling.sdot_scale
-
-    def __call__(self, s: float, sdot: float) -> float:
-        return fuzzy_gain(self, s, sdot)

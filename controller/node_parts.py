@@ -23,6 +23,7 @@ from controller.laws import LawParams, registry, wire_id
 from controller.node_life import IdleStatus
 from controller.node_summary import controller_summary
 from controller.records import ControllerRecords
+from controller.rehearsal import Rehearsal
 from controller.supervisor import LagMeter, MotionGuard, StallLog, Supervisor
 from uwarm_common.codec import Codec
 from uwarm_common.frames import ControllerStatus, check_torque_limits
@@ -72,6 +73,7 @@ class NodeParts:
                                   cfg.law.tau_max, round(cfg.max_approach_s * cfg.rate_hz))
         self.lag = LagMeter(cfg.rate_hz, cfg.plant_lag_limit_ms_per_s)  # the plant's
         self.core = ControllerCore.of(cfg, self.hw.counts_per_rev)
+        self.rehearsal = Rehearsal(self.core)  # cache warming's copies, built once
         self.laws = {e.wire_id: e.name for e in registry().values()}
         self.sup = Supervisor(cfg.enable_on_start, frozenset(self.laws), wire_id(cfg.law.law),
                               realtime=not cfg.lockstep,
@@ -101,7 +103,7 @@ class NodeParts:
     def _rehearse(self) -> None:
         """Before a deadline: the core's hot path (the estimate, the bias, the reference, the
         law: on copies) and the I/O's, once (cache warming)."""
-        self.core.rehearse()
+        self.rehearsal.run()
         self.hw.rehearse()
 
     def apply_params(self, params: LawParams) -> None:

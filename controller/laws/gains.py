@@ -1,6 +1,6 @@
 """What a law step reads of its parameters, as plain numbers: built once from ``LawParams``.
 
-The laws' steps are plain functions (``controller.laws.common``) that the node calls with
+The laws' steps are plain functions (``controller.laws.steps``) that the node calls with
 these and that the batch simulator compiles over a record array with the same fields
 (``GAIN_FIELDS``), so a field read here is the same read there.
 """

@@ -1,11 +1,11 @@
 """Every control law by name, with the ID it has on the wire (the DBC's Law value tables).
 
-A law is its step, one plain function of its module (``smc.pd_step``, ``sm_pidfc.pid_step``),
+A law is its step, one plain function of ``steps`` (``steps.pd_step``, ``steps.pid_step``),
 and its ``LawForm``, which the step reads as flags of its gains (``Gains``).  The node calls
 the step bound to the law's gains and nominal model (``Law``); the batch simulator compiles
 the same functions and derives its laws from this list (``uwarm_hil.simulation.batch.records``).
 
-Adding a law: its step (or a form of an existing step) in a module here, one entry below,
+Adding a law: its step (or a form of an existing step) in ``steps``, one entry below,
 its wire ID in ``uwarm_common.law_ids`` (this module refuses a law without one) and the
 matching VAL_ entries in the DBC (the wire side, ``protocol.check_law_tables``, refuses to
 run when they differ).  Nothing here loads the codec.
@@ -18,16 +18,15 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any, Protocol
 
-from controller.laws.common import Workspace
 from controller.laws.gains import Gains
 from controller.laws.params import LawParams
-from controller.laws.sm_pidfc import pid_step
-from controller.laws.smc import pd_step
+from controller.laws.steps import pd_step, pid_step
 from uwarm_common.arm_model import ArmParams
 from uwarm_common.config import ConfigError
 from uwarm_common.law_ids import LAW_WIRE_IDS
 
-Step = Callable[[Workspace, float, float, float, float, list[float], float], list[float]]
+# step(ws, q1, q2, qd1, qd2, ref, dt) -> ws.tau; ws: the core's Workspace (controller.core)
+Step = Callable[[Any, float, float, float, float, list[float], float], list[float]]
 
 
 class ControlLaw(Protocol):

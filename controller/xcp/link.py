@@ -25,8 +25,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import can
 
-from controller.velocity import AlphaBetaVelocity
-from controller.velocity_model import ModelAidedVelocity
+from controller.core import AlphaBetaVelocity, ModelAidedVelocity
 from controller.xcp.a2l import a2l_text
 from controller.xcp.daq import EVENT_PERIODS_MS, frame_bits_worst_case
 from controller.xcp.memory import MEASUREMENT_LAYOUT

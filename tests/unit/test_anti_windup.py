@@ -10,8 +10,8 @@ from dataclasses import replace
 
 import pytest
 
-from controller.core import ControllerCore
-from controller.laws import LawParams, Workspace, make_law
+from controller.core import ControllerCore, Workspace
+from controller.laws import LawParams, make_law
 from controller.trajectory import Trajectory
 from uwarm_common.arm_model import ArmParams, terms
 

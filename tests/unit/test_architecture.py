@@ -47,7 +47,7 @@ IMPURE = {"can", "time", "logging", "socket", "os", "uwarm_common.bus", "uwarm_c
 def test_the_control_law_and_the_supervisor_are_pure() -> None:
     """No I/O, clock or logging in the laws, the fuzzy tuner, the core or the supervisor."""
     files = [*(ROOT / "controller" / "laws").glob("*.py")] + [
-        ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "velocity.py", "trajectory.py",
+        ROOT / "controller" / n for n in ("fuzzy.py", "core.py", "rehearsal.py", "trajectory.py",
                                           "supervisor.py", "contract.py")]
     files += [ROOT / "plant_emulator" / n for n in ("lag.py", "stepping.py")]
     files += [*(ROOT / "plant_emulator" / "physics").glob("*.py"),  # the arm's physics

@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller.fuzzy import kfuzz_exact
+from controller.laws.steps import kfuzz_exact
 from controller.trajectory import Trajectory
 from plant_emulator.physics.arm import PlantConfig
 from plant_emulator.physics.current import CurrentConfig

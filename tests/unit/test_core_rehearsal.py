@@ -1,4 +1,4 @@
-"""The real-time node's cache warming (``ControllerCore.rehearse``) and the per-cycle
+"""The real-time node's cache warming (``controller.rehearsal.Rehearsal``) and the per-cycle
 micro-optimisations must not change a single torque: a core rehearsed before every step
 gives bit-for-bit the torques of one that is not, and the closed-form fuzzy tuner equals the
 rule loop it was unrolled from (issue 21)."""
@@ -13,7 +13,8 @@ from pathlib import Path
 from controller.config import ControllerConfig, load_controller_config
 from controller.contract import Sample
 from controller.core import ControllerCore
-from controller.fuzzy import _OUT_INDEX, _half, kfuzz_exact
+from controller.laws.steps import _OUT_INDEX, _half, kfuzz_exact
+from controller.rehearsal import Rehearsal
 from uwarm_common.arm_model import ArmParams, mass_matrix, terms
 
 CPR = 1 << 20
@@ -23,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _torques(cfg: ControllerConfig, rehearse: bool) -> list[tuple[float, float]]:
     core = ControllerCore.of(cfg, CPR)
     core.start()
+    rehearsal = Rehearsal(core)
     out = []
     for k in range(600):  # the reference moves the arm: a sampled sine, 1 period apart
         q1 = 0.5 * (1.0 - math.cos(0.6 * k * 1e-3)) + 1e-4 * math.sin(k)
@@ -31,7 +33,7 @@ def _torques(cfg: ControllerConfig, rehearse: bool) -> list[tuple[float, float]]
         sample = Sample(k, q1 * CPR / (2 * math.pi), q2 * CPR / (2 * math.pi), periods,
                         periods, 0, 0.0, not cfg.lockstep, k == 0, False, False, False)
         if rehearse:
-            core.rehearse()
+            rehearsal.run()
         tau = core.step(sample, True, 3e-4 if not cfg.lockstep else 0.0)
         out.append((tau[0], tau[1]))
     return out

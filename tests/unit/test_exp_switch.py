@@ -14,7 +14,8 @@ from dataclasses import replace
 
 import pytest
 
-from controller.laws import LawParams, Workspace, make_law
+from controller.core import Workspace
+from controller.laws import LawParams, make_law
 from uwarm_common.arm_model import ArmParams
 
 REF = [0.01, -0.005, 0.1, -0.02, 0.0, 0.0]  # q1d, q2d, q1d', q2d', q1d'', q2d''

@@ -5,14 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.fuzzy import (
-    RULES,
-    FuzzyScaling,
-    FuzzyTuner,
-    build_skfuzzy_system,
-    kfuzz_exact,
-    mamdani_centroid,
-)
+from controller.fuzzy import RULES, FuzzyScaling, build_skfuzzy_system, mamdani_centroid
+from controller.laws.steps import FuzzyTuner, kfuzz_exact
 
 
 @pytest.fixture(scope="module")

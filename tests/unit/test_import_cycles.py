@@ -136,6 +136,6 @@ def test_no_law_module_loads_the_codec() -> None:
     (``uwarm_common.protocol.check_law_tables``), so importing a law loads no cantools."""
     graph = import_graph()
     laws = [m for m in graph if m.startswith("controller.laws")]
-    assert len(laws) >= 7
+    assert len(laws) >= 5  # the package, its params, gains, registry and steps
     for law in laws:
         assert "uwarm_common.codec" not in _reach(graph, law), law

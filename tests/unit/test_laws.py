@@ -7,9 +7,10 @@ from dataclasses import replace
 
 import pytest
 
-from controller.fuzzy import kfuzz_exact
-from controller.laws import LawParams, Workspace
+from controller.core import Workspace
+from controller.laws import LawParams
 from controller.laws import make_law as Law
+from controller.laws.steps import kfuzz_exact
 from uwarm_common.arm_model import ArmParams, terms
 
 NOMINAL = ArmParams()

@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from controller.laws import LawParams, Workspace, make_law, wire_id
+from controller.core import Workspace
+from controller.laws import LawParams, make_law, wire_id
 from uwarm_common.arm_model import ArmParams, terms
 from uwarm_common.codec import load_codec
 from uwarm_common.config import ConfigError

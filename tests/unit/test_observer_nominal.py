@@ -13,10 +13,9 @@ from dataclasses import replace
 import pytest
 
 import controller.core
-import controller.laws.common
-import controller.velocity_model
+import controller.laws.steps
 from controller.config import ControllerConfig, with_model_error
-from controller.velocity_model import ModelAidedVelocity
+from controller.core import ModelAidedVelocity
 from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.arm_model import ArmParams, _Coefficients
 from uwarm_hil.simulation.closed_loop import build_core, simulate
@@ -38,8 +37,8 @@ def test_the_core_builds_its_observer_and_law_from_the_nominal_model() -> None:
     assert core.velocity.nominal != plant.arm  # the case does have a model error
 
 
-@pytest.mark.parametrize("module, name", [(controller.velocity_model, "arm_accelerations"),
-                                          (controller.laws.common, "arm_terms"),
+@pytest.mark.parametrize("module, name", [(controller.core, "arm_accelerations"),
+                                          (controller.laws.steps, "arm_terms"),
                                           (controller.core, "mass_matrix")])
 def test_every_model_call_of_the_controller_carries_the_nominal(monkeypatch, module,
                                                                 name) -> None:

@@ -19,8 +19,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import FunctionType
 
-from controller import fuzzy
-from controller.laws import common, registry
+from controller.laws import registry, steps
 from uwarm_common import arm_model
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -32,14 +31,14 @@ MIN_TOKENS = 100  # shorter functions (sign, a clamp) say too little to compare 
 
 
 def one_definitions() -> list[FunctionType]:
-    steps = {e.step for e in registry().values()}
-    law = [f for _, f in inspect.getmembers(common, inspect.isfunction)
-           if f.__module__ == common.__name__]
+    law_steps = {e.step for e in registry().values()}
+    law = [f for _, f in inspect.getmembers(steps, inspect.isfunction)
+           if f.__module__ == steps.__name__]
     arm = [arm_model.arm_terms, arm_model.arm_accelerations, arm_model.strip_drag_integrals,
            arm_model._coulomb, arm_model.mass_matrix, arm_model.terms, arm_model._terms,
            arm_model.accelerations]
-    centroid = [fuzzy.kfuzz_exact, fuzzy._half, fuzzy.fuzzy_gain]
-    return sorted(steps | set(law) | set(arm) | set(centroid), key=lambda f: f.__name__)
+    centroid = [steps.kfuzz_exact, steps._half, steps.fuzzy_gain]
+    return sorted(law_steps | set(law) | set(arm) | set(centroid), key=lambda f: f.__name__)
 
 
 def sources(root: Path) -> Iterator[Path]:
@@ -121,7 +120,7 @@ def test_the_check_finds_a_transcription(tmp_path: Path) -> None:
     """A numba-style copy of the centroid (levels as scalars, renamed) and a copy of the
     arm terms reading coefficients by column are found; the originals are not."""
     (tmp_path / "uwarm_hil").mkdir()
-    src = inspect.getsource(fuzzy.kfuzz_exact).replace("kfuzz_exact", "_kf")
+    src = inspect.getsource(steps.kfuzz_exact).replace("kfuzz_exact", "_kf")
     src = src.replace("strength", "st").replace("mu_s", "a")
     terms = inspect.getsource(arm_model.arm_terms).replace("arm_terms", "_t")
     for field in ("p_a", "p_b", "p_d", "p_g1", "p_g2", "c_d", "c_b", "c_a0", "c_a2", "c_g1a",
@@ -143,7 +142,7 @@ def test_the_kernel_cache_is_keyed_on_every_source_it_is_built_from(tmp_path: Pa
     from uwarm_hil.simulation.batch.compile import source_hash
 
     sources = set(jit.kernel().sources)
-    assert {"fuzzy.py", "arm_model.py", "common.py", "sm_pidfc.py", "smc.py", "jit.py",
+    assert {"steps.py", "arm_model.py", "jit.py",
             "<generated>"} <= sources, sources
     dep = tmp_path / "dep.py"
     dep.write_text("def f(x):\n    return x + 1.0\n")
@@ -154,3 +153,11 @@ def test_the_kernel_cache_is_keyed_on_every_source_it_is_built_from(tmp_path: Pa
     before = source_hash([module.f])
     dep.write_text("def f(x):\n    return x + 2.0\n")
     assert source_hash([module.f]) != before
+    # a table read from the globals, built from another file (the centroid's rule table
+    # from controller.fuzzy's RULES): its value counts, not only the file that reads it
+    module.f.__globals__["TABLE"] = (0, 1, 2)
+    module.f.__code__ = compile("def f(x):\n    return x + TABLE[1]\n", str(dep),
+                                "exec").co_consts[0]
+    with_table = source_hash([module.f])
+    module.f.__globals__["TABLE"] = (0, 2, 2)
+    assert source_hash([module.f]) != with_table

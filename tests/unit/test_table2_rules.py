@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.fuzzy import RULES, FuzzyScaling, FuzzyTuner, kfuzz_exact, mamdani_centroid
+from controller.fuzzy import RULES, FuzzyScaling, mamdani_centroid
+from controller.laws.steps import FuzzyTuner, kfuzz_exact
 
 # Table 2 as printed:  s' \ s   NB  NS  ZE  PS  PB
 PAPER_TABLE_2 = """

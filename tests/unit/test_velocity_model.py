@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from controller.velocity import AlphaBetaVelocity
-from controller.velocity_model import ModelAidedVelocity, observer_gains
+from controller.core import AlphaBetaVelocity, ModelAidedVelocity, observer_gains
 from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.arm_model import ArmParams
 

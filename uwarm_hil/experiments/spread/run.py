@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from controller.config import ControllerConfig
+from controller.core import ModelAidedVelocity
 from controller.trajectory import Trajectory
-from controller.velocity_model import ModelAidedVelocity
 from plant_emulator.physics.arm import PlantConfig
 from uwarm_common.arm_model import ArmParams
 from uwarm_hil.experiments.spread import kernel as K

@@ -72,17 +72,28 @@ def reachable(roots: Iterable[types.FunctionType]) -> tuple[list[types.FunctionT
     return list(seen), list(compiled.values())
 
 
+_CONSTANT = (bool, int, float, str, bytes, tuple)
+
+
 def source_hash(functions: Iterable[types.FunctionType], texts: Iterable[str] = ()) -> str:
-    """sha256 over the files the functions come from (generated code: its text)."""
+    """sha256 over the files the functions come from (generated code: its text) and the
+    constants they read from their globals: numba freezes those into the kernel, and one can
+    be built from another file's data (the centroid's rule table from ``controller.fuzzy``'s
+    Table 2), so an edit there must build afresh too."""
     h = hashlib.sha256()
     files = {Path(__file__).resolve()}
+    constants: set[str] = set()
     for f in functions:
         src = inspect.getsourcefile(f)
         if src:
             files.add(Path(src).resolve())
+        for name in _names(f.__code__):
+            value = f.__globals__.get(name)
+            if isinstance(value, _CONSTANT):
+                constants.add(f"{f.__module__}.{name}={value!r}")
     for path in sorted(files):
         h.update(str(path.name).encode() + b"\0" + path.read_bytes())
-    for text in texts:
+    for text in [*sorted(constants), *texts]:
         h.update(text.encode())
     return h.hexdigest()
 

@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.laws import LawParams, Workspace, registry
+from controller.core import Workspace
+from controller.laws import LawParams, registry
 from controller.laws.gains import FLAGS, GAIN_FIELDS, PAIRS, Gains
 from uwarm_common.arm_model import ArmParams, _Coefficients
 
