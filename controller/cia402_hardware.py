@@ -39,12 +39,10 @@ from uwarm_common.cia402_pdo import (
     SYNC_OVERFLOW,
 )
 from uwarm_common.codec import Codec, Status
-from uwarm_common.frames import (
-    JointFeedback,
-)
 from uwarm_common.plain_codec import PlainCodec
 from uwarm_common.port import BusPort, is_classic_data
 from uwarm_common.protocol import FaultReason
+from uwarm_common.streams import JointFeedback
 from uwarm_common.timing import now_ns
 
 __all__ = ["Cia402ControllerHardware", "DriveSetupError", "default_object_dictionaries"]

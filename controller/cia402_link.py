@@ -20,17 +20,17 @@ from uwarm_common import cia402_pdo
 from uwarm_common.cia402 import DriveState
 from uwarm_common.cia402_pdo import NODE_IDS, RPDO1, SYNC_ID, TPDO1, TPDO2, message_name
 from uwarm_common.codec import Codec, Status
-from uwarm_common.frames import (
+from uwarm_common.plain_codec import PlainCodec
+from uwarm_common.port import BusPort, message_for
+from uwarm_common.protocol import OpTarget
+from uwarm_common.secoc import OperatorGate
+from uwarm_common.streams import (
     Challenge,
     ChallengeFrames,
     ControllerStatus,
     ControllerStatusFrames,
     OperatorFrames,
 )
-from uwarm_common.plain_codec import PlainCodec
-from uwarm_common.port import BusPort, message_for
-from uwarm_common.protocol import OpTarget
-from uwarm_common.secoc import OperatorGate
 from uwarm_common.verdict import VerdictFrames
 
 

@@ -71,9 +71,9 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
 from controller.config import ControllerConfig
-from uwarm_common.frames import ControllerStatus, JointFeedback, OperatorEvent
 from uwarm_common.protocol import FaultReason, OpCommand, Refusal
 from uwarm_common.secoc import OperatorGate
+from uwarm_common.streams import ControllerStatus, JointFeedback, OperatorEvent
 
 
 class Sample(NamedTuple):

@@ -69,6 +69,7 @@ import numpy as np
 
 from controller.contract import Sample
 from controller.laws import LawParams, make_law
+from controller.laws.steps import reference
 from controller.supervisor import ResumeRamp
 from controller.trajectory import Trajectory
 from uwarm_common.arm_model import ArmParams, arm_accelerations, mass_matrix
@@ -241,6 +242,7 @@ class ControllerCore:
         self.law_params = law
         self.law = make_law(law, nominal)
         self.trajectory = trajectory
+        self.ref_coefficients = trajectory.coefficients()  # what laws.steps.reference reads
         self.period = period
         self.rad_per_count = 2.0 * math.pi / counts_per_rev
         self.ws = Workspace()
@@ -413,5 +415,6 @@ class ControllerCore:
 
     def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2
-        self.trajectory.sample(t, self.ref)
+        a1, a2, w, a1w, a2w, a1ww, a2ww = self.ref_coefficients
+        reference(a1, a2, w, a1w, a2w, a1ww, a2ww, t, self.ref)
         return self.law.step(self.ws, q1, q2, qd1, qd2, self.ref, self.period)

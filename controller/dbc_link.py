@@ -18,7 +18,13 @@ import can
 
 from controller.contract import OperatorQueue, SampleMaker, Sampling
 from uwarm_common.codec import Codec, Receiver, Status, Transmitter
-from uwarm_common.frames import (
+from uwarm_common.frames import stream_sender
+from uwarm_common.port import BusPort, InterleaveWatch, LinkCounts, OwnIdWatch, message_for
+from uwarm_common.protocol import FaultReason, OpTarget
+from uwarm_common.runlog import FrameBytes, RecordLog
+from uwarm_common.secoc import OperatorGate
+from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cyclic_receiver
+from uwarm_common.streams import (
     Challenge,
     ChallengeFrames,
     ControllerStatusFrames,
@@ -28,12 +34,6 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, LinkCounts, message_for
-from uwarm_common.protocol import FaultReason, OpTarget
-from uwarm_common.runlog import FrameBytes, RecordLog
-from uwarm_common.secoc import OperatorGate
-from uwarm_common.secured import ClassicSecuredReceiver, authenticator_of, cyclic_receiver
-from uwarm_common.streams import InterleaveWatch, OwnIdWatch
 from uwarm_common.timing import now_ns
 from uwarm_common.verdict import VerdictFrames
 
@@ -85,7 +85,8 @@ class DbcLink(LinkCounts):
         """The frames, their receivers, the operator gate, the second-talker watches."""
         self.feedback_frames = FeedbackFrames(codec)
         self.operator_frames = OperatorFrames(codec)
-        self.torque_frames = TorqueFrames(codec, bound=True, key=frame_key)
+        self.torque_frames = TorqueFrames(codec, stream_sender(codec, "TORQUE_COMMAND", True,
+                                                             frame_key))
         self.status_frames = ControllerStatusFrames(codec)
         self.challenge_frames = ChallengeFrames(codec, "CONTROLLER_CHALLENGE")
         self.plant_challenge_frames = ChallengeFrames(codec, "PLANT_CHALLENGE")

@@ -36,10 +36,10 @@ import can
 from controller.contract import CyclicIO, OperatorCommands
 from controller.dbc_link import DbcLink
 from uwarm_common.codec import Receiver, Status
-from uwarm_common.frames import ControllerStatus
 from uwarm_common.port import is_protocol_data
 from uwarm_common.protocol import FaultReason, OpCommand
 from uwarm_common.runlog import fill_frame_bytes
+from uwarm_common.streams import ControllerStatus
 
 _OK = Status.OK  # a module name: an enum member's lookup costs ~0.5 us here
 

@@ -26,12 +26,13 @@ from controller.records import ControllerRecords
 from controller.rehearsal import Rehearsal
 from controller.supervisor import LagMeter, MotionGuard, StallLog, Supervisor
 from uwarm_common.codec import Codec
-from uwarm_common.frames import ControllerStatus, check_torque_limits
+from uwarm_common.frames import check_torque_limits
 from uwarm_common.protocol import FaultReason, State, check_law_tables, check_protocol
 from uwarm_common.runlog import CHUNK_ROWS
 from uwarm_common.runner import Runner
 from uwarm_common.secoc import operator_key
 from uwarm_common.secured import check_profile_choice
+from uwarm_common.streams import ControllerStatus
 from uwarm_common.timing import CpuMeter, now_ns, sleep_until
 
 if TYPE_CHECKING:

@@ -12,6 +12,7 @@ import copy
 import math
 
 from controller.core import AlphaBetaVelocity, ControllerCore, ModelAidedVelocity, Workspace
+from controller.laws.steps import reference
 from uwarm_common.arm_model import mass_matrix
 
 
@@ -46,5 +47,6 @@ class Rehearsal:
                 mass_matrix(math.cos(q[1]), core.law.nominal.coefficients, False)
         else:
             sv.update(q[0], q[1], 1)
-        core.trajectory.sample(core.ref_time, self.ref)
+        a1, a2, w, a1w, a2w, a1ww, a2ww = core.ref_coefficients
+        reference(a1, a2, w, a1w, a2w, a1ww, a2ww, core.ref_time, self.ref)
         core.law.step(self.ws, q[0], q[1], qd[0], qd[1], core.ref, core.period)

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
+from controller.laws.steps import reference
 from uwarm_common.config import Bounds, Range, check_bounds
 
 
@@ -30,14 +31,14 @@ class Trajectory:
     def __post_init__(self) -> None:
         check_bounds(self, self.BOUNDS)
 
+    def coefficients(self) -> tuple[float, float, float, float, float, float, float]:
+        """(A1, A2, w, A1 w, A2 w, A1 w^2, -A2 w^2): what ``laws.steps.reference`` reads, the
+        node's core and the batch alike (computed once, not per period)."""
+        w = 2.0 * math.pi / self.period
+        a1w, a2w = self.amplitude1 * w, self.amplitude2 * w
+        return (self.amplitude1, self.amplitude2, w, a1w, a2w, a1w * w,
+                -self.amplitude2 * w * w)
+
     def sample(self, t: float, out: list[float]) -> None:
         """Writes (q1d, q2d, q1d', q2d', q1d'', q2d'') at time t into ``out``."""
-        w = 2.0 * math.pi / self.period
-        c = math.cos(w * t)
-        s = math.sin(w * t)
-        out[0] = self.amplitude1 * (1.0 - c)
-        out[1] = self.amplitude2 * s
-        out[2] = self.amplitude1 * w * s
-        out[3] = self.amplitude2 * w * c
-        out[4] = self.amplitude1 * w * w * c
-        out[5] = -self.amplitude2 * w * w * s
+        reference(*self.coefficients(), t, out)

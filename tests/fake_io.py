@@ -8,8 +8,8 @@ from typing import Any
 
 from controller.contract import Command, Inputs, Outputs, SampleMaker, Sampling
 from uwarm_common.codec import load_codec
-from uwarm_common.frames import ControllerStatus, JointFeedback
 from uwarm_common.protocol import FaultReason
+from uwarm_common.streams import ControllerStatus, JointFeedback
 
 CODEC = load_codec()
 COUNTS_PER_REV = CODEC.encoder_counts_per_rev("ENCODER_FEEDBACK", "Encoder_Joint1")

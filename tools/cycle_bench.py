@@ -30,11 +30,12 @@ from controller.node import ControllerNode
 from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import load_codec
-from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame
+from uwarm_common.frames import make_challenge_frame
 from uwarm_common.netns import prepare_loopback
 from uwarm_common.port import message_for
 from uwarm_common.protocol import State, bound_transmitter
 from uwarm_common.runner import CycleTimes
+from uwarm_common.streams import FeedbackFrames, JointFeedback
 from uwarm_common.timing import RealtimeConfig, now_ns, sleep_until
 from uwarm_common.udp_wire import UdpWire
 

@@ -16,10 +16,11 @@ from controller.config import load_controller_config
 from controller.node import ControllerNode
 from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.codec import Codec
-from uwarm_common.frames import FeedbackFrames, JointFeedback, make_challenge_frame
+from uwarm_common.frames import make_challenge_frame
 from uwarm_common.port import BusPort
 from uwarm_common.protocol import State, bound_transmitter
 from uwarm_common.runner import CycleTimes
+from uwarm_common.streams import FeedbackFrames, JointFeedback
 from uwarm_common.timing import RealtimeConfig
 
 ROOT = Path(__file__).resolve().parents[1]

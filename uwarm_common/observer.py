@@ -16,7 +16,9 @@ from collections.abc import Callable
 import can
 
 from uwarm_common.codec import Codec, MessageCodec, Receiver, Status
-from uwarm_common.frames import (
+from uwarm_common.protocol import bound_receiver
+from uwarm_common.secured import SecuredReceiver, is_secured, node_clock_us
+from uwarm_common.streams import (
     Challenge,
     ChallengeFrames,
     FeedbackFrames,
@@ -24,8 +26,6 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.protocol import bound_receiver
-from uwarm_common.secured import SecuredReceiver, is_secured, node_clock_us
 
 
 class CrcOnlyReceiver:

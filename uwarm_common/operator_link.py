@@ -8,9 +8,9 @@ from __future__ import annotations
 import can
 
 from uwarm_common.codec import Codec
-from uwarm_common.frames import Challenge, ChallengeFrames
 from uwarm_common.port import message_for
 from uwarm_common.secoc import OperatorGate, Verdict
+from uwarm_common.streams import Challenge, ChallengeFrames
 from uwarm_common.verdict import VerdictFrames
 
 

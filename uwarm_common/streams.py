@@ -1,10 +1,12 @@
-"""One stream of a DBC message, in and out, and who else sends on it.
+"""One stream of a DBC message, in and out: its E2E state and its typed views.
 
 **In** (``Receiver``): length, CRC, then the alive counter (E2E profile 1 style), or for a
 bound stream the freshness value (``BoundStream``); every outcome a ``Status``.
 **Out** (``Transmitter``): the alive counter and, for a bound stream, the freshness value
-whose epoch the CRC covers.  **Who else** (``OwnIdWatch``, ``InterleaveWatch``): a second
-talker on a stream.
+whose epoch the CRC covers.  **Typed** (the ``*Frames`` views, at the end): each resolves its
+message's signal positions once; ``pack`` fills the stream's sender from a typed value
+(``JointFeedback``, ``TorqueCommand``, ...) and returns the frame, ``unpack`` fills a typed
+value from a receiver's decoded signals.  Who else talks on a stream: ``port``'s watches.
 
 The bound stream's freshness check.  The freshness value FV is a wide counter whose low
 bits are the wire's alive counter; the CRC also covers its high part, the *epoch*, never on
@@ -29,22 +31,12 @@ two counter wraps) is an epoch change: counted (``epoch_changes``) and latched
 (``epoch_latched``): no re-sync, every frame refused NOT_SYNCED, until ``release_epoch``
 (the operator's RESET).  A restarted sender, or a forger who sends a challenge frame,
 cannot take over the stream by publishing a new epoch.
-
-Second-talker detection: CAN has no sender address, so a node notices another sender by
-what it sees.
-
-* ``OwnIdWatch``: frames on an ID only we send.  Where the bus loops our own frames back
-  (udp_multicast) each must be byte-equal to one we sent recently; any other frame on our ID
-  was sent by someone else.
-* ``InterleaveWatch``: a peer's stream that suddenly carries repeats, replays, counter
-  jumps or (secured profile) frames that fail their MAC: two senders interleaving.
-  Isolated duplicates or reordering (a noisy bus) stay well under the threshold; an
-  interleaved second stream makes every other frame one.
 """
 
 from __future__ import annotations
 
 import os
+from typing import Protocol
 
 from uwarm_common.message_codec import MessageCodec, Status
 
@@ -378,53 +370,249 @@ def new_freshness() -> int:
     return int.from_bytes(os.urandom(4), "little")
 
 
-# BAD_MAC (secured profile): a frame with a valid CRC that fails its MAC was made by a sender
-# without the key (corruption that slips past the CRC-8 is ~1 in 256 corrupted frames)
-SUSPICIOUS = frozenset((Status.STALE, Status.REPLAYED, Status.COUNTER_JUMP, Status.BAD_MAC))
+# ------------------------------------------------------------------ the frames' typed views
+class Messages(Protocol):
+    """What a view reads its message from (``codec.Codec``): the DBC's messages by name."""
+
+    def __getitem__(self, name: str, /) -> MessageCodec: ...
 
 
-class OwnIdWatch:
-    def __init__(self, remember: int = 16) -> None:
-        self._sent = [-1] * remember  # recent payloads as ints (no allocation per frame)
-        self._next = 0
-        self.foreign = 0
+class Sender(Protocol):
+    """A cyclic stream's sender: this module's ``Transmitter``, or ``secured``'s."""
 
-    def sent(self, data: bytes | bytearray) -> None:
-        self._sent[self._next] = int.from_bytes(data, "little") | (len(data) << 512)
-        self._next = (self._next + 1) % len(self._sent)
+    values: list[float]
+    counter: int
+    codec: MessageCodec
 
-    def seen(self, data: bytes | bytearray) -> bool:
-        """A frame on our own ID arrived; True if we did not send it."""
-        if (int.from_bytes(data, "little") | (len(data) << 512)) in self._sent:
-            return False
-        self.foreign += 1
-        return True
+    @property
+    def epoch(self) -> int: ...  # what the sender's challenge frame publishes
+
+    def pack(self) -> bytearray: ...
 
 
-class InterleaveWatch:
-    """Armed once ``window`` frames of the stream have been accepted: at start-up a node finds
-    the peer's frames queued from before it listened (old epochs, REPLAYED), not a second
-    talker."""
+class JointFeedback:
+    """ENCODER_FEEDBACK: the plant's joint angles in counts and its health bits."""
 
-    def __init__(self, window: int = 64, threshold: int = 8) -> None:
-        self._ring = [False] * window
-        self._next = 0
-        self._count = 0
-        self.threshold = threshold
-        self.tripped = 0
-        self._warmup = window
+    __slots__ = ("counter", "counts1", "counts2", "watchdog_tripped", "plant_fault",
+                 "lockstep", "lagging", "arrival_ns")
 
-    def observe(self, status: int) -> bool:
-        """One frame's verdict on the watched stream; True when the window says conflict."""
-        if self._warmup:
-            self._warmup -= status == Status.OK
-            return False
-        suspicious = status in SUSPICIOUS
-        ring, i = self._ring, self._next
-        self._count += suspicious - ring[i]
-        ring[i] = suspicious
-        self._next = (i + 1) % len(ring)
-        if self._count >= self.threshold:
-            self.tripped += 1
-            return True
-        return False
+    def __init__(self) -> None:
+        self.counter = -1  # -1: none received yet
+        self.counts1 = self.counts2 = 0.0
+        self.watchdog_tripped = self.plant_fault = self.lockstep = False
+        self.lagging = False  # the emulator stalled before this frame: one period, not more
+        self.arrival_ns = 0
+
+
+class TorqueCommand:
+    """TORQUE_COMMAND: both joints' torques, enable, and the feedback counter they answer."""
+
+    __slots__ = ("counter", "tau1", "tau2", "enable", "echo_counter", "arrival_ns")
+
+    def __init__(self) -> None:
+        self.counter = -1
+        self.tau1 = self.tau2 = 0.0
+        self.enable = False
+        self.echo_counter = 0
+        self.arrival_ns = 0
+
+
+class OperatorEvent:
+    """OPERATOR_COMMAND: one command (protocol.OpCommand), its law argument and, when the
+    receiving node refused it before acting (authentication), why (protocol.Refusal)."""
+
+    __slots__ = ("command", "law", "refusal")
+
+    def __init__(self, command: int = 0, law: int = 0, refusal: int = 0) -> None:
+        self.command = command
+        self.law = law
+        self.refusal = refusal
+
+
+class Challenge:
+    """*_CHALLENGE: the node's current nonce, its last refusal, and the epoch of its bound
+    cyclic stream (receivers synchronise on it)."""
+
+    __slots__ = ("nonce", "refusal", "epoch")
+
+    def __init__(self) -> None:
+        self.nonce = self.refusal = self.epoch = 0
+
+
+class ControllerStatus:
+    """CONTROLLER_STATUS + CONTROLLER_SURFACE + CONTROLLER_TRACKING, sent together."""
+
+    __slots__ = ("state", "law", "fault", "overruns", "rejected", "s1", "s2", "kfuzz1",
+                 "kfuzz2", "e1", "e2", "ref_time", "trajectory_running")
+
+    def __init__(self) -> None:
+        self.state = self.law = self.fault = self.overruns = self.rejected = 0
+        self.s1 = self.s2 = self.kfuzz1 = self.kfuzz2 = self.e1 = self.e2 = 0.0
+        self.ref_time = 0.0
+        self.trajectory_running = True
+
+
+class PlantStatus:
+    """PLANT_STATUS; ``estopped`` goes in PLANT_VERDICT only (sent with it)."""
+
+    __slots__ = ("watchdog_tripped", "watchdog_latched", "lockstep", "lagging", "faults_active",
+                 "sim_time", "rejected", "estopped")
+
+    def __init__(self) -> None:
+        self.watchdog_tripped = self.lockstep = self.lagging = False
+        self.watchdog_latched = self.estopped = False
+        self.faults_active = 0
+        self.sim_time = 0.0
+        self.rejected = 0
+
+
+class FeedbackFrames:
+    def __init__(self, codec: Messages, tx: Sender | None = None) -> None:
+        """``tx``: the stream's sender (``frames.stream_sender``: bound or secured); plain
+        E2E by default."""
+        self.message = m = codec["ENCODER_FEEDBACK"]
+        self.tx = tx or Transmitter(m)
+        (self.i_counter, self.i_j1, self.i_j2, self.i_wd, self.i_fault,
+         self.i_lockstep, self.i_lagging) = m.indices(
+            "Encoder_Counter", "Encoder_Joint1", "Encoder_Joint2", "Encoder_WatchdogTripped",
+            "Encoder_PlantFault", "Encoder_Lockstep", "Encoder_Lagging")
+
+    def pack(self, fb: JointFeedback) -> bytearray:
+        """Encode with the next alive counter (written back into ``fb.counter``)."""
+        v = self.tx.values
+        v[self.i_j1], v[self.i_j2] = fb.counts1, fb.counts2
+        v[self.i_wd] = 1 if fb.watchdog_tripped else 0
+        v[self.i_fault] = 1 if fb.plant_fault else 0
+        v[self.i_lockstep] = 1 if fb.lockstep else 0
+        v[self.i_lagging] = 1 if fb.lagging else 0
+        fb.counter = self.tx.counter
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], fb: JointFeedback) -> None:
+        fb.counter = int(values[self.i_counter])
+        fb.counts1, fb.counts2 = values[self.i_j1], values[self.i_j2]
+        fb.watchdog_tripped = values[self.i_wd] != 0
+        fb.plant_fault = values[self.i_fault] != 0
+        fb.lockstep = values[self.i_lockstep] != 0
+        fb.lagging = values[self.i_lagging] != 0
+
+
+class TorqueFrames:
+    def __init__(self, codec: Messages, tx: Sender | None = None) -> None:
+        """``tx``: as ``FeedbackFrames``'s."""
+        self.message = m = codec["TORQUE_COMMAND"]
+        self.tx = tx or Transmitter(m)
+        self.i_counter, self.i_echo, self.i_j1, self.i_j2, self.i_en = m.indices(
+            "TorqueCmd_Counter", "TorqueCmd_EchoCounter", "TorqueCmd_Joint1",
+            "TorqueCmd_Joint2", "TorqueCmd_Enable")
+        j1 = m.signal("TorqueCmd_Joint1")
+        self.range = (j1.minimum, j1.maximum)
+
+    def pack(self, cmd: TorqueCommand) -> bytearray:
+        v = self.tx.values
+        v[self.i_j1], v[self.i_j2] = cmd.tau1, cmd.tau2
+        v[self.i_en] = 1 if cmd.enable else 0
+        v[self.i_echo] = cmd.echo_counter
+        cmd.counter = self.tx.counter
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], cmd: TorqueCommand) -> None:
+        cmd.counter = int(values[self.i_counter])
+        cmd.tau1, cmd.tau2 = values[self.i_j1], values[self.i_j2]
+        cmd.enable = values[self.i_en] >= 0.5
+        cmd.echo_counter = int(values[self.i_echo])
+
+
+class OperatorFrames:
+    def __init__(self, codec: Messages) -> None:
+        self.message = m = codec["OPERATOR_COMMAND"]
+        self.tx = Transmitter(m)
+        self.i_cmd, self.i_law = m.indices("OpCmd_Command", "OpCmd_Law")
+
+    def pack(self, event: OperatorEvent) -> bytearray:
+        self.tx.values[self.i_cmd] = event.command
+        self.tx.values[self.i_law] = event.law
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], event: OperatorEvent) -> None:
+        event.command = int(values[self.i_cmd])
+        event.law = int(values[self.i_law])
+
+
+class ChallengeFrames:
+    """CONTROLLER_CHALLENGE or PLANT_CHALLENGE (``prefix`` Ctrl / Plant)."""
+
+    def __init__(self, codec: Messages, message: str) -> None:
+        self.tx = Transmitter(codec[message])
+        self.message = m = self.tx.codec
+        prefix = {"CONTROLLER_CHALLENGE": "CtrlChallenge", "PLANT_CHALLENGE": "PlantChallenge"}[
+            message]
+        epoch = "TorqueEpoch" if message == "CONTROLLER_CHALLENGE" else "EncoderEpoch"
+        self.i_nonce, self.i_refusal, self.i_epoch = m.indices(
+            f"{prefix}_Nonce", f"{prefix}_LastRefusal", f"{prefix}_{epoch}")
+
+    def pack(self, ch: Challenge) -> bytearray:
+        v = self.tx.values
+        v[self.i_nonce], v[self.i_refusal], v[self.i_epoch] = ch.nonce, ch.refusal, ch.epoch
+        return self.tx.pack()
+
+    def unpack(self, values: list[float], ch: Challenge) -> None:
+        ch.nonce = int(values[self.i_nonce])
+        ch.refusal = int(values[self.i_refusal])
+        ch.epoch = int(values[self.i_epoch])
+
+
+class ControllerStatusFrames:
+    """The controller's three 100 Hz frames, packed from one ``ControllerStatus``."""
+
+    def __init__(self, codec: Messages) -> None:
+        self.status = Transmitter(codec["CONTROLLER_STATUS"])
+        self.surface = Transmitter(codec["CONTROLLER_SURFACE"])
+        self.tracking = Transmitter(codec["CONTROLLER_TRACKING"])
+        self._i_status = self.status.codec.indices(
+            "CtrlStatus_State", "CtrlStatus_Law", "CtrlStatus_FaultReason",
+            "CtrlStatus_Overruns", "CtrlStatus_Rejected")
+        self._i_surface = self.surface.codec.indices(
+            "CtrlSurface_S1", "CtrlSurface_S2", "CtrlSurface_Kfuzz1", "CtrlSurface_Kfuzz2")
+        self._i_tracking = self.tracking.codec.indices(
+            "CtrlTracking_E1", "CtrlTracking_E2", "CtrlTracking_Time",
+            "CtrlTracking_TrajectoryRunning")
+
+    def pack_status(self, st: ControllerStatus) -> bytearray:
+        v = self.status.values
+        i_state, i_law, i_fault, i_over, i_rej = self._i_status
+        v[i_state], v[i_law], v[i_fault] = st.state, st.law, st.fault
+        v[i_over], v[i_rej] = st.overruns, st.rejected
+        return self.status.pack()
+
+    def pack_surface(self, st: ControllerStatus) -> bytearray:
+        v = self.surface.values
+        i_s1, i_s2, i_k1, i_k2 = self._i_surface
+        v[i_s1], v[i_s2], v[i_k1], v[i_k2] = st.s1, st.s2, st.kfuzz1, st.kfuzz2
+        return self.surface.pack()
+
+    def pack_tracking(self, st: ControllerStatus) -> bytearray:
+        v = self.tracking.values
+        i_e1, i_e2, i_t, i_run = self._i_tracking
+        v[i_e1], v[i_e2], v[i_t] = st.e1, st.e2, st.ref_time
+        v[i_run] = 1 if st.trajectory_running else 0
+        return self.tracking.pack()
+
+
+class PlantStatusFrames:
+    def __init__(self, codec: Messages) -> None:
+        self.tx = Transmitter(codec["PLANT_STATUS"])
+        self._i = self.tx.codec.indices(
+            "PlantStatus_WatchdogTripped", "PlantStatus_Lockstep", "PlantStatus_FaultsActive",
+            "PlantStatus_SimTime", "PlantStatus_Rejected", "PlantStatus_Lagging",
+            "PlantStatus_WatchdogLatched")
+
+    def pack(self, st: PlantStatus) -> bytearray:
+        v = self.tx.values
+        i_wd, i_ls, i_faults, i_time, i_rej, i_lag, i_latched = self._i
+        v[i_wd] = 1 if st.watchdog_tripped else 0
+        v[i_latched] = 1 if st.watchdog_latched else 0
+        v[i_ls] = 1 if st.lockstep else 0
+        v[i_lag] = 1 if st.lagging else 0
+        v[i_faults], v[i_time], v[i_rej] = st.faults_active, st.sim_time, st.rejected
+        return self.tx.pack()

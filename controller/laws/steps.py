@@ -1,6 +1,7 @@
 """Every law's step, and the pieces they share, as plain functions over the workspace.
 
-One scalar source: the node runs these functions in CPython (``ws`` the core's
+One scalar source: the reference they track, every law's step, the pieces the steps share
+and the fuzzy gain.  The node runs these functions in CPython (``ws`` the core's
 ``Workspace``, ``g`` the law's ``Gains``, ``k`` the nominal ``ArmParams.coefficients``) and
 the batch simulator compiles the very same ones with numba (the same names as fields of
 record arrays).  So: plain arithmetic, attribute and index reads, no objects made, no I/O,
@@ -104,6 +105,21 @@ def apply_limit(ws: Any, i: int, tau: float, limit: float) -> bool:
 def integrate_error(ws: Any, i: int, e: float, dt: float, bound: float) -> None:
     integral = ws.integral[i] + e * dt
     ws.integral[i] = bound if integral > bound else (-bound if integral < -bound else integral)
+
+
+def reference(a1: float, a2: float, w: float, a1w: float, a2w: float, a1ww: float,
+              a2ww: float, t: float, out: Any) -> None:
+    """The paper's reference at t (``controller.trajectory``): (q1d, q2d, q1d', q2d', q1d'',
+    q2d'') into ``out``, from the coefficients ``Trajectory.coefficients`` computes once."""
+    wt = w * t
+    c = math.cos(wt)
+    s = math.sin(wt)
+    out[0] = a1 * (1.0 - c)
+    out[1] = a2 * s
+    out[2] = a1w * s
+    out[3] = a2w * c
+    out[4] = a1ww * c
+    out[5] = a2ww * s
 
 
 # ------------------------------------------------------------------ the laws

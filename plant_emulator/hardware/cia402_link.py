@@ -28,12 +28,12 @@ from plant_emulator.hardware.faults import BusFaultInjector, BusFaults, SendSche
 from uwarm_common import cia402
 from uwarm_common.cia402_pdo import RPDO1, SYNC_ID, TPDO1, TPDO2, message_name
 from uwarm_common.codec import Codec, Status, load_codec
-from uwarm_common.frames import OperatorFrames
 from uwarm_common.operator_link import OperatorLink
 from uwarm_common.plain_codec import PlainCodec, PlainMessageCodec
 from uwarm_common.port import BusPort, is_classic_data, message_for
 from uwarm_common.protocol import OpCommand, OpTarget
 from uwarm_common.secoc import OperatorInbox
+from uwarm_common.streams import OperatorFrames
 from uwarm_common.timing import now_ns
 
 SYNC, RPDO, OTHER, REJECTED, DROPPED = 0, 1, 2, 3, 4  # handle()'s codes

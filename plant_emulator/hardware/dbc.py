@@ -31,11 +31,11 @@ from plant_emulator.logs import PlantLogs
 from plant_emulator.node_config import PlantNodeConfig
 from plant_emulator.stepping import ArmClock
 from uwarm_common.codec import Codec, load_codec
-from uwarm_common.frames import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
 from uwarm_common.protocol import OpCommand, check_protocol
 from uwarm_common.runlog import FrameBytes, RecordLog, fill_frame_bytes
 from uwarm_common.secoc import operator_key
 from uwarm_common.secured import check_profile_choice
+from uwarm_common.streams import JointFeedback, OperatorEvent, PlantStatus, TorqueCommand
 
 
 @dataclass(slots=True)

@@ -34,7 +34,12 @@ import can
 from plant_emulator.hardware.dbc_senders import FeedbackSender, StatusSender
 from plant_emulator.hardware.faults import BusFaultInjector, BusFaults
 from uwarm_common.codec import Codec, Receiver, Status
-from uwarm_common.frames import (
+from uwarm_common.frames import stream_sender
+from uwarm_common.port import BusPort, InterleaveWatch, LinkCounts, OwnIdWatch, is_protocol_data
+from uwarm_common.protocol import FaultReason, OpTarget, State
+from uwarm_common.secoc import OperatorInbox
+from uwarm_common.secured import cyclic_receiver
+from uwarm_common.streams import (
     Challenge,
     ChallengeFrames,
     FeedbackFrames,
@@ -43,11 +48,6 @@ from uwarm_common.frames import (
     TorqueCommand,
     TorqueFrames,
 )
-from uwarm_common.port import BusPort, LinkCounts, is_protocol_data
-from uwarm_common.protocol import FaultReason, OpTarget, State
-from uwarm_common.secoc import OperatorInbox
-from uwarm_common.secured import cyclic_receiver
-from uwarm_common.streams import InterleaveWatch, OwnIdWatch
 from uwarm_common.timing import now_ns
 
 LOST_ON_BUS = -2  # read_one: a torque frame the injector dropped before the drive saw it
@@ -65,7 +65,8 @@ class PlantHardware(LinkCounts):
         self.lockstep = lockstep
         self.torque_frames = TorqueFrames(codec)
         self.operator_frames = OperatorFrames(codec)
-        self.feedback_frames = FeedbackFrames(codec, bound=True, key=frame_key)
+        self.feedback_frames = FeedbackFrames(codec, stream_sender(codec, "ENCODER_FEEDBACK", True,
+                                                                   frame_key))
         # lockstep: frames come when the controller answers, not on a clock: no silence limit
         self.rx_torque = cyclic_receiver(codec, "TORQUE_COMMAND", counter_max_delta,
                                          frame_key, sync_gap_ns=0 if lockstep else None)

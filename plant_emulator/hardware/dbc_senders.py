@@ -10,12 +10,11 @@ import can
 
 from plant_emulator.hardware.faults import BusFaultInjector, SendSchedule
 from uwarm_common.codec import Codec
-from uwarm_common.frames import FeedbackFrames, JointFeedback, PlantStatus, PlantStatusFrames
 from uwarm_common.operator_link import OperatorLink
-from uwarm_common.port import BusPort, message_for
+from uwarm_common.port import BusPort, OwnIdWatch, message_for
 from uwarm_common.secoc import OperatorInbox
 from uwarm_common.secured import ClassicSecuredTransmitter, authenticator_of
-from uwarm_common.streams import OwnIdWatch
+from uwarm_common.streams import FeedbackFrames, JointFeedback, PlantStatus, PlantStatusFrames
 
 
 class FeedbackSender:

@@ -23,10 +23,10 @@ import numpy as np
 
 from uwarm_common.bus import open_bus
 from uwarm_common.codec import Receiver, Status, load_codec
-from uwarm_common.frames import Challenge, ChallengeFrames
 from uwarm_common.observer import StreamObserver
 from uwarm_common.protocol import OpCommand, Refusal, State
 from uwarm_common.runlog import PARTIAL_SUFFIX, recover_partial
+from uwarm_common.streams import Challenge, ChallengeFrames
 from uwarm_hil.bus.operator import OperatorLink
 
 sys.path.insert(0, str(Path(__file__).parent))

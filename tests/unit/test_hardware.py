@@ -14,13 +14,13 @@ from plant_emulator.hardware.dbc_link import LOST_ON_BUS, PlantHardware
 from plant_emulator.hardware.faults import BusFaults
 from uwarm_common.codec import Status, load_codec
 from uwarm_common.frames import (
-    JointFeedback,
     make_challenge_frame,
     make_feedback_frame,
     make_operator_frame,
     make_torque_frame,
 )
 from uwarm_common.protocol import FaultReason, OpCommand, bound_transmitter
+from uwarm_common.streams import JointFeedback
 
 CODEC = load_codec()
 TORQUE_ID = CODEC["TORQUE_COMMAND"].frame_id
@@ -333,7 +333,7 @@ def test_real_time_status_frames_go_out_right_after_the_cycle_lockstep_ones_at_o
     ``idle`` (the runner's ``after``), and a stop sends them before its zero torques.  In
     lockstep, where nothing calls ``idle``, they go with the torque frame."""
     from controller.contract import Outputs
-    from uwarm_common.frames import ControllerStatus
+    from uwarm_common.streams import ControllerStatus
 
     status_ids = {CODEC[n].frame_id for n in ("CONTROLLER_STATUS", "CONTROLLER_SURFACE",
                                                "CONTROLLER_TRACKING", "CONTROLLER_CHALLENGE",

@@ -112,8 +112,8 @@ def test_the_cycle_finder_finds_a_circle() -> None:
 def test_the_graph_sees_late_and_type_checking_imports() -> None:
     graph = import_graph()
     assert len(graph) > 60
-    # controller.node imports the law registry at the top; contract imports frames
-    assert "uwarm_common.frames" in graph["controller.contract"]
+    # controller.core imports the controller's config only under ``if TYPE_CHECKING:``
+    assert "controller.config" in graph["controller.core"]
 
 
 def test_no_import_circles() -> None:

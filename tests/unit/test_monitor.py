@@ -6,8 +6,8 @@ from __future__ import annotations
 import can
 
 from uwarm_common.codec import load_codec
-from uwarm_common.frames import ControllerStatus, ControllerStatusFrames
 from uwarm_common.protocol import State
+from uwarm_common.streams import ControllerStatus, ControllerStatusFrames
 from uwarm_hil.bus.monitor import LiveMonitor
 
 CODEC = load_codec()

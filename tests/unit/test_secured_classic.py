@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from uwarm_common.codec import DbcError, Status, load_codec
 from uwarm_common.config import ConfigError
+from uwarm_common.port import InterleaveWatch
 from uwarm_common.protocol import check_protocol, epoch_bits
 from uwarm_common.secoc import cmac
 from uwarm_common.secured import (
@@ -22,7 +23,6 @@ from uwarm_common.secured import (
     cyclic_receiver,
     cyclic_transmitter,
 )
-from uwarm_common.streams import InterleaveWatch
 
 CLASSIC_SECOC_DBC = "dbc/uwarm_classic_secoc.dbc"
 CODEC = load_codec(CLASSIC_SECOC_DBC)

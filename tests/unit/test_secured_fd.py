@@ -124,7 +124,7 @@ def test_busload_fd_prints_the_secured_profile(capsys) -> None:
 
 def test_a_forger_on_the_peers_stream_is_a_second_talker() -> None:
     """Frames with a valid CRC that fail the MAC, interleaved with the genuine stream."""
-    from uwarm_common.streams import InterleaveWatch
+    from uwarm_common.port import InterleaveWatch
 
     genuine, forged = _frames(200), _frames(200, key=bytes(16), start=10**6)
     rx, watch = SecuredReceiver(TQ, KEY), InterleaveWatch()

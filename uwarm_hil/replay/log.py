@@ -15,8 +15,8 @@ from controller.core import ControllerCore
 from uwarm_common.cia402_pdo import SYNC_OVERFLOW
 from uwarm_common.codec import Codec, Status, load_codec
 from uwarm_common.config import build
-from uwarm_common.frames import JointFeedback
 from uwarm_common.observer import StreamObserver
+from uwarm_common.streams import JointFeedback
 from uwarm_hil.bus.buslog import messages_in_stamp_order
 from uwarm_hil.replay.cia402 import is_cia402_log, read_cia402_log
 from uwarm_hil.replay.fd import (

@@ -36,7 +36,7 @@ from controller.contract import SampleMaker, Sampling
 from controller.core import ControllerCore
 from plant_emulator.physics.arm import Plant, PlantConfig
 from uwarm_common.codec import load_codec
-from uwarm_common.frames import JointFeedback
+from uwarm_common.streams import JointFeedback
 from uwarm_hil.simulation.closed_loop import TorqueWire
 
 COUNTER_RANGE = 1 << 62  # the alive counter here never wraps

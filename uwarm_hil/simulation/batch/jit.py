@@ -4,9 +4,9 @@ Per period: encoder counts (floor, optional Gaussian noise from the plant's own 
 alpha-beta velocity, the paper's reference, the law (the registry's own step function, via
 ``records.law_step``), DBC torque quantisation, frame loss, the current (constant +
 Gauss-Markov), RK4 with the plant's substeps under zero-order hold (``arm_model``'s own
-``arm_accelerations``).  Nothing here restates a law, the arm terms or the centroid: the
-kernel is these functions and what they call, compiled together (``compile.Kernel``), or run
-as they are without numba.
+``arm_accelerations``).  Nothing here restates a law, the arm terms, the centroid or the
+reference (``laws.steps.reference``, the node's own): the kernel is these functions and what
+they call, compiled together (``compile.Kernel``), or run as they are without numba.
 
 The loop's own state and parameters travel as 2-D float arrays, one row per scenario,
 columns named by the constants below; the law's workspace, gains and the arm coefficients
@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.laws.steps import reference
 from uwarm_common.arm_model import arm_accelerations
 from uwarm_hil.simulation.batch.compile import AVAILABLE, Kernel, _jit
 from uwarm_hil.simulation.batch.records import law_dispatch
@@ -122,19 +123,6 @@ def _alpha_beta(st: Any, p: Any, qm1: float, qm2: float, period: float) -> None:
         st[VEL_STARTED] = 1.0
 
 
-def _circle(p: Any, t: float, ref: Any) -> None:
-    """``Trajectory.sample``: the paper's reference and its derivatives at t into ``ref``."""
-    wt = p[W] * t
-    cw = math.cos(wt)
-    sw = math.sin(wt)
-    ref[0] = p[A1] * (1.0 - cw)
-    ref[1] = p[A2] * sw
-    ref[2] = p[A1W] * sw
-    ref[3] = p[A2W] * cw
-    ref[4] = p[A1WW] * cw
-    ref[5] = p[A2WW] * sw
-
-
 def _control(st: Any, p: Any, law: int, g: Any, nk: Any, ws: Any, qm1: float, qm2: float,
              ref: Any, period: float, codec: Any, encoder: bool) -> None:
     """A received sample: estimate, law, quantised command."""
@@ -190,7 +178,7 @@ def run_block(k0: int, periods: int, period: float, substeps: int, cylinder: boo
             if p[DROP_P] > 0.0:
                 received = not loss[n, 2 * jj] < p[DROP_P]
                 torque_lost = loss[n, 2 * jj + 1] < p[DROP_P]
-            _circle(p, k * period, ref)
+            reference(p[A1], p[A2], p[W], p[A1W], p[A2W], p[A1WW], p[A2WW], k * period, ref)
             if received:
                 _control(st, p, law[n], g, nom_k[n], ws, qm1, qm2, ref, period, codec, encoder)
             else:

@@ -122,8 +122,7 @@ def _loop_params(cases: Sequence[Case]) -> np.ndarray:
     for c in cases:
         ctrl, plant, cur = c.ctrl, c.plant, c.plant.current
         tr, period = ctrl.trajectory, ctrl.period
-        w = 2.0 * math.pi / tr.period
-        a1w, a2w = tr.amplitude1 * w, tr.amplitude2 * w
+        a1, a2, w, a1w, a2w, a1ww, a2ww = tr.coefficients()  # laws.steps.reference's
         r = math.exp(-2.0 * math.pi * ctrl.velocity_bandwidth_hz * period)
         angle = math.radians(cur.direction_deg)
         row = {"counts_per_rad": float(c.counts_per_rev) / (2.0 * math.pi),
@@ -133,9 +132,8 @@ def _loop_params(cases: Sequence[Case]) -> np.ndarray:
                "gm_k": period / cur.gm_tau,
                "gm_g": cur.gm_sigma * math.sqrt(2.0 * (period / cur.gm_tau)),
                "gm_on": float(cur.gm_sigma > 0), "cur_on": float(cur.active),
-               "drop_p": c.drop_rate, "limit": plant.torque_limit, "a1": tr.amplitude1,
-               "a2": tr.amplitude2, "w": w, "a1w": a1w, "a2w": a2w, "a1ww": a1w * w,
-               "a2ww": -tr.amplitude2 * w * w}
+               "drop_p": c.drop_rate, "limit": plant.torque_limit, "a1": a1,
+               "a2": a2, "w": w, "a1w": a1w, "a2w": a2w, "a1ww": a1ww, "a2ww": a2ww}
         rows.append([float(row[f]) for f in jit.PARAM_FIELDS])
     return np.array(rows, dtype=float).reshape(len(cases), len(jit.PARAM_FIELDS))
 
