@@ -415,6 +415,9 @@ class ControllerCore:
 
     def from_state(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> list[float]:
         self.q[0], self.q[1], self.qd[0], self.qd[1] = q1, q2, qd1, qd2
-        a1, a2, w, a1w, a2w, a1ww, a2ww = self.ref_coefficients
-        reference(a1, a2, w, a1w, a2w, a1ww, a2ww, t, self.ref)
+        c = self.ref_coefficients
+        if c is None:  # a reference of another shape (a campaign's)
+            self.trajectory.sample(t, self.ref)
+        else:
+            reference(c[0], c[1], c[2], c[3], c[4], c[5], c[6], t, self.ref)
         return self.law.step(self.ws, q1, q2, qd1, qd2, self.ref, self.period)

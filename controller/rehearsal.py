@@ -47,6 +47,9 @@ class Rehearsal:
                 mass_matrix(math.cos(q[1]), core.law.nominal.coefficients, False)
         else:
             sv.update(q[0], q[1], 1)
-        a1, a2, w, a1w, a2w, a1ww, a2ww = core.ref_coefficients
-        reference(a1, a2, w, a1w, a2w, a1ww, a2ww, core.ref_time, self.ref)
+        c = core.ref_coefficients
+        if c is None:
+            core.trajectory.sample(core.ref_time, self.ref)
+        else:
+            reference(c[0], c[1], c[2], c[3], c[4], c[5], c[6], core.ref_time, self.ref)
         core.law.step(self.ws, q[0], q[1], qd[0], qd[1], core.ref, core.period)

@@ -17,6 +17,8 @@ from typing import ClassVar
 from controller.laws.steps import reference
 from uwarm_common.config import Bounds, Range, check_bounds
 
+Coefficients = tuple[float, float, float, float, float, float, float]
+
 
 @dataclass(frozen=True)
 class Trajectory:
@@ -31,9 +33,14 @@ class Trajectory:
     def __post_init__(self) -> None:
         check_bounds(self, self.BOUNDS)
 
-    def coefficients(self) -> tuple[float, float, float, float, float, float, float]:
-        """(A1, A2, w, A1 w, A2 w, A1 w^2, -A2 w^2): what ``laws.steps.reference`` reads, the
-        node's core and the batch alike (computed once, not per period)."""
+    def coefficients(self) -> Coefficients | None:
+        """What ``laws.steps.reference`` reads, the node's core and the batch alike (computed
+        once, not per period).  A reference of another shape (a subclass) returns None: it
+        is sampled through ``sample``."""
+        return self._circle()
+
+    def _circle(self) -> Coefficients:
+        """(A1, A2, w, A1 w, A2 w, A1 w^2, -A2 w^2)."""
         w = 2.0 * math.pi / self.period
         a1w, a2w = self.amplitude1 * w, self.amplitude2 * w
         return (self.amplitude1, self.amplitude2, w, a1w, a2w, a1w * w,
@@ -41,4 +48,4 @@ class Trajectory:
 
     def sample(self, t: float, out: list[float]) -> None:
         """Writes (q1d, q2d, q1d', q2d', q1d'', q2d'') at time t into ``out``."""
-        reference(*self.coefficients(), t, out)
+        reference(*self._circle(), t, out)

@@ -205,8 +205,7 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
 
     Evenly spaced triangles: at most two sets of each input are active, so at most four
     rules fire.  The output splits at 0.5 into [S, M] and [M, B] halves of the same shape.
-    The one definition of the centroid: the batch simulator compiles this function (so no
-    list: the three firing levels are scalars; a list is twice as slow compiled).
+    The one definition of the centroid: the batch simulator compiles this function.
     """
     # the clamps as conditionals (no builtin call): the same arithmetic as min/max
     x = 1.0 if s_n > 1.0 else s_n  # a NaN stays NaN (int() refuses it, as before)
@@ -221,16 +220,19 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
         j = 1
     fx = x - i
     fy = y - j
-    s0, d0 = 1.0 - fx, 1.0 - fy
+    s0, s1 = 1.0 - fx, fx
+    d0, d1 = 1.0 - fy, fy
+    r00 = s0 if s0 < d0 else d0  # the four rules' strengths, min(mu_s, mu_sdot)
+    r01 = s1 if s1 < d0 else d0
+    r10 = s0 if s0 < d1 else d1
+    r11 = s1 if s1 < d1 else d1
+    # each rule raises its output set's firing level to its strength; the four corners of
+    # the cell are offsets 0, 1, 5, 6 in Table 2 flattened.  The levels are scalars (the
+    # batch compiles this function: a list there is twice as slow); the loop over four
+    # pairs costs ~40 bytecodes a call more than the rules written out, and is written once
     base = j * 5 + i
     w0 = w1 = w2 = 0.0  # the firing levels of S, M, B
-    # the four corners of the cell, as offsets in Table 2 flattened: each rule's strength is
-    # min(mu_s, mu_sdot), and it raises its output set's level to it (a loop over a
-    # constant: no tuple made; numba unrolls it)
-    for corner in (0, 1, 5, 6):
-        a = fx if corner == 1 or corner == 6 else s0
-        b = fy if corner > 4 else d0
-        r = a if a < b else b
+    for r, corner in ((r00, 0), (r01, 1), (r10, 5), (r11, 6)):
         k = _OUT_INDEX[base + corner]
         if k == 0:
             w0 = r if r > w0 else w0

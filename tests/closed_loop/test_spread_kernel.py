@@ -17,7 +17,7 @@ from uwarm_hil.experiments.evaluation import metrics_of
 from uwarm_hil.experiments.spread import draws as D
 from uwarm_hil.experiments.spread.campaign import scenario
 from uwarm_hil.experiments.spread.laws import ESTIMATORS, LAWS, TUNED_WITH, law_params
-from uwarm_hil.experiments.spread.references import CHIRP, STEPS, ShapedTrajectory, reference
+from uwarm_hil.experiments.spread.references import CHIRP, STEPS, ShapedTrajectory, shape_reference
 from uwarm_hil.experiments.spread.run import simulate_spread
 from uwarm_hil.simulation.batch import jit
 
@@ -68,7 +68,7 @@ def test_shaped_references_are_continuous_and_their_derivatives_agree() -> None:
         prm = np.array(p)
         h = 1e-5
         for t in np.linspace(0.01, 9.9, 137):
-            r0, rp, rm = (np.array(reference(shape, prm, x)) for x in (t, t + h, t - h))
+            r0, rp, rm = (np.array(shape_reference(shape, prm, x)) for x in (t, t + h, t - h))
             assert np.allclose((rp[:2] - rm[:2]) / (2 * h), r0[2:4], atol=1e-5)
             assert np.allclose((rp[2:4] - rm[2:4]) / (2 * h), r0[4:6], atol=1e-3)
     traj = ShapedTrajectory(shape=STEPS, params=(0.3, 0.2, 2.0, 0.9, 0.0))

@@ -17,7 +17,7 @@ from functools import lru_cache
 from typing import Any
 
 from uwarm_common.arm_model import arm_accelerations, arm_terms
-from uwarm_hil.experiments.spread.references import reference
+from uwarm_hil.experiments.spread.references import shape_reference
 from uwarm_hil.simulation.batch.compile import Kernel
 from uwarm_hil.simulation.batch.jit import (
     LAW_STEP_SOURCE,
@@ -87,7 +87,7 @@ def _control(sp: Any, lp: Any, law: int, g: Any, nk: Any, ws: Any, sched: Any, t
         m11, m12, m22 = arm_terms(0.0, qm2, 0.0, 0.0, nk, False, 0.0, 0.0)[:3]
         ws.bias_torque[0] = m11 * lp[B1] + m12 * lp[B2]
         ws.bias_torque[1] = m12 * lp[B1] + m22 * lp[B2]
-    rr = reference(int(sp[SHAPE]), sp[R0:R4 + 1], t)
+    rr = shape_reference(int(sp[SHAPE]), sp[R0:R4 + 1], t)
     for i in range(6):
         ref[i] = rr[i]
     law_step(law, g, nk, ws, qm1, qm2, lp[VEL1], lp[VEL2], ref, period)

@@ -56,7 +56,8 @@ def _step_joint(a: float, t: float, hold: float, rise: float) -> tuple[float, fl
 
 
 @_jit
-def reference(shape: int, p: Any, t: float) -> tuple[float, float, float, float, float, float]:
+def shape_reference(shape: int, p: Any, t: float
+                    ) -> tuple[float, float, float, float, float, float]:
     """(q1d, q2d, q1d', q2d', q1d'', q2d'') at t for ``shape`` with parameters ``p``."""
     if shape == CIRCLE:
         w = 2.0 * math.pi / p[2]
@@ -83,7 +84,7 @@ def reference_table(shape: int, p: Any, steps: int, period: float) -> Any:
     """(steps, 2) q_d at t_k = k period: the metric's yardstick."""
     out = np.empty((steps, 2))
     for k in range(steps):
-        r = reference(shape, p, k * period)
+        r = shape_reference(shape, p, k * period)
         out[k, 0] = r[0]
         out[k, 1] = r[1]
     return out
@@ -102,6 +103,9 @@ class ShapedTrajectory(Trajectory):
             raise ValueError(f"shape {self.shape} with {len(self.params)} parameters: expected "
                              f"0..{len(SHAPES) - 1} and {N_PARAMS}")
 
+    def coefficients(self) -> None:
+        return None  # not the paper's circle alone: sampled through ``sample``
+
     def sample(self, t: float, out: list[float]) -> None:
-        r = reference(self.shape, np.asarray(self.params, dtype=float), t)
+        r = shape_reference(self.shape, np.asarray(self.params, dtype=float), t)
         out[0], out[1], out[2], out[3], out[4], out[5] = r

@@ -10,8 +10,10 @@ tests check it).
 
 The on-disk cache of an entry point lives in a folder named by a hash of every source file
 it is built from (and of generated code), so an edit anywhere in them builds afresh; numba's
-own cache checks only the entry point's file, and went stale when ``controller/fuzzy.py``
-changed.  Without numba, ``Kernel`` hands back the plain functions (same code, slowly).
+own cache checks only the entry point's file, and went stale when the centroid's file
+changed.  The constants the functions read from their globals count too (numba freezes
+them): the centroid's rule table is built from ``controller/fuzzy.py``'s Table 2.  Without
+numba, ``Kernel`` hands back the plain functions (same code, slowly).
 """
 
 from __future__ import annotations

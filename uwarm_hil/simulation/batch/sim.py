@@ -122,7 +122,10 @@ def _loop_params(cases: Sequence[Case]) -> np.ndarray:
     for c in cases:
         ctrl, plant, cur = c.ctrl, c.plant, c.plant.current
         tr, period = ctrl.trajectory, ctrl.period
-        a1, a2, w, a1w, a2w, a1ww, a2ww = tr.coefficients()  # laws.steps.reference's
+        coefficients = tr.coefficients()  # laws.steps.reference's: the paper's reference
+        if coefficients is None:
+            raise ValueError(f"the batch runs the paper's reference only, not {tr!r}")
+        a1, a2, w, a1w, a2w, a1ww, a2ww = coefficients
         r = math.exp(-2.0 * math.pi * ctrl.velocity_bandwidth_hz * period)
         angle = math.radians(cur.direction_deg)
         row = {"counts_per_rad": float(c.counts_per_rev) / (2.0 * math.pi),
