@@ -167,11 +167,8 @@ def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
         _feed_encoder(node, enc)
         _cycle(node)
         assert node.sup.state == State.ACTIVE
-        class BrokenReference:  # e.g. a corrupted trajectory table
-            def sample(self, t: float, out: list[float]) -> None:
-                out[:] = [float("nan")] * 6
-
-        monkeypatch.setattr(node.core, "trajectory", BrokenReference())
+        # e.g. a corrupted reference: the coefficients the core computes it from
+        monkeypatch.setattr(node.core, "ref_coefficients", (float("nan"),) * 7)
         _feed_encoder(node, enc)
         _cycle(node)
         assert node.sup.state == State.FAULT and node.sup.fault.name == "NON_FINITE"

@@ -101,3 +101,23 @@ def test_buoyancy_scale_moves_only_the_weight_terms() -> None:
     assert moved == {"p_g1", "p_g2", "c_g1a", "c_g2"}
     w2 = ArmParams().m2 - 1.3 * ArmParams().displaced2  # link 2 is buoyant: w2 < 0
     assert b.p_g2 == pytest.approx(w2 * 0.4 * 9.81)
+
+
+def test_the_spread_circle_is_the_paper_reference_to_the_bit() -> None:
+    """The spread's three-shape function (standalone numba) keeps its own circle; it must be
+    ``laws.steps.reference`` (the node's and the batch's) bit for bit, or a draw's circle
+    would not be the reference the node tracks."""
+    import numpy as np
+
+    from controller.laws.steps import reference
+    from controller.trajectory import Trajectory
+    from uwarm_hil.experiments.spread.references import CIRCLE
+
+    for a1, a2, period in ((0.5, 0.5, 10.0), (0.8, -0.4, 6.0), (0.05, 1.3, 2.5)):
+        c = Trajectory(a1, a2, period).coefficients()
+        assert c is not None
+        out = [0.0] * 6
+        for t in np.linspace(0.0, 30.0, 3001):
+            reference(*c, float(t), out)
+            got = shape_reference(CIRCLE, np.array([a1, a2, period, 0.0, 0.0]), float(t))
+            assert [x.hex() for x in got] == [x.hex() for x in out], (a1, a2, period, t)
