@@ -9,7 +9,7 @@ import math
 import signal
 import sys
 from collections.abc import Callable
-from typing import Any, NoReturn, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 import can
 
@@ -23,6 +23,9 @@ from uwarm_common.cli_base import (  # re-exported: every console script's base
 from uwarm_common.codec import Codec, DbcError, load_codec
 from uwarm_common.config import ConfigError
 from uwarm_common.netns import NamespaceError
+
+if TYPE_CHECKING:
+    from pathlib import Path  # at run time imported where used (start-up time)
 
 # Safety caps: beyond these a lost controller leaves the drives on for too long.
 MAX_WATCHDOG_MS = 1000.0
@@ -366,8 +369,8 @@ C = TypeVar("C", bound=HasDbc)
 N = TypeVar("N", bound=Node)
 
 
-def probe_writable(d: Any) -> None:
-    """OSError unless a file can be made in the folder ``d`` (a Path) now."""
+def probe_writable(d: Path) -> None:
+    """OSError unless a file can be made in the folder ``d`` now."""
     probe = d / ".write-test"
     probe.write_bytes(b"")
     probe.unlink()
