@@ -17,6 +17,7 @@ from uwarm_common.cia402_pdo import EDS_PATH
 from uwarm_common.cli_support import (
     CURRENT_M_S,
     MAX_WATCHDOG_MS,
+    NODE_DURATION,
     NOISE_COUNTS,
     PROBABILITY,
     SUBSTEPS,
@@ -52,6 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cia402, inject: drive 2's heartbeat stops at this simulated time")
     p.add_argument("--encoder-noise", type=NOISE_COUNTS, metavar="COUNTS",
                    help="encoder noise (std)")
+    p.add_argument("--log-room-s", type=NODE_DURATION, metavar="SECONDS",
+                   help="make room in the logs for this many seconds of periods before the "
+                        "loop (no log grows inside a run that long; it still ends when "
+                        "stopped; default: --duration)")
     return p
 
 
@@ -77,6 +82,8 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
     changes["faults"] = faults
     if args.watchdog_ms is not None:
         changes["watchdog_ms"] = args.watchdog_ms
+    if args.log_room_s is not None:
+        changes["log_room_s"] = args.log_room_s
     cfg = replace(cfg, **changes)  # type: ignore[arg-type]
     cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
     check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")

@@ -28,18 +28,22 @@ class Drives(Protocol):
 
 
 class PlantLogs:
-    def __init__(self, run_dir: str | Path | None) -> None:
+    def __init__(self, run_dir: str | Path | None, expected_rows: int = 0) -> None:
+        """``expected_rows``: periods the run is expected to log (room made now, before the
+        loop: ``RecordLog``'s, capped there)."""
         self.run_dir = Path(run_dir) if run_dir else None
+        self.expected_rows = expected_rows
         self.file_logs: dict[str, RecordLog] = {}  # stem -> log written to stem.csv
         self.trace = self.file_log("plant_trace", PlantSample)
-        self.latency = RecordLog(record_fields(Latency))
+        self.latency = RecordLog(record_fields(Latency), expected_rows=expected_rows)
         self.last_latency_us = math.nan
         self._latency_row = Latency()
 
     def file_log(self, stem: str, row: type) -> RecordLog:
         """A log kept in a partial file in the run folder while running, saved as stem.csv."""
         d = self.run_dir
-        log = RecordLog(record_fields(row), d / f"{stem}{PARTIAL_SUFFIX}" if d else None)
+        log = RecordLog(record_fields(row), d / f"{stem}{PARTIAL_SUFFIX}" if d else None,
+                        expected_rows=self.expected_rows)
         self.file_logs[stem] = log
         return log
 

@@ -40,7 +40,7 @@ class PlantNode(RunnerNode):
         p = cfg.plant
         self.plant = Plant(p, self.io.counts_per_rev)
         self.arm = ArmClock(self.plant, cfg.lag_freeze_ms, clock)
-        self.logs = PlantLogs(run_dir)
+        self.logs = PlantLogs(run_dir, round(max(cfg.duration_s, cfg.log_room_s) * p.rate_hz))
         self.io.attach(self.arm, self.logs)
         self.substeps = p.substeps
         spin = cfg.realtime.spin_us * 1000 if cfg.realtime.enabled else 0

@@ -28,6 +28,10 @@ class PlantNodeConfig:
     handshake_ms: float = 20.0  # lockstep: re-send feedback this often until the first reply
     lockstep_resend_ms: float = 1000.0  # lockstep: re-send if a reply is this late
     duration_s: float = 0.0  # 0 = until stopped
+    # room in the logs, made before the loop, for this many seconds of periods (a run whose
+    # length its launcher knows: no log grows inside the timed loop); the run still ends
+    # when stopped, and a longer one grows its logs as it goes; 0: as duration_s
+    log_room_s: float = 0.0
     status_period_ms: int = 10
     counter_max_delta: int = 3
     realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(priority=70,
@@ -41,6 +45,7 @@ class PlantNodeConfig:
         "handshake_ms": Range(0.0, 10000.0, low_open=True, unit="ms"),
         "lockstep_resend_ms": Range(0.0, 1e6, low_open=True, unit="ms"),
         "duration_s": Range(0.0, 30 * 24 * 3600.0, unit="s"),
+        "log_room_s": Range(0.0, 30 * 24 * 3600.0, unit="s"),
         "status_period_ms": Range(1, 60000, unit="ms"),
         "counter_max_delta": Range(1, 14),
     }

@@ -114,3 +114,31 @@ def test_a_config_s_law_and_model_are_not_overridden_by_the_launcher_s_defaults(
     ctrl, plant = child_commands(args, demo_bus(args), tmp_path)
     assert ("--law" in ctrl, "--model" in plant) == (passed, passed)
     check_children(ctrl, plant)  # the nodes accept what they are given
+
+
+def test_a_real_time_plant_makes_room_in_its_logs_for_the_run(tmp_path) -> None:
+    """The plant runs until stopped, so its logs grew a chunk at a time inside the timed
+    loop (~0.5 ms each); the launcher knows the run's length and tells it."""
+    from plant_emulator.cli import build_parser as plant_parser
+    from plant_emulator.cli import configure
+    from plant_emulator.node import PlantNode
+    from uwarm_common.bus import open_bus
+    from uwarm_common.codec import load_codec
+    from uwarm_common.runlog import CHUNK_ROWS
+
+    args = build_parser().parse_args(["run", "--duration", "12"])
+    _, plant = child_commands(args, {"interface": "virtual", "channel": "x"}, tmp_path)
+    i = plant.index("--log-room-s")
+    assert float(plant[i + 1]) == 12 + 5.0
+    lockstep = build_parser().parse_args(["run", "--duration", "12", "--lockstep"])
+    assert "--log-room-s" not in child_commands(lockstep, {"interface": "virtual",
+                                                           "channel": "x"}, tmp_path)[1]
+    cfg = configure(plant_parser().parse_args(["--log-room-s", "17", "--no-realtime"]))
+    bus = open_bus({"interface": "virtual", "channel": "room"})
+    try:
+        node = PlantNode(cfg, bus, load_codec(), run_dir=tmp_path / "p")
+        rows = 17 * 1000  # 1 kHz
+        assert node.logs.trace.capacity >= rows and node.logs.latency.capacity >= rows
+        assert node.logs.trace.capacity < rows + CHUNK_ROWS
+    finally:
+        bus.shutdown()

@@ -22,6 +22,9 @@ NODE_DEFAULT_LIMITS = {"feedback_timeout_periods": 3, "watchdog_ms": 20.0}
 # plant's own stalls no longer count as controller silence; what is left is one node
 # running while the other does not, which a shared 2-core VM does for a few ms).
 DEMO_LIMITS = {"feedback_timeout_periods": 50, "watchdog_ms": 50.0}
+# the plant runs from before the controller is ACTIVE until after it stopped: room in its
+# logs for the run and about this much around it (a longer start only grows a log then)
+PLANT_LOG_MARGIN_S = 5.0
 
 
 def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: Path
@@ -48,6 +51,8 @@ def child_commands(args: argparse.Namespace, bus_cfg: dict[str, Any], run_dir: P
     if args.lockstep:  # the plant ends the run; in real time the launcher does
         ctrl.append("--lockstep")
         plant += ["--lockstep", "--duration", str(args.duration)]
+    else:  # room in its logs before its loop: the run, its start and its stop
+        plant += ["--log-room-s", str(args.duration + PLANT_LOG_MARGIN_S)]
     if args.no_phase_lock:
         ctrl.append("--no-phase-lock")
     if args.profile != "dbc":
