@@ -34,7 +34,7 @@ from uwarm_common.cia402_pdo import (
     message_name,
 )
 from uwarm_common.codec import Status
-from uwarm_common.plain_codec import load_plain_codec
+from uwarm_common.plain_codec import PlainMessageCodec, load_plain_codec
 from uwarm_hil.bus.buslog import messages_in_stamp_order
 
 
@@ -75,6 +75,16 @@ def is_cia402_log(path: Path) -> bool:
     return SYNC_ID in ids and TPDO1.cob_base + NODE_IDS[0] in ids
 
 
+def _decoded(codec: PlainMessageCodec, data: bytes | bytearray, values: list[float],
+             rejected: dict[str, int]) -> bool:
+    """The PDO decoded into ``values``; one of the wrong length is counted in ``rejected``."""
+    if codec.decode(data, values) == Status.OK:
+        return True
+    key = f"{codec.name}:BAD_DLC"
+    rejected[key] = rejected.get(key, 0) + 1
+    return False
+
+
 def read_cia402_log(path: str | Path) -> tuple[list[tuple[float, ...]], list[tuple[float, ...]],
                                                dict[str, int], int, DriveScaling]:
     """(feedback rows, torque rows, rejected, frames, scaling); columns as ``replay``'s."""
@@ -111,9 +121,7 @@ def read_cia402_log(path: str | Path) -> tuple[list[tuple[float, ...]], list[tup
             cmd_got = [False, False]
         elif fid in tpdo:
             j, codec = tpdo[fid]
-            if codec.decode(msg.data, values) != Status.OK:
-                rejected[f"{codec.name}:BAD_DLC"] = rejected.get(f"{codec.name}:BAD_DLC",
-                                                                 0) + 1
+            if not _decoded(codec, msg.data, values, rejected):
                 continue
             pos[j] = int(values[i_pos])
             word = int(values[i_word])
@@ -131,9 +139,7 @@ def read_cia402_log(path: str | Path) -> tuple[list[tuple[float, ...]], list[tup
                                  float(faulted[0] or faulted[1])))
         elif fid in rpdo:
             j, codec = rpdo[fid]
-            if codec.decode(msg.data, values) != Status.OK:
-                rejected[f"{codec.name}:BAD_DLC"] = rejected.get(f"{codec.name}:BAD_DLC",
-                                                                 0) + 1
+            if not _decoded(codec, msg.data, values, rejected):
                 continue
             cw[j], target[j] = int(values[i_cw]), int(values[i_tq])
             cmd_got[j] = True
