@@ -126,26 +126,24 @@ def command_of(controlword: int, previous: int) -> Command:
 
 
 S, C = DriveState, Command
-# (state, command) -> next state; a pair not listed leaves the state as it is
-_TRANSITIONS: dict[tuple[DriveState, Command], DriveState] = {
-    (S.SWITCH_ON_DISABLED, C.SHUTDOWN): S.READY_TO_SWITCH_ON,  # 2
-    (S.READY_TO_SWITCH_ON, C.SWITCH_ON): S.SWITCHED_ON,  # 3
-    (S.READY_TO_SWITCH_ON, C.ENABLE_OPERATION): S.OPERATION_ENABLED,  # 3 + 4
-    (S.SWITCHED_ON, C.ENABLE_OPERATION): S.OPERATION_ENABLED,  # 4
-    (S.OPERATION_ENABLED, C.SWITCH_ON): S.SWITCHED_ON,  # 5
-    (S.SWITCHED_ON, C.SHUTDOWN): S.READY_TO_SWITCH_ON,  # 6
-    (S.READY_TO_SWITCH_ON, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 7
-    (S.READY_TO_SWITCH_ON, C.QUICK_STOP): S.SWITCH_ON_DISABLED,  # 7
-    (S.OPERATION_ENABLED, C.SHUTDOWN): S.READY_TO_SWITCH_ON,  # 8
-    (S.OPERATION_ENABLED, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 9
-    (S.SWITCHED_ON, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 10
-    (S.SWITCHED_ON, C.QUICK_STOP): S.SWITCH_ON_DISABLED,  # 10
-    (S.OPERATION_ENABLED, C.QUICK_STOP): S.QUICK_STOP_ACTIVE,  # 11
-    (S.QUICK_STOP_ACTIVE, C.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,  # 12
-    (S.FAULT, C.FAULT_RESET): S.SWITCH_ON_DISABLED,  # 15
-    (S.QUICK_STOP_ACTIVE, C.ENABLE_OPERATION): S.OPERATION_ENABLED,  # 16 (options 5..8)
-}
+# command -> the states it moves, and where to (CiA 402's transition numbers); a state a
+# command does not list stays as it is
+_MOVES: tuple[tuple[Command, tuple[DriveState, ...], DriveState], ...] = (
+    (C.SHUTDOWN, (S.SWITCH_ON_DISABLED, S.SWITCHED_ON, S.OPERATION_ENABLED),
+     S.READY_TO_SWITCH_ON),  # 2, 6, 8
+    (C.SWITCH_ON, (S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED), S.SWITCHED_ON),  # 3, 5
+    # 3 + 4, 4, 16 (16: quick-stop options 5..8 only, see next_state)
+    (C.ENABLE_OPERATION, (S.READY_TO_SWITCH_ON, S.SWITCHED_ON, S.QUICK_STOP_ACTIVE),
+     S.OPERATION_ENABLED),
+    (C.DISABLE_VOLTAGE, (S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED, S.SWITCHED_ON,
+                         S.QUICK_STOP_ACTIVE), S.SWITCH_ON_DISABLED),  # 7, 9, 10, 12
+    (C.QUICK_STOP, (S.READY_TO_SWITCH_ON, S.SWITCHED_ON), S.SWITCH_ON_DISABLED),  # 7, 10
+    (C.QUICK_STOP, (S.OPERATION_ENABLED,), S.QUICK_STOP_ACTIVE),  # 11
+    (C.FAULT_RESET, (S.FAULT,), S.SWITCH_ON_DISABLED),  # 15
+)
 del S, C
+_TRANSITIONS: dict[tuple[DriveState, Command], DriveState] = {
+    (state, command): to for command, states, to in _MOVES for state in states}
 
 
 def next_state(state: DriveState, command: Command, quick_stop_option: int = 2) -> DriveState:

@@ -200,6 +200,15 @@ def is_mac_stream(m: MessageCodec) -> bool:
     return f"{prefix}_MAC" in m.signal_names
 
 
+# the two secured profiles, as check_profile_choice names them: the flag, the profile, what a
+# DBC of the other kind has instead, its DBC, the key flag it is named with
+_PROFILE_WORDS = (
+    ("--fd", "secured CAN FD", "is a classic frame", "dbc/uwarm_fd_secoc.dbc", "--fd-key-file"),
+    ("--secured-classic", "secured classic", "carries no MAC", "dbc/uwarm_classic_secoc.dbc",
+     "--frame-key-file"),
+)
+
+
 def check_profile_choice(codec: Codec, fd: bool, classic: bool | None = None) -> None:
     """The profile flags and the DBC agree.  ``fd``: --fd (the nodes: a key is given);
     ``classic``: --secured-classic; None: whichever secured profile the DBC is (the nodes'
@@ -216,20 +225,14 @@ def check_profile_choice(codec: Codec, fd: bool, classic: bool | None = None) ->
         fd, classic = fd and secured, fd and secured_classic
     if fd and classic:
         raise DbcError("--fd and --secured-classic are two profiles: give one")
-    if fd and not secured:
-        raise DbcError(f"{codec.path}: --fd runs the secured CAN FD profile, but this DBC's "
-                       "TORQUE_COMMAND is a classic frame (use dbc/uwarm_fd_secoc.dbc, or "
-                       "leave --dbc out)")
-    if secured and not fd:
-        raise DbcError(f"{codec.path}: this DBC is the secured CAN FD profile: give --fd "
-                       "(and a key: --fd-key-file)")
-    if classic and not secured_classic:
-        raise DbcError(f"{codec.path}: --secured-classic runs the secured classic profile, but "
-                       "this DBC's TORQUE_COMMAND carries no MAC (use "
-                       "dbc/uwarm_classic_secoc.dbc, or leave --dbc out)")
-    if secured_classic and not classic:
-        raise DbcError(f"{codec.path}: this DBC is the secured classic profile: give "
-                       "--secured-classic (and a key: --frame-key-file)")
+    for (flag, name, other, dbc, key_flag), asked, is_it in zip(
+            _PROFILE_WORDS, (fd, classic), (secured, secured_classic), strict=True):
+        if asked and not is_it:
+            raise DbcError(f"{codec.path}: {flag} runs the {name} profile, but this DBC's "
+                           f"TORQUE_COMMAND {other} (use {dbc}, or leave --dbc out)")
+        if is_it and not asked:
+            raise DbcError(f"{codec.path}: this DBC is the {name} profile: give {flag} (and a "
+                           f"key: {key_flag})")
     if secured:
         check_secured_profile(codec)
     if secured_classic:
