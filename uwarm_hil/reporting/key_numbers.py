@@ -108,6 +108,29 @@ def _paper_row(label: str, law: str, reported: str) -> KeyNumber:
                    tv(r.tv("paper", law))))
 
 
+def _pareto_point(r: Runs, plant: Model, law: str, scale: float = 1.0) -> tuple[str, str]:
+    """(error, TV) of a pareto sweep's point, as RESULTS.md prints them: 10 s, ideal sensing."""
+    return (f3(r.error(plant, law, duration=10.0, scale=scale)),
+            tv(r.tv(plant, law, duration=10.0, scale=scale)))
+
+
+def _exp_beats_sign(r: Runs) -> tuple[str, ...]:
+    exp8, sign8 = _pareto_point(r, "paper", "sm_pidfc_exp", 8.0), \
+        _pareto_point(r, "paper", "sm_pidfc_sign", 8.0)
+    sign4 = _pareto_point(r, "paper", "sm_pidfc_sign", 4.0)
+    cylinder_exp4, cylinder_sign4 = _pareto_point(r, "cylinder", "sm_pidfc_exp", 4.0), \
+        _pareto_point(r, "cylinder", "sm_pidfc_sign", 4.0)
+    return exp8[0], *sign8, *sign4, cylinder_exp4[0], cylinder_sign4[0]
+
+
+def _pareto_headlines(r: Runs) -> tuple[str, ...]:
+    exp8, smc = _pareto_point(r, "paper", "sm_pidfc_exp", 8.0), _pareto_point(r, "paper", "smc")
+    sign4 = _pareto_point(r, "paper", "sm_pidfc_sign", 4.0)
+    cylinder_exp4 = _pareto_point(r, "cylinder", "sm_pidfc_exp", 4.0)
+    cylinder_sign2 = _pareto_point(r, "cylinder", "sm_pidfc_sign", 2.0)
+    return (*exp8, smc[1], smc[0], sign4[1], sign4[0], *cylinder_exp4, cylinder_sign2[1])
+
+
 def _op_point(r: Runs) -> tuple[str, ...]:
     p, c = r.operating_point("paper"), r.operating_point("cylinder")
     return (f3(p["percent_tracking_error"]), f2(p["chattering_tv_nm_per_s"]),
@@ -177,28 +200,14 @@ KEY_NUMBERS: tuple[KeyNumber, ...] = (
         "({} vs {} %, pareto sweep, 10 s) — and the sign variant then chatters at {} N m/s "
         "(at × 4 it tracks at {} % with {} N m/s); on the cylinder plant exp is already the "
         "better at × 4 ({} vs {} %)",
-        lambda r: (f3(r.error("paper", "sm_pidfc_exp", duration=10.0, scale=8.0)),
-                   f3(r.error("paper", "sm_pidfc_sign", duration=10.0, scale=8.0)),
-                   tv(r.tv("paper", "sm_pidfc_sign", duration=10.0, scale=8.0)),
-                   f3(r.error("paper", "sm_pidfc_sign", duration=10.0, scale=4.0)),
-                   tv(r.tv("paper", "sm_pidfc_sign", duration=10.0, scale=4.0)),
-                   f3(r.error("cylinder", "sm_pidfc_exp", duration=10.0, scale=4.0)),
-                   f3(r.error("cylinder", "sm_pidfc_sign", duration=10.0, scale=4.0)))),
+        _exp_beats_sign),
     KeyNumber(
         "the pareto fronts' headline points (ideal, 10 s)",
         "On the paper plant it reaches {} % at {} N·m/s (× 8); SMC needs {} N·m/s for {} % "
         "(× 1), and the sign variant {} N·m/s for {} % (× 4). On the cylinder plant exp "
         "reaches {} % at {} N·m/s (× 4); the sign variant matches that error only at "
         "{} N·m/s (× 2)",
-        lambda r: (f3(r.error("paper", "sm_pidfc_exp", duration=10.0, scale=8.0)),
-                   tv(r.tv("paper", "sm_pidfc_exp", duration=10.0, scale=8.0)),
-                   tv(r.tv("paper", "smc", duration=10.0)),
-                   f3(r.error("paper", "smc", duration=10.0)),
-                   tv(r.tv("paper", "sm_pidfc_sign", duration=10.0, scale=4.0)),
-                   f3(r.error("paper", "sm_pidfc_sign", duration=10.0, scale=4.0)),
-                   f3(r.error("cylinder", "sm_pidfc_exp", duration=10.0, scale=4.0)),
-                   tv(r.tv("cylinder", "sm_pidfc_exp", duration=10.0, scale=4.0)),
-                   tv(r.tv("cylinder", "sm_pidfc_sign", duration=10.0, scale=2.0)))),
+        _pareto_headlines),
     KeyNumber(
         "the operating point (table row)",
         "| **the same, λ 15 (`configs/operating-point.toml`, HIL sensing path, 20 s)** | "
@@ -242,32 +251,51 @@ def _locate(text: str, entry: KeyNumber) -> re.Match[str] | str:
     return matches[0]
 
 
+def findings_of(text: str, entries: tuple[Any, ...],
+                locate: Callable[[str, Any], re.Match[str] | str],
+                judge: Callable[[Any, re.Match[str]], str]) -> list[Finding]:
+    """One finding per entry (of RESULTS.md's numbers or tables): why it is not found once,
+    else ``judge``'s problem with what stands there ("" when current)."""
+    findings = []
+    for entry in entries:
+        match = locate(text, entry)
+        problem = match if isinstance(match, str) else judge(entry, match)
+        findings.append(Finding(entry.name, problem))
+    return findings
+
+
 def check(text: str, runs: Runs, entries: tuple[KeyNumber, ...] = KEY_NUMBERS
           ) -> list[Finding]:
     """One finding per entry: empty ``problem`` when RESULTS.md prints what the runs give."""
-    findings = []
-    for entry in entries:
-        match = _locate(text, entry)
-        if isinstance(match, str):
-            findings.append(Finding(entry.name, match))
-            continue
+    def judge(entry: KeyNumber, match: re.Match[str]) -> str:
         new = entry.values(runs)
-        old = match.groups()
-        stale = [f"{o} -> {n}" for o, n in zip(old, new, strict=True) if o != n]
-        findings.append(Finding(entry.name, ("stale: " + ", ".join(stale)) if stale else ""))
-    return findings
+        stale = [f"{o} -> {n}" for o, n in zip(match.groups(), new, strict=True) if o != n]
+        return ("stale: " + ", ".join(stale)) if stale else ""
+
+    return findings_of(text, entries, _locate, judge)
+
+
+def rewritten(text: str, entries: tuple[Any, ...],
+              locate: Callable[[str, Any], re.Match[str] | str],
+              splice: Callable[[Any, re.Match[str]], tuple[int, int, str]]) -> str:
+    """``text`` with each entry's place (``splice``: start, end, new text) rewritten; an
+    entry not found once is a ValueError naming it."""
+    for entry in entries:
+        match = locate(text, entry)
+        if isinstance(match, str):
+            raise ValueError(f"{entry.name}: {match}")
+        start, end, new = splice(entry, match)
+        text = text[:start] + new + text[end:]
+    return text
 
 
 def rewrite(text: str, runs: Runs, entries: tuple[KeyNumber, ...] = KEY_NUMBERS) -> str:
     """RESULTS.md with every entry's numbers replaced by what the runs give."""
-    for entry in entries:
-        match = _locate(text, entry)
-        if isinstance(match, str):
-            raise ValueError(f"{entry.name}: {match}")
-        new = entry.values(runs)
-        pieces, last = [], match.start()
-        for group, value in enumerate(new, start=1):
-            pieces += [text[last:match.start(group)], value]
+    def splice(entry: KeyNumber, match: re.Match[str]) -> tuple[int, int, str]:
+        pieces, last = [], match.start()  # match.string: the text as rewritten so far
+        for group, value in enumerate(entry.values(runs), start=1):
+            pieces += [match.string[last:match.start(group)], value]
             last = match.end(group)
-        text = text[:match.start()] + "".join(pieces) + text[last:]
-    return text
+        return match.start(), last, "".join(pieces)
+
+    return rewritten(text, entries, _locate, splice)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uwarm_hil.reporting.key_numbers import Finding, Runs
+from uwarm_hil.reporting.key_numbers import Finding, Runs, findings_of, rewritten
 
 FAIR = Path("docs/data/fair")
 SPREAD = Path("docs/data/spread")
@@ -138,29 +138,19 @@ def _first_difference(old: str, new: str) -> str:
 
 def check_tables(text: str, runs: Runs, entries: tuple[TableEntry, ...] = KEY_TABLES
                  ) -> list[Finding]:
-    findings = []
-    for entry in entries:
-        match = _located(text, entry)
-        if isinstance(match, str):
-            findings.append(Finding(entry.name, match))
-            continue
+    def judge(entry: TableEntry, match: re.Match[str]) -> str:
         try:
             new = entry.render(runs)
         except (StaleArtefact, FileNotFoundError) as exc:
-            findings.append(Finding(entry.name, f"stale: {exc}"))
-            continue
+            return f"stale: {exc}"
         old = match.group(2)
-        same = old.strip() == new.strip()
-        findings.append(Finding(entry.name, "" if same else
-                                "stale: " + _first_difference(old, new)))
-    return findings
+        return "" if old.strip() == new.strip() else "stale: " + _first_difference(old, new)
+
+    return findings_of(text, entries, _located, judge)
 
 
 def rewrite_tables(text: str, runs: Runs, entries: tuple[TableEntry, ...] = KEY_TABLES) -> str:
-    for entry in entries:
-        match = _located(text, entry)
-        if isinstance(match, str):
-            raise ValueError(f"{entry.name}: {match}")
-        new = entry.render(runs).strip() + "\n"
-        text = text[:match.start(2)] + new + text[match.end(2):]
-    return text
+    def splice(entry: TableEntry, match: re.Match[str]) -> tuple[int, int, str]:
+        return match.start(2), match.end(2), entry.render(runs).strip() + "\n"
+
+    return rewritten(text, entries, _located, splice)
