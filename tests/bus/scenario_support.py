@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -14,6 +13,7 @@ from typing import Any
 import can
 
 from uwarm_common.sockets import grow_receive_buffer, socket_of
+from uwarm_hil.launch.processes import terminate
 
 BUS = ["-i", "udp_multicast"]
 
@@ -61,13 +61,7 @@ def pump_until(pump: Callable[[], None], predicate: Callable[[], bool], what: st
 def stop_processes(*procs: subprocess.Popen[Any]) -> None:
     """In order: SIGTERM each node still running and wait for it (20 s, then SIGKILL)."""
     for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        terminate(proc, 20.0)
 
 
 # ------------------------------------------------ a keyed lockstep pair, recorded (XCP, operator)

@@ -3,15 +3,14 @@ thread of the launcher, never inside a 1 kHz loop), at the launcher's ordinary p
 
 from __future__ import annotations
 
-import contextlib
 import select
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from uwarm_common.netns import die_with_parent
+from uwarm_hil.launch.processes import terminate
 
 START_TIMEOUT_S = 60.0  # python, aiohttp and the DBC's compilation on a loaded host
 
@@ -50,14 +49,8 @@ def start_console(bus_flags: list[str], port: int, stats_out: Path,
 
 
 def stop_console(proc: subprocess.Popen[str]) -> int | None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        return proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            proc.kill()
-        return proc.wait()
+    terminate(proc, 10.0)
+    return proc.returncode
 
 
 def check_port_free(port: int) -> str | None:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.timing import now_ns, sleep_until
+from uwarm_hil.launch.processes import terminate
 
 PERIOD_NS = 1_000_000
 MAX_WAKES = 1_200_000  # 20 minutes at 1 kHz (10 MB)
@@ -108,13 +109,7 @@ def stop_bare_loop(proc: subprocess.Popen[bytes] | None, out: Path) -> dict[str,
     """Its figures, or why there are none."""
     if proc is None:
         return {"error": "not started"}
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    if not terminate(proc, 10.0):
         return {"error": "did not stop within 10 s"}
     if proc.returncode == -signal.SIGTERM:
         return {"error": "stopped before it started (the run was shorter than its start-up)"}

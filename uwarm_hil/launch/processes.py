@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import sys
@@ -22,15 +23,24 @@ def start(module: str, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
                                 stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
 
 
-def stop_process(proc: subprocess.Popen[bytes], problems: list[str], name: str) -> None:
+def terminate(proc: subprocess.Popen[Any], timeout: float) -> bool:
+    """SIGTERM (unless it has ended), then up to ``timeout`` s for it to exit, SIGKILL after
+    that; always reaped.  True when it stopped by itself."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
     try:
-        proc.wait(timeout=STOP_TIMEOUT_S)
+        proc.wait(timeout=timeout)
     except subprocess.TimeoutExpired:
-        problems.append(f"{name} did not stop within {STOP_TIMEOUT_S:g} s of SIGTERM: killed")
-        proc.kill()
+        with contextlib.suppress(ProcessLookupError):
+            proc.kill()
         proc.wait()
+        return False
+    return True
+
+
+def stop_process(proc: subprocess.Popen[bytes], problems: list[str], name: str) -> None:
+    if not terminate(proc, STOP_TIMEOUT_S):
+        problems.append(f"{name} did not stop within {STOP_TIMEOUT_S:g} s of SIGTERM: killed")
 
 
 def wait_until(predicate: Any, timeout: float, *, step: float = 0.01) -> bool:
