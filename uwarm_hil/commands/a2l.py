@@ -7,19 +7,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from uwarm_common.cli_support import add_version
-
-HELP = "print the A2L of the controller's XCP slave (controller --xcp)"
+RAW_DESCRIPTION = False  # re-wrapped by argparse
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("a2l", help=HELP, description=__doc__)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="the controller's TOML (its start-up values widen the "
                                     "limits that do not hold them)")
     p.add_argument("--xcp-ids", default="0x7E0,0x7E1", metavar="RX,TX",
                    help="the CAN IDs the controller was given (default 0x7E0,0x7E1)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

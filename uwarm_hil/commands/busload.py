@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from uwarm_common.cli_support import add_version
 from uwarm_hil.bus.busload import (
     BITRATES,
     bit_budget,
@@ -14,10 +13,10 @@ from uwarm_hil.bus.busload import (
     xcp_budget_lines,
 )
 
+DESCRIPTION = None  # `uwarm-hil busload --help`: the options only
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("busload", help="worst-case bus load and bit budget of the DBC")
-    add_version(p)
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dbc", help="DBC file (default: dbc/uwarm.dbc; the secured CAN FD "
                                  "profile is dbc/uwarm_fd_secoc.dbc)")
     p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
@@ -30,7 +29,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "nodes' --secured-classic runs it")
     p.add_argument("--data-bitrate", type=int, default=2_000_000,
                    help="CAN FD data-phase bit rate (default 2000000; FD frames only)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

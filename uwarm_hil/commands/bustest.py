@@ -18,20 +18,16 @@ from typing import Any
 import numpy as np
 
 from uwarm_common.bus import add_bus_arguments, bus_flags, config_from_namespace, open_bus
-from uwarm_common.cli_support import COUNT, add_version, check_bus_or_exit, number
+from uwarm_common.cli_support import COUNT, check_bus_or_exit, number
 from uwarm_common.codec import Receiver, Status, Transmitter, load_codec
 from uwarm_common.timing import now_ns, percentiles
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bustest", help="two-process frame exchange: losses and latency",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p)
     p.add_argument("--count", type=COUNT, default=10000, help="frames each way (10000)")
     p.add_argument("--timeout-ms", type=number(0.0, 10_000.0, low_open=True, unit="ms"),
                    default=50.0, help="reply timeout")
-    p.set_defaults(func=main)
 
 
 READY = "ready"  # the responder's first line: its bus is open

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from uwarm_common.cli_support import add_version, number
+from uwarm_common.cli_support import number
 from uwarm_common.config import ConfigError
 from uwarm_common.runlog import write_json
 from uwarm_hil.experiments.campaigns import outputs
@@ -38,10 +38,7 @@ WORKERS = number(1, 4096, integer=True)
 CHUNK = number(1, 10**8, integer=True)
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("campaign", help="Monte Carlo robustness campaign over drawn scenarios",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", help="campaign spec (TOML)")
     p.add_argument("--out", help="campaign folder (default results/campaigns/<name>)")
     p.add_argument("--n", type=int, help="override the spec's number of scenarios")
@@ -58,7 +55,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
     p.add_argument("--report-only", action="store_true",
                    help="rebuild plots and report.html from the folder's table")
-    p.set_defaults(func=main)
 
 
 def _spec(args: argparse.Namespace) -> Spec:

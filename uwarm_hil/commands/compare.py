@@ -12,16 +12,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from uwarm_common.cli_support import SIM_DURATION, add_version, number
+from uwarm_common.cli_support import SIM_DURATION, number
 from uwarm_common.runlog import write_json
 from uwarm_hil.experiments.comparison import COMPARED_LAWS, TV_BUDGET, compare, render_markdown
 from uwarm_hil.reporting.outdir import writable_folder
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="tune every law the same way, compare off-design",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--measurement", nargs="+", choices=("ideal", "encoder"),
                    default=["ideal", "encoder"])
     p.add_argument("--duration", type=SIM_DURATION, default=10.0,
@@ -32,7 +29,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2,
                    help="simulation processes (2; 1 on a machine shared with real-time runs)")
     p.add_argument("--out", default="results/compare")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

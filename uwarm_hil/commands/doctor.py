@@ -7,19 +7,16 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Any
 
-from uwarm_common.cli_support import add_version, number
+from uwarm_common.cli_support import number
 from uwarm_hil.host.doctor import MAX_SECONDS, cpus_text, host_figures, report_lines
 
+DESCRIPTION = ("How late this host wakes a 1 kHz SCHED_FIFO loop (the nodes' own), why, and "
+               "what to change before a real-time run.")
+RAW_DESCRIPTION = False  # re-wrapped by argparse
 
-def add_parser(sub: Any) -> None:
-    p = sub.add_parser("doctor", help="measure this host's real-time latency and say what "
-                                      "a run can expect and what to change",
-                       description="How late this host wakes a 1 kHz SCHED_FIFO loop "
-                                   "(the nodes' own), why, and what to change before a "
-                                   "real-time run.")
-    add_version(p)
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=number(0.05, MAX_SECONDS, unit="s"), default=5.0,
                    help="length of the measuring loop (default 5 s)")
     p.add_argument("--priority", type=number(1, 99, integer=True), default=None,
@@ -34,7 +31,6 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
                    help="write the figures as JSON to FILE, or alone to stdout instead of "
                         "the report")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -5,16 +5,13 @@ from __future__ import annotations
 
 import argparse
 
-from uwarm_common.cli_support import add_version
 from uwarm_common.data_files import EXAMPLES, example_config
 
+RAW_DESCRIPTION = False  # re-wrapped by argparse
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("example-config", help="print an example controller or plant TOML",
-                       description=__doc__)
-    add_version(p)
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("role", choices=sorted(EXAMPLES))
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -23,18 +23,13 @@ import json
 import sys
 from pathlib import Path
 
-from uwarm_common.cli_support import add_version
 from uwarm_hil.reporting.export import FORMATS, WRITERS, decode_log
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="a run's bus decoded to CSV, MF4 (asammdf) or MCAP",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", help="a run folder (with bus.log)")
     p.add_argument("--format", choices=FORMATS, default="csv")
     p.add_argument("--out", help="folder for the files (default RUN/export)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -17,17 +17,14 @@ from collections.abc import Iterator
 import can
 
 from uwarm_common.bus import add_bus_arguments
-from uwarm_common.cli_support import COUNT, DURATION, add_version, number, open_bus_or_exit
+from uwarm_common.cli_support import COUNT, DURATION, number, open_bus_or_exit
 from uwarm_common.codec import load_codec
 from uwarm_common.timing import now_ns, sleep_until
 
 MODES = ("babble", "unknown", "random", "corrupt")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("inject", help="a misbehaving node: babble, unknown IDs, random frames",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p)
     p.add_argument("mode", choices=MODES)
     p.add_argument("--rate", type=number(0.0, 100_000.0, low_open=True, unit="frames/s"),
@@ -36,7 +33,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=DURATION, default=30.0, help="stop after this long [s]")
     p.add_argument("--id", type=lambda x: int(x, 0), default=0x050, help="babble ID (0x050)")
     p.add_argument("--seed", type=int, default=1)
-    p.set_defaults(func=main)
 
 
 def frames(mode: str, babble_id: int, rng: random.Random) -> Iterator[can.Message]:

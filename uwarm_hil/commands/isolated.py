@@ -10,17 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from uwarm_common.cli_support import add_version
 from uwarm_common.netns import NamespaceError, call_forwarding, isolated_command
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("isolated", help="run a command inside an isolated loopback namespace",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("cmd", nargs=argparse.REMAINDER,
                    help="the command (after --); none: an interactive shell")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

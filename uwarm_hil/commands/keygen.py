@@ -15,16 +15,9 @@ import secrets
 import sys
 from pathlib import Path
 
-from uwarm_common.cli_base import add_version
 
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("keygen", help="write a new AES-128 key file (mode 600) for operator "
-                                      "commands or secured frames",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", help="the key file to create (must not exist)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -28,7 +28,6 @@ from uwarm_common.bus import add_bus_arguments, config_from_namespace
 from uwarm_common.cli_support import (
     NODE_DURATION,
     add_key_file_argument,
-    add_version,
     number,
     open_bus_or_exit,
 )
@@ -42,15 +41,10 @@ from uwarm_hil.console.runtime import (
     write_stats,
 )
 
-HELP = "browser console for a running rig: live plots and the operator panel"
 
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_arguments(p: argparse.ArgumentParser) -> None:
     from uwarm_common.secoc import KEY_ENV
 
-    p = sub.add_parser("monitor", help=HELP, description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
     add_bus_arguments(p)
     p.add_argument("--port", type=number(0, 65535, integer=True), default=0,
                    help="TCP port on 127.0.0.1 (default 0: a free one)")
@@ -76,7 +70,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     # `uwarm-hil run --live` on the isolated bus: the server stays in the caller's network
     # namespace (the user's browser reaches it), the bus is read in the run's
     p.add_argument("--bus-netns-of", type=int, metavar="PID", help=argparse.SUPPRESS)
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -18,17 +18,14 @@ import os
 import sys
 
 from uwarm_common.bus import add_bus_arguments
-from uwarm_common.cli_support import COUNT, add_key_file_argument, add_version, open_bus_or_exit
+from uwarm_common.cli_support import COUNT, add_key_file_argument, open_bus_or_exit
 from uwarm_common.codec import load_codec
 from uwarm_common.law_ids import LAW_WIRE_IDS
 from uwarm_common.secoc import KEY_ENV, KeyFileError, load_key
 from uwarm_hil.bus.operator import COMMANDS, OperatorLink, execute
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("operator", help="send an OPERATOR_COMMAND (enable, estop, law, ...)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p)
     p.add_argument("command", choices=sorted(COMMANDS))
     p.add_argument("--law", choices=sorted(LAW_WIRE_IDS), default="smc",
@@ -38,7 +35,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_key_file_argument(p, default=os.environ.get(KEY_ENV))
     p.add_argument("--timeout", type=float, default=1.0,
                    help="seconds to wait for a challenge and for the verdict (default 1)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 
 from controller.laws import LawName
 from uwarm_common.arm_model import MODELS, Model
-from uwarm_common.cli_support import SIM_DURATION, add_version, number
+from uwarm_common.cli_support import SIM_DURATION, number
 from uwarm_common.config import to_dict
 from uwarm_common.runlog import write_json
 from uwarm_hil.experiments import experiment
@@ -32,10 +32,7 @@ DEFINITION = ("percent_tracking_error = 100 * RMS(e) / RMS(q_d - mean(q_d)), bot
               "pooled over the whole run (RMS tracking error relative to RMS reference motion)")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("paper", help="reproduce the paper's SMC vs SM-PIDFC comparison",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=SIM_DURATION, default=experiment.DURATION_S,
                    help=f"simulated seconds per run ({experiment.DURATION_S:g})")
     p.add_argument("--measurement", choices=("ideal", "encoder"), default="ideal",
@@ -46,7 +43,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "bound, the condition under which the paper's 10 %% comes out")
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--no-plots", action="store_true")
-    p.set_defaults(func=main)
 
 
 def _job(args: tuple[Model, LawName, float, Measurement, str | None, float]

@@ -19,7 +19,6 @@ from uwarm_common.cli_support import (
     CURRENT_M_S,
     SIM_DURATION,
     add_nominal_error,
-    add_version,
     number,
 )
 from uwarm_common.runlog import write_json
@@ -34,10 +33,7 @@ SCALES = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 SCALE = number(0.0, 1e3, low_open=True)  # x0 would be no controller at all
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("pareto", help="sweep gains: tracking error vs chattering per law",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", choices=MODELS, default="paper", dest="plant",
                    help="plant arm model (the name `uwarm-hil run` and uwarm-plant use)")
     p.add_argument("--plant", choices=MODELS, dest="plant", help=argparse.SUPPRESS)  # old name
@@ -52,7 +48,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                          "Table 1 on the cylinder plant")
     p.add_argument("--current", type=CURRENT_M_S, default=0.0, metavar="M_PER_S")
     p.add_argument("--out", default="results/pareto")
-    p.set_defaults(func=main)
 
 
 def _job(a: tuple[Case, LawName, float, float, Measurement]) -> dict[str, Any]:

@@ -21,12 +21,12 @@ import json
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from controller.laws import LAWS
-from uwarm_common.cli_support import add_version
+from uwarm_common.cli_support import fail
 from uwarm_common.runlog import write_json
 from uwarm_common.secoc import KeyFileError
 from uwarm_common.timing import percentiles
@@ -43,10 +43,7 @@ from uwarm_hil.replay.log import (
 from uwarm_hil.reporting.outdir import writable_folder
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="rebuild a run from its bus.log (and re-run a law on it)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", help="a bus log (candump bus.log; .asc, .blf, .csv)")
     p.add_argument("--rerun", action="store_true", help="run the controller open loop on it")
     p.add_argument("--law", choices=LAWS, help="law for --rerun (default: the run's)")
@@ -54,45 +51,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fd-key-file", metavar="FILE",
                    help="a secured CAN FD run's key (default $UWARM_FD_KEY_FILE): verify its "
                         "frames' MACs and freshness; without it only their E2E CRC is checked")
-    p.set_defaults(func=main)
 
 
-
-def _unreadable(log: Path, exc: Exception) -> int:
+def _unreadable(log: Path, exc: Exception) -> NoReturn:
     reason = (str(exc).splitlines() or [type(exc).__name__])[0]
-    print(f"error: {log}: not a readable CAN log ({reason}); expected a bus log written by "
-          "`uwarm-hil run` (candump .log, .asc, .blf or .csv)", file=sys.stderr)
-    return 2
+    fail(f"{log}: not a readable CAN log ({reason}); expected a bus log written by "
+         "`uwarm-hil run` (candump .log, .asc, .blf or .csv)")
 
 
 def main(args: argparse.Namespace) -> int:
     log = Path(args.log)
     if not log.is_file():
-        print(f"error: {log}: no such log file; expected a bus log (bus.log, .asc, .blf, .csv)",
-              file=sys.stderr)
-        return 2
+        fail(f"{log}: no such log file; expected a bus log (bus.log, .asc, .blf, .csv)")
     out = writable_folder(args.out or log.parent, "--out" if args.out else "replay: folder")
     try:
         secured = not is_cia402_log(log) and is_secured_log(log)
         key, key_file = replay_key(args.fd_key_file, secured)
     except KeyFileError as exc:
-        print(f"error: {log}: {exc}", file=sys.stderr)
-        return 2
+        fail(f"{log}: {exc}")
     except Exception as exc:  # python-can's readers raise many types for a non-log file
-        return _unreadable(log, exc)
+        _unreadable(log, exc)
     try:
         r = read_log(log, secured_codec() if secured else None, key)
     except Exception as exc:  # python-can's readers raise many types for a non-log file
-        return _unreadable(log, exc)
+        _unreadable(log, exc)
     if r.frames == 0:
-        print(f"error: {log}: no CAN frames in it; expected a bus log written by "
-              "`uwarm-hil run`", file=sys.stderr)
-        return 2
+        fail(f"{log}: no CAN frames in it; expected a bus log written by `uwarm-hil run`")
     bad_mac = sum(n for k, n in r.rejected.items() if k.endswith(":BAD_MAC"))
     if key is not None and bad_mac and not (len(r.feedback) or len(r.torque)):
-        print(f"error: {log}: no secured frame verified with the key in {key_file} ({bad_mac} "
-              "failed their MAC): not this run's key", file=sys.stderr)
-        return 2
+        fail(f"{log}: no secured frame verified with the key in {key_file} ({bad_mac} failed "
+             "their MAC): not this run's key")
     first = first_responses(r)
     result: dict[str, Any] = {
         "frames": r.frames, "feedback_frames": len(r.feedback), "torque_frames": len(r.torque),

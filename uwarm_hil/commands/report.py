@@ -11,17 +11,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from uwarm_common.cli_support import add_version
 from uwarm_hil.reporting.outdir import writable_folder
 from uwarm_hil.reporting.report import NotAReportFolder, folder_kind, render
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("report", help="HTML report of a run folder (HIL, lockstep or paper)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

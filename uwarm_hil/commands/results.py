@@ -15,22 +15,17 @@ import argparse
 import sys
 from pathlib import Path
 
-from uwarm_common.cli_base import add_version
 from uwarm_hil.reporting.key_numbers import KEY_NUMBERS, Runs, check, rewrite
 from uwarm_hil.reporting.key_tables import KEY_TABLES, check_tables, rewrite_tables
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("results", help="regenerate (or --check) RESULTS.md's key numbers",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", action="store_true",
                    help="do not write: exit 1 if a number in the file is stale")
     p.add_argument("--fast", action="store_true",
                    help="only the entries the test suite recomputes (seconds)")
     p.add_argument("--file", default="RESULTS.md",
                    help="the results file; its folder holds configs/ (default: RESULTS.md)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

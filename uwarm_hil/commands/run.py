@@ -32,7 +32,6 @@ from uwarm_common.cli_support import (
     add_key_file_argument,
     add_nominal_error,
     add_secured_classic_argument,
-    add_version,
     check_bus_config,
     node_frame_key,
     number,
@@ -56,10 +55,7 @@ from uwarm_hil.launch.precheck import check_nodes
 from uwarm_hil.launch.supervise import LOCKSTEP_STALL_S, STARTUP_TIMEOUT_S
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run the HIL pair (plant + controller) and log everything",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p, follows_config=False)
     p.add_argument("--duration", type=DURATION, default=10.0, help="seconds of motion (10)")
     p.add_argument("--startup-timeout", type=number(0.0, 3600.0, low_open=True, unit="s"),
@@ -119,7 +115,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    metavar="PORT", help="the console's port on 127.0.0.1 (0: a free one)")
     p.add_argument("--no-report", action="store_true",
                    help="no plots or HTML report (`uwarm-hil report RUN_DIR` makes them later)")
-    p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:

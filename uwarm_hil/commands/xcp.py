@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from uwarm_common.bus import add_bus_arguments
-from uwarm_common.cli_support import add_key_file_argument, add_version, open_bus_or_exit
+from uwarm_common.cli_support import add_key_file_argument, open_bus_or_exit
 from uwarm_common.secoc import KEY_ENV, load_key
 from uwarm_common.sockets import grow_receive_buffer, socket_of
 from uwarm_common.udp_filters import filter_ids
@@ -32,10 +32,7 @@ ERRORS = {0x22: "ERR_OUT_OF_RANGE", 0x23: "ERR_WRITE_PROTECTED", 0x24: "ERR_ACCE
           0x25: "ERR_ACCESS_LOCKED", 0x29: "ERR_SEQUENCE"}
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("xcp", help="read or calibrate the controller over XCP (pyxcp)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_version(p)
+def add_arguments(p: argparse.ArgumentParser) -> None:
     add_bus_arguments(p)
     p.add_argument("action", choices=("get", "set"))
     p.add_argument("name", help="a CHARACTERISTIC or MEASUREMENT of the A2L")
@@ -46,7 +43,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=30.0,
                    help="seconds to wait for the controller's CONNECT answer (default 30)")
     add_key_file_argument(p, default=os.environ.get(KEY_ENV))
-    p.set_defaults(func=main)
 
 
 def a2l_object(text: str, name: str) -> dict[str, Any] | None:
