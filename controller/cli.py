@@ -21,14 +21,12 @@ from uwarm_common.cli_support import (
     MAX_FEEDBACK_TIMEOUT_PERIODS,
     RATE_HZ,
     add_nominal_error,
-    add_role_arguments,
     check_limit,
     node_frame_key,
+    node_parser,
     number,
-    parser_with_bus,
-    profile_dbc,
-    role_overrides,
-    serve,
+    run_node,
+    with_role_flags,
 )
 from uwarm_common.codec import Codec
 from uwarm_common.config import ConfigError
@@ -37,9 +35,9 @@ from uwarm_common.secoc import operator_key
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = parser_with_bus("uwarm-controller", "Fixed-rate sliding-mode controller of the "
-                        "underwater arm: reads ENCODER_FEEDBACK, writes TORQUE_COMMAND.")
-    add_role_arguments(p, "stop after this many seconds of cycles")
+    p = node_parser("uwarm-controller", "Fixed-rate sliding-mode controller of the underwater "
+                    "arm: reads ENCODER_FEEDBACK, writes TORQUE_COMMAND.",
+                    "stop after this many seconds of cycles")
     p.add_argument("--law", choices=LAWS, help="control law (overrides the config)")
     p.add_argument("--rate", type=RATE_HZ, help="control rate [Hz] (default 1000)")
     p.add_argument("--enable-on-start", action="store_true",
@@ -98,7 +96,7 @@ def check_profile(args: argparse.Namespace) -> None:
 def configure(args: argparse.Namespace) -> ControllerConfig:
     check_profile(args)
     cfg = load_controller_config(args.config)
-    changes = role_overrides(args)
+    changes: dict[str, object] = {}
     if args.law:
         changes["law"] = replace(cfg.law, law=args.law)
     if args.rate is not None:
@@ -111,8 +109,7 @@ def configure(args: argparse.Namespace) -> ControllerConfig:
         changes["feedback_timeout_periods"] = args.feedback_timeout
     if args.nominal_error is not None:
         changes["nominal"] = with_nominal_error(cfg.nominal, args.nominal_error)
-    cfg = replace(cfg, **changes)  # type: ignore[arg-type]
-    cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
+    cfg = with_role_flags(cfg, args, changes)
     check_limit("feedback_timeout_periods", cfg.feedback_timeout_periods, 1,
                 MAX_FEEDBACK_TIMEOUT_PERIODS, "periods", low_open=False)
     return cfg
@@ -153,9 +150,7 @@ def make_node(args: argparse.Namespace, cfg: ControllerConfig, codec: Codec,
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: make_node(args, cfg, codec, bus))
+    node = run_node(build_parser(), argv, configure, make_node)
     if node.setup_error:
         print(f"error: {node.setup_error}", file=sys.stderr)
         return 1

@@ -21,22 +21,20 @@ from uwarm_common.cli_support import (
     PROBABILITY,
     SUBSTEPS,
     WATCHDOG_MS,
-    add_role_arguments,
     check_limit,
     node_frame_key,
-    parser_with_bus,
-    profile_dbc,
-    role_overrides,
-    serve,
+    node_parser,
+    run_node,
+    with_role_flags,
 )
 from uwarm_common.codec import Codec
 from uwarm_common.config import ConfigError, build, load_toml
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = parser_with_bus("uwarm-plant", "Plant emulator: integrates the underwater arm, "
-                        "sends ENCODER_FEEDBACK, applies TORQUE_COMMAND.")
-    add_role_arguments(p, "stop after this many simulated seconds")
+    p = node_parser("uwarm-plant", "Plant emulator: integrates the underwater arm, sends "
+                    "ENCODER_FEEDBACK, applies TORQUE_COMMAND.",
+                    "stop after this many simulated seconds")
     p.add_argument("--model", choices=MODELS, help="arm model structure")
     p.add_argument("--watchdog-ms", type=WATCHDOG_MS, help="torque watchdog [ms] (default 20)")
     p.add_argument("--substeps", type=SUBSTEPS, help="RK4 steps per period (default 5)")
@@ -70,15 +68,14 @@ def configure(args: argparse.Namespace) -> PlantNodeConfig:
         plant = replace(plant, current=replace(plant.current, speed=args.current))
     if args.encoder_noise is not None:
         plant = replace(plant, encoder_noise_counts=args.encoder_noise)
-    changes = role_overrides(args) | {"plant": plant}
+    changes: dict[str, object] = {"plant": plant}
     faults = cfg.faults
     if args.drop_rate is not None:
         faults = replace(faults, bus=replace(faults.bus, drop_rate=args.drop_rate))
     changes["faults"] = faults
     if args.watchdog_ms is not None:
         changes["watchdog_ms"] = args.watchdog_ms
-    cfg = replace(cfg, **changes)  # type: ignore[arg-type]
-    cfg = replace(cfg, dbc=profile_dbc(args, cfg.dbc))
+    cfg = with_role_flags(cfg, args, changes)
     check_limit("watchdog_ms", cfg.watchdog_ms, 0.0, MAX_WATCHDOG_MS, "ms")
     if args.profile == "cia402" and cfg.lockstep:
         check_cia402_lockstep_faults(cfg)
@@ -112,9 +109,7 @@ def make_node(args: argparse.Namespace, cfg: PlantNodeConfig, codec: Codec,
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    node = serve(args, lambda: configure(args),
-                 lambda cfg, codec, bus: make_node(args, cfg, codec, bus))
+    node = run_node(build_parser(), argv, configure, make_node)
     s = node.summary()
     print(json.dumps({"steps": s["steps"], "latency_p99_us":
                       s["encoder_to_torque_latency_us"].get("p99"),

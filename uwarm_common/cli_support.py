@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import math
 import signal
@@ -172,6 +173,21 @@ def role_overrides(args: argparse.Namespace) -> dict[str, object]:
     if getattr(args, "key_file", None):
         changes["key_file"] = args.key_file
     return changes
+
+
+def node_parser(prog: str, description: str, duration_help: str) -> argparse.ArgumentParser:
+    """A node's parser (uwarm-controller, uwarm-plant): --version, python-can's bus flags and
+    the flags both roles take."""
+    parser = parser_with_bus(prog, description)
+    add_role_arguments(parser, duration_help)
+    return parser
+
+
+def with_role_flags(cfg: C, args: argparse.Namespace, changes: dict[str, object]) -> C:
+    """A node's config with the shared flags (``role_overrides``), the role's own ``changes``
+    and the DBC its profile flags select (``profile_dbc``, checked before any bus opens)."""
+    cfg = dataclasses.replace(cfg, **(role_overrides(args) | changes))  # type: ignore[type-var]
+    return dataclasses.replace(cfg, dbc=profile_dbc(args, cfg.dbc))  # type: ignore[type-var]
 
 
 def secured_profile(args: argparse.Namespace) -> bool:
@@ -423,3 +439,12 @@ def serve(args: argparse.Namespace, configure: Callable[[], C],
             node.save(args.run_dir)
         node.bus.shutdown()
     return node
+
+
+def run_node(parser: argparse.ArgumentParser, argv: list[str] | None,
+             configure: Callable[[argparse.Namespace], C],
+             make_node: Callable[[argparse.Namespace, C, Codec, can.BusABC], N]) -> N:
+    """A node's ``main``: its flags parsed, then ``serve`` with them."""
+    args = parser.parse_args(argv)
+    return serve(args, lambda: configure(args),
+                 lambda cfg, codec, bus: make_node(args, cfg, codec, bus))
