@@ -103,19 +103,9 @@ class ControllerConfig:
     }
 
     def __post_init__(self) -> None:
-        require(10.0 <= self.rate_hz <= 10000.0, f"rate_hz = {self.rate_hz}: expected 10..10000")
-        require(self.velocity_bandwidth_hz > 0, "velocity_bandwidth_hz must be > 0")
-        require(self.velocity_start_bandwidth_hz >= 0,
-                "velocity_start_bandwidth_hz must be >= 0")
-        require(self.velocity_start_s > 0, "velocity_start_s must be > 0")
-        require(0 <= self.command_latency_us <= 1e6, "command_latency_us: expected 0..1e6")
+        # every range is in BOUNDS; this key is the one that is not a number
         require(self.velocity_estimator in ("alpha_beta", "model"),
                 f"velocity_estimator = {self.velocity_estimator!r}: expected alpha_beta or model")
-        require(self.feedback_timeout_periods >= 1, "feedback_timeout_periods must be >= 1")
-        require(self.crc_error_limit >= 1, "crc_error_limit must be >= 1")
-        require(1 <= self.counter_max_delta <= 14, "counter_max_delta must be in 1..14")
-        require(self.status_period_ms >= 1, "status_period_ms must be >= 1")
-        require(self.duration_s >= 0, "duration_s must be >= 0")
         check_bounds(self, self.BOUNDS)
 
     @property

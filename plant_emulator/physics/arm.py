@@ -15,7 +15,7 @@ from plant_emulator.physics.dynamics import PlantParams, arm_rhs
 from plant_emulator.physics.encoder import Encoder
 from plant_emulator.physics.integrator import RK4
 from uwarm_common.arm_model import ArmParams, Model
-from uwarm_common.config import Bounds, Range, check_bounds, require
+from uwarm_common.config import Bounds, Range, check_bounds
 
 
 @dataclass(frozen=True)
@@ -41,10 +41,6 @@ class PlantConfig:
     }
 
     def __post_init__(self) -> None:
-        require(10.0 <= self.rate_hz <= 10000.0, "rate_hz: expected 10..10000")
-        require(1 <= self.substeps <= 100, "substeps: expected 1..100")
-        require(self.encoder_noise_counts >= 0, "encoder_noise_counts must be >= 0")
-        require(self.torque_limit >= 0, "torque_limit must be >= 0")
         check_bounds(self, self.BOUNDS)
 
     @property
