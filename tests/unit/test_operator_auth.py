@@ -74,16 +74,22 @@ def key_file(tmp_path):
     return path
 
 
-def _run(node_key: bytes, key_file, capsys, channel: str, stale_first: bool = False
-         ) -> tuple[int, str]:
+def _against_node(channel: str, node_key: bytes | None, command: str, *options: str,
+                  stale_first: bool = False) -> int:
+    """`uwarm-hil operator COMMAND -i virtual -c CHANNEL OPTIONS` with a ChallengeNode
+    answering on that channel; the tool's exit code."""
     node = ChallengeNode(channel, node_key, stale_first)
     node.start()
     try:
-        code = cli_main(["operator", "enable", "-i", "virtual", "-c", channel,
-                         "--key-file", str(key_file), "--timeout", "2"])
+        return cli_main(["operator", command, "-i", "virtual", "-c", channel, *options])
     finally:
         node.stop.set()
         node.join()
+
+
+def _run(node_key: bytes, key_file, capsys, channel: str) -> tuple[int, str]:
+    code = _against_node(channel, node_key, "enable", "--key-file", str(key_file),
+                         "--timeout", "2")
     return code, capsys.readouterr().out
 
 
@@ -98,14 +104,8 @@ def test_an_answer_too_late_for_its_nonce_is_said_and_answered_again(key_file, c
     """Issue 26 (STALE_NONCE): the node's verdict about the stale answer is found (it is MAC'd
     to the nonce the command answered), said, and the command sent once more under the
     node's next nonce; before, the tool waited for a verdict that never came and exited 1."""
-    node = ChallengeNode("op-stale", KEY, stale_first=True)
-    node.start()
-    try:
-        code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-stale",
-                         "--key-file", str(key_file), "--timeout", "2"])
-    finally:
-        node.stop.set()
-        node.join()
+    code = _against_node("op-stale", KEY, "enable", "--key-file", str(key_file), "--timeout",
+                         "2", stale_first=True)
     out, err = capsys.readouterr()
     assert code == 0, out + err
     assert "ENABLE refused by the controller: STALE_NONCE (its nonce changed before this " \
@@ -130,20 +130,11 @@ def test_a_group_readable_key_file_is_refused_with_exit_2(key_file, capsys) -> N
     assert len(err.strip().splitlines()) == 1
 
 
-
-
 def test_an_unauthenticated_enable_to_a_keyed_controller_says_refused_and_exits_1(
         capsys, monkeypatch) -> None:
     """Issue 26: it was ignored and the tool exited 0."""
     monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
-    node = ChallengeNode("op-nokey", KEY)
-    node.start()
-    try:
-        code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-nokey",
-                         "--timeout", "1"])
-    finally:
-        node.stop.set()
-        node.join()
+    code = _against_node("op-nokey", KEY, "enable", "--timeout", "1")
     err = capsys.readouterr().err
     assert code == 1, err
     assert "ENABLE refused by the controller: NOT_AUTHENTICATED (it stays READY); the " \
@@ -153,14 +144,7 @@ def test_an_unauthenticated_enable_to_a_keyed_controller_says_refused_and_exits_
 def test_an_unauthenticated_enable_to_an_unkeyed_controller_is_carried_out(
         capsys, monkeypatch) -> None:
     monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
-    node = ChallengeNode("op-open", None)
-    node.start()
-    try:
-        code = cli_main(["operator", "enable", "-i", "virtual", "-c", "op-open",
-                         "--timeout", "2"])
-    finally:
-        node.stop.set()
-        node.join()
+    code = _against_node("op-open", None, "enable", "--timeout", "2")
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "controller: ACTIVE" in captured.out
@@ -171,14 +155,7 @@ def test_an_unauthenticated_reset_to_a_keyed_controller_already_ready_says_refus
     """Issue 26: the controller stays READY (what a RESET asks for) and refuses it
     NOT_AUTHENTICATED; the tool printed "controller: READY" and exited 0."""
     monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
-    node = ChallengeNode("op-reset-nokey", KEY)
-    node.start()
-    try:
-        code = cli_main(["operator", "reset", "-i", "virtual", "-c", "op-reset-nokey",
-                         "--timeout", "1"])
-    finally:
-        node.stop.set()
-        node.join()
+    code = _against_node("op-reset-nokey", KEY, "reset", "--timeout", "1")
     err = capsys.readouterr().err
     assert code == 1, err
     assert "RESET refused by the controller: NOT_AUTHENTICATED (it stays READY); the " \
