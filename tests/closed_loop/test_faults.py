@@ -3,6 +3,8 @@ every injected loss is counted by the controller, and tracking degrades graceful
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 
@@ -160,53 +162,55 @@ def test_estop_zeroes_torque_in_the_same_period_and_latches() -> None:
         bus.shutdown()  # type: ignore[attr-defined]
 
 
-def test_non_finite_law_output_faults_with_zero_torque(monkeypatch) -> None:
+@pytest.fixture
+def active() -> Iterator[tuple[ControllerNode, Transmitter]]:
+    """A node ACTIVE on its first feedback (enable_on_start), and the plant's stream to it."""
     node, bus = _node()
     enc = _plant_stream(node)
     try:
         _feed_encoder(node, enc)
         _cycle(node)
         assert node.sup.state == State.ACTIVE
-        class BrokenReference:  # e.g. a corrupted trajectory table
-            def sample(self, t: float, out: list[float]) -> None:
-                out[:] = [float("nan")] * 6
-
-        monkeypatch.setattr(node.core, "trajectory", BrokenReference())
-        _feed_encoder(node, enc)
-        _cycle(node)
-        assert node.sup.state == State.FAULT and node.sup.fault.name == "NON_FINITE"
-        node.write(node.clock())
-        assert not node.hw.torque.enable
+        yield node, enc
     finally:
         bus.shutdown()  # type: ignore[attr-defined]
+
+
+def test_non_finite_law_output_faults_with_zero_torque(active, monkeypatch) -> None:
+    node, enc = active
+
+    class BrokenReference:  # e.g. a corrupted trajectory table
+        def sample(self, t: float, out: list[float]) -> None:
+            out[:] = [float("nan")] * 6
+
+    monkeypatch.setattr(node.core, "trajectory", BrokenReference())
+    _feed_encoder(node, enc)
+    _cycle(node)
+    assert node.sup.state == State.FAULT and node.sup.fault.name == "NON_FINITE"
+    node.write(node.clock())
+    assert not node.hw.torque.enable
 
 
 @pytest.mark.parametrize("kind", ["crc", "jump"])
-def test_feedback_errors_fault_the_controller(kind) -> None:
-    node, bus = _node()
-    enc = _plant_stream(node)
+def test_feedback_errors_fault_the_controller(active, kind) -> None:
     import can
-    try:
+
+    node, enc = active
+    if kind == "crc":
+        for _ in range(node.cfg.crc_error_limit):
+            bad = bytearray(enc.pack())
+            bad[4] ^= 0x01
+            node.hw.handle(can.Message(arbitration_id=enc.codec.frame_id, data=bytes(bad),
+                                       is_extended_id=False))
+        expected = "CRC_ERRORS"
+    else:
+        for _ in range(6):
+            enc.pack()  # six frames never sent: a jump beyond counter_max_delta
         _feed_encoder(node, enc)
-        _cycle(node)
-        assert node.sup.state == State.ACTIVE
-        if kind == "crc":
-            for _ in range(node.cfg.crc_error_limit):
-                bad = bytearray(enc.pack())
-                bad[4] ^= 0x01
-                node.hw.handle(can.Message(arbitration_id=enc.codec.frame_id, data=bytes(bad),
-                                           is_extended_id=False))
-            expected = "CRC_ERRORS"
-        else:
-            for _ in range(6):
-                enc.pack()  # six frames never sent: a jump beyond counter_max_delta
-            _feed_encoder(node, enc)
-            expected = "COUNTER_JUMP"
-        _cycle(node)  # the verdict faults the same cycle, before the law
-        assert node.torque1 == 0.0
-        assert node.sup.state == State.FAULT and node.sup.fault.name == expected
-    finally:
-        bus.shutdown()  # type: ignore[attr-defined]
+        expected = "COUNTER_JUMP"
+    _cycle(node)  # the verdict faults the same cycle, before the law
+    assert node.torque1 == 0.0
+    assert node.sup.state == State.FAULT and node.sup.fault.name == expected
 
 
 def test_lockstep_plant_silence_is_time_spent_waiting_not_a_stalled_machine() -> None:
