@@ -7,7 +7,6 @@ from __future__ import annotations
 import errno
 import json
 import os
-import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ import pytest
 from controller.config import ControllerConfig
 from controller.supervisor import REFUSAL_EVENTS_KEPT, Supervisor
 from plant_emulator.node import PlantNodeConfig
+from tests.small_disk import run_on_small_disk
 from uwarm_common import runlog
 from uwarm_common.protocol import OpCommand, Refusal
 from uwarm_common.runlog import (
@@ -182,18 +182,10 @@ print("saved", pnode.plant.steps)
 def test_a_real_full_disk_loses_no_summary(tmp_path) -> None:
     """A 3 MB tmpfs (root, a private mount namespace): the logs fill it within seconds; both
     nodes stop, cannot write their CSVs, and still write their summaries saying why."""
-    if os.geteuid() != 0 or shutil.which("unshare") is None:
-        pytest.skip("needs root and unshare for a private tmpfs")
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    script = tmp_path / "pair.py"
-    script.write_text(FULL_DISK_PAIR)
-    r = subprocess.run(["unshare", "--mount", "sh", "-c",
-                        f"mount -t tmpfs -o size=3m none {mnt} && {sys.executable} {script} {mnt}"
-                        f" ; rc=$?; cp -r {mnt}/run {tmp_path}/copy; exit $rc"],
-                       capture_output=True, text=True, timeout=300)
-    if "mount:" in r.stderr:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    if os.geteuid() != 0:
+        pytest.skip("needs root for a private tmpfs")
+    r = run_on_small_disk(tmp_path, FULL_DISK_PAIR, "3m",
+                          then=f"cp -r {tmp_path}/small/run {tmp_path}/copy")
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     copy = tmp_path / "copy"
     summaries = {role: json.loads((copy / f"{role}_summary.json").read_text())

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -11,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from tests.small_disk import run_on_small_disk
 from uwarm_common.runlog import RecordLog, record_fields, recover_partial
 from uwarm_common.timing import histogram, percentiles
 
@@ -102,17 +102,7 @@ print(ok, log.dropped, log.error)
 
 
 def test_full_disk_is_a_refusal_not_a_sigbus(tmp_path) -> None:
-    if shutil.which("unshare") is None:
-        pytest.skip("needs unshare")
-    mount = tmp_path / "small"
-    mount.mkdir()
-    script = tmp_path / "full.py"
-    script.write_text(FULL_DISK)
-    r = subprocess.run(["unshare", "--mount", "sh", "-c",
-                        f"mount -t tmpfs -o size=1m none {mount} && "
-                        f"{sys.executable} {script} {mount}"], capture_output=True, text=True)
-    if "mount" in r.stderr and r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    r = run_on_small_disk(tmp_path, FULL_DISK, "1m")
     assert r.returncode == 0, r.stderr  # no SIGBUS (rc -7 / 135)
     ok, dropped, *error = r.stdout.split()
     assert int(ok) + int(dropped) == 100000 and 0 < int(ok) < 100000
