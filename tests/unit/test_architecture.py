@@ -7,18 +7,15 @@ from pathlib import Path
 
 import pytest
 
+from tests.source_scan import imported_modules
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _imports(package: str) -> set[str]:
-    found = set()
-    for path in (ROOT / package).rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                found |= {a.name.split(".")[0] for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                found.add(node.module.split(".")[0])
-    return found
+    """The top-level packages the modules of ``package`` import."""
+    return {m.split(".")[0] for path in (ROOT / package).rglob("*.py")
+            for m in imported_modules(path)}
 
 
 @pytest.mark.parametrize("package, forbidden", [
@@ -28,16 +25,6 @@ def _imports(package: str) -> set[str]:
 ])
 def test_role_packages_do_not_import_each_other(package, forbidden) -> None:
     assert not (_imports(package) & forbidden)
-
-
-def _modules(path: Path) -> set[str]:
-    mods = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            mods |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            mods.add(node.module)
-    return mods
 
 
 IMPURE = {"can", "time", "logging", "socket", "os", "uwarm_common.bus", "uwarm_common.port",
@@ -55,7 +42,7 @@ def test_the_control_law_and_the_supervisor_are_pure() -> None:
               ROOT / "uwarm_common" / "cia402.py"]
     assert len(files) > 8
     for path in files:
-        assert not _modules(path) & IMPURE, path.name
+        assert not imported_modules(path) & IMPURE, path.name
 
 
 @pytest.mark.parametrize("package", ["controller", "plant_emulator"])
@@ -68,7 +55,7 @@ def test_only_the_hardware_interface_knows_frames(package) -> None:
         if path.name not in ("hardware.py", "dbc_link.py", "node.py", "node_parts.py", "cli.py",
                              "cia402_hardware.py", "cia402_bringup.py", "cia402_link.py",
                              "cia402_node.py"):
-            assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
+            assert "can" not in {m.split(".")[0] for m in imported_modules(path)}, path.name
 
 
 def test_only_the_plants_hardware_folder_knows_frames() -> None:
@@ -81,7 +68,7 @@ def test_only_the_plants_hardware_folder_knows_frames() -> None:
         text = path.read_text()
         assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
         if path.name not in ("node.py", "cli.py"):
-            assert "can" not in {m.split(".")[0] for m in _modules(path)}, path.name
+            assert "can" not in {m.split(".")[0] for m in imported_modules(path)}, path.name
 
 
 def test_the_node_uses_its_io_only_through_the_contract() -> None:

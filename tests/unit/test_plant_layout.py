@@ -6,6 +6,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from tests.source_scan import imported_modules
+
 ROOT = Path(__file__).resolve().parents[2]
 PLANT = ROOT / "plant_emulator"
 SHARED_LINK = [ROOT / "uwarm_common" / n for n in (
@@ -37,11 +39,6 @@ def test_the_physics_knows_no_bus_nor_clock() -> None:
     impure = {"can", "canopen", "time", "socket", "uwarm_common.port", "uwarm_common.timing",
               "plant_emulator.hardware"}
     for path in (PLANT / "physics").glob("*.py"):
-        mods = set()
-        for n in ast.walk(ast.parse(path.read_text())):
-            if isinstance(n, ast.Import):
-                mods |= {a.name for a in n.names}
-            elif isinstance(n, ast.ImportFrom) and n.module:
-                mods.add(n.module)
+        mods = imported_modules(path)
         assert not {m for m in mods if m in impure or m.split(".")[0] in impure
                     or m.startswith("plant_emulator.hardware")}, path.name
