@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.classic_secoc import CLASSIC_SECOC_DBC, CODEC, KEY, START_MS
 from uwarm_common.codec import DbcError, Status, load_codec
 from uwarm_common.protocol import epoch_bits
 from uwarm_common.secoc import cmac
@@ -17,12 +18,8 @@ from uwarm_common.secured import (
     cyclic_transmitter,
 )
 
-DBC = "dbc/uwarm_classic_secoc.dbc"
-CODEC = load_codec(DBC)
-KEY = bytes(range(16))
 FB, AUTH = CODEC["ENCODER_FEEDBACK"], CODEC["ENCODER_AUTH"]
 EPOCH_BITS = epoch_bits(CODEC, "ENCODER_FEEDBACK")
-START_MS = 1_700_000_000_000
 PERIOD = 1_000_000
 
 
@@ -216,7 +213,7 @@ def test_lost_pairs_are_counted_and_tracking_goes_on() -> None:
 
 
 def test_the_profile_check_refuses_a_bad_authenticator_layout(tmp_path: Path) -> None:
-    text = Path(DBC).read_text()
+    text = Path(CLASSIC_SECOC_DBC).read_text()
     cases = {
         "EncoderAuth_MAC : 16|32": "EncoderAuth_MAC : 32|16",  # MAC too short
         "EncoderAuth_Counter : 8|4@1+ (1,0) [0|15]": "EncoderAuth_Counter : 8|3@1+ (1,0) [0|7]",

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.classic_secoc import CLASSIC_SECOC_DBC, CODEC, KEY, START_MS
 from uwarm_common.codec import DbcError, Status, load_codec
 from uwarm_common.config import ConfigError
 from uwarm_common.protocol import check_protocol, epoch_bits
@@ -24,12 +25,8 @@ from uwarm_common.secured import (
 )
 from uwarm_common.streams import InterleaveWatch
 
-CLASSIC_SECOC_DBC = "dbc/uwarm_classic_secoc.dbc"
-CODEC = load_codec(CLASSIC_SECOC_DBC)
-KEY = bytes(range(16))
 TQ = CODEC["TORQUE_COMMAND"]
 EPOCH_BITS = epoch_bits(CODEC, "TORQUE_COMMAND")
-START_MS = 1_700_000_000_000  # a sender's clock in ms when it starts
 
 
 class FakeClock:
