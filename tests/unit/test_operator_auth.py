@@ -74,6 +74,12 @@ def key_file(tmp_path):
     return path
 
 
+@pytest.fixture
+def no_key_env(monkeypatch) -> None:
+    """No $UWARM_KEY_FILE: the tool sends its commands unauthenticated."""
+    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
+
+
 def _against_node(channel: str, node_key: bytes | None, command: str, *options: str,
                   stale_first: bool = False) -> int:
     """`uwarm-hil operator COMMAND -i virtual -c CHANNEL OPTIONS` with a ChallengeNode
@@ -131,9 +137,8 @@ def test_a_group_readable_key_file_is_refused_with_exit_2(key_file, capsys) -> N
 
 
 def test_an_unauthenticated_enable_to_a_keyed_controller_says_refused_and_exits_1(
-        capsys, monkeypatch) -> None:
+        capsys, no_key_env) -> None:
     """Issue 26: it was ignored and the tool exited 0."""
-    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
     code = _against_node("op-nokey", KEY, "enable", "--timeout", "1")
     err = capsys.readouterr().err
     assert code == 1, err
@@ -142,8 +147,7 @@ def test_an_unauthenticated_enable_to_a_keyed_controller_says_refused_and_exits_
 
 
 def test_an_unauthenticated_enable_to_an_unkeyed_controller_is_carried_out(
-        capsys, monkeypatch) -> None:
-    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
+        capsys, no_key_env) -> None:
     code = _against_node("op-open", None, "enable", "--timeout", "2")
     captured = capsys.readouterr()
     assert code == 0, captured.err
@@ -151,10 +155,9 @@ def test_an_unauthenticated_enable_to_an_unkeyed_controller_is_carried_out(
 
 
 def test_an_unauthenticated_reset_to_a_keyed_controller_already_ready_says_refused(
-        capsys, monkeypatch) -> None:
+        capsys, no_key_env) -> None:
     """Issue 26: the controller stays READY (what a RESET asks for) and refuses it
     NOT_AUTHENTICATED; the tool printed "controller: READY" and exited 0."""
-    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
     code = _against_node("op-reset-nokey", KEY, "reset", "--timeout", "1")
     err = capsys.readouterr().err
     assert code == 1, err
@@ -162,9 +165,8 @@ def test_an_unauthenticated_reset_to_a_keyed_controller_already_ready_says_refus
            "controller checks a key" in err
 
 
-def test_a_command_nobody_confirms_exits_1_and_says_so(capsys, monkeypatch) -> None:
+def test_a_command_nobody_confirms_exits_1_and_says_so(capsys, no_key_env) -> None:
     """No controller on the bus: the ESTOP went out, nobody answered; it exited 0."""
-    monkeypatch.delenv("UWARM_KEY_FILE", raising=False)
     code = cli_main(["operator", "estop", "-i", "virtual", "-c", "op-nobody", "--timeout",
                      "0.2"])
     err = capsys.readouterr().err

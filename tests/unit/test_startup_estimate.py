@@ -5,6 +5,8 @@ time waits for the controller, starts the estimate on the first ACTIVE sample as
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -50,13 +52,19 @@ class FreeArm:
         self.node.update(now)
 
 
-def _node(lockstep: bool, channel: str) -> tuple[FreeArm, object]:
+@contextmanager
+def _arm(lockstep: bool, channel: str) -> Iterator[FreeArm]:
+    """A node (operating point, +-30 % nominal error, READY) over a scripted free arm; its
+    virtual bus shut down afterwards."""
     base = load_controller_config(OPERATING_POINT)
     cfg = replace(base, nominal=with_model_error(base.nominal, 0.3), lockstep=lockstep,
                   enable_on_start=False, realtime=inprocess.NO_RT)
     bus = open_bus(interface="virtual", channel=channel)
     io = ScriptedIO(PERIOD_NS, lockstep, cfg.feedback_timeout_periods, cfg.command_latency_us)
-    return FreeArm(ControllerNode(cfg, bus, CODEC, hardware=lambda: io), io), bus
+    try:
+        yield FreeArm(ControllerNode(cfg, bus, CODEC, hardware=lambda: io), io)
+    finally:
+        bus.shutdown()
 
 
 def _enable_after(arm: FreeArm, frames: int) -> None:
@@ -69,9 +77,8 @@ def _enable_after(arm: FreeArm, frames: int) -> None:
 
 
 def test_the_law_starts_with_the_velocity_of_the_arm_that_moved_while_ready() -> None:
-    arm, bus = _node(lockstep=False, channel="startup-rt")
-    node = arm.node
-    try:
+    with _arm(lockstep=False, channel="startup-rt") as arm:
+        node = arm.node
         _enable_after(arm, 40)
         true = arm.sampled_velocity
         assert abs(true) > 0.1  # it did move: 40 ms of free fall
@@ -79,14 +86,11 @@ def test_the_law_starts_with_the_velocity_of_the_arm_that_moved_while_ready() ->
         qd = node.core.qd[1]
         print(f"\nestimate {qd:.4f} rad/s, arm {true:.4f} rad/s")
         assert qd == pytest.approx(true, rel=0.15), (qd, true)
-    finally:
-        bus.shutdown()  # type: ignore[attr-defined]
 
 
 def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
-    arm, bus = _node(lockstep=False, channel="startup-gap")
-    node = arm.node
-    try:
+    with _arm(lockstep=False, channel="startup-gap") as arm:
+        node = arm.node
         for _ in range(20):
             arm.frame()
         assert node.core.tracking
@@ -96,17 +100,12 @@ def test_a_feedback_gap_while_ready_restarts_the_estimate() -> None:
         assert not node.core.tracking  # stale: the estimate stops
         arm.frame()  # the first frame after the gap starts the estimate afresh
         assert node.core.tracking and node.core.velocity.velocity == [0.0, 0.0]
-    finally:
-        bus.shutdown()  # type: ignore[attr-defined]
 
 
 def test_lockstep_starts_the_estimate_on_the_first_active_sample() -> None:
-    arm, bus = _node(lockstep=True, channel="startup-lockstep")
-    node = arm.node
-    try:
+    with _arm(lockstep=True, channel="startup-lockstep") as arm:
+        node = arm.node
         _enable_after(arm, 40)
         assert not node.core.tracking
         # as ``uwarm_hil.simulation.closed_loop``: the estimate's first sample
         assert node.core.qd == [0.0, 0.0]
-    finally:
-        bus.shutdown()  # type: ignore[attr-defined]
