@@ -31,7 +31,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parent))
 from scenario_attacks import Attacker, current_freshness, node, operator  # noqa: E402
-from scenario_support import host_exit  # noqa: E402
+from scenario_support import host_exit, operator_key_file  # noqa: E402
 
 from uwarm_common.frames import make_challenge_frame, make_torque_frame  # noqa: E402
 from uwarm_common.protocol import State  # noqa: E402
@@ -96,10 +96,7 @@ def revive(a: Attacker, work: Path, k: int, out: list[str]) -> Any:
 def main() -> None:
     trials = int(sys.argv[1]) if len(sys.argv) > 1 else 5
     work = Path(tempfile.mkdtemp(prefix="uwarm-dead-"))
-    key = work / "operator.key"
-    key.write_bytes(os.urandom(16))
-    key.chmod(0o600)
-    os.environ["UWARM_KEY_FILE"] = str(key)
+    os.environ["UWARM_KEY_FILE"] = str(operator_key_file(work)[1])  # nodes and tools alike
     a = Attacker()
     a.recording = False
     plant = node("plant_emulator.cli", str(work / "p"), "--watchdog-ms", "50")

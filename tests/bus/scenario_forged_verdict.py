@@ -24,9 +24,12 @@ from typing import Any
 
 import can
 
-from uwarm_common.bus import open_bus
-from uwarm_common.codec import Receiver, Status, Transmitter, load_codec
-from uwarm_common.protocol import Refusal, State
+sys.path.insert(0, str(Path(__file__).parent))
+from scenario_support import operator_key_file  # noqa: E402
+
+from uwarm_common.bus import open_bus  # noqa: E402
+from uwarm_common.codec import Receiver, Status, Transmitter, load_codec  # noqa: E402
+from uwarm_common.protocol import Refusal, State  # noqa: E402
 
 PY = sys.executable
 BUS = ["-i", "udp_multicast"]
@@ -104,10 +107,7 @@ def tool(s: Spoofer, spoof: bool) -> dict[str, Any]:
 def main() -> None:
     tries = int(sys.argv[1]) if len(sys.argv) > 1 else 6
     work = Path(tempfile.mkdtemp(prefix="uwarm-verdict-"))
-    key = work / "operator.key"
-    key.write_bytes(os.urandom(16))
-    key.chmod(0o600)
-    os.environ["UWARM_KEY_FILE"] = str(key)
+    os.environ["UWARM_KEY_FILE"] = str(operator_key_file(work)[1])  # nodes and tools alike
     s = Spoofer()
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *BUS, "--run-dir", str(work / "c")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -65,13 +65,19 @@ def stop_processes(*procs: subprocess.Popen[Any]) -> None:
 
 
 # ------------------------------------------------ a keyed lockstep pair, recorded (XCP, operator)
-def operator_key_env(out: Path) -> tuple[bytes, dict[str, str]]:
-    """A fresh operator key in ``out`` (mode 600), and the environment that gives it to the
-    nodes and tools started with it ($UWARM_KEY_FILE)."""
+def operator_key_file(out: Path) -> tuple[bytes, Path]:
+    """A fresh operator key, and the file in ``out`` (mode 600) that holds it."""
     key = os.urandom(16)
     path = out / "operator.key"
     path.write_bytes(key)
     path.chmod(0o600)
+    return key, path
+
+
+def operator_key_env(out: Path) -> tuple[bytes, dict[str, str]]:
+    """A fresh operator key in ``out``, and the environment that gives it to the nodes and
+    tools started with it ($UWARM_KEY_FILE)."""
+    key, path = operator_key_file(out)
     return key, dict(os.environ, UWARM_KEY_FILE=str(path))
 
 
