@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-RAW_DESCRIPTION = False  # re-wrapped by argparse
+RAW_DESCRIPTION = False  # --help re-wraps the description (argparse's default formatter)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

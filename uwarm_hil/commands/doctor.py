@@ -13,7 +13,7 @@ from uwarm_hil.host.doctor import MAX_SECONDS, cpus_text, host_figures, report_l
 
 DESCRIPTION = ("How late this host wakes a 1 kHz SCHED_FIFO loop (the nodes' own), why, and "
                "what to change before a real-time run.")
-RAW_DESCRIPTION = False  # re-wrapped by argparse
+RAW_DESCRIPTION = False  # --help re-wraps the description (argparse's default formatter)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -7,7 +7,7 @@ import argparse
 
 from uwarm_common.data_files import EXAMPLES, example_config
 
-RAW_DESCRIPTION = False  # re-wrapped by argparse
+RAW_DESCRIPTION = False  # --help re-wraps the description (argparse's default formatter)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
