@@ -21,6 +21,7 @@ from uwarm_common.cli_support import (
     MAX_FEEDBACK_TIMEOUT_PERIODS,
     RATE_HZ,
     add_nominal_error,
+    add_profile_argument,
     check_limit,
     node_frame_key,
     node_parser,
@@ -47,9 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "arrival, CANopen SYNC-consumer style)")
     p.add_argument("--feedback-timeout", type=FEEDBACK_PERIODS, metavar="PERIODS",
                    help="feedback older than this many periods faults the controller (3)")
-    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
-                   help="bus profile: the project's DBC (default) or CANopen CiA 402 drives "
-                        "(node IDs 1, 2) in cyclic synchronous torque mode")
+    add_profile_argument(p, "CANopen CiA 402 drives (node IDs 1, 2) in cyclic synchronous "
+                            "torque mode")
     p.add_argument("--eds", action="append", metavar="EDS_OR_DCF",
                    help="cia402: the drives' EDS/DCF (once for both, or once per node in "
                         "node-ID order; default: the emulator's eds/uwarm_cia402_joint.eds)")

@@ -22,6 +22,7 @@ from uwarm_common.cli_support import (
     PROBABILITY,
     SUBSTEPS,
     WATCHDOG_MS,
+    add_profile_argument,
     check_limit,
     node_frame_key,
     node_parser,
@@ -41,9 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--substeps", type=SUBSTEPS, help="RK4 steps per period (default 5)")
     p.add_argument("--drop-rate", type=PROBABILITY, help="inject frame loss (probability)")
     p.add_argument("--current", type=CURRENT_M_S, metavar="M_PER_S", help="constant ocean current")
-    p.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
-                   help="bus profile: the project's DBC (default) or two CANopen CiA 402 "
-                        "drives (node IDs 1, 2)")
+    add_profile_argument(p, "two CANopen CiA 402 drives (node IDs 1, 2)")
     p.add_argument("--eds", help="cia402: the drives' EDS (default eds/uwarm_cia402_joint.eds)")
     p.add_argument("--drive-fault-at", type=float, metavar="SECONDS",
                    help="cia402, inject: drive 2 faults (EMCY 0x5000) at this simulated time")

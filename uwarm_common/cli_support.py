@@ -186,6 +186,12 @@ def node_parser(prog: str, description: str, duration_help: str) -> argparse.Arg
     return parser
 
 
+def add_profile_argument(parser: argparse.ArgumentParser, cia402: str) -> None:
+    """``--profile dbc|cia402``, both roles' (``cia402``: what that profile is, for this role)."""
+    parser.add_argument("--profile", choices=("dbc", "cia402"), default="dbc",
+                        help=f"bus profile: the project's DBC (default) or {cia402}")
+
+
 def with_role_flags(cfg: C, args: argparse.Namespace, changes: dict[str, object]) -> C:
     """A node's config with the shared flags (``role_overrides``), the role's own ``changes``
     and the DBC its profile flags select (``profile_dbc``, checked before any bus opens)."""

@@ -87,23 +87,24 @@ class Measurement(NamedTuple):
 
 # The measurement block's layout: one struct, filled once per refresh
 MEASUREMENT_LAYOUT = struct.Struct("<IB3x15f")
+def _per_joint(name: str, unit: str, lower: float, upper: float, what: str
+               ) -> tuple[Measurement, Measurement]:
+    """A signal of both joints: ``name`` with {j} for the joint's number."""
+    m1, m2 = (Measurement(name.format(j=j), "FLOAT32_IEEE", unit, lower, upper,
+                          f"joint {j} {what}") for j in (1, 2))
+    return m1, m2
+
+
 MEASUREMENTS = (
     Measurement("cycle", "ULONG", "-", 0, 4294967295, "controller cycle index"),
     Measurement("state", "UBYTE", "-", 0, 255, "supervisor state (protocol.State)"),
-    Measurement("q1", "FLOAT32_IEEE", "rad", -100, 100, "joint 1 angle"),
-    Measurement("q2", "FLOAT32_IEEE", "rad", -100, 100, "joint 2 angle"),
-    Measurement("qd1", "FLOAT32_IEEE", "rad/s", -1000, 1000, "joint 1 velocity estimate"),
-    Measurement("qd2", "FLOAT32_IEEE", "rad/s", -1000, 1000, "joint 2 velocity estimate"),
-    Measurement("q1_ref", "FLOAT32_IEEE", "rad", -100, 100, "joint 1 reference angle"),
-    Measurement("q2_ref", "FLOAT32_IEEE", "rad", -100, 100, "joint 2 reference angle"),
-    Measurement("e1", "FLOAT32_IEEE", "rad", -100, 100, "joint 1 tracking error"),
-    Measurement("e2", "FLOAT32_IEEE", "rad", -100, 100, "joint 2 tracking error"),
-    Measurement("s1", "FLOAT32_IEEE", "rad/s", -1000, 1000, "joint 1 sliding surface"),
-    Measurement("s2", "FLOAT32_IEEE", "rad/s", -1000, 1000, "joint 2 sliding surface"),
-    Measurement("kfuzz1", "FLOAT32_IEEE", "-", 0, 1, "joint 1 fuzzy gain"),
-    Measurement("kfuzz2", "FLOAT32_IEEE", "-", 0, 1, "joint 2 fuzzy gain"),
-    Measurement("tau1", "FLOAT32_IEEE", "N m", -1000, 1000, "joint 1 torque command"),
-    Measurement("tau2", "FLOAT32_IEEE", "N m", -1000, 1000, "joint 2 torque command"),
+    *_per_joint("q{j}", "rad", -100, 100, "angle"),
+    *_per_joint("qd{j}", "rad/s", -1000, 1000, "velocity estimate"),
+    *_per_joint("q{j}_ref", "rad", -100, 100, "reference angle"),
+    *_per_joint("e{j}", "rad", -100, 100, "tracking error"),
+    *_per_joint("s{j}", "rad/s", -1000, 1000, "sliding surface"),
+    *_per_joint("kfuzz{j}", "-", 0, 1, "fuzzy gain"),
+    *_per_joint("tau{j}", "N m", -1000, 1000, "torque command"),
     Measurement("lateness_us", "FLOAT32_IEEE", "us", -1e6, 1e6, "wake-up lateness"),
 )
 _SIZES = {"ULONG": 4, "UBYTE": 1, "FLOAT32_IEEE": 4}
