@@ -364,7 +364,7 @@ def compare_item(a: Path, b: Path) -> list[str]:
     out = [f"{f}: only in {'A' if f in fa else 'B'}" for f in sorted(fa ^ fb)]
     for f in sorted(fa & fb):
         if (d := first_difference(a / f, b / f)) is not None:
-            hint = (" (other recordings: capture B with --replay-from A)"
+            hint = ("\n    (other recordings: capture B with --replay-from A)"
                     if f == "input.sha256" else "")
             out.append(f"{f}: {d}{hint}")
     return out

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.cli_forks import CliForks
+from tests.unprivileged import AS_NOBODY, skip_unless_nobody_can_run_the_cli
 from uwarm_hil.cli import COMMANDS
 
 PY = sys.executable
@@ -466,8 +467,7 @@ def read_only(tmp_path: Path):  # type: ignore[no-untyped-def]
         yield folder, [], env
         folder.chmod(0o755)
         return
-    if shutil.which("setpriv") is None:
-        pytest.skip("root without setpriv: no way to make a folder root cannot write")
+    skip_unless_nobody_can_run_the_cli()  # root: the commands run as nobody
     base = Path(tempfile.mkdtemp(prefix="uwarm-ro-"))  # /tmp: reachable for nobody
     base.chmod(0o755)
     home = base / "home"  # numba's cache, matplotlib's config: somewhere nobody can write
@@ -478,7 +478,7 @@ def read_only(tmp_path: Path):  # type: ignore[no-untyped-def]
     (folder / "summary.json").write_text('{"ok": true, "problems": []}')
     folder.chmod(0o555)
     env["HOME"] = str(home)
-    yield folder, ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"], env
+    yield folder, AS_NOBODY, env
     shutil.rmtree(base)
 
 

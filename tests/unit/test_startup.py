@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from tests.unprivileged import AS_NOBODY, skip_unless_nobody_can_run_the_cli
 from uwarm_hil.cli import COMMANDS, build_parser
 
 HEAVY = {"numpy", "numba", "matplotlib", "scipy", "skfuzzy", "distributed", "pandas"}
@@ -55,12 +56,10 @@ def test_campaign_starts_where_numba_has_no_writable_cache(tmp_path) -> None:
     """A user who cannot write the installed package nor has a home: numba's on-disk cache
     has nowhere to go (once a traceback from every command that imports the batch code)."""
     import os
-    import shutil
 
-    if os.geteuid() != 0 or shutil.which("setpriv") is None:
-        pytest.skip("needs root and setpriv to run as a user who cannot write the checkout")
+    skip_unless_nobody_can_run_the_cli()
     env = {**os.environ, "HOME": "/nonexistent"}
-    r = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups",
-                        sys.executable, "-m", "uwarm_hil.cli", "campaign", "--version"],
+    r = subprocess.run([*AS_NOBODY, sys.executable, "-m", "uwarm_hil.cli", "campaign",
+                        "--version"],
                        capture_output=True, text=True, timeout=300, env=env, cwd="/")
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
