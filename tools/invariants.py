@@ -15,14 +15,20 @@ around each of them) and writes one folder per item into OUTDIR, text only:
   files without the columns in DROPPED_COLUMNS, ``controller.log``, the sorted keys of the
   three summaries and their values but those in EXCLUDED_VALUES;
 - ``replay-*``: ``uwarm-hil replay bus.log --rerun`` on that profile's recorded run;
-- ``campaign``: a 1,000-scenario campaign (CAMPAIGN_SPEC, one worker): its scenario table as
-  CSV (repr of every value) and summary.json but its wall times;
+- ``campaign``: the first 1,000 scenarios of the tree's campaigns/robustness_five_laws.toml
+  (one worker): its scenario table as CSV (repr of every value), summary.json but its wall
+  times;
 - ``cycle_cost``: ``tools/cycle_cost.py --cycles 2000 --trace`` (2,300 cycles' torques).
 
 A lockstep run's bus log carries wall-clock stamps and random epochs, so the replay of two
 captures is comparable only on the same recording: capture the second with
 ``--replay-from FIRST`` (it re-runs FIRST's logs; ``input.sha256`` says which log was used).
 Raw outputs and each command's stderr stay in OUTDIR/raw (not compared).
+
+How fine each item is: the paper's and the campaign's numbers follow the torque as sent,
+quantised to the wire's steps, so a change smaller than a step (a kfuzz 1e-15 or 1e-9 off)
+may leave them identical; the lockstep traces (the law's own torques and kfuzz), replay and
+cycle_cost's trace show it.
 
 ``compare`` prints, per item, ``identical`` or its first differing file and line; exit 0
 only when every item of both captures is identical.
@@ -31,9 +37,7 @@ only when every item of both captures is identical.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
-import fcntl
 import fnmatch
 import hashlib
 import json
@@ -47,6 +51,8 @@ import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from rt_runs import held  # the machine's flock around one run
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = {"dbc": [], "fd": ["--fd", "--fd-key-file", "fd.key"],
@@ -86,50 +92,8 @@ EXCLUDED_VALUES = {  # fnmatch patterns on "file:dotted.path" (a list's items as
 }
 EXCLUDED = [p for ps in EXCLUDED_VALUES.values() for p in ps]
 
-# the example spec's distributions, all five laws, 1,000 x 4 s: ~20 s on one core (numba)
-CAMPAIGN_SPEC = """\
-[campaign]
-name = "invariants"
-seed = 1
-n = 1000
-duration_s = 4.0
-plant_model = "paper"
-measurement = "encoder"
-failure_threshold_percent = 1.0
-
-[law]
-law = {choice = ["smc", "sm_pidfc_sign", "sm_pidfc_exp", "smc_boundary", "sm_pidfc_fixed"]}
-gain_scale = 1.0
-
-[plant]
-m1 = {dist = "uniform", low = 0.7, high = 1.3}
-m2 = {dist = "uniform", low = 0.7, high = 1.3}
-added_mass_scale = {dist = "uniform", low = 0.7, high = 1.3}
-cd1 = {dist = "uniform", low = 0.7, high = 1.3}
-cd2 = {dist = "uniform", low = 0.7, high = 1.3}
-kc1 = {dist = "uniform", low = 0.7, high = 1.3}
-kc2 = {dist = "uniform", low = 0.7, high = 1.3}
-kv1 = {dist = "uniform", low = 0.7, high = 1.3}
-kv2 = {dist = "uniform", low = 0.7, high = 1.3}
-
-[current]
-speed = {dist = "uniform", low = 0.0, high = 0.3}
-direction_deg = {dist = "uniform", low = 0.0, high = 360.0}
-gm_sigma = 0.05
-gm_tau = 5.0
-
-[encoder]
-bits = {choice = [16, 20]}
-noise_counts = {dist = "uniform", low = 0.0, high = 2.0}
-
-[bus]
-drop_rate = {dist = "uniform", low = 0.0, high = 0.01}
-
-[trajectory]
-amplitude1 = 0.5
-amplitude2 = 0.5
-period = 10.0
-"""
+# the RESULTS.md study of all five laws, its first 1,000 scenarios (10 s each): ~40 s on one core
+CAMPAIGN = ["campaigns/robustness_five_laws.toml", "--n", "1000"]
 # the table as text: repr of every value (floats round-trip), in the table's row order
 PARQUET_TO_CSV = """\
 import sys, pyarrow.parquet as pq
@@ -142,12 +106,14 @@ for row in t.to_pylist():
 
 # --- normalising ---------------------------------------------------------------------------
 
-def flatten(value: Any, path: str = "") -> Iterator[tuple[str, Any]]:
-    """(dotted path, scalar or list of scalars) of a JSON value, in document order."""
+def flatten(value: Any, path: str = "", lists: bool = True) -> Iterator[tuple[str, Any]]:
+    """(dotted path, value) of a JSON value's leaves, in document order; a list of objects
+    or lists item by item (``.N``) unless ``lists`` is false (how many items a list has is
+    data, not a key: the events of a run, the other real-time processes on the host)."""
     if isinstance(value, dict):
         for k, v in value.items():
-            yield from flatten(v, f"{path}.{k}" if path else str(k))
-    elif isinstance(value, list) and any(isinstance(v, dict | list) for v in value):
+            yield from flatten(v, f"{path}.{k}" if path else str(k), lists)
+    elif lists and isinstance(value, list) and any(isinstance(v, dict | list) for v in value):
         for i, v in enumerate(value):
             yield from flatten(v, f"{path}.{i}")
     else:
@@ -158,17 +124,21 @@ def excluded(key: str) -> bool:
     return any(fnmatch.fnmatchcase(key, p) for p in EXCLUDED)
 
 
-def summary_lines(files: dict[str, Path]) -> tuple[list[str], list[str]]:
-    """Sorted ``file:key`` lines (every key) and ``file:key = value`` lines (the kept)."""
+def summary_lines(files: dict[str, Path], tree: Path | None = None
+                  ) -> tuple[list[str], list[str]]:
+    """Sorted ``file:key`` lines (every key; a list is one) and ``file:key = value`` lines
+    (the values kept), the checkout's own path in them written ``<tree>``."""
     keys, values = [], []
     for name, path in files.items():
         if not path.exists():
             continue
-        for key, v in flatten(json.loads(path.read_text())):
-            full = f"{name}:{key}"
-            keys.append(full)
-            if not excluded(full):
-                values.append(f"{full} = {json.dumps(v, sort_keys=True)}")
+        data = json.loads(path.read_text())
+        keys += [f"{name}:{key}" for key, _ in flatten(data, lists=False)]
+        for key, v in flatten(data):
+            text = json.dumps(v, sort_keys=True)
+            if not excluded(f"{name}:{key}"):
+                values.append(f"{name}:{key} = " +
+                              (text.replace(str(tree), "<tree>") if tree else text))
     return sorted(keys), sorted(values)
 
 
@@ -251,7 +221,7 @@ class Capture:
             if (raw / name).exists():
                 drop_columns(raw / name, d / name, drop)
         names = ("summary.json", "controller_summary.json", "plant_summary.json")
-        keys, values = summary_lines({n: raw / n for n in names})
+        keys, values = summary_lines({n: raw / n for n in names}, self.tree)
         write_lines(d / "summary_keys.txt", keys)
         write_lines(d / "summary_values.txt", values)
 
@@ -272,10 +242,11 @@ class Capture:
     def campaign(self) -> None:
         d, raw = self.item("campaign"), self.raw / "campaign"
         shutil.rmtree(raw, ignore_errors=True)
-        (self.raw / "campaign.toml").write_text(CAMPAIGN_SPEC)
+        spec, *flags = CAMPAIGN  # copied: the summary names the spec's path as given
+        shutil.copy(self.tree / spec, self.raw / "campaign.toml")
         # one worker: the summary is computed over the rows in the order the chunks finish
-        p = self.sh(self.cli("campaign", "campaign.toml", "--out", str(raw), "--workers", "1"),
-                    "campaign")
+        p = self.sh(self.cli("campaign", "campaign.toml", *flags, "--out", str(raw),
+                             "--workers", "1"), "campaign")
         (d / "exit.txt").write_text(f"exit {p.returncode}\n{p.stdout}")
         table = raw / "scenarios.parquet"
         if table.exists():
@@ -283,7 +254,7 @@ class Capture:
             (d / "scenarios.csv").write_text(t.stdout)
         elif (raw / "scenarios.csv").exists():
             shutil.copy(raw / "scenarios.csv", d / "scenarios.csv")
-        keys, values = summary_lines({"campaign": raw / "summary.json"})
+        keys, values = summary_lines({"campaign": raw / "summary.json"}, self.tree)
         write_lines(d / "summary_keys.txt", keys)
         write_lines(d / "summary_values.txt", values)
 
@@ -292,20 +263,6 @@ class Capture:
         p = self.sh([str(self.python), str(self.tree / "tools" / "cycle_cost.py"), "--cycles",
                      "2000", "--trace", str(d / "trace.txt")], "cycle_cost")
         (d / "exit.txt").write_text(f"exit {p.returncode}\n")
-
-
-@contextlib.contextmanager
-def held(lock: str | None) -> Iterator[None]:
-    """The machine's real-time lock (flock) for one bus run, or nothing."""
-    if lock is None:
-        yield
-        return
-    with open(lock, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 ITEMS = ["help", "paper", *(f"lockstep-{p}" for p in PROFILES), *(f"replay-{p}" for p in PROFILES),
@@ -350,10 +307,21 @@ def first_difference(a: Path, b: Path) -> str | None:
     la, lb = a.read_text(errors="replace").splitlines(), b.read_text(errors="replace").splitlines()
     for i, (x, y) in enumerate(zip(la, lb, strict=False)):
         if x != y:
-            return f"line {i + 1}:\n    A: {x[:200]}\n    B: {y[:200]}"
+            return f"line {i + 1}{_column(a, la[0], x, y)}:\n    A: {x[:200]}\n    B: {y[:200]}"
     if len(la) != len(lb):
         return f"{len(la)} lines against {len(lb)}"
     return "the same lines, other bytes (line endings or the last newline)"
+
+
+def _column(path: Path, header: str, x: str, y: str) -> str:
+    """In a CSV row: which column differs first (its name), and its two values."""
+    if path.suffix != ".csv":
+        return ""
+    names, xs, ys = (next(csv.reader([t])) for t in (header, x, y))
+    j = next((j for j, (u, v) in enumerate(zip(xs, ys, strict=False)) if u != v), None)
+    if j is None or j >= len(names):
+        return ""
+    return f", column {names[j]} ({xs[j]} against {ys[j]})"
 
 
 def compare_item(a: Path, b: Path) -> list[str]:
