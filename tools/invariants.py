@@ -30,7 +30,8 @@ quantised to the wire's steps, so a change smaller than a step (a kfuzz 1e-15 or
 may leave them identical; the lockstep traces (the law's own torques and kfuzz), replay and
 cycle_cost's trace show it.
 
-``compare`` prints, per item, ``identical`` or its first differing file and line; exit 0
+``compare`` prints, per item, ``identical`` or its first differing file and line (a CSV's
+column); exit 0
 only when every item of both captures is identical.
 """
 
@@ -58,7 +59,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PROFILES = {"dbc": [], "fd": ["--fd", "--fd-key-file", "fd.key"],
             "cia402": ["--profile", "cia402"]}
 FD_KEY = "000102030405060708090a0b0c0d0e0f\n"  # fixed: the same MACs and a replayable log
-ENV = {"PYTHONHASHSEED": "0", "COLUMNS": "100", "LC_ALL": "C.UTF-8"}  # help's line wrapping
+ENV = {"PYTHONHASHSEED": "0", "COLUMNS": "100", "LC_ALL": "C.UTF-8"}  # COLUMNS: help's width
 
 # What differs between two lockstep runs of the same build (6 runs a profile compared), and
 # why; every other column and value is compared.
@@ -269,16 +270,23 @@ ITEMS = ["help", "paper", *(f"lockstep-{p}" for p in PROFILES), *(f"replay-{p}" 
          "campaign", "cycle_cost"]
 
 
+def _commit(tree: Path) -> str:
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(tree), *args], text=True, capture_output=True,
+                              check=False).stdout.strip()
+
+    dirty = " with uncommitted changes" if git("status", "--porcelain") else ""
+    return git("rev-parse", "HEAD") + dirty
+
+
 def capture(a: argparse.Namespace) -> int:
     tree = a.tree.resolve()
     python = a.python or tree / ".venv" / "bin" / "python"
     c = Capture(a.out.resolve(), tree, python, a.lock)
     source = (a.replay_from or a.out).resolve()
-    commit = subprocess.run(["git", "-C", str(tree), "rev-parse", "HEAD"], text=True,
-                            capture_output=True, check=False).stdout.strip()
     log = c.raw / "capture.json"  # what was captured from where, and how long it took
     info: dict[str, Any] = json.loads(log.read_text()) if log.exists() else {"seconds": {}}
-    info.update(tree=str(tree), commit=commit, replay_from=str(source))
+    info.update(tree=str(tree), commit=_commit(tree), replay_from=str(source))
     for name in a.only or ITEMS:
         t0 = time.monotonic()
         kind, _, profile = name.partition("-")
