@@ -170,3 +170,23 @@ def test_csv_table_without_pyarrow(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert back[0] == rows[1]
     assert math.isnan(back[1].pop("percent_tracking_error"))
     assert back[1] == {k: v for k, v in rows[0].items() if k != "percent_tracking_error"}
+
+
+def test_the_summary_does_not_depend_on_the_order_chunks_finish(
+        spec_file: Path, tmp_path: Path) -> None:
+    from uwarm_hil.commands.campaign import _report
+
+    out = tmp_path / "camp"
+    assert main(["campaign", str(spec_file), "--out", str(out), "--workers", "1",
+                 "--engine", "python", "--chunk", "3"]) == 0
+    rows = outputs.read_table(out)
+    assert rows is not None
+    spec = load_spec(spec_file)
+    summaries = []
+    for name, order in (("in_order", rows), ("reversed", rows[::-1]),
+                        ("interleaved", rows[1::2] + rows[::2])):
+        folder = tmp_path / name
+        folder.mkdir()
+        _report(folder, order, spec, str(spec_file), {})
+        summaries.append((folder / "summary.json").read_text())
+    assert summaries[0] == summaries[1] == summaries[2]

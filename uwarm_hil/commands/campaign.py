@@ -138,6 +138,10 @@ def _only(spec: Spec, k: int, folder: Path) -> int:
 
 def _report(folder: Path, rows: list[dict[str, Any]], spec: Spec, spec_path: str,
             run_info: dict[str, Any]) -> dict[str, Any]:
+    # chunks finish in any order: the means and sensitivities are sums over the rows, so
+    # they are taken in scenario order (two runs on 2 workers differed in the last bit of
+    # a mean and in a Spearman coefficient, -0.024 against -0.057)
+    rows = sorted(rows, key=lambda r: r["index"])
     summary = outputs.summarise(rows, spec, spec_path, run_info)
     from uwarm_hil.experiments.campaigns import plots  # the plots extra, only when drawing
 
