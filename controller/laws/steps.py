@@ -196,6 +196,9 @@ def _half(a: float, b: float) -> tuple[float, float]:
 _S_ORDER = ("NB", "NS", "ZE", "PS", "PB")
 _SDOT_ORDER = ("N", "Z", "P")
 _OUT_INDEX = tuple("SMB".index(RULES[d][s]) for d in _SDOT_ORDER for s in _S_ORDER)
+# per cell (its lower-left corner's index there), the output sets of its four corners' rules
+_CORNERS = tuple((_OUT_INDEX[b], _OUT_INDEX[b + 1], _OUT_INDEX[b + 5], _OUT_INDEX[b + 6])
+                 for b in range(9))
 assert K_SETS == {"S": (0.0, 0.0, 0.5), "M": (0.0, 0.5, 1.0), "B": (0.5, 1.0, 1.0)}, \
     "kfuzz_exact's closed form assumes these output sets"
 
@@ -226,14 +229,12 @@ def kfuzz_exact(s_n: float, sdot_n: float) -> float:
     r01 = s1 if s1 < d0 else d0
     r10 = s0 if s0 < d1 else d1
     r11 = s1 if s1 < d1 else d1
-    # each rule raises its output set's firing level to its strength; the four corners of
-    # the cell are offsets 0, 1, 5, 6 in Table 2 flattened.  The levels are scalars (the
-    # batch compiles this function: a list there is twice as slow); the loop over four
-    # pairs costs ~40 bytecodes a call more than the rules written out, and is written once
-    base = j * 5 + i
+    # each of the four rules raises its output set's firing level to its strength (the
+    # cell's corners' output sets: ``_CORNERS``).  The levels are scalars (the batch compiles
+    # this function: a list there is twice as slow); the loop costs ~12 bytecodes a call
+    # more than the rules written out four times
     w0 = w1 = w2 = 0.0  # the firing levels of S, M, B
-    for r, corner in ((r00, 0), (r01, 1), (r10, 5), (r11, 6)):
-        k = _OUT_INDEX[base + corner]
+    for r, k in zip((r00, r01, r10, r11), _CORNERS[j * 5 + i]):  # noqa: B905 (numba: no strict)
         if k == 0:
             w0 = r if r > w0 else w0
         elif k == 1:
