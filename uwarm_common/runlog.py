@@ -86,7 +86,12 @@ class RecordLog:
             reserve_summary_room(self.path.parent)
             self.path.with_suffix(".columns").write_text(",".join(fields) + "\n")
             self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
-        self._grow()
+        if not self._grow() and self._first_rows > chunk_rows:
+            # no room for the whole run now: the room is made as it goes instead, and a disk
+            # that fills is said where it happens, the rows before it kept (as without a size)
+            os.ftruncate(self._fd, 0)
+            self.error, self._first_rows = None, chunk_rows
+            self._grow()
 
     def _grow(self) -> bool:
         rows = self.capacity + (self.chunk_rows if self.capacity else self._first_rows)

@@ -133,3 +133,31 @@ def test_a_log_told_its_length_makes_room_before_the_loop(tmp_path) -> None:
     # an hour's run does not lock an hour of rows at its start: the cap, then chunks
     assert RecordLog(("a",), expected_rows=3_600_000).capacity == MAX_RESERVED_ROWS
     assert RecordLog(("a",)).capacity == CHUNK_ROWS
+
+
+def test_no_room_for_the_whole_run_makes_room_as_it_goes(tmp_path, monkeypatch) -> None:
+    """The room for a run's rows is made before the loop when the disk has it; a disk that
+    cannot hold the whole run still takes rows a chunk at a time (and says it is full where
+    it fills), as a log without a size does."""
+    import errno
+    import os
+
+    from uwarm_common import runlog
+    from uwarm_common.runlog import CHUNK_ROWS
+
+    real = os.posix_fallocate
+    room = 2 * CHUNK_ROWS * 3 * 8  # two chunks of rows of 3 doubles
+
+    def small_disk(fd: int, offset: int, length: int) -> None:
+        if offset + length > room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(fd, offset, length)
+
+    monkeypatch.setattr(runlog.os, "posix_fallocate", small_disk)
+    log = RecordLog(("a", "b"), tmp_path / "x.partial.f64", expected_rows=10 * CHUNK_ROWS)
+    assert log.error is None and log.capacity == CHUNK_ROWS
+    row = type("Row", (), {"a": 1.0, "b": 2.0})()
+    kept = sum(log.append(row) for _ in range(3 * CHUNK_ROWS))
+    assert kept == 2 * CHUNK_ROWS and log.dropped == CHUNK_ROWS
+    assert log.error is not None and "disk full" in log.error
+    log.close(remove=True)
