@@ -19,7 +19,7 @@ from controller.config import ControllerConfig
 from controller.contract import ControllerIO, Inputs, Sample, Sampling
 from controller.core import ControllerCore
 from controller.hardware import ControllerHardware
-from controller.laws import LawParams, registry, wire_id
+from controller.laws import registry, wire_id
 from controller.node_life import IdleStatus
 from controller.node_summary import controller_summary
 from controller.records import ControllerRecords
@@ -106,10 +106,6 @@ class NodeParts:
         law: on copies) and the I/O's, once (cache warming)."""
         self.rehearsal.run()
         self.hw.rehearse()
-
-    def apply_params(self, params: LawParams) -> None:
-        """Calibrated law params (e.g. XCP), between two cycles: the next step uses them."""
-        self.core.use_params(params)
 
     def send_status(self) -> None:
         """The status frames alone (not in a cycle's ``write``)."""

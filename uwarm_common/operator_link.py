@@ -1,4 +1,4 @@
-"""A node's operator side of the bus, the same for every profile's I/O: the gate an
+"""A plant node's operator side of the bus, the same for both plant profiles' I/O: the gate an
 OPERATOR_COMMAND passes (E2E, MAC against the node's nonce: ``secoc``), the node's
 *_CHALLENGE frame (the nonce, the last refusal, the node's bound stream's epoch) and its
 *_VERDICT frame, MAC'd to the nonce the last judged command answered (``verdict``)."""

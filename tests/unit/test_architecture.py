@@ -53,8 +53,7 @@ def test_only_the_hardware_interface_knows_frames(package) -> None:
         if path.name not in ("hardware.py", "dbc_link.py"):
             assert "TorqueCmd_" not in text and "Encoder_" not in text, path.name
         if path.name not in ("hardware.py", "dbc_link.py", "node.py", "node_parts.py", "cli.py",
-                             "cia402_hardware.py", "cia402_bringup.py", "cia402_link.py",
-                             "cia402_node.py"):
+                             "cia402_hardware.py", "cia402_bringup.py", "cia402_link.py"):
             assert "can" not in {m.split(".")[0] for m in imported_modules(path)}, path.name
 
 

@@ -23,9 +23,12 @@ def test_no_second_list_of_law_names_outside_the_registry() -> None:
     batch simulator (law_ids holds the wire IDs, the registry the laws: both checked)."""
     names = set(LAW_WIRE_IDS)
     allowed = {ROOT / "uwarm_common" / "law_ids.py"}
-    found = []
-    for folder in ("controller", "plant_emulator", "uwarm_common", "uwarm_hil/batch"):
-        for path in (ROOT / folder).rglob("*.py"):
+    found, read = [], 0
+    for folder in ("controller", "plant_emulator", "uwarm_common", "uwarm_hil/simulation/batch"):
+        paths = sorted((ROOT / folder).rglob("*.py"))
+        assert paths, folder  # a folder that moved must not leave the check reading nothing
+        read += len(paths)
+        for path in paths:
             if path in allowed:
                 continue
             for node in ast.walk(ast.parse(path.read_text())):
@@ -34,4 +37,4 @@ def test_no_second_list_of_law_names_outside_the_registry() -> None:
                             if isinstance(e, ast.Constant) and e.value in names}
                     if len(hits) >= 2:
                         found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
-    assert not found, found
+    assert read > 60 and not found, found

@@ -38,3 +38,21 @@ def test_the_walks_stay_short_and_the_document_says_how_long(
     assert said and said_enable
     assert int(said.group(1)) == len(torque)
     assert int(said_enable.group(1)) == len(enable)
+
+
+def test_every_function_the_walks_name_is_one_the_trace_runs(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each ``path.py``: ``name`` of the walks' steps is a function the traced cycles enter
+    in that file: the walks cannot drift from the code without this failing."""
+    monkeypatch.setattr(BusPort, "arrival_ns", BusPort.arrival_ns)
+    traced = trace_cycle.run(True)
+    ran = {s for tracers in traced.values() for t in tracers for s in t.seen}
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    walks = text[text.index("## Two walks"):text.index("How the count came down")]
+    named = re.findall(r"`((?:[a-z_0-9]+/)+[a-z_0-9]+\.py)`: `([A-Za-z_][\w.]*)`", walks)
+    assert len(named) > 25
+    missing = [f"{path}: {name}" for path, name in named
+               if not any(s.startswith(f"{path}:") and (s.endswith(f":{name}")
+                                                       or s.endswith(f".{name}"))
+                          for s in ran)]
+    assert not missing, missing
