@@ -44,7 +44,7 @@ class BusPort:
         self.error_frames = 0  # CAN error frames (socketcan reports them)
         self.discarded_before_start = 0
         self.last_error = ""
-        self._offset_ns = time.time_ns() - now_ns()  # CLOCK_REALTIME - CLOCK_MONOTONIC
+        self._offset_ns = wall_minus_monotonic_ns()
         self.receive_buffer_bytes = grow_receive_buffer(socket_of(bus), RCVBUF_BYTES)
         self._kernel = KernelDrops(bus)
         self.kernel_filters: list[int] | None = None  # IDs the kernel lets through, if set
@@ -139,7 +139,23 @@ class BusPort:
 
     def resync_clock(self) -> None:
         """Re-measure the wall/monotonic offset (NTP may slew the wall clock)."""
-        self._offset_ns = time.time_ns() - now_ns()
+        self._offset_ns = wall_minus_monotonic_ns()
+
+
+def wall_minus_monotonic_ns(tries: int = 5) -> int:
+    """CLOCK_REALTIME - CLOCK_MONOTONIC, what turns a kernel receive stamp (wall time) into
+    our clock: of a few readings, the one whose two monotonic reads bracket the wall read
+    most tightly.  A single pair of reads is off by any preemption between them (ms on
+    this VM), and so is every arrival stamp until the next re-measure (feedback ages, the
+    latency the observer compensates, the feedback clock's grid)."""
+    best_ns, offset = -1, 0
+    for _ in range(tries):
+        before = now_ns()
+        wall = time.time_ns()
+        after = now_ns()
+        if best_ns < 0 or after - before < best_ns:
+            best_ns, offset = after - before, wall - (before + after) // 2
+    return offset
 
 
 def is_classic_data(msg: can.Message) -> bool:

@@ -184,10 +184,11 @@ def plant(*extra: str) -> subprocess.Popen[bytes]:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def stale_fault_from_log(log_dir: str) -> tuple[int, float]:
+def stale_fault_from_log(log_dir: str) -> tuple[int, float, float]:
     """From the controller's own per-cycle log: cycles from the last fresh feedback to the
     last FAULT onset (the plant's death; a stall fault recovered earlier comes before it),
-    and the feedback's age then [us]."""
+    the feedback's age then [us], and how late the cycle that read that feedback read it
+    (its wake lateness plus its read) [us]: the frame may have arrived as late as that."""
     csv = Path(log_dir) / "controller_timing.csv"
     header = csv.read_text().split("\n", 1)[0].split(",")
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
@@ -195,7 +196,9 @@ def stale_fault_from_log(log_dir: str) -> tuple[int, float]:
     faulted = state == int(State.FAULT)
     fault = int(np.nonzero(faulted[1:] & ~faulted[:-1])[0][-1] + 1)
     last_fresh = int(np.nonzero(fresh[:fault] >= 0)[0][-1])
-    return fault - last_fresh, float(data[fault, header.index("feedback_age_us")])
+    late = data[last_fresh, header.index("lateness_us")] + data[last_fresh,
+                                                                 header.index("read_us")]
+    return fault - last_fresh, float(data[fault, header.index("feedback_age_us")]), float(late)
 
 
 def periods_until_watchdog(log_dir: str) -> tuple[int, int]:
@@ -303,8 +306,9 @@ def main() -> None:
     out["stall_faults_recovered"] = w.stall_faults
     out["plant_periods_until_watchdog"], out["plant_periods_skipped_meanwhile"] = \
         periods_until_watchdog(first_plant_log)
-    cycles, age = stale_fault_from_log(second_controller_log)
+    cycles, age, late = stale_fault_from_log(second_controller_log)
     out["controller_cycles_until_fault"], out["feedback_age_at_fault_us"] = cycles, age
+    out["last_feedback_read_late_us"] = late
     second = json.loads((Path(second_controller_log) / "controller_summary.json").read_text())
     out["controller_epoch_changes"] = second["frames"]["epoch_changes"]
     w.bus.shutdown()

@@ -159,8 +159,11 @@ def _kill_and_restart(isolated) -> None:
     assert out["plant_latched_after_enable_alone"]  # no revival without the RESET
     assert out["enable_attempts_after_reset"] >= 1
     # the controller's own log: it faulted when the feedback got older than its timeout
-    # (20 periods), not before, and at most two cycles of its own after that
-    assert out["feedback_age_at_fault_us"] > 20_000
+    # (20 periods), not before, and at most two cycles of its own after that.  Its 21 cycles
+    # span 21 deadlines from the one that read the last frame, which may have arrived as
+    # late as that cycle's read (a host stall then): the age is at least 21 periods less that
+    assert out["controller_cycles_until_fault"] >= 20
+    assert out["feedback_age_at_fault_us"] + out["last_feedback_read_late_us"] > 20_000
     assert out["controller_cycles_until_fault"] <= 22
     assert 0.019 <= out["controller_fault_after_plant_kill_s"] < 1.0
     assert out["fault_reason"] == 1  # FEEDBACK_STALE
