@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -80,9 +81,11 @@ def main() -> int:
     roomy_receive_buffer(bus)
     op = OperatorLink(bus, load_codec())
     w = Watch(bus)
-    # timeouts wider than this machine's stalls: the test is about the commands
+    # timeouts wider than this machine's stalls: the test is about the commands.  The
+    # controller's summary goes under $TMPDIR (the host gate's folder: its missed cycles)
+    run = Path(tempfile.mkdtemp(prefix="cia402-operator-"))
     ctrl = subprocess.Popen([PY, "-m", "controller.cli", *COMMON, "--feedback-timeout", "1000",
-                             "--heartbeat-ms", "200"],
+                             "--heartbeat-ms", "200", "--out", str(run)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     plant = subprocess.Popen([PY, "-m", "plant_emulator.cli", *COMMON, "--watchdog-ms", "1000"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -104,6 +107,9 @@ def main() -> int:
         stop_processes(ctrl, plant)
         bus.shutdown()
     out["controller_stderr"] = ctrl.stderr.read()[-500:] if ctrl.stderr else ""
+    summary = run / "controller_summary.json"
+    out["controller_fault"] = json.loads(summary.read_text()).get("fault") \
+        if summary.exists() else None
     print(json.dumps(out))
     return 0
 

@@ -258,12 +258,20 @@ def _heartbeat_loss(isolated, out: Path) -> None:
     assert t_off - t_last >= 0.6  # never before the consumer time
 
 
-def test_operator_enable_estop_reset_enable(isolated) -> None:
+def test_operator_enable_estop_reset_enable(isolated, tmp_path) -> None:
+    on_a_realtime_host(lambda _: _operator_enable_estop_reset_enable(isolated), tmp_path)
+
+
+def _operator_enable_estop_reset_enable(isolated) -> None:
     r = isolated([PY, str(Path(__file__).with_name("scenario_cia402_operator.py"))],
                  timeout=240)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"\noperator scenario: {out}")
+    # a host that cannot keep real time stops the pair on a timing limit (seen: PLANT_LAGGING
+    # with 42 % of the controller's cycles missed) before the last ENABLE can act
+    needs_realtime(out["reenable"]["done"] or out["controller_fault"] not in HOST_FAULT_NAMES,
+                   f"the controller stopped on {out['controller_fault']}")
     assert out["ready"]["done"] and out["ready"]["controller_ready"]
     # READY: drives walked to SWITCHED_ON, no further
     assert 0x000F not in out["ready"]["controlwords"]
